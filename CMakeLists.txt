@@ -1,0 +1,60 @@
+cmake_minimum_required(VERSION 3.25)
+project(radiosity LANGUAGES CXX)
+
+# Release by default: the stages are hot loops. Portable x86-64 code; hot loops pick their ISA at
+# run time (target_clones), so the binary runs on any x86-64.
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+# Dependencies, all from Debian 12 packages (scripts/setup.sh installs them).
+find_package(embree 3 REQUIRED)
+find_package(TBB REQUIRED)
+find_package(tinyobjloader REQUIRED)
+find_package(TinyGLTF REQUIRED)
+find_package(glm REQUIRED)
+# OpenImageIO through pkg-config: Debian 12's CMake package config names OpenCV and PyImath paths that
+# only exist when unrelated -dev packages are installed.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(OIIO REQUIRED IMPORTED_TARGET OpenImageIO)
+find_package(Catch2 2 REQUIRED)
+
+# -Wno-restrict: GCC 12 false positive inside libstdc++ for "literal" + std::string (GCC bug 105651).
+set(RADIOSITY_WARNINGS -Wall -Wextra -Wno-restrict)
+
+# Core stages + formats: linked by the binary and by the test runner.
+add_library(radiosity_core STATIC
+  radiosity.cpp
+  visibility.cpp
+  formats/scene.cpp
+  formats/obj.cpp
+  formats/gltf.cpp
+  formats/image.cpp)
+target_include_directories(radiosity_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_options(radiosity_core PRIVATE ${RADIOSITY_WARNINGS})
+target_link_libraries(radiosity_core PUBLIC glm::glm TBB::tbb
+  PRIVATE embree tinyobjloader::tinyobjloader TinyGLTF::TinyGLTF PkgConfig::OIIO)
+
+add_executable(radiosity main.cpp)
+target_compile_options(radiosity PRIVATE ${RADIOSITY_WARNINGS})
+target_link_libraries(radiosity PRIVATE radiosity_core)
+
+enable_testing()
+add_executable(radiosity_tests
+  tests/main.cpp
+  tests/test_scene.cpp
+  tests/test_simplify.cpp
+  tests/test_form_factors.cpp)
+target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
+target_compile_definitions(radiosity_tests PRIVATE
+  RADIOSITY_SAMPLES="${CMAKE_CURRENT_SOURCE_DIR}/samples"
+  RADIOSITY_BINARY="$<TARGET_FILE:radiosity>")
+target_link_libraries(radiosity_tests PRIVATE radiosity_core Catch2::Catch2)
+add_dependencies(radiosity_tests radiosity)
+include(Catch)
+catch_discover_tests(radiosity_tests)
+add_test(NAME cli_bad_input COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_bad_input.sh $<TARGET_FILE:radiosity>
+  ${CMAKE_CURRENT_SOURCE_DIR}/samples)

@@ -1,0 +1,285 @@
+// formats/gltf.cpp - glTF 2.0 (.gltf, .glb) loading through tinygltf: meshes of the default scene with
+// node transforms, materials (baseColor, emissive, KHR_materials_emissive_strength), perspective
+// cameras and KHR_lights_punctual lights.
+#include <tiny_gltf.h>
+
+#include <glm/gtc/matrix_transform.hpp>
+#include <glm/gtc/quaternion.hpp>
+#include <glm/gtc/type_ptr.hpp>
+
+#include <cmath>
+#include <cstring>
+#include <functional>
+
+#include "radiosity.hpp"
+
+namespace radiosity {
+namespace {
+
+float srgb_to_linear(float v) { return v <= 0.04045f ? v / 12.92f : std::pow((v + 0.055f) / 1.055f, 2.4f); }
+
+// Mean of a texture decoded by tinygltf, in linear RGB (glTF colour textures are sRGB-encoded).
+glm::vec3 texture_mean(const tinygltf::Model& model, int texture, const std::string& file) {
+  if (texture < 0) return glm::vec3(1.0f);
+  if (size_t(texture) >= model.textures.size()) throw Error(file, 0, "texture index out of range");
+  int source = model.textures[texture].source;
+  if (source < 0 || size_t(source) >= model.images.size()) throw Error(file, 0, "image index out of range");
+  const tinygltf::Image& img = model.images[source];
+  const size_t count = size_t(std::max(img.width, 0)) * size_t(std::max(img.height, 0));
+  const int nc = img.component, bytes = img.bits / 8;
+  if (count == 0 || nc <= 0 || (bytes != 1 && bytes != 2) || img.image.size() < count * nc * bytes)
+    return glm::vec3(1.0f);  // not decoded (e.g. unsupported format): treat as white, see warning
+  double sum[3] = {0, 0, 0};
+  for (size_t i = 0; i < count; ++i)
+    for (int c = 0; c < 3; ++c) {
+      size_t at = (i * nc + (nc >= 3 ? c : 0)) * bytes;
+      float v = bytes == 1 ? img.image[at] / 255.0f
+                           : (img.image[at] | (img.image[at + 1] << 8)) / 65535.0f;
+      sum[c] += srgb_to_linear(v);
+    }
+  return glm::vec3(float(sum[0] / count), float(sum[1] / count), float(sum[2] / count));
+}
+
+glm::mat4 node_matrix(const tinygltf::Node& node) {
+  if (node.matrix.size() == 16) {
+    glm::mat4 m;
+    for (int i = 0; i < 16; ++i) glm::value_ptr(m)[i] = float(node.matrix[i]);  // column-major, as glTF
+    return m;
+  }
+  glm::mat4 t(1.0f), r(1.0f), s(1.0f);
+  if (node.translation.size() == 3)
+    t = glm::translate(glm::mat4(1.0f), glm::vec3(node.translation[0], node.translation[1], node.translation[2]));
+  if (node.rotation.size() == 4)  // glTF stores x, y, z, w
+    r = glm::mat4_cast(glm::quat(float(node.rotation[3]), float(node.rotation[0]), float(node.rotation[1]),
+                                 float(node.rotation[2])));
+  if (node.scale.size() == 3) s = glm::scale(glm::mat4(1.0f), glm::vec3(node.scale[0], node.scale[1], node.scale[2]));
+  return t * r * s;
+}
+
+// Reads element `i` of an accessor as up to 4 floats (normalised integers converted per the spec).
+class AccessorReader {
+ public:
+  AccessorReader(const tinygltf::Model& model, int index, const std::string& file, const std::string& what)
+      : file_(file), what_(what) {
+    if (index < 0 || size_t(index) >= model.accessors.size()) throw Error(file, 0, what + ": accessor index out of range");
+    acc_ = &model.accessors[index];
+    if (acc_->sparse.isSparse) throw Error(file, 0, what + ": sparse accessors are not supported");
+    components_ = tinygltf::GetNumComponentsInType(uint32_t(acc_->type));
+    component_size_ = tinygltf::GetComponentSizeInBytes(uint32_t(acc_->componentType));
+    if (components_ <= 0 || component_size_ <= 0) throw Error(file, 0, what + ": bad accessor type");
+    if (acc_->bufferView < 0) {  // no buffer view: all zeros (spec 3.6.2.4)
+      zeros_ = true;
+      return;
+    }
+    if (size_t(acc_->bufferView) >= model.bufferViews.size()) throw Error(file, 0, what + ": buffer view index out of range");
+    const tinygltf::BufferView& view = model.bufferViews[acc_->bufferView];
+    if (view.buffer < 0 || size_t(view.buffer) >= model.buffers.size()) throw Error(file, 0, what + ": buffer index out of range");
+    const auto& data = model.buffers[view.buffer].data;
+    stride_ = acc_->ByteStride(view);
+    if (stride_ <= 0) throw Error(file, 0, what + ": bad byte stride");
+    size_t begin = view.byteOffset + acc_->byteOffset;
+    size_t need = acc_->count == 0 ? 0 : begin + (acc_->count - 1) * size_t(stride_) + size_t(components_ * component_size_);
+    if (view.byteOffset + view.byteLength > data.size() || need > view.byteOffset + view.byteLength)
+      throw Error(file, 0, what + ": accessor runs past the end of its buffer");
+    base_ = data.data() + begin;
+  }
+  size_t count() const { return acc_->count; }
+  int components() const { return components_; }
+  bool is_float() const { return acc_->componentType == TINYGLTF_COMPONENT_TYPE_FLOAT; }
+  double component(size_t i, int c) const {
+    if (zeros_) return 0.0;
+    const unsigned char* p = base_ + i * size_t(stride_) + size_t(c * component_size_);
+    double raw = 0.0, max = 1.0;
+    switch (acc_->componentType) {
+      case TINYGLTF_COMPONENT_TYPE_FLOAT: { float v; std::memcpy(&v, p, 4); return v; }
+      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: raw = *p; max = 255.0; break;
+      case TINYGLTF_COMPONENT_TYPE_BYTE: raw = *reinterpret_cast<const int8_t*>(p); max = 127.0; break;
+      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: { uint16_t v; std::memcpy(&v, p, 2); raw = v; max = 65535.0; break; }
+      case TINYGLTF_COMPONENT_TYPE_SHORT: { int16_t v; std::memcpy(&v, p, 2); raw = v; max = 32767.0; break; }
+      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT: { uint32_t v; std::memcpy(&v, p, 4); raw = v; max = 4294967295.0; break; }
+      default: throw Error(file_, 0, what_ + ": unsupported component type");
+    }
+    return acc_->normalized ? std::max(raw / max, -1.0) : raw;
+  }
+  uint32_t index(size_t i) const {
+    if (is_float() || acc_->normalized) throw Error(file_, 0, what_ + ": indices must be unsigned integers");
+    return uint32_t(component(i, 0));
+  }
+
+ private:
+  const tinygltf::Accessor* acc_ = nullptr;
+  const unsigned char* base_ = nullptr;
+  int stride_ = 0, components_ = 0, component_size_ = 0;
+  bool zeros_ = false;
+  std::string file_, what_;
+};
+
+}  // namespace
+
+Scene load_gltf(const std::string& path) {
+  tinygltf::TinyGLTF loader;
+  tinygltf::Model model;
+  std::string err, warn;
+  const bool binary = path.size() >= 4 && (path.compare(path.size() - 4, 4, ".glb") == 0 || path.compare(path.size() - 4, 4, ".GLB") == 0);
+  bool ok = binary ? loader.LoadBinaryFromFile(&model, &err, &warn, path) : loader.LoadASCIIFromFile(&model, &err, &warn, path);
+  if (!ok) {
+    std::string first = err.substr(0, err.find('\n'));
+    throw Error(path, 0, first.empty() ? "cannot parse glTF" : first);
+  }
+  Scene scene;
+  scene.source = path;
+  if (!warn.empty()) scene.warnings.push_back(path + ": " + warn.substr(0, warn.find('\n')));
+
+  for (const tinygltf::Material& m : model.materials) {
+    Material mat;
+    mat.name = m.name;
+    const auto& pbr = m.pbrMetallicRoughness;
+    if (pbr.baseColorFactor.size() >= 3) mat.albedo = {pbr.baseColorFactor[0], pbr.baseColorFactor[1], pbr.baseColorFactor[2]};
+    mat.albedo *= texture_mean(model, pbr.baseColorTexture.index, path);
+    if (m.emissiveFactor.size() == 3) mat.emission = {m.emissiveFactor[0], m.emissiveFactor[1], m.emissiveFactor[2]};
+    auto strength = m.extensions.find("KHR_materials_emissive_strength");
+    if (strength != m.extensions.end() && strength->second.Has("emissiveStrength"))
+      mat.emission *= float(strength->second.Get("emissiveStrength").GetNumberAsDouble());
+    if (m.emissiveTexture.index >= 0) mat.emission *= texture_mean(model, m.emissiveTexture.index, path);
+    mat.double_sided = m.doubleSided;
+    scene.materials.push_back(mat);
+  }
+  const uint32_t default_material = uint32_t(scene.materials.size());
+  bool used_default = false;
+
+  auto add_primitive = [&](const tinygltf::Primitive& prim, const glm::mat4& world, uint32_t group, const std::string& where) {
+    int mode = prim.mode < 0 ? TINYGLTF_MODE_TRIANGLES : prim.mode;
+    if (mode != TINYGLTF_MODE_TRIANGLES && mode != TINYGLTF_MODE_TRIANGLE_STRIP && mode != TINYGLTF_MODE_TRIANGLE_FAN) {
+      scene.warnings.push_back(path + ": " + where + ": points/lines primitive skipped");
+      return;
+    }
+    auto pos_it = prim.attributes.find("POSITION");
+    if (pos_it == prim.attributes.end()) throw Error(path, 0, where + ": primitive has no POSITION");
+    AccessorReader pos(model, pos_it->second, path, where + " POSITION");
+    if (pos.components() != 3 || !pos.is_float()) throw Error(path, 0, where + ": POSITION must be float VEC3");
+    const uint32_t base = uint32_t(scene.positions.size());
+    const glm::mat3 normal_matrix = glm::transpose(glm::inverse(glm::mat3(world)));
+    // A mirroring transform flips the winding: swap two corners so the front stays the front.
+    const bool mirrored = glm::determinant(glm::mat3(world)) < 0.0f;
+    for (size_t i = 0; i < pos.count(); ++i) {
+      glm::vec4 p(pos.component(i, 0), pos.component(i, 1), pos.component(i, 2), 1.0);
+      scene.positions.push_back(glm::vec3(world * p));
+    }
+    auto nrm_it = prim.attributes.find("NORMAL");
+    if (nrm_it != prim.attributes.end()) {
+      AccessorReader nrm(model, nrm_it->second, path, where + " NORMAL");
+      if (nrm.components() != 3 || nrm.count() != pos.count()) throw Error(path, 0, where + ": NORMAL does not match POSITION");
+      scene.normals.resize(base);  // vertices of earlier primitives without normals: zero
+      for (size_t i = 0; i < nrm.count(); ++i) {
+        glm::vec3 n = normal_matrix * glm::vec3(nrm.component(i, 0), nrm.component(i, 1), nrm.component(i, 2));
+        float len = glm::length(n);
+        scene.normals.push_back(len > 0.0f ? n / len : n);
+      }
+    } else if (!scene.normals.empty()) {
+      scene.normals.resize(scene.positions.size(), glm::vec3(0.0f));
+    }
+    std::vector<uint32_t> idx;
+    if (prim.indices >= 0) {
+      AccessorReader ir(model, prim.indices, path, where + " indices");
+      idx.resize(ir.count());
+      for (size_t i = 0; i < ir.count(); ++i) {
+        idx[i] = ir.index(i);
+        if (idx[i] >= pos.count())
+          throw Error(path, 0, where + ": index " + std::to_string(idx[i]) + " out of range (" +
+                                   std::to_string(pos.count()) + " vertices)");
+      }
+    } else {
+      idx.resize(pos.count());
+      for (size_t i = 0; i < idx.size(); ++i) idx[i] = uint32_t(i);
+    }
+    uint32_t material = prim.material >= 0 && size_t(prim.material) < scene.materials.size() ? uint32_t(prim.material) : default_material;
+    if (prim.material >= 0 && material == default_material) throw Error(path, 0, where + ": material index out of range");
+    used_default |= material == default_material;
+    auto emit = [&](uint32_t a, uint32_t b, uint32_t c) {
+      if (mirrored) std::swap(b, c);
+      scene.triangles.push_back({base + a, base + b, base + c});
+      scene.triangle_material.push_back(material);
+      scene.triangle_group.push_back(group);
+    };
+    if (mode == TINYGLTF_MODE_TRIANGLES) {
+      if (idx.size() % 3 != 0) throw Error(path, 0, where + ": triangle index count is not a multiple of 3");
+      for (size_t i = 0; i + 2 < idx.size(); i += 3) emit(idx[i], idx[i + 1], idx[i + 2]);
+    } else if (mode == TINYGLTF_MODE_TRIANGLE_STRIP) {
+      for (size_t i = 0; i + 2 < idx.size(); ++i)
+        i % 2 == 0 ? emit(idx[i], idx[i + 1], idx[i + 2]) : emit(idx[i + 1], idx[i], idx[i + 2]);
+    } else {
+      for (size_t i = 1; i + 1 < idx.size(); ++i) emit(idx[0], idx[i], idx[i + 1]);
+    }
+  };
+
+  std::vector<int> roots;
+  if (!model.scenes.empty()) {
+    int s = model.defaultScene >= 0 && size_t(model.defaultScene) < model.scenes.size() ? model.defaultScene : 0;
+    roots = model.scenes[s].nodes;
+  }
+  std::vector<uint8_t> visiting(model.nodes.size(), 0);
+  std::function<void(int, const glm::mat4&)> visit = [&](int ni, const glm::mat4& parent) {
+    if (ni < 0 || size_t(ni) >= model.nodes.size()) throw Error(path, 0, "node index out of range");
+    if (visiting[ni]) throw Error(path, 0, "node hierarchy has a cycle");
+    visiting[ni] = 1;
+    const tinygltf::Node& node = model.nodes[ni];
+    const glm::mat4 world = parent * node_matrix(node);
+    const std::string name = node.name.empty() ? "node " + std::to_string(ni) : node.name;
+    if (node.mesh >= 0) {
+      if (size_t(node.mesh) >= model.meshes.size()) throw Error(path, 0, name + ": mesh index out of range");
+      uint32_t group = uint32_t(scene.groups.size());
+      scene.groups.push_back(name);
+      const tinygltf::Mesh& mesh = model.meshes[node.mesh];
+      for (size_t p = 0; p < mesh.primitives.size(); ++p)
+        add_primitive(mesh.primitives[p], world, group, "mesh '" + mesh.name + "' primitive " + std::to_string(p));
+    }
+    const glm::vec3 origin(world * glm::vec4(0, 0, 0, 1));
+    const glm::vec3 forward = glm::normalize(glm::vec3(world * glm::vec4(0, 0, -1, 0)));  // glTF: -z looks
+    if (node.camera >= 0 && size_t(node.camera) < model.cameras.size()) {
+      const tinygltf::Camera& cam = model.cameras[node.camera];
+      if (cam.type == "perspective") {
+        Camera c;
+        c.name = cam.name;
+        c.eye = origin;
+        c.target = origin + forward;
+        c.up = glm::normalize(glm::vec3(world * glm::vec4(0, 1, 0, 0)));
+        c.yfov = float(cam.perspective.yfov);
+        c.aspect = float(cam.perspective.aspectRatio);
+        scene.cameras.push_back(c);
+      } else {
+        scene.warnings.push_back(path + ": orthographic camera '" + cam.name + "' skipped");
+      }
+    }
+    auto light_ext = node.extensions.find("KHR_lights_punctual");
+    if (light_ext != node.extensions.end() && light_ext->second.Has("light")) {
+      int li = light_ext->second.Get("light").GetNumberAsInt();
+      if (li < 0 || size_t(li) >= model.lights.size()) throw Error(path, 0, name + ": light index out of range");
+      const tinygltf::Light& gl = model.lights[li];
+      Light l;
+      l.name = gl.name;
+      l.position = origin;
+      l.direction = forward;
+      glm::vec3 color(1.0f);
+      if (gl.color.size() == 3) color = {gl.color[0], gl.color[1], gl.color[2]};
+      l.intensity = color * float(gl.intensity);
+      l.range = float(gl.range);
+      if (gl.type == "point") l.type = Light::Type::kPoint;
+      else if (gl.type == "spot") {
+        l.type = Light::Type::kSpot;
+        l.inner_cone = float(gl.spot.innerConeAngle);
+        l.outer_cone = float(gl.spot.outerConeAngle);
+      } else if (gl.type == "directional") l.type = Light::Type::kDirectional;
+      else throw Error(path, 0, "light '" + gl.name + "' has unknown type '" + gl.type + "'");
+      scene.lights.push_back(l);
+    }
+    for (int child : node.children) visit(child, world);
+    visiting[ni] = 0;
+  };
+  for (int r : roots) visit(r, glm::mat4(1.0f));
+  if (used_default) scene.materials.push_back(Material{"default", glm::vec3(1.0f), glm::vec3(0.0f), false});
+  if (!scene.normals.empty()) scene.normals.resize(scene.positions.size(), glm::vec3(0.0f));
+  finish_scene(scene, path);
+  return scene;
+}
+
+}  // namespace radiosity

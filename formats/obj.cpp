@@ -1,0 +1,191 @@
+// formats/obj.cpp - OBJ + MTL loading through tinyobjloader, with a strict pre-pass that gives every
+// syntax error, bad index and non-finite coordinate its file and line (tinyobjloader itself is lenient).
+#include <tiny_obj_loader.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+
+#include "radiosity.hpp"
+
+namespace radiosity {
+namespace {
+
+// Parses one number token strictly; false if it is not a complete number.
+bool parse_number(const std::string& token, double& value) {
+  if (token.empty()) return false;
+  char* end = nullptr;
+  errno = 0;
+  value = std::strtod(token.c_str(), &end);
+  return end == token.c_str() + token.size();
+}
+
+bool parse_index(const std::string& token, long& value) {
+  if (token.empty()) return false;
+  char* end = nullptr;
+  value = std::strtol(token.c_str(), &end, 10);
+  return end == token.c_str() + token.size();
+}
+
+// Checks an OBJ index (1-based, or negative = relative to the elements read so far) against `count`.
+void check_index(const std::string& file, int line, const std::string& token, long count,
+                 const char* what) {
+  long idx = 0;
+  if (!parse_index(token, idx)) throw Error(file, line, std::string("malformed ") + what + " index '" + token + "'");
+  long resolved = idx > 0 ? idx - 1 : count + idx;
+  if (idx == 0 || resolved < 0 || resolved >= count)
+    throw Error(file, line, std::string(what) + " index " + token + " out of range (" +
+                                std::to_string(count) + " defined so far)");
+}
+
+// The strict pre-pass: the whole file is checked before tinyobjloader reads it.
+void validate_obj(const std::string& file, std::istream& in) {
+  std::string raw, line;
+  long nv = 0, nvt = 0, nvn = 0;
+  int line_no = 0, start_line = 0;
+  while (std::getline(in, raw)) {
+    ++line_no;
+    if (!raw.empty() && raw.back() == '\r') raw.pop_back();
+    if (line.empty()) start_line = line_no;
+    if (!raw.empty() && raw.back() == '\\') {  // line continuation
+      raw.pop_back();
+      line += raw + " ";
+      continue;
+    }
+    line += raw;
+    std::istringstream tokens(line);
+    line.clear();
+    std::string key;
+    if (!(tokens >> key) || key[0] == '#') continue;
+    std::vector<std::string> args;
+    for (std::string t; tokens >> t;) {
+      if (t[0] == '#') break;
+      args.push_back(t);
+    }
+    if (key == "v" || key == "vn" || key == "vt") {
+      size_t need = key == "vt" ? 1 : 3;
+      if (args.size() < need)
+        throw Error(file, start_line, "'" + key + "' needs " + std::to_string(need) + " numbers");
+      for (size_t k = 0; k < args.size() && k < (key == "v" ? 6 : 3); ++k) {
+        double x = 0;
+        if (!parse_number(args[k], x))
+          throw Error(file, start_line, "malformed number '" + args[k] + "' in '" + key + "'");
+        if (!std::isfinite(x)) throw Error(file, start_line, "non-finite coordinate '" + args[k] + "'");
+      }
+      (key == "v" ? nv : key == "vn" ? nvn : nvt)++;
+    } else if (key == "f") {
+      if (args.size() < 3) throw Error(file, start_line, "face with fewer than 3 vertices");
+      for (const std::string& a : args) {
+        size_t s1 = a.find('/');
+        check_index(file, start_line, a.substr(0, s1), nv, "vertex");
+        if (s1 == std::string::npos) continue;
+        size_t s2 = a.find('/', s1 + 1);
+        std::string vt = a.substr(s1 + 1, s2 == std::string::npos ? std::string::npos : s2 - s1 - 1);
+        if (!vt.empty()) check_index(file, start_line, vt, nvt, "texture coordinate");
+        if (s2 != std::string::npos) check_index(file, start_line, a.substr(s2 + 1), nvn, "normal");
+      }
+    }
+  }
+}
+
+}  // namespace
+
+Scene load_obj(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(path, 0, "cannot open file");
+  validate_obj(path, in);
+
+  tinyobj::ObjReaderConfig config;
+  config.triangulate = true;
+  config.vertex_color = false;
+  config.mtl_search_path = std::filesystem::path(path).parent_path().string();
+  tinyobj::ObjReader reader;
+  if (!reader.ParseFromFile(path, config)) {
+    std::string message = reader.Error();
+    while (!message.empty() && (message.back() == '\n' || message.back() == '\r')) message.pop_back();
+    throw Error(path, 0, message.empty() ? "cannot parse" : message);
+  }
+  const tinyobj::attrib_t& attrib = reader.GetAttrib();
+  Scene scene;
+  scene.source = path;
+  if (!reader.Warning().empty()) {
+    std::istringstream w(reader.Warning());
+    for (std::string l; std::getline(w, l);)
+      if (!l.empty()) scene.warnings.push_back(path + ": " + l);
+  }
+
+  // Materials: Kd x mean(map_Kd) is the albedo, Ke the emitted radiance (REFERENCE.md units).
+  std::filesystem::path dir = config.mtl_search_path;
+  for (const tinyobj::material_t& m : reader.GetMaterials()) {
+    Material mat;
+    mat.name = m.name;
+    mat.albedo = {m.diffuse[0], m.diffuse[1], m.diffuse[2]};
+    mat.emission = {m.emission[0], m.emission[1], m.emission[2]};
+    if (!m.diffuse_texname.empty()) {
+      std::string tex = (dir / m.diffuse_texname).string();
+      try {
+        mat.albedo *= image_mean_linear(tex);
+      } catch (const Error& e) {
+        scene.warnings.push_back(std::string(e.what()) + " (map_Kd of '" + m.name + "' ignored)");
+      }
+    }
+    scene.materials.push_back(mat);
+  }
+  const uint32_t default_material = uint32_t(scene.materials.size());
+  bool used_default = false;
+
+  // OBJ normals belong to face corners; a vertex here is one (position, normal) pair.
+  const bool has_normals = !attrib.normals.empty();
+  std::map<std::pair<int, int>, uint32_t> vertex_of;
+  auto vertex = [&](const tinyobj::index_t& ix) {
+    int vn = has_normals ? ix.normal_index : -1;
+    auto [it, inserted] = vertex_of.try_emplace({ix.vertex_index, vn}, uint32_t(scene.positions.size()));
+    if (inserted) {
+      const float* p = &attrib.vertices[3 * size_t(ix.vertex_index)];
+      scene.positions.push_back({p[0], p[1], p[2]});
+      if (has_normals) {
+        glm::vec3 n(0.0f);
+        if (vn >= 0) n = {attrib.normals[3 * size_t(vn)], attrib.normals[3 * size_t(vn) + 1],
+                          attrib.normals[3 * size_t(vn) + 2]};
+        scene.normals.push_back(n);
+      }
+    }
+    return it->second;
+  };
+  for (const tinyobj::shape_t& shape : reader.GetShapes()) {
+    uint32_t group = uint32_t(scene.groups.size());
+    scene.groups.push_back(shape.name);
+    const auto& mesh = shape.mesh;
+    size_t offset = 0;
+    for (size_t f = 0; f < mesh.num_face_vertices.size(); ++f) {
+      size_t nfv = mesh.num_face_vertices[f];
+      if (nfv == 3) {
+        glm::uvec3 t(vertex(mesh.indices[offset]), vertex(mesh.indices[offset + 1]),
+                     vertex(mesh.indices[offset + 2]));
+        int mid = mesh.material_ids[f];
+        uint32_t material = mid >= 0 && size_t(mid) < scene.materials.size() ? uint32_t(mid) : default_material;
+        used_default |= material == default_material;
+        scene.triangles.push_back(t);
+        scene.triangle_material.push_back(material);
+        scene.triangle_group.push_back(group);
+      }
+      offset += nfv;
+    }
+  }
+  if (used_default) scene.materials.push_back(Material{"default", glm::vec3(0.8f), glm::vec3(0.0f), false});
+  // Faces with a normal index on some corners only leave zero normals: fall back to none.
+  if (has_normals)
+    for (const glm::vec3& n : scene.normals)
+      if (glm::dot(n, n) == 0.0f) {
+        scene.normals.clear();
+        break;
+      }
+  finish_scene(scene, path);
+  return scene;
+}
+
+}  // namespace radiosity

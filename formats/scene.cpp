@@ -1,0 +1,131 @@
+// formats/scene.cpp - what every loader shares: the error type, dispatch by extension, and the clean-up
+// that makes a loaded scene safe for the stages (finite, indexed, no zero-area or duplicate faces).
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <filesystem>
+#include <tuple>
+
+#include "radiosity.hpp"
+
+namespace radiosity {
+
+Error::Error(const std::string& file_, int line_, const std::string& message)
+    : std::runtime_error((file_.empty() ? std::string() : file_ + (line_ > 0 ? ":" + std::to_string(line_) : std::string()) + ": ") + message),
+      file(file_),
+      line(line_) {}
+
+glm::vec3 Scene::cross(uint32_t t) const {
+  glm::vec3 a = vertex(t, 0), b = vertex(t, 1), c = vertex(t, 2);
+  return glm::cross(b - a, c - a);
+}
+
+float Scene::total_area() const {
+  double sum = 0.0;
+  for (uint32_t t = 0; t < triangles.size(); ++t) sum += area(t);
+  return float(sum);
+}
+
+Scene load_scene(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  if (!std::filesystem::exists(path)) throw Error(path, 0, "no such file");
+  if (ext == ".obj") return load_obj(path);
+  if (ext == ".gltf" || ext == ".glb") return load_gltf(path);
+  throw Error(path, 0, "unknown scene format '" + ext + "' (expected .obj, .gltf or .glb)");
+}
+
+void finish_scene(Scene& scene, const std::string& file) {
+  for (size_t i = 0; i < scene.positions.size(); ++i) {
+    const glm::vec3& p = scene.positions[i];
+    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z))
+      throw Error(file, 0, "vertex " + std::to_string(i) + " has a non-finite coordinate");
+  }
+  if (!scene.normals.empty() && scene.normals.size() != scene.positions.size())
+    throw Error(file, 0, "normal count does not match vertex count");
+  for (Material& m : scene.materials) {
+    for (int c = 0; c < 3; ++c)
+      if (!std::isfinite(m.albedo[c]) || !std::isfinite(m.emission[c]) || m.albedo[c] < 0.0f ||
+          m.emission[c] < 0.0f)
+        throw Error(file, 0, "material '" + m.name + "' has a negative or non-finite colour");
+    if (glm::any(glm::greaterThan(m.albedo, glm::vec3(1.0f)))) {
+      scene.warnings.push_back(file + ": material '" + m.name + "' has albedo above 1; clamped to 1");
+      m.albedo = glm::min(m.albedo, glm::vec3(1.0f));
+    }
+  }
+
+  // Drop zero-area triangles, and exact duplicates: the same three positions with the same winding
+  // (CornellBox-Original.obj repeats a side face where the box bottom should be; two coplanar copies
+  // would double that surface's area and z-fight). Opposite windings stay: a zero-thickness wall
+  // seen from both sides is two surfaces.
+  using Key = std::array<float, 9>;
+  auto canonical = [&](uint32_t t) {
+    std::array<glm::vec3, 3> v = {scene.vertex(t, 0), scene.vertex(t, 1), scene.vertex(t, 2)};
+    auto less = [](const glm::vec3& a, const glm::vec3& b) { return std::tie(a.x, a.y, a.z) < std::tie(b.x, b.y, b.z); };
+    int first = int(std::min_element(v.begin(), v.end(), less) - v.begin());
+    std::rotate(v.begin(), v.begin() + first, v.end());  // keeps the winding
+    return Key{v[0].x, v[0].y, v[0].z, v[1].x, v[1].y, v[1].z, v[2].x, v[2].y, v[2].z};
+  };
+  const uint32_t nt = uint32_t(scene.triangles.size());
+  std::vector<std::pair<Key, uint32_t>> keys;
+  keys.reserve(nt);
+  size_t degenerate = 0, duplicate = 0;
+  const uint32_t nm = uint32_t(scene.materials.size());
+  for (uint32_t t = 0; t < nt; ++t) {
+    for (int k = 0; k < 3; ++k)
+      if (scene.triangles[t][k] >= scene.positions.size())
+        throw Error(file, 0, "triangle " + std::to_string(t) + " has vertex index out of range");
+    if (scene.triangle_material[t] >= nm)
+      throw Error(file, 0, "triangle " + std::to_string(t) + " has material index out of range");
+    // A triangle whose area is below float rounding of its own coordinates is degenerate.
+    glm::vec3 c = scene.cross(t);
+    float len2 = glm::dot(c, c);
+    glm::vec3 e = glm::max(glm::abs(scene.vertex(t, 1) - scene.vertex(t, 0)),
+                           glm::abs(scene.vertex(t, 2) - scene.vertex(t, 0)));
+    float scale = glm::dot(e, e);
+    if (!(len2 > 1e-12f * scale * scale) || !std::isfinite(len2)) {
+      ++degenerate;
+      continue;
+    }
+    keys.push_back({canonical(t), t});
+  }
+  std::sort(keys.begin(), keys.end());
+  std::vector<uint8_t> keep(nt, 0);
+  for (size_t k = 0; k < keys.size(); ++k) {
+    if (k > 0 && keys[k].first == keys[k - 1].first) {
+      ++duplicate;
+      continue;
+    }
+    keep[keys[k].second] = 1;
+  }
+  if (degenerate + duplicate > 0) {
+    size_t w = 0;
+    for (uint32_t t = 0; t < nt; ++t) {
+      if (!keep[t]) continue;
+      scene.triangles[w] = scene.triangles[t];
+      scene.triangle_material[w] = scene.triangle_material[t];
+      if (!scene.triangle_group.empty()) scene.triangle_group[w] = scene.triangle_group[t];
+      ++w;
+    }
+    scene.triangles.resize(w);
+    scene.triangle_material.resize(w);
+    if (!scene.triangle_group.empty()) scene.triangle_group.resize(w);
+  }
+  if (degenerate) scene.warnings.push_back(file + ": dropped " + std::to_string(degenerate) + " zero-area triangle(s)");
+  if (duplicate) scene.warnings.push_back(file + ": dropped " + std::to_string(duplicate) + " duplicate triangle(s)");
+  if (scene.triangles.empty()) throw Error(file, 0, "scene has no triangles");
+  if (scene.triangle_group.empty()) {
+    scene.groups = {"all"};
+    scene.triangle_group.assign(scene.triangles.size(), 0);
+  }
+
+  Bounds b{glm::vec3(INFINITY), glm::vec3(-INFINITY)};
+  for (const glm::uvec3& t : scene.triangles)
+    for (int k = 0; k < 3; ++k) {
+      b.lo = glm::min(b.lo, scene.positions[t[k]]);
+      b.hi = glm::max(b.hi, scene.positions[t[k]]);
+    }
+  scene.bounds = b;
+}
+
+}  // namespace radiosity

@@ -1,0 +1,637 @@
+// radiosity.cpp - the precompute pipeline, in the order of the paper (GraphiCon 2017, sec. 3.1):
+// voxel simplification into patches, the transfer back to the scene, form factors.
+#include "radiosity.hpp"
+
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
+
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+#include <fstream>
+#include <numeric>
+
+#include "progress.hpp"
+#include "visibility.hpp"
+
+namespace radiosity {
+
+// =============================================================================================
+// Small shared tools
+// =============================================================================================
+namespace {
+
+// splitmix64 (Steele et al. 2014): a tiny, well-mixed generator; one stream per patch keeps results
+// independent of the thread schedule.
+struct Rng {
+  uint64_t state;
+  explicit Rng(uint64_t seed, uint64_t stream) : state(seed * 0x9E3779B97F4A7C15ull ^ (stream + 1) * 0xD1B54A32D192ED03ull) {}
+  uint64_t next() {
+    uint64_t z = (state += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+  }
+  float uniform() { return float(next() >> 40) * (1.0f / 16777216.0f); }  // [0, 1)
+};
+
+// Orthonormal basis around a unit normal (Duff et al. 2017, "Building an Orthonormal Basis, Revisited").
+void basis(glm::vec3 n, glm::vec3& t, glm::vec3& b) {
+  float s = std::copysign(1.0f, n.z);
+  float a = -1.0f / (s + n.z);
+  float c = n.x * n.y * a;
+  t = {1.0f + s * n.x * n.x * a, s * c, -s * n.x};
+  b = {c, s + n.y * n.y * a, -n.y};
+}
+
+// A convex polygon with room for a triangle clipped by the six planes of a box (at most 9 corners).
+struct Polygon {
+  glm::vec3 v[12];
+  int n = 0;
+  void add(glm::vec3 p) { v[n++] = p; }
+};
+
+// Splits `in` by the plane p[axis] = value into the parts below and above (Sutherland-Hodgman).
+void split(const Polygon& in, int axis, float value, Polygon& below, Polygon& above) {
+  below.n = above.n = 0;
+  for (int i = 0; i < in.n; ++i) {
+    glm::vec3 a = in.v[i], b = in.v[(i + 1) % in.n];
+    float da = a[axis] - value, db = b[axis] - value;
+    if (da <= 0.0f) below.add(a);
+    if (da >= 0.0f) above.add(a);
+    if ((da < 0.0f && db > 0.0f) || (da > 0.0f && db < 0.0f)) {
+      glm::vec3 x = a + (b - a) * (da / (da - db));
+      x[axis] = value;  // exactly on the plane, so neighbouring pieces share the edge
+      below.add(x);
+      above.add(x);
+    }
+  }
+}
+
+// Area of a planar polygon with unit normal n, and its centroid (fan triangulation).
+float polygon_area(const Polygon& p, glm::vec3 n, glm::vec3* centroid) {
+  double area = 0.0;
+  glm::dvec3 c(0.0);
+  for (int k = 1; k + 1 < p.n; ++k) {
+    double a = 0.5 * glm::dot(glm::cross(p.v[k] - p.v[0], p.v[k + 1] - p.v[0]), n);
+    area += a;
+    c += a * glm::dvec3(p.v[0] + p.v[k] + p.v[k + 1]) / 3.0;
+  }
+  if (centroid) *centroid = area > 0.0 ? glm::vec3(c / area) : p.v[0];
+  return float(area);
+}
+
+}  // namespace
+
+// =============================================================================================
+// Stage 1: voxel simplification into patches (paper 3.1 step 1)
+// =============================================================================================
+
+glm::ivec3 VoxelGrid::cell_of(glm::vec3 p) const {
+  glm::ivec3 c(glm::floor((p - origin) / cell));
+  return glm::clamp(c, glm::ivec3(0), dims - 1);
+}
+
+namespace {
+
+// One triangle's part inside one voxel.
+struct Piece {
+  uint32_t voxel;
+  uint32_t triangle;
+  float area;
+  glm::vec3 centroid;
+  uint32_t poly_begin;  // corners in the shared corner array
+  uint32_t poly_count;
+};
+
+struct Voxelization {
+  std::vector<Piece> pieces;        // sorted by (voxel, triangle)
+  std::vector<glm::vec3> corners;   // polygon corners of all pieces
+};
+
+// A grid with cells of edge `cell` centred on the bounds, with at least half a cell of margin so that
+// flat scenes (zero extent along an axis) still have one layer of voxels.
+VoxelGrid make_grid(const Bounds& b, float cell) {
+  VoxelGrid g;
+  g.cell = cell;
+  glm::vec3 e = b.extent();
+  g.dims = glm::ivec3(glm::floor(e / cell)) + 1;
+  g.origin = 0.5f * (b.lo + b.hi) - 0.5f * cell * glm::vec3(g.dims);
+  return g;
+}
+
+// Clips every triangle to the voxels it crosses: first into slabs along x, then each slab along y,
+// then along z. Pieces below a millionth of a cell face in area are rounding slivers and are dropped.
+Voxelization voxelize(const Scene& scene, const VoxelGrid& grid) {
+  const uint32_t nt = uint32_t(scene.triangles.size());
+  tbb::enumerable_thread_specific<Voxelization> local;
+  const float min_area = 1e-6f * grid.cell * grid.cell;
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nt, 256), [&](const tbb::blocked_range<uint32_t>& r) {
+    Voxelization& out = local.local();
+    for (uint32_t t = r.begin(); t != r.end(); ++t) {
+      glm::vec3 n = glm::normalize(scene.cross(t));
+      Polygon tri;
+      for (int k = 0; k < 3; ++k) tri.add(scene.vertex(t, k));
+      glm::vec3 lo = glm::min(tri.v[0], glm::min(tri.v[1], tri.v[2]));
+      glm::vec3 hi = glm::max(tri.v[0], glm::max(tri.v[1], tri.v[2]));
+      glm::ivec3 c0 = grid.cell_of(lo), c1 = grid.cell_of(hi);
+      // Recursive slab split, one axis at a time; `rest` is what lies above the planes cut so far.
+      auto slabs = [&](const Polygon& poly, int axis, auto&& next) {
+        Polygon rest = poly, below, above;
+        for (int i = c0[axis]; i <= c1[axis] && rest.n >= 3; ++i) {
+          if (i < c1[axis]) {
+            split(rest, axis, grid.origin[axis] + float(i + 1) * grid.cell, below, above);
+            rest = above;
+          } else {
+            below = rest;
+          }
+          if (below.n >= 3) next(below, i);
+        }
+      };
+      glm::ivec3 cell;
+      slabs(tri, 0, [&](const Polygon& px, int ix) {
+        cell.x = ix;
+        slabs(px, 1, [&](const Polygon& py, int iy) {
+          cell.y = iy;
+          slabs(py, 2, [&](const Polygon& pz, int iz) {
+            cell.z = iz;
+            Piece piece;
+            piece.area = polygon_area(pz, n, &piece.centroid);
+            if (!(piece.area > min_area)) return;
+            piece.voxel = grid.linear(cell);
+            piece.triangle = t;
+            piece.poly_begin = uint32_t(out.corners.size());
+            piece.poly_count = uint32_t(pz.n);
+            out.corners.insert(out.corners.end(), pz.v, pz.v + pz.n);
+            out.pieces.push_back(piece);
+          });
+        });
+      });
+    }
+  });
+  Voxelization all;
+  for (Voxelization& v : local) {
+    uint32_t shift = uint32_t(all.corners.size());
+    for (Piece p : v.pieces) {
+      p.poly_begin += shift;
+      all.pieces.push_back(p);
+    }
+    all.corners.insert(all.corners.end(), v.corners.begin(), v.corners.end());
+  }
+  // The thread schedule decides the order above; sorting makes the result deterministic.
+  tbb::parallel_sort(all.pieces.begin(), all.pieces.end(), [](const Piece& a, const Piece& b) {
+    return a.voxel != b.voxel ? a.voxel < b.voxel : a.triangle < b.triangle;
+  });
+  return all;
+}
+
+// Groups the pieces of each voxel by orientation; returns the patch index of every piece.
+std::vector<uint32_t> group_pieces(const Scene& scene, const Voxelization& vox, float cos_max,
+                                   uint32_t* patch_count) {
+  std::vector<uint32_t> patch_of(vox.pieces.size());
+  uint32_t next = 0;
+  std::vector<std::pair<glm::vec3, uint32_t>> clusters;  // (first piece's normal, patch)
+  for (size_t i = 0; i < vox.pieces.size();) {
+    size_t end = i;
+    while (end < vox.pieces.size() && vox.pieces[end].voxel == vox.pieces[i].voxel) ++end;
+    clusters.clear();
+    for (size_t k = i; k < end; ++k) {
+      glm::vec3 n = glm::normalize(scene.cross(vox.pieces[k].triangle));
+      uint32_t patch = UINT32_MAX;
+      for (const auto& [seed, p] : clusters)
+        if (glm::dot(seed, n) >= cos_max) {
+          patch = p;
+          break;
+        }
+      if (patch == UINT32_MAX) {
+        patch = next++;
+        clusters.push_back({n, patch});
+      }
+      patch_of[k] = patch;
+    }
+    i = end;
+  }
+  *patch_count = next;
+  return patch_of;
+}
+
+}  // namespace
+
+Patches simplify(const Scene& scene, const SimplifyOptions& options) {
+  assert(!scene.triangles.empty());
+  const float cos_max = std::cos(glm::radians(options.max_normal_angle_deg));
+  const double total_area = scene.total_area();
+  const float diag = std::max(scene.bounds.diagonal(), 1e-12f);
+  // The linear voxel index is 32-bit: no grid may have more than 2^32 cells.
+  const float min_cell = diag / 1500.0f;
+
+  // Cell size from the budget. A surface crossing a grid fills about area / cell^2 voxels, so the
+  // count scales as cell^-2; a few secant steps on that law land within kBudgetTolerance.
+  float cell = diag / kAutoCellsPerDiagonal;
+  Voxelization vox;
+  std::vector<uint32_t> patch_of;
+  uint32_t n = 0;
+  VoxelGrid grid;
+  auto attempt = [&](float c) {
+    grid = make_grid(scene.bounds, c);
+    vox = voxelize(scene, grid);
+    patch_of = group_pieces(scene, vox, cos_max, &n);
+  };
+  if (options.patch_budget == 0) {
+    attempt(cell);
+  } else {
+    const double target = options.patch_budget;
+    cell = std::max(min_cell, float(std::sqrt(total_area / target)));
+    float best_cell = cell;
+    double best_error = INFINITY;
+    for (int iter = 0; iter < 8; ++iter) {
+      attempt(cell);
+      double error = std::abs(double(n) - target) / target;
+      if (error < best_error) {
+        best_error = error;
+        best_cell = cell;
+      }
+      if (error <= kBudgetTolerance * 0.5 || n == 0) break;
+      cell = std::max(min_cell, float(cell * std::sqrt(double(n) / target)));
+    }
+    if (best_cell != grid.cell) attempt(best_cell);
+  }
+
+  // Aggregate the pieces of each patch: area-weighted centroid, normal, albedo and emission.
+  Patches out;
+  out.grid = grid;
+  out.center.assign(n, glm::vec3(0.0f));
+  out.normal.assign(n, glm::vec3(0.0f));
+  out.area.assign(n, 0.0f);
+  out.albedo.assign(n, glm::vec3(0.0f));
+  out.emission.assign(n, glm::vec3(0.0f));
+  out.voxel.assign(n, 0);
+  {
+    std::vector<glm::dvec3> c(n, glm::dvec3(0.0)), nn(n, glm::dvec3(0.0)), al(n, glm::dvec3(0.0)), em(n, glm::dvec3(0.0));
+    std::vector<double> a(n, 0.0);
+    for (size_t k = 0; k < vox.pieces.size(); ++k) {
+      const Piece& p = vox.pieces[k];
+      const uint32_t i = patch_of[k];
+      const Material& m = scene.materials[scene.triangle_material[p.triangle]];
+      const double w = p.area;
+      a[i] += w;
+      c[i] += w * glm::dvec3(p.centroid);
+      nn[i] += w * glm::dvec3(glm::normalize(scene.cross(p.triangle)));
+      al[i] += w * glm::dvec3(m.albedo);
+      em[i] += w * glm::dvec3(m.emission);
+      out.voxel[i] = p.voxel;
+    }
+    for (uint32_t i = 0; i < n; ++i) {
+      out.area[i] = float(a[i]);
+      out.center[i] = glm::vec3(c[i] / a[i]);
+      out.normal[i] = glm::vec3(glm::normalize(nn[i]));
+      out.albedo[i] = glm::vec3(al[i] / a[i]);
+      out.emission[i] = glm::vec3(em[i] / a[i]);
+    }
+  }
+
+  // Which patch each (triangle, voxel) piece went to, per triangle and sorted by voxel.
+  const uint32_t nt = uint32_t(scene.triangles.size());
+  out.piece_begin.assign(nt + 1, 0);
+  for (const Piece& p : vox.pieces) out.piece_begin[p.triangle + 1]++;
+  std::partial_sum(out.piece_begin.begin(), out.piece_begin.end(), out.piece_begin.begin());
+  out.piece_voxel.resize(vox.pieces.size());
+  out.piece_patch.resize(vox.pieces.size());
+  {
+    std::vector<uint32_t> fill(out.piece_begin.begin(), out.piece_begin.end() - 1);
+    for (size_t k = 0; k < vox.pieces.size(); ++k) {  // pieces are sorted by voxel already
+      uint32_t at = fill[vox.pieces[k].triangle]++;
+      out.piece_voxel[at] = vox.pieces[k].voxel;
+      out.piece_patch[at] = patch_of[k];
+    }
+  }
+
+  // The clipped geometry of each patch as triangles (fans of its pieces), with cumulative areas.
+  std::vector<uint32_t> first_piece(n + 1, 0);  // pieces of patch i, via an index sorted by patch
+  std::vector<uint32_t> by_patch(vox.pieces.size());
+  for (uint32_t i : patch_of) first_piece[i + 1]++;
+  std::partial_sum(first_piece.begin(), first_piece.end(), first_piece.begin());
+  {
+    std::vector<uint32_t> fill(first_piece.begin(), first_piece.end() - 1);
+    for (uint32_t k = 0; k < patch_of.size(); ++k) by_patch[fill[patch_of[k]]++] = k;
+  }
+  out.fan_begin.assign(n + 1, 0);
+  for (uint32_t i = 0; i < n; ++i) {
+    const uint32_t first = uint32_t(out.fan_a.size());
+    double cum = 0.0;
+    for (uint32_t q = first_piece[i]; q < first_piece[i + 1]; ++q) {
+      const Piece& p = vox.pieces[by_patch[q]];
+      const glm::vec3 tn = glm::normalize(scene.cross(p.triangle));
+      const glm::vec3* v = &vox.corners[p.poly_begin];
+      for (uint32_t k = 1; k + 1 < p.poly_count; ++k) {
+        const double a = 0.5 * glm::dot(glm::cross(v[k] - v[0], v[k + 1] - v[0]), tn);
+        if (!(a > 0.0)) continue;
+        cum += a;
+        out.fan_a.push_back(v[0]);
+        out.fan_b.push_back(v[k]);
+        out.fan_c.push_back(v[k + 1]);
+        out.fan_cdf.push_back(float(cum));
+      }
+    }
+    assert(out.fan_a.size() > first);
+    for (size_t f = first; f < out.fan_cdf.size(); ++f) out.fan_cdf[f] = float(out.fan_cdf[f] / cum);
+    out.fan_cdf.back() = 1.0f;
+    out.fan_begin[i + 1] = uint32_t(out.fan_a.size());
+  }
+
+  // Sample points: m strata of the patch's area, one jittered point in each.
+  const uint32_t m = std::max(1u, options.samples_per_patch);
+  out.sample_begin.resize(n + 1);
+  for (uint32_t i = 0; i <= n; ++i) out.sample_begin[i] = i * m;
+  out.sample_point.resize(size_t(n) * m);
+  out.sample_normal.resize(size_t(n) * m);
+  tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
+    Rng rng(options.seed, i);
+    for (uint32_t s = 0; s < m; ++s) {
+      const float u = (float(s) + rng.uniform()) / float(m), v = rng.uniform();
+      out.sample(i, u, v, out.sample_point[size_t(i) * m + s], out.sample_normal[size_t(i) * m + s]);
+    }
+  });
+  return out;
+}
+
+void Patches::sample(uint32_t i, float u, float v, glm::vec3& point, glm::vec3& normal_out) const {
+  const uint32_t b = fan_begin[i], e = fan_begin[i + 1];
+  const uint32_t f = std::min(uint32_t(std::upper_bound(fan_cdf.begin() + b, fan_cdf.begin() + e, u) - fan_cdf.begin()), e - 1);
+  const float lo = f > b ? fan_cdf[f - 1] : 0.0f;
+  const float w = std::clamp((u - lo) / std::max(fan_cdf[f] - lo, 1e-30f), 0.0f, 1.0f);
+  // Uniform point in a triangle (Turk 1990): sqrt warps the first coordinate.
+  const float r1 = std::sqrt(w);
+  point = (1.0f - r1) * fan_a[f] + r1 * (1.0f - v) * fan_b[f] + r1 * v * fan_c[f];
+  normal_out = glm::normalize(glm::cross(fan_b[f] - fan_a[f], fan_c[f] - fan_a[f]));
+}
+
+uint32_t Patches::patch_at(uint32_t triangle, glm::vec3 p) const {
+  const uint32_t b = piece_begin[triangle], e = piece_begin[triangle + 1];
+  if (b == e) return UINT32_MAX;
+  const uint32_t v = grid.linear(grid.cell_of(p));
+  auto it = std::lower_bound(piece_voxel.begin() + b, piece_voxel.begin() + e, v);
+  if (it != piece_voxel.begin() + e && *it == v) return piece_patch[it - piece_voxel.begin()];
+  // A hit within rounding of a cell face can land in the neighbouring cell: take the nearest piece.
+  const glm::ivec3 c = grid.coords(v);
+  uint32_t best = b;
+  int best_d = INT32_MAX;
+  for (uint32_t k = b; k < e; ++k) {
+    glm::ivec3 d = glm::abs(grid.coords(piece_voxel[k]) - c);
+    int dist = d.x + d.y + d.z;
+    if (dist < best_d) best_d = dist, best = k;
+  }
+  return piece_patch[best];
+}
+
+std::pair<uint32_t, uint32_t> Patches::voxel_patches(uint32_t v) const {
+  auto range = std::equal_range(voxel.begin(), voxel.end(), v);
+  return {uint32_t(range.first - voxel.begin()), uint32_t(range.second - voxel.begin())};
+}
+
+// =============================================================================================
+// Transfer from patches to the full-resolution scene (paper 3.2 step 4)
+// =============================================================================================
+
+Transfer transfer_weights(const Patches& patches, glm::vec3 p, glm::vec3 n, float max_normal_angle_deg) {
+  const VoxelGrid& g = patches.grid;
+  const float cos_max = std::cos(glm::radians(max_normal_angle_deg));
+  n = glm::normalize(n);
+  // The patch of cell c that continues the surface through p: matching orientation, and its plane
+  // within one cell of p (so a parallel surface one voxel away does not bleed in).
+  auto matching = [&](glm::ivec3 c, float min_cos) {
+    uint32_t best = UINT32_MAX;
+    float best_dot = min_cos;
+    if (glm::any(glm::lessThan(c, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(c, g.dims))) return best;
+    auto [first, last] = patches.voxel_patches(g.linear(c));
+    for (uint32_t j = first; j < last; ++j) {
+      float d = glm::dot(patches.normal[j], n);
+      if (d >= best_dot && std::abs(glm::dot(p - patches.center[j], patches.normal[j])) <= g.cell) {
+        best_dot = d;
+        best = j;
+      }
+    }
+    return best;
+  };
+  Transfer out;
+  glm::vec3 x = (p - g.origin) / g.cell - 0.5f;  // in units of cells, relative to cell centres
+  glm::ivec3 base(glm::floor(x));
+  glm::vec3 f = x - glm::vec3(base);
+  float total = 0.0f;
+  for (int k = 0; k < 8; ++k) {
+    glm::ivec3 o(k & 1, (k >> 1) & 1, (k >> 2) & 1);
+    float w = (o.x ? f.x : 1.0f - f.x) * (o.y ? f.y : 1.0f - f.y) * (o.z ? f.z : 1.0f - f.z);
+    if (w <= 0.0f) continue;
+    uint32_t j = matching(base + o, cos_max);
+    if (j == UINT32_MAX) continue;
+    out.patch[out.count] = j;
+    out.weight[out.count] = w;
+    out.count++;
+    total += w;
+  }
+  if (total > 0.0f) {
+    for (uint32_t k = 0; k < out.count; ++k) out.weight[k] /= total;
+    return out;
+  }
+  // Fallback: the nearest patch facing the same way (dot > 0) in the 3x3x3 block around p.
+  out.count = 0;
+  const glm::ivec3 c = g.cell_of(p);
+  float best_d2 = INFINITY;
+  for (int dz = -1; dz <= 1; ++dz)
+    for (int dy = -1; dy <= 1; ++dy)
+      for (int dx = -1; dx <= 1; ++dx) {
+        glm::ivec3 q = c + glm::ivec3(dx, dy, dz);
+        if (glm::any(glm::lessThan(q, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(q, g.dims))) continue;
+        auto [first, last] = patches.voxel_patches(g.linear(q));
+        for (uint32_t j = first; j < last; ++j) {
+          glm::vec3 d = patches.center[j] - p;
+          if (glm::dot(patches.normal[j], n) > 0.0f && glm::dot(d, d) < best_d2) {
+            best_d2 = glm::dot(d, d);
+            out.patch[0] = j;
+            out.weight[0] = 1.0f;
+            out.count = 1;
+          }
+        }
+      }
+  return out;
+}
+
+void write_patches_obj(const Patches& patches, const std::string& path) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp);
+    if (!out) throw Error(path, 0, "cannot write file");
+    out << "# radiosity patches: " << patches.size() << " squares of the patches' areas, albedo as vertex colour\n";
+    for (size_t i = 0; i < patches.size(); ++i) {
+      glm::vec3 t, b;
+      basis(patches.normal[i], t, b);
+      float h = 0.5f * std::sqrt(patches.area[i]);
+      const glm::vec3 c = patches.center[i], a = patches.albedo[i];
+      const glm::vec3 corner[4] = {c - h * t - h * b, c + h * t - h * b, c + h * t + h * b, c - h * t + h * b};
+      for (const glm::vec3& v : corner)
+        out << "v " << v.x << ' ' << v.y << ' ' << v.z << ' ' << a.r << ' ' << a.g << ' ' << a.b << '\n';
+    }
+    // basis() is right-handed (t x b = n), so this order faces along the patch normal.
+    for (size_t i = 0; i < patches.size(); ++i) {
+      size_t v = 4 * i + 1;
+      out << "f " << v << ' ' << v + 1 << ' ' << v + 2 << ' ' << v + 3 << '\n';
+    }
+    if (!out.flush()) throw Error(path, 0, "write failed");
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) throw Error(path, 0, "cannot rename temporary file");
+}
+
+// =============================================================================================
+// Stage 2: form factors (paper 3.1 step 2)
+// =============================================================================================
+
+size_t available_memory_bytes() {
+  std::ifstream in("/proc/meminfo");
+  std::string key;
+  size_t kb = 0;
+  while (in >> key >> kb) {
+    if (key == "MemAvailable:") return kb * 1024;
+    in.ignore(256, '\n');
+  }
+  return SIZE_MAX;  // unknown: do not refuse
+}
+
+void check_memory(uint64_t bytes_needed, const std::string& what) {
+  const size_t avail = available_memory_bytes();
+  if (bytes_needed > avail)
+    throw Error(what + " needs " + std::to_string(bytes_needed >> 20) + " MiB but only " +
+                std::to_string(avail >> 20) + " MiB are available; use a smaller --patches");
+}
+
+FormFactors form_factors(const Patches& patches, const RayScene& rays, const FormFactorOptions& options) {
+  const uint32_t n = uint32_t(patches.size());
+  FormFactors out;
+  out.n = n;
+  if (n == 0) return out;
+  check_memory(uint64_t(n) * n * sizeof(float), "the form-factor matrix (" + std::to_string(n) + " patches)");
+  out.f.assign(size_t(n) * n, 0.0f);
+
+  // Strata (Latin-hypercube pairing): ray k of a patch starts in the k-th of R equal-area strata of
+  // the patch's clipped geometry and leaves in direction stratum perm(k) of an s x s grid of the
+  // unit square (jittered), warped to the cosine-weighted hemisphere; perm is random per patch.
+  // Both the positions and the directions are then stratified, whatever the patch's shape.
+  const uint32_t wanted = options.rays_per_patch ? options.rays_per_patch : std::max(1024u, 4 * n);
+  const uint32_t s = std::max(1u, uint32_t(std::ceil(std::sqrt(double(wanted)))));
+  const uint32_t per_patch = s * s;
+  const float inv_rays = 1.0f / float(per_patch);
+  const float eps = rays.epsilon();
+
+  struct Scratch {
+    std::vector<Ray> rays;
+    std::vector<Hit> hits;
+    std::vector<uint32_t> counts;
+    std::vector<uint32_t> perm;
+  };
+  tbb::enumerable_thread_specific<Scratch> scratch;
+  std::atomic<uint64_t> back{0};
+  Progress progress("form factors", n, options.progress);
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 1), [&](const tbb::blocked_range<uint32_t>& r) {
+    Scratch& sc = scratch.local();
+    sc.rays.resize(per_patch);
+    sc.hits.resize(per_patch);
+    sc.counts.assign(n, 0);
+    sc.perm.resize(per_patch);
+    for (uint32_t i = r.begin(); i != r.end(); ++i) {
+      Rng rng(options.seed ^ 0xF0F0F0F0ull, i);
+      for (uint32_t k = 0; k < per_patch; ++k) sc.perm[k] = k;
+      for (uint32_t k = per_patch - 1; k > 0; --k) std::swap(sc.perm[k], sc.perm[rng.next() % (k + 1)]);
+      for (uint32_t k = 0; k < per_patch; ++k) {
+        glm::vec3 o, nn, t, b;
+        patches.sample(i, (float(k) + rng.uniform()) * inv_rays, rng.uniform(), o, nn);
+        basis(nn, t, b);
+        const uint32_t a = sc.perm[k] / s, c = sc.perm[k] % s;
+        // Concentric map of the jittered stratum to the disk (Shirley & Chiu 1997), lifted to the
+        // hemisphere: directions with density cos(theta) / pi (Malley's method).
+        float u = 2.0f * (a + rng.uniform()) / s - 1.0f, v = 2.0f * (c + rng.uniform()) / s - 1.0f;
+        float rad, phi;
+        if (u == 0.0f && v == 0.0f) rad = 0.0f, phi = 0.0f;
+        else if (std::abs(u) > std::abs(v)) rad = u, phi = 0.78539816f * (v / u);
+        else rad = v, phi = 1.57079633f - 0.78539816f * (u / v);
+        float x = rad * std::cos(phi), y = rad * std::sin(phi);
+        float z = std::sqrt(std::max(0.0f, 1.0f - x * x - y * y));
+        sc.rays[k] = Ray{o, x * t + y * b + z * nn, eps, 1e30f};
+      }
+      rays.intersect(sc.rays, sc.hits);
+      uint64_t nback = 0;
+      for (size_t h = 0; h < per_patch; ++h) {
+        const Hit& hit = sc.hits[h];
+        if (hit.triangle == UINT32_MAX) continue;
+        if (!hit.front) {
+          ++nback;
+          continue;
+        }
+        uint32_t j = patches.patch_at(hit.triangle, sc.rays[h].origin + hit.t * sc.rays[h].dir);
+        if (j != UINT32_MAX) sc.counts[j]++;
+      }
+      back += nback;
+      float* row = &out.f[size_t(i) * n];
+      for (uint32_t j = 0; j < n; ++j) {
+        row[j] = float(sc.counts[j]) * inv_rays;
+        sc.counts[j] = 0;
+      }
+      progress.advance();
+    }
+  });
+  out.rays = uint64_t(per_patch) * n;
+  out.rays_back = back;
+
+  if (options.symmetrize) {
+    std::vector<double> row_sum(n, 0.0);
+    tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
+      for (uint32_t j = 0; j < n; ++j) row_sum[i] += out.f[size_t(i) * n + j];
+    });
+    // G_ij = (A_i F_ij + A_j F_ji) / 2, in tiles so that both triangles stay in cache.
+    const uint32_t tile = 64;
+    std::vector<std::pair<uint32_t, uint32_t>> tiles;
+    for (uint32_t bi = 0; bi < n; bi += tile)
+      for (uint32_t bj = bi; bj < n; bj += tile) tiles.push_back({bi, bj});
+    tbb::parallel_for(size_t(0), tiles.size(), [&](size_t k) {
+      auto [bi, bj] = tiles[k];
+      for (uint32_t i = bi; i < std::min(n, bi + tile); ++i)
+        for (uint32_t j = std::max(bj, i + 1); j < std::min(n, bj + tile); ++j) {
+          float& fij = out.f[size_t(i) * n + j];
+          float& fji = out.f[size_t(j) * n + i];
+          double g = 0.5 * (double(patches.area[i]) * fij + double(patches.area[j]) * fji);
+          fij = float(g / patches.area[i]);
+          fji = float(g / patches.area[j]);
+        }
+    });
+    // The averaged rows no longer sum to each patch's own estimate r_i of the fraction that does not
+    // escape (exact: 1 in a closed room); the reverse estimates of a small patch are the noisy ones.
+    // A symmetric diagonal scaling F'_ij = x_i x_j F_ij keeps reciprocity exactly and restores the
+    // row sums: symmetric Sinkhorn-Knopp, x_i <- x_i sqrt(r_i / (x_i (F x)_i)) (Knight 2008).
+    std::vector<double> x(n, 1.0), fx(n);
+    for (int iter = 0; iter < 100; ++iter) {
+      tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
+        const float* row = &out.f[size_t(i) * n];
+        double sum = 0.0;
+        for (uint32_t j = 0; j < n; ++j) sum += double(row[j]) * x[j];
+        fx[i] = sum;
+      });
+      double worst = 0.0;
+      for (uint32_t i = 0; i < n; ++i) {
+        double current = x[i] * fx[i];
+        if (current <= 0.0 || row_sum[i] <= 0.0) continue;
+        worst = std::max(worst, std::abs(current - row_sum[i]) / row_sum[i]);
+        x[i] *= std::sqrt(row_sum[i] / current);
+      }
+      if (worst < 1e-5) break;
+    }
+    tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
+      float* row = &out.f[size_t(i) * n];
+      double sum = 0.0;
+      for (uint32_t j = 0; j < n; ++j) sum += (row[j] = float(x[i] * x[j] * row[j]));
+      if (sum > 1.0)  // float rounding only: keep the bound exact
+        for (uint32_t j = 0; j < n; ++j) row[j] = float(row[j] / sum);
+    });
+  }
+  return out;
+}
+
+}  // namespace radiosity

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Idempotent set-up: installs the Debian 12 packages radiosity builds against, if any is missing.
+# Called by `make demo` and `make test` before configuring; safe to run again.
+set -eu
+pkgs="cmake g++ make pkg-config libembree-dev libtbb-dev libtinyobjloader-dev libtinygltf-dev
+nlohmann-json3-dev libstb-dev libglm-dev libopenimageio-dev openimageio-tools libosmesa6-dev
+libegl-dev libegl-mesa0 libgl1-mesa-dri libgl-dev catch2 libeigen3-dev libsquish-dev"
+missing=""
+for p in $pkgs; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
+done
+[ -z "$missing" ] && exit 0
+echo "setup: installing missing packages:$missing"
+if [ "$(id -u)" -ne 0 ]; then
+  if command -v sudo >/dev/null 2>&1; then SUDO=sudo; else
+    echo "setup: error: packages missing ($missing) and not root; run as root or install them" >&2
+    exit 1
+  fi
+else SUDO=""; fi
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -q
+# shellcheck disable=SC2086
+$SUDO apt-get install -y -q --no-install-recommends $missing

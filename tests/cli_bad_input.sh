@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Every bad input to the CLI gives exactly one error line on stderr, a non-zero exit, and no output file.
+set -u
+bin=$1; samples=$2
+tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
+fail=0
+expect_error() {  # expect_error NAME PATTERN COMMAND...
+  local name=$1 pattern=$2; shift 2
+  "$@" >"$tmp/out" 2>"$tmp/err"; local rc=$?
+  local lines; lines=$(wc -l <"$tmp/err")
+  if [ $rc -eq 0 ] || [ $rc -ge 128 ] || [ "$lines" -ne 1 ] || ! grep -q "^radiosity: error: .*$pattern" "$tmp/err"; then
+    echo "FAIL $name: rc=$rc, $lines stderr line(s):"; cat "$tmp/err"; fail=1
+  else
+    echo "ok   $name: $(cat "$tmp/err")"
+  fi
+}
+printf 'v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n' >"$tmp/bad-index.obj"
+printf 'v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n' >"$tmp/nan.obj"
+printf '{"asset": {"version": "2.0"}, "nodes": [' >"$tmp/broken.gltf"
+printf 'v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n' >"$tmp/ok.obj"
+cp "$tmp/ok.obj" "$tmp/x.stl"
+expect_error missing-file "no such file" "$bin" patches "$tmp/none.obj" "$tmp/p1.obj"
+expect_error unknown-ext "unknown scene format" "$bin" patches "$tmp/x.stl" "$tmp/p2.obj"
+expect_error bad-index "bad-index.obj:4: vertex index 7 out of range" "$bin" patches "$tmp/bad-index.obj" "$tmp/p3.obj"
+expect_error nan "nan.obj:2: non-finite" "$bin" patches "$tmp/nan.obj" "$tmp/p4.obj"
+expect_error broken-gltf "broken.gltf" "$bin" info "$tmp/broken.gltf"
+expect_error bad-patches "--patches must be a whole number" "$bin" patches "$tmp/ok.obj" "$tmp/p5.obj" --patches -3
+expect_error bad-patches-text "--patches must be a whole number" "$bin" patches "$tmp/ok.obj" "$tmp/p6.obj" --patches many
+expect_error unknown-option "unknown option '--fast'" "$bin" patches "$tmp/ok.obj" "$tmp/p7.obj" --fast
+expect_error missing-value "needs a value" "$bin" bench formfactors "$tmp/ok.obj" --rays
+expect_error unknown-command "unknown command" "$bin" frobnicate
+expect_error unwritable "cannot write" "$bin" patches "$tmp/ok.obj" "$tmp/no/such/dir/p.obj"
+for k in 1 2 3 4 5 6 7; do [ -e "$tmp/p$k.obj" ] && { echo "FAIL: p$k.obj was written"; fail=1; }; done
+ls "$tmp" | grep -q '\.tmp$' && { echo "FAIL: temporary file left behind"; fail=1; }
+exit $fail

@@ -1,0 +1,243 @@
+// tests/test_scene.cpp - loaders: the bundled Cornell box, glTF written here, and every kind of bad input.
+#include <catch2/catch.hpp>
+
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+
+#include "radiosity.hpp"
+#include "scenes.hpp"
+
+using namespace radiosity;
+using Catch::Matchers::Contains;
+
+namespace {
+
+std::string temp_path(const std::string& name) {
+  auto dir = std::filesystem::temp_directory_path() / "radiosity-tests";
+  std::filesystem::create_directories(dir);
+  return (dir / name).string();
+}
+
+std::string write_file(const std::string& name, const std::string& text) {
+  std::string path = temp_path(name);
+  std::ofstream(path, std::ios::binary) << text;
+  return path;
+}
+
+const Material& material_named(const Scene& s, const std::string& name) {
+  for (const Material& m : s.materials)
+    if (m.name == name) return m;
+  FAIL("no material " << name);
+  return s.materials[0];
+}
+
+// RFC 4648 base64, for data URIs in the glTF written below.
+std::string base64(const std::vector<uint8_t>& data) {
+  static const char* t = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  std::string out;
+  for (size_t i = 0; i < data.size(); i += 3) {
+    uint32_t v = data[i] << 16 | (i + 1 < data.size() ? data[i + 1] << 8 : 0) | (i + 2 < data.size() ? data[i + 2] : 0);
+    out += t[v >> 18 & 63];
+    out += t[v >> 12 & 63];
+    out += i + 1 < data.size() ? t[v >> 6 & 63] : '=';
+    out += i + 2 < data.size() ? t[v & 63] : '=';
+  }
+  return out;
+}
+
+// A unit quad in the z = 0 plane (indexed), one emissive material, a node with translation, rotation
+// and scale, a point light and a camera.
+std::vector<uint8_t> quad_buffer() {
+  const float pos[12] = {0, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0};
+  const uint16_t idx[6] = {0, 1, 2, 0, 2, 3};
+  std::vector<uint8_t> buf(sizeof pos + sizeof idx);
+  std::memcpy(buf.data(), pos, sizeof pos);
+  std::memcpy(buf.data() + sizeof pos, idx, sizeof idx);
+  return buf;
+}
+
+std::string quad_gltf(const std::string& buffer_uri, size_t bytes, int index_count = 6, int mesh_index = 0) {
+  return R"({
+  "asset": {"version": "2.0"},
+  "extensionsUsed": ["KHR_lights_punctual", "KHR_materials_emissive_strength"],
+  "scene": 0,
+  "scenes": [{"nodes": [0, 1, 2]}],
+  "nodes": [
+    {"name": "quad", "mesh": )" + std::to_string(mesh_index) + R"(, "translation": [10, 0, 0], "scale": [2, 2, 2],
+     "rotation": [0, 0, 0.7071068, 0.7071068]},
+    {"name": "lamp", "translation": [0, 5, 0], "extensions": {"KHR_lights_punctual": {"light": 0}}},
+    {"name": "eye", "camera": 0, "translation": [0, 0, 7]}
+  ],
+  "meshes": [{"name": "quad", "primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "material": 0}]}],
+  "materials": [{"name": "glow", "pbrMetallicRoughness": {"baseColorFactor": [0.5, 0.25, 1.0, 1.0]},
+                 "emissiveFactor": [1.0, 0.5, 0.25],
+                 "extensions": {"KHR_materials_emissive_strength": {"emissiveStrength": 4.0}}}],
+  "cameras": [{"type": "perspective", "perspective": {"yfov": 0.5, "aspectRatio": 1.5, "znear": 0.1}}],
+  "extensions": {"KHR_lights_punctual": {"lights": [{"type": "point", "color": [1.0, 0.5, 0.5], "intensity": 10.0}]}},
+  "buffers": [{"uri": ")" + buffer_uri + R"(", "byteLength": )" + std::to_string(bytes) + R"(}],
+  "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": 48}, {"buffer": 0, "byteOffset": 48, "byteLength": 12}],
+  "accessors": [
+    {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 0]},
+    {"bufferView": 1, "componentType": 5123, "count": )" + std::to_string(index_count) + R"(, "type": "SCALAR"}
+  ]
+})";
+}
+
+void check_quad_scene(const Scene& s) {
+  REQUIRE(s.triangle_count() == 2);
+  // Scale 2, then 90 degrees about z (x -> y), then +10 in x: local (1, 0, 0) lands at (10, 2, 0).
+  CHECK(s.positions[1].x == Approx(10.0f).margin(1e-5));
+  CHECK(s.positions[1].y == Approx(2.0f).margin(1e-5));
+  CHECK(s.total_area() == Approx(4.0f).epsilon(1e-5));
+  REQUIRE(s.materials.size() == 1);
+  CHECK(s.materials[0].albedo.g == Approx(0.25f));
+  CHECK(s.materials[0].emission.r == Approx(4.0f));  // emissiveFactor x emissiveStrength
+  CHECK(s.materials[0].emission.b == Approx(1.0f));
+  REQUIRE(s.lights.size() == 1);
+  CHECK(s.lights[0].type == Light::Type::kPoint);
+  CHECK(s.lights[0].position.y == Approx(5.0f));
+  CHECK(s.lights[0].intensity.r == Approx(10.0f));
+  CHECK(s.lights[0].intensity.g == Approx(5.0f));
+  REQUIRE(s.cameras.size() == 1);
+  CHECK(s.cameras[0].eye.z == Approx(7.0f));
+  CHECK(s.cameras[0].target.z == Approx(6.0f));  // looks down -z
+  CHECK(s.cameras[0].yfov == Approx(0.5f));
+}
+
+}  // namespace
+
+TEST_CASE("the Cornell box sample loads with its triangle count and materials", "[scene]") {
+  Scene s = load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj");
+  // 18 quads = 36 triangles; the two repeated side faces (4 triangles) are dropped as duplicates.
+  CHECK(s.triangle_count() == 32);
+  REQUIRE(!s.warnings.empty());
+  CHECK_THAT(s.warnings.back(), Contains("dropped 4 duplicate"));
+  CHECK(s.materials.size() == 8);
+  const Material& light = material_named(s, "light");
+  CHECK(light.emission == glm::vec3(17.0f, 12.0f, 4.0f));
+  const Material& red = material_named(s, "leftWall");
+  CHECK(red.albedo == glm::vec3(0.63f, 0.065f, 0.05f));
+  CHECK(red.emission == glm::vec3(0.0f));
+  CHECK(s.bounds.lo.y == Approx(0.0f));
+  CHECK(s.bounds.hi.y == Approx(1.99f));
+  CHECK(s.groups.size() == 7);  // floor, ceiling, back, right, left wall, two boxes (the light is in "ceiling")
+}
+
+TEST_CASE("the fixed Cornell box keeps its box bottoms and the original loses only the duplicates", "[scene]") {
+  Scene original = load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj");
+  Scene fixed = load_scene(RADIOSITY_SAMPLES "/CornellBox-Original-fixed.obj");
+  CHECK(fixed.triangle_count() == 36);
+  CHECK(fixed.warnings.empty());
+  // The original lacks the two box bottoms and has no doubled face.
+  double bottoms = 0.0;
+  for (uint32_t t = 0; t < fixed.triangle_count(); ++t)
+    if (fixed.vertex(t, 0).y == 0.0f && fixed.vertex(t, 1).y == 0.0f && fixed.vertex(t, 2).y == 0.0f &&
+        fixed.groups[fixed.triangle_group[t]] != "floor")
+      bottoms += fixed.area(t);
+  CHECK(bottoms > 0.5);
+  CHECK(original.total_area() == Approx(fixed.total_area() - bottoms).epsilon(1e-5));
+}
+
+TEST_CASE("the Cornell sphere scene loads its tessellated spheres", "[scene]") {
+  Scene s = load_scene(RADIOSITY_SAMPLES "/CornellBox-Sphere.obj");
+  CHECK(s.triangle_count() == 2188);
+  CHECK(!s.normals.empty());
+  CHECK(s.normals.size() == s.positions.size());
+}
+
+TEST_CASE("a glTF file with node transforms, a KHR light and an emissive material loads correctly", "[scene]") {
+  std::vector<uint8_t> buf = quad_buffer();
+  std::string path = write_file("quad.gltf", quad_gltf("data:application/octet-stream;base64," + base64(buf), buf.size()));
+  check_quad_scene(load_scene(path));
+}
+
+TEST_CASE("a binary glTF (.glb) loads like its text form", "[scene]") {
+  std::vector<uint8_t> bin = quad_buffer();
+  while (bin.size() % 4) bin.push_back(0);
+  std::string json = quad_gltf("", 0);
+  // A GLB buffer has no uri: drop it, and state the real length.
+  json.replace(json.find(R"({"uri": "", "byteLength": 0})"), std::string(R"({"uri": "", "byteLength": 0})").size(),
+               R"({"byteLength": )" + std::to_string(quad_buffer().size()) + "}");
+  while (json.size() % 4) json += ' ';
+  std::vector<uint8_t> glb;
+  auto u32 = [&](uint32_t v) { for (int k = 0; k < 4; ++k) glb.push_back(uint8_t(v >> (8 * k))); };
+  u32(0x46546C67), u32(2), u32(uint32_t(12 + 8 + json.size() + 8 + bin.size()));
+  u32(uint32_t(json.size())), u32(0x4E4F534A);
+  glb.insert(glb.end(), json.begin(), json.end());
+  u32(uint32_t(bin.size())), u32(0x004E4942);
+  glb.insert(glb.end(), bin.begin(), bin.end());
+  std::string path = temp_path("quad.glb");
+  std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(glb.data()), std::streamsize(glb.size()));
+  check_quad_scene(load_scene(path));
+}
+
+TEST_CASE("a missing file is an error naming the file", "[scene][errors]") {
+  CHECK_THROWS_WITH(load_scene("/nonexistent/box.obj"), Contains("/nonexistent/box.obj") && Contains("no such file"));
+}
+
+TEST_CASE("an unknown extension is an error", "[scene][errors]") {
+  std::string path = write_file("scene.ply", "ply\n");
+  CHECK_THROWS_WITH(load_scene(path), Contains("unknown scene format '.ply'"));
+}
+
+TEST_CASE("malformed OBJ syntax is an error naming the line", "[scene][errors]") {
+  std::string path = write_file("bad-number.obj", "# comment\nv 0 0 0\nv 1 0 zero\nv 0 1 0\nf 1 2 3\n");
+  CHECK_THROWS_WITH(load_scene(path), Contains("bad-number.obj:3:") && Contains("malformed number 'zero'"));
+  path = write_file("short-face.obj", "v 0 0 0\nv 1 0 0\nf 1 2\n");
+  CHECK_THROWS_WITH(load_scene(path), Contains("short-face.obj:3:") && Contains("fewer than 3"));
+}
+
+TEST_CASE("an OBJ index out of range is an error naming the line", "[scene][errors]") {
+  std::string path = write_file("bad-index.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 9\n");
+  CHECK_THROWS_WITH(load_scene(path), Contains("bad-index.obj:5:") && Contains("vertex index 9 out of range"));
+  path = write_file("bad-relative.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf -1 -2 -4\n");
+  CHECK_THROWS_WITH(load_scene(path), Contains("bad-relative.obj:4:") && Contains("out of range"));
+}
+
+TEST_CASE("NaN and infinite OBJ coordinates are errors naming the line", "[scene][errors]") {
+  std::string path = write_file("nan.obj", "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n");
+  CHECK_THROWS_WITH(load_scene(path), Contains("nan.obj:2:") && Contains("non-finite"));
+  path = write_file("inf.obj", "v 0 0 0\nv 1 0 0\nv 0 inf 0\nf 1 2 3\n");
+  CHECK_THROWS_WITH(load_scene(path), Contains("inf.obj:3:") && Contains("non-finite"));
+}
+
+TEST_CASE("an empty scene is an error", "[scene][errors]") {
+  std::string path = write_file("empty.obj", "# nothing here\nv 0 0 0\n");
+  CHECK_THROWS_WITH(load_scene(path), Contains("empty.obj") && Contains("no triangles"));
+}
+
+TEST_CASE("zero-area triangles are dropped and counted in a warning", "[scene]") {
+  std::string path = write_file("degenerate.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 2 0 0\nf 1 2 3\nf 1 2 4\n");
+  Scene s = load_scene(path);
+  CHECK(s.triangle_count() == 1);
+  REQUIRE(s.warnings.size() == 1);
+  CHECK_THAT(s.warnings[0], Contains("dropped 1 zero-area"));
+}
+
+TEST_CASE("malformed glTF is an error naming the file", "[scene][errors]") {
+  std::string path = write_file("broken.gltf", "{\"asset\": {\"version\": \"2.0\"}, \"nodes\": [");
+  CHECK_THROWS_WITH(load_scene(path), Contains("broken.gltf"));
+  path = write_file("truncated.glb", "glTF\x02\0\0\0");
+  CHECK_THROWS_WITH(load_scene(path), Contains("truncated.glb"));
+}
+
+TEST_CASE("a glTF index out of range or past its buffer is an error", "[scene][errors]") {
+  std::vector<uint8_t> buf = quad_buffer();
+  buf[48] = 7;  // first index -> 7, but only 4 vertices
+  std::string path = write_file("bad-index.gltf", quad_gltf("data:application/octet-stream;base64," + base64(buf), buf.size()));
+  CHECK_THROWS_WITH(load_scene(path), Contains("bad-index.gltf") && Contains("index 7 out of range"));
+  buf = quad_buffer();
+  path = write_file("overrun.gltf", quad_gltf("data:application/octet-stream;base64," + base64(buf), buf.size(), 60));
+  CHECK_THROWS_WITH(load_scene(path), Contains("overrun.gltf"));
+  path = write_file("bad-mesh.gltf", quad_gltf("data:application/octet-stream;base64," + base64(buf), buf.size(), 6, 3));
+  CHECK_THROWS_WITH(load_scene(path), Contains("bad-mesh.gltf") && Contains("out of range"));
+}
+
+TEST_CASE("NaN glTF coordinates are an error", "[scene][errors]") {
+  std::vector<uint8_t> buf = quad_buffer();
+  const float nan = std::nanf("");
+  std::memcpy(buf.data() + 4, &nan, 4);
+  std::string path = write_file("nan.gltf", quad_gltf("data:application/octet-stream;base64," + base64(buf), buf.size()));
+  CHECK_THROWS_WITH(load_scene(path), Contains("nan.gltf") && Contains("non-finite"));
+}

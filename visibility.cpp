@@ -1,0 +1,137 @@
+// visibility.cpp - the one translation unit that owns Embree 3: device, scene over the full-resolution
+// triangles, error callback, and batched ray queries (packets of 16, after Embree's tutorials/minimal).
+#include "visibility.hpp"
+
+#include <embree3/rtcore.h>
+
+#include <algorithm>
+#include <cstring>
+#include <string>
+
+#include "radiosity.hpp"
+
+namespace radiosity {
+
+namespace {
+// Embree reports misuse and out-of-memory through this callback. It must not throw through Embree's
+// frames, so it records the first message and the constructor throws after the build.
+void on_embree_error(void* user, RTCError code, const char* message) {
+  auto* first = static_cast<std::string*>(user);
+  if (first->empty()) first->assign("embree error " + std::to_string(int(code)) + ": " + (message ? message : ""));
+}
+}  // namespace
+
+struct RayScene::Impl {
+  RTCDevice device = nullptr;
+  RTCScene scene = nullptr;
+  std::vector<glm::vec3> cross;  // per-triangle geometric normal (unnormalised), for the front test
+  std::string error;
+};
+
+RayScene::RayScene(const Scene& scene) : impl_(std::make_unique<Impl>()) {
+  impl_->device = rtcNewDevice(nullptr);
+  if (!impl_->device) throw Error("embree: cannot create a device");
+  rtcSetDeviceErrorFunction(impl_->device, on_embree_error, &impl_->error);
+  impl_->scene = rtcNewScene(impl_->device);
+  rtcSetSceneBuildQuality(impl_->scene, RTC_BUILD_QUALITY_HIGH);
+  RTCGeometry geom = rtcNewGeometry(impl_->device, RTC_GEOMETRY_TYPE_TRIANGLE);
+  auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0,
+                                                         RTC_FORMAT_FLOAT3, 3 * sizeof(float),
+                                                         scene.positions.size()));
+  for (size_t i = 0; i < scene.positions.size(); ++i)
+    std::memcpy(v + 3 * i, &scene.positions[i], 3 * sizeof(float));
+  auto* idx = static_cast<uint32_t*>(rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0,
+                                                              RTC_FORMAT_UINT3, 3 * sizeof(uint32_t),
+                                                              scene.triangles.size()));
+  std::memcpy(idx, scene.triangles.data(), scene.triangles.size() * 3 * sizeof(uint32_t));
+  rtcCommitGeometry(geom);
+  rtcAttachGeometry(impl_->scene, geom);
+  rtcReleaseGeometry(geom);
+  rtcCommitScene(impl_->scene);
+  if (!impl_->error.empty()) throw Error(impl_->error);
+  impl_->cross.resize(scene.triangles.size());
+  for (uint32_t t = 0; t < scene.triangles.size(); ++t) impl_->cross[t] = scene.cross(t);
+  // Single-precision hits are accurate to about 1e-7 of the coordinates' magnitude; 1e-5 of the
+  // scene's size clears that with margin and is far below any patch.
+  float scale = std::max(scene.bounds.diagonal(),
+                         std::max(glm::length(scene.bounds.lo), glm::length(scene.bounds.hi)));
+  epsilon_ = 1e-5f * std::max(scale, 1e-6f);
+}
+
+RayScene::~RayScene() {
+  if (impl_->scene) rtcReleaseScene(impl_->scene);
+  if (impl_->device) rtcReleaseDevice(impl_->device);
+}
+
+void RayScene::intersect(std::span<const Ray> rays, std::span<Hit> hits) const {
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  context.flags = RTC_INTERSECT_CONTEXT_FLAG_INCOHERENT;
+  alignas(64) RTCRayHit16 packet;
+  alignas(64) int valid[16];
+  for (size_t base = 0; base < rays.size(); base += 16) {
+    size_t m = std::min<size_t>(16, rays.size() - base);
+    for (size_t k = 0; k < 16; ++k) {
+      valid[k] = k < m ? -1 : 0;
+      const Ray& r = rays[base + std::min(k, m - 1)];
+      packet.ray.org_x[k] = r.origin.x;
+      packet.ray.org_y[k] = r.origin.y;
+      packet.ray.org_z[k] = r.origin.z;
+      packet.ray.dir_x[k] = r.dir.x;
+      packet.ray.dir_y[k] = r.dir.y;
+      packet.ray.dir_z[k] = r.dir.z;
+      packet.ray.tnear[k] = r.tnear;
+      packet.ray.tfar[k] = r.tfar;
+      packet.ray.time[k] = 0.0f;
+      packet.ray.mask[k] = 0xffffffffu;
+      packet.ray.id[k] = unsigned(k);
+      packet.ray.flags[k] = 0;
+      packet.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
+      packet.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
+    }
+    rtcIntersect16(valid, impl_->scene, &context, &packet);
+    for (size_t k = 0; k < m; ++k) {
+      Hit& h = hits[base + k];
+      if (packet.hit.geomID[k] == RTC_INVALID_GEOMETRY_ID) {
+        h = Hit{};
+        continue;
+      }
+      h.triangle = packet.hit.primID[k];
+      h.t = packet.ray.tfar[k];
+      const Ray& r = rays[base + k];
+      h.front = glm::dot(impl_->cross[h.triangle], r.dir) < 0.0f;
+    }
+  }
+}
+
+void RayScene::occluded(std::span<const Ray> rays, std::span<uint8_t> visible) const {
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  context.flags = RTC_INTERSECT_CONTEXT_FLAG_INCOHERENT;
+  alignas(64) RTCRay16 packet;
+  alignas(64) int valid[16];
+  for (size_t base = 0; base < rays.size(); base += 16) {
+    size_t m = std::min<size_t>(16, rays.size() - base);
+    for (size_t k = 0; k < 16; ++k) {
+      valid[k] = k < m ? -1 : 0;
+      const Ray& r = rays[base + std::min(k, m - 1)];
+      packet.org_x[k] = r.origin.x;
+      packet.org_y[k] = r.origin.y;
+      packet.org_z[k] = r.origin.z;
+      packet.dir_x[k] = r.dir.x;
+      packet.dir_y[k] = r.dir.y;
+      packet.dir_z[k] = r.dir.z;
+      packet.tnear[k] = r.tnear;
+      packet.tfar[k] = r.tfar;
+      packet.time[k] = 0.0f;
+      packet.mask[k] = 0xffffffffu;
+      packet.id[k] = unsigned(k);
+      packet.flags[k] = 0;
+    }
+    rtcOccluded16(valid, impl_->scene, &context, &packet);
+    // Embree sets tfar to -inf for occluded rays.
+    for (size_t k = 0; k < m; ++k) visible[base + k] = packet.tfar[k] >= 0.0f ? 1 : 0;
+  }
+}
+
+}  // namespace radiosity

@@ -1,0 +1,49 @@
+// visibility.hpp - ray casting against the full-resolution scene; Embree stays inside visibility.cpp.
+#pragma once
+
+#include <glm/glm.hpp>
+
+#include <cstdint>
+#include <memory>
+#include <span>
+
+namespace radiosity {
+
+struct Scene;
+
+struct Ray {
+  glm::vec3 origin;
+  glm::vec3 dir;  // need not be unit length; t is measured in units of |dir|
+  float tnear = 0.0f;
+  float tfar = 1e30f;
+};
+
+struct Hit {
+  uint32_t triangle = UINT32_MAX;  // UINT32_MAX: the ray left the scene
+  float t = 0.0f;
+  bool front = false;  // hit the counter-clockwise (front) side of the triangle
+};
+
+// A ray-tracing acceleration structure over every triangle of a scene (Embree 3, BVH built once).
+// Thread-safe for queries; holds no reference to the Scene after construction.
+class RayScene {
+ public:
+  explicit RayScene(const Scene& scene);
+  ~RayScene();
+  RayScene(const RayScene&) = delete;
+  RayScene& operator=(const RayScene&) = delete;
+
+  // Closest hit for each ray (hits.size() == rays.size()), traced in packets of 16.
+  void intersect(std::span<const Ray> rays, std::span<Hit> hits) const;
+  // For each ray, whether anything lies between tnear and tfar (visible[k] = 0 when occluded).
+  void occluded(std::span<const Ray> rays, std::span<uint8_t> visible) const;
+  // Offset that keeps a ray leaving a surface from hitting that surface again (scene-relative).
+  float epsilon() const { return epsilon_; }
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  float epsilon_ = 1e-5f;
+};
+
+}  // namespace radiosity
