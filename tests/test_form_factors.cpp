@@ -199,3 +199,10 @@ TEST_CASE("form factors are bit-identical for one and two threads with the same 
     return form_factors(p, rays, other).f;
   }());
 }
+
+TEST_CASE("the memory guard refuses a matrix larger than available memory with a clear message", "[formfactors]") {
+  CHECK(available_memory_bytes() > (64u << 20));
+  CHECK_THROWS_WITH(check_memory(uint64_t(1) << 60, "the form-factor matrix"),
+                    Catch::Matchers::Contains("the form-factor matrix needs") && Catch::Matchers::Contains("smaller --patches"));
+  CHECK_NOTHROW(check_memory(1 << 20, "a small matrix"));
+}
