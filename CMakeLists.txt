@@ -20,6 +20,10 @@ find_package(glm REQUIRED)
 # only exist when unrelated -dev packages are installed.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(OIIO REQUIRED IMPORTED_TARGET OpenImageIO)
+pkg_check_modules(OPENBLAS REQUIRED IMPORTED_TARGET openblas)
+pkg_check_modules(STB REQUIRED IMPORTED_TARGET stb)
+# libsquish: Debian 12's libsquish.pc points its include path at "/include"; find it directly.
+find_library(SQUISH_LIBRARY squish REQUIRED)
 find_package(Catch2 2 REQUIRED)
 
 # -Wno-restrict: GCC 12 false positive inside libstdc++ for "literal" + std::string (GCC bug 105651).
@@ -29,14 +33,19 @@ set(RADIOSITY_WARNINGS -Wall -Wextra -Wno-restrict)
 add_library(radiosity_core STATIC
   radiosity.cpp
   visibility.cpp
+  linalg.cpp
+  compression.cpp
   formats/scene.cpp
   formats/obj.cpp
   formats/gltf.cpp
-  formats/image.cpp)
+  formats/image.cpp
+  formats/radz.cpp
+  formats/bc1_stb.cpp
+  formats/bc1_squish.cpp)
 target_include_directories(radiosity_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(radiosity_core PRIVATE ${RADIOSITY_WARNINGS})
 target_link_libraries(radiosity_core PUBLIC glm::glm TBB::tbb
-  PRIVATE embree tinyobjloader::tinyobjloader TinyGLTF::TinyGLTF PkgConfig::OIIO)
+  PRIVATE embree tinyobjloader::tinyobjloader TinyGLTF::TinyGLTF PkgConfig::OIIO PkgConfig::OPENBLAS PkgConfig::STB ${SQUISH_LIBRARY})
 
 add_executable(radiosity main.cpp)
 target_compile_options(radiosity PRIVATE ${RADIOSITY_WARNINGS})

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "radiosity.hpp"
+#include "linalg.hpp"
 #include "visibility.hpp"
 
 namespace {
@@ -29,6 +30,14 @@ const char* kUsage =
     "  radiosity patches SCENE OUT.obj [--patches N]     voxel-simplify, write patches as a coloured mesh\n"
     "  radiosity bench formfactors SCENE [--patches N] [--rays R] [--seed S] [--threads T]\n"
     "                                                    time the form-factor stage, print row sums\n"
+    "  radiosity bench compression SCENE [--patches N] [--bounces K|inf] [--preset paper] [--shift NATS]\n"
+    "                  [--outliers K] [--order none|morton|similarity] [--encoder own|stb|squish]\n"
+    "                                                    sizes and errors of the compressed transport\n"
+    "  radiosity precompute SCENE OUT.radz [--patches N] [--bounces K|inf] [--seed S] [--preset paper]\n"
+    "                  [--shift NATS] [--outliers K] [--order ...] [--encoder ...] [--rays R]\n"
+    "                                                    the whole precompute, written as a .radz file\n"
+    "  radiosity inspect FILE.radz                       header, fingerprint and section sizes\n"
+    "  radiosity export-dds FILE.radz OUT.dds            the BC1 blocks as a standard DXT1 DDS texture\n"
     "SCENE is .obj (+.mtl), .gltf or .glb. --patches 0 (default) picks the count from the scene.\n";
 
 // Positional arguments and --key value options; flags listed in `flags` take no value.
@@ -147,6 +156,213 @@ int cmd_bench_formfactors(const Args& args) {
   return 0;
 }
 
+uint32_t bounces_option(const Args& args) {
+  auto it = args.options.find("bounces");
+  if (it == args.options.end() || it->second == "inf") return 0;
+  return uint32_t(args.integer("bounces", 0, 1, 1u << 16));
+}
+
+CompressOptions compress_options(const Args& args) {
+  CompressOptions o;
+  if (args.has("preset")) {
+    if (args.options.at("preset") != "paper") throw Error("--preset must be 'paper'");
+    o = CompressOptions::paper();
+  }
+  if (args.has("shift")) {
+    const std::string& v = args.options.at("shift");
+    char* end = nullptr;
+    const double x = std::strtod(v.c_str(), &end);
+    if (v.empty() || *end != '\0' || !(x >= 1.0 && x <= 80.0)) throw Error("--shift must be a number of nats in [1, 80], got '" + v + "'");
+    o.shift = float(x);
+  }
+  if (args.has("outliers")) o.outliers_per_row = uint32_t(args.integer("outliers", 0, 0, 1u << 20)), o.outlier_fraction = 0.0f;
+  if (args.has("order")) {
+    const std::string& v = args.options.at("order");
+    if (v == "none") o.order = Order::kNone;
+    else if (v == "morton") o.order = Order::kMorton;
+    else if (v == "similarity") o.order = Order::kSimilarity;
+    else throw Error("--order must be none, morton or similarity, got '" + v + "'");
+  }
+  if (args.has("encoder")) {
+    const std::string& v = args.options.at("encoder");
+    if (v == "own") o.encoder = Encoder::kOwn;
+    else if (v == "stb") o.encoder = Encoder::kStb;
+    else if (v == "squish") o.encoder = Encoder::kSquish;
+    else throw Error("--encoder must be own, stb or squish, got '" + v + "'");
+  }
+  o.seed = args.integer("seed", 1, 0, UINT64_MAX);
+  return o;
+}
+
+// Relative L2 error, area-weighted over patches, of `approx` against `exact` (all channels).
+double relative_error(const Patches& p, std::span<const glm::vec3> exact, std::span<const glm::vec3> approx) {
+  double num = 0.0, den = 0.0;
+  for (size_t i = 0; i < exact.size(); ++i) {
+    const glm::dvec3 d = glm::dvec3(approx[i]) - glm::dvec3(exact[i]);
+    num += p.area[i] * glm::dot(d, d);
+    den += p.area[i] * glm::dot(glm::dvec3(exact[i]), glm::dvec3(exact[i]));
+  }
+  return den > 0.0 ? std::sqrt(num / den) : 0.0;
+}
+
+int cmd_bench_compression(const Args& args) {
+  if (args.positional.size() != 1) throw Error("bench compression needs SCENE");
+  Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  const CompressOptions chosen = compress_options(args);
+  auto t0 = Clock::now();
+  Patches patches = simplify(scene, simplify_options(args));
+  const double t_simplify = seconds_since(t0);
+  RayScene rays(scene);
+  FormFactorOptions fo;
+  fo.seed = args.integer("seed", 1, 0, UINT64_MAX);
+  fo.progress = isatty(2);
+  auto t1 = Clock::now();
+  FormFactors f = form_factors(patches, rays, fo);
+  const double t_ff = seconds_since(t1);
+  TransportOptions to;
+  to.bounces = bounces_option(args);
+  Transport t = transport(f, patches, to);
+  const uint32_t n = t.n;
+
+  // Incident light: the scene's own emitters, and point lights at four places inside the bounds.
+  std::vector<std::pair<std::string, std::vector<glm::vec3>>> inputs;
+  inputs.push_back({"emitters", direct_from_emitters(f, patches)});
+  const Bounds& b = scene.bounds;
+  const glm::vec3 spots[4] = {{0.5f, 0.85f, 0.5f}, {0.25f, 0.5f, 0.3f}, {0.75f, 0.3f, 0.7f}, {0.5f, 0.5f, 0.9f}};
+  for (const glm::vec3& s : spots) {
+    Light l;
+    l.position = b.lo + s * b.extent();
+    l.intensity = glm::vec3(1.0f);
+    char name[64];
+    std::snprintf(name, sizeof name, "point (%.2f,%.2f,%.2f)", l.position.x, l.position.y, l.position.z);
+    inputs.push_back({name, direct_from_lights(patches, rays, std::span<const Light>(&l, 1))});
+  }
+  std::vector<std::vector<glm::vec3>> exact;
+  for (auto& [name, x] : inputs) {
+    exact.emplace_back(n);
+    multiply_dense(t, x, exact.back());
+  }
+  auto errors = [&](const CompressedTransport& c, double* emit, double* lights_mean, double* lights_max) {
+    std::vector<glm::vec3> y(n);
+    *lights_mean = 0.0, *lights_max = 0.0;
+    for (size_t k = 0; k < inputs.size(); ++k) {
+      multiply(c, inputs[k].second, y);
+      const double e = relative_error(patches, exact[k], y);
+      if (k == 0) *emit = e;
+      else *lights_mean += e / double(inputs.size() - 1), *lights_max = std::max(*lights_max, e);
+    }
+  };
+
+  std::printf("scene         %s (%zu triangles)\n", scene.source.c_str(), scene.triangle_count());
+  std::printf("patches       %u, bounces %s\n", n, t.bounces ? std::to_string(t.bounces).c_str() : "inf");
+  std::printf("spectral radius of F diag(albedo)  R %.4f  G %.4f  B %.4f\n", t.spectral_radius[0], t.spectral_radius[1], t.spectral_radius[2]);
+  std::printf("seconds       simplify %.3f, form factors %.3f, transport %.3f (%.1f GFLOP, %.1f GFLOP/s, %d BLAS threads)\n",
+              t_simplify, t_ff, t.seconds, t.gflop, t.gflop / t.seconds, radiosity::linalg::threads());
+  const double elems = double(n) * n;
+  std::printf("bytes         F (float) %.0f, S (float, 3 channels) %.0f\n", elems * 4, elems * 12);
+
+  auto report = [&](const char* label, const CompressOptions& o) {
+    CompressedTransport c = compress(t, patches, o);
+    double emit = 0.0, lmean = 0.0, lmax = 0.0;
+    errors(c, &emit, &lmean, &lmax);
+    std::printf("%-22s order %-10s encoder %-6s shift %4.1f outliers/row %4u | blocks %8zu B, outliers %8zu B, perm %6zu B, scales %6zu B = %.3f bits/element"
+                " | BC1 RMSE %.3f codes | indirect error: emitters %.4f, point lights mean %.4f max %.4f"
+                " | s: log %.2f order %.2f encode %.2f\n",
+                label, order_name(o.order), encoder_name(o.encoder), o.shift, c.outliers_per_row, c.block_bytes(), c.outlier_bytes(),
+                c.permutation_bytes(), c.row_scale_bytes(), c.bits_per_element(), c.bc1_rmse, emit, lmean, lmax, c.seconds_log, c.seconds_order, c.seconds_encode);
+    for (size_t k = 1; k < inputs.size() && std::string(label) == "chosen"; ++k) {
+      std::vector<glm::vec3> y(n);
+      multiply(c, inputs[k].second, y);
+      std::printf("    %-34s error %.4f\n", inputs[k].first.c_str(), relative_error(patches, exact[k], y));
+    }
+    return c;
+  };
+  CompressedTransport chosen_c = report("chosen", chosen);
+  // The same settings with each reordering, and with each encoder (texel rate over the encode step).
+  for (Order ord : {Order::kNone, Order::kMorton, Order::kSimilarity}) {
+    if (ord == chosen.order) continue;
+    CompressOptions o = chosen;
+    o.order = ord;
+    report("  other order", o);
+  }
+  for (Encoder enc : {Encoder::kOwn, Encoder::kStb, Encoder::kSquish}) {
+    CompressOptions o = chosen;
+    o.encoder = enc;
+    CompressedTransport c = enc == chosen.encoder ? chosen_c : compress(t, patches, o);
+    size_t three = 0;
+    for (uint64_t blk : c.blocks) three += (blk & 0xFFFF) <= (blk >> 16 & 0xFFFF);
+    std::printf("encoder %-6s BC1 RMSE %.3f codes, %.1f Mtexel/s, %zu of %zu blocks in 3-colour mode\n", encoder_name(enc), c.bc1_rmse,
+                double(c.padded) * c.padded / c.seconds_encode * 1e-6, three, c.blocks.size());
+  }
+  if (!args.has("preset")) report("preset paper", CompressOptions::paper());
+  return 0;
+}
+
+int cmd_precompute(const Args& args) {
+  if (args.positional.size() != 2) throw Error("precompute needs SCENE OUT.radz");
+  const std::string out = args.positional[1];
+  if (out.size() < 5 || out.compare(out.size() - 5, 5, ".radz") != 0) throw Error("the output must end in .radz: '" + out + "'");
+  const CompressOptions co = compress_options(args);
+  TransportOptions to;
+  to.bounces = bounces_option(args);
+  auto t0 = Clock::now();
+  Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  const SimplifyOptions so = simplify_options(args);
+  Precomputed d;
+  d.patches = simplify(scene, so);
+  const double t_simplify = seconds_since(t0);
+  RayScene rays(scene);
+  FormFactorOptions fo;
+  fo.rays_per_patch = uint32_t(args.integer("rays", 0, 0, 1u << 24));
+  fo.seed = so.seed;
+  fo.progress = isatty(2);
+  auto t1 = Clock::now();
+  const FormFactors f = form_factors(d.patches, rays, fo);
+  const double t_ff = seconds_since(t1);
+  const Transport t = transport(f, d.patches, to);
+  auto t2 = Clock::now();
+  d.transport = compress(t, d.patches, co);
+  const double t_compress = seconds_since(t2);
+  d.fingerprint = make_fingerprint(scene, so, fo, to, co, d.transport.outliers_per_row);
+  write_radz(out, d);
+  std::printf("patches %zu, bounces %s, %.3f bits per matrix element, BC1 RMSE %.3f codes\n", d.patches.size(),
+              t.bounces ? std::to_string(t.bounces).c_str() : "inf", d.transport.bits_per_element(), d.transport.bc1_rmse);
+  std::printf("seconds: simplify %.3f, form factors %.3f, transport %.3f (%.1f GFLOP/s), compress %.3f\nwrote %s\n", t_simplify,
+              t_ff, t.seconds, t.gflop / t.seconds, t_compress, out.c_str());
+  return 0;
+}
+
+int cmd_inspect(const Args& args) {
+  if (args.positional.size() != 1) throw Error("inspect needs FILE.radz");
+  const std::string& path = args.positional[0];
+  const Precomputed d = read_radz(path);  // validates everything first
+  const CompressedTransport& t = d.transport;
+  const Fingerprint& f = d.fingerprint;
+  std::printf("file          %s (.radz version 1)\n", path.c_str());
+  std::printf("patches       %u (texture %u x %u), bounces %s, samples per patch %u\n", t.n, t.padded, t.padded,
+              t.bounces ? std::to_string(t.bounces).c_str() : "inf", d.patches.sample_begin[1]);
+  std::printf("log scale     max %.6g %.6g %.6g, shift %g %g %g nats\n", t.max[0], t.max[1], t.max[2], t.shift[0], t.shift[1], t.shift[2]);
+  std::printf("outliers      %zu (rule: largest %u of each row), order %s, encoder %s\n", t.outlier_col.size(), t.outliers_per_row,
+              order_name(t.order), encoder_name(t.encoder));
+  std::printf("fingerprint   scene %016llx settings %016llx\n", (unsigned long long)f.scene, (unsigned long long)f.settings);
+  std::printf("size          %.3f bits per matrix element\n", t.bits_per_element());
+  std::printf("sections\n");
+  for (const RadzSection& s : radz_sections(path))
+    std::printf("  %s  offset %10llu  size %10llu  crc32 %08x\n", s.tag.c_str(), (unsigned long long)s.offset,
+                (unsigned long long)s.size, s.crc);
+  return 0;
+}
+
+int cmd_export_dds(const Args& args) {
+  if (args.positional.size() != 2) throw Error("export-dds needs FILE.radz OUT.dds");
+  const Precomputed d = read_radz(args.positional[0]);
+  write_dds(args.positional[1], d.transport);
+  std::printf("wrote %s (%u x %u DXT1)\n", args.positional[1].c_str(), d.transport.padded, d.transport.padded);
+  return 0;
+}
+
 int run(int argc, char** argv) {
   if (argc < 2 || std::string(argv[1]) == "--help" || std::string(argv[1]) == "-h") {
     std::fputs(kUsage, argc < 2 ? stderr : stdout);
@@ -155,14 +371,19 @@ int run(int argc, char** argv) {
   const std::string cmd = argv[1];
   if (cmd == "info") return cmd_info(Args(argc - 2, argv + 2, {}));
   if (cmd == "patches") return cmd_patches(Args(argc - 2, argv + 2, {"patches", "seed"}));
+  if (cmd == "precompute")
+    return cmd_precompute(Args(argc - 2, argv + 2, {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder"}));
+  if (cmd == "inspect") return cmd_inspect(Args(argc - 2, argv + 2, {}));
+  if (cmd == "export-dds") return cmd_export_dds(Args(argc - 2, argv + 2, {}));
   if (cmd == "bench") {
     if (argc < 3) throw Error("bench needs a stage: formfactors");
     const std::string stage = argv[2];
-    Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads"});
+    Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder"});
     tbb::global_control threads(tbb::global_control::max_allowed_parallelism,
                                 size_t(args.integer("threads", tbb::info::default_concurrency(), 1, 1024)));
     if (stage == "formfactors") return cmd_bench_formfactors(args);
-    throw Error("unknown bench stage '" + stage + "' (expected formfactors)");
+    if (stage == "compression") return cmd_bench_compression(args);
+    throw Error("unknown bench stage '" + stage + "' (expected formfactors or compression)");
   }
   throw Error("unknown command '" + cmd + "' (see radiosity --help)");
 }

@@ -1,5 +1,6 @@
 // radiosity.cpp - the precompute pipeline, in the order of the paper (GraphiCon 2017, sec. 3.1):
-// voxel simplification into patches, the transfer back to the scene, form factors.
+// voxel simplification into patches, the transfer back to the scene, form factors, and the
+// multi-bounce transport matrix. Compression (steps 4-6) is in compression.cpp.
 #include "radiosity.hpp"
 
 #include <tbb/enumerable_thread_specific.h>
@@ -7,11 +8,14 @@
 #include <tbb/parallel_sort.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cassert>
 #include <cmath>
 #include <fstream>
+#include <sstream>
 #include <numeric>
 
+#include "linalg.hpp"
 #include "progress.hpp"
 #include "visibility.hpp"
 
@@ -458,28 +462,24 @@ Transfer transfer_weights(const Patches& patches, glm::vec3 p, glm::vec3 n, floa
 }
 
 void write_patches_obj(const Patches& patches, const std::string& path) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp);
-    if (!out) throw Error(path, 0, "cannot write file");
-    out << "# radiosity patches: " << patches.size() << " squares of the patches' areas, albedo as vertex colour\n";
-    for (size_t i = 0; i < patches.size(); ++i) {
-      glm::vec3 t, b;
-      basis(patches.normal[i], t, b);
-      float h = 0.5f * std::sqrt(patches.area[i]);
-      const glm::vec3 c = patches.center[i], a = patches.albedo[i];
-      const glm::vec3 corner[4] = {c - h * t - h * b, c + h * t - h * b, c + h * t + h * b, c - h * t + h * b};
-      for (const glm::vec3& v : corner)
-        out << "v " << v.x << ' ' << v.y << ' ' << v.z << ' ' << a.r << ' ' << a.g << ' ' << a.b << '\n';
-    }
-    // basis() is right-handed (t x b = n), so this order faces along the patch normal.
-    for (size_t i = 0; i < patches.size(); ++i) {
-      size_t v = 4 * i + 1;
-      out << "f " << v << ' ' << v + 1 << ' ' << v + 2 << ' ' << v + 3 << '\n';
-    }
-    if (!out.flush()) throw Error(path, 0, "write failed");
+  std::ostringstream out;
+  out << "# radiosity patches: " << patches.size() << " squares of the patches' areas, albedo as vertex colour\n";
+  for (size_t i = 0; i < patches.size(); ++i) {
+    glm::vec3 t, b;
+    basis(patches.normal[i], t, b);
+    float h = 0.5f * std::sqrt(patches.area[i]);
+    const glm::vec3 c = patches.center[i], a = patches.albedo[i];
+    const glm::vec3 corner[4] = {c - h * t - h * b, c + h * t - h * b, c + h * t + h * b, c - h * t + h * b};
+    for (const glm::vec3& v : corner)
+      out << "v " << v.x << ' ' << v.y << ' ' << v.z << ' ' << a.r << ' ' << a.g << ' ' << a.b << '\n';
   }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) throw Error(path, 0, "cannot rename temporary file");
+  // basis() is right-handed (t x b = n), so this order faces along the patch normal.
+  for (size_t i = 0; i < patches.size(); ++i) {
+    size_t v = 4 * i + 1;
+    out << "f " << v << ' ' << v + 1 << ' ' << v + 2 << ' ' << v + 3 << '\n';
+  }
+  const std::string text = out.str();
+  write_file_atomic(path, std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(text.data()), text.size()));
 }
 
 // =============================================================================================
@@ -632,6 +632,194 @@ FormFactors form_factors(const Patches& patches, const RayScene& rays, const For
     });
   }
   return out;
+}
+
+// =============================================================================================
+// Direct light on patches (CPU reference)
+// =============================================================================================
+
+std::vector<glm::vec3> direct_from_emitters(const FormFactors& f, const Patches& patches) {
+  const uint32_t n = f.n;
+  std::vector<glm::vec3> h(n, glm::vec3(0.0f));
+  std::vector<uint32_t> emitters;
+  for (uint32_t j = 0; j < n; ++j)
+    if (glm::any(glm::greaterThan(patches.emission[j], glm::vec3(0.0f)))) emitters.push_back(j);
+  tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
+    glm::dvec3 sum(0.0);
+    for (uint32_t j : emitters) sum += double(f(i, j)) * glm::dvec3(patches.emission[j]);
+    h[i] = glm::vec3(sum * M_PI);
+  });
+  return h;
+}
+
+std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene& rays, std::span<const Light> lights) {
+  const uint32_t n = uint32_t(patches.size());
+  std::vector<glm::vec3> h(n, glm::vec3(0.0f));
+  const float eps = rays.epsilon();
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
+    std::vector<Ray> shadow;
+    std::vector<glm::vec3> value;
+    std::vector<uint8_t> visible;
+    for (uint32_t i = r.begin(); i != r.end(); ++i) {
+      shadow.clear();
+      value.clear();
+      const uint32_t b = patches.sample_begin[i], e = patches.sample_begin[i + 1];
+      for (uint32_t q = b; q < e; ++q) {
+        const glm::vec3 p = patches.sample_point[q], nq = patches.sample_normal[q];
+        for (const Light& l : lights) {
+          glm::vec3 to = l.type == Light::Type::kDirectional ? -glm::normalize(l.direction) : l.position - p;
+          const float d2 = glm::dot(to, to);
+          if (!(d2 > 0.0f)) continue;
+          const glm::vec3 w = to / std::sqrt(d2);
+          const float cosine = glm::dot(nq, w);
+          if (cosine <= 0.0f) continue;
+          glm::vec3 e_irr;
+          if (l.type == Light::Type::kDirectional) {
+            e_irr = l.intensity * cosine;
+            shadow.push_back(Ray{p, w, eps, 1e30f});
+          } else {
+            float falloff = 1.0f;
+            if (l.type == Light::Type::kSpot) {
+              const float cd = glm::dot(-w, glm::normalize(l.direction));
+              const float co = std::cos(l.outer_cone), ci = std::cos(l.inner_cone);
+              falloff = ci > co ? std::clamp((cd - co) / (ci - co), 0.0f, 1.0f) : (cd >= co ? 1.0f : 0.0f);
+              falloff = falloff * falloff * (3.0f - 2.0f * falloff);
+            }
+            if (l.range > 0.0f && d2 > l.range * l.range) falloff = 0.0f;
+            e_irr = l.intensity * (falloff * cosine / d2);
+            shadow.push_back(Ray{p, to, eps, 1.0f - 1e-4f});  // t in units of |to|: stop short of the light
+          }
+          value.push_back(e_irr);
+        }
+      }
+      visible.resize(shadow.size());
+      rays.occluded(shadow, visible);
+      glm::vec3 sum(0.0f);
+      for (size_t k = 0; k < shadow.size(); ++k)
+        if (visible[k]) sum += value[k];
+      h[i] = sum / float(e - b);
+    }
+  });
+  return h;
+}
+
+// =============================================================================================
+// Stage 3: multi-bounce transport (paper 2.1, 3.1 step 3)
+// =============================================================================================
+
+namespace {
+
+// y = M x for a dense row-major n x n matrix, rows in parallel.
+void matvec(uint32_t n, const float* m, const double* x, double* y) {
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
+    for (uint32_t i = r.begin(); i != r.end(); ++i) {
+      const float* row = m + size_t(i) * n;
+      double sum = 0.0;
+      for (uint32_t j = 0; j < n; ++j) sum += double(row[j]) * x[j];
+      y[i] = sum;
+    }
+  });
+}
+
+// Perron root of a non-negative matrix by power iteration from the all-ones vector; the estimate
+// |A x| / |x| approaches it from below for non-negative A.
+double spectral_radius(uint32_t n, const float* a, int iterations) {
+  std::vector<double> x(n, 1.0), y(n);
+  double rho = 0.0;
+  for (int it = 0; it < iterations; ++it) {
+    matvec(n, a, x.data(), y.data());
+    double nx = 0.0, ny = 0.0;
+    for (uint32_t i = 0; i < n; ++i) nx += x[i] * x[i], ny += y[i] * y[i];
+    rho = nx > 0.0 ? std::sqrt(ny / nx) : 0.0;
+    if (ny == 0.0) break;
+    const double scale = 1.0 / std::sqrt(ny);
+    for (uint32_t i = 0; i < n; ++i) x[i] = y[i] * scale;
+  }
+  return rho;
+}
+
+}  // namespace
+
+Transport transport(const FormFactors& f, const Patches& patches, const TransportOptions& options) {
+  assert(f.n == patches.size());
+  const uint32_t n = f.n;
+  const size_t nn = size_t(n) * n;
+  Transport out;
+  out.n = n;
+  out.bounces = options.bounces;
+  // Three results plus two work matrices alive at once.
+  check_memory(uint64_t(5) * nn * sizeof(float), "the transport matrices (" + std::to_string(n) + " patches)");
+  std::vector<float> a(nn), work(nn), power(nn);
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int c = 0; c < 3; ++c) {
+    // A_c = F diag(rho_c).
+    tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
+      for (uint32_t j = 0; j < n; ++j) a[size_t(i) * n + j] = f.f[size_t(i) * n + j] * patches.albedo[j][c];
+    });
+    out.spectral_radius[c] = spectral_radius(n, a.data(), 40);
+    std::vector<float>& s = out.s[c];
+    if (options.bounces == 0) {
+      // The series converges only if the spectral radius is below 1 (Neumann series).
+      if (out.spectral_radius[c] >= 1.0 - 1e-4)
+        throw Error("the transport does not converge: spectral radius of F diag(albedo) is " +
+                    std::to_string(out.spectral_radius[c]) + " in channel " + "RGB"[c] +
+                    " (albedo 1 in a closed scene); lower the albedo or use --bounces K");
+      // S = (I - A)^-1 A: one LU solve with A as the right-hand side (2/3 n^3 + 2 n^3 flops).
+      s = a;
+      for (size_t k = 0; k < nn; ++k) work[k] = -a[k];
+      for (uint32_t i = 0; i < n; ++i) work[size_t(i) * n + i] += 1.0f;
+      if (!linalg::solve_commuting(n, work.data(), s.data())) throw Error("the transport matrix I - A is singular");
+      out.gflop += (2.0 / 3.0 + 2.0) * double(n) * n * n * 1e-9;
+    } else if (options.bounces == 1) {
+      s.assign(nn, 0.0f);
+    } else {
+      // Q_m = A + ... + A^m with m = k - 1, by binary powering from the top bit of m:
+      // doubling Q_2m = Q_m + A^m Q_m, A^2m = (A^m)^2; increment Q_m+1 = A (I + Q_m), A^m+1 = A A^m.
+      const uint32_t m = options.bounces - 1;
+      int top = 31;
+      while (!(m >> top & 1u)) --top;
+      s = a;      // Q_1
+      power = a;  // A^1
+      for (int bit = top - 1; bit >= 0; --bit) {
+        const bool last = bit == 0;  // the increment step below needs only A, not A^2m
+        linalg::multiply(n, power.data(), s.data(), work.data());
+        for (size_t k = 0; k < nn; ++k) s[k] += work[k];
+        out.gflop += 2.0 * double(n) * n * n * 1e-9;
+        if (!last) {
+          linalg::multiply(n, power.data(), power.data(), work.data());
+          std::swap(power, work);
+          out.gflop += 2.0 * double(n) * n * n * 1e-9;
+        }
+        if (m >> bit & 1u) {
+          for (uint32_t i = 0; i < n; ++i) s[size_t(i) * n + i] += 1.0f;  // I + Q_m
+          linalg::multiply(n, a.data(), s.data(), work.data());
+          std::swap(s, work);
+          out.gflop += 2.0 * double(n) * n * n * 1e-9;
+          if (bit > 0) {
+            linalg::multiply(n, a.data(), power.data(), work.data());
+            std::swap(power, work);
+            out.gflop += 2.0 * double(n) * n * n * 1e-9;
+          }
+        }
+      }
+    }
+  }
+  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return out;
+}
+
+void multiply_dense(const Transport& t, std::span<const glm::vec3> x, std::span<glm::vec3> y) {
+  assert(x.size() == t.n && y.size() == t.n);
+  const uint32_t n = t.n;
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
+    for (uint32_t i = r.begin(); i != r.end(); ++i)
+      for (int c = 0; c < 3; ++c) {
+        const float* row = t.s[c].data() + size_t(i) * n;
+        double sum = 0.0;
+        for (uint32_t j = 0; j < n; ++j) sum += double(row[j]) * x[j][c];
+        y[i][c] = float(sum);
+      }
+  });
 }
 
 }  // namespace radiosity

@@ -5,6 +5,9 @@
 //   simplify        Scene                           -> Patches    (paper 3.1 step 1, voxelization)
 //   transfer_weights Patches, point, normal         -> Transfer   (paper 3.2 step 4, patch -> scene)
 //   form_factors    Patches, Scene                  -> FormFactors (paper 3.1 step 2, Embree)
+//   transport       FormFactors, Patches            -> Transport  (paper 3.1 step 3, multi-bounce S)
+//   compress        Transport, Patches              -> CompressedTransport (paper 3.1 steps 4-6)
+//   multiply        CompressedTransport, incident1  -> indirect   (paper 3.2 step 3, CPU path)
 //
 // Conventions (../shared/REFERENCE.md): scene-linear RGB; MTL Kd / glTF baseColor are diffuse albedo;
 // MTL Ke / glTF emissive are emitted radiance L, so an emitter's radiosity is B = pi L. A triangle's
@@ -37,6 +40,10 @@ class Error : public std::runtime_error {
   std::string file;
   int line = 0;
 };
+
+// Writes `bytes` to `path` atomically: a temporary file beside it, flushed, then renamed over it, so an
+// interrupted run never leaves a half-written file under the final name. Throws Error.
+void write_file_atomic(const std::string& path, std::span<const uint8_t> bytes);
 
 // ---------------------------------------------------------------------------------------------
 // Scene (structure of arrays)
@@ -257,5 +264,200 @@ FormFactors form_factors(const Patches& patches, const RayScene& rays,
 // Bytes the dense stages need for n patches, and the memory available now (/proc/meminfo).
 size_t available_memory_bytes();
 void check_memory(uint64_t bytes_needed, const std::string& what);
+
+// ---------------------------------------------------------------------------------------------
+// Direct light on patches (incident1), CPU reference by ray casting
+// ---------------------------------------------------------------------------------------------
+
+// Irradiance at each patch from the emitters' first flight: H1_i = sum_j F_ij pi L_j (a Lambertian
+// emitter of radiance L has radiosity pi L; reciprocity form of the gathering sum).
+std::vector<glm::vec3> direct_from_emitters(const FormFactors& f, const Patches& patches);
+
+// Irradiance at each patch from punctual lights, the mean over its sample points of
+// I cos(theta) / d^2 (point), times the spot cone falloff (smoothstep from outer to inner angle, as
+// glTF's reference), or E cos(theta) (directional), with visibility by shadow rays (Embree).
+std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene& rays, std::span<const Light> lights);
+
+// ---------------------------------------------------------------------------------------------
+// Stage 3: multi-bounce transport (paper 2.1, 3.1 step 3)
+// ---------------------------------------------------------------------------------------------
+//
+// Per colour channel c, with F the form factors and rho_c the albedos, the paper's coloured transport
+// is A_c = F diag(rho_c): (A_c x)_i = sum_j F_ij rho_c,j x_j is the irradiance that patch i receives
+// after the irradiance x is reflected once, since B_j = rho_j x_j and H_i = sum_j F_ij B_j
+// (reciprocity form of the gathering equation). The total irradiance after direct light H1 is
+// H = sum_{i<k} A^i H1, and radiosity B = E + rho H. Here S holds only the indirect terms,
+//   S = A + A^2 + ... + A^(k-1)        (--bounces k; k = 1 is direct light only, S = 0)
+//   S = (I - A)^-1 - I = (I - A)^-1 A  (--bounces inf, the exact solution)
+// so that indirect = S H1 and H = H1 + S H1: the identity (direct) term never goes through the
+// compressed texture.
+
+struct TransportOptions {
+  uint32_t bounces = 0;  // k as above; 0 = infinite (exact solve)
+};
+
+struct Transport {
+  uint32_t n = 0;
+  uint32_t bounces = 0;                 // as in TransportOptions
+  std::vector<float> s[3];              // per channel, n x n row-major
+  double spectral_radius[3] = {0, 0, 0};  // of A_c, estimated by power iteration
+  double seconds = 0.0, gflop = 0.0;    // dense algebra time and work
+};
+
+// Pre: f.n == patches.size(). Throws Error when bounces = inf and some A_c has spectral radius >= 1
+// (albedo 1 in a closed scene: the series diverges), or when the matrices do not fit in memory.
+// Uses O(log k) matrix products for finite k (binary powering of the geometric series) and one LU
+// solve per channel for k = inf.
+Transport transport(const FormFactors& f, const Patches& patches, const TransportOptions& options);
+
+// Reference products for tests and benchmarks: y = S_c x per channel, dense float.
+void multiply_dense(const Transport& t, std::span<const glm::vec3> x, std::span<glm::vec3> y);
+
+// ---------------------------------------------------------------------------------------------
+// Stage 4: compression of S (paper 2.2, 3.1 steps 4-6)
+// ---------------------------------------------------------------------------------------------
+//
+// 1. Outliers: the largest values of each row (by the sum of the three channels) are kept exactly in a
+//    sparse list and zeroed in the matrix. Rule: `outliers_per_row` values per row, or n / 15 with
+//    the paper preset.
+// 2. Log scale (paper eq. 5): code = round(max(ln(v / max_c) + shift_c, 0) * 255 / shift_c) per
+//    channel, max_c the largest value left after step 1; code 0 decodes to 0.
+// 3. Reordering: one permutation of the patches for rows and columns together, so that neighbouring
+//    texels are similar (see Order).
+// 4. BC1 (DXT1) in 4-colour mode over the padded (multiple of 4) matrix, the three channels as RGB.
+
+enum class Order : uint32_t {
+  kNone = 0,        // patch order (voxel scan order)
+  kMorton = 1,      // Morton (Z-order) code of patch centres
+  kSimilarity = 2,  // greedy nearest-neighbour chain over row+column features, then 2-opt
+};
+enum class Encoder : uint32_t {
+  kOwn = 0,     // compression.cpp: principal axis + least-squares refinement, llvmpipe palette
+  kStb = 1,     // stb_dxt (high quality mode)
+  kSquish = 2,  // libsquish iterative cluster fit (may emit 3-colour blocks: never the default)
+};
+const char* order_name(Order o);
+const char* encoder_name(Encoder e);
+
+struct CompressOptions {
+  float shift = 6.0f;                   // nats of dynamic range below max_c kept by the log code
+  float outlier_fraction = 1.0f / 64;   // outliers per row = round(n x fraction)...
+  uint32_t outliers_per_row = 0;        // ...unless this is set (> 0)
+  Order order = Order::kSimilarity;
+  Encoder encoder = Encoder::kOwn;
+  uint64_t seed = 1;                    // random projections of the similarity order
+  bool normalize = true;                // divide columns by albedo and rows by their maximum
+  bool row_correction = true;           // make every row's decoded sum exact
+  float weight_floor = 1.0f;            // encoder weights: (v / v_block_max)^2 + floor; >= 1e3: unweighted
+  // The authors' parameters: shift 25 nats, top n/15 values of each row as outliers, no reordering.
+  static CompressOptions paper();
+  uint32_t outliers_for(uint32_t n) const;
+};
+
+struct CompressedTransport {
+  uint32_t n = 0, padded = 0;  // padded = n rounded up to a multiple of 4
+  uint32_t bounces = 0;
+  float max[3] = {0, 0, 0}, shift[3] = {0, 0, 0};
+  uint32_t outliers_per_row = 0;
+  Order order = Order::kNone;
+  Encoder encoder = Encoder::kOwn;
+  std::vector<uint32_t> perm;  // perm[a] = patch at texture row and column a (a < n)
+  // Outliers in patch indices, CSR by row: row i owns [outlier_begin[i], outlier_begin[i+1]).
+  std::vector<uint32_t> outlier_begin;
+  std::vector<uint32_t> outlier_col;
+  std::vector<glm::vec3> outlier_value;
+  // BC1 blocks of the padded texture, block rows top to bottom, blocks left to right; block (bx, by)
+  // covers texture rows 4by..4by+3 (matrix rows, permuted) and columns 4bx..4bx+3.
+  std::vector<uint64_t> blocks;
+  // Factors (ours, not the paper's; see compress): element (a, b) of the texture stands for
+  // row_scale[a] * column_scale[perm[b]] * decode(code), per channel. column_scale is the albedo of
+  // the column's patch, row_scale the row's largest entry times its sum correction.
+  std::vector<glm::vec3> row_scale;     // by texture row a
+  std::vector<glm::vec3> column_scale;  // by patch
+
+  size_t block_bytes() const { return blocks.size() * 8; }
+  size_t row_scale_bytes() const { return (row_scale.size() + column_scale.size()) * 12; }
+  // Column indices take 2 bytes each when n <= 65536, else 4 (as in the .radz file).
+  uint32_t outlier_col_bytes() const { return n <= 65536 ? 2 : 4; }
+  size_t outlier_bytes() const {
+    return outlier_begin.size() * 4 + outlier_col.size() * outlier_col_bytes() + outlier_value.size() * 12;
+  }
+  size_t permutation_bytes() const { return perm.size() * 4; }
+  double bits_per_element() const {
+    return 8.0 * double(block_bytes() + outlier_bytes() + permutation_bytes() + row_scale_bytes()) / (double(n) * n);
+  }
+  // Decoded value of a log code in channel c (the inverse of step 2).
+  float decode(int c, uint8_t code) const;
+  // Filled by compress: root-mean-square error of the BC1 texels against the log codes they encode
+  // (code units), and the time of each step.
+  double bc1_rmse = 0.0;
+  double seconds_log = 0.0, seconds_order = 0.0, seconds_encode = 0.0;
+};
+
+// Pre: t.n == patches.size(), t.n > 0.
+CompressedTransport compress(const Transport& t, const Patches& patches, const CompressOptions& options);
+
+// The patch order of the texture (perm[a] = patch at row and column a) for `order`, from the log
+// codes of the outlier-free matrix (codes[c][i n + j]); exposed for tests and benchmarks.
+std::vector<uint32_t> reorder(const std::vector<uint8_t> codes[3], uint32_t n, const Patches& patches, Order order,
+                              uint64_t seed);
+
+// Fast CPU path of the runtime product: y = S x with S decoded from the blocks (llvmpipe's BC1
+// rounding, so it matches the GL path) plus the outliers. Multi-threaded.
+void multiply(const CompressedTransport& c, std::span<const glm::vec3> x, std::span<glm::vec3> y);
+
+// ---------------------------------------------------------------------------------------------
+// Stage 5: the .radz container (formats/radz.cpp, specified in formats/RADZ.md)
+// ---------------------------------------------------------------------------------------------
+
+// What identifies a precompute: the scene's geometry and materials, and the settings that shaped it.
+struct Fingerprint {
+  uint64_t scene = 0;     // FNV-1a 64 of triangle positions, materials and per-triangle material ids
+  uint64_t settings = 0;  // FNV-1a 64 of the fields below
+  uint32_t patch_budget = 0, samples_per_patch = 0, rays_per_patch = 0, bounces = 0;
+  uint64_t seed = 0;
+  float shift = 0.0f;
+  uint32_t outliers_per_row = 0, order = 0, encoder = 0, flags = 0;
+  bool operator==(const Fingerprint& o) const { return scene == o.scene && settings == o.settings; }
+};
+uint64_t scene_hash(const Scene& scene);
+Fingerprint make_fingerprint(const Scene& scene, const SimplifyOptions& so, const FormFactorOptions& fo,
+                             const TransportOptions& to, const CompressOptions& co, uint32_t outliers_per_row);
+
+// Everything the runtime needs. Patches read back hold the per-patch arrays, the sample points and
+// the grid (the transfer lookup), not the clipped geometry (fan_*, piece_*).
+struct Precomputed {
+  Fingerprint fingerprint;
+  Patches patches;
+  CompressedTransport transport;
+};
+
+// Writes atomically: a temporary file beside `path`, renamed over it once complete and flushed.
+void write_radz(const std::string& path, const Precomputed& data);
+// Validates every size, index, permutation, float and checksum; throws Error with one clear line.
+Precomputed read_radz(const std::string& path);
+// Section names and sizes, for `radiosity inspect`.
+struct RadzSection { std::string tag; uint64_t offset, size; uint32_t crc; };
+std::vector<RadzSection> radz_sections(const std::string& path);
+// Writes the BC1 blocks as a standard DXT1 DDS file (one mip level, padded x padded texels).
+void write_dds(const std::string& path, const CompressedTransport& transport);
+
+// ---- BC1 (DXT1) codec ----
+// A block is 8 bytes little-endian: colour0 (RGB565) in bits 0-15, colour1 in 16-31, then 2-bit
+// indices, texel (x, y) of the 4x4 block at bits 32 + 2 (4y + x).
+// Palette as llvmpipe decodes it (Mesa 22.3): endpoints expanded to 8 bits by bit replication, then
+// c2 = c0 + (85 (c1 - c0) >> 8), c3 = c0 + (170 (c1 - c0) >> 8) per channel, when colour0 > colour1
+// (4-colour mode); otherwise (3-colour mode) c2 = (c0 + c1) / 2 and c3 = black.
+void bc1_palette(uint64_t block, uint8_t palette[4][3]);
+void bc1_decode(uint64_t block, uint8_t texels[16][3]);
+// Encodes 16 RGB texels (row by row) with the chosen encoder. `weights` (16, or null for all ones)
+// scale each texel's squared error in our encoder's fit; stb and squish ignore them.
+uint64_t bc1_encode(const uint8_t texels[16][3], Encoder encoder, const float* weights = nullptr);
+// Rewrites a block into 4-colour mode (colour0 > colour1) with the same texels where possible: swaps
+// endpoints (and indices) when colour0 < colour1; when they are equal, moves colour1 one step away and
+// points every texel at the exact endpoint.
+uint64_t bc1_force_four_colour(uint64_t block);
+uint64_t bc1_encode_stb(const uint8_t texels[16][3]);     // formats/bc1_stb.cpp
+uint64_t bc1_encode_squish(const uint8_t texels[16][3]);  // formats/bc1_squish.cpp
 
 }  // namespace radiosity

@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <tuple>
 
 #include "radiosity.hpp"
@@ -14,6 +16,24 @@ Error::Error(const std::string& file_, int line_, const std::string& message)
     : std::runtime_error((file_.empty() ? std::string() : file_ + (line_ > 0 ? ":" + std::to_string(line_) : std::string()) + ": ") + message),
       file(file_),
       line(line_) {}
+
+void write_file_atomic(const std::string& path, std::span<const uint8_t> bytes) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) throw Error(path, 0, "cannot write file");
+    out.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
+    if (!out.flush()) {
+      out.close();
+      std::remove(tmp.c_str());
+      throw Error(path, 0, "write failed");
+    }
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    std::remove(tmp.c_str());
+    throw Error(path, 0, "cannot rename temporary file");
+  }
+}
 
 glm::vec3 Scene::cross(uint32_t t) const {
   glm::vec3 a = vertex(t, 0), b = vertex(t, 1), c = vertex(t, 2);

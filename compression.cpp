@@ -1,0 +1,682 @@
+// compression.cpp - stage 4 of the pipeline (paper 2.2, 3.1 steps 4-6): outliers, log scaling,
+// reordering and BC1 encoding of the multi-bounce matrix S; and the CPU product with the result.
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cassert>
+#include <cmath>
+#include <cstring>
+#include <numeric>
+
+#include "radiosity.hpp"
+
+namespace radiosity {
+
+const char* order_name(Order o) {
+  switch (o) {
+    case Order::kNone: return "none";
+    case Order::kMorton: return "morton";
+    case Order::kSimilarity: return "similarity";
+  }
+  return "?";
+}
+
+const char* encoder_name(Encoder e) {
+  switch (e) {
+    case Encoder::kOwn: return "own";
+    case Encoder::kStb: return "stb";
+    case Encoder::kSquish: return "squish";
+  }
+  return "?";
+}
+
+CompressOptions CompressOptions::paper() {
+  CompressOptions o;
+  o.shift = 25.0f;
+  o.outlier_fraction = 1.0f / 15;
+  o.order = Order::kNone;
+  o.normalize = false;
+  o.row_correction = false;
+  o.weight_floor = 1e9f;  // plain RMSE fit
+  return o;
+}
+
+uint32_t CompressOptions::outliers_for(uint32_t n) const {
+  if (outliers_per_row) return std::min(outliers_per_row, n);
+  return std::min(n, uint32_t(std::lround(double(n) * outlier_fraction)));
+}
+
+float CompressedTransport::decode(int c, uint8_t code) const {
+  // Inverse of paper eq. (5): v = max exp(code shift / 255 - shift); code 0 stands for "below range".
+  return code == 0 ? 0.0f : max[c] * std::exp(float(code) * shift[c] / 255.0f - shift[c]);
+}
+
+// =============================================================================================
+// BC1 codec
+// =============================================================================================
+
+namespace {
+
+inline uint32_t color0(uint64_t b) { return uint32_t(b & 0xFFFF); }
+inline uint32_t color1(uint64_t b) { return uint32_t(b >> 16 & 0xFFFF); }
+
+void expand565(uint32_t c, int out[3]) {
+  const int r = int(c >> 11 & 31), g = int(c >> 5 & 63), b = int(c & 31);
+  out[0] = r << 3 | r >> 2;
+  out[1] = g << 2 | g >> 4;
+  out[2] = b << 3 | b >> 2;
+}
+
+uint32_t pack565(int r5, int g6, int b5) { return uint32_t(r5 << 11 | g6 << 5 | b5); }
+
+}  // namespace
+
+void bc1_palette(uint64_t block, uint8_t palette[4][3]) {
+  int c0[3], c1[3];
+  expand565(color0(block), c0);
+  expand565(color1(block), c1);
+  const bool four = color0(block) > color1(block);
+  for (int c = 0; c < 3; ++c) {
+    palette[0][c] = uint8_t(c0[c]);
+    palette[1][c] = uint8_t(c1[c]);
+    if (four) {
+      // llvmpipe (Mesa 22.3) rounding: arithmetic shift of the signed difference.
+      palette[2][c] = uint8_t(c0[c] + ((85 * (c1[c] - c0[c])) >> 8));
+      palette[3][c] = uint8_t(c0[c] + ((170 * (c1[c] - c0[c])) >> 8));
+    } else {
+      palette[2][c] = uint8_t((c0[c] + c1[c]) / 2);
+      palette[3][c] = 0;
+    }
+  }
+}
+
+void bc1_decode(uint64_t block, uint8_t texels[16][3]) {
+  uint8_t palette[4][3];
+  bc1_palette(block, palette);
+  const uint32_t indices = uint32_t(block >> 32);
+  for (int k = 0; k < 16; ++k) std::memcpy(texels[k], palette[indices >> (2 * k) & 3], 3);
+}
+
+uint64_t bc1_force_four_colour(uint64_t block) {
+  const uint32_t a = color0(block), b = color1(block);
+  uint32_t indices = uint32_t(block >> 32);
+  if (a > b) return block;
+  if (a < b) {
+    // Swap the endpoints; indices 0<->1 and 2<->3 (flip the low bit of each 2-bit index).
+    indices ^= 0x55555555u;
+    return uint64_t(indices) << 32 | uint64_t(a) << 16 | b;
+  }
+  // Equal endpoints: every texel is that colour. Keep it as colour0 and move colour1 below it (or,
+  // for black, use black as colour1 and raise colour0), then point all texels at the exact one.
+  if (a > 0) return uint64_t(0x00000000u) << 32 | uint64_t(a - 1) << 16 | a;          // index 0 = a
+  return uint64_t(0x55555555u) << 32 | uint64_t(0) << 16 | 1u;                       // index 1 = 0
+}
+
+namespace {
+
+// Weighted squared error of the best palette entry for each texel; fills the indices.
+float block_error(const uint8_t t[16][3], const float w[16], uint64_t block, uint32_t* indices_out) {
+  uint8_t pal[4][3];
+  bc1_palette(block, pal);
+  float total = 0.0f;
+  uint32_t indices = 0;
+  for (int k = 0; k < 16; ++k) {
+    int best = INT32_MAX, bi = 0;
+    for (int p = 0; p < 4; ++p) {
+      const int dr = int(t[k][0]) - pal[p][0], dg = int(t[k][1]) - pal[p][1], db = int(t[k][2]) - pal[p][2];
+      const int e = dr * dr + dg * dg + db * db;
+      if (e < best) best = e, bi = p;
+    }
+    total += w[k] * float(best);
+    indices |= uint32_t(bi) << (2 * k);
+  }
+  *indices_out = indices;
+  return total;
+}
+
+// A candidate pair of endpoints (5/6/5-bit components) as a 4-colour block with its best indices.
+struct Candidate {
+  uint64_t block = 0;
+  float error = INFINITY;
+};
+
+Candidate evaluate(const uint8_t t[16][3], const float w[16], const int e0[3], const int e1[3]) {
+  uint32_t a = pack565(e0[0], e0[1], e0[2]), b = pack565(e1[0], e1[1], e1[2]);
+  if (a < b) std::swap(a, b);
+  Candidate c;
+  uint64_t block = uint64_t(b) << 16 | a;
+  if (a == b) block = bc1_force_four_colour(block);
+  uint32_t indices = 0;
+  c.error = block_error(t, w, block, &indices);
+  c.block = (block & 0xFFFFFFFFull) | uint64_t(indices) << 32;
+  return c;
+}
+
+const int kMax[3] = {31, 63, 31};
+
+int quantize(float v, int c) { return std::clamp(int(std::lround(v * kMax[c] / 255.0f)), 0, kMax[c]); }
+
+}  // namespace
+
+// Our encoder: endpoints on the principal axis of the 16 colours, then least-squares refinement of
+// the endpoints for the chosen indices (as in Waveren, "Real-Time DXT Compression", 2006, and stb_dxt),
+// then a greedy +-1 search on each endpoint component, every candidate scored with the exact
+// llvmpipe palette. Texel k's squared error counts w[k] times (all ones: plain RMSE).
+static uint64_t bc1_encode_own(const uint8_t t[16][3], const float w[16]) {
+  float wsum = 0.0f;
+  for (int k = 0; k < 16; ++k) wsum += w[k];
+  if (!(wsum > 0.0f)) return bc1_force_four_colour(0);
+  float mean[3] = {0, 0, 0};
+  for (int k = 0; k < 16; ++k)
+    for (int c = 0; c < 3; ++c) mean[c] += w[k] * t[k][c] / wsum;
+  float cov[6] = {0, 0, 0, 0, 0, 0};  // xx xy xz yy yz zz
+  for (int k = 0; k < 16; ++k) {
+    const float d[3] = {t[k][0] - mean[0], t[k][1] - mean[1], t[k][2] - mean[2]};
+    cov[0] += w[k] * d[0] * d[0], cov[1] += w[k] * d[0] * d[1], cov[2] += w[k] * d[0] * d[2];
+    cov[3] += w[k] * d[1] * d[1], cov[4] += w[k] * d[1] * d[2], cov[5] += w[k] * d[2] * d[2];
+  }
+  // Principal axis by power iteration, started from the axis of largest variance.
+  float axis[3] = {cov[0] >= cov[3] && cov[0] >= cov[5] ? 1.0f : 0.0f, cov[3] > cov[0] && cov[3] >= cov[5] ? 1.0f : 0.0f,
+                   cov[5] > cov[0] && cov[5] > cov[3] ? 1.0f : 0.0f};
+  for (int it = 0; it < 8; ++it) {
+    const float x = cov[0] * axis[0] + cov[1] * axis[1] + cov[2] * axis[2];
+    const float y = cov[1] * axis[0] + cov[3] * axis[1] + cov[4] * axis[2];
+    const float z = cov[2] * axis[0] + cov[4] * axis[1] + cov[5] * axis[2];
+    const float len = std::sqrt(x * x + y * y + z * z);
+    if (len < 1e-12f) break;
+    axis[0] = x / len, axis[1] = y / len, axis[2] = z / len;
+  }
+  float lo = INFINITY, hi = -INFINITY;
+  for (int k = 0; k < 16; ++k) {
+    if (w[k] <= 0.0f) continue;
+    const float p = (t[k][0] - mean[0]) * axis[0] + (t[k][1] - mean[1]) * axis[1] + (t[k][2] - mean[2]) * axis[2];
+    lo = std::min(lo, p), hi = std::max(hi, p);
+  }
+  int e0[3], e1[3];
+  for (int c = 0; c < 3; ++c) {
+    e0[c] = quantize(mean[c] + hi * axis[c], c);
+    e1[c] = quantize(mean[c] + lo * axis[c], c);
+  }
+  Candidate best = evaluate(t, w, e0, e1);
+
+  // Least squares: with weights a = (1, 0, 2/3, 1/3) of colour0 for indices 0..3, minimise
+  // sum w |a c0 + (1 - a) c1 - t|^2 over c0, c1 per channel (2 x 2 normal equations).
+  for (int iter = 0; iter < 2 && best.error > 0; ++iter) {
+    static const float share[4] = {1.0f, 0.0f, 2.0f / 3.0f, 1.0f / 3.0f};
+    float aa = 0, ab = 0, bb = 0, at[3] = {0, 0, 0}, bt[3] = {0, 0, 0};
+    const uint32_t indices = uint32_t(best.block >> 32);
+    for (int k = 0; k < 16; ++k) {
+      const float a = share[indices >> (2 * k) & 3], b = 1.0f - a;
+      aa += w[k] * a * a, ab += w[k] * a * b, bb += w[k] * b * b;
+      for (int c = 0; c < 3; ++c) at[c] += w[k] * a * t[k][c], bt[c] += w[k] * b * t[k][c];
+    }
+    const float det = aa * bb - ab * ab;
+    if (std::abs(det) < 1e-6f * (aa + bb) * (aa + bb)) break;
+    for (int c = 0; c < 3; ++c) {
+      e0[c] = quantize((at[c] * bb - bt[c] * ab) / det, c);
+      e1[c] = quantize((bt[c] * aa - at[c] * ab) / det, c);
+    }
+    const Candidate next = evaluate(t, w, e0, e1);
+    if (next.error >= best.error) break;
+    best = next;
+  }
+
+  // Greedy search: move each endpoint component by one step while that lowers the error.
+  int b0[3], b1[3];
+  {
+    int c0[3], c1[3];
+    expand565(color0(best.block), c0);
+    expand565(color1(best.block), c1);
+    for (int c = 0; c < 3; ++c) b0[c] = quantize(float(c0[c]), c), b1[c] = quantize(float(c1[c]), c);
+  }
+  for (int round = 0; round < 2 && best.error > 0; ++round) {
+    bool improved = false;
+    for (int which = 0; which < 2; ++which)
+      for (int c = 0; c < 3; ++c)
+        for (int step : {-1, 1}) {
+          int* e = which ? b1 : b0;
+          const int old = e[c];
+          e[c] = std::clamp(old + step, 0, kMax[c]);
+          const Candidate next = evaluate(t, w, b0, b1);
+          if (next.error < best.error) {
+            best = next;
+            improved = true;
+          } else {
+            e[c] = old;
+          }
+        }
+    if (!improved) break;
+  }
+  return best.block;
+}
+
+uint64_t bc1_encode(const uint8_t texels[16][3], Encoder encoder, const float* weights) {
+  switch (encoder) {
+    case Encoder::kStb: return bc1_encode_stb(texels);
+    case Encoder::kSquish: return bc1_encode_squish(texels);
+    case Encoder::kOwn: break;
+  }
+  static const float kOnes[16] = {1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1};
+  return bc1_encode_own(texels, weights ? weights : kOnes);
+}
+
+// =============================================================================================
+// Reordering
+// =============================================================================================
+
+namespace {
+
+// Interleaves the low 10 bits of x, y, z (x lowest).
+uint32_t morton3(uint32_t x, uint32_t y, uint32_t z) {
+  auto spread = [](uint32_t v) {
+    v &= 0x3FF;
+    v = (v | v << 16) & 0x030000FF;
+    v = (v | v << 8) & 0x0300F00F;
+    v = (v | v << 4) & 0x030C30C3;
+    v = (v | v << 2) & 0x09249249;
+    return v;
+  };
+  return spread(x) | spread(y) << 1 | spread(z) << 2;
+}
+
+std::vector<uint32_t> morton_order(const Patches& patches) {
+  const uint32_t n = uint32_t(patches.size());
+  const VoxelGrid& g = patches.grid;
+  const glm::vec3 extent = glm::vec3(g.dims) * g.cell;
+  std::vector<std::pair<uint32_t, uint32_t>> keys(n);
+  for (uint32_t i = 0; i < n; ++i) {
+    const glm::vec3 q = glm::clamp((patches.center[i] - g.origin) / extent, 0.0f, 1.0f) * 1023.0f;
+    keys[i] = {morton3(uint32_t(q.x), uint32_t(q.y), uint32_t(q.z)), i};
+  }
+  std::sort(keys.begin(), keys.end());
+  std::vector<uint32_t> perm(n);
+  for (uint32_t i = 0; i < n; ++i) perm[i] = keys[i].second;
+  return perm;
+}
+
+constexpr int kFeatures = 48;  // random-projection dimensions of the similarity order
+
+struct Features {
+  std::vector<float> v;  // n x kFeatures
+  const float* operator[](uint32_t i) const { return v.data() + size_t(i) * kFeatures; }
+};
+
+float distance(const float* a, const float* b) {
+  float s = 0.0f;
+  for (int k = 0; k < kFeatures; ++k) s += (a[k] - b[k]) * (a[k] - b[k]);
+  return std::sqrt(s);
+}
+
+// Patch i's row and column of codes (all channels summed), projected on kFeatures random +-1
+// directions (Johnson-Lindenstrauss: distances between rows are kept up to a small factor), so a
+// comparison costs kFeatures operations instead of 2n.
+Features project(const std::vector<uint8_t> codes[3], uint32_t n, uint64_t seed) {
+  Features f;
+  f.v.assign(size_t(n) * kFeatures, 0.0f);
+  const int half = kFeatures / 2;
+  // Random signs, one bit each: sign(j, k) for column/row j and direction k.
+  std::vector<uint64_t> signs(n);
+  uint64_t state = seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E019ull;
+  for (uint32_t j = 0; j < n; ++j) {
+    state += 0x9E3779B97F4A7C15ull;
+    uint64_t z = state;
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    signs[j] = z ^ (z >> 31);
+  }
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 8), [&](const tbb::blocked_range<uint32_t>& r) {
+    std::vector<float> row(n), col(n);
+    for (uint32_t i = r.begin(); i != r.end(); ++i) {
+      for (uint32_t j = 0; j < n; ++j) {
+        const size_t ij = size_t(i) * n + j, ji = size_t(j) * n + i;
+        row[j] = float(codes[0][ij] + codes[1][ij] + codes[2][ij]);
+        col[j] = float(codes[0][ji] + codes[1][ji] + codes[2][ji]);
+      }
+      float* out = f.v.data() + size_t(i) * kFeatures;
+      for (int k = 0; k < half; ++k) {
+        float a = 0.0f, b = 0.0f;
+        for (uint32_t j = 0; j < n; ++j) {
+          const float s = (signs[j] >> k & 1) ? 1.0f : -1.0f, t = (signs[j] >> (k + half) & 1) ? 1.0f : -1.0f;
+          a += s * row[j];
+          b += t * col[j];
+        }
+        out[k] = a / std::sqrt(float(n));
+        out[half + k] = b / std::sqrt(float(n));
+      }
+    }
+  });
+  return f;
+}
+
+// Greedy nearest-neighbour chain (the authors' rule, but on projected features: O(n^2 d), not n^3),
+// from the patch farthest from the mean; then 2-opt on the open path with 8-nearest-neighbour
+// candidate lists (Johnson & McGeoch 1997, "The TSP: a case study in local optimization").
+std::vector<uint32_t> similarity_order(const std::vector<uint8_t> codes[3], uint32_t n, uint64_t seed) {
+  const Features f = project(codes, n, seed);
+  std::vector<uint32_t> path;
+  path.reserve(n);
+  {
+    std::vector<float> mean(kFeatures, 0.0f);
+    for (uint32_t i = 0; i < n; ++i)
+      for (int k = 0; k < kFeatures; ++k) mean[k] += f[i][k] / float(n);
+    uint32_t start = 0;
+    float far = -1.0f;
+    for (uint32_t i = 0; i < n; ++i) {
+      const float d = distance(f[i], mean.data());
+      if (d > far) far = d, start = i;
+    }
+    // Unvisited patches kept compact: features copied in a dense array, removed by swapping.
+    std::vector<uint32_t> left(n);
+    std::iota(left.begin(), left.end(), 0u);
+    std::vector<float> feat(f.v);
+    auto remove = [&](size_t at) {
+      const size_t last = left.size() - 1;
+      left[at] = left[last];
+      std::memcpy(&feat[at * kFeatures], &feat[last * kFeatures], kFeatures * sizeof(float));
+      left.pop_back();
+    };
+    size_t at = start;
+    uint32_t current = start;
+    remove(at);
+    path.push_back(current);
+    while (!left.empty()) {
+      const float* c = f[current];
+      struct Best { float d; size_t at; };
+      Best best = tbb::parallel_reduce(
+          tbb::blocked_range<size_t>(0, left.size(), 512), Best{INFINITY, 0},
+          [&](const tbb::blocked_range<size_t>& r, Best b) {
+            for (size_t k = r.begin(); k != r.end(); ++k) {
+              const float* x = &feat[k * kFeatures];
+              float s = 0.0f;
+              for (int q = 0; q < kFeatures; ++q) s += (x[q] - c[q]) * (x[q] - c[q]);
+              if (s < b.d || (s == b.d && left[k] < left[b.at])) b = {s, k};
+            }
+            return b;
+          },
+          [&](Best a, Best b) { return b.d < a.d || (b.d == a.d && left[b.at] < left[a.at]) ? b : a; });
+      current = left[best.at];
+      remove(best.at);
+      path.push_back(current);
+    }
+  }
+
+  // Candidate lists: the 8 nearest patches of each.
+  constexpr int kNear = 8;
+  std::vector<uint32_t> near(size_t(n) * kNear, 0);
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
+    std::vector<std::pair<float, uint32_t>> d(n);
+    for (uint32_t i = r.begin(); i != r.end(); ++i) {
+      for (uint32_t j = 0; j < n; ++j) d[j] = {j == i ? INFINITY : distance(f[i], f[j]), j};
+      const int k = std::min<int>(kNear, int(n) - 1);
+      std::partial_sort(d.begin(), d.begin() + k, d.end());
+      for (int q = 0; q < kNear; ++q) near[size_t(i) * kNear + q] = d[std::min(q, std::max(k - 1, 0))].second;
+    }
+  });
+  std::vector<uint32_t> pos(n);
+  for (uint32_t k = 0; k < n; ++k) pos[path[k]] = k;
+  auto dist = [&](uint32_t a, uint32_t b) { return distance(f[a], f[b]); };
+  for (int pass = 0; pass < 20; ++pass) {
+    bool improved = false;
+    for (uint32_t i = 0; i + 1 < n; ++i) {
+      const uint32_t a = path[i], b = path[i + 1];
+      for (int q = 0; q < kNear; ++q) {
+        const uint32_t c = near[size_t(a) * kNear + q];
+        const uint32_t j = pos[c];
+        if (j == i || j == i + 1) continue;
+        uint32_t lo, hi;  // reverse path[lo..hi]
+        float gain;
+        if (j > i + 1) {  // ... a b ... c d ...  ->  ... a c ... b d ...
+          const float dcd = j + 1 < n ? dist(c, path[j + 1]) : 0.0f, dbd = j + 1 < n ? dist(b, path[j + 1]) : 0.0f;
+          gain = dist(a, b) + dcd - dist(a, c) - dbd;
+          lo = i + 1, hi = j;
+        } else {  // j < i:  ... c d ... a b ...  ->  ... c a ... d b ...
+          const uint32_t d = path[j + 1];
+          gain = dist(c, d) + dist(a, b) - dist(c, a) - dist(d, b);
+          lo = j + 1, hi = i;
+        }
+        if (gain > 1e-6f) {
+          std::reverse(path.begin() + lo, path.begin() + hi + 1);
+          for (uint32_t k = lo; k <= hi; ++k) pos[path[k]] = k;
+          improved = true;
+          break;
+        }
+      }
+    }
+    if (!improved) break;
+  }
+  return path;
+}
+
+}  // namespace
+
+std::vector<uint32_t> reorder(const std::vector<uint8_t> codes[3], uint32_t n, const Patches& patches, Order order,
+                              uint64_t seed) {
+  switch (order) {
+    case Order::kMorton: return morton_order(patches);
+    case Order::kSimilarity: return n > 2 ? similarity_order(codes, n, seed) : morton_order(patches);
+    case Order::kNone: break;
+  }
+  std::vector<uint32_t> perm(n);
+  std::iota(perm.begin(), perm.end(), 0u);
+  return perm;
+}
+
+// =============================================================================================
+// The compression stage
+// =============================================================================================
+
+CompressedTransport compress(const Transport& t, const Patches& patches, const CompressOptions& options) {
+  assert(t.n == patches.size() && t.n > 0);
+  const uint32_t n = t.n;
+  const size_t nn = size_t(n) * n;
+  CompressedTransport out;
+  out.n = n;
+  out.padded = (n + 3) & ~3u;
+  out.bounces = t.bounces;
+  out.order = options.order;
+  out.encoder = options.encoder;
+  const uint32_t k = options.outliers_for(n);
+  out.outliers_per_row = k;
+  using Clock = std::chrono::steady_clock;
+  auto since = [](Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); };
+  auto t0 = Clock::now();
+
+  // 1. Outliers: the k largest entries of each row (sum of channels), kept exactly, sorted by column.
+  std::vector<std::vector<uint32_t>> row_cols(n);
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 8), [&](const tbb::blocked_range<uint32_t>& r) {
+    std::vector<std::pair<float, uint32_t>> v(n);
+    for (uint32_t i = r.begin(); i != r.end(); ++i) {
+      if (k == 0) continue;
+      for (uint32_t j = 0; j < n; ++j) {
+        const size_t ij = size_t(i) * n + j;
+        v[j] = {t.s[0][ij] + t.s[1][ij] + t.s[2][ij], j};
+      }
+      // Largest first; ties by column, so the choice does not depend on the sort's internals.
+      auto larger = [](const auto& a, const auto& b) { return a.first != b.first ? a.first > b.first : a.second < b.second; };
+      std::nth_element(v.begin(), v.begin() + (k - 1), v.end(), larger);
+      auto& cols = row_cols[i];
+      for (uint32_t q = 0; q < k; ++q)
+        if (v[q].first > 0.0f) cols.push_back(v[q].second);
+      std::sort(cols.begin(), cols.end());
+    }
+  });
+  out.outlier_begin.assign(n + 1, 0);
+  for (uint32_t i = 0; i < n; ++i) out.outlier_begin[i + 1] = out.outlier_begin[i] + uint32_t(row_cols[i].size());
+  out.outlier_col.resize(out.outlier_begin[n]);
+  out.outlier_value.resize(out.outlier_begin[n]);
+  std::vector<uint8_t> is_outlier(nn, 0);
+  for (uint32_t i = 0; i < n; ++i)
+    for (size_t q = 0; q < row_cols[i].size(); ++q) {
+      const uint32_t j = row_cols[i][q];
+      const size_t ij = size_t(i) * n + j;
+      out.outlier_col[out.outlier_begin[i] + q] = j;
+      out.outlier_value[out.outlier_begin[i] + q] = {t.s[0][ij], t.s[1][ij], t.s[2][ij]};
+      is_outlier[ij] = 1;
+    }
+
+  // 2. Normalisation (ours): dividing column j by the albedo of patch j and row i by its largest
+  // entry leaves u_ij = S_ij / (rho_j r_i), whose three channels differ only by the multi-bounce
+  // colour ((I - A)^-1 F is nearly grey), and whose rows share one range: both help BC1, which fits
+  // one line through a block's colours. The factors go back in at product time (x_j rho_j, then
+  // times r_i), so they cost 12 bytes a patch and nothing per element.
+  out.column_scale.assign(n, glm::vec3(1.0f));
+  std::vector<float> row_max(n, 1.0f);
+  if (options.normalize) {
+    for (uint32_t j = 0; j < n; ++j)
+      for (int c = 0; c < 3; ++c)
+        if (patches.albedo[j][c] > 0.0f) out.column_scale[j][c] = patches.albedo[j][c];
+    tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
+      float m = 0.0f;
+      for (uint32_t j = 0; j < n; ++j)
+        if (!is_outlier[size_t(i) * n + j])
+          for (int c = 0; c < 3; ++c) m = std::max(m, t.s[c][size_t(i) * n + j] / out.column_scale[j][c]);
+      row_max[i] = m > 0.0f ? m : 1.0f;
+    });
+  }
+  auto normalized = [&](int c, size_t i, uint32_t j) {
+    const size_t ij = i * n + j;
+    return is_outlier[ij] ? 0.0f : t.s[c][ij] / (out.column_scale[j][c] * row_max[i]);
+  };
+
+  // 3. Log scale per channel, paper eq. (5), over what the outliers leave.
+  std::vector<uint8_t> codes[3];
+  for (int c = 0; c < 3; ++c) {
+    float m = 0.0f;
+    for (size_t i = 0; i < n; ++i)
+      for (uint32_t j = 0; j < n; ++j) m = std::max(m, normalized(c, i, j));
+    out.max[c] = m > 0.0f ? m : 1.0f;
+    out.shift[c] = options.shift;
+    codes[c].resize(nn);
+    const float scale = 255.0f / options.shift, inv_max = 1.0f / out.max[c];
+    tbb::parallel_for(size_t(0), size_t(n), [&](size_t i) {
+      for (uint32_t j = 0; j < n; ++j) {
+        const float v = normalized(c, i, j);
+        const float x = v > 0.0f ? (std::log(v * inv_max) + options.shift) * scale : 0.0f;
+        codes[c][i * n + j] = uint8_t(std::clamp(std::lround(x), 0l, 255l));
+      }
+    });
+  }
+  out.seconds_log = since(t0);
+
+  // 4. One permutation for rows and columns.
+  auto t1 = Clock::now();
+  out.perm = reorder(codes, n, patches, options.order, options.seed);
+  out.seconds_order = since(t1);
+
+  // 5. BC1 blocks of the permuted, zero-padded texture.
+  auto t2 = Clock::now();
+  const uint32_t nb = out.padded / 4;
+  out.blocks.resize(size_t(nb) * nb);
+  const double sq = tbb::parallel_reduce(
+      tbb::blocked_range<uint32_t>(0, nb), 0.0,
+      [&](const tbb::blocked_range<uint32_t>& r, double acc) {
+        uint8_t tex[16][3], dec[16][3];
+        for (uint32_t by = r.begin(); by != r.end(); ++by)
+          for (uint32_t bx = 0; bx < nb; ++bx) {
+            for (int y = 0; y < 4; ++y)
+              for (int x = 0; x < 4; ++x) {
+                const uint32_t a = 4 * by + y, b = 4 * bx + x;
+                for (int c = 0; c < 3; ++c)
+                  tex[4 * y + x][c] = a < n && b < n ? codes[c][size_t(out.perm[a]) * n + out.perm[b]] : 0;
+              }
+            // Weight each texel by its squared linear value relative to the block's largest (an error
+            // of one code costs v x shift / 255 in linear terms), plus a floor so that small values
+            // are not ignored.
+            float w[16];
+            int top = 0;
+            for (int q = 0; q < 16; ++q) top = std::max({top, int(tex[q][0]), int(tex[q][1]), int(tex[q][2])});
+            for (int q = 0; q < 16; ++q) {
+              const int m = std::max({int(tex[q][0]), int(tex[q][1]), int(tex[q][2])});
+              w[q] = std::exp(2.0f * float(m - top) * options.shift / 255.0f) + options.weight_floor;
+            }
+            const uint64_t block = bc1_encode(tex, options.encoder, options.weight_floor < 1e3f ? w : nullptr);
+            out.blocks[size_t(by) * nb + bx] = block;
+            bc1_decode(block, dec);
+            for (int q = 0; q < 16; ++q)
+              for (int c = 0; c < 3; ++c) acc += double(int(dec[q][c]) - int(tex[q][c])) * (int(dec[q][c]) - int(tex[q][c]));
+          }
+        return acc;
+      },
+      std::plus<double>());
+  out.bc1_rmse = std::sqrt(sq / (3.0 * double(out.padded) * out.padded));
+
+  // 6. Row factors: r_i, times (with row correction) the ratio of the exact sum of the row's texture
+  // part to its decoded sum, so that each row's product with uniform light is exact.
+  out.row_scale.assign(n, glm::vec3(1.0f));
+  for (uint32_t a = 0; a < n; ++a) out.row_scale[a] = glm::vec3(row_max[out.perm[a]]);
+  if (options.row_correction) {
+    float lut[3][256];
+    for (int c = 0; c < 3; ++c)
+      for (int v = 0; v < 256; ++v) lut[c][v] = out.decode(c, uint8_t(v));
+    tbb::parallel_for(uint32_t(0), nb, [&](uint32_t by) {
+      glm::dvec3 decoded[4] = {glm::dvec3(0.0), glm::dvec3(0.0), glm::dvec3(0.0), glm::dvec3(0.0)};
+      uint8_t dec[16][3];
+      for (uint32_t bx = 0; bx < nb; ++bx) {
+        bc1_decode(out.blocks[size_t(by) * nb + bx], dec);
+        for (int q = 0; q < 16; ++q) {
+          const uint32_t b = 4 * bx + (q & 3);
+          if (b < n)
+            decoded[q >> 2] += glm::dvec3(glm::vec3(lut[0][dec[q][0]], lut[1][dec[q][1]], lut[2][dec[q][2]]) *
+                                          out.column_scale[out.perm[b]]);
+        }
+      }
+      for (int row = 0; row < 4; ++row) {
+        const uint32_t a = 4 * by + row;
+        if (a >= n) continue;
+        const size_t i = out.perm[a];
+        for (int c = 0; c < 3; ++c) {
+          double exact = 0.0;
+          for (uint32_t j = 0; j < n; ++j)
+            if (!is_outlier[i * n + j]) exact += t.s[c][i * n + j];
+          if (decoded[row][c] > 0.0 && exact > 0.0) out.row_scale[a][c] = float(exact / decoded[row][c]);
+        }
+      }
+    });
+  }
+  out.seconds_encode = since(t2);
+  return out;
+}
+
+// =============================================================================================
+// CPU product with the compressed matrix (paper 3.2 step 3, CPU path)
+// =============================================================================================
+
+void multiply(const CompressedTransport& cm, std::span<const glm::vec3> x, std::span<glm::vec3> y) {
+  const uint32_t n = cm.n, nb = cm.padded / 4;
+  assert(x.size() == n && y.size() == n);
+  // x in texture order (padding columns multiply zero), and the decode table of each channel.
+  std::vector<glm::vec3> xp(cm.padded, glm::vec3(0.0f));
+  for (uint32_t b = 0; b < n; ++b) xp[b] = x[cm.perm[b]] * cm.column_scale[cm.perm[b]];
+  float lut[3][256];
+  for (int c = 0; c < 3; ++c)
+    for (int v = 0; v < 256; ++v) lut[c][v] = cm.decode(c, uint8_t(v));
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nb), [&](const tbb::blocked_range<uint32_t>& r) {
+    for (uint32_t by = r.begin(); by != r.end(); ++by) {
+      glm::vec3 acc[4] = {glm::vec3(0.0f), glm::vec3(0.0f), glm::vec3(0.0f), glm::vec3(0.0f)};
+      for (uint32_t bx = 0; bx < nb; ++bx) {
+        const uint64_t block = cm.blocks[size_t(by) * nb + bx];
+        uint8_t pal[4][3];
+        bc1_palette(block, pal);
+        glm::vec3 value[4];
+        for (int p = 0; p < 4; ++p) value[p] = {lut[0][pal[p][0]], lut[1][pal[p][1]], lut[2][pal[p][2]]};
+        const uint32_t indices = uint32_t(block >> 32);
+        const glm::vec3* xs = &xp[4 * bx];
+        for (int q = 0; q < 16; ++q) acc[q >> 2] += value[indices >> (2 * q) & 3] * xs[q & 3];
+      }
+      for (int row = 0; row < 4; ++row) {
+        const uint32_t a = 4 * by + row;
+        if (a < n) y[cm.perm[a]] = acc[row] * cm.row_scale[a];
+      }
+    }
+  });
+  tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
+    glm::vec3 sum(0.0f);
+    for (uint32_t q = cm.outlier_begin[i]; q < cm.outlier_begin[i + 1]; ++q) sum += cm.outlier_value[q] * x[cm.outlier_col[q]];
+    y[i] += sum;
+  });
+}
+
+}  // namespace radiosity

@@ -1,0 +1,429 @@
+// formats/radz.cpp - the .radz container (formats/RADZ.md): writer (atomic), reader (treats its input
+// as hostile: every size, index and checksum is checked before use), fingerprints, and DDS export.
+#include <algorithm>
+#include <bit>
+#include <cassert>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <map>
+
+#include "radiosity.hpp"
+
+namespace radiosity {
+
+namespace {
+
+constexpr char kMagic[8] = {'R', 'A', 'D', 'Z', '\r', '\n', '\x1a', '\n'};
+constexpr uint32_t kVersion = 1;
+constexpr size_t kHeaderBytes = 32, kEntryBytes = 24, kHeadBytes = 68;
+const char* const kTags[] = {"HEAD", "FPRT", "PTCH", "GRID", "PERM", "OUTL", "SCAL", "BC1B"};
+
+// CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320), as zlib and PNG compute it.
+uint32_t crc32(const uint8_t* data, size_t size) {
+  static uint32_t table[256] = {};
+  static const bool ready = [] {
+    for (uint32_t i = 0; i < 256; ++i) {
+      uint32_t c = i;
+      for (int k = 0; k < 8; ++k) c = c & 1 ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+      table[i] = c;
+    }
+    return true;
+  }();
+  (void)ready;
+  uint32_t c = 0xFFFFFFFFu;
+  for (size_t i = 0; i < size; ++i) c = table[(c ^ data[i]) & 0xFF] ^ (c >> 8);
+  return c ^ 0xFFFFFFFFu;
+}
+
+// FNV-1a 64 over raw bytes.
+struct Fnv {
+  uint64_t h = 0xcbf29ce484222325ull;
+  void bytes(const void* p, size_t n) {
+    const uint8_t* b = static_cast<const uint8_t*>(p);
+    for (size_t i = 0; i < n; ++i) h = (h ^ b[i]) * 0x100000001b3ull;
+  }
+  template <class T> void pod(const T& v) { bytes(&v, sizeof v); }
+};
+
+// Little-endian writer into a byte vector (this code assumes a little-endian host, checked below).
+static_assert(std::endian::native == std::endian::little, "radz I/O assumes a little-endian host");
+struct Out {
+  std::vector<uint8_t> b;
+  template <class T> void pod(const T& v) {
+    const auto* p = reinterpret_cast<const uint8_t*>(&v);
+    b.insert(b.end(), p, p + sizeof v);
+  }
+  template <class T> void array(const std::vector<T>& v) {
+    const auto* p = reinterpret_cast<const uint8_t*>(v.data());
+    b.insert(b.end(), p, p + v.size() * sizeof(T));
+  }
+  void vec3(glm::vec3 v) { pod(v.x), pod(v.y), pod(v.z); }
+  void align(size_t a) { while (b.size() % a) b.push_back(0); }
+};
+
+// Bounds-checked little-endian reader over one section; every read names the section on failure.
+class In {
+ public:
+  In(const std::string& file, const std::string& tag, const uint8_t* p, size_t size)
+      : file_(file), tag_(tag), p_(p), size_(size) {}
+  template <class T> T pod() {
+    need(sizeof(T));
+    T v;
+    std::memcpy(&v, p_ + at_, sizeof v);
+    at_ += sizeof v;
+    return v;
+  }
+  float finite() {
+    float v = pod<float>();
+    if (!std::isfinite(v)) fail("non-finite number");
+    return v;
+  }
+  glm::vec3 vec3() { float x = finite(), y = finite(), z = finite(); return {x, y, z}; }
+  template <class T> void array(std::vector<T>& v, uint64_t count) {
+    if (count > (size_ - at_) / sizeof(T)) fail("shorter than its header says");
+    v.resize(count);
+    std::memcpy(v.data(), p_ + at_, count * sizeof(T));
+    at_ += count * sizeof(T);
+  }
+  void skip_to_alignment(size_t a) {
+    while (at_ % a) {
+      need(1);
+      ++at_;
+    }
+  }
+  void end() {
+    if (at_ != size_) fail("has " + std::to_string(size_ - at_) + " unexpected trailing bytes");
+  }
+  [[noreturn]] void fail(const std::string& what) const { throw Error(file_, 0, "section " + tag_ + " " + what); }
+
+ private:
+  void need(size_t n) {
+    if (n > size_ - at_) fail("is truncated");
+  }
+  std::string file_, tag_;
+  const uint8_t* p_;
+  size_t size_, at_ = 0;
+};
+
+}  // namespace
+
+// =============================================================================================
+// Fingerprints
+// =============================================================================================
+
+uint64_t scene_hash(const Scene& scene) {
+  Fnv h;
+  for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
+    for (int k = 0; k < 3; ++k) h.pod(scene.vertex(t, k));
+    h.pod(scene.triangle_material[t]);
+  }
+  for (const Material& m : scene.materials) {
+    h.pod(m.albedo), h.pod(m.emission);
+    h.pod(uint8_t(m.double_sided));
+  }
+  return h.h;
+}
+
+Fingerprint make_fingerprint(const Scene& scene, const SimplifyOptions& so, const FormFactorOptions& fo,
+                             const TransportOptions& to, const CompressOptions& co, uint32_t outliers_per_row) {
+  Fingerprint f;
+  f.scene = scene_hash(scene);
+  f.patch_budget = so.patch_budget;
+  f.samples_per_patch = so.samples_per_patch;
+  f.rays_per_patch = fo.rays_per_patch;
+  f.bounces = to.bounces;
+  f.seed = so.seed;
+  f.shift = co.shift;
+  f.outliers_per_row = outliers_per_row;
+  f.order = uint32_t(co.order);
+  f.encoder = uint32_t(co.encoder);
+  f.flags = (co.normalize ? 1u : 0u) | (co.row_correction ? 2u : 0u);
+  Fnv h;
+  h.pod(f.patch_budget), h.pod(f.samples_per_patch), h.pod(f.rays_per_patch), h.pod(f.bounces), h.pod(f.seed);
+  h.pod(f.shift), h.pod(f.outliers_per_row), h.pod(f.order), h.pod(f.encoder), h.pod(f.flags);
+  h.pod(so.max_normal_angle_deg), h.pod(fo.seed), h.pod(uint8_t(fo.symmetrize)), h.pod(co.seed), h.pod(co.weight_floor);
+  f.settings = h.h;
+  return f;
+}
+
+// =============================================================================================
+// Writer
+// =============================================================================================
+
+void write_radz(const std::string& path, const Precomputed& d) {
+  const Patches& p = d.patches;
+  const CompressedTransport& t = d.transport;
+  const uint32_t n = t.n;
+  assert(p.size() == n && t.perm.size() == n);
+  const uint32_t m = n ? p.sample_begin[1] - p.sample_begin[0] : 0;
+  std::map<std::string, Out> sec;
+
+  Out& head = sec["HEAD"];
+  head.pod(n), head.pod(t.padded), head.pod(t.bounces), head.pod(uint32_t(3));
+  for (int c = 0; c < 3; ++c) head.pod(t.max[c]);
+  for (int c = 0; c < 3; ++c) head.pod(t.shift[c]);
+  head.pod(uint32_t(1));  // outlier rule 1: the largest `outliers_per_row` entries of each row
+  head.pod(t.outliers_per_row), head.pod(uint32_t(t.encoder)), head.pod(uint32_t(t.order));
+  head.pod(t.outlier_col_bytes()), head.pod(m), head.pod(uint32_t(t.outlier_col.size()));
+  assert(head.b.size() == kHeadBytes);
+
+  Out& fp = sec["FPRT"];
+  const Fingerprint& f = d.fingerprint;
+  fp.pod(f.scene), fp.pod(f.settings), fp.pod(f.patch_budget), fp.pod(f.samples_per_patch), fp.pod(f.rays_per_patch);
+  fp.pod(f.bounces), fp.pod(f.seed), fp.pod(f.shift), fp.pod(f.outliers_per_row), fp.pod(f.order), fp.pod(f.encoder),
+      fp.pod(f.flags);
+
+  Out& pt = sec["PTCH"];
+  for (uint32_t i = 0; i < n; ++i) {
+    pt.vec3(p.center[i]), pt.vec3(p.normal[i]), pt.pod(p.area[i]), pt.vec3(p.albedo[i]), pt.vec3(p.emission[i]);
+    pt.pod(p.voxel[i]);
+  }
+  for (size_t q = 0; q < size_t(n) * m; ++q) pt.vec3(p.sample_point[q]), pt.vec3(p.sample_normal[q]);
+
+  Out& grid = sec["GRID"];
+  grid.vec3(p.grid.origin), grid.pod(p.grid.cell);
+  for (int k = 0; k < 3; ++k) grid.pod(uint32_t(p.grid.dims[k]));
+
+  sec["PERM"].array(t.perm);
+
+  Out& ol = sec["OUTL"];
+  ol.array(t.outlier_begin);
+  for (uint32_t c : t.outlier_col) t.outlier_col_bytes() == 2 ? ol.pod(uint16_t(c)) : ol.pod(c);
+  ol.align(4);
+  for (const glm::vec3& v : t.outlier_value) ol.vec3(v);
+
+  Out& sc = sec["SCAL"];
+  for (const glm::vec3& v : t.row_scale) sc.vec3(v);
+  for (const glm::vec3& v : t.column_scale) sc.vec3(v);
+
+  sec["BC1B"].array(t.blocks);
+
+  // Layout: header, table, then the sections in kTags order, each 8-byte aligned.
+  const uint32_t count = uint32_t(std::size(kTags));
+  Out file;
+  file.b.resize(kHeaderBytes + count * kEntryBytes, 0);
+  Out table;
+  for (const char* tag : kTags) {
+    const Out& s = sec[tag];
+    file.align(8);
+    const uint64_t offset = file.b.size(), size = s.b.size();
+    file.b.insert(file.b.end(), s.b.begin(), s.b.end());
+    table.b.insert(table.b.end(), tag, tag + 4);
+    table.pod(crc32(s.b.data(), s.b.size())), table.pod(offset), table.pod(size);
+  }
+  std::memcpy(file.b.data() + kHeaderBytes, table.b.data(), table.b.size());
+  Out header;
+  header.b.insert(header.b.end(), kMagic, kMagic + 8);
+  header.pod(kVersion), header.pod(count), header.pod(uint64_t(file.b.size()));
+  header.pod(crc32(table.b.data(), table.b.size())), header.pod(uint32_t(0));
+  std::memcpy(file.b.data(), header.b.data(), kHeaderBytes);
+
+  write_file_atomic(path, file.b);
+}
+
+// =============================================================================================
+// Reader
+// =============================================================================================
+
+namespace {
+
+std::vector<uint8_t> read_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(path, 0, "cannot open file");
+  in.seekg(0, std::ios::end);
+  const std::streamoff size = in.tellg();
+  if (size < 0) throw Error(path, 0, "cannot read file");
+  in.seekg(0);
+  std::vector<uint8_t> data(static_cast<size_t>(size));
+  if (!in.read(reinterpret_cast<char*>(data.data()), size)) throw Error(path, 0, "cannot read file");
+  return data;
+}
+
+struct Table {
+  std::vector<RadzSection> sections;
+  std::map<std::string, size_t> index;
+};
+
+Table parse_table(const std::string& path, const std::vector<uint8_t>& data) {
+  if (data.size() < kHeaderBytes) throw Error(path, 0, "not a .radz file (too short for a header)");
+  if (std::memcmp(data.data(), kMagic, 8) != 0) throw Error(path, 0, "not a .radz file (wrong magic)");
+  In h(path, "header", data.data() + 8, kHeaderBytes - 8);
+  const uint32_t version = h.pod<uint32_t>(), count = h.pod<uint32_t>();
+  const uint64_t file_size = h.pod<uint64_t>();
+  const uint32_t table_crc = h.pod<uint32_t>();
+  if (version != kVersion) throw Error(path, 0, "unsupported .radz version " + std::to_string(version) + " (this build reads 1)");
+  if (file_size != data.size())
+    throw Error(path, 0, "file is " + std::to_string(data.size()) + " bytes but its header says " + std::to_string(file_size) + " (truncated?)");
+  if (count == 0 || count > 64 || kHeaderBytes + uint64_t(count) * kEntryBytes > data.size())
+    throw Error(path, 0, "section table is damaged");
+  if (crc32(data.data() + kHeaderBytes, count * kEntryBytes) != table_crc) throw Error(path, 0, "section table checksum mismatch");
+  Table t;
+  In e(path, "table", data.data() + kHeaderBytes, count * kEntryBytes);
+  uint64_t end_of_previous = kHeaderBytes + uint64_t(count) * kEntryBytes;
+  for (uint32_t k = 0; k < count; ++k) {
+    RadzSection s;
+    char tag[4];
+    for (char& c : tag) c = char(e.pod<uint8_t>());
+    s.tag.assign(tag, 4);
+    s.crc = e.pod<uint32_t>();
+    s.offset = e.pod<uint64_t>();
+    s.size = e.pod<uint64_t>();
+    if (s.offset < end_of_previous || s.offset > data.size() || s.size > data.size() - s.offset)
+      throw Error(path, 0, "section " + s.tag + " lies outside the file or overlaps another");
+    end_of_previous = s.offset + s.size;
+    if (t.index.count(s.tag)) throw Error(path, 0, "section " + s.tag + " appears twice");
+    t.index[s.tag] = t.sections.size();
+    t.sections.push_back(s);
+  }
+  return t;
+}
+
+}  // namespace
+
+std::vector<RadzSection> radz_sections(const std::string& path) {
+  const std::vector<uint8_t> data = read_file(path);
+  return parse_table(path, data).sections;
+}
+
+Precomputed read_radz(const std::string& path) {
+  const std::vector<uint8_t> data = read_file(path);
+  const Table table = parse_table(path, data);
+  auto section = [&](const char* tag) {
+    auto it = table.index.find(tag);
+    if (it == table.index.end()) throw Error(path, 0, std::string("section ") + tag + " is missing");
+    const RadzSection& s = table.sections[it->second];
+    if (crc32(data.data() + s.offset, s.size) != s.crc) throw Error(path, 0, std::string("section ") + tag + " checksum mismatch (file is corrupt)");
+    return In(path, tag, data.data() + s.offset, s.size);
+  };
+
+  Precomputed d;
+  CompressedTransport& t = d.transport;
+  Patches& p = d.patches;
+
+  In head = section("HEAD");
+  const uint32_t n = head.pod<uint32_t>();
+  t.n = n;
+  t.padded = head.pod<uint32_t>();
+  t.bounces = head.pod<uint32_t>();
+  if (head.pod<uint32_t>() != 3) head.fail("must have 3 channels");
+  for (float& v : t.max) v = head.finite();
+  for (float& v : t.shift) v = head.finite();
+  if (head.pod<uint32_t>() != 1) head.fail("names an unknown outlier rule");
+  t.outliers_per_row = head.pod<uint32_t>();
+  const uint32_t encoder = head.pod<uint32_t>(), order = head.pod<uint32_t>();
+  const uint32_t col_bytes = head.pod<uint32_t>(), m = head.pod<uint32_t>(), outliers = head.pod<uint32_t>();
+  head.end();
+  if (n == 0 || n > (1u << 20)) head.fail("has an impossible patch count " + std::to_string(n));
+  if (t.padded != ((n + 3) & ~3u)) head.fail("padded size does not match the patch count");
+  if (encoder > 2 || order > 2) head.fail("names an unknown encoder or order");
+  t.encoder = Encoder(encoder);
+  t.order = Order(order);
+  for (int c = 0; c < 3; ++c)
+    if (!(t.max[c] > 0.0f) || !(t.shift[c] > 0.0f) || t.shift[c] > 100.0f) head.fail("has a non-positive scale");
+  if (col_bytes != t.outlier_col_bytes()) head.fail("outlier column width does not fit the patch count");
+  if (m == 0 || m > 4096) head.fail("has an impossible sample count");
+  if (t.outliers_per_row > n || uint64_t(outliers) > uint64_t(n) * t.outliers_per_row) head.fail("outlier count exceeds its rule");
+
+  In fp = section("FPRT");
+  Fingerprint& f = d.fingerprint;
+  f.scene = fp.pod<uint64_t>(), f.settings = fp.pod<uint64_t>();
+  f.patch_budget = fp.pod<uint32_t>(), f.samples_per_patch = fp.pod<uint32_t>(), f.rays_per_patch = fp.pod<uint32_t>();
+  f.bounces = fp.pod<uint32_t>(), f.seed = fp.pod<uint64_t>(), f.shift = fp.finite();
+  f.outliers_per_row = fp.pod<uint32_t>(), f.order = fp.pod<uint32_t>(), f.encoder = fp.pod<uint32_t>(), f.flags = fp.pod<uint32_t>();
+  fp.end();
+
+  In grid = section("GRID");
+  p.grid.origin = grid.vec3();
+  p.grid.cell = grid.finite();
+  for (int k = 0; k < 3; ++k) {
+    const uint32_t dim = grid.pod<uint32_t>();
+    if (dim == 0 || dim > 65536) grid.fail("has an impossible dimension");
+    p.grid.dims[k] = int(dim);
+  }
+  grid.end();
+  if (!(p.grid.cell > 0.0f)) grid.fail("has a non-positive cell size");
+  const uint64_t cells = uint64_t(p.grid.dims.x) * p.grid.dims.y * p.grid.dims.z;
+  if (cells > (uint64_t(1) << 32)) grid.fail("has more cells than a 32-bit index");
+
+  In pt = section("PTCH");
+  p.center.resize(n), p.normal.resize(n), p.area.resize(n), p.albedo.resize(n), p.emission.resize(n), p.voxel.resize(n);
+  for (uint32_t i = 0; i < n; ++i) {
+    p.center[i] = pt.vec3(), p.normal[i] = pt.vec3(), p.area[i] = pt.finite(), p.albedo[i] = pt.vec3(), p.emission[i] = pt.vec3();
+    p.voxel[i] = pt.pod<uint32_t>();
+    if (!(p.area[i] > 0.0f) || std::abs(glm::length(p.normal[i]) - 1.0f) > 1e-3f) pt.fail("patch " + std::to_string(i) + " has a bad area or normal");
+    if (p.voxel[i] >= cells || (i > 0 && p.voxel[i] < p.voxel[i - 1])) pt.fail("patch " + std::to_string(i) + " has a bad voxel index");
+    if (glm::any(glm::lessThan(p.albedo[i], glm::vec3(0.0f))) || glm::any(glm::greaterThan(p.albedo[i], glm::vec3(1.0f))) ||
+        glm::any(glm::lessThan(p.emission[i], glm::vec3(0.0f))))
+      pt.fail("patch " + std::to_string(i) + " has an albedo outside [0, 1] or negative emission");
+  }
+  p.sample_begin.resize(n + 1);
+  for (uint32_t i = 0; i <= n; ++i) p.sample_begin[i] = i * m;
+  p.sample_point.resize(size_t(n) * m), p.sample_normal.resize(size_t(n) * m);
+  for (size_t q = 0; q < size_t(n) * m; ++q) p.sample_point[q] = pt.vec3(), p.sample_normal[q] = pt.vec3();
+  pt.end();
+
+  In perm = section("PERM");
+  perm.array(t.perm, n);
+  perm.end();
+  {
+    std::vector<uint8_t> seen(n, 0);
+    for (uint32_t a = 0; a < n; ++a) {
+      if (t.perm[a] >= n || seen[t.perm[a]]) perm.fail("is not a permutation (entry " + std::to_string(a) + ")");
+      seen[t.perm[a]] = 1;
+    }
+  }
+
+  In ol = section("OUTL");
+  ol.array(t.outlier_begin, uint64_t(n) + 1);
+  if (t.outlier_begin[0] != 0 || t.outlier_begin[n] != outliers) ol.fail("row index does not match the outlier count");
+  for (uint32_t i = 0; i < n; ++i)
+    if (t.outlier_begin[i + 1] < t.outlier_begin[i] || t.outlier_begin[i + 1] - t.outlier_begin[i] > t.outliers_per_row)
+      ol.fail("row " + std::to_string(i) + " has a bad outlier range");
+  t.outlier_col.resize(outliers);
+  for (uint32_t q = 0; q < outliers; ++q) t.outlier_col[q] = col_bytes == 2 ? ol.pod<uint16_t>() : ol.pod<uint32_t>();
+  ol.skip_to_alignment(4);
+  t.outlier_value.resize(outliers);
+  for (uint32_t q = 0; q < outliers; ++q) t.outlier_value[q] = ol.vec3();
+  ol.end();
+  for (uint32_t i = 0; i < n; ++i)
+    for (uint32_t q = t.outlier_begin[i]; q < t.outlier_begin[i + 1]; ++q)
+      if (t.outlier_col[q] >= n || (q > t.outlier_begin[i] && t.outlier_col[q] <= t.outlier_col[q - 1]))
+        ol.fail("row " + std::to_string(i) + " has an outlier column out of range or out of order");
+
+  In sc = section("SCAL");
+  t.row_scale.resize(n), t.column_scale.resize(n);
+  for (glm::vec3& v : t.row_scale) v = sc.vec3();
+  for (glm::vec3& v : t.column_scale) v = sc.vec3();
+  sc.end();
+
+  In bc = section("BC1B");
+  const uint64_t nb = t.padded / 4;
+  bc.array(t.blocks, nb * nb);
+  bc.end();
+  return d;
+}
+
+// =============================================================================================
+// DDS export (Microsoft "Programming Guide for DDS": DDS_HEADER with a DXT1 four-character code)
+// =============================================================================================
+
+void write_dds(const std::string& path, const CompressedTransport& t) {
+  Out o;
+  o.b.insert(o.b.end(), {'D', 'D', 'S', ' '});
+  const uint32_t flags = 0x1 | 0x2 | 0x4 | 0x1000 | 0x80000;  // CAPS HEIGHT WIDTH PIXELFORMAT LINEARSIZE
+  o.pod(uint32_t(124)), o.pod(flags), o.pod(t.padded), o.pod(t.padded), o.pod(uint32_t(t.block_bytes()));
+  o.pod(uint32_t(0)), o.pod(uint32_t(1));  // depth, mip levels
+  for (int k = 0; k < 11; ++k) o.pod(uint32_t(0));
+  o.pod(uint32_t(32)), o.pod(uint32_t(0x4));  // DDS_PIXELFORMAT: size, DDPF_FOURCC
+  o.b.insert(o.b.end(), {'D', 'X', 'T', '1'});
+  for (int k = 0; k < 5; ++k) o.pod(uint32_t(0));  // bit count and masks
+  o.pod(uint32_t(0x1000));                         // DDSCAPS_TEXTURE
+  for (int k = 0; k < 4; ++k) o.pod(uint32_t(0));  // caps2..4, reserved
+  o.array(t.blocks);  // block rows top to bottom, as DDS stores them
+  write_file_atomic(path, o.b);
+}
+
+}  // namespace radiosity
