@@ -56,7 +56,10 @@ add_executable(radiosity_tests
   tests/main.cpp
   tests/test_scene.cpp
   tests/test_simplify.cpp
-  tests/test_form_factors.cpp)
+  tests/test_form_factors.cpp
+  tests/test_transport.cpp
+  tests/test_compression.cpp
+  tests/test_radz.cpp)
 target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
 target_compile_definitions(radiosity_tests PRIVATE
   RADIOSITY_SAMPLES="${CMAKE_CURRENT_SOURCE_DIR}/samples"

@@ -453,9 +453,10 @@ void bc1_decode(uint64_t block, uint8_t texels[16][3]);
 // Encodes 16 RGB texels (row by row) with the chosen encoder. `weights` (16, or null for all ones)
 // scale each texel's squared error in our encoder's fit; stb and squish ignore them.
 uint64_t bc1_encode(const uint8_t texels[16][3], Encoder encoder, const float* weights = nullptr);
-// Rewrites a block into 4-colour mode (colour0 > colour1) with the same texels where possible: swaps
-// endpoints (and indices) when colour0 < colour1; when they are equal, moves colour1 one step away and
-// points every texel at the exact endpoint.
+// Rewrites a block into 4-colour mode (colour0 > colour1): swaps endpoints and indices when
+// colour0 < colour1 (texels at the endpoints keep their colour; the two others change meaning with
+// the mode); when they are equal, moves colour1 one step away and points every texel at the exact
+// endpoint (same texels).
 uint64_t bc1_force_four_colour(uint64_t block);
 uint64_t bc1_encode_stb(const uint8_t texels[16][3]);     // formats/bc1_stb.cpp
 uint64_t bc1_encode_squish(const uint8_t texels[16][3]);  // formats/bc1_squish.cpp

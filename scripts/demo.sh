@@ -3,8 +3,9 @@
 set -euo pipefail
 bin=${1:-build/radiosity}
 mkdir -p out
-echo "demo: the renderer is not built yet; running the furthest stage that exists (form factors)."
+echo "demo: the renderer is not built yet; running the furthest stage that exists (the precompute)."
 "$bin" info samples/CornellBox-Original.obj
 "$bin" patches samples/CornellBox-Original.obj out/cornell-patches.obj
-"$bin" bench formfactors samples/CornellBox-Original.obj
-echo "demo: patches written to out/cornell-patches.obj (open it in MeshLab or Blender)"
+"$bin" precompute samples/CornellBox-Original.obj out/cornell.radz
+"$bin" inspect out/cornell.radz
+echo "demo: wrote out/cornell-patches.obj (MeshLab, Blender) and out/cornell.radz"

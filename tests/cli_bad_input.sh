@@ -30,6 +30,20 @@ expect_error unknown-option "unknown option '--fast'" "$bin" patches "$tmp/ok.ob
 expect_error missing-value "needs a value" "$bin" bench formfactors "$tmp/ok.obj" --rays
 expect_error unknown-command "unknown command" "$bin" frobnicate
 expect_error unwritable "cannot write" "$bin" patches "$tmp/ok.obj" "$tmp/no/such/dir/p.obj"
+# .radz files: a good one, then damaged copies.
+"$bin" precompute "$samples/CornellBox-Original.obj" "$tmp/good.radz" --patches 100 >/dev/null 2>&1 || { echo "FAIL: precompute"; fail=1; }
+head -c 1000 "$tmp/good.radz" >"$tmp/truncated.radz"
+cp "$tmp/good.radz" "$tmp/flipped.radz"; printf '\xff' | dd of="$tmp/flipped.radz" bs=1 seek=5000 conv=notrunc 2>/dev/null
+printf 'not a radz file at all, just text\n' >"$tmp/text.radz"
+expect_error truncated-radz "truncated" "$bin" inspect "$tmp/truncated.radz"
+expect_error corrupt-radz "checksum mismatch" "$bin" inspect "$tmp/flipped.radz"
+expect_error not-radz "wrong magic" "$bin" export-dds "$tmp/text.radz" "$tmp/p8.dds"
+expect_error missing-radz "cannot open" "$bin" inspect "$tmp/none.radz"
+expect_error radz-extension "must end in .radz" "$bin" precompute "$tmp/ok.obj" "$tmp/p9.txt"
+expect_error bad-bounces "--bounces must be a whole number" "$bin" precompute "$tmp/ok.obj" "$tmp/p10.radz" --bounces 0
+expect_error bad-shift "--shift must be" "$bin" precompute "$tmp/ok.obj" "$tmp/p11.radz" --shift -2
+expect_error bad-order "--order must be" "$bin" precompute "$tmp/ok.obj" "$tmp/p12.radz" --order random
+for k in 8 9 10 11 12; do [ -e "$tmp/p$k.dds" ] || [ -e "$tmp/p$k.radz" ] && { echo "FAIL: output $k was written"; fail=1; }; done
 for k in 1 2 3 4 5 6 7; do [ -e "$tmp/p$k.obj" ] && { echo "FAIL: p$k.obj was written"; fail=1; }; done
 ls "$tmp" | grep -q '\.tmp$' && { echo "FAIL: temporary file left behind"; fail=1; }
 exit $fail

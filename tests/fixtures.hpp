@@ -1,0 +1,47 @@
+// tests/fixtures.hpp - a small precomputed Cornell box shared by the compression and .radz tests.
+#pragma once
+
+#include <map>
+
+#include "radiosity.hpp"
+#include "visibility.hpp"
+
+namespace radiosity::test {
+
+struct Precompute {
+  Scene scene;
+  Patches patches;
+  FormFactors f;
+  Transport t;
+  std::vector<glm::vec3> emitters;  // incident1 from the scene's light
+};
+
+// CornellBox-Original at about `budget` patches, exact transport; built once per budget.
+inline const Precompute& cornell_precompute(uint32_t budget) {
+  static std::map<uint32_t, Precompute> cache;
+  auto it = cache.find(budget);
+  if (it != cache.end()) return it->second;
+  Precompute p;
+  p.scene = load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj");
+  SimplifyOptions so;
+  so.patch_budget = budget;
+  p.patches = simplify(p.scene, so);
+  RayScene rays(p.scene);
+  p.f = form_factors(p.patches, rays, {});
+  p.t = transport(p.f, p.patches, {});
+  p.emitters = direct_from_emitters(p.f, p.patches);
+  return cache.emplace(budget, std::move(p)).first->second;
+}
+
+// Relative L2 error, area-weighted over patches.
+inline double relative_error(const Patches& p, const std::vector<glm::vec3>& exact, const std::vector<glm::vec3>& approx) {
+  double num = 0.0, den = 0.0;
+  for (size_t i = 0; i < exact.size(); ++i) {
+    const glm::dvec3 d = glm::dvec3(approx[i]) - glm::dvec3(exact[i]);
+    num += p.area[i] * glm::dot(d, d);
+    den += p.area[i] * glm::dot(glm::dvec3(exact[i]), glm::dvec3(exact[i]));
+  }
+  return std::sqrt(num / den);
+}
+
+}  // namespace radiosity::test

@@ -1,0 +1,160 @@
+// tests/test_compression.cpp - BC1 codec, log scale, reordering and the compressed product.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <cstring>
+#include <numeric>
+
+#include "fixtures.hpp"
+#include "radiosity.hpp"
+
+using namespace radiosity;
+using namespace radiosity::test;
+
+namespace {
+uint64_t make_block(uint32_t c0, uint32_t c1, uint32_t indices) { return uint64_t(indices) << 32 | uint64_t(c1) << 16 | c0; }
+}  // namespace
+
+TEST_CASE("the BC1 palette follows llvmpipe's rounding", "[bc1]") {
+  uint8_t pal[4][3];
+  bc1_palette(make_block(0xFFFF, 0x0000, 0), pal);  // white to black
+  // c2 = 255 + (85 * -255 >> 8) = 255 - 85, c3 = 255 + (170 * -255 >> 8) = 255 - 170 (shifts floor)
+  CHECK(int(pal[2][0]) == 170);
+  CHECK(int(pal[3][0]) == 85);
+  bc1_palette(make_block(0x0001, 0x0000, 0), pal);  // blue 1 (expands to 8) over black
+  CHECK(int(pal[0][2]) == 8);
+  CHECK(int(pal[2][2]) == 8 + ((85 * -8) >> 8));
+  // colour0 <= colour1 is 3-colour mode: c2 the mean, c3 black.
+  bc1_palette(make_block(0x0000, 0xFFFF, 0), pal);
+  CHECK(int(pal[2][1]) == 127);
+  CHECK(int(pal[3][1]) == 0);
+}
+
+TEST_CASE("BC1 encoding reproduces blocks that its palette can represent exactly", "[bc1]") {
+  for (Encoder enc : {Encoder::kOwn, Encoder::kStb}) {
+    CAPTURE(encoder_name(enc));
+    // Two colours that 565 represents exactly (bit-replicated), in a checkerboard.
+    const uint8_t a[3] = {255, 130, 66}, b[3] = {0, 32, 16};  // r5 31 / 0, g6 32 / 8, b5 8 / 2
+    uint8_t tex[16][3], dec[16][3];
+    for (int k = 0; k < 16; ++k) std::memcpy(tex[k], ((k + k / 4) & 1) ? a : b, 3);
+    const uint64_t block = bc1_encode(tex, enc);
+    CHECK((block & 0xFFFF) > (block >> 16 & 0xFFFF));  // 4-colour mode
+    bc1_decode(block, dec);
+    for (int k = 0; k < 16; ++k)
+      for (int c = 0; c < 3; ++c) REQUIRE(int(dec[k][c]) == int(tex[k][c]));
+    // A flat representable colour, black and white: exact, still in 4-colour mode.
+    for (int v : {0, 255, 132}) {
+      for (auto& t : tex) t[0] = t[2] = uint8_t(v == 132 ? 132 : v), t[1] = uint8_t(v == 132 ? 130 : v);  // 132 = r5 16
+      const uint64_t flat = bc1_encode(tex, enc);
+      CHECK((flat & 0xFFFF) > (flat >> 16 & 0xFFFF));
+      bc1_decode(flat, dec);
+      CAPTURE(v);
+      CHECK(int(dec[5][0]) == int(tex[5][0]));
+      CHECK(int(dec[5][1]) == int(tex[5][1]));
+    }
+  }
+}
+
+TEST_CASE("BC1 encoding of a smooth gradient stays within a few codes", "[bc1]") {
+  uint8_t tex[16][3], dec[16][3];
+  for (int k = 0; k < 16; ++k) tex[k][0] = tex[k][1] = tex[k][2] = uint8_t(100 + 4 * k);
+  for (Encoder enc : {Encoder::kOwn, Encoder::kStb, Encoder::kSquish}) {
+    bc1_decode(bc1_encode(tex, enc), dec);
+    int worst = 0;
+    for (int k = 0; k < 16; ++k)
+      for (int c = 0; c < 3; ++c) worst = std::max(worst, std::abs(int(dec[k][c]) - int(tex[k][c])));
+    CAPTURE(encoder_name(enc), worst);
+    CHECK(worst <= 10);  // range 60 over 4 palette entries: steps of 20, so at most 10 off
+  }
+}
+
+TEST_CASE("forcing 4-colour mode keeps the texels of 4-colour, endpoint-only and flat blocks", "[bc1]") {
+  for (uint64_t block : {make_block(0x5678, 0x1234, 0xE4E4E4E4u), make_block(0x1234, 0x5678, 0x11111111u),
+                         make_block(0x4321, 0x4321, 0x00000000u), make_block(0x0000, 0x0000, 0x0u)}) {
+    uint8_t before[16][3], after[16][3];
+    bc1_decode(block, before);
+    const uint64_t forced = bc1_force_four_colour(block);
+    CHECK((forced & 0xFFFF) > (forced >> 16 & 0xFFFF));
+    bc1_decode(forced, after);
+    CHECK(std::memcmp(before, after, sizeof before) == 0);
+  }
+}
+
+TEST_CASE("the log scale round trip stays within half a code and clips below its range", "[compression]") {
+  CompressedTransport c;
+  for (int ch = 0; ch < 3; ++ch) c.max[ch] = 2.0f, c.shift[ch] = 6.0f;
+  const float half_code = 0.5f * 6.0f / 255.0f;  // in nats
+  for (float v = 2.0f * std::exp(-5.9f); v <= 2.0f; v *= 1.01f) {
+    const float code = std::round((std::log(v / 2.0f) + 6.0f) * 255.0f / 6.0f);
+    const float back = c.decode(0, uint8_t(code));
+    CAPTURE(v, code, back);
+    REQUIRE(std::abs(std::log(back / v)) <= half_code + 1e-5f);
+  }
+  CHECK(c.decode(1, 0) == 0.0f);  // below the range
+  CHECK(c.decode(1, 255) == Approx(2.0f));
+}
+
+TEST_CASE("the compressed product matches the dense product on the Cornell box", "[compression]") {
+  const Precompute& p = cornell_precompute(600);
+  const uint32_t n = p.t.n;
+  std::vector<glm::vec3> exact(n), approx(n);
+  multiply_dense(p.t, p.emitters, exact);
+  const CompressedTransport c = compress(p.t, p.patches, {});
+  multiply(c, p.emitters, approx);
+  const double error = relative_error(p.patches, exact, approx);
+  CAPTURE(error, c.bits_per_element(), c.bc1_rmse);
+  CHECK(error < 0.03);
+  // The paper's preset is worse by several times at twice the storage.
+  const CompressedTransport paper = compress(p.t, p.patches, CompressOptions::paper());
+  multiply(paper, p.emitters, approx);
+  const double paper_error = relative_error(p.patches, exact, approx);
+  CAPTURE(paper_error, paper.bits_per_element());
+  CHECK(paper_error > 2.0 * error);
+  CHECK(paper.bits_per_element() > c.bits_per_element());
+}
+
+TEST_CASE("the similarity order lowers the BC1 error below the patch order", "[compression]") {
+  const Precompute& p = cornell_precompute(600);
+  CompressOptions none, similar;
+  none.order = Order::kNone;
+  similar.order = Order::kSimilarity;
+  const CompressedTransport a = compress(p.t, p.patches, none), b = compress(p.t, p.patches, similar);
+  CAPTURE(a.bc1_rmse, b.bc1_rmse);
+  CHECK(b.bc1_rmse * b.bc1_rmse * 2.0 < a.bc1_rmse * a.bc1_rmse);  // MSE at least 2x lower
+  std::vector<uint8_t> seen(p.t.n, 0);
+  for (uint32_t x : b.perm) seen.at(x)++;
+  CHECK(std::all_of(seen.begin(), seen.end(), [](uint8_t v) { return v == 1; }));
+}
+
+TEST_CASE("compressing a permuted matrix and un-permuting gives the same product within the codec error", "[compression]") {
+  const Precompute& p = cornell_precompute(300);
+  const uint32_t n = p.t.n;
+  // A random relabelling of the patches: S'_{q(i) q(j)} = S_ij.
+  std::vector<uint32_t> q(n);
+  std::iota(q.begin(), q.end(), 0u);
+  uint64_t state = 12345;
+  for (uint32_t k = n - 1; k > 0; --k) {
+    state = state * 6364136223846793005ull + 1442695040888963407ull;
+    std::swap(q[k], q[(state >> 33) % (k + 1)]);
+  }
+  Transport t2;
+  t2.n = n;
+  Patches p2 = p.patches;
+  for (int c = 0; c < 3; ++c) {
+    t2.s[c].resize(size_t(n) * n);
+    for (uint32_t i = 0; i < n; ++i)
+      for (uint32_t j = 0; j < n; ++j) t2.s[c][size_t(q[i]) * n + q[j]] = p.t.s[c][size_t(i) * n + j];
+  }
+  for (uint32_t i = 0; i < n; ++i) p2.albedo[q[i]] = p.patches.albedo[i], p2.center[q[i]] = p.patches.center[i];
+  std::vector<glm::vec3> x2(n), exact(n), y1(n), y2(n), y2back(n);
+  for (uint32_t i = 0; i < n; ++i) x2[q[i]] = p.emitters[i];
+  multiply_dense(p.t, p.emitters, exact);
+  multiply(compress(p.t, p.patches, {}), p.emitters, y1);
+  multiply(compress(t2, p2, {}), x2, y2);
+  for (uint32_t i = 0; i < n; ++i) y2back[i] = y2[q[i]];
+  const double e1 = relative_error(p.patches, exact, y1), e2 = relative_error(p.patches, exact, y2back);
+  CAPTURE(e1, e2);
+  CHECK(e1 < 0.04);
+  CHECK(e2 < 0.04);
+  CHECK(relative_error(p.patches, y1, y2back) < 0.06);
+}

@@ -1,0 +1,194 @@
+// tests/test_radz.cpp - the .radz container: lossless round trip and rejection of damaged files;
+// the DDS export read back through OpenImageIO.
+#include <catch2/catch.hpp>
+#include <OpenImageIO/imageio.h>
+
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+
+#include "fixtures.hpp"
+#include "radiosity.hpp"
+
+using namespace radiosity;
+using namespace radiosity::test;
+using Catch::Matchers::Contains;
+
+namespace {
+
+std::string temp_path(const std::string& name) {
+  auto dir = std::filesystem::temp_directory_path() / "radiosity-tests";
+  std::filesystem::create_directories(dir);
+  return (dir / name).string();
+}
+
+const Precomputed& sample() {
+  static const Precomputed d = [] {
+    const Precompute& p = cornell_precompute(300);
+    Precomputed out;
+    out.patches = p.patches;
+    out.transport = compress(p.t, p.patches, {});
+    out.fingerprint = make_fingerprint(p.scene, {}, {}, {}, {}, out.transport.outliers_per_row);
+    return out;
+  }();
+  return d;
+}
+
+std::vector<uint8_t> bytes_of(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::vector<uint8_t>(std::istreambuf_iterator<char>(in), {});
+}
+
+void put(const std::string& path, const std::vector<uint8_t>& b) {
+  std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(b.data()), std::streamsize(b.size()));
+}
+
+}  // namespace
+
+TEST_CASE("a .radz round trip is lossless for what it stores", "[radz]") {
+  const Precomputed& d = sample();
+  const std::string path = temp_path("roundtrip.radz");
+  write_radz(path, d);
+  CHECK(!std::filesystem::exists(path + ".tmp"));
+  const Precomputed r = read_radz(path);
+  const CompressedTransport &a = d.transport, &b = r.transport;
+  CHECK(r.fingerprint == d.fingerprint);
+  CHECK(r.fingerprint.shift == d.fingerprint.shift);
+  CHECK(b.n == a.n);
+  CHECK(b.padded == a.padded);
+  CHECK(b.bounces == a.bounces);
+  CHECK(std::memcmp(b.max, a.max, sizeof a.max) == 0);
+  CHECK(std::memcmp(b.shift, a.shift, sizeof a.shift) == 0);
+  CHECK(b.perm == a.perm);
+  CHECK(b.outlier_begin == a.outlier_begin);
+  CHECK(b.outlier_col == a.outlier_col);
+  CHECK(b.outlier_value == a.outlier_value);
+  CHECK(b.row_scale == a.row_scale);
+  CHECK(b.column_scale == a.column_scale);
+  CHECK(b.blocks == a.blocks);
+  CHECK(b.order == a.order);
+  CHECK(b.encoder == a.encoder);
+  const Patches &p = d.patches, &q = r.patches;
+  CHECK(q.center == p.center);
+  CHECK(q.normal == p.normal);
+  CHECK(q.area == p.area);
+  CHECK(q.albedo == p.albedo);
+  CHECK(q.emission == p.emission);
+  CHECK(q.voxel == p.voxel);
+  CHECK(q.sample_begin == p.sample_begin);
+  CHECK(q.sample_point == p.sample_point);
+  CHECK(q.sample_normal == p.sample_normal);
+  CHECK(q.grid.origin == p.grid.origin);
+  CHECK(q.grid.cell == p.grid.cell);
+  CHECK(q.grid.dims == p.grid.dims);
+  // The product from the file equals the product from memory, bit for bit.
+  std::vector<glm::vec3> y1(a.n), y2(a.n);
+  multiply(a, cornell_precompute(300).emitters, y1);
+  multiply(b, cornell_precompute(300).emitters, y2);
+  CHECK(y1 == y2);
+}
+
+TEST_CASE("a .radz with a wrong magic, a truncation or a flipped byte is rejected with a clear error", "[radz]") {
+  const std::string good = temp_path("good.radz"), bad = temp_path("bad.radz");
+  write_radz(good, sample());
+  const std::vector<uint8_t> bytes = bytes_of(good);
+
+  std::vector<uint8_t> b = bytes;
+  b[0] = 'X';
+  put(bad, b);
+  CHECK_THROWS_WITH(read_radz(bad), Contains("bad.radz") && Contains("wrong magic"));
+
+  // Truncation at every section boundary (and inside the header and table).
+  std::vector<size_t> cuts = {0, 4, 16, 31, 40};
+  for (const RadzSection& s : radz_sections(good)) cuts.push_back(size_t(s.offset)), cuts.push_back(size_t(s.offset + s.size / 2));
+  for (size_t cut : cuts) {
+    put(bad, std::vector<uint8_t>(bytes.begin(), bytes.begin() + std::min(cut, bytes.size() - 1)));
+    CAPTURE(cut);
+    CHECK_THROWS_AS(read_radz(bad), Error);
+  }
+
+  // One flipped bit in each section, and in the table, is caught by a checksum.
+  for (const RadzSection& s : radz_sections(good)) {
+    b = bytes;
+    b[size_t(s.offset + s.size / 2)] ^= 0x10;
+    put(bad, b);
+    CAPTURE(s.tag);
+    CHECK_THROWS_WITH(read_radz(bad), Contains("section " + s.tag + " checksum mismatch"));
+  }
+  b = bytes;
+  b[32 + 9] ^= 1;  // an offset in the table
+  put(bad, b);
+  CHECK_THROWS_WITH(read_radz(bad), Contains("table checksum"));
+  CHECK_THROWS_WITH(read_radz(temp_path("missing.radz")), Contains("cannot open"));
+}
+
+TEST_CASE("a .radz whose permutation repeats a patch is rejected even with valid checksums", "[radz]") {
+  Precomputed d = sample();
+  d.transport.perm[1] = d.transport.perm[0];
+  const std::string path = temp_path("badperm.radz");
+  write_radz(path, d);
+  CHECK_THROWS_WITH(read_radz(path), Contains("section PERM is not a permutation"));
+  d = sample();
+  d.transport.outlier_col[0] = d.transport.n + 5;
+  write_radz(path, d);
+  CHECK_THROWS_WITH(read_radz(path), Contains("section OUTL") && Contains("out of range"));
+}
+
+// OpenImageIO 2.4's DDS decoder expands 565 endpoints and interpolates its own way: measured over
+// all endpoint pairs, red and blue differ from llvmpipe's palette by at most 1 LSB, green (6-bit
+// endpoints) by at most 2 LSB in the interpolated entries.
+TEST_CASE("the DDS export decodes through OpenImageIO to our texels within 1 LSB (2 in green)", "[radz][dds]") {
+  const CompressedTransport& t = sample().transport;
+  const std::string path = temp_path("blocks.dds");
+  write_dds(path, t);
+  auto in = OIIO::ImageInput::open(path);
+  REQUIRE(in);
+  REQUIRE(in->spec().width == int(t.padded));
+  REQUIRE(in->spec().height == int(t.padded));
+  const int nc = in->spec().nchannels;
+  std::vector<uint8_t> pixels(size_t(t.padded) * t.padded * nc);
+  REQUIRE(in->read_image(0, 0, 0, nc, OIIO::TypeDesc::UINT8, pixels.data()));
+  const uint32_t nb = t.padded / 4;
+  int worst[3] = {0, 0, 0};
+  size_t beyond_one = 0, total = 0;
+  for (uint32_t by = 0; by < nb; ++by)
+    for (uint32_t bx = 0; bx < nb; ++bx) {
+      uint8_t dec[16][3];
+      bc1_decode(t.blocks[size_t(by) * nb + bx], dec);
+      for (int k = 0; k < 16; ++k)
+        for (int c = 0; c < 3; ++c) {
+          const size_t at = ((size_t(4 * by + k / 4)) * t.padded + 4 * bx + k % 4) * nc + c;
+          const int d = std::abs(int(pixels[at]) - int(dec[k][c]));
+          worst[c] = std::max(worst[c], d);
+          beyond_one += d > 1;
+          ++total;
+        }
+    }
+  CAPTURE(worst[0], worst[1], worst[2], beyond_one, total);
+  CHECK(worst[0] <= 1);
+  CHECK(worst[1] <= 2);
+  CHECK(worst[2] <= 1);
+  CHECK(double(beyond_one) < 0.01 * double(total));
+}
+
+TEST_CASE("random damage to a .radz never crashes the reader", "[radz]") {
+  const std::string good = temp_path("fuzz-good.radz"), bad = temp_path("fuzz.radz");
+  write_radz(good, sample());
+  const std::vector<uint8_t> bytes = bytes_of(good);
+  uint64_t state = 99;
+  auto next = [&] { return (state = state * 6364136223846793005ull + 1442695040888963407ull) >> 33; };
+  int rejected = 0;
+  for (int k = 0; k < 200; ++k) {
+    std::vector<uint8_t> b = bytes;
+    const int flips = 1 + int(next() % 4);
+    for (int f = 0; f < flips; ++f) b[next() % (k % 2 ? 256 : b.size())] = uint8_t(next());  // odd k: header and table
+    if (k % 5 == 0) b.resize(next() % b.size());
+    put(bad, b);
+    try {
+      read_radz(bad);
+    } catch (const Error&) {
+      ++rejected;
+    }
+  }
+  CHECK(rejected >= 190);  // a few flips land in bytes nothing depends on (reserved, padding)
+}

@@ -1,0 +1,133 @@
+// tests/test_transport.cpp - the multi-bounce matrix S against explicit sums, series and furnaces.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+
+#include "radiosity.hpp"
+#include "scenes.hpp"
+#include "visibility.hpp"
+
+using namespace radiosity;
+using namespace radiosity::test;
+
+namespace {
+
+struct Setup {
+  Scene scene;
+  Patches patches;
+  FormFactors f;
+};
+
+Setup closed_box(float albedo, glm::vec3 emission, uint32_t budget = 96) {
+  Setup s;
+  add_box(s.scene, {0, 0, 0}, {1, 1, 1}, add_material(s.scene, glm::vec3(albedo), emission), /*inward=*/true);
+  s.scene = finished(s.scene);
+  SimplifyOptions so;
+  so.patch_budget = budget;
+  s.patches = simplify(s.scene, so);
+  RayScene rays(s.scene);
+  FormFactorOptions fo;
+  fo.rays_per_patch = 4096;
+  s.f = form_factors(s.patches, rays, fo);
+  return s;
+}
+
+Setup cornell(uint32_t budget) {
+  Setup s;
+  s.scene = load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj");
+  SimplifyOptions so;
+  so.patch_budget = budget;
+  s.patches = simplify(s.scene, so);
+  RayScene rays(s.scene);
+  s.f = form_factors(s.patches, rays, {});
+  return s;
+}
+
+// A_c = F diag(rho_c) as doubles.
+std::vector<double> coloured(const Setup& s, int c) {
+  const uint32_t n = s.f.n;
+  std::vector<double> a(size_t(n) * n);
+  for (uint32_t i = 0; i < n; ++i)
+    for (uint32_t j = 0; j < n; ++j) a[size_t(i) * n + j] = double(s.f(i, j)) * s.patches.albedo[j][c];
+  return a;
+}
+
+std::vector<double> product(uint32_t n, const std::vector<double>& a, const std::vector<double>& b) {
+  std::vector<double> c(size_t(n) * n, 0.0);
+  for (uint32_t i = 0; i < n; ++i)
+    for (uint32_t k = 0; k < n; ++k) {
+      const double x = a[size_t(i) * n + k];
+      if (x == 0.0) continue;
+      for (uint32_t j = 0; j < n; ++j) c[size_t(i) * n + j] += x * b[size_t(k) * n + j];
+    }
+  return c;
+}
+
+double max_abs_difference(const std::vector<float>& s, const std::vector<double>& ref) {
+  double worst = 0.0;
+  for (size_t q = 0; q < ref.size(); ++q) worst = std::max(worst, std::abs(double(s[q]) - ref[q]));
+  return worst;
+}
+
+}  // namespace
+
+TEST_CASE("k-bounce transport matches the explicit sums A + ... + A^(k-1)", "[transport]") {
+  const Setup s = cornell(150);
+  const uint32_t n = s.f.n;
+  for (int c : {0, 2}) {
+    const std::vector<double> a = coloured(s, c);
+    std::vector<double> sum(size_t(n) * n, 0.0), power = a;
+    for (uint32_t k = 2; k <= 9; ++k) {
+      for (size_t q = 0; q < sum.size(); ++q) sum[q] += power[q];  // sum = A + ... + A^(k-1)
+      power = product(n, power, a);
+      if (k != 2 && k != 3 && k != 4 && k != 6 && k != 9) continue;
+      TransportOptions o;
+      o.bounces = k;
+      const Transport t = transport(s.f, s.patches, o);
+      CAPTURE(c, k);
+      CHECK(max_abs_difference(t.s[c], sum) < 1e-5);
+    }
+    TransportOptions one;
+    one.bounces = 1;
+    const Transport t1 = transport(s.f, s.patches, one);
+    CHECK(max_abs_difference(t1.s[c], std::vector<double>(size_t(n) * n, 0.0)) == 0.0);  // direct light only
+  }
+}
+
+TEST_CASE("the exact transport matches a long Neumann series for albedo 0.5", "[transport]") {
+  const Setup s = closed_box(0.5f, glm::vec3(0.0f));
+  const uint32_t n = s.f.n;
+  const std::vector<double> a = coloured(s, 1);
+  std::vector<double> sum(size_t(n) * n, 0.0), power = a;
+  for (int k = 1; k <= 60; ++k) {  // 0.5^60 ~ 1e-18
+    for (size_t q = 0; q < sum.size(); ++q) sum[q] += power[q];
+    power = product(n, power, a);
+  }
+  const Transport t = transport(s.f, s.patches, {});
+  CHECK(t.spectral_radius[1] == Approx(0.5).epsilon(0.01));
+  CHECK(max_abs_difference(t.s[1], sum) < 1e-5);
+}
+
+TEST_CASE("furnace: a closed box of albedo 0.9 and uniform emission has B = E / (1 - rho)", "[transport]") {
+  const float rho = 0.9f, radiance = 2.0f;
+  const Setup s = closed_box(rho, glm::vec3(radiance));
+  const Transport t = transport(s.f, s.patches, {});
+  const uint32_t n = s.f.n;
+  const std::vector<glm::vec3> h1 = direct_from_emitters(s.f, s.patches);
+  std::vector<glm::vec3> indirect(n);
+  multiply_dense(t, h1, indirect);
+  const float e = float(M_PI) * radiance;  // emitted radiosity
+  for (uint32_t i = 0; i < n; ++i) {
+    const glm::vec3 b = s.patches.emission[i] * float(M_PI) + s.patches.albedo[i] * (h1[i] + indirect[i]);
+    CAPTURE(i);
+    REQUIRE(b.g == Approx(e / (1.0f - rho)).epsilon(0.01));
+  }
+}
+
+TEST_CASE("a closed box of albedo 1 is refused: its transport cannot converge", "[transport]") {
+  const Setup s = closed_box(1.0f, glm::vec3(0.0f), 54);
+  CHECK_THROWS_WITH(transport(s.f, s.patches, {}), Catch::Matchers::Contains("does not converge"));
+  TransportOptions finite;
+  finite.bounces = 4;  // a finite sum is always defined
+  CHECK_NOTHROW(transport(s.f, s.patches, finite));
+}
