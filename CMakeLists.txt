@@ -22,6 +22,8 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(OIIO REQUIRED IMPORTED_TARGET OpenImageIO)
 pkg_check_modules(OPENBLAS REQUIRED IMPORTED_TARGET openblas)
 pkg_check_modules(STB REQUIRED IMPORTED_TARGET stb)
+pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
+pkg_check_modules(EGL REQUIRED IMPORTED_TARGET egl)
 # libsquish: Debian 12's libsquish.pc points its include path at "/include"; find it directly.
 find_library(SQUISH_LIBRARY squish REQUIRED)
 find_package(Catch2 2 REQUIRED)
@@ -41,11 +43,14 @@ add_library(radiosity_core STATIC
   formats/image.cpp
   formats/radz.cpp
   formats/bc1_stb.cpp
-  formats/bc1_squish.cpp)
+  formats/bc1_squish.cpp
+  gl/context.cpp
+  gl/osmesa.cpp
+  gl/egl.cpp)
 target_include_directories(radiosity_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(radiosity_core PRIVATE ${RADIOSITY_WARNINGS})
 target_link_libraries(radiosity_core PUBLIC glm::glm TBB::tbb
-  PRIVATE embree tinyobjloader::tinyobjloader TinyGLTF::TinyGLTF PkgConfig::OIIO PkgConfig::OPENBLAS PkgConfig::STB ${SQUISH_LIBRARY})
+  PRIVATE embree tinyobjloader::tinyobjloader TinyGLTF::TinyGLTF PkgConfig::OIIO PkgConfig::OPENBLAS PkgConfig::STB ${SQUISH_LIBRARY} PkgConfig::OSMESA PkgConfig::EGL)
 
 add_executable(radiosity main.cpp)
 target_compile_options(radiosity PRIVATE ${RADIOSITY_WARNINGS})
@@ -59,7 +64,8 @@ add_executable(radiosity_tests
   tests/test_form_factors.cpp
   tests/test_transport.cpp
   tests/test_compression.cpp
-  tests/test_radz.cpp)
+  tests/test_radz.cpp
+  tests/test_gl.cpp)
 target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
 target_compile_definitions(radiosity_tests PRIVATE
   RADIOSITY_SAMPLES="${CMAKE_CURRENT_SOURCE_DIR}/samples"
