@@ -46,7 +46,8 @@ add_library(radiosity_core STATIC
   formats/bc1_squish.cpp
   gl/context.cpp
   gl/osmesa.cpp
-  gl/egl.cpp)
+  gl/egl.cpp
+  gl/passes.cpp)
 target_include_directories(radiosity_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(radiosity_core PRIVATE ${RADIOSITY_WARNINGS})
 target_link_libraries(radiosity_core PUBLIC glm::glm TBB::tbb
@@ -75,4 +76,6 @@ add_dependencies(radiosity_tests radiosity)
 include(Catch)
 catch_discover_tests(radiosity_tests)
 add_test(NAME cli_bad_input COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_bad_input.sh $<TARGET_FILE:radiosity>
+  ${CMAKE_CURRENT_SOURCE_DIR}/samples)
+add_test(NAME cli_oneshot COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_oneshot.sh $<TARGET_FILE:radiosity>
   ${CMAKE_CURRENT_SOURCE_DIR}/samples)

@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <filesystem>
 #include <cmath>
 #include <cstdio>
 #include <map>
@@ -14,6 +15,7 @@
 #include <vector>
 
 #include "radiosity.hpp"
+#include "gl/passes.hpp"
 #include "linalg.hpp"
 #include "visibility.hpp"
 
@@ -26,6 +28,13 @@ double seconds_since(Clock::time_point t0) { return std::chrono::duration<double
 
 const char* kUsage =
     "usage:\n"
+    "  radiosity SCENE OUT.(png|exr) [render options] [precompute options] [--radz FILE]\n"
+    "                                                    precompute (or reuse --radz) and render\n"
+    "  radiosity render SCENE FILE.radz OUT.(png|exr) [render options]\n"
+    "render options: --light point:X,Y,Z:R,G,B | spot:X,Y,Z:DX,DY,DZ:R,G,B[:OUTER[:INNER]] |\n"
+    "                directional:DX,DY,DZ:R,G,B (repeatable; degrees; see README for units)\n"
+    "                --camera EX,EY,EZ,TX,TY,TZ --fov DEGREES --size WxH --exposure EV\n"
+    "                --gl osmesa|egl --matvec cpu|gl --bake OUT.glb --stats FILE.json --quiet\n"
     "  radiosity info SCENE                              load a scene and print what it holds\n"
     "  radiosity patches SCENE OUT.obj [--patches N]     voxel-simplify, write patches as a coloured mesh\n"
     "  radiosity bench formfactors SCENE [--patches N] [--rays R] [--seed S] [--threads T]\n"
@@ -324,6 +333,7 @@ int cmd_precompute(const Args& args) {
   const Transport t = transport(f, d.patches, to);
   auto t2 = Clock::now();
   d.transport = compress(t, d.patches, co);
+  d.emitter_irradiance = direct_from_emitters(f, d.patches);
   const double t_compress = seconds_since(t2);
   d.fingerprint = make_fingerprint(scene, so, fo, to, co, d.transport.outliers_per_row);
   write_radz(out, d);
@@ -363,6 +373,328 @@ int cmd_export_dds(const Args& args) {
   return 0;
 }
 
+// ---- rendering ----
+
+std::vector<float> numbers(const std::string& text, size_t count, const std::string& what) {
+  std::vector<float> out;
+  size_t at = 0;
+  while (at <= text.size()) {
+    size_t comma = text.find(',', at);
+    const std::string token = text.substr(at, comma == std::string::npos ? std::string::npos : comma - at);
+    char* end = nullptr;
+    const double v = std::strtod(token.c_str(), &end);
+    if (token.empty() || *end != '\0' || !std::isfinite(v)) throw Error(what + ": '" + token + "' is not a number");
+    out.push_back(float(v));
+    if (comma == std::string::npos) break;
+    at = comma + 1;
+  }
+  if (out.size() != count) throw Error(what + " needs " + std::to_string(count) + " comma-separated numbers, got '" + text + "'");
+  return out;
+}
+
+glm::vec3 vec3_of(const std::vector<float>& v, size_t at = 0) { return {v[at], v[at + 1], v[at + 2]}; }
+
+// --light forms; colours are intensity (point, spot) or irradiance (directional), see README.
+Light parse_light(const std::string& spec) {
+  std::vector<std::string> parts;
+  for (size_t at = 0;;) {
+    size_t colon = spec.find(':', at);
+    parts.push_back(spec.substr(at, colon == std::string::npos ? std::string::npos : colon - at));
+    if (colon == std::string::npos) break;
+    at = colon + 1;
+  }
+  const std::string what = "--light " + spec;
+  Light l;
+  l.name = spec;
+  auto color = [&](const std::string& t) {
+    glm::vec3 c = vec3_of(numbers(t, 3, what));
+    if (glm::any(glm::lessThan(c, glm::vec3(0.0f)))) throw Error(what + ": negative intensity");
+    return c;
+  };
+  if (parts[0] == "point" && parts.size() == 3) {
+    l.type = Light::Type::kPoint;
+    l.position = vec3_of(numbers(parts[1], 3, what));
+    l.intensity = color(parts[2]);
+  } else if (parts[0] == "spot" && parts.size() >= 4 && parts.size() <= 6) {
+    l.type = Light::Type::kSpot;
+    l.position = vec3_of(numbers(parts[1], 3, what));
+    l.direction = vec3_of(numbers(parts[2], 3, what));
+    l.intensity = color(parts[3]);
+    l.outer_cone = glm::radians(parts.size() > 4 ? numbers(parts[4], 1, what)[0] : 45.0f);
+    l.inner_cone = glm::radians(parts.size() > 5 ? numbers(parts[5], 1, what)[0] : 0.0f);
+    if (!(l.outer_cone > 0.0f && l.outer_cone <= glm::radians(90.0f) && l.inner_cone >= 0.0f && l.inner_cone <= l.outer_cone))
+      throw Error(what + ": cone angles must satisfy 0 <= inner <= outer <= 90 degrees, outer > 0");
+    if (glm::length(l.direction) == 0.0f) throw Error(what + ": zero direction");
+  } else if (parts[0] == "directional" && parts.size() == 3) {
+    l.type = Light::Type::kDirectional;
+    l.direction = vec3_of(numbers(parts[1], 3, what));
+    l.intensity = color(parts[2]);
+    if (glm::length(l.direction) == 0.0f) throw Error(what + ": zero direction");
+  } else {
+    throw Error(what + ": expected point:X,Y,Z:R,G,B, spot:X,Y,Z:DX,DY,DZ:R,G,B[:OUTER[:INNER]] or directional:DX,DY,DZ:R,G,B");
+  }
+  return l;
+}
+
+struct Stats {
+  std::vector<std::pair<std::string, double>> seconds;
+  std::vector<std::pair<std::string, double>> bytes;
+  void time(const std::string& k, double v) { seconds.push_back({k, v}); }
+  void size(const std::string& k, double v) { bytes.push_back({k, v}); }
+  void write(const std::string& path) const {
+    std::string j = "{\n  \"seconds\": {";
+    for (size_t i = 0; i < seconds.size(); ++i)
+      j += (i ? ", " : "") + std::string("\"") + seconds[i].first + "\": " + std::to_string(seconds[i].second);
+    j += "},\n  \"bytes\": {";
+    for (size_t i = 0; i < bytes.size(); ++i)
+      j += (i ? ", " : "") + std::string("\"") + bytes[i].first + "\": " + std::to_string(uint64_t(bytes[i].second));
+    j += "}\n}\n";
+    write_file_atomic(path, std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(j.data()), j.size()));
+  }
+};
+
+struct RenderSettings {
+  std::vector<Light> extra_lights;
+  bool has_camera = false;
+  Camera camera;
+  int width = 512, height = 512;
+  float exposure = 0.0f;
+  gl::Backend backend = gl::Backend::kOsmesa;
+  bool matvec_gl = false;
+  std::string bake, stats;
+  bool quiet = false;
+};
+
+RenderSettings render_settings(const Args& args, const std::vector<std::string>& lights) {
+  RenderSettings r;
+  for (const std::string& l : lights) r.extra_lights.push_back(parse_light(l));
+  if (args.has("camera")) {
+    const std::vector<float> c = numbers(args.options.at("camera"), 6, "--camera");
+    r.has_camera = true;
+    r.camera.eye = vec3_of(c, 0);
+    r.camera.target = vec3_of(c, 3);
+    if (glm::length(r.camera.target - r.camera.eye) == 0.0f) throw Error("--camera: eye and target coincide");
+    const glm::vec3 dir = glm::normalize(r.camera.target - r.camera.eye);
+    r.camera.up = std::abs(dir.y) > 0.99f ? glm::vec3(0, 0, -1) : glm::vec3(0, 1, 0);
+  }
+  if (args.has("fov")) {
+    const float fov = numbers(args.options.at("fov"), 1, "--fov")[0];
+    if (!(fov > 0.5f && fov < 179.0f)) throw Error("--fov must be in (0.5, 179) degrees");
+    r.camera.yfov = glm::radians(fov);
+  } else {
+    r.camera.yfov = glm::radians(39.6f);
+  }
+  if (args.has("size")) {
+    const std::string& v = args.options.at("size");
+    int w = 0, h = 0;
+    char x = 0, extra = 0;
+    if (std::sscanf(v.c_str(), "%d%c%d%c", &w, &x, &h, &extra) != 3 || x != 'x' || w < 1 || h < 1 || w > 16384 || h > 16384)
+      throw Error("--size must be WxH with 1 <= W, H <= 16384, got '" + v + "'");
+    r.width = w, r.height = h;
+  }
+  if (args.has("exposure")) r.exposure = numbers(args.options.at("exposure"), 1, "--exposure")[0];
+  if (args.has("gl")) {
+    const std::string& v = args.options.at("gl");
+    if (v == "osmesa") r.backend = gl::Backend::kOsmesa;
+    else if (v == "egl") r.backend = gl::Backend::kEgl;
+    else throw Error("--gl must be osmesa or egl, got '" + v + "'");
+  }
+  if (args.has("matvec")) {
+    const std::string& v = args.options.at("matvec");
+    if (v != "cpu" && v != "gl") throw Error("--matvec must be cpu or gl, got '" + v + "'");
+    r.matvec_gl = v == "gl";
+  }
+  if (args.has("bake")) r.bake = args.options.at("bake");
+  if (args.has("stats")) r.stats = args.options.at("stats");
+  r.quiet = args.has("quiet");
+  return r;
+}
+
+// The camera: the scene's first, else --camera, else the bounds seen from +z (the Cornell boxes'
+// open side) so that they fill the vertical field of view.
+Camera choose_camera(const Scene& scene, const RenderSettings& r) {
+  if (r.has_camera) return r.camera;
+  if (!scene.cameras.empty()) return scene.cameras[0];
+  Camera c = r.camera;
+  const Bounds& b = scene.bounds;
+  const glm::vec3 center = 0.5f * (b.lo + b.hi), e = b.extent();
+  const float half = 0.5f * std::max(e.x, e.y) * 1.1f;
+  c.target = center;
+  c.eye = center + glm::vec3(0, 0, 0.5f * e.z + half / std::tan(0.5f * c.yfov));
+  c.up = {0, 1, 0};
+  return c;
+}
+
+// Precompute options shared by the one-shot command and `precompute`.
+struct PrecomputeSettings {
+  SimplifyOptions so;
+  FormFactorOptions fo;
+  TransportOptions to;
+  CompressOptions co;
+};
+
+PrecomputeSettings precompute_settings(const Args& args) {
+  PrecomputeSettings p;
+  p.co = compress_options(args);
+  p.to.bounces = bounces_option(args);
+  p.so = simplify_options(args);
+  p.fo.rays_per_patch = uint32_t(args.integer("rays", 0, 0, 1u << 24));
+  p.fo.seed = p.so.seed;
+  p.fo.progress = isatty(2);
+  return p;
+}
+
+Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Stats& stats, bool quiet) {
+  Precomputed d;
+  auto t0 = Clock::now();
+  d.patches = simplify(scene, ps.so);
+  stats.time("simplify", seconds_since(t0));
+  auto t1 = Clock::now();
+  RayScene rays(scene);
+  const FormFactors f = form_factors(d.patches, rays, ps.fo);
+  stats.time("form_factors", seconds_since(t1));
+  auto t2 = Clock::now();
+  const Transport t = transport(f, d.patches, ps.to);
+  stats.time("transport", seconds_since(t2));
+  auto t3 = Clock::now();
+  d.transport = compress(t, d.patches, ps.co);
+  stats.time("compress", seconds_since(t3));
+  d.emitter_irradiance = direct_from_emitters(f, d.patches);
+  d.fingerprint = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, d.transport.outliers_per_row);
+  const double nn = double(d.patches.size()) * d.patches.size();
+  stats.size("form_factors_float", nn * 4);
+  stats.size("transport_float_3ch", nn * 12);
+  stats.size("transport_compressed", double(d.transport.block_bytes() + d.transport.outlier_bytes() +
+                                            d.transport.permutation_bytes() + d.transport.row_scale_bytes()));
+  if (!quiet)
+    std::printf("precompute: %zu patches, %.3f bits per matrix element, %.2f s\n", d.patches.size(),
+                d.transport.bits_per_element(), seconds_since(t0));
+  return d;
+}
+
+int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings& r, const std::string& out, Stats& stats) {
+  {  // Fail on a bad output name before any work.
+    std::string ext = std::filesystem::path(out).extension().string();
+    for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
+    if (ext != ".png" && ext != ".exr") throw Error("the output must end in .png or .exr: '" + out + "'");
+  }
+  std::vector<Light> lights = scene.lights;
+  lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
+  auto t0 = Clock::now();
+  auto ctx = gl::create_context(r.backend);
+  gl::Runtime rt(*ctx, scene, d);
+  stats.time("gl_setup", seconds_since(t0));
+  // Per frame: shadow maps -> direct light on patches -> S x -> transfer and final image.
+  auto t1 = Clock::now();
+  rt.set_lights(lights);
+  std::vector<glm::vec3> x = lights.empty() ? std::vector<glm::vec3>(d.patches.size(), glm::vec3(0.0f)) : rt.direct_light();
+  stats.time("direct_light", seconds_since(t1));
+  for (size_t i = 0; i < x.size(); ++i) x[i] += d.emitter_irradiance[i];
+  auto t2 = Clock::now();
+  std::vector<glm::vec3> indirect(x.size());
+  if (r.matvec_gl) indirect = rt.multiply(x);
+  else multiply(d.transport, x, indirect);
+  stats.time(r.matvec_gl ? "matvec_gl" : "matvec_cpu", seconds_since(t2));
+  // What the transfer carries to each pixel: the emitters' direct light and all indirect light (the
+  // lights' direct light is evaluated per pixel with the shadow maps instead).
+  std::vector<glm::vec3> patch_light(x.size());
+  for (size_t i = 0; i < x.size(); ++i) patch_light[i] = d.emitter_irradiance[i] + indirect[i];
+  auto t3 = Clock::now();
+  const Camera cam = choose_camera(scene, r);
+  const gl::Image img = rt.render(cam, r.width, r.height, patch_light);
+  stats.time("final_image", seconds_since(t3));
+  write_image(out, img.width, img.height, img.rgb, r.exposure);
+  if (!r.bake.empty()) {
+    // Per corner: emission + albedo / pi (all patch irradiance, lights' direct light included).
+    std::vector<glm::vec3> total(x.size());
+    for (size_t i = 0; i < x.size(); ++i) total[i] = x[i] + indirect[i];
+    std::vector<glm::vec3> corners(scene.triangle_count() * 3);
+    for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
+      const Material& m = scene.materials[scene.triangle_material[t]];
+      const glm::vec3 n = glm::normalize(scene.cross(t));
+      for (int k = 0; k < 3; ++k) {
+        const Transfer w = transfer_weights(d.patches, scene.vertex(t, k), n);
+        glm::vec3 e(0.0f);
+        for (uint32_t q = 0; q < w.count; ++q) e += w.weight[q] * total[w.patch[q]];
+        corners[3 * t + k] = m.emission + m.albedo * float(M_1_PI) * e;
+      }
+    }
+    write_baked_glb(r.bake, scene, corners, r.exposure);
+  }
+  stats.size("image_rgb_float", double(img.rgb.size()) * 4);
+  if (!r.stats.empty()) stats.write(r.stats);
+  if (!r.quiet) {
+    std::printf("rendered %s (%dx%d) with %zu light(s) and %s S x on %s\n", out.c_str(), img.width, img.height, lights.size(),
+                r.matvec_gl ? "GL" : "CPU", ctx->renderer().c_str());
+    for (const auto& [k, v] : stats.seconds) std::printf("  %-14s %.3f s\n", k.c_str(), v);
+  }
+  return 0;
+}
+
+const std::vector<std::string> kRenderOptions = {"light", "camera", "fov", "size", "exposure", "gl", "matvec", "bake", "stats", "quiet"};
+const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder"};
+
+// --light may repeat: collect its values and hide them from Args.
+std::vector<std::string> take_lights(int& argc, char** argv) {
+  std::vector<std::string> lights;
+  int w = 0;
+  for (int i = 0; i < argc; ++i) {
+    if (std::string(argv[i]) == "--light" && i + 1 < argc) {
+      lights.push_back(argv[++i]);
+      continue;
+    }
+    argv[w++] = argv[i];
+  }
+  argc = w;
+  return lights;
+}
+
+int cmd_oneshot(int argc, char** argv) {
+  std::vector<std::string> lights = take_lights(argc, argv);
+  std::vector<std::string> allowed = kRenderOptions;
+  allowed.insert(allowed.end(), kPrecomputeOptions.begin(), kPrecomputeOptions.end());
+  allowed.push_back("radz");
+  const Args args(argc, argv, allowed, {"quiet"});
+  if (args.positional.size() != 2) throw Error("usage: radiosity SCENE OUT.(png|exr) [options] (see --help)");
+  const RenderSettings r = render_settings(args, lights);
+  const PrecomputeSettings ps = precompute_settings(args);
+  Stats stats;
+  auto t0 = Clock::now();
+  const Scene scene = load_scene(args.positional[0]);
+  stats.time("load", seconds_since(t0));
+  if (!r.quiet) print_warnings(scene);
+  Precomputed d;
+  const std::string radz = args.has("radz") ? args.options.at("radz") : "";
+  if (!radz.empty() && std::filesystem::exists(radz)) {
+    d = read_radz(radz);
+    // Reuse only what this scene and these settings would have produced; never a silent wrong image.
+    const Fingerprint want = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, d.transport.outliers_per_row);
+    if (d.fingerprint.scene != want.scene)
+      throw Error(radz, 0, "was precomputed for another scene (fingerprint mismatch); delete it or choose another --radz");
+    if (d.fingerprint.settings != want.settings)
+      throw Error(radz, 0, "was precomputed with other settings (fingerprint mismatch); delete it or pass the same options");
+    if (!r.quiet) std::printf("reusing %s\n", radz.c_str());
+  } else {
+    d = run_precompute(scene, ps, stats, r.quiet);
+    if (!radz.empty()) write_radz(radz, d);
+  }
+  return render_frame(scene, d, r, args.positional[1], stats);
+}
+
+int cmd_render(int argc, char** argv) {
+  std::vector<std::string> lights = take_lights(argc, argv);
+  const Args args(argc, argv, kRenderOptions, {"quiet"});
+  if (args.positional.size() != 3) throw Error("render needs SCENE FILE.radz OUT.(png|exr)");
+  const RenderSettings r = render_settings(args, lights);
+  Stats stats;
+  const Scene scene = load_scene(args.positional[0]);
+  if (!r.quiet) print_warnings(scene);
+  const Precomputed d = read_radz(args.positional[1]);
+  if (d.fingerprint.scene != scene_hash(scene))
+    throw Error(args.positional[1], 0, "was precomputed for another scene (fingerprint mismatch)");
+  return render_frame(scene, d, r, args.positional[2], stats);
+}
+
 int run(int argc, char** argv) {
   if (argc < 2 || std::string(argv[1]) == "--help" || std::string(argv[1]) == "-h") {
     std::fputs(kUsage, argc < 2 ? stderr : stdout);
@@ -385,6 +717,9 @@ int run(int argc, char** argv) {
     if (stage == "compression") return cmd_bench_compression(args);
     throw Error("unknown bench stage '" + stage + "' (expected formfactors or compression)");
   }
+  if (cmd == "render") return cmd_render(argc - 2, argv + 2);
+  // Anything else that names a scene file is the one-shot form: radiosity SCENE OUT.
+  if (cmd.find('.') != std::string::npos && cmd.rfind("--", 0) != 0) return cmd_oneshot(argc - 1, argv + 1);
   throw Error("unknown command '" + cmd + "' (see radiosity --help)");
 }
 

@@ -124,6 +124,16 @@ void finish_scene(Scene& scene, const std::string& file);
 // first). Uses OpenImageIO. Throws Error when the file cannot be read.
 glm::vec3 image_mean_linear(const std::string& path);
 
+// Writes a linear RGB image (rows top to bottom) by extension: .exr as linear half floats, .png as
+// 8-bit sRGB after multiplying by 2^exposure_ev (no tone curve; values above 1 clip). Atomic.
+void write_image(const std::string& path, int width, int height, const std::vector<float>& rgb, float exposure_ev);
+
+// Writes the scene as a binary glTF with one colour per triangle corner (COLOR_0, linear radiance
+// times 2^exposure_ev) on an unlit white material (KHR_materials_unlit), so a viewer shows the lit
+// scene as baked. `corner_radiance` has 3 entries per triangle.
+void write_baked_glb(const std::string& path, const Scene& scene, const std::vector<glm::vec3>& corner_radiance,
+                     float exposure_ev);
+
 // ---------------------------------------------------------------------------------------------
 // Stage 1: voxel simplification into patches (paper 3.1 step 1)
 // ---------------------------------------------------------------------------------------------
@@ -430,6 +440,7 @@ struct Precomputed {
   Fingerprint fingerprint;
   Patches patches;
   CompressedTransport transport;
+  std::vector<glm::vec3> emitter_irradiance;  // direct_from_emitters: fixed, as it depends on geometry only
 };
 
 // Writes atomically: a temporary file beside `path`, renamed over it once complete and flushed.

@@ -8,6 +8,7 @@
 #include <glm/gtc/type_ptr.hpp>
 
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <functional>
 
@@ -280,6 +281,88 @@ Scene load_gltf(const std::string& path) {
   if (!scene.normals.empty()) scene.normals.resize(scene.positions.size(), glm::vec3(0.0f));
   finish_scene(scene, path);
   return scene;
+}
+
+void write_baked_glb(const std::string& path, const Scene& scene, const std::vector<glm::vec3>& corner_radiance,
+                     float exposure_ev) {
+  const size_t corners = scene.triangle_count() * 3;
+  if (corner_radiance.size() != corners) throw Error(path, 0, "baked colours do not match the triangle count");
+  // One vertex per triangle corner: flat normals, and colours that may differ across a shared vertex.
+  std::vector<float> pos, nrm, col;
+  pos.reserve(corners * 3), nrm.reserve(corners * 3), col.reserve(corners * 3);
+  glm::vec3 lo(INFINITY), hi(-INFINITY);
+  const float scale = std::exp2(exposure_ev);
+  for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
+    const glm::vec3 n = glm::normalize(scene.cross(t));
+    for (int k = 0; k < 3; ++k) {
+      const glm::vec3 p = scene.vertex(t, k), c = corner_radiance[3 * t + k] * scale;
+      lo = glm::min(lo, p), hi = glm::max(hi, p);
+      pos.insert(pos.end(), {p.x, p.y, p.z});
+      nrm.insert(nrm.end(), {n.x, n.y, n.z});
+      col.insert(col.end(), {c.r, c.g, c.b});
+    }
+  }
+  tinygltf::Model model;
+  model.asset.version = "2.0";
+  model.asset.generator = "radiosity";
+  model.extensionsUsed.push_back("KHR_materials_unlit");
+  tinygltf::Buffer buffer;
+  auto append = [&](const std::vector<float>& v) {
+    const size_t offset = buffer.data.size();
+    const auto* b = reinterpret_cast<const unsigned char*>(v.data());
+    buffer.data.insert(buffer.data.end(), b, b + v.size() * sizeof(float));
+    tinygltf::BufferView view;
+    view.buffer = 0;
+    view.byteOffset = offset;
+    view.byteLength = v.size() * sizeof(float);
+    view.target = TINYGLTF_TARGET_ARRAY_BUFFER;
+    model.bufferViews.push_back(view);
+    tinygltf::Accessor acc;
+    acc.bufferView = int(model.bufferViews.size() - 1);
+    acc.componentType = TINYGLTF_COMPONENT_TYPE_FLOAT;
+    acc.count = corners;
+    acc.type = TINYGLTF_TYPE_VEC3;
+    model.accessors.push_back(acc);
+    return int(model.accessors.size() - 1);
+  };
+  const int a_pos = append(pos), a_nrm = append(nrm), a_col = append(col);
+  model.accessors[a_pos].minValues = {lo.x, lo.y, lo.z};
+  model.accessors[a_pos].maxValues = {hi.x, hi.y, hi.z};
+  model.buffers.push_back(buffer);
+  tinygltf::Material mat;
+  mat.name = "baked";
+  mat.pbrMetallicRoughness.baseColorFactor = {1.0, 1.0, 1.0, 1.0};
+  mat.pbrMetallicRoughness.metallicFactor = 0.0;
+  mat.doubleSided = false;
+  mat.extensions["KHR_materials_unlit"] = tinygltf::Value(tinygltf::Value::Object());
+  model.materials.push_back(mat);
+  tinygltf::Primitive prim;
+  prim.attributes["POSITION"] = a_pos;
+  prim.attributes["NORMAL"] = a_nrm;
+  prim.attributes["COLOR_0"] = a_col;
+  prim.material = 0;
+  prim.mode = TINYGLTF_MODE_TRIANGLES;
+  tinygltf::Mesh mesh;
+  mesh.name = "baked";
+  mesh.primitives.push_back(prim);
+  model.meshes.push_back(mesh);
+  tinygltf::Node node;
+  node.mesh = 0;
+  model.nodes.push_back(node);
+  tinygltf::Scene sc;
+  sc.nodes.push_back(0);
+  model.scenes.push_back(sc);
+  model.defaultScene = 0;
+  const std::string tmp = path + ".tmp";
+  tinygltf::TinyGLTF writer;
+  if (!writer.WriteGltfSceneToFile(&model, tmp, false, false, false, true)) {
+    std::remove(tmp.c_str());
+    throw Error(path, 0, "cannot write glTF");
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    std::remove(tmp.c_str());
+    throw Error(path, 0, "cannot rename temporary file");
+  }
 }
 
 }  // namespace radiosity

@@ -1,7 +1,11 @@
 // formats/image.cpp - the one translation unit that owns OpenImageIO: texture means for the loaders.
 #include <OpenImageIO/imageio.h>
 
+#include <algorithm>
+
 #include <cmath>
+#include <cstdio>
+#include <filesystem>
 
 #include "radiosity.hpp"
 
@@ -33,6 +37,44 @@ glm::vec3 image_mean_linear(const std::string& path) {
       sum[c] += encoded ? srgb_to_linear(v) : v;
     }
   return glm::vec3(float(sum[0] / count), float(sum[1] / count), float(sum[2] / count));
+}
+
+void write_image(const std::string& path, int width, int height, const std::vector<float>& rgb, float exposure_ev) {
+  std::filesystem::path final_path(path);
+  std::string ext = final_path.extension().string();
+  for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
+  if (ext != ".png" && ext != ".exr") throw Error(path, 0, "unknown image format '" + ext + "' (expected .png or .exr)");
+  // Written beside the target under a temporary name with the same extension, then renamed.
+  const std::string tmp = (final_path.parent_path() / ("." + final_path.stem().string() + ".tmp" + ext)).string();
+  auto out = OIIO::ImageOutput::create(tmp);
+  if (!out) throw Error(path, 0, "cannot write image: " + OIIO::geterror());
+  bool ok = false;
+  if (ext == ".exr") {
+    OIIO::ImageSpec spec(width, height, 3, OIIO::TypeDesc::HALF);
+    spec.attribute("compression", "zip");
+    ok = out->open(tmp, spec) && out->write_image(OIIO::TypeDesc::FLOAT, rgb.data());
+  } else {
+    // sRGB opto-electronic transfer function (IEC 61966-2-1) after exposure, clipped to [0, 1].
+    const float scale = std::exp2(exposure_ev);
+    std::vector<uint8_t> px(rgb.size());
+    for (size_t i = 0; i < rgb.size(); ++i) {
+      const float v = std::clamp(rgb[i] * scale, 0.0f, 1.0f);
+      const float e = v <= 0.0031308f ? 12.92f * v : 1.055f * std::pow(v, 1.0f / 2.4f) - 0.055f;
+      px[i] = uint8_t(std::lround(e * 255.0f));
+    }
+    OIIO::ImageSpec spec(width, height, 3, OIIO::TypeDesc::UINT8);
+    ok = out->open(tmp, spec) && out->write_image(OIIO::TypeDesc::UINT8, px.data());
+  }
+  const std::string message = ok ? "" : out->geterror();
+  ok = out->close() && ok;
+  if (!ok) {
+    std::remove(tmp.c_str());
+    throw Error(path, 0, "cannot write image: " + message);
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    std::remove(tmp.c_str());
+    throw Error(path, 0, "cannot rename temporary file");
+  }
 }
 
 }  // namespace radiosity

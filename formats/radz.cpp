@@ -19,7 +19,7 @@ namespace {
 constexpr char kMagic[8] = {'R', 'A', 'D', 'Z', '\r', '\n', '\x1a', '\n'};
 constexpr uint32_t kVersion = 1;
 constexpr size_t kHeaderBytes = 32, kEntryBytes = 24, kHeadBytes = 68;
-const char* const kTags[] = {"HEAD", "FPRT", "PTCH", "GRID", "PERM", "OUTL", "SCAL", "BC1B"};
+const char* const kTags[] = {"HEAD", "FPRT", "PTCH", "EMIT", "GRID", "PERM", "OUTL", "SCAL", "BC1B"};
 
 // CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320), as zlib and PNG compute it.
 uint32_t crc32(const uint8_t* data, size_t size) {
@@ -182,6 +182,10 @@ void write_radz(const std::string& path, const Precomputed& d) {
     pt.pod(p.voxel[i]);
   }
   for (size_t q = 0; q < size_t(n) * m; ++q) pt.vec3(p.sample_point[q]), pt.vec3(p.sample_normal[q]);
+
+  Out& emit = sec["EMIT"];
+  assert(d.emitter_irradiance.size() == n);
+  for (const glm::vec3& v : d.emitter_irradiance) emit.vec3(v);
 
   Out& grid = sec["GRID"];
   grid.vec3(p.grid.origin), grid.pod(p.grid.cell);
@@ -364,6 +368,14 @@ Precomputed read_radz(const std::string& path) {
   p.sample_point.resize(size_t(n) * m), p.sample_normal.resize(size_t(n) * m);
   for (size_t q = 0; q < size_t(n) * m; ++q) p.sample_point[q] = pt.vec3(), p.sample_normal[q] = pt.vec3();
   pt.end();
+
+  In emit = section("EMIT");
+  d.emitter_irradiance.resize(n);
+  for (glm::vec3& v : d.emitter_irradiance) {
+    v = emit.vec3();
+    if (glm::any(glm::lessThan(v, glm::vec3(0.0f)))) emit.fail("has negative irradiance");
+  }
+  emit.end();
 
   In perm = section("PERM");
   perm.array(t.perm, n);

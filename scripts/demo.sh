@@ -1,11 +1,10 @@
 #!/usr/bin/env bash
-# `make demo`: runs the furthest pipeline stage that exists on the bundled Cornell box.
+# `make demo`: renders the bundled Cornell box from the standard view (../shared/REFERENCE.md).
 set -euo pipefail
 bin=${1:-build/radiosity}
 mkdir -p out
-echo "demo: the renderer is not built yet; running the furthest stage that exists (the precompute)."
-"$bin" info samples/CornellBox-Original.obj
-"$bin" patches samples/CornellBox-Original.obj out/cornell-patches.obj
-"$bin" precompute samples/CornellBox-Original.obj out/cornell.radz
-"$bin" inspect out/cornell.radz
-echo "demo: wrote out/cornell-patches.obj (MeshLab, Blender) and out/cornell.radz"
+"$bin" samples/CornellBox-Original.obj out/cornell.png --camera 0,1,6.8,0,1,0 --fov 19.5 --size 512x512 \
+  --radz out/cornell.radz --stats out/cornell-stats.json --bake out/cornell-baked.glb
+"$bin" render samples/CornellBox-Original.obj out/cornell.radz out/cornell.exr --camera 0,1,6.8,0,1,0 --fov 19.5 --quiet
+echo "demo: wrote out/cornell.png (sRGB), out/cornell.exr (linear), out/cornell-baked.glb (per-vertex radiance),"
+echo "      out/cornell.radz (the precompute; reused by the next run) and out/cornell-stats.json"

@@ -52,3 +52,152 @@ TEST_CASE("both GL backends create a 4.5 core context and render a known triangl
     g.DeleteProgram(program);
   }
 }
+
+// ---- the GL passes ----
+
+#include "fixtures.hpp"
+#include "gl/passes.hpp"
+#include "scenes.hpp"
+
+namespace {
+
+Precomputed precomputed_from(const test::Precompute& p, const CompressOptions& o = {}) {
+  Precomputed d;
+  d.patches = p.patches;
+  d.transport = compress(p.t, p.patches, o);
+  d.emitter_irradiance = p.emitters;
+  return d;
+}
+
+double relative_l2(const std::vector<glm::vec3>& a, const std::vector<glm::vec3>& b) {
+  double num = 0.0, den = 0.0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    const glm::dvec3 d = glm::dvec3(a[i]) - glm::dvec3(b[i]);
+    num += glm::dot(d, d);
+    den += glm::dot(glm::dvec3(b[i]), glm::dvec3(b[i]));
+  }
+  return std::sqrt(num / den);
+}
+
+}  // namespace
+
+TEST_CASE("the CPU BC1 decoder matches the texture the GL path samples, texel by texel", "[gl]") {
+  const test::Precompute& p = test::cornell_precompute(300);
+  const Precomputed d = precomputed_from(p);
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, p.scene, d);
+  const std::vector<uint8_t> texels = rt.decoded_texels();
+  const uint32_t size = d.transport.padded, nb = size / 4;
+  size_t mismatches = 0;
+  for (uint32_t by = 0; by < nb; ++by)
+    for (uint32_t bx = 0; bx < nb; ++bx) {
+      uint8_t dec[16][3];
+      bc1_decode(d.transport.blocks[size_t(by) * nb + bx], dec);
+      for (int k = 0; k < 16; ++k)
+        for (int c = 0; c < 3; ++c)
+          mismatches += texels[3 * ((size_t(4 * by + k / 4)) * size + 4 * bx + k % 4) + c] != dec[k][c];
+    }
+  CHECK(mismatches == 0);
+}
+
+TEST_CASE("GL and CPU products with the compressed matrix agree within 1e-3", "[gl]") {
+  const test::Precompute& p = test::cornell_precompute(300);
+  const Precomputed d = precomputed_from(p);
+  for (gl::Backend backend : {gl::Backend::kOsmesa, gl::Backend::kEgl}) {
+    auto ctx = gl::create_context(backend);
+    gl::Runtime rt(*ctx, p.scene, d);
+    std::vector<glm::vec3> cpu(d.transport.n);
+    multiply(d.transport, p.emitters, cpu);
+    const std::vector<glm::vec3> gpu = rt.multiply(p.emitters);
+    CAPTURE(gl::backend_name(backend));
+    CHECK(relative_l2(gpu, cpu) < 1e-3);
+  }
+}
+
+TEST_CASE("a point behind an occluder gets no direct light and one in view gets the point-light value", "[gl]") {
+  // A 2 x 2 floor, a point light 1 above its centre, and a plate at height 0.5 over the corner x, y > 0.3.
+  Scene s;
+  const uint32_t m = test::add_material(s, glm::vec3(0.5f));
+  test::add_quad(s, {-1, -1, 0}, {1, -1, 0}, {1, 1, 0}, {-1, 1, 0}, m);
+  test::add_quad(s, {0.3f, 0.3f, 0.5f}, {0.3f, 1.2f, 0.5f}, {1.2f, 1.2f, 0.5f}, {1.2f, 0.3f, 0.5f}, m);  // faces down
+  s = test::finished(s);
+  SimplifyOptions so;
+  so.patch_budget = 300;
+  Precomputed d;
+  d.patches = simplify(s, so);
+  const uint32_t n = uint32_t(d.patches.size());
+  // The GL passes below need no transport; a zero matrix stands in.
+  Transport zero;
+  zero.n = n;
+  for (auto& c : zero.s) c.assign(size_t(n) * n, 0.0f);
+  d.transport = compress(zero, d.patches, {});
+  d.emitter_irradiance.assign(n, glm::vec3(0.0f));
+  Light l;
+  l.position = {0, 0, 1};
+  l.intensity = glm::vec3(2.0f);
+  RayScene rays(s);
+  const std::vector<glm::vec3> cpu = direct_from_lights(d.patches, rays, std::span<const Light>(&l, 1));
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, s, d);
+  rt.set_lights(std::span<const Light>(&l, 1));
+  const std::vector<glm::vec3> gpu = rt.direct_light();
+  int lit = 0, dark = 0;
+  for (uint32_t i = 0; i < n; ++i) {
+    const glm::vec3 c = d.patches.center[i];
+    if (d.patches.normal[i].z < 0.99f || c.z > 0.1f) continue;  // floor patches only
+    // The analytic value: mean of I cos / d^2 over the patch's sample points.
+    double analytic = 0.0;
+    for (uint32_t q = d.patches.sample_begin[i]; q < d.patches.sample_begin[i + 1]; ++q) {
+      const glm::vec3 to = l.position - d.patches.sample_point[q];
+      analytic += 2.0 * to.z / std::pow(glm::length(to), 3.0);
+    }
+    analytic /= d.patches.sample_begin[i + 1] - d.patches.sample_begin[i];
+    // The plate's shadow on the floor: x, y in (0.6, 2.4) (projected from height 0.5 of a light at 1).
+    const bool shadowed = c.x > 0.6f + 0.1f && c.y > 0.6f + 0.1f;
+    const bool open = c.x < 0.6f - 0.15f || c.y < 0.6f - 0.15f;
+    CAPTURE(i, c.x, c.y, cpu[i].g, gpu[i].g, analytic);
+    if (shadowed) {
+      CHECK(cpu[i].g == 0.0f);
+      CHECK(gpu[i].g < 1e-3f);
+      ++dark;
+    } else if (open) {
+      CHECK(cpu[i].g == Approx(analytic).epsilon(1e-4));
+      CHECK(gpu[i].g == Approx(analytic).epsilon(0.01));
+      ++lit;
+    }
+  }
+  CHECK(lit > 50);
+  CHECK(dark > 5);
+}
+
+TEST_CASE("furnace: a camera inside a closed box of albedo rho and emission Ke sees Ke / (1 - rho)", "[gl]") {
+  const float rho = 0.8f, ke = 0.5f;
+  Scene s;
+  test::add_box(s, {0, 0, 0}, {1, 1, 1}, test::add_material(s, glm::vec3(rho), glm::vec3(ke)), /*inward=*/true);
+  s = test::finished(s);
+  SimplifyOptions so;
+  so.patch_budget = 150;
+  Precomputed d;
+  d.patches = simplify(s, so);
+  RayScene rays(s);
+  FormFactorOptions fo;
+  fo.rays_per_patch = 4096;
+  const FormFactors f = form_factors(d.patches, rays, fo);
+  d.transport = compress(transport(f, d.patches, {}), d.patches, {});
+  d.emitter_irradiance = direct_from_emitters(f, d.patches);
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, s, d);
+  const std::vector<glm::vec3> indirect = rt.multiply(d.emitter_irradiance);
+  std::vector<glm::vec3> light(d.patches.size());
+  for (size_t i = 0; i < light.size(); ++i) light[i] = d.emitter_irradiance[i] + indirect[i];
+  Camera cam;
+  cam.eye = {0.5f, 0.5f, 0.5f};
+  cam.target = {0.1f, 0.3f, 0.05f};
+  cam.yfov = glm::radians(100.0f);
+  const gl::Image img = rt.render(cam, 64, 64, light);
+  const float expected = ke / (1.0f - rho);
+  double worst = 0.0;
+  for (float v : img.rgb) worst = std::max(worst, std::abs(double(v) / expected - 1.0));
+  CAPTURE(worst);
+  CHECK(worst < 0.02);
+}

@@ -28,6 +28,7 @@ const Precomputed& sample() {
     Precomputed out;
     out.patches = p.patches;
     out.transport = compress(p.t, p.patches, {});
+    out.emitter_irradiance = p.emitters;
     out.fingerprint = make_fingerprint(p.scene, {}, {}, {}, {}, out.transport.outliers_per_row);
     return out;
   }();
@@ -66,6 +67,7 @@ TEST_CASE("a .radz round trip is lossless for what it stores", "[radz]") {
   CHECK(b.row_scale == a.row_scale);
   CHECK(b.column_scale == a.column_scale);
   CHECK(b.blocks == a.blocks);
+  CHECK(r.emitter_irradiance == d.emitter_irradiance);
   CHECK(b.order == a.order);
   CHECK(b.encoder == a.encoder);
   const Patches &p = d.patches, &q = r.patches;

@@ -1,0 +1,699 @@
+// gl/passes.cpp - the runtime's GL passes (paper 3.2): shadow maps, direct light on patches (compute),
+// the compressed product sampled from the BC1 texture (compute), and the final image (raster).
+#include "gl/passes.hpp"
+
+#include <glm/gtc/matrix_transform.hpp>
+#include <glm/gtc/type_ptr.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+namespace radiosity::gl {
+
+namespace {
+
+// std430 layout of one light (see kLightGlsl).
+struct GpuLight {
+  float position[3];
+  float type;  // 0 point, 1 spot, 2 directional
+  float direction[3];
+  float range;
+  float intensity[3];
+  float texel;  // world size of one shadow texel at unit distance (point/spot) or absolute (directional)
+  float cos_outer, cos_inner, layer, bias;
+  float view_proj[16];  // directional: world -> shadow clip space
+};
+static_assert(sizeof(GpuLight) == 128, "std430 layout");
+
+// The light loop shared by the direct-light compute pass and the final image (same formulas as
+// direct_from_lights in radiosity.cpp), with shadow-map visibility.
+const char* kLightGlsl = R"(
+struct LightData { vec4 pos_type; vec4 dir_range; vec4 intensity_texel; vec4 cones_layer_bias; mat4 view_proj; };
+layout(std430, binding = 10) readonly buffer Lights { LightData lights[]; };
+uniform int light_count;
+layout(binding = 0) uniform samplerCubeArray cube_shadows;  // distance to the light
+layout(binding = 1) uniform sampler2DArray flat_shadows;    // distance along a directional light
+
+float cube_visibility(LightData l, vec3 p, float d) {
+  vec3 dir = p - l.pos_type.xyz;
+  vec3 t = normalize(abs(dir.x) < 0.9 * length(dir) ? cross(dir, vec3(1, 0, 0)) : cross(dir, vec3(0, 1, 0)));
+  vec3 b = normalize(cross(dir, t));
+  float r = 1.5 * l.intensity_texel.w * d;  // PCF footprint: 1.5 texels
+  float lit = 0.0;
+  for (int k = 0; k < 4; ++k) {
+    vec2 o = vec2(k & 1, k >> 1) * 2.0 - 1.0;
+    vec3 q = dir + r * (o.x * t + o.y * b) * 0.5;
+    float stored = texture(cube_shadows, vec4(q, l.cones_layer_bias.z)).r;
+    lit += (d - l.cones_layer_bias.w * d - 2.0 * l.intensity_texel.w * d <= stored) ? 0.25 : 0.0;
+  }
+  return lit;
+}
+
+float flat_visibility(LightData l, vec3 p) {
+  vec4 q = l.view_proj * vec4(p, 1.0);
+  vec2 uv = q.xy * 0.5 + 0.5;
+  if (any(lessThan(uv, vec2(0))) || any(greaterThan(uv, vec2(1)))) return 1.0;
+  float along = dot(p - l.pos_type.xyz, normalize(l.dir_range.xyz));  // as the shadow pass stored it
+  vec2 texel = vec2(1.0) / vec2(textureSize(flat_shadows, 0).xy);
+  float lit = 0.0;
+  for (int k = 0; k < 4; ++k) {
+    vec2 o = (vec2(k & 1, k >> 1) - 0.5) * 1.5 * texel;
+    float stored = texture(flat_shadows, vec3(uv + o, l.cones_layer_bias.z)).r;
+    lit += (along - l.cones_layer_bias.w - 2.0 * l.intensity_texel.w <= stored) ? 0.25 : 0.0;
+  }
+  return lit;
+}
+
+vec3 light_irradiance(vec3 p, vec3 n) {
+  vec3 sum = vec3(0);
+  for (int k = 0; k < light_count; ++k) {
+    LightData l = lights[k];
+    int type = int(l.pos_type.w);
+    if (type == 2) {
+      vec3 w = -normalize(l.dir_range.xyz);
+      float c = dot(n, w);
+      if (c <= 0.0) continue;
+      sum += l.intensity_texel.rgb * c * flat_visibility(l, p);
+      continue;
+    }
+    vec3 to = l.pos_type.xyz - p;
+    float d2 = dot(to, to);
+    if (d2 <= 0.0) continue;
+    float d = sqrt(d2);
+    vec3 w = to / d;
+    float c = dot(n, w);
+    if (c <= 0.0) continue;
+    float falloff = 1.0;
+    if (type == 1) {
+      float cd = dot(-w, normalize(l.dir_range.xyz));
+      float co = l.cones_layer_bias.x, ci = l.cones_layer_bias.y;
+      falloff = ci > co ? clamp((cd - co) / (ci - co), 0.0, 1.0) : (cd >= co ? 1.0 : 0.0);
+      falloff = falloff * falloff * (3.0 - 2.0 * falloff);
+    }
+    if (l.dir_range.w > 0.0 && d2 > l.dir_range.w * l.dir_range.w) falloff = 0.0;
+    if (falloff <= 0.0) continue;
+    sum += l.intensity_texel.rgb * (falloff * c / d2) * cube_visibility(l, p, d);
+  }
+  return sum;
+}
+)";
+
+const char* kShadowVs = R"(#version 450 core
+layout(location = 0) in vec3 position;
+uniform mat4 view_proj;
+out vec3 world;
+void main() { world = position; gl_Position = view_proj * vec4(position, 1.0); }
+)";
+const char* kShadowFs = R"(#version 450 core
+in vec3 world;
+uniform vec3 light_pos;
+uniform vec3 light_dir;  // directional: store the distance along it from the near plane
+uniform int directional;
+layout(location = 0) out float distance_out;
+void main() { distance_out = directional == 1 ? dot(world - light_pos, light_dir) : length(world - light_pos); }
+)";
+
+const char* kDirectCs = R"(
+layout(local_size_x = 64) in;
+layout(std430, binding = 1) readonly buffer Samples { vec4 samples[]; };  // point, normal pairs
+layout(std430, binding = 2) writeonly buffer Out { vec4 irradiance[]; };
+uniform uint n;
+uniform uint m;
+uniform float offset;
+void main() {
+  uint i = gl_GlobalInvocationID.x;
+  if (i >= n) return;
+  vec3 sum = vec3(0);
+  for (uint q = 0; q < m; ++q) {
+    vec3 p = samples[2 * (i * m + q)].xyz, nn = samples[2 * (i * m + q) + 1].xyz;
+    sum += light_irradiance(p + offset * nn, nn);
+  }
+  irradiance[i] = vec4(sum / float(m), 0);
+}
+)";
+
+const char* kMatvecCs = R"(#version 450 core
+layout(local_size_x = 64) in;
+layout(binding = 2) uniform sampler2D blocks;  // BC1 texture: texel (b, a) = row a, column b
+layout(std430, binding = 1) readonly buffer X { vec4 x[]; };              // patch order
+layout(std430, binding = 2) readonly buffer Perm { uint perm[]; };
+layout(std430, binding = 3) readonly buffer RowScale { vec4 row_scale[]; };  // by texture row
+layout(std430, binding = 4) readonly buffer ColScale { vec4 col_scale[]; };  // by patch
+layout(std430, binding = 5) readonly buffer OutBegin { uint obegin[]; };
+layout(std430, binding = 6) readonly buffer OutCol { uint ocol[]; };
+layout(std430, binding = 7) readonly buffer OutVal { vec4 oval[]; };
+layout(std430, binding = 8) writeonly buffer Y { vec4 y[]; };              // patch order
+uniform uint n;
+uniform vec3 maxv;
+uniform vec3 shift;
+shared vec3 partial[64];
+void main() {
+  uint a = gl_WorkGroupID.x, t = gl_LocalInvocationID.x;
+  vec3 acc = vec3(0);
+  for (uint b = t; b < n; b += 64u) {
+    vec3 code = round(texelFetch(blocks, ivec2(b, a), 0).rgb * 255.0);
+    // inverse of paper eq. (5); code 0 stands for zero
+    vec3 v = mix(vec3(0), maxv * exp(code * shift / 255.0 - shift), greaterThan(code, vec3(0.5)));
+    uint j = perm[b];
+    acc += v * col_scale[j].rgb * x[j].rgb;
+  }
+  partial[t] = acc;
+  barrier();
+  for (uint s = 32u; s > 0u; s >>= 1) {
+    if (t < s) partial[t] += partial[t + s];
+    barrier();
+  }
+  if (t == 0u) {
+    uint i = perm[a];
+    vec3 sum = partial[0] * row_scale[a].rgb;
+    for (uint q = obegin[i]; q < obegin[i + 1u]; ++q) sum += oval[q].rgb * x[ocol[q]].rgb;
+    y[i] = vec4(sum, 0);
+  }
+}
+)";
+
+const char* kDecodeCs = R"(#version 450 core
+layout(local_size_x = 64) in;
+layout(binding = 2) uniform sampler2D blocks;
+layout(std430, binding = 1) writeonly buffer Out { uint texels[]; };
+uniform uint size;
+void main() {
+  uint k = gl_GlobalInvocationID.x;
+  if (k >= size * size) return;
+  uvec3 c = uvec3(round(texelFetch(blocks, ivec2(k % size, k / size), 0).rgb * 255.0));
+  texels[k] = c.r | (c.g << 8) | (c.b << 16);
+}
+)";
+
+const char* kSceneVs = R"(#version 450 core
+layout(location = 0) in vec3 position;
+layout(location = 1) in vec3 normal;
+layout(location = 2) in vec3 albedo;
+layout(location = 3) in vec4 emission;  // w: 1 if the material emits from both faces
+uniform mat4 view_proj;
+out vec3 world;
+flat out vec3 face_normal;
+flat out vec3 face_albedo;
+flat out vec4 face_emission;
+void main() {
+  world = position;
+  face_normal = normal;
+  face_albedo = albedo;
+  face_emission = emission;
+  gl_Position = view_proj * vec4(position, 1.0);
+}
+)";
+
+const char* kSceneFs = R"(
+in vec3 world;
+flat in vec3 face_normal;
+flat in vec3 face_albedo;
+flat in vec4 face_emission;
+layout(location = 0) out vec4 color;
+layout(binding = 3) uniform usampler3D voxels;  // (first patch, count) per voxel
+layout(std430, binding = 11) readonly buffer PatchCenter { vec4 pcenter[]; };
+layout(std430, binding = 12) readonly buffer PatchNormal { vec4 pnormal[]; };
+layout(std430, binding = 13) readonly buffer PatchLight { vec4 plight[]; };
+uniform vec3 grid_origin;
+uniform float grid_cell;
+uniform ivec3 grid_dims;
+uniform float cos_max;
+uniform float offset;
+
+// transfer_weights (radiosity.cpp), per pixel.
+uint matching(ivec3 c, vec3 p, vec3 n) {
+  uint best = 0xFFFFFFFFu;
+  float best_dot = cos_max;
+  if (any(lessThan(c, ivec3(0))) || any(greaterThanEqual(c, grid_dims))) return best;
+  uvec2 range = texelFetch(voxels, c, 0).rg;
+  for (uint j = range.x; j < range.x + range.y; ++j) {
+    float d = dot(pnormal[j].xyz, n);
+    if (d >= best_dot && abs(dot(p - pcenter[j].xyz, pnormal[j].xyz)) <= grid_cell) { best_dot = d; best = j; }
+  }
+  return best;
+}
+
+vec3 transfer(vec3 p, vec3 n) {
+  vec3 x = (p - grid_origin) / grid_cell - 0.5;
+  ivec3 base = ivec3(floor(x));
+  vec3 f = x - vec3(base);
+  vec3 sum = vec3(0);
+  float total = 0.0;
+  for (int k = 0; k < 8; ++k) {
+    ivec3 o = ivec3(k & 1, (k >> 1) & 1, (k >> 2) & 1);
+    float w = (o.x == 1 ? f.x : 1.0 - f.x) * (o.y == 1 ? f.y : 1.0 - f.y) * (o.z == 1 ? f.z : 1.0 - f.z);
+    if (w <= 0.0) continue;
+    uint j = matching(base + o, p, n);
+    if (j == 0xFFFFFFFFu) continue;
+    sum += w * plight[j].rgb;
+    total += w;
+  }
+  if (total > 0.0) return sum / total;
+  ivec3 c = clamp(ivec3(floor((p - grid_origin) / grid_cell)), ivec3(0), grid_dims - 1);
+  float best_d2 = 1e30;
+  vec3 best = vec3(0);
+  for (int dz = -1; dz <= 1; ++dz)
+    for (int dy = -1; dy <= 1; ++dy)
+      for (int dx = -1; dx <= 1; ++dx) {
+        ivec3 q = c + ivec3(dx, dy, dz);
+        if (any(lessThan(q, ivec3(0))) || any(greaterThanEqual(q, grid_dims))) continue;
+        uvec2 range = texelFetch(voxels, q, 0).rg;
+        for (uint j = range.x; j < range.x + range.y; ++j) {
+          vec3 d = pcenter[j].xyz - p;
+          if (dot(pnormal[j].xyz, n) > 0.0 && dot(d, d) < best_d2) { best_d2 = dot(d, d); best = plight[j].rgb; }
+        }
+      }
+  return best;
+}
+
+void main() {
+  // Patches are one-sided: the back of a surface shows only what a double-sided emitter emits.
+  if (!gl_FrontFacing) {
+    color = vec4(face_emission.w > 0.5 ? face_emission.rgb : vec3(0), 1);
+    return;
+  }
+  vec3 n = normalize(face_normal);
+  vec3 e = light_irradiance(world + offset * n, n) + transfer(world, n);
+  color = vec4(face_emission.rgb + face_albedo / 3.14159265358979 * e, 1);
+}
+)";
+
+std::string with_header(const char* body) { return std::string("#version 450 core\n") + kLightGlsl + body; }
+
+}  // namespace
+
+struct Runtime::State {
+  GLuint vao = 0, vbo = 0;
+  GLsizei vertex_count = 0;
+  GLuint shadow_program = 0, direct_program = 0, matvec_program = 0, decode_program = 0, scene_program = 0;
+  GLuint cube_shadows = 0, flat_shadows = 0, shadow_depth = 0, fbo = 0;
+  GLuint lights_buffer = 0, samples_buffer = 0, out_buffer = 0, x_buffer = 0, perm_buffer = 0, row_buffer = 0,
+         col_buffer = 0, obegin_buffer = 0, ocol_buffer = 0, oval_buffer = 0, y_buffer = 0;
+  GLuint pcenter_buffer = 0, pnormal_buffer = 0, plight_buffer = 0;
+  GLuint blocks_texture = 0, voxel_texture = 0;
+  int shadow_size = 512;
+  int light_count = 0;
+  uint32_t n = 0, m = 0, padded = 0;
+  float max[3] = {}, shift[3] = {};
+  Bounds bounds;
+  VoxelGrid grid;
+  float offset = 0.0f;  // normal offset of shading points against shadow acne
+};
+
+namespace {
+
+GLuint make_buffer(const Api& gl, const void* data, size_t bytes) {
+  GLuint b = 0;
+  gl.GenBuffers(1, &b);
+  gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, b);
+  gl.BufferData(GL_SHADER_STORAGE_BUFFER, GLsizeiptr(std::max<size_t>(bytes, 16)), data, GL_DYNAMIC_DRAW);
+  return b;
+}
+
+std::vector<glm::vec4> widen(std::span<const glm::vec3> v) {
+  std::vector<glm::vec4> out(v.size());
+  for (size_t i = 0; i < v.size(); ++i) out[i] = glm::vec4(v[i], 0.0f);
+  return out;
+}
+
+}  // namespace
+
+Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, int shadow_size)
+    : context_(context), s_(std::make_unique<State>()) {
+  context_.make_current();
+  const Api& gl = context_.api();
+  State& s = *s_;
+  s.shadow_size = shadow_size;
+  s.bounds = scene.bounds;
+  s.grid = data.patches.grid;
+  s.offset = 1e-4f * scene.bounds.diagonal();
+  const Patches& p = data.patches;
+  const CompressedTransport& t = data.transport;
+  s.n = t.n;
+  s.m = p.sample_begin[1] - p.sample_begin[0];
+  s.padded = t.padded;
+  std::memcpy(s.max, t.max, sizeof s.max);
+  std::memcpy(s.shift, t.shift, sizeof s.shift);
+
+  // Programs.
+  s.shadow_program = build_program(gl, kShadowVs, kShadowFs);
+  s.direct_program = build_compute(gl, with_header(kDirectCs).c_str());
+  s.matvec_program = build_compute(gl, kMatvecCs);
+  s.decode_program = build_compute(gl, kDecodeCs);
+  s.scene_program = build_program(gl, kSceneVs, with_header(kSceneFs).c_str());
+
+  // Mesh: one vertex per triangle corner, 16 floats (position, normal, albedo, emission + sidedness).
+  std::vector<float> v;
+  v.reserve(scene.triangle_count() * 3 * 16);
+  for (uint32_t tri = 0; tri < scene.triangle_count(); ++tri) {
+    const glm::vec3 nn = glm::normalize(scene.cross(tri));
+    const Material& mat = scene.materials[scene.triangle_material[tri]];
+    for (int k = 0; k < 3; ++k) {
+      const glm::vec3 pos = scene.vertex(tri, k);
+      const float row[16] = {pos.x, pos.y, pos.z, nn.x, nn.y, nn.z, mat.albedo.r, mat.albedo.g, mat.albedo.b,
+                             mat.emission.r, mat.emission.g, mat.emission.b, mat.double_sided ? 1.0f : 0.0f, 0, 0, 0};
+      v.insert(v.end(), row, row + 16);
+    }
+  }
+  s.vertex_count = GLsizei(scene.triangle_count() * 3);
+  gl.GenVertexArrays(1, &s.vao);
+  gl.BindVertexArray(s.vao);
+  gl.GenBuffers(1, &s.vbo);
+  gl.BindBuffer(GL_ARRAY_BUFFER, s.vbo);
+  gl.BufferData(GL_ARRAY_BUFFER, GLsizeiptr(v.size() * sizeof(float)), v.data(), GL_STATIC_DRAW);
+  const GLsizei stride = 16 * sizeof(float);
+  const int sizes[4] = {3, 3, 3, 4};
+  for (int a = 0, off = 0; a < 4; off += sizes[a], ++a) {
+    gl.EnableVertexAttribArray(GLuint(a));
+    gl.VertexAttribPointer(GLuint(a), sizes[a], GL_FLOAT, GL_FALSE, stride, reinterpret_cast<void*>(size_t(off) * sizeof(float)));
+  }
+
+  // Patch data: sample points (direct light), centres and normals (transfer), the voxel table.
+  std::vector<glm::vec4> samples(size_t(s.n) * s.m * 2);
+  for (size_t q = 0; q < size_t(s.n) * s.m; ++q) {
+    samples[2 * q] = glm::vec4(p.sample_point[q], 1.0f);
+    samples[2 * q + 1] = glm::vec4(p.sample_normal[q], 0.0f);
+  }
+  s.samples_buffer = make_buffer(gl, samples.data(), samples.size() * sizeof(glm::vec4));
+  const std::vector<glm::vec4> centers = widen(p.center), normals = widen(p.normal);
+  s.pcenter_buffer = make_buffer(gl, centers.data(), centers.size() * sizeof(glm::vec4));
+  s.pnormal_buffer = make_buffer(gl, normals.data(), normals.size() * sizeof(glm::vec4));
+  s.plight_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
+  s.out_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
+  s.x_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
+  s.y_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
+  {
+    const glm::ivec3 d = s.grid.dims;
+    std::vector<uint32_t> table(size_t(d.x) * d.y * d.z * 2, 0);
+    for (uint32_t i = 0; i < s.n; ++i) {
+      uint32_t* cell = &table[size_t(p.voxel[i]) * 2];
+      if (cell[1] == 0) cell[0] = i;
+      cell[1]++;
+    }
+    gl.GenTextures(1, &s.voxel_texture);
+    gl.BindTexture(GL_TEXTURE_3D, s.voxel_texture);
+    gl.TexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+    gl.TexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    gl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
+    gl.TexImage3D(GL_TEXTURE_3D, 0, GL_RG32UI, d.x, d.y, d.z, 0, GL_RG_INTEGER, GL_UNSIGNED_INT, table.data());
+  }
+
+  // The compressed transport: BC1 blocks as a DXT1 texture, factors and outliers as buffers.
+  gl.GenTextures(1, &s.blocks_texture);
+  gl.BindTexture(GL_TEXTURE_2D, s.blocks_texture);
+  gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+  gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+  gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAX_LEVEL, 0);
+  gl.CompressedTexImage2D(GL_TEXTURE_2D, 0, GL_COMPRESSED_RGB_S3TC_DXT1_EXT, GLsizei(t.padded), GLsizei(t.padded), 0,
+                          GLsizei(t.block_bytes()), t.blocks.data());
+  check(gl, "uploading the BC1 texture");
+  s.perm_buffer = make_buffer(gl, t.perm.data(), t.perm.size() * 4);
+  const std::vector<glm::vec4> rows = widen(t.row_scale), cols = widen(t.column_scale), vals = widen(t.outlier_value);
+  s.row_buffer = make_buffer(gl, rows.data(), rows.size() * sizeof(glm::vec4));
+  s.col_buffer = make_buffer(gl, cols.data(), cols.size() * sizeof(glm::vec4));
+  s.obegin_buffer = make_buffer(gl, t.outlier_begin.data(), t.outlier_begin.size() * 4);
+  s.ocol_buffer = make_buffer(gl, t.outlier_col.data(), t.outlier_col.size() * 4);
+  s.oval_buffer = make_buffer(gl, vals.data(), vals.size() * sizeof(glm::vec4));
+
+  // Shadow targets (resized by set_lights) and the lights buffer.
+  gl.GenFramebuffers(1, &s.fbo);
+  gl.GenRenderbuffers(1, &s.shadow_depth);
+  gl.BindRenderbuffer(GL_RENDERBUFFER, s.shadow_depth);
+  gl.RenderbufferStorage(GL_RENDERBUFFER, GL_DEPTH_COMPONENT24, shadow_size, shadow_size);
+  s.lights_buffer = make_buffer(gl, nullptr, sizeof(GpuLight));
+  set_lights({});
+  check(gl, "creating the runtime");
+}
+
+Runtime::~Runtime() {
+  context_.make_current();
+  const Api& gl = context_.api();
+  State& s = *s_;
+  for (GLuint p : {s.shadow_program, s.direct_program, s.matvec_program, s.decode_program, s.scene_program}) gl.DeleteProgram(p);
+  const GLuint buffers[] = {s.vbo, s.lights_buffer, s.samples_buffer, s.out_buffer, s.x_buffer, s.perm_buffer, s.row_buffer,
+                            s.col_buffer, s.obegin_buffer, s.ocol_buffer, s.oval_buffer, s.y_buffer, s.pcenter_buffer,
+                            s.pnormal_buffer, s.plight_buffer};
+  gl.DeleteBuffers(GLsizei(std::size(buffers)), buffers);
+  const GLuint textures[] = {s.cube_shadows, s.flat_shadows, s.blocks_texture, s.voxel_texture};
+  gl.DeleteTextures(GLsizei(std::size(textures)), textures);
+  gl.DeleteRenderbuffers(1, &s.shadow_depth);
+  gl.DeleteFramebuffers(1, &s.fbo);
+  gl.DeleteVertexArrays(1, &s.vao);
+}
+
+void Runtime::set_lights(std::span<const Light> lights) {
+  context_.make_current();
+  const Api& gl = context_.api();
+  State& s = *s_;
+  if (lights.size() > size_t(kMaxLights)) throw Error("at most " + std::to_string(kMaxLights) + " lights are supported");
+  const int size = s.shadow_size;
+  int cubes = 0, flats = 0;
+  for (const Light& l : lights) (l.type == Light::Type::kDirectional ? flats : cubes)++;
+  // (Re)allocate the shadow arrays; at least one layer each so the samplers are always complete.
+  for (GLuint* tex : {&s.cube_shadows, &s.flat_shadows}) {
+    if (*tex) gl.DeleteTextures(1, tex);
+    gl.GenTextures(1, tex);
+  }
+  gl.BindTexture(GL_TEXTURE_CUBE_MAP_ARRAY, s.cube_shadows);
+  gl.TexImage3D(GL_TEXTURE_CUBE_MAP_ARRAY, 0, GL_R32F, size, size, 6 * std::max(cubes, 1), 0, GL_RED, GL_FLOAT, nullptr);
+  gl.BindTexture(GL_TEXTURE_2D_ARRAY, s.flat_shadows);
+  gl.TexImage3D(GL_TEXTURE_2D_ARRAY, 0, GL_R32F, size, size, std::max(flats, 1), 0, GL_RED, GL_FLOAT, nullptr);
+  for (GLenum target : {GLenum(GL_TEXTURE_CUBE_MAP_ARRAY), GLenum(GL_TEXTURE_2D_ARRAY)}) {
+    gl.BindTexture(target, target == GL_TEXTURE_CUBE_MAP_ARRAY ? s.cube_shadows : s.flat_shadows);
+    gl.TexParameteri(target, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+    gl.TexParameteri(target, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    gl.TexParameteri(target, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+    gl.TexParameteri(target, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+  }
+
+  const float diag = std::max(s.bounds.diagonal(), 1e-6f);
+  const glm::vec3 center = 0.5f * (s.bounds.lo + s.bounds.hi);
+  std::vector<GpuLight> gpu;
+  gl.BindFramebuffer(GL_FRAMEBUFFER, s.fbo);
+  gl.FramebufferRenderbuffer(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_RENDERBUFFER, s.shadow_depth);
+  gl.Viewport(0, 0, size, size);
+  gl.Enable(GL_DEPTH_TEST);
+  gl.DepthFunc(GL_LESS);
+  gl.Disable(GL_CULL_FACE);
+  gl.UseProgram(s.shadow_program);
+  gl.BindVertexArray(s.vao);
+  const GLint u_vp = gl.GetUniformLocation(s.shadow_program, "view_proj");
+  const GLint u_pos = gl.GetUniformLocation(s.shadow_program, "light_pos");
+  const GLint u_dir = gl.GetUniformLocation(s.shadow_program, "light_dir");
+  const GLint u_directional = gl.GetUniformLocation(s.shadow_program, "directional");
+  const float big = 1e30f;
+  int cube_layer = 0, flat_layer = 0;
+  for (const Light& l : lights) {
+    GpuLight g{};
+    std::memcpy(g.position, &l.position, 12);
+    const glm::vec3 dir = glm::length(l.direction) > 0.0f ? glm::normalize(l.direction) : glm::vec3(0, 0, -1);
+    std::memcpy(g.direction, &dir, 12);
+    std::memcpy(g.intensity, &l.intensity, 12);
+    g.range = l.range;
+    g.cos_outer = std::cos(l.outer_cone);
+    g.cos_inner = std::cos(l.inner_cone);
+    if (l.type == Light::Type::kDirectional) {
+      // Orthographic over the bounds, looking along the light from outside them.
+      g.type = 2;
+      g.layer = float(flat_layer);
+      const glm::vec3 eye = center - dir * diag;
+      const glm::vec3 up = std::abs(dir.y) < 0.9f ? glm::vec3(0, 1, 0) : glm::vec3(1, 0, 0);
+      const glm::mat4 view = glm::lookAt(eye, center, up);
+      const glm::mat4 proj = glm::ortho(-0.5f * diag, 0.5f * diag, -0.5f * diag, 0.5f * diag, 0.0f, 2.0f * diag);
+      const glm::mat4 vp = proj * view;
+      std::memcpy(g.position, &eye, 12);  // distances are measured along the light from here
+      std::memcpy(g.view_proj, glm::value_ptr(vp), 64);
+      g.texel = diag / float(size);
+      g.bias = 1e-3f * diag;
+      gl.FramebufferTextureLayer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, s.flat_shadows, 0, flat_layer);
+      gl.UniformMatrix4fv(u_vp, 1, GL_FALSE, glm::value_ptr(vp));
+      gl.Uniform3f(u_pos, eye.x, eye.y, eye.z);
+      gl.Uniform3f(u_dir, dir.x, dir.y, dir.z);
+      gl.Uniform1i(u_directional, 1);
+      gl.ClearColor(big, big, big, big);
+      gl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+      gl.DrawArrays(GL_TRIANGLES, 0, s.vertex_count);
+      ++flat_layer;
+    } else {
+      g.type = l.type == Light::Type::kSpot ? 1.0f : 0.0f;
+      g.layer = float(cube_layer);
+      g.texel = 2.0f / float(size);  // a 90-degree face spans 2 units at unit distance
+      g.bias = 2e-3f;
+      // The six faces in GL's cube-map order, with the conventional up vectors (GL spec table 8.19).
+      const glm::vec3 fwd[6] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+      const glm::vec3 up[6] = {{0, -1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}, {0, -1, 0}, {0, -1, 0}};
+      const glm::mat4 proj = glm::perspective(glm::radians(90.0f), 1.0f, 1e-3f * diag, 4.0f * diag);
+      for (int f = 0; f < 6; ++f) {
+        const glm::mat4 vp = proj * glm::lookAt(l.position, l.position + fwd[f], up[f]);
+        gl.FramebufferTextureLayer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, s.cube_shadows, 0, 6 * cube_layer + f);
+        gl.UniformMatrix4fv(u_vp, 1, GL_FALSE, glm::value_ptr(vp));
+        gl.Uniform3f(u_pos, l.position.x, l.position.y, l.position.z);
+        gl.Uniform1i(u_directional, 0);
+        gl.ClearColor(big, big, big, big);
+        gl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+        gl.DrawArrays(GL_TRIANGLES, 0, s.vertex_count);
+      }
+      ++cube_layer;
+    }
+    gpu.push_back(g);
+  }
+  s.light_count = int(lights.size());
+  gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, s.lights_buffer);
+  gl.BufferData(GL_SHADER_STORAGE_BUFFER, GLsizeiptr(std::max<size_t>(gpu.size(), 1) * sizeof(GpuLight)), gpu.empty() ? nullptr : gpu.data(),
+                GL_DYNAMIC_DRAW);
+  gl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+  check(gl, "rendering shadow maps");
+}
+
+namespace {
+void bind_lights(const Api& gl, GLuint program, GLuint lights_buffer, int count, GLuint cubes, GLuint flats) {
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 10, lights_buffer);
+  gl.Uniform1i(gl.GetUniformLocation(program, "light_count"), count);
+  gl.ActiveTexture(GL_TEXTURE0);
+  gl.BindTexture(GL_TEXTURE_CUBE_MAP_ARRAY, cubes);
+  gl.ActiveTexture(GL_TEXTURE1);
+  gl.BindTexture(GL_TEXTURE_2D_ARRAY, flats);
+}
+
+std::vector<glm::vec3> read_vec4s(const Api& gl, GLuint buffer, uint32_t n) {
+  std::vector<glm::vec4> raw(n);
+  gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, buffer);
+  gl.GetBufferSubData(GL_SHADER_STORAGE_BUFFER, 0, GLsizeiptr(n * sizeof(glm::vec4)), raw.data());
+  std::vector<glm::vec3> out(n);
+  for (uint32_t i = 0; i < n; ++i) out[i] = glm::vec3(raw[i]);
+  return out;
+}
+}  // namespace
+
+std::vector<glm::vec3> Runtime::direct_light() {
+  context_.make_current();
+  const Api& gl = context_.api();
+  State& s = *s_;
+  gl.UseProgram(s.direct_program);
+  bind_lights(gl, s.direct_program, s.lights_buffer, s.light_count, s.cube_shadows, s.flat_shadows);
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, s.samples_buffer);
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, s.out_buffer);
+  gl.Uniform1ui(gl.GetUniformLocation(s.direct_program, "n"), s.n);
+  gl.Uniform1ui(gl.GetUniformLocation(s.direct_program, "m"), s.m);
+  gl.Uniform1f(gl.GetUniformLocation(s.direct_program, "offset"), s.offset);
+  gl.DispatchCompute((s.n + 63) / 64, 1, 1);
+  gl.MemoryBarrier(GL_BUFFER_UPDATE_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT);
+  check(gl, "direct light pass");
+  return read_vec4s(gl, s.out_buffer, s.n);
+}
+
+std::vector<glm::vec3> Runtime::multiply(std::span<const glm::vec3> x) {
+  context_.make_current();
+  const Api& gl = context_.api();
+  State& s = *s_;
+  if (x.size() != s.n) throw Error("GL multiply: vector size does not match the patch count");
+  const std::vector<glm::vec4> xs = widen(x);
+  gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, s.x_buffer);
+  gl.BufferSubData(GL_SHADER_STORAGE_BUFFER, 0, GLsizeiptr(xs.size() * sizeof(glm::vec4)), xs.data());
+  gl.UseProgram(s.matvec_program);
+  gl.ActiveTexture(GL_TEXTURE2);
+  gl.BindTexture(GL_TEXTURE_2D, s.blocks_texture);
+  const GLuint bindings[] = {s.x_buffer, s.perm_buffer, s.row_buffer, s.col_buffer, s.obegin_buffer, s.ocol_buffer, s.oval_buffer, s.y_buffer};
+  for (GLuint k = 0; k < 8; ++k) gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, k + 1, bindings[k]);
+  gl.Uniform1ui(gl.GetUniformLocation(s.matvec_program, "n"), s.n);
+  gl.Uniform3f(gl.GetUniformLocation(s.matvec_program, "maxv"), s.max[0], s.max[1], s.max[2]);
+  gl.Uniform3f(gl.GetUniformLocation(s.matvec_program, "shift"), s.shift[0], s.shift[1], s.shift[2]);
+  gl.DispatchCompute(s.n, 1, 1);
+  gl.MemoryBarrier(GL_BUFFER_UPDATE_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT);
+  check(gl, "matrix-vector pass");
+  return read_vec4s(gl, s.y_buffer, s.n);
+}
+
+std::vector<uint8_t> Runtime::decoded_texels() {
+  context_.make_current();
+  const Api& gl = context_.api();
+  State& s = *s_;
+  const size_t count = size_t(s.padded) * s.padded;
+  GLuint out = make_buffer(gl, nullptr, count * 4);
+  gl.UseProgram(s.decode_program);
+  gl.ActiveTexture(GL_TEXTURE2);
+  gl.BindTexture(GL_TEXTURE_2D, s.blocks_texture);
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, out);
+  gl.Uniform1ui(gl.GetUniformLocation(s.decode_program, "size"), s.padded);
+  gl.DispatchCompute(GLuint((count + 63) / 64), 1, 1);
+  gl.MemoryBarrier(GL_BUFFER_UPDATE_BARRIER_BIT);
+  std::vector<uint32_t> packed(count);
+  gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, out);
+  gl.GetBufferSubData(GL_SHADER_STORAGE_BUFFER, 0, GLsizeiptr(count * 4), packed.data());
+  gl.DeleteBuffers(1, &out);
+  check(gl, "decode pass");
+  std::vector<uint8_t> texels(count * 3);
+  for (size_t k = 0; k < count; ++k)
+    for (int c = 0; c < 3; ++c) texels[3 * k + c] = uint8_t(packed[k] >> (8 * c));
+  return texels;
+}
+
+Image Runtime::render(const Camera& camera, int width, int height, std::span<const glm::vec3> patch_light) {
+  context_.make_current();
+  const Api& gl = context_.api();
+  State& s = *s_;
+  if (patch_light.size() != s.n) throw Error("render: patch light size does not match the patch count");
+  const std::vector<glm::vec4> pl = widen(patch_light);
+  gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, s.plight_buffer);
+  gl.BufferSubData(GL_SHADER_STORAGE_BUFFER, 0, GLsizeiptr(pl.size() * sizeof(glm::vec4)), pl.data());
+
+  GLuint color = 0, depth = 0, fbo = 0;
+  gl.GenTextures(1, &color);
+  gl.BindTexture(GL_TEXTURE_2D, color);
+  gl.TexImage2D(GL_TEXTURE_2D, 0, GL_RGBA32F, width, height, 0, GL_RGBA, GL_FLOAT, nullptr);
+  gl.GenRenderbuffers(1, &depth);
+  gl.BindRenderbuffer(GL_RENDERBUFFER, depth);
+  gl.RenderbufferStorage(GL_RENDERBUFFER, GL_DEPTH_COMPONENT24, width, height);
+  gl.GenFramebuffers(1, &fbo);
+  gl.BindFramebuffer(GL_FRAMEBUFFER, fbo);
+  gl.FramebufferTexture2D(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_2D, color, 0);
+  gl.FramebufferRenderbuffer(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_RENDERBUFFER, depth);
+  if (gl.CheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE) throw Error("GL: the image framebuffer is incomplete");
+  gl.Viewport(0, 0, width, height);
+  gl.Enable(GL_DEPTH_TEST);
+  gl.DepthFunc(GL_LESS);
+  gl.ClearColor(0, 0, 0, 1);
+  gl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+
+  const float diag = std::max(s.bounds.diagonal(), 1e-6f);
+  const float aspect = camera.aspect > 0.0f ? camera.aspect : float(width) / float(height);
+  const float dist = glm::length(camera.eye - 0.5f * (s.bounds.lo + s.bounds.hi));
+  const glm::mat4 vp = glm::perspective(camera.yfov, aspect, std::max(1e-4f * diag, 1e-3f * dist), dist + 2.0f * diag) *
+                       glm::lookAt(camera.eye, camera.target, camera.up);
+  const GLuint program = s.scene_program;
+  gl.UseProgram(program);
+  bind_lights(gl, program, s.lights_buffer, s.light_count, s.cube_shadows, s.flat_shadows);
+  gl.ActiveTexture(GL_TEXTURE3);
+  gl.BindTexture(GL_TEXTURE_3D, s.voxel_texture);
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 11, s.pcenter_buffer);
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 12, s.pnormal_buffer);
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 13, s.plight_buffer);
+  gl.UniformMatrix4fv(gl.GetUniformLocation(program, "view_proj"), 1, GL_FALSE, glm::value_ptr(vp));
+  gl.Uniform3f(gl.GetUniformLocation(program, "grid_origin"), s.grid.origin.x, s.grid.origin.y, s.grid.origin.z);
+  gl.Uniform1f(gl.GetUniformLocation(program, "grid_cell"), s.grid.cell);
+  gl.Uniform3i(gl.GetUniformLocation(program, "grid_dims"), s.grid.dims.x, s.grid.dims.y, s.grid.dims.z);
+  gl.Uniform1f(gl.GetUniformLocation(program, "cos_max"), std::cos(glm::radians(60.0f)));
+  gl.Uniform1f(gl.GetUniformLocation(program, "offset"), s.offset);
+  gl.BindVertexArray(s.vao);
+  gl.DrawArrays(GL_TRIANGLES, 0, s.vertex_count);
+  Image img;
+  img.width = width;
+  img.height = height;
+  std::vector<float> rgba(size_t(width) * height * 4);
+  gl.PixelStorei(GL_PACK_ALIGNMENT, 4);
+  gl.ReadPixels(0, 0, width, height, GL_RGBA, GL_FLOAT, rgba.data());
+  check(gl, "final image pass");
+  gl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+  gl.DeleteFramebuffers(1, &fbo);
+  gl.DeleteRenderbuffers(1, &depth);
+  gl.DeleteTextures(1, &color);
+  img.rgb.resize(size_t(width) * height * 3);
+  for (int y = 0; y < height; ++y)  // GL rows run bottom to top
+    for (int x = 0; x < width; ++x)
+      for (int c = 0; c < 3; ++c)
+        img.rgb[(size_t(y) * width + x) * 3 + c] = rgba[(size_t(height - 1 - y) * width + x) * 4 + c];
+  return img;
+}
+
+}  // namespace radiosity::gl

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# The one-shot CLI on the bundled sample: readable PNG and EXR, a reusable .radz, a stale .radz
+# detected, and bad render options refused with one error line.
+set -u
+bin=$1; samples=$2
+tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
+fail=0
+scene="$samples/CornellBox-Original-fixed.obj"   # the copy without duplicate faces: no warning lines
+view=(--camera 0,1,6.8,0,1,0 --fov 19.5 --size 64x64 --patches 300)
+"$bin" "$scene" "$tmp/a.png" "${view[@]}" --radz "$tmp/a.radz" --quiet || { echo "FAIL: one-shot PNG"; fail=1; }
+"$bin" "$scene" "$tmp/a.exr" "${view[@]}" --radz "$tmp/a.radz" --light point:0,1.5,0.5:2,2,2 >"$tmp/log" || { echo "FAIL: one-shot EXR"; fail=1; }
+grep -q "reusing" "$tmp/log" || { echo "FAIL: --radz was not reused"; fail=1; }
+for f in a.png a.exr; do
+  info=$(oiiotool --info "$tmp/$f" 2>&1) || { echo "FAIL: $f unreadable: $info"; fail=1; }
+  echo "$info" | grep -q "64 x   64" || { echo "FAIL: $f has the wrong size: $info"; fail=1; }
+done
+# The image is not black: mean of the EXR above 0.05.
+mean=$(oiiotool "$tmp/a.exr" --printstats 2>/dev/null | sed -n 's/.*Stats Avg: *\([0-9.e+-]*\).*/\1/p' | head -1)
+awk -v m="${mean:-0}" 'BEGIN { exit !(m > 0.05) }' || { echo "FAIL: image mean ${mean:-?} too dark"; fail=1; }
+expect_error() {  # NAME PATTERN COMMAND...
+  local name=$1 pattern=$2; shift 2
+  "$@" >"$tmp/out" 2>"$tmp/err"; local rc=$?
+  local lines; lines=$(wc -l <"$tmp/err")
+  if [ $rc -eq 0 ] || [ $rc -ge 128 ] || [ "$lines" -ne 1 ] || ! grep -q "^radiosity: error: .*$pattern" "$tmp/err"; then
+    echo "FAIL $name: rc=$rc:"; cat "$tmp/err"; fail=1
+  else
+    echo "ok   $name: $(cat "$tmp/err")"
+  fi
+}
+expect_error stale-settings "other settings" "$bin" "$scene" "$tmp/b.png" --patches 200 --radz "$tmp/a.radz"
+expect_error stale-scene "another scene" "$bin" render "$samples/CornellBox-Sphere.obj" "$tmp/a.radz" "$tmp/c.png" --quiet
+expect_error bad-light "--light" "$bin" render "$scene" "$tmp/a.radz" "$tmp/d.png" --light lamp:1,2,3
+expect_error bad-light-number "not a number" "$bin" render "$scene" "$tmp/a.radz" "$tmp/e.png" --light point:1,x,3:1,1,1
+expect_error bad-size "--size" "$bin" render "$scene" "$tmp/a.radz" "$tmp/f.png" --size 0x10
+expect_error bad-gl "--gl must be" "$bin" render "$scene" "$tmp/a.radz" "$tmp/g.png" --gl vulkan
+expect_error bad-ext "must end in .png or .exr" "$bin" render "$scene" "$tmp/a.radz" "$tmp/h.jpg"
+expect_error bad-camera "eye and target" "$bin" render "$scene" "$tmp/a.radz" "$tmp/i.png" --camera 1,1,1,1,1,1
+for f in b.png c.png d.png e.png f.png g.png h.jpg i.png; do [ -e "$tmp/$f" ] && { echo "FAIL: $f was written"; fail=1; }; done
+exit $fail
