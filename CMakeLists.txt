@@ -30,6 +30,8 @@ find_package(Catch2 2 REQUIRED)
 
 # -Wno-restrict: GCC 12 false positive inside libstdc++ for "literal" + std::string (GCC bug 105651).
 set(RADIOSITY_WARNINGS -Wall -Wextra -Wno-restrict)
+# OpenMP SIMD pragmas only (no OpenMP runtime): vectorised float reductions in the hot loops.
+add_compile_options(-fopenmp-simd)
 
 # Core stages + formats: linked by the binary and by the test runner.
 add_library(radiosity_core STATIC

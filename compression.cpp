@@ -3,6 +3,7 @@
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
+#include <immintrin.h>
 
 #include <algorithm>
 #include <chrono>
@@ -644,38 +645,123 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
 // CPU product with the compressed matrix (paper 3.2 step 3, CPU path)
 // =============================================================================================
 
-void multiply(const CompressedTransport& cm, std::span<const glm::vec3> x, std::span<glm::vec3> y) {
+namespace {
+
+// The decoded linear values of the 4 palette entries for every pair of endpoint components of one
+// channel, 4-colour mode (llvmpipe's palette, as bc1_palette), through the channel's log-decode
+// table: pair (q0, q1) of `bits`-bit components at [4 (q0 << bits | q1)]. 32 x 32 or 64 x 64 pairs.
+std::vector<float> palette_table(const float* lut, int bits) {
+  const int count = 1 << bits;
+  std::vector<float> t(size_t(count) * count * 4);
+  for (int a = 0; a < count; ++a)
+    for (int b = 0; b < count; ++b) {
+      const int q0 = bits == 6 ? (a << 2 | a >> 4) : (a << 3 | a >> 2), q1 = bits == 6 ? (b << 2 | b >> 4) : (b << 3 | b >> 2);
+      float* v = &t[4 * size_t(a << bits | b)];
+      v[0] = lut[q0];
+      v[1] = lut[q1];
+      v[2] = lut[q0 + ((85 * (q1 - q0)) >> 8)];
+      v[3] = lut[q0 + ((170 * (q1 - q0)) >> 8)];
+    }
+  return t;
+}
+
+struct PaletteTables {
+  std::vector<float> r, g, b;
+  const float* lut;  // for 3-colour blocks, which the tables do not cover
+};
+
+// The block's palette values, v[c][0..3] per channel.
+inline void block_values(uint64_t blk, const PaletteTables& t, float v[3][4]) {
+  const uint32_t e0 = uint32_t(blk & 0xFFFF), e1 = uint32_t(blk >> 16 & 0xFFFF);
+  if (e0 > e1) {
+    std::memcpy(v[0], &t.r[4 * ((e0 >> 11) << 5 | e1 >> 11)], 16);
+    std::memcpy(v[1], &t.g[4 * ((e0 >> 5 & 63) << 6 | (e1 >> 5 & 63))], 16);
+    std::memcpy(v[2], &t.b[4 * ((e0 & 31) << 5 | (e1 & 31))], 16);
+    return;
+  }
+  uint8_t pal[4][3];  // 3-colour mode (never written by our encoders; libsquish emits it)
+  bc1_palette(blk, pal);
+  for (int c = 0; c < 3; ++c)
+    for (int p = 0; p < 4; ++p) v[c][p] = p == 3 ? 0.0f : t.lut[256 * c + pal[p][c]];
+}
+
+// One block row of the texture times x (x per channel, texture order): acc[row * 3 + channel].
+void block_row_product_scalar(const uint64_t* blocks, uint32_t nb, const PaletteTables& lut, const float* const xs[3], float acc[12]) {
+  float a[4][3] = {};
+  for (uint32_t bx = 0; bx < nb; ++bx) {
+    float v[3][4];
+    block_values(blocks[bx], lut, v);
+    const uint32_t idx = uint32_t(blocks[bx] >> 32);
+    for (int k = 0; k < 16; ++k) {
+      const uint32_t p = idx >> (2 * k) & 3, col = 4 * bx + uint32_t(k & 3);
+      for (int c = 0; c < 3; ++c) a[k >> 2][c] += v[c][p] * xs[c][col];
+    }
+  }
+  std::memcpy(acc, a, sizeof a);
+}
+
+// The same with AVX-512: the 16 texels of a block in one register (row-major 4 x 4), each channel's
+// palette picked by a permute on the texels' 2-bit indices, times x's 4 columns repeated per row.
+// GCC 12's avx512fintrin.h builds some intrinsics on _mm512_undefined_*(), which -Wmaybe-uninitialized
+// reports inside the header; the values are fully defined.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+__attribute__((target("avx512f"))) void block_row_product_avx512(const uint64_t* blocks, uint32_t nb, const PaletteTables& lut,
+                                                                  const float* const xs[3], float acc[12]) {
+  __m512 sum[3] = {_mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps()};
+  const __m512i shifts = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+  const __m512i three = _mm512_set1_epi32(3);
+  for (uint32_t bx = 0; bx < nb; ++bx) {
+    float v[3][4];
+    block_values(blocks[bx], lut, v);
+    const __m512i idx = _mm512_and_si512(_mm512_srlv_epi32(_mm512_set1_epi32(int(blocks[bx] >> 32)), shifts), three);
+    for (int c = 0; c < 3; ++c) {
+      const __m512 pal = _mm512_castps128_ps512(_mm_loadu_ps(v[c]));
+      const __m512 x4 = _mm512_broadcast_f32x4(_mm_loadu_ps(xs[c] + 4 * bx));
+      sum[c] = _mm512_fmadd_ps(_mm512_permutexvar_ps(idx, pal), x4, sum[c]);
+    }
+  }
+  for (int c = 0; c < 3; ++c) {
+    alignas(64) float lanes[16];
+    _mm512_store_ps(lanes, sum[c]);
+    for (int r = 0; r < 4; ++r) acc[3 * r + c] = lanes[4 * r] + lanes[4 * r + 1] + lanes[4 * r + 2] + lanes[4 * r + 3];
+  }
+}
+#pragma GCC diagnostic pop
+
+}  // namespace
+
+void multiply(const CompressedTransport& cm, std::span<const glm::vec3> x, std::span<glm::vec3> y, Kernel kernel) {
   const uint32_t n = cm.n, nb = cm.padded / 4;
   assert(x.size() == n && y.size() == n);
-  // x in texture order (padding columns multiply zero), and the decode table of each channel.
-  std::vector<glm::vec3> xp(cm.padded, glm::vec3(0.0f));
-  for (uint32_t b = 0; b < n; ++b) xp[b] = x[cm.perm[b]] * cm.column_scale[cm.perm[b]];
-  float lut[3][256];
+  // x in texture order, times the column factors, one array per channel (padding columns are 0).
+  std::vector<float> xs[3];
+  for (auto& v : xs) v.assign(cm.padded + 16, 0.0f);
+  for (uint32_t b = 0; b < n; ++b) {
+    const glm::vec3 v = x[cm.perm[b]] * cm.column_scale[cm.perm[b]];
+    xs[0][b] = v.r, xs[1][b] = v.g, xs[2][b] = v.b;
+  }
+  float lut[3 * 256];
   for (int c = 0; c < 3; ++c)
-    for (int v = 0; v < 256; ++v) lut[c][v] = cm.decode(c, uint8_t(v));
+    for (int v = 0; v < 256; ++v) lut[256 * c + v] = cm.decode(c, uint8_t(v));
+  const PaletteTables tables{palette_table(lut, 5), palette_table(lut + 256, 6), palette_table(lut + 512, 5), lut};
+  // A portable SIMD choice at run time: the AVX-512 kernel where the CPU has it, else plain code.
+  static const bool avx512 = __builtin_cpu_supports("avx512f");
+  const float* const xp[3] = {xs[0].data(), xs[1].data(), xs[2].data()};
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nb), [&](const tbb::blocked_range<uint32_t>& r) {
     for (uint32_t by = r.begin(); by != r.end(); ++by) {
-      glm::vec3 acc[4] = {glm::vec3(0.0f), glm::vec3(0.0f), glm::vec3(0.0f), glm::vec3(0.0f)};
-      for (uint32_t bx = 0; bx < nb; ++bx) {
-        const uint64_t block = cm.blocks[size_t(by) * nb + bx];
-        uint8_t pal[4][3];
-        bc1_palette(block, pal);
-        glm::vec3 value[4];
-        for (int p = 0; p < 4; ++p) value[p] = {lut[0][pal[p][0]], lut[1][pal[p][1]], lut[2][pal[p][2]]};
-        const uint32_t indices = uint32_t(block >> 32);
-        const glm::vec3* xs = &xp[4 * bx];
-        for (int q = 0; q < 16; ++q) acc[q >> 2] += value[indices >> (2 * q) & 3] * xs[q & 3];
-      }
+      float acc[12];
+      if (avx512 && kernel != Kernel::kPortable) block_row_product_avx512(cm.blocks.data() + size_t(by) * nb, nb, tables, xp, acc);
+      else block_row_product_scalar(cm.blocks.data() + size_t(by) * nb, nb, tables, xp, acc);
       for (int row = 0; row < 4; ++row) {
         const uint32_t a = 4 * by + row;
-        if (a < n) y[cm.perm[a]] = acc[row] * cm.row_scale[a];
+        if (a >= n) continue;
+        const uint32_t i = cm.perm[a];
+        glm::vec3 sum = glm::vec3(acc[3 * row], acc[3 * row + 1], acc[3 * row + 2]) * cm.row_scale[a];
+        for (uint32_t q = cm.outlier_begin[i]; q < cm.outlier_begin[i + 1]; ++q) sum += cm.outlier_value[q] * x[cm.outlier_col[q]];
+        y[i] = sum;
       }
     }
-  });
-  tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
-    glm::vec3 sum(0.0f);
-    for (uint32_t q = cm.outlier_begin[i]; q < cm.outlier_begin[i + 1]; ++q) sum += cm.outlier_value[q] * x[cm.outlier_col[q]];
-    y[i] += sum;
   });
 }
 

@@ -47,6 +47,8 @@ const char* kUsage =
     "                                                    the whole precompute, written as a .radz file\n"
     "  radiosity inspect FILE.radz                       header, fingerprint and section sizes\n"
     "  radiosity export-dds FILE.radz OUT.dds            the BC1 blocks as a standard DXT1 DDS texture\n"
+    "  radiosity bench matvec SCENE [--patches N] [--gl osmesa|egl]\n"
+    "                                                    per-frame S x: compressed CPU/GL, dense, classic\n"
     "SCENE is .obj (+.mtl), .gltf or .glb. --patches 0 (default) picks the count from the scene.\n";
 
 // Positional arguments and --key value options; flags listed in `flags` take no value.
@@ -631,6 +633,73 @@ int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings&
   return 0;
 }
 
+// Median seconds of `fn` over enough repetitions to fill about half a second (at least 5).
+template <class Fn>
+double median_seconds(Fn&& fn) {
+  std::vector<double> t;
+  auto start = Clock::now();
+  while (t.size() < 5 || (seconds_since(start) < 0.5 && t.size() < 200)) {
+    auto t0 = Clock::now();
+    fn();
+    t.push_back(seconds_since(t0));
+  }
+  std::sort(t.begin(), t.end());
+  return t[t.size() / 2];
+}
+
+int cmd_bench_matvec(const Args& args) {
+  if (args.positional.size() != 1) throw Error("bench matvec needs SCENE");
+  Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  const PrecomputeSettings ps = precompute_settings(args);
+  Patches patches = simplify(scene, ps.so);
+  RayScene rays(scene);
+  const FormFactors f = form_factors(patches, rays, ps.fo);
+  const Transport t = transport(f, patches, ps.to);
+  Precomputed d;
+  d.patches = patches;
+  d.transport = compress(t, patches, ps.co);
+  d.emitter_irradiance = direct_from_emitters(f, patches);
+  const uint32_t n = t.n;
+  // A real frame's input: the scene's emitters plus a point light in the upper middle of the box.
+  Light l;
+  l.position = scene.bounds.lo + glm::vec3(0.5f, 0.8f, 0.5f) * scene.bounds.extent();
+  l.intensity = glm::vec3(1.0f);
+  std::vector<glm::vec3> x = direct_from_lights(patches, rays, std::span<const Light>(&l, 1)), y(n), exact(n);
+  for (uint32_t i = 0; i < n; ++i) x[i] += d.emitter_irradiance[i];
+  multiply_dense(t, x, exact);
+
+  std::printf("scene        %s, %u patches, %d threads\n", scene.source.c_str(), n, tbb::this_task_arena::max_concurrency());
+  const double t_cpu = median_seconds([&] { multiply(d.transport, x, y); });
+  const double e_cpu = relative_error(patches, exact, y);
+  const double t_dense = median_seconds([&] { multiply_dense(t, x, y); });
+  auto ctx = gl::create_context(args.has("gl") && args.options.at("gl") == "egl" ? gl::Backend::kEgl : gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, scene, d);
+  std::vector<glm::vec3> yg;
+  const double t_gl = median_seconds([&] { yg = rt.multiply(x); });
+  const double e_gl = relative_error(patches, exact, yg);
+  double t_classic[3];
+  const uint32_t ks[3] = {1, 4, 8};
+  for (int k = 0; k < 3; ++k) t_classic[k] = median_seconds([&] { classic_bounces(f, patches, x, ks[k]); });
+  // Accuracy of 8 classical bounces against the exact solution (indirect part H - H1).
+  std::vector<glm::vec3> h8 = classic_bounces(f, patches, x, 8);
+  for (uint32_t i = 0; i < n; ++i) h8[i] -= x[i];
+  const double e_classic8 = relative_error(patches, exact, h8);
+  const double bytes_f = double(n) * n * 4, bytes_c = double(d.transport.block_bytes() + d.transport.outlier_bytes() +
+                                                                  d.transport.permutation_bytes() + d.transport.row_scale_bytes());
+  std::printf("per frame (median)               ms     error vs exact S   lighting data\n");
+  std::printf("  compressed S x, CPU       %9.3f     %.4f           %.1f MB\n", 1e3 * t_cpu, e_cpu, bytes_c * 1e-6);
+  std::printf("  compressed S x, GL        %9.3f     %.4f           (%s)\n", 1e3 * t_gl, e_gl, ctx->renderer().c_str());
+  std::printf("  dense float S x           %9.3f     0                %.1f MB\n", 1e3 * t_dense, 3 * bytes_f * 1e-6);
+  for (int k = 0; k < 3; ++k)
+    std::printf("  classic, %u bounce(s), F   %9.3f     %s           %.1f MB\n", ks[k], 1e3 * t_classic[k],
+                k == 2 ? (std::to_string(e_classic8).substr(0, 6)).c_str() : "  -   ", bytes_f * 1e-6);
+  std::printf("ratios (same run): classic 8 bounces / compressed CPU = %.2f, classic 1 bounce / compressed CPU = %.2f,\n"
+              "                   compressed GL / compressed CPU = %.2f, lighting memory classic F / compressed S = %.2f\n",
+              t_classic[2] / t_cpu, t_classic[0] / t_cpu, t_gl / t_cpu, bytes_f / bytes_c);
+  return 0;
+}
+
 const std::vector<std::string> kRenderOptions = {"light", "camera", "fov", "size", "exposure", "gl", "matvec", "bake", "stats", "quiet"};
 const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder"};
 
@@ -710,12 +779,13 @@ int run(int argc, char** argv) {
   if (cmd == "bench") {
     if (argc < 3) throw Error("bench needs a stage: formfactors");
     const std::string stage = argv[2];
-    Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder"});
+    Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder", "gl"});
     tbb::global_control threads(tbb::global_control::max_allowed_parallelism,
                                 size_t(args.integer("threads", tbb::info::default_concurrency(), 1, 1024)));
     if (stage == "formfactors") return cmd_bench_formfactors(args);
     if (stage == "compression") return cmd_bench_compression(args);
-    throw Error("unknown bench stage '" + stage + "' (expected formfactors or compression)");
+    if (stage == "matvec") return cmd_bench_matvec(args);
+    throw Error("unknown bench stage '" + stage + "' (expected formfactors, compression or matvec)");
   }
   if (cmd == "render") return cmd_render(argc - 2, argv + 2);
   // Anything else that names a scene file is the one-shot form: radiosity SCENE OUT.

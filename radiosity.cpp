@@ -808,18 +808,65 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
   return out;
 }
 
+namespace {
+// Three dot products of one float row with three vectors. target_clones picks AVX-512, AVX2 or
+// baseline SSE2 code at load time, so the default x86-64 build still uses the wide units.
+__attribute__((target_clones("avx512f", "avx2", "default"))) void dot3(const float* row, const float* x0,
+                                                                        const float* x1, const float* x2, uint32_t n,
+                                                                        float out[3]) {
+  float a = 0.0f, b = 0.0f, c = 0.0f;
+#pragma omp simd reduction(+ : a, b, c)
+  for (uint32_t j = 0; j < n; ++j) {
+    a += row[j] * x0[j];
+    b += row[j] * x1[j];
+    c += row[j] * x2[j];
+  }
+  out[0] = a, out[1] = b, out[2] = c;
+}
+
+__attribute__((target_clones("avx512f", "avx2", "default"))) float dot1(const float* row, const float* x, uint32_t n) {
+  float a = 0.0f;
+#pragma omp simd reduction(+ : a)
+  for (uint32_t j = 0; j < n; ++j) a += row[j] * x[j];
+  return a;
+}
+}  // namespace
+
 void multiply_dense(const Transport& t, std::span<const glm::vec3> x, std::span<glm::vec3> y) {
   assert(x.size() == t.n && y.size() == t.n);
   const uint32_t n = t.n;
+  std::vector<float> xs[3];
+  for (int c = 0; c < 3; ++c) {
+    xs[c].resize(n);
+    for (uint32_t j = 0; j < n; ++j) xs[c][j] = x[j][c];
+  }
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
     for (uint32_t i = r.begin(); i != r.end(); ++i)
-      for (int c = 0; c < 3; ++c) {
-        const float* row = t.s[c].data() + size_t(i) * n;
-        double sum = 0.0;
-        for (uint32_t j = 0; j < n; ++j) sum += double(row[j]) * x[j][c];
-        y[i][c] = float(sum);
-      }
+      for (int c = 0; c < 3; ++c) y[i][c] = dot1(t.s[c].data() + size_t(i) * n, xs[c].data(), n);
   });
+}
+
+std::vector<glm::vec3> classic_bounces(const FormFactors& f, const Patches& patches, std::span<const glm::vec3> h1,
+                                       uint32_t bounces) {
+  const uint32_t n = f.n;
+  assert(h1.size() == n);
+  std::vector<glm::vec3> h(h1.begin(), h1.end());
+  std::vector<float> b[3];  // reflected radiosity rho H per channel (structure of arrays for SIMD)
+  for (auto& v : b) v.resize(n);
+  std::vector<glm::vec3> next(n);
+  for (uint32_t k = 0; k < bounces; ++k) {
+    for (uint32_t j = 0; j < n; ++j)
+      for (int c = 0; c < 3; ++c) b[c][j] = patches.albedo[j][c] * h[j][c];
+    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
+      for (uint32_t i = r.begin(); i != r.end(); ++i) {
+        float acc[3];
+        dot3(f.f.data() + size_t(i) * n, b[0].data(), b[1].data(), b[2].data(), n, acc);
+        next[i] = h1[i] + glm::vec3(acc[0], acc[1], acc[2]);
+      }
+    });
+    std::swap(h, next);
+  }
+  return h;
 }
 
 }  // namespace radiosity

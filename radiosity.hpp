@@ -323,6 +323,12 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
 // Reference products for tests and benchmarks: y = S_c x per channel, dense float.
 void multiply_dense(const Transport& t, std::span<const glm::vec3> x, std::span<glm::vec3> y);
 
+// Classical radiosity, the paper's baseline: K Jacobi bounces with the float form factors,
+// H_0 = H1, H_k+1 = H1 + F (rho H_k), all three channels in one pass over F per bounce. Returns H_K,
+// the total irradiance after K bounces (H1 + S H1 with S of bounces = K + 1).
+std::vector<glm::vec3> classic_bounces(const FormFactors& f, const Patches& patches, std::span<const glm::vec3> h1,
+                                       uint32_t bounces);
+
 // ---------------------------------------------------------------------------------------------
 // Stage 4: compression of S (paper 2.2, 3.1 steps 4-6)
 // ---------------------------------------------------------------------------------------------
@@ -413,8 +419,10 @@ std::vector<uint32_t> reorder(const std::vector<uint8_t> codes[3], uint32_t n, c
                               uint64_t seed);
 
 // Fast CPU path of the runtime product: y = S x with S decoded from the blocks (llvmpipe's BC1
-// rounding, so it matches the GL path) plus the outliers. Multi-threaded.
-void multiply(const CompressedTransport& c, std::span<const glm::vec3> x, std::span<glm::vec3> y);
+// rounding, so it matches the GL path) plus the outliers. Multi-threaded; kAuto uses the AVX-512
+// kernel where the CPU has it, kPortable the plain C++ one (for tests).
+enum class Kernel { kAuto, kPortable };
+void multiply(const CompressedTransport& c, std::span<const glm::vec3> x, std::span<glm::vec3> y, Kernel kernel = Kernel::kAuto);
 
 // ---------------------------------------------------------------------------------------------
 // Stage 5: the .radz container (formats/radz.cpp, specified in formats/RADZ.md)

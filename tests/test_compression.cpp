@@ -113,6 +113,37 @@ TEST_CASE("the compressed product matches the dense product on the Cornell box",
   CHECK(paper.bits_per_element() > c.bits_per_element());
 }
 
+TEST_CASE("the AVX-512 and the portable CPU kernels give the same product", "[compression]") {
+  const Precompute& p = cornell_precompute(300);
+  CompressOptions squish;
+  squish.encoder = Encoder::kSquish;  // also covers 3-colour blocks
+  for (const CompressOptions& o : {CompressOptions{}, squish}) {
+    const CompressedTransport c = compress(p.t, p.patches, o);
+    std::vector<glm::vec3> a(p.t.n), b(p.t.n);
+    multiply(c, p.emitters, a, Kernel::kAuto);
+    multiply(c, p.emitters, b, Kernel::kPortable);
+    CHECK(relative_error(p.patches, b, a) < 1e-5);
+    // And both equal a texel-by-texel sum of the decoded matrix.
+    std::vector<glm::vec3> ref(p.t.n, glm::vec3(0.0f));
+    const uint32_t nb = c.padded / 4;
+    for (uint32_t by = 0; by < nb; ++by)
+      for (uint32_t bx = 0; bx < nb; ++bx) {
+        uint8_t dec[16][3];
+        bc1_decode(c.blocks[size_t(by) * nb + bx], dec);
+        for (int k = 0; k < 16; ++k) {
+          const uint32_t row = 4 * by + k / 4, col = 4 * bx + k % 4;
+          if (row >= c.n || col >= c.n) continue;
+          const uint32_t i = c.perm[row], j = c.perm[col];
+          for (int ch = 0; ch < 3; ++ch)
+            ref[i][ch] += c.row_scale[row][ch] * c.column_scale[j][ch] * c.decode(ch, dec[k][ch]) * p.emitters[j][ch];
+        }
+      }
+    for (uint32_t i = 0; i < c.n; ++i)
+      for (uint32_t q = c.outlier_begin[i]; q < c.outlier_begin[i + 1]; ++q) ref[i] += c.outlier_value[q] * p.emitters[c.outlier_col[q]];
+    CHECK(relative_error(p.patches, ref, b) < 1e-5);
+  }
+}
+
 TEST_CASE("the similarity order lowers the BC1 error below the patch order", "[compression]") {
   const Precompute& p = cornell_precompute(600);
   CompressOptions none, similar;
