@@ -8,7 +8,10 @@ fail=0
 scene="$samples/CornellBox-Original-fixed.obj"   # the copy without duplicate faces: no warning lines
 view=(--camera 0,1,6.8,0,1,0 --fov 19.5 --size 64x64 --patches 300)
 "$bin" "$scene" "$tmp/a.png" "${view[@]}" --radz "$tmp/a.radz" --quiet || { echo "FAIL: one-shot PNG"; fail=1; }
-"$bin" "$scene" "$tmp/a.exr" "${view[@]}" --radz "$tmp/a.radz" --light point:0,1.5,0.5:2,2,2 >"$tmp/log" || { echo "FAIL: one-shot EXR"; fail=1; }
+"$bin" "$scene" "$tmp/a.exr" "${view[@]}" --radz "$tmp/a.radz" --light point:0,1.5,0.5:2,2,2 --bake "$tmp/a.glb" \
+  --stats "$tmp/a.json" >"$tmp/log" || { echo "FAIL: one-shot EXR"; fail=1; }
+"$bin" info "$tmp/a.glb" | grep -q "triangles  36" || { echo "FAIL: the baked glTF does not load with 36 triangles"; fail=1; }
+grep -q '"matvec_cpu"' "$tmp/a.json" || { echo "FAIL: --stats lacks the stage times"; fail=1; }
 grep -q "reusing" "$tmp/log" || { echo "FAIL: --radz was not reused"; fail=1; }
 for f in a.png a.exr; do
   info=$(oiiotool --info "$tmp/$f" 2>&1) || { echo "FAIL: $f unreadable: $info"; fail=1; }

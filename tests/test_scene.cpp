@@ -1,5 +1,8 @@
 // tests/test_scene.cpp - loaders: the bundled Cornell box, glTF written here, and every kind of bad input.
 #include <catch2/catch.hpp>
+#include <OpenImageIO/imageio.h>
+
+#include <cmath>
 
 #include <cstring>
 #include <filesystem>
@@ -240,4 +243,25 @@ TEST_CASE("NaN glTF coordinates are an error", "[scene][errors]") {
   std::memcpy(buf.data() + 4, &nan, 4);
   std::string path = write_file("nan.gltf", quad_gltf("data:application/octet-stream;base64," + base64(buf), buf.size()));
   CHECK_THROWS_WITH(load_scene(path), Contains("nan.gltf") && Contains("non-finite"));
+}
+
+TEST_CASE("an OBJ material's map_Kd multiplies Kd by the texture's mean linear colour", "[scene]") {
+  // A 2 x 1 sRGB texture: one black and one sRGB-188 (linear 0.5029) texel per channel pattern.
+  const std::string png = temp_path("tex.png");
+  {
+    const uint8_t px[6] = {0, 188, 255, 188, 0, 255};
+    auto out = OIIO::ImageOutput::create(png);
+    REQUIRE(out);
+    REQUIRE(out->open(png, OIIO::ImageSpec(2, 1, 3, OIIO::TypeDesc::UINT8)));
+    REQUIRE(out->write_image(OIIO::TypeDesc::UINT8, px));
+    out->close();
+  }
+  write_file("tex.mtl", "newmtl textured\nKd 0.5 1.0 0.8\nmap_Kd tex.png\n");
+  const std::string obj = write_file("textured.obj", "mtllib tex.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl textured\nf 1 2 3\n");
+  Scene s = load_scene(obj);
+  REQUIRE(s.materials.size() == 1);
+  const double lin188 = std::pow((188.0 / 255.0 + 0.055) / 1.055, 2.4);
+  CHECK(s.materials[0].albedo.r == Approx(0.5 * (0.0 + lin188) / 2).epsilon(1e-3));
+  CHECK(s.materials[0].albedo.g == Approx(1.0 * (lin188 + 0.0) / 2).epsilon(1e-3));
+  CHECK(s.materials[0].albedo.b == Approx(0.8 * (1.0 + 1.0) / 2).epsilon(1e-3));
 }
