@@ -19,6 +19,29 @@ void on_embree_error(void* user, RTCError code, const char* message) {
   auto* first = static_cast<std::string*>(user);
   if (first->empty()) first->assign("embree error " + std::to_string(int(code)) + ": " + (message ? message : ""));
 }
+// Loads rays [base, base + 16) into a packet (lanes past the end are invalid copies of the last ray);
+// returns how many are valid.
+size_t fill_packet(std::span<const Ray> rays, size_t base, int valid[16], RTCRay16& packet) {
+  const size_t m = std::min<size_t>(16, rays.size() - base);
+  for (size_t k = 0; k < 16; ++k) {
+    valid[k] = k < m ? -1 : 0;
+    const Ray& r = rays[base + std::min(k, m - 1)];
+    packet.org_x[k] = r.origin.x;
+    packet.org_y[k] = r.origin.y;
+    packet.org_z[k] = r.origin.z;
+    packet.dir_x[k] = r.dir.x;
+    packet.dir_y[k] = r.dir.y;
+    packet.dir_z[k] = r.dir.z;
+    packet.tnear[k] = r.tnear;
+    packet.tfar[k] = r.tfar;
+    packet.time[k] = 0.0f;
+    packet.mask[k] = 0xffffffffu;
+    packet.id[k] = unsigned(k);
+    packet.flags[k] = 0;
+  }
+  return m;
+}
+
 }  // namespace
 
 struct RayScene::Impl {
@@ -70,22 +93,8 @@ void RayScene::intersect(std::span<const Ray> rays, std::span<Hit> hits) const {
   alignas(64) RTCRayHit16 packet;
   alignas(64) int valid[16];
   for (size_t base = 0; base < rays.size(); base += 16) {
-    size_t m = std::min<size_t>(16, rays.size() - base);
+    const size_t m = fill_packet(rays, base, valid, packet.ray);
     for (size_t k = 0; k < 16; ++k) {
-      valid[k] = k < m ? -1 : 0;
-      const Ray& r = rays[base + std::min(k, m - 1)];
-      packet.ray.org_x[k] = r.origin.x;
-      packet.ray.org_y[k] = r.origin.y;
-      packet.ray.org_z[k] = r.origin.z;
-      packet.ray.dir_x[k] = r.dir.x;
-      packet.ray.dir_y[k] = r.dir.y;
-      packet.ray.dir_z[k] = r.dir.z;
-      packet.ray.tnear[k] = r.tnear;
-      packet.ray.tfar[k] = r.tfar;
-      packet.ray.time[k] = 0.0f;
-      packet.ray.mask[k] = 0xffffffffu;
-      packet.ray.id[k] = unsigned(k);
-      packet.ray.flags[k] = 0;
       packet.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
       packet.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
     }
@@ -111,23 +120,7 @@ void RayScene::occluded(std::span<const Ray> rays, std::span<uint8_t> visible) c
   alignas(64) RTCRay16 packet;
   alignas(64) int valid[16];
   for (size_t base = 0; base < rays.size(); base += 16) {
-    size_t m = std::min<size_t>(16, rays.size() - base);
-    for (size_t k = 0; k < 16; ++k) {
-      valid[k] = k < m ? -1 : 0;
-      const Ray& r = rays[base + std::min(k, m - 1)];
-      packet.org_x[k] = r.origin.x;
-      packet.org_y[k] = r.origin.y;
-      packet.org_z[k] = r.origin.z;
-      packet.dir_x[k] = r.dir.x;
-      packet.dir_y[k] = r.dir.y;
-      packet.dir_z[k] = r.dir.z;
-      packet.tnear[k] = r.tnear;
-      packet.tfar[k] = r.tfar;
-      packet.time[k] = 0.0f;
-      packet.mask[k] = 0xffffffffu;
-      packet.id[k] = unsigned(k);
-      packet.flags[k] = 0;
-    }
+    const size_t m = fill_packet(rays, base, valid, packet);
     rtcOccluded16(valid, impl_->scene, &context, &packet);
     // Embree sets tfar to -inf for occluded rays.
     for (size_t k = 0; k < m; ++k) visible[base + k] = packet.tfar[k] >= 0.0f ? 1 : 0;

@@ -20,16 +20,7 @@ done
 # The image is not black: mean of the EXR above 0.05.
 mean=$(oiiotool "$tmp/a.exr" --printstats 2>/dev/null | sed -n 's/.*Stats Avg: *\([0-9.e+-]*\).*/\1/p' | head -1)
 awk -v m="${mean:-0}" 'BEGIN { exit !(m > 0.05) }' || { echo "FAIL: image mean ${mean:-?} too dark"; fail=1; }
-expect_error() {  # NAME PATTERN COMMAND...
-  local name=$1 pattern=$2; shift 2
-  "$@" >"$tmp/out" 2>"$tmp/err"; local rc=$?
-  local lines; lines=$(wc -l <"$tmp/err")
-  if [ $rc -eq 0 ] || [ $rc -ge 128 ] || [ "$lines" -ne 1 ] || ! grep -q "^radiosity: error: .*$pattern" "$tmp/err"; then
-    echo "FAIL $name: rc=$rc:"; cat "$tmp/err"; fail=1
-  else
-    echo "ok   $name: $(cat "$tmp/err")"
-  fi
-}
+source "$(dirname "$0")/cli_lib.sh"
 expect_error stale-settings "other settings" "$bin" "$scene" "$tmp/b.png" --patches 200 --radz "$tmp/a.radz"
 expect_error stale-scene "another scene" "$bin" render "$samples/CornellBox-Sphere.obj" "$tmp/a.radz" "$tmp/c.png" --quiet
 expect_error bad-light "--light" "$bin" render "$scene" "$tmp/a.radz" "$tmp/d.png" --light lamp:1,2,3

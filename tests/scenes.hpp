@@ -2,10 +2,19 @@
 #pragma once
 
 #include <cmath>
+#include <filesystem>
+#include <string>
 
 #include "radiosity.hpp"
 
 namespace radiosity::test {
+
+// A file name in this suite's folder under the system's temporary directory.
+inline std::string temp_path(const std::string& name) {
+  auto dir = std::filesystem::temp_directory_path() / "radiosity-tests";
+  std::filesystem::create_directories(dir);
+  return (dir / name).string();
+}
 
 // Adds a material and returns its index.
 inline uint32_t add_material(Scene& s, glm::vec3 albedo, glm::vec3 emission = glm::vec3(0.0f), const std::string& name = "m") {

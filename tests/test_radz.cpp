@@ -9,18 +9,14 @@
 
 #include "fixtures.hpp"
 #include "radiosity.hpp"
+#include "scenes.hpp"
 
 using namespace radiosity;
+using radiosity::test::temp_path;
 using namespace radiosity::test;
 using Catch::Matchers::Contains;
 
 namespace {
-
-std::string temp_path(const std::string& name) {
-  auto dir = std::filesystem::temp_directory_path() / "radiosity-tests";
-  std::filesystem::create_directories(dir);
-  return (dir / name).string();
-}
 
 const Precomputed& sample() {
   static const Precomputed d = [] {

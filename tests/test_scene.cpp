@@ -12,15 +12,10 @@
 #include "scenes.hpp"
 
 using namespace radiosity;
+using radiosity::test::temp_path;
 using Catch::Matchers::Contains;
 
 namespace {
-
-std::string temp_path(const std::string& name) {
-  auto dir = std::filesystem::temp_directory_path() / "radiosity-tests";
-  std::filesystem::create_directories(dir);
-  return (dir / name).string();
-}
 
 std::string write_file(const std::string& name, const std::string& text) {
   std::string path = temp_path(name);

@@ -3,6 +3,7 @@
 
 #include <cmath>
 
+#include "fixtures.hpp"
 #include "radiosity.hpp"
 #include "scenes.hpp"
 #include "visibility.hpp"
@@ -33,14 +34,8 @@ Setup closed_box(float albedo, glm::vec3 emission, uint32_t budget = 96) {
 }
 
 Setup cornell(uint32_t budget) {
-  Setup s;
-  s.scene = load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj");
-  SimplifyOptions so;
-  so.patch_budget = budget;
-  s.patches = simplify(s.scene, so);
-  RayScene rays(s.scene);
-  s.f = form_factors(s.patches, rays, {});
-  return s;
+  const Precompute& p = cornell_precompute(budget);
+  return Setup{p.scene, p.patches, p.f};
 }
 
 // A_c = F diag(rho_c) as doubles.
