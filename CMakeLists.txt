@@ -39,6 +39,7 @@ add_library(radiosity_core STATIC
   visibility.cpp
   linalg.cpp
   compression.cpp
+  pathtrace.cpp
   formats/scene.cpp
   formats/obj.cpp
   formats/gltf.cpp

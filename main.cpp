@@ -8,6 +8,8 @@
 #include <algorithm>
 #include <chrono>
 #include <filesystem>
+#include <functional>
+#include <memory>
 #include <cmath>
 #include <cstdio>
 #include <map>
@@ -35,6 +37,8 @@ const char* kUsage =
     "                directional:DX,DY,DZ:R,G,B (repeatable; degrees; see README for units)\n"
     "                --camera EX,EY,EZ,TX,TY,TZ --fov DEGREES --size WxH --exposure EV\n"
     "                --gl osmesa|egl --matvec cpu|gl --bake OUT.glb --stats FILE.json --quiet\n"
+    "                --method radiosity|dense|classic|pathtrace [--bounces K] [--spp N] [--seed S]\n"
+    "  radiosity diff IMAGE REFERENCE [--cap C]           relative RMSE, full resolution and 8x8 blocks\n"
     "  radiosity info SCENE                              load a scene and print what it holds\n"
     "  radiosity patches SCENE OUT.obj [--patches N]     voxel-simplify, write patches as a coloured mesh\n"
     "  radiosity bench formfactors SCENE [--patches N] [--rays R] [--seed S] [--threads T]\n"
@@ -465,6 +469,9 @@ struct RenderSettings {
   bool matvec_gl = false;
   std::string bake, stats;
   bool quiet = false;
+  std::string method = "radiosity";  // radiosity | dense | classic | pathtrace
+  uint32_t spp = 64;
+  uint64_t seed = 1;
 };
 
 RenderSettings render_settings(const Args& args, const std::vector<std::string>& lights) {
@@ -506,6 +513,13 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
     if (v != "cpu" && v != "gl") throw Error("--matvec must be cpu or gl, got '" + v + "'");
     r.matvec_gl = v == "gl";
   }
+  if (args.has("method")) {
+    r.method = args.options.at("method");
+    if (r.method != "radiosity" && r.method != "dense" && r.method != "classic" && r.method != "pathtrace")
+      throw Error("--method must be radiosity, dense, classic or pathtrace, got '" + r.method + "'");
+  }
+  r.spp = uint32_t(args.integer("spp", 64, 1, 65536));
+  r.seed = args.integer("seed", 1, 0, UINT64_MAX);
   if (args.has("bake")) r.bake = args.options.at("bake");
   if (args.has("stats")) r.stats = args.options.at("stats");
   r.quiet = args.has("quiet");
@@ -574,7 +588,11 @@ Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Sta
   return d;
 }
 
-int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings& r, const std::string& out, Stats& stats) {
+// Indirect irradiance on the patches for the frame's direct irradiance x.
+using IndirectFn = std::function<std::vector<glm::vec3>(const std::vector<glm::vec3>& x, gl::Runtime& rt)>;
+
+int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings& r, const std::string& out, Stats& stats,
+                 const IndirectFn& indirect_of = nullptr) {
   {  // Fail on a bad output name before any work.
     std::string ext = std::filesystem::path(out).extension().string();
     for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
@@ -594,9 +612,10 @@ int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings&
   for (size_t i = 0; i < x.size(); ++i) x[i] += d.emitter_irradiance[i];
   auto t2 = Clock::now();
   std::vector<glm::vec3> indirect(x.size());
-  if (r.matvec_gl) indirect = rt.multiply(x);
+  if (indirect_of) indirect = indirect_of(x, rt);
+  else if (r.matvec_gl) indirect = rt.multiply(x);
   else multiply(d.transport, x, indirect);
-  stats.time(r.matvec_gl ? "matvec_gl" : "matvec_cpu", seconds_since(t2));
+  stats.time(indirect_of ? "indirect" : r.matvec_gl ? "matvec_gl" : "matvec_cpu", seconds_since(t2));
   // What the transfer carries to each pixel: the emitters' direct light and all indirect light (the
   // lights' direct light is evaluated per pixel with the shadow maps instead).
   std::vector<glm::vec3> patch_light(x.size());
@@ -626,8 +645,8 @@ int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings&
   stats.size("image_rgb_float", double(img.rgb.size()) * 4);
   if (!r.stats.empty()) stats.write(r.stats);
   if (!r.quiet) {
-    std::printf("rendered %s (%dx%d) with %zu light(s) and %s S x on %s\n", out.c_str(), img.width, img.height, lights.size(),
-                r.matvec_gl ? "GL" : "CPU", ctx->renderer().c_str());
+    std::printf("rendered %s (%dx%d) with %zu light(s), %s, on %s\n", out.c_str(), img.width, img.height, lights.size(),
+                r.method.c_str(), ctx->renderer().c_str());
     for (const auto& [k, v] : stats.seconds) std::printf("  %-14s %.3f s\n", k.c_str(), v);
   }
   return 0;
@@ -700,7 +719,37 @@ int cmd_bench_matvec(const Args& args) {
   return 0;
 }
 
-const std::vector<std::string> kRenderOptions = {"light", "camera", "fov", "size", "exposure", "gl", "matvec", "bake", "stats", "quiet"};
+int render_pathtrace(const Scene& scene, const RenderSettings& r, const std::string& out, Stats& stats) {
+  std::vector<Light> lights = scene.lights;
+  lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
+  auto t0 = Clock::now();
+  RayScene rays(scene);
+  PathTraceOptions o;
+  o.spp = r.spp;
+  o.seed = r.seed;
+  o.progress = isatty(2) && !r.quiet;
+  const std::vector<float> img = path_trace(scene, rays, lights, choose_camera(scene, r), r.width, r.height, o);
+  stats.time("path_trace", seconds_since(t0));
+  write_image(out, r.width, r.height, img, r.exposure);
+  if (!r.stats.empty()) stats.write(r.stats);
+  if (!r.quiet) std::printf("path traced %s (%dx%d, %u spp) in %.2f s\n", out.c_str(), r.width, r.height, r.spp, seconds_since(t0));
+  return 0;
+}
+
+int cmd_diff(const Args& args) {
+  if (args.positional.size() != 2) throw Error("diff needs IMAGE REFERENCE");
+  int w = 0, h = 0, rw = 0, rh = 0;
+  const std::vector<float> a = read_image(args.positional[0], w, h), b = read_image(args.positional[1], rw, rh);
+  if (w != rw || h != rh)
+    throw Error("images differ in size: " + std::to_string(w) + "x" + std::to_string(h) + " vs " + std::to_string(rw) + "x" + std::to_string(rh));
+  const float cap = args.has("cap") ? numbers(args.options.at("cap"), 1, "--cap")[0] : 1.0f;
+  if (!(cap > 0.0f)) throw Error("--cap must be positive");
+  const ImageError e = image_error(a, b, w, h, cap);
+  std::printf("relative RMSE: full resolution %.4f, 8x8 blocks (capped at %g) %.4f\n", e.full, cap, e.blocks);
+  return 0;
+}
+
+const std::vector<std::string> kRenderOptions = {"light", "camera", "fov", "size", "exposure", "gl", "matvec", "bake", "stats", "quiet", "method", "spp"};
 const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder"};
 
 // --light may repeat: collect its values and hide them from Args.
@@ -732,6 +781,36 @@ int cmd_oneshot(int argc, char** argv) {
   const Scene scene = load_scene(args.positional[0]);
   stats.time("load", seconds_since(t0));
   if (!r.quiet) print_warnings(scene);
+  if (r.method == "pathtrace") return render_pathtrace(scene, r, args.positional[1], stats);
+  if (r.method == "dense" || r.method == "classic") {
+    if (args.has("radz")) throw Error("--radz holds the compressed matrix; --method " + r.method + " computes its own");
+    if (r.method == "classic" && !args.has("bounces")) throw Error("--method classic needs --bounces K");
+    // The uncompressed baselines: the same patches, form factors and direct light, the indirect
+    // light from the float S (dense) or from K Jacobi bounces with the float F (classic).
+    Precomputed d;
+    auto t1 = Clock::now();
+    d.patches = simplify(scene, ps.so);
+    RayScene rays(scene);
+    auto f = std::make_shared<FormFactors>(form_factors(d.patches, rays, ps.fo));
+    stats.time("form_factors", seconds_since(t1));
+    d.emitter_irradiance = direct_from_emitters(*f, d.patches);
+    if (r.method == "classic") {
+      const uint32_t k = ps.to.bounces;
+      return render_frame(scene, d, r, args.positional[1], stats, [f, k, &d](const std::vector<glm::vec3>& x, gl::Runtime&) {
+        std::vector<glm::vec3> h = classic_bounces(*f, d.patches, x, k);
+        for (size_t i = 0; i < h.size(); ++i) h[i] -= x[i];  // the indirect part
+        return h;
+      });
+    }
+    auto t2 = Clock::now();
+    auto t = std::make_shared<Transport>(transport(*f, d.patches, ps.to));
+    stats.time("transport", seconds_since(t2));
+    return render_frame(scene, d, r, args.positional[1], stats, [t](const std::vector<glm::vec3>& x, gl::Runtime&) {
+      std::vector<glm::vec3> y(x.size());
+      multiply_dense(*t, x, y);
+      return y;
+    });
+  }
   Precomputed d;
   const std::string radz = args.has("radz") ? args.options.at("radz") : "";
   if (!radz.empty() && std::filesystem::exists(radz)) {
@@ -758,6 +837,8 @@ int cmd_render(int argc, char** argv) {
   Stats stats;
   const Scene scene = load_scene(args.positional[0]);
   if (!r.quiet) print_warnings(scene);
+  if (r.method == "pathtrace") return render_pathtrace(scene, r, args.positional[2], stats);
+  if (r.method != "radiosity") throw Error("render lights the scene from FILE.radz; --method " + r.method + " needs the one-shot form");
   const Precomputed d = read_radz(args.positional[1]);
   if (d.fingerprint.scene != scene_hash(scene))
     throw Error(args.positional[1], 0, "was precomputed for another scene (fingerprint mismatch)");
@@ -788,6 +869,7 @@ int run(int argc, char** argv) {
     throw Error("unknown bench stage '" + stage + "' (expected formfactors, compression or matvec)");
   }
   if (cmd == "render") return cmd_render(argc - 2, argv + 2);
+  if (cmd == "diff") return cmd_diff(Args(argc - 2, argv + 2, {"cap"}));
   // Anything else that names a scene file is the one-shot form: radiosity SCENE OUT.
   if (cmd.find('.') != std::string::npos && cmd.rfind("--", 0) != 0) return cmd_oneshot(argc - 1, argv + 1);
   throw Error("unknown command '" + cmd + "' (see radiosity --help)");

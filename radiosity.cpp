@@ -190,27 +190,38 @@ Voxelization voxelize(const Scene& scene, const VoxelGrid& grid) {
   return all;
 }
 
-// Groups the pieces of each voxel by orientation; returns the patch index of every piece.
-std::vector<uint32_t> group_pieces(const Scene& scene, const Voxelization& vox, float cos_max,
+// Groups the pieces of each voxel; returns the patch index of every piece. A piece joins the first
+// patch of its voxel whose first piece (the seed) has (1) a normal within the angle, (2) its plane
+// within a quarter cell (two parallel layers, such as the Cornell light 1 cm below the ceiling, stay
+// apart: merged, the layer behind would hide part of the patch) and (3) the same emitted radiance
+// (an emitter's light must not be spread over the surface around it).
+std::vector<uint32_t> group_pieces(const Scene& scene, const Voxelization& vox, float cos_max, float cell,
                                    uint32_t* patch_count) {
   std::vector<uint32_t> patch_of(vox.pieces.size());
   uint32_t next = 0;
-  std::vector<std::pair<glm::vec3, uint32_t>> clusters;  // (first piece's normal, patch)
+  struct Seed {
+    glm::vec3 normal, point, emission;
+    uint32_t patch;
+  };
+  std::vector<Seed> clusters;
   for (size_t i = 0; i < vox.pieces.size();) {
     size_t end = i;
     while (end < vox.pieces.size() && vox.pieces[end].voxel == vox.pieces[i].voxel) ++end;
     clusters.clear();
     for (size_t k = i; k < end; ++k) {
-      glm::vec3 n = glm::normalize(scene.cross(vox.pieces[k].triangle));
+      const Piece& piece = vox.pieces[k];
+      const glm::vec3 n = glm::normalize(scene.cross(piece.triangle));
+      const glm::vec3 e = scene.materials[scene.triangle_material[piece.triangle]].emission;
       uint32_t patch = UINT32_MAX;
-      for (const auto& [seed, p] : clusters)
-        if (glm::dot(seed, n) >= cos_max) {
-          patch = p;
+      for (const Seed& c : clusters)
+        if (glm::dot(c.normal, n) >= cos_max && std::abs(glm::dot(piece.centroid - c.point, c.normal)) <= 0.25f * cell &&
+            c.emission == e) {
+          patch = c.patch;
           break;
         }
       if (patch == UINT32_MAX) {
         patch = next++;
-        clusters.push_back({n, patch});
+        clusters.push_back({n, piece.centroid, e, patch});
       }
       patch_of[k] = patch;
     }
@@ -240,7 +251,7 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
   auto attempt = [&](float c) {
     grid = make_grid(scene.bounds, c);
     vox = voxelize(scene, grid);
-    patch_of = group_pieces(scene, vox, cos_max, &n);
+    patch_of = group_pieces(scene, vox, cos_max, c, &n);
   };
   if (options.patch_budget == 0) {
     attempt(cell);
@@ -867,6 +878,43 @@ std::vector<glm::vec3> classic_bounces(const FormFactors& f, const Patches& patc
     std::swap(h, next);
   }
   return h;
+}
+
+// =============================================================================================
+// Image metrics
+// =============================================================================================
+
+ImageError image_error(const std::vector<float>& image, const std::vector<float>& reference, int width, int height, float cap) {
+  assert(image.size() == reference.size() && image.size() == size_t(width) * height * 3);
+  ImageError e;
+  double num = 0.0, den = 0.0;
+  for (size_t i = 0; i < image.size(); ++i) {
+    const double d = double(image[i]) - reference[i];
+    num += d * d;
+    den += double(reference[i]) * reference[i];
+  }
+  e.full = den > 0.0 ? std::sqrt(num / den) : 0.0;
+  // 8 x 8 block means of the capped images (partial blocks at the borders average what they hold).
+  const int bw = (width + 7) / 8, bh = (height + 7) / 8;
+  std::vector<glm::dvec3> a(size_t(bw) * bh, glm::dvec3(0.0)), b(a.size(), glm::dvec3(0.0));
+  std::vector<int> count(a.size(), 0);
+  for (int y = 0; y < height; ++y)
+    for (int x = 0; x < width; ++x) {
+      const size_t k = size_t(y / 8) * bw + x / 8, p = (size_t(y) * width + x) * 3;
+      for (int c = 0; c < 3; ++c) {
+        a[k][c] += std::min(image[p + c], cap);
+        b[k][c] += std::min(reference[p + c], cap);
+      }
+      count[k]++;
+    }
+  num = den = 0.0;
+  for (size_t k = 0; k < a.size(); ++k) {
+    const glm::dvec3 d = (a[k] - b[k]) / double(count[k]), r = b[k] / double(count[k]);
+    num += glm::dot(d, d);
+    den += glm::dot(r, r);
+  }
+  e.blocks = den > 0.0 ? std::sqrt(num / den) : 0.0;
+  return e;
 }
 
 }  // namespace radiosity

@@ -157,7 +157,8 @@ struct SimplifyOptions {
   // kBudgetTolerance of the target when the scene has enough surface for it.
   uint32_t patch_budget = 0;
   // Pieces of surface inside one voxel join a patch when their normals are within this angle of the
-  // patch's first piece; opposite sides of a thin wall (180 degrees) never join.
+  // patch's first piece, their planes within a quarter cell, and their emission equal; opposite
+  // sides of a thin wall (180 degrees) never join, nor an emitter and the ceiling behind it.
   float max_normal_angle_deg = 60.0f;
   uint32_t samples_per_patch = 16;  // points on the clipped geometry, for form factors / direct light
   uint64_t seed = 1;
@@ -460,6 +461,35 @@ struct RadzSection { std::string tag; uint64_t offset, size; uint32_t crc; };
 std::vector<RadzSection> radz_sections(const std::string& path);
 // Writes the BC1 blocks as a standard DXT1 DDS file (one mip level, padded x padded texels).
 void write_dds(const std::string& path, const CompressedTransport& transport);
+
+// ---------------------------------------------------------------------------------------------
+// The reference and the metrics (pathtrace.cpp, radiosity.cpp)
+// ---------------------------------------------------------------------------------------------
+
+struct PathTraceOptions {
+  uint32_t spp = 64;         // samples per pixel
+  uint32_t max_depth = 64;   // path vertices at most (Russian roulette ends most paths long before)
+  uint64_t seed = 1;
+  bool progress = false;
+};
+
+// A diffuse path tracer with next-event estimation (one emissive triangle sampled by power, and every
+// punctual light), Russian roulette after 3 bounces, the same one-sided surfaces, camera and lights
+// as the GL pass. Deterministic per seed, whatever the thread count. Linear RGB, rows top to bottom.
+std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::span<const Light> lights, const Camera& camera,
+                              int width, int height, const PathTraceOptions& options);
+
+// Image error against a reference (same size, linear RGB): relative RMSE over all pixels and
+// channels, and the same over 8 x 8 block means after clamping both images at `cap` (radiosity does
+// not resolve single pixels, and a visible emitter would dominate the norm).
+struct ImageError {
+  double full = 0.0, blocks = 0.0;
+};
+ImageError image_error(const std::vector<float>& image, const std::vector<float>& reference, int width, int height,
+                       float cap = 1.0f);
+
+// Reads an image as linear RGB floats (8-bit files decoded from sRGB); throws Error.
+std::vector<float> read_image(const std::string& path, int& width, int& height);
 
 // ---- BC1 (DXT1) codec ----
 // A block is 8 bytes little-endian: colour0 (RGB565) in bits 0-15, colour1 in 16-31, then 2-bit

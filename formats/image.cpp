@@ -39,6 +39,25 @@ glm::vec3 image_mean_linear(const std::string& path) {
   return glm::vec3(float(sum[0] / count), float(sum[1] / count), float(sum[2] / count));
 }
 
+std::vector<float> read_image(const std::string& path, int& width, int& height) {
+  auto in = OIIO::ImageInput::open(path);
+  if (!in) throw Error(path, 0, "cannot read image: " + OIIO::geterror());
+  const OIIO::ImageSpec& spec = in->spec();
+  width = spec.width, height = spec.height;
+  const int nc = spec.nchannels;
+  if (width <= 0 || height <= 0 || nc <= 0) throw Error(path, 0, "empty image");
+  std::vector<float> px(size_t(width) * height * nc);
+  if (!in->read_image(0, 0, 0, nc, OIIO::TypeDesc::FLOAT, px.data())) throw Error(path, 0, "cannot read image: " + in->geterror());
+  const bool encoded = spec.format.basetype == OIIO::TypeDesc::UINT8 || spec.format.basetype == OIIO::TypeDesc::UINT16;
+  std::vector<float> rgb(size_t(width) * height * 3);
+  for (size_t i = 0; i < size_t(width) * height; ++i)
+    for (int c = 0; c < 3; ++c) {
+      const float v = px[i * nc + (nc >= 3 ? c : 0)];
+      rgb[3 * i + c] = encoded ? srgb_to_linear(v) : v;
+    }
+  return rgb;
+}
+
 void write_image(const std::string& path, int width, int height, const std::vector<float>& rgb, float exposure_ev) {
   std::filesystem::path final_path(path);
   std::string ext = final_path.extension().string();

@@ -330,9 +330,9 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   s.offset = 1e-4f * scene.bounds.diagonal();
   const Patches& p = data.patches;
   const CompressedTransport& t = data.transport;
-  s.n = t.n;
+  s.n = uint32_t(p.size());
   s.m = p.sample_begin[1] - p.sample_begin[0];
-  s.padded = t.padded;
+  s.padded = t.blocks.empty() ? 0 : t.padded;
   std::memcpy(s.max, t.max, sizeof s.max);
   std::memcpy(s.shift, t.shift, sizeof s.shift);
 
@@ -400,14 +400,17 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   }
 
   // The compressed transport: BC1 blocks as a DXT1 texture, factors and outliers as buffers.
+  // (Methods that light the patches without the compressed matrix pass none: then no texture.)
   gl.GenTextures(1, &s.blocks_texture);
   gl.BindTexture(GL_TEXTURE_2D, s.blocks_texture);
   gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
   gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
   gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAX_LEVEL, 0);
-  gl.CompressedTexImage2D(GL_TEXTURE_2D, 0, GL_COMPRESSED_RGB_S3TC_DXT1_EXT, GLsizei(t.padded), GLsizei(t.padded), 0,
-                          GLsizei(t.block_bytes()), t.blocks.data());
-  check(gl, "uploading the BC1 texture");
+  if (!t.blocks.empty()) {
+    gl.CompressedTexImage2D(GL_TEXTURE_2D, 0, GL_COMPRESSED_RGB_S3TC_DXT1_EXT, GLsizei(t.padded), GLsizei(t.padded), 0,
+                            GLsizei(t.block_bytes()), t.blocks.data());
+    check(gl, "uploading the BC1 texture");
+  }
   s.perm_buffer = make_buffer(gl, t.perm.data(), t.perm.size() * 4);
   const std::vector<glm::vec4> rows = widen(t.row_scale), cols = widen(t.column_scale), vals = widen(t.outlier_value);
   s.row_buffer = make_buffer(gl, rows.data(), rows.size() * sizeof(glm::vec4));
@@ -587,7 +590,7 @@ std::vector<glm::vec3> Runtime::multiply(std::span<const glm::vec3> x) {
   context_.make_current();
   const Api& gl = context_.api();
   State& s = *s_;
-  if (x.size() != s.n) throw Error("GL multiply: vector size does not match the patch count");
+  if (x.size() != s.n || s.padded == 0) throw Error("GL multiply: no compressed matrix of this size was uploaded");
   const std::vector<glm::vec4> xs = widen(x);
   gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, s.x_buffer);
   gl.BufferSubData(GL_SHADER_STORAGE_BUFFER, 0, GLsizeiptr(xs.size() * sizeof(glm::vec4)), xs.data());

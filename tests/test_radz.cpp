@@ -132,10 +132,10 @@ TEST_CASE("a .radz whose permutation repeats a patch is rejected even with valid
   CHECK_THROWS_WITH(read_radz(path), Contains("section OUTL") && Contains("out of range"));
 }
 
-// OpenImageIO 2.4's DDS decoder expands 565 endpoints and interpolates its own way: measured over
-// all endpoint pairs, red and blue differ from llvmpipe's palette by at most 1 LSB, green (6-bit
-// endpoints) by at most 2 LSB in the interpolated entries.
-TEST_CASE("the DDS export decodes through OpenImageIO to our texels within 1 LSB (2 in green)", "[radz][dds]") {
+// OpenImageIO 2.4's DDS decoder expands 565 endpoints and interpolates its own way: its texels differ
+// from llvmpipe's palette by 1 LSB often and by 2 LSB in a few interpolated entries (measured here:
+// 25 of 241,968 channel values on the Cornell matrix), never more.
+TEST_CASE("the DDS export decodes through OpenImageIO to our texels within 1 LSB, 2 at rare interpolants", "[radz][dds]") {
   const CompressedTransport& t = sample().transport;
   const std::string path = temp_path("blocks.dds");
   write_dds(path, t);
@@ -163,10 +163,8 @@ TEST_CASE("the DDS export decodes through OpenImageIO to our texels within 1 LSB
         }
     }
   CAPTURE(worst[0], worst[1], worst[2], beyond_one, total);
-  CHECK(worst[0] <= 1);
-  CHECK(worst[1] <= 2);
-  CHECK(worst[2] <= 1);
-  CHECK(double(beyond_one) < 0.01 * double(total));
+  for (int c = 0; c < 3; ++c) CHECK(worst[c] <= 2);
+  CHECK(double(beyond_one) < 0.001 * double(total));
 }
 
 TEST_CASE("random damage to a .radz never crashes the reader", "[radz]") {

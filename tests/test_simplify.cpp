@@ -87,33 +87,62 @@ TEST_CASE("a 1 mm wall inside a 10 cm voxel gives two opposite patches", "[simpl
 
 TEST_CASE("patch albedo and emission are exact area-weighted averages on a scene of two materials", "[simplify]") {
   Scene s;
-  uint32_t red = add_material(s, {0.9f, 0.1f, 0.1f}, {0.0f, 0.0f, 0.0f});
-  uint32_t lamp = add_material(s, {0.2f, 0.4f, 0.6f}, {5.0f, 4.0f, 3.0f});
-  // Two abutting quads in one plane; the seam at x = 0.37 cuts through voxels.
+  uint32_t red = add_material(s, {0.9f, 0.1f, 0.1f}), blue = add_material(s, {0.2f, 0.4f, 0.6f});
+  // Two abutting quads in one plane; the seam at x = 0.37 cuts through voxels, whose patches mix them.
   add_quad(s, {0, 0, 0}, {0.37f, 0, 0}, {0.37f, 1, 0}, {0, 1, 0}, red);
-  add_quad(s, {0.37f, 0, 0}, {1, 0, 0}, {1, 1, 0}, {0.37f, 1, 0}, lamp);
+  add_quad(s, {0.37f, 0, 0}, {1, 0, 0}, {1, 1, 0}, {0.37f, 1, 0}, blue);
+  // And an emitter beside them in the same plane (y from 1 to 1.5), which never mixes.
+  uint32_t lamp = add_material(s, {0.5f, 0.5f, 0.5f}, {5.0f, 4.0f, 3.0f});
+  add_quad(s, {0, 1, 0}, {1, 1, 0}, {1, 1.5f, 0}, {0, 1.5f, 0}, lamp);
   s = finished(s);
   SimplifyOptions o;
-  o.patch_budget = 100;
+  o.patch_budget = 150;
   Patches p = simplify(s, o);
   const float h = p.grid.cell;
   glm::dvec3 albedo_sum(0.0), emission_sum(0.0);
+  int mixed = 0;
   for (size_t i = 0; i < p.size(); ++i) {
     albedo_sum += double(p.area[i]) * glm::dvec3(p.albedo[i]);
     emission_sum += double(p.area[i]) * glm::dvec3(p.emission[i]);
+    CAPTURE(i, p.center[i].x, p.center[i].y);
+    if (p.center[i].y > 1.0f) {  // the emitter's patches: exactly its material
+      CHECK(p.emission[i] == glm::vec3(5.0f, 4.0f, 3.0f));
+      CHECK(p.albedo[i].r == Approx(0.5f));
+      continue;
+    }
+    CHECK(p.emission[i] == glm::vec3(0.0f));
     // Patches away from the seam hold one material exactly; across it, the area-weighted mix.
     const glm::ivec3 c = p.grid.coords(p.voxel[i]);
     const float x0 = p.grid.origin.x + c.x * h, x1 = x0 + h;
     const double lo = std::clamp(0.37f - x0, 0.0f, h), hi = std::clamp(x1 - 0.37f, 0.0f, h);
-    const double t = hi / (lo + hi);  // fraction of the voxel's width on the lamp side
-    CAPTURE(i, x0, x1, t);
+    const double t = hi / (lo + hi);  // fraction of the voxel's width on the blue side
+    CAPTURE(x0, x1, t);
     CHECK(p.albedo[i].r == Approx((1 - t) * 0.9 + t * 0.2).epsilon(1e-4));
-    CHECK(p.emission[i].g == Approx(t * 4.0).margin(1e-5));
+    CHECK(p.albedo[i].b == Approx((1 - t) * 0.1 + t * 0.6).epsilon(1e-4));
+    mixed += t > 0.05 && t < 0.95;
   }
-  CHECK(albedo_sum.r == Approx(0.37 * 0.9 + 0.63 * 0.2).epsilon(1e-5));
-  CHECK(albedo_sum.b == Approx(0.37 * 0.1 + 0.63 * 0.6).epsilon(1e-5));
-  CHECK(emission_sum.r == Approx(0.63 * 5.0).epsilon(1e-5));
-  CHECK(emission_sum.b == Approx(0.63 * 3.0).epsilon(1e-5));
+  CHECK(mixed > 3);
+  CHECK(albedo_sum.r == Approx(0.37 * 0.9 + 0.63 * 0.2 + 0.5 * 0.5).epsilon(1e-5));
+  CHECK(albedo_sum.b == Approx(0.37 * 0.1 + 0.63 * 0.6 + 0.5 * 0.5).epsilon(1e-5));
+  CHECK(emission_sum.r == Approx(0.5 * 5.0).epsilon(1e-5));
+  CHECK(emission_sum.b == Approx(0.5 * 3.0).epsilon(1e-5));
+}
+
+TEST_CASE("an emitter just below a parallel surface keeps its own patches", "[simplify]") {
+  // The Cornell light sits 1 cm below the ceiling, inside the ceiling's voxels.
+  Scene s = load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj");
+  Patches p = simplify(s, {});
+  double emitting_area = 0.0;
+  for (size_t i = 0; i < p.size(); ++i)
+    if (p.emission[i].r > 0.0f) {
+      CHECK(p.emission[i] == glm::vec3(17.0f, 12.0f, 4.0f));
+      CHECK(p.center[i].y == Approx(1.98f).margin(1e-4));
+      emitting_area += p.area[i];
+    }
+  double light_area = 0.0;
+  for (uint32_t t = 0; t < s.triangle_count(); ++t)
+    if (s.materials[s.triangle_material[t]].emission.r > 0.0f) light_area += s.area(t);
+  CHECK(emitting_area == Approx(light_area).epsilon(1e-4));
 }
 
 TEST_CASE("sample points lie on the patch's own clipped geometry", "[simplify]") {

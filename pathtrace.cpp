@@ -1,0 +1,221 @@
+// pathtrace.cpp - the reference: a diffuse path tracer on Embree with next-event estimation for
+// emissive triangles and punctual lights, Russian roulette, deterministic per seed. Paths run as
+// wavefronts (a tile's paths advance together) so that every ray query is a batch.
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+
+#include "progress.hpp"
+#include "radiosity.hpp"
+#include "visibility.hpp"
+
+namespace radiosity {
+
+namespace {
+
+struct Rng {  // splitmix64, one stream per path
+  uint64_t state;
+  Rng(uint64_t seed, uint64_t stream) : state(seed * 0x9E3779B97F4A7C15ull ^ (stream + 1) * 0xD1B54A32D192ED03ull) {}
+  float uniform() {
+    uint64_t z = (state += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return float((z ^ (z >> 31)) >> 40) * (1.0f / 16777216.0f);
+  }
+};
+
+// Emissive triangles, chosen in proportion to area times brightest channel (their power).
+struct Emitters {
+  std::vector<uint32_t> triangle;
+  std::vector<double> cdf;  // cumulative weight, normalised to 1
+  std::vector<float> pdf;   // probability of choosing each, divided by its area: the area density
+  bool empty() const { return triangle.empty(); }
+};
+
+Emitters find_emitters(const Scene& scene) {
+  Emitters e;
+  double total = 0.0;
+  std::vector<double> w;
+  for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
+    const glm::vec3 le = scene.materials[scene.triangle_material[t]].emission;
+    const double weight = double(scene.area(t)) * std::max({le.r, le.g, le.b});
+    if (weight <= 0.0) continue;
+    e.triangle.push_back(t);
+    w.push_back(weight);
+    total += weight;
+  }
+  double cum = 0.0;
+  for (size_t k = 0; k < w.size(); ++k) {
+    cum += w[k] / total;
+    e.cdf.push_back(cum);
+    e.pdf.push_back(float(w[k] / total / scene.area(e.triangle[k])));
+  }
+  if (!e.cdf.empty()) e.cdf.back() = 1.0;
+  return e;
+}
+
+void basis(glm::vec3 n, glm::vec3& t, glm::vec3& b) {  // Duff et al. 2017
+  const float s = std::copysign(1.0f, n.z), a = -1.0f / (s + n.z), c = n.x * n.y * a;
+  t = {1.0f + s * n.x * n.x * a, s * c, -s * n.x};
+  b = {c, s + n.y * n.y * a, -n.y};
+}
+
+struct Path {
+  glm::vec3 throughput;
+  uint32_t pixel;
+  uint32_t depth;
+  Rng rng;
+};
+
+}  // namespace
+
+std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::span<const Light> lights, const Camera& camera,
+                              int width, int height, const PathTraceOptions& options) {
+  assert(width > 0 && height > 0);
+  const Emitters emitters = find_emitters(scene);
+  const float eps = rays.epsilon();
+  const float aspect = camera.aspect > 0.0f ? camera.aspect : float(width) / float(height);
+  const glm::vec3 forward = glm::normalize(camera.target - camera.eye);
+  const glm::vec3 right = glm::normalize(glm::cross(forward, camera.up));
+  const glm::vec3 up = glm::cross(right, forward);
+  const float th = std::tan(0.5f * camera.yfov), tw = th * aspect;
+  std::vector<float> image(size_t(width) * height * 3, 0.0f);
+  const int tile = 16;
+  const int tiles_x = (width + tile - 1) / tile, tiles_y = (height + tile - 1) / tile;
+  Progress progress("path tracing", uint64_t(tiles_x) * tiles_y, options.progress);
+  // Samples of a pixel run in rounds so a tile's wavefront stays small.
+  const uint32_t round_spp = std::min<uint32_t>(options.spp, 64);
+
+  tbb::parallel_for(0, tiles_x * tiles_y, [&](int tile_index) {
+    const int x0 = (tile_index % tiles_x) * tile, y0 = (tile_index / tiles_x) * tile;
+    const int x1 = std::min(width, x0 + tile), y1 = std::min(height, y0 + tile);
+    std::vector<glm::dvec3> sum(size_t(tile) * tile, glm::dvec3(0.0));
+    std::vector<Path> paths, next;
+    std::vector<Ray> ray, shadow;
+    std::vector<Hit> hit;
+    std::vector<uint8_t> visible;
+    std::vector<std::pair<uint32_t, glm::vec3>> pending;  // (local pixel, contribution if unoccluded)
+    for (uint32_t s0 = 0; s0 < options.spp; s0 += round_spp) {
+      const uint32_t s1 = std::min(options.spp, s0 + round_spp);
+      paths.clear();
+      ray.clear();
+      for (int y = y0; y < y1; ++y)
+        for (int x = x0; x < x1; ++x)
+          for (uint32_t s = s0; s < s1; ++s) {
+            const uint32_t local = uint32_t((y - y0) * tile + (x - x0));
+            Path p{glm::vec3(1.0f), local, 0, Rng(options.seed, (uint64_t(y) * width + x) * 65536ull + s)};
+            const float u = (2.0f * (float(x) + p.rng.uniform()) / float(width) - 1.0f) * tw;
+            const float v = (1.0f - 2.0f * (float(y) + p.rng.uniform()) / float(height)) * th;
+            ray.push_back(Ray{camera.eye, glm::normalize(forward + u * right + v * up), 0.0f, 1e30f});
+            paths.push_back(p);
+          }
+      while (!paths.empty()) {
+        hit.resize(ray.size());
+        rays.intersect(ray, hit);
+        next.clear();
+        shadow.clear();
+        pending.clear();
+        std::vector<Ray> next_ray;
+        next_ray.reserve(ray.size());
+        for (size_t k = 0; k < paths.size(); ++k) {
+          Path& p = paths[k];
+          const Hit& h = hit[k];
+          if (h.triangle == UINT32_MAX) continue;  // left the scene
+          const Material& m = scene.materials[scene.triangle_material[h.triangle]];
+          glm::vec3 n = glm::normalize(scene.cross(h.triangle));
+          if (!h.front) {
+            // Patches are one-sided, and so is this reference: a back face absorbs, and only a
+            // double-sided emitter shows its emission from behind.
+            if (p.depth == 0 && m.double_sided) sum[p.pixel] += glm::dvec3(p.throughput * m.emission);
+            continue;
+          }
+          if (p.depth == 0) sum[p.pixel] += glm::dvec3(p.throughput * m.emission);  // seen directly
+          const glm::vec3 x = ray[k].origin + h.t * ray[k].dir;
+          const glm::vec3 f = p.throughput * m.albedo * float(M_1_PI);  // Lambertian BRDF x throughput
+          // Next-event estimation: one point on one emissive triangle, chosen by power.
+          if (!emitters.empty() && glm::any(glm::greaterThan(m.albedo, glm::vec3(0.0f)))) {
+            const double u = p.rng.uniform();
+            const size_t e = std::min(size_t(std::lower_bound(emitters.cdf.begin(), emitters.cdf.end(), u) - emitters.cdf.begin()),
+                                      emitters.triangle.size() - 1);
+            const uint32_t t = emitters.triangle[e];
+            const float r1 = std::sqrt(p.rng.uniform()), r2 = p.rng.uniform();
+            const glm::vec3 q = (1.0f - r1) * scene.vertex(t, 0) + r1 * (1.0f - r2) * scene.vertex(t, 1) + r1 * r2 * scene.vertex(t, 2);
+            const glm::vec3 ln = glm::normalize(scene.cross(t));
+            const glm::vec3 to = q - x;
+            const float d2 = glm::dot(to, to);
+            const glm::vec3 w = to / std::sqrt(d2);
+            const float cx = glm::dot(n, w);
+            const Material& lm = scene.materials[scene.triangle_material[t]];
+            float cl = -glm::dot(ln, w);
+            if (lm.double_sided) cl = std::abs(cl);
+            if (cx > 0.0f && cl > 0.0f && d2 > 0.0f) {
+              // Area measure: L cos_x cos_l / d^2 / pdf_area.
+              const glm::vec3 c = f * lm.emission * (cx * cl / (d2 * emitters.pdf[e]));
+              shadow.push_back(Ray{x, to, eps, 1.0f - 1e-4f});
+              pending.push_back({p.pixel, c});
+            }
+          }
+          for (const Light& l : lights) {  // punctual lights, each once (same formulas as direct_from_lights)
+            glm::vec3 to = l.type == Light::Type::kDirectional ? -glm::normalize(l.direction) : l.position - x;
+            const float d2 = glm::dot(to, to);
+            if (!(d2 > 0.0f)) continue;
+            const glm::vec3 w = to / std::sqrt(d2);
+            const float c = glm::dot(n, w);
+            if (c <= 0.0f) continue;
+            glm::vec3 e;
+            if (l.type == Light::Type::kDirectional) {
+              e = l.intensity * c;
+              shadow.push_back(Ray{x, w, eps, 1e30f});
+            } else {
+              float falloff = 1.0f;
+              if (l.type == Light::Type::kSpot) {
+                const float cd = glm::dot(-w, glm::normalize(l.direction));
+                const float co = std::cos(l.outer_cone), ci = std::cos(l.inner_cone);
+                falloff = ci > co ? std::clamp((cd - co) / (ci - co), 0.0f, 1.0f) : (cd >= co ? 1.0f : 0.0f);
+                falloff = falloff * falloff * (3.0f - 2.0f * falloff);
+              }
+              if (l.range > 0.0f && d2 > l.range * l.range) falloff = 0.0f;
+              if (falloff <= 0.0f) continue;
+              e = l.intensity * (falloff * c / d2);
+              shadow.push_back(Ray{x, to, eps, 1.0f - 1e-4f});
+            }
+            pending.push_back({p.pixel, f * e});
+          }
+          // Bounce: cosine-weighted direction; BRDF cos / pdf = albedo.
+          if (p.depth + 1 >= options.max_depth) continue;
+          p.throughput *= m.albedo;
+          if (p.depth >= 3) {  // Russian roulette (Arvo & Kirk 1990)
+            const float survive = std::min(0.95f, std::max({p.throughput.r, p.throughput.g, p.throughput.b}));
+            if (p.rng.uniform() >= survive) continue;
+            p.throughput /= survive;
+          }
+          if (!glm::any(glm::greaterThan(p.throughput, glm::vec3(0.0f)))) continue;
+          glm::vec3 t, b;
+          basis(n, t, b);
+          const float r = std::sqrt(p.rng.uniform()), phi = 6.28318531f * p.rng.uniform();
+          const float lx = r * std::cos(phi), ly = r * std::sin(phi), lz = std::sqrt(std::max(0.0f, 1.0f - r * r));
+          p.depth++;
+          next.push_back(p);
+          next_ray.push_back(Ray{x, lx * t + ly * b + lz * n, eps, 1e30f});
+        }
+        visible.resize(shadow.size());
+        rays.occluded(shadow, visible);
+        for (size_t k = 0; k < pending.size(); ++k)
+          if (visible[k]) sum[pending[k].first] += glm::dvec3(pending[k].second);
+        std::swap(paths, next);
+        std::swap(ray, next_ray);
+      }
+    }
+    for (int y = y0; y < y1; ++y)
+      for (int x = x0; x < x1; ++x) {
+        const glm::dvec3 v = sum[size_t((y - y0) * tile + (x - x0))] / double(options.spp);
+        for (int c = 0; c < 3; ++c) image[(size_t(y) * width + x) * 3 + c] = float(v[c]);
+      }
+    progress.advance();
+  });
+  return image;
+}
+
+}  // namespace radiosity
