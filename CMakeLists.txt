@@ -69,7 +69,8 @@ add_executable(radiosity_tests
   tests/test_transport.cpp
   tests/test_compression.cpp
   tests/test_radz.cpp
-  tests/test_gl.cpp)
+  tests/test_gl.cpp
+  tests/test_pathtrace.cpp)
 target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
 target_compile_definitions(radiosity_tests PRIVATE
   RADIOSITY_SAMPLES="${CMAKE_CURRENT_SOURCE_DIR}/samples"

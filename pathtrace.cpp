@@ -29,8 +29,9 @@ struct Rng {  // splitmix64, one stream per path
 // Emissive triangles, chosen in proportion to area times brightest channel (their power).
 struct Emitters {
   std::vector<uint32_t> triangle;
-  std::vector<double> cdf;  // cumulative weight, normalised to 1
-  std::vector<float> pdf;   // probability of choosing each, divided by its area: the area density
+  std::vector<double> cdf;         // cumulative weight, normalised to 1
+  std::vector<float> pdf;          // probability of choosing each, divided by its area: the area density
+  std::vector<float> triangle_pdf;  // the same by scene triangle (0: not an emitter), for MIS
   bool empty() const { return triangle.empty(); }
 };
 
@@ -53,6 +54,8 @@ Emitters find_emitters(const Scene& scene) {
     e.pdf.push_back(float(w[k] / total / scene.area(e.triangle[k])));
   }
   if (!e.cdf.empty()) e.cdf.back() = 1.0;
+  e.triangle_pdf.assign(scene.triangle_count(), 0.0f);
+  for (size_t k = 0; k < e.triangle.size(); ++k) e.triangle_pdf[e.triangle[k]] = e.pdf[k];
   return e;
 }
 
@@ -67,7 +70,11 @@ struct Path {
   uint32_t pixel;
   uint32_t depth;
   Rng rng;
+  float bsdf_pdf;  // solid-angle density of the direction that led here (cos / pi), for MIS
 };
+
+// Power heuristic with beta = 2 (Veach 1997, sec. 9.2).
+inline float power_heuristic(float a, float b) { return a * a / (a * a + b * b); }
 
 }  // namespace
 
@@ -105,7 +112,7 @@ std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::spa
         for (int x = x0; x < x1; ++x)
           for (uint32_t s = s0; s < s1; ++s) {
             const uint32_t local = uint32_t((y - y0) * tile + (x - x0));
-            Path p{glm::vec3(1.0f), local, 0, Rng(options.seed, (uint64_t(y) * width + x) * 65536ull + s)};
+            Path p{glm::vec3(1.0f), local, 0, Rng(options.seed, (uint64_t(y) * width + x) * 65536ull + s), 0.0f};
             const float u = (2.0f * (float(x) + p.rng.uniform()) / float(width) - 1.0f) * tw;
             const float v = (1.0f - 2.0f * (float(y) + p.rng.uniform()) / float(height)) * th;
             ray.push_back(Ray{camera.eye, glm::normalize(forward + u * right + v * up), 0.0f, 1e30f});
@@ -125,13 +132,22 @@ std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::spa
           if (h.triangle == UINT32_MAX) continue;  // left the scene
           const Material& m = scene.materials[scene.triangle_material[h.triangle]];
           glm::vec3 n = glm::normalize(scene.cross(h.triangle));
+          // Emission reached by this path: in full from the camera; after a bounce, weighted against
+          // the light sampling that could have found the same point (multiple importance sampling).
+          const float cos_l = std::abs(glm::dot(n, ray[k].dir));
+          auto emitted = [&] {
+            if (p.depth == 0) return 1.0f;
+            const float light_pdf = emitters.triangle_pdf[h.triangle] * h.t * h.t / std::max(cos_l, 1e-8f);
+            return power_heuristic(p.bsdf_pdf, light_pdf);
+          };
           if (!h.front) {
             // Patches are one-sided, and so is this reference: a back face absorbs, and only a
             // double-sided emitter shows its emission from behind.
-            if (p.depth == 0 && m.double_sided) sum[p.pixel] += glm::dvec3(p.throughput * m.emission);
+            if (m.double_sided && glm::any(glm::greaterThan(m.emission, glm::vec3(0.0f))))
+              sum[p.pixel] += glm::dvec3(p.throughput * m.emission * emitted());
             continue;
           }
-          if (p.depth == 0) sum[p.pixel] += glm::dvec3(p.throughput * m.emission);  // seen directly
+          if (glm::any(glm::greaterThan(m.emission, glm::vec3(0.0f)))) sum[p.pixel] += glm::dvec3(p.throughput * m.emission * emitted());
           const glm::vec3 x = ray[k].origin + h.t * ray[k].dir;
           const glm::vec3 f = p.throughput * m.albedo * float(M_1_PI);  // Lambertian BRDF x throughput
           // Next-event estimation: one point on one emissive triangle, chosen by power.
@@ -151,8 +167,9 @@ std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::spa
             float cl = -glm::dot(ln, w);
             if (lm.double_sided) cl = std::abs(cl);
             if (cx > 0.0f && cl > 0.0f && d2 > 0.0f) {
-              // Area measure: L cos_x cos_l / d^2 / pdf_area.
-              const glm::vec3 c = f * lm.emission * (cx * cl / (d2 * emitters.pdf[e]));
+              // Area measure: L cos_x cos_l / d^2 / pdf_area, weighted against BSDF sampling.
+              const float light_pdf = emitters.pdf[e] * d2 / cl, bsdf_pdf = cx * float(M_1_PI);
+              const glm::vec3 c = f * lm.emission * (cx * cl / (d2 * emitters.pdf[e]) * power_heuristic(light_pdf, bsdf_pdf));
               shadow.push_back(Ray{x, to, eps, 1.0f - 1e-4f});
               pending.push_back({p.pixel, c});
             }
@@ -197,6 +214,7 @@ std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::spa
           const float r = std::sqrt(p.rng.uniform()), phi = 6.28318531f * p.rng.uniform();
           const float lx = r * std::cos(phi), ly = r * std::sin(phi), lz = std::sqrt(std::max(0.0f, 1.0f - r * r));
           p.depth++;
+          p.bsdf_pdf = lz * float(M_1_PI);
           next.push_back(p);
           next_ray.push_back(Ray{x, lx * t + ly * b + lz * n, eps, 1e30f});
         }

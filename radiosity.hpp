@@ -473,8 +473,9 @@ struct PathTraceOptions {
   bool progress = false;
 };
 
-// A diffuse path tracer with next-event estimation (one emissive triangle sampled by power, and every
-// punctual light), Russian roulette after 3 bounces, the same one-sided surfaces, camera and lights
+// A diffuse path tracer with next-event estimation (one emissive triangle sampled by power, combined
+// with cosine-weighted BSDF sampling by the power heuristic; and every punctual light), Russian
+// roulette after 3 bounces, the same one-sided surfaces, camera and lights
 // as the GL pass. Deterministic per seed, whatever the thread count. Linear RGB, rows top to bottom.
 std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::span<const Light> lights, const Camera& camera,
                               int width, int height, const PathTraceOptions& options);

@@ -632,7 +632,11 @@ std::vector<uint8_t> Runtime::decoded_texels() {
   return texels;
 }
 
-Image Runtime::render(const Camera& camera, int width, int height, std::span<const glm::vec3> patch_light) {
+Image Runtime::render(const Camera& camera, int out_width, int out_height, std::span<const glm::vec3> patch_light, int supersample) {
+  // Rendered at supersample x the size and box-filtered down: each pixel is the mean over its area,
+  // as the path tracer's jittered samples are (a visible emitter's edges would differ otherwise).
+  const int ss = std::max(1, supersample);
+  const int width = out_width * ss, height = out_height * ss;
   context_.make_current();
   const Api& gl = context_.api();
   State& s = *s_;
@@ -681,8 +685,8 @@ Image Runtime::render(const Camera& camera, int width, int height, std::span<con
   gl.BindVertexArray(s.vao);
   gl.DrawArrays(GL_TRIANGLES, 0, s.vertex_count);
   Image img;
-  img.width = width;
-  img.height = height;
+  img.width = out_width;
+  img.height = out_height;
   std::vector<float> rgba(size_t(width) * height * 4);
   gl.PixelStorei(GL_PACK_ALIGNMENT, 4);
   gl.ReadPixels(0, 0, width, height, GL_RGBA, GL_FLOAT, rgba.data());
@@ -691,11 +695,12 @@ Image Runtime::render(const Camera& camera, int width, int height, std::span<con
   gl.DeleteFramebuffers(1, &fbo);
   gl.DeleteRenderbuffers(1, &depth);
   gl.DeleteTextures(1, &color);
-  img.rgb.resize(size_t(width) * height * 3);
+  img.rgb.assign(size_t(out_width) * out_height * 3, 0.0f);
+  const float inv = 1.0f / float(ss * ss);
   for (int y = 0; y < height; ++y)  // GL rows run bottom to top
     for (int x = 0; x < width; ++x)
       for (int c = 0; c < 3; ++c)
-        img.rgb[(size_t(y) * width + x) * 3 + c] = rgba[(size_t(height - 1 - y) * width + x) * 4 + c];
+        img.rgb[(size_t(y / ss) * out_width + x / ss) * 3 + c] += inv * rgba[(size_t(height - 1 - y) * width + x) * 4 + c];
   return img;
 }
 

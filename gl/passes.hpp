@@ -43,7 +43,8 @@ class Runtime {
   // The final image: per pixel, emission + albedo / pi (direct light from the lights with shadow
   // maps + the patch irradiance `patch_light` transferred with the voxel lookup of
   // transfer_weights). `patch_light` is typically the emitters' direct light plus the indirect.
-  Image render(const Camera& camera, int width, int height, std::span<const glm::vec3> patch_light);
+  // Each pixel averages supersample x supersample samples over its area (a box filter).
+  Image render(const Camera& camera, int width, int height, std::span<const glm::vec3> patch_light, int supersample = 3);
 
  private:
   struct State;

@@ -21,6 +21,16 @@ done
 mean=$(oiiotool "$tmp/a.exr" --printstats 2>/dev/null | sed -n 's/.*Stats Avg: *\([0-9.e+-]*\).*/\1/p' | head -1)
 awk -v m="${mean:-0}" 'BEGIN { exit !(m > 0.05) }' || { echo "FAIL: image mean ${mean:-?} too dark"; fail=1; }
 source "$(dirname "$0")/cli_lib.sh"
+# diff and compare: the path tracer against itself is exact; compare writes its table, chart and sheet.
+"$bin" "$scene" "$tmp/pt.exr" --camera 0,1,6.8,0,1,0 --fov 19.5 --size 32x32 --method pathtrace --spp 4 --quiet || { echo "FAIL: pathtrace"; fail=1; }
+"$bin" diff "$tmp/pt.exr" "$tmp/pt.exr" | grep -q "full resolution 0.0000, 8x8 blocks (capped at 1) 0.0000" || { echo "FAIL: diff of an image with itself"; fail=1; }
+"$bin" compare "$scene" --out "$tmp/cmp" --camera 0,1,6.8,0,1,0 --fov 19.5 --size 32x32 --max-spp 8 --counts 100 --quiet || { echo "FAIL: compare"; fail=1; }
+rows=$(($(wc -l <"$tmp/cmp/results.csv") - 1))
+[ "$rows" -eq 14 ] || { echo "FAIL: compare wrote $rows rows, expected 3 path tracer + 8 classic + dense + 2 compressed"; fail=1; }
+for f in chart.svg sheet.svg reference.exr; do [ -s "$tmp/cmp/$f" ] || { echo "FAIL: compare did not write $f"; fail=1; }; done
+expect_error bad-method "--method must be" "$bin" "$scene" "$tmp/m.png" --method magic
+expect_error classic-needs-bounces "needs --bounces" "$bin" "$scene" "$tmp/m.png" --method classic
+expect_error diff-sizes "differ in size" "$bin" diff "$tmp/a.png" "$tmp/pt.exr"
 expect_error stale-settings "other settings" "$bin" "$scene" "$tmp/b.png" --patches 200 --radz "$tmp/a.radz"
 expect_error stale-scene "another scene" "$bin" render "$samples/CornellBox-Sphere.obj" "$tmp/a.radz" "$tmp/c.png" --quiet
 expect_error bad-light "--light" "$bin" render "$scene" "$tmp/a.radz" "$tmp/d.png" --light lamp:1,2,3

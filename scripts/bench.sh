@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Runs every benchmark quoted in RESULTS.md and keeps the raw output in results/ (a few minutes on
+# 2 cores). Usage: bash scripts/bench.sh [build/radiosity]
+set -euo pipefail
+bin=${1:-build/radiosity}
+mkdir -p results
+run() { local name=$1; shift; echo "== $name: $*"; "$@" >"results/$name.txt" 2>&1; }
+run patches-sphere "$bin" patches samples/CornellBox-Sphere.obj /tmp/radiosity-patches.obj
+run patches-original "$bin" patches samples/CornellBox-Original.obj /tmp/radiosity-patches.obj
+run formfactors-sphere-1000 "$bin" bench formfactors samples/CornellBox-Sphere.obj --patches 1000
+run formfactors-sphere-1000-1thread "$bin" bench formfactors samples/CornellBox-Sphere.obj --patches 1000 --threads 1
+run formfactors-sphere-4000 "$bin" bench formfactors samples/CornellBox-Sphere.obj --patches 4000
+for scene in Original Sphere; do
+  for n in 1500 4000; do run "compression-$scene-$n" "$bin" bench compression "samples/CornellBox-$scene.obj" --patches $n; done
+  run "matvec-$scene-4096" "$bin" bench matvec "samples/CornellBox-$scene.obj" --patches 4096
+done
+run matvec-Original-1500 "$bin" bench matvec samples/CornellBox-Original.obj --patches 1500
+lscpu | grep "Model name" >results/machine.txt
+echo "results in results/"
