@@ -59,6 +59,7 @@ target_link_libraries(radiosity_core PUBLIC glm::glm TBB::tbb
 add_executable(radiosity main.cpp)
 target_compile_options(radiosity PRIVATE ${RADIOSITY_WARNINGS})
 target_link_libraries(radiosity PRIVATE radiosity_core)
+target_compile_definitions(radiosity PRIVATE RADIOSITY_SAMPLES_DIR="${CMAKE_CURRENT_SOURCE_DIR}/samples")
 
 enable_testing()
 add_executable(radiosity_tests

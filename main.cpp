@@ -56,6 +56,7 @@ const char* kUsage =
     "  radiosity inspect FILE.radz                       header, fingerprint and section sizes\n"
     "  radiosity export-dds FILE.radz OUT.dds            the BC1 blocks as a standard DXT1 DDS texture\n"
     "  radiosity bench matvec SCENE [--patches N] [--gl osmesa|egl]\n"
+    "  radiosity bench stability [--spp N]                 where methods fail: albedo, thin wall, patch counts\n"
     "                                                    per-frame S x: compressed CPU/GL, dense, classic\n"
     "SCENE is .obj (+.mtl), .gltf or .glb. --patches 0 (default) picks the count from the scene.\n";
 
@@ -1019,7 +1020,7 @@ int cmd_compare(int argc, char** argv) {
       const CompressedTransport c = compress(t, d.patches, co);
       const double t_compress = seconds_since(t2);
       const double bytes = double(c.block_bytes() + c.outlier_bytes() + c.permutation_bytes() + c.row_scale_bytes());
-      add("radiosity", order == Order::kNone ? "compressed, no reordering" : "compressed (default)", "n=" + std::to_string(n),
+      add("radiosity", order == Order::kNone ? "compressed (no reordering)" : "compressed (default)", "n=" + std::to_string(n),
           t_ff + t_transport + t_compress, bytes, [&] {
             std::vector<glm::vec3> y(n);
             multiply(c, x, y);
@@ -1044,6 +1045,188 @@ int cmd_compare(int argc, char** argv) {
   if (!r.quiet)
     std::printf("compare: %zu runs; wrote %s/results.csv, chart.svg%s, sheet.svg%s\n", rows.size(), dir.c_str(), png ? ", chart.png" : "",
                 png ? ", sheet.png" : " (install librsvg2-bin for PNG copies)");
+  return 0;
+}
+
+// ---- radiosity bench stability: where methods fail ----
+
+// Mean over patches (area-weighted) of one channel of B = E pi + rho H.
+double mean_radiosity(const Patches& p, const std::vector<glm::vec3>& h, const std::function<bool(uint32_t)>& keep = nullptr) {
+  double num = 0.0, den = 0.0;
+  for (uint32_t i = 0; i < p.size(); ++i) {
+    if (keep && !keep(i)) continue;
+    num += p.area[i] * (M_PI * p.emission[i].g + p.albedo[i].g * h[i].g);
+    den += p.area[i];
+  }
+  return den > 0.0 ? num / den : 0.0;
+}
+
+int cmd_bench_stability(const Args& args) {
+  const uint64_t seed = args.integer("seed", 1, 0, UINT64_MAX);
+  const uint32_t spp = uint32_t(args.integer("spp", 1024, 1, 65536));
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+
+  // A. High albedo in a closed box (furnace): K-bounce deficit against the exact solve, and the
+  // exact and compressed solutions against B = E / (1 - rho).
+  std::printf("A. closed unit box, uniform albedo rho, emitted radiance 1 (B = pi / (1 - rho)), 150 patches\n");
+  for (float rho : {0.95f, 0.99f}) {
+    Scene s;
+    s.materials.push_back(Material{"m", glm::vec3(rho), glm::vec3(1.0f), false});
+    const glm::vec3 lo(0.0f), hi(1.0f);
+    glm::vec3 c[8];
+    for (int k = 0; k < 8; ++k) c[k] = {k & 1 ? hi.x : lo.x, k & 2 ? hi.y : lo.y, k & 4 ? hi.z : lo.z};
+    const int faces[6][4] = {{0, 4, 6, 2}, {1, 3, 7, 5}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 2, 3, 1}, {4, 5, 7, 6}};
+    for (const auto& f : faces) {  // inward: reversed winding
+      const uint32_t b = uint32_t(s.positions.size());
+      for (int k = 3; k >= 0; --k) s.positions.push_back(c[f[k]]);
+      s.triangles.push_back({b, b + 1, b + 2});
+      s.triangles.push_back({b, b + 2, b + 3});
+      s.triangle_material.insert(s.triangle_material.end(), {0, 0});
+      s.triangle_group.insert(s.triangle_group.end(), {0, 0});
+    }
+    s.groups = {"box"};
+    finish_scene(s, "closed box");
+    SimplifyOptions so;
+    so.patch_budget = 150;
+    const Patches p = simplify(s, so);
+    const RayScene rays(s);
+    FormFactorOptions fo;
+    fo.seed = seed;
+    fo.rays_per_patch = 16384;
+    const FormFactors f = form_factors(p, rays, fo);
+    const std::vector<glm::vec3> h1 = direct_from_emitters(f, p);
+    const uint32_t n = f.n;
+    const Transport t = transport(f, p, {});
+    std::vector<glm::vec3> y(n), h(n);
+    multiply_dense(t, h1, y);
+    for (uint32_t i = 0; i < n; ++i) h[i] = h1[i] + y[i];
+    const double exact = mean_radiosity(p, h), analytic = M_PI / (1.0 - rho);
+    const CompressedTransport cm = compress(t, p, {});
+    multiply(cm, h1, y);
+    for (uint32_t i = 0; i < n; ++i) h[i] = h1[i] + y[i];
+    const double compressed = mean_radiosity(p, h);
+    std::printf("  rho %.2f: spectral radius %.5f; exact solve B/analytic %.5f, compressed %.5f\n", rho, t.spectral_radius[1],
+                exact / analytic, compressed / analytic);
+    for (uint32_t k : {1u, 4u, 16u, 64u, 256u}) {
+      const std::vector<glm::vec3> hk = classic_bounces(f, p, h1, k);
+      std::printf("    classic %3u bounces: B/exact %.4f (deficit %.1f%%; analytic %.1f%%)\n", k, mean_radiosity(p, hk) / exact,
+                  100.0 * (1.0 - mean_radiosity(p, hk) / exact), 100.0 * std::pow(rho, k + 1));
+    }
+  }
+
+  // B. A wall much thinner than a voxel between a lit and a dark room: light leaking through.
+  {
+    Scene s;
+    s.materials = {Material{"white", glm::vec3(0.75f), glm::vec3(0.0f), false}, Material{"lamp", glm::vec3(0.0f), glm::vec3(10.0f), false}};
+    auto quad = [&](glm::vec3 a, glm::vec3 b, glm::vec3 c, glm::vec3 d, uint32_t m) {
+      const uint32_t base = uint32_t(s.positions.size());
+      s.positions.insert(s.positions.end(), {a, b, c, d});
+      s.triangles.push_back({base, base + 1, base + 2});
+      s.triangles.push_back({base, base + 2, base + 3});
+      s.triangle_material.insert(s.triangle_material.end(), {m, m});
+      s.triangle_group.insert(s.triangle_group.end(), {0, 0});
+    };
+    auto box = [&](glm::vec3 lo, glm::vec3 hi, bool inward) {
+      glm::vec3 c[8];
+      for (int k = 0; k < 8; ++k) c[k] = {k & 1 ? hi.x : lo.x, k & 2 ? hi.y : lo.y, k & 4 ? hi.z : lo.z};
+      const int faces[6][4] = {{0, 4, 6, 2}, {1, 3, 7, 5}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 2, 3, 1}, {4, 5, 7, 6}};
+      for (const auto& f : faces)
+        inward ? quad(c[f[3]], c[f[2]], c[f[1]], c[f[0]], 0) : quad(c[f[0]], c[f[1]], c[f[2]], c[f[3]], 0);
+    };
+    const float wall = 0.002f;
+    box({0, 0, 0}, {2, 1, 1}, true);                              // the two rooms' shell
+    box({1.0f - wall / 2, 0, 0}, {1.0f + wall / 2, 1, 1}, false);  // the 2 mm wall between them
+    quad({0.3f, 0.999f, 0.3f}, {0.3f, 0.999f, 0.7f}, {0.7f, 0.999f, 0.7f}, {0.7f, 0.999f, 0.3f}, 1);  // lamp in room A, facing down
+    s.groups = {"rooms"};
+    finish_scene(s, "thin wall");
+    SimplifyOptions so;
+    so.patch_budget = 1500;
+    const Patches p = simplify(s, so);
+    const RayScene rays(s);
+    FormFactorOptions fo;
+    fo.seed = seed;
+    const FormFactors f = form_factors(p, rays, fo);
+    const std::vector<glm::vec3> h1 = direct_from_emitters(f, p);
+    const Transport t = transport(f, p, {});
+    const uint32_t n = f.n;
+    std::vector<glm::vec3> y(n), hd(n), hc(n);
+    multiply_dense(t, h1, y);
+    for (uint32_t i = 0; i < n; ++i) hd[i] = h1[i] + y[i];
+    const CompressedTransport cm = compress(t, p, {});
+    multiply(cm, h1, y);
+    for (uint32_t i = 0; i < n; ++i) hc[i] = h1[i] + y[i];
+    auto room_a = [&](uint32_t i) { return p.center[i].x < 1.0f - wall && p.emission[i].g == 0.0f; };
+    auto room_b = [&](uint32_t i) { return p.center[i].x > 1.0f + wall; };
+    std::printf("B. two rooms 2 x 1 x 1 split by a %.0f mm wall, lamp in room A, %u patches (cell %.0f mm)\n", wall * 1e3, n, p.grid.cell * 1e3);
+    std::printf("  radiosity in room B / room A: dense S %.2e, compressed %.2e (light leak)\n", mean_radiosity(p, hd, room_b) / mean_radiosity(p, hd, room_a),
+                mean_radiosity(p, hc, room_b) / mean_radiosity(p, hc, room_a));
+  }
+
+  // C and D: images against the path tracer at very few and very many patches, and with an
+  // emitter touching a wall.
+  auto image_study = [&](const Scene& scene, const std::vector<uint32_t>& budgets, const char* label) {
+    const RayScene rays(scene);
+    Camera cam;
+    cam.eye = {0, 1, 6.8f};
+    cam.target = {0, 1, 0};
+    cam.yfov = glm::radians(19.5f);
+    const int w = 96, hgt = 96;
+    PathTraceOptions po;
+    po.spp = spp;
+    po.seed = seed;
+    const std::vector<float> ref = path_trace(scene, rays, {}, cam, w, hgt, po);
+    std::printf("%s (96 x 96, reference: path tracer %u spp)\n", label, spp);
+    for (uint32_t budget : budgets) {
+      SimplifyOptions so;
+      so.patch_budget = budget;
+      auto t0 = Clock::now();
+      Precomputed d;
+      d.patches = simplify(scene, so);
+      FormFactorOptions fo;
+      fo.seed = seed;
+      const FormFactors f = form_factors(d.patches, rays, fo);
+      const Transport t = transport(f, d.patches, {});
+      d.transport = compress(t, d.patches, {});
+      const double pre = seconds_since(t0);
+      d.emitter_irradiance = direct_from_emitters(f, d.patches);
+      const uint32_t n = uint32_t(d.patches.size());
+      std::vector<glm::vec3> y(n), light(n), dense(n);
+      multiply(d.transport, d.emitter_irradiance, y);
+      multiply_dense(t, d.emitter_irradiance, dense);
+      float hmax = 0.0f;
+      bool finite = true;
+      for (uint32_t i = 0; i < n; ++i) {
+        light[i] = d.emitter_irradiance[i] + y[i];
+        hmax = std::max(hmax, light[i].g);
+        finite = finite && std::isfinite(light[i].r + light[i].g + light[i].b);
+      }
+      gl::Runtime rt(*ctx, scene, d);
+      const ImageError e = image_error(rt.render(cam, w, hgt, light).rgb, ref, w, hgt);
+      for (uint32_t i = 0; i < n; ++i) light[i] = d.emitter_irradiance[i] + dense[i];
+      const ImageError ed = image_error(rt.render(cam, w, hgt, light).rgb, ref, w, hgt);
+      std::printf("  %5u patches: block error compressed %.4f, dense %.4f (full resolution %.4f); precompute %.2f s; max patch irradiance %.3g%s\n",
+                  n, e.blocks, ed.blocks, e.full, pre, hmax, finite ? "" : " NON-FINITE");
+    }
+  };
+  const Scene cornell = load_scene(RADIOSITY_SAMPLES_DIR "/CornellBox-Original.obj");
+  image_study(cornell, {30, 100, 300, 1000, 3000, 6000}, "C. CornellBox-Original at very few and very many patches");
+  {
+    // The Cornell box with a second emitter flush on the back wall, touching the floor: the floor
+    // patches next to its lower edge see it at grazing distance (the form factor's singularity).
+    Scene s = cornell;
+    const uint32_t lamp = uint32_t(s.materials.size());
+    s.materials.push_back(Material{"wall lamp", glm::vec3(0.0f), glm::vec3(4.0f, 4.0f, 4.0f), false});
+    const uint32_t b = uint32_t(s.positions.size());
+    const float z = -1.039f;  // 1 mm in front of the back wall
+    s.positions.insert(s.positions.end(), {{0.3f, 0.0f, z}, {0.8f, 0.0f, z}, {0.8f, 0.4f, z}, {0.3f, 0.4f, z}});
+    s.triangles.push_back({b, b + 1, b + 2});
+    s.triangles.push_back({b, b + 2, b + 3});
+    s.triangle_material.insert(s.triangle_material.end(), {lamp, lamp});
+    s.triangle_group.insert(s.triangle_group.end(), {0, 0});
+    s.warnings.clear();
+    finish_scene(s, "wall lamp");
+    image_study(s, {300, 1500, 4000}, "D. CornellBox-Original with an emitter touching the back wall and the floor");
+  }
   return 0;
 }
 
@@ -1143,13 +1326,14 @@ int run(int argc, char** argv) {
   if (cmd == "bench") {
     if (argc < 3) throw Error("bench needs a stage: formfactors");
     const std::string stage = argv[2];
-    Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder", "gl"});
+    Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder", "gl", "spp"});
     tbb::global_control threads(tbb::global_control::max_allowed_parallelism,
                                 size_t(args.integer("threads", tbb::info::default_concurrency(), 1, 1024)));
     if (stage == "formfactors") return cmd_bench_formfactors(args);
     if (stage == "compression") return cmd_bench_compression(args);
     if (stage == "matvec") return cmd_bench_matvec(args);
-    throw Error("unknown bench stage '" + stage + "' (expected formfactors, compression or matvec)");
+    if (stage == "stability") return cmd_bench_stability(args);
+    throw Error("unknown bench stage '" + stage + "' (expected formfactors, compression, matvec or stability)");
   }
   if (cmd == "render") return cmd_render(argc - 2, argv + 2);
   if (cmd == "diff") return cmd_diff(Args(argc - 2, argv + 2, {"cap"}));

@@ -15,5 +15,11 @@ for scene in Original Sphere; do
   run "matvec-$scene-4096" "$bin" bench matvec "samples/CornellBox-$scene.obj" --patches 4096
 done
 run matvec-Original-1500 "$bin" bench matvec samples/CornellBox-Original.obj --patches 1500
+# The speed/accuracy comparison on both scenes (standard view, 128 x 128, reference 4096 spp).
+for scene in Original Sphere; do
+  run "compare-$scene" "$bin" compare "samples/CornellBox-$scene.obj" --out "results/compare-$scene" \
+    --camera 0,1,6.8,0,1,0 --fov 19.5 --size 128x128 --max-spp 4096 --counts 500,1500,3000
+done
+run stability "$bin" bench stability
 lscpu | grep "Model name" >results/machine.txt
 echo "results in results/"
