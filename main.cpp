@@ -40,6 +40,7 @@ const char* kUsage =
     "                --camera EX,EY,EZ,TX,TY,TZ --fov DEGREES --size WxH --exposure EV\n"
     "                --gl osmesa|egl --matvec cpu|gl --bake OUT.glb --stats FILE.json --quiet\n"
     "                --method radiosity|dense|classic|pathtrace [--bounces K] [--spp N] [--seed S]\n"
+    "                (--matvec gl also runs classic's bounces in the GL pass)\n"
     "  radiosity diff IMAGE REFERENCE [--cap C]           relative RMSE, full resolution and 8x8 blocks\n"
     "  radiosity compare SCENE --out DIR [--reference FILE.exr] [--max-spp N] [--counts A,B,C] [render options]\n"
     "                                                    every method vs the reference: CSV, chart, contact sheet\n"
@@ -705,6 +706,7 @@ int cmd_bench_matvec(const Args& args) {
   double t_classic[3];
   const uint32_t ks[3] = {1, 4, 8};
   for (int k = 0; k < 3; ++k) t_classic[k] = median_seconds([&] { classic_bounces(f, patches, x, ks[k]); });
+  const double t_classic_gl = median_seconds([&] { rt.classic_bounces(f, x, 8); });
   // Accuracy of 8 classical bounces against the exact solution (indirect part H - H1).
   std::vector<glm::vec3> h8 = classic_bounces(f, patches, x, 8);
   for (uint32_t i = 0; i < n; ++i) h8[i] -= x[i];
@@ -718,6 +720,7 @@ int cmd_bench_matvec(const Args& args) {
   for (int k = 0; k < 3; ++k)
     std::printf("  classic, %u bounce(s), F   %9.3f     %s           %.1f MB\n", ks[k], 1e3 * t_classic[k],
                 k == 2 ? (std::to_string(e_classic8).substr(0, 6)).c_str() : "  -   ", bytes_f * 1e-6);
+  std::printf("  classic, 8 bounces, F, GL %9.3f\n", 1e3 * t_classic_gl);
   std::printf("ratios (same run): classic 8 bounces / compressed CPU = %.2f, classic 1 bounce / compressed CPU = %.2f,\n"
               "                   compressed GL / compressed CPU = %.2f, lighting memory classic F / compressed S = %.2f\n",
               t_classic[2] / t_cpu, t_classic[0] / t_cpu, t_gl / t_cpu, bytes_f / bytes_c);
@@ -1262,8 +1265,9 @@ int cmd_oneshot(int argc, char** argv) {
     d.emitter_irradiance = direct_from_emitters(*f, d.patches);
     if (r.method == "classic") {
       const uint32_t k = ps.to.bounces;
-      return render_frame(scene, d, r, args.positional[1], stats, [f, k, &d](const std::vector<glm::vec3>& x, gl::Runtime&) {
-        std::vector<glm::vec3> h = classic_bounces(*f, d.patches, x, k);
+      const bool on_gl = r.matvec_gl;
+      return render_frame(scene, d, r, args.positional[1], stats, [f, k, &d, on_gl](const std::vector<glm::vec3>& x, gl::Runtime& rt) {
+        std::vector<glm::vec3> h = on_gl ? rt.classic_bounces(*f, x, k) : classic_bounces(*f, d.patches, x, k);
         for (size_t i = 0; i < h.size(); ++i) h[i] -= x[i];  // the indirect part
         return h;
       });

@@ -173,6 +173,29 @@ void main() {
 }
 )";
 
+const char* kClassicCs = R"(#version 450 core
+layout(local_size_x = 64) in;
+layout(std430, binding = 1) readonly buffer F { float f[]; };      // n x n, row-major
+layout(std430, binding = 2) readonly buffer Albedo { vec4 albedo[]; };
+layout(std430, binding = 3) readonly buffer H1 { vec4 h1[]; };
+layout(std430, binding = 4) readonly buffer Hin { vec4 hin[]; };
+layout(std430, binding = 5) writeonly buffer Hout { vec4 hout[]; };
+uniform uint n;
+shared vec3 partial[64];
+void main() {
+  uint i = gl_WorkGroupID.x, t = gl_LocalInvocationID.x;
+  vec3 acc = vec3(0);
+  for (uint j = t; j < n; j += 64u) acc += f[i * n + j] * albedo[j].rgb * hin[j].rgb;
+  partial[t] = acc;
+  barrier();
+  for (uint s = 32u; s > 0u; s >>= 1) {
+    if (t < s) partial[t] += partial[t + s];
+    barrier();
+  }
+  if (t == 0u) hout[i] = vec4(h1[i].rgb + partial[0], 0);
+}
+)";
+
 const char* kDecodeCs = R"(#version 450 core
 layout(local_size_x = 64) in;
 layout(binding = 2) uniform sampler2D blocks;
@@ -286,7 +309,9 @@ std::string with_header(const char* body) { return std::string("#version 450 cor
 struct Runtime::State {
   GLuint vao = 0, vbo = 0;
   GLsizei vertex_count = 0;
-  GLuint shadow_program = 0, direct_program = 0, matvec_program = 0, decode_program = 0, scene_program = 0;
+  GLuint shadow_program = 0, direct_program = 0, matvec_program = 0, decode_program = 0, scene_program = 0, classic_program = 0;
+  GLuint f_buffer = 0, albedo_buffer = 0, h1_buffer = 0, ha_buffer = 0, hb_buffer = 0;
+  const float* uploaded_f = nullptr;
   GLuint cube_shadows = 0, flat_shadows = 0, shadow_depth = 0, fbo = 0;
   GLuint lights_buffer = 0, samples_buffer = 0, out_buffer = 0, x_buffer = 0, perm_buffer = 0, row_buffer = 0,
          col_buffer = 0, obegin_buffer = 0, ocol_buffer = 0, oval_buffer = 0, y_buffer = 0;
@@ -341,6 +366,7 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   s.direct_program = build_compute(gl, with_header(kDirectCs).c_str());
   s.matvec_program = build_compute(gl, kMatvecCs);
   s.decode_program = build_compute(gl, kDecodeCs);
+  s.classic_program = build_compute(gl, kClassicCs);
   s.scene_program = build_program(gl, kSceneVs, with_header(kSceneFs).c_str());
 
   // Mesh: one vertex per triangle corner, 16 floats (position, normal, albedo, emission + sidedness).
@@ -379,6 +405,8 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   const std::vector<glm::vec4> centers = widen(p.center), normals = widen(p.normal);
   s.pcenter_buffer = make_buffer(gl, centers.data(), centers.size() * sizeof(glm::vec4));
   s.pnormal_buffer = make_buffer(gl, normals.data(), normals.size() * sizeof(glm::vec4));
+  const std::vector<glm::vec4> albedo = widen(p.albedo);
+  s.albedo_buffer = make_buffer(gl, albedo.data(), albedo.size() * sizeof(glm::vec4));
   s.plight_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
   s.out_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
   s.x_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
@@ -433,7 +461,11 @@ Runtime::~Runtime() {
   context_.make_current();
   const Api& gl = context_.api();
   State& s = *s_;
-  for (GLuint p : {s.shadow_program, s.direct_program, s.matvec_program, s.decode_program, s.scene_program}) gl.DeleteProgram(p);
+  for (GLuint p : {s.shadow_program, s.direct_program, s.matvec_program, s.decode_program, s.scene_program, s.classic_program})
+    gl.DeleteProgram(p);
+  const GLuint classic[] = {s.f_buffer, s.albedo_buffer, s.h1_buffer, s.ha_buffer, s.hb_buffer};
+  for (GLuint b : classic)
+    if (b) gl.DeleteBuffers(1, &b);
   const GLuint buffers[] = {s.vbo, s.lights_buffer, s.samples_buffer, s.out_buffer, s.x_buffer, s.perm_buffer, s.row_buffer,
                             s.col_buffer, s.obegin_buffer, s.ocol_buffer, s.oval_buffer, s.y_buffer, s.pcenter_buffer,
                             s.pnormal_buffer, s.plight_buffer};
@@ -606,6 +638,42 @@ std::vector<glm::vec3> Runtime::multiply(std::span<const glm::vec3> x) {
   gl.MemoryBarrier(GL_BUFFER_UPDATE_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT);
   check(gl, "matrix-vector pass");
   return read_vec4s(gl, s.y_buffer, s.n);
+}
+
+std::vector<glm::vec3> Runtime::classic_bounces(const FormFactors& f, std::span<const glm::vec3> h1, uint32_t bounces) {
+  context_.make_current();
+  const Api& gl = context_.api();
+  State& s = *s_;
+  if (f.n != s.n || h1.size() != s.n) throw Error("GL classic bounces: sizes do not match the patch count");
+  if (s.uploaded_f != f.f.data()) {
+    for (GLuint* b : {&s.f_buffer, &s.h1_buffer, &s.ha_buffer, &s.hb_buffer})
+      if (*b) gl.DeleteBuffers(1, b), *b = 0;
+    s.f_buffer = make_buffer(gl, f.f.data(), f.f.size() * sizeof(float));
+    s.h1_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
+    s.ha_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
+    s.hb_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
+    s.uploaded_f = f.f.data();
+  }
+  const std::vector<glm::vec4> h = widen(h1);
+  gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, s.h1_buffer);
+  gl.BufferSubData(GL_SHADER_STORAGE_BUFFER, 0, GLsizeiptr(h.size() * sizeof(glm::vec4)), h.data());
+  gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, s.ha_buffer);
+  gl.BufferSubData(GL_SHADER_STORAGE_BUFFER, 0, GLsizeiptr(h.size() * sizeof(glm::vec4)), h.data());
+  gl.UseProgram(s.classic_program);
+  gl.Uniform1ui(gl.GetUniformLocation(s.classic_program, "n"), s.n);
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, s.f_buffer);
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, s.albedo_buffer);
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 3, s.h1_buffer);
+  GLuint in = s.ha_buffer, out = s.hb_buffer;
+  for (uint32_t k = 0; k < bounces; ++k) {
+    gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 4, in);
+    gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 5, out);
+    gl.DispatchCompute(s.n, 1, 1);
+    gl.MemoryBarrier(GL_SHADER_STORAGE_BARRIER_BIT | GL_BUFFER_UPDATE_BARRIER_BIT);
+    std::swap(in, out);
+  }
+  check(gl, "classic bounces pass");
+  return read_vec4s(gl, in, s.n);
 }
 
 std::vector<uint8_t> Runtime::decoded_texels() {

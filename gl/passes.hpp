@@ -37,6 +37,11 @@ class Runtime {
   // the driver), log decode, row and column factors and outliers, one work group per texture row.
   std::vector<glm::vec3> multiply(std::span<const glm::vec3> x);
 
+  // Classical radiosity in the GL pass: K Jacobi bounces H_k+1 = H1 + F (rho H_k) with the float form
+  // factors in a storage buffer, one work group per row, all channels in one pass over F per
+  // bounce (same as classic_bounces). Uploads F on the first call (n^2 floats). Returns H_K.
+  std::vector<glm::vec3> classic_bounces(const FormFactors& f, std::span<const glm::vec3> h1, uint32_t bounces);
+
   // The texture's texels as the driver decodes them (P x P x 3 codes, row by row), for tests.
   std::vector<uint8_t> decoded_texels();
 

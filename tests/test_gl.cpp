@@ -114,6 +114,18 @@ TEST_CASE("GL and CPU products with the compressed matrix agree within 1e-3", "[
   }
 }
 
+TEST_CASE("classical bounces in the GL pass equal the CPU ones", "[gl]") {
+  const test::Precompute& p = test::cornell_precompute(300);
+  const Precomputed d = precomputed_from(p);
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, p.scene, d);
+  for (uint32_t k : {1u, 4u, 8u}) {
+    const std::vector<glm::vec3> cpu = classic_bounces(p.f, p.patches, p.emitters, k), gpu = rt.classic_bounces(p.f, p.emitters, k);
+    CAPTURE(k);
+    CHECK(relative_l2(gpu, cpu) < 1e-5);
+  }
+}
+
 TEST_CASE("a point behind an occluder gets no direct light and one in view gets the point-light value", "[gl]") {
   // A 2 x 2 floor, a point light 1 above its centre, and a plate at height 0.5 over the corner x, y > 0.3.
   Scene s;
