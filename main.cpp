@@ -1053,6 +1053,26 @@ int cmd_compare(int argc, char** argv) {
 
 // ---- radiosity bench stability: where methods fail ----
 
+// The quad a b c d (counter-clockwise seen from its front) as two triangles of material m.
+void add_quad(Scene& s, glm::vec3 a, glm::vec3 b, glm::vec3 c, glm::vec3 d, uint32_t m) {
+  const uint32_t base = uint32_t(s.positions.size());
+  s.positions.insert(s.positions.end(), {a, b, c, d});
+  s.triangles.push_back({base, base + 1, base + 2});
+  s.triangles.push_back({base, base + 2, base + 3});
+  s.triangle_material.insert(s.triangle_material.end(), {m, m});
+  s.triangle_group.insert(s.triangle_group.end(), {0, 0});
+  if (s.groups.empty()) s.groups = {"all"};
+}
+
+// An axis-aligned box whose faces point inwards (a room) or outwards (a solid).
+void add_box(Scene& s, glm::vec3 lo, glm::vec3 hi, uint32_t m, bool inward) {
+  glm::vec3 c[8];
+  for (int k = 0; k < 8; ++k) c[k] = {k & 1 ? hi.x : lo.x, k & 2 ? hi.y : lo.y, k & 4 ? hi.z : lo.z};
+  const int faces[6][4] = {{0, 4, 6, 2}, {1, 3, 7, 5}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 2, 3, 1}, {4, 5, 7, 6}};  // seen from outside
+  for (const auto& f : faces)
+    inward ? add_quad(s, c[f[3]], c[f[2]], c[f[1]], c[f[0]], m) : add_quad(s, c[f[0]], c[f[1]], c[f[2]], c[f[3]], m);
+}
+
 // Mean over patches (area-weighted) of one channel of B = E pi + rho H.
 double mean_radiosity(const Patches& p, const std::vector<glm::vec3>& h, const std::function<bool(uint32_t)>& keep = nullptr) {
   double num = 0.0, den = 0.0;
@@ -1075,18 +1095,7 @@ int cmd_bench_stability(const Args& args) {
   for (float rho : {0.95f, 0.99f}) {
     Scene s;
     s.materials.push_back(Material{"m", glm::vec3(rho), glm::vec3(1.0f), false});
-    const glm::vec3 lo(0.0f), hi(1.0f);
-    glm::vec3 c[8];
-    for (int k = 0; k < 8; ++k) c[k] = {k & 1 ? hi.x : lo.x, k & 2 ? hi.y : lo.y, k & 4 ? hi.z : lo.z};
-    const int faces[6][4] = {{0, 4, 6, 2}, {1, 3, 7, 5}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 2, 3, 1}, {4, 5, 7, 6}};
-    for (const auto& f : faces) {  // inward: reversed winding
-      const uint32_t b = uint32_t(s.positions.size());
-      for (int k = 3; k >= 0; --k) s.positions.push_back(c[f[k]]);
-      s.triangles.push_back({b, b + 1, b + 2});
-      s.triangles.push_back({b, b + 2, b + 3});
-      s.triangle_material.insert(s.triangle_material.end(), {0, 0});
-      s.triangle_group.insert(s.triangle_group.end(), {0, 0});
-    }
+    add_box(s, glm::vec3(0.0f), glm::vec3(1.0f), 0, /*inward=*/true);
     s.groups = {"box"};
     finish_scene(s, "closed box");
     SimplifyOptions so;
@@ -1112,8 +1121,9 @@ int cmd_bench_stability(const Args& args) {
                 exact / analytic, compressed / analytic);
     for (uint32_t k : {1u, 4u, 16u, 64u, 256u}) {
       const std::vector<glm::vec3> hk = classic_bounces(f, p, h1, k);
-      std::printf("    classic %3u bounces: B/exact %.4f (deficit %.1f%%; analytic %.1f%%)\n", k, mean_radiosity(p, hk) / exact,
-                  100.0 * (1.0 - mean_radiosity(p, hk) / exact), 100.0 * std::pow(rho, k + 1));
+      // K passes after the direct light hold emission and K + 1 reflections: B_K = B (1 - rho^(K+2)).
+      std::printf("    classic %3u bounces: B/exact %.4f (deficit %.1f%%; analytic rho^(K+2) %.1f%%)\n", k, mean_radiosity(p, hk) / exact,
+                  100.0 * (1.0 - mean_radiosity(p, hk) / exact), 100.0 * std::pow(rho, k + 2));
     }
   }
 
@@ -1121,26 +1131,10 @@ int cmd_bench_stability(const Args& args) {
   {
     Scene s;
     s.materials = {Material{"white", glm::vec3(0.75f), glm::vec3(0.0f), false}, Material{"lamp", glm::vec3(0.0f), glm::vec3(10.0f), false}};
-    auto quad = [&](glm::vec3 a, glm::vec3 b, glm::vec3 c, glm::vec3 d, uint32_t m) {
-      const uint32_t base = uint32_t(s.positions.size());
-      s.positions.insert(s.positions.end(), {a, b, c, d});
-      s.triangles.push_back({base, base + 1, base + 2});
-      s.triangles.push_back({base, base + 2, base + 3});
-      s.triangle_material.insert(s.triangle_material.end(), {m, m});
-      s.triangle_group.insert(s.triangle_group.end(), {0, 0});
-    };
-    auto box = [&](glm::vec3 lo, glm::vec3 hi, bool inward) {
-      glm::vec3 c[8];
-      for (int k = 0; k < 8; ++k) c[k] = {k & 1 ? hi.x : lo.x, k & 2 ? hi.y : lo.y, k & 4 ? hi.z : lo.z};
-      const int faces[6][4] = {{0, 4, 6, 2}, {1, 3, 7, 5}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 2, 3, 1}, {4, 5, 7, 6}};
-      for (const auto& f : faces)
-        inward ? quad(c[f[3]], c[f[2]], c[f[1]], c[f[0]], 0) : quad(c[f[0]], c[f[1]], c[f[2]], c[f[3]], 0);
-    };
     const float wall = 0.002f;
-    box({0, 0, 0}, {2, 1, 1}, true);                              // the two rooms' shell
-    box({1.0f - wall / 2, 0, 0}, {1.0f + wall / 2, 1, 1}, false);  // the 2 mm wall between them
-    quad({0.3f, 0.999f, 0.3f}, {0.3f, 0.999f, 0.7f}, {0.7f, 0.999f, 0.7f}, {0.7f, 0.999f, 0.3f}, 1);  // lamp in room A, facing down
-    s.groups = {"rooms"};
+    add_box(s, {0, 0, 0}, {2, 1, 1}, 0, true);                              // the two rooms' shell
+    add_box(s, {1.0f - wall / 2, 0, 0}, {1.0f + wall / 2, 1, 1}, 0, false);  // the 2 mm wall between them
+    add_quad(s, {0.3f, 0.999f, 0.3f}, {0.3f, 0.999f, 0.7f}, {0.7f, 0.999f, 0.7f}, {0.7f, 0.999f, 0.3f}, 1);  // lamp in room A, facing down
     finish_scene(s, "thin wall");
     SimplifyOptions so;
     so.patch_budget = 1500;
@@ -1219,13 +1213,8 @@ int cmd_bench_stability(const Args& args) {
     Scene s = cornell;
     const uint32_t lamp = uint32_t(s.materials.size());
     s.materials.push_back(Material{"wall lamp", glm::vec3(0.0f), glm::vec3(4.0f, 4.0f, 4.0f), false});
-    const uint32_t b = uint32_t(s.positions.size());
     const float z = -1.039f;  // 1 mm in front of the back wall
-    s.positions.insert(s.positions.end(), {{0.3f, 0.0f, z}, {0.8f, 0.0f, z}, {0.8f, 0.4f, z}, {0.3f, 0.4f, z}});
-    s.triangles.push_back({b, b + 1, b + 2});
-    s.triangles.push_back({b, b + 2, b + 3});
-    s.triangle_material.insert(s.triangle_material.end(), {lamp, lamp});
-    s.triangle_group.insert(s.triangle_group.end(), {0, 0});
+    add_quad(s, {0.3f, 0.0f, z}, {0.8f, 0.0f, z}, {0.8f, 0.4f, z}, {0.3f, 0.4f, z}, lamp);
     s.warnings.clear();
     finish_scene(s, "wall lamp");
     image_study(s, {300, 1500, 4000}, "D. CornellBox-Original with an emitter touching the back wall and the floor");

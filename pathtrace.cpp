@@ -174,30 +174,11 @@ std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::spa
               pending.push_back({p.pixel, c});
             }
           }
-          for (const Light& l : lights) {  // punctual lights, each once (same formulas as direct_from_lights)
-            glm::vec3 to = l.type == Light::Type::kDirectional ? -glm::normalize(l.direction) : l.position - x;
-            const float d2 = glm::dot(to, to);
-            if (!(d2 > 0.0f)) continue;
-            const glm::vec3 w = to / std::sqrt(d2);
-            const float c = glm::dot(n, w);
-            if (c <= 0.0f) continue;
-            glm::vec3 e;
-            if (l.type == Light::Type::kDirectional) {
-              e = l.intensity * c;
-              shadow.push_back(Ray{x, w, eps, 1e30f});
-            } else {
-              float falloff = 1.0f;
-              if (l.type == Light::Type::kSpot) {
-                const float cd = glm::dot(-w, glm::normalize(l.direction));
-                const float co = std::cos(l.outer_cone), ci = std::cos(l.inner_cone);
-                falloff = ci > co ? std::clamp((cd - co) / (ci - co), 0.0f, 1.0f) : (cd >= co ? 1.0f : 0.0f);
-                falloff = falloff * falloff * (3.0f - 2.0f * falloff);
-              }
-              if (l.range > 0.0f && d2 > l.range * l.range) falloff = 0.0f;
-              if (falloff <= 0.0f) continue;
-              e = l.intensity * (falloff * c / d2);
-              shadow.push_back(Ray{x, to, eps, 1.0f - 1e-4f});
-            }
+          for (const Light& l : lights) {  // punctual lights, each once (the formulas of direct_from_lights)
+            Ray sray;
+            const glm::vec3 e = light_irradiance(l, x, n, eps, &sray);
+            if (e == glm::vec3(0.0f)) continue;
+            shadow.push_back(sray);
             pending.push_back({p.pixel, f * e});
           }
           // Bounce: cosine-weighted direction; BRDF cos / pdf = albedo.

@@ -663,6 +663,29 @@ std::vector<glm::vec3> direct_from_emitters(const FormFactors& f, const Patches&
   return h;
 }
 
+glm::vec3 light_irradiance(const Light& l, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow) {
+  const glm::vec3 to = l.type == Light::Type::kDirectional ? -glm::normalize(l.direction) : l.position - p;
+  const float d2 = glm::dot(to, to);
+  if (!(d2 > 0.0f)) return glm::vec3(0.0f);
+  const glm::vec3 w = to / std::sqrt(d2);
+  const float cosine = glm::dot(n, w);
+  if (cosine <= 0.0f) return glm::vec3(0.0f);
+  if (l.type == Light::Type::kDirectional) {
+    *shadow = Ray{p, w, eps, 1e30f};
+    return l.intensity * cosine;
+  }
+  float falloff = 1.0f;
+  if (l.type == Light::Type::kSpot) {
+    const float cd = glm::dot(-w, glm::normalize(l.direction));
+    const float co = std::cos(l.outer_cone), ci = std::cos(l.inner_cone);
+    falloff = ci > co ? std::clamp((cd - co) / (ci - co), 0.0f, 1.0f) : (cd >= co ? 1.0f : 0.0f);
+    falloff = falloff * falloff * (3.0f - 2.0f * falloff);
+  }
+  if (l.range > 0.0f && d2 > l.range * l.range) falloff = 0.0f;
+  *shadow = Ray{p, to, eps, 1.0f - 1e-4f};  // t in units of |to|: stop short of the light
+  return l.intensity * (falloff * cosine / d2);
+}
+
 std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene& rays, std::span<const Light> lights) {
   const uint32_t n = uint32_t(patches.size());
   std::vector<glm::vec3> h(n, glm::vec3(0.0f));
@@ -678,28 +701,10 @@ std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene
       for (uint32_t q = b; q < e; ++q) {
         const glm::vec3 p = patches.sample_point[q], nq = patches.sample_normal[q];
         for (const Light& l : lights) {
-          glm::vec3 to = l.type == Light::Type::kDirectional ? -glm::normalize(l.direction) : l.position - p;
-          const float d2 = glm::dot(to, to);
-          if (!(d2 > 0.0f)) continue;
-          const glm::vec3 w = to / std::sqrt(d2);
-          const float cosine = glm::dot(nq, w);
-          if (cosine <= 0.0f) continue;
-          glm::vec3 e_irr;
-          if (l.type == Light::Type::kDirectional) {
-            e_irr = l.intensity * cosine;
-            shadow.push_back(Ray{p, w, eps, 1e30f});
-          } else {
-            float falloff = 1.0f;
-            if (l.type == Light::Type::kSpot) {
-              const float cd = glm::dot(-w, glm::normalize(l.direction));
-              const float co = std::cos(l.outer_cone), ci = std::cos(l.inner_cone);
-              falloff = ci > co ? std::clamp((cd - co) / (ci - co), 0.0f, 1.0f) : (cd >= co ? 1.0f : 0.0f);
-              falloff = falloff * falloff * (3.0f - 2.0f * falloff);
-            }
-            if (l.range > 0.0f && d2 > l.range * l.range) falloff = 0.0f;
-            e_irr = l.intensity * (falloff * cosine / d2);
-            shadow.push_back(Ray{p, to, eps, 1.0f - 1e-4f});  // t in units of |to|: stop short of the light
-          }
+          Ray ray;
+          const glm::vec3 e_irr = light_irradiance(l, p, nq, eps, &ray);
+          if (e_irr == glm::vec3(0.0f)) continue;
+          shadow.push_back(ray);
           value.push_back(e_irr);
         }
       }

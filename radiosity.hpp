@@ -289,6 +289,11 @@ std::vector<glm::vec3> direct_from_emitters(const FormFactors& f, const Patches&
 // glTF's reference), or E cos(theta) (directional), with visibility by shadow rays (Embree).
 std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene& rays, std::span<const Light> lights);
 
+// The unshadowed irradiance from one punctual light at point p with normal n (the formulas above; 0
+// when p faces away or lies outside the cone or range), and the shadow ray that decides visibility.
+struct Ray;
+glm::vec3 light_irradiance(const Light& light, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow);
+
 // ---------------------------------------------------------------------------------------------
 // Stage 3: multi-bounce transport (paper 2.1, 3.1 step 3)
 // ---------------------------------------------------------------------------------------------
