@@ -712,13 +712,22 @@ __attribute__((target("avx512f"))) void block_row_product_avx512(const uint64_t*
   const __m512i shifts = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
   const __m512i three = _mm512_set1_epi32(3);
   for (uint32_t bx = 0; bx < nb; ++bx) {
-    float v[3][4];
-    block_values(blocks[bx], lut, v);
-    const __m512i idx = _mm512_and_si512(_mm512_srlv_epi32(_mm512_set1_epi32(int(blocks[bx] >> 32)), shifts), three);
+    const uint64_t blk = blocks[bx];
+    const uint32_t e0 = uint32_t(blk & 0xFFFF), e1 = uint32_t(blk >> 16 & 0xFFFF);
+    __m128 pal[3];
+    if (e0 > e1) {  // 4-colour mode: each channel's palette straight from its table
+      pal[0] = _mm_loadu_ps(&lut.r[4 * ((e0 >> 11) << 5 | e1 >> 11)]);
+      pal[1] = _mm_loadu_ps(&lut.g[4 * ((e0 >> 5 & 63) << 6 | (e1 >> 5 & 63))]);
+      pal[2] = _mm_loadu_ps(&lut.b[4 * ((e0 & 31) << 5 | (e1 & 31))]);
+    } else {
+      float v[3][4];
+      block_values(blk, lut, v);
+      for (int c = 0; c < 3; ++c) pal[c] = _mm_loadu_ps(v[c]);
+    }
+    const __m512i idx = _mm512_and_si512(_mm512_srlv_epi32(_mm512_set1_epi32(int(blk >> 32)), shifts), three);
     for (int c = 0; c < 3; ++c) {
-      const __m512 pal = _mm512_castps128_ps512(_mm_loadu_ps(v[c]));
       const __m512 x4 = _mm512_broadcast_f32x4(_mm_loadu_ps(xs[c] + 4 * bx));
-      sum[c] = _mm512_fmadd_ps(_mm512_permutexvar_ps(idx, pal), x4, sum[c]);
+      sum[c] = _mm512_fmadd_ps(_mm512_permutexvar_ps(idx, _mm512_castps128_ps512(pal[c])), x4, sum[c]);
     }
   }
   for (int c = 0; c < 3; ++c) {
