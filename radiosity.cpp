@@ -190,11 +190,114 @@ Voxelization voxelize(const Scene& scene, const VoxelGrid& grid) {
   return all;
 }
 
+// Splits, inside each voxel, every piece that a crossing wall stands on: a piece Q of strongly
+// different orientation whose plane cuts piece P and which reaches P's plane. A floor under a wall
+// thinner than a voxel becomes one piece on each side (and one under the wall), so grouping can keep
+// the two rooms apart. Run after voxelize; keeps the voxel order.
+void split_at_walls(const Scene& scene, Voxelization& vox, float cell) {
+  const float eps = 1e-4f * cell, min_area = 1e-6f * cell * cell;  // as voxelize: smaller is rounding
+  std::vector<Piece> out;
+  out.reserve(vox.pieces.size());
+  auto normal_of = [&](const Piece& p) { return glm::normalize(scene.cross(p.triangle)); };
+  auto polygon_of = [&](const Piece& p) {
+    Polygon poly;
+    for (uint32_t k = 0; k < p.poly_count && k < 12; ++k) poly.add(vox.corners[p.poly_begin + k]);
+    return poly;
+  };
+  for (size_t i = 0; i < vox.pieces.size();) {
+    size_t end = i;
+    while (end < vox.pieces.size() && vox.pieces[end].voxel == vox.pieces[i].voxel) ++end;
+    const size_t first_out = out.size();
+    for (size_t k = i; k < end; ++k) out.push_back(vox.pieces[k]);
+    // The walls: the voxel's original pieces (cutting by cut pieces adds nothing).
+    for (size_t q = i; q < end; ++q) {
+      const Piece& wall = vox.pieces[q];
+      const glm::vec3 nq = normal_of(wall);
+      const Polygon wq = polygon_of(wall);
+      const float dq = glm::dot(nq, wq.v[0]);
+      for (size_t k = first_out; k < out.size(); ++k) {
+        const Piece p = out[k];
+        if (p.triangle == wall.triangle) continue;
+        const glm::vec3 np = normal_of(p);
+        if (std::abs(glm::dot(np, nq)) > 0.5f) continue;
+        const Polygon pp = polygon_of(p);
+        float lo = INFINITY, hi = -INFINITY;
+        for (int v = 0; v < pp.n; ++v) {
+          const float d = glm::dot(nq, pp.v[v]) - dq;
+          lo = std::min(lo, d), hi = std::max(hi, d);
+        }
+        if (!(lo < -eps && hi > eps)) continue;  // the wall's plane does not cut this piece
+        // The wall must reach the piece's plane (stand on it or pass through it).
+        const float dp = glm::dot(np, pp.v[0]);
+        float wlo = INFINITY, whi = -INFINITY;
+        for (int v = 0; v < wq.n; ++v) {
+          const float d = glm::dot(np, wq.v[v]) - dp;
+          wlo = std::min(wlo, d), whi = std::max(whi, d);
+        }
+        if (wlo > eps || whi < -eps) continue;
+        // Split along the wall's plane: express the cut as an axis-free plane split.
+        Polygon below, above;
+        below.n = above.n = 0;
+        for (int v = 0; v < pp.n; ++v) {
+          const glm::vec3 a = pp.v[v], b = pp.v[(v + 1) % pp.n];
+          const float da = glm::dot(nq, a) - dq, db = glm::dot(nq, b) - dq;
+          if (da <= 0.0f) below.add(a);
+          if (da >= 0.0f) above.add(a);
+          if ((da < 0.0f && db > 0.0f) || (da > 0.0f && db < 0.0f)) {
+            const glm::vec3 x = a + (b - a) * (da / (da - db));
+            below.add(x);
+            above.add(x);
+          }
+        }
+        Piece parts[2] = {p, p};
+        const Polygon* polys[2] = {&below, &above};
+        int kept = 0;
+        for (int h = 0; h < 2; ++h) {
+          if (polys[h]->n < 3) continue;
+          Piece part = p;
+          part.area = polygon_area(*polys[h], np, &part.centroid);
+          if (!(part.area > min_area)) continue;
+          part.poly_begin = uint32_t(vox.corners.size());
+          part.poly_count = uint32_t(polys[h]->n);
+          vox.corners.insert(vox.corners.end(), polys[h]->v, polys[h]->v + polys[h]->n);
+          parts[kept++] = part;
+        }
+        if (kept == 0) continue;
+        out[k] = parts[0];
+        if (kept == 2) out.push_back(parts[1]);
+      }
+    }
+    i = end;
+  }
+  vox.pieces.swap(out);
+}
+
+// Whether a wall piece of the voxel [first, last) lies between the points a and b (the segment
+// crosses the wall's polygon), so that surfaces on its two sides stay apart.
+bool blocked(const Scene& scene, const Voxelization& vox, size_t first, size_t last, glm::vec3 a, glm::vec3 b, glm::vec3 n) {
+  for (size_t q = first; q < last; ++q) {
+    const Piece& w = vox.pieces[q];
+    const glm::vec3 nq = glm::normalize(scene.cross(w.triangle));
+    if (std::abs(glm::dot(nq, n)) > 0.9f) continue;  // parallel surfaces are not walls between them
+    const glm::vec3* v = &vox.corners[w.poly_begin];
+    const float dq = glm::dot(nq, v[0]);
+    const float da = glm::dot(nq, a) - dq, db = glm::dot(nq, b) - dq;
+    if ((da > 0.0f) == (db > 0.0f) || da == db) continue;
+    const glm::vec3 x = a + (b - a) * (da / (da - db));
+    bool inside = true;
+    for (uint32_t k = 0; k < w.poly_count && inside; ++k)
+      inside = glm::dot(glm::cross(v[(k + 1) % w.poly_count] - v[k], x - v[k]), nq) >= 0.0f;
+    if (inside) return true;
+  }
+  return false;
+}
+
 // Groups the pieces of each voxel; returns the patch index of every piece. A piece joins the first
 // patch of its voxel whose first piece (the seed) has (1) a normal within the angle, (2) its plane
 // within a quarter cell (two parallel layers, such as the Cornell light 1 cm below the ceiling, stay
 // apart: merged, the layer behind would hide part of the patch) and (3) the same emitted radiance
-// (an emitter's light must not be spread over the surface around it).
+// (an emitter's light must not be spread over the surface around it), and (4) no wall piece of the
+// voxel between the two (split_at_walls cut the pieces along such walls).
 std::vector<uint32_t> group_pieces(const Scene& scene, const Voxelization& vox, float cos_max, float cell,
                                    uint32_t* patch_count) {
   std::vector<uint32_t> patch_of(vox.pieces.size());
@@ -213,9 +316,10 @@ std::vector<uint32_t> group_pieces(const Scene& scene, const Voxelization& vox, 
       const glm::vec3 n = glm::normalize(scene.cross(piece.triangle));
       const glm::vec3 e = scene.materials[scene.triangle_material[piece.triangle]].emission;
       uint32_t patch = UINT32_MAX;
+      const float lift = 1e-3f * cell;  // just above the surfaces, so a wall standing on them is crossed
       for (const Seed& c : clusters)
         if (glm::dot(c.normal, n) >= cos_max && std::abs(glm::dot(piece.centroid - c.point, c.normal)) <= 0.25f * cell &&
-            c.emission == e) {
+            c.emission == e && !blocked(scene, vox, i, end, c.point + lift * c.normal, piece.centroid + lift * n, n)) {
           patch = c.patch;
           break;
         }
@@ -251,6 +355,7 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
   auto attempt = [&](float c) {
     grid = make_grid(scene.bounds, c);
     vox = voxelize(scene, grid);
+    split_at_walls(scene, vox, c);
     patch_of = group_pieces(scene, vox, cos_max, c, &n);
   };
   if (options.patch_budget == 0) {
@@ -386,8 +491,26 @@ uint32_t Patches::patch_at(uint32_t triangle, glm::vec3 p) const {
   const uint32_t b = piece_begin[triangle], e = piece_begin[triangle + 1];
   if (b == e) return UINT32_MAX;
   const uint32_t v = grid.linear(grid.cell_of(p));
-  auto it = std::lower_bound(piece_voxel.begin() + b, piece_voxel.begin() + e, v);
-  if (it != piece_voxel.begin() + e && *it == v) return piece_patch[it - piece_voxel.begin()];
+  auto [lo, hi] = std::equal_range(piece_voxel.begin() + b, piece_voxel.begin() + e, v);
+  if (hi - lo == 1) return piece_patch[lo - piece_voxel.begin()];
+  if (hi - lo > 1) {
+    // The triangle was split inside this voxel (split_at_walls): the patch whose clipped geometry
+    // holds p.
+    for (auto it = lo; it != hi; ++it) {
+      const uint32_t j = piece_patch[it - piece_voxel.begin()];
+      for (uint32_t f = fan_begin[j]; f < fan_begin[j + 1]; ++f) {
+        const glm::vec3 a = fan_a[f], ab = fan_b[f] - a, ac = fan_c[f] - a, n = glm::cross(ab, ac);
+        const float n2 = glm::dot(n, n);
+        if (!(n2 > 0.0f)) continue;
+        const glm::vec3 ap = p - a;
+        const float u = glm::dot(glm::cross(ap, ac), n) / n2, w = glm::dot(glm::cross(ab, ap), n) / n2;
+        const float tol = 1e-4f;
+        if (u >= -tol && w >= -tol && u + w <= 1.0f + tol && std::abs(glm::dot(ap, n)) <= 1e-3f * grid.cell * std::sqrt(n2))
+          return j;
+      }
+    }
+    return piece_patch[lo - piece_voxel.begin()];
+  }
   // A hit within rounding of a cell face can land in the neighbouring cell: take the nearest piece.
   const glm::ivec3 c = grid.coords(v);
   uint32_t best = b;

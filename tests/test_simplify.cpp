@@ -240,3 +240,29 @@ TEST_CASE("simplification of CornellBox-Sphere runs well under a second", "[simp
   // A sanity bound with margin for a loaded CI machine; the figure itself comes from `radiosity patches`.
   CHECK(seconds < 1.0);
 }
+
+TEST_CASE("a floor under a wall thinner than a voxel becomes separate patches on each side", "[simplify]") {
+  Scene s;
+  const uint32_t m = add_material(s, glm::vec3(0.75f));
+  add_box(s, {0, 0, 0}, {2, 1, 1}, m, /*inward=*/true);           // two rooms' shell
+  add_box(s, {0.999f, 0, 0}, {1.001f, 1, 1}, m, /*inward=*/false);  // a 2 mm wall between them
+  s = finished(s);
+  SimplifyOptions o;
+  o.patch_budget = 800;
+  const Patches p = simplify(s, o);
+  REQUIRE(p.grid.cell > 0.05f);
+  int straddling = 0, floor_patches = 0;
+  for (uint32_t i = 0; i < p.size(); ++i) {
+    if (p.normal[i].y < 0.99f) continue;  // floor patches
+    ++floor_patches;
+    bool left = false, right = false;
+    for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f)
+      for (const glm::vec3& v : {p.fan_a[f], p.fan_b[f], p.fan_c[f]}) {
+        left |= v.x < 0.999f - 1e-4f;
+        right |= v.x > 1.001f + 1e-4f;
+      }
+    straddling += left && right;
+  }
+  CHECK(floor_patches > 50);
+  CHECK(straddling == 0);
+}
