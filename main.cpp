@@ -215,6 +215,20 @@ CompressOptions compress_options(const Args& args) {
   return o;
 }
 
+// Whether p lies inside a closed object: most of 26 rays from it first reach the back of a surface.
+bool inside_closed_geometry(const RayScene& rays, glm::vec3 p) {
+  std::vector<Ray> r;
+  for (int x = -1; x <= 1; ++x)
+    for (int y = -1; y <= 1; ++y)
+      for (int z = -1; z <= 1; ++z)
+        if (x || y || z) r.push_back(Ray{p, glm::vec3(x, y, z), 0.0f, 1e30f});
+  std::vector<Hit> h(r.size());
+  rays.intersect(r, h);
+  int back = 0;
+  for (const Hit& hit : h) back += hit.triangle != UINT32_MAX && !hit.front;
+  return back * 2 > int(h.size());
+}
+
 // Relative L2 error, area-weighted over patches, of `approx` against `exact` (all channels).
 double relative_error(const Patches& p, std::span<const glm::vec3> exact, std::span<const glm::vec3> approx) {
   double num = 0.0, den = 0.0;
@@ -250,10 +264,17 @@ int cmd_bench_compression(const Args& args) {
   std::vector<std::pair<std::string, std::vector<glm::vec3>>> inputs;
   inputs.push_back({"emitters", direct_from_emitters(f, patches)});
   const Bounds& b = scene.bounds;
-  const glm::vec3 spots[4] = {{0.5f, 0.85f, 0.5f}, {0.25f, 0.5f, 0.3f}, {0.75f, 0.3f, 0.7f}, {0.5f, 0.5f, 0.9f}};
+  // Candidate places (fractions of the bounds), keeping the first four that lie in open space: a
+  // light inside a closed object (the Cornell tall box spans (0.25, 0.5, 0.3)) lights nothing visible.
+  const glm::vec3 spots[] = {{0.5f, 0.85f, 0.5f}, {0.15f, 0.7f, 0.8f}, {0.85f, 0.4f, 0.2f}, {0.5f, 0.5f, 0.9f},
+                             {0.25f, 0.5f, 0.3f}, {0.75f, 0.3f, 0.7f}, {0.3f, 0.3f, 0.9f}, {0.7f, 0.8f, 0.3f}};
+  int placed = 0;
   for (const glm::vec3& s : spots) {
+    if (placed == 4) break;
     Light l;
     l.position = b.lo + s * b.extent();
+    if (inside_closed_geometry(rays, l.position)) continue;
+    ++placed;
     l.intensity = glm::vec3(1.0f);
     char name[64];
     std::snprintf(name, sizeof name, "point (%.2f,%.2f,%.2f)", l.position.x, l.position.y, l.position.z);

@@ -362,7 +362,7 @@ const char* order_name(Order o);
 const char* encoder_name(Encoder e);
 
 struct CompressOptions {
-  float shift = 6.0f;                   // nats of dynamic range below max_c kept by the log code
+  float shift = 8.0f;                   // nats of dynamic range below max_c kept by the log code
   float outlier_fraction = 1.0f / 64;   // outliers per row = round(n x fraction)...
   uint32_t outliers_per_row = 0;        // ...unless this is set (> 0)
   Order order = Order::kSimilarity;
