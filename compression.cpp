@@ -13,6 +13,7 @@
 #include <numeric>
 
 #include "radiosity.hpp"
+#include "sampling.hpp"
 
 namespace radiosity {
 
@@ -320,14 +321,8 @@ Features project(const std::vector<uint8_t> codes[3], uint32_t n, uint64_t seed)
   const int half = kFeatures / 2;
   // Random signs, one bit each: sign(j, k) for column/row j and direction k.
   std::vector<uint64_t> signs(n);
-  uint64_t state = seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E019ull;
-  for (uint32_t j = 0; j < n; ++j) {
-    state += 0x9E3779B97F4A7C15ull;
-    uint64_t z = state;
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    signs[j] = z ^ (z >> 31);
-  }
+  Rng rng(seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E019ull);
+  for (uint32_t j = 0; j < n; ++j) signs[j] = rng.next();
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 8), [&](const tbb::blocked_range<uint32_t>& r) {
     std::vector<float> row(n), col(n);
     for (uint32_t i = r.begin(); i != r.end(); ++i) {

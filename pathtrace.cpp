@@ -9,22 +9,12 @@
 
 #include "progress.hpp"
 #include "radiosity.hpp"
+#include "sampling.hpp"
 #include "visibility.hpp"
 
 namespace radiosity {
 
 namespace {
-
-struct Rng {  // splitmix64, one stream per path
-  uint64_t state;
-  Rng(uint64_t seed, uint64_t stream) : state(seed * 0x9E3779B97F4A7C15ull ^ (stream + 1) * 0xD1B54A32D192ED03ull) {}
-  float uniform() {
-    uint64_t z = (state += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return float((z ^ (z >> 31)) >> 40) * (1.0f / 16777216.0f);
-  }
-};
 
 // Emissive triangles, chosen in proportion to area times brightest channel (their power).
 struct Emitters {
@@ -57,12 +47,6 @@ Emitters find_emitters(const Scene& scene) {
   e.triangle_pdf.assign(scene.triangle_count(), 0.0f);
   for (size_t k = 0; k < e.triangle.size(); ++k) e.triangle_pdf[e.triangle[k]] = e.pdf[k];
   return e;
-}
-
-void basis(glm::vec3 n, glm::vec3& t, glm::vec3& b) {  // Duff et al. 2017
-  const float s = std::copysign(1.0f, n.z), a = -1.0f / (s + n.z), c = n.x * n.y * a;
-  t = {1.0f + s * n.x * n.x * a, s * c, -s * n.x};
-  b = {c, s + n.y * n.y * a, -n.y};
 }
 
 struct Path {

@@ -17,6 +17,7 @@
 
 #include "linalg.hpp"
 #include "progress.hpp"
+#include "sampling.hpp"
 #include "visibility.hpp"
 
 namespace radiosity {
@@ -25,29 +26,6 @@ namespace radiosity {
 // Small shared tools
 // =============================================================================================
 namespace {
-
-// splitmix64 (Steele et al. 2014): a tiny, well-mixed generator; one stream per patch keeps results
-// independent of the thread schedule.
-struct Rng {
-  uint64_t state;
-  explicit Rng(uint64_t seed, uint64_t stream) : state(seed * 0x9E3779B97F4A7C15ull ^ (stream + 1) * 0xD1B54A32D192ED03ull) {}
-  uint64_t next() {
-    uint64_t z = (state += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-  }
-  float uniform() { return float(next() >> 40) * (1.0f / 16777216.0f); }  // [0, 1)
-};
-
-// Orthonormal basis around a unit normal (Duff et al. 2017, "Building an Orthonormal Basis, Revisited").
-void basis(glm::vec3 n, glm::vec3& t, glm::vec3& b) {
-  float s = std::copysign(1.0f, n.z);
-  float a = -1.0f / (s + n.z);
-  float c = n.x * n.y * a;
-  t = {1.0f + s * n.x * n.x * a, s * c, -s * n.x};
-  b = {c, s + n.y * n.y * a, -n.y};
-}
 
 // A convex polygon with room for a triangle clipped by the six planes of a box (at most 9 corners).
 struct Polygon {
