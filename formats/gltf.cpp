@@ -11,13 +11,12 @@
 #include <cstdio>
 #include <cstring>
 #include <functional>
+#include <sstream>
 
 #include "radiosity.hpp"
 
 namespace radiosity {
 namespace {
-
-float srgb_to_linear(float v) { return v <= 0.04045f ? v / 12.92f : std::pow((v + 0.055f) / 1.055f, 2.4f); }
 
 // Mean of a texture decoded by tinygltf, in linear RGB (glTF colour textures are sRGB-encoded).
 glm::vec3 texture_mean(const tinygltf::Model& model, int texture, const std::string& file) {
@@ -353,16 +352,11 @@ void write_baked_glb(const std::string& path, const Scene& scene, const std::vec
   sc.nodes.push_back(0);
   model.scenes.push_back(sc);
   model.defaultScene = 0;
-  const std::string tmp = path + ".tmp";
+  std::ostringstream out;
   tinygltf::TinyGLTF writer;
-  if (!writer.WriteGltfSceneToFile(&model, tmp, false, false, false, true)) {
-    std::remove(tmp.c_str());
-    throw Error(path, 0, "cannot write glTF");
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    throw Error(path, 0, "cannot rename temporary file");
-  }
+  if (!writer.WriteGltfSceneToStream(&model, out, false, true)) throw Error(path, 0, "cannot write glTF");
+  const std::string bytes = out.str();
+  write_file_atomic(path, std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size()));
 }
 
 }  // namespace radiosity

@@ -11,12 +11,7 @@
 
 namespace radiosity {
 
-namespace {
-// sRGB electro-optical transfer function (IEC 61966-2-1).
-float srgb_to_linear(float v) {
-  return v <= 0.04045f ? v / 12.92f : std::pow((v + 0.055f) / 1.055f, 2.4f);
-}
-}  // namespace
+float srgb_to_linear(float v) { return v <= 0.04045f ? v / 12.92f : std::pow((v + 0.055f) / 1.055f, 2.4f); }
 
 glm::vec3 image_mean_linear(const std::string& path) {
   auto in = OIIO::ImageInput::open(path);
