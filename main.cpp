@@ -229,17 +229,6 @@ bool inside_closed_geometry(const RayScene& rays, glm::vec3 p) {
   return back * 2 > int(h.size());
 }
 
-// Relative L2 error, area-weighted over patches, of `approx` against `exact` (all channels).
-double relative_error(const Patches& p, std::span<const glm::vec3> exact, std::span<const glm::vec3> approx) {
-  double num = 0.0, den = 0.0;
-  for (size_t i = 0; i < exact.size(); ++i) {
-    const glm::dvec3 d = glm::dvec3(approx[i]) - glm::dvec3(exact[i]);
-    num += p.area[i] * glm::dot(d, d);
-    den += p.area[i] * glm::dot(glm::dvec3(exact[i]), glm::dvec3(exact[i]));
-  }
-  return den > 0.0 ? std::sqrt(num / den) : 0.0;
-}
-
 int cmd_bench_compression(const Args& args) {
   if (args.positional.size() != 1) throw Error("bench compression needs SCENE");
   Scene scene = load_scene(args.positional[0]);
@@ -290,7 +279,7 @@ int cmd_bench_compression(const Args& args) {
     *lights_mean = 0.0, *lights_max = 0.0;
     for (size_t k = 0; k < inputs.size(); ++k) {
       multiply(c, inputs[k].second, y);
-      const double e = relative_error(patches, exact[k], y);
+      const double e = patch_error(patches, exact[k], y);
       if (k == 0) *emit = e;
       else *lights_mean += e / double(inputs.size() - 1), *lights_max = std::max(*lights_max, e);
     }
@@ -316,7 +305,7 @@ int cmd_bench_compression(const Args& args) {
     for (size_t k = 1; k < inputs.size() && std::string(label) == "chosen"; ++k) {
       std::vector<glm::vec3> y(n);
       multiply(c, inputs[k].second, y);
-      std::printf("    %-34s error %.4f\n", inputs[k].first.c_str(), relative_error(patches, exact[k], y));
+      std::printf("    %-34s error %.4f\n", inputs[k].first.c_str(), patch_error(patches, exact[k], y));
     }
     return c;
   };
@@ -717,13 +706,13 @@ int cmd_bench_matvec(const Args& args) {
 
   std::printf("scene        %s, %u patches, %d threads\n", scene.source.c_str(), n, tbb::this_task_arena::max_concurrency());
   const double t_cpu = median_seconds([&] { multiply(d.transport, x, y); });
-  const double e_cpu = relative_error(patches, exact, y);
+  const double e_cpu = patch_error(patches, exact, y);
   const double t_dense = median_seconds([&] { multiply_dense(t, x, y); });
   auto ctx = gl::create_context(args.has("gl") && args.options.at("gl") == "egl" ? gl::Backend::kEgl : gl::Backend::kOsmesa);
   gl::Runtime rt(*ctx, scene, d);
   std::vector<glm::vec3> yg;
   const double t_gl = median_seconds([&] { yg = rt.multiply(x); });
-  const double e_gl = relative_error(patches, exact, yg);
+  const double e_gl = patch_error(patches, exact, yg);
   double t_classic[3];
   const uint32_t ks[3] = {1, 4, 8};
   for (int k = 0; k < 3; ++k) t_classic[k] = median_seconds([&] { classic_bounces(f, patches, x, ks[k]); });
@@ -731,7 +720,7 @@ int cmd_bench_matvec(const Args& args) {
   // Accuracy of 8 classical bounces against the exact solution (indirect part H - H1).
   std::vector<glm::vec3> h8 = classic_bounces(f, patches, x, 8);
   for (uint32_t i = 0; i < n; ++i) h8[i] -= x[i];
-  const double e_classic8 = relative_error(patches, exact, h8);
+  const double e_classic8 = patch_error(patches, exact, h8);
   const double bytes_f = double(n) * n * 4, bytes_c = double(d.transport.block_bytes() + d.transport.outlier_bytes() +
                                                                   d.transport.permutation_bytes() + d.transport.row_scale_bytes());
   std::printf("per frame (median)               ms     error vs exact S   lighting data\n");
@@ -1074,26 +1063,6 @@ int cmd_compare(int argc, char** argv) {
 
 // ---- radiosity bench stability: where methods fail ----
 
-// The quad a b c d (counter-clockwise seen from its front) as two triangles of material m.
-void add_quad(Scene& s, glm::vec3 a, glm::vec3 b, glm::vec3 c, glm::vec3 d, uint32_t m) {
-  const uint32_t base = uint32_t(s.positions.size());
-  s.positions.insert(s.positions.end(), {a, b, c, d});
-  s.triangles.push_back({base, base + 1, base + 2});
-  s.triangles.push_back({base, base + 2, base + 3});
-  s.triangle_material.insert(s.triangle_material.end(), {m, m});
-  s.triangle_group.insert(s.triangle_group.end(), {0, 0});
-  if (s.groups.empty()) s.groups = {"all"};
-}
-
-// An axis-aligned box whose faces point inwards (a room) or outwards (a solid).
-void add_box(Scene& s, glm::vec3 lo, glm::vec3 hi, uint32_t m, bool inward) {
-  glm::vec3 c[8];
-  for (int k = 0; k < 8; ++k) c[k] = {k & 1 ? hi.x : lo.x, k & 2 ? hi.y : lo.y, k & 4 ? hi.z : lo.z};
-  const int faces[6][4] = {{0, 4, 6, 2}, {1, 3, 7, 5}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 2, 3, 1}, {4, 5, 7, 6}};  // seen from outside
-  for (const auto& f : faces)
-    inward ? add_quad(s, c[f[3]], c[f[2]], c[f[1]], c[f[0]], m) : add_quad(s, c[f[0]], c[f[1]], c[f[2]], c[f[3]], m);
-}
-
 // Mean over patches (area-weighted) of one channel of B = E pi + rho H.
 double mean_radiosity(const Patches& p, const std::vector<glm::vec3>& h, const std::function<bool(uint32_t)>& keep = nullptr) {
   double num = 0.0, den = 0.0;
@@ -1117,7 +1086,6 @@ int cmd_bench_stability(const Args& args) {
     Scene s;
     s.materials.push_back(Material{"m", glm::vec3(rho), glm::vec3(1.0f), false});
     add_box(s, glm::vec3(0.0f), glm::vec3(1.0f), 0, /*inward=*/true);
-    s.groups = {"box"};
     finish_scene(s, "closed box");
     SimplifyOptions so;
     so.patch_budget = 150;

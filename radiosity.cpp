@@ -990,6 +990,17 @@ std::vector<glm::vec3> classic_bounces(const FormFactors& f, const Patches& patc
 // Image metrics
 // =============================================================================================
 
+double patch_error(const Patches& p, std::span<const glm::vec3> exact, std::span<const glm::vec3> approx) {
+  assert(exact.size() == approx.size() && exact.size() == p.size());
+  double num = 0.0, den = 0.0;
+  for (size_t i = 0; i < exact.size(); ++i) {
+    const glm::dvec3 d = glm::dvec3(approx[i]) - glm::dvec3(exact[i]);
+    num += p.area[i] * glm::dot(d, d);
+    den += p.area[i] * glm::dot(glm::dvec3(exact[i]), glm::dvec3(exact[i]));
+  }
+  return den > 0.0 ? std::sqrt(num / den) : 0.0;
+}
+
 ImageError image_error(const std::vector<float>& image, const std::vector<float>& reference, int width, int height, float cap) {
   assert(image.size() == reference.size() && image.size() == size_t(width) * height * 3);
   ImageError e;

@@ -106,6 +106,12 @@ struct Scene {
   float total_area() const;
 };
 
+// Builds scenes in code (tests, benchmarks): the quad a b c d, counter-clockwise seen from its front,
+// as two triangles; and an axis-aligned box [lo, hi] whose faces point inwards (a room) or outwards
+// (a solid). `group` indexes scene.groups, which grows as needed. Call finish_scene afterwards.
+void add_quad(Scene& scene, glm::vec3 a, glm::vec3 b, glm::vec3 c, glm::vec3 d, uint32_t material, uint32_t group = 0);
+void add_box(Scene& scene, glm::vec3 lo, glm::vec3 hi, uint32_t material, bool inward, uint32_t group = 0);
+
 // Reads an OBJ (+MTL) or glTF 2.0 (.gltf/.glb) file, chosen by extension.
 // Post: every triangle has positive area, finite coordinates and a valid material; exact duplicate
 // faces (same three positions, same winding, as in CornellBox-Original.obj) are dropped; every repair
@@ -496,6 +502,9 @@ struct ImageError {
 };
 ImageError image_error(const std::vector<float>& image, const std::vector<float>& reference, int width, int height,
                        float cap = 1.0f);
+
+// Relative L2 error of patch values against exact ones, area-weighted over patches, all channels.
+double patch_error(const Patches& patches, std::span<const glm::vec3> exact, std::span<const glm::vec3> approx);
 
 // Reads an image as linear RGB floats (8-bit files decoded from sRGB); throws Error.
 std::vector<float> read_image(const std::string& path, int& width, int& height);

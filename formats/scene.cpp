@@ -35,6 +35,27 @@ void write_file_atomic(const std::string& path, std::span<const uint8_t> bytes) 
   }
 }
 
+void add_quad(Scene& s, glm::vec3 a, glm::vec3 b, glm::vec3 c, glm::vec3 d, uint32_t material, uint32_t group) {
+  const uint32_t base = uint32_t(s.positions.size());
+  s.positions.insert(s.positions.end(), {a, b, c, d});
+  s.triangles.push_back({base, base + 1, base + 2});
+  s.triangles.push_back({base, base + 2, base + 3});
+  s.triangle_material.insert(s.triangle_material.end(), {material, material});
+  s.triangle_group.insert(s.triangle_group.end(), {group, group});
+  while (s.groups.size() <= group) s.groups.push_back("g" + std::to_string(s.groups.size()));
+}
+
+void add_box(Scene& s, glm::vec3 lo, glm::vec3 hi, uint32_t material, bool inward, uint32_t group) {
+  glm::vec3 p[8];
+  for (int k = 0; k < 8; ++k) p[k] = {k & 1 ? hi.x : lo.x, k & 2 ? hi.y : lo.y, k & 4 ? hi.z : lo.z};
+  // Each face counter-clockwise seen from outside.
+  const int faces[6][4] = {{0, 4, 6, 2}, {1, 3, 7, 5}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 2, 3, 1}, {4, 5, 7, 6}};
+  for (const auto& f : faces) {
+    if (inward) add_quad(s, p[f[3]], p[f[2]], p[f[1]], p[f[0]], material, group);
+    else add_quad(s, p[f[0]], p[f[1]], p[f[2]], p[f[3]], material, group);
+  }
+}
+
 glm::vec3 Scene::cross(uint32_t t) const {
   glm::vec3 a = vertex(t, 0), b = vertex(t, 1), c = vertex(t, 2);
   return glm::cross(b - a, c - a);

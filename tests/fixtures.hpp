@@ -33,15 +33,4 @@ inline const Precompute& cornell_precompute(uint32_t budget) {
   return cache.emplace(budget, std::move(p)).first->second;
 }
 
-// Relative L2 error, area-weighted over patches.
-inline double relative_error(const Patches& p, const std::vector<glm::vec3>& exact, const std::vector<glm::vec3>& approx) {
-  double num = 0.0, den = 0.0;
-  for (size_t i = 0; i < exact.size(); ++i) {
-    const glm::dvec3 d = glm::dvec3(approx[i]) - glm::dvec3(exact[i]);
-    num += p.area[i] * glm::dot(d, d);
-    den += p.area[i] * glm::dot(glm::dvec3(exact[i]), glm::dvec3(exact[i]));
-  }
-  return std::sqrt(num / den);
-}
-
 }  // namespace radiosity::test

@@ -22,18 +22,7 @@ inline uint32_t add_material(Scene& s, glm::vec3 albedo, glm::vec3 emission = gl
   return uint32_t(s.materials.size() - 1);
 }
 
-// Adds the quad a b c d (counter-clockwise seen from its front) as two triangles in group `group`.
-inline void add_quad(Scene& s, glm::vec3 a, glm::vec3 b, glm::vec3 c, glm::vec3 d, uint32_t material, uint32_t group = 0) {
-  uint32_t base = uint32_t(s.positions.size());
-  s.positions.insert(s.positions.end(), {a, b, c, d});
-  s.triangles.push_back({base, base + 1, base + 2});
-  s.triangles.push_back({base, base + 2, base + 3});
-  for (int k = 0; k < 2; ++k) {
-    s.triangle_material.push_back(material);
-    s.triangle_group.push_back(group);
-  }
-  while (s.groups.size() <= group) s.groups.push_back("g" + std::to_string(s.groups.size()));
-}
+// add_quad and add_box come from radiosity.hpp.
 
 // Adds a disk as a fan of `segments` triangles facing along `normal`.
 inline void add_disk(Scene& s, glm::vec3 center, glm::vec3 normal, float radius, int segments, uint32_t material, uint32_t group = 0) {
@@ -52,18 +41,6 @@ inline void add_disk(Scene& s, glm::vec3 center, glm::vec3 normal, float radius,
     s.triangle_group.push_back(group);
   }
   while (s.groups.size() <= group) s.groups.push_back("g" + std::to_string(s.groups.size()));
-}
-
-// An axis-aligned box [lo, hi]; faces point inwards (a room) or outwards (a solid).
-inline void add_box(Scene& s, glm::vec3 lo, glm::vec3 hi, uint32_t material, bool inward, uint32_t group = 0) {
-  glm::vec3 p[8];
-  for (int k = 0; k < 8; ++k) p[k] = {k & 1 ? hi.x : lo.x, k & 2 ? hi.y : lo.y, k & 4 ? hi.z : lo.z};
-  // Each face listed counter-clockwise seen from outside.
-  const int faces[6][4] = {{0, 4, 6, 2}, {1, 3, 7, 5}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 2, 3, 1}, {4, 5, 7, 6}};
-  for (const auto& f : faces) {
-    if (inward) add_quad(s, p[f[3]], p[f[2]], p[f[1]], p[f[0]], material, group);
-    else add_quad(s, p[f[0]], p[f[1]], p[f[2]], p[f[3]], material, group);
-  }
 }
 
 inline Scene finished(Scene s) {

@@ -101,13 +101,13 @@ TEST_CASE("the compressed product matches the dense product on the Cornell box",
   multiply_dense(p.t, p.emitters, exact);
   const CompressedTransport c = compress(p.t, p.patches, {});
   multiply(c, p.emitters, approx);
-  const double error = relative_error(p.patches, exact, approx);
+  const double error = patch_error(p.patches, exact, approx);
   CAPTURE(error, c.bits_per_element(), c.bc1_rmse);
   CHECK(error < 0.03);
   // The paper's preset is worse by several times at twice the storage.
   const CompressedTransport paper = compress(p.t, p.patches, CompressOptions::paper());
   multiply(paper, p.emitters, approx);
-  const double paper_error = relative_error(p.patches, exact, approx);
+  const double paper_error = patch_error(p.patches, exact, approx);
   CAPTURE(paper_error, paper.bits_per_element());
   CHECK(paper_error > 2.0 * error);
   CHECK(paper.bits_per_element() > c.bits_per_element());
@@ -122,7 +122,7 @@ TEST_CASE("the AVX-512 and the portable CPU kernels give the same product", "[co
     std::vector<glm::vec3> a(p.t.n), b(p.t.n);
     multiply(c, p.emitters, a, Kernel::kAuto);
     multiply(c, p.emitters, b, Kernel::kPortable);
-    CHECK(relative_error(p.patches, b, a) < 1e-5);
+    CHECK(patch_error(p.patches, b, a) < 1e-5);
     // And both equal a texel-by-texel sum of the decoded matrix.
     std::vector<glm::vec3> ref(p.t.n, glm::vec3(0.0f));
     const uint32_t nb = c.padded / 4;
@@ -140,7 +140,7 @@ TEST_CASE("the AVX-512 and the portable CPU kernels give the same product", "[co
       }
     for (uint32_t i = 0; i < c.n; ++i)
       for (uint32_t q = c.outlier_begin[i]; q < c.outlier_begin[i + 1]; ++q) ref[i] += c.outlier_value[q] * p.emitters[c.outlier_col[q]];
-    CHECK(relative_error(p.patches, ref, b) < 1e-5);
+    CHECK(patch_error(p.patches, ref, b) < 1e-5);
   }
 }
 
@@ -183,9 +183,9 @@ TEST_CASE("compressing a permuted matrix and un-permuting gives the same product
   multiply(compress(p.t, p.patches, {}), p.emitters, y1);
   multiply(compress(t2, p2, {}), x2, y2);
   for (uint32_t i = 0; i < n; ++i) y2back[i] = y2[q[i]];
-  const double e1 = relative_error(p.patches, exact, y1), e2 = relative_error(p.patches, exact, y2back);
+  const double e1 = patch_error(p.patches, exact, y1), e2 = patch_error(p.patches, exact, y2back);
   CAPTURE(e1, e2);
   CHECK(e1 < 0.04);
   CHECK(e2 < 0.04);
-  CHECK(relative_error(p.patches, y1, y2back) < 0.06);
+  CHECK(patch_error(p.patches, y1, y2back) < 0.06);
 }

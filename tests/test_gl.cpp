@@ -130,8 +130,8 @@ TEST_CASE("a point behind an occluder gets no direct light and one in view gets 
   // A 2 x 2 floor, a point light 1 above its centre, and a plate at height 0.5 over the corner x, y > 0.3.
   Scene s;
   const uint32_t m = test::add_material(s, glm::vec3(0.5f));
-  test::add_quad(s, {-1, -1, 0}, {1, -1, 0}, {1, 1, 0}, {-1, 1, 0}, m);
-  test::add_quad(s, {0.3f, 0.3f, 0.5f}, {0.3f, 1.2f, 0.5f}, {1.2f, 1.2f, 0.5f}, {1.2f, 0.3f, 0.5f}, m);  // faces down
+  add_quad(s, {-1, -1, 0}, {1, -1, 0}, {1, 1, 0}, {-1, 1, 0}, m);
+  add_quad(s, {0.3f, 0.3f, 0.5f}, {0.3f, 1.2f, 0.5f}, {1.2f, 1.2f, 0.5f}, {1.2f, 0.3f, 0.5f}, m);  // faces down
   s = test::finished(s);
   SimplifyOptions so;
   so.patch_budget = 300;
@@ -185,7 +185,7 @@ TEST_CASE("a point behind an occluder gets no direct light and one in view gets 
 TEST_CASE("furnace: a camera inside a closed box of albedo rho and emission Ke sees Ke / (1 - rho)", "[gl]") {
   const float rho = 0.8f, ke = 0.5f;
   Scene s;
-  test::add_box(s, {0, 0, 0}, {1, 1, 1}, test::add_material(s, glm::vec3(rho), glm::vec3(ke)), /*inward=*/true);
+  add_box(s, {0, 0, 0}, {1, 1, 1}, test::add_material(s, glm::vec3(rho), glm::vec3(ke)), /*inward=*/true);
   s = test::finished(s);
   SimplifyOptions so;
   so.patch_budget = 150;
