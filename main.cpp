@@ -330,42 +330,6 @@ int cmd_bench_compression(const Args& args) {
   return 0;
 }
 
-int cmd_precompute(const Args& args) {
-  if (args.positional.size() != 2) throw Error("precompute needs SCENE OUT.radz");
-  const std::string out = args.positional[1];
-  if (out.size() < 5 || out.compare(out.size() - 5, 5, ".radz") != 0) throw Error("the output must end in .radz: '" + out + "'");
-  const CompressOptions co = compress_options(args);
-  TransportOptions to;
-  to.bounces = bounces_option(args);
-  auto t0 = Clock::now();
-  Scene scene = load_scene(args.positional[0]);
-  print_warnings(scene);
-  const SimplifyOptions so = simplify_options(args);
-  Precomputed d;
-  d.patches = simplify(scene, so);
-  const double t_simplify = seconds_since(t0);
-  RayScene rays(scene);
-  FormFactorOptions fo;
-  fo.rays_per_patch = uint32_t(args.integer("rays", 0, 0, 1u << 24));
-  fo.seed = so.seed;
-  fo.progress = isatty(2);
-  auto t1 = Clock::now();
-  const FormFactors f = form_factors(d.patches, rays, fo);
-  const double t_ff = seconds_since(t1);
-  const Transport t = transport(f, d.patches, to);
-  auto t2 = Clock::now();
-  d.transport = compress(t, d.patches, co);
-  d.emitter_irradiance = direct_from_emitters(f, d.patches);
-  const double t_compress = seconds_since(t2);
-  d.fingerprint = make_fingerprint(scene, so, fo, to, co, d.transport.outliers_per_row);
-  write_radz(out, d);
-  std::printf("patches %zu, bounces %s, %.3f bits per matrix element, BC1 RMSE %.3f codes\n", d.patches.size(),
-              t.bounces ? std::to_string(t.bounces).c_str() : "inf", d.transport.bits_per_element(), d.transport.bc1_rmse);
-  std::printf("seconds: simplify %.3f, form factors %.3f, transport %.3f (%.1f GFLOP/s), compress %.3f\nwrote %s\n", t_simplify,
-              t_ff, t.seconds, t.gflop / t.seconds, t_compress, out.c_str());
-  return 0;
-}
-
 int cmd_inspect(const Args& args) {
   if (args.positional.size() != 1) throw Error("inspect needs FILE.radz");
   const std::string& path = args.positional[0];
@@ -602,6 +566,25 @@ Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Sta
     std::printf("precompute: %zu patches, %.3f bits per matrix element, %.2f s\n", d.patches.size(),
                 d.transport.bits_per_element(), seconds_since(t0));
   return d;
+}
+
+int cmd_precompute(const Args& args) {
+  if (args.positional.size() != 2) throw Error("precompute needs SCENE OUT.radz");
+  const std::string out = args.positional[1];
+  if (out.size() < 5 || out.compare(out.size() - 5, 5, ".radz") != 0) throw Error("the output must end in .radz: '" + out + "'");
+  const PrecomputeSettings ps = precompute_settings(args);
+  Stats stats;
+  const Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  const Precomputed d = run_precompute(scene, ps, stats, /*quiet=*/true);
+  write_radz(out, d);
+  std::printf("patches %zu, bounces %s, %.3f bits per matrix element, BC1 RMSE %.3f codes\n", d.patches.size(),
+              d.transport.bounces ? std::to_string(d.transport.bounces).c_str() : "inf", d.transport.bits_per_element(),
+              d.transport.bc1_rmse);
+  std::printf("seconds:");
+  for (const auto& [k, v] : stats.seconds) std::printf(" %s %.3f", k.c_str(), v);
+  std::printf("\nwrote %s\n", out.c_str());
+  return 0;
 }
 
 // Indirect irradiance on the patches for the frame's direct irradiance x.
