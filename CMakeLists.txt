@@ -40,6 +40,7 @@ add_library(radiosity_core STATIC
   linalg.cpp
   compression.cpp
   pathtrace.cpp
+  vpl.cpp
   formats/scene.cpp
   formats/obj.cpp
   formats/gltf.cpp
@@ -50,7 +51,8 @@ add_library(radiosity_core STATIC
   gl/context.cpp
   gl/osmesa.cpp
   gl/egl.cpp
-  gl/passes.cpp)
+  gl/passes.cpp
+  gl/lpv.cpp)
 target_include_directories(radiosity_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(radiosity_core PRIVATE ${RADIOSITY_WARNINGS})
 target_link_libraries(radiosity_core PUBLIC glm::glm TBB::tbb
@@ -71,7 +73,8 @@ add_executable(radiosity_tests
   tests/test_compression.cpp
   tests/test_radz.cpp
   tests/test_gl.cpp
-  tests/test_pathtrace.cpp)
+  tests/test_pathtrace.cpp
+  tests/test_baselines.cpp)
 target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
 target_compile_definitions(radiosity_tests PRIVATE
   RADIOSITY_SAMPLES="${CMAKE_CURRENT_SOURCE_DIR}/samples"

@@ -39,10 +39,13 @@ const char* kUsage =
     "                directional:DX,DY,DZ:R,G,B (repeatable; degrees; see README for units)\n"
     "                --camera EX,EY,EZ,TX,TY,TZ --fov DEGREES --size WxH --exposure EV\n"
     "                --gl osmesa|egl --matvec cpu|gl --bake OUT.glb --stats FILE.json --quiet\n"
-    "                --method radiosity|dense|classic|pathtrace [--bounces K] [--spp N] [--seed S]\n"
+    "                --method radiosity|dense|classic|pathtrace|lpv|vpl [--bounces K] [--spp N] [--seed S]\n"
     "                (--matvec gl also runs classic's bounces in the GL pass)\n"
+    "                lpv: [--lpv-grid G] [--lpv-iterations N] [--lpv-rsm R] [--lpv-occlusion 0|1] [--emitter-samples K]\n"
+    "                vpl: [--vpls PATHS] [--vpl-clamp D] [--spp N]\n"
     "  radiosity diff IMAGE REFERENCE [--cap C]           relative RMSE, full resolution and 8x8 blocks\n"
-    "  radiosity compare SCENE --out DIR [--reference FILE.exr] [--max-spp N] [--counts A,B,C] [render options]\n"
+    "  radiosity compare SCENE --out DIR [--reference FILE.exr] [--max-spp N] [--counts A,B,C] [--baselines 0|1]\n"
+    "                  [render options]\n"
     "                                                    every method vs the reference: CSV, chart, contact sheet\n"
     "  radiosity info SCENE                              load a scene and print what it holds\n"
     "  radiosity patches SCENE OUT.obj [--patches N]     voxel-simplify, write patches as a coloured mesh\n"
@@ -449,9 +452,13 @@ struct RenderSettings {
   bool matvec_gl = false;
   std::string bake, stats;
   bool quiet = false;
-  std::string method = "radiosity";  // radiosity | dense | classic | pathtrace
+  std::string method = "radiosity";  // radiosity | dense | classic | pathtrace | lpv | vpl
   uint32_t spp = 64;
   uint64_t seed = 1;
+  // The per-frame baselines.
+  gl::LpvOptions lpv;
+  uint32_t emitter_samples = 16;  // LPV: the emitters as this many cosine lights (shadow maps, RSMs)
+  VplOptions vpl;
 };
 
 RenderSettings render_settings(const Args& args, const std::vector<std::string>& lights) {
@@ -495,11 +502,24 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
   }
   if (args.has("method")) {
     r.method = args.options.at("method");
-    if (r.method != "radiosity" && r.method != "dense" && r.method != "classic" && r.method != "pathtrace")
-      throw Error("--method must be radiosity, dense, classic or pathtrace, got '" + r.method + "'");
+    if (r.method != "radiosity" && r.method != "dense" && r.method != "classic" && r.method != "pathtrace" && r.method != "lpv" &&
+        r.method != "vpl")
+      throw Error("--method must be radiosity, dense, classic, pathtrace, lpv or vpl, got '" + r.method + "'");
   }
-  r.spp = uint32_t(args.integer("spp", 64, 1, 65536));
+  r.spp = uint32_t(args.integer("spp", r.method == "vpl" ? 1 : 64, 1, 65536));
   r.seed = args.integer("seed", 1, 0, UINT64_MAX);
+  r.lpv.grid = int(args.integer("lpv-grid", uint64_t(r.lpv.grid), 2, 128));
+  r.lpv.iterations = int(args.integer("lpv-iterations", uint64_t(r.lpv.iterations), 0, 1024));
+  r.lpv.rsm_size = int(args.integer("lpv-rsm", uint64_t(r.lpv.rsm_size), 4, 512));
+  r.lpv.occlusion = args.integer("lpv-occlusion", 1, 0, 1) == 1;
+  r.emitter_samples = uint32_t(args.integer("emitter-samples", r.emitter_samples, 1, gl::Runtime::kMaxLights));
+  r.vpl.paths = uint32_t(args.integer("vpls", r.vpl.paths, 1, 1u << 20));
+  if (args.has("vpl-clamp")) {
+    r.vpl.clamp = numbers(args.options.at("vpl-clamp"), 1, "--vpl-clamp")[0];
+    if (!(r.vpl.clamp >= 0.0f)) throw Error("--vpl-clamp must be a distance >= 0 (0: no clamping)");
+  }
+  r.vpl.spp = r.spp;
+  r.vpl.seed = r.seed;
   if (args.has("bake")) r.bake = args.options.at("bake");
   if (args.has("stats")) r.stats = args.options.at("stats");
   r.quiet = args.has("quiet");
@@ -737,6 +757,68 @@ int render_pathtrace(const Scene& scene, const RenderSettings& r, const std::str
   return 0;
 }
 
+// Instant radiosity: trace the light paths, then gather from every VPL per pixel (all on the CPU).
+int render_vpl_method(const Scene& scene, const RenderSettings& r, const std::string& out, Stats& stats) {
+  std::vector<Light> lights = scene.lights;
+  lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
+  RayScene rays(scene);
+  auto t0 = Clock::now();
+  const Vpls v = trace_vpls(scene, rays, lights, r.vpl);
+  stats.time("trace_vpls", seconds_since(t0));
+  auto t1 = Clock::now();
+  const std::vector<float> img = render_vpl(scene, rays, v, choose_camera(scene, r), r.width, r.height, r.vpl);
+  stats.time("gather", seconds_since(t1));
+  write_image(out, r.width, r.height, img, r.exposure);
+  if (!r.stats.empty()) stats.write(r.stats);
+  if (!r.quiet)
+    std::printf("rendered %s (%dx%d), instant radiosity: %zu direct lights, %zu VPLs (clamp %.3g), %u spp, %.2f s\n", out.c_str(), r.width,
+                r.height, v.direct.size(), v.size(), v.clamp, r.vpl.spp, seconds_since(t0));
+  return 0;
+}
+
+// The scene's lights for the LPV method: its punctual lights and the emitters as cosine lights.
+std::vector<Light> lpv_lights(const Scene& scene, const RenderSettings& r) {
+  std::vector<Light> lights = scene.lights;
+  lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
+  const std::vector<Light> samples = emitter_lights(scene, r.emitter_samples, r.seed);
+  lights.insert(lights.end(), samples.begin(), samples.end());
+  if (lights.size() > size_t(gl::Runtime::kMaxLights))
+    throw Error("--method lpv: " + std::to_string(lights.size()) + " lights with the emitter samples, at most " +
+                std::to_string(gl::Runtime::kMaxLights) + " (lower --emitter-samples)");
+  return lights;
+}
+
+// Light propagation volumes: per frame, shadow maps and RSMs from the lights, injection,
+// propagation; the final image's lookup in the GL pass.
+int render_lpv_method(const Scene& scene, const RenderSettings& r, const std::string& out, Stats& stats) {
+  const std::vector<Light> lights = lpv_lights(scene, r);
+  auto t0 = Clock::now();
+  auto ctx = gl::create_context(r.backend);
+  const Precomputed none;
+  gl::Runtime rt(*ctx, scene, none);
+  rt.lpv_configure(r.lpv);
+  stats.time("gl_setup", seconds_since(t0));
+  auto t1 = Clock::now();
+  rt.set_lights(lights);
+  stats.time("shadow_maps", seconds_since(t1));
+  auto t2 = Clock::now();
+  rt.lpv_update();
+  ctx->api().Finish();
+  stats.time("lpv", seconds_since(t2));
+  auto t3 = Clock::now();
+  const gl::Image img = rt.render(choose_camera(scene, r), r.width, r.height, {});
+  stats.time("final_image", seconds_since(t3));
+  write_image(out, img.width, img.height, img.rgb, r.exposure);
+  if (!r.stats.empty()) stats.write(r.stats);
+  if (!r.quiet) {
+    const glm::ivec3 d = rt.lpv_dims();
+    std::printf("rendered %s (%dx%d), LPV %dx%dx%d cells, %d iterations, %zu lights, on %s\n", out.c_str(), img.width, img.height, d.x, d.y,
+                d.z, r.lpv.iterations, lights.size(), ctx->renderer().c_str());
+    for (const auto& [k, v] : stats.seconds) std::printf("  %-14s %.3f s\n", k.c_str(), v);
+  }
+  return 0;
+}
+
 int cmd_diff(const Args& args) {
   if (args.positional.size() != 2) throw Error("diff needs IMAGE REFERENCE");
   int w = 0, h = 0, rw = 0, rh = 0;
@@ -892,8 +974,13 @@ std::string contact_sheet(const std::vector<CompareRow>& rows, const std::string
 
 int cmd_compare(int argc, char** argv) {
   std::vector<std::string> lights_args = take_lights(argc, argv);
-  std::vector<std::string> allowed = {"out", "reference", "max-spp", "counts", "light", "camera", "fov", "size", "exposure", "gl", "quiet", "seed"};
+  std::vector<std::string> allowed = {"out", "reference", "max-spp", "counts", "light", "camera", "fov", "size", "exposure", "gl", "quiet", "seed",
+                                      "baselines"};
   const Args args(argc, argv, allowed, {"quiet"});
+  // --baselines 0 leaves out LPV and VPL (their series take a minute).
+  const bool skip_baselines = args.integer("baselines", 1, 0, 1) == 0;
+  const std::vector<std::pair<int, int>> lpv_configs = {{16, 8}, {16, 16}, {16, 32}, {32, 16}, {32, 32}, {32, 64}};
+  const std::vector<uint32_t> vpl_paths = {16, 64, 256, 1024};
   if (args.positional.size() != 1 || !args.has("out")) throw Error("compare needs SCENE --out DIR");
   RenderSettings r = render_settings(args, lights_args);
   if (!args.has("size")) r.width = r.height = 128;
@@ -915,7 +1002,8 @@ int cmd_compare(int argc, char** argv) {
   const RayScene rays(scene);
   const int w = r.width, h = r.height;
   const int pt_runs = int(std::log2(double(max_spp))) + (args.has("reference") ? 1 : 0);
-  Progress progress("compare", uint64_t(pt_runs + 1 + counts.size() * 11), isatty(2) && !r.quiet);
+  Progress progress("compare", uint64_t(pt_runs + 1 + counts.size() * 11 + (skip_baselines ? 0 : lpv_configs.size() + vpl_paths.size())),
+                    isatty(2) && !r.quiet);
   auto save = [&](const std::string& name, const std::vector<float>& img) {
     write_image(dir + "/" + name + ".png", w, h, img, r.exposure);
     return name + ".png";
@@ -973,9 +1061,12 @@ int cmd_compare(int argc, char** argv) {
     d.emitter_irradiance = direct_from_emitters(f, d.patches);
     const uint32_t n = uint32_t(d.patches.size());
     gl::Runtime rt(*ctx, scene, d);
-    rt.set_lights(lights);
     std::vector<glm::vec3> x;
-    const double t_direct = median_seconds([&] { x = lights.empty() ? std::vector<glm::vec3>(n, glm::vec3(0.0f)) : rt.direct_light(); });
+    // Per frame: the lights' shadow maps and their direct light on the patches.
+    const double t_direct = median_seconds([&] {
+      rt.set_lights(lights);
+      x = lights.empty() ? std::vector<glm::vec3>(n, glm::vec3(0.0f)) : rt.direct_light();
+    });
     for (uint32_t i = 0; i < n; ++i) x[i] += d.emitter_irradiance[i];
     const double nn = double(n) * n;
     auto add = [&](const std::string& method, const std::string& series, const std::string& param, double precompute, double bytes,
@@ -1025,6 +1116,57 @@ int cmd_compare(int argc, char** argv) {
     }
   }
 
+  // The per-frame baselines (nothing precomputed; all the lighting is per frame). LPV: a Runtime
+  // without patches, the emitters as 16 cosine lights; frame = shadow maps + RSMs, injection and
+  // propagation. VPL: frame = tracing the light paths + gathering at every pixel.
+  if (!skip_baselines) {
+    const Precomputed none;
+    gl::Runtime lrt(*ctx, scene, none);
+    const std::vector<Light> llights = lpv_lights(scene, r);
+    for (const auto& [grid, iterations] : lpv_configs) {
+      gl::LpvOptions lo;
+      lo.grid = grid, lo.iterations = iterations;
+      lrt.lpv_configure(lo);
+      const double t = median_seconds([&] {
+        lrt.set_lights(llights);
+        lrt.lpv_update();
+        ctx->api().Finish();
+      });
+      const gl::Image img = lrt.render(cam, w, h, {});
+      const glm::ivec3 d = lrt.lpv_dims();
+      CompareRow row;
+      row.method = "lpv", row.series = "LPV " + std::to_string(grid) + "^3", row.param = "iterations " + std::to_string(iterations);
+      row.frame_seconds = t;
+      // Three grids (two for the steps, the accumulated one) of 3 x 4 floats per cell, and the
+      // geometry volume's 4 floats per corner.
+      row.bytes = double(d.x) * d.y * d.z * 3 * 48 + double(d.x + 1) * (d.y + 1) * (d.z + 1) * 16;
+      row.error = image_error(img.rgb, reference, w, h);
+      row.image = save("lpv-" + std::to_string(grid) + "-it" + std::to_string(iterations), img.rgb);
+      rows.push_back(row);
+      progress.advance();
+    }
+    for (uint32_t paths : vpl_paths) {
+      VplOptions vo;
+      vo.paths = paths;
+      vo.seed = r.seed;
+      std::vector<float> img;
+      size_t count = 0;
+      const double t = median_seconds([&] {
+        const Vpls v = trace_vpls(scene, rays, lights, vo);
+        count = v.size() + v.direct.size();
+        img = render_vpl(scene, rays, v, cam, w, h, vo);
+      });
+      CompareRow row;
+      row.method = "vpl", row.series = "instant radiosity (VPL)", row.param = "paths " + std::to_string(paths);
+      row.frame_seconds = t;
+      row.bytes = double(count) * 36;  // position, normal, flux
+      row.error = image_error(img, reference, w, h);
+      row.image = save("vpl-" + std::to_string(paths), img);
+      rows.push_back(row);
+      progress.advance();
+    }
+  }
+
   std::string csv = "method,series,param,patches,frame_seconds,precompute_seconds,lighting_bytes,error_full,error_blocks,image\n";
   for (const CompareRow& row : rows) {
     char line[512];
@@ -1037,7 +1179,30 @@ int cmd_compare(int argc, char** argv) {
                             ", reference: " + (args.has("reference") ? args.options.at("reference") : "path tracer " + std::to_string(max_spp) + " spp");
   write_text(dir + "/chart.svg", error_chart(rows, title));
   write_text(dir + "/sheet.svg", contact_sheet(rows, dir, w, h));
-  const bool png = svg_to_png(dir + "/chart.svg", dir + "/chart.png") && svg_to_png(dir + "/sheet.svg", dir + "/sheet.png");
+  bool png = svg_to_png(dir + "/chart.svg", dir + "/chart.png") && svg_to_png(dir + "/sheet.svg", dir + "/sheet.png");
+  // The paper's Fig. 7 side by side: the compressed method at the most patches, the fastest and the
+  // most accurate LPV, and the VPL run closest in time to that LPV.
+  std::vector<CompareRow> fig;
+  auto pick = [&](const std::string& method, auto better) {
+    const CompareRow* best = nullptr;
+    for (const CompareRow& row : rows)
+      if (row.method == method && (!best || better(row, *best))) best = &row;
+    if (best) fig.push_back(*best);
+    return best;
+  };
+  pick("radiosity", [](const CompareRow& a, const CompareRow& b) {
+    return a.series == "compressed (default)" && (b.series != "compressed (default)" || a.patches > b.patches);
+  });
+  pick("lpv", [](const CompareRow& a, const CompareRow& b) { return a.frame_seconds < b.frame_seconds; });
+  const CompareRow* lpv_best = pick("lpv", [](const CompareRow& a, const CompareRow& b) { return a.error.blocks < b.error.blocks; });
+  if (lpv_best) {
+    const double t = lpv_best->frame_seconds;
+    pick("vpl", [t](const CompareRow& a, const CompareRow& b) { return std::abs(std::log(a.frame_seconds / t)) < std::abs(std::log(b.frame_seconds / t)); });
+  }
+  if (fig.size() > 1) {
+    write_text(dir + "/fig7.svg", contact_sheet(fig, dir, w, h));
+    png = svg_to_png(dir + "/fig7.svg", dir + "/fig7.png") && png;
+  }
   if (!r.quiet)
     std::printf("compare: %zu runs; wrote %s/results.csv, chart.svg%s, sheet.svg%s\n", rows.size(), dir.c_str(), png ? ", chart.png" : "",
                 png ? ", sheet.png" : " (install librsvg2-bin for PNG copies)");
@@ -1194,7 +1359,9 @@ int cmd_bench_stability(const Args& args) {
   return 0;
 }
 
-const std::vector<std::string> kRenderOptions = {"light", "camera", "fov", "size", "exposure", "gl", "matvec", "bake", "stats", "quiet", "method", "spp"};
+const std::vector<std::string> kRenderOptions = {"light", "camera", "fov", "size", "exposure", "gl", "matvec", "bake", "stats", "quiet",
+                                                 "method", "spp", "lpv-grid", "lpv-iterations", "lpv-rsm", "lpv-occlusion",
+                                                 "emitter-samples", "vpls", "vpl-clamp"};
 const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder"};
 
 int cmd_oneshot(int argc, char** argv) {
@@ -1212,6 +1379,12 @@ int cmd_oneshot(int argc, char** argv) {
   stats.time("load", seconds_since(t0));
   if (!r.quiet) print_warnings(scene);
   if (r.method == "pathtrace") return render_pathtrace(scene, r, args.positional[1], stats);
+  if (r.method == "lpv" || r.method == "vpl") {
+    // Per-frame methods: nothing precomputed, no patches to bake or store.
+    for (const char* o : {"radz", "bake", "matvec"})
+      if (args.has(o)) throw Error(std::string("--") + o + " does not apply to --method " + r.method);
+    return r.method == "lpv" ? render_lpv_method(scene, r, args.positional[1], stats) : render_vpl_method(scene, r, args.positional[1], stats);
+  }
   if (r.method == "dense" || r.method == "classic") {
     if (args.has("radz")) throw Error("--radz holds the compressed matrix; --method " + r.method + " computes its own");
     if (r.method == "classic" && !args.has("bounces")) throw Error("--method classic needs --bounces K");

@@ -776,6 +776,7 @@ glm::vec3 light_irradiance(const Light& l, glm::vec3 p, glm::vec3 n, float eps, 
     return l.intensity * cosine;
   }
   float falloff = 1.0f;
+  if (l.type == Light::Type::kCosine) falloff = std::max(0.0f, -glm::dot(glm::normalize(l.direction), w));
   if (l.type == Light::Type::kSpot) {
     const float cd = glm::dot(-w, glm::normalize(l.direction));
     const float co = std::cos(l.outer_cone), ci = std::cos(l.inner_cone);
@@ -785,6 +786,58 @@ glm::vec3 light_irradiance(const Light& l, glm::vec3 p, glm::vec3 n, float eps, 
   if (l.range > 0.0f && d2 > l.range * l.range) falloff = 0.0f;
   *shadow = Ray{p, to, eps, 1.0f - 1e-4f};  // t in units of |to|: stop short of the light
   return l.intensity * (falloff * cosine / d2);
+}
+
+std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t seed) {
+  std::vector<uint32_t> tri;
+  std::vector<double> cdf;
+  double total = 0.0;
+  for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
+    const glm::vec3 le = scene.materials[scene.triangle_material[t]].emission;
+    const double w = double(scene.area(t)) * std::max({le.r, le.g, le.b});
+    if (!(w > 0.0)) continue;
+    tri.push_back(t);
+    total += w;
+    cdf.push_back(total);
+  }
+  std::vector<Light> lights;
+  if (tri.empty() || count == 0) return lights;
+  const float eps = 1e-4f * scene.bounds.diagonal();
+  Rng rng(seed, 0x656d6974);  // one Cranley-Patterson rotation of the whole point set
+  const float shift_u = rng.uniform(), shift_v = rng.uniform();
+  for (uint32_t k = 0; k < count; ++k) {
+    // Stratified in the power CDF (first dimension), radical inverse in the second (Hammersley).
+    double u = (double(k) + shift_u) / double(count);
+    uint32_t bits = k;
+    bits = (bits << 16) | (bits >> 16);
+    bits = ((bits & 0x55555555u) << 1) | ((bits & 0xAAAAAAAAu) >> 1);
+    bits = ((bits & 0x33333333u) << 2) | ((bits & 0xCCCCCCCCu) >> 2);
+    bits = ((bits & 0x0F0F0F0Fu) << 4) | ((bits & 0xF0F0F0F0u) >> 4);
+    bits = ((bits & 0x00FF00FFu) << 8) | ((bits & 0xFF00FF00u) >> 8);
+    float v = float(bits) * 2.3283064e-10f + shift_v;
+    v -= std::floor(v);
+    const size_t e = std::min(size_t(std::upper_bound(cdf.begin(), cdf.end(), u * total) - cdf.begin()), tri.size() - 1);
+    const double lo = e == 0 ? 0.0 : cdf[e - 1];
+    const float ut = float(std::clamp((u * total - lo) / (cdf[e] - lo), 0.0, 1.0 - 1e-7));  // reused inside the triangle
+    const uint32_t t = tri[e];
+    const float r1 = std::sqrt(ut);
+    const glm::vec3 q = (1.0f - r1) * scene.vertex(t, 0) + r1 * (1.0f - v) * scene.vertex(t, 1) + r1 * v * scene.vertex(t, 2);
+    const Material& m = scene.materials[scene.triangle_material[t]];
+    const glm::vec3 n = glm::normalize(scene.cross(t));
+    // p(x) = (w_t / total) / A_t, so I = L / (count p) = L A_t total / (count w_t).
+    const double w_t = cdf[e] - lo;
+    const glm::vec3 intensity = m.emission * float(double(scene.area(t)) * total / (double(count) * w_t));
+    for (int side = 0; side < (m.double_sided ? 2 : 1); ++side) {
+      Light l;
+      l.type = Light::Type::kCosine;
+      l.name = "emitter sample";
+      l.direction = side == 0 ? n : -n;
+      l.position = q + eps * l.direction;
+      l.intensity = intensity;
+      lights.push_back(l);
+    }
+  }
+  return lights;
 }
 
 std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene& rays, std::span<const Light> lights) {

@@ -60,11 +60,14 @@ struct Material {
 // lights (irradiance E = I cos(theta) / d^2 at distance d) and irradiance on a surface facing a
 // directional light; both in the scene's linear RGB units, colour already multiplied in.
 struct Light {
-  enum class Type { kPoint, kSpot, kDirectional };
+  // kCosine: a small Lambertian element (a sample point of an emitter, used by the per-frame LPV and
+  // VPL methods): radiant intensity `intensity` x max(0, direction . w) toward w, so its flux is
+  // pi x intensity. The loaders never make one.
+  enum class Type { kPoint, kSpot, kDirectional, kCosine };
   Type type = Type::kPoint;
   std::string name;
   glm::vec3 position{0.0f};
-  glm::vec3 direction{0.0f, 0.0f, -1.0f};  // where the light points (spot, directional)
+  glm::vec3 direction{0.0f, 0.0f, -1.0f};  // where the light points (spot, directional, cosine)
   glm::vec3 intensity{1.0f};               // colour x intensity
   float range = 0.0f;                      // 0 = infinite
   float inner_cone = 0.0f;                 // spot cone half-angles, radians
@@ -298,10 +301,19 @@ std::vector<glm::vec3> direct_from_emitters(const FormFactors& f, const Patches&
 // glTF's reference), or E cos(theta) (directional), with visibility by shadow rays (Embree).
 std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene& rays, std::span<const Light> lights);
 
-// The unshadowed irradiance from one punctual light at point p with normal n (the formulas above; 0
-// when p faces away or lies outside the cone or range), and the shadow ray that decides visibility.
+// The unshadowed irradiance from one punctual light at point p with normal n (the formulas above,
+// and I max(0, d . -w) cos(theta) / d^2 for a cosine light; 0 when p faces away or lies outside the
+// cone, range or hemisphere), and the shadow ray that decides visibility.
 struct Ray;
 glm::vec3 light_irradiance(const Light& light, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow);
+
+// The emitters as `count` cosine lights for the per-frame methods (LPV, VPL), which have no form
+// factors: points stratified over the emissive triangles in proportion to their power (area x
+// brightest channel of L), each standing for an equal share. A point on triangle t chosen with
+// probability density p(x) (per area) carries intensity L_t / (count p(x)) along the normal, so the
+// lights' total flux sum(pi I) is the emitters' flux sum(pi L A) exactly. Points sit eps above the
+// surface; a double-sided emitter gives two lights per point, one per face. Deterministic per seed.
+std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t seed);
 
 // ---------------------------------------------------------------------------------------------
 // Stage 3: multi-bounce transport (paper 2.1, 3.1 step 3)
@@ -493,6 +505,55 @@ struct PathTraceOptions {
 // as the GL pass. Deterministic per seed, whatever the thread count. Linear RGB, rows top to bottom.
 std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::span<const Light> lights, const Camera& camera,
                               int width, int height, const PathTraceOptions& options);
+
+// ---------------------------------------------------------------------------------------------
+// Per-frame baselines without precomputation: instant radiosity (vpl.cpp); light propagation
+// volumes are a GL pass (gl/lpv.cpp, gl::Runtime::lpv_*)
+// ---------------------------------------------------------------------------------------------
+
+// Instant radiosity (Keller, "Instant Radiosity", SIGGRAPH 1997): light paths leave the lights, and
+// every diffuse hit leaves a virtual point light (VPL) that then lights the image like a small
+// Lambertian emitter, with ray-traced visibility (Embree).
+struct VplOptions {
+  uint32_t paths = 256;       // light paths, shared among the emitters and lights by power
+  uint32_t max_bounces = 64;  // VPLs per path at most (Russian roulette by albedo ends most sooner)
+  // The usual clamping against the 1/d^2 spikes of VPLs near the receiver: the distance in the
+  // geometry term is at least this (world units); < 0: 0.02 x the scene's diagonal; 0: none. Only
+  // bounce VPLs are clamped, never the direct light. It removes energy near corners (a bias).
+  float clamp = -1.0f;
+  uint32_t spp = 1;           // jittered primary rays per pixel
+  uint64_t seed = 1;
+};
+
+struct Vpls {
+  // The direct light: the punctual lights as given, and the emitters as cosine lights (one per path
+  // that starts on an emitter, emitter_lights).
+  std::vector<Light> direct;
+  // Bounce VPLs (struct of arrays): where, facing which way, and the flux they reflect
+  // (incident flux x albedo); radiant intensity flux / pi max(0, normal . w).
+  std::vector<glm::vec3> position, normal, flux;
+  std::vector<uint32_t> bounce;  // 1 for a first-bounce VPL
+  float clamp = 0.0f;            // the clamping distance in effect
+  size_t size() const { return position.size(); }
+};
+
+// Traces the light paths. Paths go to each source in proportion to its power (brightest channel:
+// emitters pi L A, point 4 pi I, spot 2 pi (1 - cos outer) I, directional E pi (diagonal / 2)^2, at
+// least one each); a path starting with flux Phi leaves VPL flux Phi rho at each front-face hit,
+// continues with probability max(rho) in a cosine-distributed direction (flux Phi rho / max(rho)),
+// and ends at a back face, a miss or max_bounces. Deterministic per seed (one stream per path).
+Vpls trace_vpls(const Scene& scene, const RayScene& rays, std::span<const Light> lights, const VplOptions& options);
+
+// Irradiance at points with normals: the direct lights (light_irradiance) plus every VPL,
+//   E_j = flux_j max(0, n_j . -w) max(0, n . w) / (pi max(d^2, clamp^2)),
+// each with a shadow ray.
+std::vector<glm::vec3> vpl_irradiance(const Vpls& vpls, const RayScene& rays, std::span<const glm::vec3> points,
+                                      std::span<const glm::vec3> normals);
+
+// The image: per pixel the mean over `spp` jittered rays of emission + albedo / pi x vpl_irradiance
+// at the first hit (same camera and one-sided surfaces as the path tracer). Linear RGB, top row first.
+std::vector<float> render_vpl(const Scene& scene, const RayScene& rays, const Vpls& vpls, const Camera& camera, int width,
+                              int height, const VplOptions& options);
 
 // Image error against a reference (same size, linear RGB): relative RMSE over all pixels and
 // channels, and the same over 8 x 8 block means after clamping both images at `cap` (radiosity does

@@ -50,7 +50,9 @@ namespace radiosity::gl {
   X(PFNGLGENRENDERBUFFERSPROC, GenRenderbuffers) X(PFNGLDELETERENDERBUFFERSPROC, DeleteRenderbuffers)   \
   X(PFNGLBINDRENDERBUFFERPROC, BindRenderbuffer) X(PFNGLRENDERBUFFERSTORAGEPROC, RenderbufferStorage)   \
   X(PFNGLFRAMEBUFFERRENDERBUFFERPROC, FramebufferRenderbuffer) X(PFNGLDRAWARRAYSPROC, DrawArrays)       \
-  X(PFNGLDISPATCHCOMPUTEPROC, DispatchCompute) X(PFNGLMEMORYBARRIERPROC, MemoryBarrier)
+  X(PFNGLDISPATCHCOMPUTEPROC, DispatchCompute) X(PFNGLMEMORYBARRIERPROC, MemoryBarrier)                 \
+  X(PFNGLBINDIMAGETEXTUREPROC, BindImageTexture) X(PFNGLBLENDFUNCPROC, BlendFunc)                       \
+  X(PFNGLGETTEXIMAGEPROC, GetTexImage) X(PFNGLCLEARTEXIMAGEPROC, ClearTexImage)
 
 struct Api {
 #define RADIOSITY_GL_MEMBER(type, name) type name = nullptr;

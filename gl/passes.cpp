@@ -1,6 +1,7 @@
 // gl/passes.cpp - the runtime's GL passes (paper 3.2): shadow maps, direct light on patches (compute),
 // the compressed product sampled from the BC1 texture (compute), and the final image (raster).
 #include "gl/passes.hpp"
+#include "gl/runtime_state.hpp"
 
 #include <glm/gtc/matrix_transform.hpp>
 #include <glm/gtc/type_ptr.hpp>
@@ -16,7 +17,7 @@ namespace {
 // std430 layout of one light (see kLightGlsl).
 struct GpuLight {
   float position[3];
-  float type;  // 0 point, 1 spot, 2 directional
+  float type;  // 0 point, 1 spot, 2 directional, 3 cosine
   float direction[3];
   float range;
   float intensity[3];
@@ -28,6 +29,8 @@ static_assert(sizeof(GpuLight) == 128, "std430 layout");
 
 // The light loop shared by the direct-light compute pass and the final image (same formulas as
 // direct_from_lights in radiosity.cpp), with shadow-map visibility.
+}  // namespace
+
 const char* kLightGlsl = R"(
 struct LightData { vec4 pos_type; vec4 dir_range; vec4 intensity_texel; vec4 cones_layer_bias; mat4 view_proj; };
 layout(std430, binding = 10) readonly buffer Lights { LightData lights[]; };
@@ -65,39 +68,48 @@ float flat_visibility(LightData l, vec3 p) {
   return lit;
 }
 
+// Irradiance from light k at p with normal n, without visibility; `d` is the distance to it (the
+// distance along it for a directional light is not needed: d = 0).
+vec3 unshadowed(LightData l, vec3 p, vec3 n, out float d) {
+  d = 0.0;
+  int type = int(l.pos_type.w);
+  if (type == 2) {
+    float c = dot(n, -normalize(l.dir_range.xyz));
+    return c > 0.0 ? l.intensity_texel.rgb * c : vec3(0);
+  }
+  vec3 to = l.pos_type.xyz - p;
+  float d2 = dot(to, to);
+  if (d2 <= 0.0) return vec3(0);
+  d = sqrt(d2);
+  vec3 w = to / d;
+  float c = dot(n, w);
+  if (c <= 0.0) return vec3(0);
+  float falloff = 1.0;
+  if (type == 1) {
+    float cd = dot(-w, normalize(l.dir_range.xyz));
+    float co = l.cones_layer_bias.x, ci = l.cones_layer_bias.y;
+    falloff = ci > co ? clamp((cd - co) / (ci - co), 0.0, 1.0) : (cd >= co ? 1.0 : 0.0);
+    falloff = falloff * falloff * (3.0 - 2.0 * falloff);
+  }
+  if (type == 3) falloff = max(0.0, dot(-w, normalize(l.dir_range.xyz)));  // cosine light
+  if (l.dir_range.w > 0.0 && d2 > l.dir_range.w * l.dir_range.w) falloff = 0.0;
+  return l.intensity_texel.rgb * (falloff * c / d2);
+}
+
 vec3 light_irradiance(vec3 p, vec3 n) {
   vec3 sum = vec3(0);
   for (int k = 0; k < light_count; ++k) {
     LightData l = lights[k];
-    int type = int(l.pos_type.w);
-    if (type == 2) {
-      vec3 w = -normalize(l.dir_range.xyz);
-      float c = dot(n, w);
-      if (c <= 0.0) continue;
-      sum += l.intensity_texel.rgb * c * flat_visibility(l, p);
-      continue;
-    }
-    vec3 to = l.pos_type.xyz - p;
-    float d2 = dot(to, to);
-    if (d2 <= 0.0) continue;
-    float d = sqrt(d2);
-    vec3 w = to / d;
-    float c = dot(n, w);
-    if (c <= 0.0) continue;
-    float falloff = 1.0;
-    if (type == 1) {
-      float cd = dot(-w, normalize(l.dir_range.xyz));
-      float co = l.cones_layer_bias.x, ci = l.cones_layer_bias.y;
-      falloff = ci > co ? clamp((cd - co) / (ci - co), 0.0, 1.0) : (cd >= co ? 1.0 : 0.0);
-      falloff = falloff * falloff * (3.0 - 2.0 * falloff);
-    }
-    if (l.dir_range.w > 0.0 && d2 > l.dir_range.w * l.dir_range.w) falloff = 0.0;
-    if (falloff <= 0.0) continue;
-    sum += l.intensity_texel.rgb * (falloff * c / d2) * cube_visibility(l, p, d);
+    float d;
+    vec3 e = unshadowed(l, p, n, d);
+    if (e == vec3(0)) continue;
+    sum += e * (int(l.pos_type.w) == 2 ? flat_visibility(l, p) : cube_visibility(l, p, d));
   }
   return sum;
 }
 )";
+
+namespace {
 
 const char* kShadowVs = R"(#version 450 core
 layout(location = 0) in vec3 position;
@@ -243,6 +255,7 @@ uniform float grid_cell;
 uniform ivec3 grid_dims;
 uniform float cos_max;
 uniform float offset;
+uniform int use_transfer;  // 0: a Runtime without patches
 
 // transfer_weights (radiosity.cpp), per pixel.
 uint matching(ivec3 c, vec3 p, vec3 n) {
@@ -297,36 +310,16 @@ void main() {
     return;
   }
   vec3 n = normalize(face_normal);
-  vec3 e = light_irradiance(world + offset * n, n) + transfer(world, n);
+  vec3 e = light_irradiance(world + offset * n, n);
+  if (use_transfer == 1) e += transfer(world, n);
+  if (use_lpv == 1) e += lpv_irradiance(world, n);
   color = vec4(face_emission.rgb + face_albedo / 3.14159265358979 * e, 1);
 }
 )";
 
-std::string with_header(const char* body) { return std::string("#version 450 core\n") + kLightGlsl + body; }
-
 }  // namespace
 
-struct Runtime::State {
-  GLuint vao = 0, vbo = 0;
-  GLsizei vertex_count = 0;
-  GLuint shadow_program = 0, direct_program = 0, matvec_program = 0, decode_program = 0, scene_program = 0, classic_program = 0;
-  GLuint f_buffer = 0, albedo_buffer = 0, h1_buffer = 0, ha_buffer = 0, hb_buffer = 0;
-  const float* uploaded_f = nullptr;
-  GLuint cube_shadows = 0, flat_shadows = 0, shadow_depth = 0, fbo = 0;
-  GLuint lights_buffer = 0, samples_buffer = 0, out_buffer = 0, x_buffer = 0, perm_buffer = 0, row_buffer = 0,
-         col_buffer = 0, obegin_buffer = 0, ocol_buffer = 0, oval_buffer = 0, y_buffer = 0;
-  GLuint pcenter_buffer = 0, pnormal_buffer = 0, plight_buffer = 0;
-  GLuint blocks_texture = 0, voxel_texture = 0;
-  int shadow_size = 512;
-  int light_count = 0;
-  uint32_t n = 0, m = 0, padded = 0;
-  float max[3] = {}, shift[3] = {};
-  Bounds bounds;
-  VoxelGrid grid;
-  float offset = 0.0f;  // normal offset of shading points against shadow acne
-};
-
-namespace {
+std::string with_header(const char* body) { return std::string("#version 450 core\n") + kLightGlsl + kLpvGlsl + body; }
 
 GLuint make_buffer(const Api& gl, const void* data, size_t bytes) {
   GLuint b = 0;
@@ -342,8 +335,6 @@ std::vector<glm::vec4> widen(std::span<const glm::vec3> v) {
   return out;
 }
 
-}  // namespace
-
 Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, int shadow_size)
     : context_(context), s_(std::make_unique<State>()) {
   context_.make_current();
@@ -356,7 +347,7 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   const Patches& p = data.patches;
   const CompressedTransport& t = data.transport;
   s.n = uint32_t(p.size());
-  s.m = p.sample_begin[1] - p.sample_begin[0];
+  s.m = p.size() ? p.sample_begin[1] - p.sample_begin[0] : 0;
   s.padded = t.blocks.empty() ? 0 : t.padded;
   std::memcpy(s.max, t.max, sizeof s.max);
   std::memcpy(s.shift, t.shift, sizeof s.shift);
@@ -383,6 +374,9 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
     }
   }
   s.vertex_count = GLsizei(scene.triangle_count() * 3);
+  s.corners.reserve(size_t(s.vertex_count));
+  for (uint32_t tri = 0; tri < scene.triangle_count(); ++tri)
+    for (int k = 0; k < 3; ++k) s.corners.push_back(scene.vertex(tri, k));
   gl.GenVertexArrays(1, &s.vao);
   gl.BindVertexArray(s.vao);
   gl.GenBuffers(1, &s.vbo);
@@ -475,6 +469,17 @@ Runtime::~Runtime() {
   gl.DeleteRenderbuffers(1, &s.shadow_depth);
   gl.DeleteFramebuffers(1, &s.fbo);
   gl.DeleteVertexArrays(1, &s.vao);
+  delete_lpv(gl, s);
+}
+
+glm::vec3 cube_face_forward(int f) {
+  const glm::vec3 fwd[6] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+  return fwd[f];
+}
+
+glm::mat4 cube_face_view(int f, glm::vec3 eye) {
+  const glm::vec3 up[6] = {{0, -1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}, {0, -1, 0}, {0, -1, 0}};
+  return glm::lookAt(eye, eye + cube_face_forward(f), up[f]);
 }
 
 void Runtime::set_lights(std::span<const Light> lights) {
@@ -551,16 +556,13 @@ void Runtime::set_lights(std::span<const Light> lights) {
       gl.DrawArrays(GL_TRIANGLES, 0, s.vertex_count);
       ++flat_layer;
     } else {
-      g.type = l.type == Light::Type::kSpot ? 1.0f : 0.0f;
+      g.type = l.type == Light::Type::kSpot ? 1.0f : l.type == Light::Type::kCosine ? 3.0f : 0.0f;
       g.layer = float(cube_layer);
       g.texel = 2.0f / float(size);  // a 90-degree face spans 2 units at unit distance
       g.bias = 2e-3f;
-      // The six faces in GL's cube-map order, with the conventional up vectors (GL spec table 8.19).
-      const glm::vec3 fwd[6] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
-      const glm::vec3 up[6] = {{0, -1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}, {0, -1, 0}, {0, -1, 0}};
       const glm::mat4 proj = glm::perspective(glm::radians(90.0f), 1.0f, 1e-3f * diag, 4.0f * diag);
       for (int f = 0; f < 6; ++f) {
-        const glm::mat4 vp = proj * glm::lookAt(l.position, l.position + fwd[f], up[f]);
+        const glm::mat4 vp = proj * cube_face_view(f, l.position);
         gl.FramebufferTextureLayer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, s.cube_shadows, 0, 6 * cube_layer + f);
         gl.UniformMatrix4fv(u_vp, 1, GL_FALSE, glm::value_ptr(vp));
         gl.Uniform3f(u_pos, l.position.x, l.position.y, l.position.z);
@@ -574,6 +576,7 @@ void Runtime::set_lights(std::span<const Light> lights) {
     gpu.push_back(g);
   }
   s.light_count = int(lights.size());
+  s.lights.assign(lights.begin(), lights.end());
   gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, s.lights_buffer);
   gl.BufferData(GL_SHADER_STORAGE_BUFFER, GLsizeiptr(std::max<size_t>(gpu.size(), 1) * sizeof(GpuLight)), gpu.empty() ? nullptr : gpu.data(),
                 GL_DYNAMIC_DRAW);
@@ -581,7 +584,6 @@ void Runtime::set_lights(std::span<const Light> lights) {
   check(gl, "rendering shadow maps");
 }
 
-namespace {
 void bind_lights(const Api& gl, GLuint program, GLuint lights_buffer, int count, GLuint cubes, GLuint flats) {
   gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 10, lights_buffer);
   gl.Uniform1i(gl.GetUniformLocation(program, "light_count"), count);
@@ -599,7 +601,6 @@ std::vector<glm::vec3> read_vec4s(const Api& gl, GLuint buffer, uint32_t n) {
   for (uint32_t i = 0; i < n; ++i) out[i] = glm::vec3(raw[i]);
   return out;
 }
-}  // namespace
 
 std::vector<glm::vec3> Runtime::direct_light() {
   context_.make_current();
@@ -750,6 +751,8 @@ Image Runtime::render(const Camera& camera, int out_width, int out_height, std::
   gl.Uniform3i(gl.GetUniformLocation(program, "grid_dims"), s.grid.dims.x, s.grid.dims.y, s.grid.dims.z);
   gl.Uniform1f(gl.GetUniformLocation(program, "cos_max"), std::cos(glm::radians(60.0f)));
   gl.Uniform1f(gl.GetUniformLocation(program, "offset"), s.offset);
+  gl.Uniform1i(gl.GetUniformLocation(program, "use_transfer"), s.n > 0 ? 1 : 0);
+  bind_lpv(gl, program, s);
   gl.BindVertexArray(s.vao);
   gl.DrawArrays(GL_TRIANGLES, 0, s.vertex_count);
   Image img;

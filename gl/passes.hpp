@@ -15,6 +15,15 @@ struct Image {
   std::vector<float> rgb;  // linear radiance, rows top to bottom
 };
 
+// Light propagation volumes (Kaplanyan & Dachsbacher, "Cascaded Light Propagation Volumes for
+// Real-Time Indirect Illumination", I3D 2010; one cascade). Formulas and conventions in gl/lpv.cpp.
+struct LpvOptions {
+  int grid = 16;          // cells along the longest side of the scene's bounds (cubic cells)
+  int iterations = 32;    // propagation steps (light moves one cell per step: twice across the grid)
+  int rsm_size = 32;      // reflective shadow map: texels per cube face (or per side, directional)
+  bool occlusion = true;  // the geometry volume's blocking potential (never on the first step)
+};
+
 class Runtime {
  public:
   // Uploads the scene (one vertex per triangle corner, with the triangle's normal and material) and
@@ -27,7 +36,7 @@ class Runtime {
   // Renders one shadow map per light: a cube of distances for point and spot lights, an
   // orthographic depth map over the scene bounds for directional lights. At most kMaxLights.
   void set_lights(std::span<const Light> lights);
-  static constexpr int kMaxLights = 16;
+  static constexpr int kMaxLights = 64;
 
   // Irradiance on each patch from the lights, the mean over its sample points, with shadow-map
   // visibility (4-tap PCF). Same formulas as direct_from_lights.
@@ -49,10 +58,33 @@ class Runtime {
   // maps + the patch irradiance `patch_light` transferred with the voxel lookup of
   // transfer_weights). `patch_light` is typically the emitters' direct light plus the indirect.
   // Each pixel averages supersample x supersample samples over its area (a box filter).
+  // When an LPV is configured, its lookup (lpv_irradiance) joins the irradiance. A Runtime made
+  // without patches (an empty Precomputed) takes an empty `patch_light` and has no transfer term.
   Image render(const Camera& camera, int width, int height, std::span<const glm::vec3> patch_light, int supersample = 3);
 
+  // ---- Light propagation volume (gl/lpv.cpp), the per-frame baseline of `--method lpv` ----
+  // Allocates the grid over the scene's bounds and injects the geometry volume (static geometry:
+  // once). Throws Error for options outside grid 2..128, iterations 0..1024, rsm 4..512.
+  void lpv_configure(const LpvOptions& options);
+  // One frame: clear, reflective shadow maps from the lights of set_lights, injection, propagation.
+  void lpv_update();
+  // The steps of lpv_update, for tests: clear the grid; inject virtual point lights (flux, normal);
+  // run `steps` propagation steps, adding each step's result to the accumulated grid.
+  void lpv_clear();
+  void lpv_inject(std::span<const glm::vec3> position, std::span<const glm::vec3> normal, std::span<const glm::vec3> flux);
+  void lpv_propagate(int steps);
+  // Irradiance from the accumulated grid at points with normals (the final image's lookup).
+  std::vector<glm::vec3> lpv_irradiance(std::span<const glm::vec3> points, std::span<const glm::vec3> normals);
+  // The accumulated grid: per cell (x fastest, then y, z) and colour, the 4 SH coefficients
+  // (c00, c1x, c1y, c1z); and where it lies.
+  std::vector<float> lpv_coefficients();
+  glm::ivec3 lpv_dims() const;
+  glm::vec3 lpv_origin() const;
+  float lpv_cell() const;
+
+  struct State;  // defined in gl/runtime_state.hpp, for the passes' own files only
+
  private:
-  struct State;
   Context& context_;
   std::unique_ptr<State> s_;
 };
