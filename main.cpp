@@ -1294,17 +1294,45 @@ int cmd_bench_stability(const Args& args) {
     std::printf("B. two rooms 2 x 1 x 1 split by a %.0f mm wall, lamp in room A, %u patches (cell %.0f mm)\n", wall * 1e3, n, p.grid.cell * 1e3);
     std::printf("  radiosity in room B / room A: dense S %.2e, compressed %.2e (light leak)\n", mean_radiosity(p, hd, room_b) / mean_radiosity(p, hd, room_a),
                 mean_radiosity(p, hc, room_b) / mean_radiosity(p, hc, room_a));
+    // The per-frame baselines on the same patches (their irradiance at the patch centres): the LPV's
+    // cells are 60-120 times thicker than the wall; the VPLs' shadow rays see it exactly.
+    Precomputed d;
+    d.patches = p;
+    gl::Runtime rt(*ctx, s, d);
+    const std::vector<Light> lamp = emitter_lights(s, 16, seed);
+    rt.set_lights(lamp);
+    const std::vector<glm::vec3> direct = rt.direct_light();
+    std::printf("  LPV (16 emitter samples, shadow maps): direct light B / A %.2e\n", mean_radiosity(p, direct, room_b) / mean_radiosity(p, direct, room_a));
+    for (int grid : {16, 32}) {
+      gl::LpvOptions lo;
+      lo.grid = grid;
+      lo.iterations = 2 * grid;
+      rt.lpv_configure(lo);
+      rt.lpv_update();
+      std::vector<glm::vec3> h = rt.lpv_irradiance(p.center, p.normal);
+      for (uint32_t i = 0; i < n; ++i) h[i] += direct[i];
+      std::printf("    grid %d (cell %.0f mm), %d iterations: radiosity B / A %.2e\n", grid, rt.lpv_cell() * 1e3, lo.iterations,
+                  mean_radiosity(p, h, room_b) / mean_radiosity(p, h, room_a));
+    }
+    VplOptions vo;
+    vo.paths = 1024;
+    vo.seed = seed;
+    const Vpls v = trace_vpls(s, rays, {}, vo);
+    std::vector<glm::vec3> at(n);
+    for (uint32_t i = 0; i < n; ++i) at[i] = p.center[i] + 1e-4f * p.normal[i];
+    const std::vector<glm::vec3> hv = vpl_irradiance(v, rays, at, p.normal);
+    std::printf("  VPL (1024 paths, %zu VPLs, ray-traced visibility): radiosity B / A %.2e\n", v.size(), mean_radiosity(p, hv, room_b) / mean_radiosity(p, hv, room_a));
   }
 
   // C and D: images against the path tracer at very few and very many patches, and with an
   // emitter touching a wall.
+  const int w = 96, hgt = 96;
+  Camera cam;
+  cam.eye = {0, 1, 6.8f};
+  cam.target = {0, 1, 0};
+  cam.yfov = glm::radians(19.5f);
   auto image_study = [&](const Scene& scene, const std::vector<uint32_t>& budgets, const char* label) {
     const RayScene rays(scene);
-    Camera cam;
-    cam.eye = {0, 1, 6.8f};
-    cam.target = {0, 1, 0};
-    cam.yfov = glm::radians(19.5f);
-    const int w = 96, hgt = 96;
     PathTraceOptions po;
     po.spp = spp;
     po.seed = seed;
@@ -1341,9 +1369,63 @@ int cmd_bench_stability(const Args& args) {
       std::printf("  %5u patches: block error compressed %.4f, dense %.4f (full resolution %.4f); precompute %.2f s; max patch irradiance %.3g%s\n",
                   n, e.blocks, ed.blocks, e.full, pre, hmax, finite ? "" : " NON-FINITE");
     }
+    return ref;
+  };
+  // The same images by the per-frame baselines: errors and the brightest pixels (VPL spikes show
+  // there; the 99.9th percentile of the pixel values against the reference's).
+  auto percentile = [](std::vector<float> img, double q) {
+    std::vector<float> lum(img.size() / 3);
+    for (size_t k = 0; k < lum.size(); ++k) lum[k] = img[3 * k + 1];
+    std::sort(lum.begin(), lum.end());
+    return lum[std::min(lum.size() - 1, size_t(q * double(lum.size())))];
+  };
+  // The worst 8 x 8 block: largest ratio of block means, image / reference (blocks the reference
+  // lights at all), where a VPL's spike or an LPV's leak shows.
+  auto worst_block = [&](const std::vector<float>& img, const std::vector<float>& ref) {
+    double worst = 0.0;
+    for (int by = 0; by + 8 <= hgt; by += 8)
+      for (int bx = 0; bx + 8 <= w; bx += 8) {
+        double a = 0.0, b = 0.0;
+        for (int y = by; y < by + 8; ++y)
+          for (int x = bx; x < bx + 8; ++x) a += img[(size_t(y) * w + x) * 3 + 1], b += ref[(size_t(y) * w + x) * 3 + 1];
+        if (b > 64 * 1e-3) worst = std::max(worst, a / b);
+      }
+    return worst;
+  };
+  auto baseline_study = [&](const Scene& scene, const std::vector<float>& ref) {
+    const RayScene rays(scene);
+    const double ref_hi = percentile(ref, 0.999);
+    const Precomputed none;
+    gl::Runtime rt(*ctx, scene, none);
+    rt.set_lights(emitter_lights(scene, 16, seed));
+    for (int grid : {16, 32}) {
+      gl::LpvOptions lo;
+      lo.grid = grid;
+      lo.iterations = 2 * grid;
+      rt.lpv_configure(lo);
+      rt.lpv_update();
+      const std::vector<float> img = rt.render(cam, w, hgt, {}).rgb;
+      const ImageError e = image_error(img, ref, w, hgt);
+      std::printf("  LPV %d^3, %d iterations, 16 emitter samples: block error %.4f (full %.4f); worst block %.2fx the reference\n", grid,
+                  lo.iterations, e.blocks, e.full, worst_block(img, ref));
+    }
+    for (uint32_t paths : {256u, 1024u})
+      for (float clamp : {-1.0f, 0.0f}) {
+        VplOptions vo;
+        vo.paths = paths;
+        vo.clamp = clamp;
+        vo.spp = 4;
+        vo.seed = seed;
+        const Vpls v = trace_vpls(scene, rays, {}, vo);
+        const std::vector<float> img = render_vpl(scene, rays, v, cam, w, hgt, vo);
+        const ImageError e = image_error(img, ref, w, hgt);
+        std::printf("  VPL %4u paths, 4 spp, clamp %.3g: block error %.4f (full %.4f); worst block %.2fx the reference; 99.9th percentile %.2fx\n",
+                    paths, v.clamp, e.blocks, e.full, worst_block(img, ref), percentile(img, 0.999) / ref_hi);
+      }
   };
   const Scene cornell = load_scene(RADIOSITY_SAMPLES_DIR "/CornellBox-Original.obj");
-  image_study(cornell, {30, 100, 300, 1000, 3000, 6000}, "C. CornellBox-Original at very few and very many patches");
+  const std::vector<float> cornell_ref = image_study(cornell, {30, 100, 300, 1000, 3000, 6000}, "C. CornellBox-Original at very few and very many patches");
+  baseline_study(cornell, cornell_ref);
   {
     // The Cornell box with a second emitter flush on the back wall, touching the floor: the floor
     // patches next to its lower edge see it at grazing distance (the form factor's singularity).
@@ -1354,7 +1436,44 @@ int cmd_bench_stability(const Args& args) {
     add_quad(s, {0.3f, 0.0f, z}, {0.8f, 0.0f, z}, {0.8f, 0.4f, z}, {0.3f, 0.4f, z}, lamp);
     s.warnings.clear();
     finish_scene(s, "wall lamp");
-    image_study(s, {300, 1500, 4000}, "D. CornellBox-Original with an emitter touching the back wall and the floor");
+    const std::vector<float> ref = image_study(s, {300, 1500, 4000}, "D. CornellBox-Original with an emitter touching the back wall and the floor");
+    baseline_study(s, ref);
+  }
+  {
+    // E. The LPV against a closed form: an 8 x 8 floor of albedo 0.5 under a directional light of
+    // irradiance 1 (radiosity B = 0.5); irradiance at height h on the axis facing down, from the
+    // square: E = B F, F = (2 / pi) (2 A / sqrt(1 + A^2)) atan(A / sqrt(1 + A^2)), A = 4 / h.
+    Scene s;
+    s.materials.push_back(Material{"floor", glm::vec3(0.5f), glm::vec3(0.0f), false});
+    add_quad(s, {-4, 0, -4}, {-4, 0, 4}, {4, 0, 4}, {4, 0, -4}, 0);
+    const float e = 1e-3f;  // a speck 8 above: the bounds, and so the grid, a cube
+    add_quad(s, {-4, 8, -4}, {-4 + e, 8, -4}, {-4 + e, 8, -4 + e}, {-4, 8, -4 + e}, 0);
+    finish_scene(s, "lit floor");
+    const Precomputed none;
+    gl::Runtime rt(*ctx, s, none);
+    Light sun;
+    sun.type = Light::Type::kDirectional;
+    sun.direction = {0, -1, 0};
+    std::vector<glm::vec3> pts, nrm;
+    const float heights[4] = {0.5f, 1.0f, 2.0f, 4.0f};
+    for (float h : heights) pts.push_back({0, h, 0}), nrm.push_back({0, -1, 0});
+    rt.set_lights(std::span<const Light>(&sun, 1));
+    std::printf("E. LPV on an 8 x 8 floor of radiosity 0.5 (directional light): irradiance above its centre / the closed form\n");
+    for (int grid : {16, 32})
+      for (int iterations : {grid, 2 * grid, 4 * grid}) {
+        gl::LpvOptions lo;
+        lo.grid = grid, lo.iterations = iterations, lo.rsm_size = 128;
+        rt.lpv_configure(lo);
+        rt.lpv_update();
+        const std::vector<glm::vec3> got = rt.lpv_irradiance(pts, nrm);
+        std::printf("  grid %d (cell %.2f), %3d iterations:", grid, rt.lpv_cell(), iterations);
+        for (size_t k = 0; k < pts.size(); ++k) {
+          const double a = 4.0 / heights[k], q = a / std::sqrt(1.0 + a * a);
+          const double exact = 0.5 * (2.0 / M_PI) * 2.0 * q * std::atan(q);
+          std::printf("  h %.1f: %.2f", heights[k], got[k].g / exact);
+        }
+        std::printf("\n");
+      }
   }
   return 0;
 }

@@ -24,10 +24,23 @@ source "$(dirname "$0")/cli_lib.sh"
 # diff and compare: the path tracer against itself is exact; compare writes its table, chart and sheet.
 "$bin" "$scene" "$tmp/pt.exr" --camera 0,1,6.8,0,1,0 --fov 19.5 --size 32x32 --method pathtrace --spp 4 --quiet || { echo "FAIL: pathtrace"; fail=1; }
 "$bin" diff "$tmp/pt.exr" "$tmp/pt.exr" | grep -q "full resolution 0.0000, 8x8 blocks (capped at 1) 0.0000" || { echo "FAIL: diff of an image with itself"; fail=1; }
-"$bin" compare "$scene" --out "$tmp/cmp" --camera 0,1,6.8,0,1,0 --fov 19.5 --size 32x32 --max-spp 8 --counts 100 --quiet || { echo "FAIL: compare"; fail=1; }
+"$bin" compare "$scene" --out "$tmp/cmp" --camera 0,1,6.8,0,1,0 --fov 19.5 --size 32x32 --max-spp 8 --counts 100 --baselines 0 --quiet || { echo "FAIL: compare"; fail=1; }
 rows=$(($(wc -l <"$tmp/cmp/results.csv") - 1))
 [ "$rows" -eq 14 ] || { echo "FAIL: compare wrote $rows rows, expected 3 path tracer + 8 classic + dense + 2 compressed"; fail=1; }
 for f in chart.svg sheet.svg reference.exr; do [ -s "$tmp/cmp/$f" ] || { echo "FAIL: compare did not write $f"; fail=1; }; done
+# The per-frame baselines render non-black images with their own options.
+for m in "lpv --lpv-grid 8 --lpv-iterations 8 --lpv-rsm 8 --emitter-samples 4" "vpl --vpls 32 --vpl-clamp 0.05 --spp 2"; do
+  # shellcheck disable=SC2086
+  "$bin" "$scene" "$tmp/base.exr" --camera 0,1,6.8,0,1,0 --fov 19.5 --size 32x32 --method $m --quiet || { echo "FAIL: --method $m"; fail=1; }
+  mean=$(oiiotool "$tmp/base.exr" --printstats 2>/dev/null | sed -n 's/.*Stats Avg: *\([0-9.e+-]*\).*/\1/p' | head -1)
+  awk -v m="${mean:-0}" 'BEGIN { exit !(m > 0.05) }' || { echo "FAIL: --method $m: image mean ${mean:-?} too dark"; fail=1; }
+  rm -f "$tmp/base.exr"
+done
+expect_error lpv-grid "--lpv-grid" "$bin" "$scene" "$tmp/j.png" --method lpv --lpv-grid 1
+expect_error lpv-samples "--emitter-samples" "$bin" "$scene" "$tmp/j.png" --method lpv --emitter-samples 65
+expect_error vpl-clamp "--vpl-clamp" "$bin" "$scene" "$tmp/j.png" --method vpl --vpl-clamp -1
+expect_error vpl-paths "--vpls" "$bin" "$scene" "$tmp/j.png" --method vpl --vpls 0
+expect_error vpl-bake "does not apply" "$bin" "$scene" "$tmp/j.png" --method vpl --bake "$tmp/j.glb"
 expect_error bad-method "--method must be" "$bin" "$scene" "$tmp/m.png" --method magic
 expect_error classic-needs-bounces "needs --bounces" "$bin" "$scene" "$tmp/m.png" --method classic
 expect_error diff-sizes "differ in size" "$bin" diff "$tmp/a.png" "$tmp/pt.exr"
@@ -39,5 +52,5 @@ expect_error bad-size "--size" "$bin" render "$scene" "$tmp/a.radz" "$tmp/f.png"
 expect_error bad-gl "--gl must be" "$bin" render "$scene" "$tmp/a.radz" "$tmp/g.png" --gl vulkan
 expect_error bad-ext "must end in .png or .exr" "$bin" render "$scene" "$tmp/a.radz" "$tmp/h.jpg"
 expect_error bad-camera "eye and target" "$bin" render "$scene" "$tmp/a.radz" "$tmp/i.png" --camera 1,1,1,1,1,1
-for f in b.png c.png d.png e.png f.png g.png h.jpg i.png; do [ -e "$tmp/$f" ] && { echo "FAIL: $f was written"; fail=1; }; done
+for f in b.png c.png d.png e.png f.png g.png h.jpg i.png j.png j.glb; do [ -e "$tmp/$f" ] && { echo "FAIL: $f was written"; fail=1; }; done
 exit $fail
