@@ -58,7 +58,7 @@ target_compile_options(radiosity_core PRIVATE ${RADIOSITY_WARNINGS})
 target_link_libraries(radiosity_core PUBLIC glm::glm TBB::tbb
   PRIVATE embree tinyobjloader::tinyobjloader TinyGLTF::TinyGLTF PkgConfig::OIIO PkgConfig::OPENBLAS PkgConfig::STB ${SQUISH_LIBRARY} PkgConfig::OSMESA PkgConfig::EGL)
 
-add_executable(radiosity main.cpp)
+add_executable(radiosity main.cpp compare.cpp bench.cpp)
 target_compile_options(radiosity PRIVATE ${RADIOSITY_WARNINGS})
 target_link_libraries(radiosity PRIVATE radiosity_core)
 target_compile_definitions(radiosity PRIVATE RADIOSITY_SAMPLES_DIR="${CMAKE_CURRENT_SOURCE_DIR}/samples")

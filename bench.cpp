@@ -1,0 +1,497 @@
+// bench.cpp - `radiosity bench ...`: the stage benchmarks (form factors, compression, the per-frame
+// product) and where methods fail (stability). Figures in RESULTS.md come from here.
+#include <tbb/task_arena.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "cli.hpp"
+#include "gl/passes.hpp"
+#include "linalg.hpp"
+#include "progress.hpp"
+#include "radiosity.hpp"
+#include "visibility.hpp"
+
+namespace radiosity::cli {
+
+int cmd_bench_formfactors(const Args& args) {
+  if (args.positional.size() != 1) throw Error("bench formfactors needs SCENE");
+  Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  auto t0 = Clock::now();
+  Patches patches = simplify(scene, simplify_options(args));
+  double t_simplify = seconds_since(t0);
+  auto t1 = Clock::now();
+  RayScene rays(scene);
+  double t_bvh = seconds_since(t1);
+  FormFactorOptions o;
+  o.rays_per_patch = uint32_t(args.integer("rays", 0, 0, 1u << 24));
+  o.seed = args.integer("seed", 1, 0, UINT64_MAX);
+  o.progress = isatty(2);
+  auto t2 = Clock::now();
+  FormFactors f = form_factors(patches, rays, o);
+  double t_ff = seconds_since(t2);
+  double lo = INFINITY, hi = 0.0, mean = 0.0;
+  for (uint32_t i = 0; i < f.n; ++i) {
+    double s = 0.0;
+    for (uint32_t j = 0; j < f.n; ++j) s += f(i, j);
+    lo = std::min(lo, s), hi = std::max(hi, s), mean += s / f.n;
+  }
+  std::printf("scene        %s (%zu triangles)\n", scene.source.c_str(), scene.triangle_count());
+  std::printf("threads      %d\n", tbb::this_task_arena::max_concurrency());
+  std::printf("patches      %u\n", f.n);
+  std::printf("rays         %llu (%llu per patch, %.2f%% hit back faces)\n", (unsigned long long)f.rays,
+              (unsigned long long)(f.rays / std::max(1u, f.n)), 100.0 * double(f.rays_back) / double(f.rays));
+  std::printf("seconds      simplify %.3f, bvh %.3f, form factors %.3f\n", t_simplify, t_bvh, t_ff);
+  std::printf("rays/s       %.3g\n", double(f.rays) / t_ff);
+  std::printf("row sums     min %.4f mean %.4f max %.4f\n", lo, mean, hi);
+  return 0;
+}
+
+// Whether p lies inside a closed object: most of 26 rays from it first reach the back of a surface.
+bool inside_closed_geometry(const RayScene& rays, glm::vec3 p) {
+  std::vector<Ray> r;
+  for (int x = -1; x <= 1; ++x)
+    for (int y = -1; y <= 1; ++y)
+      for (int z = -1; z <= 1; ++z)
+        if (x || y || z) r.push_back(Ray{p, glm::vec3(x, y, z), 0.0f, 1e30f});
+  std::vector<Hit> h(r.size());
+  rays.intersect(r, h);
+  int back = 0;
+  for (const Hit& hit : h) back += hit.triangle != UINT32_MAX && !hit.front;
+  return back * 2 > int(h.size());
+}
+
+int cmd_bench_compression(const Args& args) {
+  if (args.positional.size() != 1) throw Error("bench compression needs SCENE");
+  Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  const CompressOptions chosen = compress_options(args);
+  auto t0 = Clock::now();
+  Patches patches = simplify(scene, simplify_options(args));
+  const double t_simplify = seconds_since(t0);
+  RayScene rays(scene);
+  FormFactorOptions fo;
+  fo.seed = args.integer("seed", 1, 0, UINT64_MAX);
+  fo.progress = isatty(2);
+  auto t1 = Clock::now();
+  FormFactors f = form_factors(patches, rays, fo);
+  const double t_ff = seconds_since(t1);
+  TransportOptions to;
+  to.bounces = bounces_option(args);
+  Transport t = transport(f, patches, to);
+  const uint32_t n = t.n;
+
+  // Incident light: the scene's own emitters, and point lights at four places inside the bounds.
+  std::vector<std::pair<std::string, std::vector<glm::vec3>>> inputs;
+  inputs.push_back({"emitters", direct_from_emitters(f, patches)});
+  const Bounds& b = scene.bounds;
+  // Candidate places (fractions of the bounds), keeping the first four that lie in open space: a
+  // light inside a closed object (the Cornell tall box spans (0.25, 0.5, 0.3)) lights nothing visible.
+  const glm::vec3 spots[] = {{0.5f, 0.85f, 0.5f}, {0.15f, 0.7f, 0.8f}, {0.85f, 0.4f, 0.2f}, {0.5f, 0.5f, 0.9f},
+                             {0.25f, 0.5f, 0.3f}, {0.75f, 0.3f, 0.7f}, {0.3f, 0.3f, 0.9f}, {0.7f, 0.8f, 0.3f}};
+  int placed = 0;
+  for (const glm::vec3& s : spots) {
+    if (placed == 4) break;
+    Light l;
+    l.position = b.lo + s * b.extent();
+    if (inside_closed_geometry(rays, l.position)) continue;
+    ++placed;
+    l.intensity = glm::vec3(1.0f);
+    char name[64];
+    std::snprintf(name, sizeof name, "point (%.2f,%.2f,%.2f)", l.position.x, l.position.y, l.position.z);
+    inputs.push_back({name, direct_from_lights(patches, rays, std::span<const Light>(&l, 1))});
+  }
+  std::vector<std::vector<glm::vec3>> exact;
+  for (auto& [name, x] : inputs) {
+    exact.emplace_back(n);
+    multiply_dense(t, x, exact.back());
+  }
+  auto errors = [&](const CompressedTransport& c, double* emit, double* lights_mean, double* lights_max) {
+    std::vector<glm::vec3> y(n);
+    *lights_mean = 0.0, *lights_max = 0.0;
+    for (size_t k = 0; k < inputs.size(); ++k) {
+      multiply(c, inputs[k].second, y);
+      const double e = patch_error(patches, exact[k], y);
+      if (k == 0) *emit = e;
+      else *lights_mean += e / double(inputs.size() - 1), *lights_max = std::max(*lights_max, e);
+    }
+  };
+
+  std::printf("scene         %s (%zu triangles)\n", scene.source.c_str(), scene.triangle_count());
+  std::printf("patches       %u, bounces %s\n", n, t.bounces ? std::to_string(t.bounces).c_str() : "inf");
+  std::printf("spectral radius of F diag(albedo)  R %.4f  G %.4f  B %.4f\n", t.spectral_radius[0], t.spectral_radius[1], t.spectral_radius[2]);
+  std::printf("seconds       simplify %.3f, form factors %.3f, transport %.3f (%.1f GFLOP, %.1f GFLOP/s, %d BLAS threads)\n",
+              t_simplify, t_ff, t.seconds, t.gflop, t.gflop / t.seconds, radiosity::linalg::threads());
+  const double elems = double(n) * n;
+  std::printf("bytes         F (float) %.0f, S (float, 3 channels) %.0f\n", elems * 4, elems * 12);
+
+  auto report = [&](const char* label, const CompressOptions& o) {
+    CompressedTransport c = compress(t, patches, o);
+    double emit = 0.0, lmean = 0.0, lmax = 0.0;
+    errors(c, &emit, &lmean, &lmax);
+    std::printf("%-22s order %-10s encoder %-6s shift %4.1f outliers/row %4u | blocks %8zu B, outliers %8zu B, perm %6zu B, scales %6zu B = %.3f bits/element"
+                " | BC1 RMSE %.3f codes | indirect error: emitters %.4f, point lights mean %.4f max %.4f"
+                " | s: log %.2f order %.2f encode %.2f\n",
+                label, order_name(o.order), encoder_name(o.encoder), o.shift, c.outliers_per_row, c.block_bytes(), c.outlier_bytes(),
+                c.permutation_bytes(), c.row_scale_bytes(), c.bits_per_element(), c.bc1_rmse, emit, lmean, lmax, c.seconds_log, c.seconds_order, c.seconds_encode);
+    for (size_t k = 1; k < inputs.size() && std::string(label) == "chosen"; ++k) {
+      std::vector<glm::vec3> y(n);
+      multiply(c, inputs[k].second, y);
+      std::printf("    %-34s error %.4f\n", inputs[k].first.c_str(), patch_error(patches, exact[k], y));
+    }
+    return c;
+  };
+  CompressedTransport chosen_c = report("chosen", chosen);
+  // The same settings with each reordering, and with each encoder (texel rate over the encode step).
+  for (Order ord : {Order::kNone, Order::kMorton, Order::kSimilarity}) {
+    if (ord == chosen.order) continue;
+    CompressOptions o = chosen;
+    o.order = ord;
+    report("  other order", o);
+  }
+  for (Encoder enc : {Encoder::kOwn, Encoder::kStb, Encoder::kSquish}) {
+    CompressOptions o = chosen;
+    o.encoder = enc;
+    CompressedTransport c = enc == chosen.encoder ? chosen_c : compress(t, patches, o);
+    size_t three = 0;
+    for (uint64_t blk : c.blocks) three += (blk & 0xFFFF) <= (blk >> 16 & 0xFFFF);
+    std::printf("encoder %-6s BC1 RMSE %.3f codes, %.1f Mtexel/s, %zu of %zu blocks in 3-colour mode\n", encoder_name(enc), c.bc1_rmse,
+                double(c.padded) * c.padded / c.seconds_encode * 1e-6, three, c.blocks.size());
+  }
+  if (!args.has("preset")) report("preset paper", CompressOptions::paper());
+  return 0;
+}
+
+int cmd_bench_matvec(const Args& args) {
+  if (args.positional.size() != 1) throw Error("bench matvec needs SCENE");
+  Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  const PrecomputeSettings ps = precompute_settings(args);
+  Patches patches = simplify(scene, ps.so);
+  RayScene rays(scene);
+  const FormFactors f = form_factors(patches, rays, ps.fo);
+  const Transport t = transport(f, patches, ps.to);
+  Precomputed d;
+  d.patches = patches;
+  d.transport = compress(t, patches, ps.co);
+  d.emitter_irradiance = direct_from_emitters(f, patches);
+  const uint32_t n = t.n;
+  // A real frame's input: the scene's emitters plus a point light in the upper middle of the box.
+  Light l;
+  l.position = scene.bounds.lo + glm::vec3(0.5f, 0.8f, 0.5f) * scene.bounds.extent();
+  l.intensity = glm::vec3(1.0f);
+  std::vector<glm::vec3> x = direct_from_lights(patches, rays, std::span<const Light>(&l, 1)), y(n), exact(n);
+  for (uint32_t i = 0; i < n; ++i) x[i] += d.emitter_irradiance[i];
+  multiply_dense(t, x, exact);
+
+  std::printf("scene        %s, %u patches, %d threads\n", scene.source.c_str(), n, tbb::this_task_arena::max_concurrency());
+  const double t_cpu = median_seconds([&] { multiply(d.transport, x, y); });
+  const double e_cpu = patch_error(patches, exact, y);
+  const double t_dense = median_seconds([&] { multiply_dense(t, x, y); });
+  auto ctx = gl::create_context(args.has("gl") && args.options.at("gl") == "egl" ? gl::Backend::kEgl : gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, scene, d);
+  std::vector<glm::vec3> yg;
+  const double t_gl = median_seconds([&] { yg = rt.multiply(x); });
+  const double e_gl = patch_error(patches, exact, yg);
+  double t_classic[3];
+  const uint32_t ks[3] = {1, 4, 8};
+  for (int k = 0; k < 3; ++k) t_classic[k] = median_seconds([&] { classic_bounces(f, patches, x, ks[k]); });
+  const double t_classic_gl = median_seconds([&] { rt.classic_bounces(f, x, 8); });
+  // Accuracy of 8 classical bounces against the exact solution (indirect part H - H1).
+  std::vector<glm::vec3> h8 = classic_bounces(f, patches, x, 8);
+  for (uint32_t i = 0; i < n; ++i) h8[i] -= x[i];
+  const double e_classic8 = patch_error(patches, exact, h8);
+  const double bytes_f = double(n) * n * 4, bytes_c = double(d.transport.block_bytes() + d.transport.outlier_bytes() +
+                                                                  d.transport.permutation_bytes() + d.transport.row_scale_bytes());
+  std::printf("per frame (median)               ms     error vs exact S   lighting data\n");
+  std::printf("  compressed S x, CPU       %9.3f     %.4f           %.1f MB\n", 1e3 * t_cpu, e_cpu, bytes_c * 1e-6);
+  std::printf("  compressed S x, GL        %9.3f     %.4f           (%s)\n", 1e3 * t_gl, e_gl, ctx->renderer().c_str());
+  std::printf("  dense float S x           %9.3f     0                %.1f MB\n", 1e3 * t_dense, 3 * bytes_f * 1e-6);
+  for (int k = 0; k < 3; ++k)
+    std::printf("  classic, %u bounce(s), F   %9.3f     %s           %.1f MB\n", ks[k], 1e3 * t_classic[k],
+                k == 2 ? (std::to_string(e_classic8).substr(0, 6)).c_str() : "  -   ", bytes_f * 1e-6);
+  std::printf("  classic, 8 bounces, F, GL %9.3f\n", 1e3 * t_classic_gl);
+  std::printf("ratios (same run): classic 8 bounces / compressed CPU = %.2f, classic 1 bounce / compressed CPU = %.2f,\n"
+              "                   compressed GL / compressed CPU = %.2f, lighting memory classic F / compressed S = %.2f\n",
+              t_classic[2] / t_cpu, t_classic[0] / t_cpu, t_gl / t_cpu, bytes_f / bytes_c);
+  return 0;
+}
+
+// ---- radiosity bench stability: where methods fail ----
+
+// Mean over patches (area-weighted) of one channel of B = E pi + rho H.
+double mean_radiosity(const Patches& p, const std::vector<glm::vec3>& h, const std::function<bool(uint32_t)>& keep = nullptr) {
+  double num = 0.0, den = 0.0;
+  for (uint32_t i = 0; i < p.size(); ++i) {
+    if (keep && !keep(i)) continue;
+    num += p.area[i] * (M_PI * p.emission[i].g + p.albedo[i].g * h[i].g);
+    den += p.area[i];
+  }
+  return den > 0.0 ? num / den : 0.0;
+}
+
+int cmd_bench_stability(const Args& args) {
+  const uint64_t seed = args.integer("seed", 1, 0, UINT64_MAX);
+  const uint32_t spp = uint32_t(args.integer("spp", 1024, 1, 65536));
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+
+  // A. High albedo in a closed box (furnace): K-bounce deficit against the exact solve, and the
+  // exact and compressed solutions against B = E / (1 - rho).
+  std::printf("A. closed unit box, uniform albedo rho, emitted radiance 1 (B = pi / (1 - rho)), 150 patches\n");
+  for (float rho : {0.95f, 0.99f}) {
+    Scene s;
+    s.materials.push_back(Material{"m", glm::vec3(rho), glm::vec3(1.0f), false});
+    add_box(s, glm::vec3(0.0f), glm::vec3(1.0f), 0, /*inward=*/true);
+    finish_scene(s, "closed box");
+    SimplifyOptions so;
+    so.patch_budget = 150;
+    const Patches p = simplify(s, so);
+    const RayScene rays(s);
+    FormFactorOptions fo;
+    fo.seed = seed;
+    fo.rays_per_patch = 16384;
+    const FormFactors f = form_factors(p, rays, fo);
+    const std::vector<glm::vec3> h1 = direct_from_emitters(f, p);
+    const uint32_t n = f.n;
+    const Transport t = transport(f, p, {});
+    std::vector<glm::vec3> y(n), h(n);
+    multiply_dense(t, h1, y);
+    for (uint32_t i = 0; i < n; ++i) h[i] = h1[i] + y[i];
+    const double exact = mean_radiosity(p, h), analytic = M_PI / (1.0 - rho);
+    const CompressedTransport cm = compress(t, p, {});
+    multiply(cm, h1, y);
+    for (uint32_t i = 0; i < n; ++i) h[i] = h1[i] + y[i];
+    const double compressed = mean_radiosity(p, h);
+    std::printf("  rho %.2f: spectral radius %.5f; exact solve B/analytic %.5f, compressed %.5f\n", rho, t.spectral_radius[1],
+                exact / analytic, compressed / analytic);
+    for (uint32_t k : {1u, 4u, 16u, 64u, 256u}) {
+      const std::vector<glm::vec3> hk = classic_bounces(f, p, h1, k);
+      // K passes after the direct light hold emission and K + 1 reflections: B_K = B (1 - rho^(K+2)).
+      std::printf("    classic %3u bounces: B/exact %.4f (deficit %.1f%%; analytic rho^(K+2) %.1f%%)\n", k, mean_radiosity(p, hk) / exact,
+                  100.0 * (1.0 - mean_radiosity(p, hk) / exact), 100.0 * std::pow(rho, k + 2));
+    }
+  }
+
+  // B. A wall much thinner than a voxel between a lit and a dark room: light leaking through.
+  {
+    Scene s;
+    s.materials = {Material{"white", glm::vec3(0.75f), glm::vec3(0.0f), false}, Material{"lamp", glm::vec3(0.0f), glm::vec3(10.0f), false}};
+    const float wall = 0.002f;
+    add_box(s, {0, 0, 0}, {2, 1, 1}, 0, true);                              // the two rooms' shell
+    add_box(s, {1.0f - wall / 2, 0, 0}, {1.0f + wall / 2, 1, 1}, 0, false);  // the 2 mm wall between them
+    add_quad(s, {0.3f, 0.999f, 0.3f}, {0.3f, 0.999f, 0.7f}, {0.7f, 0.999f, 0.7f}, {0.7f, 0.999f, 0.3f}, 1);  // lamp in room A, facing down
+    finish_scene(s, "thin wall");
+    SimplifyOptions so;
+    so.patch_budget = 1500;
+    const Patches p = simplify(s, so);
+    const RayScene rays(s);
+    FormFactorOptions fo;
+    fo.seed = seed;
+    const FormFactors f = form_factors(p, rays, fo);
+    const std::vector<glm::vec3> h1 = direct_from_emitters(f, p);
+    const Transport t = transport(f, p, {});
+    const uint32_t n = f.n;
+    std::vector<glm::vec3> y(n), hd(n), hc(n);
+    multiply_dense(t, h1, y);
+    for (uint32_t i = 0; i < n; ++i) hd[i] = h1[i] + y[i];
+    const CompressedTransport cm = compress(t, p, {});
+    multiply(cm, h1, y);
+    for (uint32_t i = 0; i < n; ++i) hc[i] = h1[i] + y[i];
+    auto room_a = [&](uint32_t i) { return p.center[i].x < 1.0f - wall && p.emission[i].g == 0.0f; };
+    auto room_b = [&](uint32_t i) { return p.center[i].x > 1.0f + wall; };
+    std::printf("B. two rooms 2 x 1 x 1 split by a %.0f mm wall, lamp in room A, %u patches (cell %.0f mm)\n", wall * 1e3, n, p.grid.cell * 1e3);
+    std::printf("  radiosity in room B / room A: dense S %.2e, compressed %.2e (light leak)\n", mean_radiosity(p, hd, room_b) / mean_radiosity(p, hd, room_a),
+                mean_radiosity(p, hc, room_b) / mean_radiosity(p, hc, room_a));
+    // The per-frame baselines on the same patches (their irradiance at the patch centres): the LPV's
+    // cells are 60-120 times thicker than the wall; the VPLs' shadow rays see it exactly.
+    Precomputed d;
+    d.patches = p;
+    gl::Runtime rt(*ctx, s, d);
+    const std::vector<Light> lamp = emitter_lights(s, 16, seed);
+    rt.set_lights(lamp);
+    const std::vector<glm::vec3> direct = rt.direct_light();
+    std::printf("  LPV (16 emitter samples, shadow maps): direct light B / A %.2e\n", mean_radiosity(p, direct, room_b) / mean_radiosity(p, direct, room_a));
+    for (int grid : {16, 32}) {
+      gl::LpvOptions lo;
+      lo.grid = grid;
+      lo.iterations = 2 * grid;
+      rt.lpv_configure(lo);
+      rt.lpv_update();
+      std::vector<glm::vec3> h = rt.lpv_irradiance(p.center, p.normal);
+      for (uint32_t i = 0; i < n; ++i) h[i] += direct[i];
+      std::printf("    grid %d (cell %.0f mm), %d iterations: radiosity B / A %.2e\n", grid, rt.lpv_cell() * 1e3, lo.iterations,
+                  mean_radiosity(p, h, room_b) / mean_radiosity(p, h, room_a));
+    }
+    VplOptions vo;
+    vo.paths = 1024;
+    vo.seed = seed;
+    const Vpls v = trace_vpls(s, rays, {}, vo);
+    std::vector<glm::vec3> at(n);
+    for (uint32_t i = 0; i < n; ++i) at[i] = p.center[i] + 1e-4f * p.normal[i];
+    const std::vector<glm::vec3> hv = vpl_irradiance(v, rays, at, p.normal);
+    std::printf("  VPL (1024 paths, %zu VPLs, ray-traced visibility): radiosity B / A %.2e\n", v.size(), mean_radiosity(p, hv, room_b) / mean_radiosity(p, hv, room_a));
+  }
+
+  // C and D: images against the path tracer at very few and very many patches, and with an
+  // emitter touching a wall.
+  const int w = 96, hgt = 96;
+  Camera cam;
+  cam.eye = {0, 1, 6.8f};
+  cam.target = {0, 1, 0};
+  cam.yfov = glm::radians(19.5f);
+  auto image_study = [&](const Scene& scene, const std::vector<uint32_t>& budgets, const char* label) {
+    const RayScene rays(scene);
+    PathTraceOptions po;
+    po.spp = spp;
+    po.seed = seed;
+    const std::vector<float> ref = path_trace(scene, rays, {}, cam, w, hgt, po);
+    std::printf("%s (96 x 96, reference: path tracer %u spp)\n", label, spp);
+    for (uint32_t budget : budgets) {
+      SimplifyOptions so;
+      so.patch_budget = budget;
+      auto t0 = Clock::now();
+      Precomputed d;
+      d.patches = simplify(scene, so);
+      FormFactorOptions fo;
+      fo.seed = seed;
+      const FormFactors f = form_factors(d.patches, rays, fo);
+      const Transport t = transport(f, d.patches, {});
+      d.transport = compress(t, d.patches, {});
+      const double pre = seconds_since(t0);
+      d.emitter_irradiance = direct_from_emitters(f, d.patches);
+      const uint32_t n = uint32_t(d.patches.size());
+      std::vector<glm::vec3> y(n), light(n), dense(n);
+      multiply(d.transport, d.emitter_irradiance, y);
+      multiply_dense(t, d.emitter_irradiance, dense);
+      float hmax = 0.0f;
+      bool finite = true;
+      for (uint32_t i = 0; i < n; ++i) {
+        light[i] = d.emitter_irradiance[i] + y[i];
+        hmax = std::max(hmax, light[i].g);
+        finite = finite && std::isfinite(light[i].r + light[i].g + light[i].b);
+      }
+      gl::Runtime rt(*ctx, scene, d);
+      const ImageError e = image_error(rt.render(cam, w, hgt, light).rgb, ref, w, hgt);
+      for (uint32_t i = 0; i < n; ++i) light[i] = d.emitter_irradiance[i] + dense[i];
+      const ImageError ed = image_error(rt.render(cam, w, hgt, light).rgb, ref, w, hgt);
+      std::printf("  %5u patches: block error compressed %.4f, dense %.4f (full resolution %.4f); precompute %.2f s; max patch irradiance %.3g%s\n",
+                  n, e.blocks, ed.blocks, e.full, pre, hmax, finite ? "" : " NON-FINITE");
+    }
+    return ref;
+  };
+  // The same images by the per-frame baselines: their errors, and where they overshoot most.
+  // The worst 8 x 8 block: largest ratio of block means, image / reference (blocks the reference
+  // lights at all), where a VPL's spike or an LPV's leak shows.
+  auto worst_block = [&](const std::vector<float>& img, const std::vector<float>& ref) {
+    double worst = 0.0;
+    for (int by = 0; by + 8 <= hgt; by += 8)
+      for (int bx = 0; bx + 8 <= w; bx += 8) {
+        double a = 0.0, b = 0.0;
+        for (int y = by; y < by + 8; ++y)
+          for (int x = bx; x < bx + 8; ++x) a += img[(size_t(y) * w + x) * 3 + 1], b += ref[(size_t(y) * w + x) * 3 + 1];
+        if (b > 64 * 1e-3) worst = std::max(worst, a / b);
+      }
+    return worst;
+  };
+  // The worst pixel: largest ratio image / reference over pixels the reference shows as lit
+  // surfaces (0.01 < L < 1: not the emitters, which are brighter), where single spikes show.
+  auto worst_pixel = [&](const std::vector<float>& img, const std::vector<float>& ref) {
+    double worst = 0.0;
+    for (size_t k = 1; k < ref.size(); k += 3)
+      if (ref[k] > 0.01f && ref[k] < 1.0f) worst = std::max(worst, double(img[k]) / ref[k]);
+    return worst;
+  };
+  auto baseline_study = [&](const Scene& scene, const std::vector<float>& ref) {
+    const RayScene rays(scene);
+    const Precomputed none;
+    gl::Runtime rt(*ctx, scene, none);
+    rt.set_lights(emitter_lights(scene, 16, seed));
+    for (int grid : {16, 32}) {
+      gl::LpvOptions lo;
+      lo.grid = grid;
+      lo.iterations = 2 * grid;
+      rt.lpv_configure(lo);
+      rt.lpv_update();
+      const std::vector<float> img = rt.render(cam, w, hgt, {}).rgb;
+      const ImageError e = image_error(img, ref, w, hgt);
+      std::printf("  LPV %d^3, %d iterations, 16 emitter samples: block error %.4f (full %.4f); worst block %.2fx the reference, worst pixel %.2fx\n",
+                  grid, lo.iterations, e.blocks, e.full, worst_block(img, ref), worst_pixel(img, ref));
+    }
+    for (uint32_t paths : {256u, 1024u})
+      for (float clamp : {-1.0f, 0.0f}) {
+        VplOptions vo;
+        vo.paths = paths;
+        vo.clamp = clamp;
+        vo.spp = 4;
+        vo.seed = seed;
+        const Vpls v = trace_vpls(scene, rays, {}, vo);
+        const std::vector<float> img = render_vpl(scene, rays, v, cam, w, hgt, vo);
+        const ImageError e = image_error(img, ref, w, hgt);
+        std::printf("  VPL %4u paths, 4 spp, clamp %.3g: block error %.4f (full %.4f); worst block %.2fx the reference, worst pixel %.2fx\n",
+                    paths, v.clamp, e.blocks, e.full, worst_block(img, ref), worst_pixel(img, ref));
+      }
+  };
+  const Scene cornell = load_scene(RADIOSITY_SAMPLES_DIR "/CornellBox-Original.obj");
+  const std::vector<float> cornell_ref = image_study(cornell, {30, 100, 300, 1000, 3000, 6000}, "C. CornellBox-Original at very few and very many patches");
+  baseline_study(cornell, cornell_ref);
+  {
+    // The Cornell box with a second emitter flush on the back wall, touching the floor: the floor
+    // patches next to its lower edge see it at grazing distance (the form factor's singularity).
+    Scene s = cornell;
+    const uint32_t lamp = uint32_t(s.materials.size());
+    s.materials.push_back(Material{"wall lamp", glm::vec3(0.0f), glm::vec3(4.0f, 4.0f, 4.0f), false});
+    const float z = -1.039f;  // 1 mm in front of the back wall
+    add_quad(s, {0.3f, 0.0f, z}, {0.8f, 0.0f, z}, {0.8f, 0.4f, z}, {0.3f, 0.4f, z}, lamp);
+    s.warnings.clear();
+    finish_scene(s, "wall lamp");
+    const std::vector<float> ref = image_study(s, {300, 1500, 4000}, "D. CornellBox-Original with an emitter touching the back wall and the floor");
+    baseline_study(s, ref);
+  }
+  {
+    // E. The LPV against a closed form: an 8 x 8 floor of albedo 0.5 under a directional light of
+    // irradiance 1 (radiosity B = 0.5); irradiance at height h on the axis facing down, from the
+    // square: E = B F, F = (2 / pi) (2 A / sqrt(1 + A^2)) atan(A / sqrt(1 + A^2)), A = 4 / h.
+    Scene s;
+    s.materials.push_back(Material{"floor", glm::vec3(0.5f), glm::vec3(0.0f), false});
+    add_quad(s, {-4, 0, -4}, {-4, 0, 4}, {4, 0, 4}, {4, 0, -4}, 0);
+    const float e = 1e-3f;  // a speck 8 above: the bounds, and so the grid, a cube
+    add_quad(s, {-4, 8, -4}, {-4 + e, 8, -4}, {-4 + e, 8, -4 + e}, {-4, 8, -4 + e}, 0);
+    finish_scene(s, "lit floor");
+    const Precomputed none;
+    gl::Runtime rt(*ctx, s, none);
+    Light sun;
+    sun.type = Light::Type::kDirectional;
+    sun.direction = {0, -1, 0};
+    std::vector<glm::vec3> pts, nrm;
+    const float heights[4] = {0.5f, 1.0f, 2.0f, 4.0f};
+    for (float h : heights) pts.push_back({0, h, 0}), nrm.push_back({0, -1, 0});
+    rt.set_lights(std::span<const Light>(&sun, 1));
+    std::printf("E. LPV on an 8 x 8 floor of radiosity 0.5 (directional light): irradiance above its centre / the closed form\n");
+    for (int grid : {16, 32})
+      for (int iterations : {grid, 2 * grid, 4 * grid}) {
+        gl::LpvOptions lo;
+        lo.grid = grid, lo.iterations = iterations, lo.rsm_size = 128;
+        rt.lpv_configure(lo);
+        rt.lpv_update();
+        const std::vector<glm::vec3> got = rt.lpv_irradiance(pts, nrm);
+        std::printf("  grid %d (cell %.2f), %3d iterations:", grid, rt.lpv_cell(), iterations);
+        for (size_t k = 0; k < pts.size(); ++k) {
+          const double a = 4.0 / heights[k], q = a / std::sqrt(1.0 + a * a);
+          const double exact = 0.5 * (2.0 / M_PI) * 2.0 * q * std::atan(q);
+          std::printf("  h %.1f: %.2f", heights[k], got[k].g / exact);
+        }
+        std::printf("\n");
+      }
+  }
+  return 0;
+}
+
+}  // namespace radiosity::cli

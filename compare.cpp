@@ -1,0 +1,384 @@
+// compare.cpp - `radiosity compare`: every method on one scene against the reference, error versus
+// per-frame time, as a CSV table, an SVG chart and contact sheets.
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "cli.hpp"
+#include "gl/passes.hpp"
+#include "progress.hpp"
+#include "radiosity.hpp"
+#include "visibility.hpp"
+
+namespace radiosity::cli {
+
+// ---- radiosity compare: every method on one scene, error against the reference versus time ----
+
+struct CompareRow {
+  std::string method, series, param;
+  uint32_t patches = 0;
+  double frame_seconds = 0.0, precompute_seconds = 0.0, bytes = 0.0;
+  ImageError error;
+  std::string image;
+};
+
+std::string xml_escape(const std::string& s) {
+  std::string o;
+  for (char c : s) o += c == '<' ? "&lt;" : c == '>' ? "&gt;" : c == '&' ? "&amp;" : std::string(1, c);
+  return o;
+}
+
+// RFC 4648 base64, to embed the contact sheet's images in its SVG.
+std::string base64(const std::vector<uint8_t>& data) {
+  static const char* t = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  std::string out;
+  for (size_t i = 0; i < data.size(); i += 3) {
+    const uint32_t v = uint32_t(data[i]) << 16 | (i + 1 < data.size() ? uint32_t(data[i + 1]) << 8 : 0) | (i + 2 < data.size() ? data[i + 2] : 0);
+    out += t[v >> 18 & 63];
+    out += t[v >> 12 & 63];
+    out += i + 1 < data.size() ? t[v >> 6 & 63] : '=';
+    out += i + 2 < data.size() ? t[v & 63] : '=';
+  }
+  return out;
+}
+
+void write_text(const std::string& path, const std::string& text) {
+  write_file_atomic(path, std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(text.data()), text.size()));
+}
+
+// A PNG beside an SVG through rsvg-convert (librsvg), when it is installed.
+bool svg_to_png(const std::string& svg, const std::string& png) {
+  if (std::system("command -v rsvg-convert >/dev/null 2>&1") != 0) return false;
+  const std::string cmd = "rsvg-convert -b white -o '" + png + "' '" + svg + "'";
+  return std::system(cmd.c_str()) == 0;
+}
+
+// Error (8x8 blocks) against per-frame time, log-log, one polyline per series.
+std::string error_chart(const std::vector<CompareRow>& rows, const std::string& title) {
+  double tmin = INFINITY, tmax = 0.0, emin = INFINITY, emax = 0.0;
+  for (const CompareRow& r : rows) {
+    if (!(r.frame_seconds > 0.0) || !(r.error.blocks > 0.0)) continue;
+    tmin = std::min(tmin, r.frame_seconds), tmax = std::max(tmax, r.frame_seconds);
+    emin = std::min(emin, r.error.blocks), emax = std::max(emax, r.error.blocks);
+  }
+  const double lt0 = std::floor(std::log10(tmin)), lt1 = std::ceil(std::log10(tmax));
+  const double le0 = std::floor(std::log10(emin)), le1 = std::ceil(std::log10(emax));
+  const double W = 760, H = 520, L = 80, R = 220, T = 40, B = 60;
+  auto X = [&](double t) { return L + (std::log10(t) - lt0) / std::max(lt1 - lt0, 1.0) * (W - L - R); };
+  auto Y = [&](double e) { return H - B - (std::log10(e) - le0) / std::max(le1 - le0, 1.0) * (H - T - B); };
+  std::string svg = "<svg xmlns='http://www.w3.org/2000/svg' width='" + std::to_string(int(W)) + "' height='" + std::to_string(int(H)) +
+                    "' font-family='sans-serif' font-size='12'>\n";
+  svg += "<text x='" + std::to_string(int(L)) + "' y='24' font-size='15'>" + xml_escape(title) + "</text>\n";
+  char buf[256];
+  for (double d = lt0; d <= lt1; d += 1.0) {
+    std::snprintf(buf, sizeof buf, "<line x1='%.1f' y1='%.1f' x2='%.1f' y2='%.1f' stroke='#ddd'/><text x='%.1f' y='%.1f' text-anchor='middle'>1e%d s</text>\n",
+                  X(std::pow(10, d)), T, X(std::pow(10, d)), H - B, X(std::pow(10, d)), H - B + 18, int(d));
+    svg += buf;
+  }
+  for (double d = le0; d <= le1; d += 1.0) {
+    std::snprintf(buf, sizeof buf, "<line x1='%.1f' y1='%.1f' x2='%.1f' y2='%.1f' stroke='#ddd'/><text x='%.1f' y='%.1f' text-anchor='end'>%g</text>\n",
+                  L, Y(std::pow(10, d)), W - R, Y(std::pow(10, d)), L - 6, Y(std::pow(10, d)) + 4, std::pow(10, d));
+    svg += buf;
+  }
+  std::snprintf(buf, sizeof buf, "<text x='%.1f' y='%.1f' text-anchor='middle'>per-frame lighting time (s)</text>\n", (L + W - R) / 2, H - 14);
+  svg += buf;
+  std::snprintf(buf, sizeof buf, "<text transform='translate(18,%.1f) rotate(-90)' text-anchor='middle'>relative RMSE, 8x8 blocks (capped at 1)</text>\n", (T + H - B) / 2);
+  svg += buf;
+  std::vector<std::string> series;
+  for (const CompareRow& r : rows)
+    if (std::find(series.begin(), series.end(), r.series) == series.end()) series.push_back(r.series);
+  const char* colours[] = {"#000000", "#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#7f7f7f"};
+  for (size_t k = 0; k < series.size(); ++k) {
+    std::vector<const CompareRow*> pts;
+    for (const CompareRow& r : rows)
+      if (r.series == series[k] && r.frame_seconds > 0.0 && r.error.blocks > 0.0) pts.push_back(&r);
+    std::sort(pts.begin(), pts.end(), [](auto a, auto b) { return a->frame_seconds < b->frame_seconds; });
+    const char* c = colours[k % 10];
+    std::string line;
+    for (const CompareRow* r : pts) {
+      std::snprintf(buf, sizeof buf, "%.1f,%.1f ", X(r->frame_seconds), Y(r->error.blocks));
+      line += buf;
+    }
+    svg += "<polyline fill='none' stroke='" + std::string(c) + "' stroke-width='1.5' points='" + line + "'/>\n";
+    for (const CompareRow* r : pts) {
+      std::snprintf(buf, sizeof buf, "<circle cx='%.1f' cy='%.1f' r='3' fill='%s'><title>%s %s: %.4f</title></circle>\n", X(r->frame_seconds),
+                    Y(r->error.blocks), c, xml_escape(r->series).c_str(), xml_escape(r->param).c_str(), r->error.blocks);
+      svg += buf;
+    }
+    std::snprintf(buf, sizeof buf, "<rect x='%.1f' y='%.1f' width='12' height='3' fill='%s'/><text x='%.1f' y='%.1f'>%s</text>\n", W - R + 16,
+                  T + 18.0 * k + 6, c, W - R + 34, T + 18.0 * k + 11, xml_escape(series[k]).c_str());
+    svg += buf;
+  }
+  return svg + "</svg>\n";
+}
+
+// The images in a grid, each with its method and errors; images embedded as PNG data.
+std::string contact_sheet(const std::vector<CompareRow>& rows, const std::string& dir, int w, int h) {
+  const int cols = 6, cw = std::max(w, 150) + 10, ch = h + 44;
+  const int n = int(rows.size()) + 1;
+  const int H = ((n + cols - 1) / cols) * ch + 10;
+  std::string svg = "<svg xmlns='http://www.w3.org/2000/svg' xmlns:xlink='http://www.w3.org/1999/xlink' width='" + std::to_string(cols * cw + 10) +
+                    "' height='" + std::to_string(H) + "' font-family='sans-serif' font-size='11'>\n";
+  auto cell = [&](int k, const std::string& image, const std::string& l1, const std::string& l2) {
+    const int x = 10 + (k % cols) * cw, y = 10 + (k / cols) * ch;
+    std::ifstream in(dir + "/" + image, std::ios::binary);
+    const std::vector<uint8_t> png((std::istreambuf_iterator<char>(in)), {});
+    svg += "<image x='" + std::to_string(x) + "' y='" + std::to_string(y) + "' width='" + std::to_string(w) + "' height='" + std::to_string(h) +
+           "' xlink:href='data:image/png;base64," + base64(png) + "'/>\n";
+    svg += "<text x='" + std::to_string(x) + "' y='" + std::to_string(y + h + 14) + "'>" + xml_escape(l1) + "</text>\n";
+    svg += "<text x='" + std::to_string(x) + "' y='" + std::to_string(y + h + 28) + "'>" + xml_escape(l2) + "</text>\n";
+  };
+  cell(0, "reference.png", "reference", "path tracer");
+  char buf[128];
+  for (size_t k = 0; k < rows.size(); ++k) {
+    std::snprintf(buf, sizeof buf, "err %.3f / %.3f, %.3g s", rows[k].error.blocks, rows[k].error.full, rows[k].frame_seconds);
+    cell(int(k) + 1, rows[k].image, rows[k].series + " " + rows[k].param, buf);
+  }
+  return svg + "</svg>\n";
+}
+
+int cmd_compare(int argc, char** argv) {
+  std::vector<std::string> lights_args = take_lights(argc, argv);
+  std::vector<std::string> allowed = {"out", "reference", "max-spp", "counts", "light", "camera", "fov", "size", "exposure", "gl", "quiet", "seed",
+                                      "baselines"};
+  const Args args(argc, argv, allowed, {"quiet"});
+  // --baselines 0 leaves out LPV and VPL (their series take a minute).
+  const bool skip_baselines = args.integer("baselines", 1, 0, 1) == 0;
+  const std::vector<std::pair<int, int>> lpv_configs = {{16, 8}, {16, 16}, {16, 32}, {32, 16}, {32, 32}, {32, 64}};
+  const std::vector<uint32_t> vpl_paths = {16, 64, 256, 1024};
+  if (args.positional.size() != 1 || !args.has("out")) throw Error("compare needs SCENE --out DIR");
+  RenderSettings r = render_settings(args, lights_args);
+  if (!args.has("size")) r.width = r.height = 128;
+  const uint32_t max_spp = uint32_t(args.integer("max-spp", 4096, 2, 65536));
+  std::vector<uint32_t> counts = {500, 1500, 3000};
+  if (args.has("counts")) {
+    counts.clear();
+    for (float v : numbers(args.options.at("counts"), size_t(std::count(args.options.at("counts").begin(), args.options.at("counts").end(), ',') + 1), "--counts")) {
+      if (!(v >= 4 && v <= 20000) || v != std::floor(v)) throw Error("--counts takes whole patch counts in [4, 20000]");
+      counts.push_back(uint32_t(v));
+    }
+  }
+  const std::string dir = args.options.at("out");
+  std::filesystem::create_directories(dir);
+  const Scene scene = load_scene(args.positional[0]);
+  std::vector<Light> lights = scene.lights;
+  lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
+  const Camera cam = choose_camera(scene, r);
+  const RayScene rays(scene);
+  const int w = r.width, h = r.height;
+  const int pt_runs = int(std::log2(double(max_spp))) + (args.has("reference") ? 1 : 0);
+  Progress progress("compare", uint64_t(pt_runs + 1 + counts.size() * 11 + (skip_baselines ? 0 : lpv_configs.size() + vpl_paths.size())),
+                    isatty(2) && !r.quiet);
+  auto save = [&](const std::string& name, const std::vector<float>& img) {
+    write_image(dir + "/" + name + ".png", w, h, img, r.exposure);
+    return name + ".png";
+  };
+
+  // The reference: the path tracer at the most samples, or a given image.
+  std::vector<float> reference;
+  PathTraceOptions po;
+  po.seed = r.seed;
+  if (args.has("reference")) {
+    int rw = 0, rh = 0;
+    reference = read_image(args.options.at("reference"), rw, rh);
+    if (rw != w || rh != h) throw Error("--reference is " + std::to_string(rw) + "x" + std::to_string(rh) + ", the images are " +
+                                        std::to_string(w) + "x" + std::to_string(h) + " (use --size)");
+  } else {
+    po.spp = max_spp;
+    po.seed = r.seed + 1000;  // independent of the series below
+    reference = path_trace(scene, rays, lights, cam, w, h, po);
+    po.seed = r.seed;
+  }
+  progress.advance();
+  write_image(dir + "/reference.exr", w, h, reference, 0.0f);
+  save("reference", reference);
+
+  std::vector<CompareRow> rows;
+  const uint32_t last_spp = args.has("reference") ? max_spp : max_spp / 2;
+  for (uint32_t spp = 1; spp <= last_spp; spp *= 2) {
+    po.spp = spp;
+    auto t0 = Clock::now();
+    const std::vector<float> img = path_trace(scene, rays, lights, cam, w, h, po);
+    CompareRow row;
+    row.method = "pathtrace", row.series = "path tracer", row.param = "spp " + std::to_string(spp);
+    row.frame_seconds = seconds_since(t0);
+    row.error = image_error(img, reference, w, h);
+    row.image = save("pathtrace-spp" + std::to_string(spp), img);
+    rows.push_back(row);
+    progress.advance();
+  }
+
+  auto ctx = gl::create_context(r.backend);
+  for (uint32_t budget : counts) {
+    SimplifyOptions so;
+    so.patch_budget = budget;
+    so.seed = r.seed;
+    auto t0 = Clock::now();
+    Precomputed d;
+    d.patches = simplify(scene, so);
+    FormFactorOptions fo;
+    fo.seed = r.seed;
+    const FormFactors f = form_factors(d.patches, rays, fo);
+    const double t_ff = seconds_since(t0);
+    auto t1 = Clock::now();
+    const Transport t = transport(f, d.patches, {});
+    const double t_transport = seconds_since(t1);
+    d.emitter_irradiance = direct_from_emitters(f, d.patches);
+    const uint32_t n = uint32_t(d.patches.size());
+    gl::Runtime rt(*ctx, scene, d);
+    std::vector<glm::vec3> x;
+    // Per frame: the lights' shadow maps and their direct light on the patches.
+    const double t_direct = median_seconds([&] {
+      rt.set_lights(lights);
+      x = lights.empty() ? std::vector<glm::vec3>(n, glm::vec3(0.0f)) : rt.direct_light();
+    });
+    for (uint32_t i = 0; i < n; ++i) x[i] += d.emitter_irradiance[i];
+    const double nn = double(n) * n;
+    auto add = [&](const std::string& method, const std::string& series, const std::string& param, double precompute, double bytes,
+                   const std::function<std::vector<glm::vec3>()>& indirect) {
+      std::vector<glm::vec3> y;
+      const double t_indirect = median_seconds([&] { y = indirect(); });
+      std::vector<glm::vec3> patch_light(n);
+      for (uint32_t i = 0; i < n; ++i) patch_light[i] = d.emitter_irradiance[i] + y[i];
+      const gl::Image img = rt.render(cam, w, h, patch_light);
+      CompareRow row;
+      row.method = method, row.series = series, row.param = param;
+      row.patches = n;
+      row.frame_seconds = t_direct + t_indirect;
+      row.precompute_seconds = precompute;
+      row.bytes = bytes;
+      row.error = image_error(img.rgb, reference, w, h);
+      std::string name;
+      for (char c : series + " " + param) name += std::isalnum(static_cast<unsigned char>(c)) ? c : '-';
+      row.image = save(name, img.rgb);
+      rows.push_back(row);
+      progress.advance();
+    };
+    for (uint32_t k = 1; k <= 8; ++k)
+      add("classic", "classic n=" + std::to_string(n), "K=" + std::to_string(k), t_ff, nn * 4, [&] {
+        std::vector<glm::vec3> hk = classic_bounces(f, d.patches, x, k);
+        for (uint32_t i = 0; i < n; ++i) hk[i] -= x[i];
+        return hk;
+      });
+    add("dense", "dense float S", "n=" + std::to_string(n), t_ff + t_transport, nn * 12, [&] {
+      std::vector<glm::vec3> y(n);
+      multiply_dense(t, x, y);
+      return y;
+    });
+    for (Order order : {Order::kSimilarity, Order::kNone}) {
+      CompressOptions co;
+      co.order = order;
+      auto t2 = Clock::now();
+      const CompressedTransport c = compress(t, d.patches, co);
+      const double t_compress = seconds_since(t2);
+      const double bytes = double(c.block_bytes() + c.outlier_bytes() + c.permutation_bytes() + c.row_scale_bytes());
+      add("radiosity", order == Order::kNone ? "compressed (no reordering)" : "compressed (default)", "n=" + std::to_string(n),
+          t_ff + t_transport + t_compress, bytes, [&] {
+            std::vector<glm::vec3> y(n);
+            multiply(c, x, y);
+            return y;
+          });
+    }
+  }
+
+  // The per-frame baselines (nothing precomputed; all the lighting is per frame). LPV: a Runtime
+  // without patches, the emitters as 16 cosine lights; frame = shadow maps + RSMs, injection and
+  // propagation. VPL: frame = tracing the light paths + gathering at every pixel.
+  if (!skip_baselines) {
+    const Precomputed none;
+    gl::Runtime lrt(*ctx, scene, none);
+    const std::vector<Light> llights = lpv_lights(scene, r);
+    for (const auto& [grid, iterations] : lpv_configs) {
+      gl::LpvOptions lo;
+      lo.grid = grid, lo.iterations = iterations;
+      lrt.lpv_configure(lo);
+      const double t = median_seconds([&] {
+        lrt.set_lights(llights);
+        lrt.lpv_update();
+        ctx->api().Finish();
+      });
+      const gl::Image img = lrt.render(cam, w, h, {});
+      const glm::ivec3 d = lrt.lpv_dims();
+      CompareRow row;
+      row.method = "lpv", row.series = "LPV " + std::to_string(grid) + "^3", row.param = "iterations " + std::to_string(iterations);
+      row.frame_seconds = t;
+      // Three grids (two for the steps, the accumulated one) of 3 x 4 floats per cell, and the
+      // geometry volume's 4 floats per corner.
+      row.bytes = double(d.x) * d.y * d.z * 3 * 48 + double(d.x + 1) * (d.y + 1) * (d.z + 1) * 16;
+      row.error = image_error(img.rgb, reference, w, h);
+      row.image = save("lpv-" + std::to_string(grid) + "-it" + std::to_string(iterations), img.rgb);
+      rows.push_back(row);
+      progress.advance();
+    }
+    for (uint32_t paths : vpl_paths) {
+      VplOptions vo;
+      vo.paths = paths;
+      vo.seed = r.seed;
+      std::vector<float> img;
+      size_t count = 0;
+      const double t = median_seconds([&] {
+        const Vpls v = trace_vpls(scene, rays, lights, vo);
+        count = v.size() + v.direct.size();
+        img = render_vpl(scene, rays, v, cam, w, h, vo);
+      });
+      CompareRow row;
+      row.method = "vpl", row.series = "instant radiosity (VPL)", row.param = "paths " + std::to_string(paths);
+      row.frame_seconds = t;
+      row.bytes = double(count) * 36;  // position, normal, flux
+      row.error = image_error(img, reference, w, h);
+      row.image = save("vpl-" + std::to_string(paths), img);
+      rows.push_back(row);
+      progress.advance();
+    }
+  }
+
+  std::string csv = "method,series,param,patches,frame_seconds,precompute_seconds,lighting_bytes,error_full,error_blocks,image\n";
+  for (const CompareRow& row : rows) {
+    char line[512];
+    std::snprintf(line, sizeof line, "%s,%s,%s,%u,%.6g,%.6g,%.0f,%.6f,%.6f,%s\n", row.method.c_str(), row.series.c_str(), row.param.c_str(),
+                  row.patches, row.frame_seconds, row.precompute_seconds, row.bytes, row.error.full, row.error.blocks, row.image.c_str());
+    csv += line;
+  }
+  write_text(dir + "/results.csv", csv);
+  const std::string title = std::filesystem::path(scene.source).filename().string() + ", " + std::to_string(w) + "x" + std::to_string(h) +
+                            ", reference: " + (args.has("reference") ? args.options.at("reference") : "path tracer " + std::to_string(max_spp) + " spp");
+  write_text(dir + "/chart.svg", error_chart(rows, title));
+  write_text(dir + "/sheet.svg", contact_sheet(rows, dir, w, h));
+  bool png = svg_to_png(dir + "/chart.svg", dir + "/chart.png") && svg_to_png(dir + "/sheet.svg", dir + "/sheet.png");
+  // The paper's Fig. 7 side by side: the compressed method at the most patches, the fastest and the
+  // most accurate LPV, and the VPL run closest in time to that LPV.
+  std::vector<CompareRow> fig;
+  auto pick = [&](const std::string& method, auto better) {
+    const CompareRow* best = nullptr;
+    for (const CompareRow& row : rows)
+      if (row.method == method && (!best || better(row, *best))) best = &row;
+    if (best) fig.push_back(*best);
+    return best;
+  };
+  pick("radiosity", [](const CompareRow& a, const CompareRow& b) {
+    return a.series == "compressed (default)" && (b.series != "compressed (default)" || a.patches > b.patches);
+  });
+  pick("lpv", [](const CompareRow& a, const CompareRow& b) { return a.frame_seconds < b.frame_seconds; });
+  const CompareRow* lpv_best = pick("lpv", [](const CompareRow& a, const CompareRow& b) { return a.error.blocks < b.error.blocks; });
+  if (lpv_best) {
+    const double t = lpv_best->frame_seconds;
+    pick("vpl", [t](const CompareRow& a, const CompareRow& b) { return std::abs(std::log(a.frame_seconds / t)) < std::abs(std::log(b.frame_seconds / t)); });
+  }
+  if (fig.size() > 1) {
+    write_text(dir + "/fig7.svg", contact_sheet(fig, dir, w, h));
+    png = svg_to_png(dir + "/fig7.svg", dir + "/fig7.png") && png;
+  }
+  if (!r.quiet)
+    std::printf("compare: %zu runs; wrote %s/results.csv, chart.svg%s, sheet.svg%s\n", rows.size(), dir.c_str(), png ? ", chart.png" : "",
+                png ? ", sheet.png" : " (install librsvg2-bin for PNG copies)");
+  return 0;
+}
+
+}  // namespace radiosity::cli
