@@ -121,7 +121,7 @@ std::string error_chart(const std::vector<CompareRow>& rows, const std::string& 
 
 // The images in a grid, each with its method and errors; images embedded as PNG data.
 std::string contact_sheet(const std::vector<CompareRow>& rows, const std::string& dir, int w, int h) {
-  const int cols = 6, cw = std::max(w, 150) + 10, ch = h + 44;
+  const int cols = 6, cw = std::max(w, 200) + 10, ch = h + 44;
   const int n = int(rows.size()) + 1;
   const int H = ((n + cols - 1) / cols) * ch + 10;
   std::string svg = "<svg xmlns='http://www.w3.org/2000/svg' xmlns:xlink='http://www.w3.org/1999/xlink' width='" + std::to_string(cols * cw + 10) +
@@ -151,7 +151,7 @@ int cmd_compare(int argc, char** argv) {
   const Args args(argc, argv, allowed, {"quiet"});
   // --baselines 0 leaves out LPV and VPL (their series take a minute).
   const bool skip_baselines = args.integer("baselines", 1, 0, 1) == 0;
-  const std::vector<std::pair<int, int>> lpv_configs = {{16, 8}, {16, 16}, {16, 32}, {32, 16}, {32, 32}, {32, 64}};
+  const std::vector<std::pair<int, int>> lpv_configs = {{16, 8}, {16, 16}, {16, 32}, {16, 64}, {32, 16}, {32, 32}, {32, 64}};
   const std::vector<uint32_t> vpl_paths = {16, 64, 256, 1024};
   if (args.positional.size() != 1 || !args.has("out")) throw Error("compare needs SCENE --out DIR");
   RenderSettings r = render_settings(args, lights_args);
@@ -304,6 +304,14 @@ int cmd_compare(int argc, char** argv) {
         lrt.lpv_update();
         ctx->api().Finish();
       });
+      // Where the time goes: the shadow maps (direct light) against RSMs, injection and propagation.
+      const double t_shadows = median_seconds([&] {
+        lrt.set_lights(llights);
+        ctx->api().Finish();
+      });
+      if (!r.quiet)
+        std::printf("LPV %d^3, %d iterations: frame %.4f s, of which shadow maps of %zu lights %.4f s\n", grid, iterations, t, llights.size(),
+                    t_shadows);
       const gl::Image img = lrt.render(cam, w, h, {});
       const glm::ivec3 d = lrt.lpv_dims();
       CompareRow row;

@@ -68,10 +68,7 @@ std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::spa
   const Emitters emitters = find_emitters(scene);
   const float eps = rays.epsilon();
   const float aspect = camera.aspect > 0.0f ? camera.aspect : float(width) / float(height);
-  const glm::vec3 forward = glm::normalize(camera.target - camera.eye);
-  const glm::vec3 right = glm::normalize(glm::cross(forward, camera.up));
-  const glm::vec3 up = glm::cross(right, forward);
-  const float th = std::tan(0.5f * camera.yfov), tw = th * aspect;
+  const PixelRays cam(camera.eye, camera.target, camera.up, camera.yfov, aspect, width, height);
   std::vector<float> image(size_t(width) * height * 3, 0.0f);
   const int tile = 16;
   const int tiles_x = (width + tile - 1) / tile, tiles_y = (height + tile - 1) / tile;
@@ -97,9 +94,8 @@ std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::spa
           for (uint32_t s = s0; s < s1; ++s) {
             const uint32_t local = uint32_t((y - y0) * tile + (x - x0));
             Path p{glm::vec3(1.0f), local, 0, Rng(options.seed, (uint64_t(y) * width + x) * 65536ull + s), 0.0f};
-            const float u = (2.0f * (float(x) + p.rng.uniform()) / float(width) - 1.0f) * tw;
-            const float v = (1.0f - 2.0f * (float(y) + p.rng.uniform()) / float(height)) * th;
-            ray.push_back(Ray{camera.eye, glm::normalize(forward + u * right + v * up), 0.0f, 1e30f});
+            const float u = float(x) + p.rng.uniform(), v = float(y) + p.rng.uniform();
+            ray.push_back(Ray{camera.eye, cam.dir(u, v), 0.0f, 1e30f});
             paths.push_back(p);
           }
       while (!paths.empty()) {

@@ -31,4 +31,19 @@ inline void basis(glm::vec3 n, glm::vec3& t, glm::vec3& b) {
   b = {c, s + n.y * n.y * a, -n.y};
 }
 
+// Primary rays of a pinhole camera through image positions (x, y in pixels from the top-left
+// corner; a pixel's area is [x, x + 1) x [y, y + 1)), as the path tracer and the VPL renderer cast them.
+struct PixelRays {
+  glm::vec3 eye, forward, right, up;
+  float th, tw;
+  PixelRays(glm::vec3 e, glm::vec3 target, glm::vec3 up_hint, float yfov, float aspect, int width, int height)
+      : eye(e), forward(glm::normalize(target - e)), right(glm::normalize(glm::cross(forward, up_hint))),
+        up(glm::cross(right, forward)), th(std::tan(0.5f * yfov)), tw(th * aspect), w(float(width)), h(float(height)) {}
+  // Unit direction through (x, y).
+  glm::vec3 dir(float x, float y) const {
+    return glm::normalize(forward + ((2.0f * x / w - 1.0f) * tw) * right + ((1.0f - 2.0f * y / h) * th) * up);
+  }
+  float w, h;
+};
+
 }  // namespace radiosity

@@ -220,10 +220,7 @@ std::vector<float> render_vpl(const Scene& scene, const RayScene& rays, const Vp
   assert(width > 0 && height > 0 && o.spp > 0);
   const float eps = rays.epsilon();
   const float aspect = camera.aspect > 0.0f ? camera.aspect : float(width) / float(height);
-  const glm::vec3 forward = glm::normalize(camera.target - camera.eye);
-  const glm::vec3 right = glm::normalize(glm::cross(forward, camera.up));
-  const glm::vec3 up = glm::cross(right, forward);
-  const float th = std::tan(0.5f * camera.yfov), tw = th * aspect;
+  const PixelRays cam(camera.eye, camera.target, camera.up, camera.yfov, aspect, width, height);
   std::vector<float> image(size_t(width) * height * 3, 0.0f);
   const int tile = 8;
   const int tiles_x = (width + tile - 1) / tile, tiles_y = (height + tile - 1) / tile;
@@ -237,9 +234,8 @@ std::vector<float> render_vpl(const Scene& scene, const RayScene& rays, const Vp
       for (int x = x0; x < x1; ++x) {
         Rng rng(o.seed, uint64_t(y) * width + x);
         for (uint32_t s = 0; s < o.spp; ++s) {
-          const float u = (2.0f * (float(x) + rng.uniform()) / float(width) - 1.0f) * tw;
-          const float w = (1.0f - 2.0f * (float(y) + rng.uniform()) / float(height)) * th;
-          primary.push_back(Ray{camera.eye, glm::normalize(forward + u * right + w * up), 0.0f, 1e30f});
+          const float u = float(x) + rng.uniform(), v = float(y) + rng.uniform();
+          primary.push_back(Ray{camera.eye, cam.dir(u, v), 0.0f, 1e30f});
           pixel.push_back(size_t(y) * width + x);
         }
       }

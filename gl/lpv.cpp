@@ -516,7 +516,6 @@ void Runtime::lpv_update() {
     gl.ClearColor(0, 0, 0, 0);
     gl.BindVertexArray(s.vao);
     const float diag = std::max(s.bounds.diagonal(), 1e-6f);
-    const glm::vec3 center = 0.5f * (s.bounds.lo + s.bounds.hi);
     int layer = 0;
     for (size_t i = 0; i < s.lights.size(); ++i) {
       const Light& l = s.lights[i];
@@ -531,12 +530,9 @@ void Runtime::lpv_update() {
       if (l.type == Light::Type::kDirectional) {
         // The shadow pass's orthographic view over the bounds.
         const glm::vec3 dir = glm::length(l.direction) > 0.0f ? glm::normalize(l.direction) : glm::vec3(0, 0, -1);
-        const glm::vec3 up = std::abs(dir.y) < 0.9f ? glm::vec3(0, 1, 0) : glm::vec3(1, 0, 0);
-        const glm::mat4 vp = glm::ortho(-0.5f * diag, 0.5f * diag, -0.5f * diag, 0.5f * diag, 0.0f, 2.0f * diag) *
-                             glm::lookAt(center - dir * diag, center, up);
         gl.Uniform3f(u_forward, dir.x, dir.y, dir.z);
         gl.Uniform1f(u_texel, (diag / float(size)) * (diag / float(size)));
-        draw(vp);
+        draw(directional_view_proj(dir, s.bounds));
       } else {
         const glm::mat4 proj = glm::perspective(glm::radians(90.0f), 1.0f, 1e-4f * diag, 4.0f * diag);
         gl.Uniform1f(u_texel, (2.0f / float(size)) * (2.0f / float(size)));

@@ -482,6 +482,13 @@ glm::mat4 cube_face_view(int f, glm::vec3 eye) {
   return glm::lookAt(eye, eye + cube_face_forward(f), up[f]);
 }
 
+glm::mat4 directional_view_proj(glm::vec3 dir, const Bounds& bounds) {
+  const float diag = std::max(bounds.diagonal(), 1e-6f);
+  const glm::vec3 center = 0.5f * (bounds.lo + bounds.hi);
+  const glm::vec3 up = std::abs(dir.y) < 0.9f ? glm::vec3(0, 1, 0) : glm::vec3(1, 0, 0);
+  return glm::ortho(-0.5f * diag, 0.5f * diag, -0.5f * diag, 0.5f * diag, 0.0f, 2.0f * diag) * glm::lookAt(center - dir * diag, center, up);
+}
+
 void Runtime::set_lights(std::span<const Light> lights) {
   context_.make_current();
   const Api& gl = context_.api();
@@ -538,10 +545,7 @@ void Runtime::set_lights(std::span<const Light> lights) {
       g.type = 2;
       g.layer = float(flat_layer);
       const glm::vec3 eye = center - dir * diag;
-      const glm::vec3 up = std::abs(dir.y) < 0.9f ? glm::vec3(0, 1, 0) : glm::vec3(1, 0, 0);
-      const glm::mat4 view = glm::lookAt(eye, center, up);
-      const glm::mat4 proj = glm::ortho(-0.5f * diag, 0.5f * diag, -0.5f * diag, 0.5f * diag, 0.0f, 2.0f * diag);
-      const glm::mat4 vp = proj * view;
+      const glm::mat4 vp = directional_view_proj(dir, s.bounds);
       std::memcpy(g.position, &eye, 12);  // distances are measured along the light from here
       std::memcpy(g.view_proj, glm::value_ptr(vp), 64);
       g.texel = diag / float(size);

@@ -69,5 +69,7 @@ void bind_lights(const Api& gl, GLuint program, GLuint lights_buffer, int count,
 // and the face's forward axis.
 glm::mat4 cube_face_view(int f, glm::vec3 eye);
 glm::vec3 cube_face_forward(int f);
+// A directional light's orthographic view over the bounds, looking along `dir` from outside them.
+glm::mat4 directional_view_proj(glm::vec3 dir, const Bounds& bounds);
 
 }  // namespace radiosity::gl
