@@ -326,7 +326,7 @@ int cmd_compare(int argc, char** argv) {
       progress.advance();
     }
     for (uint32_t paths : vpl_paths) {
-      VplOptions vo;
+      VplOptions vo;  // 4 stratified samples per pixel
       vo.paths = paths;
       vo.seed = r.seed;
       std::vector<float> img;

@@ -278,7 +278,7 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
         r.method != "vpl")
       throw Error("--method must be radiosity, dense, classic, pathtrace, lpv or vpl, got '" + r.method + "'");
   }
-  r.spp = uint32_t(args.integer("spp", r.method == "vpl" ? 1 : 64, 1, 65536));
+  r.spp = uint32_t(args.integer("spp", r.method == "vpl" ? r.vpl.spp : 64, 1, 65536));
   r.seed = args.integer("seed", 1, 0, UINT64_MAX);
   r.lpv.grid = int(args.integer("lpv-grid", uint64_t(r.lpv.grid), 2, 128));
   r.lpv.iterations = int(args.integer("lpv-iterations", uint64_t(r.lpv.iterations), 0, 1024));

@@ -521,7 +521,7 @@ struct VplOptions {
   // geometry term is at least this (world units); < 0: 0.02 x the scene's diagonal; 0: none. Only
   // bounce VPLs are clamped, never the direct light. It removes energy near corners (a bias).
   float clamp = -1.0f;
-  uint32_t spp = 1;           // jittered primary rays per pixel
+  uint32_t spp = 4;           // primary rays per pixel (stratified when a square: the GL pass's 3 x 3 box filter's role)
   uint64_t seed = 1;
 };
 

@@ -221,6 +221,8 @@ std::vector<float> render_vpl(const Scene& scene, const RayScene& rays, const Vp
   const float eps = rays.epsilon();
   const float aspect = camera.aspect > 0.0f ? camera.aspect : float(width) / float(height);
   const PixelRays cam(camera.eye, camera.target, camera.up, camera.yfov, aspect, width, height);
+  uint32_t strata = uint32_t(std::lround(std::sqrt(double(o.spp))));
+  if (strata * strata != o.spp) strata = 1;
   std::vector<float> image(size_t(width) * height * 3, 0.0f);
   const int tile = 8;
   const int tiles_x = (width + tile - 1) / tile, tiles_y = (height + tile - 1) / tile;
@@ -234,7 +236,9 @@ std::vector<float> render_vpl(const Scene& scene, const RayScene& rays, const Vp
       for (int x = x0; x < x1; ++x) {
         Rng rng(o.seed, uint64_t(y) * width + x);
         for (uint32_t s = 0; s < o.spp; ++s) {
-          const float u = float(x) + rng.uniform(), v = float(y) + rng.uniform();
+          // Jittered on an m x m grid when spp = m^2 (stratified), else uniformly in the pixel.
+          const float cu = float(s % strata), cv = float(s / strata % strata);
+          const float u = float(x) + (cu + rng.uniform()) / float(strata), v = float(y) + (cv + rng.uniform()) / float(strata);
           primary.push_back(Ray{camera.eye, cam.dir(u, v), 0.0f, 1e30f});
           pixel.push_back(size_t(y) * width + x);
         }

@@ -497,21 +497,26 @@ void Runtime::set_lights(std::span<const Light> lights) {
   const int size = s.shadow_size;
   int cubes = 0, flats = 0;
   for (const Light& l : lights) (l.type == Light::Type::kDirectional ? flats : cubes)++;
-  // (Re)allocate the shadow arrays; at least one layer each so the samplers are always complete.
-  for (GLuint* tex : {&s.cube_shadows, &s.flat_shadows}) {
-    if (*tex) gl.DeleteTextures(1, tex);
-    gl.GenTextures(1, tex);
-  }
-  gl.BindTexture(GL_TEXTURE_CUBE_MAP_ARRAY, s.cube_shadows);
-  gl.TexImage3D(GL_TEXTURE_CUBE_MAP_ARRAY, 0, GL_R32F, size, size, 6 * std::max(cubes, 1), 0, GL_RED, GL_FLOAT, nullptr);
-  gl.BindTexture(GL_TEXTURE_2D_ARRAY, s.flat_shadows);
-  gl.TexImage3D(GL_TEXTURE_2D_ARRAY, 0, GL_R32F, size, size, std::max(flats, 1), 0, GL_RED, GL_FLOAT, nullptr);
-  for (GLenum target : {GLenum(GL_TEXTURE_CUBE_MAP_ARRAY), GLenum(GL_TEXTURE_2D_ARRAY)}) {
-    gl.BindTexture(target, target == GL_TEXTURE_CUBE_MAP_ARRAY ? s.cube_shadows : s.flat_shadows);
-    gl.TexParameteri(target, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
-    gl.TexParameteri(target, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
-    gl.TexParameteri(target, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
-    gl.TexParameteri(target, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+  // (Re)allocate the shadow arrays when the light counts change (a frame with the same lights
+  // reuses them); at least one layer each so the samplers are always complete.
+  cubes = std::max(cubes, 1), flats = std::max(flats, 1);
+  if (cubes != s.cube_layers || flats != s.flat_layers) {
+    for (GLuint* tex : {&s.cube_shadows, &s.flat_shadows}) {
+      if (*tex) gl.DeleteTextures(1, tex);
+      gl.GenTextures(1, tex);
+    }
+    gl.BindTexture(GL_TEXTURE_CUBE_MAP_ARRAY, s.cube_shadows);
+    gl.TexImage3D(GL_TEXTURE_CUBE_MAP_ARRAY, 0, GL_R32F, size, size, 6 * cubes, 0, GL_RED, GL_FLOAT, nullptr);
+    gl.BindTexture(GL_TEXTURE_2D_ARRAY, s.flat_shadows);
+    gl.TexImage3D(GL_TEXTURE_2D_ARRAY, 0, GL_R32F, size, size, flats, 0, GL_RED, GL_FLOAT, nullptr);
+    for (GLenum target : {GLenum(GL_TEXTURE_CUBE_MAP_ARRAY), GLenum(GL_TEXTURE_2D_ARRAY)}) {
+      gl.BindTexture(target, target == GL_TEXTURE_CUBE_MAP_ARRAY ? s.cube_shadows : s.flat_shadows);
+      gl.TexParameteri(target, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+      gl.TexParameteri(target, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+      gl.TexParameteri(target, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+      gl.TexParameteri(target, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+    }
+    s.cube_layers = cubes, s.flat_layers = flats;
   }
 
   const float diag = std::max(s.bounds.diagonal(), 1e-6f);

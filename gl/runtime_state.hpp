@@ -25,6 +25,7 @@ struct Runtime::State {
   GLuint blocks_texture = 0, voxel_texture = 0;
   int shadow_size = 512;
   int light_count = 0;
+  int cube_layers = 0, flat_layers = 0;  // cube maps and flat maps allocated
   uint32_t n = 0, m = 0, padded = 0;
   float max[3] = {}, shift[3] = {};
   Bounds bounds;
