@@ -322,3 +322,41 @@ TEST_CASE("LPV frames are deterministic and light the Cornell box beyond its dir
   CAPTURE(e.g);
   CHECK(e.g > 0.01f);
 }
+
+TEST_CASE("LPV: the reflective shadow maps inject the flux a lit floor reflects, rho I Omega (point) or rho E A (directional)",
+          "[baselines][lpv]") {
+  // An 8 x 8 floor of albedo 0.5 (a speck 8 above makes the grid a cube). Injected flux is the sum
+  // over cells of each lobe's integral, c00 Y00 4 pi.
+  Scene s;
+  const uint32_t m = test::add_material(s, glm::vec3(0.5f));
+  add_quad(s, {-4, 0, -4}, {-4, 0, 4}, {4, 0, 4}, {4, 0, -4}, m);
+  const float e = 1e-3f;
+  add_quad(s, {-4, 8, -4}, {-4 + e, 8, -4}, {-4 + e, 8, -4 + e}, {-4, 8, -4 + e}, m);
+  s = test::finished(s);
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, s, Precomputed{});
+  gl::LpvOptions o;
+  o.grid = 16;
+  o.iterations = 0;
+  o.rsm_size = 256;  // the floor's edges fall between texels: about 1% at this size
+  rt.lpv_configure(o);
+  auto injected = [&](const Light& l) {
+    rt.set_lights(std::span<const Light>(&l, 1));
+    rt.lpv_update();
+    const std::vector<float> c = rt.lpv_coefficients();
+    double flux = 0.0;
+    for (size_t k = 0; k < c.size(); k += 12) flux += c[k + 4] * 0.282094792 * 4.0 * kPi;  // green
+    return flux;
+  };
+  Light point;
+  point.position = {0, 1, 0};
+  point.intensity = glm::vec3(1.0f);
+  // Solid angle of a square of half-side a seen from height h on its axis: 4 asin(a^2 / (a^2 + h^2)).
+  CHECK(injected(point) == Approx(0.5 * 4.0 * std::asin(16.0 / 17.0)).epsilon(0.01));
+  Light sun;
+  sun.type = Light::Type::kDirectional;
+  sun.direction = glm::normalize(glm::vec3(0.3f, -1.0f, 0.0f));
+  sun.intensity = glm::vec3(2.0f);
+  // Irradiance on the floor E cos(theta), over its 64 m^2.
+  CHECK(injected(sun) == Approx(0.5 * 2.0 * (1.0 / std::sqrt(1.09)) * 64.0).epsilon(0.02));
+}
