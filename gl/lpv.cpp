@@ -1,5 +1,6 @@
 // gl/lpv.cpp - light propagation volumes (Kaplanyan & Dachsbacher, "Cascaded Light Propagation
-// Volumes for Real-Time Indirect Illumination", I3D 2010 [KD10]), one cascade, in GL passes:
+// Volumes for Real-Time Indirect Illumination", I3D 2010 [KD10]), one cascade and one indirect
+// bounce (the paper's primary target), in GL passes:
 //
 //   1. Reflective shadow maps (Dachsbacher & Stamminger 2005): each light's cube (or, directional,
 //      orthographic) view of the scene storing per texel the surface point, its normal and the flux
