@@ -44,6 +44,8 @@ class Error : public std::runtime_error {
 // Writes `bytes` to `path` atomically: a temporary file beside it, flushed, then renamed over it, so an
 // interrupted run never leaves a half-written file under the final name. Throws Error.
 void write_file_atomic(const std::string& path, std::span<const uint8_t> bytes);
+// RFC 4648 base64 (data URIs: the contact sheets' embedded images, glTF buffers in tests).
+std::string base64(std::span<const uint8_t> data);
 
 // ---------------------------------------------------------------------------------------------
 // Scene (structure of arrays)

@@ -169,4 +169,18 @@ void finish_scene(Scene& scene, const std::string& file) {
   scene.bounds = b;
 }
 
+std::string base64(std::span<const uint8_t> data) {
+  static const char* t = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  std::string out;
+  out.reserve((data.size() + 2) / 3 * 4);
+  for (size_t i = 0; i < data.size(); i += 3) {
+    const uint32_t v = uint32_t(data[i]) << 16 | (i + 1 < data.size() ? uint32_t(data[i + 1]) << 8 : 0u) | (i + 2 < data.size() ? data[i + 2] : 0u);
+    out += t[v >> 18 & 63];
+    out += t[v >> 12 & 63];
+    out += i + 1 < data.size() ? t[v >> 6 & 63] : '=';
+    out += i + 2 < data.size() ? t[v & 63] : '=';
+  }
+  return out;
+}
+
 }  // namespace radiosity

@@ -30,20 +30,6 @@ const Material& material_named(const Scene& s, const std::string& name) {
   return s.materials[0];
 }
 
-// RFC 4648 base64, for data URIs in the glTF written below.
-std::string base64(const std::vector<uint8_t>& data) {
-  static const char* t = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-  std::string out;
-  for (size_t i = 0; i < data.size(); i += 3) {
-    uint32_t v = data[i] << 16 | (i + 1 < data.size() ? data[i + 1] << 8 : 0) | (i + 2 < data.size() ? data[i + 2] : 0);
-    out += t[v >> 18 & 63];
-    out += t[v >> 12 & 63];
-    out += i + 1 < data.size() ? t[v >> 6 & 63] : '=';
-    out += i + 2 < data.size() ? t[v & 63] : '=';
-  }
-  return out;
-}
-
 // A unit quad in the z = 0 plane (indexed), one emissive material, a node with translation, rotation
 // and scale, a point light and a camera.
 std::vector<uint8_t> quad_buffer() {
@@ -259,4 +245,17 @@ TEST_CASE("an OBJ material's map_Kd multiplies Kd by the texture's mean linear c
   CHECK(s.materials[0].albedo.r == Approx(0.5 * (0.0 + lin188) / 2).epsilon(1e-3));
   CHECK(s.materials[0].albedo.g == Approx(1.0 * (lin188 + 0.0) / 2).epsilon(1e-3));
   CHECK(s.materials[0].albedo.b == Approx(0.8 * (1.0 + 1.0) / 2).epsilon(1e-3));
+}
+
+TEST_CASE("base64 encodes the RFC 4648 test vectors", "[scene]") {
+  auto enc = [](const std::string& s) { return base64(std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(s.data()), s.size())); };
+  CHECK(enc("") == "");
+  CHECK(enc("f") == "Zg==");
+  CHECK(enc("fo") == "Zm8=");
+  CHECK(enc("foo") == "Zm9v");
+  CHECK(enc("foob") == "Zm9vYg==");
+  CHECK(enc("fooba") == "Zm9vYmE=");
+  CHECK(enc("foobar") == "Zm9vYmFy");
+  const uint8_t high[3] = {0xFF, 0xEF, 0x80};  // high bytes: no sign extension
+  CHECK(base64(high) == "/++A");
 }
