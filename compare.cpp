@@ -137,7 +137,13 @@ int cmd_compare(int argc, char** argv) {
   const Args args(argc, argv, allowed, {"quiet"});
   // --baselines 0 leaves out LPV and VPL (their series take a minute).
   const bool skip_baselines = args.integer("baselines", 1, 0, 1) == 0;
-  const std::vector<std::pair<int, int>> lpv_configs = {{16, 8}, {16, 16}, {16, 32}, {16, 64}, {32, 16}, {32, 32}, {32, 64}};
+  // LPV (grid, iterations, emitter samples): the cheapest first, then the default 16 samples.
+  struct LpvConfig {
+    int grid, iterations;
+    uint32_t samples;
+  };
+  const std::vector<LpvConfig> lpv_configs = {{8, 8, 4},    {8, 16, 4},   {16, 8, 16},  {16, 16, 16}, {16, 32, 16},
+                                              {16, 64, 16}, {32, 16, 16}, {32, 32, 16}, {32, 64, 16}};
   const std::vector<uint32_t> vpl_paths = {16, 64, 256, 1024};
   if (args.positional.size() != 1 || !args.has("out")) throw Error("compare needs SCENE --out DIR");
   RenderSettings r = render_settings(args, lights_args);
@@ -280,8 +286,10 @@ int cmd_compare(int argc, char** argv) {
   if (!skip_baselines) {
     const Precomputed none;
     gl::Runtime lrt(*ctx, scene, none);
-    const std::vector<Light> llights = lpv_lights(scene, r);
-    for (const auto& [grid, iterations] : lpv_configs) {
+    for (const auto& [grid, iterations, samples] : lpv_configs) {
+      RenderSettings lr = r;
+      lr.emitter_samples = samples;
+      const std::vector<Light> llights = lpv_lights(scene, lr);
       gl::LpvOptions lo;
       lo.grid = grid, lo.iterations = iterations;
       lrt.lpv_configure(lo);
@@ -296,18 +304,20 @@ int cmd_compare(int argc, char** argv) {
         ctx->api().Finish();
       });
       if (!r.quiet)
-        std::printf("LPV %d^3, %d iterations: frame %.4f s, of which shadow maps of %zu lights %.4f s\n", grid, iterations, t, llights.size(),
+        std::printf("LPV %d^3, %d iterations, %u emitter samples: frame %.4f s, of which shadow maps of %zu lights %.4f s\n", grid,
+                    iterations, samples, t, llights.size(),
                     t_shadows);
       const gl::Image img = lrt.render(cam, w, h, {});
       const glm::ivec3 d = lrt.lpv_dims();
       CompareRow row;
-      row.method = "lpv", row.series = "LPV " + std::to_string(grid) + "^3", row.param = "iterations " + std::to_string(iterations);
+      row.method = "lpv", row.series = "LPV " + std::to_string(grid) + "^3" + (samples == 16 ? "" : " (" + std::to_string(samples) + " emitter samples)");
+      row.param = "iterations " + std::to_string(iterations);
       row.frame_seconds = t;
       // Three grids (two for the steps, the accumulated one) of 3 x 4 floats per cell, and the
       // geometry volume's 4 floats per corner.
       row.bytes = double(d.x) * d.y * d.z * 3 * 48 + double(d.x + 1) * (d.y + 1) * (d.z + 1) * 16;
       row.error = image_error(img.rgb, reference, w, h);
-      row.image = save("lpv-" + std::to_string(grid) + "-it" + std::to_string(iterations), img.rgb);
+      row.image = save("lpv-" + std::to_string(grid) + "-it" + std::to_string(iterations) + "-e" + std::to_string(samples), img.rgb);
       rows.push_back(row);
       progress.advance();
     }
@@ -333,11 +343,19 @@ int cmd_compare(int argc, char** argv) {
     }
   }
 
+  // RFC 4180: a field with a comma or a quote goes in quotes, its quotes doubled.
+  auto field = [](const std::string& v) {
+    if (v.find_first_of(",\"\n") == std::string::npos) return v;
+    std::string q = "\"";
+    for (char c : v) q += c == '"' ? std::string("\"\"") : std::string(1, c);
+    return q + "\"";
+  };
   std::string csv = "method,series,param,patches,frame_seconds,precompute_seconds,lighting_bytes,error_full,error_blocks,image\n";
   for (const CompareRow& row : rows) {
     char line[512];
-    std::snprintf(line, sizeof line, "%s,%s,%s,%u,%.6g,%.6g,%.0f,%.6f,%.6f,%s\n", row.method.c_str(), row.series.c_str(), row.param.c_str(),
-                  row.patches, row.frame_seconds, row.precompute_seconds, row.bytes, row.error.full, row.error.blocks, row.image.c_str());
+    std::snprintf(line, sizeof line, "%s,%s,%s,%u,%.6g,%.6g,%.0f,%.6f,%.6f,%s\n", field(row.method).c_str(), field(row.series).c_str(),
+                  field(row.param).c_str(), row.patches, row.frame_seconds, row.precompute_seconds, row.bytes, row.error.full, row.error.blocks,
+                  field(row.image).c_str());
     csv += line;
   }
   write_text(dir + "/results.csv", csv);
