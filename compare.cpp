@@ -80,13 +80,15 @@ std::string error_chart(const std::vector<CompareRow>& rows, const std::string& 
   std::vector<std::string> series;
   for (const CompareRow& r : rows)
     if (std::find(series.begin(), series.end(), r.series) == series.end()) series.push_back(r.series);
-  const char* colours[] = {"#000000", "#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#7f7f7f"};
+  const char* colours[] = {"#000000", "#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b",
+                           "#e377c2", "#17becf", "#7f7f7f", "#bcbd22", "#393b79", "#e7ba52", "#843c39"};
+  const size_t ncolours = std::size(colours);
   for (size_t k = 0; k < series.size(); ++k) {
     std::vector<const CompareRow*> pts;
     for (const CompareRow& r : rows)
       if (r.series == series[k] && r.frame_seconds > 0.0 && r.error.blocks > 0.0) pts.push_back(&r);
     std::sort(pts.begin(), pts.end(), [](auto a, auto b) { return a->frame_seconds < b->frame_seconds; });
-    const char* c = colours[k % 10];
+    const char* c = colours[k % ncolours];
     std::string line;
     for (const CompareRow* r : pts) {
       std::snprintf(buf, sizeof buf, "%.1f,%.1f ", X(r->frame_seconds), Y(r->error.blocks));
