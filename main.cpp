@@ -144,7 +144,8 @@ CompressOptions compress_options(const Args& args) {
 int cmd_inspect(const Args& args) {
   if (args.positional.size() != 1) throw Error("inspect needs FILE.radz");
   const std::string& path = args.positional[0];
-  const Precomputed d = read_radz(path);  // validates everything first
+  std::vector<RadzSection> sections;
+  const Precomputed d = read_radz(path, &sections);  // validates everything first
   const CompressedTransport& t = d.transport;
   const Fingerprint& f = d.fingerprint;
   std::printf("file          %s (.radz version 1)\n", path.c_str());
@@ -156,7 +157,7 @@ int cmd_inspect(const Args& args) {
   std::printf("fingerprint   scene %016llx settings %016llx\n", (unsigned long long)f.scene, (unsigned long long)f.settings);
   std::printf("size          %.3f bits per matrix element\n", t.bits_per_element());
   std::printf("sections\n");
-  for (const RadzSection& s : radz_sections(path))
+  for (const RadzSection& s : sections)
     std::printf("  %s  offset %10llu  size %10llu  crc32 %08x\n", s.tag.c_str(), (unsigned long long)s.offset,
                 (unsigned long long)s.size, s.crc);
   return 0;

@@ -483,9 +483,10 @@ struct Precomputed {
 // Writes atomically: a temporary file beside `path`, renamed over it once complete and flushed.
 void write_radz(const std::string& path, const Precomputed& data);
 // Validates every size, index, permutation, float and checksum; throws Error with one clear line.
-Precomputed read_radz(const std::string& path);
-// Section names and sizes, for `radiosity inspect`.
+// `sections`, when given, receives the section table of the file read (for `radiosity inspect`).
 struct RadzSection { std::string tag; uint64_t offset, size; uint32_t crc; };
+Precomputed read_radz(const std::string& path, std::vector<RadzSection>* sections = nullptr);
+// Section names and sizes without reading the sections (tests cut files at section boundaries).
 std::vector<RadzSection> radz_sections(const std::string& path);
 // Writes the BC1 blocks as a standard DXT1 DDS file (one mip level, padded x padded texels).
 void write_dds(const std::string& path, const CompressedTransport& transport);

@@ -292,9 +292,10 @@ std::vector<RadzSection> radz_sections(const std::string& path) {
   return parse_table(path, data).sections;
 }
 
-Precomputed read_radz(const std::string& path) {
+Precomputed read_radz(const std::string& path, std::vector<RadzSection>* sections) {
   const std::vector<uint8_t> data = read_file(path);
   const Table table = parse_table(path, data);
+  if (sections) *sections = table.sections;
   auto section = [&](const char* tag) {
     auto it = table.index.find(tag);
     if (it == table.index.end()) throw Error(path, 0, std::string("section ") + tag + " is missing");
