@@ -62,22 +62,7 @@ vec3 lpv_irradiance(vec3 p, vec3 n) {
 
 namespace {
 
-const char* kRsmVs = R"(#version 450 core
-layout(location = 0) in vec3 position;
-layout(location = 1) in vec3 normal;
-layout(location = 2) in vec3 albedo;
-uniform mat4 view_proj;
-out vec3 world;
-flat out vec3 face_normal;
-flat out vec3 face_albedo;
-void main() {
-  world = position;
-  face_normal = normal;
-  face_albedo = albedo;
-  gl_Position = view_proj * vec4(position, 1.0);
-}
-)";
-
+// The RSM pass draws the mesh with the final image's vertex shader (kSceneVs).
 const char* kRsmFs = R"(
 in vec3 world;
 flat in vec3 face_normal;
@@ -374,7 +359,7 @@ void Runtime::lpv_configure(const LpvOptions& o) {
   if (d.x * d.z > max_size) throw Error("LPV: a " + std::to_string(o.grid) + "-cell grid needs a " + std::to_string(d.x * d.z) +
                                         "-texel atlas, more than this GL's " + std::to_string(max_size));
 
-  s.lpv_rsm_program = build_program(gl, kRsmVs, with_header(kRsmFs).c_str());
+  s.lpv_rsm_program = build_program(gl, kSceneVs, with_header(kRsmFs).c_str());
   s.lpv_inject_program = build_program(gl, kInjectVs, kInjectFs);
   s.lpv_copy_program = build_compute(gl, kCopyCs);
   s.lpv_propagate_program = build_compute(gl, kPropagateCs);
@@ -503,7 +488,7 @@ void Runtime::lpv_update() {
     // Reflective shadow maps: one layer per cube face (or directional view), nearest surfaces only.
     const GLuint program = s.lpv_rsm_program;
     gl.UseProgram(program);
-    bind_lights(gl, program, s.lights_buffer, s.light_count, s.cube_shadows, s.flat_shadows);
+    bind_lights(gl, program, s);
     const GLint u_vp = gl.GetUniformLocation(program, "view_proj"), u_index = gl.GetUniformLocation(program, "light_index"),
                 u_forward = gl.GetUniformLocation(program, "forward"), u_texel = gl.GetUniformLocation(program, "texel_term");
     gl.BindFramebuffer(GL_FRAMEBUFFER, s.lpv_rsm_fbo);

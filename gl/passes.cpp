@@ -221,6 +221,8 @@ void main() {
 }
 )";
 
+}  // namespace
+
 const char* kSceneVs = R"(#version 450 core
 layout(location = 0) in vec3 position;
 layout(location = 1) in vec3 normal;
@@ -239,6 +241,8 @@ void main() {
   gl_Position = view_proj * vec4(position, 1.0);
 }
 )";
+
+namespace {
 
 const char* kSceneFs = R"(
 in vec3 world;
@@ -584,7 +588,6 @@ void Runtime::set_lights(std::span<const Light> lights) {
     }
     gpu.push_back(g);
   }
-  s.light_count = int(lights.size());
   s.lights.assign(lights.begin(), lights.end());
   gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, s.lights_buffer);
   gl.BufferData(GL_SHADER_STORAGE_BUFFER, GLsizeiptr(std::max<size_t>(gpu.size(), 1) * sizeof(GpuLight)), gpu.empty() ? nullptr : gpu.data(),
@@ -593,13 +596,13 @@ void Runtime::set_lights(std::span<const Light> lights) {
   check(gl, "rendering shadow maps");
 }
 
-void bind_lights(const Api& gl, GLuint program, GLuint lights_buffer, int count, GLuint cubes, GLuint flats) {
-  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 10, lights_buffer);
-  gl.Uniform1i(gl.GetUniformLocation(program, "light_count"), count);
+void bind_lights(const Api& gl, GLuint program, const Runtime::State& s) {
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 10, s.lights_buffer);
+  gl.Uniform1i(gl.GetUniformLocation(program, "light_count"), int(s.lights.size()));
   gl.ActiveTexture(GL_TEXTURE0);
-  gl.BindTexture(GL_TEXTURE_CUBE_MAP_ARRAY, cubes);
+  gl.BindTexture(GL_TEXTURE_CUBE_MAP_ARRAY, s.cube_shadows);
   gl.ActiveTexture(GL_TEXTURE1);
-  gl.BindTexture(GL_TEXTURE_2D_ARRAY, flats);
+  gl.BindTexture(GL_TEXTURE_2D_ARRAY, s.flat_shadows);
 }
 
 std::vector<glm::vec3> read_vec4s(const Api& gl, GLuint buffer, uint32_t n) {
@@ -616,7 +619,7 @@ std::vector<glm::vec3> Runtime::direct_light() {
   const Api& gl = context_.api();
   State& s = *s_;
   gl.UseProgram(s.direct_program);
-  bind_lights(gl, s.direct_program, s.lights_buffer, s.light_count, s.cube_shadows, s.flat_shadows);
+  bind_lights(gl, s.direct_program, s);
   gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, s.samples_buffer);
   gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, s.out_buffer);
   gl.Uniform1ui(gl.GetUniformLocation(s.direct_program, "n"), s.n);
@@ -748,7 +751,7 @@ Image Runtime::render(const Camera& camera, int out_width, int out_height, std::
                        glm::lookAt(camera.eye, camera.target, camera.up);
   const GLuint program = s.scene_program;
   gl.UseProgram(program);
-  bind_lights(gl, program, s.lights_buffer, s.light_count, s.cube_shadows, s.flat_shadows);
+  bind_lights(gl, program, s);
   gl.ActiveTexture(GL_TEXTURE3);
   gl.BindTexture(GL_TEXTURE_3D, s.voxel_texture);
   gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 11, s.pcenter_buffer);

@@ -24,7 +24,6 @@ struct Runtime::State {
   GLuint pcenter_buffer = 0, pnormal_buffer = 0, plight_buffer = 0;
   GLuint blocks_texture = 0, voxel_texture = 0;
   int shadow_size = 512;
-  int light_count = 0;
   int cube_layers = 0, flat_layers = 0;  // cube maps and flat maps allocated
   uint32_t n = 0, m = 0, padded = 0;
   float max[3] = {}, shift[3] = {};
@@ -53,6 +52,8 @@ struct Runtime::State {
 // The light loop's GLSL (LightData, the lights buffer at binding 10, shadow samplers at units 0 and 1,
 // unshadowed() and light_irradiance()), and a compute or fragment body prefixed with it.
 extern const char* kLightGlsl;
+// The final image's vertex shader (gl/passes.cpp): world position, face normal, albedo, emission.
+extern const char* kSceneVs;
 // The LPV lookup's GLSL (gl/lpv.cpp): samplers at units 4-6, use_lpv, lpv_irradiance(p, n).
 extern const char* kLpvGlsl;
 // Binds the accumulated grid for the lookup (use_lpv = 0 when none is configured); frees it.
@@ -65,7 +66,8 @@ GLuint make_buffer(const Api& gl, const void* data, size_t bytes);
 // vec3 -> vec4 with w = 0 (std430 arrays of vec3 pad to 16 bytes).
 std::vector<glm::vec4> widen(std::span<const glm::vec3> v);
 std::vector<glm::vec3> read_vec4s(const Api& gl, GLuint buffer, uint32_t n);
-void bind_lights(const Api& gl, GLuint program, GLuint lights_buffer, int count, GLuint cubes, GLuint flats);
+// Binds the lights buffer, their count and the shadow maps for the light loop of kLightGlsl.
+void bind_lights(const Api& gl, GLuint program, const Runtime::State& s);
 // View matrix of cube face f (GL's order +x -x +y -y +z -z, spec table 8.19's up vectors) at `eye`,
 // and the face's forward axis.
 glm::mat4 cube_face_view(int f, glm::vec3 eye);
