@@ -169,27 +169,48 @@ Vpls trace_vpls(const Scene& scene, const RayScene& rays, std::span<const Light>
 
 namespace {
 
-// Adds each light's and VPL's contribution at (p, n) to `shadow` / `value` (visibility pending).
-void gather(const Vpls& v, float eps, glm::vec3 p, glm::vec3 n, std::vector<Ray>& shadow, std::vector<glm::vec3>& value) {
-  for (const Light& l : v.direct) {
-    Ray r;
-    const glm::vec3 e = light_irradiance(l, p, n, eps, &r);
-    if (e == glm::vec3(0.0f)) continue;
-    shadow.push_back(r);
-    value.push_back(e);
+// Irradiance at (p, n) from the direct lights and every VPL, each with a shadow ray; one per thread
+// (it keeps its ray batch between calls).
+class Gather {
+ public:
+  Gather(const Vpls& v, const RayScene& rays) : v_(v), rays_(rays), eps_(rays.epsilon()) {}
+  glm::vec3 operator()(glm::vec3 p, glm::vec3 n) {
+    shadow_.clear();
+    value_.clear();
+    for (const Light& l : v_.direct) {
+      Ray r;
+      const glm::vec3 e = light_irradiance(l, p, n, eps_, &r);
+      if (e == glm::vec3(0.0f)) continue;
+      shadow_.push_back(r);
+      value_.push_back(e);
+    }
+    const float c2 = v_.clamp * v_.clamp;
+    for (size_t j = 0; j < v_.size(); ++j) {
+      const glm::vec3 to = v_.position[j] - p;
+      const float d2 = glm::dot(to, to);
+      if (!(d2 > 0.0f)) continue;
+      const glm::vec3 w = to / std::sqrt(d2);
+      const float cr = glm::dot(n, w), cs = -glm::dot(v_.normal[j], w);
+      if (cr <= 0.0f || cs <= 0.0f) continue;
+      shadow_.push_back(Ray{p, to, eps_, 1.0f - 1e-4f});
+      value_.push_back(v_.flux[j] * (cs * cr / (float(M_PI) * std::max(d2, c2))));
+    }
+    visible_.resize(shadow_.size());
+    rays_.occluded(shadow_, visible_);
+    glm::vec3 e(0.0f);
+    for (size_t k = 0; k < shadow_.size(); ++k)
+      if (visible_[k]) e += value_[k];
+    return e;
   }
-  const float c2 = v.clamp * v.clamp;
-  for (size_t j = 0; j < v.size(); ++j) {
-    const glm::vec3 to = v.position[j] - p;
-    const float d2 = glm::dot(to, to);
-    if (!(d2 > 0.0f)) continue;
-    const glm::vec3 w = to / std::sqrt(d2);
-    const float cr = glm::dot(n, w), cs = -glm::dot(v.normal[j], w);
-    if (cr <= 0.0f || cs <= 0.0f) continue;
-    shadow.push_back(Ray{p, to, eps, 1.0f - 1e-4f});
-    value.push_back(v.flux[j] * (cs * cr / (float(M_PI) * std::max(d2, c2))));
-  }
-}
+
+ private:
+  const Vpls& v_;
+  const RayScene& rays_;
+  float eps_;
+  std::vector<Ray> shadow_;
+  std::vector<glm::vec3> value_;
+  std::vector<uint8_t> visible_;
+};
 
 }  // namespace
 
@@ -197,20 +218,9 @@ std::vector<glm::vec3> vpl_irradiance(const Vpls& v, const RayScene& rays, std::
                                       std::span<const glm::vec3> normals) {
   assert(points.size() == normals.size());
   std::vector<glm::vec3> e(points.size(), glm::vec3(0.0f));
-  const float eps = rays.epsilon();
   tbb::parallel_for(tbb::blocked_range<size_t>(0, points.size(), 16), [&](const tbb::blocked_range<size_t>& r) {
-    std::vector<Ray> shadow;
-    std::vector<glm::vec3> value;
-    std::vector<uint8_t> visible;
-    for (size_t i = r.begin(); i != r.end(); ++i) {
-      shadow.clear();
-      value.clear();
-      gather(v, eps, points[i], glm::normalize(normals[i]), shadow, value);
-      visible.resize(shadow.size());
-      rays.occluded(shadow, visible);
-      for (size_t k = 0; k < shadow.size(); ++k)
-        if (visible[k]) e[i] += value[k];
-    }
+    Gather gather(v, rays);
+    for (size_t i = r.begin(); i != r.end(); ++i) e[i] = gather(points[i], glm::normalize(normals[i]));
   });
   return e;
 }
@@ -218,7 +228,6 @@ std::vector<glm::vec3> vpl_irradiance(const Vpls& v, const RayScene& rays, std::
 std::vector<float> render_vpl(const Scene& scene, const RayScene& rays, const Vpls& v, const Camera& camera, int width, int height,
                               const VplOptions& o) {
   assert(width > 0 && height > 0 && o.spp > 0);
-  const float eps = rays.epsilon();
   const float aspect = camera.aspect > 0.0f ? camera.aspect : float(width) / float(height);
   const PixelRays cam(camera.eye, camera.target, camera.up, camera.yfov, aspect, width, height);
   uint32_t strata = uint32_t(std::lround(std::sqrt(double(o.spp))));
@@ -245,9 +254,7 @@ std::vector<float> render_vpl(const Scene& scene, const RayScene& rays, const Vp
       }
     hit.resize(primary.size());
     rays.intersect(primary, hit);
-    std::vector<Ray> shadow;
-    std::vector<glm::vec3> value;
-    std::vector<uint8_t> visible;
+    Gather gather(v, rays);
     for (size_t k = 0; k < primary.size(); ++k) {
       const Hit& h = hit[k];
       if (h.triangle == UINT32_MAX) continue;
@@ -259,15 +266,7 @@ std::vector<float> render_vpl(const Scene& scene, const RayScene& rays, const Vp
         radiance = m.emission;
         if (glm::any(glm::greaterThan(m.albedo, glm::vec3(0.0f)))) {
           const glm::vec3 n = glm::normalize(scene.cross(h.triangle));
-          shadow.clear();
-          value.clear();
-          gather(v, eps, primary[k].origin + h.t * primary[k].dir, n, shadow, value);
-          visible.resize(shadow.size());
-          rays.occluded(shadow, visible);
-          glm::vec3 e(0.0f);
-          for (size_t q = 0; q < shadow.size(); ++q)
-            if (visible[q]) e += value[q];
-          radiance += m.albedo * float(M_1_PI) * e;
+          radiance += m.albedo * float(M_1_PI) * gather(primary[k].origin + h.t * primary[k].dir, n);
         }
       }
       for (int c = 0; c < 3; ++c) image[pixel[k] * 3 + c] += radiance[c] / float(o.spp);
