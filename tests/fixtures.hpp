@@ -3,6 +3,7 @@
 
 #include <map>
 
+#include "gl/passes.hpp"
 #include "radiosity.hpp"
 #include "visibility.hpp"
 
@@ -31,6 +32,28 @@ inline const Precompute& cornell_precompute(uint32_t budget) {
   p.t = transport(p.f, p.patches, {});
   p.emitters = direct_from_emitters(p.f, p.patches);
   return cache.emplace(budget, std::move(p)).first->second;
+}
+
+// One light's direct irradiance on a scene's patches (about `budget` of them), by ray casting
+// (direct_from_lights) and by the GL pass (shadow maps, Runtime::direct_light).
+struct DirectLight {
+  Patches patches;
+  std::vector<glm::vec3> cpu, gpu;
+};
+inline DirectLight direct_light_cpu_and_gl(const Scene& s, const Light& l, uint32_t budget) {
+  SimplifyOptions so;
+  so.patch_budget = budget;
+  DirectLight out;
+  Precomputed d;  // the direct-light pass needs no transport
+  d.patches = simplify(s, so);
+  RayScene rays(s);
+  out.cpu = direct_from_lights(d.patches, rays, std::span<const Light>(&l, 1));
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, s, d);
+  rt.set_lights(std::span<const Light>(&l, 1));
+  out.gpu = rt.direct_light();
+  out.patches = std::move(d.patches);
+  return out;
 }
 
 }  // namespace radiosity::test

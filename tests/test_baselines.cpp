@@ -5,6 +5,7 @@
 #include <cmath>
 #include <vector>
 
+#include "fixtures.hpp"
 #include "gl/passes.hpp"
 #include "radiosity.hpp"
 #include "scenes.hpp"
@@ -67,16 +68,9 @@ TEST_CASE("a cosine light lights a point at I cos(theta_light) cos(theta) / d^2,
   l.position = {0, 0, 1};
   l.direction = glm::normalize(glm::vec3(1, 0, -1));
   l.intensity = glm::vec3(3.0f);
-  SimplifyOptions so;
-  so.patch_budget = 100;
-  Precomputed d;
-  d.patches = simplify(s, so);
-  RayScene rays(s);
-  const std::vector<glm::vec3> cpu = direct_from_lights(d.patches, rays, std::span<const Light>(&l, 1));
-  auto ctx = gl::create_context(gl::Backend::kOsmesa);
-  gl::Runtime rt(*ctx, s, d);
-  rt.set_lights(std::span<const Light>(&l, 1));
-  const std::vector<glm::vec3> gpu = rt.direct_light();
+  const test::DirectLight d = test::direct_light_cpu_and_gl(s, l, 100);
+  const std::vector<glm::vec3>& cpu = d.cpu;
+  const std::vector<glm::vec3>& gpu = d.gpu;
   for (uint32_t i = 0; i < d.patches.size(); ++i) {
     double analytic = 0.0;
     for (uint32_t q = d.patches.sample_begin[i]; q < d.patches.sample_begin[i + 1]; ++q) {

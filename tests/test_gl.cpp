@@ -133,26 +133,13 @@ TEST_CASE("a point behind an occluder gets no direct light and one in view gets 
   add_quad(s, {-1, -1, 0}, {1, -1, 0}, {1, 1, 0}, {-1, 1, 0}, m);
   add_quad(s, {0.3f, 0.3f, 0.5f}, {0.3f, 1.2f, 0.5f}, {1.2f, 1.2f, 0.5f}, {1.2f, 0.3f, 0.5f}, m);  // faces down
   s = test::finished(s);
-  SimplifyOptions so;
-  so.patch_budget = 300;
-  Precomputed d;
-  d.patches = simplify(s, so);
-  const uint32_t n = uint32_t(d.patches.size());
-  // The GL passes below need no transport; a zero matrix stands in.
-  Transport zero;
-  zero.n = n;
-  for (auto& c : zero.s) c.assign(size_t(n) * n, 0.0f);
-  d.transport = compress(zero, d.patches, {});
-  d.emitter_irradiance.assign(n, glm::vec3(0.0f));
   Light l;
   l.position = {0, 0, 1};
   l.intensity = glm::vec3(2.0f);
-  RayScene rays(s);
-  const std::vector<glm::vec3> cpu = direct_from_lights(d.patches, rays, std::span<const Light>(&l, 1));
-  auto ctx = gl::create_context(gl::Backend::kOsmesa);
-  gl::Runtime rt(*ctx, s, d);
-  rt.set_lights(std::span<const Light>(&l, 1));
-  const std::vector<glm::vec3> gpu = rt.direct_light();
+  const test::DirectLight d = test::direct_light_cpu_and_gl(s, l, 300);
+  const std::vector<glm::vec3>& cpu = d.cpu;
+  const std::vector<glm::vec3>& gpu = d.gpu;
+  const uint32_t n = uint32_t(d.patches.size());
   int lit = 0, dark = 0;
   for (uint32_t i = 0; i < n; ++i) {
     const glm::vec3 c = d.patches.center[i];
