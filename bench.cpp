@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -243,6 +244,37 @@ int cmd_bench_stability(const Args& args) {
   const uint32_t spp = uint32_t(args.integer("spp", 1024, 1, 65536));
   auto ctx = gl::create_context(gl::Backend::kOsmesa);
 
+  // A scene solved at about `budget` patches: H = H1 + S H1 with the exact dense S and compressed.
+  struct Solved {
+    Patches p;
+    std::unique_ptr<RayScene> rays;
+    FormFactors f;
+    Transport t;
+    std::vector<glm::vec3> h1, dense, compressed;
+  };
+  auto solve = [&](const Scene& s, uint32_t budget, uint32_t rays_per_patch) {
+    Solved r;
+    SimplifyOptions so;
+    so.patch_budget = budget;
+    r.p = simplify(s, so);
+    r.rays = std::make_unique<RayScene>(s);
+    FormFactorOptions fo;
+    fo.seed = seed;
+    fo.rays_per_patch = rays_per_patch;
+    r.f = form_factors(r.p, *r.rays, fo);
+    r.h1 = direct_from_emitters(r.f, r.p);
+    r.t = transport(r.f, r.p, {});
+    const uint32_t n = r.f.n;
+    std::vector<glm::vec3> y(n);
+    multiply_dense(r.t, r.h1, y);
+    r.dense.resize(n);
+    for (uint32_t i = 0; i < n; ++i) r.dense[i] = r.h1[i] + y[i];
+    multiply(compress(r.t, r.p, {}), r.h1, y);
+    r.compressed.resize(n);
+    for (uint32_t i = 0; i < n; ++i) r.compressed[i] = r.h1[i] + y[i];
+    return r;
+  };
+
   // A. High albedo in a closed box (furnace): K-bounce deficit against the exact solve, and the
   // exact and compressed solutions against B = E / (1 - rho).
   std::printf("A. closed unit box, uniform albedo rho, emitted radiance 1 (B = pi / (1 - rho)), 150 patches\n");
@@ -251,25 +283,13 @@ int cmd_bench_stability(const Args& args) {
     s.materials.push_back(Material{"m", glm::vec3(rho), glm::vec3(1.0f), false});
     add_box(s, glm::vec3(0.0f), glm::vec3(1.0f), 0, /*inward=*/true);
     finish_scene(s, "closed box");
-    SimplifyOptions so;
-    so.patch_budget = 150;
-    const Patches p = simplify(s, so);
-    const RayScene rays(s);
-    FormFactorOptions fo;
-    fo.seed = seed;
-    fo.rays_per_patch = 16384;
-    const FormFactors f = form_factors(p, rays, fo);
-    const std::vector<glm::vec3> h1 = direct_from_emitters(f, p);
-    const uint32_t n = f.n;
-    const Transport t = transport(f, p, {});
-    std::vector<glm::vec3> y(n), h(n);
-    multiply_dense(t, h1, y);
-    for (uint32_t i = 0; i < n; ++i) h[i] = h1[i] + y[i];
-    const double exact = mean_radiosity(p, h), analytic = M_PI / (1.0 - rho);
-    const CompressedTransport cm = compress(t, p, {});
-    multiply(cm, h1, y);
-    for (uint32_t i = 0; i < n; ++i) h[i] = h1[i] + y[i];
-    const double compressed = mean_radiosity(p, h);
+    const Solved sol = solve(s, 150, 16384);
+    const Patches& p = sol.p;
+    const FormFactors& f = sol.f;
+    const Transport& t = sol.t;
+    const std::vector<glm::vec3>& h1 = sol.h1;
+    const double exact = mean_radiosity(p, sol.dense), analytic = M_PI / (1.0 - rho);
+    const double compressed = mean_radiosity(p, sol.compressed);
     std::printf("  rho %.2f: spectral radius %.5f; exact solve B/analytic %.5f, compressed %.5f\n", rho, t.spectral_radius[1],
                 exact / analytic, compressed / analytic);
     for (uint32_t k : {1u, 4u, 16u, 64u, 256u}) {
@@ -289,22 +309,12 @@ int cmd_bench_stability(const Args& args) {
     add_box(s, {1.0f - wall / 2, 0, 0}, {1.0f + wall / 2, 1, 1}, 0, false);  // the 2 mm wall between them
     add_quad(s, {0.3f, 0.999f, 0.3f}, {0.3f, 0.999f, 0.7f}, {0.7f, 0.999f, 0.7f}, {0.7f, 0.999f, 0.3f}, 1);  // lamp in room A, facing down
     finish_scene(s, "thin wall");
-    SimplifyOptions so;
-    so.patch_budget = 1500;
-    const Patches p = simplify(s, so);
-    const RayScene rays(s);
-    FormFactorOptions fo;
-    fo.seed = seed;
-    const FormFactors f = form_factors(p, rays, fo);
-    const std::vector<glm::vec3> h1 = direct_from_emitters(f, p);
-    const Transport t = transport(f, p, {});
-    const uint32_t n = f.n;
-    std::vector<glm::vec3> y(n), hd(n), hc(n);
-    multiply_dense(t, h1, y);
-    for (uint32_t i = 0; i < n; ++i) hd[i] = h1[i] + y[i];
-    const CompressedTransport cm = compress(t, p, {});
-    multiply(cm, h1, y);
-    for (uint32_t i = 0; i < n; ++i) hc[i] = h1[i] + y[i];
+    const Solved sol = solve(s, 1500, 0);
+    const Patches& p = sol.p;
+    const RayScene& rays = *sol.rays;
+    const uint32_t n = sol.f.n;
+    const std::vector<glm::vec3>& hd = sol.dense;
+    const std::vector<glm::vec3>& hc = sol.compressed;
     auto room_a = [&](uint32_t i) { return p.center[i].x < 1.0f - wall && p.emission[i].g == 0.0f; };
     auto room_b = [&](uint32_t i) { return p.center[i].x > 1.0f + wall; };
     std::printf("B. two rooms 2 x 1 x 1 split by a %.0f mm wall, lamp in room A, %u patches (cell %.0f mm)\n", wall * 1e3, n, p.grid.cell * 1e3);
