@@ -377,11 +377,6 @@ using IndirectFn = std::function<std::vector<glm::vec3>(const std::vector<glm::v
 
 int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings& r, const std::string& out, Stats& stats,
                  const IndirectFn& indirect_of = nullptr) {
-  {  // Fail on a bad output name before any work.
-    std::string ext = std::filesystem::path(out).extension().string();
-    for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
-    if (ext != ".png" && ext != ".exr") throw Error("the output must end in .png or .exr: '" + out + "'");
-  }
   std::vector<Light> lights = scene.lights;
   lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
   auto t0 = Clock::now();
@@ -555,6 +550,7 @@ int cmd_oneshot(int argc, char** argv) {
   allowed.push_back("radz");
   const Args args(argc, argv, allowed, {"quiet"});
   if (args.positional.size() != 2) throw Error("usage: radiosity SCENE OUT.(png|exr) [options] (see --help)");
+  check_image_path(args.positional[1]);  // fail on a bad output name before any work
   const RenderSettings r = render_settings(args, lights);
   const PrecomputeSettings ps = precompute_settings(args);
   Stats stats;
@@ -621,6 +617,7 @@ int cmd_render(int argc, char** argv) {
   std::vector<std::string> lights = take_lights(argc, argv);
   const Args args(argc, argv, kRenderOptions, {"quiet"});
   if (args.positional.size() != 3) throw Error("render needs SCENE FILE.radz OUT.(png|exr)");
+  check_image_path(args.positional[2]);
   const RenderSettings r = render_settings(args, lights);
   Stats stats;
   const Scene scene = load_scene(args.positional[0]);

@@ -140,6 +140,9 @@ glm::vec3 image_mean_linear(const std::string& path);
 
 // Writes a linear RGB image (rows top to bottom) by extension: .exr as linear half floats, .png as
 // 8-bit sRGB after multiplying by 2^exposure_ev (no tone curve; values above 1 clip). Atomic.
+// Throws Error unless `path` ends in .png or .exr (any case); write_image checks it too, commands
+// call it first so that a bad name fails before any work.
+void check_image_path(const std::string& path);
 void write_image(const std::string& path, int width, int height, const std::vector<float>& rgb, float exposure_ev);
 
 // Writes the scene as a binary glTF with one colour per triangle corner (COLOR_0, linear radiance

@@ -53,11 +53,23 @@ std::vector<float> read_image(const std::string& path, int& width, int& height) 
   return rgb;
 }
 
-void write_image(const std::string& path, int width, int height, const std::vector<float>& rgb, float exposure_ev) {
-  std::filesystem::path final_path(path);
-  std::string ext = final_path.extension().string();
+namespace {
+std::string lower_extension(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
   for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
-  if (ext != ".png" && ext != ".exr") throw Error(path, 0, "unknown image format '" + ext + "' (expected .png or .exr)");
+  return ext;
+}
+}  // namespace
+
+void check_image_path(const std::string& path) {
+  const std::string ext = lower_extension(path);
+  if (ext != ".png" && ext != ".exr") throw Error(path, 0, "the output must end in .png or .exr, not '" + ext + "'");
+}
+
+void write_image(const std::string& path, int width, int height, const std::vector<float>& rgb, float exposure_ev) {
+  check_image_path(path);
+  std::filesystem::path final_path(path);
+  const std::string ext = lower_extension(path);
   // Written beside the target under a temporary name with the same extension, then renamed.
   const std::string tmp = (final_path.parent_path() / ("." + final_path.stem().string() + ".tmp" + ext)).string();
   auto out = OIIO::ImageOutput::create(tmp);
