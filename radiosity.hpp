@@ -538,7 +538,6 @@ struct Vpls {
   // Bounce VPLs (struct of arrays): where, facing which way, and the flux they reflect
   // (incident flux x albedo); radiant intensity flux / pi max(0, normal . w).
   std::vector<glm::vec3> position, normal, flux;
-  std::vector<uint32_t> bounce;  // 1 for a first-bounce VPL
   float clamp = 0.0f;            // the clamping distance in effect
   size_t size() const { return position.size(); }
 };

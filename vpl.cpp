@@ -155,7 +155,6 @@ Vpls trace_vpls(const Scene& scene, const RayScene& rays, std::span<const Light>
       v.position.push_back(x);
       v.normal.push_back(n);
       v.flux.push_back(w.flux * rho);
-      v.bounce.push_back(bounce);
       if (w.rng.uniform() >= survive) continue;  // Russian roulette by albedo
       w.flux *= rho / survive;
       next_ray.push_back(Ray{x, cosine_direction(n, w.rng), eps, 1e30f});
