@@ -78,6 +78,7 @@ add_executable(radiosity_tests
 target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
 target_compile_definitions(radiosity_tests PRIVATE
   RADIOSITY_SAMPLES="${CMAKE_CURRENT_SOURCE_DIR}/samples"
+  RADIOSITY_SHARED="${CMAKE_CURRENT_SOURCE_DIR}/../shared"
   RADIOSITY_BINARY="$<TARGET_FILE:radiosity>")
 target_link_libraries(radiosity_tests PRIVATE radiosity_core Catch2::Catch2)
 add_dependencies(radiosity_tests radiosity)

@@ -27,44 +27,59 @@ namespace radiosity {
 // =============================================================================================
 namespace {
 
-// A convex polygon with room for a triangle clipped by the six planes of a box (at most 9 corners).
-struct Polygon {
-  glm::vec3 v[12];
-  int n = 0;
-  void add(glm::vec3 p) { v[n++] = p; }
-};
+// A planar polygon, corners in order. Any number of corners: cutting a convex polygon by k planes
+// adds up to k corners, and a real scene cuts a piece by as many walls as stand on it.
+using Polygon = std::vector<glm::vec3>;
 
-// Splits `in` by the plane p[axis] = value into the parts below and above (Sutherland-Hodgman).
-void split(const Polygon& in, int axis, float value, Polygon& below, Polygon& above) {
-  below.n = above.n = 0;
-  for (int i = 0; i < in.n; ++i) {
-    glm::vec3 a = in.v[i], b = in.v[(i + 1) % in.n];
-    float da = a[axis] - value, db = b[axis] - value;
-    if (da <= 0.0f) below.add(a);
-    if (da >= 0.0f) above.add(a);
+// Splits `in` by a plane given as the signed distance of each corner (Sutherland-Hodgman): corners
+// at distance <= 0 go below, >= 0 above, and every edge that crosses gets its crossing point on
+// both sides (passed through `snap`, which may put it exactly on an axis plane).
+template <class Distance, class Snap>
+void split(const Polygon& in, Distance distance, Snap snap, Polygon& below, Polygon& above) {
+  below.clear();
+  above.clear();
+  const size_t n = in.size();
+  if (n == 0) return;
+  float db = distance(in[0]);
+  for (size_t i = 0; i < n; ++i) {
+    const glm::vec3 a = in[i], b = in[(i + 1) % n];
+    const float da = db;
+    db = distance(b);
+    if (da <= 0.0f) below.push_back(a);
+    if (da >= 0.0f) above.push_back(a);
     if ((da < 0.0f && db > 0.0f) || (da > 0.0f && db < 0.0f)) {
       glm::vec3 x = a + (b - a) * (da / (da - db));
-      x[axis] = value;  // exactly on the plane, so neighbouring pieces share the edge
-      below.add(x);
-      above.add(x);
+      snap(x);
+      below.push_back(x);
+      above.push_back(x);
     }
   }
 }
 
 // Area of a planar polygon with unit normal n, and its centroid (fan triangulation).
-float polygon_area(const Polygon& p, glm::vec3 n, glm::vec3* centroid) {
+float polygon_area(const glm::vec3* v, size_t count, glm::vec3 n, glm::vec3* centroid) {
   double area = 0.0;
   glm::dvec3 c(0.0);
-  for (int k = 1; k + 1 < p.n; ++k) {
-    double a = 0.5 * glm::dot(glm::cross(p.v[k] - p.v[0], p.v[k + 1] - p.v[0]), n);
+  for (size_t k = 1; k + 1 < count; ++k) {
+    double a = 0.5 * glm::dot(glm::cross(v[k] - v[0], v[k + 1] - v[0]), n);
     area += a;
-    c += a * glm::dvec3(p.v[0] + p.v[k] + p.v[k + 1]) / 3.0;
+    c += a * glm::dvec3(v[0] + v[k] + v[k + 1]) / 3.0;
   }
-  if (centroid) *centroid = area > 0.0 ? glm::vec3(c / area) : p.v[0];
+  if (centroid) *centroid = area > 0.0 ? glm::vec3(c / area) : v[0];
   return float(area);
 }
 
 }  // namespace
+
+void split_polygon(std::span<const glm::vec3> in, glm::vec3 n, float d, std::vector<glm::vec3>& below,
+                   std::vector<glm::vec3>& above) {
+  const Polygon poly(in.begin(), in.end());
+  split(poly, [&](glm::vec3 x) { return glm::dot(n, x) - d; }, [](glm::vec3&) {}, below, above);
+}
+
+double polygon_area(std::span<const glm::vec3> polygon, glm::vec3 n) {
+  return polygon.size() < 3 ? 0.0 : polygon_area(polygon.data(), polygon.size(), n, nullptr);
+}
 
 // =============================================================================================
 // Stage 1: voxel simplification into patches (paper 3.1 step 1)
@@ -77,7 +92,7 @@ glm::ivec3 VoxelGrid::cell_of(glm::vec3 p) const {
 
 namespace {
 
-// One triangle's part inside one voxel.
+// One triangle's part inside one voxel (or, after the cut along walls, a part of that part).
 struct Piece {
   uint32_t voxel;
   uint32_t triangle;
@@ -104,56 +119,62 @@ VoxelGrid make_grid(const Bounds& b, float cell) {
 }
 
 // Clips every triangle to the voxels it crosses: first into slabs along x, then each slab along y,
-// then along z. Pieces below a millionth of a cell face in area are rounding slivers and are dropped.
+// then along z. Every piece of positive area is kept (a surface's slivers along cell faces depend on
+// its tessellation; cut_and_group drops only whole surfaces below rounding size). O(T + pieces), in parallel over triangles; the sort by (voxel, triangle) makes it deterministic.
 Voxelization voxelize(const Scene& scene, const VoxelGrid& grid) {
   const uint32_t nt = uint32_t(scene.triangles.size());
-  tbb::enumerable_thread_specific<Voxelization> local;
-  const float min_area = 1e-6f * grid.cell * grid.cell;
+  struct Local {
+    Voxelization out;
+    Polygon rest[3], below[3], above[3];  // one set of buffers per axis of the recursion
+  };
+  tbb::enumerable_thread_specific<Local> local;
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nt, 256), [&](const tbb::blocked_range<uint32_t>& r) {
-    Voxelization& out = local.local();
+    Local& lc = local.local();
+    Voxelization& out = lc.out;
+    Polygon tri(3);
     for (uint32_t t = r.begin(); t != r.end(); ++t) {
       glm::vec3 n = glm::normalize(scene.cross(t));
-      Polygon tri;
-      for (int k = 0; k < 3; ++k) tri.add(scene.vertex(t, k));
-      glm::vec3 lo = glm::min(tri.v[0], glm::min(tri.v[1], tri.v[2]));
-      glm::vec3 hi = glm::max(tri.v[0], glm::max(tri.v[1], tri.v[2]));
-      glm::ivec3 c0 = grid.cell_of(lo), c1 = grid.cell_of(hi);
-      // Recursive slab split, one axis at a time; `rest` is what lies above the planes cut so far.
-      auto slabs = [&](const Polygon& poly, int axis, auto&& next) {
-        Polygon rest = poly, below, above;
-        for (int i = c0[axis]; i <= c1[axis] && rest.n >= 3; ++i) {
+      for (int k = 0; k < 3; ++k) tri[k] = scene.vertex(t, k);
+      const glm::ivec3 c0 = grid.cell_of(glm::min(tri[0], glm::min(tri[1], tri[2])));
+      const glm::ivec3 c1 = grid.cell_of(glm::max(tri[0], glm::max(tri[1], tri[2])));
+      glm::ivec3 cell;
+      // Slab split along `axis`; `rest` is what lies above the planes cut so far.
+      auto slabs = [&](auto&& self, const Polygon& poly, int axis) -> void {
+        Polygon& rest = lc.rest[axis];
+        rest = poly;
+        for (int i = c0[axis]; i <= c1[axis] && rest.size() >= 3; ++i) {
+          const Polygon* part = &rest;
           if (i < c1[axis]) {
-            split(rest, axis, grid.origin[axis] + float(i + 1) * grid.cell, below, above);
-            rest = above;
-          } else {
-            below = rest;
+            const float plane = grid.origin[axis] + float(i + 1) * grid.cell;
+            split(rest, [&](glm::vec3 x) { return x[axis] - plane; },
+                  [&](glm::vec3& x) { x[axis] = plane; },  // exactly on the plane: neighbours share the edge
+                  lc.below[axis], lc.above[axis]);
+            std::swap(rest, lc.above[axis]);
+            part = &lc.below[axis];
           }
-          if (below.n >= 3) next(below, i);
+          if (part->size() < 3) continue;
+          cell[axis] = i;
+          if (axis < 2) {
+            self(self, *part, axis + 1);
+            continue;
+          }
+          Piece piece;
+          piece.area = polygon_area(part->data(), part->size(), n, &piece.centroid);
+          if (!(piece.area > 0.0f)) continue;
+          piece.voxel = grid.linear(cell);
+          piece.triangle = t;
+          piece.poly_begin = uint32_t(out.corners.size());
+          piece.poly_count = uint32_t(part->size());
+          out.corners.insert(out.corners.end(), part->begin(), part->end());
+          out.pieces.push_back(piece);
         }
       };
-      glm::ivec3 cell;
-      slabs(tri, 0, [&](const Polygon& px, int ix) {
-        cell.x = ix;
-        slabs(px, 1, [&](const Polygon& py, int iy) {
-          cell.y = iy;
-          slabs(py, 2, [&](const Polygon& pz, int iz) {
-            cell.z = iz;
-            Piece piece;
-            piece.area = polygon_area(pz, n, &piece.centroid);
-            if (!(piece.area > min_area)) return;
-            piece.voxel = grid.linear(cell);
-            piece.triangle = t;
-            piece.poly_begin = uint32_t(out.corners.size());
-            piece.poly_count = uint32_t(pz.n);
-            out.corners.insert(out.corners.end(), pz.v, pz.v + pz.n);
-            out.pieces.push_back(piece);
-          });
-        });
-      });
+      slabs(slabs, tri, 0);
     }
   });
   Voxelization all;
-  for (Voxelization& v : local) {
+  for (Local& lc : local) {
+    Voxelization& v = lc.out;
     uint32_t shift = uint32_t(all.corners.size());
     for (Piece p : v.pieces) {
       p.poly_begin += shift;
@@ -161,154 +182,323 @@ Voxelization voxelize(const Scene& scene, const VoxelGrid& grid) {
     }
     all.corners.insert(all.corners.end(), v.corners.begin(), v.corners.end());
   }
-  // The thread schedule decides the order above; sorting makes the result deterministic.
   tbb::parallel_sort(all.pieces.begin(), all.pieces.end(), [](const Piece& a, const Piece& b) {
     return a.voxel != b.voxel ? a.voxel < b.voxel : a.triangle < b.triangle;
   });
   return all;
 }
 
-// Splits, inside each voxel, every piece that a crossing wall stands on: a piece Q of strongly
-// different orientation whose plane cuts piece P and which reaches P's plane. A floor under a wall
-// thinner than a voxel becomes one piece on each side (and one under the wall), so grouping can keep
-// the two rooms apart. Run after voxelize; keeps the voxel order.
-void split_at_walls(const Scene& scene, Voxelization& vox, float cell) {
-  const float eps = 1e-4f * cell, min_area = 1e-6f * cell * cell;  // as voxelize: smaller is rounding
-  std::vector<Piece> out;
-  out.reserve(vox.pieces.size());
+// One surface of a voxel: the pieces that lie in one plane (within a quarter cell), face one way
+// (within the angle) and emit the same radiance. Tessellation disappears here: a wall in 2 triangles
+// and the same wall in 20,000 are one surface with the same plane and outline.
+struct Surface {
+  glm::vec3 normal;          // area-weighted mean, unit
+  float offset;              // plane dot(normal, x) = offset through the area-weighted centroid
+  std::vector<glm::vec3> hull;  // convex outline in that plane, counter-clockwise about the normal
+  std::vector<uint32_t> cutters;  // surfaces that stand on this one (see cut_and_group)
+  double area = 0.0;
+};
+
+// Convex hull of points projected onto the plane (n, offset), counter-clockwise about n (Andrew's
+// monotone chain, O(m log m)). Fewer than three corners when the points are collinear.
+std::vector<glm::vec3> plane_hull(std::span<const glm::vec3> points, glm::vec3 n, float offset) {
+  glm::vec3 t, b;
+  basis(n, t, b);  // t x b = n: counter-clockwise in (t, b) is counter-clockwise about n
+  std::vector<glm::dvec2> p(points.size());
+  for (size_t k = 0; k < points.size(); ++k) p[k] = {glm::dot(points[k], t), glm::dot(points[k], b)};
+  std::sort(p.begin(), p.end(), [](glm::dvec2 a, glm::dvec2 c) { return a.x != c.x ? a.x < c.x : a.y < c.y; });
+  p.erase(std::unique(p.begin(), p.end()), p.end());
+  auto turn = [](glm::dvec2 o, glm::dvec2 a, glm::dvec2 c) { return (a.x - o.x) * (c.y - o.y) - (a.y - o.y) * (c.x - o.x); };
+  std::vector<glm::dvec2> h(2 * p.size() + 1);
+  size_t k = 0;
+  for (size_t i = 0; i < p.size(); ++i) {  // lower chain
+    while (k >= 2 && turn(h[k - 2], h[k - 1], p[i]) <= 0.0) --k;
+    h[k++] = p[i];
+  }
+  for (size_t i = p.size() - 1, lower = k + 1; i-- > 0;) {  // upper chain
+    while (k >= lower && turn(h[k - 2], h[k - 1], p[i]) <= 0.0) --k;
+    h[k++] = p[i];
+  }
+  if (k > 1) --k;  // the last point repeats the first
+  std::vector<glm::vec3> out;
+  if (p.size() < 3 || k < 3) return out;
+  for (size_t i = 0; i < k; ++i) out.push_back(offset * n + float(h[i].x) * t + float(h[i].y) * b);
+  return out;
+}
+
+// Signed distances of `points` to the plane (n, offset): their range.
+std::pair<float, float> distance_range(std::span<const glm::vec3> points, glm::vec3 n, float offset) {
+  float lo = INFINITY, hi = -INFINITY;
+  for (const glm::vec3& x : points) {
+    const float d = glm::dot(n, x) - offset;
+    lo = std::min(lo, d), hi = std::max(hi, d);
+  }
+  return {lo, hi};
+}
+
+// Whether the segment a-b crosses the convex polygon `hull` of the plane (n, offset).
+bool segment_crosses(glm::vec3 a, glm::vec3 b, const std::vector<glm::vec3>& hull, glm::vec3 n, float offset) {
+  const float da = glm::dot(n, a) - offset, db = glm::dot(n, b) - offset;
+  if ((da > 0.0f) == (db > 0.0f) || da == db) return false;
+  const glm::vec3 x = a + (b - a) * (da / (da - db));
+  for (size_t k = 0; k < hull.size(); ++k)
+    if (glm::dot(glm::cross(hull[(k + 1) % hull.size()] - hull[k], x - hull[k]), n) < 0.0f) return false;
+  return true;
+}
+
+// The pieces of one voxel after the cut along walls, each with its patch (numbered from 0 within the
+// voxel). Corners are local to the voxel.
+struct VoxelPatches {
+  std::vector<Piece> pieces;
+  std::vector<glm::vec3> corners;
+  std::vector<uint32_t> patch;
+  uint32_t patch_count = 0;
+};
+
+// Cuts and groups the pieces [first, last) of one voxel into patches:
+// 1. Surfaces: a piece joins the first surface whose first piece has a normal within the angle, a
+//    plane within a quarter cell (two parallel layers, such as the Cornell light 1 cm below the
+//    ceiling, stay apart: merged, the layer behind would hide part of the patch) and the same emitted
+//    radiance (an emitter's light must not spread over the surface around it).
+// 2. Walls: surface W stands on surface P when it is steep to it (|n_P . n_W| <= 1/2), its plane
+//    cuts P's outline and its outline reaches P's plane. Every piece of P is cut along the planes of
+//    the walls that stand on P, so each part lies on one side of each wall (a floor under a wall
+//    thinner than a voxel becomes one part on each side, and one under the wall).
+// 3. Cells: the parts of P on the same sides of all its walls. A cell joins the first patch of P
+//    whose first cell it can see: the segment between their centroids, lifted just off P, crosses no
+//    wall's outline. Two sides of a thin wall never join (opposite normals), nor the rooms on its two
+//    sides; a floor that only runs past the end of a wall stays one patch.
+// Cost: O(p s + s^2 h + c^2 w) for p pieces, s surfaces, hulls of h corners, c cells and w walls:
+// linear in the pieces, since s, c and w follow the scene's shape within the voxel, not its tessellation.
+void cut_and_group(const Scene& scene, const Voxelization& vox, size_t first, size_t last, float cos_max, float cell,
+                   VoxelPatches& out) {
+  const float eps = 1e-4f * cell, min_area = 1e-6f * cell * cell;  // smaller is rounding
+  // A cell of the cut below a thousandth of a cell face (the end of a surface that runs a hair past
+  // a wall) joins its surface's first patch instead of becoming a patch of its own: it could leak at
+  // most that much area's light, and a patch that small only adds a noisy row to F.
+  const float min_cell_area = 1e-3f * cell * cell;
+  const size_t count = last - first;
   auto normal_of = [&](const Piece& p) { return glm::normalize(scene.cross(p.triangle)); };
-  auto polygon_of = [&](const Piece& p) {
-    Polygon poly;
-    for (uint32_t k = 0; k < p.poly_count && k < 12; ++k) poly.add(vox.corners[p.poly_begin + k]);
-    return poly;
-  };
-  for (size_t i = 0; i < vox.pieces.size();) {
-    size_t end = i;
-    while (end < vox.pieces.size() && vox.pieces[end].voxel == vox.pieces[i].voxel) ++end;
-    const size_t first_out = out.size();
-    for (size_t k = i; k < end; ++k) out.push_back(vox.pieces[k]);
-    // The walls: the voxel's original pieces (cutting by cut pieces adds nothing).
-    for (size_t q = i; q < end; ++q) {
-      const Piece& wall = vox.pieces[q];
-      const glm::vec3 nq = normal_of(wall);
-      const Polygon wq = polygon_of(wall);
-      const float dq = glm::dot(nq, wq.v[0]);
-      for (size_t k = first_out; k < out.size(); ++k) {
-        const Piece p = out[k];
-        if (p.triangle == wall.triangle) continue;
-        const glm::vec3 np = normal_of(p);
-        if (std::abs(glm::dot(np, nq)) > 0.5f) continue;
-        const Polygon pp = polygon_of(p);
-        float lo = INFINITY, hi = -INFINITY;
-        for (int v = 0; v < pp.n; ++v) {
-          const float d = glm::dot(nq, pp.v[v]) - dq;
-          lo = std::min(lo, d), hi = std::max(hi, d);
-        }
-        if (!(lo < -eps && hi > eps)) continue;  // the wall's plane does not cut this piece
-        // The wall must reach the piece's plane (stand on it or pass through it).
-        const float dp = glm::dot(np, pp.v[0]);
-        float wlo = INFINITY, whi = -INFINITY;
-        for (int v = 0; v < wq.n; ++v) {
-          const float d = glm::dot(np, wq.v[v]) - dp;
-          wlo = std::min(wlo, d), whi = std::max(whi, d);
-        }
-        if (wlo > eps || whi < -eps) continue;
-        // Split along the wall's plane: express the cut as an axis-free plane split.
-        Polygon below, above;
-        below.n = above.n = 0;
-        for (int v = 0; v < pp.n; ++v) {
-          const glm::vec3 a = pp.v[v], b = pp.v[(v + 1) % pp.n];
-          const float da = glm::dot(nq, a) - dq, db = glm::dot(nq, b) - dq;
-          if (da <= 0.0f) below.add(a);
-          if (da >= 0.0f) above.add(a);
-          if ((da < 0.0f && db > 0.0f) || (da > 0.0f && db < 0.0f)) {
-            const glm::vec3 x = a + (b - a) * (da / (da - db));
-            below.add(x);
-            above.add(x);
-          }
-        }
-        Piece parts[2] = {p, p};
-        const Polygon* polys[2] = {&below, &above};
-        int kept = 0;
-        for (int h = 0; h < 2; ++h) {
-          if (polys[h]->n < 3) continue;
-          Piece part = p;
-          part.area = polygon_area(*polys[h], np, &part.centroid);
-          if (!(part.area > min_area)) continue;
-          part.poly_begin = uint32_t(vox.corners.size());
-          part.poly_count = uint32_t(polys[h]->n);
-          vox.corners.insert(vox.corners.end(), polys[h]->v, polys[h]->v + polys[h]->n);
-          parts[kept++] = part;
-        }
-        if (kept == 0) continue;
-        out[k] = parts[0];
-        if (kept == 2) out.push_back(parts[1]);
-      }
-    }
-    i = end;
-  }
-  vox.pieces.swap(out);
-}
+  auto corners_of = [&](const Piece& p) { return std::span<const glm::vec3>(&vox.corners[p.poly_begin], p.poly_count); };
 
-// Whether a wall piece of the voxel [first, last) lies between the points a and b (the segment
-// crosses the wall's polygon), so that surfaces on its two sides stay apart.
-bool blocked(const Scene& scene, const Voxelization& vox, size_t first, size_t last, glm::vec3 a, glm::vec3 b, glm::vec3 n) {
-  for (size_t q = first; q < last; ++q) {
-    const Piece& w = vox.pieces[q];
-    const glm::vec3 nq = glm::normalize(scene.cross(w.triangle));
-    if (std::abs(glm::dot(nq, n)) > 0.9f) continue;  // parallel surfaces are not walls between them
-    const glm::vec3* v = &vox.corners[w.poly_begin];
-    const float dq = glm::dot(nq, v[0]);
-    const float da = glm::dot(nq, a) - dq, db = glm::dot(nq, b) - dq;
-    if ((da > 0.0f) == (db > 0.0f) || da == db) continue;
-    const glm::vec3 x = a + (b - a) * (da / (da - db));
-    bool inside = true;
-    for (uint32_t k = 0; k < w.poly_count && inside; ++k)
-      inside = glm::dot(glm::cross(v[(k + 1) % w.poly_count] - v[k], x - v[k]), nq) >= 0.0f;
-    if (inside) return true;
-  }
-  return false;
-}
-
-// Groups the pieces of each voxel; returns the patch index of every piece. A piece joins the first
-// patch of its voxel whose first piece (the seed) has (1) a normal within the angle, (2) its plane
-// within a quarter cell (two parallel layers, such as the Cornell light 1 cm below the ceiling, stay
-// apart: merged, the layer behind would hide part of the patch) and (3) the same emitted radiance
-// (an emitter's light must not be spread over the surface around it), and (4) no wall piece of the
-// voxel between the two (split_at_walls cut the pieces along such walls).
-std::vector<uint32_t> group_pieces(const Scene& scene, const Voxelization& vox, float cos_max, float cell,
-                                   uint32_t* patch_count) {
-  std::vector<uint32_t> patch_of(vox.pieces.size());
-  uint32_t next = 0;
+  // 1. Surfaces.
   struct Seed {
     glm::vec3 normal, point, emission;
-    uint32_t patch;
   };
-  std::vector<Seed> clusters;
-  for (size_t i = 0; i < vox.pieces.size();) {
-    size_t end = i;
-    while (end < vox.pieces.size() && vox.pieces[end].voxel == vox.pieces[i].voxel) ++end;
-    clusters.clear();
-    for (size_t k = i; k < end; ++k) {
-      const Piece& piece = vox.pieces[k];
-      const glm::vec3 n = glm::normalize(scene.cross(piece.triangle));
-      const glm::vec3 e = scene.materials[scene.triangle_material[piece.triangle]].emission;
-      uint32_t patch = UINT32_MAX;
-      const float lift = 1e-3f * cell;  // just above the surfaces, so a wall standing on them is crossed
-      for (const Seed& c : clusters)
-        if (glm::dot(c.normal, n) >= cos_max && std::abs(glm::dot(piece.centroid - c.point, c.normal)) <= 0.25f * cell &&
-            c.emission == e && !blocked(scene, vox, i, end, c.point + lift * c.normal, piece.centroid + lift * n, n)) {
-          patch = c.patch;
-          break;
-        }
-      if (patch == UINT32_MAX) {
-        patch = next++;
-        clusters.push_back({n, piece.centroid, e, patch});
-      }
-      patch_of[k] = patch;
-    }
-    i = end;
+  std::vector<Seed> seeds;
+  std::vector<uint32_t> surface_of(count);
+  for (size_t k = 0; k < count; ++k) {
+    const Piece& piece = vox.pieces[first + k];
+    const glm::vec3 n = normal_of(piece);
+    const glm::vec3 e = scene.materials[scene.triangle_material[piece.triangle]].emission;
+    uint32_t s = 0;
+    while (s < seeds.size() && !(glm::dot(seeds[s].normal, n) >= cos_max &&
+                                 std::abs(glm::dot(piece.centroid - seeds[s].point, seeds[s].normal)) <= 0.25f * cell &&
+                                 seeds[s].emission == e))
+      ++s;
+    if (s == seeds.size()) seeds.push_back({n, piece.centroid, e});
+    surface_of[k] = s;
   }
+  const uint32_t ns = uint32_t(seeds.size());
+  std::vector<Surface> surfaces(ns);
+  {
+    std::vector<glm::dvec3> normal_sum(ns, glm::dvec3(0.0)), centroid_sum(ns, glm::dvec3(0.0));
+    std::vector<double> area(ns, 0.0);
+    std::vector<std::vector<glm::vec3>> points(ns);
+    for (size_t k = 0; k < count; ++k) {
+      const Piece& piece = vox.pieces[first + k];
+      const uint32_t s = surface_of[k];
+      normal_sum[s] += double(piece.area) * glm::dvec3(normal_of(piece));
+      centroid_sum[s] += double(piece.area) * glm::dvec3(piece.centroid);
+      area[s] += piece.area;
+      const auto c = corners_of(piece);
+      points[s].insert(points[s].end(), c.begin(), c.end());
+    }
+    for (uint32_t s = 0; s < ns; ++s) {
+      const glm::dvec3 nsum = normal_sum[s];
+      surfaces[s].normal = glm::length(nsum) > 0.0 ? glm::vec3(glm::normalize(nsum)) : seeds[s].normal;
+      surfaces[s].offset = glm::dot(surfaces[s].normal, glm::vec3(centroid_sum[s] / area[s]));
+      surfaces[s].hull = plane_hull(points[s], surfaces[s].normal, surfaces[s].offset);
+      surfaces[s].area = area[s];
+    }
+  }
+
+  // 2. Walls.
+  for (uint32_t p = 0; p < ns; ++p) {
+    Surface& sp = surfaces[p];
+    if (sp.hull.empty()) continue;
+    for (uint32_t w = 0; w < ns; ++w) {
+      const Surface& sw = surfaces[w];
+      if (w == p || sw.hull.empty() || std::abs(glm::dot(sp.normal, sw.normal)) > 0.5f) continue;
+      const auto [lo, hi] = distance_range(sp.hull, sw.normal, sw.offset);
+      if (!(lo < -eps && hi > eps)) continue;  // the wall's plane does not cut P
+      const auto [wlo, whi] = distance_range(sw.hull, sp.normal, sp.offset);
+      if (wlo > eps || whi < -eps) continue;  // the wall does not reach P's plane
+      sp.cutters.push_back(w);
+    }
+  }
+
+  // Cut every piece along its surface's walls; each part remembers its side of each wall (bit k for
+  // wall k of the surface, kept as a byte string so that any number of walls works).
+  struct Part {
+    Piece piece;
+    uint32_t surface;
+    std::string sides;
+  };
+  std::vector<Part> parts, next;
+  std::vector<glm::vec3> corners;  // of the parts made here
+  Polygon poly, below, above;
+  auto add_part = [&](const Part& from, const Polygon& shape, float area, glm::vec3 centroid, char side) {
+    Part part = from;
+    part.piece.area = area;
+    part.piece.centroid = centroid;
+    part.piece.poly_begin = uint32_t(corners.size());
+    part.piece.poly_count = uint32_t(shape.size());
+    corners.insert(corners.end(), shape.begin(), shape.end());
+    part.sides.push_back(side);
+    next.push_back(std::move(part));
+  };
+  for (size_t k = 0; k < count; ++k) {
+    // A surface below a millionth of a cell face is rounding (a triangle grazing the voxel): dropped.
+    if (!(surfaces[surface_of[k]].area > min_area)) continue;
+    Piece piece = vox.pieces[first + k];
+    const auto c = corners_of(piece);
+    piece.poly_begin = uint32_t(corners.size());
+    corners.insert(corners.end(), c.begin(), c.end());
+    parts.push_back({piece, surface_of[k], {}});
+  }
+  // Walls are applied one at a time to all parts of their surface (the k-th wall of each surface in
+  // round k), so a part's side string grows by one byte per wall of its surface.
+  size_t rounds = 0;
+  for (const Surface& sf : surfaces) rounds = std::max(rounds, sf.cutters.size());
+  for (size_t round = 0; round < rounds; ++round) {
+    next.clear();
+    for (const Part& part : parts) {
+      const Surface& sf = surfaces[part.surface];
+      if (round >= sf.cutters.size()) {
+        next.push_back(part);
+        continue;
+      }
+      const Surface& wall = surfaces[sf.cutters[round]];
+      const glm::vec3 np = normal_of(part.piece);
+      poly.assign(corners.begin() + part.piece.poly_begin, corners.begin() + part.piece.poly_begin + part.piece.poly_count);
+      const auto [lo, hi] = distance_range(poly, wall.normal, wall.offset);
+      char side = 0;
+      if (hi <= eps && lo >= -eps) side = glm::dot(wall.normal, part.piece.centroid) - wall.offset >= 0.0f ? 1 : 0;
+      else if (lo >= -eps) side = 1;
+      else if (hi <= eps) side = 0;
+      else {
+        split(poly, [&](glm::vec3 x) { return glm::dot(wall.normal, x) - wall.offset; }, [](glm::vec3&) {}, below, above);
+        glm::vec3 cb, ca;
+        const float ab = below.size() >= 3 ? polygon_area(below.data(), below.size(), np, &cb) : 0.0f;
+        const float aa = above.size() >= 3 ? polygon_area(above.data(), above.size(), np, &ca) : 0.0f;
+        if (ab > min_area && aa > min_area) {
+          add_part(part, below, ab, cb, 0);
+          add_part(part, above, aa, ca, 1);
+          continue;
+        }
+        side = aa > ab ? 1 : 0;  // a rounding sliver on one side: the piece stays whole, area kept
+      }
+      Part whole = part;
+      whole.sides.push_back(side);
+      next.push_back(std::move(whole));
+    }
+    std::swap(parts, next);
+  }
+
+  // 3. Cells, in a canonical order (surface, then sides), and the patches that join them.
+  std::vector<uint32_t> order(parts.size());
+  std::iota(order.begin(), order.end(), 0u);
+  std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
+    if (parts[a].surface != parts[b].surface) return parts[a].surface < parts[b].surface;
+    if (parts[a].sides != parts[b].sides) return parts[a].sides < parts[b].sides;
+    return a < b;
+  });
+  struct Cell {
+    uint32_t surface;
+    const std::string* sides;
+    glm::dvec3 centroid_sum{0.0};
+    double area = 0.0;
+    uint32_t patch = 0;
+  };
+  std::vector<Cell> cells;
+  std::vector<uint32_t> cell_of(parts.size());
+  for (uint32_t i : order) {
+    const Part& part = parts[i];
+    if (cells.empty() || cells.back().surface != part.surface || *cells.back().sides != part.sides)
+      cells.push_back({part.surface, &part.sides});
+    cells.back().centroid_sum += double(part.piece.area) * glm::dvec3(part.piece.centroid);
+    cells.back().area += part.piece.area;
+    cell_of[i] = uint32_t(cells.size() - 1);
+  }
+  std::vector<uint32_t> seed_cells;  // first cell of each patch
+  for (size_t c = 0; c < cells.size(); ++c) {
+    Cell& cl = cells[c];
+    const Surface& sf = surfaces[cl.surface];
+    const glm::vec3 lift = 1e-3f * cell * sf.normal;  // just above P, so a wall standing on it is crossed
+    const glm::vec3 a = glm::vec3(cl.centroid_sum / cl.area) + lift;
+    uint32_t patch = UINT32_MAX;
+    for (uint32_t q = 0; q < seed_cells.size() && patch == UINT32_MAX; ++q) {
+      const Cell& seed = cells[seed_cells[q]];
+      if (seed.surface != cl.surface) continue;
+      if (!(cl.area > min_cell_area)) {  // a sliver of the cut: not a room of its own
+        patch = seed.patch;
+        break;
+      }
+      const glm::vec3 b = glm::vec3(seed.centroid_sum / seed.area) + lift;
+      bool blocked = false;
+      for (size_t w = 0; w < sf.cutters.size() && !blocked; ++w) {
+        if ((*seed.sides)[w] == (*cl.sides)[w]) continue;
+        const Surface& wall = surfaces[sf.cutters[w]];
+        blocked = segment_crosses(a, b, wall.hull, wall.normal, wall.offset);
+      }
+      if (!blocked) patch = seed.patch;
+    }
+    if (patch == UINT32_MAX) {
+      patch = uint32_t(seed_cells.size());
+      seed_cells.push_back(uint32_t(c));
+    }
+    cl.patch = patch;
+  }
+
+  out.pieces.clear();
+  out.corners = std::move(corners);
+  out.patch.clear();
+  for (uint32_t i = 0; i < parts.size(); ++i) {
+    out.pieces.push_back(parts[i].piece);
+    out.patch.push_back(cells[cell_of[i]].patch);
+  }
+  out.patch_count = uint32_t(seed_cells.size());
+}
+
+// Cuts and groups every voxel (cut_and_group), in parallel over voxels; returns the patch of every
+// piece of the new voxelization, patches numbered in voxel order. O(pieces) plus the sort of voxelize.
+std::vector<uint32_t> group_voxels(const Scene& scene, Voxelization& vox, float cos_max, float cell, uint32_t* patch_count) {
+  std::vector<size_t> run_begin;  // first piece of each occupied voxel
+  for (size_t i = 0; i < vox.pieces.size(); ++i)
+    if (i == 0 || vox.pieces[i].voxel != vox.pieces[i - 1].voxel) run_begin.push_back(i);
+  run_begin.push_back(vox.pieces.size());
+  const size_t runs = run_begin.size() - 1;
+  std::vector<VoxelPatches> result(runs);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, runs, 16), [&](const tbb::blocked_range<size_t>& r) {
+    for (size_t v = r.begin(); v != r.end(); ++v) cut_and_group(scene, vox, run_begin[v], run_begin[v + 1], cos_max, cell, result[v]);
+  });
+  Voxelization all;
+  std::vector<uint32_t> patch_of;
+  uint32_t next = 0;
+  for (VoxelPatches& vp : result) {
+    const uint32_t shift = uint32_t(all.corners.size());
+    for (size_t k = 0; k < vp.pieces.size(); ++k) {
+      Piece p = vp.pieces[k];
+      p.poly_begin += shift;
+      all.pieces.push_back(p);
+      patch_of.push_back(next + vp.patch[k]);
+    }
+    all.corners.insert(all.corners.end(), vp.corners.begin(), vp.corners.end());
+    next += vp.patch_count;
+    vp = VoxelPatches{};
+  }
+  vox = std::move(all);
   *patch_count = next;
   return patch_of;
 }
@@ -333,8 +523,7 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
   auto attempt = [&](float c) {
     grid = make_grid(scene.bounds, c);
     vox = voxelize(scene, grid);
-    split_at_walls(scene, vox, c);
-    patch_of = group_pieces(scene, vox, cos_max, c, &n);
+    patch_of = group_voxels(scene, vox, cos_max, c, &n);
   };
   if (options.patch_budget == 0) {
     attempt(cell);
@@ -389,22 +578,6 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
     }
   }
 
-  // Which patch each (triangle, voxel) piece went to, per triangle and sorted by voxel.
-  const uint32_t nt = uint32_t(scene.triangles.size());
-  out.piece_begin.assign(nt + 1, 0);
-  for (const Piece& p : vox.pieces) out.piece_begin[p.triangle + 1]++;
-  std::partial_sum(out.piece_begin.begin(), out.piece_begin.end(), out.piece_begin.begin());
-  out.piece_voxel.resize(vox.pieces.size());
-  out.piece_patch.resize(vox.pieces.size());
-  {
-    std::vector<uint32_t> fill(out.piece_begin.begin(), out.piece_begin.end() - 1);
-    for (size_t k = 0; k < vox.pieces.size(); ++k) {  // pieces are sorted by voxel already
-      uint32_t at = fill[vox.pieces[k].triangle]++;
-      out.piece_voxel[at] = vox.pieces[k].voxel;
-      out.piece_patch[at] = patch_of[k];
-    }
-  }
-
   // The clipped geometry of each patch as triangles (fans of its pieces), with cumulative areas.
   std::vector<uint32_t> first_piece(n + 1, 0);  // pieces of patch i, via an index sorted by patch
   std::vector<uint32_t> by_patch(vox.pieces.size());
@@ -414,12 +587,14 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
     std::vector<uint32_t> fill(first_piece.begin(), first_piece.end() - 1);
     for (uint32_t k = 0; k < patch_of.size(); ++k) by_patch[fill[patch_of[k]]++] = k;
   }
+  std::vector<uint32_t> fan_of_piece(vox.pieces.size() + 1);  // piece k's fans begin here (in patch order)
   out.fan_begin.assign(n + 1, 0);
   for (uint32_t i = 0; i < n; ++i) {
     const uint32_t first = uint32_t(out.fan_a.size());
     double cum = 0.0;
     for (uint32_t q = first_piece[i]; q < first_piece[i + 1]; ++q) {
       const Piece& p = vox.pieces[by_patch[q]];
+      fan_of_piece[by_patch[q]] = uint32_t(out.fan_a.size());
       const glm::vec3 tn = glm::normalize(scene.cross(p.triangle));
       const glm::vec3* v = &vox.corners[p.poly_begin];
       for (uint32_t k = 1; k + 1 < p.poly_count; ++k) {
@@ -436,6 +611,31 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
     for (size_t f = first; f < out.fan_cdf.size(); ++f) out.fan_cdf[f] = float(out.fan_cdf[f] / cum);
     out.fan_cdf.back() = 1.0f;
     out.fan_begin[i + 1] = uint32_t(out.fan_a.size());
+  }
+
+  // Which patch each (triangle, voxel) piece went to, per triangle and sorted by voxel, with the
+  // piece's own fans (a triangle cut along a wall has several pieces in one voxel).
+  const uint32_t nt = uint32_t(scene.triangles.size());
+  out.piece_begin.assign(nt + 1, 0);
+  for (const Piece& p : vox.pieces) out.piece_begin[p.triangle + 1]++;
+  std::partial_sum(out.piece_begin.begin(), out.piece_begin.end(), out.piece_begin.begin());
+  out.piece_voxel.resize(vox.pieces.size());
+  out.piece_patch.resize(vox.pieces.size());
+  out.piece_fan_begin.resize(vox.pieces.size());
+  out.piece_fan_end.resize(vox.pieces.size());
+  {
+    std::vector<uint32_t> fill(out.piece_begin.begin(), out.piece_begin.end() - 1);
+    std::vector<uint32_t> fan_end(vox.pieces.size());
+    for (uint32_t i = 0; i < n; ++i)
+      for (uint32_t q = first_piece[i]; q < first_piece[i + 1]; ++q)
+        fan_end[by_patch[q]] = q + 1 < first_piece[i + 1] ? fan_of_piece[by_patch[q + 1]] : out.fan_begin[i + 1];
+    for (size_t k = 0; k < vox.pieces.size(); ++k) {  // pieces are sorted by voxel already
+      uint32_t at = fill[vox.pieces[k].triangle]++;
+      out.piece_voxel[at] = vox.pieces[k].voxel;
+      out.piece_patch[at] = patch_of[k];
+      out.piece_fan_begin[at] = fan_of_piece[k];
+      out.piece_fan_end[at] = fan_end[k];
+    }
   }
 
   // Sample points: m strata of the patch's area, one jittered point in each.
@@ -471,24 +671,26 @@ uint32_t Patches::patch_at(uint32_t triangle, glm::vec3 p) const {
   const uint32_t v = grid.linear(grid.cell_of(p));
   auto [lo, hi] = std::equal_range(piece_voxel.begin() + b, piece_voxel.begin() + e, v);
   if (hi - lo == 1) return piece_patch[lo - piece_voxel.begin()];
-  if (hi - lo > 1) {
-    // The triangle was split inside this voxel (split_at_walls): the patch whose clipped geometry
-    // holds p.
+  if (hi - lo > 1 && std::any_of(lo, hi, [&](const uint32_t& x) { return piece_patch[&x - piece_voxel.data()] != piece_patch[lo - piece_voxel.begin()]; })) {
+    // The triangle was cut along a wall inside this voxel (cut_and_group): the piece whose own
+    // clipped geometry holds p, or comes nearest to holding it (the largest smallest barycentric).
+    uint32_t best = uint32_t(lo - piece_voxel.begin());
+    float best_inside = -INFINITY;
     for (auto it = lo; it != hi; ++it) {
-      const uint32_t j = piece_patch[it - piece_voxel.begin()];
-      for (uint32_t f = fan_begin[j]; f < fan_begin[j + 1]; ++f) {
+      const uint32_t k = uint32_t(it - piece_voxel.begin());
+      for (uint32_t f = piece_fan_begin[k]; f < piece_fan_end[k]; ++f) {
         const glm::vec3 a = fan_a[f], ab = fan_b[f] - a, ac = fan_c[f] - a, n = glm::cross(ab, ac);
         const float n2 = glm::dot(n, n);
         if (!(n2 > 0.0f)) continue;
         const glm::vec3 ap = p - a;
         const float u = glm::dot(glm::cross(ap, ac), n) / n2, w = glm::dot(glm::cross(ab, ap), n) / n2;
-        const float tol = 1e-4f;
-        if (u >= -tol && w >= -tol && u + w <= 1.0f + tol && std::abs(glm::dot(ap, n)) <= 1e-3f * grid.cell * std::sqrt(n2))
-          return j;
+        const float inside = std::min({u, w, 1.0f - u - w});
+        if (inside > best_inside) best_inside = inside, best = k;
       }
     }
-    return piece_patch[lo - piece_voxel.begin()];
+    return piece_patch[best];
   }
+  if (hi - lo > 1) return piece_patch[lo - piece_voxel.begin()];
   // A hit within rounding of a cell face can land in the neighbouring cell: take the nearest piece.
   const glm::ivec3 c = grid.coords(v);
   uint32_t best = b;

@@ -116,6 +116,9 @@ struct Scene {
 // (a solid). `group` indexes scene.groups, which grows as needed. Call finish_scene afterwards.
 void add_quad(Scene& scene, glm::vec3 a, glm::vec3 b, glm::vec3 c, glm::vec3 d, uint32_t material, uint32_t group = 0);
 void add_box(Scene& scene, glm::vec3 lo, glm::vec3 hi, uint32_t material, bool inward, uint32_t group = 0);
+// The same surfaces with every triangle split into k x k similar triangles (midpoint lattice), for
+// tests and benchmarks that need the same scene at another tessellation; finished (finish_scene).
+Scene subdivide(const Scene& scene, int k);
 
 // Reads an OBJ (+MTL) or glTF 2.0 (.gltf/.glb) file, chosen by extension.
 // Post: every triangle has positive area, finite coordinates and a valid material; exact duplicate
@@ -202,10 +205,12 @@ struct Patches {
   std::vector<glm::vec3> sample_point;
   std::vector<glm::vec3> sample_normal;  // geometric normal of the triangle the point lies on
   // Which patch each (triangle, voxel) piece went to: triangle t owns [piece_begin[t], piece_begin[t+1])
-  // of piece_voxel / piece_patch, sorted by voxel. Maps a ray hit back to its patch.
+  // of piece_voxel / piece_patch, sorted by voxel. Maps a ray hit back to its patch. A triangle cut
+  // along a wall has several pieces in one voxel; piece_fan_begin/end give each piece's own fans.
   std::vector<uint32_t> piece_begin;
   std::vector<uint32_t> piece_voxel;
   std::vector<uint32_t> piece_patch;
+  std::vector<uint32_t> piece_fan_begin, piece_fan_end;
 
   size_t size() const { return area.size(); }
   // Point of patch i at area coordinate u in [0, 1) (which triangle: cumulative area; inside it, u's
@@ -217,6 +222,14 @@ struct Patches {
   // Patches of one voxel: a contiguous range [first, last), empty when the voxel is unoccupied.
   std::pair<uint32_t, uint32_t> voxel_patches(uint32_t voxel) const;
 };
+
+// Splits the planar polygon `in` by the plane dot(n, x) = d (Sutherland-Hodgman): the part with
+// dot(n, x) <= d goes to `below`, the rest to `above` (either may come out empty). A convex polygon
+// gives convex parts with at most one corner more each; no limit on the number of corners.
+void split_polygon(std::span<const glm::vec3> in, glm::vec3 n, float d, std::vector<glm::vec3>& below,
+                   std::vector<glm::vec3>& above);
+// Area of a planar polygon whose corners run counter-clockwise about the unit normal n.
+double polygon_area(std::span<const glm::vec3> polygon, glm::vec3 n);
 
 // Voxelizes the scene into patches. Triangles are clipped to the voxels (Sutherland-Hodgman against
 // the grid planes); inside each voxel the pieces are grouped by orientation (options above).

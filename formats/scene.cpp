@@ -1,6 +1,7 @@
 // formats/scene.cpp - what every loader shares: the error type, dispatch by extension, and the clean-up
 // that makes a loaded scene safe for the stages (finite, indexed, no zero-area or duplicate faces).
 #include <algorithm>
+#include <cassert>
 #include <array>
 #include <cmath>
 #include <cstdio>
@@ -54,6 +55,35 @@ void add_box(Scene& s, glm::vec3 lo, glm::vec3 hi, uint32_t material, bool inwar
     if (inward) add_quad(s, p[f[3]], p[f[2]], p[f[1]], p[f[0]], material, group);
     else add_quad(s, p[f[0]], p[f[1]], p[f[2]], p[f[3]], material, group);
   }
+}
+
+Scene subdivide(const Scene& s, int k) {
+  assert(k >= 1);
+  Scene out = s;
+  out.positions.clear();
+  out.triangles.clear();
+  out.triangle_material.clear();
+  out.triangle_group.clear();
+  for (uint32_t t = 0; t < s.triangle_count(); ++t) {
+    const glm::vec3 a = s.vertex(t, 0), b = s.vertex(t, 1), c = s.vertex(t, 2);
+    auto at = [&](int i, int j) { return a + (b - a) * (float(i) / k) + (c - a) * (float(j) / k); };
+    auto add = [&](glm::vec3 p, glm::vec3 q, glm::vec3 r) {
+      const uint32_t base = uint32_t(out.positions.size());
+      out.positions.insert(out.positions.end(), {p, q, r});
+      out.triangles.push_back({base, base + 1, base + 2});
+      out.triangle_material.push_back(s.triangle_material[t]);
+      out.triangle_group.push_back(s.triangle_group[t]);
+    };
+    // Row i, column j of the barycentric lattice: one upright triangle, and one inverted beside it.
+    for (int i = 0; i < k; ++i)
+      for (int j = 0; i + j < k; ++j) {
+        add(at(i, j), at(i + 1, j), at(i, j + 1));
+        if (i + j + 1 < k) add(at(i + 1, j), at(i + 1, j + 1), at(i, j + 1));
+      }
+  }
+  out.warnings.clear();
+  finish_scene(out, "subdivided");
+  return out;
 }
 
 glm::vec3 Scene::cross(uint32_t t) const {

@@ -158,7 +158,9 @@ TEST_CASE("the similarity order lowers the BC1 error below the patch order", "[c
 }
 
 TEST_CASE("compressing a permuted matrix and un-permuting gives the same product within the codec error", "[compression]") {
-  const Precompute& p = cornell_precompute(300);
+  // 600 patches: at 300 the codec error itself swings between 3.5% and 4.3% with the permutation and
+  // small changes of the patch set, which would test the codec's noise rather than the invariance.
+  const Precompute& p = cornell_precompute(600);
   const uint32_t n = p.t.n;
   // A random relabelling of the patches: S'_{q(i) q(j)} = S_ij.
   std::vector<uint32_t> q(n);

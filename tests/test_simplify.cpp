@@ -2,9 +2,11 @@
 #include <catch2/catch.hpp>
 
 #include <chrono>
+#include <filesystem>
 #include <map>
 
 #include "radiosity.hpp"
+#include "sampling.hpp"
 #include "scenes.hpp"
 
 using namespace radiosity;
@@ -40,23 +42,6 @@ TEST_CASE("patch count follows the budget within the documented tolerance", "[si
     CAPTURE(budget, p.size(), p.grid.cell);
     CHECK(std::abs(double(p.size()) - budget) <= kBudgetTolerance * budget);
   }
-}
-
-TEST_CASE("the automatic patch count follows the scene's size, not its tessellation", "[simplify]") {
-  // One 2 x 2 quad and the same quad as 20,000 triangles give the same patches.
-  Scene coarse, fine;
-  uint32_t m = add_material(coarse, glm::vec3(0.5f));
-  add_material(fine, glm::vec3(0.5f));
-  add_quad(coarse, {0, 0, 0}, {2, 0, 0}, {2, 2, 0}, {0, 2, 0}, m);
-  const int k = 100;
-  for (int i = 0; i < k; ++i)
-    for (int j = 0; j < k; ++j) {
-      float x0 = 2.0f * i / k, x1 = 2.0f * (i + 1) / k, y0 = 2.0f * j / k, y1 = 2.0f * (j + 1) / k;
-      add_quad(fine, {x0, y0, 0}, {x1, y0, 0}, {x1, y1, 0}, {x0, y1, 0}, m);
-    }
-  Patches pc = simplify(finished(coarse), {}), pf = simplify(finished(fine), {});
-  CHECK(pc.size() == pf.size());
-  CHECK(pc.size() > 100);
 }
 
 TEST_CASE("a 1 mm wall inside a 10 cm voxel gives two opposite patches", "[simplify]") {
@@ -265,4 +250,156 @@ TEST_CASE("a floor under a wall thinner than a voxel becomes separate patches on
   }
   CHECK(floor_patches > 50);
   CHECK(straddling == 0);
+}
+
+namespace {
+// Patches as comparable records, sorted: (voxel, normal, area, centre, albedo).
+struct PatchRecord {
+  uint32_t voxel;
+  glm::vec3 normal, center, albedo;
+  float area;
+};
+std::vector<PatchRecord> records(const Patches& p) {
+  std::vector<PatchRecord> r;
+  for (uint32_t i = 0; i < p.size(); ++i) r.push_back({p.voxel[i], p.normal[i], p.center[i], p.albedo[i], p.area[i]});
+  std::sort(r.begin(), r.end(), [](const PatchRecord& a, const PatchRecord& b) {
+    if (a.voxel != b.voxel) return a.voxel < b.voxel;
+    for (int k = 0; k < 3; ++k)
+      if (std::abs(a.normal[k] - b.normal[k]) > 1e-3f) return a.normal[k] < b.normal[k];
+    for (int k = 0; k < 3; ++k)
+      if (std::abs(a.center[k] - b.center[k]) > 1e-4f) return a.center[k] < b.center[k];
+    return false;
+  });
+  return r;
+}
+void check_same_patches(const Patches& a, const Patches& b) {
+  REQUIRE(a.size() == b.size());
+  CHECK(a.grid.cell == b.grid.cell);
+  const auto ra = records(a), rb = records(b);
+  const float h = a.grid.cell;
+  for (size_t i = 0; i < ra.size(); ++i) {
+    CAPTURE(i, ra[i].voxel, rb[i].voxel, ra[i].area, rb[i].area);
+    REQUIRE(ra[i].voxel == rb[i].voxel);
+    CHECK(glm::dot(ra[i].normal, rb[i].normal) > 0.99999f);
+    CHECK(std::abs(ra[i].area - rb[i].area) <= 1e-4f * h * h + 1e-4f * ra[i].area);
+    CHECK(glm::length(ra[i].center - rb[i].center) <= 1e-4f * h);
+    CHECK(glm::length(ra[i].albedo - rb[i].albedo) <= 1e-5f);
+  }
+}
+}  // namespace
+
+TEST_CASE("a wall of 1 quad and the same wall in 20,000 triangles give the same patches", "[simplify]") {
+  Scene coarse;
+  const uint32_t m = add_material(coarse, glm::vec3(0.5f));
+  add_quad(coarse, {0, 0, 0}, {2, 0, 0}, {2, 2, 0}, {0, 2, 0}, m);
+  coarse = finished(coarse);
+  const Scene fine = subdivide(coarse, 100);
+  REQUIRE(fine.triangle_count() == 20000);
+  for (uint32_t budget : {0u, 300u}) {
+    SimplifyOptions o;
+    o.patch_budget = budget;
+    CAPTURE(budget);
+    check_same_patches(simplify(coarse, o), simplify(fine, o));
+  }
+}
+
+TEST_CASE("two rooms with a thin wall give the same patches however finely they are tessellated", "[simplify]") {
+  // The cut along walls and the grouping see surfaces, not triangles: the floor under the 2 mm
+  // wall is split the same way whether it is 2 triangles or 5,000.
+  Scene coarse;
+  const uint32_t m = add_material(coarse, glm::vec3(0.75f));
+  add_box(coarse, {0, 0, 0}, {2, 1, 1}, m, /*inward=*/true);
+  add_box(coarse, {0.999f, 0, 0.2f}, {1.001f, 0.8f, 1}, m, /*inward=*/false);  // a wall with a gap at one end
+  coarse = finished(coarse);
+  const Scene fine = subdivide(coarse, 20);
+  SimplifyOptions o;
+  o.patch_budget = 500;
+  check_same_patches(simplify(coarse, o), simplify(fine, o));
+}
+
+TEST_CASE("a convex polygon cut by 50 planes keeps its area, and its last part is the 50-gon they bound", "[simplify]") {
+  // 50 planes tangent to a circle of radius 0.5 round the centre of a 2 x 2 square: each cut takes a
+  // part off the inner piece, which gains a corner per cut (no fixed capacity anywhere).
+  std::vector<glm::vec3> inner = {{-1, -1, 0}, {1, -1, 0}, {1, 1, 0}, {-1, 1, 0}}, below, above;
+  const glm::vec3 n(0, 0, 1);
+  double removed = 0.0;
+  const int cuts = 50;
+  for (int k = 0; k < cuts; ++k) {
+    const float a = 6.28318531f * float(k) / cuts;
+    const glm::vec3 d(std::cos(a), std::sin(a), 0);
+    split_polygon(inner, d, 0.5f, below, above);
+    CAPTURE(k, below.size(), above.size());
+    REQUIRE(below.size() >= 3);
+    if (above.size() >= 3) removed += polygon_area(above, n);
+    inner = below;
+  }
+  CHECK(inner.size() == size_t(cuts));
+  const double ngon = cuts * 0.25 * std::tan(3.14159265358979 / cuts);
+  CHECK(polygon_area(inner, n) == Approx(ngon).epsilon(1e-5));
+  CHECK(removed + polygon_area(inner, n) == Approx(4.0).epsilon(1e-5));
+}
+
+TEST_CASE("a floor under 60 thin walls standing on it keeps its whole area", "[simplify]") {
+  Scene s;
+  const uint32_t m = add_material(s, glm::vec3(0.5f));
+  add_quad(s, {-1, 0, 1}, {1, 0, 1}, {1, 0, -1}, {-1, 0, -1}, m);  // floor facing +y
+  Rng rng(7, 0);
+  for (int k = 0; k < 60; ++k) {  // 2 mm walls at random places and angles, 0.4 long and high
+    const float a = 3.14159265f * rng.uniform();
+    const glm::vec3 c(1.6f * rng.uniform() - 0.8f, 0, 1.6f * rng.uniform() - 0.8f), d(std::cos(a), 0, std::sin(a)), t(-d.z, 0, d.x);
+    const glm::vec3 p0 = c - 0.2f * t, p1 = c + 0.2f * t, up(0, 0.4f, 0), w = 0.001f * d;
+    add_quad(s, p0 - w, p1 - w, p1 - w + up, p0 - w + up, m);
+    add_quad(s, p1 + w, p0 + w, p0 + w + up, p1 + w + up, m);
+  }
+  s = finished(s);
+  for (uint32_t budget : {40u, 400u}) {
+    SimplifyOptions o;
+    o.patch_budget = budget;
+    const Patches p = simplify(s, o);
+    double floor_area = 0.0;
+    for (uint32_t i = 0; i < p.size(); ++i)
+      if (p.normal[i].y > 0.99f) floor_area += p.area[i];
+    CAPTURE(budget, p.size(), p.grid.cell);
+    CHECK(floor_area == Approx(4.0).epsilon(1e-4));
+    CHECK(patch_area(p) == Approx(s.total_area()).epsilon(1e-4));
+  }
+}
+
+TEST_CASE("Sponza simplifies with every invariant holding: area, unit normals, samples, transfer weights", "[simplify][sponza]") {
+  const std::string path = RADIOSITY_SHARED "/scenes/sponza/Sponza.gltf";
+  if (!std::filesystem::exists(path)) {
+    WARN("no " << path << ": test not run");
+    return;
+  }
+  const Scene s = load_scene(path);
+  for (uint32_t budget : {0u, 4000u}) {
+    SimplifyOptions o;
+    o.patch_budget = budget;
+    const Patches p = simplify(s, o);
+    CAPTURE(budget, p.size(), p.grid.cell);
+    if (budget) CHECK(std::abs(double(p.size()) - budget) <= kBudgetTolerance * budget);
+    CHECK(patch_area(p) == Approx(s.total_area()).epsilon(0.01));
+    uint32_t bad = 0, queries = 0, unmatched = 0;
+    for (uint32_t i = 0; i < p.size(); ++i) {
+      bad += !(p.area[i] > 0.0f) || std::abs(glm::length(p.normal[i]) - 1.0f) > 1e-4f || p.sample_begin[i + 1] <= p.sample_begin[i];
+      // The transfer at the patch's own sample points: weights sum to one, all of matching orientation.
+      for (uint32_t q = p.sample_begin[i]; q < p.sample_begin[i + 1]; q += 4) {
+        const Transfer t = transfer_weights(p, p.sample_point[q], p.sample_normal[q]);
+        ++queries;
+        if (t.count == 0) {
+          ++unmatched;
+          continue;
+        }
+        float sum = 0.0f;
+        for (uint32_t k = 0; k < t.count; ++k) {
+          sum += t.weight[k];
+          bad += !(t.weight[k] >= 0.0f) || glm::dot(p.normal[t.patch[k]], p.sample_normal[q]) <= 0.0f;
+        }
+        bad += std::abs(sum - 1.0f) > 1e-4f;
+      }
+    }
+    CAPTURE(queries, unmatched);
+    CHECK(bad == 0);
+    CHECK(unmatched == 0);
+  }
 }
