@@ -10,6 +10,7 @@
 #include <fstream>
 #include <functional>
 #include <memory>
+#include <numeric>
 #include <string>
 #include <vector>
 
@@ -21,6 +22,77 @@
 #include "visibility.hpp"
 
 namespace radiosity::cli {
+
+// Simplification against tessellation: the scene as it is and with every triangle split into k x k
+// (--subdivide, default 100: 36 triangles become 360,000), at the same budget. Reports each one's
+// simplify time (median of 3) and precompute time, and whether the patches are the same.
+int cmd_bench_simplify(const Args& args) {
+  if (args.positional.size() != 1) throw Error("bench simplify needs SCENE");
+  const Scene coarse = load_scene(args.positional[0]);
+  print_warnings(coarse);
+  const int k = int(args.integer("subdivide", 100, 1, 1000));
+  check_memory(uint64_t(coarse.triangle_count()) * k * k * 80, "the subdivided scene");
+  auto t0 = Clock::now();
+  const Scene fine = subdivide(coarse, k);
+  const double t_subdivide = seconds_since(t0);
+  const PrecomputeSettings ps = precompute_settings(args);
+  std::printf("scene %s, subdivided %d x %d per triangle in %.2f s\n", args.positional[0].c_str(), k, k, t_subdivide);
+  Patches p[2];
+  const Scene* scenes[2] = {&coarse, &fine};
+  double t_simplify[2], t_precompute[2];
+  for (int s = 0; s < 2; ++s) {
+    std::vector<double> t;
+    for (int r = 0; r < 3; ++r) {
+      auto t1 = Clock::now();
+      p[s] = simplify(*scenes[s], ps.so);
+      t.push_back(seconds_since(t1));
+    }
+    std::sort(t.begin(), t.end());
+    t_simplify[s] = t[1];
+    Stats stats;
+    auto t2 = Clock::now();
+    run_precompute(*scenes[s], ps, stats, /*quiet=*/true);
+    t_precompute[s] = seconds_since(t2);
+    std::printf("%-10s %8zu triangles: %6zu patches (cell %.4g), simplify %.3f s (median of 3), precompute %.2f s "
+                "(simplify %.2f, form factors %.2f, transport %.2f, compress %.2f)\n",
+                s ? "subdivided" : "original", scenes[s]->triangle_count(), p[s].size(), p[s].grid.cell, t_simplify[s],
+                t_precompute[s], stats.seconds[0].second, stats.seconds[1].second, stats.seconds[2].second,
+                stats.seconds[3].second);
+  }
+  // Same patches: the same count and grid, and per voxel the same (normal, area, centre) records.
+  double worst_area = 0.0, worst_center = 0.0;
+  bool same = p[0].size() == p[1].size() && p[0].grid.cell == p[1].grid.cell;
+  if (same) {
+    auto key = [](const Patches& q) {
+      std::vector<uint32_t> order(q.size());
+      std::iota(order.begin(), order.end(), 0u);
+      std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
+        if (q.voxel[a] != q.voxel[b]) return q.voxel[a] < q.voxel[b];
+        const glm::vec3 d = q.normal[a] - q.normal[b];
+        for (int c = 0; c < 3; ++c)
+          if (std::abs(d[c]) > 1e-3f) return d[c] < 0.0f;
+        const glm::vec3 e = q.center[a] - q.center[b];
+        for (int c = 0; c < 3; ++c)
+          if (std::abs(e[c]) > 1e-4f * q.grid.cell) return e[c] < 0.0f;
+        return false;
+      });
+      return order;
+    };
+    const auto o0 = key(p[0]), o1 = key(p[1]);
+    for (size_t i = 0; i < o0.size() && same; ++i) {
+      const uint32_t a = o0[i], b = o1[i];
+      same = p[0].voxel[a] == p[1].voxel[b] && glm::dot(p[0].normal[a], p[1].normal[b]) > 0.99999f;
+      const double h2 = double(p[0].grid.cell) * p[0].grid.cell;
+      worst_area = std::max(worst_area, std::abs(double(p[0].area[a]) - p[1].area[b]) / std::max(double(p[0].area[a]), h2));
+      worst_center = std::max(worst_center, double(glm::length(p[0].center[a] - p[1].center[b])) / p[0].grid.cell);
+    }
+  }
+  std::printf("same patches: %s (largest area difference %.2e of the patch's area or a cell face, centre difference %.2e cells)\n",
+              same ? "yes" : "NO", worst_area, worst_center);
+  std::printf("ratio subdivided / original: simplify %.1fx, precompute %.2fx\n", t_simplify[1] / t_simplify[0],
+              t_precompute[1] / t_precompute[0]);
+  return same ? 0 : 1;
+}
 
 int cmd_bench_formfactors(const Args& args) {
   if (args.positional.size() != 1) throw Error("bench formfactors needs SCENE");

@@ -44,6 +44,7 @@ const char* kUsage =
     "                                                    every method vs the reference: CSV, chart, contact sheet\n"
     "  radiosity info SCENE                              load a scene and print what it holds\n"
     "  radiosity patches SCENE OUT.obj [--patches N]     voxel-simplify, write patches as a coloured mesh\n"
+    "  radiosity bench simplify SCENE [--patches N] [--subdivide K]  the scene against its k x k subdivision\n"
     "  radiosity bench formfactors SCENE [--patches N] [--rays R] [--seed S] [--threads T]\n"
     "                                                    time the form-factor stage, print row sums\n"
     "  radiosity bench compression SCENE [--patches N] [--bounces K|inf] [--preset paper] [--shift NATS]\n"
@@ -645,14 +646,15 @@ int run(int argc, char** argv) {
   if (cmd == "bench") {
     if (argc < 3) throw Error("bench needs a stage: formfactors");
     const std::string stage = argv[2];
-    Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder", "gl", "spp"});
+    Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder", "gl", "spp", "subdivide"});
     tbb::global_control threads(tbb::global_control::max_allowed_parallelism,
                                 size_t(args.integer("threads", tbb::info::default_concurrency(), 1, 1024)));
+    if (stage == "simplify") return cmd_bench_simplify(args);
     if (stage == "formfactors") return cmd_bench_formfactors(args);
     if (stage == "compression") return cmd_bench_compression(args);
     if (stage == "matvec") return cmd_bench_matvec(args);
     if (stage == "stability") return cmd_bench_stability(args);
-    throw Error("unknown bench stage '" + stage + "' (expected formfactors, compression, matvec or stability)");
+    throw Error("unknown bench stage '" + stage + "' (expected simplify, formfactors, compression, matvec or stability)");
   }
   if (cmd == "render") return cmd_render(argc - 2, argv + 2);
   if (cmd == "diff") return cmd_diff(Args(argc - 2, argv + 2, {"cap"}));
