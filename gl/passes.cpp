@@ -233,6 +233,7 @@ out vec3 world;
 flat out vec3 face_normal;
 flat out vec3 face_albedo;
 flat out vec4 face_emission;
+invariant gl_Position;  // the depth pre-pass and the shading pass must rasterise identical depths
 void main() {
   world = position;
   face_normal = normal;
@@ -243,6 +244,12 @@ void main() {
 )";
 
 namespace {
+
+// The depth pre-pass: depth only, so that the shading pass runs its transfer lookup once per pixel
+// instead of once per covering surface (Sponza's overdraw is several layers deep).
+const char* kDepthFs = R"(#version 450 core
+void main() {}
+)";
 
 const char* kSceneFs = R"(
 in vec3 world;
@@ -363,6 +370,7 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   s.decode_program = build_compute(gl, kDecodeCs);
   s.classic_program = build_compute(gl, kClassicCs);
   s.scene_program = build_program(gl, kSceneVs, with_header(kSceneFs).c_str());
+  s.depth_program = build_program(gl, kSceneVs, kDepthFs);
 
   // Mesh: one vertex per triangle corner, 16 floats (position, normal, albedo, emission + sidedness).
   std::vector<float> v;
@@ -459,7 +467,7 @@ Runtime::~Runtime() {
   context_.make_current();
   const Api& gl = context_.api();
   State& s = *s_;
-  for (GLuint p : {s.shadow_program, s.direct_program, s.matvec_program, s.decode_program, s.scene_program, s.classic_program})
+  for (GLuint p : {s.shadow_program, s.direct_program, s.matvec_program, s.decode_program, s.scene_program, s.depth_program, s.classic_program})
     gl.DeleteProgram(p);
   const GLuint classic[] = {s.f_buffer, s.albedo_buffer, s.h1_buffer, s.ha_buffer, s.hb_buffer};
   for (GLuint b : classic)
@@ -749,6 +757,14 @@ Image Runtime::render(const Camera& camera, int out_width, int out_height, std::
   const float dist = glm::length(camera.eye - 0.5f * (s.bounds.lo + s.bounds.hi));
   const glm::mat4 vp = glm::perspective(camera.yfov, aspect, std::max(1e-4f * diag, 1e-3f * dist), dist + 2.0f * diag) *
                        glm::lookAt(camera.eye, camera.target, camera.up);
+  gl.BindVertexArray(s.vao);
+  gl.UseProgram(s.depth_program);
+  gl.UniformMatrix4fv(gl.GetUniformLocation(s.depth_program, "view_proj"), 1, GL_FALSE, glm::value_ptr(vp));
+  gl.ColorMask(GL_FALSE, GL_FALSE, GL_FALSE, GL_FALSE);
+  gl.DrawArrays(GL_TRIANGLES, 0, s.vertex_count);
+  gl.ColorMask(GL_TRUE, GL_TRUE, GL_TRUE, GL_TRUE);
+  gl.DepthFunc(GL_LEQUAL);
+  gl.DepthMask(GL_FALSE);
   const GLuint program = s.scene_program;
   gl.UseProgram(program);
   bind_lights(gl, program, s);
@@ -765,8 +781,9 @@ Image Runtime::render(const Camera& camera, int out_width, int out_height, std::
   gl.Uniform1f(gl.GetUniformLocation(program, "offset"), s.offset);
   gl.Uniform1i(gl.GetUniformLocation(program, "use_transfer"), s.n > 0 ? 1 : 0);
   bind_lpv(gl, program, s);
-  gl.BindVertexArray(s.vao);
   gl.DrawArrays(GL_TRIANGLES, 0, s.vertex_count);
+  gl.DepthMask(GL_TRUE);
+  gl.DepthFunc(GL_LESS);
   Image img;
   img.width = out_width;
   img.height = out_height;

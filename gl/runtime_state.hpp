@@ -15,7 +15,7 @@ namespace radiosity::gl {
 struct Runtime::State {
   GLuint vao = 0, vbo = 0;
   GLsizei vertex_count = 0;
-  GLuint shadow_program = 0, direct_program = 0, matvec_program = 0, decode_program = 0, scene_program = 0, classic_program = 0;
+  GLuint shadow_program = 0, direct_program = 0, matvec_program = 0, decode_program = 0, scene_program = 0, depth_program = 0, classic_program = 0;
   GLuint f_buffer = 0, albedo_buffer = 0, h1_buffer = 0, ha_buffer = 0, hb_buffer = 0;
   const float* uploaded_f = nullptr;
   GLuint cube_shadows = 0, flat_shadows = 0, shadow_depth = 0, fbo = 0;
