@@ -613,8 +613,9 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
       for (uint32_t bx = 0; bx < nb; ++bx) {
         bc1_decode(out.blocks[size_t(by) * nb + bx], dec);
         for (int q = 0; q < 16; ++q) {
-          const uint32_t b = 4 * bx + (q & 3);
-          if (b < n)
+          const uint32_t a = 4 * by + (q >> 2), b = 4 * bx + (q & 3);
+          // Outlier positions are made exact below, so they stay out of the texture's row sum.
+          if (a < n && b < n && !is_outlier[size_t(out.perm[a]) * n + out.perm[b]])
             decoded[q >> 2] += glm::dvec3(glm::vec3(lut[0][dec[q][0]], lut[1][dec[q][1]], lut[2][dec[q][2]]) *
                                           out.column_scale[out.perm[b]]);
         }
@@ -629,6 +630,29 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
             if (!is_outlier[i * n + j]) exact += t.s[c][i * n + j];
           if (decoded[row][c] > 0.0 && exact > 0.0) out.row_scale[a][c] = float(exact / decoded[row][c]);
         }
+      }
+    });
+  }
+  // 7. Outliers as residuals (outlier rule 2): the product adds each outlier on top of the decoded
+  // texel at its position, which BC1 rarely decodes to exactly zero (a block's smallest palette entry
+  // is shared by its neighbours). Storing the exact entry minus that texel's contribution makes
+  // texture + outlier = S_ij exactly at every outlier position.
+  {
+    std::vector<uint32_t> texture_index(n);  // patch -> texture row/column
+    for (uint32_t a = 0; a < n; ++a) texture_index[out.perm[a]] = a;
+    tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
+      const uint32_t a = texture_index[i];
+      uint8_t dec[16][3];
+      uint32_t decoded_bx = UINT32_MAX;
+      for (uint32_t q = out.outlier_begin[i]; q < out.outlier_begin[i + 1]; ++q) {
+        const uint32_t j = out.outlier_col[q], b = texture_index[j];
+        if (b / 4 != decoded_bx) {
+          decoded_bx = b / 4;
+          bc1_decode(out.blocks[size_t(a / 4) * nb + decoded_bx], dec);
+        }
+        const int texel = 4 * int(a % 4) + int(b % 4);
+        for (int c = 0; c < 3; ++c)
+          out.outlier_value[q][c] -= out.row_scale[a][c] * out.column_scale[j][c] * out.decode(c, dec[texel][c]);
       }
     });
   }

@@ -165,7 +165,7 @@ void write_radz(const std::string& path, const Precomputed& d) {
   head.pod(n), head.pod(t.padded), head.pod(t.bounces), head.pod(uint32_t(3));
   for (int c = 0; c < 3; ++c) head.pod(t.max[c]);
   for (int c = 0; c < 3; ++c) head.pod(t.shift[c]);
-  head.pod(uint32_t(1));  // outlier rule 1: the largest `outliers_per_row` entries of each row
+  head.pod(uint32_t(2));  // outlier rule 2: the largest `outliers_per_row` entries of each row, as residuals
   head.pod(t.outliers_per_row), head.pod(uint32_t(t.encoder)), head.pod(uint32_t(t.order));
   head.pod(t.outlier_col_bytes()), head.pod(m), head.pod(uint32_t(t.outlier_col.size()));
   assert(head.b.size() == kHeadBytes);
@@ -316,7 +316,8 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   if (head.pod<uint32_t>() != 3) head.fail("must have 3 channels");
   for (float& v : t.max) v = head.finite();
   for (float& v : t.shift) v = head.finite();
-  if (head.pod<uint32_t>() != 1) head.fail("names an unknown outlier rule");
+  // Rules 1 and 2 pick the same entries and both add on top of the texture; 2 stores them as residuals.
+  if (const uint32_t rule = head.pod<uint32_t>(); rule != 1 && rule != 2) head.fail("names an unknown outlier rule");
   t.outliers_per_row = head.pod<uint32_t>();
   const uint32_t encoder = head.pod<uint32_t>(), order = head.pod<uint32_t>();
   const uint32_t col_bytes = head.pod<uint32_t>(), m = head.pod<uint32_t>(), outliers = head.pod<uint32_t>();
