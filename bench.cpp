@@ -256,6 +256,7 @@ int cmd_bench_matvec(const Args& args) {
   d.patches = patches;
   d.transport = compress(t, patches, ps.co);
   d.emitter_irradiance = direct_from_emitters(f, patches);
+  d.sky_visibility = f.sky;
   const uint32_t n = t.n;
   // A real frame's input: the scene's emitters plus a point light in the upper middle of the box.
   Light l;
@@ -449,6 +450,7 @@ int cmd_bench_stability(const Args& args) {
       d.transport = compress(t, d.patches, {});
       const double pre = seconds_since(t0);
       d.emitter_irradiance = direct_from_emitters(f, d.patches);
+      d.sky_visibility = f.sky;
       const uint32_t n = uint32_t(d.patches.size());
       std::vector<glm::vec3> y(n), light(n), dense(n);
       multiply(d.transport, d.emitter_irradiance, y);

@@ -87,6 +87,7 @@ struct RenderSettings {
   std::string method = "radiosity";  // radiosity | dense | classic | pathtrace | lpv | vpl
   uint32_t spp = 64;
   uint64_t seed = 1;
+  glm::vec3 sky{0.0f};  // --sky: uniform radiance of the directions that leave the scene
   // The per-frame baselines.
   gl::LpvOptions lpv;
   uint32_t emitter_samples = 16;  // LPV: the emitters as this many cosine lights (shadow maps, RSMs)

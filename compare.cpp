@@ -134,7 +134,7 @@ std::string contact_sheet(const std::vector<CompareRow>& rows, const std::string
 
 int cmd_compare(int argc, char** argv) {
   std::vector<std::string> lights_args = take_lights(argc, argv);
-  std::vector<std::string> allowed = {"out", "reference", "max-spp", "counts", "light", "camera", "fov", "size", "exposure", "gl", "quiet", "seed",
+  std::vector<std::string> allowed = {"out", "reference", "max-spp", "counts", "light", "camera", "fov", "size", "exposure", "sky", "gl", "quiet", "seed",
                                       "baselines"};
   const Args args(argc, argv, allowed, {"quiet"});
   // --baselines 0 leaves out LPV and VPL (their series take a minute).
@@ -179,6 +179,7 @@ int cmd_compare(int argc, char** argv) {
   std::vector<float> reference;
   PathTraceOptions po;
   po.seed = r.seed;
+  po.sky = r.sky;
   if (args.has("reference")) {
     int rw = 0, rh = 0;
     reference = read_image(args.options.at("reference"), rw, rh);
@@ -225,6 +226,8 @@ int cmd_compare(int argc, char** argv) {
     const Transport t = transport(f, d.patches, {});
     const double t_transport = seconds_since(t1);
     d.emitter_irradiance = direct_from_emitters(f, d.patches);
+    d.sky_visibility = f.sky;
+    const std::vector<glm::vec3> fixed = fixed_irradiance(d, r.sky);
     const uint32_t n = uint32_t(d.patches.size());
     gl::Runtime rt(*ctx, scene, d);
     std::vector<glm::vec3> x;
@@ -233,14 +236,14 @@ int cmd_compare(int argc, char** argv) {
       rt.set_lights(lights);
       x = lights.empty() ? std::vector<glm::vec3>(n, glm::vec3(0.0f)) : rt.direct_light();
     });
-    for (uint32_t i = 0; i < n; ++i) x[i] += d.emitter_irradiance[i];
+    for (uint32_t i = 0; i < n; ++i) x[i] += fixed[i];
     const double nn = double(n) * n;
     auto add = [&](const std::string& method, const std::string& series, const std::string& param, double precompute, double bytes,
                    const std::function<std::vector<glm::vec3>()>& indirect) {
       std::vector<glm::vec3> y;
       const double t_indirect = median_seconds([&] { y = indirect(); });
       std::vector<glm::vec3> patch_light(n);
-      for (uint32_t i = 0; i < n; ++i) patch_light[i] = d.emitter_irradiance[i] + y[i];
+      for (uint32_t i = 0; i < n; ++i) patch_light[i] = fixed[i] + y[i];
       const gl::Image img = rt.render(cam, w, h, patch_light);
       CompareRow row;
       row.method = method, row.series = series, row.param = param;

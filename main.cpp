@@ -33,6 +33,7 @@ const char* kUsage =
     "render options: --light point:X,Y,Z:R,G,B | spot:X,Y,Z:DX,DY,DZ:R,G,B[:OUTER[:INNER]] |\n"
     "                directional:DX,DY,DZ:R,G,B (repeatable; degrees; see README for units)\n"
     "                --camera EX,EY,EZ,TX,TY,TZ --fov DEGREES --size WxH --exposure EV\n"
+    "                --sky R,G,B (uniform sky radiance beyond the scene, default 0)\n"
     "                --gl osmesa|egl --matvec cpu|gl --bake OUT.glb --stats FILE.json --quiet\n"
     "                --method radiosity|dense|classic|pathtrace|lpv|vpl [--bounces K] [--spp N] [--seed S]\n"
     "                (--matvec gl also runs classic's bounces in the GL pass)\n"
@@ -263,6 +264,11 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
     r.width = w, r.height = h;
   }
   if (args.has("exposure")) r.exposure = numbers(args.options.at("exposure"), 1, "--exposure")[0];
+  if (args.has("sky")) {
+    const std::vector<float> c = numbers(args.options.at("sky"), 3, "--sky");
+    if (c[0] < 0.0f || c[1] < 0.0f || c[2] < 0.0f) throw Error("--sky radiance must not be negative, got '" + args.options.at("sky") + "'");
+    r.sky = glm::vec3(c[0], c[1], c[2]);
+  }
   if (args.has("gl")) {
     const std::string& v = args.options.at("gl");
     if (v == "osmesa") r.backend = gl::Backend::kOsmesa;
@@ -342,6 +348,7 @@ Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Sta
   d.transport = compress(t, d.patches, ps.co);
   stats.time("compress", seconds_since(t3));
   d.emitter_irradiance = direct_from_emitters(f, d.patches);
+  d.sky_visibility = f.sky;
   d.fingerprint = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, d.transport.outliers_per_row);
   const double nn = double(d.patches.size()) * d.patches.size();
   stats.size("form_factors_float", nn * 4);
@@ -389,7 +396,9 @@ int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings&
   rt.set_lights(lights);
   std::vector<glm::vec3> x = lights.empty() ? std::vector<glm::vec3>(d.patches.size(), glm::vec3(0.0f)) : rt.direct_light();
   stats.time("direct_light", seconds_since(t1));
-  for (size_t i = 0; i < x.size(); ++i) x[i] += d.emitter_irradiance[i];
+  // The fixed direct light (emitters, sky) joins the lights' before the product: S bounces it all.
+  const std::vector<glm::vec3> fixed = fixed_irradiance(d, r.sky);
+  for (size_t i = 0; i < x.size(); ++i) x[i] += fixed[i];
   auto t2 = Clock::now();
   std::vector<glm::vec3> indirect(x.size());
   if (indirect_of) indirect = indirect_of(x, rt);
@@ -399,7 +408,7 @@ int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings&
   // What the transfer carries to each pixel: the emitters' direct light and all indirect light (the
   // lights' direct light is evaluated per pixel with the shadow maps instead).
   std::vector<glm::vec3> patch_light(x.size());
-  for (size_t i = 0; i < x.size(); ++i) patch_light[i] = d.emitter_irradiance[i] + indirect[i];
+  for (size_t i = 0; i < x.size(); ++i) patch_light[i] = fixed[i] + indirect[i];
   auto t3 = Clock::now();
   const Camera cam = choose_camera(scene, r);
   const gl::Image img = rt.render(cam, r.width, r.height, patch_light);
@@ -441,6 +450,7 @@ int render_pathtrace(const Scene& scene, const RenderSettings& r, const std::str
   o.spp = r.spp;
   o.seed = r.seed;
   o.progress = isatty(2) && !r.quiet;
+  o.sky = r.sky;
   const std::vector<float> img = path_trace(scene, rays, lights, choose_camera(scene, r), r.width, r.height, o);
   stats.time("path_trace", seconds_since(t0));
   write_image(out, r.width, r.height, img, r.exposure);
@@ -540,7 +550,7 @@ std::vector<std::string> take_lights(int& argc, char** argv) {
 }
 
 const std::vector<std::string> kRenderOptions = {"light", "camera", "fov", "size", "exposure", "gl", "matvec", "bake", "stats", "quiet",
-                                                 "method", "spp", "lpv-grid", "lpv-iterations", "lpv-rsm", "lpv-occlusion",
+                                                 "method", "spp", "sky", "lpv-grid", "lpv-iterations", "lpv-rsm", "lpv-occlusion",
                                                  "emitter-samples", "vpls", "vpl-clamp"};
 const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder"};
 
@@ -578,6 +588,7 @@ int cmd_oneshot(int argc, char** argv) {
     auto f = std::make_shared<FormFactors>(form_factors(d.patches, rays, ps.fo));
     stats.time("form_factors", seconds_since(t1));
     d.emitter_irradiance = direct_from_emitters(*f, d.patches);
+    d.sky_visibility = f->sky;
     if (r.method == "classic") {
       const uint32_t k = ps.to.bounces;
       const bool on_gl = r.matvec_gl;

@@ -109,7 +109,11 @@ std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::spa
         for (size_t k = 0; k < paths.size(); ++k) {
           Path& p = paths[k];
           const Hit& h = hit[k];
-          if (h.triangle == UINT32_MAX) continue;  // left the scene
+          if (h.triangle == UINT32_MAX) {  // left the scene: the sky's radiance after a bounce
+            // (the camera's own misses stay black, as in the GL image; only BSDF sampling finds it)
+            if (p.depth > 0) sum[p.pixel] += glm::dvec3(p.throughput * options.sky);
+            continue;
+          }
           const Material& m = scene.materials[scene.triangle_material[h.triangle]];
           glm::vec3 n = glm::normalize(scene.cross(h.triangle));
           // Emission reached by this path: in full from the camera; after a bounce, weighted against

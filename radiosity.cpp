@@ -825,6 +825,7 @@ FormFactors form_factors(const Patches& patches, const RayScene& rays, const For
   if (n == 0) return out;
   check_memory(uint64_t(n) * n * sizeof(float), "the form-factor matrix (" + std::to_string(n) + " patches)");
   out.f.assign(size_t(n) * n, 0.0f);
+  out.sky.assign(n, 0.0f);
 
   // Strata (Latin-hypercube pairing): ray k of a patch starts in the k-th of R equal-area strata of
   // the patch's clipped geometry and leaves in direction stratum perm(k) of an s x s grid of the
@@ -872,10 +873,13 @@ FormFactors form_factors(const Patches& patches, const RayScene& rays, const For
         sc.rays[k] = Ray{o, x * t + y * b + z * nn, eps, 1e30f};
       }
       rays.intersect(sc.rays, sc.hits);
-      uint64_t nback = 0;
+      uint64_t nback = 0, escaped = 0;
       for (size_t h = 0; h < per_patch; ++h) {
         const Hit& hit = sc.hits[h];
-        if (hit.triangle == UINT32_MAX) continue;
+        if (hit.triangle == UINT32_MAX) {
+          ++escaped;
+          continue;
+        }
         if (!hit.front) {
           ++nback;
           continue;
@@ -884,6 +888,7 @@ FormFactors form_factors(const Patches& patches, const RayScene& rays, const For
         if (j != UINT32_MAX) sc.counts[j]++;
       }
       back += nback;
+      out.sky[i] = float(escaped) * inv_rays;
       float* row = &out.f[size_t(i) * n];
       for (uint32_t j = 0; j < n; ++j) {
         row[j] = float(sc.counts[j]) * inv_rays;
@@ -963,6 +968,13 @@ std::vector<glm::vec3> direct_from_emitters(const FormFactors& f, const Patches&
     for (uint32_t j : emitters) sum += double(f(i, j)) * glm::dvec3(patches.emission[j]);
     h[i] = glm::vec3(sum * M_PI);
   });
+  return h;
+}
+
+std::vector<glm::vec3> fixed_irradiance(const Precomputed& d, glm::vec3 sky) {
+  assert(d.sky_visibility.size() == d.emitter_irradiance.size());
+  std::vector<glm::vec3> h = d.emitter_irradiance;
+  for (size_t i = 0; i < h.size(); ++i) h[i] += float(M_PI) * d.sky_visibility[i] * sky;
   return h;
 }
 

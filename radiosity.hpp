@@ -282,6 +282,9 @@ struct FormFactors {
   std::vector<float> f;  // n * n
   uint64_t rays = 0;     // rays cast
   uint64_t rays_back = 0;  // rays that hit the back of a surface (absorbed: patches are one-sided)
+  // Per patch, the fraction of its (cosine-weighted) rays that left the scene: the share of its
+  // hemisphere open to the sky, so a uniform sky of radiance L gives it irradiance pi L sky[i].
+  std::vector<float> sky;
   float operator()(uint32_t i, uint32_t j) const { return f[size_t(i) * n + j]; }
 };
 
@@ -494,7 +497,12 @@ struct Precomputed {
   Patches patches;
   CompressedTransport transport;
   std::vector<glm::vec3> emitter_irradiance;  // direct_from_emitters: fixed, as it depends on geometry only
+  std::vector<float> sky_visibility;          // FormFactors::sky: the open share of each patch's hemisphere
 };
+
+// The direct irradiance on each patch from what does not move: the emitters (emitter_irradiance)
+// and a uniform sky of radiance `sky`, pi sky times the patch's sky visibility.
+std::vector<glm::vec3> fixed_irradiance(const Precomputed& d, glm::vec3 sky);
 
 // Writes atomically: a temporary file beside `path`, renamed over it once complete and flushed.
 void write_radz(const std::string& path, const Precomputed& data);
@@ -516,6 +524,7 @@ struct PathTraceOptions {
   uint32_t max_depth = 64;   // path vertices at most (Russian roulette ends most paths long before)
   uint64_t seed = 1;
   bool progress = false;
+  glm::vec3 sky{0.0f};       // uniform radiance of every direction that leaves the scene (--sky)
 };
 
 // A diffuse path tracer with next-event estimation (one emissive triangle sampled by power, combined

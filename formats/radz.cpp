@@ -19,7 +19,7 @@ namespace {
 constexpr char kMagic[8] = {'R', 'A', 'D', 'Z', '\r', '\n', '\x1a', '\n'};
 constexpr uint32_t kVersion = 1;
 constexpr size_t kHeaderBytes = 32, kEntryBytes = 24, kHeadBytes = 68;
-const char* const kTags[] = {"HEAD", "FPRT", "PTCH", "EMIT", "GRID", "PERM", "OUTL", "SCAL", "BC1B"};
+const char* const kTags[] = {"HEAD", "FPRT", "PTCH", "EMIT", "SKYV", "GRID", "PERM", "OUTL", "SCAL", "BC1B"};
 
 // CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320), as zlib and PNG compute it.
 uint32_t crc32(const uint8_t* data, size_t size) {
@@ -186,6 +186,10 @@ void write_radz(const std::string& path, const Precomputed& d) {
   Out& emit = sec["EMIT"];
   assert(d.emitter_irradiance.size() == n);
   for (const glm::vec3& v : d.emitter_irradiance) emit.vec3(v);
+
+  Out& sky = sec["SKYV"];
+  assert(d.sky_visibility.size() == n);
+  for (float v : d.sky_visibility) sky.pod(v);
 
   Out& grid = sec["GRID"];
   grid.vec3(p.grid.origin), grid.pod(p.grid.cell);
@@ -378,6 +382,14 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
     if (glm::any(glm::lessThan(v, glm::vec3(0.0f)))) emit.fail("has negative irradiance");
   }
   emit.end();
+
+  In sky = section("SKYV");
+  d.sky_visibility.resize(n);
+  for (float& v : d.sky_visibility) {
+    v = sky.pod<float>();
+    if (!(v >= 0.0f && v <= 1.0f)) sky.fail("has a sky visibility outside [0, 1]");
+  }
+  sky.end();
 
   In perm = section("PERM");
   perm.array(t.perm, n);

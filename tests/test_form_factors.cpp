@@ -206,3 +206,35 @@ TEST_CASE("the memory guard refuses a matrix larger than available memory with a
                     Catch::Matchers::Contains("the form-factor matrix needs") && Catch::Matchers::Contains("smaller --patches"));
   CHECK_NOTHROW(check_memory(1 << 20, "a small matrix"));
 }
+
+TEST_CASE("sky visibility is the open share of the hemisphere: under a coaxial disk, h^2 / (r^2 + h^2)", "[formfactors][sky]") {
+  // A small floor square under a disk of radius r at height h: the disk covers r^2 / (r^2 + h^2) of
+  // the cosine-weighted hemisphere (differential area to coaxial disk, REFERENCE.md), the rest is sky.
+  for (float h : {1.0f, 0.5f}) {
+    Scene s;
+    const uint32_t m = add_material(s, glm::vec3(0.5f));
+    const float a = 0.01f, r = 1.0f;
+    add_quad(s, {-a, -a, 0}, {a, -a, 0}, {a, a, 0}, {-a, a, 0}, m);
+    add_disk(s, {0, 0, h}, {0, 0, -1}, r, 256, m);
+    s = finished(s);
+    const Patches p = simplify(s, {});
+    RayScene rays(s);
+    FormFactorOptions o;
+    o.rays_per_patch = 65536;
+    const FormFactors f = form_factors(p, rays, o);
+    // 256-gon: its area is r^2 pi (sin(2 pi / 256) 256 / (2 pi)) = 0.9999 r^2 pi.
+    const double r2 = r * r * std::sin(6.283185307 / 256) * 256 / 6.283185307;
+    const double expected = h * h / (r2 + h * h);
+    uint32_t floor_patches = 0;
+    for (uint32_t i = 0; i < p.size(); ++i) {
+      if (p.normal[i].z < 0.99f) {  // the disk's own patches face down: all sky but the tiny floor
+        CHECK(f.sky[i] == Approx(1.0).margin(1e-3));
+        continue;
+      }
+      ++floor_patches;
+      CAPTURE(h, f.sky[i], expected);
+      CHECK(f.sky[i] == Approx(expected).epsilon(0.01));
+    }
+    CHECK(floor_patches == 1);
+  }
+}

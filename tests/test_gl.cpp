@@ -66,6 +66,7 @@ Precomputed precomputed_from(const test::Precompute& p, const CompressOptions& o
   d.patches = p.patches;
   d.transport = compress(p.t, p.patches, o);
   d.emitter_irradiance = p.emitters;
+  d.sky_visibility = p.f.sky;
   return d;
 }
 
@@ -184,6 +185,7 @@ TEST_CASE("furnace: a camera inside a closed box of albedo rho and emission Ke s
   const FormFactors f = form_factors(d.patches, rays, fo);
   d.transport = compress(transport(f, d.patches, {}), d.patches, {});
   d.emitter_irradiance = direct_from_emitters(f, d.patches);
+  d.sky_visibility = f.sky;
   auto ctx = gl::create_context(gl::Backend::kOsmesa);
   gl::Runtime rt(*ctx, s, d);
   const std::vector<glm::vec3> indirect = rt.multiply(d.emitter_irradiance);

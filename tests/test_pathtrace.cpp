@@ -73,3 +73,32 @@ TEST_CASE("the path tracer is deterministic per seed whatever the thread count",
   o.seed = 6;
   CHECK(run(2) != a);
 }
+
+TEST_CASE("path tracer and radiosity under a uniform sky: an open plane of albedo 0.5 under sky radiance 1 has radiance 0.5", "[pathtrace][sky]") {
+  Scene s;
+  const uint32_t ground = add_material(s, glm::vec3(0.5f));
+  const float r = 200.0f;  // large enough that the camera sees only the plane
+  add_quad(s, {-r, -r, 0}, {r, -r, 0}, {r, r, 0}, {-r, r, 0}, ground);
+  s = finished(s);
+  RayScene rays(s);
+  Camera cam;
+  cam.eye = {0, 0, 0.5f};
+  cam.target = {0, 0, 0};
+  cam.up = {0, 1, 0};
+  cam.yfov = glm::radians(30.0f);
+  PathTraceOptions o;
+  o.spp = 64;
+  o.sky = glm::vec3(1.0f);
+  const std::vector<float> img = path_trace(s, rays, {}, cam, 16, 16, o);
+  CHECK(mean(img) == Approx(0.5).epsilon(1e-4));  // every bounce ray escapes: no noise at all
+  // Radiosity: every patch sees the whole sky, irradiance pi, reflected radiance rho pi / pi.
+  SimplifyOptions so;
+  so.patch_budget = 100;
+  Precomputed d;
+  d.patches = simplify(s, so);
+  const FormFactors f = form_factors(d.patches, rays, {});
+  d.emitter_irradiance = direct_from_emitters(f, d.patches);
+  d.sky_visibility = f.sky;
+  const std::vector<glm::vec3> e = fixed_irradiance(d, glm::vec3(1.0f));
+  for (uint32_t i = 0; i < d.patches.size(); ++i) REQUIRE(e[i].g * 0.5 / M_PI == Approx(0.5).epsilon(1e-6));
+}

@@ -25,6 +25,7 @@ const Precomputed& sample() {
     out.patches = p.patches;
     out.transport = compress(p.t, p.patches, {});
     out.emitter_irradiance = p.emitters;
+    out.sky_visibility = p.f.sky;
     out.fingerprint = make_fingerprint(p.scene, {}, {}, {}, {}, out.transport.outliers_per_row);
     return out;
   }();
@@ -64,6 +65,7 @@ TEST_CASE("a .radz round trip is lossless for what it stores", "[radz]") {
   CHECK(b.column_scale == a.column_scale);
   CHECK(b.blocks == a.blocks);
   CHECK(r.emitter_irradiance == d.emitter_irradiance);
+  CHECK(r.sky_visibility == d.sky_visibility);
   CHECK(b.order == a.order);
   CHECK(b.encoder == a.encoder);
   const Patches &p = d.patches, &q = r.patches;
