@@ -42,14 +42,35 @@ void check_index(const std::string& file, int line, const std::string& token, lo
                                 std::to_string(count) + " defined so far)");
 }
 
+// One line as tinyobjloader splits them: "\n", "\r\n" and a lone "\r" all end a line, so that the
+// pre-pass and the parser count the same lines (and the same vertices before each face).
+bool next_line(std::istream& in, std::string& line) {
+  line.clear();
+  std::streambuf* sb = in.rdbuf();
+  for (;;) {
+    const int c = sb->sbumpc();
+    if (c == std::char_traits<char>::eof()) {
+      if (line.empty()) in.setstate(std::ios::eofbit);
+      return !line.empty();
+    }
+    if (c == '\n') return true;
+    if (c == '\r') {
+      if (sb->sgetc() == '\n') sb->sbumpc();
+      return true;
+    }
+    line.push_back(char(c));
+  }
+}
+
 // The strict pre-pass: the whole file is checked before tinyobjloader reads it.
 void validate_obj(const std::string& file, std::istream& in) {
   std::string raw, line;
   long nv = 0, nvt = 0, nvn = 0;
   int line_no = 0, start_line = 0;
-  while (std::getline(in, raw)) {
+  while (next_line(in, raw)) {
     ++line_no;
-    if (!raw.empty() && raw.back() == '\r') raw.pop_back();
+    // An OBJ file is text; a NUL byte would end a token in the parser but not here.
+    if (raw.find('\0') != std::string::npos) throw Error(file, line_no, "NUL byte in the file (not a text OBJ)");
     if (line.empty()) start_line = line_no;
     if (!raw.empty() && raw.back() == '\\') {  // line continuation
       raw.pop_back();
@@ -141,7 +162,13 @@ Scene load_obj(const std::string& path) {
   // OBJ normals belong to face corners; a vertex here is one (position, normal) pair.
   const bool has_normals = !attrib.normals.empty();
   std::map<std::pair<int, int>, uint32_t> vertex_of;
+  const long positions = long(attrib.vertices.size() / 3), normals = long(attrib.normals.size() / 3);
   auto vertex = [&](const tinyobj::index_t& ix) {
+    // The pre-pass checked every index; this guards the arrays should the parser still read a
+    // face differently (a crash is never the answer to a file nobody here wrote).
+    if (ix.vertex_index < 0 || ix.vertex_index >= positions || ix.normal_index >= normals)
+      throw Error(path, 0, "a face refers to vertex " + std::to_string(ix.vertex_index + 1) + " of " +
+                               std::to_string(positions) + " as the OBJ parser reads the file");
     int vn = has_normals ? ix.normal_index : -1;
     auto [it, inserted] = vertex_of.try_emplace({ix.vertex_index, vn}, uint32_t(scene.positions.size()));
     if (inserted) {

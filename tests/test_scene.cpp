@@ -179,6 +179,22 @@ TEST_CASE("an OBJ index out of range is an error naming the line", "[scene][erro
   CHECK_THROWS_WITH(load_scene(path), Contains("bad-relative.obj:4:") && Contains("out of range"));
 }
 
+TEST_CASE("an OBJ whose lines end in lone carriage returns is read line by line as the parser reads it", "[scene][errors]") {
+  // Found by fuzzing: the pre-pass split lines at "\n" only, the parser also at a lone "\r", so a
+  // face could pass the pre-pass and index past the vertices (a crash in the release binary).
+  std::string path = write_file("cr.obj", std::string("v 0 0 0\rv 1 0 0\rv 0 1 0\rf 1 2 3\r"));
+  const Scene s = load_scene(path);
+  CHECK(s.triangle_count() == 1);
+  path = write_file("cr-bad.obj", std::string("v 0 0 0\nv 1 0 0\nv 0 1 0\rf 1 2 4\n"));
+  CHECK_THROWS_WITH(load_scene(path), Contains("cr-bad.obj:4:") && Contains("vertex index 4 out of range"));
+}
+
+TEST_CASE("a NUL byte in an OBJ is an error naming the line", "[scene][errors]") {
+  const char text[] = "v 0 0 0\nv 1 0 0\0 v 0 1 0\nf 1 2 3\n";
+  const std::string path = write_file("nul.obj", std::string(text, sizeof text - 1));
+  CHECK_THROWS_WITH(load_scene(path), Contains("nul.obj:2:") && Contains("NUL byte"));
+}
+
 TEST_CASE("NaN and infinite OBJ coordinates are errors naming the line", "[scene][errors]") {
   std::string path = write_file("nan.obj", "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n");
   CHECK_THROWS_WITH(load_scene(path), Contains("nan.obj:2:") && Contains("non-finite"));
