@@ -12,6 +12,7 @@
 #include <cstring>
 #include <numeric>
 
+#include "progress.hpp"
 #include "radiosity.hpp"
 #include "sampling.hpp"
 
@@ -315,34 +316,54 @@ float distance(const float* a, const float* b) {
 // Patch i's row and column of codes (all channels summed), projected on kFeatures random +-1
 // directions (Johnson-Lindenstrauss: distances between rows are kept up to a small factor), so a
 // comparison costs kFeatures operations instead of 2n.
+// Sum of a * s over j, vectorised (target_clones: AVX-512, AVX2 or SSE2 at load time).
+__attribute__((target_clones("avx512f", "avx2", "default"))) float dot_signs(const float* a, const float* s, uint32_t n) {
+  float sum = 0.0f;
+#pragma omp simd reduction(+ : sum)
+  for (uint32_t j = 0; j < n; ++j) sum += a[j] * s[j];
+  return sum;
+}
+
 Features project(const std::vector<uint8_t> codes[3], uint32_t n, uint64_t seed) {
   Features f;
   f.v.assign(size_t(n) * kFeatures, 0.0f);
   const int half = kFeatures / 2;
-  // Random signs, one bit each: sign(j, k) for column/row j and direction k.
-  std::vector<uint64_t> signs(n);
+  // Random signs, one bit each: sign(j, k) for column/row j and direction k, as +-1 tables per
+  // direction (k < half for rows, k >= half for columns) so the sums vectorise.
+  std::vector<uint64_t> bits(n);
   Rng rng(seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E019ull);
-  for (uint32_t j = 0; j < n; ++j) signs[j] = rng.next();
+  for (uint32_t j = 0; j < n; ++j) bits[j] = rng.next();
+  std::vector<float> sign(size_t(kFeatures) * n);
+  for (int k = 0; k < kFeatures; ++k)
+    for (uint32_t j = 0; j < n; ++j) sign[size_t(k) * n + j] = (bits[j] >> k & 1) ? 1.0f : -1.0f;
+  const float norm = 1.0f / std::sqrt(float(n));
+  // Rows: patch i's row of codes against the row signs.
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 8), [&](const tbb::blocked_range<uint32_t>& r) {
-    std::vector<float> row(n), col(n);
+    std::vector<float> row(n);
     for (uint32_t i = r.begin(); i != r.end(); ++i) {
-      for (uint32_t j = 0; j < n; ++j) {
-        const size_t ij = size_t(i) * n + j, ji = size_t(j) * n + i;
-        row[j] = float(codes[0][ij] + codes[1][ij] + codes[2][ij]);
-        col[j] = float(codes[0][ji] + codes[1][ji] + codes[2][ji]);
-      }
+      const size_t base = size_t(i) * n;
+      for (uint32_t j = 0; j < n; ++j) row[j] = float(codes[0][base + j] + codes[1][base + j] + codes[2][base + j]);
       float* out = f.v.data() + size_t(i) * kFeatures;
+      for (int k = 0; k < half; ++k) out[k] = dot_signs(row.data(), &sign[size_t(k) * n], n) * norm;
+    }
+  });
+  // Columns: patch i's column, accumulated row by row (contiguous reads, not n strided ones), each
+  // thread owning a range of columns.
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 256), [&](const tbb::blocked_range<uint32_t>& r) {
+    const uint32_t lo = r.begin(), w = r.end() - r.begin();
+    std::vector<float> acc(size_t(half) * w, 0.0f), col(w);
+    for (uint32_t j = 0; j < n; ++j) {
+      const size_t base = size_t(j) * n + lo;
+      for (uint32_t q = 0; q < w; ++q) col[q] = float(codes[0][base + q] + codes[1][base + q] + codes[2][base + q]);
       for (int k = 0; k < half; ++k) {
-        float a = 0.0f, b = 0.0f;
-        for (uint32_t j = 0; j < n; ++j) {
-          const float s = (signs[j] >> k & 1) ? 1.0f : -1.0f, t = (signs[j] >> (k + half) & 1) ? 1.0f : -1.0f;
-          a += s * row[j];
-          b += t * col[j];
-        }
-        out[k] = a / std::sqrt(float(n));
-        out[half + k] = b / std::sqrt(float(n));
+        const float s = sign[size_t(half + k) * n + j];
+        float* a = &acc[size_t(k) * w];
+#pragma omp simd
+        for (uint32_t q = 0; q < w; ++q) a[q] += s * col[q];
       }
     }
+    for (uint32_t q = 0; q < w; ++q)
+      for (int k = 0; k < half; ++k) f.v[size_t(lo + q) * kFeatures + half + k] = acc[size_t(k) * w + q] * norm;
   });
   return f;
 }
@@ -479,6 +500,7 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
   using Clock = std::chrono::steady_clock;
   auto since = [](Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); };
   auto t0 = Clock::now();
+  Progress progress("compress", uint64_t(out.padded / 4) + 2, options.progress);
 
   // 1. Outliers: the k largest entries of each row (sum of channels), kept exactly, sorted by column.
   std::vector<std::vector<uint32_t>> row_cols(n);
@@ -556,11 +578,13 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
     });
   }
   out.seconds_log = since(t0);
+  progress.advance();
 
   // 4. One permutation for rows and columns.
   auto t1 = Clock::now();
   out.perm = reorder(codes, n, patches, options.order, options.seed);
   out.seconds_order = since(t1);
+  progress.advance();
 
   // 5. BC1 blocks of the permuted, zero-padded texture.
   auto t2 = Clock::now();
@@ -584,6 +608,10 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
             float w[16];
             int top = 0;
             for (int q = 0; q < 16; ++q) top = std::max({top, int(tex[q][0]), int(tex[q][1]), int(tex[q][2])});
+            if (top == 0) {  // all zero (patches that do not see each other): exact, as the encoder would give
+              out.blocks[size_t(by) * nb + bx] = bc1_force_four_colour(0);
+              continue;
+            }
             for (int q = 0; q < 16; ++q) {
               const int m = std::max({int(tex[q][0]), int(tex[q][1]), int(tex[q][2])});
               w[q] = std::exp(2.0f * float(m - top) * options.shift / 255.0f) + options.weight_floor;
@@ -594,6 +622,7 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
             for (int q = 0; q < 16; ++q)
               for (int c = 0; c < 3; ++c) acc += double(int(dec[q][c]) - int(tex[q][c])) * (int(dec[q][c]) - int(tex[q][c]));
           }
+        progress.advance(r.size());
         return acc;
       },
       std::plus<double>());
