@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -92,6 +93,102 @@ int cmd_bench_simplify(const Args& args) {
   std::printf("ratio subdivided / original: simplify %.1fx, precompute %.2fx\n", t_simplify[1] / t_simplify[0],
               t_precompute[1] / t_precompute[0]);
   return same ? 0 : 1;
+}
+
+namespace {
+// Peak resident memory since the last reset, in bytes (Linux: VmHWM, reset by writing 5 to
+// /proc/self/clear_refs); 0 where the system does not say.
+void reset_peak_memory() { std::ofstream("/proc/self/clear_refs") << "5"; }
+double peak_memory_bytes() {
+  std::ifstream in("/proc/self/status");
+  std::string key;
+  while (in >> key) {
+    if (key == "VmHWM:") {
+      double kb = 0.0;
+      in >> kb;
+      return kb * 1024.0;
+    }
+    in.ignore(1 << 16, '\n');
+  }
+  return 0.0;
+}
+}  // namespace
+
+// Every precompute stage at several patch counts (--counts, default 4000,8000,16000): seconds and
+// peak resident memory of each, and how each stage's time grows with n (least-squares exponent of
+// log time against log n).
+int cmd_bench_precompute(const Args& args) {
+  if (args.positional.size() != 1) throw Error("bench precompute needs SCENE");
+  std::vector<uint32_t> counts;
+  {
+    const std::string text = args.options.count("counts") ? args.options.at("counts") : "4000,8000,16000";
+    size_t at = 0;
+    while (at <= text.size()) {
+      const size_t comma = text.find(',', at);
+      const std::string token = text.substr(at, comma == std::string::npos ? std::string::npos : comma - at);
+      char* end = nullptr;
+      const unsigned long v = std::strtoul(token.c_str(), &end, 10);
+      if (token.empty() || *end != '\0' || v < 1 || v > (1u << 20)) throw Error("--counts: '" + token + "' is not a patch count");
+      counts.push_back(uint32_t(v));
+      if (comma == std::string::npos) break;
+      at = comma + 1;
+    }
+  }
+  reset_peak_memory();
+  auto t0 = Clock::now();
+  const Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  RayScene rays(scene);
+  std::printf("scene %s: %zu triangles, load + BVH %.2f s, peak %.0f MiB\n", args.positional[0].c_str(), scene.triangle_count(),
+              seconds_since(t0), peak_memory_bytes() / 1048576.0);
+  PrecomputeSettings ps = precompute_settings(args);
+  const char* stages[] = {"simplify", "form_factors", "transport", "compress"};
+  std::vector<std::array<double, 4>> seconds;
+  std::vector<double> ns;
+  for (uint32_t count : counts) {
+    ps.so.patch_budget = count;
+    std::array<double, 4> t{}, peak{};
+    reset_peak_memory();
+    auto s0 = Clock::now();
+    const Patches patches = simplify(scene, ps.so);
+    t[0] = seconds_since(s0), peak[0] = peak_memory_bytes();
+    reset_peak_memory();
+    auto s1 = Clock::now();
+    FormFactors f = form_factors(patches, rays, ps.fo);
+    t[1] = seconds_since(s1), peak[1] = peak_memory_bytes();
+    reset_peak_memory();
+    auto s2 = Clock::now();
+    const Transport tr = transport(f, patches, ps.to);
+    t[2] = seconds_since(s2), peak[2] = peak_memory_bytes();
+    const double rays_cast = double(f.rays);
+    f = FormFactors{};  // the runtime keeps only the compressed matrix
+    reset_peak_memory();
+    auto s3 = Clock::now();
+    const CompressedTransport c = compress(tr, patches, ps.co);
+    t[3] = seconds_since(s3), peak[3] = peak_memory_bytes();
+    const uint32_t n = uint32_t(patches.size());
+    std::printf("patches %u (budget %u): total %.1f s", n, count, t[0] + t[1] + t[2] + t[3]);
+    for (int k = 0; k < 4; ++k) std::printf(" | %s %.2f s, peak %.0f MiB", stages[k], t[k], peak[k] / 1048576.0);
+    std::printf(" | %.0f rays, %.1f GFLOP, %.3f bits/element\n", rays_cast, tr.gflop, c.bits_per_element());
+    std::fflush(stdout);
+    seconds.push_back(t);
+    ns.push_back(n);
+  }
+  if (ns.size() >= 2) {
+    std::printf("growth with n (time ~ n^p, least squares over the counts):");
+    for (int k = 0; k < 4; ++k) {
+      double mx = 0, my = 0;
+      for (size_t i = 0; i < ns.size(); ++i) mx += std::log(ns[i]), my += std::log(seconds[i][k]);
+      mx /= double(ns.size()), my /= double(ns.size());
+      double sxy = 0, sxx = 0;
+      for (size_t i = 0; i < ns.size(); ++i) {
+        const double dx = std::log(ns[i]) - mx;
+        sxy += dx * (std::log(seconds[i][k]) - my), sxx += dx * dx;
+      }
+      std::printf(" %s p = %.2f%s", stages[k], sxx > 0 ? sxy / sxx : 0.0, k < 3 ? "," : "\n");
+    }
+  }
+  return 0;
 }
 
 int cmd_bench_formfactors(const Args& args) {

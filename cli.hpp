@@ -135,6 +135,7 @@ int cmd_compare(int argc, char** argv);
 
 // bench.cpp
 int cmd_bench_simplify(const Args& args);
+int cmd_bench_precompute(const Args& args);
 int cmd_bench_formfactors(const Args& args);
 int cmd_bench_compression(const Args& args);
 int cmd_bench_matvec(const Args& args);

@@ -46,6 +46,7 @@ const char* kUsage =
     "  radiosity info SCENE                              load a scene and print what it holds\n"
     "  radiosity patches SCENE OUT.obj [--patches N]     voxel-simplify, write patches as a coloured mesh\n"
     "  radiosity bench simplify SCENE [--patches N] [--subdivide K]  the scene against its k x k subdivision\n"
+    "  radiosity bench precompute SCENE [--counts 4000,8000,16000]  seconds and peak memory of each stage\n"
     "  radiosity bench formfactors SCENE [--patches N] [--rays R] [--seed S] [--threads T]\n"
     "                                                    time the form-factor stage, print row sums\n"
     "  radiosity bench compression SCENE [--patches N] [--bounces K|inf] [--preset paper] [--shift NATS]\n"
@@ -328,7 +329,7 @@ PrecomputeSettings precompute_settings(const Args& args) {
   p.so = simplify_options(args);
   p.fo.rays_per_patch = uint32_t(args.integer("rays", 0, 0, 1u << 24));
   p.fo.seed = p.so.seed;
-  p.fo.progress = isatty(2);
+  p.fo.progress = p.so.progress = p.to.progress = p.co.progress = isatty(2);
   return p;
 }
 
@@ -657,15 +658,16 @@ int run(int argc, char** argv) {
   if (cmd == "bench") {
     if (argc < 3) throw Error("bench needs a stage: formfactors");
     const std::string stage = argv[2];
-    Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder", "gl", "spp", "subdivide"});
+    Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder", "gl", "spp", "subdivide", "counts"});
     tbb::global_control threads(tbb::global_control::max_allowed_parallelism,
                                 size_t(args.integer("threads", tbb::info::default_concurrency(), 1, 1024)));
     if (stage == "simplify") return cmd_bench_simplify(args);
+    if (stage == "precompute") return cmd_bench_precompute(args);
     if (stage == "formfactors") return cmd_bench_formfactors(args);
     if (stage == "compression") return cmd_bench_compression(args);
     if (stage == "matvec") return cmd_bench_matvec(args);
     if (stage == "stability") return cmd_bench_stability(args);
-    throw Error("unknown bench stage '" + stage + "' (expected simplify, formfactors, compression, matvec or stability)");
+    throw Error("unknown bench stage '" + stage + "' (expected simplify, precompute, formfactors, compression, matvec or stability)");
   }
   if (cmd == "render") return cmd_render(argc - 2, argv + 2);
   if (cmd == "diff") return cmd_diff(Args(argc - 2, argv + 2, {"cap"}));

@@ -520,7 +520,9 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
   std::vector<uint32_t> patch_of;
   uint32_t n = 0;
   VoxelGrid grid;
+  Progress progress("simplify", options.patch_budget ? 9 : 1, options.progress);
   auto attempt = [&](float c) {
+    progress.advance();
     grid = make_grid(scene.bounds, c);
     vox = voxelize(scene, grid);
     patch_of = group_voxels(scene, vox, cos_max, c, &n);
@@ -1135,6 +1137,7 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
   check_memory(uint64_t(5) * nn * sizeof(float), "the transport matrices (" + std::to_string(n) + " patches)");
   std::vector<float> a(nn), work(nn), power(nn);
   const auto t0 = std::chrono::steady_clock::now();
+  Progress progress("transport", 3, options.progress);
   for (int c = 0; c < 3; ++c) {
     // A_c = F diag(rho_c).
     tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
@@ -1187,6 +1190,7 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
         }
       }
     }
+    progress.advance();
   }
   out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return out;

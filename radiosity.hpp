@@ -182,6 +182,7 @@ struct SimplifyOptions {
   float max_normal_angle_deg = 60.0f;
   uint32_t samples_per_patch = 16;  // points on the clipped geometry, for form factors / direct light
   uint64_t seed = 1;
+  bool progress = false;  // progress bar on stderr, one step per attempt of the budget search
 };
 constexpr float kAutoCellsPerDiagonal = 30.0f;
 constexpr float kBudgetTolerance = 0.10f;
@@ -232,7 +233,10 @@ void split_polygon(std::span<const glm::vec3> in, glm::vec3 n, float d, std::vec
 double polygon_area(std::span<const glm::vec3> polygon, glm::vec3 n);
 
 // Voxelizes the scene into patches. Triangles are clipped to the voxels (Sutherland-Hodgman against
-// the grid planes); inside each voxel the pieces are grouped by orientation (options above).
+// the grid planes); inside each voxel the pieces form surfaces (plane, orientation, emission), are
+// cut along the walls that stand on them and grouped unless a wall lies between (radiosity.cpp,
+// cut_and_group). Cost O(T log T) per budget attempt, independent of how a surface is tessellated
+// (the same surfaces give the same patches); at most 9 attempts when a budget is given.
 // Pre: scene passed finish_scene (non-empty, finite). Post: sum of patch areas == scene area (up to
 // rounding), every patch has area > 0 and unit normal, at least one sample point.
 Patches simplify(const Scene& scene, const SimplifyOptions& options);
@@ -352,6 +356,7 @@ std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t s
 
 struct TransportOptions {
   uint32_t bounces = 0;  // k as above; 0 = infinite (exact solve)
+  bool progress = false;  // progress bar on stderr, one step per channel
 };
 
 struct Transport {
@@ -410,6 +415,7 @@ struct CompressOptions {
   Order order = Order::kSimilarity;
   Encoder encoder = Encoder::kOwn;
   uint64_t seed = 1;                    // random projections of the similarity order
+  bool progress = false;                // progress bar on stderr (log scale, order, block rows)
   bool normalize = true;                // divide columns by albedo and rows by their maximum
   bool row_correction = true;           // make every row's decoded sum exact
   float weight_floor = 1.0f;            // encoder weights: (v / v_block_max)^2 + floor; >= 1e3: unweighted
