@@ -461,14 +461,63 @@ void cut_and_group(const Scene& scene, const Voxelization& vox, size_t first, si
     cl.patch = patch;
   }
 
+  // 4. Small patches join a large one. Real models hold many small surfaces in a voxel (trim,
+  // mouldings, the ends of beams: on Sponza half the patches held 3% of the area); as patches of
+  // their own they cost as much as any other and change nothing a cell away. A patch below
+  // kSmallPatch of a cell face joins the largest patch of the voxel that faces the same way (within
+  // the angle), emits the same and sees it past every wall standing across the way.
+  uint32_t patch_count = uint32_t(seed_cells.size());
+  std::vector<uint32_t> final_patch(patch_count);
+  std::iota(final_patch.begin(), final_patch.end(), 0u);
+  if (patch_count > 1) {
+    constexpr float kSmallPatch = 1.0f / 32.0f;
+    std::vector<double> area(patch_count, 0.0);
+    std::vector<glm::dvec3> centroid(patch_count, glm::dvec3(0.0)), normal(patch_count, glm::dvec3(0.0));
+    for (const Cell& cl : cells) {
+      area[cl.patch] += cl.area;
+      centroid[cl.patch] += cl.centroid_sum;
+      normal[cl.patch] += cl.area * glm::dvec3(surfaces[cl.surface].normal);
+    }
+    std::vector<uint32_t> surface_of_patch(patch_count);
+    for (uint32_t q = 0; q < patch_count; ++q) surface_of_patch[q] = cells[seed_cells[q]].surface;
+    auto small = [&](uint32_t q) { return area[q] < kSmallPatch * cell * cell; };
+    uint32_t merged = 0;
+    for (uint32_t q = 0; q < patch_count; ++q) {
+      if (!small(q)) continue;
+      const glm::vec3 nq = glm::vec3(glm::normalize(normal[q])), eq = seeds[surface_of_patch[q]].emission;
+      const glm::vec3 a = glm::vec3(centroid[q] / area[q]) + 1e-3f * cell * nq;
+      uint32_t best = UINT32_MAX;
+      for (uint32_t p = 0; p < patch_count; ++p) {
+        if (small(p) || (best != UINT32_MAX && area[p] <= area[best])) continue;
+        const glm::vec3 np = glm::vec3(glm::normalize(normal[p]));
+        if (glm::dot(np, nq) < cos_max || seeds[surface_of_patch[p]].emission != eq) continue;
+        const glm::vec3 b = glm::vec3(centroid[p] / area[p]) + 1e-3f * cell * np;
+        bool blocked = false;
+        for (uint32_t w = 0; w < ns && !blocked; ++w)
+          blocked = !surfaces[w].hull.empty() && std::abs(glm::dot(surfaces[w].normal, nq)) <= 0.5f &&
+                    segment_crosses(a, b, surfaces[w].hull, surfaces[w].normal, surfaces[w].offset);
+        if (!blocked) best = p;
+      }
+      if (best != UINT32_MAX) final_patch[q] = best, ++merged;
+    }
+    if (merged) {  // number the patches that remain in their order
+      std::vector<uint32_t> renumber(patch_count, UINT32_MAX);
+      uint32_t next_patch = 0;
+      for (uint32_t q = 0; q < patch_count; ++q)
+        if (final_patch[q] == q) renumber[q] = next_patch++;
+      for (uint32_t q = 0; q < patch_count; ++q) final_patch[q] = renumber[final_patch[q]];
+      patch_count = next_patch;
+    }
+  }
+
   out.pieces.clear();
   out.corners = std::move(corners);
   out.patch.clear();
   for (uint32_t i = 0; i < parts.size(); ++i) {
     out.pieces.push_back(parts[i].piece);
-    out.patch.push_back(cells[cell_of[i]].patch);
+    out.patch.push_back(final_patch[cells[cell_of[i]].patch]);
   }
-  out.patch_count = uint32_t(seed_cells.size());
+  out.patch_count = patch_count;
 }
 
 // Cuts and groups every voxel (cut_and_group), in parallel over voxels; returns the patch of every
@@ -527,10 +576,17 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
     vox = voxelize(scene, grid);
     patch_of = group_voxels(scene, vox, cos_max, c, &n);
   };
-  if (options.patch_budget == 0) {
+  // Automatic: cells of diagonal / 30, unless that makes more than kAutoMaxPatches patches (a scene
+  // with much surface per voxel, like Sponza's 22k); then the budget search below targets that many.
+  double target = options.patch_budget;
+  if (target == 0) {
     attempt(cell);
-  } else {
-    const double target = options.patch_budget;
+    if (n > kAutoMaxPatches) target = kAutoMaxPatches;
+  }
+  if (target > 0) {
+    // Start from the area law (n = area / cell^2), not from a count seen at another cell: where
+    // cells hold many surfaces the count grows again with the cell, and the search must stay on
+    // the side of small cells.
     cell = std::max(min_cell, float(std::sqrt(total_area / target)));
     float best_cell = cell;
     double best_error = INFINITY;

@@ -173,7 +173,8 @@ struct VoxelGrid {
 
 struct SimplifyOptions {
   // Target patch count; 0 = automatic: cells of edge diagonal / kAutoCellsPerDiagonal, which gives
-  // about 2,000 patches on the Cornell box whatever its tessellation. The achieved count is within
+  // about 2,000 patches on the Cornell box whatever its tessellation, or kAutoMaxPatches where that
+  // would make more. The achieved count is within
   // kBudgetTolerance of the target when the scene has enough surface for it.
   uint32_t patch_budget = 0;
   // Pieces of surface inside one voxel join a patch when their normals are within this angle of the
@@ -185,6 +186,11 @@ struct SimplifyOptions {
   bool progress = false;  // progress bar on stderr, one step per attempt of the budget search
 };
 constexpr float kAutoCellsPerDiagonal = 30.0f;
+// The automatic count stops here (the budget search then targets it): measured on Sponza against
+// the path tracer (RESULTS.md), the image error falls from 15.6% at 1k patches to 8.7% at 4k and only
+// to 8.0% at 8k, for 3.4x the precompute; the Cornell boxes' diagonal / 30 (about 2,100-2,300
+// patches) stays below it.
+constexpr uint32_t kAutoMaxPatches = 4096;
 constexpr float kBudgetTolerance = 0.10f;
 
 // Patches, structure of arrays; patch i's data sits at index i of each per-patch array.
