@@ -34,6 +34,13 @@ expect_error radz-extension "must end in .radz" "$bin" precompute "$tmp/ok.obj" 
 expect_error bad-bounces "--bounces must be a whole number" "$bin" precompute "$tmp/ok.obj" "$tmp/p10.radz" --bounces 0
 expect_error bad-shift "--shift must be" "$bin" precompute "$tmp/ok.obj" "$tmp/p11.radz" --shift -2
 expect_error bad-order "--order must be" "$bin" precompute "$tmp/ok.obj" "$tmp/p12.radz" --order random
+expect_error bad-sky "--sky radiance must not be negative" "$bin" "$tmp/ok.obj" "$tmp/p13.png" --sky 1,-1,1
+expect_error bad-sky-count "--sky needs 3" "$bin" "$tmp/ok.obj" "$tmp/p14.png" --sky 1,1
+printf 'v 0 0 0\nv 1 0 0\nv 0 1 0\rf 1 2 4\n' >"$tmp/cr.obj"
+expect_error lone-cr "cr.obj:4: vertex index 4 out of range" "$bin" info "$tmp/cr.obj"
+printf 'v 0 0 0\nv 1 0 0\000\nv 0 1 0\nf 1 2 3\n' >"$tmp/nul.obj"
+expect_error nul-byte "nul.obj:2: NUL byte" "$bin" info "$tmp/nul.obj"
+for k in 13 14; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
 for k in 8 9 10 11 12; do [ -e "$tmp/p$k.dds" ] || [ -e "$tmp/p$k.radz" ] && { echo "FAIL: output $k was written"; fail=1; }; done
 for k in 1 2 3 4 5 6 7; do [ -e "$tmp/p$k.obj" ] && { echo "FAIL: p$k.obj was written"; fail=1; }; done
 ls "$tmp" | grep -q '\.tmp$' && { echo "FAIL: temporary file left behind"; fail=1; }
