@@ -10,6 +10,14 @@ set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
+# A memory checker build (`make sanitize`): AddressSanitizer + UndefinedBehaviorSanitizer on our own
+# code, every report fatal. Debian's libraries (Embree, TBB, Mesa) are not instrumented.
+option(RADIOSITY_SANITIZE "build with -fsanitize=address,undefined" OFF)
+if(RADIOSITY_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 # Dependencies, all from Debian 12 packages (scripts/setup.sh installs them).
 find_package(embree 3 REQUIRED)
 find_package(TBB REQUIRED)

@@ -2,7 +2,12 @@
 BUILD ?= build
 JOBS ?= $(shell nproc)
 
-.PHONY: all setup build demo test clean
+SANITIZE_BUILD ?= build-sanitize
+# What the sanitizer run covers: the parsers, simplification and the .radz container, then the CLI's
+# bad-input script and a real scene (Sponza from ../shared, when present).
+SANITIZE_TESTS ?= [scene],[simplify],[radz],[compression]
+
+.PHONY: all setup build demo test sanitize clean
 
 all: build
 
@@ -19,5 +24,10 @@ demo: build
 test: build
 	@cd $(BUILD) && ctest --output-on-failure -j $(JOBS)
 
+sanitize: setup
+	@cmake -S . -B $(SANITIZE_BUILD) -DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_FLAGS_DEBUG="-O1 -g" -DRADIOSITY_SANITIZE=ON >/dev/null
+	@cmake --build $(SANITIZE_BUILD) -j $(JOBS)
+	@bash scripts/sanitize.sh $(SANITIZE_BUILD) "$(SANITIZE_TESTS)"
+
 clean:
-	rm -rf $(BUILD)
+	rm -rf $(BUILD) $(SANITIZE_BUILD)

@@ -499,6 +499,8 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
   out.outliers_per_row = k;
   using Clock = std::chrono::steady_clock;
   auto since = [](Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); };
+  // The log codes (3 bytes) and the outlier mask (1 byte) per element, next to the caller's S.
+  check_memory(uint64_t(4) * nn, "compressing the transport matrix (" + std::to_string(n) + " patches)");
   auto t0 = Clock::now();
   Progress progress("compress", uint64_t(out.padded / 4) + 2, options.progress);
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Runs every benchmark quoted in RESULTS.md and keeps the raw output in results/ (a few minutes on
-# 2 cores). Usage: bash scripts/bench.sh [build/radiosity]
+# Runs every benchmark quoted in RESULTS.md and keeps the raw output in results/ (about an hour on
+# 2 cores with Sponza). Usage: bash scripts/bench.sh [build/radiosity]
 set -euo pipefail
 bin=${1:-build/radiosity}
 mkdir -p results
@@ -21,5 +21,15 @@ for scene in Original Sphere; do
     --camera 0,1,6.8,0,1,0 --fov 19.5 --size 128x128 --max-spp 4096 --counts 500,1500,3000
 done
 run stability "$bin" bench stability
+# Real scenes: tessellation independence, and Sponza (../shared) per stage and against the path tracer.
+run simplify-cornell-360k "$bin" bench simplify samples/CornellBox-Original-fixed.obj --patches 1000 --subdivide 100
+sponza=../shared/scenes/sponza/Sponza.gltf
+if [ -f "$sponza" ]; then
+  run patches-sponza "$bin" patches "$sponza" /tmp/radiosity-patches.obj
+  run precompute-sponza "$bin" bench precompute "$sponza" --counts 4000,8000,16000
+  run compare-Sponza "$bin" compare "$sponza" --out results/compare-Sponza --camera -11,1.5,-0.5,8,4.5,0.8 --fov 60 \
+    --size 192x108 --light directional:-0.25,-1,0.15:8,7.5,6.5 --sky 0.35,0.45,0.7 --max-spp 1024 \
+    --counts 1000,2000,4000,8000 --baselines 0
+fi
 lscpu | grep "Model name" >results/machine.txt
 echo "results in results/"
