@@ -268,8 +268,11 @@ struct VoxelPatches {
 //    whose first cell it can see: the segment between their centroids, lifted just off P, crosses no
 //    wall's outline. Two sides of a thin wall never join (opposite normals), nor the rooms on its two
 //    sides; a floor that only runs past the end of a wall stays one patch.
-// Cost: O(p s + s^2 h + c^2 w) for p pieces, s surfaces, hulls of h corners, c cells and w walls:
-// linear in the pieces, since s, c and w follow the scene's shape within the voxel, not its tessellation.
+// 4. Small patches (below 1/32 of a cell face) join the voxel's largest patch facing the same way
+//    that no wall separates from them (see below).
+// Cost: O(p s + s^2 h + c^2 w + q^2 s h) for p pieces, s surfaces, hulls of h corners, c cells, w
+// walls and q patches: linear in the pieces, since s, c, w and q follow the scene's shape within the
+// voxel, not its tessellation.
 void cut_and_group(const Scene& scene, const Voxelization& vox, size_t first, size_t last, float cos_max, float cell,
                    VoxelPatches& out) {
   const float eps = 1e-4f * cell, min_area = 1e-6f * cell * cell;  // smaller is rounding

@@ -187,9 +187,9 @@ struct SimplifyOptions {
 };
 constexpr float kAutoCellsPerDiagonal = 30.0f;
 // The automatic count stops here (the budget search then targets it): measured on Sponza against
-// the path tracer (RESULTS.md), the image error falls from 15.6% at 1k patches to 8.7% at 4k and only
-// to 8.0% at 8k, for 3.4x the precompute; the Cornell boxes' diagonal / 30 (about 2,100-2,300
-// patches) stays below it.
+// the path tracer (RESULTS.md, "Sponza"), the image error falls from 15.5% at 1k patches to 8.4% at
+// 3.7k and only to 7.9% at 8k, for 5x the precompute; the Cornell boxes' diagonal / 30 (about
+// 2,000-2,300 patches) stays below it.
 constexpr uint32_t kAutoMaxPatches = 4096;
 constexpr float kBudgetTolerance = 0.10f;
 

@@ -15,6 +15,15 @@ double mean(const std::vector<float>& img) {
   for (float v : img) s += v;
   return s / double(img.size());
 }
+// Half a unit above the plane z = 0, looking straight down with a 30 degree field: sees only the plane.
+Camera camera_above_plane() {
+  Camera cam;
+  cam.eye = {0, 0, 0.5f};
+  cam.target = {0, 0, 0};
+  cam.up = {0, 1, 0};
+  cam.yfov = glm::radians(30.0f);
+  return cam;
+}
 }  // namespace
 
 TEST_CASE("path tracer furnace: inside a closed box of albedo 0.5 and emission 1 every pixel sees 2", "[pathtrace]") {
@@ -41,11 +50,7 @@ TEST_CASE("path tracer open plane: albedo 0.5 under a uniform emitter of radianc
   add_quad(s, {-r, -r, 1}, {-r, r, 1}, {r, r, 1}, {r, -r, 1}, sky);  // faces down
   s = finished(s);
   RayScene rays(s);
-  Camera cam;
-  cam.eye = {0, 0, 0.5f};
-  cam.target = {0, 0, 0};
-  cam.up = {0, 1, 0};
-  cam.yfov = glm::radians(30.0f);
+  const Camera cam = camera_above_plane();
   PathTraceOptions o;
   o.spp = 128;
   const std::vector<float> img = path_trace(s, rays, {}, cam, 16, 16, o);
@@ -81,11 +86,7 @@ TEST_CASE("path tracer and radiosity under a uniform sky: an open plane of albed
   add_quad(s, {-r, -r, 0}, {r, -r, 0}, {r, r, 0}, {-r, r, 0}, ground);
   s = finished(s);
   RayScene rays(s);
-  Camera cam;
-  cam.eye = {0, 0, 0.5f};
-  cam.target = {0, 0, 0};
-  cam.up = {0, 1, 0};
-  cam.yfov = glm::radians(30.0f);
+  const Camera cam = camera_above_plane();
   PathTraceOptions o;
   o.spp = 64;
   o.sky = glm::vec3(1.0f);
