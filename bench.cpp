@@ -60,39 +60,12 @@ int cmd_bench_simplify(const Args& args) {
                 t_precompute[s], stats.seconds[0].second, stats.seconds[1].second, stats.seconds[2].second,
                 stats.seconds[3].second);
   }
-  // Same patches: the same count and grid, and per voxel the same (normal, area, centre) records.
-  double worst_area = 0.0, worst_center = 0.0;
-  bool same = p[0].size() == p[1].size() && p[0].grid.cell == p[1].grid.cell;
-  if (same) {
-    auto key = [](const Patches& q) {
-      std::vector<uint32_t> order(q.size());
-      std::iota(order.begin(), order.end(), 0u);
-      std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
-        if (q.voxel[a] != q.voxel[b]) return q.voxel[a] < q.voxel[b];
-        const glm::vec3 d = q.normal[a] - q.normal[b];
-        for (int c = 0; c < 3; ++c)
-          if (std::abs(d[c]) > 1e-3f) return d[c] < 0.0f;
-        const glm::vec3 e = q.center[a] - q.center[b];
-        for (int c = 0; c < 3; ++c)
-          if (std::abs(e[c]) > 1e-4f * q.grid.cell) return e[c] < 0.0f;
-        return false;
-      });
-      return order;
-    };
-    const auto o0 = key(p[0]), o1 = key(p[1]);
-    for (size_t i = 0; i < o0.size() && same; ++i) {
-      const uint32_t a = o0[i], b = o1[i];
-      same = p[0].voxel[a] == p[1].voxel[b] && glm::dot(p[0].normal[a], p[1].normal[b]) > 0.99999f;
-      const double h2 = double(p[0].grid.cell) * p[0].grid.cell;
-      worst_area = std::max(worst_area, std::abs(double(p[0].area[a]) - p[1].area[b]) / std::max(double(p[0].area[a]), h2));
-      worst_center = std::max(worst_center, double(glm::length(p[0].center[a] - p[1].center[b])) / p[0].grid.cell);
-    }
-  }
+  const PatchSetDifference diff = compare_patch_sets(p[0], p[1]);
   std::printf("same patches: %s (largest area difference %.2e of the patch's area or a cell face, centre difference %.2e cells)\n",
-              same ? "yes" : "NO", worst_area, worst_center);
+              diff.same ? "yes" : "NO", diff.area, diff.center);
   std::printf("ratio subdivided / original: simplify %.1fx, precompute %.2fx\n", t_simplify[1] / t_simplify[0],
               t_precompute[1] / t_precompute[0]);
-  return same ? 0 : 1;
+  return diff.same ? 0 : 1;
 }
 
 namespace {
@@ -119,21 +92,7 @@ double peak_memory_bytes() {
 // log time against log n).
 int cmd_bench_precompute(const Args& args) {
   if (args.positional.size() != 1) throw Error("bench precompute needs SCENE");
-  std::vector<uint32_t> counts;
-  {
-    const std::string text = args.options.count("counts") ? args.options.at("counts") : "4000,8000,16000";
-    size_t at = 0;
-    while (at <= text.size()) {
-      const size_t comma = text.find(',', at);
-      const std::string token = text.substr(at, comma == std::string::npos ? std::string::npos : comma - at);
-      char* end = nullptr;
-      const unsigned long v = std::strtoul(token.c_str(), &end, 10);
-      if (token.empty() || *end != '\0' || v < 1 || v > (1u << 20)) throw Error("--counts: '" + token + "' is not a patch count");
-      counts.push_back(uint32_t(v));
-      if (comma == std::string::npos) break;
-      at = comma + 1;
-    }
-  }
+  const std::vector<uint32_t> counts = patch_counts(args, {4000, 8000, 16000});
   reset_peak_memory();
   auto t0 = Clock::now();
   const Scene scene = load_scene(args.positional[0]);

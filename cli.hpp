@@ -123,6 +123,8 @@ uint32_t bounces_option(const Args& args);
 CompressOptions compress_options(const Args& args);
 // `count` comma-separated numbers; throws Error naming `what`.
 std::vector<float> numbers(const std::string& text, size_t count, const std::string& what);
+// --counts A,B,C: whole patch counts in [4, 20000], or `fallback` without the option.
+std::vector<uint32_t> patch_counts(const Args& args, std::vector<uint32_t> fallback);
 RenderSettings render_settings(const Args& args, const std::vector<std::string>& lights);
 Camera choose_camera(const Scene& scene, const RenderSettings& r);
 PrecomputeSettings precompute_settings(const Args& args);

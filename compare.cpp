@@ -151,14 +151,7 @@ int cmd_compare(int argc, char** argv) {
   RenderSettings r = render_settings(args, lights_args);
   if (!args.has("size")) r.width = r.height = 128;
   const uint32_t max_spp = uint32_t(args.integer("max-spp", 4096, 2, 65536));
-  std::vector<uint32_t> counts = {500, 1500, 3000};
-  if (args.has("counts")) {
-    counts.clear();
-    for (float v : numbers(args.options.at("counts"), size_t(std::count(args.options.at("counts").begin(), args.options.at("counts").end(), ',') + 1), "--counts")) {
-      if (!(v >= 4 && v <= 20000) || v != std::floor(v)) throw Error("--counts takes whole patch counts in [4, 20000]");
-      counts.push_back(uint32_t(v));
-    }
-  }
+  const std::vector<uint32_t> counts = patch_counts(args, {500, 1500, 3000});
   const std::string dir = args.options.at("out");
   std::filesystem::create_directories(dir);
   const Scene scene = load_scene(args.positional[0]);

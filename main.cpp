@@ -176,6 +176,17 @@ int cmd_export_dds(const Args& args) {
 
 // ---- rendering ----
 
+std::vector<uint32_t> patch_counts(const Args& args, std::vector<uint32_t> fallback) {
+  if (!args.has("counts")) return fallback;
+  const std::string& text = args.options.at("counts");
+  std::vector<uint32_t> counts;
+  for (float v : numbers(text, size_t(std::count(text.begin(), text.end(), ',') + 1), "--counts")) {
+    if (!(v >= 4 && v <= 20000) || v != std::floor(v)) throw Error("--counts takes whole patch counts in [4, 20000]");
+    counts.push_back(uint32_t(v));
+  }
+  return counts;
+}
+
 std::vector<float> numbers(const std::string& text, size_t count, const std::string& what) {
   std::vector<float> out;
   size_t at = 0;

@@ -764,6 +764,36 @@ uint32_t Patches::patch_at(uint32_t triangle, glm::vec3 p) const {
   return piece_patch[best];
 }
 
+PatchSetDifference compare_patch_sets(const Patches& a, const Patches& b) {
+  PatchSetDifference d;
+  if (a.size() != b.size() || a.grid.cell != b.grid.cell) return d;
+  const float h = a.grid.cell;
+  auto order = [h](const Patches& q) {
+    std::vector<uint32_t> o(q.size());
+    std::iota(o.begin(), o.end(), 0u);
+    std::sort(o.begin(), o.end(), [&](uint32_t i, uint32_t j) {
+      if (q.voxel[i] != q.voxel[j]) return q.voxel[i] < q.voxel[j];
+      const glm::vec3 dn = q.normal[i] - q.normal[j], dc = q.center[i] - q.center[j];
+      for (int c = 0; c < 3; ++c)
+        if (std::abs(dn[c]) > 1e-3f) return dn[c] < 0.0f;
+      for (int c = 0; c < 3; ++c)
+        if (std::abs(dc[c]) > 1e-4f * h) return dc[c] < 0.0f;
+      return false;
+    });
+    return o;
+  };
+  const std::vector<uint32_t> oa = order(a), ob = order(b);
+  d.same = true;
+  for (size_t k = 0; k < oa.size() && d.same; ++k) {
+    const uint32_t i = oa[k], j = ob[k];
+    d.same = a.voxel[i] == b.voxel[j] && glm::dot(a.normal[i], b.normal[j]) > 0.99999f;
+    d.area = std::max(d.area, std::abs(double(a.area[i]) - b.area[j]) / std::max(double(a.area[i]), double(h) * h));
+    d.center = std::max(d.center, double(glm::length(a.center[i] - b.center[j])) / h);
+    d.albedo = std::max(d.albedo, double(glm::length(a.albedo[i] - b.albedo[j])));
+  }
+  return d;
+}
+
 std::pair<uint32_t, uint32_t> Patches::voxel_patches(uint32_t v) const {
   auto range = std::equal_range(voxel.begin(), voxel.end(), v);
   return {uint32_t(range.first - voxel.begin()), uint32_t(range.second - voxel.begin())};

@@ -247,6 +247,17 @@ double polygon_area(std::span<const glm::vec3> polygon, glm::vec3 n);
 // rounding), every patch has area > 0 and unit normal, at least one sample point.
 Patches simplify(const Scene& scene, const SimplifyOptions& options);
 
+// How far two patch sets are from being the same (the same scene at two tessellations: tests and
+// `bench simplify`). Patches are matched in the order (voxel, normal, centre); `same` when the
+// counts and cells agree and every matched pair has the same voxel and normal (within 1e-5 in the
+// dot product). Then the largest differences: area relative to max(the patch's area, a cell face),
+// centre in cells, albedo (length of the RGB difference).
+struct PatchSetDifference {
+  bool same = false;
+  double area = 0.0, center = 0.0, albedo = 0.0;
+};
+PatchSetDifference compare_patch_sets(const Patches& a, const Patches& b);
+
 // ---------------------------------------------------------------------------------------------
 // Transfer from patches back to the full-resolution scene (paper 3.2 step 4)
 // ---------------------------------------------------------------------------------------------

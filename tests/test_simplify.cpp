@@ -253,38 +253,14 @@ TEST_CASE("a floor under a wall thinner than a voxel becomes separate patches on
 }
 
 namespace {
-// Patches as comparable records, sorted: (voxel, normal, area, centre, albedo).
-struct PatchRecord {
-  uint32_t voxel;
-  glm::vec3 normal, center, albedo;
-  float area;
-};
-std::vector<PatchRecord> records(const Patches& p) {
-  std::vector<PatchRecord> r;
-  for (uint32_t i = 0; i < p.size(); ++i) r.push_back({p.voxel[i], p.normal[i], p.center[i], p.albedo[i], p.area[i]});
-  std::sort(r.begin(), r.end(), [](const PatchRecord& a, const PatchRecord& b) {
-    if (a.voxel != b.voxel) return a.voxel < b.voxel;
-    for (int k = 0; k < 3; ++k)
-      if (std::abs(a.normal[k] - b.normal[k]) > 1e-3f) return a.normal[k] < b.normal[k];
-    for (int k = 0; k < 3; ++k)
-      if (std::abs(a.center[k] - b.center[k]) > 1e-4f) return a.center[k] < b.center[k];
-    return false;
-  });
-  return r;
-}
 void check_same_patches(const Patches& a, const Patches& b) {
-  REQUIRE(a.size() == b.size());
-  CHECK(a.grid.cell == b.grid.cell);
-  const auto ra = records(a), rb = records(b);
-  const float h = a.grid.cell;
-  for (size_t i = 0; i < ra.size(); ++i) {
-    CAPTURE(i, ra[i].voxel, rb[i].voxel, ra[i].area, rb[i].area);
-    REQUIRE(ra[i].voxel == rb[i].voxel);
-    CHECK(glm::dot(ra[i].normal, rb[i].normal) > 0.99999f);
-    CHECK(std::abs(ra[i].area - rb[i].area) <= 1e-4f * h * h + 1e-4f * ra[i].area);
-    CHECK(glm::length(ra[i].center - rb[i].center) <= 1e-4f * h);
-    CHECK(glm::length(ra[i].albedo - rb[i].albedo) <= 1e-5f);
-  }
+  CAPTURE(a.size(), b.size(), a.grid.cell, b.grid.cell);
+  const PatchSetDifference d = compare_patch_sets(a, b);
+  CAPTURE(d.area, d.center, d.albedo);
+  REQUIRE(d.same);
+  CHECK(d.area <= 1e-4);
+  CHECK(d.center <= 1e-4);
+  CHECK(d.albedo <= 1e-5);
 }
 }  // namespace
 
