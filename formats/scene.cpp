@@ -111,6 +111,10 @@ void finish_scene(Scene& scene, const std::string& file) {
     const glm::vec3& p = scene.positions[i];
     if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z))
       throw Error(file, 0, "vertex " + std::to_string(i) + " has a non-finite coordinate");
+    // Areas and squared distances are products of two coordinates: beyond 1e18 they overflow
+    // single precision (3.4e38) and every triangle would look degenerate.
+    if (std::max({std::abs(p.x), std::abs(p.y), std::abs(p.z)}) > 1e18f)
+      throw Error(file, 0, "vertex " + std::to_string(i) + " has a coordinate beyond 1e18 in magnitude (areas would overflow single precision)");
   }
   if (!scene.normals.empty() && scene.normals.size() != scene.positions.size())
     throw Error(file, 0, "normal count does not match vertex count");

@@ -40,7 +40,9 @@ printf 'v 0 0 0\nv 1 0 0\nv 0 1 0\rf 1 2 4\n' >"$tmp/cr.obj"
 expect_error lone-cr "cr.obj:4: vertex index 4 out of range" "$bin" info "$tmp/cr.obj"
 printf 'v 0 0 0\nv 1 0 0\000\nv 0 1 0\nf 1 2 3\n' >"$tmp/nul.obj"
 expect_error nul-byte "nul.obj:2: NUL byte" "$bin" info "$tmp/nul.obj"
-for k in 13 14; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
+printf 'v 0 0 0\nv 3e38 0 0\nv 0 3e38 0\nf 1 2 3\n' >"$tmp/fmax.obj"
+expect_error huge-coordinates "beyond 1e18" "$bin" "$tmp/fmax.obj" "$tmp/p15.png"
+for k in 13 14 15; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
 for k in 8 9 10 11 12; do [ -e "$tmp/p$k.dds" ] || [ -e "$tmp/p$k.radz" ] && { echo "FAIL: output $k was written"; fail=1; }; done
 for k in 1 2 3 4 5 6 7; do [ -e "$tmp/p$k.obj" ] && { echo "FAIL: p$k.obj was written"; fail=1; }; done
 ls "$tmp" | grep -q '\.tmp$' && { echo "FAIL: temporary file left behind"; fail=1; }

@@ -195,6 +195,11 @@ TEST_CASE("a NUL byte in an OBJ is an error naming the line", "[scene][errors]")
   CHECK_THROWS_WITH(load_scene(path), Contains("nul.obj:2:") && Contains("NUL byte"));
 }
 
+TEST_CASE("an OBJ coordinate beyond 1e18 is an error, not a scene of degenerate triangles", "[scene][errors]") {
+  const std::string path = write_file("fmax.obj", "v 0 0 0\nv 3e38 0 0\nv 0 3e38 0\nf 1 2 3\n");
+  CHECK_THROWS_WITH(load_scene(path), Contains("fmax.obj") && Contains("beyond 1e18"));
+}
+
 TEST_CASE("NaN and infinite OBJ coordinates are errors naming the line", "[scene][errors]") {
   std::string path = write_file("nan.obj", "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n");
   CHECK_THROWS_WITH(load_scene(path), Contains("nan.obj:2:") && Contains("non-finite"));

@@ -379,3 +379,26 @@ TEST_CASE("Sponza simplifies with every invariant holding: area, unit normals, s
     CHECK(unmatched == 0);
   }
 }
+
+TEST_CASE("a scene 1e-6 or 1e6 units across gives the unit scene's patches scaled", "[simplify]") {
+  // Every tolerance of the simplification is relative to the cell, so only the scale changes.
+  auto room = [](float s) {
+    Scene r;
+    const uint32_t m = add_material(r, glm::vec3(0.5f));
+    add_box(r, glm::vec3(0.0f), glm::vec3(2, 1, 1) * s, m, /*inward=*/true);
+    add_box(r, glm::vec3(0.999f, 0, 0) * s, glm::vec3(1.001f, 1, 1) * s, m, /*inward=*/false);
+    return finished(r);
+  };
+  SimplifyOptions o;
+  o.patch_budget = 400;
+  const Patches unit = simplify(room(1.0f), o);
+  for (float s : {1e-6f, 1e6f}) {
+    const Patches p = simplify(room(s), o);
+    CAPTURE(s, unit.size(), p.size(), unit.grid.cell, p.grid.cell);
+    CHECK(p.size() == unit.size());
+    CHECK(p.grid.cell == Approx(unit.grid.cell * s).epsilon(1e-4));
+    double area = 0.0;
+    for (float a : p.area) area += a;
+    CHECK(area == Approx(room(s).total_area()).epsilon(1e-4));
+  }
+}
