@@ -32,7 +32,12 @@ int cmd_bench_simplify(const Args& args) {
   const Scene coarse = load_scene(args.positional[0]);
   print_warnings(coarse);
   const int k = int(args.integer("subdivide", 100, 1, 1000));
-  check_memory(uint64_t(coarse.triangle_count()) * k * k * 80, "the subdivided scene");
+  // About 80 bytes a triangle (positions, indices, pieces) for the scene and its simplification.
+  const uint64_t need = uint64_t(coarse.triangle_count()) * uint64_t(k) * k * 80;
+  if (need > available_memory_bytes())
+    throw Error("--subdivide " + std::to_string(k) + " makes " + std::to_string(uint64_t(coarse.triangle_count()) * k * k) +
+                " triangles, about " + std::to_string(need >> 20) + " MiB; only " + std::to_string(available_memory_bytes() >> 20) +
+                " MiB are available: use a smaller --subdivide");
   auto t0 = Clock::now();
   const Scene fine = subdivide(coarse, k);
   const double t_subdivide = seconds_since(t0);
