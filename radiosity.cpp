@@ -587,9 +587,9 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
     if (n > kAutoMaxPatches) target = kAutoMaxPatches;
   }
   if (target > 0) {
-    // Start from the area law (n = area / cell^2), not from a count seen at another cell: where
-    // cells hold many surfaces the count grows again with the cell, and the search must stay on
-    // the side of small cells.
+    // Start from the area law (n = area / cell^2), for an automatic cap as for an explicit budget,
+    // so both take the same path to the same count. On Sponza the count falls slowly with the cell
+    // (many surfaces per voxel): 4,000 patches need cells of about 4 m.
     cell = std::max(min_cell, float(std::sqrt(total_area / target)));
     float best_cell = cell;
     double best_error = INFINITY;
