@@ -100,6 +100,12 @@ void validate_obj(const std::string& file, std::istream& in) {
       (key == "v" ? nv : key == "vn" ? nvn : nvt)++;
     } else if (key == "f") {
       if (args.size() < 3) throw Error(file, start_line, "face with fewer than 3 vertices");
+      // tinyobjloader triangulates a polygon in time quadratic in its corners (a 100,000-corner face
+      // took 32 s here; a million would hang for most of an hour): refuse such faces up front.
+      constexpr size_t kMaxFaceVertices = 16384;
+      if (args.size() > kMaxFaceVertices)
+        throw Error(file, start_line, "face with " + std::to_string(args.size()) + " vertices, more than " +
+                                          std::to_string(kMaxFaceVertices) + " (triangulate it before loading)");
       for (const std::string& a : args) {
         size_t s1 = a.find('/');
         check_index(file, start_line, a.substr(0, s1), nv, "vertex");

@@ -336,6 +336,22 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   if (col_bytes != t.outlier_col_bytes()) head.fail("outlier column width does not fit the patch count");
   if (m == 0 || m > 4096) head.fail("has an impossible sample count");
   if (t.outliers_per_row > n || uint64_t(outliers) > uint64_t(n) * t.outliers_per_row) head.fail("outlier count exceeds its rule");
+  // Every section's size follows from HEAD's counts (in 64 bits): check them all before reading
+  // any, so a forged count is refused before a single array is allocated.
+  {
+    const uint64_t n64 = n, nb = t.padded / 4, k = outliers;
+    const uint64_t outl = ((n64 + 1) * 4 + k * col_bytes + 3) / 4 * 4 + k * 12;
+    const std::pair<const char*, uint64_t> sizes[] = {{"PTCH", n64 * 56 + n64 * m * 24}, {"EMIT", n64 * 12}, {"SKYV", n64 * 4},
+                                                      {"PERM", n64 * 4}, {"OUTL", outl}, {"SCAL", n64 * 24}, {"BC1B", nb * nb * 8}};
+    for (const auto& [tag, bytes] : sizes) {
+      auto it = table.index.find(tag);
+      if (it == table.index.end()) throw Error(path, 0, std::string("section ") + tag + " is missing");
+      if (table.sections[it->second].size != bytes)
+        throw Error(path, 0, std::string("section ") + tag + " is " + std::to_string(table.sections[it->second].size) +
+                                 " bytes, but HEAD's counts (n " + std::to_string(n) + ", m " + std::to_string(m) + ", K " +
+                                 std::to_string(outliers) + ") need " + std::to_string(bytes));
+    }
+  }
 
   In fp = section("FPRT");
   Fingerprint& f = d.fingerprint;

@@ -134,6 +134,48 @@ TEST_CASE("a .radz whose permutation repeats a patch is rejected even with valid
   CHECK_THROWS_WITH(read_radz(path), Contains("section OUTL") && Contains("out of range"));
 }
 
+namespace {
+// CRC-32 (IEEE 802.3), as RADZ.md specifies, to forge a file whose checksums are all valid.
+uint32_t crc32(const uint8_t* p, size_t n) {
+  uint32_t c = 0xFFFFFFFFu;
+  for (size_t i = 0; i < n; ++i) {
+    c ^= p[i];
+    for (int k = 0; k < 8; ++k) c = c & 1 ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+  }
+  return c ^ 0xFFFFFFFFu;
+}
+}  // namespace
+
+TEST_CASE("a .radz header claiming 2^20 patches or more, with valid checksums, is refused without allocating", "[radz]") {
+  // The reader must check every size against the sections before it allocates: a forged patch
+  // count with re-computed checksums (section and table) gets one clear error, never n^2 memory.
+  const std::string good = temp_path("good-n.radz"), bad = temp_path("forged-n.radz");
+  write_radz(good, sample());
+  const std::vector<uint8_t> bytes = bytes_of(good);
+  const std::vector<RadzSection> sections = radz_sections(good);
+  size_t head = 0;
+  while (sections[head].tag != "HEAD") ++head;
+  for (uint32_t n : {1u << 20, (1u << 20) + 1, 0xFFFFFFFFu}) {
+    std::vector<uint8_t> b = bytes;
+    const size_t at = size_t(sections[head].offset);
+    std::memcpy(&b[at], &n, 4);
+    const uint32_t padded = (n + 3) & ~3u;
+    std::memcpy(&b[at + 4], &padded, 4);
+    const uint32_t width = n > 65536 ? 4 : 2;  // the outlier column width HEAD must then name
+    std::memcpy(&b[at + 56], &width, 4);
+    const uint32_t section_crc = crc32(&b[at], size_t(sections[head].size));
+    std::memcpy(&b[32 + 24 * head + 4], &section_crc, 4);  // table entry: tag, crc, offset, size
+    uint32_t count = 0;
+    std::memcpy(&count, &b[12], 4);
+    const uint32_t table_crc = crc32(&b[32], 24 * size_t(count));
+    std::memcpy(&b[24], &table_crc, 4);  // header: magic, version, count, file size, table crc
+    put(bad, b);
+    CAPTURE(n);
+    CHECK_THROWS_WITH(read_radz(bad), Contains("forged-n.radz") && !Contains("checksum") &&
+                                          (Contains("impossible patch count") || Contains("HEAD's counts")));
+  }
+}
+
 // OpenImageIO 2.4's DDS decoder expands 565 endpoints and interpolates its own way: its texels differ
 // from llvmpipe's palette by 1 LSB often and by 2 LSB in a few interpolated entries (measured here:
 // 25 of 241,968 channel values on the Cornell matrix), never more.

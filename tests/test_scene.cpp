@@ -189,6 +189,17 @@ TEST_CASE("an OBJ whose lines end in lone carriage returns is read line by line 
   CHECK_THROWS_WITH(load_scene(path), Contains("cr-bad.obj:4:") && Contains("vertex index 4 out of range"));
 }
 
+TEST_CASE("an OBJ face of 100,000 vertices is refused at once instead of a quadratic triangulation", "[scene][errors]") {
+  std::string text;
+  const int n = 100000;
+  for (int k = 0; k < n; ++k)
+    text += "v " + std::to_string(std::cos(6.2831853 * k / n)) + " " + std::to_string(std::sin(6.2831853 * k / n)) + " 0\n";
+  text += "f";
+  for (int k = 1; k <= n; ++k) text += " " + std::to_string(k);
+  const std::string path = write_file("big-face.obj", text + "\n");
+  CHECK_THROWS_WITH(load_scene(path), Contains("big-face.obj:100001:") && Contains("face with 100000 vertices"));
+}
+
 TEST_CASE("a NUL byte in an OBJ is an error naming the line", "[scene][errors]") {
   const char text[] = "v 0 0 0\nv 1 0 0\0 v 0 1 0\nf 1 2 3\n";
   const std::string path = write_file("nul.obj", std::string(text, sizeof text - 1));
@@ -237,6 +248,18 @@ TEST_CASE("a glTF index out of range or past its buffer is an error", "[scene][e
   CHECK_THROWS_WITH(load_scene(path), Contains("overrun.gltf"));
   path = write_file("bad-mesh.gltf", quad_gltf("data:application/octet-stream;base64," + base64(buf), buf.size(), 6, 3));
   CHECK_THROWS_WITH(load_scene(path), Contains("bad-mesh.gltf") && Contains("out of range"));
+}
+
+TEST_CASE("a glTF accessor claiming 2^31 or 2^32 elements is an error, not an allocation", "[scene][errors]") {
+  const std::vector<uint8_t> buf = quad_buffer();
+  for (const char* count : {"2147483648", "4294967296", "4294967295"}) {
+    std::string text = quad_gltf("data:application/octet-stream;base64," + base64(buf), buf.size());
+    const std::string from = R"("count": 4, "type": "VEC3")";
+    text.replace(text.find(from), from.size(), std::string(R"("count": )") + count + R"(, "type": "VEC3")");
+    const std::string path = write_file("huge-accessor.gltf", text);
+    CAPTURE(count);
+    CHECK_THROWS_WITH(load_scene(path), Contains("huge-accessor.gltf") && Contains("runs past the end of its buffer"));
+  }
 }
 
 TEST_CASE("NaN glTF coordinates are an error", "[scene][errors]") {
