@@ -580,7 +580,7 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
     patch_of = group_voxels(scene, vox, cos_max, c, &n);
   };
   // Automatic: cells of diagonal / 30, unless that makes more than kAutoMaxPatches patches (a scene
-  // with much surface per voxel, like Sponza's 22k); then the budget search below targets that many.
+  // with much surface per voxel, like Sponza: over 15k); then the budget search below targets that many.
   double target = options.patch_budget;
   if (target == 0) {
     attempt(cell);
