@@ -35,7 +35,7 @@ using Polygon = std::vector<glm::vec3>;
 // at distance <= 0 go below, >= 0 above, and every edge that crosses gets its crossing point on
 // both sides (passed through `snap`, which may put it exactly on an axis plane).
 template <class Distance, class Snap>
-void split(const Polygon& in, Distance distance, Snap snap, Polygon& below, Polygon& above) {
+void split(std::span<const glm::vec3> in, Distance distance, Snap snap, Polygon& below, Polygon& above) {
   below.clear();
   above.clear();
   const size_t n = in.size();
@@ -73,8 +73,7 @@ float polygon_area(const glm::vec3* v, size_t count, glm::vec3 n, glm::vec3* cen
 
 void split_polygon(std::span<const glm::vec3> in, glm::vec3 n, float d, std::vector<glm::vec3>& below,
                    std::vector<glm::vec3>& above) {
-  const Polygon poly(in.begin(), in.end());
-  split(poly, [&](glm::vec3 x) { return glm::dot(n, x) - d; }, [](glm::vec3&) {}, below, above);
+  split(in, [&](glm::vec3 x) { return glm::dot(n, x) - d; }, [](glm::vec3&) {}, below, above);
 }
 
 double polygon_area(std::span<const glm::vec3> polygon, glm::vec3 n) {
@@ -107,6 +106,16 @@ struct Voxelization {
   std::vector<glm::vec3> corners;   // polygon corners of all pieces
 };
 
+// Appends pieces whose corners index `corners` to `all`, moving the corners along.
+void append_pieces(Voxelization& all, std::span<const Piece> pieces, std::span<const glm::vec3> corners) {
+  const uint32_t shift = uint32_t(all.corners.size());
+  for (Piece p : pieces) {
+    p.poly_begin += shift;
+    all.pieces.push_back(p);
+  }
+  all.corners.insert(all.corners.end(), corners.begin(), corners.end());
+}
+
 // A grid with cells of edge `cell` centred on the bounds, with at least half a cell of margin so that
 // flat scenes (zero extent along an axis) still have one layer of voxels.
 VoxelGrid make_grid(const Bounds& b, float cell) {
@@ -120,7 +129,8 @@ VoxelGrid make_grid(const Bounds& b, float cell) {
 
 // Clips every triangle to the voxels it crosses: first into slabs along x, then each slab along y,
 // then along z. Every piece of positive area is kept (a surface's slivers along cell faces depend on
-// its tessellation; cut_and_group drops only whole surfaces below rounding size). O(T + pieces), in parallel over triangles; the sort by (voxel, triangle) makes it deterministic.
+// its tessellation; cut_and_group drops only whole surfaces below rounding size). O(T + pieces), in
+// parallel over triangles; the sort by (voxel, triangle) makes it deterministic.
 Voxelization voxelize(const Scene& scene, const VoxelGrid& grid) {
   const uint32_t nt = uint32_t(scene.triangles.size());
   struct Local {
@@ -173,15 +183,7 @@ Voxelization voxelize(const Scene& scene, const VoxelGrid& grid) {
     }
   });
   Voxelization all;
-  for (Local& lc : local) {
-    Voxelization& v = lc.out;
-    uint32_t shift = uint32_t(all.corners.size());
-    for (Piece p : v.pieces) {
-      p.poly_begin += shift;
-      all.pieces.push_back(p);
-    }
-    all.corners.insert(all.corners.end(), v.corners.begin(), v.corners.end());
-  }
+  for (Local& lc : local) append_pieces(all, lc.out.pieces, lc.out.corners);
   tbb::parallel_sort(all.pieces.begin(), all.pieces.end(), [](const Piece& a, const Piece& b) {
     return a.voxel != b.voxel ? a.voxel < b.voxel : a.triangle < b.triangle;
   });
@@ -350,7 +352,7 @@ void cut_and_group(const Scene& scene, const Voxelization& vox, size_t first, si
   };
   std::vector<Part> parts, next;
   std::vector<glm::vec3> corners;  // of the parts made here
-  Polygon poly, below, above;
+  Polygon below, above;
   auto add_part = [&](const Part& from, const Polygon& shape, float area, glm::vec3 centroid, char side) {
     Part part = from;
     part.piece.area = area;
@@ -384,7 +386,8 @@ void cut_and_group(const Scene& scene, const Voxelization& vox, size_t first, si
       }
       const Surface& wall = surfaces[sf.cutters[round]];
       const glm::vec3 np = normal_of(part.piece);
-      poly.assign(corners.begin() + part.piece.poly_begin, corners.begin() + part.piece.poly_begin + part.piece.poly_count);
+      // Read before add_part appends to `corners` (which may move them).
+      const std::span<const glm::vec3> poly(corners.data() + part.piece.poly_begin, part.piece.poly_count);
       const auto [lo, hi] = distance_range(poly, wall.normal, wall.offset);
       char side = 0;
       if (hi <= eps && lo >= -eps) side = glm::dot(wall.normal, part.piece.centroid) - wall.offset >= 0.0f ? 1 : 0;
@@ -481,20 +484,23 @@ void cut_and_group(const Scene& scene, const Voxelization& vox, size_t first, si
       centroid[cl.patch] += cl.centroid_sum;
       normal[cl.patch] += cl.area * glm::dvec3(surfaces[cl.surface].normal);
     }
-    std::vector<uint32_t> surface_of_patch(patch_count);
-    for (uint32_t q = 0; q < patch_count; ++q) surface_of_patch[q] = cells[seed_cells[q]].surface;
+    // Per patch: unit normal, emission, and centroid lifted just off the surface (as in step 3).
+    std::vector<glm::vec3> unit(patch_count), emission(patch_count), lifted(patch_count);
+    for (uint32_t q = 0; q < patch_count; ++q) {
+      unit[q] = glm::vec3(glm::normalize(normal[q]));
+      emission[q] = seeds[cells[seed_cells[q]].surface].emission;
+      lifted[q] = glm::vec3(centroid[q] / area[q]) + 1e-3f * cell * unit[q];
+    }
     auto small = [&](uint32_t q) { return area[q] < kSmallPatch * cell * cell; };
     uint32_t merged = 0;
     for (uint32_t q = 0; q < patch_count; ++q) {
       if (!small(q)) continue;
-      const glm::vec3 nq = glm::vec3(glm::normalize(normal[q])), eq = seeds[surface_of_patch[q]].emission;
-      const glm::vec3 a = glm::vec3(centroid[q] / area[q]) + 1e-3f * cell * nq;
+      const glm::vec3 nq = unit[q], a = lifted[q];
       uint32_t best = UINT32_MAX;
       for (uint32_t p = 0; p < patch_count; ++p) {
         if (small(p) || (best != UINT32_MAX && area[p] <= area[best])) continue;
-        const glm::vec3 np = glm::vec3(glm::normalize(normal[p]));
-        if (glm::dot(np, nq) < cos_max || seeds[surface_of_patch[p]].emission != eq) continue;
-        const glm::vec3 b = glm::vec3(centroid[p] / area[p]) + 1e-3f * cell * np;
+        if (glm::dot(unit[p], nq) < cos_max || emission[p] != emission[q]) continue;
+        const glm::vec3 b = lifted[p];
         bool blocked = false;
         for (uint32_t w = 0; w < ns && !blocked; ++w)
           blocked = !surfaces[w].hull.empty() && std::abs(glm::dot(surfaces[w].normal, nq)) <= 0.5f &&
@@ -539,14 +545,8 @@ std::vector<uint32_t> group_voxels(const Scene& scene, Voxelization& vox, float 
   std::vector<uint32_t> patch_of;
   uint32_t next = 0;
   for (VoxelPatches& vp : result) {
-    const uint32_t shift = uint32_t(all.corners.size());
-    for (size_t k = 0; k < vp.pieces.size(); ++k) {
-      Piece p = vp.pieces[k];
-      p.poly_begin += shift;
-      all.pieces.push_back(p);
-      patch_of.push_back(next + vp.patch[k]);
-    }
-    all.corners.insert(all.corners.end(), vp.corners.begin(), vp.corners.end());
+    append_pieces(all, vp.pieces, vp.corners);
+    for (uint32_t q : vp.patch) patch_of.push_back(next + q);
     next += vp.patch_count;
     vp = VoxelPatches{};
   }
@@ -572,7 +572,9 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
   std::vector<uint32_t> patch_of;
   uint32_t n = 0;
   VoxelGrid grid;
-  Progress progress("simplify", options.patch_budget ? 9 : 1, options.progress);
+  // Attempts: the automatic cell, then (for a budget or the automatic cap) up to 8 secant steps and
+  // a last one at the best cell.
+  Progress progress("simplify", options.patch_budget ? 9 : 10, options.progress);
   auto attempt = [&](float c) {
     progress.advance();
     grid = make_grid(scene.bounds, c);
@@ -730,15 +732,17 @@ uint32_t Patches::patch_at(uint32_t triangle, glm::vec3 p) const {
   const uint32_t b = piece_begin[triangle], e = piece_begin[triangle + 1];
   if (b == e) return UINT32_MAX;
   const uint32_t v = grid.linear(grid.cell_of(p));
-  auto [lo, hi] = std::equal_range(piece_voxel.begin() + b, piece_voxel.begin() + e, v);
-  if (hi - lo == 1) return piece_patch[lo - piece_voxel.begin()];
-  if (hi - lo > 1 && std::any_of(lo, hi, [&](const uint32_t& x) { return piece_patch[&x - piece_voxel.data()] != piece_patch[lo - piece_voxel.begin()]; })) {
+  const auto range = std::equal_range(piece_voxel.begin() + b, piece_voxel.begin() + e, v);
+  const uint32_t first = uint32_t(range.first - piece_voxel.begin()), last = uint32_t(range.second - piece_voxel.begin());
+  if (first < last) {
+    bool one_patch = true;
+    for (uint32_t k = first + 1; k < last; ++k) one_patch &= piece_patch[k] == piece_patch[first];
+    if (one_patch) return piece_patch[first];
     // The triangle was cut along a wall inside this voxel (cut_and_group): the piece whose own
     // clipped geometry holds p, or comes nearest to holding it (the largest smallest barycentric).
-    uint32_t best = uint32_t(lo - piece_voxel.begin());
+    uint32_t best = first;
     float best_inside = -INFINITY;
-    for (auto it = lo; it != hi; ++it) {
-      const uint32_t k = uint32_t(it - piece_voxel.begin());
+    for (uint32_t k = first; k < last; ++k) {
       for (uint32_t f = piece_fan_begin[k]; f < piece_fan_end[k]; ++f) {
         const glm::vec3 a = fan_a[f], ab = fan_b[f] - a, ac = fan_c[f] - a, n = glm::cross(ab, ac);
         const float n2 = glm::dot(n, n);
@@ -751,7 +755,6 @@ uint32_t Patches::patch_at(uint32_t triangle, glm::vec3 p) const {
     }
     return piece_patch[best];
   }
-  if (hi - lo > 1) return piece_patch[lo - piece_voxel.begin()];
   // A hit within rounding of a cell face can land in the neighbouring cell: take the nearest piece.
   const glm::ivec3 c = grid.coords(v);
   uint32_t best = b;

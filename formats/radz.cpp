@@ -300,10 +300,13 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   const std::vector<uint8_t> data = read_file(path);
   const Table table = parse_table(path, data);
   if (sections) *sections = table.sections;
-  auto section = [&](const char* tag) {
+  auto entry = [&](const char* tag) -> const RadzSection& {
     auto it = table.index.find(tag);
     if (it == table.index.end()) throw Error(path, 0, std::string("section ") + tag + " is missing");
-    const RadzSection& s = table.sections[it->second];
+    return table.sections[it->second];
+  };
+  auto section = [&](const char* tag) {
+    const RadzSection& s = entry(tag);
     if (crc32(data.data() + s.offset, s.size) != s.crc) throw Error(path, 0, std::string("section ") + tag + " checksum mismatch (file is corrupt)");
     return In(path, tag, data.data() + s.offset, s.size);
   };
@@ -343,14 +346,11 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
     const uint64_t outl = ((n64 + 1) * 4 + k * col_bytes + 3) / 4 * 4 + k * 12;
     const std::pair<const char*, uint64_t> sizes[] = {{"PTCH", n64 * 56 + n64 * m * 24}, {"EMIT", n64 * 12}, {"SKYV", n64 * 4},
                                                       {"PERM", n64 * 4}, {"OUTL", outl}, {"SCAL", n64 * 24}, {"BC1B", nb * nb * 8}};
-    for (const auto& [tag, bytes] : sizes) {
-      auto it = table.index.find(tag);
-      if (it == table.index.end()) throw Error(path, 0, std::string("section ") + tag + " is missing");
-      if (table.sections[it->second].size != bytes)
-        throw Error(path, 0, std::string("section ") + tag + " is " + std::to_string(table.sections[it->second].size) +
+    for (const auto& [tag, bytes] : sizes)
+      if (const uint64_t size = entry(tag).size; size != bytes)
+        throw Error(path, 0, std::string("section ") + tag + " is " + std::to_string(size) +
                                  " bytes, but HEAD's counts (n " + std::to_string(n) + ", m " + std::to_string(m) + ", K " +
                                  std::to_string(outliers) + ") need " + std::to_string(bytes));
-    }
   }
 
   In fp = section("FPRT");
