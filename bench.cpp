@@ -26,7 +26,7 @@ namespace radiosity::cli {
 
 // Simplification against tessellation: the scene as it is and with every triangle split into k x k
 // (--subdivide, default 100: 36 triangles become 360,000), at the same budget. Reports each one's
-// simplify time (median of 3) and precompute time, and whether the patches are the same.
+// simplify time (median of repeated runs) and precompute time, and whether the patches are the same.
 int cmd_bench_simplify(const Args& args) {
   if (args.positional.size() != 1) throw Error("bench simplify needs SCENE");
   const Scene coarse = load_scene(args.positional[0]);
@@ -47,19 +47,12 @@ int cmd_bench_simplify(const Args& args) {
   const Scene* scenes[2] = {&coarse, &fine};
   double t_simplify[2], t_precompute[2];
   for (int s = 0; s < 2; ++s) {
-    std::vector<double> t;
-    for (int r = 0; r < 3; ++r) {
-      auto t1 = Clock::now();
-      p[s] = simplify(*scenes[s], ps.so);
-      t.push_back(seconds_since(t1));
-    }
-    std::sort(t.begin(), t.end());
-    t_simplify[s] = t[1];
+    t_simplify[s] = median_seconds([&] { p[s] = simplify(*scenes[s], ps.so); });
     Stats stats;
     auto t2 = Clock::now();
     run_precompute(*scenes[s], ps, stats, /*quiet=*/true);
     t_precompute[s] = seconds_since(t2);
-    std::printf("%-10s %8zu triangles: %6zu patches (cell %.4g), simplify %.3f s (median of 3), precompute %.2f s "
+    std::printf("%-10s %8zu triangles: %6zu patches (cell %.4g), simplify %.3f s (median), precompute %.2f s "
                 "(simplify %.2f, form factors %.2f, transport %.2f, compress %.2f)\n",
                 s ? "subdivided" : "original", scenes[s]->triangle_count(), p[s].size(), p[s].grid.cell, t_simplify[s],
                 t_precompute[s], stats.seconds[0].second, stats.seconds[1].second, stats.seconds[2].second,
