@@ -18,6 +18,18 @@ if(RADIOSITY_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# libFuzzer targets (`make fuzz`, tests/fuzz/): clang only, the core built with ASan + UBSan and
+# libFuzzer's coverage instrumentation; nothing else (binary, tests) is built in that tree.
+option(RADIOSITY_FUZZ "build the libFuzzer targets (clang)" OFF)
+if(RADIOSITY_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "RADIOSITY_FUZZ needs clang (cmake -DCMAKE_CXX_COMPILER=clang++)")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
+  add_compile_definitions(FUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION)  # formats/radz.cpp: checksums not compared
+endif()
+
 # Dependencies, all from Debian 12 packages (scripts/setup.sh installs them).
 find_package(embree 3 REQUIRED)
 find_package(TBB REQUIRED)
@@ -37,7 +49,10 @@ find_library(SQUISH_LIBRARY squish REQUIRED)
 find_package(Catch2 2 REQUIRED)
 
 # -Wno-restrict: GCC 12 false positive inside libstdc++ for "literal" + std::string (GCC bug 105651).
-set(RADIOSITY_WARNINGS -Wall -Wextra -Wno-restrict)
+set(RADIOSITY_WARNINGS -Wall -Wextra)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  list(APPEND RADIOSITY_WARNINGS -Wno-restrict)
+endif()
 # OpenMP SIMD pragmas only (no OpenMP runtime): vectorised float reductions in the hot loops.
 add_compile_options(-fopenmp-simd)
 
@@ -66,7 +81,16 @@ target_compile_options(radiosity_core PRIVATE ${RADIOSITY_WARNINGS})
 target_link_libraries(radiosity_core PUBLIC glm::glm TBB::tbb
   PRIVATE embree tinyobjloader::tinyobjloader TinyGLTF::TinyGLTF PkgConfig::OIIO PkgConfig::OPENBLAS PkgConfig::STB ${SQUISH_LIBRARY} PkgConfig::OSMESA PkgConfig::EGL)
 
-add_executable(radiosity main.cpp compare.cpp bench.cpp)
+if(RADIOSITY_FUZZ)
+  foreach(target obj gltf radz cli)
+    add_executable(fuzz_${target} tests/fuzz/fuzz_${target}.cpp $<$<STREQUAL:${target},cli>:options.cpp>)
+    target_link_libraries(fuzz_${target} PRIVATE radiosity_core)
+    target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+  endforeach()
+  return()
+endif()
+
+add_executable(radiosity main.cpp options.cpp compare.cpp bench.cpp)
 target_compile_options(radiosity PRIVATE ${RADIOSITY_WARNINGS})
 target_link_libraries(radiosity PRIVATE radiosity_core)
 target_compile_definitions(radiosity PRIVATE RADIOSITY_SAMPLES_DIR="${CMAKE_CURRENT_SOURCE_DIR}/samples")

@@ -118,6 +118,13 @@ inline double median_seconds(Fn&& fn) {
 
 // main.cpp
 void print_warnings(const Scene& scene);
+Camera choose_camera(const Scene& scene, const RenderSettings& r);
+Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Stats& stats, bool quiet);
+std::vector<Light> lpv_lights(const Scene& scene, const RenderSettings& r);
+
+// options.cpp: each option checked and turned into settings; a bad value throws Error naming it.
+extern const std::vector<std::string> kRenderOptions;      // what `render` and the one-shot form take
+extern const std::vector<std::string> kPrecomputeOptions;  // what changes the precompute
 SimplifyOptions simplify_options(const Args& args);
 uint32_t bounces_option(const Args& args);
 CompressOptions compress_options(const Args& args);
@@ -126,10 +133,10 @@ std::vector<float> numbers(const std::string& text, size_t count, const std::str
 // --counts A,B,C: whole patch counts in [4, 20000], or `fallback` without the option.
 std::vector<uint32_t> patch_counts(const Args& args, std::vector<uint32_t> fallback);
 RenderSettings render_settings(const Args& args, const std::vector<std::string>& lights);
-Camera choose_camera(const Scene& scene, const RenderSettings& r);
 PrecomputeSettings precompute_settings(const Args& args);
-Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Stats& stats, bool quiet);
-std::vector<Light> lpv_lights(const Scene& scene, const RenderSettings& r);
+// One --light value: point:..., spot:... or directional:... (README).
+Light parse_light(const std::string& spec);
+// --light values taken out of argv (repeatable); argc becomes the count of what is left.
 std::vector<std::string> take_lights(int& argc, char** argv);
 
 // compare.cpp

@@ -21,6 +21,14 @@ constexpr uint32_t kVersion = 1;
 constexpr size_t kHeaderBytes = 32, kEntryBytes = 24, kHeadBytes = 68;
 const char* const kTags[] = {"HEAD", "FPRT", "PTCH", "EMIT", "SKYV", "GRID", "PERM", "OUTL", "SCAL", "BC1B"};
 
+// The fuzzing build (tests/fuzz, libFuzzer's convention) skips the checksum comparisons, so that the
+// fuzzer's mutations reach the section parsers instead of stopping at a CRC; every other check runs.
+#ifdef FUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION
+constexpr bool kCompareChecksums = false;
+#else
+constexpr bool kCompareChecksums = true;
+#endif
+
 // CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320), as zlib and PNG compute it.
 uint32_t crc32(const uint8_t* data, size_t size) {
   static uint32_t table[256] = {};
@@ -267,7 +275,7 @@ Table parse_table(const std::string& path, const std::vector<uint8_t>& data) {
     throw Error(path, 0, "file is " + std::to_string(data.size()) + " bytes but its header says " + std::to_string(file_size) + " (truncated?)");
   if (count == 0 || count > 64 || kHeaderBytes + uint64_t(count) * kEntryBytes > data.size())
     throw Error(path, 0, "section table is damaged");
-  if (crc32(data.data() + kHeaderBytes, count * kEntryBytes) != table_crc) throw Error(path, 0, "section table checksum mismatch");
+  if (kCompareChecksums && crc32(data.data() + kHeaderBytes, count * kEntryBytes) != table_crc) throw Error(path, 0, "section table checksum mismatch");
   Table t;
   In e(path, "table", data.data() + kHeaderBytes, count * kEntryBytes);
   uint64_t end_of_previous = kHeaderBytes + uint64_t(count) * kEntryBytes;
@@ -307,7 +315,7 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   };
   auto section = [&](const char* tag) {
     const RadzSection& s = entry(tag);
-    if (crc32(data.data() + s.offset, s.size) != s.crc) throw Error(path, 0, std::string("section ") + tag + " checksum mismatch (file is corrupt)");
+    if (kCompareChecksums && crc32(data.data() + s.offset, s.size) != s.crc) throw Error(path, 0, std::string("section ") + tag + " checksum mismatch (file is corrupt)");
     return In(path, tag, data.data() + s.offset, s.size);
   };
 
