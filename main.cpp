@@ -108,13 +108,18 @@ int cmd_inspect(const Args& args) {
   const Precomputed d = read_radz(path, &sections);  // validates everything first
   const CompressedTransport& t = d.transport;
   const Fingerprint& f = d.fingerprint;
-  std::printf("file          %s (.radz version 1)\n", path.c_str());
+  std::printf("file          %s (.radz version 2)\n", path.c_str());
   std::printf("patches       %u (texture %u x %u), bounces %s, samples per patch %u\n", t.n, t.padded, t.padded,
               t.bounces ? std::to_string(t.bounces).c_str() : "inf", d.patches.sample_begin[1]);
   std::printf("log scale     max %.6g %.6g %.6g, shift %g %g %g nats\n", t.max[0], t.max[1], t.max[2], t.shift[0], t.shift[1], t.shift[2]);
   std::printf("outliers      %zu (rule: largest %u of each row), order %s, encoder %s\n", t.outlier_col.size(), t.outliers_per_row,
               order_name(t.order), encoder_name(t.encoder));
   std::printf("fingerprint   scene %016llx settings %016llx\n", (unsigned long long)f.scene, (unsigned long long)f.settings);
+  std::printf("settings      patches %u, samples %u, rays %u, bounces %u, seed %llu, shift %g, outliers %u, flags %u,\n"
+              "              normal angle %g, form-factor seed %llu, compress seed %llu, weight floor %g\n",
+              f.patch_budget, f.samples_per_patch, f.rays_per_patch, f.bounces, (unsigned long long)f.seed, f.shift,
+              f.outliers_per_row, f.flags, f.max_normal_angle_deg, (unsigned long long)f.form_factor_seed,
+              (unsigned long long)f.compress_seed, f.weight_floor);
   std::printf("size          %.3f bits per matrix element\n", t.bits_per_element());
   std::printf("sections\n");
   for (const RadzSection& s : sections)
@@ -437,7 +442,7 @@ int cmd_render(int argc, char** argv) {
   if (r.method == "pathtrace") return render_pathtrace(scene, r, args.positional[2], stats);
   if (r.method != "radiosity") throw Error("render lights the scene from FILE.radz; --method " + r.method + " needs the one-shot form");
   const Precomputed d = read_radz(args.positional[1]);
-  if (d.fingerprint.scene != scene_hash(scene))
+  if (d.fingerprint.scene != scene.source_hash)
     throw Error(args.positional[1], 0, "was precomputed for another scene (fingerprint mismatch)");
   return render_frame(scene, d, r, args.positional[2], stats);
 }

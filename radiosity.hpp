@@ -89,8 +89,17 @@ struct Bounds {
   float diagonal() const { return glm::length(hi - lo); }
 };
 
+// The .radz scene fingerprint (formats/RADZ.md, FPRT): FNV-1a 64 over the files a loader read, in the
+// order the spec lists, each as its size (u64, little-endian) followed by its bytes. Another tool with
+// the same files computes the same value without reproducing this loader.
+struct SourceHash {
+  uint64_t value = 0xcbf29ce484222325ull;  // FNV-1a 64 offset basis
+  void add_file(std::span<const uint8_t> bytes);
+};
+
 struct Scene {
   std::string source;                    // file it was read from
+  uint64_t source_hash = 0;              // SourceHash of the files read (0 for scenes built in code)
   std::vector<glm::vec3> positions;      // per vertex
   std::vector<glm::vec3> normals;        // per vertex shading normals; empty if the file had none
   std::vector<glm::uvec3> triangles;     // vertex indices, counter-clockwise = front
@@ -499,17 +508,24 @@ void multiply(const CompressedTransport& c, std::span<const glm::vec3> x, std::s
 // Stage 5: the .radz container (formats/radz.cpp, specified in formats/RADZ.md)
 // ---------------------------------------------------------------------------------------------
 
-// What identifies a precompute: the scene's geometry and materials, and the settings that shaped it.
+// What identifies a precompute (the .radz FPRT section, formats/RADZ.md): the files the scene was
+// read from (Scene::source_hash) and every setting that changes S, each stored so that another tool
+// can compare them or recompute `settings` from the section's bytes.
 struct Fingerprint {
-  uint64_t scene = 0;     // FNV-1a 64 of triangle positions, materials and per-triangle material ids
-  uint64_t settings = 0;  // FNV-1a 64 of the fields below
+  uint64_t scene = 0;     // Scene::source_hash
+  uint64_t settings = 0;  // FNV-1a 64 of the fields below as FPRT stores them (settings_bytes)
   uint32_t patch_budget = 0, samples_per_patch = 0, rays_per_patch = 0, bounces = 0;
   uint64_t seed = 0;
   float shift = 0.0f;
-  uint32_t outliers_per_row = 0, order = 0, encoder = 0, flags = 0;
+  uint32_t outliers_per_row = 0, order = 0, encoder = 0;
+  uint32_t flags = 0;  // bit 0 column/row normalisation, bit 1 row correction, bit 2 symmetrised form factors
+  float max_normal_angle_deg = 0.0f;
+  uint64_t form_factor_seed = 0, compress_seed = 0;
+  float weight_floor = 0.0f;
   bool operator==(const Fingerprint& o) const { return scene == o.scene && settings == o.settings; }
+  // FPRT bytes 16 .. 83: the fields after the two hashes, little-endian, in declaration order.
+  std::vector<uint8_t> settings_bytes() const;
 };
-uint64_t scene_hash(const Scene& scene);
 Fingerprint make_fingerprint(const Scene& scene, const SimplifyOptions& so, const FormFactorOptions& fo,
                              const TransportOptions& to, const CompressOptions& co, uint32_t outliers_per_row);
 

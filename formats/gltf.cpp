@@ -118,6 +118,17 @@ class AccessorReader {
 
 Scene load_gltf(const std::string& path) {
   tinygltf::TinyGLTF loader;
+  // Every file tinygltf reads enters the scene's SourceHash as it is read: the .gltf or .glb, then
+  // the external buffers in index order, then the external images in index order (RADZ.md, FPRT).
+  SourceHash hash;
+  tinygltf::FsCallbacks fs{&tinygltf::FileExists, &tinygltf::ExpandFilePath,
+                           [](std::vector<unsigned char>* out, std::string* err, const std::string& file, void* user) {
+                             if (!tinygltf::ReadWholeFile(out, err, file, nullptr)) return false;
+                             static_cast<SourceHash*>(user)->add_file(*out);
+                             return true;
+                           },
+                           &tinygltf::WriteWholeFile, &hash};
+  loader.SetFsCallbacks(fs);
   tinygltf::Model model;
   std::string err, warn;
   const bool binary = path.size() >= 4 && (path.compare(path.size() - 4, 4, ".glb") == 0 || path.compare(path.size() - 4, 4, ".GLB") == 0);
@@ -128,6 +139,7 @@ Scene load_gltf(const std::string& path) {
   }
   Scene scene;
   scene.source = path;
+  scene.source_hash = hash.value;
   if (!warn.empty()) scene.warnings.push_back(path + ": " + warn.substr(0, warn.find('\n')));
 
   for (const tinygltf::Material& m : model.materials) {

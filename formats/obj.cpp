@@ -8,6 +8,8 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <optional>
+#include <span>
 #include <sstream>
 
 #include "radiosity.hpp"
@@ -119,35 +121,76 @@ void validate_obj(const std::string& file, std::istream& in) {
   }
 }
 
+// The whole file as bytes, or nothing when it cannot be opened.
+std::optional<std::string> file_bytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return std::nullopt;
+  std::ostringstream s;
+  s << in.rdbuf();
+  return std::move(s).str();
+}
+
+std::span<const uint8_t> as_bytes(const std::string& s) { return {reinterpret_cast<const uint8_t*>(s.data()), s.size()}; }
+
+// MTL files through tinyobjloader's parser, read here so that each file that loads enters the
+// scene's SourceHash in the order the mtllib statements load them (formats/RADZ.md, FPRT).
+class HashingMaterialReader : public tinyobj::MaterialReader {
+ public:
+  HashingMaterialReader(std::filesystem::path dir, SourceHash& hash) : dir_(std::move(dir)), hash_(hash) {}
+  bool operator()(const std::string& name, std::vector<tinyobj::material_t>* materials, std::map<std::string, int>* map,
+                  std::string* warn, std::string* err) override {
+    const std::optional<std::string> bytes = file_bytes((dir_ / name).string());
+    if (!bytes) {
+      if (warn) *warn += "Material file [ " + name + " ] not found.\n";
+      return false;
+    }
+    hash_.add_file(as_bytes(*bytes));
+    std::istringstream in(*bytes);
+    tinyobj::LoadMtl(map, materials, &in, warn, err);
+    return true;
+  }
+
+ private:
+  std::filesystem::path dir_;
+  SourceHash& hash_;
+};
+
 }  // namespace
 
 Scene load_obj(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(path, 0, "cannot open file");
-  validate_obj(path, in);
+  const std::optional<std::string> text = file_bytes(path);
+  if (!text) throw Error(path, 0, "cannot open file");
+  {
+    std::istringstream in(*text);
+    validate_obj(path, in);
+  }
+  SourceHash hash;
+  hash.add_file(as_bytes(*text));
 
-  tinyobj::ObjReaderConfig config;
-  config.triangulate = true;
-  config.vertex_color = false;
-  config.mtl_search_path = std::filesystem::path(path).parent_path().string();
-  tinyobj::ObjReader reader;
-  if (!reader.ParseFromFile(path, config)) {
-    std::string message = reader.Error();
+  const std::filesystem::path dir = std::filesystem::path(path).parent_path();
+  HashingMaterialReader mtl(dir, hash);
+  tinyobj::attrib_t attrib;
+  std::vector<tinyobj::shape_t> shapes;
+  std::vector<tinyobj::material_t> materials;
+  std::string warn, err;
+  std::istringstream in(*text);
+  if (!tinyobj::LoadObj(&attrib, &shapes, &materials, &warn, &err, &in, &mtl, /*triangulate=*/true,
+                        /*default_vcols_fallback=*/false)) {
+    std::string message = err;
     while (!message.empty() && (message.back() == '\n' || message.back() == '\r')) message.pop_back();
     throw Error(path, 0, message.empty() ? "cannot parse" : message);
   }
-  const tinyobj::attrib_t& attrib = reader.GetAttrib();
   Scene scene;
   scene.source = path;
-  if (!reader.Warning().empty()) {
-    std::istringstream w(reader.Warning());
+  if (!warn.empty()) {
+    std::istringstream w(warn);
     for (std::string l; std::getline(w, l);)
       if (!l.empty()) scene.warnings.push_back(path + ": " + l);
   }
 
-  // Materials: Kd x mean(map_Kd) is the albedo, Ke the emitted radiance (REFERENCE.md units).
-  std::filesystem::path dir = config.mtl_search_path;
-  for (const tinyobj::material_t& m : reader.GetMaterials()) {
+  // Materials: Kd x mean(map_Kd) is the albedo, Ke the emitted radiance (REFERENCE.md units). A
+  // texture that is read enters the SourceHash after the MTL files, in material order.
+  for (const tinyobj::material_t& m : materials) {
     Material mat;
     mat.name = m.name;
     mat.albedo = {m.diffuse[0], m.diffuse[1], m.diffuse[2]};
@@ -156,12 +199,14 @@ Scene load_obj(const std::string& path) {
       std::string tex = (dir / m.diffuse_texname).string();
       try {
         mat.albedo *= image_mean_linear(tex);
+        if (const std::optional<std::string> bytes = file_bytes(tex)) hash.add_file(as_bytes(*bytes));
       } catch (const Error& e) {
         scene.warnings.push_back(std::string(e.what()) + " (map_Kd of '" + m.name + "' ignored)");
       }
     }
     scene.materials.push_back(mat);
   }
+  scene.source_hash = hash.value;
   const uint32_t default_material = uint32_t(scene.materials.size());
   bool used_default = false;
 
@@ -189,7 +234,7 @@ Scene load_obj(const std::string& path) {
     }
     return it->second;
   };
-  for (const tinyobj::shape_t& shape : reader.GetShapes()) {
+  for (const tinyobj::shape_t& shape : shapes) {
     uint32_t group = uint32_t(scene.groups.size());
     scene.groups.push_back(shape.name);
     const auto& mesh = shape.mesh;

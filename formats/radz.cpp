@@ -17,8 +17,8 @@ namespace radiosity {
 namespace {
 
 constexpr char kMagic[8] = {'R', 'A', 'D', 'Z', '\r', '\n', '\x1a', '\n'};
-constexpr uint32_t kVersion = 1;
-constexpr size_t kHeaderBytes = 32, kEntryBytes = 24, kHeadBytes = 68;
+constexpr uint32_t kVersion = 2;
+constexpr size_t kHeaderBytes = 32, kEntryBytes = 24, kHeadBytes = 68, kFprtBytes = 84;
 const char* const kTags[] = {"HEAD", "FPRT", "PTCH", "EMIT", "SKYV", "GRID", "PERM", "OUTL", "SCAL", "BC1B"};
 
 // The fuzzing build (tests/fuzz, libFuzzer's convention) skips the checksum comparisons, so that the
@@ -122,23 +122,26 @@ class In {
 // Fingerprints
 // =============================================================================================
 
-uint64_t scene_hash(const Scene& scene) {
-  Fnv h;
-  for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
-    for (int k = 0; k < 3; ++k) h.pod(scene.vertex(t, k));
-    h.pod(scene.triangle_material[t]);
-  }
-  for (const Material& m : scene.materials) {
-    h.pod(m.albedo), h.pod(m.emission);
-    h.pod(uint8_t(m.double_sided));
-  }
-  return h.h;
+void SourceHash::add_file(std::span<const uint8_t> bytes) {
+  Fnv h{value};
+  h.pod(uint64_t(bytes.size()));
+  h.bytes(bytes.data(), bytes.size());
+  value = h.h;
+}
+
+std::vector<uint8_t> Fingerprint::settings_bytes() const {
+  Out o;
+  o.pod(patch_budget), o.pod(samples_per_patch), o.pod(rays_per_patch), o.pod(bounces), o.pod(seed), o.pod(shift);
+  o.pod(outliers_per_row), o.pod(order), o.pod(encoder), o.pod(flags), o.pod(max_normal_angle_deg);
+  o.pod(form_factor_seed), o.pod(compress_seed), o.pod(weight_floor);
+  assert(o.b.size() == kFprtBytes - 16);
+  return o.b;
 }
 
 Fingerprint make_fingerprint(const Scene& scene, const SimplifyOptions& so, const FormFactorOptions& fo,
                              const TransportOptions& to, const CompressOptions& co, uint32_t outliers_per_row) {
   Fingerprint f;
-  f.scene = scene_hash(scene);
+  f.scene = scene.source_hash;
   f.patch_budget = so.patch_budget;
   f.samples_per_patch = so.samples_per_patch;
   f.rays_per_patch = fo.rays_per_patch;
@@ -148,11 +151,14 @@ Fingerprint make_fingerprint(const Scene& scene, const SimplifyOptions& so, cons
   f.outliers_per_row = outliers_per_row;
   f.order = uint32_t(co.order);
   f.encoder = uint32_t(co.encoder);
-  f.flags = (co.normalize ? 1u : 0u) | (co.row_correction ? 2u : 0u);
+  f.flags = (co.normalize ? 1u : 0u) | (co.row_correction ? 2u : 0u) | (fo.symmetrize ? 4u : 0u);
+  f.max_normal_angle_deg = so.max_normal_angle_deg;
+  f.form_factor_seed = fo.seed;
+  f.compress_seed = co.seed;
+  f.weight_floor = co.weight_floor;
+  const std::vector<uint8_t> b = f.settings_bytes();
   Fnv h;
-  h.pod(f.patch_budget), h.pod(f.samples_per_patch), h.pod(f.rays_per_patch), h.pod(f.bounces), h.pod(f.seed);
-  h.pod(f.shift), h.pod(f.outliers_per_row), h.pod(f.order), h.pod(f.encoder), h.pod(f.flags);
-  h.pod(so.max_normal_angle_deg), h.pod(fo.seed), h.pod(uint8_t(fo.symmetrize)), h.pod(co.seed), h.pod(co.weight_floor);
+  h.bytes(b.data(), b.size());
   f.settings = h.h;
   return f;
 }
@@ -180,9 +186,8 @@ void write_radz(const std::string& path, const Precomputed& d) {
 
   Out& fp = sec["FPRT"];
   const Fingerprint& f = d.fingerprint;
-  fp.pod(f.scene), fp.pod(f.settings), fp.pod(f.patch_budget), fp.pod(f.samples_per_patch), fp.pod(f.rays_per_patch);
-  fp.pod(f.bounces), fp.pod(f.seed), fp.pod(f.shift), fp.pod(f.outliers_per_row), fp.pod(f.order), fp.pod(f.encoder),
-      fp.pod(f.flags);
+  fp.pod(f.scene), fp.pod(f.settings), fp.array(f.settings_bytes());
+  assert(fp.b.size() == kFprtBytes);
 
   Out& pt = sec["PTCH"];
   for (uint32_t i = 0; i < n; ++i) {
@@ -269,10 +274,16 @@ Table parse_table(const std::string& path, const std::vector<uint8_t>& data) {
   In h(path, "header", data.data() + 8, kHeaderBytes - 8);
   const uint32_t version = h.pod<uint32_t>(), count = h.pod<uint32_t>();
   const uint64_t file_size = h.pod<uint64_t>();
-  const uint32_t table_crc = h.pod<uint32_t>();
-  if (version != kVersion) throw Error(path, 0, "unsupported .radz version " + std::to_string(version) + " (this build reads 1)");
-  if (file_size != data.size())
-    throw Error(path, 0, "file is " + std::to_string(data.size()) + " bytes but its header says " + std::to_string(file_size) + " (truncated?)");
+  const uint32_t table_crc = h.pod<uint32_t>(), reserved = h.pod<uint32_t>();
+  if (version == 1)
+    throw Error(path, 0, ".radz version 1 (an older radiosity wrote it); this build reads version 2 only: run `radiosity precompute` again");
+  if (version != kVersion) throw Error(path, 0, "unsupported .radz version " + std::to_string(version) + " (this build reads 2)");
+  if (file_size > data.size())
+    throw Error(path, 0, "file is " + std::to_string(data.size()) + " bytes but its header says " + std::to_string(file_size) + " (truncated)");
+  if (file_size < data.size())
+    throw Error(path, 0, "file is " + std::to_string(data.size()) + " bytes but its header says " + std::to_string(file_size) +
+                             " (trailing bytes after the end)");
+  if (reserved != 0) throw Error(path, 0, "header's reserved field is " + std::to_string(reserved) + ", must be 0");
   if (count == 0 || count > 64 || kHeaderBytes + uint64_t(count) * kEntryBytes > data.size())
     throw Error(path, 0, "section table is damaged");
   if (kCompareChecksums && crc32(data.data() + kHeaderBytes, count * kEntryBytes) != table_crc) throw Error(path, 0, "section table checksum mismatch");
@@ -331,8 +342,9 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   if (head.pod<uint32_t>() != 3) head.fail("must have 3 channels");
   for (float& v : t.max) v = head.finite();
   for (float& v : t.shift) v = head.finite();
-  // Rules 1 and 2 pick the same entries and both add on top of the texture; 2 stores them as residuals.
-  if (const uint32_t rule = head.pod<uint32_t>(); rule != 1 && rule != 2) head.fail("names an unknown outlier rule");
+  // Rule 2: the largest entries of each row, stored as residuals (texture + outlier = S_ij). Rule 1
+  // (the entries themselves) was version 1's and is not read.
+  if (const uint32_t rule = head.pod<uint32_t>(); rule != 2) head.fail("names outlier rule " + std::to_string(rule) + " (version 2 has rule 2 only)");
   t.outliers_per_row = head.pod<uint32_t>();
   const uint32_t encoder = head.pod<uint32_t>(), order = head.pod<uint32_t>();
   const uint32_t col_bytes = head.pod<uint32_t>(), m = head.pod<uint32_t>(), outliers = head.pod<uint32_t>();
@@ -367,7 +379,15 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   f.patch_budget = fp.pod<uint32_t>(), f.samples_per_patch = fp.pod<uint32_t>(), f.rays_per_patch = fp.pod<uint32_t>();
   f.bounces = fp.pod<uint32_t>(), f.seed = fp.pod<uint64_t>(), f.shift = fp.finite();
   f.outliers_per_row = fp.pod<uint32_t>(), f.order = fp.pod<uint32_t>(), f.encoder = fp.pod<uint32_t>(), f.flags = fp.pod<uint32_t>();
+  f.max_normal_angle_deg = fp.finite(), f.form_factor_seed = fp.pod<uint64_t>(), f.compress_seed = fp.pod<uint64_t>();
+  f.weight_floor = fp.finite();
   fp.end();
+  {
+    const std::vector<uint8_t> b = f.settings_bytes();
+    Fnv h;
+    h.bytes(b.data(), b.size());
+    if (h.h != f.settings) fp.fail("settings hash does not match the settings stored after it");
+  }
 
   In grid = section("GRID");
   p.grid.origin = grid.vec3();

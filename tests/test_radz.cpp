@@ -232,3 +232,43 @@ TEST_CASE("random damage to a .radz never crashes the reader", "[radz]") {
   }
   CHECK(rejected >= 190);  // a few flips land in bytes nothing depends on (reserved, padding)
 }
+
+TEST_CASE("a version 1 .radz is refused with an error naming its version", "[radz]") {
+  const std::string good = temp_path("v2.radz"), bad = temp_path("v1.radz");
+  write_radz(good, sample());
+  std::vector<uint8_t> b = bytes_of(good);
+  const uint32_t one = 1;
+  std::memcpy(&b[8], &one, 4);  // the header's version (not covered by a checksum)
+  put(bad, b);
+  CHECK_THROWS_WITH(read_radz(bad), Contains("v1.radz") && Contains("version 1") && Contains("precompute"));
+}
+
+TEST_CASE("a .radz with bytes after its end or a non-zero reserved field is refused, each with its own message", "[radz]") {
+  const std::string good = temp_path("strict.radz"), bad = temp_path("strict-bad.radz");
+  write_radz(good, sample());
+  std::vector<uint8_t> b = bytes_of(good);
+  b.push_back(0);
+  put(bad, b);
+  CHECK_THROWS_WITH(read_radz(bad), Contains("trailing bytes") && !Contains("truncated"));
+  b.pop_back(), b.pop_back();
+  put(bad, b);
+  CHECK_THROWS_WITH(read_radz(bad), Contains("truncated"));
+  b = bytes_of(good);
+  b[28] = 1;  // reserved
+  put(bad, b);
+  CHECK_THROWS_WITH(read_radz(bad), Contains("reserved"));
+}
+
+TEST_CASE("the stored settings hash is FNV-1a 64 of the settings stored after it, and a stale one is refused", "[radz]") {
+  const Precomputed& d = sample();
+  // FNV-1a 64 written out here from its definition (offset basis, prime), over settings_bytes().
+  uint64_t h = 0xcbf29ce484222325ull;
+  for (uint8_t byte : d.fingerprint.settings_bytes()) h = (h ^ byte) * 0x100000001b3ull;
+  CHECK(d.fingerprint.settings == h);
+  CHECK(d.fingerprint.settings_bytes().size() == 68);
+  Precomputed stale = d;
+  stale.fingerprint.shift += 1.0f;  // a field changed without its hash
+  const std::string path = temp_path("stale.radz");
+  write_radz(path, stale);
+  CHECK_THROWS_WITH(read_radz(path), Contains("section FPRT") && Contains("settings hash"));
+}

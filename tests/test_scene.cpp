@@ -303,3 +303,37 @@ TEST_CASE("base64 encodes the RFC 4648 test vectors", "[scene]") {
   const uint8_t high[3] = {0xFF, 0xEF, 0x80};  // high bytes: no sign extension
   CHECK(base64(high) == "/++A");
 }
+
+namespace {
+// RADZ.md's scene fingerprint, written out from its definition: FNV-1a 64 over each file's size
+// (u64, little-endian) and bytes, in the listed order.
+uint64_t source_hash_of(const std::vector<std::string>& files) {
+  uint64_t h = 0xcbf29ce484222325ull;
+  auto mix = [&](uint8_t b) { h = (h ^ b) * 0x100000001b3ull; };
+  for (const std::string& f : files) {
+    for (int k = 0; k < 8; ++k) mix(uint8_t(uint64_t(f.size()) >> (8 * k)));
+    for (char c : f) mix(uint8_t(c));
+  }
+  return h;
+}
+}  // namespace
+
+TEST_CASE("an OBJ scene's fingerprint covers the OBJ and the MTL files it loads, in the order loaded", "[scene]") {
+  const std::string mtl_a = "newmtl a\nKd 0.5 0.5 0.5\n", mtl_b = "newmtl b\nKd 0.2 0.3 0.4\nKe 1 1 1\n";
+  const std::string obj = "mtllib fp-b.mtl\nmtllib missing.mtl fp-a.mtl\nmtllib fp-b.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl a\nf 1 2 3\n";
+  write_file("fp-a.mtl", mtl_a);
+  write_file("fp-b.mtl", mtl_b);
+  const Scene s = load_scene(write_file("fp.obj", obj));
+  // fp-b loads first, missing.mtl does not open (fp-a is tried next), fp-b is not read twice.
+  CHECK(s.source_hash == source_hash_of({obj, mtl_b, mtl_a}));
+  write_file("fp-a.mtl", mtl_a + "# an edit\n");
+  CHECK(load_scene(write_file("fp.obj", obj)).source_hash != s.source_hash);
+}
+
+TEST_CASE("a glTF scene's fingerprint covers the .gltf and its external buffer, in that order", "[scene]") {
+  const std::vector<uint8_t> buf = quad_buffer();
+  write_file("fp-quad.bin", std::string(buf.begin(), buf.end()));
+  const std::string json = quad_gltf("fp-quad.bin", buf.size());
+  const Scene s = load_scene(write_file("fp-quad.gltf", json));
+  CHECK(s.source_hash == source_hash_of({json, std::string(buf.begin(), buf.end())}));
+}
