@@ -37,7 +37,7 @@ for t in "${targets[@]}"; do
   [ -x "$bin" ] || { echo "fuzz.sh: no target '$t' (obj gltf radz cli)" >&2; exit 2; }
   mkdir -p "$work/$t"
   args=(-dict=tests/fuzz/$t.dict -max_len="${max_len[$t]}" -timeout=20 -rss_limit_mb=4096 -malloc_limit_mb=4096
-        -print_final_stats=1 -artifact_prefix="$work/$t-" "$work/$t" "tests/fuzz/corpus/$t")
+        -report_slow_units=60 -print_final_stats=1 -artifact_prefix="$work/$t-" "$work/$t" "tests/fuzz/corpus/$t")
   if [ "$cpu" -gt 0 ]; then
     "$bin" "${args[@]}" >"$work/$t.log" 2>&1 &
     pid=$!
@@ -53,7 +53,9 @@ for t in "${targets[@]}"; do
     "$bin" "${args[@]}" -max_total_time="$seconds" >"$work/$t.log" 2>&1 && rc=0 || rc=$?
   fi
   # libFuzzer exits 0 at the time limit, 72 when interrupted (SIGINT); anything else is a finding.
-  if grep -qE "^==[0-9]+==ERROR|^SUMMARY|deadly signal|fuzz: exception|Test unit written" "$work/$t.log"; then
+  # Slow units (written as slow-unit-*) are not findings: a loaded machine makes them; hangs are
+  # timeouts (-timeout) and are.
+  if grep -qE "^==[0-9]+==ERROR|^SUMMARY|deadly signal|fuzz: exception|Test unit written to .*-(crash|leak|timeout|oom)-" "$work/$t.log"; then
     echo "fuzz $t: FINDING (log: $work/$t.log)"; tail -30 "$work/$t.log"; status=1
   elif [ "$rc" -ne 0 ] && [ "$rc" -ne 72 ]; then
     echo "fuzz $t: exit status $rc (log: $work/$t.log)"; tail -30 "$work/$t.log"; status=1
