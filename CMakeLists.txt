@@ -83,7 +83,7 @@ target_link_libraries(radiosity_core PUBLIC glm::glm TBB::tbb
 
 if(RADIOSITY_FUZZ)
   foreach(target obj gltf radz cli)
-    add_executable(fuzz_${target} tests/fuzz/fuzz_${target}.cpp $<$<STREQUAL:${target},cli>:options.cpp>)
+    add_executable(fuzz_${target} tests/fuzz/fuzz_${target}.cpp options.cpp)
     target_link_libraries(fuzz_${target} PRIVATE radiosity_core)
     target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
   endforeach()
@@ -106,17 +106,22 @@ add_executable(radiosity_tests
   tests/test_radz.cpp
   tests/test_gl.cpp
   tests/test_pathtrace.cpp
-  tests/test_baselines.cpp)
+  tests/test_baselines.cpp
+  tests/test_fuzz_regressions.cpp
+  options.cpp)
 target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
 target_compile_definitions(radiosity_tests PRIVATE
   RADIOSITY_SAMPLES="${CMAKE_CURRENT_SOURCE_DIR}/samples"
   RADIOSITY_SHARED="${CMAKE_CURRENT_SOURCE_DIR}/../shared"
+  RADIOSITY_SOURCE="${CMAKE_CURRENT_SOURCE_DIR}"
   RADIOSITY_BINARY="$<TARGET_FILE:radiosity>")
 target_link_libraries(radiosity_tests PRIVATE radiosity_core Catch2::Catch2)
 add_dependencies(radiosity_tests radiosity)
 include(Catch)
 catch_discover_tests(radiosity_tests)
 add_test(NAME cli_bad_input COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_bad_input.sh $<TARGET_FILE:radiosity>
+  ${CMAKE_CURRENT_SOURCE_DIR}/samples)
+add_test(NAME radz_reference_reader COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/radz_reader.sh $<TARGET_FILE:radiosity>
   ${CMAKE_CURRENT_SOURCE_DIR}/samples)
 add_test(NAME cli_oneshot COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_oneshot.sh $<TARGET_FILE:radiosity>
   ${CMAKE_CURRENT_SOURCE_DIR}/samples)

@@ -277,6 +277,43 @@ int cmd_bench_compression(const Args& args) {
     return c;
   };
   CompressedTransport chosen_c = report("chosen", chosen);
+  {
+    // Outliers as residuals (RADZ.md, OUTL): what storing S_ij - texel instead of S_ij itself (the
+    // rule of .radz version 1) removes. The decoded texel at an outlier is the BC1 block's palette
+    // entry there, rarely code 0; rule 1 added it on top of the exact value.
+    const CompressedTransport& c = chosen_c;
+    std::vector<uint32_t> inv(n);
+    for (uint32_t a = 0; a < n; ++a) inv[c.perm[a]] = a;
+    const uint32_t nb = c.padded / 4;
+    double max2 = 0.0, max1 = 0.0, sum1 = 0.0;
+    size_t entries = 0, nonzero = 0;
+    CompressedTransport rule1 = c;
+    for (uint32_t i = 0; i < n; ++i)
+      for (uint32_t q = c.outlier_begin[i]; q < c.outlier_begin[i + 1]; ++q) {
+        const uint32_t j = c.outlier_col[q], a = inv[i], b = inv[j];
+        uint8_t dec[16][3];
+        bc1_decode(c.blocks[size_t(a / 4) * nb + b / 4], dec);
+        for (int ch = 0; ch < 3; ++ch) {
+          const double exact_s = t.s[ch][size_t(i) * n + j];
+          const double texel = double(c.row_scale[a][ch]) * c.column_scale[j][ch] * c.decode(ch, dec[(a % 4) * 4 + b % 4][ch]);
+          rule1.outlier_value[q][ch] = float(exact_s);
+          if (exact_s <= 0.0) continue;
+          ++entries;
+          nonzero += texel != 0.0;
+          max2 = std::max(max2, std::abs(texel + c.outlier_value[q][ch] - exact_s) / exact_s);
+          max1 = std::max(max1, texel / exact_s);
+          sum1 += texel / exact_s;
+        }
+      }
+    double e2 = 0, m2 = 0, x2 = 0, e1 = 0, m1 = 0, x1 = 0;
+    errors(c, &e2, &m2, &x2);
+    errors(rule1, &e1, &m1, &x1);
+    std::printf("outlier entries %zu (channel values), %zu with a non-zero texel under them | relative error of texel + outlier: "
+                "as residuals (rule 2) max %.2e; as the entries (rule 1) max %.4f mean %.5f\n",
+                entries, nonzero, max2, max1, entries ? sum1 / double(entries) : 0.0);
+    std::printf("    indirect error with rule 1 instead: emitters %.4f (rule 2 %.4f), point lights mean %.4f (%.4f) max %.4f (%.4f)\n",
+                e1, e2, m1, m2, x1, x2);
+  }
   // The same settings with each reordering, and with each encoder (texel rate over the encode step).
   for (Order ord : {Order::kNone, Order::kMorton, Order::kSimilarity}) {
     if (ord == chosen.order) continue;

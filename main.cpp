@@ -57,6 +57,7 @@ const char* kUsage =
     "                                                    the whole precompute, written as a .radz file\n"
     "  radiosity inspect FILE.radz                       header, fingerprint and section sizes\n"
     "  radiosity export-dds FILE.radz OUT.dds            the BC1 blocks as a standard DXT1 DDS texture\n"
+    "  radiosity multiply FILE.radz X.f32 Y.f32          y = S x, x and y n x 3 little-endian floats (RADZ.md)\n"
     "  radiosity bench matvec SCENE [--patches N] [--gl osmesa|egl]\n"
     "  radiosity bench stability [--spp N]                 where methods fail: albedo, thin wall, patch counts\n"
     "                                                    per-frame S x: compressed CPU/GL, dense, classic\n"
@@ -125,6 +126,26 @@ int cmd_inspect(const Args& args) {
   for (const RadzSection& s : sections)
     std::printf("  %s  offset %10llu  size %10llu  crc32 %08x\n", s.tag.c_str(), (unsigned long long)s.offset,
                 (unsigned long long)s.size, s.crc);
+  return 0;
+}
+
+// y = S x for a vector of one's own (formats/RADZ.md): X and Y are n x 3 little-endian f32 in patch
+// order, the interface other tools (and formats/radz.py's test) use to check a decoder against ours.
+int cmd_multiply(const Args& args) {
+  if (args.positional.size() != 3) throw Error("multiply needs FILE.radz X.f32 Y.f32");
+  const Precomputed d = read_radz(args.positional[0]);
+  const size_t n = d.patches.size();
+  std::ifstream in(args.positional[1], std::ios::binary);
+  if (!in) throw Error(args.positional[1], 0, "cannot open file");
+  std::vector<glm::vec3> x(n), y(n);
+  in.read(reinterpret_cast<char*>(x.data()), std::streamsize(n * sizeof(glm::vec3)));
+  if (size_t(in.gcount()) != n * sizeof(glm::vec3) || in.peek() != std::char_traits<char>::eof())
+    throw Error(args.positional[1], 0, "must hold exactly " + std::to_string(n) + " x 3 floats (" + std::to_string(n * 12) + " bytes) for this file's " +
+                                           std::to_string(n) + " patches");
+  for (const glm::vec3& v : x)
+    if (!std::isfinite(v.x) || !std::isfinite(v.y) || !std::isfinite(v.z)) throw Error(args.positional[1], 0, "holds a non-finite number");
+  multiply(d.transport, x, y);
+  write_file_atomic(args.positional[2], std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(y.data()), n * sizeof(glm::vec3)));
   return 0;
 }
 
@@ -459,6 +480,7 @@ int run(int argc, char** argv) {
     return cmd_precompute(Args(argc - 2, argv + 2, {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder"}));
   if (cmd == "inspect") return cmd_inspect(Args(argc - 2, argv + 2, {}));
   if (cmd == "export-dds") return cmd_export_dds(Args(argc - 2, argv + 2, {}));
+  if (cmd == "multiply") return cmd_multiply(Args(argc - 2, argv + 2, {}));
   if (cmd == "bench") {
     if (argc < 3) throw Error("bench needs a stage: formfactors");
     const std::string stage = argv[2];

@@ -102,7 +102,13 @@ class AccessorReader {
     return acc_->normalized ? std::max(raw / max, -1.0) : raw;
   }
   uint32_t index(size_t i) const {
-    if (is_float() || acc_->normalized) throw Error(file_, 0, what_ + ": indices must be unsigned integers");
+    // glTF 2.0 (3.7.2.1): indices are UNSIGNED_BYTE, UNSIGNED_SHORT or UNSIGNED_INT, not normalised.
+    // A signed type could hold a negative value, and converting that to uint32_t is undefined (found
+    // by fuzzing: tests/fuzz/regressions/gltf/signed-short-indices).
+    const int type = acc_->componentType;
+    if (acc_->normalized || (type != TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE && type != TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT &&
+                             type != TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT))
+      throw Error(file_, 0, what_ + ": indices must be unsigned integers (UNSIGNED_BYTE, UNSIGNED_SHORT or UNSIGNED_INT)");
     return uint32_t(component(i, 0));
   }
 

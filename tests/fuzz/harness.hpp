@@ -1,0 +1,114 @@
+// harness.hpp - what each libFuzzer target does with one input, shared with the Catch2 test that
+// replays every input fuzzing found (tests/test_fuzz_regressions.cpp, tests/fuzz/regressions/).
+// Each function may throw radiosity::Error (the expected refusal); anything else is a bug.
+#pragma once
+
+#include <unistd.h>
+
+#include <cstdint>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "cli.hpp"
+#include "radiosity.hpp"
+
+namespace radiosity::fuzz {
+
+// One folder per process under /dev/shm (or the temp folder), made on first use: loaders read by name.
+inline const std::filesystem::path& scratch() {
+  static const std::filesystem::path dir = [] {
+    std::filesystem::path base = std::filesystem::exists("/dev/shm") ? "/dev/shm" : std::filesystem::temp_directory_path();
+    std::filesystem::path d = base / ("radiosity-fuzz-" + std::to_string(getpid()));
+    std::filesystem::create_directories(d);
+    return d;
+  }();
+  return dir;
+}
+
+inline std::string write_scratch(const std::string& name, std::string_view bytes) {
+  const std::filesystem::path p = scratch() / name;
+  std::ofstream f(p, std::ios::binary | std::ios::trunc);
+  f.write(bytes.data(), std::streamsize(bytes.size()));
+  return p.string();
+}
+
+// The input split at the first `marker`: the part before it and the part after (empty when absent).
+inline std::pair<std::string_view, std::string_view> split_at(std::string_view data, std::string_view marker) {
+  const size_t at = data.find(marker);
+  if (at == std::string_view::npos) return {data, {}};
+  return {data.substr(0, at), data.substr(at + marker.size())};
+}
+
+// A scene that loads is also simplified at a small budget: the loader's output is checked by the
+// stage that consumes it.
+inline void load_and_simplify(const std::string& path) {
+  Scene scene = load_scene(path);
+  SimplifyOptions o;
+  o.patch_budget = 64;
+  simplify(scene, o);
+}
+
+// OBJ text, then optionally the line "@@MTL@@" and the text of scene.mtl (the seeds say
+// `mtllib scene.mtl`).
+inline void run_obj(std::string_view input) {
+  const auto [obj, mtl] = split_at(input, "\n@@MTL@@\n");
+  const std::string path = write_scratch("scene.obj", obj);
+  write_scratch("scene.mtl", mtl);
+  load_and_simplify(path);
+}
+
+// Starting with the GLB magic: scene.glb. Else JSON as scene.gltf, optionally followed by the line
+// "@@BIN@@" and the bytes of the external buffer scene.bin.
+inline void run_gltf(std::string_view input) {
+  std::string path;
+  if (input.substr(0, 4) == "glTF") {
+    path = write_scratch("scene.glb", input);
+  } else {
+    const auto [json, bin] = split_at(input, "\n@@BIN@@\n");
+    path = write_scratch("scene.gltf", json);
+    write_scratch("scene.bin", bin);
+  }
+  load_and_simplify(path);
+}
+
+// A .radz file; one the reader accepts must be safe to use, so S x then runs with both kernels.
+inline void run_radz(std::string_view input) {
+  const std::string path = write_scratch("in.radz", input);
+  const Precomputed d = read_radz(path);
+  const size_t n = d.patches.size();
+  std::vector<glm::vec3> x(n, glm::vec3(1.0f)), y(n);
+  multiply(d.transport, x, y, Kernel::kPortable);
+  multiply(d.transport, x, y, Kernel::kAuto);
+}
+
+// One argument per line. The first line picks a command's option set (render, precompute, bench,
+// patches; anything else: the one-shot form, which takes both), the rest are parsed as main.cpp
+// does before any file is opened: --light values taken out, then Args, then every settings function.
+inline void run_cli(std::string_view input) {
+  using namespace radiosity::cli;
+  std::vector<std::string> words;
+  while (!input.empty()) {
+    const size_t nl = input.find('\n');
+    words.emplace_back(input.substr(0, nl));
+    input = nl == std::string_view::npos ? std::string_view() : input.substr(nl + 1);
+  }
+  if (words.empty()) return;
+  const std::string command = words[0];
+  std::vector<char*> argv;
+  for (size_t i = 1; i < words.size(); ++i) argv.push_back(words[i].data());
+  int argc = int(argv.size());
+  std::vector<std::string> allowed = kRenderOptions;
+  if (command == "precompute" || command == "bench" || command == "patches") allowed = kPrecomputeOptions;
+  else if (command != "render") allowed.insert(allowed.end(), kPrecomputeOptions.begin(), kPrecomputeOptions.end());
+  if (command == "bench") allowed.insert(allowed.end(), {"threads", "gl", "spp", "subdivide", "counts"});
+  const std::vector<std::string> lights = take_lights(argc, argv.data());
+  const Args args(argc, argv.data(), allowed, {"quiet"});
+  if (command == "bench") patch_counts(args, {1000});
+  if (command != "precompute" && command != "patches") render_settings(args, lights);
+  if (command != "render") precompute_settings(args);
+}
+
+}  // namespace radiosity::fuzz
