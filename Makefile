@@ -7,7 +7,10 @@ SANITIZE_BUILD ?= build-sanitize
 # bad-input script and a real scene (Sponza from ../shared, when present).
 SANITIZE_TESTS ?= [scene],[simplify],[radz],[compression]
 
-.PHONY: all setup build demo test sanitize clean
+# libFuzzer targets (clang, ASan + UBSan; build-fuzz/): each runs FUZZ_SECONDS on its seed corpus.
+FUZZ_SECONDS ?= 30
+
+.PHONY: all setup build demo test sanitize fuzz clean
 
 all: build
 
@@ -29,5 +32,8 @@ sanitize: setup
 	@cmake --build $(SANITIZE_BUILD) -j $(JOBS)
 	@bash scripts/sanitize.sh $(SANITIZE_BUILD) "$(SANITIZE_TESTS)"
 
+fuzz: setup
+	@bash scripts/fuzz.sh --seconds $(FUZZ_SECONDS)
+
 clean:
-	rm -rf $(BUILD) $(SANITIZE_BUILD)
+	rm -rf $(BUILD) $(SANITIZE_BUILD) build-fuzz
