@@ -79,6 +79,7 @@ int cmd_info(const Args& args) {
   std::printf("scene      %s\n", scene.source.c_str());
   std::printf("vertices   %zu\ntriangles  %zu (%zu emissive)\nmaterials  %zu\ngroups     %zu\n", scene.positions.size(),
               scene.triangle_count(), emitters, scene.materials.size(), scene.groups.size());
+  std::printf("textures   %zu (%.1f MB as 8-bit RGBA)\n", scene.textures.size(), double(scene.texture_bytes()) * 1e-6);
   std::printf("lights     %zu\ncameras    %zu\narea       %.6g\n", scene.lights.size(), scene.cameras.size(),
               scene.total_area());
   std::printf("bounds     (%g, %g, %g) - (%g, %g, %g)\n", b.lo.x, b.lo.y, b.lo.z, b.hi.x, b.hi.y, b.hi.z);
@@ -276,6 +277,7 @@ int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings&
     write_baked_glb(r.bake, scene, corners, r.exposure);
   }
   stats.size("image_rgb_float", double(img.rgb.size()) * 4);
+  stats.size("textures_rgba8", double(scene.texture_bytes()));  // in memory; on the GPU, plus a third for mipmaps
   if (!r.stats.empty()) stats.write(r.stats);
   if (!r.quiet) {
     std::printf("rendered %s (%dx%d) with %zu light(s), %s, on %s\n", out.c_str(), img.width, img.height, lights.size(),

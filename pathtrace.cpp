@@ -133,9 +133,11 @@ std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::spa
           }
           if (glm::any(glm::greaterThan(m.emission, glm::vec3(0.0f)))) sum[p.pixel] += glm::dvec3(p.throughput * m.emission * emitted());
           const glm::vec3 x = ray[k].origin + h.t * ray[k].dir;
-          const glm::vec3 f = p.throughput * m.albedo * float(M_1_PI);  // Lambertian BRDF x throughput
+          // The albedo at the hit point: the material's texture at its uv (the GL pass's per-pixel albedo).
+          const glm::vec3 albedo = scene.albedo_at(h.triangle, h.u, h.v);
+          const glm::vec3 f = p.throughput * albedo * float(M_1_PI);  // Lambertian BRDF x throughput
           // Next-event estimation: one point on one emissive triangle, chosen by power.
-          if (!emitters.empty() && glm::any(glm::greaterThan(m.albedo, glm::vec3(0.0f)))) {
+          if (!emitters.empty() && glm::any(glm::greaterThan(albedo, glm::vec3(0.0f)))) {
             const double u = p.rng.uniform();
             const size_t e = std::min(size_t(std::lower_bound(emitters.cdf.begin(), emitters.cdf.end(), u) - emitters.cdf.begin()),
                                       emitters.triangle.size() - 1);
@@ -167,7 +169,7 @@ std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::spa
           }
           // Bounce: cosine-weighted direction; BRDF cos / pdf = albedo.
           if (p.depth + 1 >= options.max_depth) continue;
-          p.throughput *= m.albedo;
+          p.throughput *= albedo;
           if (p.depth >= 3) {  // Russian roulette (Arvo & Kirk 1990)
             const float survive = std::min(0.95f, std::max({p.throughput.r, p.throughput.g, p.throughput.b}));
             if (p.rng.uniform() >= survive) continue;

@@ -557,6 +557,60 @@ std::vector<uint32_t> group_voxels(const Scene& scene, Voxelization& vox, float 
 
 }  // namespace
 
+// The mean albedo over one clipped piece of a textured triangle (issue 12: a patch on the red stripe of
+// a banner reflects red): the piece's fan triangles, each on an L x L lattice of equal sub-triangles
+// whose centroids sample the texture (Scene::albedo_at, bilinear as the GL pass), L the longest edge
+// in texels (so a lattice step is at most a texel; at most 16, 256 points). Untextured: the material's.
+namespace {
+glm::dvec3 piece_albedo(const Scene& scene, const Piece& p, const std::vector<glm::vec3>& corners) {
+  const Material& m = scene.materials[scene.triangle_material[p.triangle]];
+  if (m.albedo_texture < 0 || scene.texcoords.empty()) return glm::dvec3(m.albedo);
+  const Texture& tex = scene.textures[size_t(m.albedo_texture)];
+  // Barycentrics (u, v) of a point of the triangle's plane: x = a + u (b - a) + v (c - a).
+  const glm::vec3 a = scene.vertex(p.triangle, 0), e1 = scene.vertex(p.triangle, 1) - a, e2 = scene.vertex(p.triangle, 2) - a;
+  const float d11 = glm::dot(e1, e1), d12 = glm::dot(e1, e2), d22 = glm::dot(e2, e2), det = d11 * d22 - d12 * d12;
+  if (!(det > 0.0f)) return glm::dvec3(m.albedo);
+  auto bary = [&](glm::vec3 x) {
+    const glm::vec3 d = x - a;
+    const float b1 = glm::dot(d, e1), b2 = glm::dot(d, e2);
+    return glm::vec2((d22 * b1 - d12 * b2) / det, (d11 * b2 - d12 * b1) / det);
+  };
+  // Texel coordinates of barycentric (u, v).
+  const glm::vec2 texels(float(tex.width), float(tex.height));
+  const glm::vec2 t0 = scene.texcoord(p.triangle, 0) * texels, t1 = scene.texcoord(p.triangle, 1) * texels - t0,
+                  t2 = scene.texcoord(p.triangle, 2) * texels - t0;
+  auto texel_of = [&](glm::vec2 b) { return t0 + b.x * t1 + b.y * t2; };
+  glm::dvec3 sum(0.0);
+  double weight = 0.0;
+  const glm::vec3* poly = &corners[p.poly_begin];
+  const glm::vec2 q0 = bary(poly[0]);
+  for (uint32_t k = 1; k + 1 < p.poly_count; ++k) {
+    const glm::vec2 q1 = bary(poly[k]) - q0, q2 = bary(poly[k + 1]) - q0;
+    const double area = 0.5 * std::abs(double(q1.x) * q2.y - double(q1.y) * q2.x);  // in barycentric units
+    if (!(area > 0.0)) continue;
+    const glm::vec2 x0 = texel_of(q0), x1 = texel_of(q0 + q1), x2 = texel_of(q0 + q2);
+    const glm::vec2 uv0 = x0 / texels, duv1 = (x1 - x0) / texels, duv2 = (x2 - x0) / texels;
+    const float longest = std::max({glm::length(x1 - x0), glm::length(x2 - x0), glm::length(x2 - x1)});
+    const int level = std::isfinite(longest) ? std::clamp(int(std::ceil(longest)), 1, 16) : 1;
+    // The L^2 sub-triangles of the lattice: upright (i, j) with centroid at ((i + 1/3), (j + 1/3)) / L
+    // and inverted ones at ((i + 2/3), (j + 2/3)) / L, in the fan triangle's own coordinates.
+    glm::dvec3 tri(0.0);
+    int count = 0;
+    for (int i = 0; i < level; ++i)
+      for (int j = 0; i + j < level; ++j)
+        for (int up = 0; up < 2; ++up) {
+          if (up == 1 && i + j + 1 >= level) continue;
+          const float s1 = (float(i) + (up ? 2.0f : 1.0f) / 3.0f) / float(level), s2 = (float(j) + (up ? 2.0f : 1.0f) / 3.0f) / float(level);
+          tri += glm::dvec3(sample_texture(tex, uv0 + s1 * duv1 + s2 * duv2));
+          ++count;
+        }
+    sum += area * glm::dvec3(m.albedo_factor) * tri / double(count);
+    weight += area;
+  }
+  return weight > 0.0 ? glm::min(sum / weight, glm::dvec3(1.0)) : glm::dvec3(m.albedo);
+}
+}  // namespace
+
 Patches simplify(const Scene& scene, const SimplifyOptions& options) {
   assert(!scene.triangles.empty());
   const float cos_max = std::cos(glm::radians(options.max_normal_angle_deg));
@@ -620,6 +674,11 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
   {
     std::vector<glm::dvec3> c(n, glm::dvec3(0.0)), nn(n, glm::dvec3(0.0)), al(n, glm::dvec3(0.0)), em(n, glm::dvec3(0.0));
     std::vector<double> a(n, 0.0);
+    // Each piece's own albedo (its texture integrated where it lies), in parallel: the costly part.
+    std::vector<glm::dvec3> piece_al(vox.pieces.size());
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, vox.pieces.size(), 256), [&](const tbb::blocked_range<size_t>& r) {
+      for (size_t k = r.begin(); k < r.end(); ++k) piece_al[k] = piece_albedo(scene, vox.pieces[k], vox.corners);
+    });
     for (size_t k = 0; k < vox.pieces.size(); ++k) {
       const Piece& p = vox.pieces[k];
       const uint32_t i = patch_of[k];
@@ -628,7 +687,7 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
       a[i] += w;
       c[i] += w * glm::dvec3(p.centroid);
       nn[i] += w * glm::dvec3(glm::normalize(scene.cross(p.triangle)));
-      al[i] += w * glm::dvec3(m.albedo);
+      al[i] += w * piece_al[k];
       em[i] += w * glm::dvec3(m.emission);
       out.voxel[i] = p.voxel;
     }

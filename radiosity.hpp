@@ -51,11 +51,28 @@ std::string base64(std::span<const uint8_t> data);
 // Scene (structure of arrays)
 // ---------------------------------------------------------------------------------------------
 
+// An image a material samples: 8-bit RGBA, rows top to bottom (glTF's orientation: uv (0, 0) is the
+// first texel of the first row; the OBJ loader flips v to match), colour sRGB-encoded, alpha linear.
+struct Texture {
+  enum class Wrap { kRepeat, kClamp, kMirror };  // glTF sampler wrapS / wrapT (OBJ: repeat)
+  std::string name;
+  int width = 0, height = 0;
+  std::vector<uint8_t> rgba;  // width x height x 4
+  Wrap wrap_s = Wrap::kRepeat, wrap_t = Wrap::kRepeat;
+  size_t bytes() const { return rgba.size(); }
+};
+// Bilinear lookup at uv with the texture's wrap modes (the GL pass samples the same, mipmapped):
+// linear RGB (sRGB decoded per texel before filtering) and alpha.
+glm::vec4 sample_texture(const Texture& texture, glm::vec2 uv);
+
 struct Material {
   std::string name;
-  glm::vec3 albedo{0.8f};     // diffuse albedo in [0,1] per channel (Kd x mean(map_Kd))
+  glm::vec3 albedo{0.8f};     // diffuse albedo in [0,1] per channel: the material's mean, factor x mean(texture)
   glm::vec3 emission{0.0f};   // emitted radiance (Ke), front face only unless double_sided
   bool double_sided = false;  // glTF doubleSided: an emitter emits from both faces
+  // Per point: albedo_factor x the albedo texture's linear RGB at the point's uv (no texture: albedo).
+  glm::vec3 albedo_factor{0.8f};
+  int albedo_texture = -1;  // index into Scene::textures, or -1
 };
 
 // Punctual lights (KHR_lights_punctual). Units: `intensity` is radiant intensity for point and spot
@@ -102,6 +119,8 @@ struct Scene {
   uint64_t source_hash = 0;              // SourceHash of the files read (0 for scenes built in code)
   std::vector<glm::vec3> positions;      // per vertex
   std::vector<glm::vec3> normals;        // per vertex shading normals; empty if the file had none
+  std::vector<glm::vec2> texcoords;      // per vertex uv (glTF orientation); empty if the file had none
+  std::vector<Texture> textures;         // what materials sample (Material::albedo_texture)
   std::vector<glm::uvec3> triangles;     // vertex indices, counter-clockwise = front
   std::vector<uint32_t> triangle_material;  // per triangle, index into materials
   std::vector<uint32_t> triangle_group;     // per triangle, index into groups (OBJ g/o, glTF node)
@@ -118,11 +137,17 @@ struct Scene {
   glm::vec3 cross(uint32_t t) const;
   float area(uint32_t t) const { return 0.5f * glm::length(cross(t)); }
   float total_area() const;
+  glm::vec2 texcoord(uint32_t t, int k) const { return texcoords.empty() ? glm::vec2(0.0f) : texcoords[triangles[t][k]]; }
+  size_t texture_bytes() const;
+  // The albedo at barycentric (u, v) of triangle t (corner 0 + u (corner 1 - 0) + v (corner 2 - 0)).
+  glm::vec3 albedo_at(uint32_t t, float u, float v) const;
 };
 
 // Builds scenes in code (tests, benchmarks): the quad a b c d, counter-clockwise seen from its front,
 // as two triangles; and an axis-aligned box [lo, hi] whose faces point inwards (a room) or outwards
 // (a solid). `group` indexes scene.groups, which grows as needed. Call finish_scene afterwards.
+// When scene.texcoords is not empty (a caller starts it with one uv per existing vertex), the quad's
+// corners a b c d get uv (0,0) (1,0) (1,1) (0,1).
 void add_quad(Scene& scene, glm::vec3 a, glm::vec3 b, glm::vec3 c, glm::vec3 d, uint32_t material, uint32_t group = 0);
 void add_box(Scene& scene, glm::vec3 lo, glm::vec3 hi, uint32_t material, bool inward, uint32_t group = 0);
 // The same surfaces with every triangle split into k x k similar triangles (midpoint lattice), for
@@ -149,6 +174,12 @@ float srgb_to_linear(float v);
 // Mean colour of an image file in linear RGB (8-bit files are taken as sRGB-encoded and decoded
 // first). Uses OpenImageIO. Throws Error when the file cannot be read.
 glm::vec3 image_mean_linear(const std::string& path);
+// An image file as a material texture (OpenImageIO): 8-bit RGBA as Texture stores it. Throws Error
+// when the file cannot be read or holds more than kMaxTexturePixels texels.
+constexpr uint64_t kMaxTexturePixels = uint64_t(1) << 26;
+Texture read_texture(const std::string& path);
+// Mean linear RGB of a texture (sRGB decoded per texel).
+glm::vec3 texture_mean(const Texture& texture);
 
 // Writes a linear RGB image (rows top to bottom) by extension: .exr as linear half floats, .png as
 // 8-bit sRGB after multiplying by 2^exposure_ev (no tone curve; values above 1 clip). Atomic.

@@ -107,6 +107,7 @@ void RayScene::intersect(std::span<const Ray> rays, std::span<Hit> hits) const {
       }
       h.triangle = packet.hit.primID[k];
       h.t = packet.ray.tfar[k];
+      h.u = packet.hit.u[k], h.v = packet.hit.v[k];
       const Ray& r = rays[base + k];
       h.front = glm::dot(impl_->cross[h.triangle], r.dir) < 0.0f;
     }

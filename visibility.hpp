@@ -22,6 +22,7 @@ struct Hit {
   uint32_t triangle = UINT32_MAX;  // UINT32_MAX: the ray left the scene
   float t = 0.0f;
   bool front = false;  // hit the counter-clockwise (front) side of the triangle
+  float u = 0.0f, v = 0.0f;  // barycentrics: the point is corner 0 + u (corner 1 - 0) + v (corner 2 - 0)
 };
 
 // A ray-tracing acceleration structure over every triangle of a scene (Embree 3, BVH built once).

@@ -146,7 +146,7 @@ Vpls trace_vpls(const Scene& scene, const RayScene& rays, std::span<const Light>
     for (size_t k = 0; k < walks.size(); ++k) {
       const Hit& h = hit[k];
       if (h.triangle == UINT32_MAX || !h.front) continue;  // left the scene, or a back face absorbs
-      const glm::vec3 rho = scene.materials[scene.triangle_material[h.triangle]].albedo;
+      const glm::vec3 rho = scene.albedo_at(h.triangle, h.u, h.v);  // the texture at the hit
       const float survive = std::min(1.0f, brightest(rho));
       if (survive <= 0.0f) continue;
       const glm::vec3 n = glm::normalize(scene.cross(h.triangle));
@@ -263,9 +263,10 @@ std::vector<float> render_vpl(const Scene& scene, const RayScene& rays, const Vp
         if (m.double_sided) radiance = m.emission;
       } else {
         radiance = m.emission;
-        if (glm::any(glm::greaterThan(m.albedo, glm::vec3(0.0f)))) {
+        const glm::vec3 albedo = scene.albedo_at(h.triangle, h.u, h.v);
+        if (glm::any(glm::greaterThan(albedo, glm::vec3(0.0f)))) {
           const glm::vec3 n = glm::normalize(scene.cross(h.triangle));
-          radiance += m.albedo * float(M_1_PI) * gather(primary[k].origin + h.t * primary[k].dir, n);
+          radiance += albedo * float(M_1_PI) * gather(primary[k].origin + h.t * primary[k].dir, n);
         }
       }
       for (int c = 0; c < 3; ++c) image[pixel[k] * 3 + c] += radiance[c] / float(o.spp);

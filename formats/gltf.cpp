@@ -11,6 +11,8 @@
 #include <cstdio>
 #include <cstring>
 #include <functional>
+#include <map>
+#include <optional>
 #include <sstream>
 
 #include "radiosity.hpp"
@@ -19,25 +21,39 @@ namespace radiosity {
 namespace {
 
 // Mean of a texture decoded by tinygltf, in linear RGB (glTF colour textures are sRGB-encoded).
-glm::vec3 texture_mean(const tinygltf::Model& model, int texture, const std::string& file) {
-  if (texture < 0) return glm::vec3(1.0f);
+// glTF texture `texture` as a Texture (the image tinygltf decoded, with its sampler's wrap modes),
+// or nullopt when it has no decoded image (an unsupported format: treated as white, with a warning).
+std::optional<Texture> gltf_texture(const tinygltf::Model& model, int texture, const std::string& file) {
   if (size_t(texture) >= model.textures.size()) throw Error(file, 0, "texture index out of range");
-  int source = model.textures[texture].source;
+  const int source = model.textures[texture].source;
   if (source < 0 || size_t(source) >= model.images.size()) throw Error(file, 0, "image index out of range");
   const tinygltf::Image& img = model.images[source];
   const size_t count = size_t(std::max(img.width, 0)) * size_t(std::max(img.height, 0));
   const int nc = img.component, bytes = img.bits / 8;
-  if (count == 0 || nc <= 0 || (bytes != 1 && bytes != 2) || img.image.size() < count * nc * bytes)
-    return glm::vec3(1.0f);  // not decoded (e.g. unsupported format): treat as white, see warning
-  double sum[3] = {0, 0, 0};
-  for (size_t i = 0; i < count; ++i)
-    for (int c = 0; c < 3; ++c) {
-      size_t at = (i * nc + (nc >= 3 ? c : 0)) * bytes;
-      float v = bytes == 1 ? img.image[at] / 255.0f
-                           : (img.image[at] | (img.image[at + 1] << 8)) / 65535.0f;
-      sum[c] += srgb_to_linear(v);
-    }
-  return glm::vec3(float(sum[0] / count), float(sum[1] / count), float(sum[2] / count));
+  if (count == 0 || count > kMaxTexturePixels || nc <= 0 || nc > 4 || (bytes != 1 && bytes != 2) || img.image.size() < count * nc * bytes)
+    return std::nullopt;
+  Texture t;
+  t.name = img.uri.empty() ? img.name : img.uri;
+  t.width = img.width, t.height = img.height;
+  t.rgba.resize(count * 4);
+  auto channel = [&](size_t i, int c) -> uint8_t {
+    const size_t at = (i * nc + c) * bytes;
+    return bytes == 1 ? img.image[at] : img.image[at + 1];  // 16-bit little-endian: its high byte
+  };
+  for (size_t i = 0; i < count; ++i) {
+    for (int c = 0; c < 3; ++c) t.rgba[4 * i + c] = channel(i, nc >= 3 ? c : 0);
+    t.rgba[4 * i + 3] = nc == 2 || nc == 4 ? channel(i, nc - 1) : 255;
+  }
+  const int sampler = model.textures[texture].sampler;
+  if (sampler >= 0 && size_t(sampler) < model.samplers.size()) {
+    auto mode = [](int w) {
+      return w == TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE ? Texture::Wrap::kClamp
+             : w == TINYGLTF_TEXTURE_WRAP_MIRRORED_REPEAT ? Texture::Wrap::kMirror : Texture::Wrap::kRepeat;
+    };
+    t.wrap_s = mode(model.samplers[sampler].wrapS);
+    t.wrap_t = mode(model.samplers[sampler].wrapT);
+  }
+  return t;
 }
 
 glm::mat4 node_matrix(const tinygltf::Node& node) {
@@ -148,17 +164,37 @@ Scene load_gltf(const std::string& path) {
   scene.source_hash = hash.value;
   if (!warn.empty()) scene.warnings.push_back(path + ": " + warn.substr(0, warn.find('\n')));
 
+  // Textures: one Texture per glTF texture a material uses (image + sampler), converted once.
+  std::map<int, int> texture_of;
+  auto texture = [&](int index, const std::string& material) -> int {
+    if (index < 0) return -1;
+    auto known = texture_of.find(index);
+    if (known != texture_of.end()) return known->second;
+    std::optional<Texture> t = gltf_texture(model, index, path);
+    int id = -1;
+    if (t) {
+      scene.textures.push_back(std::move(*t));
+      id = int(scene.textures.size()) - 1;
+    } else {
+      scene.warnings.push_back(path + ": texture " + std::to_string(index) + " of material '" + material +
+                               "' has no decodable image; treated as white");
+    }
+    texture_of[index] = id;
+    return id;
+  };
   for (const tinygltf::Material& m : model.materials) {
     Material mat;
     mat.name = m.name;
     const auto& pbr = m.pbrMetallicRoughness;
     if (pbr.baseColorFactor.size() >= 3) mat.albedo = {pbr.baseColorFactor[0], pbr.baseColorFactor[1], pbr.baseColorFactor[2]};
-    mat.albedo *= texture_mean(model, pbr.baseColorTexture.index, path);
+    mat.albedo_factor = mat.albedo;
+    mat.albedo_texture = texture(pbr.baseColorTexture.index, m.name);
+    if (mat.albedo_texture >= 0) mat.albedo *= texture_mean(scene.textures[size_t(mat.albedo_texture)]);
     if (m.emissiveFactor.size() == 3) mat.emission = {m.emissiveFactor[0], m.emissiveFactor[1], m.emissiveFactor[2]};
     auto strength = m.extensions.find("KHR_materials_emissive_strength");
     if (strength != m.extensions.end() && strength->second.Has("emissiveStrength"))
       mat.emission *= float(strength->second.Get("emissiveStrength").GetNumberAsDouble());
-    if (m.emissiveTexture.index >= 0) mat.emission *= texture_mean(model, m.emissiveTexture.index, path);
+    if (const int e = texture(m.emissiveTexture.index, m.name); e >= 0) mat.emission *= texture_mean(scene.textures[size_t(e)]);
     mat.double_sided = m.doubleSided;
     scene.materials.push_back(mat);
   }
@@ -195,6 +231,15 @@ Scene load_gltf(const std::string& path) {
       }
     } else if (!scene.normals.empty()) {
       scene.normals.resize(scene.positions.size(), glm::vec3(0.0f));
+    }
+    auto uv_it = prim.attributes.find("TEXCOORD_0");
+    if (uv_it != prim.attributes.end()) {
+      AccessorReader uv(model, uv_it->second, path, where + " TEXCOORD_0");
+      if (uv.components() != 2 || uv.count() != pos.count()) throw Error(path, 0, where + ": TEXCOORD_0 does not match POSITION");
+      scene.texcoords.resize(base);  // vertices of earlier primitives without texture coordinates: (0, 0)
+      for (size_t i = 0; i < uv.count(); ++i) scene.texcoords.push_back({float(uv.component(i, 0)), float(uv.component(i, 1))});
+    } else if (!scene.texcoords.empty()) {
+      scene.texcoords.resize(scene.positions.size(), glm::vec2(0.0f));
     }
     std::vector<uint32_t> idx;
     if (prim.indices >= 0) {

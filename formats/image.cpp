@@ -13,6 +13,39 @@ namespace radiosity {
 
 float srgb_to_linear(float v) { return v <= 0.04045f ? v / 12.92f : std::pow((v + 0.055f) / 1.055f, 2.4f); }
 
+Texture read_texture(const std::string& path) {
+  auto in = OIIO::ImageInput::open(path);
+  if (!in) throw Error(path, 0, "cannot read image: " + OIIO::geterror());
+  const OIIO::ImageSpec& spec = in->spec();
+  if (spec.width <= 0 || spec.height <= 0 || spec.nchannels <= 0) throw Error(path, 0, "empty image");
+  // Checked before the pixels are allocated: a header may claim any size.
+  if (uint64_t(spec.width) * uint64_t(spec.height) > kMaxTexturePixels)
+    throw Error(path, 0, "image of " + std::to_string(spec.width) + " x " + std::to_string(spec.height) + " texels is larger than " +
+                             std::to_string(kMaxTexturePixels) + " texels");
+  const int nc = spec.nchannels;
+  const bool encoded = spec.format.basetype == OIIO::TypeDesc::UINT8 || spec.format.basetype == OIIO::TypeDesc::UINT16;
+  std::vector<float> pixels(size_t(spec.width) * spec.height * nc);
+  if (!in->read_image(0, 0, 0, nc, OIIO::TypeDesc::FLOAT, pixels.data()))
+    throw Error(path, 0, "cannot read image: " + in->geterror());
+  Texture t;
+  t.name = path;
+  t.width = spec.width, t.height = spec.height;
+  t.rgba.resize(size_t(t.width) * t.height * 4);
+  // Grey: channel 0 for R, G and B; grey + alpha and RGBA: the last channel is alpha. Integer files
+  // are sRGB-encoded already; float files are linear and are encoded here.
+  for (size_t i = 0; i < size_t(t.width) * t.height; ++i) {
+    const float* px = &pixels[i * nc];
+    for (int c = 0; c < 3; ++c) {
+      float v = std::clamp(px[nc >= 3 ? c : 0], 0.0f, 1.0f);
+      if (!encoded) v = v <= 0.0031308f ? 12.92f * v : 1.055f * std::pow(v, 1.0f / 2.4f) - 0.055f;
+      t.rgba[4 * i + c] = uint8_t(std::lround(v * 255.0f));
+    }
+    const float a = nc == 2 || nc >= 4 ? std::clamp(px[nc - 1], 0.0f, 1.0f) : 1.0f;
+    t.rgba[4 * i + 3] = uint8_t(std::lround(a * 255.0f));
+  }
+  return t;
+}
+
 glm::vec3 image_mean_linear(const std::string& path) {
   auto in = OIIO::ImageInput::open(path);
   if (!in) throw Error(path, 0, "cannot read image: " + OIIO::geterror());

@@ -11,6 +11,7 @@
 #include <optional>
 #include <span>
 #include <sstream>
+#include <tuple>
 
 #include "radiosity.hpp"
 
@@ -190,15 +191,22 @@ Scene load_obj(const std::string& path) {
 
   // Materials: Kd x mean(map_Kd) is the albedo, Ke the emitted radiance (REFERENCE.md units). A
   // texture that is read enters the SourceHash after the MTL files, in material order.
+  std::map<std::string, int> texture_of;  // a file named by several materials is read once
   for (const tinyobj::material_t& m : materials) {
     Material mat;
     mat.name = m.name;
-    mat.albedo = {m.diffuse[0], m.diffuse[1], m.diffuse[2]};
+    mat.albedo = mat.albedo_factor = {m.diffuse[0], m.diffuse[1], m.diffuse[2]};
     mat.emission = {m.emission[0], m.emission[1], m.emission[2]};
     if (!m.diffuse_texname.empty()) {
-      std::string tex = (dir / m.diffuse_texname).string();
+      const std::string tex = (dir / m.diffuse_texname).string();
       try {
-        mat.albedo *= image_mean_linear(tex);
+        auto known = texture_of.find(tex);
+        if (known == texture_of.end()) {
+          scene.textures.push_back(read_texture(tex));
+          known = texture_of.emplace(tex, int(scene.textures.size()) - 1).first;
+        }
+        mat.albedo_texture = known->second;
+        mat.albedo = mat.albedo_factor * texture_mean(scene.textures[size_t(known->second)]);
         if (const std::optional<std::string> bytes = file_bytes(tex)) hash.add_file(as_bytes(*bytes));
       } catch (const Error& e) {
         scene.warnings.push_back(std::string(e.what()) + " (map_Kd of '" + m.name + "' ignored)");
@@ -210,21 +218,28 @@ Scene load_obj(const std::string& path) {
   const uint32_t default_material = uint32_t(scene.materials.size());
   bool used_default = false;
 
-  // OBJ normals belong to face corners; a vertex here is one (position, normal) pair.
+  // OBJ normals and texture coordinates belong to face corners.
   const bool has_normals = !attrib.normals.empty();
-  std::map<std::pair<int, int>, uint32_t> vertex_of;
-  const long positions = long(attrib.vertices.size() / 3), normals = long(attrib.normals.size() / 3);
+  // A vertex here is one (position, normal, texture coordinate) triple of the file.
+  const bool has_texcoords = !attrib.texcoords.empty();
+  std::map<std::tuple<int, int, int>, uint32_t> vertex_of;
+  const long positions = long(attrib.vertices.size() / 3), normals = long(attrib.normals.size() / 3),
+             texcoords = long(attrib.texcoords.size() / 2);
   auto vertex = [&](const tinyobj::index_t& ix) {
     // The pre-pass checked every index; this guards the arrays should the parser still read a
     // face differently (a crash is never the answer to a file nobody here wrote).
-    if (ix.vertex_index < 0 || ix.vertex_index >= positions || ix.normal_index >= normals)
+    if (ix.vertex_index < 0 || ix.vertex_index >= positions || ix.normal_index >= normals || ix.texcoord_index >= texcoords)
       throw Error(path, 0, "a face refers to vertex " + std::to_string(ix.vertex_index + 1) + " of " +
                                std::to_string(positions) + " as the OBJ parser reads the file");
-    int vn = has_normals ? ix.normal_index : -1;
-    auto [it, inserted] = vertex_of.try_emplace({ix.vertex_index, vn}, uint32_t(scene.positions.size()));
+    int vn = has_normals ? ix.normal_index : -1, vt = has_texcoords ? ix.texcoord_index : -1;
+    auto [it, inserted] = vertex_of.try_emplace({ix.vertex_index, vn, vt}, uint32_t(scene.positions.size()));
     if (inserted) {
       const float* p = &attrib.vertices[3 * size_t(ix.vertex_index)];
       scene.positions.push_back({p[0], p[1], p[2]});
+      // OBJ's v grows upwards in the image, glTF's (ours) downwards from the first row.
+      if (has_texcoords)
+        scene.texcoords.push_back(vt >= 0 ? glm::vec2(attrib.texcoords[2 * size_t(vt)], 1.0f - attrib.texcoords[2 * size_t(vt) + 1])
+                                          : glm::vec2(0.0f));
       if (has_normals) {
         glm::vec3 n(0.0f);
         if (vn >= 0) n = {attrib.normals[3 * size_t(vn)], attrib.normals[3 * size_t(vn) + 1],

@@ -39,6 +39,8 @@ void write_file_atomic(const std::string& path, std::span<const uint8_t> bytes) 
 void add_quad(Scene& s, glm::vec3 a, glm::vec3 b, glm::vec3 c, glm::vec3 d, uint32_t material, uint32_t group) {
   const uint32_t base = uint32_t(s.positions.size());
   s.positions.insert(s.positions.end(), {a, b, c, d});
+  // A scene with texture coordinates gets the quad's unit square: a at uv (0, 0), c at (1, 1).
+  if (!s.texcoords.empty()) s.texcoords.insert(s.texcoords.end(), {{0, 0}, {1, 0}, {1, 1}, {0, 1}});
   s.triangles.push_back({base, base + 1, base + 2});
   s.triangles.push_back({base, base + 2, base + 3});
   s.triangle_material.insert(s.triangle_material.end(), {material, material});
@@ -61,15 +63,23 @@ Scene subdivide(const Scene& s, int k) {
   assert(k >= 1);
   Scene out = s;
   out.positions.clear();
+  out.normals.clear();
+  out.texcoords.clear();
   out.triangles.clear();
   out.triangle_material.clear();
   out.triangle_group.clear();
   for (uint32_t t = 0; t < s.triangle_count(); ++t) {
     const glm::vec3 a = s.vertex(t, 0), b = s.vertex(t, 1), c = s.vertex(t, 2);
-    auto at = [&](int i, int j) { return a + (b - a) * (float(i) / k) + (c - a) * (float(j) / k); };
-    auto add = [&](glm::vec3 p, glm::vec3 q, glm::vec3 r) {
+    const glm::vec2 ta = s.texcoord(t, 0), tb = s.texcoord(t, 1), tc = s.texcoord(t, 2);
+    struct Corner { glm::vec3 p; glm::vec2 uv; };
+    auto at = [&](int i, int j) {
+      const float u = float(i) / k, v = float(j) / k;
+      return Corner{a + (b - a) * u + (c - a) * v, ta + (tb - ta) * u + (tc - ta) * v};
+    };
+    auto add = [&](Corner p, Corner q, Corner r) {
       const uint32_t base = uint32_t(out.positions.size());
-      out.positions.insert(out.positions.end(), {p, q, r});
+      out.positions.insert(out.positions.end(), {p.p, q.p, r.p});
+      if (!s.texcoords.empty()) out.texcoords.insert(out.texcoords.end(), {p.uv, q.uv, r.uv});
       out.triangles.push_back({base, base + 1, base + 2});
       out.triangle_material.push_back(s.triangle_material[t]);
       out.triangle_group.push_back(s.triangle_group[t]);
@@ -84,6 +94,72 @@ Scene subdivide(const Scene& s, int k) {
   out.warnings.clear();
   finish_scene(out, "subdivided");
   return out;
+}
+
+namespace {
+// sRGB-encoded 8-bit value to linear (IEC 61966-2-1), by table.
+const std::array<float, 256>& srgb_table() {
+  static const std::array<float, 256> table = [] {
+    std::array<float, 256> t{};
+    for (int i = 0; i < 256; ++i) t[i] = srgb_to_linear(float(i) / 255.0f);
+    return t;
+  }();
+  return table;
+}
+
+int wrap(int i, int n, Texture::Wrap mode) {
+  switch (mode) {
+    case Texture::Wrap::kClamp: return std::clamp(i, 0, n - 1);
+    case Texture::Wrap::kMirror: {
+      const int period = 2 * n, m = ((i % period) + period) % period;
+      return m < n ? m : period - 1 - m;
+    }
+    case Texture::Wrap::kRepeat: break;
+  }
+  return ((i % n) + n) % n;
+}
+}  // namespace
+
+glm::vec4 sample_texture(const Texture& t, glm::vec2 uv) {
+  assert(t.width > 0 && t.height > 0);
+  const std::array<float, 256>& lin = srgb_table();
+  // Texel centres at (i + 0.5) / width, as GL samples.
+  const float x = uv.x * float(t.width) - 0.5f, y = uv.y * float(t.height) - 0.5f;
+  if (!std::isfinite(x) || !std::isfinite(y) || std::abs(x) > 1e9f || std::abs(y) > 1e9f) return glm::vec4(0.0f);
+  const float fx = std::floor(x), fy = std::floor(y);
+  const int x0 = int(fx), y0 = int(fy);
+  const float ax = x - fx, ay = y - fy;
+  glm::vec4 out(0.0f);
+  for (int k = 0; k < 4; ++k) {
+    const int dx = k & 1, dy = k >> 1;
+    const float w = (dx ? ax : 1.0f - ax) * (dy ? ay : 1.0f - ay);
+    const int i = wrap(x0 + dx, t.width, t.wrap_s), j = wrap(y0 + dy, t.height, t.wrap_t);
+    const uint8_t* px = &t.rgba[(size_t(j) * t.width + i) * 4];
+    out += w * glm::vec4(lin[px[0]], lin[px[1]], lin[px[2]], float(px[3]) / 255.0f);
+  }
+  return out;
+}
+
+glm::vec3 texture_mean(const Texture& t) {
+  const std::array<float, 256>& lin = srgb_table();
+  double sum[3] = {0, 0, 0};
+  const size_t count = size_t(t.width) * t.height;
+  for (size_t i = 0; i < count; ++i)
+    for (int c = 0; c < 3; ++c) sum[c] += lin[t.rgba[4 * i + c]];
+  return count ? glm::vec3(float(sum[0] / count), float(sum[1] / count), float(sum[2] / count)) : glm::vec3(1.0f);
+}
+
+size_t Scene::texture_bytes() const {
+  size_t b = 0;
+  for (const Texture& t : textures) b += t.bytes();
+  return b;
+}
+
+glm::vec3 Scene::albedo_at(uint32_t t, float u, float v) const {
+  const Material& m = materials[triangle_material[t]];
+  if (m.albedo_texture < 0 || texcoords.empty()) return m.albedo;
+  const glm::vec2 uv = texcoord(t, 0) + u * (texcoord(t, 1) - texcoord(t, 0)) + v * (texcoord(t, 2) - texcoord(t, 0));
+  return glm::min(m.albedo_factor * glm::vec3(sample_texture(textures[size_t(m.albedo_texture)], uv)), glm::vec3(1.0f));
 }
 
 glm::vec3 Scene::cross(uint32_t t) const {
@@ -118,6 +194,13 @@ void finish_scene(Scene& scene, const std::string& file) {
   }
   if (!scene.normals.empty() && scene.normals.size() != scene.positions.size())
     throw Error(file, 0, "normal count does not match vertex count");
+  if (!scene.texcoords.empty() && scene.texcoords.size() != scene.positions.size())
+    throw Error(file, 0, "texture coordinate count does not match vertex count");
+  for (size_t i = 0; i < scene.texcoords.size(); ++i)
+    if (!std::isfinite(scene.texcoords[i].x) || !std::isfinite(scene.texcoords[i].y))
+      throw Error(file, 0, "vertex " + std::to_string(i) + " has a non-finite texture coordinate");
+  for (const Material& m : scene.materials)
+    if (m.albedo_texture >= int(scene.textures.size())) throw Error(file, 0, "material '" + m.name + "' names a texture that does not exist");
   for (Material& m : scene.materials) {
     for (int c = 0; c < 3; ++c)
       if (!std::isfinite(m.albedo[c]) || !std::isfinite(m.emission[c]) || m.albedo[c] < 0.0f ||

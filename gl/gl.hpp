@@ -53,7 +53,8 @@ namespace radiosity::gl {
   X(PFNGLFRAMEBUFFERRENDERBUFFERPROC, FramebufferRenderbuffer) X(PFNGLDRAWARRAYSPROC, DrawArrays)       \
   X(PFNGLDISPATCHCOMPUTEPROC, DispatchCompute) X(PFNGLMEMORYBARRIERPROC, MemoryBarrier)                 \
   X(PFNGLBINDIMAGETEXTUREPROC, BindImageTexture) X(PFNGLBLENDFUNCPROC, BlendFunc)                       \
-  X(PFNGLGETTEXIMAGEPROC, GetTexImage) X(PFNGLCLEARTEXIMAGEPROC, ClearTexImage)
+  X(PFNGLGETTEXIMAGEPROC, GetTexImage) X(PFNGLCLEARTEXIMAGEPROC, ClearTexImage)                         \
+  X(PFNGLGENERATEMIPMAPPROC, GenerateMipmap)
 
 struct Api {
 #define RADIOSITY_GL_MEMBER(type, name) type name = nullptr;

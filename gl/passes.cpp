@@ -7,6 +7,7 @@
 #include <glm/gtc/type_ptr.hpp>
 
 #include <algorithm>
+#include <numeric>
 #include <cmath>
 #include <cstring>
 
@@ -228,14 +229,17 @@ layout(location = 0) in vec3 position;
 layout(location = 1) in vec3 normal;
 layout(location = 2) in vec3 albedo;
 layout(location = 3) in vec4 emission;  // w: 1 if the material emits from both faces
+layout(location = 4) in vec2 texcoord;
 uniform mat4 view_proj;
 out vec3 world;
+out vec2 uv;
 flat out vec3 face_normal;
 flat out vec3 face_albedo;
 flat out vec4 face_emission;
 invariant gl_Position;  // the depth pre-pass and the shading pass must rasterise identical depths
 void main() {
   world = position;
+  uv = texcoord;
   face_normal = normal;
   face_albedo = albedo;
   face_emission = emission;
@@ -253,6 +257,7 @@ void main() {}
 
 const char* kSceneFs = R"(
 in vec3 world;
+in vec2 uv;
 flat in vec3 face_normal;
 flat in vec3 face_albedo;
 flat in vec4 face_emission;
@@ -267,6 +272,11 @@ uniform ivec3 grid_dims;
 uniform float cos_max;
 uniform float offset;
 uniform int use_transfer;  // 0: a Runtime without patches
+// The material's albedo texture (sRGB texels: sampling returns linear) times its factor, one draw per
+// material; has_texture 0: face_albedo (the material's albedo) as it is.
+layout(binding = 11) uniform sampler2D albedo_texture;
+uniform int has_texture;
+uniform vec3 albedo_factor;
 
 // transfer_weights (radiosity.cpp), per pixel.
 uint matching(ivec3 c, vec3 p, vec3 n) {
@@ -324,7 +334,8 @@ void main() {
   vec3 e = light_irradiance(world + offset * n, n);
   if (use_transfer == 1) e += transfer(world, n);
   if (use_lpv == 1) e += lpv_irradiance(world, n);
-  color = vec4(face_emission.rgb + face_albedo / 3.14159265358979 * e, 1);
+  vec3 albedo = has_texture == 1 ? min(albedo_factor * texture(albedo_texture, uv).rgb, vec3(1)) : face_albedo;
+  color = vec4(face_emission.rgb + albedo / 3.14159265358979 * e, 1);
 }
 )";
 
@@ -372,19 +383,49 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   s.scene_program = build_program(gl, kSceneVs, with_header(kSceneFs).c_str());
   s.depth_program = build_program(gl, kSceneVs, kDepthFs);
 
-  // Mesh: one vertex per triangle corner, 16 floats (position, normal, albedo, emission + sidedness).
+  // Mesh: one vertex per triangle corner, 16 floats (position, normal, albedo, emission + sidedness,
+  // uv), triangles grouped by material so that each material's texture is bound for its range.
   std::vector<float> v;
   v.reserve(scene.triangle_count() * 3 * 16);
-  for (uint32_t tri = 0; tri < scene.triangle_count(); ++tri) {
+  std::vector<uint32_t> order(scene.triangle_count());
+  std::iota(order.begin(), order.end(), 0u);
+  std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return scene.triangle_material[a] < scene.triangle_material[b]; });
+  for (uint32_t tri : order) {
     const glm::vec3 nn = glm::normalize(scene.cross(tri));
-    const Material& mat = scene.materials[scene.triangle_material[tri]];
+    const uint32_t material = scene.triangle_material[tri];
+    const Material& mat = scene.materials[material];
+    if (s.draws.empty() || s.draws.back().material != material)
+      s.draws.push_back({material, GLint(v.size() / 16), 0, mat.albedo_texture, mat.albedo_factor});
+    s.draws.back().count += 3;
+    const glm::vec3 a = mat.albedo;  // the material's mean (the RSM of LPV uses it; the scene pass samples the texture)
     for (int k = 0; k < 3; ++k) {
       const glm::vec3 pos = scene.vertex(tri, k);
-      const float row[16] = {pos.x, pos.y, pos.z, nn.x, nn.y, nn.z, mat.albedo.r, mat.albedo.g, mat.albedo.b,
-                             mat.emission.r, mat.emission.g, mat.emission.b, mat.double_sided ? 1.0f : 0.0f, 0, 0, 0};
+      const glm::vec2 uv = scene.texcoord(tri, k);
+      const float row[16] = {pos.x, pos.y, pos.z, nn.x, nn.y, nn.z, a.r, a.g, a.b,
+                             mat.emission.r, mat.emission.g, mat.emission.b, mat.double_sided ? 1.0f : 0.0f, uv.x, uv.y, 0};
       v.insert(v.end(), row, row + 16);
     }
   }
+  if (scene.texcoords.empty())
+    for (Runtime::State::Draw& d : s.draws) d.texture = -1;
+  // Material textures: sRGB 8-bit with mipmaps (sampling decodes to linear), the glTF wrap modes.
+  for (const Texture& t : scene.textures) {
+    GLuint id = 0;
+    gl.GenTextures(1, &id);
+    gl.BindTexture(GL_TEXTURE_2D, id);
+    gl.PixelStorei(GL_UNPACK_ALIGNMENT, 1);
+    gl.TexImage2D(GL_TEXTURE_2D, 0, GL_SRGB8_ALPHA8, t.width, t.height, 0, GL_RGBA, GL_UNSIGNED_BYTE, t.rgba.data());
+    gl.GenerateMipmap(GL_TEXTURE_2D);
+    gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
+    gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+    auto wrap = [](Texture::Wrap w) {
+      return GLint(w == Texture::Wrap::kClamp ? GL_CLAMP_TO_EDGE : w == Texture::Wrap::kMirror ? GL_MIRRORED_REPEAT : GL_REPEAT);
+    };
+    gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, wrap(t.wrap_s));
+    gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, wrap(t.wrap_t));
+    s.material_textures.push_back(id);
+  }
+  gl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
   s.vertex_count = GLsizei(scene.triangle_count() * 3);
   s.corners.reserve(size_t(s.vertex_count));
   for (uint32_t tri = 0; tri < scene.triangle_count(); ++tri)
@@ -395,8 +436,8 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   gl.BindBuffer(GL_ARRAY_BUFFER, s.vbo);
   gl.BufferData(GL_ARRAY_BUFFER, GLsizeiptr(v.size() * sizeof(float)), v.data(), GL_STATIC_DRAW);
   const GLsizei stride = 16 * sizeof(float);
-  const int sizes[4] = {3, 3, 3, 4};
-  for (int a = 0, off = 0; a < 4; off += sizes[a], ++a) {
+  const int sizes[5] = {3, 3, 3, 4, 2};
+  for (int a = 0, off = 0; a < 5; off += sizes[a], ++a) {
     gl.EnableVertexAttribArray(GLuint(a));
     gl.VertexAttribPointer(GLuint(a), sizes[a], GL_FLOAT, GL_FALSE, stride, reinterpret_cast<void*>(size_t(off) * sizeof(float)));
   }
@@ -478,6 +519,7 @@ Runtime::~Runtime() {
   gl.DeleteBuffers(GLsizei(std::size(buffers)), buffers);
   const GLuint textures[] = {s.cube_shadows, s.flat_shadows, s.blocks_texture, s.voxel_texture};
   gl.DeleteTextures(GLsizei(std::size(textures)), textures);
+  if (!s.material_textures.empty()) gl.DeleteTextures(GLsizei(s.material_textures.size()), s.material_textures.data());
   gl.DeleteRenderbuffers(1, &s.shadow_depth);
   gl.DeleteFramebuffers(1, &s.fbo);
   gl.DeleteVertexArrays(1, &s.vao);
@@ -781,7 +823,14 @@ Image Runtime::render(const Camera& camera, int out_width, int out_height, std::
   gl.Uniform1f(gl.GetUniformLocation(program, "offset"), s.offset);
   gl.Uniform1i(gl.GetUniformLocation(program, "use_transfer"), s.n > 0 ? 1 : 0);
   bind_lpv(gl, program, s);
-  gl.DrawArrays(GL_TRIANGLES, 0, s.vertex_count);
+  const GLint u_has_texture = gl.GetUniformLocation(program, "has_texture"), u_factor = gl.GetUniformLocation(program, "albedo_factor");
+  gl.ActiveTexture(GL_TEXTURE11);
+  for (const Runtime::State::Draw& d : s.draws) {
+    gl.Uniform1i(u_has_texture, d.texture >= 0 ? 1 : 0);
+    gl.Uniform3f(u_factor, d.factor.r, d.factor.g, d.factor.b);
+    gl.BindTexture(GL_TEXTURE_2D, d.texture >= 0 ? s.material_textures[size_t(d.texture)] : 0);
+    gl.DrawArrays(GL_TRIANGLES, d.first, d.count);
+  }
   gl.DepthMask(GL_TRUE);
   gl.DepthFunc(GL_LESS);
   Image img;

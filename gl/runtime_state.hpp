@@ -15,6 +15,16 @@ namespace radiosity::gl {
 struct Runtime::State {
   GLuint vao = 0, vbo = 0;
   GLsizei vertex_count = 0;
+  // The mesh's triangles grouped by material: one draw per material, its albedo texture bound.
+  struct Draw {
+    uint32_t material;
+    GLint first;
+    GLsizei count;
+    int texture;  // index into material_textures (Scene::textures), -1: none
+    glm::vec3 factor;  // Material::albedo_factor
+  };
+  std::vector<Draw> draws;
+  std::vector<GLuint> material_textures;
   GLuint shadow_program = 0, direct_program = 0, matvec_program = 0, decode_program = 0, scene_program = 0, depth_program = 0, classic_program = 0;
   GLuint f_buffer = 0, albedo_buffer = 0, h1_buffer = 0, ha_buffer = 0, hb_buffer = 0;
   const float* uploaded_f = nullptr;

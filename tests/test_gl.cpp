@@ -202,3 +202,74 @@ TEST_CASE("furnace: a camera inside a closed box of albedo rho and emission Ke s
   CAPTURE(worst);
   CHECK(worst < 0.02);
 }
+
+TEST_CASE("a checkerboard texture on a quad is reproduced per pixel under uniform light", "[gl][texture]") {
+  // A 2 x 2 quad facing +z with an 8 x 8 texture of 2 x 2 squares (4 x 4 texels each) in two colours,
+  // lit by a directional light along -z of irradiance E: every pixel is albedo x E / pi (one quad has
+  // no indirect light). The colours are stored sRGB-encoded; albedo = factor x decoded texel.
+  const uint8_t c0[3] = {200, 40, 40}, c1[3] = {30, 60, 220};
+  Scene s;
+  const uint32_t m = test::add_material(s, glm::vec3(0.5f));
+  s.materials[m].albedo_factor = glm::vec3(0.9f);
+  s.materials[m].albedo_texture = 0;
+  Texture t;
+  t.width = t.height = 8;
+  for (int y = 0; y < 8; ++y)
+    for (int x = 0; x < 8; ++x) {
+      const uint8_t* c = ((x / 4) + (y / 4)) % 2 ? c1 : c0;
+      t.rgba.insert(t.rgba.end(), {c[0], c[1], c[2], 255});
+    }
+  s.textures.push_back(t);
+  s.positions = {{-1, -1, 0}, {1, -1, 0}, {1, 1, 0}, {-1, 1, 0}};
+  s.texcoords = {{0, 1}, {1, 1}, {1, 0}, {0, 0}};  // image rows top to bottom: the first row at y = +1
+  s.triangles = {{0, 1, 2}, {0, 2, 3}};
+  s.triangle_material = {m, m};
+  s.triangle_group = {0, 0};
+  s.groups = {"quad"};
+  s = test::finished(s);
+  SimplifyOptions so;
+  so.patch_budget = 16;
+  Precomputed d;
+  d.patches = simplify(s, so);
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, s, d);
+  Light l;
+  l.type = Light::Type::kDirectional;
+  l.direction = {0, 0, -1};
+  const float e = 3.0f;
+  l.intensity = glm::vec3(e);
+  rt.set_lights(std::span<const Light>(&l, 1));
+  Camera cam;
+  cam.eye = {0, 0, 3};
+  cam.target = {0, 0, 0};
+  cam.up = {0, 1, 0};
+  cam.yfov = 2.0f * std::atan(1.0f / 3.0f);  // the quad fills the view
+  const int size = 64;
+  const gl::Image img = rt.render(cam, size, size, std::vector<glm::vec3>(d.patches.size(), glm::vec3(0.0f)));
+  // The centre of each square, in pixels (rows top to bottom): squares are 32 pixels across.
+  for (int sy = 0; sy < 2; ++sy)
+    for (int sx = 0; sx < 2; ++sx) {
+      const uint8_t* c = (sx + sy) % 2 ? c1 : c0;
+      const int px = 16 + 32 * sx, py = 16 + 32 * sy;
+      for (int ch = 0; ch < 3; ++ch) {
+        const float expected = 0.9f * srgb_to_linear(c[ch] / 255.0f) * e / float(M_PI);
+        const float got = img.rgb[(size_t(py) * size + px) * 3 + ch];
+        CAPTURE(sx, sy, ch, got, expected);
+        CHECK(got == Approx(expected).epsilon(0.02));
+      }
+    }
+}
+
+TEST_CASE("the CPU texture lookup is bilinear between texel centres and wraps as its sampler says", "[scene][texture]") {
+  Texture t;
+  t.width = 2, t.height = 1;
+  t.rgba = {0, 0, 0, 0, 255, 255, 255, 255};  // black transparent, white opaque
+  CHECK(sample_texture(t, {0.25f, 0.5f}).r == Approx(0.0f).margin(1e-6));
+  CHECK(sample_texture(t, {0.75f, 0.5f}).r == Approx(1.0f));
+  CHECK(sample_texture(t, {0.5f, 0.5f}).a == Approx(0.5f));  // halfway between the two centres
+  CHECK(sample_texture(t, {1.25f, 0.5f}).r == Approx(0.0f).margin(1e-6));  // repeat: u = 0.25
+  t.wrap_s = Texture::Wrap::kClamp;
+  CHECK(sample_texture(t, {1.25f, 0.5f}).r == Approx(1.0f));
+  t.wrap_s = Texture::Wrap::kMirror;
+  CHECK(sample_texture(t, {1.25f, 0.5f}).r == Approx(1.0f));  // mirrored: u = 0.75
+}

@@ -289,6 +289,24 @@ TEST_CASE("an OBJ material's map_Kd multiplies Kd by the texture's mean linear c
   CHECK(s.materials[0].albedo.r == Approx(0.5 * (0.0 + lin188) / 2).epsilon(1e-3));
   CHECK(s.materials[0].albedo.g == Approx(1.0 * (lin188 + 0.0) / 2).epsilon(1e-3));
   CHECK(s.materials[0].albedo.b == Approx(0.8 * (1.0 + 1.0) / 2).epsilon(1e-3));
+  // The texture itself is kept for per-pixel albedo: Kd is the factor, texels as stored.
+  REQUIRE(s.materials[0].albedo_texture == 0);
+  REQUIRE(s.textures.size() == 1);
+  CHECK(s.materials[0].albedo_factor == glm::vec3(0.5f, 1.0f, 0.8f));
+  CHECK((s.textures[0].width == 2 && s.textures[0].height == 1));
+  CHECK(std::vector<uint8_t>(s.textures[0].rgba.begin(), s.textures[0].rgba.begin() + 4) == std::vector<uint8_t>{0, 188, 255, 255});
+}
+
+TEST_CASE("OBJ texture coordinates are kept per face corner with v flipped to the image's row order", "[scene][texture]") {
+  const std::string obj = write_file("uv.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0.25 0.75\nvt 0.5 0.5\n"
+                                               "f 1/1 2/2 3/3\nf 1/4 3/3 2/2\n");
+  const Scene s = load_scene(obj);
+  REQUIRE(s.texcoords.size() == s.positions.size());
+  // Position 1 appears with two texture coordinates: two vertices.
+  CHECK(s.positions.size() == 4);
+  CHECK(s.texcoord(0, 0) == glm::vec2(0.0f, 1.0f));
+  CHECK(s.texcoord(0, 2) == glm::vec2(0.25f, 0.25f));
+  CHECK(s.texcoord(1, 0) == glm::vec2(0.5f, 0.5f));
 }
 
 TEST_CASE("base64 encodes the RFC 4648 test vectors", "[scene]") {

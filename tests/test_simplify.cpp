@@ -348,6 +348,12 @@ TEST_CASE("Sponza simplifies with every invariant holding: area, unit normals, s
     return;
   }
   const Scene s = load_scene(path);
+  // Its textures load for per-pixel albedo: every textured material has its image and every vertex a uv.
+  CHECK(s.texcoords.size() == s.positions.size());
+  size_t textured = 0;
+  for (const Material& m : s.materials) textured += m.albedo_texture >= 0;
+  CHECK(textured == s.materials.size());
+  CHECK(s.textures.size() >= 25);
   for (uint32_t budget : {0u, 4000u}) {
     SimplifyOptions o;
     o.patch_budget = budget;
@@ -401,4 +407,55 @@ TEST_CASE("a scene 1e-6 or 1e6 units across gives the unit scene's patches scale
     for (float a : p.area) area += a;
     CHECK(area == Approx(room(s).total_area()).epsilon(1e-4));
   }
+}
+
+TEST_CASE("a patch on a two-colour texture gets the area-weighted mean of the texture where it lies", "[simplify][texture]") {
+  // A 2 x 1 quad whose 64 x 1 texture is red on its left half (u < 0.5) and blue on its right. Each
+  // patch's albedo must equal the texture integrated over the patch's own clipped triangles (done
+  // here independently, on a 64 x 64 lattice per triangle), not the material's 50/50 mean.
+  Scene s;
+  const uint32_t m = test::add_material(s, glm::vec3(0.5f));
+  s.materials[m].albedo_factor = glm::vec3(1.0f);
+  s.materials[m].albedo_texture = 0;
+  Texture t;
+  t.width = 64, t.height = 1;
+  t.wrap_s = t.wrap_t = Texture::Wrap::kClamp;
+  for (int x = 0; x < 64; ++x) t.rgba.insert(t.rgba.end(), {uint8_t(x < 32 ? 255 : 0), 0, uint8_t(x < 32 ? 0 : 255), 255});
+  s.textures.push_back(t);
+  s.positions = {{0, 0, 0}, {2, 0, 0}, {2, 1, 0}, {0, 1, 0}};
+  s.texcoords = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
+  s.triangles = {{0, 1, 2}, {0, 2, 3}};
+  s.triangle_material = {m, m};
+  s.triangle_group = {0, 0};
+  s.groups = {"quad"};
+  s = test::finished(s);
+  SimplifyOptions o;
+  o.patch_budget = 20;
+  const Patches p = simplify(s, o);
+  REQUIRE(p.size() >= 4);
+  // u of a point of the quad is x / 2 (a texel is 1/32 wide in x).
+  auto albedo_at_x = [&](float x) { return glm::vec3(sample_texture(t, {x / 2.0f, 0.5f})); };
+  size_t red = 0, blue = 0;
+  for (uint32_t i = 0; i < p.size(); ++i) {
+    glm::dvec3 sum(0.0);
+    double area = 0.0;
+    for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) {
+      const glm::vec3 a = p.fan_a[f], b = p.fan_b[f], c = p.fan_c[f];
+      const double w = 0.5 * glm::length(glm::cross(b - a, c - a));
+      glm::dvec3 tri(0.0);
+      const int L = 64;
+      for (int u = 0; u < L; ++u)
+        for (int v = 0; u + v < L; ++v) tri += glm::dvec3(albedo_at_x((a + (b - a) * ((u + 1.0f / 3) / L) + (c - a) * ((v + 1.0f / 3) / L)).x));
+      sum += w * tri / double(L * (L + 1) / 2);
+      area += w;
+    }
+    const glm::dvec3 expected = sum / area;
+    CAPTURE(i, p.center[i].x, p.albedo[i].r, p.albedo[i].b, expected.r, expected.b);
+    CHECK(std::abs(p.albedo[i].r - expected.r) < 0.01);
+    CHECK(std::abs(p.albedo[i].b - expected.b) < 0.01);
+    red += p.albedo[i].r > 0.95f;
+    blue += p.albedo[i].b > 0.95f;
+  }
+  CHECK(red >= 1);  // patches wholly on one half take its colour, not the mean
+  CHECK(blue >= 1);
 }
