@@ -36,7 +36,7 @@ for t in "${targets[@]}"; do
   bin=build-fuzz/fuzz_$t
   [ -x "$bin" ] || { echo "fuzz.sh: no target '$t' (obj gltf radz cli)" >&2; exit 2; }
   mkdir -p "$work/$t"
-  args=(-dict=tests/fuzz/$t.dict -max_len="${max_len[$t]}" -timeout=20 -rss_limit_mb=4096 -malloc_limit_mb=4096
+  args=(-dict=tests/fuzz/$t.dict -max_len="${max_len[$t]}" -timeout=60 -rss_limit_mb=4096 -malloc_limit_mb=4096
         -report_slow_units=60 -print_final_stats=1 -artifact_prefix="$work/$t-" "$work/$t" "tests/fuzz/corpus/$t")
   if [ "$cpu" -gt 0 ]; then
     "$bin" "${args[@]}" >"$work/$t.log" 2>&1 &
@@ -46,6 +46,7 @@ for t in "${targets[@]}"; do
     while kill -0 "$pid" 2>/dev/null; do
       used=$(awk -v t="$tick" '{print int(($14 + $15) / t)}' "/proc/$pid/stat" 2>/dev/null || echo 0)
       [ "$used" -ge "$cpu" ] && { kill -INT "$pid"; break; }
+      echo "$used" >"$work/$t.cpu-seconds"
       sleep 10
     done
     wait "$pid" && rc=0 || rc=$?
@@ -54,7 +55,7 @@ for t in "${targets[@]}"; do
   fi
   # libFuzzer exits 0 at the time limit, 72 when interrupted (SIGINT); anything else is a finding.
   # Slow units (written as slow-unit-*) are not findings: a loaded machine makes them; hangs are
-  # timeouts (-timeout) and are.
+  # timeouts (-timeout=60: a niced run on a busy machine took 27 s for an input that takes 1.6 s).
   if grep -qE "^==[0-9]+==ERROR|^SUMMARY|deadly signal|fuzz: exception|Test unit written to .*-(crash|leak|timeout|oom)-" "$work/$t.log"; then
     echo "fuzz $t: FINDING (log: $work/$t.log)"; tail -30 "$work/$t.log"; status=1
   elif [ "$rc" -ne 0 ] && [ "$rc" -ne 72 ]; then
@@ -62,7 +63,7 @@ for t in "${targets[@]}"; do
   else
     last=$(grep -E "^#[0-9]+" "$work/$t.log" | tail -1)
     execs=$(grep -E "stat::number_of_executed_units" "$work/$t.log" | awk '{print $2}')
-    echo "fuzz $t: ok, ${execs:-?} executions; last: $last"
+    echo "fuzz $t: ok, ${execs:-?} executions$([ "$cpu" -gt 0 ] && echo ", $(cat "$work/$t.cpu-seconds" 2>/dev/null) CPU-seconds"); last: $last"
   fi
 done
 exit $status
