@@ -557,19 +557,28 @@ std::vector<uint32_t> group_voxels(const Scene& scene, Voxelization& vox, float 
 
 }  // namespace
 
-// The mean albedo over one clipped piece of a textured triangle (issue 12: a patch on the red stripe of
-// a banner reflects red): the piece's fan triangles, each on an L x L lattice of equal sub-triangles
-// whose centroids sample the texture (Scene::albedo_at, bilinear as the GL pass), L the longest edge
-// in texels (so a lattice step is at most a texel; at most 16, 256 points). Untextured: the material's.
+// What one clipped piece of a triangle reflects and how much of it is there (issue 12): its mean
+// albedo over the covered part (a patch on the red stripe of a banner reflects red) and the covered
+// fraction of its area under an alpha mask (a leaf card at 40% coverage carries 40% of its area).
+// Each fan triangle of the piece is cut into an L x L lattice of equal sub-triangles whose centroids
+// sample the material (Scene::albedo_at / covered_at, bilinear as the GL pass), L its longest edge in
+// texels (a step of at most a texel, a quarter texel under a mask; at most 16, 256 points). Plain
+// materials: theirs, fully covered.
+struct PieceSurface {
+  glm::dvec3 albedo;
+  double coverage;
+};
 namespace {
-glm::dvec3 piece_albedo(const Scene& scene, const Piece& p, const std::vector<glm::vec3>& corners) {
+PieceSurface piece_surface(const Scene& scene, const Piece& p, const std::vector<glm::vec3>& corners) {
   const Material& m = scene.materials[scene.triangle_material[p.triangle]];
-  if (m.albedo_texture < 0 || scene.texcoords.empty()) return glm::dvec3(m.albedo);
-  const Texture& tex = scene.textures[size_t(m.albedo_texture)];
+  const int texture = m.albedo_texture >= 0 ? m.albedo_texture : m.masked ? m.alpha_texture : -1;
+  const PieceSurface plain{glm::dvec3(m.albedo), m.masked ? double(scene.covered_at(p.triangle, 0.25f, 0.25f)) : 1.0};
+  if (texture < 0 || scene.texcoords.empty()) return plain;
+  const Texture& tex = scene.textures[size_t(texture)];
   // Barycentrics (u, v) of a point of the triangle's plane: x = a + u (b - a) + v (c - a).
   const glm::vec3 a = scene.vertex(p.triangle, 0), e1 = scene.vertex(p.triangle, 1) - a, e2 = scene.vertex(p.triangle, 2) - a;
   const float d11 = glm::dot(e1, e1), d12 = glm::dot(e1, e2), d22 = glm::dot(e2, e2), det = d11 * d22 - d12 * d12;
-  if (!(det > 0.0f)) return glm::dvec3(m.albedo);
+  if (!(det > 0.0f)) return plain;
   auto bary = [&](glm::vec3 x) {
     const glm::vec3 d = x - a;
     const float b1 = glm::dot(d, e1), b2 = glm::dot(d, e2);
@@ -581,7 +590,7 @@ glm::dvec3 piece_albedo(const Scene& scene, const Piece& p, const std::vector<gl
                   t2 = scene.texcoord(p.triangle, 2) * texels - t0;
   auto texel_of = [&](glm::vec2 b) { return t0 + b.x * t1 + b.y * t2; };
   glm::dvec3 sum(0.0);
-  double weight = 0.0;
+  double covered = 0.0, weight = 0.0, piece_area = 0.0;
   const glm::vec3* poly = &corners[p.poly_begin];
   const glm::vec2 q0 = bary(poly[0]);
   for (uint32_t k = 1; k + 1 < p.poly_count; ++k) {
@@ -589,25 +598,31 @@ glm::dvec3 piece_albedo(const Scene& scene, const Piece& p, const std::vector<gl
     const double area = 0.5 * std::abs(double(q1.x) * q2.y - double(q1.y) * q2.x);  // in barycentric units
     if (!(area > 0.0)) continue;
     const glm::vec2 x0 = texel_of(q0), x1 = texel_of(q0 + q1), x2 = texel_of(q0 + q2);
-    const glm::vec2 uv0 = x0 / texels, duv1 = (x1 - x0) / texels, duv2 = (x2 - x0) / texels;
     const float longest = std::max({glm::length(x1 - x0), glm::length(x2 - x0), glm::length(x2 - x1)});
-    const int level = std::isfinite(longest) ? std::clamp(int(std::ceil(longest)), 1, 16) : 1;
+    // A mask's edge is sharp (alpha crosses the cutoff inside a texel): 4 steps a texel there.
+    const float per_texel = m.masked ? 4.0f : 1.0f;
+    const int level = std::isfinite(longest) ? std::clamp(int(std::ceil(per_texel * longest)), 1, 16) : 1;
     // The L^2 sub-triangles of the lattice: upright (i, j) with centroid at ((i + 1/3), (j + 1/3)) / L
     // and inverted ones at ((i + 2/3), (j + 2/3)) / L, in the fan triangle's own coordinates.
     glm::dvec3 tri(0.0);
-    int count = 0;
+    int count = 0, inside = 0;
     for (int i = 0; i < level; ++i)
       for (int j = 0; i + j < level; ++j)
         for (int up = 0; up < 2; ++up) {
           if (up == 1 && i + j + 1 >= level) continue;
           const float s1 = (float(i) + (up ? 2.0f : 1.0f) / 3.0f) / float(level), s2 = (float(j) + (up ? 2.0f : 1.0f) / 3.0f) / float(level);
-          tri += glm::dvec3(sample_texture(tex, uv0 + s1 * duv1 + s2 * duv2));
+          const glm::vec2 b = q0 + s1 * q1 + s2 * q2;
           ++count;
+          if (!scene.covered_at(p.triangle, b.x, b.y)) continue;
+          ++inside;
+          tri += glm::dvec3(scene.albedo_at(p.triangle, b.x, b.y));
         }
-    sum += area * glm::dvec3(m.albedo_factor) * tri / double(count);
-    weight += area;
+    if (inside) sum += area * tri / double(inside);
+    covered += area * double(inside) / double(count);
+    weight += area * (inside ? 1.0 : 0.0);
+    piece_area += area;
   }
-  return weight > 0.0 ? glm::min(sum / weight, glm::dvec3(1.0)) : glm::dvec3(m.albedo);
+  return {weight > 0.0 ? glm::min(sum / weight, glm::dvec3(1.0)) : glm::dvec3(m.albedo), piece_area > 0.0 ? covered / piece_area : plain.coverage};
 }
 }  // namespace
 
@@ -674,20 +689,22 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
   {
     std::vector<glm::dvec3> c(n, glm::dvec3(0.0)), nn(n, glm::dvec3(0.0)), al(n, glm::dvec3(0.0)), em(n, glm::dvec3(0.0));
     std::vector<double> a(n, 0.0);
-    // Each piece's own albedo (its texture integrated where it lies), in parallel: the costly part.
-    std::vector<glm::dvec3> piece_al(vox.pieces.size());
+    // Each piece's own albedo and coverage (its texture and mask where it lies), in parallel: the
+    // costly part. A piece keeps at least 1/1000 of its area, so that a patch wholly in a mask's
+    // holes stays a valid (nearly absent) patch.
+    std::vector<PieceSurface> surface(vox.pieces.size());
     tbb::parallel_for(tbb::blocked_range<size_t>(0, vox.pieces.size(), 256), [&](const tbb::blocked_range<size_t>& r) {
-      for (size_t k = r.begin(); k < r.end(); ++k) piece_al[k] = piece_albedo(scene, vox.pieces[k], vox.corners);
+      for (size_t k = r.begin(); k < r.end(); ++k) surface[k] = piece_surface(scene, vox.pieces[k], vox.corners);
     });
     for (size_t k = 0; k < vox.pieces.size(); ++k) {
       const Piece& p = vox.pieces[k];
       const uint32_t i = patch_of[k];
       const Material& m = scene.materials[scene.triangle_material[p.triangle]];
-      const double w = p.area;
+      const double w = p.area * std::max(surface[k].coverage, 1e-3);
       a[i] += w;
       c[i] += w * glm::dvec3(p.centroid);
       nn[i] += w * glm::dvec3(glm::normalize(scene.cross(p.triangle)));
-      al[i] += w * piece_al[k];
+      al[i] += w * surface[k].albedo;
       em[i] += w * glm::dvec3(m.emission);
       out.voxel[i] = p.voxel;
     }

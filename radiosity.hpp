@@ -73,6 +73,12 @@ struct Material {
   // Per point: albedo_factor x the albedo texture's linear RGB at the point's uv (no texture: albedo).
   glm::vec3 albedo_factor{0.8f};
   int albedo_texture = -1;  // index into Scene::textures, or -1
+  // Alpha masks (glTF alphaMode MASK, OBJ map_d): a point is there when alpha_factor x the mask
+  // texture's channel `alpha_channel` at its uv is >= alpha_cutoff; elsewhere light and rays pass.
+  bool masked = false;
+  float alpha_cutoff = 0.5f, alpha_factor = 1.0f;
+  int alpha_texture = -1;  // index into Scene::textures, or -1 (then alpha_factor alone)
+  int alpha_channel = 3;   // 0..3 of the texture's RGBA (OBJ map_d of a grey image: 0)
 };
 
 // Punctual lights (KHR_lights_punctual). Units: `intensity` is radiant intensity for point and spot
@@ -141,6 +147,8 @@ struct Scene {
   size_t texture_bytes() const;
   // The albedo at barycentric (u, v) of triangle t (corner 0 + u (corner 1 - 0) + v (corner 2 - 0)).
   glm::vec3 albedo_at(uint32_t t, float u, float v) const;
+  // Whether the surface is there at (u, v) of triangle t: false in the holes of an alpha mask.
+  bool covered_at(uint32_t t, float u, float v) const;
 };
 
 // Builds scenes in code (tests, benchmarks): the quad a b c d, counter-clockwise seen from its front,

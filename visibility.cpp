@@ -42,6 +42,18 @@ size_t fill_packet(std::span<const Ray> rays, size_t base, int valid[16], RTCRay
   return m;
 }
 
+// Alpha masks (issue 12): Embree calls this for every candidate hit of a masked geometry, in
+// intersection and occlusion queries alike; a hit in a hole of the mask is rejected (valid = 0), so
+// the ray goes on through it (Embree 3 "Filter Functions").
+void mask_filter(const RTCFilterFunctionNArguments* args) {
+  const Scene& masks = *static_cast<const Scene*>(args->geometryUserPtr);
+  for (unsigned i = 0; i < args->N; ++i) {
+    if (args->valid[i] == 0) continue;
+    const uint32_t t = RTCHitN_primID(args->hit, args->N, i);
+    if (!masks.covered_at(t, RTCHitN_u(args->hit, args->N, i), RTCHitN_v(args->hit, args->N, i))) args->valid[i] = 0;
+  }
+}
+
 }  // namespace
 
 struct RayScene::Impl {
@@ -49,6 +61,8 @@ struct RayScene::Impl {
   RTCScene scene = nullptr;
   std::vector<glm::vec3> cross;  // per-triangle geometric normal (unnormalised), for the front test
   std::string error;
+  // What the mask filter reads (triangles, uv, materials, textures), copied when a material is masked.
+  std::unique_ptr<Scene> masks;
 };
 
 RayScene::RayScene(const Scene& scene) : impl_(std::make_unique<Impl>()) {
@@ -67,6 +81,18 @@ RayScene::RayScene(const Scene& scene) : impl_(std::make_unique<Impl>()) {
                                                               RTC_FORMAT_UINT3, 3 * sizeof(uint32_t),
                                                               scene.triangles.size()));
   std::memcpy(idx, scene.triangles.data(), scene.triangles.size() * 3 * sizeof(uint32_t));
+  if (std::any_of(scene.materials.begin(), scene.materials.end(), [](const Material& m) { return m.masked; })) {
+    auto masks = std::make_unique<Scene>();
+    masks->triangles = scene.triangles;
+    masks->texcoords = scene.texcoords;
+    masks->triangle_material = scene.triangle_material;
+    masks->materials = scene.materials;
+    masks->textures = scene.textures;
+    impl_->masks = std::move(masks);
+    rtcSetGeometryUserData(geom, impl_->masks.get());
+    rtcSetGeometryIntersectFilterFunction(geom, mask_filter);
+    rtcSetGeometryOccludedFilterFunction(geom, mask_filter);
+  }
   rtcCommitGeometry(geom);
   rtcAttachGeometry(impl_->scene, geom);
   rtcReleaseGeometry(geom);

@@ -196,6 +196,20 @@ Scene load_gltf(const std::string& path) {
       mat.emission *= float(strength->second.Get("emissiveStrength").GetNumberAsDouble());
     if (const int e = texture(m.emissiveTexture.index, m.name); e >= 0) mat.emission *= texture_mean(scene.textures[size_t(e)]);
     mat.double_sided = m.doubleSided;
+    // Alpha (glTF 2.0 3.9.4): MASK keeps a point where base colour alpha x factor >= alphaCutoff.
+    // BLEND would need order-dependent transparency in every method: treated as MASK at 0.5.
+    const std::string label = m.name.empty() ? "material " + std::to_string(scene.materials.size()) : "material '" + m.name + "'";
+    if (m.alphaMode == "MASK" || m.alphaMode == "BLEND") {
+      mat.masked = true;
+      mat.alpha_cutoff = m.alphaMode == "MASK" ? float(m.alphaCutoff) : 0.5f;
+      mat.alpha_factor = pbr.baseColorFactor.size() == 4 ? float(pbr.baseColorFactor[3]) : 1.0f;
+      mat.alpha_texture = mat.albedo_texture;
+      mat.alpha_channel = 3;
+      if (m.alphaMode == "BLEND") scene.warnings.push_back(path + ": " + label + " has alphaMode BLEND; treated as MASK at alpha 0.5");
+    }
+    if (pbr.metallicFactor > 0.0 || m.extensions.count("KHR_materials_transmission"))
+      scene.warnings.push_back(path + ": " + label + (pbr.metallicFactor > 0.0 ? " is metallic (metallicFactor " + (std::ostringstream() << pbr.metallicFactor).str() + ", 1 when unset)" : " is transmissive") +
+                               "; treated as diffuse with its base colour");
     scene.materials.push_back(mat);
   }
   const uint32_t default_material = uint32_t(scene.materials.size());

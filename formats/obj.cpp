@@ -212,6 +212,33 @@ Scene load_obj(const std::string& path) {
         scene.warnings.push_back(std::string(e.what()) + " (map_Kd of '" + m.name + "' ignored)");
       }
     }
+    // map_d: an alpha mask (the image's alpha, or a grey image's value) kept where >= 0.5.
+    if (!m.alpha_texname.empty()) {
+      const std::string tex = (dir / m.alpha_texname).string();
+      try {
+        auto known = texture_of.find(tex);
+        if (known == texture_of.end()) {
+          scene.textures.push_back(read_texture(tex));
+          known = texture_of.emplace(tex, int(scene.textures.size()) - 1).first;
+          if (const std::optional<std::string> bytes = file_bytes(tex)) hash.add_file(as_bytes(*bytes));
+        }
+        const Texture& t = scene.textures[size_t(known->second)];
+        bool has_alpha = false;
+        for (size_t i = 3; i < t.rgba.size() && !has_alpha; i += 4) has_alpha = t.rgba[i] != 255;
+        mat.masked = true;
+        mat.alpha_texture = known->second;
+        mat.alpha_channel = has_alpha ? 3 : 0;
+      } catch (const Error& e) {
+        scene.warnings.push_back(std::string(e.what()) + " (map_d of '" + m.name + "' ignored)");
+      }
+    }
+    // What the method does not model: one line per material, which is then diffuse with its Kd.
+    // (Ni and Tf only act with the refracting and transparent illum models 4-7.)
+    const bool specular = m.specular[0] > 0.0f || m.specular[1] > 0.0f || m.specular[2] > 0.0f;
+    if ((m.illum >= 3 && m.illum <= 7) || specular)
+      scene.warnings.push_back(path + ": material '" + m.name + "' has " + (specular ? "a specular Ks" : "") +
+                               (specular && m.illum >= 3 && m.illum <= 7 ? " and " : "") +
+                               (m.illum >= 3 && m.illum <= 7 ? "illum " + std::to_string(m.illum) : "") + "; treated as diffuse with its Kd");
     scene.materials.push_back(mat);
   }
   scene.source_hash = hash.value;

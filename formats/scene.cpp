@@ -118,12 +118,12 @@ int wrap(int i, int n, Texture::Wrap mode) {
   }
   return ((i % n) + n) % n;
 }
-}  // namespace
 
-glm::vec4 sample_texture(const Texture& t, glm::vec2 uv) {
+// Bilinear over the 4 texels around uv (texel centres at (i + 0.5) / width, as GL samples), with
+// the texture's wrap modes; `texel` turns one texel's 4 bytes into the value to filter.
+template <class Texel>
+glm::vec4 bilinear(const Texture& t, glm::vec2 uv, Texel texel) {
   assert(t.width > 0 && t.height > 0);
-  const std::array<float, 256>& lin = srgb_table();
-  // Texel centres at (i + 0.5) / width, as GL samples.
   const float x = uv.x * float(t.width) - 0.5f, y = uv.y * float(t.height) - 0.5f;
   if (!std::isfinite(x) || !std::isfinite(y) || std::abs(x) > 1e9f || std::abs(y) > 1e9f) return glm::vec4(0.0f);
   const float fx = std::floor(x), fy = std::floor(y);
@@ -134,11 +134,23 @@ glm::vec4 sample_texture(const Texture& t, glm::vec2 uv) {
     const int dx = k & 1, dy = k >> 1;
     const float w = (dx ? ax : 1.0f - ax) * (dy ? ay : 1.0f - ay);
     const int i = wrap(x0 + dx, t.width, t.wrap_s), j = wrap(y0 + dy, t.height, t.wrap_t);
-    const uint8_t* px = &t.rgba[(size_t(j) * t.width + i) * 4];
-    out += w * glm::vec4(lin[px[0]], lin[px[1]], lin[px[2]], float(px[3]) / 255.0f);
+    out += w * texel(&t.rgba[(size_t(j) * t.width + i) * 4]);
   }
   return out;
 }
+}  // namespace
+
+glm::vec4 sample_texture(const Texture& t, glm::vec2 uv) {
+  const std::array<float, 256>& lin = srgb_table();
+  return bilinear(t, uv, [&](const uint8_t* px) { return glm::vec4(lin[px[0]], lin[px[1]], lin[px[2]], float(px[3]) / 255.0f); });
+}
+
+namespace {
+// The stored values (/ 255), no sRGB decoding: what an alpha or mask channel means.
+glm::vec4 sample_stored(const Texture& t, glm::vec2 uv) {
+  return bilinear(t, uv, [](const uint8_t* px) { return glm::vec4(px[0], px[1], px[2], px[3]) / 255.0f; });
+}
+}  // namespace
 
 glm::vec3 texture_mean(const Texture& t) {
   const std::array<float, 256>& lin = srgb_table();
@@ -160,6 +172,19 @@ glm::vec3 Scene::albedo_at(uint32_t t, float u, float v) const {
   if (m.albedo_texture < 0 || texcoords.empty()) return m.albedo;
   const glm::vec2 uv = texcoord(t, 0) + u * (texcoord(t, 1) - texcoord(t, 0)) + v * (texcoord(t, 2) - texcoord(t, 0));
   return glm::min(m.albedo_factor * glm::vec3(sample_texture(textures[size_t(m.albedo_texture)], uv)), glm::vec3(1.0f));
+}
+
+bool Scene::covered_at(uint32_t t, float u, float v) const {
+  const Material& m = materials[triangle_material[t]];
+  if (!m.masked) return true;
+  float alpha = m.alpha_factor;
+  if (m.alpha_texture >= 0 && !texcoords.empty()) {
+    const glm::vec2 uv = texcoord(t, 0) + u * (texcoord(t, 1) - texcoord(t, 0)) + v * (texcoord(t, 2) - texcoord(t, 0));
+    const Texture& tex = textures[size_t(m.alpha_texture)];
+    // Alpha and a grey map_d are coverage as stored, not sRGB-decoded colour.
+    alpha *= sample_stored(tex, uv)[m.alpha_channel];
+  }
+  return alpha >= m.alpha_cutoff;
 }
 
 glm::vec3 Scene::cross(uint32_t t) const {
@@ -200,7 +225,9 @@ void finish_scene(Scene& scene, const std::string& file) {
     if (!std::isfinite(scene.texcoords[i].x) || !std::isfinite(scene.texcoords[i].y))
       throw Error(file, 0, "vertex " + std::to_string(i) + " has a non-finite texture coordinate");
   for (const Material& m : scene.materials)
-    if (m.albedo_texture >= int(scene.textures.size())) throw Error(file, 0, "material '" + m.name + "' names a texture that does not exist");
+    if (m.albedo_texture >= int(scene.textures.size()) || m.alpha_texture >= int(scene.textures.size()) || m.alpha_channel < 0 ||
+        m.alpha_channel > 3)
+      throw Error(file, 0, "material '" + m.name + "' names a texture that does not exist");
   for (Material& m : scene.materials) {
     for (int c = 0; c < 3; ++c)
       if (!std::isfinite(m.albedo[c]) || !std::isfinite(m.emission[c]) || m.albedo[c] < 0.0f ||

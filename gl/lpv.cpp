@@ -65,6 +65,7 @@ namespace {
 // The RSM pass draws the mesh with the final image's vertex shader (kSceneVs).
 const char* kRsmFs = R"(
 in vec3 world;
+in vec2 uv;
 flat in vec3 face_normal;
 flat in vec3 face_albedo;
 uniform int light_index;
@@ -74,6 +75,7 @@ layout(location = 0) out vec4 out_position;
 layout(location = 1) out vec4 out_normal;
 layout(location = 2) out vec4 out_flux;
 void main() {
+  if (masked_out(uv)) discard;  // the holes of an alpha mask reflect nothing
   vec3 n = normalize(face_normal);
   out_position = vec4(world, 1);
   out_normal = vec4(n, 0);
@@ -510,7 +512,7 @@ void Runtime::lpv_update() {
         for (int c = 0; c < 3; ++c) gl.FramebufferTextureLayer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0 + c, s.lpv_rsm[c], 0, layer);
         gl.UniformMatrix4fv(u_vp, 1, GL_FALSE, glm::value_ptr(vp));
         gl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
-        gl.DrawArrays(GL_TRIANGLES, 0, s.vertex_count);
+        draw_mesh(gl, s.lpv_rsm_program, s);
         ++layer;
       };
       if (l.type == Light::Type::kDirectional) {

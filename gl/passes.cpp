@@ -7,6 +7,7 @@
 #include <glm/gtc/type_ptr.hpp>
 
 #include <algorithm>
+#include <map>
 #include <numeric>
 #include <cmath>
 #include <cstring>
@@ -110,21 +111,44 @@ vec3 light_irradiance(vec3 p, vec3 n) {
 }
 )";
 
+// Alpha masks in every pass that draws the mesh (draw_mesh sets these per material): mask_mode 0
+// none, 1 alpha_factor alone, 2 alpha_factor x the mask texture's channel at uv; the point is kept
+// where that is >= alpha_cutoff (Scene::covered_at on the CPU).
+const char* kMaskGlsl = R"(
+layout(binding = 12) uniform sampler2D mask_texture;
+uniform int mask_mode;
+uniform float alpha_cutoff;
+uniform float alpha_factor;
+uniform int alpha_channel;
+bool masked_out(vec2 uv) {
+  if (mask_mode == 0) return false;
+  float a = alpha_factor;
+  if (mask_mode == 2) a *= texture(mask_texture, uv)[alpha_channel];
+  return a < alpha_cutoff;
+}
+)";
+
 namespace {
 
 const char* kShadowVs = R"(#version 450 core
 layout(location = 0) in vec3 position;
+layout(location = 4) in vec2 texcoord;
 uniform mat4 view_proj;
 out vec3 world;
-void main() { world = position; gl_Position = view_proj * vec4(position, 1.0); }
+out vec2 uv;
+void main() { world = position; uv = texcoord; gl_Position = view_proj * vec4(position, 1.0); }
 )";
-const char* kShadowFs = R"(#version 450 core
+const char* kShadowFs = R"(
 in vec3 world;
+in vec2 uv;
 uniform vec3 light_pos;
 uniform vec3 light_dir;  // directional: store the distance along it from the near plane
 uniform int directional;
 layout(location = 0) out float distance_out;
-void main() { distance_out = directional == 1 ? dot(world - light_pos, light_dir) : length(world - light_pos); }
+void main() {
+  if (masked_out(uv)) discard;  // light passes the holes of an alpha mask
+  distance_out = directional == 1 ? dot(world - light_pos, light_dir) : length(world - light_pos);
+}
 )";
 
 const char* kDirectCs = R"(
@@ -251,8 +275,9 @@ namespace {
 
 // The depth pre-pass: depth only, so that the shading pass runs its transfer lookup once per pixel
 // instead of once per covering surface (Sponza's overdraw is several layers deep).
-const char* kDepthFs = R"(#version 450 core
-void main() {}
+const char* kDepthFs = R"(
+in vec2 uv;
+void main() { if (masked_out(uv)) discard; }
 )";
 
 const char* kSceneFs = R"(
@@ -325,6 +350,7 @@ vec3 transfer(vec3 p, vec3 n) {
 }
 
 void main() {
+  if (masked_out(uv)) discard;
   // Patches are one-sided: the back of a surface shows only what a double-sided emitter emits.
   if (!gl_FrontFacing) {
     color = vec4(face_emission.w > 0.5 ? face_emission.rgb : vec3(0), 1);
@@ -341,7 +367,29 @@ void main() {
 
 }  // namespace
 
-std::string with_header(const char* body) { return std::string("#version 450 core\n") + kLightGlsl + kLpvGlsl + body; }
+std::string with_header(const char* body) { return std::string("#version 450 core\n") + kLightGlsl + kLpvGlsl + kMaskGlsl + body; }
+
+std::string with_mask(const char* body) { return std::string("#version 450 core\n") + kMaskGlsl + body; }
+
+void draw_mesh(const Api& gl, GLuint program, const Runtime::State& s) {
+  const GLint u_has_texture = gl.GetUniformLocation(program, "has_texture"), u_factor = gl.GetUniformLocation(program, "albedo_factor");
+  const GLint u_mask = gl.GetUniformLocation(program, "mask_mode"), u_cutoff = gl.GetUniformLocation(program, "alpha_cutoff"),
+              u_alpha = gl.GetUniformLocation(program, "alpha_factor"), u_channel = gl.GetUniformLocation(program, "alpha_channel");
+  for (const Runtime::State::Draw& d : s.draws) {
+    gl.Uniform1i(u_has_texture, d.texture >= 0 ? 1 : 0);
+    gl.Uniform3f(u_factor, d.factor.r, d.factor.g, d.factor.b);
+    gl.Uniform1i(u_mask, d.mask_mode);
+    gl.Uniform1f(u_cutoff, d.alpha_cutoff);
+    gl.Uniform1f(u_alpha, d.alpha_factor);
+    gl.Uniform1i(u_channel, d.alpha_channel);
+    gl.ActiveTexture(GL_TEXTURE11);
+    gl.BindTexture(GL_TEXTURE_2D, d.texture >= 0 ? s.material_textures[size_t(d.texture)] : 0);
+    gl.ActiveTexture(GL_TEXTURE12);
+    gl.BindTexture(GL_TEXTURE_2D, d.mask_texture);
+    gl.DrawArrays(GL_TRIANGLES, d.first, d.count);
+  }
+  gl.ActiveTexture(GL_TEXTURE0);
+}
 
 GLuint make_buffer(const Api& gl, const void* data, size_t bytes) {
   GLuint b = 0;
@@ -375,13 +423,13 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   std::memcpy(s.shift, t.shift, sizeof s.shift);
 
   // Programs.
-  s.shadow_program = build_program(gl, kShadowVs, kShadowFs);
+  s.shadow_program = build_program(gl, kShadowVs, with_mask(kShadowFs).c_str());
   s.direct_program = build_compute(gl, with_header(kDirectCs).c_str());
   s.matvec_program = build_compute(gl, kMatvecCs);
   s.decode_program = build_compute(gl, kDecodeCs);
   s.classic_program = build_compute(gl, kClassicCs);
   s.scene_program = build_program(gl, kSceneVs, with_header(kSceneFs).c_str());
-  s.depth_program = build_program(gl, kSceneVs, kDepthFs);
+  s.depth_program = build_program(gl, kSceneVs, with_mask(kDepthFs).c_str());
 
   // Mesh: one vertex per triangle corner, 16 floats (position, normal, albedo, emission + sidedness,
   // uv), triangles grouped by material so that each material's texture is bound for its range.
@@ -395,7 +443,9 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
     const uint32_t material = scene.triangle_material[tri];
     const Material& mat = scene.materials[material];
     if (s.draws.empty() || s.draws.back().material != material)
-      s.draws.push_back({material, GLint(v.size() / 16), 0, mat.albedo_texture, mat.albedo_factor});
+      s.draws.push_back({material, GLint(v.size() / 16), 0, mat.albedo_texture, mat.albedo_factor,
+                         mat.masked ? (mat.alpha_texture >= 0 && !scene.texcoords.empty() ? 2 : 1) : 0, 0, mat.alpha_cutoff,
+                         mat.alpha_factor, mat.alpha_channel});
     s.draws.back().count += 3;
     const glm::vec3 a = mat.albedo;  // the material's mean (the RSM of LPV uses it; the scene pass samples the texture)
     for (int k = 0; k < 3; ++k) {
@@ -408,6 +458,30 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   }
   if (scene.texcoords.empty())
     for (Runtime::State::Draw& d : s.draws) d.texture = -1;
+  // Mask textures: linear RGBA8 (alpha, or a grey map_d's value, is coverage as stored, no sRGB
+  // decoding), nearest-mipmapped like the colour ones; one per texture that masks.
+  std::map<int, GLuint> mask_of;
+  for (Runtime::State::Draw& d : s.draws) {
+    if (d.mask_mode != 2) continue;
+    const int index = scene.materials[d.material].alpha_texture;
+    auto [it, fresh] = mask_of.try_emplace(index, 0);
+    if (fresh) {
+      const Texture& t = scene.textures[size_t(index)];
+      gl.GenTextures(1, &it->second);
+      gl.BindTexture(GL_TEXTURE_2D, it->second);
+      gl.PixelStorei(GL_UNPACK_ALIGNMENT, 1);
+      gl.TexImage2D(GL_TEXTURE_2D, 0, GL_RGBA8, t.width, t.height, 0, GL_RGBA, GL_UNSIGNED_BYTE, t.rgba.data());
+      gl.GenerateMipmap(GL_TEXTURE_2D);
+      gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
+      gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+      const GLint ws = GLint(t.wrap_s == Texture::Wrap::kClamp ? GL_CLAMP_TO_EDGE : t.wrap_s == Texture::Wrap::kMirror ? GL_MIRRORED_REPEAT : GL_REPEAT);
+      const GLint wt = GLint(t.wrap_t == Texture::Wrap::kClamp ? GL_CLAMP_TO_EDGE : t.wrap_t == Texture::Wrap::kMirror ? GL_MIRRORED_REPEAT : GL_REPEAT);
+      gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, ws);
+      gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, wt);
+      s.mask_textures.push_back(it->second);
+    }
+    d.mask_texture = it->second;
+  }
   // Material textures: sRGB 8-bit with mipmaps (sampling decodes to linear), the glTF wrap modes.
   for (const Texture& t : scene.textures) {
     GLuint id = 0;
@@ -520,6 +594,7 @@ Runtime::~Runtime() {
   const GLuint textures[] = {s.cube_shadows, s.flat_shadows, s.blocks_texture, s.voxel_texture};
   gl.DeleteTextures(GLsizei(std::size(textures)), textures);
   if (!s.material_textures.empty()) gl.DeleteTextures(GLsizei(s.material_textures.size()), s.material_textures.data());
+  if (!s.mask_textures.empty()) gl.DeleteTextures(GLsizei(s.mask_textures.size()), s.mask_textures.data());
   gl.DeleteRenderbuffers(1, &s.shadow_depth);
   gl.DeleteFramebuffers(1, &s.fbo);
   gl.DeleteVertexArrays(1, &s.vao);
@@ -616,7 +691,7 @@ void Runtime::set_lights(std::span<const Light> lights) {
       gl.Uniform1i(u_directional, 1);
       gl.ClearColor(big, big, big, big);
       gl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
-      gl.DrawArrays(GL_TRIANGLES, 0, s.vertex_count);
+      draw_mesh(gl, s.shadow_program, s);
       ++flat_layer;
     } else {
       g.type = l.type == Light::Type::kSpot ? 1.0f : l.type == Light::Type::kCosine ? 3.0f : 0.0f;
@@ -632,7 +707,7 @@ void Runtime::set_lights(std::span<const Light> lights) {
         gl.Uniform1i(u_directional, 0);
         gl.ClearColor(big, big, big, big);
         gl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
-        gl.DrawArrays(GL_TRIANGLES, 0, s.vertex_count);
+        draw_mesh(gl, s.shadow_program, s);
       }
       ++cube_layer;
     }
@@ -803,7 +878,7 @@ Image Runtime::render(const Camera& camera, int out_width, int out_height, std::
   gl.UseProgram(s.depth_program);
   gl.UniformMatrix4fv(gl.GetUniformLocation(s.depth_program, "view_proj"), 1, GL_FALSE, glm::value_ptr(vp));
   gl.ColorMask(GL_FALSE, GL_FALSE, GL_FALSE, GL_FALSE);
-  gl.DrawArrays(GL_TRIANGLES, 0, s.vertex_count);
+  draw_mesh(gl, s.depth_program, s);
   gl.ColorMask(GL_TRUE, GL_TRUE, GL_TRUE, GL_TRUE);
   gl.DepthFunc(GL_LEQUAL);
   gl.DepthMask(GL_FALSE);
@@ -823,14 +898,7 @@ Image Runtime::render(const Camera& camera, int out_width, int out_height, std::
   gl.Uniform1f(gl.GetUniformLocation(program, "offset"), s.offset);
   gl.Uniform1i(gl.GetUniformLocation(program, "use_transfer"), s.n > 0 ? 1 : 0);
   bind_lpv(gl, program, s);
-  const GLint u_has_texture = gl.GetUniformLocation(program, "has_texture"), u_factor = gl.GetUniformLocation(program, "albedo_factor");
-  gl.ActiveTexture(GL_TEXTURE11);
-  for (const Runtime::State::Draw& d : s.draws) {
-    gl.Uniform1i(u_has_texture, d.texture >= 0 ? 1 : 0);
-    gl.Uniform3f(u_factor, d.factor.r, d.factor.g, d.factor.b);
-    gl.BindTexture(GL_TEXTURE_2D, d.texture >= 0 ? s.material_textures[size_t(d.texture)] : 0);
-    gl.DrawArrays(GL_TRIANGLES, d.first, d.count);
-  }
+  draw_mesh(gl, program, s);
   gl.DepthMask(GL_TRUE);
   gl.DepthFunc(GL_LESS);
   Image img;

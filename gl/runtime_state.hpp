@@ -22,9 +22,14 @@ struct Runtime::State {
     GLsizei count;
     int texture;  // index into material_textures (Scene::textures), -1: none
     glm::vec3 factor;  // Material::albedo_factor
+    int mask_mode;     // 0 none, 1 alpha_factor alone, 2 times mask_texture (kMaskGlsl)
+    GLuint mask_texture;
+    float alpha_cutoff, alpha_factor;
+    int alpha_channel;
   };
   std::vector<Draw> draws;
-  std::vector<GLuint> material_textures;
+  std::vector<GLuint> material_textures;  // by Scene::textures index (sRGB, for albedo)
+  std::vector<GLuint> mask_textures;      // linear copies of the textures that masks sample (Draw::mask_texture)
   GLuint shadow_program = 0, direct_program = 0, matvec_program = 0, decode_program = 0, scene_program = 0, depth_program = 0, classic_program = 0;
   GLuint f_buffer = 0, albedo_buffer = 0, h1_buffer = 0, ha_buffer = 0, hb_buffer = 0;
   const float* uploaded_f = nullptr;
@@ -70,6 +75,13 @@ extern const char* kLpvGlsl;
 void bind_lpv(const Api& gl, GLuint program, const Runtime::State& s);
 void delete_lpv(const Api& gl, Runtime::State& s);
 std::string with_header(const char* body);
+// The alpha-mask GLSL (masked_out(uv), texture unit 12) after #version, then `body`: for the passes
+// that draw the mesh without the light loop (shadow maps, depth pre-pass).
+extern const char* kMaskGlsl;
+std::string with_mask(const char* body);
+// Draws the mesh one material at a time with its albedo texture (unit 11), mask (unit 12) and their
+// uniforms set for `program` (those it lacks are ignored).
+void draw_mesh(const Api& gl, GLuint program, const Runtime::State& s);
 
 // A shader storage buffer holding `bytes` (at least 16) of `data` (may be null).
 GLuint make_buffer(const Api& gl, const void* data, size_t bytes);

@@ -273,3 +273,127 @@ TEST_CASE("the CPU texture lookup is bilinear between texel centres and wraps as
   t.wrap_s = Texture::Wrap::kMirror;
   CHECK(sample_texture(t, {1.25f, 0.5f}).r == Approx(1.0f));  // mirrored: u = 0.75
 }
+
+TEST_CASE("an alpha-masked plate over a lit floor lets through its hole fraction, in rays, shadow maps and the path tracer",
+          "[gl][texture][mask]") {
+  // A 2 x 2 floor (albedo 0.5) under a 2 x 2 plate at height 1 (albedo 0: no indirect light) whose
+  // mask repeats 4 x 4 times: an 8 x 8 texture with a 4 x 4 hole. Light: directional, straight down,
+  // irradiance E. The hole fraction h (bilinear alpha < 0.5, as every method samples it) is counted
+  // here on a fine grid of the texture; the floor must receive h E, the plate keep (1 - h) of its area.
+  Scene s;
+  const uint32_t floor = test::add_material(s, glm::vec3(0.5f)), plate = test::add_material(s, glm::vec3(0.0f));
+  Material& pm = s.materials[plate];
+  pm.masked = true;
+  pm.alpha_texture = 0;
+  pm.alpha_channel = 3;
+  Texture t;
+  t.width = t.height = 8;
+  for (int y = 0; y < 8; ++y)
+    for (int x = 0; x < 8; ++x) t.rgba.insert(t.rgba.end(), {0, 0, 0, uint8_t(x >= 2 && x < 6 && y >= 2 && y < 6 ? 0 : 255)});
+  s.textures.push_back(t);
+  s.positions = {{-1, -1, 0}, {1, -1, 0}, {1, 1, 0}, {-1, 1, 0}, {-1, -1, 1}, {-1, 1, 1}, {1, 1, 1}, {1, -1, 1}};
+  s.texcoords = {{0, 0}, {1, 0}, {1, 1}, {0, 1}, {0, 0}, {0, 4}, {4, 4}, {4, 0}};
+  s.triangles = {{0, 1, 2}, {0, 2, 3}, {4, 5, 6}, {4, 6, 7}};  // the plate faces down
+  s.triangle_material = {floor, floor, plate, plate};
+  s.triangle_group = {0, 0, 1, 1};
+  s.groups = {"floor", "plate"};
+  s = test::finished(s);
+  double holes = 0.0;
+  const int grid = 512;
+  for (int y = 0; y < grid; ++y)
+    for (int x = 0; x < grid; ++x) holes += sample_texture(t, {(x + 0.5f) / grid, (y + 0.5f) / grid}).a < 0.5f;
+  const double h = holes / (double(grid) * grid);
+  CAPTURE(h);
+  CHECK(h == Approx(0.244).margin(0.01));  // the 4 x 4 hole of 64 texels, its corners rounded by bilinear filtering
+
+  Light l;
+  l.type = Light::Type::kDirectional;
+  l.direction = {0, 0, -1};
+  const float e = 2.0f;
+  l.intensity = glm::vec3(e);
+  const test::DirectLight d = test::direct_light_cpu_and_gl(s, l, 400);
+  double plate_area = 0.0, floor_area = 0.0, cpu = 0.0, gpu = 0.0;
+  for (uint32_t i = 0; i < d.patches.size(); ++i) {
+    if (d.patches.center[i].z > 0.5f) {
+      plate_area += d.patches.area[i];
+      continue;
+    }
+    floor_area += d.patches.area[i];
+    cpu += d.patches.area[i] * d.cpu[i].g;
+    gpu += d.patches.area[i] * d.gpu[i].g;
+  }
+  CHECK(plate_area == Approx(4.0 * (1.0 - h)).epsilon(0.02));
+  CHECK(floor_area == Approx(4.0).epsilon(1e-4));
+  CHECK(cpu / floor_area == Approx(h * e).epsilon(0.05));  // Embree's mask filter (shadow rays)
+  CHECK(gpu / floor_area == Approx(h * e).epsilon(0.05));  // shadow maps with discard
+
+  // Seen from between the two, looking down: the floor's radiance is 0.5 h E / pi on average, in the
+  // path tracer and in the GL final pass (its direct light per pixel through the shadow maps).
+  Camera cam;
+  cam.eye = {0, 0, 0.5f};
+  cam.target = {0, 0, 0};
+  cam.up = {0, 1, 0};
+  cam.yfov = glm::radians(90.0f);
+  const double expected = 0.5 * h * e / M_PI;
+  RayScene rays(s);
+  PathTraceOptions o;
+  o.spp = 64;
+  const std::vector<float> pt = path_trace(s, rays, std::span<const Light>(&l, 1), cam, 48, 48, o);
+  double pt_mean = 0.0;
+  for (size_t k = 1; k < pt.size(); k += 3) pt_mean += pt[k] / double(pt.size() / 3);
+  CHECK(pt_mean == Approx(expected).epsilon(0.03));
+  Precomputed pre;
+  pre.patches = d.patches;
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, s, pre);
+  rt.set_lights(std::span<const Light>(&l, 1));
+  const gl::Image img = rt.render(cam, 48, 48, std::vector<glm::vec3>(pre.patches.size(), glm::vec3(0.0f)));
+  double gl_mean = 0.0;
+  for (size_t k = 1; k < img.rgb.size(); k += 3) gl_mean += img.rgb[k] / double(img.rgb.size() / 3);
+  CHECK(gl_mean == Approx(expected).epsilon(0.03));
+}
+
+TEST_CASE("each material samples its own texture, with masks and textures of other materials present", "[gl][texture]") {
+  // Material 0: masked by texture 0 (a plain white mask, nothing cut); material 1: albedo texture 1,
+  // uniformly red. Rendered side by side under the same light, the second quad is red, the first grey.
+  Scene s;
+  const uint32_t a = test::add_material(s, glm::vec3(0.5f)), b = test::add_material(s, glm::vec3(0.5f));
+  s.materials[a].masked = true;
+  s.materials[a].alpha_texture = 0;
+  s.materials[b].albedo_texture = 1;
+  s.materials[b].albedo_factor = glm::vec3(1.0f);
+  Texture mask, red;
+  mask.width = mask.height = red.width = red.height = 2;
+  mask.rgba.assign(16, 255);
+  for (int k = 0; k < 4; ++k) red.rgba.insert(red.rgba.end(), {255, 0, 0, 255});
+  s.textures = {mask, red};
+  s.positions = {{-1, -1, 0}, {0, -1, 0}, {0, 1, 0}, {-1, 1, 0}, {0, -1, 0}, {1, -1, 0}, {1, 1, 0}, {0, 1, 0}};
+  s.texcoords = {{0, 0}, {1, 0}, {1, 1}, {0, 1}, {0, 0}, {1, 0}, {1, 1}, {0, 1}};
+  s.triangles = {{0, 1, 2}, {0, 2, 3}, {4, 5, 6}, {4, 6, 7}};
+  s.triangle_material = {a, a, b, b};
+  s.triangle_group = {0, 0, 0, 0};
+  s.groups = {"quads"};
+  s = test::finished(s);
+  SimplifyOptions so;
+  so.patch_budget = 16;
+  Precomputed d;
+  d.patches = simplify(s, so);
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, s, d);
+  Light l;
+  l.type = Light::Type::kDirectional;
+  l.direction = {0, 0, -1};
+  l.intensity = glm::vec3(float(M_PI));
+  rt.set_lights(std::span<const Light>(&l, 1));
+  Camera cam;
+  cam.eye = {0, 0, 3};
+  cam.target = {0, 0, 0};
+  cam.up = {0, 1, 0};
+  cam.yfov = 2.0f * std::atan(1.0f / 3.0f);
+  const gl::Image img = rt.render(cam, 32, 32, std::vector<glm::vec3>(d.patches.size(), glm::vec3(0.0f)));
+  auto px = [&](int x, int y) { return glm::vec3(img.rgb[(size_t(y) * 32 + x) * 3], img.rgb[(size_t(y) * 32 + x) * 3 + 1], img.rgb[(size_t(y) * 32 + x) * 3 + 2]); };
+  CHECK(px(8, 16).r == Approx(0.5f).epsilon(0.02));  // albedo x E / pi with E = pi
+  CHECK(px(8, 16).g == Approx(0.5f).epsilon(0.02));
+  CHECK(px(24, 16).r == Approx(1.0f).epsilon(0.02));
+  CHECK(px(24, 16).g == Approx(0.0f).margin(1e-3));
+}
