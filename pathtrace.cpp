@@ -124,13 +124,9 @@ std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::spa
             const float light_pdf = emitters.triangle_pdf[h.triangle] * h.t * h.t / std::max(cos_l, 1e-8f);
             return power_heuristic(p.bsdf_pdf, light_pdf);
           };
-          if (!h.front) {
-            // Patches are one-sided, and so is this reference: a back face absorbs, and only a
-            // double-sided emitter shows its emission from behind.
-            if (m.double_sided && glm::any(glm::greaterThan(m.emission, glm::vec3(0.0f))))
-              sum[p.pixel] += glm::dvec3(p.throughput * m.emission * emitted());
-            continue;
-          }
+          // Patches are one-sided, and so is this reference: a back face absorbs. (A double-sided
+          // material's back is the front of its twin, Scene::triangle_twin: the ray finds that.)
+          if (!h.front) continue;
           if (glm::any(glm::greaterThan(m.emission, glm::vec3(0.0f)))) sum[p.pixel] += glm::dvec3(p.throughput * m.emission * emitted());
           const glm::vec3 x = ray[k].origin + h.t * ray[k].dir;
           // The albedo at the hit point: the material's texture at its uv (the GL pass's per-pixel albedo).
@@ -150,8 +146,7 @@ std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::spa
             const glm::vec3 w = to / std::sqrt(d2);
             const float cx = glm::dot(n, w);
             const Material& lm = scene.materials[scene.triangle_material[t]];
-            float cl = -glm::dot(ln, w);
-            if (lm.double_sided) cl = std::abs(cl);
+            const float cl = -glm::dot(ln, w);  // one-sided: a double-sided emitter's twin is sampled too
             if (cx > 0.0f && cl > 0.0f && d2 > 0.0f) {
               // Area measure: L cos_x cos_l / d^2 / pdf_area, weighted against BSDF sampling.
               const float light_pdf = emitters.pdf[e] * d2 / cl, bsdf_pdf = cx * float(M_1_PI);

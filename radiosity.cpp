@@ -1211,15 +1211,14 @@ std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t s
     // p(x) = (w_t / total) / A_t, so I = L / (count p) = L A_t total / (count w_t).
     const double w_t = cdf[e] - lo;
     const glm::vec3 intensity = m.emission * float(double(scene.area(t)) * total / (double(count) * w_t));
-    for (int side = 0; side < (m.double_sided ? 2 : 1); ++side) {
-      Light l;
-      l.type = Light::Type::kCosine;
-      l.name = "emitter sample";
-      l.direction = side == 0 ? n : -n;
-      l.position = q + eps * l.direction;
-      l.intensity = intensity;
-      lights.push_back(l);
-    }
+    // One-sided: a double-sided emitter's other side is its twin triangle, sampled in its own right.
+    Light l;
+    l.type = Light::Type::kCosine;
+    l.name = "emitter sample";
+    l.direction = n;
+    l.position = q + eps * l.direction;
+    l.intensity = intensity;
+    lights.push_back(l);
   }
   return lights;
 }

@@ -69,7 +69,7 @@ struct Material {
   std::string name;
   glm::vec3 albedo{0.8f};     // diffuse albedo in [0,1] per channel: the material's mean, factor x mean(texture)
   glm::vec3 emission{0.0f};   // emitted radiance (Ke), front face only unless double_sided
-  bool double_sided = false;  // glTF doubleSided: an emitter emits from both faces
+  bool double_sided = false;  // glTF doubleSided: both faces reflect and emit (finish_scene adds each triangle's twin)
   // Per point: albedo_factor x the albedo texture's linear RGB at the point's uv (no texture: albedo).
   glm::vec3 albedo_factor{0.8f};
   int albedo_texture = -1;  // index into Scene::textures, or -1
@@ -130,6 +130,12 @@ struct Scene {
   std::vector<glm::uvec3> triangles;     // vertex indices, counter-clockwise = front
   std::vector<uint32_t> triangle_material;  // per triangle, index into materials
   std::vector<uint32_t> triangle_group;     // per triangle, index into groups (OBJ g/o, glTF node)
+  // Double-sided materials: finish_scene appends to each of their triangles a twin with the opposite
+  // winding, so that every method stays one-sided (each side is the front of one triangle) and the
+  // two sides get patches of their own. triangle_twin[t] is t's twin (or UINT32_MAX); the twins are
+  // triangles [twins_begin, triangle_count()).
+  std::vector<uint32_t> triangle_twin;
+  uint32_t twins_begin = UINT32_MAX;
   std::vector<std::string> groups;
   std::vector<Material> materials;
   std::vector<Light> lights;

@@ -45,12 +45,26 @@ size_t fill_packet(std::span<const Ray> rays, size_t base, int valid[16], RTCRay
 // Alpha masks (issue 12): Embree calls this for every candidate hit of a masked geometry, in
 // intersection and occlusion queries alike; a hit in a hole of the mask is rejected (valid = 0), so
 // the ray goes on through it (Embree 3 "Filter Functions").
-void mask_filter(const RTCFilterFunctionNArguments* args) {
-  const Scene& masks = *static_cast<const Scene*>(args->geometryUserPtr);
+// Double-sided surfaces are a triangle and its twin of opposite winding (Scene::triangle_twin): a hit
+// on the back of either is rejected too, so the ray reports the front of the other at the same place.
+struct FilterData {
+  Scene masks;                    // triangles, uv, materials, textures: what covered_at reads
+  std::vector<glm::vec3> cross;   // per-triangle geometric normal (unnormalised)
+  std::vector<uint8_t> has_twin;  // per triangle
+};
+void surface_filter(const RTCFilterFunctionNArguments* args) {
+  const FilterData& f = *static_cast<const FilterData*>(args->geometryUserPtr);
   for (unsigned i = 0; i < args->N; ++i) {
     if (args->valid[i] == 0) continue;
     const uint32_t t = RTCHitN_primID(args->hit, args->N, i);
-    if (!masks.covered_at(t, RTCHitN_u(args->hit, args->N, i), RTCHitN_v(args->hit, args->N, i))) args->valid[i] = 0;
+    if (f.has_twin[t]) {
+      const glm::vec3 dir(RTCRayN_dir_x(args->ray, args->N, i), RTCRayN_dir_y(args->ray, args->N, i), RTCRayN_dir_z(args->ray, args->N, i));
+      if (glm::dot(f.cross[t], dir) >= 0.0f) {
+        args->valid[i] = 0;
+        continue;
+      }
+    }
+    if (!f.masks.covered_at(t, RTCHitN_u(args->hit, args->N, i), RTCHitN_v(args->hit, args->N, i))) args->valid[i] = 0;
   }
 }
 
@@ -61,8 +75,8 @@ struct RayScene::Impl {
   RTCScene scene = nullptr;
   std::vector<glm::vec3> cross;  // per-triangle geometric normal (unnormalised), for the front test
   std::string error;
-  // What the mask filter reads (triangles, uv, materials, textures), copied when a material is masked.
-  std::unique_ptr<Scene> masks;
+  // What the surface filter reads, made when a material is masked or double-sided.
+  std::unique_ptr<FilterData> filter;
 };
 
 RayScene::RayScene(const Scene& scene) : impl_(std::make_unique<Impl>()) {
@@ -81,17 +95,23 @@ RayScene::RayScene(const Scene& scene) : impl_(std::make_unique<Impl>()) {
                                                               RTC_FORMAT_UINT3, 3 * sizeof(uint32_t),
                                                               scene.triangles.size()));
   std::memcpy(idx, scene.triangles.data(), scene.triangles.size() * 3 * sizeof(uint32_t));
-  if (std::any_of(scene.materials.begin(), scene.materials.end(), [](const Material& m) { return m.masked; })) {
-    auto masks = std::make_unique<Scene>();
-    masks->triangles = scene.triangles;
-    masks->texcoords = scene.texcoords;
-    masks->triangle_material = scene.triangle_material;
-    masks->materials = scene.materials;
-    masks->textures = scene.textures;
-    impl_->masks = std::move(masks);
-    rtcSetGeometryUserData(geom, impl_->masks.get());
-    rtcSetGeometryIntersectFilterFunction(geom, mask_filter);
-    rtcSetGeometryOccludedFilterFunction(geom, mask_filter);
+  if (std::any_of(scene.materials.begin(), scene.materials.end(), [](const Material& m) { return m.masked || m.double_sided; })) {
+    auto f = std::make_unique<FilterData>();
+    f->masks.triangles = scene.triangles;
+    f->masks.texcoords = scene.texcoords;
+    f->masks.triangle_material = scene.triangle_material;
+    f->masks.materials = scene.materials;
+    f->masks.textures = scene.textures;
+    f->cross.resize(scene.triangles.size());
+    f->has_twin.assign(scene.triangles.size(), 0);
+    for (uint32_t t = 0; t < scene.triangles.size(); ++t) {
+      f->cross[t] = scene.cross(t);
+      f->has_twin[t] = t < scene.triangle_twin.size() && scene.triangle_twin[t] != UINT32_MAX;
+    }
+    impl_->filter = std::move(f);
+    rtcSetGeometryUserData(geom, impl_->filter.get());
+    rtcSetGeometryIntersectFilterFunction(geom, surface_filter);
+    rtcSetGeometryOccludedFilterFunction(geom, surface_filter);
   }
   rtcCommitGeometry(geom);
   rtcAttachGeometry(impl_->scene, geom);

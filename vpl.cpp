@@ -90,7 +90,7 @@ Vpls trace_vpls(const Scene& scene, const RayScene& rays, std::span<const Light>
   double emitter_power = 0.0;
   for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
     const Material& m = scene.materials[scene.triangle_material[t]];
-    emitter_power += M_PI * double(scene.area(t)) * brightest(m.emission) * (m.double_sided ? 2.0 : 1.0);
+    emitter_power += M_PI * double(scene.area(t)) * brightest(m.emission);  // one side (twins count themselves)
   }
   std::vector<double> power = {emitter_power};
   for (const Light& l : lights) power.push_back(light_power(l, diag));
@@ -259,9 +259,7 @@ std::vector<float> render_vpl(const Scene& scene, const RayScene& rays, const Vp
       if (h.triangle == UINT32_MAX) continue;
       const Material& m = scene.materials[scene.triangle_material[h.triangle]];
       glm::vec3 radiance(0.0f);
-      if (!h.front) {
-        if (m.double_sided) radiance = m.emission;
-      } else {
+      if (h.front) {  // a back face is black (a double-sided surface's back is its twin's front)
         radiance = m.emission;
         const glm::vec3 albedo = scene.albedo_at(h.triangle, h.u, h.v);
         if (glm::any(glm::greaterThan(albedo, glm::vec3(0.0f)))) {

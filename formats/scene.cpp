@@ -68,7 +68,9 @@ Scene subdivide(const Scene& s, int k) {
   out.triangles.clear();
   out.triangle_material.clear();
   out.triangle_group.clear();
-  for (uint32_t t = 0; t < s.triangle_count(); ++t) {
+  out.triangle_twin.clear();
+  out.twins_begin = UINT32_MAX;
+  for (uint32_t t = 0; t < std::min<size_t>(s.triangle_count(), s.twins_begin); ++t) {  // twins are made again
     const glm::vec3 a = s.vertex(t, 0), b = s.vertex(t, 1), c = s.vertex(t, 2);
     const glm::vec2 ta = s.texcoord(t, 0), tb = s.texcoord(t, 1), tc = s.texcoord(t, 2);
     struct Corner { glm::vec3 p; glm::vec2 uv; };
@@ -239,6 +241,15 @@ void finish_scene(Scene& scene, const std::string& file) {
     }
   }
 
+  // A scene finished before (subdivide, tests) drops its twins first; they are made again below.
+  if (scene.twins_begin < scene.triangles.size()) {
+    scene.triangles.resize(scene.twins_begin);
+    scene.triangle_material.resize(scene.twins_begin);
+    if (scene.triangle_group.size() > scene.twins_begin) scene.triangle_group.resize(scene.twins_begin);
+  }
+  scene.triangle_twin.clear();
+  scene.twins_begin = UINT32_MAX;
+
   // Drop zero-area triangles, and exact duplicates: the same three positions with the same winding
   // (CornellBox-Original.obj repeats a side face where the box bottom should be; two coplanar copies
   // would double that surface's area and z-fight). Opposite windings stay: a zero-thickness wall
@@ -302,6 +313,19 @@ void finish_scene(Scene& scene, const std::string& file) {
   if (scene.triangle_group.empty()) {
     scene.groups = {"all"};
     scene.triangle_group.assign(scene.triangles.size(), 0);
+  }
+  // Double-sided materials: a twin of opposite winding per triangle (see Scene::triangle_twin).
+  const uint32_t originals = uint32_t(scene.triangles.size());
+  scene.triangle_twin.assign(originals, UINT32_MAX);
+  scene.twins_begin = originals;
+  for (uint32_t t = 0; t < originals; ++t) {
+    if (!scene.materials[scene.triangle_material[t]].double_sided) continue;
+    const glm::uvec3 v = scene.triangles[t];
+    scene.triangle_twin[t] = uint32_t(scene.triangles.size());
+    scene.triangle_twin.push_back(t);
+    scene.triangles.push_back({v[0], v[2], v[1]});
+    scene.triangle_material.push_back(scene.triangle_material[t]);
+    scene.triangle_group.push_back(scene.triangle_group[t]);
   }
 
   Bounds b{glm::vec3(INFINITY), glm::vec3(-INFINITY)};

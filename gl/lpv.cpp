@@ -68,6 +68,7 @@ in vec3 world;
 in vec2 uv;
 flat in vec3 face_normal;
 flat in vec3 face_albedo;
+flat in vec4 face_emission;  // w = 1: double-sided, its twin covers the back
 uniform int light_index;
 uniform vec3 forward;      // the cube face's axis
 uniform float texel_term;  // cube: (2 / R)^2, a texel's solid angle at the face centre; directional: a texel's area
@@ -76,6 +77,7 @@ layout(location = 1) out vec4 out_normal;
 layout(location = 2) out vec4 out_flux;
 void main() {
   if (masked_out(uv)) discard;  // the holes of an alpha mask reflect nothing
+  if (!gl_FrontFacing && face_emission.w > 0.5) discard;  // the twin triangle is this side's front
   vec3 n = normalize(face_normal);
   out_position = vec4(world, 1);
   out_normal = vec4(n, 0);

@@ -351,9 +351,11 @@ vec3 transfer(vec3 p, vec3 n) {
 
 void main() {
   if (masked_out(uv)) discard;
-  // Patches are one-sided: the back of a surface shows only what a double-sided emitter emits.
+  // Patches are one-sided: the back of a surface is black, unless it is double-sided (w = 1): then
+  // its twin (Scene::triangle_twin, the same surface wound the other way) shades this pixel.
   if (!gl_FrontFacing) {
-    color = vec4(face_emission.w > 0.5 ? face_emission.rgb : vec3(0), 1);
+    if (face_emission.w > 0.5) discard;
+    color = vec4(0, 0, 0, 1);
     return;
   }
   vec3 n = normalize(face_normal);

@@ -397,3 +397,56 @@ TEST_CASE("each material samples its own texture, with masks and textures of oth
   CHECK(px(24, 16).r == Approx(1.0f).epsilon(0.02));
   CHECK(px(24, 16).g == Approx(0.0f).margin(1e-3));
 }
+
+TEST_CASE("a double-sided quad lit from behind reflects from its back face the same as from its front", "[gl][double-sided]") {
+  // A 2 x 2 quad (albedo 0.5, double-sided as glTF's doubleSided) facing +z, lit straight on from one
+  // side at a time by a directional light of irradiance E and seen from that side: both sides show
+  // 0.5 E / pi, in the path tracer and the final pass, and each side has patches of its own lit by E.
+  Scene s;
+  const uint32_t m = test::add_material(s, glm::vec3(0.5f));
+  s.materials[m].double_sided = true;
+  add_quad(s, {-1, -1, 0}, {1, -1, 0}, {1, 1, 0}, {-1, 1, 0}, m);
+  s = test::finished(s);
+  REQUIRE(s.triangle_count() == 4);  // two triangles and their twins
+  const float e = 2.0f;
+  const double expected = 0.5 * e / M_PI;
+  for (float side : {1.0f, -1.0f}) {
+    CAPTURE(side);
+    Light l;
+    l.type = Light::Type::kDirectional;
+    l.direction = {0, 0, -side};
+    l.intensity = glm::vec3(e);
+    const test::DirectLight d = test::direct_light_cpu_and_gl(s, l, 64);
+    double lit_area = 0.0, dark_area = 0.0;
+    for (uint32_t i = 0; i < d.patches.size(); ++i) {
+      const bool facing = d.patches.normal[i].z * side > 0.99f;
+      CHECK(std::abs(d.patches.normal[i].z) > 0.99f);
+      (facing ? lit_area : dark_area) += d.patches.area[i];
+      CHECK(d.cpu[i].g == Approx(facing ? e : 0.0f).margin(1e-4));
+      CHECK(d.gpu[i].g == Approx(facing ? e : 0.0f).epsilon(0.01).margin(1e-3));
+    }
+    CHECK(lit_area == Approx(4.0).epsilon(1e-4));
+    CHECK(dark_area == Approx(4.0).epsilon(1e-4));
+    Camera cam;
+    cam.eye = {0, 0, 2.0f * side};
+    cam.target = {0, 0, 0};
+    cam.up = {0, 1, 0};
+    cam.yfov = glm::radians(40.0f);  // sees the quad only
+    RayScene rays(s);
+    PathTraceOptions o;
+    o.spp = 16;
+    const std::vector<float> pt = path_trace(s, rays, std::span<const Light>(&l, 1), cam, 32, 32, o);
+    double pt_mean = 0.0;
+    for (size_t k = 1; k < pt.size(); k += 3) pt_mean += pt[k] / double(pt.size() / 3);
+    CHECK(pt_mean == Approx(expected).epsilon(0.01));
+    Precomputed pre;
+    pre.patches = d.patches;
+    auto ctx = gl::create_context(gl::Backend::kOsmesa);
+    gl::Runtime rt(*ctx, s, pre);
+    rt.set_lights(std::span<const Light>(&l, 1));
+    const gl::Image img = rt.render(cam, 32, 32, std::vector<glm::vec3>(pre.patches.size(), glm::vec3(0.0f)));
+    double gl_mean = 0.0;
+    for (size_t k = 1; k < img.rgb.size(); k += 3) gl_mean += img.rgb[k] / double(img.rgb.size() / 3);
+    CHECK(gl_mean == Approx(expected).epsilon(0.01));
+  }
+}
