@@ -450,3 +450,71 @@ TEST_CASE("a double-sided quad lit from behind reflects from its back face the s
     CHECK(gl_mean == Approx(expected).epsilon(0.01));
   }
 }
+
+namespace {
+// The Cornell box (standard view) by the compressed radiosity pipeline at about 800 patches and by the
+// path tracer: the block error of the first against the second.
+double cornell_block_error(const Scene& s) {
+  SimplifyOptions so;
+  so.patch_budget = 800;
+  Precomputed d;
+  d.patches = simplify(s, so);
+  RayScene rays(s);
+  const FormFactors f = form_factors(d.patches, rays, {});
+  d.transport = compress(transport(f, d.patches, {}), d.patches, {});
+  d.emitter_irradiance = direct_from_emitters(f, d.patches);
+  d.sky_visibility = f.sky;
+  std::vector<glm::vec3> y(d.patches.size());
+  multiply(d.transport, d.emitter_irradiance, y);
+  for (size_t i = 0; i < y.size(); ++i) y[i] += d.emitter_irradiance[i];
+  Camera cam;
+  cam.eye = {0, 1, 6.8f};
+  cam.target = {0, 1, 0};
+  cam.up = {0, 1, 0};
+  cam.yfov = glm::radians(19.5f);
+  const int size = 64;
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, s, d);
+  const gl::Image img = rt.render(cam, size, size, y);
+  PathTraceOptions o;
+  o.spp = 256;
+  const std::vector<float> ref = path_trace(s, rays, {}, cam, size, size, o);
+  return image_error(img.rgb, ref, size, size).blocks;
+}
+}  // namespace
+
+TEST_CASE("the textured path tracer agrees with the textured radiosity image of a Cornell box as the untextured ones do",
+          "[gl][texture][pathtrace]") {
+  // CornellBox-Original with a two-colour checkerboard (4 x 4 squares: white and saturated blue) on
+  // its back wall, projected along z. The radiosity image takes the texture per pixel and each
+  // patch's albedo from the squares it covers; the path tracer takes it at every hit. Their block
+  // error stays at the untextured box's (measured here in the same run), within one point.
+  Scene plain = load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj");
+  Scene textured = plain;
+  Texture t;
+  t.width = t.height = 32;
+  for (int y = 0; y < 32; ++y)
+    for (int x = 0; x < 32; ++x) {
+      const bool white = ((x / 8) + (y / 8)) % 2 == 0;
+      t.rgba.insert(t.rgba.end(), {uint8_t(white ? 240 : 40), uint8_t(white ? 240 : 60), uint8_t(white ? 240 : 230), 255});
+    }
+  textured.textures = {t};
+  const Bounds& b = textured.bounds;
+  textured.texcoords.clear();
+  for (const glm::vec3& p : textured.positions)
+    textured.texcoords.push_back({(p.x - b.lo.x) / (b.hi.x - b.lo.x), (b.hi.y - p.y) / (b.hi.y - b.lo.y)});
+  bool found = false;
+  for (Material& m : textured.materials)
+    if (m.name == "backWall") {
+      m.albedo_factor = glm::vec3(1.0f);
+      m.albedo_texture = 0;
+      m.albedo = texture_mean(t);
+      found = true;
+    }
+  REQUIRE(found);
+  textured = test::finished(textured);
+  const double e_plain = cornell_block_error(plain), e_textured = cornell_block_error(textured);
+  CAPTURE(e_plain, e_textured);
+  CHECK(e_plain < 0.06);
+  CHECK(e_textured < e_plain + 0.01);
+}
