@@ -185,9 +185,6 @@ void finish_scene(Scene& scene, const std::string& file);
 // sRGB electro-optical transfer function (IEC 61966-2-1): display-encoded [0, 1] to linear.
 float srgb_to_linear(float v);
 
-// Mean colour of an image file in linear RGB (8-bit files are taken as sRGB-encoded and decoded
-// first). Uses OpenImageIO. Throws Error when the file cannot be read.
-glm::vec3 image_mean_linear(const std::string& path);
 // An image file as a material texture (OpenImageIO): 8-bit RGBA as Texture stores it. Throws Error
 // when the file cannot be read or holds more than kMaxTexturePixels texels.
 constexpr uint64_t kMaxTexturePixels = uint64_t(1) << 26;
