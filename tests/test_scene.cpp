@@ -355,3 +355,54 @@ TEST_CASE("a glTF scene's fingerprint covers the .gltf and its external buffer, 
   const Scene s = load_scene(write_file("fp-quad.gltf", json));
   CHECK(s.source_hash == source_hash_of({json, std::string(buf.begin(), buf.end())}));
 }
+
+TEST_CASE("a glTF with a data-URI PNG base colour texture, TEXCOORD_0 and a clamping sampler loads the texture", "[scene][texture]") {
+  // A 2 x 1 RGBA PNG (red opaque, blue half transparent) embedded as a data URI; the quad's uv run
+  // over it; the sampler clamps in s and mirrors in t; alphaMode MASK at 0.4 takes the alpha.
+  const std::string png = temp_path("embedded.png");
+  {
+    const uint8_t px[8] = {255, 0, 0, 255, 0, 0, 255, 128};
+    auto out = OIIO::ImageOutput::create(png);
+    REQUIRE(out);
+    REQUIRE(out->open(png, OIIO::ImageSpec(2, 1, 4, OIIO::TypeDesc::UINT8)));
+    REQUIRE(out->write_image(OIIO::TypeDesc::UINT8, px));
+    out->close();
+  }
+  std::ifstream in(png, std::ios::binary);
+  const std::vector<uint8_t> png_bytes((std::istreambuf_iterator<char>(in)), {});
+  std::vector<uint8_t> buf = quad_buffer();
+  const float uv[8] = {0, 0, 1, 0, 1, 1, 0, 1};
+  const size_t uv_at = buf.size();
+  buf.resize(uv_at + sizeof uv);
+  std::memcpy(buf.data() + uv_at, uv, sizeof uv);
+  std::string json = quad_gltf("data:application/octet-stream;base64," + base64(buf), buf.size());
+  auto replace = [&](const std::string& from, const std::string& to) {
+    const size_t at = json.find(from);
+    REQUIRE(at != std::string::npos);
+    json.replace(at, from.size(), to);
+  };
+  replace(R"("attributes": {"POSITION": 0})", R"("attributes": {"POSITION": 0, "TEXCOORD_0": 2})");
+  replace(R"("baseColorFactor": [0.5, 0.25, 1.0, 1.0]})",
+          R"("baseColorFactor": [0.5, 0.25, 1.0, 1.0], "baseColorTexture": {"index": 0}}, "alphaMode": "MASK", "alphaCutoff": 0.4)");
+  replace(R"("asset": {"version": "2.0"},)",
+          R"("asset": {"version": "2.0"}, "images": [{"uri": "data:image/png;base64,)" + base64(png_bytes) +
+              R"("}], "samplers": [{"wrapS": 33071, "wrapT": 33648}], "textures": [{"source": 0, "sampler": 0}],)");
+  // The third accessor and view: TEXCOORD_0 after the positions and indices.
+  replace(R"("type": "SCALAR"})", R"("type": "SCALAR"}, {"bufferView": 2, "componentType": 5126, "count": 4, "type": "VEC2"})");
+  replace(R"({"buffer": 0, "byteOffset": 48, "byteLength": 12}])",
+          R"({"buffer": 0, "byteOffset": 48, "byteLength": 12}, {"buffer": 0, "byteOffset": 60, "byteLength": 32}])");
+  CAPTURE(json);
+  const Scene s = load_scene(write_file("embedded.gltf", json));
+  REQUIRE(s.textures.size() == 1);
+  const Texture& t = s.textures[0];
+  CHECK((t.width == 2 && t.height == 1));
+  CHECK(t.wrap_s == Texture::Wrap::kClamp);
+  CHECK(t.wrap_t == Texture::Wrap::kMirror);
+  CHECK(std::vector<uint8_t>(t.rgba.begin(), t.rgba.end()) == std::vector<uint8_t>{255, 0, 0, 255, 0, 0, 255, 128});
+  const Material& m = s.materials[0];
+  CHECK(m.albedo_texture == 0);
+  CHECK(m.masked);
+  CHECK(m.alpha_cutoff == Approx(0.4f));
+  REQUIRE(s.texcoords.size() == s.positions.size());
+  CHECK(s.texcoords[2] == glm::vec2(1.0f, 1.0f));
+}
