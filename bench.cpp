@@ -1,9 +1,11 @@
 // bench.cpp - `radiosity bench ...`: the stage benchmarks (form factors, compression, the per-frame
 // product) and where methods fail (stability). Figures in RESULTS.md come from here.
+#include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <array>
 #include <cmath>
 #include <cstdio>
@@ -387,6 +389,97 @@ int cmd_bench_matvec(const Args& args) {
   std::printf("ratios (same run): classic 8 bounces / compressed CPU = %.2f, classic 1 bounce / compressed CPU = %.2f,\n"
               "                   compressed GL / compressed CPU = %.2f, lighting memory classic F / compressed S = %.2f\n",
               t_classic[2] / t_cpu, t_classic[0] / t_cpu, t_gl / t_cpu, bytes_f / bytes_c);
+  return 0;
+}
+
+// ---- radiosity bench frame: one relight, part by part, against the memory limit ----
+
+namespace {
+// Seconds of `fn` over `reps` runs (after one warm-up), sorted: [0] fastest, [size/2] median.
+template <class Fn>
+std::vector<double> spread_seconds(int reps, Fn&& fn) {
+  fn();
+  std::vector<double> t;
+  for (int r = 0; r < reps; ++r) {
+    const auto t0 = Clock::now();
+    fn();
+    t.push_back(seconds_since(t0));
+  }
+  std::sort(t.begin(), t.end());
+  return t;
+}
+}  // namespace
+
+int cmd_bench_frame(const Args& args) {
+  if (args.positional.size() != 1) throw Error("bench frame needs SCENE");
+  Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  const std::vector<uint32_t> counts = patch_counts(args, {1000, 4000, 8000});
+  const int reps = int(args.integer("spp", 15, 3, 1000));  // --spp: repetitions per figure
+  // The moving light of a relight: a point light in the upper middle of the bounds (as bench matvec).
+  Light light;
+  light.position = scene.bounds.lo + glm::vec3(0.5f, 0.8f, 0.5f) * scene.bounds.extent();
+  light.intensity = glm::vec3(1.0f);
+  RayScene rays(scene);
+  auto ctx = gl::create_context(args.has("gl") && args.options.at("gl") == "egl" ? gl::Backend::kEgl : gl::Backend::kOsmesa);
+  std::printf("scene %s, %d threads, %d runs per figure, GL %s\n", scene.source.c_str(), tbb::this_task_arena::max_concurrency(), reps,
+              ctx->renderer().c_str());
+  std::printf("%7s | %-24s %-24s %-24s %-24s | %-22s %-24s | %8s %10s %10s\n", "patches", "direct light GL ms", "direct light CPU ms",
+              "compressed S x ms", "rest ms", "memory read ms", "8 classic bounces ms", "S MB", "S x/memory", "8 bounces/S x");
+  for (uint32_t count : counts) {
+    PrecomputeSettings ps = precompute_settings(args);
+    ps.so.patch_budget = count;
+    ps.so.progress = ps.fo.progress = ps.to.progress = ps.co.progress = false;
+    Precomputed d;
+    d.patches = simplify(scene, ps.so);
+    const FormFactors f = form_factors(d.patches, rays, ps.fo);
+    d.transport = compress(transport(f, d.patches, ps.to), d.patches, ps.co);
+    d.emitter_irradiance = direct_from_emitters(f, d.patches);
+    d.sky_visibility = f.sky;
+    const uint32_t n = uint32_t(d.patches.size());
+    gl::Runtime rt(*ctx, scene, d);
+    std::vector<glm::vec3> x, y(n), patch_light(n);
+    const std::vector<glm::vec3> fixed = fixed_irradiance(d, glm::vec3(0.0f));
+    // Direct light on the patches: the shadow map of the light's new position, then the patches'
+    // sample points (GL); or Embree shadow rays from the same points (CPU).
+    const std::vector<double> t_gl = spread_seconds(reps, [&] {
+      rt.set_lights(std::span<const Light>(&light, 1));
+      x = rt.direct_light();
+    });
+    const std::vector<double> t_cpu = spread_seconds(reps, [&] { x = direct_from_lights(d.patches, rays, std::span<const Light>(&light, 1)); });
+    for (uint32_t i = 0; i < n; ++i) x[i] += fixed[i];
+    const std::vector<double> t_mv = spread_seconds(reps, [&] { multiply(d.transport, x, y); });
+    // The rest of the lighting data the final pass needs: fixed + indirect per patch, uploaded.
+    const std::vector<double> t_rest = spread_seconds(reps, [&] {
+      for (uint32_t i = 0; i < n; ++i) patch_light[i] = fixed[i] + y[i];
+    });
+    // The memory limit of the product: one streaming read of as many bytes as the compressed S
+    // (blocks, outliers, permutation, factors), in this process, all threads.
+    const CompressedTransport& c = d.transport;
+    const size_t bytes = c.block_bytes() + c.outlier_bytes() + c.permutation_bytes() + c.row_scale_bytes();
+    std::vector<uint64_t> stream(bytes / 8 + 1, 1);
+    std::atomic<uint64_t> sink{0};
+    const std::vector<double> t_mem = spread_seconds(reps, [&] {
+      tbb::parallel_for(tbb::blocked_range<size_t>(0, stream.size(), 1 << 16), [&](const tbb::blocked_range<size_t>& r) {
+        uint64_t acc = 0;
+        for (size_t k = r.begin(); k < r.end(); ++k) acc += stream[k];
+        sink += acc;
+      });
+    });
+    const std::vector<double> t_classic = spread_seconds(std::max(3, reps / 5), [&] { classic_bounces(f, d.patches, x, 8); });
+    auto fmt = [](const std::vector<double>& t) {
+      char b[64];
+      std::snprintf(b, sizeof b, "%.3f (%.3f-%.3f)", 1e3 * t[t.size() / 2], 1e3 * t.front(), 1e3 * t.back());
+      return std::string(b);
+    };
+    const double mv = t_mv[t_mv.size() / 2];
+    std::printf("%7u | %-24s %-24s %-24s %-24s | %-22s %-24s | %8.1f %10.2f %10.1f\n", n, fmt(t_gl).c_str(), fmt(t_cpu).c_str(),
+                fmt(t_mv).c_str(), fmt(t_rest).c_str(), fmt(t_mem).c_str(), fmt(t_classic).c_str(), double(bytes) * 1e-6,
+                mv / t_mem[t_mem.size() / 2], t_classic[t_classic.size() / 2] / mv);
+    std::fflush(stdout);
+    (void)sink.load();
+  }
+  std::printf("(median (fastest-slowest) of the runs; memory read: a streaming read of S's bytes in this process)\n");
   return 0;
 }
 

@@ -148,6 +148,7 @@ int cmd_bench_precompute(const Args& args);
 int cmd_bench_formfactors(const Args& args);
 int cmd_bench_compression(const Args& args);
 int cmd_bench_matvec(const Args& args);
+int cmd_bench_frame(const Args& args);
 int cmd_bench_stability(const Args& args);
 
 }  // namespace radiosity::cli

@@ -59,6 +59,7 @@ const char* kUsage =
     "  radiosity export-dds FILE.radz OUT.dds            the BC1 blocks as a standard DXT1 DDS texture\n"
     "  radiosity multiply FILE.radz X.f32 Y.f32          y = S x, x and y n x 3 little-endian floats (RADZ.md)\n"
     "  radiosity bench matvec SCENE [--patches N] [--gl osmesa|egl]\n"
+    "  radiosity bench frame SCENE [--counts 1000,4000,8000] [--spp RUNS]  one relight part by part, vs memory\n"
     "  radiosity bench stability [--spp N]                 where methods fail: albedo, thin wall, patch counts\n"
     "                                                    per-frame S x: compressed CPU/GL, dense, classic\n"
     "SCENE is .obj (+.mtl), .gltf or .glb. --patches 0 (default) picks the count from the scene.\n";
@@ -236,11 +237,26 @@ int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings&
   auto ctx = gl::create_context(r.backend);
   gl::Runtime rt(*ctx, scene, d);
   stats.time("gl_setup", seconds_since(t0));
-  // Per frame: shadow maps -> direct light on patches -> S x -> transfer and final image.
+  // Per frame: shadow maps -> direct light on patches -> S x -> transfer and final image. On a
+  // software rasteriser (llvmpipe) the patches' direct light is cheaper by Embree shadow rays from the
+  // same sample points (`radiosity bench frame`: 1.4 ms against 13 ms at 8k Cornell patches, 4.3 ms
+  // against 108 ms on Sponza at 3.9k); the shadow maps still serve the final image's per-pixel light.
+  // A real GPU keeps the GL pass. The two agree within 1% (test_gl.cpp, the occluder test).
+  const bool cpu_direct = ctx->renderer().find("llvmpipe") != std::string::npos && !lights.empty();
+  std::unique_ptr<RayScene> rays;
+  if (cpu_direct) {
+    auto tr = Clock::now();
+    rays = std::make_unique<RayScene>(scene);
+    stats.time("ray_scene", seconds_since(tr));
+  }
   auto t1 = Clock::now();
   rt.set_lights(lights);
-  std::vector<glm::vec3> x = lights.empty() ? std::vector<glm::vec3>(d.patches.size(), glm::vec3(0.0f)) : rt.direct_light();
-  stats.time("direct_light", seconds_since(t1));
+  stats.time("shadow_maps", seconds_since(t1));
+  auto t1b = Clock::now();
+  std::vector<glm::vec3> x = lights.empty() ? std::vector<glm::vec3>(d.patches.size(), glm::vec3(0.0f))
+                             : cpu_direct   ? direct_from_lights(d.patches, *rays, lights)
+                                            : rt.direct_light();
+  stats.time(cpu_direct ? "direct_light_cpu" : "direct_light_gl", seconds_since(t1b));
   // The fixed direct light (emitters, sky) joins the lights' before the product: S bounces it all.
   const std::vector<glm::vec3> fixed = fixed_irradiance(d, r.sky);
   for (size_t i = 0; i < x.size(); ++i) x[i] += fixed[i];
@@ -494,8 +510,9 @@ int run(int argc, char** argv) {
     if (stage == "formfactors") return cmd_bench_formfactors(args);
     if (stage == "compression") return cmd_bench_compression(args);
     if (stage == "matvec") return cmd_bench_matvec(args);
+    if (stage == "frame") return cmd_bench_frame(args);
     if (stage == "stability") return cmd_bench_stability(args);
-    throw Error("unknown bench stage '" + stage + "' (expected simplify, precompute, formfactors, compression, matvec or stability)");
+    throw Error("unknown bench stage '" + stage + "' (expected simplify, precompute, formfactors, compression, matvec, frame or stability)");
   }
   if (cmd == "render") return cmd_render(argc - 2, argv + 2);
   if (cmd == "diff") return cmd_diff(Args(argc - 2, argv + 2, {"cap"}));
