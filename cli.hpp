@@ -60,7 +60,15 @@ struct Args {
 struct Stats {
   std::vector<std::pair<std::string, double>> seconds;
   std::vector<std::pair<std::string, double>> bytes;
-  void time(const std::string& k, double v) { seconds.push_back({k, v}); }
+  // A key set again (a part of every frame of --frames) keeps its place and takes the last value.
+  void time(const std::string& k, double v) {
+    for (auto& [key, value] : seconds)
+      if (key == k) {
+        value = v;
+        return;
+      }
+    seconds.push_back({k, v});
+  }
   void size(const std::string& k, double v) { bytes.push_back({k, v}); }
   void write(const std::string& path) const {
     std::string j = "{\n  \"seconds\": {";
@@ -88,6 +96,7 @@ struct RenderSettings {
   uint32_t spp = 64;
   uint64_t seed = 1;
   glm::vec3 sky{0.0f};  // --sky: uniform radiance of the directions that leave the scene
+  uint32_t frames = 1;  // --frames: the lights orbit once over this many frames
   // The per-frame baselines.
   gl::LpvOptions lpv;
   uint32_t emitter_samples = 16;  // LPV: the emitters as this many cosine lights (shadow maps, RSMs)

@@ -1,5 +1,6 @@
 // main.cpp - the radiosity command line: parses arguments, runs stages from radiosity.hpp, prints
 // figures. Every failure ends here as one "radiosity: error: ..." line and exit status 1.
+#include <glm/gtc/matrix_transform.hpp>
 #include <tbb/global_control.h>
 #include <tbb/info.h>
 #include <tbb/task_arena.h>
@@ -34,6 +35,7 @@ const char* kUsage =
     "                directional:DX,DY,DZ:R,G,B (repeatable; degrees; see README for units)\n"
     "                --camera EX,EY,EZ,TX,TY,TZ --fov DEGREES --size WxH --exposure EV\n"
     "                --sky R,G,B (uniform sky radiance beyond the scene, default 0)\n"
+    "                --frames N (radiosity: the lights orbit the vertical axis over N frames; OUT with %d: every frame)\n"
     "                --gl osmesa|egl --matvec cpu|gl --bake OUT.glb --stats FILE.json --quiet\n"
     "                --method radiosity|dense|classic|pathtrace|lpv|vpl [--bounces K] [--spp N] [--seed S]\n"
     "                (--matvec gl also runs classic's bounces in the GL pass)\n"
@@ -249,32 +251,61 @@ int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings&
     rays = std::make_unique<RayScene>(scene);
     stats.time("ray_scene", seconds_since(tr));
   }
-  auto t1 = Clock::now();
-  rt.set_lights(lights);
-  stats.time("shadow_maps", seconds_since(t1));
-  auto t1b = Clock::now();
-  std::vector<glm::vec3> x = lights.empty() ? std::vector<glm::vec3>(d.patches.size(), glm::vec3(0.0f))
-                             : cpu_direct   ? direct_from_lights(d.patches, *rays, lights)
-                                            : rt.direct_light();
-  stats.time(cpu_direct ? "direct_light_cpu" : "direct_light_gl", seconds_since(t1b));
-  // The fixed direct light (emitters, sky) joins the lights' before the product: S bounces it all.
-  const std::vector<glm::vec3> fixed = fixed_irradiance(d, r.sky);
-  for (size_t i = 0; i < x.size(); ++i) x[i] += fixed[i];
-  auto t2 = Clock::now();
-  std::vector<glm::vec3> indirect(x.size());
-  if (indirect_of) indirect = indirect_of(x, rt);
-  else if (r.matvec_gl) indirect = rt.multiply(x);
-  else multiply(d.transport, x, indirect);
-  stats.time(indirect_of ? "indirect" : r.matvec_gl ? "matvec_gl" : "matvec_cpu", seconds_since(t2));
-  // What the transfer carries to each pixel: the emitters' direct light and all indirect light (the
-  // lights' direct light is evaluated per pixel with the shadow maps instead).
-  std::vector<glm::vec3> patch_light(x.size());
-  for (size_t i = 0; i < x.size(); ++i) patch_light[i] = fixed[i] + indirect[i];
-  auto t3 = Clock::now();
-  const Camera cam = choose_camera(scene, r);
-  const gl::Image img = rt.render(cam, r.width, r.height, patch_light);
-  stats.time("final_image", seconds_since(t3));
-  write_image(out, img.width, img.height, img.rgb, r.exposure);
+  // --frames N: the punctual lights orbit the bounds' vertical axis, one turn over the N frames
+  // (frame 0 is the scene as given); everything that does not depend on the lights is reused.
+  const glm::vec3 pivot = 0.5f * (scene.bounds.lo + scene.bounds.hi);
+  const std::vector<Light> base_lights = lights;
+  const std::vector<glm::vec3> fixed = fixed_irradiance(d, r.sky);  // emitters and sky: the same every frame
+  std::vector<glm::vec3> x, indirect;
+  gl::Image img;
+  std::vector<double> frame_seconds;
+  for (uint32_t frame = 0; frame < r.frames; ++frame) {
+    const float angle = 2.0f * float(M_PI) * float(frame) / float(r.frames);
+    const glm::mat3 turn = glm::mat3(glm::rotate(glm::mat4(1.0f), angle, glm::vec3(0, 1, 0)));
+    for (size_t k = 0; k < lights.size(); ++k) {
+      lights[k].position = pivot + turn * (base_lights[k].position - pivot);
+      lights[k].direction = turn * base_lights[k].direction;
+    }
+    const auto frame_start = Clock::now();
+    auto t1 = Clock::now();
+    rt.set_lights(lights);
+    stats.time("shadow_maps", seconds_since(t1));
+    auto t1b = Clock::now();
+    x = lights.empty() ? std::vector<glm::vec3>(d.patches.size(), glm::vec3(0.0f))
+        : cpu_direct   ? direct_from_lights(d.patches, *rays, lights)
+                       : rt.direct_light();
+    stats.time(cpu_direct ? "direct_light_cpu" : "direct_light_gl", seconds_since(t1b));
+    // The fixed direct light (emitters, sky) joins the lights' before the product: S bounces it all.
+    for (size_t i = 0; i < x.size(); ++i) x[i] += fixed[i];
+    auto t2 = Clock::now();
+    indirect.assign(x.size(), glm::vec3(0.0f));
+    if (indirect_of) indirect = indirect_of(x, rt);
+    else if (r.matvec_gl) indirect = rt.multiply(x);
+    else multiply(d.transport, x, indirect);
+    stats.time(indirect_of ? "indirect" : r.matvec_gl ? "matvec_gl" : "matvec_cpu", seconds_since(t2));
+    // What the transfer carries to each pixel: the emitters' direct light and all indirect light (the
+    // lights' direct light is evaluated per pixel with the shadow maps instead).
+    std::vector<glm::vec3> patch_light(x.size());
+    for (size_t i = 0; i < x.size(); ++i) patch_light[i] = fixed[i] + indirect[i];
+    auto t3 = Clock::now();
+    const Camera cam = choose_camera(scene, r);
+    img = rt.render(cam, r.width, r.height, patch_light);
+    stats.time("final_image", seconds_since(t3));
+    frame_seconds.push_back(seconds_since(frame_start));
+    if (const size_t at = out.find("%d"); at != std::string::npos) {  // every frame, %d -> its number
+      write_image(out.substr(0, at) + std::to_string(frame) + out.substr(at + 2), img.width, img.height, img.rgb, r.exposure);
+    } else if (frame + 1 == r.frames) {
+      write_image(out, img.width, img.height, img.rgb, r.exposure);
+    }
+  }
+  if (r.frames > 1) {
+    // One figure per part: the median over the frames (stats.time keeps the last frame's values).
+    std::vector<double> sorted = frame_seconds;
+    std::sort(sorted.begin(), sorted.end());
+    stats.time("frame_median", sorted[sorted.size() / 2]);
+    stats.time("frame_fastest", sorted.front());
+    stats.time("frame_slowest", sorted.back());
+  }
   if (!r.bake.empty()) {
     // Per corner: emission + albedo / pi (all patch irradiance, lights' direct light included).
     std::vector<glm::vec3> total(x.size());
@@ -296,8 +327,9 @@ int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings&
   stats.size("textures_rgba8", double(scene.texture_bytes()));  // in memory; on the GPU, plus a third for mipmaps
   if (!r.stats.empty()) stats.write(r.stats);
   if (!r.quiet) {
-    std::printf("rendered %s (%dx%d) with %zu light(s), %s, on %s\n", out.c_str(), img.width, img.height, lights.size(),
-                r.method.c_str(), ctx->renderer().c_str());
+    std::printf("rendered %s (%dx%d%s) with %zu light(s), %s, on %s\n", out.c_str(), img.width, img.height,
+                r.frames > 1 ? (", " + std::to_string(r.frames) + " frames").c_str() : "", lights.size(), r.method.c_str(),
+                ctx->renderer().c_str());
     for (const auto& [k, v] : stats.seconds) std::printf("  %-14s %.3f s\n", k.c_str(), v);
   }
   return 0;

@@ -185,6 +185,7 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
         r.method != "vpl")
       throw Error("--method must be radiosity, dense, classic, pathtrace, lpv or vpl, got '" + r.method + "'");
   }
+  r.frames = uint32_t(args.integer("frames", 1, 1, 100000));
   r.spp = uint32_t(args.integer("spp", r.method == "vpl" ? r.vpl.spp : 64, 1, 65536));
   r.seed = args.integer("seed", 1, 0, UINT64_MAX);
   r.lpv.grid = int(args.integer("lpv-grid", uint64_t(r.lpv.grid), 2, 128));
@@ -232,7 +233,7 @@ std::vector<std::string> take_lights(int& argc, char** argv) {
 
 const std::vector<std::string> kRenderOptions = {"light", "camera", "fov", "size", "exposure", "gl", "matvec", "bake", "stats", "quiet",
                                                  "method", "spp", "sky", "lpv-grid", "lpv-iterations", "lpv-rsm", "lpv-occlusion",
-                                                 "emitter-samples", "vpls", "vpl-clamp"};
+                                                 "emitter-samples", "vpls", "vpl-clamp", "frames"};
 const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder"};
 
 }  // namespace radiosity::cli

@@ -59,5 +59,12 @@ expect_error bad-size "--size" "$bin" render "$scene" "$tmp/a.radz" "$tmp/f.png"
 expect_error bad-gl "--gl must be" "$bin" render "$scene" "$tmp/a.radz" "$tmp/g.png" --gl vulkan
 expect_error bad-ext "must end in .png or .exr" "$bin" render "$scene" "$tmp/a.radz" "$tmp/h.jpg"
 expect_error bad-camera "eye and target" "$bin" render "$scene" "$tmp/a.radz" "$tmp/i.png" --camera 1,1,1,1,1,1
-for f in b.png c.png d.png e.png f.png g.png h.jpg i.png j.png j.glb; do [ -e "$tmp/$f" ] && { echo "FAIL: $f was written"; fail=1; }; done
+# --frames: the lights orbit; with %d in the name every frame is written, the frame times in --stats.
+"$bin" render "$scene" "$tmp/a.radz" "$tmp/fr_%d.png" "${view[@]:0:6}" --light point:0.5,1.5,0.3:1,1,1 --frames 3 \
+  --stats "$tmp/fr.json" --quiet || { echo "FAIL: --frames"; fail=1; }
+for k in 0 1 2; do [ -s "$tmp/fr_$k.png" ] || { echo "FAIL: --frames did not write frame $k"; fail=1; }; done
+grep -q '"frame_median"' "$tmp/fr.json" || { echo "FAIL: --frames lacks frame_median in --stats"; fail=1; }
+cmp -s "$tmp/fr_0.png" "$tmp/fr_1.png" && { echo "FAIL: the light did not move between frames"; fail=1; }
+expect_error bad-frames "--frames" "$bin" render "$scene" "$tmp/a.radz" "$tmp/k.png" --frames 0
+for f in b.png c.png d.png e.png f.png g.png h.jpg i.png j.png j.glb k.png; do [ -e "$tmp/$f" ] && { echo "FAIL: $f was written"; fail=1; }; done
 exit $fail
