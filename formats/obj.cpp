@@ -191,45 +191,45 @@ Scene load_obj(const std::string& path) {
 
   // Materials: Kd x mean(map_Kd) is the albedo, Ke the emitted radiance (REFERENCE.md units). A
   // texture that is read enters the SourceHash after the MTL files, in material order.
-  std::map<std::string, int> texture_of;  // a file named by several materials is read once
+  // A material's image (map_Kd, map_d) by file name: read once however many materials name it, and
+  // entered in the SourceHash at each naming, in material order (RADZ.md, FPRT); -1 with a warning
+  // when it cannot be read.
+  std::map<std::string, int> texture_of;
+  auto texture = [&](const std::string& file, const char* what, const std::string& material) -> int {
+    const std::string tex = (dir / file).string();
+    try {
+      auto known = texture_of.find(tex);
+      if (known == texture_of.end()) {
+        scene.textures.push_back(read_texture(tex));
+        known = texture_of.emplace(tex, int(scene.textures.size()) - 1).first;
+      }
+      if (const std::optional<std::string> bytes = file_bytes(tex)) hash.add_file(as_bytes(*bytes));
+      return known->second;
+    } catch (const Error& e) {
+      scene.warnings.push_back(std::string(e.what()) + " (" + what + " of '" + material + "' ignored)");
+      return -1;
+    }
+  };
   for (const tinyobj::material_t& m : materials) {
     Material mat;
     mat.name = m.name;
     mat.albedo = mat.albedo_factor = {m.diffuse[0], m.diffuse[1], m.diffuse[2]};
     mat.emission = {m.emission[0], m.emission[1], m.emission[2]};
     if (!m.diffuse_texname.empty()) {
-      const std::string tex = (dir / m.diffuse_texname).string();
-      try {
-        auto known = texture_of.find(tex);
-        if (known == texture_of.end()) {
-          scene.textures.push_back(read_texture(tex));
-          known = texture_of.emplace(tex, int(scene.textures.size()) - 1).first;
-        }
-        mat.albedo_texture = known->second;
-        mat.albedo = mat.albedo_factor * texture_mean(scene.textures[size_t(known->second)]);
-        if (const std::optional<std::string> bytes = file_bytes(tex)) hash.add_file(as_bytes(*bytes));
-      } catch (const Error& e) {
-        scene.warnings.push_back(std::string(e.what()) + " (map_Kd of '" + m.name + "' ignored)");
+      if (const int t = texture(m.diffuse_texname, "map_Kd", m.name); t >= 0) {
+        mat.albedo_texture = t;
+        mat.albedo = mat.albedo_factor * texture_mean(scene.textures[size_t(t)]);
       }
     }
     // map_d: an alpha mask (the image's alpha, or a grey image's value) kept where >= 0.5.
     if (!m.alpha_texname.empty()) {
-      const std::string tex = (dir / m.alpha_texname).string();
-      try {
-        auto known = texture_of.find(tex);
-        if (known == texture_of.end()) {
-          scene.textures.push_back(read_texture(tex));
-          known = texture_of.emplace(tex, int(scene.textures.size()) - 1).first;
-          if (const std::optional<std::string> bytes = file_bytes(tex)) hash.add_file(as_bytes(*bytes));
-        }
-        const Texture& t = scene.textures[size_t(known->second)];
+      if (const int t = texture(m.alpha_texname, "map_d", m.name); t >= 0) {
+        const Texture& tex = scene.textures[size_t(t)];
         bool has_alpha = false;
-        for (size_t i = 3; i < t.rgba.size() && !has_alpha; i += 4) has_alpha = t.rgba[i] != 255;
+        for (size_t k = 3; k < tex.rgba.size() && !has_alpha; k += 4) has_alpha = tex.rgba[k] != 255;
         mat.masked = true;
-        mat.alpha_texture = known->second;
+        mat.alpha_texture = t;
         mat.alpha_channel = has_alpha ? 3 : 0;
-      } catch (const Error& e) {
-        scene.warnings.push_back(std::string(e.what()) + " (map_d of '" + m.name + "' ignored)");
       }
     }
     // What the method does not model: one line per material, which is then diffuse with its Kd.

@@ -203,6 +203,31 @@ TEST_CASE("furnace: a camera inside a closed box of albedo rho and emission Ke s
   CHECK(worst < 0.02);
 }
 
+namespace {
+// The mean of one channel of a linear RGB image.
+double mean_channel(const std::vector<float>& rgb, int channel) {
+  double sum = 0.0;
+  for (size_t k = size_t(channel); k < rgb.size(); k += 3) sum += rgb[k];
+  return sum / double(rgb.size() / 3);
+}
+// The path tracer's and the GL final pass's images of a scene under one light with no patch light
+// (scenes whose indirect light is zero), `spp` samples per pixel for the first; a square `size`.
+std::pair<std::vector<float>, std::vector<float>> pathtraced_and_gl(const Scene& s, const Patches& patches, const Light& l,
+                                                                    const Camera& cam, int size, uint32_t spp) {
+  RayScene rays(s);
+  PathTraceOptions o;
+  o.spp = spp;
+  std::vector<float> pt = path_trace(s, rays, std::span<const Light>(&l, 1), cam, size, size, o);
+  Precomputed pre;
+  pre.patches = patches;
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, s, pre);
+  rt.set_lights(std::span<const Light>(&l, 1));
+  gl::Image img = rt.render(cam, size, size, std::vector<glm::vec3>(patches.size(), glm::vec3(0.0f)));
+  return {std::move(pt), std::move(img.rgb)};
+}
+}  // namespace
+
 TEST_CASE("a checkerboard texture on a quad is reproduced per pixel under uniform light", "[gl][texture]") {
   // A 2 x 2 quad facing +z with an 8 x 8 texture of 2 x 2 squares (4 x 4 texels each) in two colours,
   // lit by a directional light along -z of irradiance E: every pixel is albedo x E / pi (one quad has
@@ -335,22 +360,9 @@ TEST_CASE("an alpha-masked plate over a lit floor lets through its hole fraction
   cam.up = {0, 1, 0};
   cam.yfov = glm::radians(90.0f);
   const double expected = 0.5 * h * e / M_PI;
-  RayScene rays(s);
-  PathTraceOptions o;
-  o.spp = 64;
-  const std::vector<float> pt = path_trace(s, rays, std::span<const Light>(&l, 1), cam, 48, 48, o);
-  double pt_mean = 0.0;
-  for (size_t k = 1; k < pt.size(); k += 3) pt_mean += pt[k] / double(pt.size() / 3);
-  CHECK(pt_mean == Approx(expected).epsilon(0.03));
-  Precomputed pre;
-  pre.patches = d.patches;
-  auto ctx = gl::create_context(gl::Backend::kOsmesa);
-  gl::Runtime rt(*ctx, s, pre);
-  rt.set_lights(std::span<const Light>(&l, 1));
-  const gl::Image img = rt.render(cam, 48, 48, std::vector<glm::vec3>(pre.patches.size(), glm::vec3(0.0f)));
-  double gl_mean = 0.0;
-  for (size_t k = 1; k < img.rgb.size(); k += 3) gl_mean += img.rgb[k] / double(img.rgb.size() / 3);
-  CHECK(gl_mean == Approx(expected).epsilon(0.03));
+  const auto [pt, gl_image] = pathtraced_and_gl(s, d.patches, l, cam, 48, 64);
+  CHECK(mean_channel(pt, 1) == Approx(expected).epsilon(0.03));
+  CHECK(mean_channel(gl_image, 1) == Approx(expected).epsilon(0.03));
 }
 
 TEST_CASE("each material samples its own texture, with masks and textures of other materials present", "[gl][texture]") {
@@ -432,22 +444,9 @@ TEST_CASE("a double-sided quad lit from behind reflects from its back face the s
     cam.target = {0, 0, 0};
     cam.up = {0, 1, 0};
     cam.yfov = glm::radians(40.0f);  // sees the quad only
-    RayScene rays(s);
-    PathTraceOptions o;
-    o.spp = 16;
-    const std::vector<float> pt = path_trace(s, rays, std::span<const Light>(&l, 1), cam, 32, 32, o);
-    double pt_mean = 0.0;
-    for (size_t k = 1; k < pt.size(); k += 3) pt_mean += pt[k] / double(pt.size() / 3);
-    CHECK(pt_mean == Approx(expected).epsilon(0.01));
-    Precomputed pre;
-    pre.patches = d.patches;
-    auto ctx = gl::create_context(gl::Backend::kOsmesa);
-    gl::Runtime rt(*ctx, s, pre);
-    rt.set_lights(std::span<const Light>(&l, 1));
-    const gl::Image img = rt.render(cam, 32, 32, std::vector<glm::vec3>(pre.patches.size(), glm::vec3(0.0f)));
-    double gl_mean = 0.0;
-    for (size_t k = 1; k < img.rgb.size(); k += 3) gl_mean += img.rgb[k] / double(img.rgb.size() / 3);
-    CHECK(gl_mean == Approx(expected).epsilon(0.01));
+    const auto [pt, gl_image] = pathtraced_and_gl(s, d.patches, l, cam, 32, 16);
+    CHECK(mean_channel(pt, 1) == Approx(expected).epsilon(0.01));
+    CHECK(mean_channel(gl_image, 1) == Approx(expected).epsilon(0.01));
   }
 }
 

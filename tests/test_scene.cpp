@@ -406,3 +406,24 @@ TEST_CASE("a glTF with a data-URI PNG base colour texture, TEXCOORD_0 and a clam
   REQUIRE(s.texcoords.size() == s.positions.size());
   CHECK(s.texcoords[2] == glm::vec2(1.0f, 1.0f));
 }
+
+TEST_CASE("an OBJ map_d of a grey image masks where it is below one half", "[scene][texture][mask]") {
+  // A 2 x 1 grey PNG: black (a hole) then white; the triangle's uv put u = 0.25 on the black texel.
+  const std::string png = temp_path("mask.png");
+  {
+    const uint8_t px[2] = {0, 255};
+    auto out = OIIO::ImageOutput::create(png);
+    REQUIRE(out);
+    REQUIRE(out->open(png, OIIO::ImageSpec(2, 1, 1, OIIO::TypeDesc::UINT8)));
+    REQUIRE(out->write_image(OIIO::TypeDesc::UINT8, px));
+    out->close();
+  }
+  write_file("mask.mtl", "newmtl leaf\nKd 0.5 0.5 0.5\nmap_d mask.png\n");
+  const Scene s = load_scene(write_file("mask.obj", "mtllib mask.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\n"
+                                                    "usemtl leaf\nf 1/1 2/2 3/3\n"));
+  REQUIRE(s.materials.size() == 1);
+  CHECK(s.materials[0].masked);
+  CHECK(s.materials[0].alpha_channel == 0);  // no alpha channel: the grey value
+  CHECK_FALSE(s.covered_at(0, 0.1f, 0.1f));  // u = 0.1: the black texel's side
+  CHECK(s.covered_at(0, 0.9f, 0.05f));       // u = 0.9: the white one
+}
