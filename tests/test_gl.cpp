@@ -210,6 +210,21 @@ double mean_channel(const std::vector<float>& rgb, int channel) {
   for (size_t k = size_t(channel); k < rgb.size(); k += 3) sum += rgb[k];
   return sum / double(rgb.size() / 3);
 }
+// The GL final pass's image of a scene under one light with no patch light (rows top to bottom).
+std::vector<float> gl_lit_image(const Scene& s, const Patches& patches, const Light& l, const Camera& cam, int size) {
+  Precomputed pre;
+  pre.patches = patches;
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime rt(*ctx, s, pre);
+  rt.set_lights(std::span<const Light>(&l, 1));
+  return rt.render(cam, size, size, std::vector<glm::vec3>(patches.size(), glm::vec3(0.0f))).rgb;
+}
+// The same at 16 patches.
+std::vector<float> gl_lit_image(const Scene& s, const Light& l, const Camera& cam, int size) {
+  SimplifyOptions so;
+  so.patch_budget = 16;
+  return gl_lit_image(s, simplify(s, so), l, cam, size);
+}
 // The path tracer's and the GL final pass's images of a scene under one light with no patch light
 // (scenes whose indirect light is zero), `spp` samples per pixel for the first; a square `size`.
 std::pair<std::vector<float>, std::vector<float>> pathtraced_and_gl(const Scene& s, const Patches& patches, const Light& l,
@@ -218,13 +233,7 @@ std::pair<std::vector<float>, std::vector<float>> pathtraced_and_gl(const Scene&
   PathTraceOptions o;
   o.spp = spp;
   std::vector<float> pt = path_trace(s, rays, std::span<const Light>(&l, 1), cam, size, size, o);
-  Precomputed pre;
-  pre.patches = patches;
-  auto ctx = gl::create_context(gl::Backend::kOsmesa);
-  gl::Runtime rt(*ctx, s, pre);
-  rt.set_lights(std::span<const Light>(&l, 1));
-  gl::Image img = rt.render(cam, size, size, std::vector<glm::vec3>(patches.size(), glm::vec3(0.0f)));
-  return {std::move(pt), std::move(img.rgb)};
+  return {std::move(pt), gl_lit_image(s, patches, l, cam, size)};
 }
 }  // namespace
 
@@ -252,25 +261,18 @@ TEST_CASE("a checkerboard texture on a quad is reproduced per pixel under unifor
   s.triangle_group = {0, 0};
   s.groups = {"quad"};
   s = test::finished(s);
-  SimplifyOptions so;
-  so.patch_budget = 16;
-  Precomputed d;
-  d.patches = simplify(s, so);
-  auto ctx = gl::create_context(gl::Backend::kOsmesa);
-  gl::Runtime rt(*ctx, s, d);
   Light l;
   l.type = Light::Type::kDirectional;
   l.direction = {0, 0, -1};
   const float e = 3.0f;
   l.intensity = glm::vec3(e);
-  rt.set_lights(std::span<const Light>(&l, 1));
   Camera cam;
   cam.eye = {0, 0, 3};
   cam.target = {0, 0, 0};
   cam.up = {0, 1, 0};
   cam.yfov = 2.0f * std::atan(1.0f / 3.0f);  // the quad fills the view
   const int size = 64;
-  const gl::Image img = rt.render(cam, size, size, std::vector<glm::vec3>(d.patches.size(), glm::vec3(0.0f)));
+  const std::vector<float> rgb = gl_lit_image(s, l, cam, size);
   // The centre of each square, in pixels (rows top to bottom): squares are 32 pixels across.
   for (int sy = 0; sy < 2; ++sy)
     for (int sx = 0; sx < 2; ++sx) {
@@ -278,7 +280,7 @@ TEST_CASE("a checkerboard texture on a quad is reproduced per pixel under unifor
       const int px = 16 + 32 * sx, py = 16 + 32 * sy;
       for (int ch = 0; ch < 3; ++ch) {
         const float expected = 0.9f * srgb_to_linear(c[ch] / 255.0f) * e / float(M_PI);
-        const float got = img.rgb[(size_t(py) * size + px) * 3 + ch];
+        const float got = rgb[(size_t(py) * size + px) * 3 + ch];
         CAPTURE(sx, sy, ch, got, expected);
         CHECK(got == Approx(expected).epsilon(0.02));
       }
@@ -386,24 +388,17 @@ TEST_CASE("each material samples its own texture, with masks and textures of oth
   s.triangle_group = {0, 0, 0, 0};
   s.groups = {"quads"};
   s = test::finished(s);
-  SimplifyOptions so;
-  so.patch_budget = 16;
-  Precomputed d;
-  d.patches = simplify(s, so);
-  auto ctx = gl::create_context(gl::Backend::kOsmesa);
-  gl::Runtime rt(*ctx, s, d);
   Light l;
   l.type = Light::Type::kDirectional;
   l.direction = {0, 0, -1};
   l.intensity = glm::vec3(float(M_PI));
-  rt.set_lights(std::span<const Light>(&l, 1));
   Camera cam;
   cam.eye = {0, 0, 3};
   cam.target = {0, 0, 0};
   cam.up = {0, 1, 0};
   cam.yfov = 2.0f * std::atan(1.0f / 3.0f);
-  const gl::Image img = rt.render(cam, 32, 32, std::vector<glm::vec3>(d.patches.size(), glm::vec3(0.0f)));
-  auto px = [&](int x, int y) { return glm::vec3(img.rgb[(size_t(y) * 32 + x) * 3], img.rgb[(size_t(y) * 32 + x) * 3 + 1], img.rgb[(size_t(y) * 32 + x) * 3 + 2]); };
+  const std::vector<float> rgb = gl_lit_image(s, l, cam, 32);
+  auto px = [&](int x, int y) { return glm::vec3(rgb[(size_t(y) * 32 + x) * 3], rgb[(size_t(y) * 32 + x) * 3 + 1], rgb[(size_t(y) * 32 + x) * 3 + 2]); };
   CHECK(px(8, 16).r == Approx(0.5f).epsilon(0.02));  // albedo x E / pi with E = pi
   CHECK(px(8, 16).g == Approx(0.5f).epsilon(0.02));
   CHECK(px(24, 16).r == Approx(1.0f).epsilon(0.02));
