@@ -80,8 +80,9 @@ int cmd_info(const Args& args) {
     emitters += glm::any(glm::greaterThan(scene.materials[scene.triangle_material[t]].emission, glm::vec3(0.0f)));
   const Bounds& b = scene.bounds;
   std::printf("scene      %s\n", scene.source.c_str());
-  std::printf("vertices   %zu\ntriangles  %zu (%zu emissive)\nmaterials  %zu\ngroups     %zu\n", scene.positions.size(),
-              scene.triangle_count(), emitters, scene.materials.size(), scene.groups.size());
+  const size_t twins = scene.triangle_count() - std::min<size_t>(scene.triangle_count(), scene.twins_begin);
+  std::printf("vertices   %zu\ntriangles  %zu (%zu emissive; %zu of them twins of double-sided ones)\nmaterials  %zu\ngroups     %zu\n",
+              scene.positions.size(), scene.triangle_count(), emitters, twins, scene.materials.size(), scene.groups.size());
   std::printf("textures   %zu (%.1f MB as 8-bit RGBA)\n", scene.textures.size(), double(scene.texture_bytes()) * 1e-6);
   std::printf("lights     %zu\ncameras    %zu\narea       %.6g\n", scene.lights.size(), scene.cameras.size(),
               scene.total_area());
