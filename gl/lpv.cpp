@@ -69,6 +69,10 @@ in vec2 uv;
 flat in vec3 face_normal;
 flat in vec3 face_albedo;
 flat in vec4 face_emission;  // w = 1: double-sided, its twin covers the back
+// The material's albedo texture, as the final pass samples it (draw_mesh binds it per material).
+layout(binding = 11) uniform sampler2D albedo_texture;
+uniform int has_texture;
+uniform vec3 albedo_factor;
 uniform int light_index;
 uniform vec3 forward;      // the cube face's axis
 uniform float texel_term;  // cube: (2 / R)^2, a texel's solid angle at the face centre; directional: a texel's area
@@ -92,7 +96,8 @@ void main() {
   // The texel's footprint perpendicular to the light: E / cos x that area is the flux it receives.
   float along = directional ? 1.0 : dot(world - l.pos_type.xyz, forward) / max(d, 1e-20);
   float area = directional ? texel_term : texel_term * along * along * along * d * d;
-  out_flux = vec4(face_albedo * (e / c) * area, 1);
+  vec3 albedo = has_texture == 1 ? min(albedo_factor * texture(albedo_texture, uv).rgb, vec3(1)) : face_albedo;
+  out_flux = vec4(albedo * (e / c) * area, 1);
 }
 )";
 
