@@ -613,9 +613,11 @@ PieceSurface piece_surface(const Scene& scene, const Piece& p, const std::vector
           const float s1 = (float(i) + (up ? 2.0f : 1.0f) / 3.0f) / float(level), s2 = (float(j) + (up ? 2.0f : 1.0f) / 3.0f) / float(level);
           const glm::vec2 b = q0 + s1 * q1 + s2 * q2;
           ++count;
-          if (!scene.covered_at(p.triangle, b.x, b.y)) continue;
+          if (m.masked && !scene.covered_at(p.triangle, b.x, b.y)) continue;
           ++inside;
-          tri += glm::dvec3(scene.albedo_at(p.triangle, b.x, b.y));
+          // Unmasked and textured (the common case): the texture at the point's uv directly.
+          tri += m.masked || m.albedo_texture < 0 ? glm::dvec3(scene.albedo_at(p.triangle, b.x, b.y))
+                                                 : glm::dvec3(m.albedo_factor) * glm::dvec3(sample_texture(tex, (x0 + s1 * (x1 - x0) + s2 * (x2 - x0)) / texels));
         }
     if (inside) sum += area * tri / double(inside);
     covered += area * double(inside) / double(count);
