@@ -373,6 +373,28 @@ std::string with_header(const char* body) { return std::string("#version 450 cor
 
 std::string with_mask(const char* body) { return std::string("#version 450 core\n") + kMaskGlsl + body; }
 
+// A material texture as a GL texture: `internal_format` (GL_SRGB8_ALPHA8 for colour, GL_RGBA8 for
+// masks), trilinear mipmaps, the texture's wrap modes.
+namespace {
+GLuint upload_texture(const Api& gl, const Texture& t, GLenum internal_format) {
+  auto wrap = [](Texture::Wrap w) {
+    return GLint(w == Texture::Wrap::kClamp ? GL_CLAMP_TO_EDGE : w == Texture::Wrap::kMirror ? GL_MIRRORED_REPEAT : GL_REPEAT);
+  };
+  GLuint id = 0;
+  gl.GenTextures(1, &id);
+  gl.BindTexture(GL_TEXTURE_2D, id);
+  gl.PixelStorei(GL_UNPACK_ALIGNMENT, 1);
+  gl.TexImage2D(GL_TEXTURE_2D, 0, GLint(internal_format), t.width, t.height, 0, GL_RGBA, GL_UNSIGNED_BYTE, t.rgba.data());
+  gl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
+  gl.GenerateMipmap(GL_TEXTURE_2D);
+  gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
+  gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+  gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, wrap(t.wrap_s));
+  gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, wrap(t.wrap_t));
+  return id;
+}
+}  // namespace
+
 void draw_mesh(const Api& gl, GLuint program, const Runtime::State& s) {
   const GLint u_has_texture = gl.GetUniformLocation(program, "has_texture"), u_factor = gl.GetUniformLocation(program, "albedo_factor");
   const GLint u_mask = gl.GetUniformLocation(program, "mask_mode"), u_cutoff = gl.GetUniformLocation(program, "alpha_cutoff"),
@@ -461,47 +483,20 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   if (scene.texcoords.empty())
     for (Runtime::State::Draw& d : s.draws) d.texture = -1;
   // Mask textures: linear RGBA8 (alpha, or a grey map_d's value, is coverage as stored, no sRGB
-  // decoding), nearest-mipmapped like the colour ones; one per texture that masks.
+  // decoding), mipmapped like the colour ones; one per texture that masks.
   std::map<int, GLuint> mask_of;
   for (Runtime::State::Draw& d : s.draws) {
     if (d.mask_mode != 2) continue;
     const int index = scene.materials[d.material].alpha_texture;
     auto [it, fresh] = mask_of.try_emplace(index, 0);
     if (fresh) {
-      const Texture& t = scene.textures[size_t(index)];
-      gl.GenTextures(1, &it->second);
-      gl.BindTexture(GL_TEXTURE_2D, it->second);
-      gl.PixelStorei(GL_UNPACK_ALIGNMENT, 1);
-      gl.TexImage2D(GL_TEXTURE_2D, 0, GL_RGBA8, t.width, t.height, 0, GL_RGBA, GL_UNSIGNED_BYTE, t.rgba.data());
-      gl.GenerateMipmap(GL_TEXTURE_2D);
-      gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
-      gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
-      const GLint ws = GLint(t.wrap_s == Texture::Wrap::kClamp ? GL_CLAMP_TO_EDGE : t.wrap_s == Texture::Wrap::kMirror ? GL_MIRRORED_REPEAT : GL_REPEAT);
-      const GLint wt = GLint(t.wrap_t == Texture::Wrap::kClamp ? GL_CLAMP_TO_EDGE : t.wrap_t == Texture::Wrap::kMirror ? GL_MIRRORED_REPEAT : GL_REPEAT);
-      gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, ws);
-      gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, wt);
+      it->second = upload_texture(gl, scene.textures[size_t(index)], GL_RGBA8);
       s.mask_textures.push_back(it->second);
     }
     d.mask_texture = it->second;
   }
   // Material textures: sRGB 8-bit with mipmaps (sampling decodes to linear), the glTF wrap modes.
-  for (const Texture& t : scene.textures) {
-    GLuint id = 0;
-    gl.GenTextures(1, &id);
-    gl.BindTexture(GL_TEXTURE_2D, id);
-    gl.PixelStorei(GL_UNPACK_ALIGNMENT, 1);
-    gl.TexImage2D(GL_TEXTURE_2D, 0, GL_SRGB8_ALPHA8, t.width, t.height, 0, GL_RGBA, GL_UNSIGNED_BYTE, t.rgba.data());
-    gl.GenerateMipmap(GL_TEXTURE_2D);
-    gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
-    gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
-    auto wrap = [](Texture::Wrap w) {
-      return GLint(w == Texture::Wrap::kClamp ? GL_CLAMP_TO_EDGE : w == Texture::Wrap::kMirror ? GL_MIRRORED_REPEAT : GL_REPEAT);
-    };
-    gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, wrap(t.wrap_s));
-    gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, wrap(t.wrap_t));
-    s.material_textures.push_back(id);
-  }
-  gl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
+  for (const Texture& t : scene.textures) s.material_textures.push_back(upload_texture(gl, t, GL_SRGB8_ALPHA8));
   s.vertex_count = GLsizei(scene.triangle_count() * 3);
   s.corners.reserve(size_t(s.vertex_count));
   for (uint32_t tri = 0; tri < scene.triangle_count(); ++tri)
