@@ -151,7 +151,12 @@ struct Scene {
   float total_area() const;
   glm::vec2 texcoord(uint32_t t, int k) const { return texcoords.empty() ? glm::vec2(0.0f) : texcoords[triangles[t][k]]; }
   size_t texture_bytes() const;
-  // The albedo at barycentric (u, v) of triangle t (corner 0 + u (corner 1 - 0) + v (corner 2 - 0)).
+  // The texture coordinate at barycentric (u, v) of triangle t (corner 0 + u (corner 1 - 0) + v (corner 2 - 0)).
+  glm::vec2 uv_at(uint32_t t, float u, float v) const {
+    const glm::vec2 a = texcoord(t, 0);
+    return a + u * (texcoord(t, 1) - a) + v * (texcoord(t, 2) - a);
+  }
+  // The albedo at barycentric (u, v) of triangle t.
   glm::vec3 albedo_at(uint32_t t, float u, float v) const;
   // Whether the surface is there at (u, v) of triangle t: false in the holes of an alpha mask.
   bool covered_at(uint32_t t, float u, float v) const;

@@ -172,8 +172,7 @@ size_t Scene::texture_bytes() const {
 glm::vec3 Scene::albedo_at(uint32_t t, float u, float v) const {
   const Material& m = materials[triangle_material[t]];
   if (m.albedo_texture < 0 || texcoords.empty()) return m.albedo;
-  const glm::vec2 uv = texcoord(t, 0) + u * (texcoord(t, 1) - texcoord(t, 0)) + v * (texcoord(t, 2) - texcoord(t, 0));
-  return glm::min(m.albedo_factor * glm::vec3(sample_texture(textures[size_t(m.albedo_texture)], uv)), glm::vec3(1.0f));
+  return glm::min(m.albedo_factor * glm::vec3(sample_texture(textures[size_t(m.albedo_texture)], uv_at(t, u, v))), glm::vec3(1.0f));
 }
 
 bool Scene::covered_at(uint32_t t, float u, float v) const {
@@ -181,10 +180,9 @@ bool Scene::covered_at(uint32_t t, float u, float v) const {
   if (!m.masked) return true;
   float alpha = m.alpha_factor;
   if (m.alpha_texture >= 0 && !texcoords.empty()) {
-    const glm::vec2 uv = texcoord(t, 0) + u * (texcoord(t, 1) - texcoord(t, 0)) + v * (texcoord(t, 2) - texcoord(t, 0));
-    const Texture& tex = textures[size_t(m.alpha_texture)];
+      const Texture& tex = textures[size_t(m.alpha_texture)];
     // Alpha and a grey map_d are coverage as stored, not sRGB-decoded colour.
-    alpha *= sample_stored(tex, uv)[m.alpha_channel];
+    alpha *= sample_stored(tex, uv_at(t, u, v))[m.alpha_channel];
   }
   return alpha >= m.alpha_cutoff;
 }
