@@ -422,10 +422,16 @@ int cmd_bench_frame(const Args& args) {
   light.intensity = glm::vec3(1.0f);
   RayScene rays(scene);
   auto ctx = gl::create_context(args.has("gl") && args.options.at("gl") == "egl" ? gl::Backend::kEgl : gl::Backend::kOsmesa);
-  std::printf("scene %s, %d threads, %d runs per figure, GL %s\n", scene.source.c_str(), tbb::this_task_arena::max_concurrency(), reps,
-              ctx->renderer().c_str());
-  std::printf("%7s | %-24s %-24s %-24s %-24s | %-22s %-24s | %8s %10s %10s\n", "patches", "direct light GL ms", "direct light CPU ms",
-              "compressed S x ms", "rest ms", "memory read ms", "8 classic bounces ms", "S MB", "S x/memory", "8 bounces/S x");
+  std::printf("scene %s, %d threads, %d runs per figure, GL %s, CPU kernel %s\n", scene.source.c_str(),
+              tbb::this_task_arena::max_concurrency(), reps, ctx->renderer().c_str(), kernel_name(Kernel::kAuto));
+  // The other kernels this CPU runs, slower ones too: the portable path is what a CPU without SIMD gets.
+  std::vector<Kernel> others = {Kernel::kPortable};
+  if (best_kernel() == Kernel::kAvx512) others.push_back(Kernel::kAvx2);
+  std::printf("%7s | %-24s %-24s %-24s %-24s %-24s | %-22s %-24s | %8s %10s %10s %10s |", "patches", "direct light GL ms",
+              "direct light CPU ms", "compressed S x ms", "rest ms", "relight CPU ms", "memory read ms", "8 classic bounces ms", "S MB",
+              "S x/memory", "8 bounces/S x", "worst run");
+  for (Kernel k : others) std::printf(" S x %-8s ms", kernel_name(k));
+  std::printf("\n");
   for (uint32_t count : counts) {
     PrecomputeSettings ps = precompute_settings(args);
     ps.so.patch_budget = count;
@@ -453,6 +459,16 @@ int cmd_bench_frame(const Args& args) {
     const std::vector<double> t_rest = spread_seconds(reps, [&] {
       for (uint32_t i = 0; i < n; ++i) patch_light[i] = fixed[i] + y[i];
     });
+    // A whole relight as `render --frames` does it on llvmpipe: Embree direct light, S x, the sum.
+    std::vector<glm::vec3> h1;
+    const std::vector<double> t_relight = spread_seconds(reps, [&] {
+      h1 = direct_from_lights(d.patches, rays, std::span<const Light>(&light, 1));
+      for (uint32_t i = 0; i < n; ++i) h1[i] += fixed[i];
+      multiply(d.transport, h1, y);
+      for (uint32_t i = 0; i < n; ++i) patch_light[i] = fixed[i] + y[i];
+    });
+    std::vector<std::vector<double>> t_others;
+    for (Kernel k : others) t_others.push_back(spread_seconds(reps, [&] { multiply(d.transport, x, y, k); }));
     // The memory limit of the product: one streaming read of as many bytes as the compressed S
     // (blocks, outliers, permutation, factors), in this process, all threads.
     const CompressedTransport& c = d.transport;
@@ -473,13 +489,18 @@ int cmd_bench_frame(const Args& args) {
       return std::string(b);
     };
     const double mv = t_mv[t_mv.size() / 2];
-    std::printf("%7u | %-24s %-24s %-24s %-24s | %-22s %-24s | %8.1f %10.2f %10.1f\n", n, fmt(t_gl).c_str(), fmt(t_cpu).c_str(),
-                fmt(t_mv).c_str(), fmt(t_rest).c_str(), fmt(t_mem).c_str(), fmt(t_classic).c_str(), double(bytes) * 1e-6,
-                mv / t_mem[t_mem.size() / 2], t_classic[t_classic.size() / 2] / mv);
+    // worst run: the fastest classical run against the slowest product run.
+    std::printf("%7u | %-24s %-24s %-24s %-24s %-24s | %-22s %-24s | %8.1f %10.2f %10.1f %10.1f |", n, fmt(t_gl).c_str(),
+                fmt(t_cpu).c_str(), fmt(t_mv).c_str(), fmt(t_rest).c_str(), fmt(t_relight).c_str(), fmt(t_mem).c_str(),
+                fmt(t_classic).c_str(), double(bytes) * 1e-6, mv / t_mem[t_mem.size() / 2], t_classic[t_classic.size() / 2] / mv,
+                t_classic.front() / t_mv.back());
+    for (const auto& t : t_others) std::printf(" %15.3f", 1e3 * t[t.size() / 2]);
+    std::printf("\n");
     std::fflush(stdout);
     (void)sink.load();
   }
-  std::printf("(median (fastest-slowest) of the runs; memory read: a streaming read of S's bytes in this process)\n");
+  std::printf("(median (fastest-slowest) of the runs; memory read: a streaming read of S's bytes in this process; worst run:\n"
+              " the fastest 8-bounce run / the slowest S x run; S x by kernel: medians)\n");
   return 0;
 }
 

@@ -699,14 +699,16 @@ namespace {
 
 // The decoded linear values of the 4 palette entries for every pair of endpoint components of one
 // channel, 4-colour mode (llvmpipe's palette, as bc1_palette), through the channel's log-decode
-// table: pair (q0, q1) of `bits`-bit components at [4 (q0 << bits | q1)]. 32 x 32 or 64 x 64 pairs.
+// table: components (q0, q1) of `bits` bits at [4 (q1 << bits | q0)], the order in which PEXT of a
+// block's low 32 bits with the channel's mask gathers them (endpoint 0 is the low half). 32 x 32 or
+// 64 x 64 pairs, 16 or 64 kB.
 std::vector<float> palette_table(const float* lut, int bits) {
   const int count = 1 << bits;
   std::vector<float> t(size_t(count) * count * 4);
   for (int a = 0; a < count; ++a)
     for (int b = 0; b < count; ++b) {
       const int q0 = bits == 6 ? (a << 2 | a >> 4) : (a << 3 | a >> 2), q1 = bits == 6 ? (b << 2 | b >> 4) : (b << 3 | b >> 2);
-      float* v = &t[4 * size_t(a << bits | b)];
+      float* v = &t[4 * size_t(b << bits | a)];
       v[0] = lut[q0];
       v[1] = lut[q1];
       v[2] = lut[q0 + ((85 * (q1 - q0)) >> 8)];
@@ -715,6 +717,13 @@ std::vector<float> palette_table(const float* lut, int bits) {
   return t;
 }
 
+// A block's bits of each channel's endpoint pair: the masks PEXT takes, and the same by shifts.
+constexpr uint64_t kRedBits = 0xF800F800u, kGreenBits = 0x07E007E0u, kBlueBits = 0x001F001Fu;
+inline uint32_t red_pair(uint64_t b) { return uint32_t(b >> 11 & 31) | uint32_t(b >> 22 & 31 << 5); }
+inline uint32_t green_pair(uint64_t b) { return uint32_t(b >> 5 & 63) | uint32_t(b >> 15 & 63 << 6); }
+inline uint32_t blue_pair(uint64_t b) { return uint32_t(b & 31) | uint32_t(b >> 11 & 31 << 5); }
+inline bool four_colour(uint64_t b) { return (b & 0xFFFF) > (b >> 16 & 0xFFFF); }
+
 struct PaletteTables {
   std::vector<float> r, g, b;
   const float* lut;  // for 3-colour blocks, which the tables do not cover
@@ -722,11 +731,10 @@ struct PaletteTables {
 
 // The block's palette values, v[c][0..3] per channel.
 inline void block_values(uint64_t blk, const PaletteTables& t, float v[3][4]) {
-  const uint32_t e0 = uint32_t(blk & 0xFFFF), e1 = uint32_t(blk >> 16 & 0xFFFF);
-  if (e0 > e1) {
-    std::memcpy(v[0], &t.r[4 * ((e0 >> 11) << 5 | e1 >> 11)], 16);
-    std::memcpy(v[1], &t.g[4 * ((e0 >> 5 & 63) << 6 | (e1 >> 5 & 63))], 16);
-    std::memcpy(v[2], &t.b[4 * ((e0 & 31) << 5 | (e1 & 31))], 16);
+  if (four_colour(blk)) {
+    std::memcpy(v[0], &t.r[4 * red_pair(blk)], 16);
+    std::memcpy(v[1], &t.g[4 * green_pair(blk)], 16);
+    std::memcpy(v[2], &t.b[4 * blue_pair(blk)], 16);
     return;
   }
   uint8_t pal[4][3];  // 3-colour mode (never written by our encoders; libsquish emits it)
@@ -736,63 +744,133 @@ inline void block_values(uint64_t blk, const PaletteTables& t, float v[3][4]) {
 }
 
 // One block row of the texture times x (x per channel, texture order): acc[row * 3 + channel].
-void block_row_product_scalar(const uint64_t* blocks, uint32_t nb, const PaletteTables& lut, const float* const xs[3], float acc[12]) {
-  float a[4][3] = {};
-  for (uint32_t bx = 0; bx < nb; ++bx) {
+// Blocks [begin, end) of the row; the SIMD kernels below hand their 3-colour blocks to this one.
+void block_row_product_scalar(const uint64_t* blocks, uint32_t begin, uint32_t end, const PaletteTables& lut,
+                              const float* const xs[3], float acc[12]) {
+  for (uint32_t bx = begin; bx < end; ++bx) {
     float v[3][4];
     block_values(blocks[bx], lut, v);
     const uint32_t idx = uint32_t(blocks[bx] >> 32);
     for (int k = 0; k < 16; ++k) {
       const uint32_t p = idx >> (2 * k) & 3, col = 4 * bx + uint32_t(k & 3);
-      for (int c = 0; c < 3; ++c) a[k >> 2][c] += v[c][p] * xs[c][col];
+      for (int c = 0; c < 3; ++c) acc[3 * (k >> 2) + c] += v[c][p] * xs[c][col];
     }
   }
-  std::memcpy(acc, a, sizeof a);
 }
 
-// The same with AVX-512: the 16 texels of a block in one register (row-major 4 x 4), each channel's
-// palette picked by a permute on the texels' 2-bit indices, times x's 4 columns repeated per row.
+// The same with AVX-512 (and BMI2, which every AVX-512 CPU has): the 16 texels of a block in one
+// register (row-major 4 x 4). Per block and channel: PEXT of the endpoints' bits is the palette's
+// table index, its 4 values are broadcast to the 4 lanes of 128 bits, VPERMILPS picks each texel's
+// value by the low 2 bits of its lane (the block's indices shifted by 2 k in lane k; higher bits are
+// ignored), one FMA with x's 4 columns. 3-colour blocks (checked 8 at a time) take the scalar path.
+// This is what bench frame measures against the memory read: 3 shuffles + 3 FMAs per 8 bytes.
 // GCC 12's avx512fintrin.h builds some intrinsics on _mm512_undefined_*(), which -Wmaybe-uninitialized
 // reports inside the header; the values are fully defined.
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-__attribute__((target("avx512f"))) void block_row_product_avx512(const uint64_t* blocks, uint32_t nb, const PaletteTables& lut,
-                                                                  const float* const xs[3], float acc[12]) {
-  __m512 sum[3] = {_mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps()};
+template <int R>
+__attribute__((target("avx512f,bmi2"))) void block_rows_product_avx512(const uint64_t* const rows[R], uint32_t nb, const PaletteTables& lut,
+                                                                        const float* const xs[3], float acc[R][12]) {
+  __m512 sum[R][3];
+  for (auto& s : sum) s[0] = s[1] = s[2] = _mm512_setzero_ps();
   const __m512i shifts = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
-  const __m512i three = _mm512_set1_epi32(3);
-  for (uint32_t bx = 0; bx < nb; ++bx) {
-    const uint64_t blk = blocks[bx];
-    const uint32_t e0 = uint32_t(blk & 0xFFFF), e1 = uint32_t(blk >> 16 & 0xFFFF);
-    __m128 pal[3];
-    if (e0 > e1) {  // 4-colour mode: each channel's palette straight from its table
-      pal[0] = _mm_loadu_ps(&lut.r[4 * ((e0 >> 11) << 5 | e1 >> 11)]);
-      pal[1] = _mm_loadu_ps(&lut.g[4 * ((e0 >> 5 & 63) << 6 | (e1 >> 5 & 63))]);
-      pal[2] = _mm_loadu_ps(&lut.b[4 * ((e0 & 31) << 5 | (e1 & 31))]);
-    } else {
-      float v[3][4];
-      block_values(blk, lut, v);
-      for (int c = 0; c < 3; ++c) pal[c] = _mm_loadu_ps(v[c]);
+  const __m512i low16 = _mm512_set1_epi64(0xFFFF);
+  const float* const table[3] = {lut.r.data(), lut.g.data(), lut.b.data()};
+  for (uint32_t b0 = 0; b0 < nb; b0 += 8) {
+    const uint32_t b1 = std::min(nb, b0 + 8);
+    // Any 3-colour block among these 8 of either row (endpoint 0 <= endpoint 1), or fewer than 8
+    // left: the scalar path for them.
+    bool clean = b1 - b0 == 8;
+    for (int r = 0; r < R && clean; ++r) {
+      const __m512i blk8 = _mm512_loadu_si512(rows[r] + b0);
+      clean = !_mm512_cmple_epu64_mask(_mm512_and_si512(blk8, low16), _mm512_and_si512(_mm512_srli_epi64(blk8, 16), low16));
     }
-    const __m512i idx = _mm512_and_si512(_mm512_srlv_epi32(_mm512_set1_epi32(int(blk >> 32)), shifts), three);
+    if (!clean) {
+      for (int r = 0; r < R; ++r) block_row_product_scalar(rows[r], b0, b1, lut, xs, acc[r]);
+      continue;
+    }
+    for (uint32_t bx = b0; bx < b1; ++bx) {
+      __m512 x4[3];
+      for (int c = 0; c < 3; ++c) x4[c] = _mm512_broadcast_f32x4(_mm_loadu_ps(xs[c] + 4 * bx));
+      for (int r = 0; r < R; ++r) {
+        const uint64_t blk = rows[r][bx];
+        const __m512i idx = _mm512_srlv_epi32(_mm512_set1_epi32(int(blk >> 32)), shifts);
+        const uint64_t pair[3] = {_pext_u64(blk, kRedBits), _pext_u64(blk, kGreenBits), _pext_u64(blk, kBlueBits)};
+        for (int c = 0; c < 3; ++c) {
+          const __m512 pal = _mm512_broadcast_f32x4(_mm_loadu_ps(table[c] + 4 * pair[c]));
+          sum[r][c] = _mm512_fmadd_ps(_mm512_permutevar_ps(pal, idx), x4[c], sum[r][c]);
+        }
+      }
+    }
+  }
+  for (int r = 0; r < R; ++r)
     for (int c = 0; c < 3; ++c) {
-      const __m512 x4 = _mm512_broadcast_f32x4(_mm_loadu_ps(xs[c] + 4 * bx));
-      sum[c] = _mm512_fmadd_ps(_mm512_permutexvar_ps(idx, _mm512_castps128_ps512(pal[c])), x4, sum[c]);
+      alignas(64) float lanes[16];
+      _mm512_store_ps(lanes, sum[r][c]);
+      for (int k = 0; k < 4; ++k) acc[r][3 * k + c] += lanes[4 * k] + lanes[4 * k + 1] + lanes[4 * k + 2] + lanes[4 * k + 3];
     }
-  }
-  for (int c = 0; c < 3; ++c) {
-    alignas(64) float lanes[16];
-    _mm512_store_ps(lanes, sum[c]);
-    for (int r = 0; r < 4; ++r) acc[3 * r + c] = lanes[4 * r] + lanes[4 * r + 1] + lanes[4 * r + 2] + lanes[4 * r + 3];
-  }
 }
 #pragma GCC diagnostic pop
 
+// The same with AVX2 + FMA, for x86-64 CPUs without AVX-512: two rows of a block per 256-bit
+// register, so 6 shuffles + 6 FMAs per block. Table indices by shifts, not PEXT (microcoded and
+// slow on AMD before Zen 3).
+__attribute__((target("avx2,fma"))) void block_row_product_avx2(const uint64_t* blocks, uint32_t nb, const PaletteTables& lut,
+                                                                const float* const xs[3], float acc[12]) {
+  __m256 sum[3][2];
+  for (auto& s : sum) s[0] = s[1] = _mm256_setzero_ps();
+  const __m256i shift01 = _mm256_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14), shift23 = _mm256_setr_epi32(16, 18, 20, 22, 24, 26, 28, 30);
+  const float* const table[3] = {lut.r.data(), lut.g.data(), lut.b.data()};
+  float rest[12] = {};
+  for (uint32_t bx = 0; bx < nb; ++bx) {
+    const uint64_t blk = blocks[bx];
+    if (!four_colour(blk)) {
+      block_row_product_scalar(blocks, bx, bx + 1, lut, xs, rest);
+      continue;
+    }
+    const __m256i word = _mm256_set1_epi32(int(blk >> 32));
+    const __m256i idx[2] = {_mm256_srlv_epi32(word, shift01), _mm256_srlv_epi32(word, shift23)};
+    const uint32_t pair[3] = {red_pair(blk), green_pair(blk), blue_pair(blk)};
+    for (int c = 0; c < 3; ++c) {
+      const __m256 pal = _mm256_broadcast_ps(reinterpret_cast<const __m128*>(table[c] + 4 * pair[c]));
+      const __m256 x4 = _mm256_broadcast_ps(reinterpret_cast<const __m128*>(xs[c] + 4 * bx));
+      for (int h = 0; h < 2; ++h) sum[c][h] = _mm256_fmadd_ps(_mm256_permutevar_ps(pal, idx[h]), x4, sum[c][h]);
+    }
+  }
+  for (int c = 0; c < 3; ++c)
+    for (int h = 0; h < 2; ++h) {
+      alignas(32) float lanes[8];
+      _mm256_store_ps(lanes, sum[c][h]);
+      for (int r = 0; r < 2; ++r)
+        acc[3 * (2 * h + r) + c] = rest[3 * (2 * h + r) + c] + lanes[4 * r] + lanes[4 * r + 1] + lanes[4 * r + 2] + lanes[4 * r + 3];
+    }
+}
+
 }  // namespace
+
+Kernel best_kernel() {
+  __builtin_cpu_init();
+  if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("bmi2")) return Kernel::kAvx512;
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return Kernel::kAvx2;
+  return Kernel::kPortable;
+}
+
+const char* kernel_name(Kernel k) {
+  switch (k) {
+    case Kernel::kAuto: return kernel_name(best_kernel());
+    case Kernel::kPortable: return "portable";
+    case Kernel::kAvx2: return "avx2";
+    case Kernel::kAvx512: return "avx512";
+  }
+  return "?";
+}
 
 void multiply(const CompressedTransport& cm, std::span<const glm::vec3> x, std::span<glm::vec3> y, Kernel kernel) {
   const uint32_t n = cm.n, nb = cm.padded / 4;
   assert(x.size() == n && y.size() == n);
+  static const Kernel best = best_kernel();
+  if (kernel == Kernel::kAuto) kernel = best;
+  assert(kernel == Kernel::kPortable || (kernel == Kernel::kAvx2 && best != Kernel::kPortable) || kernel == best);
   // x in texture order, times the column factors, one array per channel (padding columns are 0).
   std::vector<float> xs[3];
   for (auto& v : xs) v.assign(cm.padded + 16, 0.0f);
@@ -800,26 +878,55 @@ void multiply(const CompressedTransport& cm, std::span<const glm::vec3> x, std::
     const glm::vec3 v = x[cm.perm[b]] * cm.column_scale[cm.perm[b]];
     xs[0][b] = v.r, xs[1][b] = v.g, xs[2][b] = v.b;
   }
+  // x in patch order with a fourth lane, for the outliers: one 16-byte load per outlier.
+  std::vector<glm::vec4> x4(n);
+  for (uint32_t i = 0; i < n; ++i) x4[i] = glm::vec4(x[i], 0.0f);
   float lut[3 * 256];
   for (int c = 0; c < 3; ++c)
     for (int v = 0; v < 256; ++v) lut[256 * c + v] = cm.decode(c, uint8_t(v));
   const PaletteTables tables{palette_table(lut, 5), palette_table(lut + 256, 6), palette_table(lut + 512, 5), lut};
-  // A portable SIMD choice at run time: the AVX-512 kernel where the CPU has it, else plain code.
-  static const bool avx512 = __builtin_cpu_supports("avx512f");
   const float* const xp[3] = {xs[0].data(), xs[1].data(), xs[2].data()};
-  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nb), [&](const tbb::blocked_range<uint32_t>& r) {
-    for (uint32_t by = r.begin(); by != r.end(); ++by) {
-      float acc[12];
-      if (avx512 && kernel != Kernel::kPortable) block_row_product_avx512(cm.blocks.data() + size_t(by) * nb, nb, tables, xp, acc);
-      else block_row_product_scalar(cm.blocks.data() + size_t(by) * nb, nb, tables, xp, acc);
-      for (int row = 0; row < 4; ++row) {
-        const uint32_t a = 4 * by + row;
-        if (a >= n) continue;
-        const uint32_t i = cm.perm[a];
-        glm::vec3 sum = glm::vec3(acc[3 * row], acc[3 * row + 1], acc[3 * row + 2]) * cm.row_scale[a];
-        for (uint32_t q = cm.outlier_begin[i]; q < cm.outlier_begin[i + 1]; ++q) sum += cm.outlier_value[q] * x[cm.outlier_col[q]];
-        y[i] = sum;
+  // Block rows kRows at a time (the AVX-512 kernel shares x's loads between them); the last group's
+  // missing rows repeat its last row, computed again and not stored twice.
+  constexpr int kRows = 2;
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, (nb + kRows - 1) / kRows), [&](const tbb::blocked_range<uint32_t>& r) {
+    for (uint32_t group = r.begin(); group != r.end(); ++group) {
+      uint32_t by[kRows];
+      const uint64_t* rows[kRows];
+      for (int h = 0; h < kRows; ++h) {
+        by[h] = std::min(kRows * group + h, nb - 1);
+        rows[h] = cm.blocks.data() + size_t(by[h]) * nb;
       }
+      float acc[kRows][12] = {};
+      switch (kernel) {
+        case Kernel::kAvx512: block_rows_product_avx512<kRows>(rows, nb, tables, xp, acc); break;
+        case Kernel::kAvx2:
+          for (int h = 0; h < kRows; ++h) block_row_product_avx2(rows[h], nb, tables, xp, acc[h]);
+          break;
+        default:
+          for (int h = 0; h < kRows; ++h) block_row_product_scalar(rows[h], 0, nb, tables, xp, acc[h]);
+          break;
+      }
+      for (int h = 0; h < kRows; ++h)
+        for (int k = 0; k < 4; ++k) {
+          const uint32_t a = 4 * by[h] + k;
+          if (a < n) y[cm.perm[a]] = glm::vec3(acc[h][3 * k], acc[h][3 * k + 1], acc[h][3 * k + 2]) * cm.row_scale[a];
+        }
+    }
+  });
+  // The outliers in patch order, a second pass: their rows are stored by patch, so this order reads
+  // them as one stream (in texture order each row's run starts at a random place: at 8k patches that
+  // took a third of the product).
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n), [&](const tbb::blocked_range<uint32_t>& r) {
+    for (uint32_t i = r.begin(); i != r.end(); ++i) {
+      // Four sums, so that consecutive outliers do not wait on one another's additions.
+      glm::vec4 out[4] = {glm::vec4(0.0f), glm::vec4(0.0f), glm::vec4(0.0f), glm::vec4(0.0f)};
+      const uint32_t q0 = cm.outlier_begin[i], q1 = cm.outlier_begin[i + 1];
+      uint32_t q = q0;
+      for (; q + 4 <= q1; q += 4)
+        for (int u = 0; u < 4; ++u) out[u] += glm::vec4(cm.outlier_value[q + u], 0.0f) * x4[cm.outlier_col[q + u]];
+      for (; q < q1; ++q) out[0] += glm::vec4(cm.outlier_value[q], 0.0f) * x4[cm.outlier_col[q]];
+      y[i] += glm::vec3((out[0] + out[1]) + (out[2] + out[3]));
     }
   });
 }

@@ -546,9 +546,12 @@ std::vector<uint32_t> reorder(const std::vector<uint8_t> codes[3], uint32_t n, c
                               uint64_t seed);
 
 // Fast CPU path of the runtime product: y = S x with S decoded from the blocks (llvmpipe's BC1
-// rounding, so it matches the GL path) plus the outliers. Multi-threaded; kAuto uses the AVX-512
-// kernel where the CPU has it, kPortable the plain C++ one (for tests).
-enum class Kernel { kAuto, kPortable };
+// rounding, so it matches the GL path) plus the outliers. Multi-threaded over block rows. kAuto takes
+// best_kernel(): AVX-512 + BMI2 where the CPU has them, else AVX2 + FMA, else the plain C++ one;
+// naming one the CPU lacks is a precondition violation (tests ask best_kernel() first).
+enum class Kernel { kAuto, kPortable, kAvx2, kAvx512 };
+Kernel best_kernel();
+const char* kernel_name(Kernel k);
 void multiply(const CompressedTransport& c, std::span<const glm::vec3> x, std::span<glm::vec3> y, Kernel kernel = Kernel::kAuto);
 
 // ---------------------------------------------------------------------------------------------

@@ -443,6 +443,12 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   s.n = uint32_t(p.size());
   s.m = p.size() ? p.sample_begin[1] - p.sample_begin[0] : 0;
   s.padded = t.blocks.empty() ? 0 : t.padded;
+  // The texture's side is the padded patch count; beyond the GL's limit (16,384 on llvmpipe) the
+  // matrix stays on the CPU (multiply() refuses, naming the limit) and everything else still runs.
+  GLint max_texture = 0;
+  gl.GetIntegerv(GL_MAX_TEXTURE_SIZE, &max_texture);
+  s.texture_limit = uint32_t(std::max(max_texture, 0));
+  if (s.padded > s.texture_limit) s.padded = 0, s.too_large = true;
   std::memcpy(s.max, t.max, sizeof s.max);
   std::memcpy(s.shift, t.shift, sizeof s.shift);
 
@@ -552,7 +558,7 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
   gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
   gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAX_LEVEL, 0);
-  if (!t.blocks.empty()) {
+  if (s.padded > 0) {
     gl.CompressedTexImage2D(GL_TEXTURE_2D, 0, GL_COMPRESSED_RGB_S3TC_DXT1_EXT, GLsizei(t.padded), GLsizei(t.padded), 0,
                             GLsizei(t.block_bytes()), t.blocks.data());
     check(gl, "uploading the BC1 texture");
@@ -757,6 +763,9 @@ std::vector<glm::vec3> Runtime::multiply(std::span<const glm::vec3> x) {
   context_.make_current();
   const Api& gl = context_.api();
   State& s = *s_;
+  if (s.too_large)
+    throw Error("GL multiply: the compressed matrix of " + std::to_string(s.n) + " patches is wider than this GL's largest texture (" +
+                std::to_string(s.texture_limit) + " texels); use --matvec cpu");
   if (x.size() != s.n || s.padded == 0) throw Error("GL multiply: no compressed matrix of this size was uploaded");
   const std::vector<glm::vec4> xs = widen(x);
   gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, s.x_buffer);

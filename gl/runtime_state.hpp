@@ -40,7 +40,9 @@ struct Runtime::State {
   GLuint blocks_texture = 0, voxel_texture = 0;
   int shadow_size = 512;
   int cube_layers = 0, flat_layers = 0;  // cube maps and flat maps allocated
-  uint32_t n = 0, m = 0, padded = 0;
+  uint32_t n = 0, m = 0, padded = 0;  // padded: the BC1 texture's side, 0 when none was uploaded
+  uint32_t texture_limit = 0;         // GL_MAX_TEXTURE_SIZE
+  bool too_large = false;             // the matrix was wider than texture_limit
   float max[3] = {}, shift[3] = {};
   Bounds bounds;
   VoxelGrid grid;

@@ -7,6 +7,7 @@
 
 #include "fixtures.hpp"
 #include "radiosity.hpp"
+#include "sampling.hpp"
 
 using namespace radiosity;
 using namespace radiosity::test;
@@ -113,34 +114,129 @@ TEST_CASE("the compressed product matches the dense product on the Cornell box",
   CHECK(paper.bits_per_element() > c.bits_per_element());
 }
 
-TEST_CASE("the AVX-512 and the portable CPU kernels give the same product", "[compression]") {
-  const Precompute& p = cornell_precompute(300);
-  CompressOptions squish;
-  squish.encoder = Encoder::kSquish;  // also covers 3-colour blocks
-  for (const CompressOptions& o : {CompressOptions{}, squish}) {
-    const CompressedTransport c = compress(p.t, p.patches, o);
-    std::vector<glm::vec3> a(p.t.n), b(p.t.n);
-    multiply(c, p.emitters, a, Kernel::kAuto);
-    multiply(c, p.emitters, b, Kernel::kPortable);
-    CHECK(patch_error(p.patches, b, a) < 1e-5);
-    // And both equal a texel-by-texel sum of the decoded matrix.
-    std::vector<glm::vec3> ref(p.t.n, glm::vec3(0.0f));
-    const uint32_t nb = c.padded / 4;
-    for (uint32_t by = 0; by < nb; ++by)
-      for (uint32_t bx = 0; bx < nb; ++bx) {
-        uint8_t dec[16][3];
-        bc1_decode(c.blocks[size_t(by) * nb + bx], dec);
-        for (int k = 0; k < 16; ++k) {
-          const uint32_t row = 4 * by + k / 4, col = 4 * bx + k % 4;
-          if (row >= c.n || col >= c.n) continue;
-          const uint32_t i = c.perm[row], j = c.perm[col];
-          for (int ch = 0; ch < 3; ++ch)
-            ref[i][ch] += c.row_scale[row][ch] * c.column_scale[j][ch] * c.decode(ch, dec[k][ch]) * p.emitters[j][ch];
+namespace {
+// The CPU kernels this machine can run: the portable one always, AVX2 and AVX-512 where present.
+std::vector<Kernel> kernels_here() {
+  std::vector<Kernel> k = {Kernel::kPortable};
+  if (best_kernel() != Kernel::kPortable) k.push_back(Kernel::kAvx2);
+  if (best_kernel() == Kernel::kAvx512) k.push_back(Kernel::kAvx512);
+  return k;
+}
+
+// y = S x texel by texel in double precision from the decoded blocks plus the outliers, and per
+// row the sum of the terms' magnitudes (the scale of float rounding in any summation order).
+void texel_product(const CompressedTransport& c, std::span<const glm::vec3> x, std::vector<glm::dvec3>& y, std::vector<glm::dvec3>& mag) {
+  y.assign(c.n, glm::dvec3(0.0));
+  mag.assign(c.n, glm::dvec3(0.0));
+  const uint32_t nb = c.padded / 4;
+  for (uint32_t by = 0; by < nb; ++by)
+    for (uint32_t bx = 0; bx < nb; ++bx) {
+      uint8_t dec[16][3];
+      bc1_decode(c.blocks[size_t(by) * nb + bx], dec);
+      for (int k = 0; k < 16; ++k) {
+        const uint32_t row = 4 * by + k / 4, col = 4 * bx + k % 4;
+        if (row >= c.n || col >= c.n) continue;
+        const uint32_t i = c.perm[row], j = c.perm[col];
+        for (int ch = 0; ch < 3; ++ch) {
+          const double term = double(c.row_scale[row][ch]) * c.column_scale[j][ch] * c.decode(ch, dec[k][ch]) * x[j][ch];
+          y[i][ch] += term;
+          mag[i][ch] += std::abs(term);
         }
       }
-    for (uint32_t i = 0; i < c.n; ++i)
-      for (uint32_t q = c.outlier_begin[i]; q < c.outlier_begin[i + 1]; ++q) ref[i] += c.outlier_value[q] * p.emitters[c.outlier_col[q]];
-    CHECK(patch_error(p.patches, ref, b) < 1e-5);
+    }
+  for (uint32_t i = 0; i < c.n; ++i)
+    for (uint32_t q = c.outlier_begin[i]; q < c.outlier_begin[i + 1]; ++q) {
+      const glm::dvec3 term = glm::dvec3(c.outlier_value[q]) * glm::dvec3(x[c.outlier_col[q]]);
+      y[i] += term;
+      mag[i] += glm::abs(term);
+    }
+}
+
+// Largest |y - reference| over rows and channels, in units of the row's sum of magnitudes.
+double worst_rounding(std::span<const glm::vec3> y, const std::vector<glm::dvec3>& ref, const std::vector<glm::dvec3>& mag) {
+  double worst = 0.0;
+  for (size_t i = 0; i < y.size(); ++i)
+    for (int ch = 0; ch < 3; ++ch)
+      if (mag[i][ch] > 0.0) worst = std::max(worst, std::abs(double(y[i][ch]) - ref[i][ch]) / mag[i][ch]);
+      else if (y[i][ch] != 0.0f) worst = INFINITY;
+  return worst;
+}
+
+// A compressed matrix of random content: random blocks (a share of them 3-colour), permutation,
+// factors and outliers (with repeated and padding-adjacent columns).
+CompressedTransport random_compressed(uint32_t n, double three_colour_share, uint64_t seed) {
+  Rng rng(seed, 0);
+  CompressedTransport c;
+  c.n = n;
+  c.padded = (n + 3) / 4 * 4;
+  for (int ch = 0; ch < 3; ++ch) c.max[ch] = 0.01f * float(ch + 1), c.shift[ch] = 8.0f;
+  c.perm.resize(n);
+  std::iota(c.perm.begin(), c.perm.end(), 0u);
+  for (uint32_t a = n - 1; a > 0; --a) std::swap(c.perm[a], c.perm[uint32_t(rng.uniform() * (a + 1)) % (a + 1)]);
+  const uint32_t nb = c.padded / 4;
+  c.blocks.resize(size_t(nb) * nb);
+  for (uint64_t& b : c.blocks) {
+    const uint64_t bits = rng.next();
+    uint32_t e0 = uint32_t(bits & 0xFFFF), e1 = uint32_t(bits >> 16 & 0xFFFF);
+    const bool three = rng.uniform() < three_colour_share;  // 3-colour mode: e0 <= e1
+    if ((e0 <= e1) != three) std::swap(e0, e1);
+    if (!three && e0 == e1) {  // equal endpoints are 3-colour mode
+      if (e0 == 0) e0 = 1;
+      else e1 = e0 - 1;
+    }
+    b = make_block(e0, e1, uint32_t(bits >> 32));
+  }
+  c.row_scale.resize(n);
+  c.column_scale.resize(n);
+  for (uint32_t a = 0; a < n; ++a) {
+    c.row_scale[a] = glm::vec3(0.5f + float(rng.uniform()), 0.5f + float(rng.uniform()), 0.5f + float(rng.uniform()));
+    c.column_scale[a] = glm::vec3(float(rng.uniform()), float(rng.uniform()), float(rng.uniform()));
+  }
+  c.outlier_begin.assign(n + 1, 0);
+  for (uint32_t i = 0; i < n; ++i) {
+    const uint32_t count = uint32_t(rng.uniform() * 6);
+    for (uint32_t q = 0; q < count; ++q) {
+      c.outlier_col.push_back(q == 0 ? n - 1 : uint32_t(rng.uniform() * n) % n);
+      c.outlier_value.push_back(glm::vec3(float(rng.uniform()), float(rng.uniform()), float(rng.uniform())));
+    }
+    c.outlier_begin[i + 1] = uint32_t(c.outlier_col.size());
+  }
+  return c;
+}
+}  // namespace
+
+TEST_CASE("every CPU kernel gives the texel-by-texel product of the decoded matrix within float rounding", "[compression]") {
+  // Real S: our encoder, and libsquish (which writes 3-colour blocks); 300 patches.
+  const Precompute& p = cornell_precompute(300);
+  CompressOptions squish;
+  squish.encoder = Encoder::kSquish;
+  std::vector<glm::dvec3> ref, mag;
+  for (const CompressOptions& o : {CompressOptions{}, squish}) {
+    const CompressedTransport c = compress(p.t, p.patches, o);
+    texel_product(c, p.emitters, ref, mag);
+    for (Kernel k : kernels_here()) {
+      CAPTURE(encoder_name(o.encoder), kernel_name(k), c.n);
+      std::vector<glm::vec3> y(c.n);
+      multiply(c, p.emitters, y, k);
+      CHECK(worst_rounding(y, ref, mag) < 1e-5);
+    }
+  }
+  // Random matrices, n of every residue mod 4 and not a multiple of 8 blocks, with no 3-colour
+  // blocks, a few (most groups of 8 blocks clean), and many.
+  for (uint32_t n : {61u, 62u, 63u, 64u, 97u}) {
+    for (double share : {0.0, 0.02, 0.5}) {
+      const CompressedTransport c = random_compressed(n, share, 1000 + n);
+      std::vector<glm::vec3> x(n);
+      Rng rng(7, 0);
+      for (glm::vec3& v : x) v = glm::vec3(float(rng.uniform()), float(rng.uniform()), float(rng.uniform()));
+      texel_product(c, x, ref, mag);
+      for (Kernel k : kernels_here()) {
+        CAPTURE(n, share, kernel_name(k));
+        std::vector<glm::vec3> y(n);
+        multiply(c, x, y, k);
+        CHECK(worst_rounding(y, ref, mag) < 1e-5);
+      }
+    }
   }
 }
 
