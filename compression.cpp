@@ -758,12 +758,15 @@ void block_row_product_scalar(const uint64_t* blocks, uint32_t begin, uint32_t e
   }
 }
 
-// The same with AVX-512 (and BMI2, which every AVX-512 CPU has): the 16 texels of a block in one
-// register (row-major 4 x 4). Per block and channel: PEXT of the endpoints' bits is the palette's
-// table index, its 4 values are broadcast to the 4 lanes of 128 bits, VPERMILPS picks each texel's
-// value by the low 2 bits of its lane (the block's indices shifted by 2 k in lane k; higher bits are
-// ignored), one FMA with x's 4 columns. 3-colour blocks (checked 8 at a time) take the scalar path.
-// This is what bench frame measures against the memory read: 3 shuffles + 3 FMAs per 8 bytes.
+// The same for R block rows at once with AVX-512 (and BMI2, which every AVX-512 CPU has), adding to
+// acc[r]: the 16 texels of a block in one register (row-major 4 x 4). Per block and channel: PEXT of
+// the endpoints' bits is the palette's table index, its 4 values are broadcast to the 4 lanes of
+// 128 bits, VPERMILPS picks each texel's value by the low 2 bits of its lane (the block's indices
+// shifted by 2 k in lane k; higher bits are ignored), one FMA with x's 4 columns, whose broadcast
+// the R rows share. Groups of 8 blocks holding a 3-colour block take the scalar path.
+// Why: the first kernel (palette indices by shifts, lane-crossing permutes, one row) ran at about 7x
+// the memory read of S at 8k patches; these changes and the outlier pass below are measured in
+// RESULTS.md ("One relight, part by part"). R = 2 was faster than 1, 3 and 4 there.
 // GCC 12's avx512fintrin.h builds some intrinsics on _mm512_undefined_*(), which -Wmaybe-uninitialized
 // reports inside the header; the values are fully defined.
 #pragma GCC diagnostic push
