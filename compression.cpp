@@ -889,8 +889,8 @@ void multiply(const CompressedTransport& cm, std::span<const glm::vec3> x, std::
     for (int v = 0; v < 256; ++v) lut[256 * c + v] = cm.decode(c, uint8_t(v));
   const PaletteTables tables{palette_table(lut, 5), palette_table(lut + 256, 6), palette_table(lut + 512, 5), lut};
   const float* const xp[3] = {xs[0].data(), xs[1].data(), xs[2].data()};
-  // Block rows kRows at a time (the AVX-512 kernel shares x's loads between them); the last group's
-  // missing rows repeat its last row, computed again and not stored twice.
+  // Block rows kRows at a time (the AVX-512 kernel shares x's loads between them); in the last group
+  // a missing row repeats the last block row (computed and stored again, with the same values).
   constexpr int kRows = 2;
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, (nb + kRows - 1) / kRows), [&](const tbb::blocked_range<uint32_t>& r) {
     for (uint32_t group = r.begin(); group != r.end(); ++group) {

@@ -22,10 +22,13 @@ for scene in Original Sphere; do
 done
 run stability "$bin" bench stability
 # Real scenes: tessellation independence, and Sponza (../shared) per stage and against the path tracer.
+# One relight part by part against the memory read and 8 classical bounces (issue 15).
+run frame-Original "$bin" bench frame samples/CornellBox-Original.obj --counts 1000,4000,8000,16000
 run simplify-cornell-360k "$bin" bench simplify samples/CornellBox-Original-fixed.obj --patches 1000 --subdivide 100
 sponza=../shared/scenes/sponza/Sponza.gltf
 if [ -f "$sponza" ]; then
   run patches-sponza "$bin" patches "$sponza" /tmp/radiosity-patches.obj
+  run frame-Sponza "$bin" bench frame "$sponza" --counts 1000,4000,8000
   run precompute-sponza "$bin" bench precompute "$sponza" --counts 4000,8000,16000
   run compare-Sponza "$bin" compare "$sponza" --out results/compare-Sponza --camera -11,1.5,-0.5,8,4.5,0.8 --fov 60 \
     --size 192x108 --light directional:-0.25,-1,0.15:8,7.5,6.5 --sky 0.35,0.45,0.7 --max-spp 1024 \
