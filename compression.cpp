@@ -797,7 +797,8 @@ __attribute__((target("avx512f,bmi2"))) void block_rows_product_avx512(const uin
       for (int c = 0; c < 3; ++c) x4[c] = _mm512_broadcast_f32x4(_mm_loadu_ps(xs[c] + 4 * bx));
       for (int r = 0; r < R; ++r) {
         const uint64_t blk = rows[r][bx];
-        const __m512i idx = _mm512_srlv_epi32(_mm512_set1_epi32(int(blk >> 32)), shifts);
+        // The indices broadcast straight from memory (the high half of the block), not from blk.
+        const __m512i idx = _mm512_srlv_epi32(_mm512_set1_epi32(reinterpret_cast<const int32_t*>(rows[r] + bx)[1]), shifts);
         const uint64_t pair[3] = {_pext_u64(blk, kRedBits), _pext_u64(blk, kGreenBits), _pext_u64(blk, kBlueBits)};
         for (int c = 0; c < 3; ++c) {
           const __m512 pal = _mm512_broadcast_f32x4(_mm_loadu_ps(table[c] + 4 * pair[c]));
