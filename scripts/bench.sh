@@ -34,5 +34,5 @@ if [ -f "$sponza" ]; then
     --size 192x108 --light directional:-0.25,-1,0.15:8,7.5,6.5 --sky 0.35,0.45,0.7 --max-spp 1024 \
     --counts 1000,2000,4000,8000 --baselines 0
 fi
-lscpu | grep "Model name" >results/machine.txt
+lscpu | grep -E "Model name|CPU family|^Model:" >results/machine.txt
 echo "results in results/"
