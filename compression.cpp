@@ -816,20 +816,19 @@ __attribute__((target("avx512f,bmi2"))) void block_rows_product_avx512(const uin
 }
 #pragma GCC diagnostic pop
 
-// The same with AVX2 + FMA, for x86-64 CPUs without AVX-512: two rows of a block per 256-bit
-// register, so 6 shuffles + 6 FMAs per block. Table indices by shifts, not PEXT (microcoded and
-// slow on AMD before Zen 3).
+// The same with AVX2 + FMA, adding to acc, for x86-64 CPUs without AVX-512: two rows of a block
+// per 256-bit register, so 6 shuffles + 6 FMAs per block. Table indices by shifts, not PEXT
+// (microcoded and slow on AMD before Zen 3).
 __attribute__((target("avx2,fma"))) void block_row_product_avx2(const uint64_t* blocks, uint32_t nb, const PaletteTables& lut,
                                                                 const float* const xs[3], float acc[12]) {
   __m256 sum[3][2];
   for (auto& s : sum) s[0] = s[1] = _mm256_setzero_ps();
   const __m256i shift01 = _mm256_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14), shift23 = _mm256_setr_epi32(16, 18, 20, 22, 24, 26, 28, 30);
   const float* const table[3] = {lut.r.data(), lut.g.data(), lut.b.data()};
-  float rest[12] = {};
   for (uint32_t bx = 0; bx < nb; ++bx) {
     const uint64_t blk = blocks[bx];
     if (!four_colour(blk)) {
-      block_row_product_scalar(blocks, bx, bx + 1, lut, xs, rest);
+      block_row_product_scalar(blocks, bx, bx + 1, lut, xs, acc);
       continue;
     }
     const __m256i word = _mm256_set1_epi32(int(blk >> 32));
@@ -846,7 +845,7 @@ __attribute__((target("avx2,fma"))) void block_row_product_avx2(const uint64_t* 
       alignas(32) float lanes[8];
       _mm256_store_ps(lanes, sum[c][h]);
       for (int r = 0; r < 2; ++r)
-        acc[3 * (2 * h + r) + c] = rest[3 * (2 * h + r) + c] + lanes[4 * r] + lanes[4 * r + 1] + lanes[4 * r + 2] + lanes[4 * r + 3];
+        acc[3 * (2 * h + r) + c] += lanes[4 * r] + lanes[4 * r + 1] + lanes[4 * r + 2] + lanes[4 * r + 3];
     }
 }
 
