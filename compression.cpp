@@ -764,9 +764,9 @@ void block_row_product_scalar(const uint64_t* blocks, uint32_t begin, uint32_t e
 // 128 bits, VPERMILPS picks each texel's value by the low 2 bits of its lane (the block's indices
 // shifted by 2 k in lane k; higher bits are ignored), one FMA with x's 4 columns, whose broadcast
 // the R rows share. Groups of 8 blocks holding a 3-colour block take the scalar path.
-// Why: the first kernel (palette indices by shifts, lane-crossing permutes, one row) ran at about 7x
+// Why: the first kernel (palette indices by shifts, lane-crossing permutes, one row) ran at 8.4x
 // the memory read of S at 8k patches; these changes and the outlier pass below are measured in
-// RESULTS.md ("One relight, part by part"). R = 2 was faster than 1, 3 and 4 there.
+// RESULTS.md ("One relight, part by part"). R = 2 was the fastest of 1-4 in development runs.
 // GCC 12's avx512fintrin.h builds some intrinsics on _mm512_undefined_*(), which -Wmaybe-uninitialized
 // reports inside the header; the values are fully defined.
 #pragma GCC diagnostic push
@@ -918,8 +918,7 @@ void multiply(const CompressedTransport& cm, std::span<const glm::vec3> x, std::
     }
   });
   // The outliers in patch order, a second pass: their rows are stored by patch, so this order reads
-  // them as one stream (in texture order each row's run starts at a random place: at 8k patches that
-  // took a third of the product).
+  // them as one stream (in texture order each row's run starts at a random place).
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n), [&](const tbb::blocked_range<uint32_t>& r) {
     for (uint32_t i = r.begin(); i != r.end(); ++i) {
       // Four sums, so that consecutive outliers do not wait on one another's additions.
