@@ -194,7 +194,7 @@ CompressedTransport random_compressed(uint32_t n, double three_colour_share, uin
   }
   c.outlier_begin.assign(n + 1, 0);
   for (uint32_t i = 0; i < n; ++i) {
-    const uint32_t count = uint32_t(rng.uniform() * 6);
+    const uint32_t count = uint32_t(rng.uniform() * 20);  // 0-19: every step and tail of the outlier loops
     for (uint32_t q = 0; q < count; ++q) {
       c.outlier_col.push_back(q == 0 ? n - 1 : uint32_t(rng.uniform() * n) % n);
       c.outlier_value.push_back(glm::vec3(float(rng.uniform()), float(rng.uniform()), float(rng.uniform())));
