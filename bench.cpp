@@ -3,6 +3,7 @@
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 #include <unistd.h>
+#include <immintrin.h>
 
 #include <algorithm>
 #include <atomic>
@@ -410,6 +411,32 @@ std::vector<double> spread_seconds(int reps, Fn&& fn) {
 }
 }  // namespace
 
+// The AVX-512 product kernel's vector instructions alone, in registers, for `count` blocks: per
+// block one integer operation for the texel indices (the kernel's shift), 3 VPERMILPS and 3 FMAs,
+// with as many independent sums as the kernel keeps (4 block rows x 3 channels). No loads, no table
+// lookups, no scalar work: what the product's arithmetic costs on this CPU with nothing to wait for.
+// Returns a sum, so that the work is not optimised away.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
+__attribute__((target("avx512f"))) float kernel_arithmetic(size_t count) {
+  __m512 sum[4][3];
+  for (auto& s : sum) s[0] = s[1] = s[2] = _mm512_setzero_ps();
+  const __m512 pal[3] = {_mm512_set1_ps(1e-3f), _mm512_set1_ps(2e-3f), _mm512_set1_ps(3e-3f)};
+  const __m512 x[3] = {_mm512_set1_ps(1e-4f), _mm512_set1_ps(2e-4f), _mm512_set1_ps(3e-4f)};
+  const __m512i step = _mm512_set1_epi32(1);
+  __m512i idx = _mm512_setr_epi32(0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3);
+  for (size_t b = 0; b < count; b += 4)
+    for (int r = 0; r < 4; ++r) {
+      idx = _mm512_add_epi32(idx, step);
+      for (int c = 0; c < 3; ++c) sum[r][c] = _mm512_fmadd_ps(_mm512_permutevar_ps(pal[c], idx), x[c], sum[r][c]);
+    }
+  __m512 t = _mm512_setzero_ps();
+  for (auto& s : sum) t = _mm512_add_ps(t, _mm512_add_ps(s[0], _mm512_add_ps(s[1], s[2])));
+  return _mm512_reduce_add_ps(t);
+}
+#pragma GCC diagnostic pop
+
 int cmd_bench_frame(const Args& args) {
   if (args.positional.size() != 1) throw Error("bench frame needs SCENE");
   Scene scene = load_scene(args.positional[0]);
@@ -430,6 +457,7 @@ int cmd_bench_frame(const Args& args) {
   std::printf("%7s | %-24s %-24s %-24s %-24s %-24s | %-22s %-24s | %8s %10s %10s %10s |", "patches", "direct light GL ms",
               "direct light CPU ms", "compressed S x ms", "rest ms", "relight CPU ms", "memory read ms", "8 classic bounces ms", "S MB",
               "S x/memory", "8 bounces/S x", "worst run");
+  std::printf(" %-22s %-22s", "outliers alone ms", "arithmetic alone ms");
   for (Kernel k : others) std::printf(" S x %-8s ms", kernel_name(k));
   std::printf("\n");
   for (uint32_t count : counts) {
@@ -483,6 +511,20 @@ int cmd_bench_frame(const Args& args) {
       });
     });
     const std::vector<double> t_classic = spread_seconds(std::max(3, reps / 5), [&] { classic_bounces(f, d.patches, x, 8); });
+    // The two parts of S x that bound it from below: the outlier pass (bound by its reads), and the
+    // block kernel's vector arithmetic with no memory (kernel_arithmetic over the texture's blocks,
+    // all threads; AVX-512 CPUs only).
+    const std::vector<double> t_outliers = spread_seconds(reps, [&] { add_outliers(c, x, y); });
+    std::vector<double> t_arith;
+    if (best_kernel() == Kernel::kAvx512) {
+      const size_t blocks = c.blocks.size();
+      std::atomic<float> arith_sink{0.0f};
+      t_arith = spread_seconds(reps, [&] {
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, blocks, 1 << 14), [&](const tbb::blocked_range<size_t>& r) {
+          arith_sink = arith_sink + kernel_arithmetic(r.size());
+        });
+      });
+    }
     auto fmt = [](const std::vector<double>& t) {
       char b[64];
       std::snprintf(b, sizeof b, "%.3f (%.3f-%.3f)", 1e3 * t[t.size() / 2], 1e3 * t.front(), 1e3 * t.back());
@@ -494,13 +536,15 @@ int cmd_bench_frame(const Args& args) {
                 fmt(t_cpu).c_str(), fmt(t_mv).c_str(), fmt(t_rest).c_str(), fmt(t_relight).c_str(), fmt(t_mem).c_str(),
                 fmt(t_classic).c_str(), double(bytes) * 1e-6, mv / t_mem[t_mem.size() / 2], t_classic[t_classic.size() / 2] / mv,
                 t_classic.front() / t_mv.back());
+    std::printf(" %-22s %-22s", fmt(t_outliers).c_str(), t_arith.empty() ? "-" : fmt(t_arith).c_str());
     for (const auto& t : t_others) std::printf(" %15.3f", 1e3 * t[t.size() / 2]);
     std::printf("\n");
     std::fflush(stdout);
     (void)sink.load();
   }
   std::printf("(median (fastest-slowest) of the runs; memory read: a streaming read of S's bytes in this process; worst run:\n"
-              " the fastest 8-bounce run / the slowest S x run; S x by kernel: medians)\n");
+              " the fastest 8-bounce run / the slowest S x run; outliers alone: S x's second pass; arithmetic alone: the AVX-512\n"
+              " kernel's vector instructions for as many blocks, in registers, no memory; S x by kernel: medians)\n");
   return 0;
 }
 

@@ -865,7 +865,7 @@ __attribute__((target("avx2,fma"))) void block_row_product_avx2(const uint64_t* 
 // outliers do not wait on one another's additions. Plain C++ for every kernel: an AVX-512 version
 // (4 outliers a register) was no faster in development runs, as this pass is bound by reading its
 // 16 bytes per outlier and the x it gathers, not by arithmetic.
-void add_outliers(const CompressedTransport& cm, const glm::vec4* x4, uint32_t begin, uint32_t end, glm::vec3* y) {
+void add_outlier_rows(const CompressedTransport& cm, const glm::vec4* x4, uint32_t begin, uint32_t end, glm::vec3* y) {
   for (uint32_t i = begin; i != end; ++i) {
     glm::vec4 out[4] = {glm::vec4(0.0f), glm::vec4(0.0f), glm::vec4(0.0f), glm::vec4(0.0f)};
     const uint32_t q0 = cm.outlier_begin[i], q1 = cm.outlier_begin[i + 1];
@@ -909,9 +909,6 @@ void multiply(const CompressedTransport& cm, std::span<const glm::vec3> x, std::
     const glm::vec3 v = x[cm.perm[b]] * cm.column_scale[cm.perm[b]];
     for (int c = 0; c < 3; ++c) xi[12 * (b / 4) + 4 * c + b % 4] = v[c];
   }
-  // x in patch order with a fourth lane, for the outliers: one 16-byte load per outlier.
-  std::vector<glm::vec4> x4(n);
-  for (uint32_t i = 0; i < n; ++i) x4[i] = glm::vec4(x[i], 0.0f);
   float lut[3 * 256];
   for (int c = 0; c < 3; ++c)
     for (int v = 0; v < 256; ++v) lut[256 * c + v] = cm.decode(c, uint8_t(v));
@@ -948,10 +945,19 @@ void multiply(const CompressedTransport& cm, std::span<const glm::vec3> x, std::
         }
     }
   });
-  // The outliers in patch order, a second pass: their rows are stored by patch, so this order reads
-  // them as one stream (in texture order each row's run starts at a random place).
+  add_outliers(cm, x, y);
+}
+
+void add_outliers(const CompressedTransport& cm, std::span<const glm::vec3> x, std::span<glm::vec3> y) {
+  const uint32_t n = cm.n;
+  assert(x.size() == n && y.size() == n);
+  // x with a fourth lane: one 16-byte load per outlier.
+  std::vector<glm::vec4> x4(n);
+  for (uint32_t i = 0; i < n; ++i) x4[i] = glm::vec4(x[i], 0.0f);
+  // In patch order: the rows are stored by patch, so this order reads them as one stream (in
+  // texture order each row's run would start at a random place).
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n), [&](const tbb::blocked_range<uint32_t>& r) {
-    add_outliers(cm, x4.data(), r.begin(), r.end(), y.data());
+    add_outlier_rows(cm, x4.data(), r.begin(), r.end(), y.data());
   });
 }
 

@@ -553,6 +553,8 @@ enum class Kernel { kAuto, kPortable, kAvx2, kAvx512 };
 Kernel best_kernel();
 const char* kernel_name(Kernel k);
 void multiply(const CompressedTransport& c, std::span<const glm::vec3> x, std::span<glm::vec3> y, Kernel kernel = Kernel::kAuto);
+// The outliers' part of that product, added to y (multiply's second pass; alone for benchmarks).
+void add_outliers(const CompressedTransport& c, std::span<const glm::vec3> x, std::span<glm::vec3> y);
 
 // ---------------------------------------------------------------------------------------------
 // Stage 5: the .radz container (formats/radz.cpp, specified in formats/RADZ.md)
