@@ -745,11 +745,8 @@ inline void block_values(uint64_t blk, const PaletteTables& t, float v[3][4]) {
     for (int p = 0; p < 4; ++p) v[c][p] = p == 3 ? 0.0f : t.lut[256 * c + pal[p][c]];
 }
 
-// x in texture order interleaved by block column: xi[12 bx + 4 c + k] is channel c of column
-// 4 bx + k, so the x of one block column is 48 contiguous bytes behind one pointer.
-inline float x_at(const float* xi, uint32_t col, int c) { return xi[12 * (col / 4) + 4 * c + col % 4]; }
-
-// One block row of the texture times x: acc[row * 3 + channel]. Blocks [begin, end) of the row; the
+// One block row of the texture times x (xi: x interleaved by block column, see multiply):
+// acc[row * 3 + channel]. Blocks [begin, end) of the row; the
 // SIMD kernels below hand their 3-colour blocks to this one.
 void block_row_product_scalar(const uint64_t* blocks, uint32_t begin, uint32_t end, const PaletteTables& lut, const float* xi,
                               float acc[12]) {
@@ -758,8 +755,8 @@ void block_row_product_scalar(const uint64_t* blocks, uint32_t begin, uint32_t e
     block_values(blocks[bx], lut, v);
     const uint32_t idx = uint32_t(blocks[bx] >> 32);
     for (int k = 0; k < 16; ++k) {
-      const uint32_t p = idx >> (2 * k) & 3, col = 4 * bx + uint32_t(k & 3);
-      for (int c = 0; c < 3; ++c) acc[3 * (k >> 2) + c] += v[c][p] * x_at(xi, col, c);
+      const uint32_t p = idx >> (2 * k) & 3;
+      for (int c = 0; c < 3; ++c) acc[3 * (k >> 2) + c] += v[c][p] * xi[12 * bx + 4 * c + (k & 3)];
     }
   }
 }
@@ -772,11 +769,11 @@ void block_row_product_scalar(const uint64_t* blocks, uint32_t begin, uint32_t e
 // the R rows share. Groups of 8 blocks holding a 3-colour block take the scalar path.
 // PEXT of the block shifted left by 4, with the mask shifted by 4 and its 4 low bits set (they
 // select the 4 zero bits the shift brought in), gives the pair index times 16: the entry's byte
-// offset, with no shift of its own (3 instructions fewer per block).
+// offset: one shift per block instead of one per channel.
 // Why: the first kernel (palette indices by shifts, lane-crossing permutes, one row) ran at 8.4x
 // the memory read of S at 8k patches; these changes and the outlier pass below are measured in
-// RESULTS.md ("One relight, part by part"). R = 4 was the fastest of 2, 4, 6 and 8 in development runs once the
-// table pointers were one (with 3 pointers and PEXT + shift it was R = 2).
+// RESULTS.md ("One relight, part by part"). R = 4 was the fastest of 2, 4, 6 and 8 in development
+// runs once the three table pointers were one (with three, R = 2 was).
 // GCC 12's avx512fintrin.h builds some intrinsics on _mm512_undefined_*(), which -Wmaybe-uninitialized
 // reports inside the header; the values are fully defined.
 #pragma GCC diagnostic push
@@ -793,8 +790,8 @@ __attribute__((target("avx512f,bmi2"))) void block_rows_product_avx512(const uin
   constexpr size_t at[3] = {4 * kRedAt, 4 * kGreenAt, 4 * kBlueAt};  // bytes
   for (uint32_t b0 = 0; b0 < nb; b0 += 8) {
     const uint32_t b1 = std::min(nb, b0 + 8);
-    // Any 3-colour block among these 8 of either row (endpoint 0 <= endpoint 1), or fewer than 8
-    // left: the scalar path for them.
+    // Any 3-colour block among these 8 of any of the R rows (endpoint 0 <= endpoint 1), or fewer
+    // than 8 left: the scalar path for them.
     bool clean = b1 - b0 == 8;
     for (int r = 0; r < R && clean; ++r) {
       const __m512i blk8 = _mm512_loadu_si512(rows[r] + b0);
@@ -902,8 +899,9 @@ void multiply(const CompressedTransport& cm, std::span<const glm::vec3> x, std::
   static const Kernel best = best_kernel();
   if (kernel == Kernel::kAuto) kernel = best;
   assert(kernel == Kernel::kPortable || (kernel == Kernel::kAvx2 && best != Kernel::kPortable) || kernel == best);
-  // x in texture order, times the column factors, interleaved by block column (x_at; padding
-  // columns are 0).
+  // x in texture order, times the column factors, interleaved by block column: xi[12 bx + 4 c + k]
+  // is channel c of column 4 bx + k, so one block column's x is 48 contiguous bytes behind one
+  // pointer (padding columns are 0).
   std::vector<float> xi(3 * size_t(cm.padded) + 48, 0.0f);
   for (uint32_t b = 0; b < n; ++b) {
     const glm::vec3 v = x[cm.perm[b]] * cm.column_scale[cm.perm[b]];
