@@ -482,7 +482,9 @@ int cmd_bench_frame(const Args& args) {
     });
     const std::vector<double> t_cpu = spread_seconds(reps, [&] { x = direct_from_lights(d.patches, rays, std::span<const Light>(&light, 1)); });
     for (uint32_t i = 0; i < n; ++i) x[i] += fixed[i];
-    const std::vector<double> t_mv = spread_seconds(reps, [&] { multiply(d.transport, x, y); });
+    // S x as a frame does it: the product tables built once per matrix, before the frames.
+    const ProductTables product = product_tables(d.transport);
+    const std::vector<double> t_mv = spread_seconds(reps, [&] { multiply(d.transport, product, x, y); });
     // The rest of the lighting data the final pass needs: fixed + indirect per patch, uploaded.
     const std::vector<double> t_rest = spread_seconds(reps, [&] {
       for (uint32_t i = 0; i < n; ++i) patch_light[i] = fixed[i] + y[i];
@@ -492,11 +494,11 @@ int cmd_bench_frame(const Args& args) {
     const std::vector<double> t_relight = spread_seconds(reps, [&] {
       h1 = direct_from_lights(d.patches, rays, std::span<const Light>(&light, 1));
       for (uint32_t i = 0; i < n; ++i) h1[i] += fixed[i];
-      multiply(d.transport, h1, y);
+      multiply(d.transport, product, h1, y);
       for (uint32_t i = 0; i < n; ++i) patch_light[i] = fixed[i] + y[i];
     });
     std::vector<std::vector<double>> t_others;
-    for (Kernel k : others) t_others.push_back(spread_seconds(reps, [&] { multiply(d.transport, x, y, k); }));
+    for (Kernel k : others) t_others.push_back(spread_seconds(reps, [&] { multiply(d.transport, product, x, y, k); }));
     // The memory limit of the product: one streaming read of as many bytes as the compressed S
     // (blocks, outliers, permutation, factors), in this process, all threads.
     const CompressedTransport& c = d.transport;

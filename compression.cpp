@@ -727,8 +727,8 @@ inline bool four_colour(uint64_t b) { return (b & 0xFFFF) > (b >> 16 & 0xFFFF); 
 // spare for three table pointers.
 constexpr size_t kRedAt = 0, kGreenAt = kRedAt + 32 * 32 * 4, kBlueAt = kGreenAt + 64 * 64 * 4, kTableFloats = kBlueAt + 32 * 32 * 4;
 struct PaletteTables {
-  std::vector<float> t;  // kTableFloats
-  const float* lut;      // for 3-colour blocks, which the tables do not cover
+  const float* t;    // kTableFloats: ProductTables::palette
+  const float* lut;  // for 3-colour blocks, which the tables do not cover: ProductTables::lut
 };
 
 // The block's palette values, v[c][0..3] per channel.
@@ -786,7 +786,7 @@ __attribute__((target("avx512f,bmi2"))) void block_rows_product_avx512(const uin
   for (auto& s : sum) s[0] = s[1] = s[2] = _mm512_setzero_ps();
   const __m512i shifts = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
   const __m512i low16 = _mm512_set1_epi64(0xFFFF);
-  const char* const table = reinterpret_cast<const char*>(lut.t.data());
+  const char* const table = reinterpret_cast<const char*>(lut.t);
   constexpr size_t at[3] = {4 * kRedAt, 4 * kGreenAt, 4 * kBlueAt};  // bytes
   for (uint32_t b0 = 0; b0 < nb; b0 += 8) {
     const uint32_t b1 = std::min(nb, b0 + 8);
@@ -833,7 +833,7 @@ __attribute__((target("avx2,fma"))) void block_row_product_avx2(const uint64_t* 
   __m256 sum[3][2];
   for (auto& s : sum) s[0] = s[1] = _mm256_setzero_ps();
   const __m256i shift01 = _mm256_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14), shift23 = _mm256_setr_epi32(16, 18, 20, 22, 24, 26, 28, 30);
-  const float* const table = lut.t.data();
+  const float* const table = lut.t;
   for (uint32_t bx = 0; bx < nb; ++bx) {
     const uint64_t blk = blocks[bx];
     if (!four_colour(blk)) {
@@ -893,7 +893,23 @@ const char* kernel_name(Kernel k) {
   return "?";
 }
 
+ProductTables product_tables(const CompressedTransport& cm) {
+  ProductTables t;
+  t.lut.resize(3 * 256);
+  for (int c = 0; c < 3; ++c)
+    for (int v = 0; v < 256; ++v) t.lut[256 * c + v] = cm.decode(c, uint8_t(v));
+  t.palette.resize(kTableFloats);
+  palette_table(&t.lut[0], 5, &t.palette[kRedAt]);
+  palette_table(&t.lut[256], 6, &t.palette[kGreenAt]);
+  palette_table(&t.lut[512], 5, &t.palette[kBlueAt]);
+  return t;
+}
+
 void multiply(const CompressedTransport& cm, std::span<const glm::vec3> x, std::span<glm::vec3> y, Kernel kernel) {
+  multiply(cm, product_tables(cm), x, y, kernel);
+}
+
+void multiply(const CompressedTransport& cm, const ProductTables& pt, std::span<const glm::vec3> x, std::span<glm::vec3> y, Kernel kernel) {
   const uint32_t n = cm.n, nb = cm.padded / 4;
   assert(x.size() == n && y.size() == n);
   static const Kernel best = best_kernel();
@@ -907,13 +923,8 @@ void multiply(const CompressedTransport& cm, std::span<const glm::vec3> x, std::
     const glm::vec3 v = x[cm.perm[b]] * cm.column_scale[cm.perm[b]];
     for (int c = 0; c < 3; ++c) xi[12 * (b / 4) + 4 * c + b % 4] = v[c];
   }
-  float lut[3 * 256];
-  for (int c = 0; c < 3; ++c)
-    for (int v = 0; v < 256; ++v) lut[256 * c + v] = cm.decode(c, uint8_t(v));
-  PaletteTables tables{std::vector<float>(kTableFloats), lut};
-  palette_table(lut, 5, &tables.t[kRedAt]);
-  palette_table(lut + 256, 6, &tables.t[kGreenAt]);
-  palette_table(lut + 512, 5, &tables.t[kBlueAt]);
+  assert(pt.lut.size() == 3 * 256 && pt.palette.size() == kTableFloats);
+  const PaletteTables tables{pt.palette.data(), pt.lut.data()};
   const float* const xp = xi.data();
   // Block rows kRows at a time (the AVX-512 kernel shares x's loads between them); in the last group
   // a missing row repeats the last block row (computed and stored again, with the same values).

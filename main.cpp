@@ -257,6 +257,7 @@ int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings&
   const glm::vec3 pivot = 0.5f * (scene.bounds.lo + scene.bounds.hi);
   const std::vector<Light> base_lights = lights;
   const std::vector<glm::vec3> fixed = fixed_irradiance(d, r.sky);  // emitters and sky: the same every frame
+  const ProductTables product = indirect_of || r.matvec_gl ? ProductTables{} : product_tables(d.transport);
   std::vector<glm::vec3> x, indirect;
   gl::Image img;
   std::vector<double> frame_seconds;
@@ -282,7 +283,7 @@ int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings&
     indirect.assign(x.size(), glm::vec3(0.0f));
     if (indirect_of) indirect = indirect_of(x, rt);
     else if (r.matvec_gl) indirect = rt.multiply(x);
-    else multiply(d.transport, x, indirect);
+    else multiply(d.transport, product, x, indirect);
     stats.time(indirect_of ? "indirect" : r.matvec_gl ? "matvec_gl" : "matvec_cpu", seconds_since(t2));
     // What the transfer carries to each pixel: the emitters' direct light and all indirect light (the
     // lights' direct light is evaluated per pixel with the shadow maps instead).

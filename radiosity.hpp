@@ -552,6 +552,17 @@ std::vector<uint32_t> reorder(const std::vector<uint8_t> codes[3], uint32_t n, c
 enum class Kernel { kAuto, kPortable, kAvx2, kAvx512 };
 Kernel best_kernel();
 const char* kernel_name(Kernel k);
+// What the CPU product needs of S besides its stored arrays, depending only on S: each channel's
+// log-decode table (3 x 256) and the decoded palette of every endpoint pair (red 32 x 32, green
+// 64 x 64, blue 32 x 32 entries of 4 floats). Built once per matrix and reused by every frame's
+// product; the overload without it builds it on each call. Pre (multiply): t is product_tables(c)
+// of this c.
+struct ProductTables {
+  std::vector<float> lut, palette;
+};
+ProductTables product_tables(const CompressedTransport& c);
+void multiply(const CompressedTransport& c, const ProductTables& t, std::span<const glm::vec3> x, std::span<glm::vec3> y,
+              Kernel kernel = Kernel::kAuto);
 void multiply(const CompressedTransport& c, std::span<const glm::vec3> x, std::span<glm::vec3> y, Kernel kernel = Kernel::kAuto);
 // The outliers' part of that product, added to y (multiply's second pass; alone for benchmarks).
 void add_outliers(const CompressedTransport& c, std::span<const glm::vec3> x, std::span<glm::vec3> y);
