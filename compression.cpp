@@ -722,21 +722,17 @@ inline uint32_t green_pair(uint64_t b) { return uint32_t(b >> 5 & 63) | uint32_t
 inline uint32_t blue_pair(uint64_t b) { return uint32_t(b & 31) | uint32_t(b >> 11 & 31 << 5); }
 inline bool four_colour(uint64_t b) { return (b & 0xFFFF) > (b >> 16 & 0xFFFF); }
 
-// The three channels' tables in one allocation (red, green, blue; in floats from its start), so that
-// one base register with a constant displacement reaches each: the AVX-512 loop has no register to
-// spare for three table pointers.
+// The three channels' tables in one allocation, ProductTables::palette (red, green, blue; in floats
+// from its start), so that one base register with a constant displacement reaches each: the AVX-512
+// loop has no register to spare for three table pointers. ProductTables::lut serves the 3-colour
+// blocks, which the tables do not cover.
 constexpr size_t kRedAt = 0, kGreenAt = kRedAt + 32 * 32 * 4, kBlueAt = kGreenAt + 64 * 64 * 4, kTableFloats = kBlueAt + 32 * 32 * 4;
-struct PaletteTables {
-  const float* t;    // kTableFloats: ProductTables::palette
-  const float* lut;  // for 3-colour blocks, which the tables do not cover: ProductTables::lut
-};
-
 // The block's palette values, v[c][0..3] per channel.
-inline void block_values(uint64_t blk, const PaletteTables& t, float v[3][4]) {
+inline void block_values(uint64_t blk, const ProductTables& t, float v[3][4]) {
   if (four_colour(blk)) {
-    std::memcpy(v[0], &t.t[kRedAt + 4 * red_pair(blk)], 16);
-    std::memcpy(v[1], &t.t[kGreenAt + 4 * green_pair(blk)], 16);
-    std::memcpy(v[2], &t.t[kBlueAt + 4 * blue_pair(blk)], 16);
+    std::memcpy(v[0], &t.palette[kRedAt + 4 * red_pair(blk)], 16);
+    std::memcpy(v[1], &t.palette[kGreenAt + 4 * green_pair(blk)], 16);
+    std::memcpy(v[2], &t.palette[kBlueAt + 4 * blue_pair(blk)], 16);
     return;
   }
   uint8_t pal[4][3];  // 3-colour mode (never written by our encoders; libsquish emits it)
@@ -748,7 +744,7 @@ inline void block_values(uint64_t blk, const PaletteTables& t, float v[3][4]) {
 // One block row of the texture times x (xi: x interleaved by block column, see multiply):
 // acc[row * 3 + channel]. Blocks [begin, end) of the row; the
 // SIMD kernels below hand their 3-colour blocks to this one.
-void block_row_product_scalar(const uint64_t* blocks, uint32_t begin, uint32_t end, const PaletteTables& lut, const float* xi,
+void block_row_product_scalar(const uint64_t* blocks, uint32_t begin, uint32_t end, const ProductTables& lut, const float* xi,
                               float acc[12]) {
   for (uint32_t bx = begin; bx < end; ++bx) {
     float v[3][4];
@@ -780,13 +776,13 @@ void block_row_product_scalar(const uint64_t* blocks, uint32_t begin, uint32_t e
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 constexpr uint64_t kRedOffset = kRedBits << 4 | 15, kGreenOffset = kGreenBits << 4 | 15, kBlueOffset = kBlueBits << 4 | 15;
 template <int R>
-__attribute__((target("avx512f,bmi2"))) void block_rows_product_avx512(const uint64_t* const rows[R], uint32_t nb, const PaletteTables& lut,
+__attribute__((target("avx512f,bmi2"))) void block_rows_product_avx512(const uint64_t* const rows[R], uint32_t nb, const ProductTables& lut,
                                                                         const float* xi, float acc[R][12]) {
   __m512 sum[R][3];
   for (auto& s : sum) s[0] = s[1] = s[2] = _mm512_setzero_ps();
   const __m512i shifts = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
   const __m512i low16 = _mm512_set1_epi64(0xFFFF);
-  const char* const table = reinterpret_cast<const char*>(lut.t);
+  const char* const table = reinterpret_cast<const char*>(lut.palette.data());
   constexpr size_t at[3] = {4 * kRedAt, 4 * kGreenAt, 4 * kBlueAt};  // bytes
   for (uint32_t b0 = 0; b0 < nb; b0 += 8) {
     const uint32_t b1 = std::min(nb, b0 + 8);
@@ -828,12 +824,12 @@ __attribute__((target("avx512f,bmi2"))) void block_rows_product_avx512(const uin
 // The same with AVX2 + FMA, adding to acc, for x86-64 CPUs without AVX-512: two rows of a block
 // per 256-bit register, so 6 shuffles + 6 FMAs per block. Table indices by shifts, not PEXT
 // (microcoded and slow on AMD before Zen 3).
-__attribute__((target("avx2,fma"))) void block_row_product_avx2(const uint64_t* blocks, uint32_t nb, const PaletteTables& lut, const float* xi,
+__attribute__((target("avx2,fma"))) void block_row_product_avx2(const uint64_t* blocks, uint32_t nb, const ProductTables& lut, const float* xi,
                                                                 float acc[12]) {
   __m256 sum[3][2];
   for (auto& s : sum) s[0] = s[1] = _mm256_setzero_ps();
   const __m256i shift01 = _mm256_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14), shift23 = _mm256_setr_epi32(16, 18, 20, 22, 24, 26, 28, 30);
-  const float* const table = lut.t;
+  const float* const table = lut.palette.data();
   for (uint32_t bx = 0; bx < nb; ++bx) {
     const uint64_t blk = blocks[bx];
     if (!four_colour(blk)) {
@@ -924,7 +920,6 @@ void multiply(const CompressedTransport& cm, const ProductTables& pt, std::span<
     for (int c = 0; c < 3; ++c) xi[12 * (b / 4) + 4 * c + b % 4] = v[c];
   }
   assert(pt.lut.size() == 3 * 256 && pt.palette.size() == kTableFloats);
-  const PaletteTables tables{pt.palette.data(), pt.lut.data()};
   const float* const xp = xi.data();
   // Block rows kRows at a time (the AVX-512 kernel shares x's loads between them); in the last group
   // a missing row repeats the last block row (computed and stored again, with the same values).
@@ -939,12 +934,12 @@ void multiply(const CompressedTransport& cm, const ProductTables& pt, std::span<
       }
       float acc[kRows][12] = {};
       switch (kernel) {
-        case Kernel::kAvx512: block_rows_product_avx512<kRows>(rows, nb, tables, xp, acc); break;
+        case Kernel::kAvx512: block_rows_product_avx512<kRows>(rows, nb, pt, xp, acc); break;
         case Kernel::kAvx2:
-          for (int h = 0; h < kRows; ++h) block_row_product_avx2(rows[h], nb, tables, xp, acc[h]);
+          for (int h = 0; h < kRows; ++h) block_row_product_avx2(rows[h], nb, pt, xp, acc[h]);
           break;
         default:
-          for (int h = 0; h < kRows; ++h) block_row_product_scalar(rows[h], 0, nb, tables, xp, acc[h]);
+          for (int h = 0; h < kRows; ++h) block_row_product_scalar(rows[h], 0, nb, pt, xp, acc[h]);
           break;
       }
       for (int h = 0; h < kRows; ++h)
