@@ -19,10 +19,12 @@
 #include <vector>
 
 #include "cli.hpp"
+#include "frame.hpp"
 #include "gl/passes.hpp"
 #include "linalg.hpp"
 #include "progress.hpp"
 #include "radiosity.hpp"
+#include "sampling.hpp"
 #include "visibility.hpp"
 
 namespace radiosity::cli {
@@ -702,21 +704,23 @@ int cmd_bench_stability(const Args& args) {
       const double pre = seconds_since(t0);
       d.emitter_irradiance = direct_from_emitters(f, d.patches);
       d.sky_visibility = f.sky;
+      d.receivers = make_receivers(scene, d.patches, rays, d.emitter_irradiance, d.sky_visibility, TransferOptions{});
       const uint32_t n = uint32_t(d.patches.size());
-      std::vector<glm::vec3> y(n), light(n), dense(n);
-      multiply(d.transport, d.emitter_irradiance, y);
-      multiply_dense(t, d.emitter_irradiance, dense);
+      FrameRenderer fr(scene, d, ctx.get(), rays, FrameSettings{});
+      const Frame fc = fr.render({}, cam, w, hgt, fr.compressed_cpu());
+      const Frame fd = fr.render({}, cam, w, hgt, [&](std::span<const glm::vec3> x) {
+        std::vector<glm::vec3> y(n);
+        multiply_dense(t, x, y);
+        return y;
+      });
       float hmax = 0.0f;
       bool finite = true;
       for (uint32_t i = 0; i < n; ++i) {
-        light[i] = d.emitter_irradiance[i] + y[i];
-        hmax = std::max(hmax, light[i].g);
-        finite = finite && std::isfinite(light[i].r + light[i].g + light[i].b);
+        const glm::vec3 light = fc.direct[i] + fc.indirect[i];
+        hmax = std::max(hmax, light.g);
+        finite = finite && std::isfinite(light.r + light.g + light.b);
       }
-      gl::Runtime rt(*ctx, scene, d);
-      const ImageError e = image_error(rt.render(cam, w, hgt, light).rgb, ref, w, hgt);
-      for (uint32_t i = 0; i < n; ++i) light[i] = d.emitter_irradiance[i] + dense[i];
-      const ImageError ed = image_error(rt.render(cam, w, hgt, light).rgb, ref, w, hgt);
+      const ImageError e = image_error(fc.image.rgb, ref, w, hgt), ed = image_error(fd.image.rgb, ref, w, hgt);
       std::printf("  %5u patches: block error compressed %.4f, dense %.4f (full resolution %.4f); precompute %.2f s; max patch irradiance %.3g%s\n",
                   n, e.blocks, ed.blocks, e.full, pre, hmax, finite ? "" : " NON-FINITE");
     }
@@ -755,7 +759,7 @@ int cmd_bench_stability(const Args& args) {
       lo.iterations = 2 * grid;
       rt.lpv_configure(lo);
       rt.lpv_update();
-      const std::vector<float> img = rt.render(cam, w, hgt, {}).rgb;
+      const std::vector<float> img = rt.render(cam, w, hgt, {}, glm::vec3(0.0f)).rgb;
       const ImageError e = image_error(img, ref, w, hgt);
       std::printf("  LPV %d^3, %d iterations, 16 emitter samples: block error %.4f (full %.4f); worst block %.2fx the reference, worst pixel %.2fx\n",
                   grid, lo.iterations, e.blocks, e.full, worst_block(img, ref), worst_pixel(img, ref));
@@ -825,6 +829,223 @@ int cmd_bench_stability(const Args& args) {
         }
         std::printf("\n");
       }
+  }
+  return 0;
+}
+
+// ---- radiosity bench transfer: where the light goes, stage by stage, against the path tracer ----
+
+namespace {
+
+// Per channel, sum w a / sum w b over elements (area-weighted means' ratio).
+glm::dvec3 weighted_ratio(std::span<const float> w, std::span<const glm::vec3> a, std::span<const glm::vec3> b) {
+  glm::dvec3 na(0.0), nb(0.0);
+  for (size_t i = 0; i < w.size(); ++i) na += double(w[i]) * glm::dvec3(a[i]), nb += double(w[i]) * glm::dvec3(b[i]);
+  return {nb.x > 0 ? na.x / nb.x : 0.0, nb.y > 0 ? na.y / nb.y : 0.0, nb.z > 0 ? na.z / nb.z : 0.0};
+}
+
+// `count` of each element's m sample points, evenly spread over its strata (count <= m).
+void first_samples(const std::vector<glm::vec3>& point, const std::vector<glm::vec3>& normal, uint32_t m, size_t n, uint32_t count,
+                   std::vector<glm::vec3>& p, std::vector<glm::vec3>& nn) {
+  p.clear(), nn.clear();
+  for (size_t i = 0; i < n; ++i)
+    for (uint32_t q = 0; q < count; ++q) p.push_back(point[i * m + q * m / count]), nn.push_back(normal[i * m + q * m / count]);
+}
+
+// The mean over each element's `count` consecutive values.
+std::vector<glm::vec3> per_element(const std::vector<glm::vec3>& v, uint32_t count) {
+  std::vector<glm::vec3> out(v.size() / count, glm::vec3(0.0f));
+  for (size_t k = 0; k < v.size(); ++k) out[k / count] += v[k] / float(count);
+  return out;
+}
+
+// Whether a sample point is buried (inside or under other geometry, seen by no camera): nearly every
+// one of 16 cosine-weighted rays from it hits the back of a surface.
+std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::vec3> points, std::span<const glm::vec3> normals) {
+  std::vector<uint8_t> out(points.size(), 0);
+  const float eps = rays.epsilon();
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, points.size(), 64), [&](const tbb::blocked_range<size_t>& r) {
+    std::vector<Ray> ray;
+    std::vector<Hit> hit;
+    for (size_t i = r.begin(); i != r.end(); ++i) {
+      ray.clear();
+      glm::vec3 t, b;
+      basis(normals[i], t, b);
+      for (int k = 0; k < 16; ++k) {
+        const float u = (float(k % 4) + 0.5f) / 4.0f, v = (float(k / 4) + 0.5f) / 4.0f;
+        const float rad = std::sqrt(u), phi = 6.2831853f * v;
+        const float x = rad * std::cos(phi), y = rad * std::sin(phi), z = std::sqrt(std::max(0.0f, 1.0f - rad * rad));
+        ray.push_back(Ray{points[i], x * t + y * b + z * normals[i], eps, 1e30f});
+      }
+      hit.resize(ray.size());
+      rays.intersect(ray, hit);
+      int back = 0;
+      for (const Hit& h : hit) back += h.triangle != UINT32_MAX && !h.front;
+      out[i] = back >= 15;
+    }
+  });
+  return out;
+}
+
+}  // namespace
+
+int cmd_bench_transfer(int argc, char** argv) {
+  std::vector<std::string> lights_args = take_lights(argc, argv);
+  const Args args(argc, argv, {"light", "camera", "fov", "size", "sky", "counts", "spp", "image-spp", "seed", "gather-rays", "gather-subdivision", "gather-bounces"});
+  if (args.positional.size() != 1) throw Error("bench transfer needs SCENE");
+  RenderSettings r = render_settings(args, lights_args);
+  if (!args.has("size")) r.width = 160, r.height = 90;
+  const uint32_t spp = uint32_t(args.integer("spp", 64, 1, 65536));               // paths per audited point
+  const uint32_t image_spp = uint32_t(args.integer("image-spp", 512, 1, 65536));  // the reference image
+  Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  std::vector<Light> lights = scene.lights;
+  lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
+  const Camera cam = choose_camera(scene, r);
+  const RayScene rays(scene);
+  const int w = r.width, h = r.height;
+  PathTraceOptions po;
+  po.seed = r.seed + 1000;
+  po.sky = r.sky;
+  po.spp = image_spp;
+  auto t0 = Clock::now();
+  const std::vector<float> reference = path_trace(scene, rays, lights, cam, w, h, po);
+  std::printf("scene %s, %zu light(s), sky %g %g %g, %dx%d; reference: path tracer %u spp (%.1f s); audited points: %u paths each\n",
+              scene.source.c_str(), lights.size(), r.sky.r, r.sky.g, r.sky.b, w, h, image_spp, seconds_since(t0), spp);
+  po.spp = spp;
+  po.seed = r.seed + 2000;
+  const std::vector<uint32_t> counts = patch_counts(args, {1000, 4000, 8000});
+  for (uint32_t count : counts) {
+    PrecomputeSettings ps = precompute_settings(args);
+    ps.so.patch_budget = count;
+    ps.so.progress = ps.fo.progress = ps.to.progress = ps.co.progress = ps.tr.progress = false;
+    Precomputed d;
+    d.patches = simplify(scene, ps.so);
+    const Patches& p = d.patches;
+    const uint32_t n = uint32_t(p.size()), m = p.sample_begin[1];
+    const FormFactors f = form_factors(p, rays, ps.fo);
+    const Transport t = transport(f, p, ps.to);
+    d.emitter_irradiance = direct_from_emitters(f, p);
+    d.sky_visibility = f.sky;
+    // The frame on the patches, exact S (the compression's error is bench compression's subject).
+    std::vector<glm::vec3> xl = lights.empty() ? std::vector<glm::vec3>(n, glm::vec3(0.0f)) : direct_from_lights(p, rays, lights);
+    const std::vector<glm::vec3> fixed = fixed_irradiance(d, r.sky);
+    std::vector<glm::vec3> x(n), y(n), total(n);
+    for (uint32_t i = 0; i < n; ++i) x[i] = xl[i] + fixed[i];
+    multiply_dense(t, x, y);
+    for (uint32_t i = 0; i < n; ++i) total[i] = x[i] + y[i];
+    std::printf("\n%u patches (cell %.3g):\n", n, p.grid.cell);
+    // 1. The patches' irradiance H = x + S x against the path tracer at 4 of each patch's sample
+    // points, and the share of the patch area that is buried.
+    const uint32_t audit = std::min(4u, m);
+    std::vector<glm::vec3> pts, nrm;
+    first_samples(p.sample_point, p.sample_normal, m, n, audit, pts, nrm);
+    const std::vector<glm::vec3> h_pt = per_element(path_traced_irradiance(scene, rays, lights, pts, nrm, po, true), audit);
+    const std::vector<uint8_t> buried = buried_points(rays, pts, nrm);
+    double buried_area = 0.0, area = 0.0;
+    std::vector<float> visible_area(n);
+    for (uint32_t i = 0; i < n; ++i) {
+      uint32_t b = 0;
+      for (uint32_t q = 0; q < audit; ++q) b += buried[i * audit + q];
+      buried_area += p.area[i] * b / double(audit);
+      area += p.area[i];
+      visible_area[i] = p.area[i] * float(audit - b) / float(audit);
+    }
+    const glm::dvec3 patch_ratio = weighted_ratio(p.area, total, h_pt);
+    std::printf("  patches   H (x + S x) / path tracer at their sample points (area-weighted): %.3f %.3f %.3f; buried: %.1f%% of the area\n",
+                patch_ratio.x, patch_ratio.y, patch_ratio.z, 100.0 * buried_area / area);
+    for (TransferKind kind : {TransferKind::kPatches, TransferKind::kGather}) {
+      TransferOptions to = ps.tr;
+      to.kind = kind;
+      auto tr0 = Clock::now();
+      d.receivers = make_receivers(scene, p, rays, d.emitter_irradiance, d.sky_visibility, to);
+      const double t_receivers = seconds_since(tr0);
+      Receivers& rc = d.receivers;
+      const uint32_t nr = uint32_t(rc.size());
+      const std::vector<glm::vec3> rdirect = kind == TransferKind::kGather && !lights.empty()
+                                                 ? direct_at_samples(rc.sample_point, rc.sample_normal, rc.samples, rays, lights)
+                                                 : std::vector<glm::vec3>(nr, glm::vec3(0.0f));
+      // 2. Receivers: the path tracer at 4 of their sample points (and the lights' direct light there).
+      std::vector<glm::vec3> rp, rn;
+      const uint32_t ra = std::min(4u, rc.samples);
+      first_samples(rc.sample_point, rc.sample_normal, rc.samples, nr, ra, rp, rn);
+      const std::vector<glm::vec3> direct_r = lights.empty() ? std::vector<glm::vec3>(nr, glm::vec3(0.0f))
+                                                             : direct_at_samples(rp, rn, ra, rays, lights);
+      const std::vector<glm::vec3> e_pt = per_element(path_traced_irradiance(scene, rays, lights, rp, rn, po, true), ra);
+      // 3. Pixels (one ray through each pixel's centre): their own points, receivers and transfer.
+      const float aspect = cam.aspect > 0.0f ? cam.aspect : float(w) / float(h);
+      const PixelRays pr(cam.eye, cam.target, cam.up, cam.yfov, aspect, w, h);
+      std::vector<Ray> primary;
+      for (int yy = 0; yy < h; ++yy)
+        for (int xx = 0; xx < w; ++xx) primary.push_back(Ray{cam.eye, pr.dir(float(xx) + 0.5f, float(yy) + 0.5f), 0.0f, 1e30f});
+      std::vector<Hit> hits(primary.size());
+      rays.intersect(primary, hits, true);
+      struct PixelPoint {
+        uint32_t own;
+        Transfer transfer;
+      };
+      std::vector<PixelPoint> px;
+      std::vector<glm::vec3> px_point, px_normal;
+      size_t surface = 0, none = 0;
+      for (size_t k = 0; k < hits.size(); ++k) {
+        const Hit& hh = hits[k];
+        if (hh.triangle == UINT32_MAX || !hh.front) continue;
+        ++surface;
+        const glm::vec3 a = scene.vertex(hh.triangle, 0);
+        const glm::vec3 q = a + hh.u * (scene.vertex(hh.triangle, 1) - a) + hh.v * (scene.vertex(hh.triangle, 2) - a);
+        const uint32_t o = rc.pieces.at(rc.grid, hh.triangle, q);
+        const Transfer tw = transfer_at(rc, hh.triangle, q, scene.cross(hh.triangle));
+        if (o == UINT32_MAX || tw.count == 0) {
+          ++none;
+          continue;
+        }
+        px.push_back({o, tw});
+        px_point.push_back(q), px_normal.push_back(glm::normalize(scene.cross(hh.triangle)));
+      }
+      const std::vector<glm::vec3> px_direct = lights.empty() ? std::vector<glm::vec3>(px_point.size(), glm::vec3(0.0f))
+                                                              : direct_at_samples(px_point, px_normal, 1, rays, lights);
+      const std::vector<glm::vec3> px_pt = path_traced_irradiance(scene, rays, lights, px_point, px_normal, po, true);
+      const std::vector<uint32_t> variants = kind == TransferKind::kGather ? std::vector<uint32_t>{1, 2, 3} : std::vector<uint32_t>{1};
+      for (uint32_t bounces : variants) {
+        rc.bounces = bounces;
+        const std::vector<glm::vec3> e = receiver_light(rc, rdirect, y, r.sky);
+        std::vector<glm::vec3> e_all(nr);
+        for (uint32_t i = 0; i < nr; ++i) e_all[i] = e[i] + direct_r[i];
+        std::vector<float> unit(nr, 1.0f);
+        const glm::dvec3 receiver_ratio = weighted_ratio(unit, e_all, e_pt);
+        glm::dvec3 transferred(0.0), own(0.0);
+        std::vector<glm::vec3> px_rad(px.size());
+        for (size_t k = 0; k < px.size(); ++k) {
+          own += glm::dvec3(e[px[k].own]);
+          glm::vec3 here(0.0f);
+          for (uint32_t j = 0; j < px[k].transfer.count; ++j) here += px[k].transfer.weight[j] * e[px[k].transfer.receiver[j]];
+          transferred += glm::dvec3(here);
+          px_rad[k] = here + px_direct[k];
+        }
+        std::vector<float> ones(px.size(), 1.0f);
+        const glm::dvec3 pixel_ratio = weighted_ratio(ones, px_rad, px_pt);
+        // 4. The image against the reference.
+        FrameSettings fs;
+        fs.sky = r.sky;
+        fs.direct = fs.image = FrameSettings::Where::kCpu;
+        FrameRenderer fr(scene, d, nullptr, rays, fs);
+        const Frame frame = fr.render(lights, cam, w, h, [&](std::span<const glm::vec3>) { return y; });
+        const ImageError ie = image_error(frame.image.rgb, reference, w, h);
+        double mi[3] = {0, 0, 0}, mr[3] = {0, 0, 0};
+        for (size_t k = 0; k < reference.size(); ++k) mi[k % 3] += frame.image.rgb[k], mr[k % 3] += reference[k];
+        const std::string name = kind == TransferKind::kGather ? "gather/" + std::to_string(bounces) : "patches";
+        std::printf("  %-9s %6u receivers (%.2f s, %.1f MB): light / path tracer at their points %.3f %.3f %.3f\n", name.c_str(), nr,
+                    t_receivers, double(rc.bytes()) * 1e-6, receiver_ratio.x, receiver_ratio.y, receiver_ratio.z);
+        std::printf("            pixels: irradiance / path tracer at their points %.3f %.3f %.3f, transferred / own receiver's %.3f %.3f %.3f,"
+                    " no receiver %.2f%%\n",
+                    pixel_ratio.x, pixel_ratio.y, pixel_ratio.z, own.x > 0 ? transferred.x / own.x : 0.0, own.y > 0 ? transferred.y / own.y : 0.0,
+                    own.z > 0 ? transferred.z / own.z : 0.0, surface ? 100.0 * double(none) / double(surface) : 0.0);
+        std::printf("            image mean / reference %.3f %.3f %.3f, block error %.2f%% (full %.2f%%)\n", mr[0] > 0 ? mi[0] / mr[0] : 0.0,
+                    mr[1] > 0 ? mi[1] / mr[1] : 0.0, mr[2] > 0 ? mi[2] / mr[2] : 0.0, 100.0 * ie.blocks, 100.0 * ie.full);
+        std::fflush(stdout);
+      }
+    }
+    (void)visible_area;
   }
   return 0;
 }

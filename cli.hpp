@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "frame.hpp"
 #include "gl/passes.hpp"
 #include "radiosity.hpp"
 
@@ -97,6 +98,7 @@ struct RenderSettings {
   uint64_t seed = 1;
   glm::vec3 sky{0.0f};  // --sky: uniform radiance of the directions that leave the scene
   uint32_t frames = 1;  // --frames: the lights orbit once over this many frames
+  FrameSettings frame;  // --image, --direct (CPU or GL), the sky
   // The per-frame baselines.
   gl::LpvOptions lpv;
   uint32_t emitter_samples = 16;  // LPV: the emitters as this many cosine lights (shadow maps, RSMs)
@@ -109,6 +111,7 @@ struct PrecomputeSettings {
   FormFactorOptions fo;
   TransportOptions to;
   CompressOptions co;
+  TransferOptions tr;
 };
 
 // Median seconds of `fn` over enough repetitions to fill about half a second (at least 5).
@@ -159,5 +162,6 @@ int cmd_bench_compression(const Args& args);
 int cmd_bench_matvec(const Args& args);
 int cmd_bench_frame(const Args& args);
 int cmd_bench_stability(const Args& args);
+int cmd_bench_transfer(int argc, char** argv);
 
 }  // namespace radiosity::cli

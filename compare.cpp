@@ -73,7 +73,7 @@ std::string error_chart(const std::vector<CompareRow>& rows, const std::string& 
                   L, Y(std::pow(10, d)), W - R, Y(std::pow(10, d)), L - 6, Y(std::pow(10, d)) + 4, std::pow(10, d));
     svg += buf;
   }
-  std::snprintf(buf, sizeof buf, "<text x='%.1f' y='%.1f' text-anchor='middle'>per-frame lighting time (s)</text>\n", (L + W - R) / 2, H - 14);
+  std::snprintf(buf, sizeof buf, "<text x='%.1f' y='%.1f' text-anchor='middle'>time per frame, final image included (s)</text>\n", (L + W - R) / 2, H - 14);
   svg += buf;
   std::snprintf(buf, sizeof buf, "<text transform='translate(18,%.1f) rotate(-90)' text-anchor='middle'>relative RMSE, 8x8 blocks (capped at 1)</text>\n", (T + H - B) / 2);
   svg += buf;
@@ -135,7 +135,7 @@ std::string contact_sheet(const std::vector<CompareRow>& rows, const std::string
 int cmd_compare(int argc, char** argv) {
   std::vector<std::string> lights_args = take_lights(argc, argv);
   std::vector<std::string> allowed = {"out", "reference", "max-spp", "counts", "light", "camera", "fov", "size", "exposure", "sky", "gl", "quiet", "seed",
-                                      "baselines"};
+                                      "baselines", "image", "direct"};
   const Args args(argc, argv, allowed, {"quiet"});
   // --baselines 0 leaves out LPV and VPL (their series take a minute).
   const bool skip_baselines = args.integer("baselines", 1, 0, 1) == 0;
@@ -161,7 +161,7 @@ int cmd_compare(int argc, char** argv) {
   const RayScene rays(scene);
   const int w = r.width, h = r.height;
   const int pt_runs = int(std::log2(double(max_spp))) + (args.has("reference") ? 1 : 0);
-  Progress progress("compare", uint64_t(pt_runs + 1 + counts.size() * 11 + (skip_baselines ? 0 : lpv_configs.size() + vpl_paths.size())),
+  Progress progress("compare", uint64_t(pt_runs + 1 + counts.size() * 12 + (skip_baselines ? 0 : lpv_configs.size() + vpl_paths.size())),
                     isatty(2) && !r.quiet);
   auto save = [&](const std::string& name, const std::vector<float>& img) {
     write_image(dir + "/" + name + ".png", w, h, img, r.exposure);
@@ -220,61 +220,72 @@ int cmd_compare(int argc, char** argv) {
     const double t_transport = seconds_since(t1);
     d.emitter_irradiance = direct_from_emitters(f, d.patches);
     d.sky_visibility = f.sky;
-    const std::vector<glm::vec3> fixed = fixed_irradiance(d, r.sky);
+    // The receivers of both transfers: the default (final gather) and the paper's (the patches).
+    TransferOptions to;
+    to.seed = r.seed;
+    auto tr = Clock::now();
+    d.receivers = make_receivers(scene, d.patches, rays, d.emitter_irradiance, d.sky_visibility, to);
+    const double t_receivers = seconds_since(tr);
+    Precomputed dp = d;  // the same with the patches as receivers
+    to.kind = TransferKind::kPatches;
+    auto tp = Clock::now();
+    dp.receivers = make_receivers(scene, dp.patches, rays, dp.emitter_irradiance, dp.sky_visibility, to);
+    const double t_receivers_patches = seconds_since(tp);
     const uint32_t n = uint32_t(d.patches.size());
-    gl::Runtime rt(*ctx, scene, d);
-    std::vector<glm::vec3> x;
-    // Per frame: the lights' shadow maps and their direct light on the patches.
-    const double t_direct = median_seconds([&] {
-      rt.set_lights(lights);
-      x = lights.empty() ? std::vector<glm::vec3>(n, glm::vec3(0.0f)) : rt.direct_light();
-    });
-    for (uint32_t i = 0; i < n; ++i) x[i] += fixed[i];
     const double nn = double(n) * n;
+    // Each row times whole frames as `radiosity render` draws them (FrameRenderer: the lights'
+    // direct light, the indirect light, the receivers' light and the final image, on the CPU or in
+    // GL as the device suggests), the median of several.
     auto add = [&](const std::string& method, const std::string& series, const std::string& param, double precompute, double bytes,
-                   const std::function<std::vector<glm::vec3>()>& indirect) {
-      std::vector<glm::vec3> y;
-      const double t_indirect = median_seconds([&] { y = indirect(); });
-      std::vector<glm::vec3> patch_light(n);
-      for (uint32_t i = 0; i < n; ++i) patch_light[i] = fixed[i] + y[i];
-      const gl::Image img = rt.render(cam, w, h, patch_light);
+                   FrameRenderer& fr, const IndirectFn& indirect) {
+      Frame frame;
+      const double t_frame = median_seconds([&] { frame = fr.render(lights, cam, w, h, indirect); });
       CompareRow row;
       row.method = method, row.series = series, row.param = param;
       row.patches = n;
-      row.frame_seconds = t_direct + t_indirect;
+      row.frame_seconds = t_frame;
       row.precompute_seconds = precompute;
       row.bytes = bytes;
-      row.error = image_error(img.rgb, reference, w, h);
+      row.error = image_error(frame.image.rgb, reference, w, h);
       std::string name;
       for (char c : series + " " + param) name += std::isalnum(static_cast<unsigned char>(c)) ? c : '-';
-      row.image = save(name, img.rgb);
+      row.image = save(name, frame.image.rgb);
       rows.push_back(row);
       progress.advance();
     };
+    FrameRenderer plain(scene, d, ctx.get(), rays, r.frame);
+    const double receiver_bytes = double(d.receivers.bytes());
     for (uint32_t k = 1; k <= 8; ++k)
-      add("classic", "classic n=" + std::to_string(n), "K=" + std::to_string(k), t_ff, nn * 4, [&] {
-        std::vector<glm::vec3> hk = classic_bounces(f, d.patches, x, k);
-        for (uint32_t i = 0; i < n; ++i) hk[i] -= x[i];
-        return hk;
-      });
-    add("dense", "dense float S", "n=" + std::to_string(n), t_ff + t_transport, nn * 12, [&] {
-      std::vector<glm::vec3> y(n);
-      multiply_dense(t, x, y);
-      return y;
-    });
+      add("classic", "classic n=" + std::to_string(n), "K=" + std::to_string(k), t_ff + t_receivers, nn * 4 + receiver_bytes, plain,
+          [&](std::span<const glm::vec3> x) {
+            std::vector<glm::vec3> hk = classic_bounces(f, d.patches, x, k);
+            for (uint32_t i = 0; i < n; ++i) hk[i] -= x[i];
+            return hk;
+          });
+    add("dense", "dense float S", "n=" + std::to_string(n), t_ff + t_transport + t_receivers, nn * 12 + receiver_bytes, plain,
+        [&](std::span<const glm::vec3> x) {
+          std::vector<glm::vec3> y(n);
+          multiply_dense(t, x, y);
+          return y;
+        });
     for (Order order : {Order::kSimilarity, Order::kNone}) {
       CompressOptions co;
       co.order = order;
       auto t2 = Clock::now();
-      const CompressedTransport c = compress(t, d.patches, co);
+      d.transport = compress(t, d.patches, co);
       const double t_compress = seconds_since(t2);
+      const CompressedTransport& c = d.transport;
       const double bytes = double(c.block_bytes() + c.outlier_bytes() + c.permutation_bytes() + c.row_scale_bytes());
+      FrameRenderer fr(scene, d, ctx.get(), rays, r.frame);
       add("radiosity", order == Order::kNone ? "compressed (no reordering)" : "compressed (default)", "n=" + std::to_string(n),
-          t_ff + t_transport + t_compress, bytes, [&] {
-            std::vector<glm::vec3> y(n);
-            multiply(c, x, y);
-            return y;
-          });
+          t_ff + t_transport + t_compress + t_receivers, bytes + receiver_bytes, fr, fr.compressed_cpu());
+      if (order == Order::kSimilarity) {
+        // The paper's transfer (the patches themselves), the same compressed S.
+        dp.transport = d.transport;
+        FrameRenderer frp(scene, dp, ctx.get(), rays, r.frame);
+        add("radiosity", "compressed, patch transfer", "n=" + std::to_string(n), t_ff + t_transport + t_compress + t_receivers_patches,
+            bytes + double(dp.receivers.bytes()), frp, frp.compressed_cpu());
+      }
     }
   }
 
@@ -291,10 +302,12 @@ int cmd_compare(int argc, char** argv) {
       gl::LpvOptions lo;
       lo.grid = grid, lo.iterations = iterations;
       lrt.lpv_configure(lo);
+      // A whole frame: the shadow maps and RSMs, injection and propagation, and the final image (GL:
+      // LPV has no CPU path).
       const double t = median_seconds([&] {
         lrt.set_lights(llights);
         lrt.lpv_update();
-        ctx->api().Finish();
+        lrt.render(cam, w, h, {}, r.sky);
       });
       // Where the time goes: the shadow maps (direct light) against RSMs, injection and propagation.
       const double t_shadows = median_seconds([&] {
@@ -305,7 +318,7 @@ int cmd_compare(int argc, char** argv) {
         std::printf("LPV %d^3, %d iterations, %u emitter samples: frame %.4f s, of which shadow maps of %zu lights %.4f s\n", grid,
                     iterations, samples, t, llights.size(),
                     t_shadows);
-      const gl::Image img = lrt.render(cam, w, h, {});
+      const gl::Image img = lrt.render(cam, w, h, {}, r.sky);
       const glm::ivec3 d = lrt.lpv_dims();
       CompareRow row;
       row.method = "lpv", row.series = "LPV " + std::to_string(grid) + "^3" + (samples == 16 ? "" : " (" + std::to_string(samples) + " emitter samples)");
@@ -323,6 +336,7 @@ int cmd_compare(int argc, char** argv) {
       VplOptions vo;  // 4 stratified samples per pixel
       vo.paths = paths;
       vo.seed = r.seed;
+      vo.sky = r.sky;
       std::vector<float> img;
       size_t count = 0;
       const double t = median_seconds([&] {

@@ -14,11 +14,13 @@
 #include <memory>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <map>
 #include <string>
 #include <vector>
 
 #include "cli.hpp"
+#include "frame.hpp"
 #include "gl/passes.hpp"
 #include "radiosity.hpp"
 #include "progress.hpp"
@@ -60,6 +62,7 @@ const char* kUsage =
     "  radiosity inspect FILE.radz                       header, fingerprint and section sizes\n"
     "  radiosity export-dds FILE.radz OUT.dds            the BC1 blocks as a standard DXT1 DDS texture\n"
     "  radiosity multiply FILE.radz X.f32 Y.f32          y = S x, x and y n x 3 little-endian floats (RADZ.md)\n"
+    "  radiosity lookup FILE.radz Q.bin W.bin            the transfer lookup at (triangle, point, normal) queries (RADZ.md)\n"
     "  radiosity bench matvec SCENE [--patches N] [--gl osmesa|egl]\n"
     "  radiosity bench frame SCENE [--counts 1000,4000,8000] [--spp RUNS]  one relight part by part, vs memory\n"
     "  radiosity bench stability [--spp N]                 where methods fail: albedo, thin wall, patch counts\n"
@@ -114,7 +117,7 @@ int cmd_inspect(const Args& args) {
   const Precomputed d = read_radz(path, &sections);  // validates everything first
   const CompressedTransport& t = d.transport;
   const Fingerprint& f = d.fingerprint;
-  std::printf("file          %s (.radz version 2)\n", path.c_str());
+  std::printf("file          %s (.radz version 3)\n", path.c_str());
   std::printf("patches       %u (texture %u x %u), bounces %s, samples per patch %u\n", t.n, t.padded, t.padded,
               t.bounces ? std::to_string(t.bounces).c_str() : "inf", d.patches.sample_begin[1]);
   std::printf("log scale     max %.6g %.6g %.6g, shift %g %g %g nats\n", t.max[0], t.max[1], t.max[2], t.shift[0], t.shift[1], t.shift[2]);
@@ -126,7 +129,15 @@ int cmd_inspect(const Args& args) {
               f.patch_budget, f.samples_per_patch, f.rays_per_patch, f.bounces, (unsigned long long)f.seed, f.shift,
               f.outliers_per_row, f.flags, f.max_normal_angle_deg, (unsigned long long)f.form_factor_seed,
               (unsigned long long)f.compress_seed, f.weight_floor);
-  std::printf("size          %.3f bits per matrix element\n", t.bits_per_element());
+  const Receivers& r = d.receivers;
+  std::printf("transfer      %s: %zu receivers (cell %g), %zu lookup entries, %zu neighbours", transfer_kind_name(r.kind), r.size(),
+              r.grid.cell, r.pieces.entries(), r.neighbour.size());
+  if (r.kind == TransferKind::kGather)
+    std::printf(", %u samples and %u rays each; %u gather bounces per frame over %zu row entries", r.samples, r.rays, r.bounces, r.row_receiver.size());
+  std::printf("\n              (settings: subdivision %u, cells per diagonal %g, samples %u, rays %u, emitter rays %u, bounces %u)\n",
+              f.transfer_subdivision, f.transfer_cells_per_diagonal, f.transfer_samples, f.transfer_rays, f.transfer_emitter_rays,
+              f.transfer_bounces);
+  std::printf("size          %.3f bits per matrix element; receivers %.1f MB\n", t.bits_per_element(), double(r.bytes()) * 1e-6);
   std::printf("sections\n");
   for (const RadzSection& s : sections)
     std::printf("  %s  offset %10llu  size %10llu  crc32 %08x\n", s.tag.c_str(), (unsigned long long)s.offset,
@@ -151,6 +162,39 @@ int cmd_multiply(const Args& args) {
     if (!std::isfinite(v.x) || !std::isfinite(v.y) || !std::isfinite(v.z)) throw Error(args.positional[1], 0, "holds a non-finite number");
   multiply(d.transport, x, y);
   write_file_atomic(args.positional[2], std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(y.data()), n * sizeof(glm::vec3)));
+  return 0;
+}
+
+// The transfer lookup at points of one's own (formats/RADZ.md, "The lookup at a point"): Q holds
+// records of (triangle u32, point vec3, normal vec3), W gets (count u32, 8 x (receiver u32, weight
+// f32)) per query: what other tools (and formats/radz.py's test) check their lookup against.
+int cmd_lookup(const Args& args) {
+  if (args.positional.size() != 3) throw Error("lookup needs FILE.radz Q.bin W.bin");
+  const Precomputed d = read_radz(args.positional[0]);
+  std::ifstream in(args.positional[1], std::ios::binary);
+  if (!in) throw Error(args.positional[1], 0, "cannot open file");
+  const std::vector<uint8_t> q((std::istreambuf_iterator<char>(in)), {});
+  if (q.size() % 28 != 0) throw Error(args.positional[1], 0, "must hold whole 28-byte queries (triangle u32, point, normal)");
+  const uint32_t triangles = uint32_t(d.receivers.pieces.begin.size() - 1);
+  std::vector<uint8_t> out;
+  for (size_t at = 0; at < q.size(); at += 28) {
+    uint32_t t = 0;
+    float f[6];
+    std::memcpy(&t, &q[at], 4);
+    std::memcpy(f, &q[at + 4], 24);
+    for (float v : f)
+      if (!std::isfinite(v)) throw Error(args.positional[1], 0, "query " + std::to_string(at / 28) + " holds a non-finite number");
+    if (t >= triangles)
+      throw Error(args.positional[1], 0, "query " + std::to_string(at / 28) + " names triangle " + std::to_string(t) + " of " + std::to_string(triangles));
+    const glm::vec3 n(f[3], f[4], f[5]);
+    if (!(glm::length(n) > 0.0f)) throw Error(args.positional[1], 0, "query " + std::to_string(at / 28) + " has a zero normal");
+    const Transfer w = transfer_at(d.receivers, t, glm::vec3(f[0], f[1], f[2]), n);
+    uint8_t rec[68] = {};
+    std::memcpy(rec, &w.count, 4);
+    for (uint32_t k = 0; k < w.count; ++k) std::memcpy(rec + 4 + 8 * k, &w.receiver[k], 4), std::memcpy(rec + 8 + 8 * k, &w.weight[k], 4);
+    out.insert(out.end(), rec, rec + 68);
+  }
+  write_file_atomic(args.positional[2], out);
   return 0;
 }
 
@@ -198,7 +242,10 @@ Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Sta
   stats.time("compress", seconds_since(t3));
   d.emitter_irradiance = direct_from_emitters(f, d.patches);
   d.sky_visibility = f.sky;
-  d.fingerprint = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, d.transport.outliers_per_row);
+  auto t4 = Clock::now();
+  d.receivers = make_receivers(scene, d.patches, rays, d.emitter_irradiance, d.sky_visibility, ps.tr);
+  stats.time("receivers", seconds_since(t4));
+  d.fingerprint = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, ps.tr, d.transport.outliers_per_row);
   const double nn = double(d.patches.size()) * d.patches.size();
   stats.size("form_factors_float", nn * 4);
   stats.size("transport_float_3ch", nn * 12);
@@ -229,37 +276,34 @@ int cmd_precompute(const Args& args) {
   return 0;
 }
 
-// Indirect irradiance on the patches for the frame's direct irradiance x.
-using IndirectFn = std::function<std::vector<glm::vec3>(const std::vector<glm::vec3>& x, gl::Runtime& rt)>;
+// The method's indirect light, given the frame renderer (which owns the compressed product's
+// tables and the GL runtime): null for the compressed S (--matvec cpu or gl).
+using MethodFn = std::function<IndirectFn(FrameRenderer& fr)>;
 
 int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings& r, const std::string& out, Stats& stats,
-                 const IndirectFn& indirect_of = nullptr) {
+                 const MethodFn& method = nullptr) {
   std::vector<Light> lights = scene.lights;
   lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
   auto t0 = Clock::now();
   auto ctx = gl::create_context(r.backend);
-  gl::Runtime rt(*ctx, scene, d);
   stats.time("gl_setup", seconds_since(t0));
-  // Per frame: shadow maps -> direct light on patches -> S x -> transfer and final image. On a
-  // software rasteriser (llvmpipe) the patches' direct light is cheaper by Embree shadow rays from the
-  // same sample points (`radiosity bench frame`: 1.4 ms against 13 ms at 8k Cornell patches, 4.3 ms
-  // against 108 ms on Sponza at 3.9k); the shadow maps still serve the final image's per-pixel light.
-  // A real GPU keeps the GL pass. The two agree within 1% (test_gl.cpp, the occluder test).
-  const bool cpu_direct = ctx->renderer().find("llvmpipe") != std::string::npos && !lights.empty();
-  std::unique_ptr<RayScene> rays;
-  if (cpu_direct) {
-    auto tr = Clock::now();
-    rays = std::make_unique<RayScene>(scene);
-    stats.time("ray_scene", seconds_since(tr));
-  }
+  auto tr = Clock::now();
+  const RayScene rays(scene);
+  stats.time("ray_scene", seconds_since(tr));
+  // Everything that does not depend on the lights is made once (FrameRenderer): on a software
+  // rasteriser (llvmpipe) the patches' direct light and the final image run on the CPU with Embree
+  // (`radiosity bench frame`), on a real GPU in GL; --image / --direct choose.
+  auto ts = Clock::now();
+  FrameRenderer fr(scene, d, ctx.get(), rays, r.frame);
+  stats.time("frame_setup", seconds_since(ts));
+  const IndirectFn indirect = method ? method(fr) : r.matvec_gl ? fr.compressed_gl() : fr.compressed_cpu();
+  const std::string indirect_name = method ? "indirect" : r.matvec_gl ? "matvec_gl" : "matvec_cpu";
   // --frames N: the punctual lights orbit the bounds' vertical axis, one turn over the N frames
   // (frame 0 is the scene as given); everything that does not depend on the lights is reused.
   const glm::vec3 pivot = 0.5f * (scene.bounds.lo + scene.bounds.hi);
   const std::vector<Light> base_lights = lights;
-  const std::vector<glm::vec3> fixed = fixed_irradiance(d, r.sky);  // emitters and sky: the same every frame
-  const ProductTables product = indirect_of || r.matvec_gl ? ProductTables{} : product_tables(d.transport);
-  std::vector<glm::vec3> x, indirect;
-  gl::Image img;
+  const Camera cam = choose_camera(scene, r);
+  Frame f;
   std::vector<double> frame_seconds;
   for (uint32_t frame = 0; frame < r.frames; ++frame) {
     const float angle = 2.0f * float(M_PI) * float(frame) / float(r.frames);
@@ -268,36 +312,18 @@ int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings&
       lights[k].position = pivot + turn * (base_lights[k].position - pivot);
       lights[k].direction = turn * base_lights[k].direction;
     }
-    const auto frame_start = Clock::now();
-    auto t1 = Clock::now();
-    rt.set_lights(lights);
-    stats.time("shadow_maps", seconds_since(t1));
-    auto t1b = Clock::now();
-    x = lights.empty() ? std::vector<glm::vec3>(d.patches.size(), glm::vec3(0.0f))
-        : cpu_direct   ? direct_from_lights(d.patches, *rays, lights)
-                       : rt.direct_light();
-    stats.time(cpu_direct ? "direct_light_cpu" : "direct_light_gl", seconds_since(t1b));
-    // The fixed direct light (emitters, sky) joins the lights' before the product: S bounces it all.
-    for (size_t i = 0; i < x.size(); ++i) x[i] += fixed[i];
-    auto t2 = Clock::now();
-    indirect.assign(x.size(), glm::vec3(0.0f));
-    if (indirect_of) indirect = indirect_of(x, rt);
-    else if (r.matvec_gl) indirect = rt.multiply(x);
-    else multiply(d.transport, product, x, indirect);
-    stats.time(indirect_of ? "indirect" : r.matvec_gl ? "matvec_gl" : "matvec_cpu", seconds_since(t2));
-    // What the transfer carries to each pixel: the emitters' direct light and all indirect light (the
-    // lights' direct light is evaluated per pixel with the shadow maps instead).
-    std::vector<glm::vec3> patch_light(x.size());
-    for (size_t i = 0; i < x.size(); ++i) patch_light[i] = fixed[i] + indirect[i];
-    auto t3 = Clock::now();
-    const Camera cam = choose_camera(scene, r);
-    img = rt.render(cam, r.width, r.height, patch_light);
-    stats.time("final_image", seconds_since(t3));
-    frame_seconds.push_back(seconds_since(frame_start));
+    f = fr.render(lights, cam, r.width, r.height, indirect);
+    stats.time("shadow_maps", f.parts.shadow_maps);
+    stats.time(fr.direct_on_cpu() ? "direct_light_cpu" : "direct_light_gl", f.parts.direct);
+    stats.time(indirect_name, f.parts.indirect);
+    stats.time("receiver_light", f.parts.receivers);
+    stats.time(fr.image_on_cpu() ? "final_image_cpu" : "final_image_gl", f.parts.image);
+    stats.time("frame", f.parts.total());
+    frame_seconds.push_back(f.parts.total());
     if (const size_t at = out.find("%d"); at != std::string::npos) {  // every frame, %d -> its number
-      write_image(out.substr(0, at) + std::to_string(frame) + out.substr(at + 2), img.width, img.height, img.rgb, r.exposure);
+      write_image(out.substr(0, at) + std::to_string(frame) + out.substr(at + 2), f.image.width, f.image.height, f.image.rgb, r.exposure);
     } else if (frame + 1 == r.frames) {
-      write_image(out, img.width, img.height, img.rgb, r.exposure);
+      write_image(out, f.image.width, f.image.height, f.image.rgb, r.exposure);
     }
   }
   if (r.frames > 1) {
@@ -308,31 +334,17 @@ int render_frame(const Scene& scene, const Precomputed& d, const RenderSettings&
     stats.time("frame_fastest", sorted.front());
     stats.time("frame_slowest", sorted.back());
   }
-  if (!r.bake.empty()) {
-    // Per corner: emission + albedo / pi (all patch irradiance, lights' direct light included).
-    std::vector<glm::vec3> total(x.size());
-    for (size_t i = 0; i < x.size(); ++i) total[i] = x[i] + indirect[i];
-    std::vector<glm::vec3> corners(scene.triangle_count() * 3);
-    for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
-      const Material& m = scene.materials[scene.triangle_material[t]];
-      const glm::vec3 n = glm::normalize(scene.cross(t));
-      for (int k = 0; k < 3; ++k) {
-        const Transfer w = transfer_weights(d.patches, scene.vertex(t, k), n);
-        glm::vec3 e(0.0f);
-        for (uint32_t q = 0; q < w.count; ++q) e += w.weight[q] * total[w.patch[q]];
-        corners[3 * t + k] = m.emission + m.albedo * float(M_1_PI) * e;
-      }
-    }
-    write_baked_glb(r.bake, scene, corners, r.exposure);
-  }
-  stats.size("image_rgb_float", double(img.rgb.size()) * 4);
+  if (!r.bake.empty()) write_baked_glb(r.bake, scene, bake_corners(scene, d.receivers, f.receiver, rays, lights), r.exposure);
+  stats.size("image_rgb_float", double(f.image.rgb.size()) * 4);
+  stats.size("receivers", double(d.receivers.bytes()));
   stats.size("textures_rgba8", double(scene.texture_bytes()));  // in memory; on the GPU, plus a third for mipmaps
   if (!r.stats.empty()) stats.write(r.stats);
   if (!r.quiet) {
-    std::printf("rendered %s (%dx%d%s) with %zu light(s), %s, on %s\n", out.c_str(), img.width, img.height,
+    std::printf("rendered %s (%dx%d%s) with %zu light(s), %s, %zu %s receivers, on %s\n", out.c_str(), f.image.width, f.image.height,
                 r.frames > 1 ? (", " + std::to_string(r.frames) + " frames").c_str() : "", lights.size(), r.method.c_str(),
-                ctx->renderer().c_str());
-    for (const auto& [k, v] : stats.seconds) std::printf("  %-14s %.3f s\n", k.c_str(), v);
+                d.receivers.size(), transfer_kind_name(d.receivers.kind),
+                fr.image_on_cpu() && fr.direct_on_cpu() ? "the CPU" : ctx->renderer().c_str());
+    for (const auto& [k, v] : stats.seconds) std::printf("  %-16s %.3f s\n", k.c_str(), v);
   }
   return 0;
 }
@@ -404,7 +416,7 @@ int render_lpv_method(const Scene& scene, const RenderSettings& r, const std::st
   ctx->api().Finish();
   stats.time("lpv", seconds_since(t2));
   auto t3 = Clock::now();
-  const gl::Image img = rt.render(choose_camera(scene, r), r.width, r.height, {});
+  const gl::Image img = rt.render(choose_camera(scene, r), r.width, r.height, {}, r.sky);
   stats.time("final_image", seconds_since(t3));
   write_image(out, img.width, img.height, img.rgb, r.exposure);
   if (!r.stats.empty()) stats.write(r.stats);
@@ -427,6 +439,12 @@ int cmd_diff(const Args& args) {
   if (!(cap > 0.0f)) throw Error("--cap must be positive");
   const ImageError e = image_error(a, b, w, h, cap);
   std::printf("relative RMSE: full resolution %.4f, 8x8 blocks (capped at %g) %.4f\n", e.full, cap, e.blocks);
+  // The means per channel: a bias (light lost or added) shows here, not in the RMSE.
+  double ma[3] = {0, 0, 0}, mb[3] = {0, 0, 0};
+  for (size_t i = 0; i < a.size(); ++i) ma[i % 3] += a[i], mb[i % 3] += b[i];
+  std::printf("mean R G B: %.5g %.5g %.5g against %.5g %.5g %.5g (ratio %.4f %.4f %.4f)\n", ma[0] / (w * h), ma[1] / (w * h), ma[2] / (w * h),
+              mb[0] / (w * h), mb[1] / (w * h), mb[2] / (w * h), mb[0] > 0 ? ma[0] / mb[0] : 0.0, mb[1] > 0 ? ma[1] / mb[1] : 0.0,
+              mb[2] > 0 ? ma[2] / mb[2] : 0.0);
   return 0;
 }
 
@@ -467,22 +485,30 @@ int cmd_oneshot(int argc, char** argv) {
     stats.time("form_factors", seconds_since(t1));
     d.emitter_irradiance = direct_from_emitters(*f, d.patches);
     d.sky_visibility = f->sky;
+    auto tr = Clock::now();
+    d.receivers = make_receivers(scene, d.patches, rays, d.emitter_irradiance, d.sky_visibility, ps.tr);
+    stats.time("receivers", seconds_since(tr));
     if (r.method == "classic") {
       const uint32_t k = ps.to.bounces;
       const bool on_gl = r.matvec_gl;
-      return render_frame(scene, d, r, args.positional[1], stats, [f, k, &d, on_gl](const std::vector<glm::vec3>& x, gl::Runtime& rt) {
-        std::vector<glm::vec3> h = on_gl ? rt.classic_bounces(*f, x, k) : classic_bounces(*f, d.patches, x, k);
-        for (size_t i = 0; i < h.size(); ++i) h[i] -= x[i];  // the indirect part
-        return h;
+      return render_frame(scene, d, r, args.positional[1], stats, [f, k, &d, on_gl](FrameRenderer& fr) -> IndirectFn {
+        gl::Runtime* rt = on_gl ? &fr.runtime() : nullptr;
+        return [f, k, &d, rt](std::span<const glm::vec3> x) {
+          std::vector<glm::vec3> h = rt ? rt->classic_bounces(*f, x, k) : classic_bounces(*f, d.patches, x, k);
+          for (size_t i = 0; i < h.size(); ++i) h[i] -= x[i];  // the indirect part
+          return h;
+        };
       });
     }
     auto t2 = Clock::now();
     auto t = std::make_shared<Transport>(transport(*f, d.patches, ps.to));
     stats.time("transport", seconds_since(t2));
-    return render_frame(scene, d, r, args.positional[1], stats, [t](const std::vector<glm::vec3>& x, gl::Runtime&) {
-      std::vector<glm::vec3> y(x.size());
-      multiply_dense(*t, x, y);
-      return y;
+    return render_frame(scene, d, r, args.positional[1], stats, [t](FrameRenderer&) -> IndirectFn {
+      return [t](std::span<const glm::vec3> x) {
+        std::vector<glm::vec3> y(x.size());
+        multiply_dense(*t, x, y);
+        return y;
+      };
     });
   }
   Precomputed d;
@@ -490,7 +516,7 @@ int cmd_oneshot(int argc, char** argv) {
   if (!radz.empty() && std::filesystem::exists(radz)) {
     d = read_radz(radz);
     // Reuse only what this scene and these settings would have produced; never a silent wrong image.
-    const Fingerprint want = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, d.transport.outliers_per_row);
+    const Fingerprint want = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, ps.tr, d.transport.outliers_per_row);
     if (d.fingerprint.scene != want.scene)
       throw Error(radz, 0, "was precomputed for another scene (fingerprint mismatch); delete it or choose another --radz");
     if (d.fingerprint.settings != want.settings)
@@ -529,13 +555,15 @@ int run(int argc, char** argv) {
   if (cmd == "info") return cmd_info(Args(argc - 2, argv + 2, {}));
   if (cmd == "patches") return cmd_patches(Args(argc - 2, argv + 2, {"patches", "seed"}));
   if (cmd == "precompute")
-    return cmd_precompute(Args(argc - 2, argv + 2, {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder"}));
+    return cmd_precompute(Args(argc - 2, argv + 2, kPrecomputeOptions));
   if (cmd == "inspect") return cmd_inspect(Args(argc - 2, argv + 2, {}));
   if (cmd == "export-dds") return cmd_export_dds(Args(argc - 2, argv + 2, {}));
   if (cmd == "multiply") return cmd_multiply(Args(argc - 2, argv + 2, {}));
+  if (cmd == "lookup") return cmd_lookup(Args(argc - 2, argv + 2, {}));
   if (cmd == "bench") {
     if (argc < 3) throw Error("bench needs a stage: formfactors");
     const std::string stage = argv[2];
+    if (stage == "transfer") return cmd_bench_transfer(argc - 3, argv + 3);
     Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder", "gl", "spp", "subdivide", "counts"});
     tbb::global_control threads(tbb::global_control::max_allowed_parallelism,
                                 size_t(args.integer("threads", tbb::info::default_concurrency(), 1, 1024)));
@@ -546,7 +574,7 @@ int run(int argc, char** argv) {
     if (stage == "matvec") return cmd_bench_matvec(args);
     if (stage == "frame") return cmd_bench_frame(args);
     if (stage == "stability") return cmd_bench_stability(args);
-    throw Error("unknown bench stage '" + stage + "' (expected simplify, precompute, formfactors, compression, matvec, frame or stability)");
+    throw Error("unknown bench stage '" + stage + "' (expected simplify, precompute, formfactors, compression, matvec, frame, stability or transfer)");
   }
   if (cmd == "render") return cmd_render(argc - 2, argv + 2);
   if (cmd == "diff") return cmd_diff(Args(argc - 2, argv + 2, {"cap"}));

@@ -200,6 +200,18 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
   }
   r.vpl.spp = r.spp;
   r.vpl.seed = r.seed;
+  r.vpl.sky = r.sky;
+  auto where = [&](const char* key) {
+    if (!args.has(key)) return FrameSettings::Where::kAuto;
+    const std::string& v = args.options.at(key);
+    if (v == "cpu") return FrameSettings::Where::kCpu;
+    if (v == "gl") return FrameSettings::Where::kGl;
+    if (v == "auto") return FrameSettings::Where::kAuto;
+    throw Error(std::string("--") + key + " must be cpu, gl or auto, got '" + v + "'");
+  };
+  r.frame.image = where("image");
+  r.frame.direct = where("direct");
+  r.frame.sky = r.sky;
   if (args.has("bake")) r.bake = args.options.at("bake");
   if (args.has("stats")) r.stats = args.options.at("stats");
   r.quiet = args.has("quiet");
@@ -213,7 +225,20 @@ PrecomputeSettings precompute_settings(const Args& args) {
   p.so = simplify_options(args);
   p.fo.rays_per_patch = uint32_t(args.integer("rays", 0, 0, 1u << 24));
   p.fo.seed = p.so.seed;
-  p.fo.progress = p.so.progress = p.to.progress = p.co.progress = isatty(2);
+  if (args.has("transfer")) {
+    const std::string& v = args.options.at("transfer");
+    if (v == "gather") p.tr.kind = TransferKind::kGather;
+    else if (v == "patches") p.tr.kind = TransferKind::kPatches;
+    else throw Error("--transfer must be gather or patches, got '" + v + "'");
+  }
+  p.tr.rays = uint32_t(args.integer("gather-rays", p.tr.rays, 1, 65025));
+  p.tr.subdivision = uint32_t(args.integer("gather-subdivision", p.tr.subdivision, 1, 8));
+  p.tr.bounces = uint32_t(args.integer("gather-bounces", p.tr.bounces, 1, 16));
+  if (p.tr.kind == TransferKind::kPatches && (args.has("gather-rays") || args.has("gather-subdivision") || args.has("gather-bounces")))
+    throw Error("--gather-rays, --gather-subdivision and --gather-bounces need --transfer gather");
+  p.tr.seed = p.so.seed;
+  p.tr.max_normal_angle_deg = p.so.max_normal_angle_deg;
+  p.fo.progress = p.so.progress = p.to.progress = p.co.progress = p.tr.progress = isatty(2);
   return p;
 }
 
@@ -233,7 +258,8 @@ std::vector<std::string> take_lights(int& argc, char** argv) {
 
 const std::vector<std::string> kRenderOptions = {"light", "camera", "fov", "size", "exposure", "gl", "matvec", "bake", "stats", "quiet",
                                                  "method", "spp", "sky", "lpv-grid", "lpv-iterations", "lpv-rsm", "lpv-occlusion",
-                                                 "emitter-samples", "vpls", "vpl-clamp", "frames"};
-const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder"};
+                                                 "emitter-samples", "vpls", "vpl-clamp", "frames", "image", "direct"};
+const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder",
+                                                     "transfer", "gather-rays", "gather-subdivision", "gather-bounces"};
 
 }  // namespace radiosity::cli

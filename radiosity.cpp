@@ -15,6 +15,7 @@
 #include <sstream>
 #include <numeric>
 
+#include "gl/shading.hpp"
 #include "linalg.hpp"
 #include "progress.hpp"
 #include "sampling.hpp"
@@ -255,6 +256,11 @@ struct VoxelPatches {
   std::vector<glm::vec3> corners;
   std::vector<uint32_t> patch;
   uint32_t patch_count = 0;
+  // Per piece, PieceTable::kNoCut or its cut record (PieceTable's cut_*; plane indices local to
+  // the voxel): set for the parts of a triangle that the walls sent to different patches.
+  std::vector<uint32_t> cut;
+  std::vector<uint32_t> cut_first, cut_count, cut_sides;
+  std::vector<glm::vec4> cut_plane;
 };
 
 // Cuts and groups the pieces [first, last) of one voxel into patches:
@@ -527,11 +533,56 @@ void cut_and_group(const Scene& scene, const Voxelization& vox, size_t first, si
     out.patch.push_back(final_patch[cells[cell_of[i]].patch]);
   }
   out.patch_count = patch_count;
+
+  // 5. Cut records: where the walls sent the parts of one triangle to different patches, a point of
+  // that triangle belongs to the part whose side of each wall it is on (PieceTable::at). All parts
+  // of a triangle in a voxel come from its one piece, so they share its surface's walls.
+  out.cut.assign(parts.size(), PieceTable::kNoCut);
+  std::vector<uint32_t> by_triangle(parts.size());
+  std::iota(by_triangle.begin(), by_triangle.end(), 0u);
+  std::sort(by_triangle.begin(), by_triangle.end(), [&](uint32_t a, uint32_t b) {
+    return parts[a].piece.triangle != parts[b].piece.triangle ? parts[a].piece.triangle < parts[b].piece.triangle : a < b;
+  });
+  for (size_t r = 0; r < by_triangle.size();) {
+    size_t end = r + 1;
+    bool several = false;
+    while (end < by_triangle.size() && parts[by_triangle[end]].piece.triangle == parts[by_triangle[r]].piece.triangle) {
+      several |= out.patch[by_triangle[end]] != out.patch[by_triangle[r]];
+      ++end;
+    }
+    if (several) {
+      const Surface& sf = surfaces[parts[by_triangle[r]].surface];
+      const uint32_t count = uint32_t(std::min<size_t>(sf.cutters.size(), 32));
+      const uint32_t first = uint32_t(out.cut_plane.size());
+      for (uint32_t w = 0; w < count; ++w) {
+        const Surface& wall = surfaces[sf.cutters[w]];
+        out.cut_plane.push_back(glm::vec4(wall.normal, wall.offset));
+      }
+      for (size_t q = r; q < end; ++q) {
+        const std::string& sides = parts[by_triangle[q]].sides;
+        uint32_t mask = 0;
+        for (uint32_t w = 0; w < count && w < sides.size(); ++w) mask |= uint32_t(sides[w] != 0) << w;
+        out.cut[by_triangle[q]] = uint32_t(out.cut_first.size());
+        out.cut_first.push_back(first);
+        out.cut_count.push_back(count);
+        out.cut_sides.push_back(mask);
+      }
+    }
+    r = end;
+  }
 }
 
 // Cuts and groups every voxel (cut_and_group), in parallel over voxels; returns the patch of every
 // piece of the new voxelization, patches numbered in voxel order. O(pieces) plus the sort of voxelize.
-std::vector<uint32_t> group_voxels(const Scene& scene, Voxelization& vox, float cos_max, float cell, uint32_t* patch_count) {
+// The cut records of the pieces after group_voxels (PieceTable's cut_*, plane indices global).
+struct PieceCuts {
+  std::vector<uint32_t> cut;  // per piece of the voxelization, kNoCut or a record
+  std::vector<uint32_t> first, count, sides;
+  std::vector<glm::vec4> plane;
+};
+
+std::vector<uint32_t> group_voxels(const Scene& scene, Voxelization& vox, float cos_max, float cell, uint32_t* patch_count,
+                                   PieceCuts* cuts) {
   std::vector<size_t> run_begin;  // first piece of each occupied voxel
   for (size_t i = 0; i < vox.pieces.size(); ++i)
     if (i == 0 || vox.pieces[i].voxel != vox.pieces[i - 1].voxel) run_begin.push_back(i);
@@ -544,10 +595,17 @@ std::vector<uint32_t> group_voxels(const Scene& scene, Voxelization& vox, float 
   Voxelization all;
   std::vector<uint32_t> patch_of;
   uint32_t next = 0;
+  *cuts = PieceCuts{};
   for (VoxelPatches& vp : result) {
     append_pieces(all, vp.pieces, vp.corners);
     for (uint32_t q : vp.patch) patch_of.push_back(next + q);
     next += vp.patch_count;
+    const uint32_t records = uint32_t(cuts->first.size()), planes = uint32_t(cuts->plane.size());
+    for (uint32_t c : vp.cut) cuts->cut.push_back(c == PieceTable::kNoCut ? c : records + c);
+    for (uint32_t f : vp.cut_first) cuts->first.push_back(planes + f);
+    cuts->count.insert(cuts->count.end(), vp.cut_count.begin(), vp.cut_count.end());
+    cuts->sides.insert(cuts->sides.end(), vp.cut_sides.begin(), vp.cut_sides.end());
+    cuts->plane.insert(cuts->plane.end(), vp.cut_plane.begin(), vp.cut_plane.end());
     vp = VoxelPatches{};
   }
   vox = std::move(all);
@@ -645,17 +703,21 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
   VoxelGrid grid;
   // Attempts: the automatic cell, then (for a budget or the automatic cap) up to 8 secant steps and
   // a last one at the best cell.
-  Progress progress("simplify", options.patch_budget ? 9 : 10, options.progress);
+  Progress progress("simplify", options.cell > 0.0f ? 1 : options.patch_budget ? 9 : 10, options.progress);
+  PieceCuts cuts;
   auto attempt = [&](float c) {
     progress.advance();
     grid = make_grid(scene.bounds, c);
     vox = voxelize(scene, grid);
-    patch_of = group_voxels(scene, vox, cos_max, c, &n);
+    patch_of = group_voxels(scene, vox, cos_max, c, &n, &cuts);
   };
   // Automatic: cells of diagonal / 30, unless that makes more than kAutoMaxPatches patches (a scene
   // with much surface per voxel, like Sponza: over 15k); then the budget search below targets that many.
   double target = options.patch_budget;
-  if (target == 0) {
+  if (options.cell > 0.0f) {  // an explicit cell (the final gather's receivers): one attempt
+    attempt(std::max(min_cell, options.cell));
+    target = 0;
+  } else if (target == 0) {
     attempt(cell);
     if (n > kAutoMaxPatches) target = kAutoMaxPatches;
   }
@@ -696,7 +758,10 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
     // holes stays a valid (nearly absent) patch.
     std::vector<PieceSurface> surface(vox.pieces.size());
     tbb::parallel_for(tbb::blocked_range<size_t>(0, vox.pieces.size(), 256), [&](const tbb::blocked_range<size_t>& r) {
-      for (size_t k = r.begin(); k < r.end(); ++k) surface[k] = piece_surface(scene, vox.pieces[k], vox.corners);
+      for (size_t k = r.begin(); k < r.end(); ++k) {
+        const Material& m = scene.materials[scene.triangle_material[vox.pieces[k].triangle]];
+        surface[k] = options.materials ? piece_surface(scene, vox.pieces[k], vox.corners) : PieceSurface{glm::dvec3(m.albedo), 1.0};
+      }
     });
     for (size_t k = 0; k < vox.pieces.size(); ++k) {
       const Piece& p = vox.pieces[k];
@@ -728,14 +793,12 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
     std::vector<uint32_t> fill(first_piece.begin(), first_piece.end() - 1);
     for (uint32_t k = 0; k < patch_of.size(); ++k) by_patch[fill[patch_of[k]]++] = k;
   }
-  std::vector<uint32_t> fan_of_piece(vox.pieces.size() + 1);  // piece k's fans begin here (in patch order)
   out.fan_begin.assign(n + 1, 0);
   for (uint32_t i = 0; i < n; ++i) {
     const uint32_t first = uint32_t(out.fan_a.size());
     double cum = 0.0;
     for (uint32_t q = first_piece[i]; q < first_piece[i + 1]; ++q) {
       const Piece& p = vox.pieces[by_patch[q]];
-      fan_of_piece[by_patch[q]] = uint32_t(out.fan_a.size());
       const glm::vec3 tn = glm::normalize(scene.cross(p.triangle));
       const glm::vec3* v = &vox.corners[p.poly_begin];
       for (uint32_t k = 1; k + 1 < p.poly_count; ++k) {
@@ -745,6 +808,7 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
         out.fan_a.push_back(v[0]);
         out.fan_b.push_back(v[k]);
         out.fan_c.push_back(v[k + 1]);
+        out.fan_triangle.push_back(p.triangle);
         out.fan_cdf.push_back(float(cum));
       }
     }
@@ -754,30 +818,29 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
     out.fan_begin[i + 1] = uint32_t(out.fan_a.size());
   }
 
-  // Which patch each (triangle, voxel) piece went to, per triangle and sorted by voxel, with the
-  // piece's own fans (a triangle cut along a wall has several pieces in one voxel).
+  // Which patch each (triangle, voxel) piece went to, per triangle and sorted by voxel (pieces are
+  // sorted by voxel already), with the cut records of triangles cut along walls (PieceTable).
   const uint32_t nt = uint32_t(scene.triangles.size());
-  out.piece_begin.assign(nt + 1, 0);
-  for (const Piece& p : vox.pieces) out.piece_begin[p.triangle + 1]++;
-  std::partial_sum(out.piece_begin.begin(), out.piece_begin.end(), out.piece_begin.begin());
-  out.piece_voxel.resize(vox.pieces.size());
-  out.piece_patch.resize(vox.pieces.size());
-  out.piece_fan_begin.resize(vox.pieces.size());
-  out.piece_fan_end.resize(vox.pieces.size());
+  PieceTable& table = out.pieces;
+  table.begin.assign(nt + 1, 0);
+  for (const Piece& p : vox.pieces) table.begin[p.triangle + 1]++;
+  std::partial_sum(table.begin.begin(), table.begin.end(), table.begin.begin());
+  table.voxel.resize(vox.pieces.size());
+  table.element.resize(vox.pieces.size());
+  table.cut.resize(vox.pieces.size());
   {
-    std::vector<uint32_t> fill(out.piece_begin.begin(), out.piece_begin.end() - 1);
-    std::vector<uint32_t> fan_end(vox.pieces.size());
-    for (uint32_t i = 0; i < n; ++i)
-      for (uint32_t q = first_piece[i]; q < first_piece[i + 1]; ++q)
-        fan_end[by_patch[q]] = q + 1 < first_piece[i + 1] ? fan_of_piece[by_patch[q + 1]] : out.fan_begin[i + 1];
-    for (size_t k = 0; k < vox.pieces.size(); ++k) {  // pieces are sorted by voxel already
-      uint32_t at = fill[vox.pieces[k].triangle]++;
-      out.piece_voxel[at] = vox.pieces[k].voxel;
-      out.piece_patch[at] = patch_of[k];
-      out.piece_fan_begin[at] = fan_of_piece[k];
-      out.piece_fan_end[at] = fan_end[k];
+    std::vector<uint32_t> fill(table.begin.begin(), table.begin.end() - 1);
+    for (size_t k = 0; k < vox.pieces.size(); ++k) {
+      const uint32_t at = fill[vox.pieces[k].triangle]++;
+      table.voxel[at] = vox.pieces[k].voxel;
+      table.element[at] = patch_of[k];
+      table.cut[at] = cuts.cut[k];
     }
   }
+  table.cut_first = std::move(cuts.first);
+  table.cut_count = std::move(cuts.count);
+  table.cut_sides = std::move(cuts.sides);
+  table.cut_plane = std::move(cuts.plane);
 
   // Sample points: m strata of the patch's area, one jittered point in each.
   const uint32_t m = std::max(1u, options.samples_per_patch);
@@ -806,44 +869,12 @@ void Patches::sample(uint32_t i, float u, float v, glm::vec3& point, glm::vec3& 
   normal_out = glm::normalize(glm::cross(fan_b[f] - fan_a[f], fan_c[f] - fan_a[f]));
 }
 
-uint32_t Patches::patch_at(uint32_t triangle, glm::vec3 p) const {
-  const uint32_t b = piece_begin[triangle], e = piece_begin[triangle + 1];
-  if (b == e) return UINT32_MAX;
-  const uint32_t v = grid.linear(grid.cell_of(p));
-  const auto range = std::equal_range(piece_voxel.begin() + b, piece_voxel.begin() + e, v);
-  const uint32_t first = uint32_t(range.first - piece_voxel.begin()), last = uint32_t(range.second - piece_voxel.begin());
-  if (first < last) {
-    bool one_patch = true;
-    for (uint32_t k = first + 1; k < last; ++k) one_patch &= piece_patch[k] == piece_patch[first];
-    if (one_patch) return piece_patch[first];
-    // The triangle was cut along a wall inside this voxel (cut_and_group): the piece whose own
-    // clipped geometry holds p, or comes nearest to holding it (the largest smallest barycentric).
-    uint32_t best = first;
-    float best_inside = -INFINITY;
-    for (uint32_t k = first; k < last; ++k) {
-      for (uint32_t f = piece_fan_begin[k]; f < piece_fan_end[k]; ++f) {
-        const glm::vec3 a = fan_a[f], ab = fan_b[f] - a, ac = fan_c[f] - a, n = glm::cross(ab, ac);
-        const float n2 = glm::dot(n, n);
-        if (!(n2 > 0.0f)) continue;
-        const glm::vec3 ap = p - a;
-        const float u = glm::dot(glm::cross(ap, ac), n) / n2, w = glm::dot(glm::cross(ab, ap), n) / n2;
-        const float inside = std::min({u, w, 1.0f - u - w});
-        if (inside > best_inside) best_inside = inside, best = k;
-      }
-    }
-    return piece_patch[best];
-  }
-  // A hit within rounding of a cell face can land in the neighbouring cell: take the nearest piece.
-  const glm::ivec3 c = grid.coords(v);
-  uint32_t best = b;
-  int best_d = INT32_MAX;
-  for (uint32_t k = b; k < e; ++k) {
-    glm::ivec3 d = glm::abs(grid.coords(piece_voxel[k]) - c);
-    int dist = d.x + d.y + d.z;
-    if (dist < best_d) best_d = dist, best = k;
-  }
-  return piece_patch[best];
+uint32_t PieceTable::at(const VoxelGrid& grid, uint32_t triangle, glm::vec3 p) const {
+  shading::Shading s = shading::over(*this, grid);  // gl/shading.glsl's receiver_at: the GL pass's rule
+  return s.receiver_at(triangle, p);
 }
+
+uint32_t Patches::patch_at(uint32_t triangle, glm::vec3 p) const { return pieces.at(grid, triangle, p); }
 
 PatchSetDifference compare_patch_sets(const Patches& a, const Patches& b) {
   PatchSetDifference d;
@@ -878,73 +909,6 @@ PatchSetDifference compare_patch_sets(const Patches& a, const Patches& b) {
 std::pair<uint32_t, uint32_t> Patches::voxel_patches(uint32_t v) const {
   auto range = std::equal_range(voxel.begin(), voxel.end(), v);
   return {uint32_t(range.first - voxel.begin()), uint32_t(range.second - voxel.begin())};
-}
-
-// =============================================================================================
-// Transfer from patches to the full-resolution scene (paper 3.2 step 4)
-// =============================================================================================
-
-Transfer transfer_weights(const Patches& patches, glm::vec3 p, glm::vec3 n, float max_normal_angle_deg) {
-  const VoxelGrid& g = patches.grid;
-  const float cos_max = std::cos(glm::radians(max_normal_angle_deg));
-  n = glm::normalize(n);
-  // The patch of cell c that continues the surface through p: matching orientation, and its plane
-  // within one cell of p (so a parallel surface one voxel away does not bleed in).
-  auto matching = [&](glm::ivec3 c, float min_cos) {
-    uint32_t best = UINT32_MAX;
-    float best_dot = min_cos;
-    if (glm::any(glm::lessThan(c, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(c, g.dims))) return best;
-    auto [first, last] = patches.voxel_patches(g.linear(c));
-    for (uint32_t j = first; j < last; ++j) {
-      float d = glm::dot(patches.normal[j], n);
-      if (d >= best_dot && std::abs(glm::dot(p - patches.center[j], patches.normal[j])) <= g.cell) {
-        best_dot = d;
-        best = j;
-      }
-    }
-    return best;
-  };
-  Transfer out;
-  glm::vec3 x = (p - g.origin) / g.cell - 0.5f;  // in units of cells, relative to cell centres
-  glm::ivec3 base(glm::floor(x));
-  glm::vec3 f = x - glm::vec3(base);
-  float total = 0.0f;
-  for (int k = 0; k < 8; ++k) {
-    glm::ivec3 o(k & 1, (k >> 1) & 1, (k >> 2) & 1);
-    float w = (o.x ? f.x : 1.0f - f.x) * (o.y ? f.y : 1.0f - f.y) * (o.z ? f.z : 1.0f - f.z);
-    if (w <= 0.0f) continue;
-    uint32_t j = matching(base + o, cos_max);
-    if (j == UINT32_MAX) continue;
-    out.patch[out.count] = j;
-    out.weight[out.count] = w;
-    out.count++;
-    total += w;
-  }
-  if (total > 0.0f) {
-    for (uint32_t k = 0; k < out.count; ++k) out.weight[k] /= total;
-    return out;
-  }
-  // Fallback: the nearest patch facing the same way (dot > 0) in the 3x3x3 block around p.
-  out.count = 0;
-  const glm::ivec3 c = g.cell_of(p);
-  float best_d2 = INFINITY;
-  for (int dz = -1; dz <= 1; ++dz)
-    for (int dy = -1; dy <= 1; ++dy)
-      for (int dx = -1; dx <= 1; ++dx) {
-        glm::ivec3 q = c + glm::ivec3(dx, dy, dz);
-        if (glm::any(glm::lessThan(q, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(q, g.dims))) continue;
-        auto [first, last] = patches.voxel_patches(g.linear(q));
-        for (uint32_t j = first; j < last; ++j) {
-          glm::vec3 d = patches.center[j] - p;
-          if (glm::dot(patches.normal[j], n) > 0.0f && glm::dot(d, d) < best_d2) {
-            best_d2 = glm::dot(d, d);
-            out.patch[0] = j;
-            out.weight[0] = 1.0f;
-            out.count = 1;
-          }
-        }
-      }
-  return out;
 }
 
 void write_patches_obj(const Patches& patches, const std::string& path) {
@@ -990,6 +954,34 @@ void check_memory(uint64_t bytes_needed, const std::string& what) {
                 std::to_string(avail >> 20) + " MiB are available; use a smaller --patches");
 }
 
+void cosine_rays(const Patches& patches, uint32_t i, uint32_t s, float eps, Rng& rng, std::vector<uint32_t>& perm, std::vector<Ray>& out,
+                 std::vector<float>* cosines) {
+  const uint32_t count = s * s;
+  const float inv_rays = 1.0f / float(count);
+  perm.resize(count);
+  out.resize(count);
+  if (cosines) cosines->resize(count);
+  for (uint32_t k = 0; k < count; ++k) perm[k] = k;
+  for (uint32_t k = count - 1; k > 0; --k) std::swap(perm[k], perm[rng.next() % (k + 1)]);
+  for (uint32_t k = 0; k < count; ++k) {
+    glm::vec3 o, nn, t, b;
+    patches.sample(i, (float(k) + rng.uniform()) * inv_rays, rng.uniform(), o, nn);
+    basis(nn, t, b);
+    const uint32_t a = perm[k] / s, c = perm[k] % s;
+    // Concentric map of the jittered stratum to the disk (Shirley & Chiu 1997), lifted to the
+    // hemisphere: directions with density cos(theta) / pi (Malley's method).
+    float u = 2.0f * (a + rng.uniform()) / s - 1.0f, v = 2.0f * (c + rng.uniform()) / s - 1.0f;
+    float rad, phi;
+    if (u == 0.0f && v == 0.0f) rad = 0.0f, phi = 0.0f;
+    else if (std::abs(u) > std::abs(v)) rad = u, phi = 0.78539816f * (v / u);
+    else rad = v, phi = 1.57079633f - 0.78539816f * (u / v);
+    float x = rad * std::cos(phi), y = rad * std::sin(phi);
+    float z = std::sqrt(std::max(0.0f, 1.0f - x * x - y * y));
+    out[k] = Ray{o, x * t + y * b + z * nn, eps, 1e30f};
+    if (cosines) (*cosines)[k] = z;
+  }
+}
+
 FormFactors form_factors(const Patches& patches, const RayScene& rays, const FormFactorOptions& options) {
   const uint32_t n = uint32_t(patches.size());
   FormFactors out;
@@ -1020,30 +1012,11 @@ FormFactors form_factors(const Patches& patches, const RayScene& rays, const For
   Progress progress("form factors", n, options.progress);
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 1), [&](const tbb::blocked_range<uint32_t>& r) {
     Scratch& sc = scratch.local();
-    sc.rays.resize(per_patch);
     sc.hits.resize(per_patch);
     sc.counts.assign(n, 0);
-    sc.perm.resize(per_patch);
     for (uint32_t i = r.begin(); i != r.end(); ++i) {
       Rng rng(options.seed ^ 0xF0F0F0F0ull, i);
-      for (uint32_t k = 0; k < per_patch; ++k) sc.perm[k] = k;
-      for (uint32_t k = per_patch - 1; k > 0; --k) std::swap(sc.perm[k], sc.perm[rng.next() % (k + 1)]);
-      for (uint32_t k = 0; k < per_patch; ++k) {
-        glm::vec3 o, nn, t, b;
-        patches.sample(i, (float(k) + rng.uniform()) * inv_rays, rng.uniform(), o, nn);
-        basis(nn, t, b);
-        const uint32_t a = sc.perm[k] / s, c = sc.perm[k] % s;
-        // Concentric map of the jittered stratum to the disk (Shirley & Chiu 1997), lifted to the
-        // hemisphere: directions with density cos(theta) / pi (Malley's method).
-        float u = 2.0f * (a + rng.uniform()) / s - 1.0f, v = 2.0f * (c + rng.uniform()) / s - 1.0f;
-        float rad, phi;
-        if (u == 0.0f && v == 0.0f) rad = 0.0f, phi = 0.0f;
-        else if (std::abs(u) > std::abs(v)) rad = u, phi = 0.78539816f * (v / u);
-        else rad = v, phi = 1.57079633f - 0.78539816f * (u / v);
-        float x = rad * std::cos(phi), y = rad * std::sin(phi);
-        float z = std::sqrt(std::max(0.0f, 1.0f - x * x - y * y));
-        sc.rays[k] = Ray{o, x * t + y * b + z * nn, eps, 1e30f};
-      }
+      cosine_rays(patches, i, s, eps, rng, sc.perm, sc.rays);
       rays.intersect(sc.rays, sc.hits);
       uint64_t nback = 0, escaped = 0;
       for (size_t h = 0; h < per_patch; ++h) {
@@ -1150,28 +1123,25 @@ std::vector<glm::vec3> fixed_irradiance(const Precomputed& d, glm::vec3 sky) {
   return h;
 }
 
+int light_type_code(Light::Type type) {
+  switch (type) {
+    case Light::Type::kSpot: return 1;
+    case Light::Type::kDirectional: return 2;
+    case Light::Type::kCosine: return 3;
+    case Light::Type::kPoint: break;
+  }
+  return 0;
+}
+
 glm::vec3 light_irradiance(const Light& l, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow) {
-  const glm::vec3 to = l.type == Light::Type::kDirectional ? -glm::normalize(l.direction) : l.position - p;
-  const float d2 = glm::dot(to, to);
-  if (!(d2 > 0.0f)) return glm::vec3(0.0f);
-  const glm::vec3 w = to / std::sqrt(d2);
-  const float cosine = glm::dot(n, w);
-  if (cosine <= 0.0f) return glm::vec3(0.0f);
-  if (l.type == Light::Type::kDirectional) {
-    *shadow = Ray{p, w, eps, 1e30f};
-    return l.intensity * cosine;
-  }
-  float falloff = 1.0f;
-  if (l.type == Light::Type::kCosine) falloff = std::max(0.0f, -glm::dot(glm::normalize(l.direction), w));
-  if (l.type == Light::Type::kSpot) {
-    const float cd = glm::dot(-w, glm::normalize(l.direction));
-    const float co = std::cos(l.outer_cone), ci = std::cos(l.inner_cone);
-    falloff = ci > co ? std::clamp((cd - co) / (ci - co), 0.0f, 1.0f) : (cd >= co ? 1.0f : 0.0f);
-    falloff = falloff * falloff * (3.0f - 2.0f * falloff);
-  }
-  if (l.range > 0.0f && d2 > l.range * l.range) falloff = 0.0f;
-  *shadow = Ray{p, to, eps, 1.0f - 1e-4f};  // t in units of |to|: stop short of the light
-  return l.intensity * (falloff * cosine / d2);
+  // The formula is gl/shading.glsl's light_unshadowed, which the GL passes run too.
+  const glm::vec4 e = shading::Shading().light_unshadowed(light_type_code(l.type), l.position, l.direction, l.range, l.intensity,
+                                                          std::cos(l.outer_cone), std::cos(l.inner_cone), p, n);
+  const glm::vec3 irradiance(e);
+  if (irradiance == glm::vec3(0.0f)) return irradiance;
+  if (l.type == Light::Type::kDirectional) *shadow = Ray{p, -glm::normalize(l.direction), eps, 1e30f};
+  else *shadow = Ray{p, l.position - p, eps, 1.0f - 1e-4f};  // t in units of |to|: stop short of the light
+  return irradiance;
 }
 
 std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t seed) {
@@ -1225,8 +1195,10 @@ std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t s
   return lights;
 }
 
-std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene& rays, std::span<const Light> lights) {
-  const uint32_t n = uint32_t(patches.size());
+std::vector<glm::vec3> direct_at_samples(std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t m,
+                                         const RayScene& rays, std::span<const Light> lights) {
+  assert(m > 0 && points.size() % m == 0 && normals.size() == points.size());
+  const uint32_t n = uint32_t(points.size() / m);
   std::vector<glm::vec3> h(n, glm::vec3(0.0f));
   const float eps = rays.epsilon();
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
@@ -1236,12 +1208,10 @@ std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene
     for (uint32_t i = r.begin(); i != r.end(); ++i) {
       shadow.clear();
       value.clear();
-      const uint32_t b = patches.sample_begin[i], e = patches.sample_begin[i + 1];
-      for (uint32_t q = b; q < e; ++q) {
-        const glm::vec3 p = patches.sample_point[q], nq = patches.sample_normal[q];
+      for (size_t q = size_t(i) * m; q < size_t(i + 1) * m; ++q) {
         for (const Light& l : lights) {
           Ray ray;
-          const glm::vec3 e_irr = light_irradiance(l, p, nq, eps, &ray);
+          const glm::vec3 e_irr = light_irradiance(l, points[q], normals[q], eps, &ray);
           if (e_irr == glm::vec3(0.0f)) continue;
           shadow.push_back(ray);
           value.push_back(e_irr);
@@ -1252,10 +1222,16 @@ std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene
       glm::vec3 sum(0.0f);
       for (size_t k = 0; k < shadow.size(); ++k)
         if (visible[k]) sum += value[k];
-      h[i] = sum / float(e - b);
+      h[i] = sum / float(m);
     }
   });
   return h;
+}
+
+std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene& rays, std::span<const Light> lights) {
+  // Every patch has the same number of sample points (simplify, read_radz).
+  const uint32_t m = patches.size() ? patches.sample_begin[1] : 1;
+  return direct_at_samples(patches.sample_point, patches.sample_normal, m, rays, lights);
 }
 
 // =============================================================================================

@@ -3,8 +3,8 @@
 // The pipeline (after "Acceleration of the radiosity algorithm on GPUs", GraphiCon 2017, sec. 3):
 //   load_scene      file (OBJ/MTL or glTF)          -> Scene      (formats/)
 //   simplify        Scene                           -> Patches    (paper 3.1 step 1, voxelization)
-//   transfer_weights Patches, point, normal         -> Transfer   (paper 3.2 step 4, patch -> scene)
 //   form_factors    Patches, Scene                  -> FormFactors (paper 3.1 step 2, Embree)
+//   make_receivers  Patches, Scene                  -> Receivers  (paper 3.2 step 4: where pixels take light from)
 //   transport       FormFactors, Patches            -> Transport  (paper 3.1 step 3, multi-bounce S)
 //   compress        Transport, Patches              -> CompressedTransport (paper 3.1 steps 4-6)
 //   multiply        CompressedTransport, incident1  -> indirect   (paper 3.2 step 3, CPU path)
@@ -64,6 +64,18 @@ struct Texture {
 // Bilinear lookup at uv with the texture's wrap modes (the GL pass samples the same, mipmapped):
 // linear RGB (sRGB decoded per texel before filtering) and alpha.
 glm::vec4 sample_texture(const Texture& texture, glm::vec2 uv);
+
+// A texture's mip pyramid for the CPU final image: linear RGB and alpha per texel, level 0 the
+// texture, each next level the 2 x 2 box mean of the one before (as glGenerateMipmap), down to 1 x 1.
+struct MipTexture {
+  std::vector<std::vector<glm::vec4>> levels;
+  std::vector<glm::ivec2> size;
+  Texture::Wrap wrap_s = Texture::Wrap::kRepeat, wrap_t = Texture::Wrap::kRepeat;
+};
+MipTexture make_mip_texture(const Texture& texture);
+// Trilinear lookup at level of detail `lod` (log2 of texels per sample; clamped to the pyramid), as
+// GL_LINEAR_MIPMAP_LINEAR samples.
+glm::vec4 sample_mip(const MipTexture& texture, glm::vec2 uv, float lod);
 
 struct Material {
   std::string name;
@@ -156,6 +168,13 @@ struct Scene {
     const glm::vec2 a = texcoord(t, 0);
     return a + u * (texcoord(t, 1) - a) + v * (texcoord(t, 2) - a);
   }
+  // Shading normals (smooth shading): corner k of triangle t takes the file's vertex normal, turned
+  // to the triangle's front side (a double-sided triangle's twin shares the vertices of the other
+  // side), or the geometric normal where the file has none; inside the triangle they are
+  // interpolated linearly in barycentrics and normalised. They shade only: visibility, ray offsets
+  // and patches keep the geometric normal.
+  glm::vec3 corner_normal(uint32_t t, int k) const;
+  glm::vec3 shading_normal(uint32_t t, float u, float v) const;
   // The albedo at barycentric (u, v) of triangle t.
   glm::vec3 albedo_at(uint32_t t, float u, float v) const;
   // Whether the surface is there at (u, v) of triangle t: false in the holes of an alpha mask.
@@ -186,6 +205,9 @@ Scene load_gltf(const std::string& path);
 // Drops zero-area and duplicate triangles, validates indices and materials and fills bounds; both
 // loaders end with it. `file` names the source in errors and warnings.
 void finish_scene(Scene& scene, const std::string& file);
+
+// Names joined for one warning line: "a, b and c" (the loaders say once what they do not model).
+std::string name_list(const std::vector<std::string>& names);
 
 // sRGB electro-optical transfer function (IEC 61966-2-1): display-encoded [0, 1] to linear.
 float srgb_to_linear(float v);
@@ -240,6 +262,11 @@ struct SimplifyOptions {
   uint32_t samples_per_patch = 16;  // points on the clipped geometry, for form factors / direct light
   uint64_t seed = 1;
   bool progress = false;  // progress bar on stderr, one step per attempt of the budget search
+  // An explicit cell edge (> 0): one attempt at that cell, no budget (the final gather's receivers).
+  float cell = 0.0f;
+  // Integrate each patch's albedo texture and alpha mask over its pieces; false: the materials'
+  // mean albedo, fully covered (receivers, whose albedo nothing reads).
+  bool materials = true;
 };
 constexpr float kAutoCellsPerDiagonal = 30.0f;
 // The automatic count stops here (the budget search then targets it): measured on Sponza against
@@ -248,6 +275,25 @@ constexpr float kAutoCellsPerDiagonal = 30.0f;
 // 2,000-2,300 patches) stays below it.
 constexpr uint32_t kAutoMaxPatches = 4096;
 constexpr float kBudgetTolerance = 0.10f;
+
+// Which element (a patch, or a receiver of the final gather) holds each point of the
+// full-resolution scene. Triangle t owns entries [begin[t], begin[t+1]), one per (voxel, element)
+// piece of it, sorted by voxel. Where walls cut t inside one voxel into parts of different elements
+// (cut_and_group), each of those entries has a cut record: the planes of the walls (cut_plane
+// [cut_first, cut_first + cut_count), (normal, offset): side 1 where dot(normal, p) >= offset) and
+// the part's side of each (bit k of cut_sides); a point belongs to the part whose sides it is on
+// (receiver_at in gl/shading.glsl has the rule in full). Independent of how finely t is meshed.
+struct PieceTable {
+  static constexpr uint32_t kNoCut = UINT32_MAX;
+  std::vector<uint32_t> begin;           // triangle count + 1
+  std::vector<uint32_t> voxel, element;  // per entry
+  std::vector<uint32_t> cut;             // per entry: kNoCut or its cut record
+  std::vector<uint32_t> cut_first, cut_count, cut_sides;  // per cut record (at most 32 planes)
+  std::vector<glm::vec4> cut_plane;
+  size_t entries() const { return voxel.size(); }
+  // The element holding point p (on or very near triangle t); UINT32_MAX if t has no entry.
+  uint32_t at(const VoxelGrid& grid, uint32_t triangle, glm::vec3 p) const;
+};
 
 // Patches, structure of arrays; patch i's data sits at index i of each per-patch array.
 struct Patches {
@@ -262,18 +308,14 @@ struct Patches {
   // fan_cdf is the cumulative area within the patch, ending at 1.
   std::vector<uint32_t> fan_begin;
   std::vector<glm::vec3> fan_a, fan_b, fan_c;
+  std::vector<uint32_t> fan_triangle;  // the scene triangle each fan triangle was cut from
   std::vector<float> fan_cdf;
   // Sample points on the actual clipped geometry, patch i owns [sample_begin[i], sample_begin[i+1]).
   std::vector<uint32_t> sample_begin;
   std::vector<glm::vec3> sample_point;
   std::vector<glm::vec3> sample_normal;  // geometric normal of the triangle the point lies on
-  // Which patch each (triangle, voxel) piece went to: triangle t owns [piece_begin[t], piece_begin[t+1])
-  // of piece_voxel / piece_patch, sorted by voxel. Maps a ray hit back to its patch. A triangle cut
-  // along a wall has several pieces in one voxel; piece_fan_begin/end give each piece's own fans.
-  std::vector<uint32_t> piece_begin;
-  std::vector<uint32_t> piece_voxel;
-  std::vector<uint32_t> piece_patch;
-  std::vector<uint32_t> piece_fan_begin, piece_fan_end;
+  // Which patch each piece of each triangle went to: maps a ray hit back to its patch.
+  PieceTable pieces;
 
   size_t size() const { return area.size(); }
   // Point of patch i at area coordinate u in [0, 1) (which triangle: cumulative area; inside it, u's
@@ -314,27 +356,6 @@ struct PatchSetDifference {
 };
 PatchSetDifference compare_patch_sets(const Patches& a, const Patches& b);
 
-// ---------------------------------------------------------------------------------------------
-// Transfer from patches back to the full-resolution scene (paper 3.2 step 4)
-// ---------------------------------------------------------------------------------------------
-
-// Up to 8 patches with weights summing to 1 (or none when no patch of matching orientation is near).
-struct Transfer {
-  uint32_t count = 0;
-  uint32_t patch[8] = {};
-  float weight[8] = {};
-};
-
-// Weights to interpolate patch values at point p with normal n: trilinear over the 8 voxels around p,
-// taking in each the patch whose normal is within SimplifyOptions::max_normal_angle_deg of n (so
-// opposite orientations never mix) and whose plane passes within one cell of p; voxels without one
-// drop out and the rest are renormalised. When none of the 8 qualifies, the nearest patch of matching
-// orientation in the 3x3x3 block around p's voxel gets weight 1. Independent of the mesh's tessellation:
-// a one-quad wall still shows the gradient. Reproduces a linear function of patch centres exactly
-// where all eight voxels are fully covered by one plane.
-Transfer transfer_weights(const Patches& patches, glm::vec3 p, glm::vec3 n,
-                          float max_normal_angle_deg = 60.0f);
-
 // Writes the patches as a coloured mesh (one square of the patch's area per patch, albedo as vertex
 // colour, "v x y z r g b"), readable by MeshLab and Blender. Throws Error if the file cannot be written.
 void write_patches_obj(const Patches& patches, const std::string& path);
@@ -344,6 +365,7 @@ void write_patches_obj(const Patches& patches, const std::string& path);
 // ---------------------------------------------------------------------------------------------
 
 class RayScene;  // Embree, see visibility.hpp
+struct Ray;
 
 struct FormFactorOptions {
   uint32_t rays_per_patch = 0;  // 0 = automatic: max(1024, 4 n); rounded up to a square number
@@ -382,6 +404,15 @@ struct FormFactors {
 FormFactors form_factors(const Patches& patches, const RayScene& rays,
                          const FormFactorOptions& options);
 
+// The rays form_factors casts from patch i (the final gather casts them from its receivers): s x s
+// of them, ray k from the k-th of s^2 equal-area strata of the patch's clipped geometry, leaving in
+// direction stratum perm(k) of an s x s grid of the unit square (jittered, perm random) warped to
+// the cosine-weighted hemisphere, tnear = eps. `perm` is scratch; `out` gets the rays (unit
+// directions) and `cosines`, when given, each one's cosine to the normal where it starts.
+struct Rng;
+void cosine_rays(const Patches& patches, uint32_t i, uint32_t s, float eps, Rng& rng, std::vector<uint32_t>& perm,
+                 std::vector<Ray>& out, std::vector<float>* cosines = nullptr);
+
 // Bytes the dense stages need for n patches, and the memory available now (/proc/meminfo).
 size_t available_memory_bytes();
 void check_memory(uint64_t bytes_needed, const std::string& what);
@@ -402,8 +433,9 @@ std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene
 // The unshadowed irradiance from one punctual light at point p with normal n (the formulas above,
 // and I max(0, d . -w) cos(theta) / d^2 for a cosine light; 0 when p faces away or lies outside the
 // cone, range or hemisphere), and the shadow ray that decides visibility.
-struct Ray;
 glm::vec3 light_irradiance(const Light& light, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow);
+// The light type as gl/shading.glsl numbers it: 0 point, 1 spot, 2 directional, 3 cosine.
+int light_type_code(Light::Type type);
 
 // The emitters as `count` cosine lights for the per-frame methods (LPV, VPL), which have no form
 // factors: points stratified over the emissive triangles in proportion to their power (area x
@@ -412,6 +444,171 @@ glm::vec3 light_irradiance(const Light& light, glm::vec3 p, glm::vec3 n, float e
 // lights' total flux sum(pi I) is the emitters' flux sum(pi L A) exactly. Points sit eps above the
 // surface; a double-sided emitter gives two lights per point, one per face. Deterministic per seed.
 std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t seed);
+
+// ---------------------------------------------------------------------------------------------
+// Transfer from patches back to the full-resolution scene (paper 3.2 step 4; transfer.cpp)
+// ---------------------------------------------------------------------------------------------
+//
+// The pixels take their light (all of it but the punctual lights' direct light, which the final
+// image computes per pixel) from receivers: elements of the scene's surfaces, each carrying the
+// irradiance it receives. Two kinds:
+//  - kPatches, the paper's transfer: the receivers are the patches themselves, each carrying the
+//    emitters' and the sky's direct light and its indirect light S x.
+//  - kGather, a final gather (beyond the paper, as production systems decouple the resolution of
+//    indirect light from their input clusters): receivers from a finer simplification of the scene
+//    (the patch cell split `subdivision` times along each axis), each with its own visibility: a
+//    sparse row of form factors to the patches from cosine-weighted rays cast at precompute time.
+//    A receiver's light is the patches' reflected radiosity through that row (sum_j G_rj rho_j H_j,
+//    H the patches' total irradiance), the sky through the same rays' escapes, and the emitters'
+//    direct light by next-event estimation at the receiver itself.
+// Either way a point takes its light from its own receiver (PieceTable: the one its triangle's piece
+// went to) and from the receivers around it that belong to the same surface with no wall between
+// (the neighbours below), trilinear over the voxels: light never crosses a wall, however thin, yet
+// blends across receiver borders, whatever the tessellation (gl/shading.glsl, transfer_weights_at).
+
+enum class TransferKind : uint32_t { kPatches = 0, kGather = 1 };
+const char* transfer_kind_name(TransferKind k);
+
+struct TransferOptions {
+  TransferKind kind = TransferKind::kGather;
+  // kGather: the receivers' cell edge is the patch cell / subdivision, or the scene's diagonal /
+  // cells_per_diagonal where that is finer: their resolution follows the scene, not the patch count.
+  uint32_t subdivision = 2;
+  float cells_per_diagonal = 30.0f;
+  uint32_t samples = 8;          // kGather: sample points per receiver (its direct light each frame)
+  uint32_t rays = 256;           // kGather: gather rays per receiver, rounded up to a square
+  uint32_t emitter_rays = 64;    // kGather: next-event rays per receiver towards the emitters
+  uint32_t bounces = 3;          // kGather: bounces resolved at the receivers (receiver_light), >= 1
+  uint64_t seed = 1;
+  float max_normal_angle_deg = 60.0f;  // as SimplifyOptions: a receiver's orientation limit
+  bool progress = false;
+};
+
+struct Receivers {
+  TransferKind kind = TransferKind::kPatches;
+  VoxelGrid grid;                         // kPatches: the patches' grid; kGather: its own, finer
+  std::vector<glm::vec3> center, normal;  // per receiver: area-weighted centroid, unit normal
+  std::vector<uint32_t> voxel;            // linear voxel index, non-decreasing
+  std::vector<glm::vec3> albedo;          // its own, integrated over its pieces (textures included)
+  std::vector<uint32_t> patch;            // kGather: the patch holding most of its area (kPatches: itself)
+  PieceTable pieces;                      // which receiver holds a point of the scene
+  // Receiver r's neighbours [neighbour_begin[r], neighbour_begin[r+1]): the receivers j in the 26
+  // voxels around r's with dot(n_r, n_j) >= cos_max, each within a cell of the other's plane, that
+  // see each other past every surface of the scene (a segment between points of theirs, lifted off
+  // the surfaces, hits nothing). Symmetric; ascending.
+  std::vector<uint32_t> neighbour_begin, neighbour;
+  float cos_max = 0.5f;  // cos(max_normal_angle_deg)
+  // What reaches the receiver from what does not move: the emitters' direct irradiance, and the
+  // share of its cosine-weighted hemisphere open to the sky (irradiance pi L_sky sky[r]).
+  std::vector<glm::vec3> emitter_irradiance;
+  std::vector<float> sky;
+  // kGather: receiver r's row of gather form factors G_rs = row_count / rays over the receivers s
+  // its rays reach (row_receiver in [row_begin[r], row_begin[r+1]), ascending).
+  uint32_t rays = 0;
+  uint32_t bounces = 1;  // kGather: gather bounces per frame (receiver_light)
+  std::vector<uint32_t> row_begin, row_receiver;
+  std::vector<uint16_t> row_count;
+  // Sample points on each receiver's own geometry, `samples` per receiver, with their geometric
+  // normals: the lights' direct light on a receiver is their mean (kGather; for kPatches they are
+  // the patches' own).
+  uint32_t samples = 0;
+  std::vector<glm::vec3> sample_point, sample_normal;
+  size_t size() const { return center.size(); }
+  size_t bytes() const;  // what the runtime holds
+};
+
+// The receivers of a precompute. kPatches: the patches, with their emitters' irradiance and sky
+// visibility as given (direct_from_emitters, FormFactors::sky). kGather: simplify at the receiver
+// cell (TransferOptions), then per receiver `rays` gather rays from its sample points (stratified
+// as form_factors casts them; a hit goes to the receiver holding it, PieceTable::at, a back face
+// absorbs, an escape counts towards the sky) and emitter_rays shadow rays to points of the emissive
+// triangles chosen by power. Both: the neighbours by segment tests (Embree). Deterministic per seed,
+// whatever the thread count. Cost O(R (rays + emitter_rays)) rays for R receivers.
+Receivers make_receivers(const Scene& scene, const Patches& patches, const RayScene& rays,
+                         std::span<const glm::vec3> patch_emitter_irradiance, std::span<const float> patch_sky,
+                         const TransferOptions& options);
+
+// Per frame: the irradiance each receiver carries to the pixels (all but the lights' direct light
+// on the pixel itself), from the patches' indirect irradiance `indirect` (S x), the lights' direct
+// irradiance on the receivers `direct` (kGather: the mean over each receiver's sample points, as
+// direct_from_lights; kPatches: unused) and the sky's radiance L.
+//   kPatches: E_i = emitter_irradiance_i + pi L sky_i + indirect_i.
+//   kGather: receiver s receives x_s = direct_s + emitter_irradiance_s + pi L sky_s directly and
+//     reflects B_s = albedo_s H_s. H starts as x + indirect_patch(s) and takes `bounces` Jacobi
+//     steps H <- x + G B through the receivers' rows, so the first bounces of the light are
+//     resolved at the receivers and the rest comes from S; E = H - direct.
+//   O(R + bounces x non-zeros of G).
+std::vector<glm::vec3> receiver_light(const Receivers& receivers, std::span<const glm::vec3> direct, std::span<const glm::vec3> indirect,
+                                      glm::vec3 sky);
+
+// The lights' direct irradiance at points, the mean over each element's `m` consecutive sample
+// points (direct_from_lights's formula and shadow rays).
+std::vector<glm::vec3> direct_at_samples(std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t m,
+                                         const RayScene& rays, std::span<const Light> lights);
+
+// The receivers' lookup packed into two arrays, as the GL final pass uploads them (storage buffers
+// that gl/shading.glsl's accessors read in gl/passes.cpp): u holds, from the given offsets, the
+// triangles' entry ranges (at 0, triangle count + 1), the entries (voxel, receiver, cut: 3 each),
+// the cut records (first, count, sides: 3 each), each receiver's voxel, the neighbour ranges
+// (receivers + 1) and the neighbours; f the cut planes and per receiver (centre, 0), (normal, 0).
+struct TransferTable {
+  std::vector<uint32_t> u;
+  std::vector<glm::vec4> f;
+  uint32_t off_entry = 0, off_cut = 0, off_voxel = 0, off_nb_begin = 0, off_nb = 0, off_plane = 0, off_element = 0;
+  VoxelGrid grid;
+  float cos_max = 0.5f;
+  uint32_t triangles = 0, receivers = 0;
+};
+TransferTable transfer_table(const Receivers& receivers);
+
+// Up to 8 receivers with weights summing to 1 (count 0: the triangle has no receiver).
+struct Transfer {
+  uint32_t count = 0;
+  uint32_t receiver[8] = {};
+  float weight[8] = {};
+};
+// The transfer at point p of scene triangle t with geometric normal n (gl/shading.glsl,
+// transfer_weights_at; the GL final pass runs the same text). Pre: triangle < the scene's
+// triangle count the receivers were made for.
+Transfer transfer_at(const Receivers& receivers, uint32_t triangle, glm::vec3 p, glm::vec3 n);
+
+// ---------------------------------------------------------------------------------------------
+// The final image on the CPU (final_image.cpp)
+// ---------------------------------------------------------------------------------------------
+
+struct ImageOptions {
+  int supersample = 2;    // samples per pixel along each axis, at the centres of a regular grid
+  glm::vec3 sky{0.0f};    // radiance where the camera sees no surface (--sky)
+};
+
+// The image gl::Runtime::render draws, from Embree primary rays on all cores: per sample, the first
+// hit's emission + albedo / pi x (the lights' direct light with shadow rays, its cosine at the
+// shading normal and nothing from behind the geometric surface, + the receivers' light through
+// transfer_at); the albedo texture sampled trilinearly at the level of the sample's footprint; a
+// back face black; `sky` where no surface is hit. The box filter over ss x ss samples per pixel.
+// Holds the scene's textures as mip pyramids, so a frame loop builds it once. Linear RGB, rows top
+// to bottom. `receivers` may be null (no transfer term).
+class FinalImage {
+ public:
+  FinalImage(const Scene& scene, const RayScene& rays);
+  std::vector<float> render(const Receivers* receivers, std::span<const glm::vec3> receiver_light, std::span<const Light> lights,
+                            const Camera& camera, int width, int height, const ImageOptions& options) const;
+
+ private:
+  const Scene& scene_;
+  const RayScene& rays_;
+  std::vector<MipTexture> textures_;  // by Scene::textures index
+  std::vector<float> density_;        // per triangle: its albedo texture's texels per unit length (0: none)
+  std::vector<glm::vec3> normal_, corner_normal_;  // per triangle: unit geometric normal; 3 shading normals
+  std::vector<uint8_t> flat_;                      // per triangle: its shading normals are its face normal
+};
+
+// The lit scene per triangle corner, for write_baked_glb: emission + albedo / pi x (the lights'
+// direct irradiance at the corner, cosine at its shading normal, with a shadow ray + the receivers'
+// light through transfer_at), the material's mean albedo (a vertex colour cannot hold a texture).
+// Each corner is taken a millionth of the way towards the triangle's centroid, inside its triangle.
+std::vector<glm::vec3> bake_corners(const Scene& scene, const Receivers& receivers, std::span<const glm::vec3> receiver_light,
+                                    const RayScene& rays, std::span<const Light> lights);
 
 // ---------------------------------------------------------------------------------------------
 // Stage 3: multi-bounce transport (paper 2.1, 3.1 step 3)
@@ -585,12 +782,18 @@ struct Fingerprint {
   float max_normal_angle_deg = 0.0f;
   uint64_t form_factor_seed = 0, compress_seed = 0;
   float weight_floor = 0.0f;
+  // The transfer (TransferOptions): kind, subdivision, cells per diagonal, samples, rays, emitter
+  // rays, bounces.
+  uint32_t transfer_kind = 0, transfer_subdivision = 0;
+  float transfer_cells_per_diagonal = 0.0f;
+  uint32_t transfer_samples = 0, transfer_rays = 0, transfer_emitter_rays = 0, transfer_bounces = 0;
   bool operator==(const Fingerprint& o) const { return scene == o.scene && settings == o.settings; }
-  // FPRT bytes 16 .. 83: the fields after the two hashes, little-endian, in declaration order.
+  // FPRT bytes 16 .. 111: the fields after the two hashes, little-endian, in declaration order.
   std::vector<uint8_t> settings_bytes() const;
 };
 Fingerprint make_fingerprint(const Scene& scene, const SimplifyOptions& so, const FormFactorOptions& fo,
-                             const TransportOptions& to, const CompressOptions& co, uint32_t outliers_per_row);
+                             const TransportOptions& to, const CompressOptions& co, const TransferOptions& tr,
+                             uint32_t outliers_per_row);
 
 // Everything the runtime needs. Patches read back hold the per-patch arrays, the sample points and
 // the grid (the transfer lookup), not the clipped geometry (fan_*, piece_*).
@@ -600,6 +803,7 @@ struct Precomputed {
   CompressedTransport transport;
   std::vector<glm::vec3> emitter_irradiance;  // direct_from_emitters: fixed, as it depends on geometry only
   std::vector<float> sky_visibility;          // FormFactors::sky: the open share of each patch's hemisphere
+  Receivers receivers;                        // where the pixels take their light from (make_receivers)
 };
 
 // The direct irradiance on each patch from what does not move: the emitters (emitter_irradiance)
@@ -631,10 +835,21 @@ struct PathTraceOptions {
 
 // A diffuse path tracer with next-event estimation (one emissive triangle sampled by power, combined
 // with cosine-weighted BSDF sampling by the power heuristic; and every punctual light), Russian
-// roulette after 3 bounces, the same one-sided surfaces, camera and lights
-// as the GL pass. Deterministic per seed, whatever the thread count. Linear RGB, rows top to bottom.
+// roulette after 3 bounces, the same one-sided surfaces, camera and lights as the GL pass, cosines
+// at the shading normals (Scene::shading_normal), the sky where a ray leaves the scene (the
+// camera's own rays too). Deterministic per seed, whatever the thread count. Linear RGB, rows top
+// to bottom.
 std::vector<float> path_trace(const Scene& scene, const RayScene& rays, std::span<const Light> lights, const Camera& camera,
                               int width, int height, const PathTraceOptions& options);
+
+// The same path tracer's estimate of the irradiance at points with (unit) normals: options.spp
+// cosine-weighted paths from each point (stratified), E = pi x their mean radiance, which counts
+// every emitter, bounce and the sky; `with_lights` adds the punctual lights' direct irradiance at
+// the point (a shadow ray each), which the paths themselves never reach. For the energy audit
+// (`radiosity bench transfer`). Deterministic per seed.
+std::vector<glm::vec3> path_traced_irradiance(const Scene& scene, const RayScene& rays, std::span<const Light> lights,
+                                              std::span<const glm::vec3> points, std::span<const glm::vec3> normals,
+                                              const PathTraceOptions& options, bool with_lights);
 
 // ---------------------------------------------------------------------------------------------
 // Per-frame baselines without precomputation: instant radiosity (vpl.cpp); light propagation
@@ -653,6 +868,7 @@ struct VplOptions {
   float clamp = -1.0f;
   uint32_t spp = 4;           // primary rays per pixel (stratified when a square: the GL pass's 3 x 3 box filter's role)
   uint64_t seed = 1;
+  glm::vec3 sky{0.0f};        // radiance where the camera sees no surface (VPL lights nothing with it)
 };
 
 struct Vpls {

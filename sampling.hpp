@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <vector>
 
 namespace radiosity {
 
@@ -45,5 +46,21 @@ struct PixelRays {
   }
   float w, h;
 };
+
+struct Scene;
+
+// The emissive triangles for next-event estimation, each chosen with probability proportional to
+// its power (area x brightest channel of its emitted radiance): the path tracer's light sampling and
+// the final gather's direct light at receivers (pathtrace.cpp).
+struct Emitters {
+  std::vector<uint32_t> triangle;
+  std::vector<double> cdf;          // cumulative weight, normalised to 1
+  std::vector<float> pdf;           // probability of choosing each, divided by its area: the area density
+  std::vector<float> triangle_pdf;  // the same by scene triangle (0: not an emitter), for MIS
+  bool empty() const { return triangle.empty(); }
+  // The emitter for u in [0, 1) (by the cdf).
+  size_t pick(double u) const;
+};
+Emitters find_emitters(const Scene& scene);
 
 }  // namespace radiosity

@@ -132,10 +132,10 @@ RayScene::~RayScene() {
   if (impl_->device) rtcReleaseDevice(impl_->device);
 }
 
-void RayScene::intersect(std::span<const Ray> rays, std::span<Hit> hits) const {
+void RayScene::intersect(std::span<const Ray> rays, std::span<Hit> hits, bool coherent) const {
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
-  context.flags = RTC_INTERSECT_CONTEXT_FLAG_INCOHERENT;
+  context.flags = coherent ? RTC_INTERSECT_CONTEXT_FLAG_COHERENT : RTC_INTERSECT_CONTEXT_FLAG_INCOHERENT;
   alignas(64) RTCRayHit16 packet;
   alignas(64) int valid[16];
   for (size_t base = 0; base < rays.size(); base += 16) {

@@ -34,8 +34,9 @@ class RayScene {
   RayScene(const RayScene&) = delete;
   RayScene& operator=(const RayScene&) = delete;
 
-  // Closest hit for each ray (hits.size() == rays.size()), traced in packets of 16.
-  void intersect(std::span<const Ray> rays, std::span<Hit> hits) const;
+  // Closest hit for each ray (hits.size() == rays.size()), traced in packets of 16; `coherent` when
+  // neighbouring rays run nearly parallel from nearby origins (a camera's), which Embree traces faster.
+  void intersect(std::span<const Ray> rays, std::span<Hit> hits, bool coherent = false) const;
   // For each ray, whether anything lies between tnear and tfar (visible[k] = 0 when occluded).
   void occluded(std::span<const Ray> rays, std::span<uint8_t> visible) const;
   // Offset that keeps a ray leaving a surface from hitting that surface again (scene-relative).

@@ -173,13 +173,14 @@ namespace {
 class Gather {
  public:
   Gather(const Vpls& v, const RayScene& rays) : v_(v), rays_(rays), eps_(rays.epsilon()) {}
-  glm::vec3 operator()(glm::vec3 p, glm::vec3 n) {
+  // Cosines at the shading normal n; nothing from behind the geometric surface ng.
+  glm::vec3 operator()(glm::vec3 p, glm::vec3 n, glm::vec3 ng) {
     shadow_.clear();
     value_.clear();
     for (const Light& l : v_.direct) {
       Ray r;
       const glm::vec3 e = light_irradiance(l, p, n, eps_, &r);
-      if (e == glm::vec3(0.0f)) continue;
+      if (e == glm::vec3(0.0f) || glm::dot(ng, r.dir) <= 0.0f) continue;
       shadow_.push_back(r);
       value_.push_back(e);
     }
@@ -190,7 +191,7 @@ class Gather {
       if (!(d2 > 0.0f)) continue;
       const glm::vec3 w = to / std::sqrt(d2);
       const float cr = glm::dot(n, w), cs = -glm::dot(v_.normal[j], w);
-      if (cr <= 0.0f || cs <= 0.0f) continue;
+      if (cr <= 0.0f || cs <= 0.0f || glm::dot(ng, w) <= 0.0f) continue;
       shadow_.push_back(Ray{p, to, eps_, 1.0f - 1e-4f});
       value_.push_back(v_.flux[j] * (cs * cr / (float(M_PI) * std::max(d2, c2))));
     }
@@ -219,7 +220,7 @@ std::vector<glm::vec3> vpl_irradiance(const Vpls& v, const RayScene& rays, std::
   std::vector<glm::vec3> e(points.size(), glm::vec3(0.0f));
   tbb::parallel_for(tbb::blocked_range<size_t>(0, points.size(), 16), [&](const tbb::blocked_range<size_t>& r) {
     Gather gather(v, rays);
-    for (size_t i = r.begin(); i != r.end(); ++i) e[i] = gather(points[i], glm::normalize(normals[i]));
+    for (size_t i = r.begin(); i != r.end(); ++i) e[i] = gather(points[i], glm::normalize(normals[i]), glm::normalize(normals[i]));
   });
   return e;
 }
@@ -256,15 +257,18 @@ std::vector<float> render_vpl(const Scene& scene, const RayScene& rays, const Vp
     Gather gather(v, rays);
     for (size_t k = 0; k < primary.size(); ++k) {
       const Hit& h = hit[k];
-      if (h.triangle == UINT32_MAX) continue;
-      const Material& m = scene.materials[scene.triangle_material[h.triangle]];
-      glm::vec3 radiance(0.0f);
-      if (h.front) {  // a back face is black (a double-sided surface's back is its twin's front)
-        radiance = m.emission;
-        const glm::vec3 albedo = scene.albedo_at(h.triangle, h.u, h.v);
-        if (glm::any(glm::greaterThan(albedo, glm::vec3(0.0f)))) {
-          const glm::vec3 n = glm::normalize(scene.cross(h.triangle));
-          radiance += albedo * float(M_1_PI) * gather(primary[k].origin + h.t * primary[k].dir, n);
+      glm::vec3 radiance = o.sky;  // where the camera sees no surface
+      if (h.triangle != UINT32_MAX) {
+        const Material& m = scene.materials[scene.triangle_material[h.triangle]];
+        radiance = glm::vec3(0.0f);
+        if (h.front) {  // a back face is black (a double-sided surface's back is its twin's front)
+          radiance = m.emission;
+          const glm::vec3 albedo = scene.albedo_at(h.triangle, h.u, h.v);
+          if (glm::any(glm::greaterThan(albedo, glm::vec3(0.0f)))) {
+            const glm::vec3 ng = glm::normalize(scene.cross(h.triangle));
+            radiance += albedo * float(M_1_PI) *
+                        gather(primary[k].origin + h.t * primary[k].dir, scene.shading_normal(h.triangle, h.u, h.v), ng);
+          }
         }
       }
       for (int c = 0; c < 3; ++c) image[pixel[k] * 3 + c] += radiance[c] / float(o.spp);

@@ -182,6 +182,7 @@ Scene load_gltf(const std::string& path) {
     texture_of[index] = id;
     return id;
   };
+  std::vector<std::string> metallic, transmissive;  // named in one warning each
   for (const tinygltf::Material& m : model.materials) {
     Material mat;
     mat.name = m.name;
@@ -207,11 +208,20 @@ Scene load_gltf(const std::string& path) {
       mat.alpha_channel = 3;
       if (m.alphaMode == "BLEND") scene.warnings.push_back(path + ": " + label + " has alphaMode BLEND; treated as MASK at alpha 0.5");
     }
-    if (pbr.metallicFactor > 0.0 || m.extensions.count("KHR_materials_transmission"))
-      scene.warnings.push_back(path + ": " + label + (pbr.metallicFactor > 0.0 ? " is metallic (metallicFactor " + (std::ostringstream() << pbr.metallicFactor).str() + ", 1 when unset)" : " is transmissive") +
-                               "; treated as diffuse with its base colour");
+    const std::string shown = m.name.empty() ? "#" + std::to_string(scene.materials.size()) : "'" + m.name + "'";
+    if (pbr.metallicFactor > 0.0) metallic.push_back(shown);
+    else if (m.extensions.count("KHR_materials_transmission")) transmissive.push_back(shown);
     scene.materials.push_back(mat);
   }
+  // What the method does not model: one line for all the materials of each kind.
+  if (!metallic.empty())
+    scene.warnings.push_back(path + ": " + std::to_string(metallic.size()) + " of " + std::to_string(scene.materials.size()) +
+                             " materials are metallic (metallicFactor > 0; glTF's default, 1, when unset), treated as diffuse with their "
+                             "base colour: " + name_list(metallic));
+  if (!transmissive.empty())
+    scene.warnings.push_back(path + ": " + std::to_string(transmissive.size()) +
+                             " materials are transmissive (KHR_materials_transmission), treated as diffuse with their base colour: " +
+                             name_list(transmissive));
   const uint32_t default_material = uint32_t(scene.materials.size());
   bool used_default = false;
 

@@ -210,6 +210,7 @@ Scene load_obj(const std::string& path) {
       return -1;
     }
   };
+  std::vector<std::string> unmodelled;  // named in one warning
   for (const tinyobj::material_t& m : materials) {
     Material mat;
     mat.name = m.name;
@@ -232,15 +233,19 @@ Scene load_obj(const std::string& path) {
         mat.alpha_channel = has_alpha ? 3 : 0;
       }
     }
-    // What the method does not model: one line per material, which is then diffuse with its Kd.
-    // (Ni and Tf only act with the refracting and transparent illum models 4-7.)
+    // What the method does not model: the material is then diffuse with its Kd (one warning for
+    // all such materials, below). (Ni and Tf only act with the refracting and transparent illum
+    // models 4-7.)
     const bool specular = m.specular[0] > 0.0f || m.specular[1] > 0.0f || m.specular[2] > 0.0f;
     if ((m.illum >= 3 && m.illum <= 7) || specular)
-      scene.warnings.push_back(path + ": material '" + m.name + "' has " + (specular ? "a specular Ks" : "") +
-                               (specular && m.illum >= 3 && m.illum <= 7 ? " and " : "") +
-                               (m.illum >= 3 && m.illum <= 7 ? "illum " + std::to_string(m.illum) : "") + "; treated as diffuse with its Kd");
+      unmodelled.push_back("'" + m.name + "' (" + (specular ? "Ks" : "") + (specular && m.illum >= 3 && m.illum <= 7 ? ", " : "") +
+                           (m.illum >= 3 && m.illum <= 7 ? "illum " + std::to_string(m.illum) : "") + ")");
     scene.materials.push_back(mat);
   }
+  if (!unmodelled.empty())
+    scene.warnings.push_back(path + ": " + std::to_string(unmodelled.size()) + " of " + std::to_string(scene.materials.size()) +
+                             " materials have a specular Ks or a reflective illum model (3-7), treated as diffuse with their Kd: " +
+                             name_list(unmodelled));
   scene.source_hash = hash.value;
   const uint32_t default_material = uint32_t(scene.materials.size());
   bool used_default = false;

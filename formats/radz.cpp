@@ -17,9 +17,10 @@ namespace radiosity {
 namespace {
 
 constexpr char kMagic[8] = {'R', 'A', 'D', 'Z', '\r', '\n', '\x1a', '\n'};
-constexpr uint32_t kVersion = 2;
-constexpr size_t kHeaderBytes = 32, kEntryBytes = 24, kHeadBytes = 68, kFprtBytes = 84;
-const char* const kTags[] = {"HEAD", "FPRT", "PTCH", "EMIT", "SKYV", "GRID", "PERM", "OUTL", "SCAL", "BC1B"};
+constexpr uint32_t kVersion = 3;
+constexpr size_t kHeaderBytes = 32, kEntryBytes = 24, kHeadBytes = 68, kFprtBytes = 112;
+const char* const kTags[] = {"HEAD", "FPRT", "PTCH", "EMIT", "SKYV", "GRID", "PERM", "OUTL", "SCAL", "BC1B", "RECV", "TMAP", "GATH"};
+constexpr size_t kRecvHeaderBytes = 52, kRecvRecordBytes = 60;
 
 // The fuzzing build (tests/fuzz, libFuzzer's convention) skips the checksum comparisons, so that the
 // fuzzer's mutations reach the section parsers instead of stopping at a CRC; every other check runs.
@@ -134,12 +135,15 @@ std::vector<uint8_t> Fingerprint::settings_bytes() const {
   o.pod(patch_budget), o.pod(samples_per_patch), o.pod(rays_per_patch), o.pod(bounces), o.pod(seed), o.pod(shift);
   o.pod(outliers_per_row), o.pod(order), o.pod(encoder), o.pod(flags), o.pod(max_normal_angle_deg);
   o.pod(form_factor_seed), o.pod(compress_seed), o.pod(weight_floor);
+  o.pod(transfer_kind), o.pod(transfer_subdivision), o.pod(transfer_cells_per_diagonal), o.pod(transfer_samples), o.pod(transfer_rays);
+  o.pod(transfer_emitter_rays), o.pod(transfer_bounces);
   assert(o.b.size() == kFprtBytes - 16);
   return o.b;
 }
 
 Fingerprint make_fingerprint(const Scene& scene, const SimplifyOptions& so, const FormFactorOptions& fo,
-                             const TransportOptions& to, const CompressOptions& co, uint32_t outliers_per_row) {
+                             const TransportOptions& to, const CompressOptions& co, const TransferOptions& tr,
+                             uint32_t outliers_per_row) {
   Fingerprint f;
   f.scene = scene.source_hash;
   f.patch_budget = so.patch_budget;
@@ -156,6 +160,16 @@ Fingerprint make_fingerprint(const Scene& scene, const SimplifyOptions& so, cons
   f.form_factor_seed = fo.seed;
   f.compress_seed = co.seed;
   f.weight_floor = co.weight_floor;
+  f.transfer_kind = uint32_t(tr.kind);
+  // A transfer through the patches uses none of the gather's settings: they stay 0.
+  if (tr.kind == TransferKind::kGather) {
+    f.transfer_subdivision = tr.subdivision;
+    f.transfer_cells_per_diagonal = tr.cells_per_diagonal;
+    f.transfer_samples = tr.samples;
+    f.transfer_rays = tr.rays;
+    f.transfer_emitter_rays = tr.emitter_rays;
+    f.transfer_bounces = tr.bounces;
+  }
   const std::vector<uint8_t> b = f.settings_bytes();
   Fnv h;
   h.bytes(b.data(), b.size());
@@ -222,6 +236,45 @@ void write_radz(const std::string& path, const Precomputed& d) {
 
   sec["BC1B"].array(t.blocks);
 
+  // The transfer: the receivers, their lookup and (a final gather) their rows.
+  const Receivers& r = d.receivers;
+  const uint32_t nr = uint32_t(r.size());
+  const bool gather = r.kind == TransferKind::kGather;
+  assert(nr > 0 && r.pieces.begin.size() >= 1);
+  Out& rv = sec["RECV"];
+  rv.pod(uint32_t(r.kind)), rv.pod(nr), rv.pod(gather ? r.samples : 0u), rv.pod(gather ? r.rays : 0u), rv.pod(gather ? r.bounces : 0u);
+  rv.pod(r.cos_max);
+  rv.vec3(r.grid.origin), rv.pod(r.grid.cell);
+  for (int k = 0; k < 3; ++k) rv.pod(uint32_t(r.grid.dims[k]));
+  assert(rv.b.size() == kRecvHeaderBytes);
+  for (uint32_t i = 0; i < nr; ++i) {
+    rv.vec3(r.center[i]), rv.vec3(r.normal[i]), rv.vec3(r.albedo[i]), rv.pod(r.voxel[i]), rv.pod(r.patch[i]);
+    rv.vec3(r.emitter_irradiance[i]), rv.pod(r.sky[i]);
+  }
+  if (gather)
+    for (size_t q = 0; q < r.sample_point.size(); ++q) rv.vec3(r.sample_point[q]), rv.vec3(r.sample_normal[q]);
+
+  const PieceTable& pt_ = r.pieces;
+  Out& tm = sec["TMAP"];
+  tm.pod(uint32_t(pt_.begin.size() - 1)), tm.pod(uint32_t(pt_.entries())), tm.pod(uint32_t(pt_.cut_first.size()));
+  tm.pod(uint32_t(pt_.cut_plane.size())), tm.pod(uint32_t(r.neighbour.size()));
+  tm.array(pt_.begin);
+  for (size_t e = 0; e < pt_.entries(); ++e) tm.pod(pt_.voxel[e]), tm.pod(pt_.element[e]), tm.pod(pt_.cut[e]);
+  for (size_t c = 0; c < pt_.cut_first.size(); ++c) tm.pod(pt_.cut_first[c]), tm.pod(pt_.cut_count[c]), tm.pod(pt_.cut_sides[c]);
+  for (const glm::vec4& pl : pt_.cut_plane) tm.pod(pl.x), tm.pod(pl.y), tm.pod(pl.z), tm.pod(pl.w);
+  tm.array(r.neighbour_begin);
+  tm.array(r.neighbour);
+
+  Out& ga = sec["GATH"];
+  const uint32_t width = nr <= 65536 ? 2 : 4;  // bytes per receiver index, as OUTL's columns
+  ga.pod(uint32_t(gather ? r.row_receiver.size() : 0)), ga.pod(gather ? width : 0u);
+  if (gather) {
+    ga.array(r.row_begin);
+    for (uint32_t j : r.row_receiver) width == 2 ? ga.pod(uint16_t(j)) : ga.pod(j);
+    ga.array(r.row_count);
+    ga.align(4);
+  }
+
   // Layout: header, table, then the sections in kTags order, each 8-byte aligned.
   const uint32_t count = uint32_t(std::size(kTags));
   Out file;
@@ -275,9 +328,9 @@ Table parse_table(const std::string& path, const std::vector<uint8_t>& data) {
   const uint32_t version = h.pod<uint32_t>(), count = h.pod<uint32_t>();
   const uint64_t file_size = h.pod<uint64_t>();
   const uint32_t table_crc = h.pod<uint32_t>(), reserved = h.pod<uint32_t>();
-  if (version == 1)
-    throw Error(path, 0, ".radz version 1 (an older radiosity wrote it); this build reads version 2 only: run `radiosity precompute` again");
-  if (version != kVersion) throw Error(path, 0, "unsupported .radz version " + std::to_string(version) + " (this build reads 2)");
+  if (version == 1 || version == 2)
+    throw Error(path, 0, ".radz version " + std::to_string(version) + " (an older radiosity wrote it); this build reads version 3 only: run `radiosity precompute` again");
+  if (version != kVersion) throw Error(path, 0, "unsupported .radz version " + std::to_string(version) + " (this build reads 3)");
   if (file_size > data.size())
     throw Error(path, 0, "file is " + std::to_string(data.size()) + " bytes but its header says " + std::to_string(file_size) + " (truncated)");
   if (file_size < data.size())
@@ -315,6 +368,139 @@ std::vector<RadzSection> radz_sections(const std::string& path) {
   return parse_table(path, data).sections;
 }
 
+namespace {
+
+// RECV, TMAP and GATH (RADZ.md, "The transfer"): every count checked against its section's size
+// before an array is read, every index against what it points into.
+template <class Entry, class Section>
+void read_transfer(const std::string& path, uint32_t n, Entry&& entry, Section&& section, Receivers& r) {
+  In rv = section("RECV");
+  const uint32_t kind = rv.pod<uint32_t>(), nr = rv.pod<uint32_t>(), m = rv.pod<uint32_t>();
+  r.rays = rv.pod<uint32_t>();
+  r.bounces = rv.pod<uint32_t>();
+  r.cos_max = rv.finite();
+  r.grid.origin = rv.vec3();
+  r.grid.cell = rv.finite();
+  for (int k = 0; k < 3; ++k) {
+    const uint32_t dim = rv.pod<uint32_t>();
+    if (dim == 0 || dim > 65536) rv.fail("has an impossible grid dimension");
+    r.grid.dims[k] = int(dim);
+  }
+  if (kind > 1) rv.fail("names an unknown transfer kind " + std::to_string(kind));
+  r.kind = TransferKind(kind);
+  const bool gather = r.kind == TransferKind::kGather;
+  if (nr == 0 || nr > (1u << 24)) rv.fail("has an impossible receiver count " + std::to_string(nr));
+  if (!gather && (nr != n || m != 0 || r.rays != 0 || r.bounces != 0))
+    rv.fail("of kind patches must have one receiver per patch and no samples, rays or bounces");
+  if (gather && (m == 0 || m > 4096 || r.rays == 0 || r.rays > 65535 || r.bounces == 0 || r.bounces > 16))
+    rv.fail("has an impossible sample count, ray count or bounce count");
+  if (!(r.grid.cell > 0.0f)) rv.fail("has a non-positive cell size");
+  if (!(r.cos_max >= -1.0f && r.cos_max <= 1.0f)) rv.fail("has an orientation limit outside [-1, 1]");
+  const uint64_t cells = uint64_t(r.grid.dims.x) * r.grid.dims.y * r.grid.dims.z;
+  if (cells > (uint64_t(1) << 32)) rv.fail("has more cells than a 32-bit index");
+  const uint64_t recv_bytes = kRecvHeaderBytes + uint64_t(nr) * kRecvRecordBytes + (gather ? uint64_t(nr) * m * 24 : 0);
+  if (entry("RECV").size != recv_bytes)
+    throw Error(path, 0, "section RECV is " + std::to_string(entry("RECV").size) + " bytes, but its counts (" + std::to_string(nr) +
+                             " receivers, " + std::to_string(m) + " samples) need " + std::to_string(recv_bytes));
+  r.center.resize(nr), r.normal.resize(nr), r.albedo.resize(nr), r.voxel.resize(nr), r.patch.resize(nr);
+  r.emitter_irradiance.resize(nr), r.sky.resize(nr);
+  for (uint32_t i = 0; i < nr; ++i) {
+    r.center[i] = rv.vec3(), r.normal[i] = rv.vec3(), r.albedo[i] = rv.vec3();
+    r.voxel[i] = rv.pod<uint32_t>(), r.patch[i] = rv.pod<uint32_t>();
+    r.emitter_irradiance[i] = rv.vec3(), r.sky[i] = rv.finite();
+    const std::string who = "receiver " + std::to_string(i);
+    if (std::abs(glm::length(r.normal[i]) - 1.0f) > 1e-3f) rv.fail(who + " has a normal that is not unit length");
+    if (r.voxel[i] >= cells || (i > 0 && r.voxel[i] < r.voxel[i - 1])) rv.fail(who + " has a bad voxel index");
+    if (r.patch[i] >= n || (!gather && r.patch[i] != i)) rv.fail(who + " names a bad patch");
+    if (glm::any(glm::lessThan(r.albedo[i], glm::vec3(0.0f))) || glm::any(glm::greaterThan(r.albedo[i], glm::vec3(1.0f))))
+      rv.fail(who + " has an albedo outside [0, 1]");
+    if (glm::any(glm::lessThan(r.emitter_irradiance[i], glm::vec3(0.0f))) || !(r.sky[i] >= 0.0f && r.sky[i] <= 1.0f))
+      rv.fail(who + " has negative irradiance or a sky visibility outside [0, 1]");
+  }
+  r.samples = m;
+  if (gather) {
+    r.sample_point.resize(size_t(nr) * m), r.sample_normal.resize(size_t(nr) * m);
+    for (size_t q = 0; q < size_t(nr) * m; ++q) {
+      r.sample_point[q] = rv.vec3(), r.sample_normal[q] = rv.vec3();
+      if (std::abs(glm::length(r.sample_normal[q]) - 1.0f) > 1e-3f) rv.fail("has a sample normal that is not unit length");
+    }
+  }
+  rv.end();
+
+  In tm = section("TMAP");
+  const uint32_t T = tm.pod<uint32_t>(), E = tm.pod<uint32_t>(), C = tm.pod<uint32_t>(), P = tm.pod<uint32_t>(), N = tm.pod<uint32_t>();
+  const uint64_t tmap_bytes = 20 + (uint64_t(T) + 1) * 4 + uint64_t(E) * 12 + uint64_t(C) * 12 + uint64_t(P) * 16 + (uint64_t(nr) + 1) * 4 + uint64_t(N) * 4;
+  if (entry("TMAP").size != tmap_bytes)
+    throw Error(path, 0, "section TMAP is " + std::to_string(entry("TMAP").size) + " bytes, but its counts need " + std::to_string(tmap_bytes));
+  PieceTable& pt = r.pieces;
+  tm.array(pt.begin, uint64_t(T) + 1);
+  if (pt.begin[0] != 0 || pt.begin[T] != E) tm.fail("triangle ranges do not cover the entries");
+  for (uint32_t t = 0; t < T; ++t)
+    if (pt.begin[t + 1] < pt.begin[t]) tm.fail("triangle " + std::to_string(t) + " has a bad entry range");
+  pt.voxel.resize(E), pt.element.resize(E), pt.cut.resize(E);
+  for (uint32_t e = 0; e < E; ++e) {
+    pt.voxel[e] = tm.pod<uint32_t>(), pt.element[e] = tm.pod<uint32_t>(), pt.cut[e] = tm.pod<uint32_t>();
+    if (pt.voxel[e] >= cells || pt.element[e] >= nr || (pt.cut[e] != PieceTable::kNoCut && pt.cut[e] >= C))
+      tm.fail("entry " + std::to_string(e) + " names a voxel, receiver or cut out of range");
+  }
+  for (uint32_t t = 0; t < T; ++t)
+    for (uint32_t e = pt.begin[t] + 1; e < pt.begin[t + 1]; ++e)
+      if (pt.voxel[e] < pt.voxel[e - 1]) tm.fail("triangle " + std::to_string(t) + "'s entries are not sorted by voxel");
+  pt.cut_first.resize(C), pt.cut_count.resize(C), pt.cut_sides.resize(C);
+  for (uint32_t c = 0; c < C; ++c) {
+    pt.cut_first[c] = tm.pod<uint32_t>(), pt.cut_count[c] = tm.pod<uint32_t>(), pt.cut_sides[c] = tm.pod<uint32_t>();
+    if (pt.cut_count[c] > 32 || uint64_t(pt.cut_first[c]) + pt.cut_count[c] > P ||
+        (pt.cut_count[c] < 32 && (pt.cut_sides[c] >> pt.cut_count[c]) != 0))
+      tm.fail("cut record " + std::to_string(c) + " is out of range");
+  }
+  pt.cut_plane.resize(P);
+  for (uint32_t k = 0; k < P; ++k) {
+    const glm::vec3 nrm = tm.vec3();
+    const float offset = tm.finite();
+    if (std::abs(glm::length(nrm) - 1.0f) > 1e-3f) tm.fail("has a cut plane whose normal is not unit length");
+    pt.cut_plane[k] = glm::vec4(nrm, offset);
+  }
+  tm.array(r.neighbour_begin, uint64_t(nr) + 1);
+  if (r.neighbour_begin[0] != 0 || r.neighbour_begin[nr] != N) tm.fail("neighbour ranges do not cover the neighbours");
+  for (uint32_t i = 0; i < nr; ++i)
+    if (r.neighbour_begin[i + 1] < r.neighbour_begin[i]) tm.fail("receiver " + std::to_string(i) + " has a bad neighbour range");
+  tm.array(r.neighbour, N);
+  for (uint32_t i = 0; i < nr; ++i)
+    for (uint32_t q = r.neighbour_begin[i]; q < r.neighbour_begin[i + 1]; ++q)
+      if (r.neighbour[q] >= nr || r.neighbour[q] == i || (q > r.neighbour_begin[i] && r.neighbour[q] <= r.neighbour[q - 1]))
+        tm.fail("receiver " + std::to_string(i) + " has a neighbour out of range or out of order");
+  tm.end();
+
+  In ga = section("GATH");
+  const uint32_t nnz = ga.pod<uint32_t>(), width = ga.pod<uint32_t>();
+  if (!gather && (nnz != 0 || width != 0)) ga.fail("of a transfer through the patches must be empty");
+  if (gather && width != (nr <= 65536 ? 2u : 4u)) ga.fail("receiver index width does not fit the receiver count");
+  const uint64_t gath_bytes = gather ? (8 + (uint64_t(nr) + 1) * 4 + uint64_t(nnz) * (width + 2) + 3) / 4 * 4 : 8;
+  if (entry("GATH").size != gath_bytes)
+    throw Error(path, 0, "section GATH is " + std::to_string(entry("GATH").size) + " bytes, but its counts need " + std::to_string(gath_bytes));
+  if (gather) {
+    ga.array(r.row_begin, uint64_t(nr) + 1);
+    if (r.row_begin[0] != 0 || r.row_begin[nr] != nnz) ga.fail("row ranges do not cover the rows");
+    r.row_receiver.resize(nnz);
+    for (uint32_t q = 0; q < nnz; ++q) r.row_receiver[q] = width == 2 ? ga.pod<uint16_t>() : ga.pod<uint32_t>();
+    ga.array(r.row_count, nnz);
+    ga.skip_to_alignment(4);
+    for (uint32_t i = 0; i < nr; ++i) {
+      if (r.row_begin[i + 1] < r.row_begin[i]) ga.fail("receiver " + std::to_string(i) + " has a bad row range");
+      uint64_t sum = 0;
+      for (uint32_t q = r.row_begin[i]; q < r.row_begin[i + 1]; ++q) {
+        if (r.row_receiver[q] >= nr || (q > r.row_begin[i] && r.row_receiver[q] <= r.row_receiver[q - 1]) || r.row_count[q] == 0)
+          ga.fail("row " + std::to_string(i) + " names a receiver out of range or out of order, or counts 0");
+        sum += r.row_count[q];
+      }
+      if (sum + uint64_t(std::ceil(r.sky[i] * float(r.rays) - 0.5f)) > r.rays) ga.fail("row " + std::to_string(i) + " counts more rays than were cast");
+    }
+  }
+  ga.end();
+}
+
+}  // namespace
+
 Precomputed read_radz(const std::string& path, std::vector<RadzSection>* sections) {
   const std::vector<uint8_t> data = read_file(path);
   const Table table = parse_table(path, data);
@@ -344,7 +530,7 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   for (float& v : t.shift) v = head.finite();
   // Rule 2: the largest entries of each row, stored as residuals (texture + outlier = S_ij). Rule 1
   // (the entries themselves) was version 1's and is not read.
-  if (const uint32_t rule = head.pod<uint32_t>(); rule != 2) head.fail("names outlier rule " + std::to_string(rule) + " (version 2 has rule 2 only)");
+  if (const uint32_t rule = head.pod<uint32_t>(); rule != 2) head.fail("names outlier rule " + std::to_string(rule) + " (version 3 has rule 2 only)");
   t.outliers_per_row = head.pod<uint32_t>();
   const uint32_t encoder = head.pod<uint32_t>(), order = head.pod<uint32_t>();
   const uint32_t col_bytes = head.pod<uint32_t>(), m = head.pod<uint32_t>(), outliers = head.pod<uint32_t>();
@@ -381,6 +567,9 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   f.outliers_per_row = fp.pod<uint32_t>(), f.order = fp.pod<uint32_t>(), f.encoder = fp.pod<uint32_t>(), f.flags = fp.pod<uint32_t>();
   f.max_normal_angle_deg = fp.finite(), f.form_factor_seed = fp.pod<uint64_t>(), f.compress_seed = fp.pod<uint64_t>();
   f.weight_floor = fp.finite();
+  f.transfer_kind = fp.pod<uint32_t>(), f.transfer_subdivision = fp.pod<uint32_t>(), f.transfer_cells_per_diagonal = fp.finite();
+  f.transfer_samples = fp.pod<uint32_t>(), f.transfer_rays = fp.pod<uint32_t>(), f.transfer_emitter_rays = fp.pod<uint32_t>();
+  f.transfer_bounces = fp.pod<uint32_t>();
   fp.end();
   {
     const std::vector<uint8_t> b = f.settings_bytes();
@@ -473,6 +662,8 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   const uint64_t nb = t.padded / 4;
   bc.array(t.blocks, nb * nb);
   bc.end();
+
+  read_transfer(path, n, entry, section, d.receivers);
   return d;
 }
 

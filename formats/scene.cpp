@@ -36,6 +36,28 @@ void write_file_atomic(const std::string& path, std::span<const uint8_t> bytes) 
   }
 }
 
+std::string name_list(const std::vector<std::string>& names) {
+  std::string out;
+  for (size_t k = 0; k < names.size(); ++k) out += (k == 0 ? "" : k + 1 == names.size() ? " and " : ", ") + names[k];
+  return out;
+}
+
+glm::vec3 Scene::corner_normal(uint32_t t, int k) const {
+  const glm::vec3 ng = glm::normalize(cross(t));
+  if (normals.empty()) return ng;
+  const glm::vec3 n = normals[triangles[t][k]];
+  const float len = glm::length(n);
+  if (!(len > 0.0f) || !std::isfinite(len)) return ng;
+  return glm::dot(n, ng) < 0.0f ? -n / len : n / len;
+}
+
+glm::vec3 Scene::shading_normal(uint32_t t, float u, float v) const {
+  if (normals.empty()) return glm::normalize(cross(t));
+  const glm::vec3 n = (1.0f - u - v) * corner_normal(t, 0) + u * corner_normal(t, 1) + v * corner_normal(t, 2);
+  const float len = glm::length(n);
+  return len > 0.0f ? n / len : glm::normalize(cross(t));
+}
+
 void add_quad(Scene& s, glm::vec3 a, glm::vec3 b, glm::vec3 c, glm::vec3 d, uint32_t material, uint32_t group) {
   const uint32_t base = uint32_t(s.positions.size());
   s.positions.insert(s.positions.end(), {a, b, c, d});
@@ -121,12 +143,12 @@ int wrap(int i, int n, Texture::Wrap mode) {
   return ((i % n) + n) % n;
 }
 
-// Bilinear over the 4 texels around uv (texel centres at (i + 0.5) / width, as GL samples), with
-// the texture's wrap modes; `texel` turns one texel's 4 bytes into the value to filter.
+// Bilinear over the 4 texels around uv (texel centres at (i + 0.5) / width, as GL samples) of a
+// width x height image with the given wrap modes; `texel(i, j)` is the value at column i, row j.
 template <class Texel>
-glm::vec4 bilinear(const Texture& t, glm::vec2 uv, Texel texel) {
-  assert(t.width > 0 && t.height > 0);
-  const float x = uv.x * float(t.width) - 0.5f, y = uv.y * float(t.height) - 0.5f;
+glm::vec4 bilinear(int width, int height, Texture::Wrap wrap_s, Texture::Wrap wrap_t, glm::vec2 uv, Texel texel) {
+  assert(width > 0 && height > 0);
+  const float x = uv.x * float(width) - 0.5f, y = uv.y * float(height) - 0.5f;
   if (!std::isfinite(x) || !std::isfinite(y) || std::abs(x) > 1e9f || std::abs(y) > 1e9f) return glm::vec4(0.0f);
   const float fx = std::floor(x), fy = std::floor(y);
   const int x0 = int(fx), y0 = int(fy);
@@ -135,12 +157,61 @@ glm::vec4 bilinear(const Texture& t, glm::vec2 uv, Texel texel) {
   for (int k = 0; k < 4; ++k) {
     const int dx = k & 1, dy = k >> 1;
     const float w = (dx ? ax : 1.0f - ax) * (dy ? ay : 1.0f - ay);
-    const int i = wrap(x0 + dx, t.width, t.wrap_s), j = wrap(y0 + dy, t.height, t.wrap_t);
-    out += w * texel(&t.rgba[(size_t(j) * t.width + i) * 4]);
+    out += w * texel(wrap(x0 + dx, width, wrap_s), wrap(y0 + dy, height, wrap_t));
   }
   return out;
 }
+// The same over a texture's bytes; `texel` turns one texel's 4 bytes into the value to filter.
+template <class Texel>
+glm::vec4 bilinear(const Texture& t, glm::vec2 uv, Texel texel) {
+  return bilinear(t.width, t.height, t.wrap_s, t.wrap_t, uv, [&](int i, int j) { return texel(&t.rgba[(size_t(j) * t.width + i) * 4]); });
+}
 }  // namespace
+
+MipTexture make_mip_texture(const Texture& t) {
+  const std::array<float, 256>& lin = srgb_table();
+  MipTexture m;
+  m.wrap_s = t.wrap_s, m.wrap_t = t.wrap_t;
+  std::vector<glm::vec4> level(size_t(t.width) * t.height);
+  for (size_t i = 0; i < level.size(); ++i)
+    level[i] = glm::vec4(lin[t.rgba[4 * i]], lin[t.rgba[4 * i + 1]], lin[t.rgba[4 * i + 2]], float(t.rgba[4 * i + 3]) / 255.0f);
+  glm::ivec2 size(t.width, t.height);
+  m.levels.push_back(std::move(level));
+  m.size.push_back(size);
+  while (size.x > 1 || size.y > 1) {
+    const glm::ivec2 next(std::max(1, size.x / 2), std::max(1, size.y / 2));
+    const std::vector<glm::vec4>& from = m.levels.back();
+    std::vector<glm::vec4> to(size_t(next.x) * next.y);
+    for (int y = 0; y < next.y; ++y)
+      for (int x = 0; x < next.x; ++x) {
+        glm::vec4 sum(0.0f);
+        for (int k = 0; k < 4; ++k) {
+          const int sx = std::min(2 * x + (k & 1), size.x - 1), sy = std::min(2 * y + (k >> 1), size.y - 1);
+          sum += from[size_t(sy) * size.x + sx];
+        }
+        to[size_t(y) * next.x + x] = 0.25f * sum;
+      }
+    m.levels.push_back(std::move(to));
+    m.size.push_back(next);
+    size = next;
+  }
+  return m;
+}
+
+glm::vec4 sample_mip(const MipTexture& m, glm::vec2 uv, float lod) {
+  const int top = int(m.levels.size()) - 1;
+  if (!(lod > 0.0f)) lod = 0.0f;  // also NaN
+  lod = std::min(lod, float(top));
+  const int l0 = int(lod), l1 = std::min(l0 + 1, top);
+  const float a = lod - float(l0);
+  auto at = [&](int l) {
+    const glm::ivec2 sz = m.size[size_t(l)];
+    const std::vector<glm::vec4>& px = m.levels[size_t(l)];
+    return bilinear(sz.x, sz.y, m.wrap_s, m.wrap_t, uv, [&](int i, int j) { return px[size_t(j) * sz.x + i]; });
+  };
+  const glm::vec4 v0 = at(l0);
+  return a > 0.0f ? glm::mix(v0, at(l1), a) : v0;
+}
 
 glm::vec4 sample_texture(const Texture& t, glm::vec2 uv) {
   const std::array<float, 256>& lin = srgb_table();

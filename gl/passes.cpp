@@ -2,6 +2,7 @@
 // the compressed product sampled from the BC1 texture (compute), and the final image (raster).
 #include "gl/passes.hpp"
 #include "gl/runtime_state.hpp"
+#include "gl/shading_glsl.hpp"
 
 #include <glm/gtc/matrix_transform.hpp>
 #include <glm/gtc/type_ptr.hpp>
@@ -70,45 +71,31 @@ float flat_visibility(LightData l, vec3 p) {
   return lit;
 }
 
-// Irradiance from light k at p with normal n, without visibility; `d` is the distance to it (the
-// distance along it for a directional light is not needed: d = 0).
+// Irradiance from light l at p with normal n, without visibility (light_unshadowed of
+// gl/shading.glsl); `d` is the distance to it (0 for a directional light).
 vec3 unshadowed(LightData l, vec3 p, vec3 n, out float d) {
-  d = 0.0;
-  int type = int(l.pos_type.w);
-  if (type == 2) {
-    float c = dot(n, -normalize(l.dir_range.xyz));
-    return c > 0.0 ? l.intensity_texel.rgb * c : vec3(0);
-  }
-  vec3 to = l.pos_type.xyz - p;
-  float d2 = dot(to, to);
-  if (d2 <= 0.0) return vec3(0);
-  d = sqrt(d2);
-  vec3 w = to / d;
-  float c = dot(n, w);
-  if (c <= 0.0) return vec3(0);
-  float falloff = 1.0;
-  if (type == 1) {
-    float cd = dot(-w, normalize(l.dir_range.xyz));
-    float co = l.cones_layer_bias.x, ci = l.cones_layer_bias.y;
-    falloff = ci > co ? clamp((cd - co) / (ci - co), 0.0, 1.0) : (cd >= co ? 1.0 : 0.0);
-    falloff = falloff * falloff * (3.0 - 2.0 * falloff);
-  }
-  if (type == 3) falloff = max(0.0, dot(-w, normalize(l.dir_range.xyz)));  // cosine light
-  if (l.dir_range.w > 0.0 && d2 > l.dir_range.w * l.dir_range.w) falloff = 0.0;
-  return l.intensity_texel.rgb * (falloff * c / d2);
+  vec4 e = light_unshadowed(int(l.pos_type.w), l.pos_type.xyz, l.dir_range.xyz, l.dir_range.w, l.intensity_texel.rgb,
+                            l.cones_layer_bias.x, l.cones_layer_bias.y, p, n);
+  d = sqrt(e.w);
+  return e.rgb;
 }
 
-vec3 light_irradiance(vec3 p, vec3 n) {
+// The light at p on a surface of geometric normal ng shaded with normal ns (the file's vertex
+// normals, or ng): the cosine is the shading normal's, and a light behind the geometric surface
+// gives nothing.
+vec3 light_irradiance(vec3 p, vec3 ns, vec3 ng) {
   vec3 sum = vec3(0);
   for (int k = 0; k < light_count; ++k) {
     LightData l = lights[k];
     float d;
-    vec3 e = unshadowed(l, p, n, d);
+    vec3 e = unshadowed(l, p, ns, d);
     if (e == vec3(0)) continue;
+    if (dot(ng, light_direction(int(l.pos_type.w), l.pos_type.xyz, l.dir_range.xyz, p)) <= 0.0) continue;
     sum += e * (int(l.pos_type.w) == 2 ? flat_visibility(l, p) : cube_visibility(l, p, d));
   }
   return sum;
 }
+vec3 light_irradiance(vec3 p, vec3 n) { return light_irradiance(p, n, n); }
 )";
 
 // Alpha masks in every pass that draws the mesh (draw_mesh sets these per material): mask_mode 0
@@ -170,7 +157,7 @@ void main() {
 }
 )";
 
-const char* kMatvecCs = R"(#version 450 core
+const char* kMatvecCs = R"(
 layout(local_size_x = 64) in;
 layout(binding = 2) uniform sampler2D blocks;  // BC1 texture: texel (b, a) = row a, column b
 layout(std430, binding = 1) readonly buffer X { vec4 x[]; };              // patch order
@@ -190,8 +177,8 @@ void main() {
   vec3 acc = vec3(0);
   for (uint b = t; b < n; b += 64u) {
     vec3 code = round(texelFetch(blocks, ivec2(b, a), 0).rgb * 255.0);
-    // inverse of paper eq. (5); code 0 stands for zero
-    vec3 v = mix(vec3(0), maxv * exp(code * shift / 255.0 - shift), greaterThan(code, vec3(0.5)));
+    // inverse of paper eq. (5); code 0 stands for zero (gl/shading.glsl)
+    vec3 v = vec3(log_decode(code.r, maxv.r, shift.r), log_decode(code.g, maxv.g, shift.g), log_decode(code.b, maxv.b, shift.b));
     uint j = perm[b];
     acc += v * col_scale[j].rgb * x[j].rgb;
   }
@@ -254,19 +241,25 @@ layout(location = 1) in vec3 normal;
 layout(location = 2) in vec3 albedo;
 layout(location = 3) in vec4 emission;  // w: 1 if the material emits from both faces
 layout(location = 4) in vec2 texcoord;
+layout(location = 5) in float triangle;  // the scene's triangle index (exact in a float below 2^24)
+layout(location = 6) in vec3 shading;    // the vertex's shading normal, on the face's side
 uniform mat4 view_proj;
 out vec3 world;
 out vec2 uv;
+out vec3 shading_normal;
 flat out vec3 face_normal;
 flat out vec3 face_albedo;
 flat out vec4 face_emission;
+flat out uint face_triangle;
 invariant gl_Position;  // the depth pre-pass and the shading pass must rasterise identical depths
 void main() {
   world = position;
   uv = texcoord;
+  shading_normal = shading;
   face_normal = normal;
   face_albedo = albedo;
   face_emission = emission;
+  face_triangle = uint(triangle + 0.5);
   gl_Position = view_proj * vec4(position, 1.0);
 }
 )";
@@ -283,70 +276,26 @@ void main() { if (masked_out(uv)) discard; }
 const char* kSceneFs = R"(
 in vec3 world;
 in vec2 uv;
+in vec3 shading_normal;
 flat in vec3 face_normal;
 flat in vec3 face_albedo;
 flat in vec4 face_emission;
+flat in uint face_triangle;
 layout(location = 0) out vec4 color;
-layout(binding = 3) uniform usampler3D voxels;  // (first patch, count) per voxel
-layout(std430, binding = 11) readonly buffer PatchCenter { vec4 pcenter[]; };
-layout(std430, binding = 12) readonly buffer PatchNormal { vec4 pnormal[]; };
-layout(std430, binding = 13) readonly buffer PatchLight { vec4 plight[]; };
-uniform vec3 grid_origin;
-uniform float grid_cell;
-uniform ivec3 grid_dims;
-uniform float cos_max;
+layout(std430, binding = 13) readonly buffer ReceiverLight { vec4 receiver_light[]; };
 uniform float offset;
-uniform int use_transfer;  // 0: a Runtime without patches
+uniform int use_transfer;  // 0: a Runtime without receivers
 // The material's albedo texture (sRGB texels: sampling returns linear) times its factor, one draw per
 // material; has_texture 0: face_albedo (the material's albedo) as it is.
 layout(binding = 11) uniform sampler2D albedo_texture;
 uniform int has_texture;
 uniform vec3 albedo_factor;
 
-// transfer_weights (radiosity.cpp), per pixel.
-uint matching(ivec3 c, vec3 p, vec3 n) {
-  uint best = 0xFFFFFFFFu;
-  float best_dot = cos_max;
-  if (any(lessThan(c, ivec3(0))) || any(greaterThanEqual(c, grid_dims))) return best;
-  uvec2 range = texelFetch(voxels, c, 0).rg;
-  for (uint j = range.x; j < range.x + range.y; ++j) {
-    float d = dot(pnormal[j].xyz, n);
-    if (d >= best_dot && abs(dot(p - pcenter[j].xyz, pnormal[j].xyz)) <= grid_cell) { best_dot = d; best = j; }
-  }
-  return best;
-}
-
 vec3 transfer(vec3 p, vec3 n) {
-  vec3 x = (p - grid_origin) / grid_cell - 0.5;
-  ivec3 base = ivec3(floor(x));
-  vec3 f = x - vec3(base);
+  TransferWeights tw = transfer_weights_at(face_triangle, p, n);
   vec3 sum = vec3(0);
-  float total = 0.0;
-  for (int k = 0; k < 8; ++k) {
-    ivec3 o = ivec3(k & 1, (k >> 1) & 1, (k >> 2) & 1);
-    float w = (o.x == 1 ? f.x : 1.0 - f.x) * (o.y == 1 ? f.y : 1.0 - f.y) * (o.z == 1 ? f.z : 1.0 - f.z);
-    if (w <= 0.0) continue;
-    uint j = matching(base + o, p, n);
-    if (j == 0xFFFFFFFFu) continue;
-    sum += w * plight[j].rgb;
-    total += w;
-  }
-  if (total > 0.0) return sum / total;
-  ivec3 c = clamp(ivec3(floor((p - grid_origin) / grid_cell)), ivec3(0), grid_dims - 1);
-  float best_d2 = 1e30;
-  vec3 best = vec3(0);
-  for (int dz = -1; dz <= 1; ++dz)
-    for (int dy = -1; dy <= 1; ++dy)
-      for (int dx = -1; dx <= 1; ++dx) {
-        ivec3 q = c + ivec3(dx, dy, dz);
-        if (any(lessThan(q, ivec3(0))) || any(greaterThanEqual(q, grid_dims))) continue;
-        uvec2 range = texelFetch(voxels, q, 0).rg;
-        for (uint j = range.x; j < range.x + range.y; ++j) {
-          vec3 d = pcenter[j].xyz - p;
-          if (dot(pnormal[j].xyz, n) > 0.0 && dot(d, d) < best_d2) { best_d2 = dot(d, d); best = plight[j].rgb; }
-        }
-      }
-  return best;
+  for (uint k = 0u; k < tw.count; ++k) sum += tw.weight[k] * receiver_light[tw.receiver[k]].rgb;
+  return sum;
 }
 
 void main() {
@@ -358,18 +307,55 @@ void main() {
     color = vec4(0, 0, 0, 1);
     return;
   }
-  vec3 n = normalize(face_normal);
-  vec3 e = light_irradiance(world + offset * n, n);
-  if (use_transfer == 1) e += transfer(world, n);
-  if (use_lpv == 1) e += lpv_irradiance(world, n);
+  vec3 ng = normalize(face_normal);
+  vec3 ns = dot(shading_normal, shading_normal) > 0.0 ? normalize(shading_normal) : ng;
+  vec3 e = light_irradiance(world + offset * ng, ns, ng);
+  if (use_transfer == 1) e += transfer(world, ng);
+  if (use_lpv == 1) e += lpv_irradiance(world, ng);
   vec3 albedo = has_texture == 1 ? min(albedo_factor * texture(albedo_texture, uv).rgb, vec3(1)) : face_albedo;
   color = vec4(face_emission.rgb + albedo / 3.14159265358979 * e, 1);
 }
 )";
 
+// The transfer lookup's accessors (gl/shading.glsl) over the packed TransferTable.
+const char* kTransferAccessGlsl = R"(
+layout(std430, binding = 14) readonly buffer TransferU { uint table_u[]; };
+layout(std430, binding = 15) readonly buffer TransferF { vec4 table_f[]; };
+uniform uint off_entry, off_cut, off_voxel, off_nb_begin, off_nb, off_element;
+uniform vec3 grid_origin;
+uniform float grid_cell;
+uniform ivec3 grid_dims;
+uniform float cos_max;
+uint tri_begin(uint t) { return table_u[t]; }
+uint entry_voxel(uint e) { return table_u[off_entry + 3u * e]; }
+uint entry_receiver(uint e) { return table_u[off_entry + 3u * e + 1u]; }
+uint entry_cut(uint e) { return table_u[off_entry + 3u * e + 2u]; }
+uint cut_first(uint c) { return table_u[off_cut + 3u * c]; }
+uint cut_count(uint c) { return table_u[off_cut + 3u * c + 1u]; }
+uint cut_sides(uint c) { return table_u[off_cut + 3u * c + 2u]; }
+vec4 cut_plane(uint k) { return table_f[k]; }
+uint receiver_voxel(uint r) { return table_u[off_voxel + r]; }
+ivec3 grid_coords(uint v);
+ivec3 receiver_cell(uint r) { return grid_coords(table_u[off_voxel + r]); }
+vec3 receiver_center(uint r) { return table_f[off_element + 2u * r].xyz; }
+vec3 receiver_normal(uint r) { return table_f[off_element + 2u * r + 1u].xyz; }
+uint nb_begin(uint r) { return table_u[off_nb_begin + r]; }
+uint nb(uint q) { return table_u[off_nb + q]; }
+)";
+
 }  // namespace
 
-std::string with_header(const char* body) { return std::string("#version 450 core\n") + kLightGlsl + kLpvGlsl + kMaskGlsl + body; }
+std::string with_header(const char* body) {
+  return std::string("#version 450 core\n") + kShadingGlsl + kLightGlsl + kLpvGlsl + kMaskGlsl + body;
+}
+
+namespace {
+// The final pass: with_header and the transfer lookup.
+std::string with_transfer(const char* body) {
+  return std::string("#version 450 core\n#define SHADING_TRANSFER 1\n") + kTransferAccessGlsl + kShadingGlsl + kLightGlsl + kLpvGlsl +
+         kMaskGlsl + body;
+}
+}  // namespace
 
 std::string with_mask(const char* body) { return std::string("#version 450 core\n") + kMaskGlsl + body; }
 
@@ -436,7 +422,6 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   State& s = *s_;
   s.shadow_size = shadow_size;
   s.bounds = scene.bounds;
-  s.grid = data.patches.grid;
   s.offset = 1e-4f * scene.bounds.diagonal();
   const Patches& p = data.patches;
   const CompressedTransport& t = data.transport;
@@ -455,16 +440,19 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   // Programs.
   s.shadow_program = build_program(gl, kShadowVs, with_mask(kShadowFs).c_str());
   s.direct_program = build_compute(gl, with_header(kDirectCs).c_str());
-  s.matvec_program = build_compute(gl, kMatvecCs);
+  s.matvec_program = build_compute(gl, (std::string("#version 450 core\n") + kShadingGlsl + kMatvecCs).c_str());
   s.decode_program = build_compute(gl, kDecodeCs);
   s.classic_program = build_compute(gl, kClassicCs);
-  s.scene_program = build_program(gl, kSceneVs, with_header(kSceneFs).c_str());
+  s.scene_program = build_program(gl, kSceneVs, with_transfer(kSceneFs).c_str());
   s.depth_program = build_program(gl, kSceneVs, with_mask(kDepthFs).c_str());
 
-  // Mesh: one vertex per triangle corner, 16 floats (position, normal, albedo, emission + sidedness,
-  // uv), triangles grouped by material so that each material's texture is bound for its range.
+  // Mesh: one vertex per triangle corner, 20 floats (position, face normal, albedo, emission +
+  // sidedness, uv, triangle index, shading normal, padding), triangles grouped by material so that
+  // each material's texture is bound for its range.
+  if (scene.triangle_count() >= (size_t(1) << 24)) throw Error("GL: at most 2^24 triangles (their index travels as a float)");
+  constexpr int kFloats = 20;
   std::vector<float> v;
-  v.reserve(scene.triangle_count() * 3 * 16);
+  v.reserve(scene.triangle_count() * 3 * kFloats);
   std::vector<uint32_t> order(scene.triangle_count());
   std::iota(order.begin(), order.end(), 0u);
   std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return scene.triangle_material[a] < scene.triangle_material[b]; });
@@ -473,17 +461,18 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
     const uint32_t material = scene.triangle_material[tri];
     const Material& mat = scene.materials[material];
     if (s.draws.empty() || s.draws.back().material != material)
-      s.draws.push_back({material, GLint(v.size() / 16), 0, mat.albedo_texture, mat.albedo_factor,
+      s.draws.push_back({material, GLint(v.size() / kFloats), 0, mat.albedo_texture, mat.albedo_factor,
                          mat.masked ? (mat.alpha_texture >= 0 && !scene.texcoords.empty() ? 2 : 1) : 0, 0, mat.alpha_cutoff,
                          mat.alpha_factor, mat.alpha_channel});
     s.draws.back().count += 3;
     const glm::vec3 a = mat.albedo;  // the material's mean (the RSM of LPV uses it; the scene pass samples the texture)
     for (int k = 0; k < 3; ++k) {
-      const glm::vec3 pos = scene.vertex(tri, k);
+      const glm::vec3 pos = scene.vertex(tri, k), sn = scene.corner_normal(tri, k);
       const glm::vec2 uv = scene.texcoord(tri, k);
-      const float row[16] = {pos.x, pos.y, pos.z, nn.x, nn.y, nn.z, a.r, a.g, a.b,
-                             mat.emission.r, mat.emission.g, mat.emission.b, mat.double_sided ? 1.0f : 0.0f, uv.x, uv.y, 0};
-      v.insert(v.end(), row, row + 16);
+      const float row[kFloats] = {pos.x, pos.y, pos.z, nn.x, nn.y, nn.z, a.r, a.g, a.b,
+                                  mat.emission.r, mat.emission.g, mat.emission.b, mat.double_sided ? 1.0f : 0.0f, uv.x, uv.y,
+                                  float(tri), sn.x, sn.y, sn.z, 0.0f};
+      v.insert(v.end(), row, row + kFloats);
     }
   }
   if (scene.texcoords.empty())
@@ -512,44 +501,48 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   gl.GenBuffers(1, &s.vbo);
   gl.BindBuffer(GL_ARRAY_BUFFER, s.vbo);
   gl.BufferData(GL_ARRAY_BUFFER, GLsizeiptr(v.size() * sizeof(float)), v.data(), GL_STATIC_DRAW);
-  const GLsizei stride = 16 * sizeof(float);
-  const int sizes[5] = {3, 3, 3, 4, 2};
-  for (int a = 0, off = 0; a < 5; off += sizes[a], ++a) {
+  const GLsizei stride = kFloats * sizeof(float);
+  const int sizes[7] = {3, 3, 3, 4, 2, 1, 3};
+  for (int a = 0, off = 0; a < 7; off += sizes[a], ++a) {
     gl.EnableVertexAttribArray(GLuint(a));
     gl.VertexAttribPointer(GLuint(a), sizes[a], GL_FLOAT, GL_FALSE, stride, reinterpret_cast<void*>(size_t(off) * sizeof(float)));
   }
 
-  // Patch data: sample points (direct light), centres and normals (transfer), the voxel table.
+  // Patch data: sample points (direct light), albedo (classic bounces); the receivers' lookup
+  // (TransferTable) and their light.
   std::vector<glm::vec4> samples(size_t(s.n) * s.m * 2);
   for (size_t q = 0; q < size_t(s.n) * s.m; ++q) {
     samples[2 * q] = glm::vec4(p.sample_point[q], 1.0f);
     samples[2 * q + 1] = glm::vec4(p.sample_normal[q], 0.0f);
   }
   s.samples_buffer = make_buffer(gl, samples.data(), samples.size() * sizeof(glm::vec4));
-  const std::vector<glm::vec4> centers = widen(p.center), normals = widen(p.normal);
-  s.pcenter_buffer = make_buffer(gl, centers.data(), centers.size() * sizeof(glm::vec4));
-  s.pnormal_buffer = make_buffer(gl, normals.data(), normals.size() * sizeof(glm::vec4));
   const std::vector<glm::vec4> albedo = widen(p.albedo);
   s.albedo_buffer = make_buffer(gl, albedo.data(), albedo.size() * sizeof(glm::vec4));
-  s.plight_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
-  s.out_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
+  const Receivers& rc = data.receivers;
+  s.out_buffer = make_buffer(gl, nullptr, std::max(size_t(s.n), rc.size()) * sizeof(glm::vec4));
+  if (rc.kind == TransferKind::kGather && rc.samples > 0) {
+    std::vector<glm::vec4> rs(rc.sample_point.size() * 2);
+    for (size_t q = 0; q < rc.sample_point.size(); ++q) {
+      rs[2 * q] = glm::vec4(rc.sample_point[q], 1.0f);
+      rs[2 * q + 1] = glm::vec4(rc.sample_normal[q], 0.0f);
+    }
+    s.receiver_samples_buffer = make_buffer(gl, rs.data(), rs.size() * sizeof(glm::vec4));
+    s.receiver_m = rc.samples;
+  }
   s.x_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
   s.y_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
-  {
-    const glm::ivec3 d = s.grid.dims;
-    std::vector<uint32_t> table(size_t(d.x) * d.y * d.z * 2, 0);
-    for (uint32_t i = 0; i < s.n; ++i) {
-      uint32_t* cell = &table[size_t(p.voxel[i]) * 2];
-      if (cell[1] == 0) cell[0] = i;
-      cell[1]++;
-    }
-    gl.GenTextures(1, &s.voxel_texture);
-    gl.BindTexture(GL_TEXTURE_3D, s.voxel_texture);
-    gl.TexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
-    gl.TexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
-    gl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
-    gl.TexImage3D(GL_TEXTURE_3D, 0, GL_RG32UI, d.x, d.y, d.z, 0, GL_RG_INTEGER, GL_UNSIGNED_INT, table.data());
+  s.receivers = uint32_t(data.receivers.size());
+  if (s.receivers > 0) {
+    if (data.receivers.pieces.begin.size() != scene.triangle_count() + 1)
+      throw Error("GL: the receivers were made for " + std::to_string(data.receivers.pieces.begin.size() - 1) + " triangles, the scene has " +
+                  std::to_string(scene.triangle_count()));
+    s.table = transfer_table(data.receivers);
+    s.table_u_buffer = make_buffer(gl, s.table.u.data(), s.table.u.size() * 4);
+    s.table_f_buffer = make_buffer(gl, s.table.f.data(), s.table.f.size() * sizeof(glm::vec4));
+    s.table.u = {};
+    s.table.f = {};
   }
+  s.rlight_buffer = make_buffer(gl, nullptr, size_t(s.receivers) * sizeof(glm::vec4));
 
   // The compressed transport: BC1 blocks as a DXT1 texture, factors and outliers as buffers.
   // (Methods that light the patches without the compressed matrix pass none: then no texture.)
@@ -591,10 +584,10 @@ Runtime::~Runtime() {
   for (GLuint b : classic)
     if (b) gl.DeleteBuffers(1, &b);
   const GLuint buffers[] = {s.vbo, s.lights_buffer, s.samples_buffer, s.out_buffer, s.x_buffer, s.perm_buffer, s.row_buffer,
-                            s.col_buffer, s.obegin_buffer, s.ocol_buffer, s.oval_buffer, s.y_buffer, s.pcenter_buffer,
-                            s.pnormal_buffer, s.plight_buffer};
+                            s.col_buffer, s.obegin_buffer, s.ocol_buffer, s.oval_buffer, s.y_buffer, s.table_u_buffer,
+                            s.table_f_buffer, s.rlight_buffer, s.receiver_samples_buffer};
   gl.DeleteBuffers(GLsizei(std::size(buffers)), buffers);
-  const GLuint textures[] = {s.cube_shadows, s.flat_shadows, s.blocks_texture, s.voxel_texture};
+  const GLuint textures[] = {s.cube_shadows, s.flat_shadows, s.blocks_texture};
   gl.DeleteTextures(GLsizei(std::size(textures)), textures);
   if (!s.material_textures.empty()) gl.DeleteTextures(GLsizei(s.material_textures.size()), s.material_textures.data());
   if (!s.mask_textures.empty()) gl.DeleteTextures(GLsizei(s.mask_textures.size()), s.mask_textures.data());
@@ -742,21 +735,32 @@ std::vector<glm::vec3> read_vec4s(const Api& gl, GLuint buffer, uint32_t n) {
   return out;
 }
 
-std::vector<glm::vec3> Runtime::direct_light() {
-  context_.make_current();
-  const Api& gl = context_.api();
-  State& s = *s_;
+namespace {
+// The direct-light pass over `count` elements of m sample points each in `samples`.
+std::vector<glm::vec3> direct_pass(const Api& gl, const Runtime::State& s, GLuint samples, uint32_t count, uint32_t m) {
   gl.UseProgram(s.direct_program);
   bind_lights(gl, s.direct_program, s);
-  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, s.samples_buffer);
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 1, samples);
   gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 2, s.out_buffer);
-  gl.Uniform1ui(gl.GetUniformLocation(s.direct_program, "n"), s.n);
-  gl.Uniform1ui(gl.GetUniformLocation(s.direct_program, "m"), s.m);
+  gl.Uniform1ui(gl.GetUniformLocation(s.direct_program, "n"), count);
+  gl.Uniform1ui(gl.GetUniformLocation(s.direct_program, "m"), m);
   gl.Uniform1f(gl.GetUniformLocation(s.direct_program, "offset"), s.offset);
-  gl.DispatchCompute((s.n + 63) / 64, 1, 1);
+  gl.DispatchCompute((count + 63) / 64, 1, 1);
   gl.MemoryBarrier(GL_BUFFER_UPDATE_BARRIER_BIT | GL_SHADER_STORAGE_BARRIER_BIT);
   check(gl, "direct light pass");
-  return read_vec4s(gl, s.out_buffer, s.n);
+  return read_vec4s(gl, s.out_buffer, count);
+}
+}  // namespace
+
+std::vector<glm::vec3> Runtime::direct_light() {
+  context_.make_current();
+  return direct_pass(context_.api(), *s_, s_->samples_buffer, s_->n, s_->m);
+}
+
+std::vector<glm::vec3> Runtime::receiver_direct_light() {
+  context_.make_current();
+  if (!s_->receiver_samples_buffer) throw Error("GL: these receivers have no sample points of their own");
+  return direct_pass(context_.api(), *s_, s_->receiver_samples_buffer, s_->receivers, s_->receiver_m);
 }
 
 std::vector<glm::vec3> Runtime::multiply(std::span<const glm::vec3> x) {
@@ -844,7 +848,8 @@ std::vector<uint8_t> Runtime::decoded_texels() {
   return texels;
 }
 
-Image Runtime::render(const Camera& camera, int out_width, int out_height, std::span<const glm::vec3> patch_light, int supersample) {
+Image Runtime::render(const Camera& camera, int out_width, int out_height, std::span<const glm::vec3> receiver_light, glm::vec3 sky,
+                      int supersample) {
   // Rendered at supersample x the size and box-filtered down: each pixel is the mean over its area,
   // as the path tracer's jittered samples are (a visible emitter's edges would differ otherwise).
   const int ss = std::max(1, supersample);
@@ -852,10 +857,10 @@ Image Runtime::render(const Camera& camera, int out_width, int out_height, std::
   context_.make_current();
   const Api& gl = context_.api();
   State& s = *s_;
-  if (patch_light.size() != s.n) throw Error("render: patch light size does not match the patch count");
-  const std::vector<glm::vec4> pl = widen(patch_light);
-  gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, s.plight_buffer);
-  gl.BufferSubData(GL_SHADER_STORAGE_BUFFER, 0, GLsizeiptr(pl.size() * sizeof(glm::vec4)), pl.data());
+  if (receiver_light.size() != s.receivers) throw Error("render: receiver light size does not match the receiver count");
+  const std::vector<glm::vec4> rl = widen(receiver_light);
+  gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, s.rlight_buffer);
+  gl.BufferSubData(GL_SHADER_STORAGE_BUFFER, 0, GLsizeiptr(rl.size() * sizeof(glm::vec4)), rl.data());
 
   GLuint color = 0, depth = 0, fbo = 0;
   gl.GenTextures(1, &color);
@@ -872,7 +877,7 @@ Image Runtime::render(const Camera& camera, int out_width, int out_height, std::
   gl.Viewport(0, 0, width, height);
   gl.Enable(GL_DEPTH_TEST);
   gl.DepthFunc(GL_LESS);
-  gl.ClearColor(0, 0, 0, 1);
+  gl.ClearColor(sky.r, sky.g, sky.b, 1);  // what the camera sees where it sees no surface
   gl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
 
   const float diag = std::max(s.bounds.diagonal(), 1e-6f);
@@ -891,18 +896,20 @@ Image Runtime::render(const Camera& camera, int out_width, int out_height, std::
   const GLuint program = s.scene_program;
   gl.UseProgram(program);
   bind_lights(gl, program, s);
-  gl.ActiveTexture(GL_TEXTURE3);
-  gl.BindTexture(GL_TEXTURE_3D, s.voxel_texture);
-  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 11, s.pcenter_buffer);
-  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 12, s.pnormal_buffer);
-  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 13, s.plight_buffer);
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 13, s.rlight_buffer);
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 14, s.table_u_buffer ? s.table_u_buffer : s.rlight_buffer);
+  gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 15, s.table_f_buffer ? s.table_f_buffer : s.rlight_buffer);
   gl.UniformMatrix4fv(gl.GetUniformLocation(program, "view_proj"), 1, GL_FALSE, glm::value_ptr(vp));
-  gl.Uniform3f(gl.GetUniformLocation(program, "grid_origin"), s.grid.origin.x, s.grid.origin.y, s.grid.origin.z);
-  gl.Uniform1f(gl.GetUniformLocation(program, "grid_cell"), s.grid.cell);
-  gl.Uniform3i(gl.GetUniformLocation(program, "grid_dims"), s.grid.dims.x, s.grid.dims.y, s.grid.dims.z);
-  gl.Uniform1f(gl.GetUniformLocation(program, "cos_max"), std::cos(glm::radians(60.0f)));
+  const TransferTable& t = s.table;
+  const std::pair<const char*, uint32_t> offsets[] = {{"off_entry", t.off_entry}, {"off_cut", t.off_cut}, {"off_voxel", t.off_voxel},
+                                                      {"off_nb_begin", t.off_nb_begin}, {"off_nb", t.off_nb}, {"off_element", t.off_element}};
+  for (const auto& [name, value] : offsets) gl.Uniform1ui(gl.GetUniformLocation(program, name), value);
+  gl.Uniform3f(gl.GetUniformLocation(program, "grid_origin"), t.grid.origin.x, t.grid.origin.y, t.grid.origin.z);
+  gl.Uniform1f(gl.GetUniformLocation(program, "grid_cell"), t.grid.cell);
+  gl.Uniform3i(gl.GetUniformLocation(program, "grid_dims"), t.grid.dims.x, t.grid.dims.y, t.grid.dims.z);
+  gl.Uniform1f(gl.GetUniformLocation(program, "cos_max"), t.cos_max);
   gl.Uniform1f(gl.GetUniformLocation(program, "offset"), s.offset);
-  gl.Uniform1i(gl.GetUniformLocation(program, "use_transfer"), s.n > 0 ? 1 : 0);
+  gl.Uniform1i(gl.GetUniformLocation(program, "use_transfer"), s.receivers > 0 ? 1 : 0);
   bind_lpv(gl, program, s);
   draw_mesh(gl, program, s);
   gl.DepthMask(GL_TRUE);

@@ -41,6 +41,8 @@ class Runtime {
   // Irradiance on each patch from the lights, the mean over its sample points, with shadow-map
   // visibility (4-tap PCF). Same formulas as direct_from_lights.
   std::vector<glm::vec3> direct_light();
+  // The same on a final gather's receivers, from their own sample points.
+  std::vector<glm::vec3> receiver_direct_light();
 
   // indirect = S x with S sampled from the BC1 texture (GL_COMPRESSED_RGB_S3TC_DXT1_EXT, decoded by
   // the driver), log decode, row and column factors and outliers, one work group per texture row.
@@ -55,12 +57,15 @@ class Runtime {
   std::vector<uint8_t> decoded_texels();
 
   // The final image: per pixel, emission + albedo / pi (direct light from the lights with shadow
-  // maps + the patch irradiance `patch_light` transferred with the voxel lookup of
-  // transfer_weights). `patch_light` is typically the emitters' direct light plus the indirect.
-  // Each pixel averages supersample x supersample samples over its area (a box filter).
-  // When an LPV is configured, its lookup (lpv_irradiance) joins the irradiance. A Runtime made
-  // without patches (an empty Precomputed) takes an empty `patch_light` and has no transfer term.
-  Image render(const Camera& camera, int width, int height, std::span<const glm::vec3> patch_light, int supersample = 3);
+  // maps, cosine at the shading normal + the receivers' irradiance `receiver_light`, from
+  // receiver_light(), through the transfer lookup transfer_at, which this pass runs from the same
+  // text, gl/shading.glsl); `sky` where the camera sees no surface. Each pixel averages
+  // supersample x supersample samples at the centres of a regular grid over its area (a box
+  // filter), as render_image does on the CPU. When an LPV is configured, its lookup
+  // (lpv_irradiance) joins the irradiance. A Runtime made without receivers (an empty Precomputed)
+  // takes an empty `receiver_light` and has no transfer term.
+  Image render(const Camera& camera, int width, int height, std::span<const glm::vec3> receiver_light, glm::vec3 sky = glm::vec3(0.0f),
+               int supersample = 2);
 
   // ---- Light propagation volume (gl/lpv.cpp), the per-frame baseline of `--method lpv` ----
   // Allocates the grid over the scene's bounds and injects the geometry volume (static geometry:

@@ -36,8 +36,14 @@ struct Runtime::State {
   GLuint cube_shadows = 0, flat_shadows = 0, shadow_depth = 0, fbo = 0;
   GLuint lights_buffer = 0, samples_buffer = 0, out_buffer = 0, x_buffer = 0, perm_buffer = 0, row_buffer = 0,
          col_buffer = 0, obegin_buffer = 0, ocol_buffer = 0, oval_buffer = 0, y_buffer = 0;
-  GLuint pcenter_buffer = 0, pnormal_buffer = 0, plight_buffer = 0;
-  GLuint blocks_texture = 0, voxel_texture = 0;
+  // The transfer lookup (TransferTable: its arrays are uploaded and then dropped) and the
+  // receivers' light of the frame.
+  TransferTable table;
+  GLuint table_u_buffer = 0, table_f_buffer = 0, rlight_buffer = 0;
+  uint32_t receivers = 0;
+  GLuint receiver_samples_buffer = 0;  // a final gather's receivers' sample points (point, normal pairs)
+  uint32_t receiver_m = 0;
+  GLuint blocks_texture = 0;
   int shadow_size = 512;
   int cube_layers = 0, flat_layers = 0;  // cube maps and flat maps allocated
   uint32_t n = 0, m = 0, padded = 0;  // padded: the BC1 texture's side, 0 when none was uploaded
@@ -45,7 +51,6 @@ struct Runtime::State {
   bool too_large = false;             // the matrix was wider than texture_limit
   float max[3] = {}, shift[3] = {};
   Bounds bounds;
-  VoxelGrid grid;
   float offset = 0.0f;  // normal offset of shading points against shadow acne
   std::vector<Light> lights;  // as set_lights last saw them (the RSM pass renders from them)
 

@@ -26,12 +26,12 @@ source "$(dirname "$0")/cli_lib.sh"
 "$bin" diff "$tmp/pt.exr" "$tmp/pt.exr" | grep -q "full resolution 0.0000, 8x8 blocks (capped at 1) 0.0000" || { echo "FAIL: diff of an image with itself"; fail=1; }
 "$bin" compare "$scene" --out "$tmp/cmp" --camera 0,1,6.8,0,1,0 --fov 19.5 --size 32x32 --max-spp 8 --counts 100 --baselines 0 --quiet || { echo "FAIL: compare"; fail=1; }
 rows=$(($(wc -l <"$tmp/cmp/results.csv") - 1))
-[ "$rows" -eq 14 ] || { echo "FAIL: compare wrote $rows rows, expected 3 path tracer + 8 classic + dense + 2 compressed"; fail=1; }
+[ "$rows" -eq 15 ] || { echo "FAIL: compare wrote $rows rows, expected 3 path tracer + 8 classic + dense + 2 compressed + 1 with the patch transfer"; fail=1; }
 for f in chart.svg sheet.svg reference.exr; do [ -s "$tmp/cmp/$f" ] || { echo "FAIL: compare did not write $f"; fail=1; }; done
 # With the per-frame baselines: 9 LPV and 4 VPL rows more, and the Fig. 7 sheet.
 "$bin" compare "$scene" --out "$tmp/cmp2" --camera 0,1,6.8,0,1,0 --fov 19.5 --size 16x16 --max-spp 8 --counts 50 --quiet || { echo "FAIL: compare with baselines"; fail=1; }
 rows=$(($(wc -l <"$tmp/cmp2/results.csv") - 1))
-[ "$rows" -eq 27 ] || { echo "FAIL: compare with baselines wrote $rows rows, expected 14 + 9 LPV + 4 VPL"; fail=1; }
+[ "$rows" -eq 28 ] || { echo "FAIL: compare with baselines wrote $rows rows, expected 15 + 9 LPV + 4 VPL"; fail=1; }
 [ "$(grep -c '^lpv,' "$tmp/cmp2/results.csv")" -eq 9 ] || { echo "FAIL: compare lacks the LPV rows"; fail=1; }
 [ "$(grep -c '^vpl,' "$tmp/cmp2/results.csv")" -eq 4 ] || { echo "FAIL: compare lacks the VPL rows"; fail=1; }
 [ -s "$tmp/cmp2/fig7.svg" ] || { echo "FAIL: compare did not write fig7.svg"; fail=1; }

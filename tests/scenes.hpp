@@ -6,6 +6,7 @@
 #include <string>
 
 #include "radiosity.hpp"
+#include "visibility.hpp"
 
 namespace radiosity::test {
 
@@ -41,6 +42,28 @@ inline void add_disk(Scene& s, glm::vec3 center, glm::vec3 normal, float radius,
     s.triangle_group.push_back(group);
   }
   while (s.groups.size() <= group) s.groups.push_back("g" + std::to_string(s.groups.size()));
+}
+
+// The triangle of `s` that holds point p on a surface facing n (within 1e-5 of its plane, inside it
+// to rounding), or UINT32_MAX: how a test that picks points by coordinates finds their triangle.
+inline uint32_t triangle_at(const Scene& s, glm::vec3 p, glm::vec3 n) {
+  for (uint32_t t = 0; t < s.triangle_count(); ++t) {
+    const glm::vec3 c = s.cross(t);
+    if (glm::dot(glm::normalize(c), glm::normalize(n)) < 0.99f) continue;
+    const glm::vec3 a = s.vertex(t, 0), e1 = s.vertex(t, 1) - a, e2 = s.vertex(t, 2) - a, d = p - a;
+    if (std::abs(glm::dot(d, glm::normalize(c))) > 1e-5f) continue;
+    const float cc = glm::dot(c, c);
+    const float u = glm::dot(glm::cross(d, e2), c) / cc, v = glm::dot(glm::cross(e1, d), c) / cc;
+    if (u >= -1e-5f && v >= -1e-5f && u + v <= 1.0f + 1e-5f) return t;
+  }
+  return UINT32_MAX;
+}
+
+// The paper's transfer (the patches themselves as receivers), with no emitters or sky.
+inline Receivers patch_receivers(const Scene& s, const Patches& p, const RayScene& rays) {
+  TransferOptions o;
+  o.kind = TransferKind::kPatches;
+  return make_receivers(s, p, rays, std::vector<glm::vec3>(p.size(), glm::vec3(0.0f)), std::vector<float>(p.size(), 0.0f), o);
 }
 
 inline Scene finished(Scene s) {

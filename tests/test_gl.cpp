@@ -56,6 +56,7 @@ TEST_CASE("both GL backends create a 4.5 core context and render a known triangl
 // ---- the GL passes ----
 
 #include "fixtures.hpp"
+#include "frame.hpp"
 #include "gl/passes.hpp"
 #include "scenes.hpp"
 
@@ -187,20 +188,27 @@ TEST_CASE("furnace: a camera inside a closed box of albedo rho and emission Ke s
   d.emitter_irradiance = direct_from_emitters(f, d.patches);
   d.sky_visibility = f.sky;
   auto ctx = gl::create_context(gl::Backend::kOsmesa);
-  gl::Runtime rt(*ctx, s, d);
-  const std::vector<glm::vec3> indirect = rt.multiply(d.emitter_irradiance);
-  std::vector<glm::vec3> light(d.patches.size());
-  for (size_t i = 0; i < light.size(); ++i) light[i] = d.emitter_irradiance[i] + indirect[i];
   Camera cam;
   cam.eye = {0.5f, 0.5f, 0.5f};
   cam.target = {0.1f, 0.3f, 0.05f};
   cam.yfov = glm::radians(100.0f);
-  const gl::Image img = rt.render(cam, 64, 64, light);
   const float expected = ke / (1.0f - rho);
-  double worst = 0.0;
-  for (float v : img.rgb) worst = std::max(worst, std::abs(double(v) / expected - 1.0));
-  CAPTURE(worst);
-  CHECK(worst < 0.02);
+  // Both transfers, both final images (GL and CPU), the GL product: every pixel within 2%.
+  for (TransferKind kind : {TransferKind::kPatches, TransferKind::kGather}) {
+    TransferOptions to;
+    to.kind = kind;
+    d.receivers = make_receivers(s, d.patches, rays, d.emitter_irradiance, d.sky_visibility, to);
+    for (FrameSettings::Where where : {FrameSettings::Where::kGl, FrameSettings::Where::kCpu}) {
+      FrameSettings fs;
+      fs.image = fs.direct = where;
+      FrameRenderer fr(s, d, ctx.get(), rays, fs);
+      const Frame frame = fr.render({}, cam, 64, 64, fr.compressed_gl());
+      double worst = 0.0;
+      for (float v : frame.image.rgb) worst = std::max(worst, std::abs(double(v) / expected - 1.0));
+      CAPTURE(transfer_kind_name(kind), fr.image_on_cpu(), worst);
+      CHECK(worst < 0.02);
+    }
+  }
 }
 
 namespace {
@@ -217,7 +225,7 @@ std::vector<float> gl_lit_image(const Scene& s, const Patches& patches, const Li
   auto ctx = gl::create_context(gl::Backend::kOsmesa);
   gl::Runtime rt(*ctx, s, pre);
   rt.set_lights(std::span<const Light>(&l, 1));
-  return rt.render(cam, size, size, std::vector<glm::vec3>(patches.size(), glm::vec3(0.0f))).rgb;
+  return rt.render(cam, size, size, {}).rgb;
 }
 // The same at 16 patches.
 std::vector<float> gl_lit_image(const Scene& s, const Light& l, const Camera& cam, int size) {
@@ -363,8 +371,14 @@ TEST_CASE("an alpha-masked plate over a lit floor lets through its hole fraction
   cam.yfov = glm::radians(90.0f);
   const double expected = 0.5 * h * e / M_PI;
   const auto [pt, gl_image] = pathtraced_and_gl(s, d.patches, l, cam, 48, 64);
+  const RayScene rays(s);
+  const std::vector<float> cpu_image = FinalImage(s, rays).render(nullptr, {}, std::span<const Light>(&l, 1), cam, 48, 48, ImageOptions{});
   CHECK(mean_channel(pt, 1) == Approx(expected).epsilon(0.03));
-  CHECK(mean_channel(gl_image, 1) == Approx(expected).epsilon(0.03));
+  // The final images sample the shadows of the 16 holes at 2 x 2 points a pixel (GL: through a
+  // 512-texel shadow map with 4-tap PCF; the CPU image: with Embree's mask filter, one shadow ray
+  // per pixel inside a surface): their means within 5%.
+  CHECK(mean_channel(gl_image, 1) == Approx(expected).epsilon(0.05));
+  CHECK(mean_channel(cpu_image, 1) == Approx(expected).epsilon(0.05));
 }
 
 TEST_CASE("each material samples its own texture, with masks and textures of other materials present", "[gl][texture]") {
@@ -458,9 +472,7 @@ double cornell_block_error(const Scene& s) {
   d.transport = compress(transport(f, d.patches, {}), d.patches, {});
   d.emitter_irradiance = direct_from_emitters(f, d.patches);
   d.sky_visibility = f.sky;
-  std::vector<glm::vec3> y(d.patches.size());
-  multiply(d.transport, d.emitter_irradiance, y);
-  for (size_t i = 0; i < y.size(); ++i) y[i] += d.emitter_irradiance[i];
+  d.receivers = make_receivers(s, d.patches, rays, d.emitter_irradiance, d.sky_visibility, {});
   Camera cam;
   cam.eye = {0, 1, 6.8f};
   cam.target = {0, 1, 0};
@@ -468,8 +480,10 @@ double cornell_block_error(const Scene& s) {
   cam.yfov = glm::radians(19.5f);
   const int size = 64;
   auto ctx = gl::create_context(gl::Backend::kOsmesa);
-  gl::Runtime rt(*ctx, s, d);
-  const gl::Image img = rt.render(cam, size, size, y);
+  FrameSettings fs;
+  fs.image = FrameSettings::Where::kGl;
+  FrameRenderer fr(s, d, ctx.get(), rays, fs);
+  const gl::Image img = fr.render({}, cam, size, size, fr.compressed_cpu()).image;
   PathTraceOptions o;
   o.spp = 256;
   const std::vector<float> ref = path_trace(s, rays, {}, cam, size, size, o);

@@ -10,6 +10,7 @@
 #include "fixtures.hpp"
 #include "radiosity.hpp"
 #include "scenes.hpp"
+#include "visibility.hpp"
 
 using namespace radiosity;
 using radiosity::test::temp_path;
@@ -26,7 +27,9 @@ const Precomputed& sample() {
     out.transport = compress(p.t, p.patches, {});
     out.emitter_irradiance = p.emitters;
     out.sky_visibility = p.f.sky;
-    out.fingerprint = make_fingerprint(p.scene, {}, {}, {}, {}, out.transport.outliers_per_row);
+    const RayScene rays(p.scene);
+    out.receivers = make_receivers(p.scene, p.patches, rays, out.emitter_irradiance, out.sky_visibility, {});
+    out.fingerprint = make_fingerprint(p.scene, {}, {}, {}, {}, {}, out.transport.outliers_per_row);
     return out;
   }();
   return d;
@@ -81,6 +84,23 @@ TEST_CASE("a .radz round trip is lossless for what it stores", "[radz]") {
   CHECK(q.grid.origin == p.grid.origin);
   CHECK(q.grid.cell == p.grid.cell);
   CHECK(q.grid.dims == p.grid.dims);
+  // The receivers: everything the runtime reads of them.
+  const Receivers &u = d.receivers, &v = r.receivers;
+  REQUIRE(u.kind == TransferKind::kGather);
+  CHECK(v.kind == u.kind);
+  CHECK(v.grid.origin == u.grid.origin);
+  CHECK(v.grid.cell == u.grid.cell);
+  CHECK(v.grid.dims == u.grid.dims);
+  CHECK(v.cos_max == u.cos_max);
+  CHECK((v.center == u.center && v.normal == u.normal && v.voxel == u.voxel && v.albedo == u.albedo && v.patch == u.patch));
+  CHECK((v.emitter_irradiance == u.emitter_irradiance && v.sky == u.sky));
+  CHECK((v.samples == u.samples && v.sample_point == u.sample_point && v.sample_normal == u.sample_normal));
+  CHECK((v.rays == u.rays && v.bounces == u.bounces && v.row_begin == u.row_begin && v.row_receiver == u.row_receiver &&
+         v.row_count == u.row_count));
+  CHECK((v.neighbour_begin == u.neighbour_begin && v.neighbour == u.neighbour));
+  const PieceTable &pa = u.pieces, &pb = v.pieces;
+  CHECK((pb.begin == pa.begin && pb.voxel == pa.voxel && pb.element == pa.element && pb.cut == pa.cut));
+  CHECK((pb.cut_first == pa.cut_first && pb.cut_count == pa.cut_count && pb.cut_sides == pa.cut_sides && pb.cut_plane == pa.cut_plane));
   // The product from the file equals the product from memory, bit for bit.
   std::vector<glm::vec3> y1(a.n), y2(a.n);
   multiply(a, cornell_precompute(300).emitters, y1);
@@ -265,7 +285,7 @@ TEST_CASE("the stored settings hash is FNV-1a 64 of the settings stored after it
   uint64_t h = 0xcbf29ce484222325ull;
   for (uint8_t byte : d.fingerprint.settings_bytes()) h = (h ^ byte) * 0x100000001b3ull;
   CHECK(d.fingerprint.settings == h);
-  CHECK(d.fingerprint.settings_bytes().size() == 68);
+  CHECK(d.fingerprint.settings_bytes().size() == 96);
   Precomputed stale = d;
   stale.fingerprint.shift += 1.0f;  // a field changed without its hash
   const std::string path = temp_path("stale.radz");

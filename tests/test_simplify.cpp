@@ -158,19 +158,23 @@ TEST_CASE("transfer weights sum to one and never mix opposite orientations", "[s
   SimplifyOptions o;
   o.patch_budget = 600;
   Patches p = simplify(s, o);
+  const RayScene rays(s);
+  const Receivers r = patch_receivers(s, p, rays);
   uint32_t queries = 0;
   for (int i = 0; i <= 40; ++i)
     for (int j = 0; j <= 40; ++j)
       for (float side : {1.0f, -1.0f}) {
         glm::vec3 x(0.025f * i, 0.025f * j, side > 0 ? 0.001f : 0.0f), n(0, 0, side);
-        Transfer t = transfer_weights(p, x, n);
+        const uint32_t tri = triangle_at(s, x, n);
         CAPTURE(i, j, side);
+        REQUIRE(tri != UINT32_MAX);
+        Transfer t = transfer_at(r, tri, x, n);
         REQUIRE(t.count > 0);
         float sum = 0.0f;
         for (uint32_t k = 0; k < t.count; ++k) {
           sum += t.weight[k];
           REQUIRE(t.weight[k] >= 0.0f);
-          REQUIRE(glm::dot(p.normal[t.patch[k]], n) > 0.5f);
+          REQUIRE(glm::dot(r.normal[t.receiver[k]], n) > 0.5f);
         }
         REQUIRE(sum == Approx(1.0f).epsilon(1e-5));
         ++queries;
@@ -195,14 +199,18 @@ TEST_CASE("a linear ramp of patch values is reproduced across a single-quad wall
     lo = std::min(lo, value[i]), hi = std::max(hi, value[i]);
   }
   const float h = p.grid.cell;
+  const RayScene rays(s);
+  const Receivers r = patch_receivers(s, p, rays);
   int interior = 0;
   for (int i = 0; i <= 80; ++i)
     for (int j = 0; j <= 40; ++j) {
       glm::vec3 x(0.05f * i, 0.05f * j, 0.0f);
-      Transfer t = transfer_weights(p, x, {0, 0, 1});
+      const uint32_t tri = triangle_at(s, x, {0, 0, 1});
+      REQUIRE(tri != UINT32_MAX);
+      Transfer t = transfer_at(r, tri, x, {0, 0, 1});
       REQUIRE(t.count > 0);
       float v = 0.0f;
-      for (uint32_t k = 0; k < t.count; ++k) v += t.weight[k] * value[t.patch[k]];
+      for (uint32_t k = 0; k < t.count; ++k) v += t.weight[k] * value[t.receiver[k]];
       CAPTURE(x.x, x.y, v, ramp(x));
       // Where the eight voxels around x are fully covered by the wall, exact; elsewhere bounded.
       const bool inner = x.x > 1.5f * h && x.x < 4.0f - 1.5f * h && x.y > 1.5f * h && x.y < 2.0f - 1.5f * h;
@@ -361,13 +369,20 @@ TEST_CASE("Sponza simplifies with every invariant holding: area, unit normals, s
     CAPTURE(budget, p.size(), p.grid.cell);
     if (budget) CHECK(std::abs(double(p.size()) - budget) <= kBudgetTolerance * budget);
     CHECK(patch_area(p) == Approx(s.total_area()).epsilon(0.01));
-    uint32_t bad = 0, queries = 0, unmatched = 0;
+    const RayScene rays(s);
+    const Receivers r = patch_receivers(s, p, rays);
+    uint32_t bad = 0, queries = 0, unmatched = 0, elsewhere = 0;
     for (uint32_t i = 0; i < p.size(); ++i) {
       bad += !(p.area[i] > 0.0f) || std::abs(glm::length(p.normal[i]) - 1.0f) > 1e-4f || p.sample_begin[i + 1] <= p.sample_begin[i];
-      // The transfer at the patch's own sample points: weights sum to one, all of matching orientation.
-      for (uint32_t q = p.sample_begin[i]; q < p.sample_begin[i + 1]; q += 4) {
-        const Transfer t = transfer_weights(p, p.sample_point[q], p.sample_normal[q]);
+      // The transfer at points of the patch's own clipped geometry (a fan triangle's centroid, on
+      // its scene triangle): the piece table finds the patch itself, the weights sum to one, all of
+      // matching orientation.
+      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; f += 4) {
+        const glm::vec3 x = (p.fan_a[f] + p.fan_b[f] + p.fan_c[f]) / 3.0f, n = glm::normalize(s.cross(p.fan_triangle[f]));
         ++queries;
+        const uint32_t own = p.patch_at(p.fan_triangle[f], x);
+        elsewhere += own != i;
+        const Transfer t = transfer_at(r, p.fan_triangle[f], x, n);
         if (t.count == 0) {
           ++unmatched;
           continue;
@@ -375,14 +390,18 @@ TEST_CASE("Sponza simplifies with every invariant holding: area, unit normals, s
         float sum = 0.0f;
         for (uint32_t k = 0; k < t.count; ++k) {
           sum += t.weight[k];
-          bad += !(t.weight[k] >= 0.0f) || glm::dot(p.normal[t.patch[k]], p.sample_normal[q]) <= 0.0f;
+          // Every receiver but the point's own faces its way within the angle (transfer_weights_at).
+          bad += !(t.weight[k] >= 0.0f) || (t.receiver[k] != own && glm::dot(r.normal[t.receiver[k]], n) < r.cos_max - 1e-5f);
         }
         bad += std::abs(sum - 1.0f) > 1e-4f;
       }
     }
-    CAPTURE(queries, unmatched);
+    CAPTURE(queries, unmatched, elsewhere);
     CHECK(bad == 0);
     CHECK(unmatched == 0);
+    // A fan triangle's centroid within rounding of a cell face can fall in the neighbouring voxel,
+    // whose piece then holds it: at most one query in 10,000.
+    CHECK(elsewhere <= queries / 10000);
   }
 }
 
