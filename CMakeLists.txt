@@ -113,6 +113,7 @@ add_executable(radiosity_tests
   tests/test_simplify.cpp
   tests/test_form_factors.cpp
   tests/test_transport.cpp
+  tests/test_transfer.cpp
   tests/test_compression.cpp
   tests/test_radz.cpp
   tests/test_gl.cpp

@@ -109,7 +109,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
       for (int x = x0; x < x1; ++x) {
         pixel_begin.push_back(uint32_t(primary.size()));
         const size_t c = size_t(y - by0) * bw + (x - bx0);
-        bool inside = ss > 1;
+        bool inside = ss > 1 && options.adaptive;
         const int nx[4] = {x - 1, x + 1, x, x}, ny[4] = {y, y, y - 1, y + 1};
         for (int k = 0; k < 4 && inside; ++k) {
           if (nx[k] < bx0 || nx[k] >= bx1 || ny[k] < by0 || ny[k] >= by1) continue;
@@ -191,7 +191,8 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
         const Hit& h = hit[first + a];
         if (done[a] || h.triangle == UINT32_MAX || !h.front) continue;
         const uint32_t t = h.triangle;
-        auto member = [&](size_t b) { return hit[first + b].triangle == t && hit[first + b].front; };
+        // (Without options.adaptive every sample is a group of its own: the GL pass's lookups exactly.)
+        auto member = [&](size_t b) { return (options.adaptive || b == a) && hit[first + b].triangle == t && hit[first + b].front; };
         glm::vec3 mean(0.0f);
         int count = 0;
         for (size_t b = a; b < per_pixel; ++b)

@@ -89,6 +89,7 @@ Frame FrameRenderer::render(std::span<const Light> lights, const Camera& camera,
     ImageOptions io;
     io.supersample = settings_.supersample;
     io.sky = settings_.sky;
+    io.adaptive = settings_.adaptive;
     f.image.width = width, f.image.height = height;
     f.image.rgb = cpu_image_->render(&data_.receivers, f.receiver, lights, camera, width, height, io);
   } else {

@@ -25,6 +25,7 @@ struct FrameSettings {
   enum class Where { kAuto, kCpu, kGl };
   Where direct = Where::kAuto, image = Where::kAuto;
   int supersample = 2;    // final image samples per pixel along each axis
+  bool adaptive = true;   // the CPU image's one sample inside a surface (ImageOptions)
   glm::vec3 sky{0.0f};    // uniform sky radiance (--sky)
 };
 

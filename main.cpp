@@ -24,6 +24,7 @@
 #include "gl/passes.hpp"
 #include "radiosity.hpp"
 #include "progress.hpp"
+#include "sampling.hpp"
 #include "visibility.hpp"
 
 namespace radiosity::cli {
@@ -63,6 +64,7 @@ const char* kUsage =
     "  radiosity export-dds FILE.radz OUT.dds            the BC1 blocks as a standard DXT1 DDS texture\n"
     "  radiosity multiply FILE.radz X.f32 Y.f32          y = S x, x and y n x 3 little-endian floats (RADZ.md)\n"
     "  radiosity lookup FILE.radz Q.bin W.bin            the transfer lookup at (triangle, point, normal) queries (RADZ.md)\n"
+    "  radiosity points SCENE COUNT Q.bin [--seed S]     random points on the scene's triangles as lookup queries\n"
     "  radiosity bench matvec SCENE [--patches N] [--gl osmesa|egl]\n"
     "  radiosity bench frame SCENE [--counts 1000,4000,8000] [--spp RUNS]  one relight part by part, vs memory\n"
     "  radiosity bench stability [--spp N]                 where methods fail: albedo, thin wall, patch counts\n"
@@ -193,6 +195,34 @@ int cmd_lookup(const Args& args) {
     std::memcpy(rec, &w.count, 4);
     for (uint32_t k = 0; k < w.count; ++k) std::memcpy(rec + 4 + 8 * k, &w.receiver[k], 4), std::memcpy(rec + 8 + 8 * k, &w.weight[k], 4);
     out.insert(out.end(), rec, rec + 68);
+  }
+  write_file_atomic(args.positional[2], out);
+  return 0;
+}
+
+// Points on a scene's triangles as `lookup` queries (uniform in area, fixed seed): what a test of
+// another tool's lookup feeds both implementations.
+int cmd_points(const Args& args) {
+  if (args.positional.size() != 3) throw Error("points needs SCENE COUNT OUT.bin");
+  const Scene scene = load_scene(args.positional[0]);
+  const std::string& cs = args.positional[1];
+  char* end = nullptr;
+  const unsigned long long count = std::strtoull(cs.c_str(), &end, 10);
+  if (cs.empty() || *end != '\0' || count == 0 || count > 10000000) throw Error("COUNT must be a whole number in [1, 10000000], got '" + cs + "'");
+  std::vector<double> cdf(scene.triangle_count());
+  double total = 0.0;
+  for (uint32_t t = 0; t < scene.triangle_count(); ++t) cdf[t] = total += scene.area(t);
+  Rng rng(args.integer("seed", 1, 0, UINT64_MAX), 0x706f696e7473ull);
+  std::vector<uint8_t> out;
+  for (unsigned long long k = 0; k < count; ++k) {
+    const double u = (double(rng.next() >> 11) * 0x1.0p-53) * total;
+    const uint32_t t = uint32_t(std::min<size_t>(size_t(std::upper_bound(cdf.begin(), cdf.end(), u) - cdf.begin()), cdf.size() - 1));
+    const float r1 = std::sqrt(rng.uniform()), r2 = rng.uniform();
+    const glm::vec3 p = (1.0f - r1) * scene.vertex(t, 0) + r1 * (1.0f - r2) * scene.vertex(t, 1) + r1 * r2 * scene.vertex(t, 2);
+    const glm::vec3 n = glm::normalize(scene.cross(t));
+    uint8_t rec[28];
+    std::memcpy(rec, &t, 4), std::memcpy(rec + 4, &p, 12), std::memcpy(rec + 16, &n, 12);
+    out.insert(out.end(), rec, rec + 28);
   }
   write_file_atomic(args.positional[2], out);
   return 0;
@@ -560,6 +590,7 @@ int run(int argc, char** argv) {
   if (cmd == "export-dds") return cmd_export_dds(Args(argc - 2, argv + 2, {}));
   if (cmd == "multiply") return cmd_multiply(Args(argc - 2, argv + 2, {}));
   if (cmd == "lookup") return cmd_lookup(Args(argc - 2, argv + 2, {}));
+  if (cmd == "points") return cmd_points(Args(argc - 2, argv + 2, {"seed"}));
   if (cmd == "bench") {
     if (argc < 3) throw Error("bench needs a stage: formfactors");
     const std::string stage = argv[2];

@@ -579,13 +579,20 @@ Transfer transfer_at(const Receivers& receivers, uint32_t triangle, glm::vec3 p,
 struct ImageOptions {
   int supersample = 2;    // samples per pixel along each axis, at the centres of a regular grid
   glm::vec3 sky{0.0f};    // radiance where the camera sees no surface (--sky)
+  // One sample (the pixel's centre) for a pixel whose neighbours lie on its own surface; false:
+  // every pixel its whole grid, the GL pass's samples exactly.
+  bool adaptive = true;
 };
 
 // The image gl::Runtime::render draws, from Embree primary rays on all cores: per sample, the first
 // hit's emission + albedo / pi x (the lights' direct light with shadow rays, its cosine at the
 // shading normal and nothing from behind the geometric surface, + the receivers' light through
 // transfer_at); the albedo texture sampled trilinearly at the level of the sample's footprint; a
-// back face black; `sky` where no surface is hit. The box filter over ss x ss samples per pixel.
+// back face black; `sky` where no surface is hit. The box filter over ss x ss samples per pixel
+// where a pixel's four neighbours' centres lie on another surface (an edge: another plane or
+// material, a silhouette, the sky), its centre alone elsewhere (options.adaptive; the texture level
+// of the whole pixel); per pixel and triangle, one transfer lookup and one shadow ray per light at
+// the mean of its samples there (each sample keeps its own cosine).
 // Holds the scene's textures as mip pyramids, so a frame loop builds it once. Linear RGB, rows top
 // to bottom. `receivers` may be null (no transfer term).
 class FinalImage {

@@ -311,10 +311,15 @@ void finish_scene(Scene& scene, const std::string& file) {
   }
 
   // A scene finished before (subdivide, tests) drops its twins first; they are made again below.
+  // Triangles added after that finish (after the twins) stay.
   if (scene.twins_begin < scene.triangles.size()) {
-    scene.triangles.resize(scene.twins_begin);
-    scene.triangle_material.resize(scene.twins_begin);
-    if (scene.triangle_group.size() > scene.twins_begin) scene.triangle_group.resize(scene.twins_begin);
+    size_t twins = 0;
+    for (uint32_t t = 0; t < scene.twins_begin && t < scene.triangle_twin.size(); ++t) twins += scene.triangle_twin[t] != UINT32_MAX;
+    const auto first = std::ptrdiff_t(scene.twins_begin), last = std::ptrdiff_t(scene.twins_begin + twins);
+    scene.triangles.erase(scene.triangles.begin() + first, scene.triangles.begin() + last);
+    scene.triangle_material.erase(scene.triangle_material.begin() + first, scene.triangle_material.begin() + last);
+    if (scene.triangle_group.size() >= size_t(last))
+      scene.triangle_group.erase(scene.triangle_group.begin() + first, scene.triangle_group.begin() + last);
   }
   scene.triangle_twin.clear();
   scene.twins_begin = UINT32_MAX;

@@ -1,0 +1,282 @@
+// tests/test_transfer.cpp - the transfer of patch light to the full-resolution scene (transfer.cpp,
+// gl/shading.glsl) and the final images that use it, checked on the rendered image: the dark room
+// behind a 2 cm wall, a lookup on either side of a wall, the energy the transfer carries, the sky,
+// and the CPU image against the GL one.
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <cmath>
+
+#include "frame.hpp"
+#include "radiosity.hpp"
+#include "sampling.hpp"
+#include "scenes.hpp"
+#include "visibility.hpp"
+
+using namespace radiosity;
+
+namespace {
+
+// A scene precomputed at about `budget` patches (exact S, compressed), with the receivers of `kind`.
+struct Solved {
+  Scene scene;
+  std::unique_ptr<RayScene> rays;
+  Precomputed d;
+  FormFactors f;
+};
+
+Solved solve(Scene s, uint32_t budget, TransferKind kind) {
+  Solved out;
+  out.scene = std::move(s);
+  out.rays = std::make_unique<RayScene>(out.scene);
+  SimplifyOptions so;
+  so.patch_budget = budget;
+  out.d.patches = simplify(out.scene, so);
+  out.f = form_factors(out.d.patches, *out.rays, {});
+  out.d.transport = compress(transport(out.f, out.d.patches, {}), out.d.patches, {});
+  out.d.emitter_irradiance = direct_from_emitters(out.f, out.d.patches);
+  out.d.sky_visibility = out.f.sky;
+  TransferOptions to;
+  to.kind = kind;
+  out.d.receivers = make_receivers(out.scene, out.d.patches, *out.rays, out.d.emitter_irradiance, out.d.sky_visibility, to);
+  return out;
+}
+
+Camera look(glm::vec3 eye, glm::vec3 target, float fov_deg) {
+  Camera c;
+  c.eye = eye;
+  c.target = target;
+  c.up = {0, 1, 0};
+  c.yfov = glm::radians(fov_deg);
+  return c;
+}
+
+// The frame of the compressed method, on the CPU or in GL (osmesa), with the given lights.
+std::vector<float> frame_image(const Solved& s, FrameSettings::Where where, const Camera& cam, int size, std::span<const Light> lights = {},
+                               glm::vec3 sky = glm::vec3(0.0f), bool adaptive = true) {
+  static auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  FrameSettings fs;
+  fs.image = fs.direct = where;
+  fs.sky = sky;
+  fs.adaptive = adaptive;
+  FrameRenderer fr(s.scene, s.d, ctx.get(), *s.rays, fs);
+  return fr.render(lights, cam, size, size, fr.compressed_cpu()).image.rgb;
+}
+
+double mean(const std::vector<float>& rgb) {
+  double sum = 0.0;
+  for (float v : rgb) sum += v;
+  return sum / double(rgb.size());
+}
+
+}  // namespace
+
+TEST_CASE("the dark room behind a 2 cm wall renders exactly black, with either transfer and either final image", "[transfer]") {
+  // samples/TwoRooms.obj: each room's floor, ceiling and side walls are its own faces, meeting the
+  // shared wall (x in [-0.01, 0.01]); the light is in room A (x < 0). Cells of about 0.2 hold both
+  // sides of the wall and both rooms' coplanar floors.
+  const Scene scene = load_scene(RADIOSITY_SAMPLES "/TwoRooms.obj");
+  for (TransferKind kind : {TransferKind::kGather, TransferKind::kPatches}) {
+    const Solved s = solve(scene, 800, kind);
+    CAPTURE(transfer_kind_name(kind), s.d.patches.grid.cell, s.d.receivers.grid.cell);
+    REQUIRE(s.d.patches.grid.cell > 0.02f);  // the wall is thinner than a cell
+    for (FrameSettings::Where where : {FrameSettings::Where::kCpu, FrameSettings::Where::kGl}) {
+      CAPTURE(where == FrameSettings::Where::kCpu ? "CPU" : "GL");
+      // From room B towards the shared wall (the frame of every junction in view), and from room A.
+      const std::vector<float> dark = frame_image(s, where, look({1.9f, 1.2f, 1.0f}, {0.0f, 1.0f, 1.0f}, 80.0f), 48);
+      const std::vector<float> lit = frame_image(s, where, look({-1.9f, 1.2f, 1.0f}, {0.0f, 1.0f, 1.0f}, 80.0f), 48);
+      CHECK(*std::max_element(dark.begin(), dark.end()) == 0.0f);
+      CHECK(mean(lit) > 0.2);
+    }
+  }
+}
+
+TEST_CASE("with a door in the wall, the dark room's image is within 5% block error of the path tracer", "[transfer][pathtrace]") {
+  // samples/TwoRooms-door.obj: room B lit only through a 0.4 x 1.6 door (reference: 1,024 paths a
+  // pixel, about 1.5% block error of noise against a 4,096-path one).
+  const Scene scene = load_scene(RADIOSITY_SAMPLES "/TwoRooms-door.obj");
+  const Camera cam = look({1.9f, 1.2f, 1.6f}, {0.0f, 1.0f, 0.6f}, 70.0f);
+  const int size = 48;
+  const RayScene rays(scene);
+  PathTraceOptions po;
+  po.spp = 1024;
+  po.seed = 7;
+  const std::vector<float> ref = path_trace(scene, rays, {}, cam, size, size, po);
+  for (TransferKind kind : {TransferKind::kGather, TransferKind::kPatches}) {
+    const Solved s = solve(scene, 1500, kind);
+    const std::vector<float> img = frame_image(s, FrameSettings::Where::kCpu, cam, size);
+    const ImageError e = image_error(img, ref, size, size);
+    CAPTURE(transfer_kind_name(kind), e.blocks, mean(img) / mean(ref));
+    CHECK(e.blocks < 0.05);
+    CHECK(mean(img) / mean(ref) == Approx(1.0).epsilon(0.05));
+  }
+}
+
+TEST_CASE("points on either side of a wall inside one voxel take their own side's receiver", "[transfer]") {
+  // The two rooms' floors, ceilings and side walls all meet the 2 cm wall at x = -0.01 and 0.01:
+  // along every junction, points a millimetre either side of the wall share a voxel. Each takes a
+  // receiver of its own side, and every receiver it blends lies on its side too.
+  // Where a grid's cell face falls on the wall no voxel holds both sides: a speck of floor outside
+  // the rooms moves the grids' origins until the wall lies inside voxels of both grids.
+  const Scene rooms = load_scene(RADIOSITY_SAMPLES "/TwoRooms.obj");
+  auto with_speck = [&](float x) {
+    Scene s = rooms;
+    add_quad(s, {x, 0, 0}, {x, 0, 0.01f}, {x + 0.01f, 0, 0.01f}, {x + 0.01f, 0, 0}, 0);
+    return test::finished(s);
+  };
+  auto straddles = [](const VoxelGrid& g) { return g.cell_of({-0.011f, 0.0f, 1.0f}) == g.cell_of({0.011f, 0.0f, 1.0f}); };
+  Scene scene;
+  for (float x = 2.1f;; x += 0.03f) {
+    REQUIRE(x < 3.0f);
+    scene = with_speck(x);
+    SimplifyOptions so;
+    so.patch_budget = 800;
+    const Patches p = simplify(scene, so);
+    so.patch_budget = 0;
+    so.cell = std::min(p.grid.cell / 2.0f, scene.bounds.diagonal() / TransferOptions{}.cells_per_diagonal);  // the receivers' cell
+    if (straddles(p.grid) && straddles(simplify(scene, so).grid)) break;
+  }
+  for (TransferKind kind : {TransferKind::kGather, TransferKind::kPatches}) {
+    const Solved s = solve(scene, 800, kind);
+    const Receivers& r = s.d.receivers;
+    int shared_voxel = 0, queries = 0;
+    struct Face {
+      glm::vec3 n;
+      float level;  // the face's plane along its normal's axis
+    };
+    // Floors (y = 0, up), ceilings (y = 2, down), the z = 0 and z = 2 side walls.
+    const Face faces[4] = {{{0, 1, 0}, 0.0f}, {{0, -1, 0}, 2.0f}, {{0, 0, 1}, 0.0f}, {{0, 0, -1}, 2.0f}};
+    for (const Face& face : faces)
+      for (int k = 1; k < 40; ++k) {
+        const float along = 2.0f * float(k) / 40.0f;  // along the junction
+        for (float side : {-1.0f, 1.0f}) {
+          const float x = side * 0.011f;
+          const glm::vec3 p = face.n.y != 0.0f ? glm::vec3(x, face.level, along) : glm::vec3(x, along, face.level);
+          const uint32_t t = test::triangle_at(scene, p, face.n);
+          REQUIRE(t != UINT32_MAX);
+          const glm::vec3 q(-x, p.y, p.z);
+          shared_voxel += r.grid.cell_of(p) == r.grid.cell_of(q);
+          const uint32_t own = r.pieces.at(r.grid, t, p);
+          const Transfer w = transfer_at(r, t, p, face.n);
+          CAPTURE(transfer_kind_name(kind), p.x, p.y, p.z, own);
+          REQUIRE(own != UINT32_MAX);
+          CHECK(r.center[own].x * side > 0.0f);
+          REQUIRE(w.count > 0);
+          for (uint32_t j = 0; j < w.count; ++j) CHECK(r.center[w.receiver[j]].x * side > 0.0f);
+          ++queries;
+        }
+      }
+    CAPTURE(transfer_kind_name(kind), queries, shared_voxel);
+    CHECK(shared_voxel > queries / 2);  // most of them: the test is about shared voxels
+  }
+}
+
+TEST_CASE("a closed box lit on one wall reflects the same light in total through the transfer as from its receivers", "[transfer]") {
+  // The 1 x 1 x 1 room (albedo 0.6) with a spot light on one wall: the light the pixels get from
+  // the transfer, integrated over every surface (uniform points on the triangles), equals sum over
+  // the patches of area x rho x (their irradiance less the lights' direct light, which the pixels
+  // take themselves) within 1%, at coarse and fine patch counts, with either transfer.
+  Scene scene;
+  add_box(scene, {0, 0, 0}, {1, 1, 1}, test::add_material(scene, glm::vec3(0.6f)), /*inward=*/true);
+  scene = test::finished(scene);
+  Light spot;
+  spot.type = Light::Type::kSpot;
+  spot.position = {0.5f, 0.5f, 0.9f};
+  spot.direction = {0, 0, -1};
+  spot.outer_cone = glm::radians(30.0f);
+  spot.intensity = glm::vec3(1.0f);
+  for (uint32_t budget : {150u, 1500u})
+    for (TransferKind kind : {TransferKind::kPatches, TransferKind::kGather}) {
+      const Solved s = solve(scene, budget, kind);
+      const Patches& p = s.d.patches;
+      const Receivers& r = s.d.receivers;
+      const std::span<const Light> lights(&spot, 1);
+      std::vector<glm::vec3> x = direct_from_lights(p, *s.rays, lights), y(p.size());
+      for (size_t i = 0; i < x.size(); ++i) x[i] += s.d.emitter_irradiance[i];
+      multiply(s.d.transport, x, y);
+      const std::vector<glm::vec3> direct_r =
+          kind == TransferKind::kGather ? direct_at_samples(r.sample_point, r.sample_normal, r.samples, *s.rays, lights) : std::vector<glm::vec3>(r.size());
+      const std::vector<glm::vec3> e = receiver_light(r, direct_r, y, glm::vec3(0.0f));
+      double patches = 0.0;
+      for (size_t i = 0; i < p.size(); ++i) patches += p.area[i] * 0.6 * (y[i].g + s.d.emitter_irradiance[i].g);
+      Rng rng(5, 0);
+      double transferred = 0.0;
+      const int points = 200000;
+      for (int k = 0; k < points; ++k) {
+        const uint32_t t = uint32_t(rng.next() % scene.triangle_count());  // the triangles have equal areas
+        const float r1 = std::sqrt(rng.uniform()), r2 = rng.uniform();
+        const glm::vec3 q = (1.0f - r1) * scene.vertex(t, 0) + r1 * (1.0f - r2) * scene.vertex(t, 1) + r1 * r2 * scene.vertex(t, 2);
+        const Transfer w = transfer_at(r, t, q, scene.cross(t));
+        for (uint32_t j = 0; j < w.count; ++j) transferred += w.weight[j] * e[w.receiver[j]].g;
+      }
+      transferred *= 0.6 * scene.total_area() / points;
+      CAPTURE(budget, transfer_kind_name(kind), patches, transferred);
+      CHECK(transferred == Approx(patches).epsilon(0.01));
+    }
+}
+
+TEST_CASE("where the camera sees no surface, every method shows the sky radiance", "[transfer][sky]") {
+  // A 4 x 4 floor seen from above its edge, looking at the horizon: the upper half of the image is
+  // sky. Every method's pixels there are the sky's radiance exactly, the floor's lit by it.
+  Scene scene;
+  add_quad(scene, {-2, 0, -2}, {-2, 0, 2}, {2, 0, 2}, {2, 0, -2}, test::add_material(scene, glm::vec3(0.5f)));
+  scene = test::finished(scene);
+  const glm::vec3 sky(0.3f, 0.5f, 0.9f);
+  const Camera cam = look({0.0f, 0.5f, 1.9f}, {0.0f, 0.5f, -10.0f}, 40.0f);
+  const int size = 16;
+  auto top_rows_are_sky = [&](const std::vector<float>& img, const char* method) {
+    CAPTURE(method);
+    for (int y = 0; y < size / 2 - 1; ++y)
+      for (int x = 0; x < size; ++x)
+        for (int c = 0; c < 3; ++c) REQUIRE(img[(size_t(y) * size + x) * 3 + c] == sky[c]);
+    // The floor in view is lit by the sky: its radiance is rho L_sky (an infinite plane's) or less.
+    const float floor_px = img[(size_t(size - 1) * size + size / 2) * 3 + 2];
+    CHECK(floor_px > 0.0f);
+    CHECK(floor_px <= 0.5f * sky.b * 1.02f);
+  };
+  const Solved s = solve(scene, 64, TransferKind::kGather);
+  top_rows_are_sky(frame_image(s, FrameSettings::Where::kCpu, cam, size, {}, sky), "radiosity, CPU image");
+  top_rows_are_sky(frame_image(s, FrameSettings::Where::kGl, cam, size, {}, sky), "radiosity, GL image");
+  PathTraceOptions po;
+  po.spp = 16;
+  po.sky = sky;
+  top_rows_are_sky(path_trace(scene, *s.rays, {}, cam, size, size, po), "path tracer");
+  VplOptions vo;
+  vo.sky = sky;
+  vo.paths = 16;
+  // VPL and LPV have no sky light: only the image's background is checked for them.
+  const std::vector<float> vpl = render_vpl(scene, *s.rays, trace_vpls(scene, *s.rays, {}, vo), cam, size, size, vo);
+  for (int x = 0; x < size; ++x) CHECK(vpl[size_t(x) * 3 + 2] == sky.b);
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime lpv(*ctx, scene, Precomputed{});
+  lpv.lpv_configure(gl::LpvOptions{});
+  const std::vector<float> lpv_img = lpv.render(cam, size, size, {}, sky).rgb;
+  for (int x = 0; x < size; ++x) CHECK(lpv_img[size_t(x) * 3 + 2] == sky.b);
+}
+
+TEST_CASE("the CPU final image equals the GL final pass's", "[transfer][gl]") {
+  // The Cornell box: the same receivers and the same formulas (gl/shading.glsl). At the GL pass's
+  // samples (every pixel 2 x 2), with the area light alone (the transfer), within 1e-3 (float
+  // rounding, and which triangle the rasteriser and the rays take on a shared edge); with a
+  // point light under the ceiling too (shadow rays against 4-tap PCF shadow maps) and with the CPU's
+  // adaptive sampling (one sample inside a surface), within 2.5% over 8 x 8 blocks and 1% in the mean.
+  const Solved s = solve(load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj"), 600, TransferKind::kGather);
+  const Camera cam = look({0, 1, 6.8f}, {0, 1, 0}, 19.5f);
+  Light lamp;
+  lamp.position = {0.2f, 1.6f, 0.3f};
+  lamp.intensity = glm::vec3(0.6f);
+  const int size = 96;
+  {
+    const std::vector<float> cpu = frame_image(s, FrameSettings::Where::kCpu, cam, size, {}, glm::vec3(0.0f), /*adaptive=*/false);
+    const std::vector<float> gl = frame_image(s, FrameSettings::Where::kGl, cam, size);
+    const ImageError e = image_error(cpu, gl, size, size);
+    CAPTURE(e.blocks, e.full);
+    CHECK(e.full < 1e-3);
+  }
+  const std::vector<float> cpu = frame_image(s, FrameSettings::Where::kCpu, cam, size, std::span<const Light>(&lamp, 1));
+  const std::vector<float> gl = frame_image(s, FrameSettings::Where::kGl, cam, size, std::span<const Light>(&lamp, 1));
+  const ImageError e = image_error(cpu, gl, size, size);
+  CAPTURE(e.blocks, e.full, mean(cpu) / mean(gl));
+  CHECK(e.blocks < 0.025);
+  CHECK(mean(cpu) / mean(gl) == Approx(1.0).epsilon(0.01));
+}
