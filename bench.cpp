@@ -451,6 +451,9 @@ int cmd_bench_frame(const Args& args) {
   light.intensity = glm::vec3(1.0f);
   RayScene rays(scene);
   auto ctx = gl::create_context(args.has("gl") && args.options.at("gl") == "egl" ? gl::Backend::kEgl : gl::Backend::kOsmesa);
+  // The whole frame's view: --camera / --fov / --size, else the bounds from +z at 512 x 512.
+  RenderSettings view = render_settings(args, {});
+  const Camera cam = choose_camera(scene, view);
   std::printf("scene %s, %d threads, %d runs per figure, GL %s, CPU kernel %s\n", scene.source.c_str(),
               tbb::this_task_arena::max_concurrency(), reps, ctx->renderer().c_str(), kernel_name(Kernel::kAuto));
   // The other kernels this CPU runs, slower ones too: the portable path is what a CPU without SIMD gets.
@@ -545,6 +548,33 @@ int cmd_bench_frame(const Args& args) {
     std::printf("\n");
     std::fflush(stdout);
     (void)sink.load();
+    // The whole frame as `radiosity render` draws it (FrameRenderer), at the image size asked for,
+    // part by part, on the CPU path and the GL path (both final gather and patch transfer).
+    for (TransferKind kind : {TransferKind::kGather, TransferKind::kPatches}) {
+      TransferOptions to = ps.tr;
+      to.kind = kind;
+      to.progress = false;
+      auto tr = Clock::now();
+      d.receivers = make_receivers(scene, d.patches, rays, d.emitter_irradiance, d.sky_visibility, to);
+      const double t_receivers = seconds_since(tr);
+      for (FrameSettings::Where where : {FrameSettings::Where::kCpu, FrameSettings::Where::kGl}) {
+        FrameSettings fs;
+        fs.direct = fs.image = where;
+        FrameRenderer fr(scene, d, ctx.get(), rays, fs);
+        const IndirectFn product = fr.compressed_cpu();
+        std::vector<FrameParts> parts;
+        fr.render(std::span<const Light>(&light, 1), cam, view.width, view.height, product);  // warm-up
+        for (int k = 0; k < std::max(3, reps / 3); ++k) parts.push_back(fr.render(std::span<const Light>(&light, 1), cam, view.width, view.height, product).parts);
+        std::sort(parts.begin(), parts.end(), [](const FrameParts& a, const FrameParts& b) { return a.total() < b.total(); });
+        const FrameParts& m = parts[parts.size() / 2];
+        std::printf("        whole frame %dx%d, %s, %s path (%zu receivers, %.2f s to make, %.1f MB): shadow maps %.1f, direct %.1f, S x %.1f,"
+                    " receivers %.1f, final image %.1f = %.1f ms (fastest %.1f, slowest %.1f)\n",
+                    view.width, view.height, transfer_kind_name(kind), where == FrameSettings::Where::kCpu ? "CPU" : "GL", d.receivers.size(),
+                    t_receivers, double(d.receivers.bytes()) * 1e-6, 1e3 * m.shadow_maps, 1e3 * m.direct, 1e3 * m.indirect, 1e3 * m.receivers,
+                    1e3 * m.image, 1e3 * m.total(), 1e3 * parts.front().total(), 1e3 * parts.back().total());
+        std::fflush(stdout);
+      }
+    }
   }
   std::printf("(median (fastest-slowest) of the runs; memory read: a streaming read of S's bytes in this process; worst run:\n"
               " the fastest 8-bounce run / the slowest S x run; outliers alone: S x's second pass; arithmetic alone: the AVX-512\n"

@@ -26,8 +26,16 @@ struct CompareRow {
   uint32_t patches = 0;
   double frame_seconds = 0.0, precompute_seconds = 0.0, bytes = 0.0;
   ImageError error;
+  glm::dvec3 mean_ratio{0.0};  // the image's mean over the reference's, per channel (a bias shows here)
   std::string image;
 };
+
+// Per channel, the mean of `image` over the mean of `reference`.
+glm::dvec3 mean_ratio(const std::vector<float>& image, const std::vector<float>& reference) {
+  glm::dvec3 a(0.0), b(0.0);
+  for (size_t k = 0; k < image.size(); ++k) a[int(k % 3)] += image[k], b[int(k % 3)] += reference[k];
+  return {b.x > 0 ? a.x / b.x : 0.0, b.y > 0 ? a.y / b.y : 0.0, b.z > 0 ? a.z / b.z : 0.0};
+}
 
 std::string xml_escape(const std::string& s) {
   std::string o;
@@ -198,6 +206,7 @@ int cmd_compare(int argc, char** argv) {
     row.method = "pathtrace", row.series = "path tracer", row.param = "spp " + std::to_string(spp);
     row.frame_seconds = seconds_since(t0);
     row.error = image_error(img, reference, w, h);
+    row.mean_ratio = mean_ratio(img, reference);
     row.image = save("pathtrace-spp" + std::to_string(spp), img);
     rows.push_back(row);
     progress.advance();
@@ -247,6 +256,7 @@ int cmd_compare(int argc, char** argv) {
       row.precompute_seconds = precompute;
       row.bytes = bytes;
       row.error = image_error(frame.image.rgb, reference, w, h);
+      row.mean_ratio = mean_ratio(frame.image.rgb, reference);
       std::string name;
       for (char c : series + " " + param) name += std::isalnum(static_cast<unsigned char>(c)) ? c : '-';
       row.image = save(name, frame.image.rgb);
@@ -328,6 +338,7 @@ int cmd_compare(int argc, char** argv) {
       // geometry volume's 4 floats per corner.
       row.bytes = double(d.x) * d.y * d.z * 3 * 48 + double(d.x + 1) * (d.y + 1) * (d.z + 1) * 16;
       row.error = image_error(img.rgb, reference, w, h);
+      row.mean_ratio = mean_ratio(img.rgb, reference);
       row.image = save("lpv-" + std::to_string(grid) + "-it" + std::to_string(iterations) + "-e" + std::to_string(samples), img.rgb);
       rows.push_back(row);
       progress.advance();
@@ -349,6 +360,8 @@ int cmd_compare(int argc, char** argv) {
       row.frame_seconds = t;
       row.bytes = double(count) * 36;  // position, normal, flux
       row.error = image_error(img, reference, w, h);
+      row.mean_ratio = mean_ratio(img, reference);
+    row.mean_ratio = mean_ratio(img, reference);
       row.image = save("vpl-" + std::to_string(paths), img);
       rows.push_back(row);
       progress.advance();
@@ -362,12 +375,13 @@ int cmd_compare(int argc, char** argv) {
     for (char c : v) q += c == '"' ? std::string("\"\"") : std::string(1, c);
     return q + "\"";
   };
-  std::string csv = "method,series,param,patches,frame_seconds,precompute_seconds,lighting_bytes,error_full,error_blocks,image\n";
+  std::string csv = "method,series,param,patches,frame_seconds,precompute_seconds,lighting_bytes,error_full,error_blocks,mean_ratio_r,"
+                    "mean_ratio_g,mean_ratio_b,image\n";
   for (const CompareRow& row : rows) {
-    char line[512];
-    std::snprintf(line, sizeof line, "%s,%s,%s,%u,%.6g,%.6g,%.0f,%.6f,%.6f,%s\n", field(row.method).c_str(), field(row.series).c_str(),
+    char line[640];
+    std::snprintf(line, sizeof line, "%s,%s,%s,%u,%.6g,%.6g,%.0f,%.6f,%.6f,%.4f,%.4f,%.4f,%s\n", field(row.method).c_str(), field(row.series).c_str(),
                   field(row.param).c_str(), row.patches, row.frame_seconds, row.precompute_seconds, row.bytes, row.error.full, row.error.blocks,
-                  field(row.image).c_str());
+                  row.mean_ratio.x, row.mean_ratio.y, row.mean_ratio.z, field(row.image).c_str());
     csv += line;
   }
   write_text(dir + "/results.csv", csv);

@@ -56,6 +56,8 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   const float sample_angle = 2.0f * std::tan(0.5f * camera.yfov) / float(height * ss);
   const float eps = rays_.epsilon();
   std::vector<float> image(size_t(width) * height * 3, 0.0f);
+  std::vector<PreparedLight> prepared;
+  for (const Light& l : lights) prepared.push_back(prepare_light(l));
   // The transfer lookup of gl/shading.glsl, with the receivers' voxel coordinates at hand.
   shading::Shading lookup;
   std::vector<glm::ivec3> cells;
@@ -206,7 +208,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
           for (size_t b = a; b < per_pixel; ++b)
             if (member(b)) irradiance[first + b] += e;
         }
-        for (const Light& l : lights) {
+        for (const PreparedLight& l : prepared) {
           Ray ray;
           if (light_irradiance(l, mean, normal_[t], eps, &ray) == glm::vec3(0.0f)) continue;  // behind the geometric surface
           const uint32_t index = uint32_t(shadow.size());

@@ -234,8 +234,10 @@ PrecomputeSettings precompute_settings(const Args& args) {
   p.tr.rays = uint32_t(args.integer("gather-rays", p.tr.rays, 1, 65025));
   p.tr.subdivision = uint32_t(args.integer("gather-subdivision", p.tr.subdivision, 1, 8));
   p.tr.bounces = uint32_t(args.integer("gather-bounces", p.tr.bounces, 1, 16));
-  if (p.tr.kind == TransferKind::kPatches && (args.has("gather-rays") || args.has("gather-subdivision") || args.has("gather-bounces")))
-    throw Error("--gather-rays, --gather-subdivision and --gather-bounces need --transfer gather");
+  p.tr.cells_per_diagonal = float(args.integer("gather-cells", uint64_t(p.tr.cells_per_diagonal), 1, 1000));
+  if (p.tr.kind == TransferKind::kPatches &&
+      (args.has("gather-rays") || args.has("gather-subdivision") || args.has("gather-bounces") || args.has("gather-cells")))
+    throw Error("--gather-rays, --gather-subdivision, --gather-bounces and --gather-cells need --transfer gather");
   p.tr.seed = p.so.seed;
   p.tr.max_normal_angle_deg = p.so.max_normal_angle_deg;
   p.fo.progress = p.so.progress = p.to.progress = p.co.progress = p.tr.progress = isatty(2);
@@ -260,6 +262,6 @@ const std::vector<std::string> kRenderOptions = {"light", "camera", "fov", "size
                                                  "method", "spp", "sky", "lpv-grid", "lpv-iterations", "lpv-rsm", "lpv-occlusion",
                                                  "emitter-samples", "vpls", "vpl-clamp", "frames", "image", "direct"};
 const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder",
-                                                     "transfer", "gather-rays", "gather-subdivision", "gather-bounces"};
+                                                     "transfer", "gather-rays", "gather-subdivision", "gather-bounces", "gather-cells"};
 
 }  // namespace radiosity::cli

@@ -1133,15 +1133,32 @@ int light_type_code(Light::Type type) {
   return 0;
 }
 
-glm::vec3 light_irradiance(const Light& l, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow) {
+PreparedLight prepare_light(const Light& l) {
+  PreparedLight p;
+  p.type = light_type_code(l.type);
+  p.position = l.position;
+  p.direction = glm::length(l.direction) > 0.0f ? glm::normalize(l.direction) : glm::vec3(0.0f, 0.0f, -1.0f);
+  p.range = l.range;
+  p.cos_outer = std::cos(l.outer_cone);
+  p.cos_inner = std::cos(l.inner_cone);
+  p.intensity = l.intensity;
+  return p;
+}
+
+glm::vec3 light_irradiance(const PreparedLight& l, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow) {
   // The formula is gl/shading.glsl's light_unshadowed, which the GL passes run too.
-  const glm::vec4 e = shading::Shading().light_unshadowed(light_type_code(l.type), l.position, l.direction, l.range, l.intensity,
-                                                          std::cos(l.outer_cone), std::cos(l.inner_cone), p, n);
+  static const shading::Shading formulas;
+  const glm::vec4 e = const_cast<shading::Shading&>(formulas).light_unshadowed(l.type, l.position, l.direction, l.range, l.intensity,
+                                                                               l.cos_outer, l.cos_inner, p, n);
   const glm::vec3 irradiance(e);
   if (irradiance == glm::vec3(0.0f)) return irradiance;
-  if (l.type == Light::Type::kDirectional) *shadow = Ray{p, -glm::normalize(l.direction), eps, 1e30f};
+  if (l.type == 2) *shadow = Ray{p, -l.direction, eps, 1e30f};
   else *shadow = Ray{p, l.position - p, eps, 1.0f - 1e-4f};  // t in units of |to|: stop short of the light
   return irradiance;
+}
+
+glm::vec3 light_irradiance(const Light& l, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow) {
+  return light_irradiance(prepare_light(l), p, n, eps, shadow);
 }
 
 std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t seed) {
@@ -1196,8 +1213,10 @@ std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t s
 }
 
 std::vector<glm::vec3> direct_at_samples(std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t m,
-                                         const RayScene& rays, std::span<const Light> lights) {
+                                         const RayScene& rays, std::span<const Light> light_list) {
   assert(m > 0 && points.size() % m == 0 && normals.size() == points.size());
+  std::vector<PreparedLight> lights;
+  for (const Light& l : light_list) lights.push_back(prepare_light(l));
   const uint32_t n = uint32_t(points.size() / m);
   std::vector<glm::vec3> h(n, glm::vec3(0.0f));
   const float eps = rays.epsilon();
@@ -1209,7 +1228,7 @@ std::vector<glm::vec3> direct_at_samples(std::span<const glm::vec3> points, std:
       shadow.clear();
       value.clear();
       for (size_t q = size_t(i) * m; q < size_t(i + 1) * m; ++q) {
-        for (const Light& l : lights) {
+        for (const PreparedLight& l : lights) {
           Ray ray;
           const glm::vec3 e_irr = light_irradiance(l, points[q], normals[q], eps, &ray);
           if (e_irr == glm::vec3(0.0f)) continue;

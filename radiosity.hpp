@@ -434,6 +434,16 @@ std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene
 // and I max(0, d . -w) cos(theta) / d^2 for a cosine light; 0 when p faces away or lies outside the
 // cone, range or hemisphere), and the shadow ray that decides visibility.
 glm::vec3 light_irradiance(const Light& light, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow);
+// The same with what it derives from a light (the cones' cosines, the unit direction) computed once:
+// for the loops that evaluate one light at many points.
+struct PreparedLight {
+  int type = 0;  // light_type_code
+  glm::vec3 position{0.0f}, direction{0.0f, 0.0f, -1.0f};  // direction unit length
+  float range = 0.0f, cos_outer = 0.0f, cos_inner = 1.0f;
+  glm::vec3 intensity{0.0f};
+};
+PreparedLight prepare_light(const Light& light);
+glm::vec3 light_irradiance(const PreparedLight& light, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow);
 // The light type as gl/shading.glsl numbers it: 0 point, 1 spot, 2 directional, 3 cosine.
 int light_type_code(Light::Type type);
 

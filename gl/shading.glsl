@@ -61,7 +61,8 @@ ivec3 grid_coords(uint v) {
   return ivec3(int(v % dx), int((v / dx) % dy), int(v / (dx * dy)));
 }
 uint grid_linear(ivec3 c) { return uint(c.x + grid_dims.x * (c.y + grid_dims.y * c.z)); }
-ivec3 grid_cell_of(vec3 p) { return clamp(ivec3(floor((p - grid_origin) / grid_cell)), ivec3(0), grid_dims - ivec3(1)); }
+// Clamped before the conversion to integers, so that no point, however far, overflows it.
+ivec3 grid_cell_of(vec3 p) { return ivec3(clamp(floor((p - grid_origin) / grid_cell), vec3(0.0f), vec3(grid_dims - ivec3(1)))); }
 
 // The receiver that holds point p of scene triangle t, or 0xFFFFFFFFu when t has no entry. The
 // entries of t are sorted by voxel; the one in p's voxel holds p. Where walls cut t inside that
@@ -139,8 +140,8 @@ TransferWeights transfer_weights_at(uint t, vec3 p, vec3 n) {
   uint own = receiver_at(t, p);
   if (own == 0xFFFFFFFFu) return tw;
   vec3 x = (p - grid_origin) / grid_cell - vec3(0.5f);
-  ivec3 base = ivec3(floor(x));
-  vec3 f = x - vec3(base);
+  ivec3 base = ivec3(clamp(floor(x), vec3(-1.0f), vec3(grid_dims)));  // (a point inside the grid is inside this range)
+  vec3 f = clamp(x - vec3(base), vec3(0.0f), vec3(1.0f));
   // Candidates per corner k = ox + 2 oy + 4 oz of the 2 x 2 x 2 block at base.
   uint pick[8];
   float pick_dot[8];

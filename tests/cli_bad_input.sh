@@ -36,13 +36,27 @@ expect_error bad-shift "--shift must be" "$bin" precompute "$tmp/ok.obj" "$tmp/p
 expect_error bad-order "--order must be" "$bin" precompute "$tmp/ok.obj" "$tmp/p12.radz" --order random
 expect_error bad-sky "--sky radiance must not be negative" "$bin" "$tmp/ok.obj" "$tmp/p13.png" --sky 1,-1,1
 expect_error bad-sky-count "--sky needs 3" "$bin" "$tmp/ok.obj" "$tmp/p14.png" --sky 1,1
+# The transfer's options and the lookup's files.
+expect_error bad-transfer "--transfer must be gather or patches" "$bin" precompute "$tmp/ok.obj" "$tmp/p16.radz" --transfer voxel
+expect_error bad-gather-rays "--gather-rays must be a whole number" "$bin" precompute "$tmp/ok.obj" "$tmp/p17.radz" --gather-rays 0
+expect_error bad-gather-bounces "--gather-bounces must be a whole number" "$bin" precompute "$tmp/ok.obj" "$tmp/p18.radz" --gather-bounces 17
+expect_error gather-option-alone "need --transfer gather" "$bin" precompute "$tmp/ok.obj" "$tmp/p19.radz" --transfer patches --gather-rays 64
+expect_error bad-gather-cells "--gather-cells must be a whole number" "$bin" precompute "$tmp/ok.obj" "$tmp/p25.radz" --gather-cells 0
+expect_error bad-image "--image must be cpu, gl or auto" "$bin" "$tmp/ok.obj" "$tmp/p20.png" --image vulkan
+expect_error bad-direct "--direct must be cpu, gl or auto" "$bin" "$tmp/ok.obj" "$tmp/p21.png" --direct gpu
+head -c 27 /dev/zero >"$tmp/short.q"
+expect_error lookup-partial "whole 28-byte queries" "$bin" lookup "$tmp/good.radz" "$tmp/short.q" "$tmp/p22.w"
+printf '\377\377\377\377\000\000\000\000\000\000\000\000\000\000\000\000\000\000\000\000\000\000\200\077\000\000\000\000' >"$tmp/far.q"  # triangle 0xFFFFFFFF, normal (0, 1, 0)
+expect_error lookup-triangle "names triangle" "$bin" lookup "$tmp/good.radz" "$tmp/far.q" "$tmp/p23.w"
+expect_error points-count "COUNT must be a whole number" "$bin" points "$tmp/ok.obj" 0 "$tmp/p24.q"
 printf 'v 0 0 0\nv 1 0 0\nv 0 1 0\rf 1 2 4\n' >"$tmp/cr.obj"
 expect_error lone-cr "cr.obj:4: vertex index 4 out of range" "$bin" info "$tmp/cr.obj"
 printf 'v 0 0 0\nv 1 0 0\000\nv 0 1 0\nf 1 2 3\n' >"$tmp/nul.obj"
 expect_error nul-byte "nul.obj:2: NUL byte" "$bin" info "$tmp/nul.obj"
 printf 'v 0 0 0\nv 3e38 0 0\nv 0 3e38 0\nf 1 2 3\n' >"$tmp/fmax.obj"
 expect_error huge-coordinates "beyond 1e18" "$bin" "$tmp/fmax.obj" "$tmp/p15.png"
-for k in 13 14 15; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
+for k in 13 14 15 20 21; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
+for f in p16.radz p17.radz p18.radz p19.radz p25.radz p22.w p23.w p24.q; do [ -e "$tmp/$f" ] && { echo "FAIL: $f was written"; fail=1; }; done
 for k in 8 9 10 11 12; do [ -e "$tmp/p$k.dds" ] || [ -e "$tmp/p$k.radz" ] && { echo "FAIL: output $k was written"; fail=1; }; done
 for k in 1 2 3 4 5 6 7; do [ -e "$tmp/p$k.obj" ] && { echo "FAIL: p$k.obj was written"; fail=1; }; done
 ls "$tmp" | grep -q '\.tmp$' && { echo "FAIL: temporary file left behind"; fail=1; }

@@ -82,6 +82,16 @@ inline void run_radz(std::string_view input) {
   std::vector<glm::vec3> x(n, glm::vec3(1.0f)), y(n);
   multiply(d.transport, x, y, Kernel::kPortable);
   multiply(d.transport, x, y, Kernel::kAuto);
+  // The transfer: the receivers' light, and the lookup on the first triangles at receivers' centres
+  // and at a point far outside the grid.
+  const Receivers& r = d.receivers;
+  const std::vector<glm::vec3> e = receiver_light(r, std::vector<glm::vec3>(r.size(), glm::vec3(1.0f)), y, glm::vec3(0.5f));
+  const uint32_t triangles = uint32_t(r.pieces.begin.size() - 1);
+  for (uint32_t t = 0; t < std::min(triangles, 8u); ++t)
+    for (const glm::vec3 p : {r.center[t % r.size()], glm::vec3(1e30f, -1e30f, 0.0f)}) {
+      const Transfer w = transfer_at(r, t, p, r.normal[t % r.size()]);
+      for (uint32_t k = 0; k < w.count; ++k) (void)e.at(w.receiver[k]);
+    }
 }
 
 // One argument per line. The first line picks a command's option set (render, precompute, bench,

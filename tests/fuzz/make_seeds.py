@@ -9,7 +9,7 @@ obj:  the samples/ Cornell box (mtllib renamed to scene.mtl, MTL after the line 
 gltf: small generated scenes: data-URI buffers, an external scene.bin after "@@BIN@@", a .glb, node
       transforms and cameras, every index component type, emissive and double-sided materials.
 radz: files written by `radiosity precompute` on the Cornell boxes at 8-30 patches (several bounce
-      counts and outlier settings).
+      counts and outlier settings, both transfers, a final gather of few receivers).
 cli:  argument lines for each command (first line the command, then one argument per line).
 Standard library only.
 """
@@ -116,10 +116,13 @@ def gltf_seeds():
 
 
 def radz_seeds(binary):
-    runs = [("Original-8", "CornellBox-Original", ["--patches", "8"]),
-            ("Original-30", "CornellBox-Original", ["--patches", "30"]),
-            ("Original-16-inf", "CornellBox-Original", ["--patches", "16", "--bounces", "inf", "--outliers", "3"]),
-            ("Sphere-12-b2", "CornellBox-Sphere", ["--patches", "12", "--bounces", "2", "--order", "morton"])]
+    # A final gather of a few receivers (--gather-cells) keeps the files small for the fuzzer.
+    small = ["--gather-cells", "4", "--gather-rays", "16"]
+    runs = [("Original-8", "CornellBox-Original", ["--patches", "8"] + small),
+            ("Original-30", "CornellBox-Original", ["--patches", "30", "--transfer", "patches"]),
+            ("Original-16-inf", "CornellBox-Original", ["--patches", "16", "--bounces", "inf", "--outliers", "3"] + small),
+            ("Sphere-12-b2", "CornellBox-Sphere", ["--patches", "12", "--bounces", "2", "--order", "morton", "--transfer", "patches"]),
+            ("Original-12-gather", "CornellBox-Original", ["--patches", "12", "--gather-bounces", "1"] + small)]
     with tempfile.TemporaryDirectory() as tmp:
         for name, scene, args in runs:
             out = os.path.join(tmp, name + ".radz")
@@ -136,6 +139,9 @@ def cli_seeds():
                    "directional:0,-1,0.2:1,1,1", "--method", "lpv", "--lpv-grid", "16", "--exposure", "-1"],
         "precompute": ["precompute", "scene.obj", "s.radz", "--preset", "paper", "--shift", "12", "--outliers", "8",
                        "--order", "similarity", "--encoder", "squish", "--rays", "1000", "--seed", "7"],
+        "transfer": ["precompute", "scene.obj", "s.radz", "--transfer", "gather", "--gather-rays", "64",
+                     "--gather-subdivision", "3", "--gather-bounces", "2"],
+        "image": ["render", "scene.obj", "s.radz", "out.png", "--image", "cpu", "--direct", "gl", "--frames", "3"],
         "bench": ["bench", "--counts", "1000,2000", "--threads", "2", "--spp", "4", "--subdivide", "3", "--gl", "egl"],
         "vpl": ["oneshot", "s.gltf", "o.png", "--method", "vpl", "--vpls", "64", "--vpl-clamp", "0.1", "--spp", "2",
                 "--matvec", "gl", "--emitter-samples", "4", "--lpv-occlusion", "0"],
