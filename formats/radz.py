@@ -1,16 +1,22 @@
 #!/usr/bin/env python3
-"""Reference reader for the .radz container, version 2, written from formats/RADZ.md alone.
+"""Reference reader for the .radz container, version 3, written from formats/RADZ.md alone.
 
 The second implementation of the format (the first is formats/radz.cpp). It validates a file the way
 RADZ.md's "Validation a reader performs" lists, decodes the BC1 texture with the palette rules given
-there, rebuilds S per channel and computes y = S x. Standard library only; numpy, when importable,
-makes decoding and the product vectorised (set RADZ_NO_NUMPY=1 to force the plain path).
+there, rebuilds S per channel and computes y = S x; it reads the transfer (RECV, TMAP, GATH), runs
+"The lookup at a point" in IEEE single precision and computes "The receivers' light, per frame".
+Standard library only; numpy, when importable, makes decoding and the products vectorised (set
+RADZ_NO_NUMPY=1 to force the plain path). Versions 1 and 2 are refused, naming their version.
 
   radz.py validate FILE.radz               exit 0 and a summary if the file is valid, else one error line
   radz.py multiply FILE.radz X.f32 Y.f32   y = S x (n x 3 little-endian f32, patch order)
+  radz.py lookup FILE.radz Q.bin W.bin     the transfer lookup: Q 28-byte queries (triangle u32, point
+                                           vec3, normal vec3), W 68-byte records (count u32, 8 x
+                                           (receiver u32, weight f32), unused ones zero)
   radz.py scene-hash FILE...               RADZ.md's scene hash over FILEs in the order given
 
-As a module: `read(path) -> Radz` (raises RadzError), `Radz.matrix()`, `Radz.multiply(x)`.
+As a module: `read(path) -> Radz` (raises RadzError), `Radz.matrix()`, `Radz.multiply(x)`,
+`Radz.lookup(triangle, point, normal)`, `Radz.receiver_light(y, d, sky)`.
 """
 import math
 import os
@@ -26,8 +32,9 @@ except ImportError:
     np = None
 
 MAGIC = b"RADZ\r\n\x1a\n"
-VERSION = 2
-TAGS = ("HEAD", "FPRT", "PTCH", "EMIT", "SKYV", "GRID", "PERM", "OUTL", "SCAL", "BC1B")
+VERSION = 3
+TAGS = ("HEAD", "FPRT", "PTCH", "EMIT", "SKYV", "GRID", "PERM", "OUTL", "SCAL", "BC1B", "RECV", "TMAP", "GATH")
+NO_CUT = 0xFFFFFFFF
 FNV_BASIS, FNV_PRIME = 0xCBF29CE484222325, 0x100000001B3
 
 
@@ -50,6 +57,31 @@ def scene_hash(files):
         h = fnv1a64(struct.pack("<Q", len(data)), h)
         h = fnv1a64(data, h)
     return h
+
+
+_F32 = struct.Struct("<f")
+
+
+def f32(x):
+    """x rounded to IEEE binary32 (round to nearest even), as a Python float.
+
+    One float32 operation a op b (+ - * /) equals f32 of the exact double result a op b when a and b
+    are binary32 values (double has more than 2 x 24 + 2 bits), so the lookup below is evaluated in
+    doubles with f32 after every operation: IEEE single precision, the same with numpy or without."""
+    try:
+        return _F32.unpack(_F32.pack(x))[0]
+    except OverflowError:  # beyond the largest float32: rounds to infinity
+        return math.copysign(math.inf, x)
+
+
+def dot32(a, b):
+    """dot(a, b) in float32: ((a.x b.x + a.y b.y) + a.z b.z), each operation rounded, no fused multiply-add."""
+    return f32(f32(f32(a[0] * b[0]) + f32(a[1] * b[1])) + f32(a[2] * b[2]))
+
+
+def voxel_coords(v, dims):
+    """coords(v) of a linear voxel index (RADZ.md, The lookup at a point)."""
+    return (v % dims[0], (v // dims[0]) % dims[1], v // (dims[0] * dims[1]))
 
 
 class Section:
@@ -78,6 +110,25 @@ class Section:
         if not all(math.isfinite(x) for x in v):
             self.fail("has a non-finite number")
         return v
+
+    def array(self, code, count, finite=False):
+        """count values of one struct code ("I", "H", "f") as a tuple; floats checked finite if asked."""
+        v = self.take("<%d%s" % (count, code))
+        if finite and not all(math.isfinite(x) for x in v):
+            self.fail("has a non-finite number")
+        return v
+
+    def records(self, fmt, count):
+        """count records of struct format fmt (no byte order prefix), as a list of tuples."""
+        size = struct.calcsize("<" + fmt)
+        if self.at + size * count > len(self.data):
+            self.fail("is truncated")
+        v = list(struct.iter_unpack("<" + fmt, self.data[self.at:self.at + size * count])) if count else []
+        self.at += size * count
+        return v
+
+    def align4(self):
+        self.at = (self.at + 3) // 4 * 4
 
     def end(self):
         if self.at != len(self.data):
@@ -152,6 +203,149 @@ class Radz:
             return [tuple(row) for row in np.einsum("cij,jc->ic", S, X)]
         return [tuple(sum(S[c][i][j] * x[j][c] for j in range(self.n)) for c in range(3)) for i in range(self.n)]
 
+    # The transfer (RADZ.md, "The transfer: from patches to the full-resolution scene").
+
+    def own_receiver(self, t, p):
+        """Step 1 of the lookup: (own receiver, c) for point p (float32 values) on triangle t, or None."""
+        lo, hi = self.tmap_begin[t], self.tmap_begin[t + 1]
+        if lo == hi:
+            return None
+        dims, cell, org = self.recv_dims, self.recv_cell, self.recv_origin
+        # floor, clamp, then to integer (clamping first is the same for integer bounds, and keeps
+        # an infinity of a huge quotient out of floor).
+        c = tuple(math.floor(min(max(f32(f32(p[a] - org[a]) / cell), 0.0), dims[a] - 1.0)) for a in range(3))
+        v = c[0] + dims[0] * (c[1] + dims[1] * c[2])
+        ents = self.tmap_entries
+        same = [e for e in range(lo, hi) if ents[e][0] == v]
+        if not same:
+            best, best_d = None, None
+            for e in range(lo, hi):
+                x, y, z = voxel_coords(ents[e][0], dims)
+                d = abs(x - c[0]) + abs(y - c[1]) + abs(z - c[2])
+                if best_d is None or d < best_d:
+                    best, best_d = e, d
+            return ents[best][1], c
+        if ents[same[0]][2] == NO_CUT:
+            return ents[same[0]][1], c
+        best, best_score = None, -1
+        for e in same:
+            score = 0
+            cut = ents[e][2]
+            if cut != NO_CUT:  # an entry without a cut has no planes to match: score 0
+                first, count, sides = self.tmap_cuts[cut]
+                for k in range(count):
+                    pl = self.tmap_planes[first + k]
+                    side = 1 if dot32(pl, p) >= pl[3] else 0
+                    score += side == (sides >> k) & 1
+            if score > best_score:
+                best, best_score = e, score
+        return ents[best][1], c
+
+    def lookup(self, t, p, nrm):
+        """RADZ.md "The lookup at a point": [(receiver, weight)] for point p on triangle t with unit
+        geometric normal nrm, in IEEE single precision; [] if t has no entry. Corners in order k."""
+        if not 0 <= t < self.triangles:
+            raise RadzError("triangle %d is not one of the file's %d triangles" % (t, self.triangles))
+        p, nrm = tuple(f32(x) for x in p), tuple(f32(x) for x in nrm)
+        found = self.own_receiver(t, p)
+        if found is None:
+            return []
+        own, _ = found
+        dims, cell, org = self.recv_dims, self.recv_cell, self.recv_origin
+        u = [f32(f32(f32(p[a] - org[a]) / cell) - 0.5) for a in range(3)]
+        # b = floor(u) clamped to [-1, dims] (then to integer), f = u - b clamped to [0, 1].
+        b = [math.floor(min(max(u[a], -1.0), float(dims[a]))) for a in range(3)]
+        f = [min(max(f32(u[a] - b[a]), 0.0), 1.0) for a in range(3)]
+        corners, weights = [], []
+        for k in range(8):
+            o = (k & 1, (k >> 1) & 1, (k >> 2) & 1)
+            corners.append((b[0] + o[0], b[1] + o[1], b[2] + o[2]))
+            w = [f[a] if o[a] else f32(1.0 - f[a]) for a in range(3)]
+            weights.append(f32(f32(w[0] * w[1]) * w[2]))
+        taken, score = [None] * 8, [None] * 8
+        own_xyz = voxel_coords(self.recv_voxel[own], dims)
+        own_k = corners.index(own_xyz) if own_xyz in corners else None
+        if own_k is not None:
+            taken[own_k] = own
+        for q in range(self.nb_begin[own], self.nb_begin[own + 1]):
+            j = self.neighbours[q]
+            xyz = voxel_coords(self.recv_voxel[j], dims)
+            if xyz not in corners:
+                continue
+            k = corners.index(xyz)
+            if k == own_k:
+                continue
+            nj = self.recv_normal[j]
+            d = dot32(nj, nrm)
+            if not d >= self.cos_max:
+                continue
+            cj = self.recv_center[j]
+            if not abs(dot32((f32(p[0] - cj[0]), f32(p[1] - cj[1]), f32(p[2] - cj[2])), nj)) <= cell:
+                continue
+            if taken[k] is None or d > score[k]:
+                taken[k], score[k] = j, d
+        kept = [(taken[k], weights[k]) for k in range(8) if taken[k] is not None and weights[k] > 0]
+        total = 0.0
+        for _, w in kept:
+            total = f32(total + w)
+        if not total > 0:
+            return [(own, 1.0)]
+        return [(rc, f32(w / total)) for rc, w in kept]
+
+    def receiver_light(self, y, d=None, sky=(0.0, 0.0, 0.0)):
+        """RADZ.md "The receivers' light, per frame": E_r per receiver (R x (r, g, b), double precision).
+
+        y: the patches' indirect irradiance S x (n x 3, patch order); d: the lights' direct
+        irradiance on each receiver (R x 3, the mean over its M sample points; kind 1 only, zero if
+        None); sky: the uniform sky radiance L_sky per channel."""
+        R = self.receivers
+        sk = [math.pi * sky[c] for c in range(3)]
+        if d is None:
+            d = [(0.0, 0.0, 0.0)] * R
+        if np is not None:
+            Y = np.asarray(y, dtype=np.float64).reshape(self.n, 3)
+            em = np.asarray(self.recv_emitter, dtype=np.float64).reshape(R, 3)
+            base = em + np.asarray(self.recv_sky, dtype=np.float64)[:, None] * np.asarray(sk)[None, :]
+            if self.recv_kind == 0:
+                return [tuple(v) for v in base + Y]
+            D = np.asarray(d, dtype=np.float64).reshape(R, 3)
+            x = D + base
+            H = x + Y[np.asarray(self.recv_patch, dtype=np.int64)]
+            rows = np.repeat(np.arange(R), np.diff(np.asarray(self.gather_begin, dtype=np.int64)))
+            cols = np.asarray(self.gather_receiver, dtype=np.int64)
+            wgt = np.asarray(self.gather_count, dtype=np.float64) / self.gather_rays
+            alb = np.asarray(self.recv_albedo, dtype=np.float64).reshape(R, 3)
+            for _ in range(self.gather_bounces):
+                contrib = wgt[:, None] * (alb * H)[cols]
+                G = np.zeros((R, 3))
+                np.add.at(G, rows, contrib)
+                H = x + G
+            return [tuple(v) for v in H - D]
+        if self.recv_kind == 0:
+            return [tuple(self.recv_emitter[r][c] + sk[c] * self.recv_sky[r] + y[r][c] for c in range(3)) for r in range(R)]
+        x = [tuple(d[s][c] + self.recv_emitter[s][c] + sk[c] * self.recv_sky[s] for c in range(3)) for s in range(R)]
+        H = [tuple(x[s][c] + y[self.recv_patch[s]][c] for c in range(3)) for s in range(R)]
+        for _ in range(self.gather_bounces):
+            AH = [tuple(self.recv_albedo[s][c] * H[s][c] for c in range(3)) for s in range(R)]
+            new = []
+            for r in range(R):
+                g = [0.0, 0.0, 0.0]
+                for q in range(self.gather_begin[r], self.gather_begin[r + 1]):
+                    s, w = self.gather_receiver[q], self.gather_count[q]
+                    for c in range(3):
+                        g[c] += w * AH[s][c]
+                new.append(tuple(x[r][c] + g[c] / self.gather_rays for c in range(3)))
+            H = new
+        return [tuple(H[r][c] - d[r][c] for c in range(3)) for r in range(R)]
+
+    def transfer_value(self, E, t, p, nrm):
+        """sum w_k E_receiver(k) at a point: the lookup applied to receivers' light E (R x 3)."""
+        out = [0.0, 0.0, 0.0]
+        for rc, w in self.lookup(t, p, nrm):
+            for c in range(3):
+                out[c] += w * E[rc][c]
+        return tuple(out)
+
 
 def expand(c):
     """RGB565 to 8-bit endpoints by bit replication (red bits 15..11, green 10..5, blue 4..0)."""
@@ -209,8 +403,8 @@ def read(path):
     if data[:8] != MAGIC:
         fail("not a .radz file (wrong magic)")
     version, count, file_size, table_crc, reserved = struct.unpack_from("<IIQII", data, 8)
-    if version == 1:
-        fail(".radz version 1; this reader reads version 2 only")
+    if version in (1, 2):
+        fail(".radz version %d; this reader reads version 3 only (run `radiosity precompute` again)" % version)
     if version != VERSION:
         fail("unsupported .radz version %d" % version)
     if file_size > len(data):
@@ -287,6 +481,9 @@ def read(path):
     r.max_normal_angle = fp.floats(1)[0]
     r.form_factor_seed, r.compress_seed = fp.take("<QQ")
     r.weight_floor = fp.floats(1)[0]
+    r.fp_transfer_kind, r.fp_gather_subdivision = fp.take("<II")
+    r.fp_gather_cells_per_diagonal = fp.floats(1)[0]
+    (r.fp_gather_samples, r.fp_gather_rays, r.fp_gather_emitter_rays, r.fp_gather_bounces) = fp.take("<IIII")
     fp.end()
     if fnv1a64(settings) != r.settings_hash:
         fp.fail("settings hash does not match the settings stored after it")
@@ -354,7 +551,177 @@ def read(path):
     sc.end()
     bc = section("BC1B")
     r.blocks = bc.data
+    # 6. The transfer.
+    read_transfer(r, section, n)
     return r
+
+
+def read_transfer(r, section, n):
+    """RECV, TMAP and GATH (RADZ.md, Validation step 6); fills r's receiver, lookup and gather fields."""
+    # RECV: header first, its size from it, then the arrays.
+    rv = section("RECV")
+    if len(rv.data) < 52:
+        rv.fail("is %d bytes, shorter than its 52-byte header" % len(rv.data))
+    kind, R, M, rays, bounces = rv.take("<IIIII")
+    r.cos_max = rv.floats(1)[0]
+    r.recv_origin, r.recv_cell = rv.floats(3), rv.floats(1)[0]
+    r.recv_dims = rv.take("<III")
+    if kind not in (0, 1):
+        rv.fail("names an unknown transfer kind %d" % kind)
+    if not 1 <= R <= 1 << 24:
+        rv.fail("has an impossible receiver count %d" % R)
+    if kind == 0 and (R != n or M != 0 or rays != 0 or bounces != 0):
+        rv.fail("is of kind 0 (the patches) but has %d receivers (n %d), %d samples, %d rays, %d bounces (must be n, 0, 0, 0)"
+                % (R, n, M, rays, bounces))
+    if kind == 1 and not (1 <= M <= 4096 and 1 <= rays <= 65535 and 1 <= bounces <= 16):
+        rv.fail("is of kind 1 (a final gather) but has %d samples, %d rays, %d bounces (must be 1..4096, 1..65535, 1..16)"
+                % (M, rays, bounces))
+    if not -1 <= r.cos_max <= 1:
+        rv.fail("has a cosine limit %g outside [-1, 1]" % r.cos_max)
+    if not r.recv_cell > 0:
+        rv.fail("has a non-positive cell size")
+    if not all(1 <= d <= 65536 for d in r.recv_dims):
+        rv.fail("has an impossible grid dimension")
+    cells = r.recv_dims[0] * r.recv_dims[1] * r.recv_dims[2]
+    if cells > 1 << 32:
+        rv.fail("has more cells than a 32-bit index")
+    want = 52 + 60 * R + (24 * R * M if kind == 1 else 0)
+    if len(rv.data) != want:
+        rv.fail("is %d bytes, but its header (kind %d, R %d, M %d) needs %d" % (len(rv.data), kind, R, M, want))
+    r.recv_kind, r.receivers, r.recv_samples_per, r.gather_rays, r.gather_bounces = kind, R, M, rays, bounces
+    r.recv_cells = cells
+    r.recv_center, r.recv_normal, r.recv_albedo, r.recv_voxel = [], [], [], []
+    r.recv_patch, r.recv_emitter, r.recv_sky = [], [], []
+    prev = 0
+    for i, rec in enumerate(rv.records("9f2I4f", R)):
+        if not math.isfinite(sum(rec[:9]) + sum(rec[11:])):
+            rv.fail("receiver %d has a non-finite number" % i)
+        c, nr, al, v, pa, em, sk = rec[0:3], rec[3:6], rec[6:9], rec[9], rec[10], rec[11:14], rec[14]
+        if abs(math.sqrt(sum(x * x for x in nr)) - 1) > 1e-3:
+            rv.fail("receiver %d has a normal that is not unit" % i)
+        if not all(0 <= x <= 1 for x in al):
+            rv.fail("receiver %d has an albedo outside [0, 1]" % i)
+        if v >= cells or v < prev:
+            rv.fail("receiver %d has a bad voxel index %d (grid of %d, must be non-decreasing)" % (i, v, cells))
+        if pa >= n or (kind == 0 and pa != i):
+            rv.fail("receiver %d names patch %d (%s)" % (i, pa, "must be its own index" if kind == 0 else "n %d" % n))
+        if not all(x >= 0 for x in em):
+            rv.fail("receiver %d has a negative emitter irradiance" % i)
+        if not 0 <= sk <= 1:
+            rv.fail("receiver %d has a sky share outside [0, 1]" % i)
+        prev = v
+        r.recv_center.append(c), r.recv_normal.append(nr), r.recv_albedo.append(al), r.recv_voxel.append(v)
+        r.recv_patch.append(pa), r.recv_emitter.append(em), r.recv_sky.append(sk)
+    r.recv_sample_points = []
+    if kind == 1:
+        pts = rv.records("6f", R * M)
+        for q, rec in enumerate(pts):
+            # A sum of float32 values cannot overflow a double: it is finite iff every term is.
+            if not math.isfinite(sum(rec)):
+                rv.fail("sample point %d of receiver %d has a non-finite number" % (q % M, q // M))
+            if abs(math.sqrt(rec[3] * rec[3] + rec[4] * rec[4] + rec[5] * rec[5]) - 1) > 1e-3:
+                rv.fail("sample point %d of receiver %d has a normal that is not unit" % (q % M, q // M))
+        r.recv_sample_points = [(rec[0:3], rec[3:6]) for rec in pts]
+    rv.end()
+
+    # TMAP: five counts, its size from them, then the arrays.
+    tm = section("TMAP")
+    if len(tm.data) < 20:
+        tm.fail("is %d bytes, shorter than its 20-byte header" % len(tm.data))
+    T, E, C, P, N = tm.take("<IIIII")
+    want = 20 + 4 * (T + 1) + 12 * E + 12 * C + 16 * P + 4 * (R + 1) + 4 * N
+    if len(tm.data) != want:
+        tm.fail("is %d bytes, but its counts (T %d, E %d, C %d, P %d, N %d) and R %d need %d"
+                % (len(tm.data), T, E, C, P, N, R, want))
+    r.triangles, r.tmap_begin = T, tm.array("I", T + 1)
+    b = r.tmap_begin
+    if b[0] != 0 or b[T] != E:
+        tm.fail("triangle index does not match the entry count (begin[0] %d, begin[T] %d, E %d)" % (b[0], b[T], E))
+    for t in range(T):
+        if b[t + 1] < b[t]:
+            tm.fail("triangle %d has a bad entry range" % t)
+    r.tmap_entries = tm.records("3I", E)
+    for t in range(T):
+        prev = 0
+        for e in range(b[t], b[t + 1]):
+            v, rc, cut = r.tmap_entries[e]
+            if v >= cells or rc >= R or (cut != NO_CUT and cut >= C):
+                tm.fail("entry %d (triangle %d) has a voxel, receiver or cut out of range (%d, %d, %d)" % (e, t, v, rc, cut))
+            if v < prev:
+                tm.fail("entries of triangle %d are not sorted by voxel" % t)
+            prev = v
+    r.tmap_cuts = tm.records("3I", C)
+    for k, (first, count, sides) in enumerate(r.tmap_cuts):
+        if count > 32 or first + count > P or (count < 32 and sides >> count):
+            tm.fail("cut record %d has planes %d + %d of %d or side bits 0x%x beyond its count" % (k, first, count, P, sides))
+    r.tmap_planes = []
+    for k, pl in enumerate(tm.records("4f", P)):
+        if not all(math.isfinite(x) for x in pl):
+            tm.fail("cut plane %d has a non-finite number" % k)
+        if abs(math.sqrt(pl[0] * pl[0] + pl[1] * pl[1] + pl[2] * pl[2]) - 1) > 1e-3:
+            tm.fail("cut plane %d has a normal that is not unit" % k)
+        r.tmap_planes.append(pl)
+    r.nb_begin = tm.array("I", R + 1)
+    nb = r.nb_begin
+    if nb[0] != 0 or nb[R] != N:
+        tm.fail("neighbour index does not match the neighbour count (begin[0] %d, begin[R] %d, N %d)" % (nb[0], nb[R], N))
+    for i in range(R):
+        if nb[i + 1] < nb[i]:
+            tm.fail("receiver %d has a bad neighbour range" % i)
+    r.neighbours = tm.array("I", N)
+    for i in range(R):
+        prev = -1
+        for q in range(nb[i], nb[i + 1]):
+            j = r.neighbours[q]
+            if j >= R or j == i or j <= prev:
+                tm.fail("receiver %d has a neighbour %d out of range, itself or out of order" % (i, j))
+            prev = j
+    tm.end()
+
+    # GATH: kind 0 empty; kind 1 the rows of counts.
+    ga = section("GATH")
+    if len(ga.data) < 8:
+        ga.fail("is %d bytes, shorter than its 8-byte header" % len(ga.data))
+    nnz, width = ga.take("<II")
+    r.gather_entries, r.gather_width = nnz, width
+    r.gather_begin, r.gather_receiver, r.gather_count = (), (), ()
+    if kind == 0:
+        if nnz != 0 or width != 0:
+            ga.fail("of a kind-0 file must have nnz = width = 0, not %d, %d" % (nnz, width))
+        ga.end()
+        return
+    if width != (2 if R <= 65536 else 4):
+        ga.fail("receiver width %d does not fit the receiver count %d" % (width, R))
+    want = (8 + 4 * (R + 1) + (width + 2) * nnz + 3) // 4 * 4
+    if len(ga.data) != want:
+        ga.fail("is %d bytes, but nnz %d, width %d and R %d need %d" % (len(ga.data), nnz, width, R, want))
+    gb = r.gather_begin = ga.array("I", R + 1)
+    if gb[0] != 0 or gb[R] != nnz:
+        ga.fail("row index does not match the entry count (begin[0] %d, begin[R] %d, nnz %d)" % (gb[0], gb[R], nnz))
+    for i in range(R):
+        if gb[i + 1] < gb[i]:
+            ga.fail("row %d has a bad range" % i)
+    r.gather_receiver = ga.array("H" if width == 2 else "I", nnz)
+    r.gather_count = ga.array("H", nnz)
+    ga.align4()
+    ga.end()
+    for i in range(R):
+        prev, total = -1, 0
+        for q in range(gb[i], gb[i + 1]):
+            s, c = r.gather_receiver[q], r.gather_count[q]
+            if s >= R or s <= prev:
+                ga.fail("row %d has a receiver %d out of range or out of order" % (i, s))
+            if c < 1:
+                ga.fail("row %d has a count of 0 (receiver %d)" % (i, s))
+            prev, total = s, total + c
+        escaped = round_half_away(r.recv_sky[i] * rays)
+        if total + escaped > rays:
+            ga.fail("row %d's counts (%d) plus its escaped rays (%d) exceed its %d rays" % (i, total, escaped, rays))
+
+
+def round_half_away(x):
+    """round(x) as C's round(): to the nearest integer, halves away from zero."""
+    return int(math.floor(abs(x) + 0.5)) * (1 if x >= 0 else -1)
 
 
 def read_vector(path, n):
@@ -366,13 +733,54 @@ def read_vector(path, n):
     return [v[3 * i:3 * i + 3] for i in range(n)]
 
 
+def read_queries(path):
+    """RADZ.md's lookup queries: 28-byte records (triangle u32, point vec3, normal vec3)."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError as e:
+        raise RadzError("%s: cannot open file (%s)" % (path, e.strerror))
+    if len(data) % 28:
+        raise RadzError("%s: is %d bytes, not a whole number of 28-byte queries" % (path, len(data)))
+    queries = []
+    for k, q in enumerate(struct.iter_unpack("<I6f", data)):
+        if not all(math.isfinite(x) for x in q[1:]):
+            raise RadzError("%s: query %d has a non-finite number" % (path, k))
+        queries.append((q[0], q[1:4], q[4:7]))
+    return queries
+
+
+def lookup_records(r, queries, path="queries"):
+    """The W records of `lookup`: 68 bytes per query (count u32, 8 x (receiver u32, weight f32))."""
+    out = bytearray()
+    for k, (t, p, nrm) in enumerate(queries):
+        if t >= r.triangles:
+            raise RadzError("%s: query %d names triangle %d, but the file has %d triangles" % (path, k, t, r.triangles))
+        w = r.lookup(t, p, nrm)
+        flat = []
+        for rc, wt in w + [(0, 0.0)] * (8 - len(w)):
+            flat += [rc, wt]
+        out += struct.pack("<I" + "If" * 8, len(w), *flat)
+    return bytes(out)
+
+
 def main(argv):
     try:
         if len(argv) == 2 and argv[0] == "validate":
             r = read(argv[1])
             three = sum(1 for k in range(0, len(r.blocks), 8) if struct.unpack_from("<HH", r.blocks, k)[0] <= struct.unpack_from("<HH", r.blocks, k)[1])
-            print("%s: valid .radz version 2: %d patches, bounces %s, %d outliers, %d of %d blocks 3-colour, scene %016x settings %016x"
+            print("%s: valid .radz version 3: %d patches, bounces %s, %d outliers, %d of %d blocks 3-colour, scene %016x settings %016x"
                   % (argv[1], r.n, r.bounces or "inf", r.outliers, three, len(r.blocks) // 8, r.scene_hash, r.settings_hash))
+            print("%s: transfer %s: %d receivers (cell %g), %d triangles, %d lookup entries, %d cuts, %d planes, %d neighbours%s"
+                  % (argv[1], "patches" if r.recv_kind == 0 else "gather", r.receivers, r.recv_cell, r.triangles,
+                     len(r.tmap_entries), len(r.tmap_cuts), len(r.tmap_planes), len(r.neighbours),
+                     "" if r.recv_kind == 0 else "; %d samples and %d rays each, %d gather bounces over %d row entries"
+                     % (r.recv_samples_per, r.gather_rays, r.gather_bounces, r.gather_entries)))
+        elif len(argv) == 4 and argv[0] == "lookup":
+            r = read(argv[1])
+            out = lookup_records(r, read_queries(argv[2]), argv[2])
+            with open(argv[3], "wb") as f:
+                f.write(out)
         elif len(argv) == 4 and argv[0] == "multiply":
             r = read(argv[1])
             y = r.multiply(read_vector(argv[2], r.n))

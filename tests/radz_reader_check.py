@@ -1,14 +1,39 @@
 #!/usr/bin/env python3
 """Helper of tests/radz_reader.sh: compares formats/radz.py with the radiosity binary on one file.
 
-  radz_reader_check.py BIN FILE.radz SEED          S x: radz.py (numpy and plain) vs `BIN multiply`
+  radz_reader_check.py BIN FILE.radz SEED [SCENE]  S x: radz.py (numpy and plain) vs `BIN multiply`;
+                                                   with SCENE also the lookup vs `BIN lookup` and the
+                                                   receivers' light (numpy vs plain)
   radz_reader_check.py --scene-hash BIN FILE.radz SCENE_FILES...
+  radz_reader_check.py --bake BIN FILE.radz SCENE.obj
+                                                   receivers' light + lookup vs `BIN render --bake`
   radz_reader_check.py --damage BIN FILE.radz      damaged copies refused by both readers
+  radz_reader_check.py --damage-transfer BIN FILE.radz [kind-only]
+                                                   damaged RECV, TMAP, GATH, FPRT and version, with
+                                                   valid checksums, refused by both; and copies the
+                                                   format allows (one triangle more, an unknown
+                                                   section, another section order) accepted by both
 
 Tolerance for S x: |y_py - y_cpp| <= 1e-5 (|S| |x|)_i per channel, |S| |x| computed by radz.py in
 double precision; the C++ product sums in single precision (relative rounding ~n 2^-24 at worst,
 1.8e-5 at n = 300 for sums of like-signed terms; measured 4e-7).
+
+The lookup: on the queries `BIN points SCENE 2000` writes (points on the scene's triangles), on 600
+of them moved by up to half a receiver cell per axis, and on 500 random queries around the
+receivers' grid (any triangle, off its surface, any unit normal: the nearest-voxel fallback, the
+clamp, corners outside the grid) plus 28 far away (up to 3.4e38), both lookups give the same count
+and receivers per query (in corner order) and weights within 1e-5; radz.py evaluates RADZ.md's
+arithmetic in IEEE single precision, so the records are expected to be byte-identical, and the
+number that are is printed.
+
+The bake (no lights, so the lights' direct light d is 0): `BIN render --bake` writes per triangle
+corner, in the scene's triangle order, emission + albedo / pi x (sum w_k E_k); radz.py computes E
+from its own S x with x = EMIT + pi L_sky SKYV and its receivers' light, and the corner's lookup
+with the triangle's geometric normal; relative difference <= 1e-4 (floored at 1e-3 of the largest
+corner value), for a plain OBJ + MTL scene (Kd, Ke; no textures).
 """
+import json
+import math
 import os
 import random
 import struct
@@ -16,6 +41,7 @@ import subprocess
 import sys
 import tempfile
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "formats"))
 import radz  # noqa: E402
@@ -75,11 +101,73 @@ def refused_by_cpp(binary, path):
 
 
 def refused_by_py(path):
+    """radz.read; its error must be one line naming the file."""
     try:
         radz.read(path)
         return False, "accepted"
     except radz.RadzError as e:
-        return True, str(e)
+        msg = str(e)
+        return "\n" not in msg and msg.startswith(path + ": "), msg
+
+
+def sections(data):
+    """[tag, bytes] per table entry, in table order."""
+    count = struct.unpack_from("<I", data, 12)[0]
+    out = []
+    for k in range(count):
+        tag, crc, off, size = struct.unpack_from("<4sIQQ", data, 32 + 24 * k)
+        out.append([tag.decode("latin-1"), bytes(data[off:off + size])])
+    return out
+
+
+def build(secs, version=3):
+    """A file from [tag, bytes] in table order, laid out as RADZ.md says (sections at multiples of 8,
+    zero padding), every checksum and the file size computed: only the rules can refuse it."""
+    pos = 32 + 24 * len(secs)
+    table, body = b"", bytearray()
+    for tag, b in secs:
+        pad = (-pos) % 8
+        body += b"\0" * pad
+        pos += pad
+        table += struct.pack("<4sIQQ", tag.encode("latin-1"), zlib.crc32(b), pos, len(b))
+        body += b
+        pos += len(b)
+    return b"RADZ\r\n\x1a\n" + struct.pack("<IIQII", version, len(secs), pos, zlib.crc32(table), 0) + table + bytes(body)
+
+
+def edited(data, tag, fn):
+    """data with section tag's bytes passed through fn (which edits a bytearray in place or returns
+    new bytes), rebuilt with valid checksums."""
+    secs = sections(data)
+    for s in secs:
+        if s[0] == tag:
+            b = bytearray(s[1])
+            res = fn(b)
+            s[1] = bytes(b if res is None else res)
+    return build(secs, struct.unpack_from("<I", data, 8)[0])
+
+
+def judge(binary, cases, tmp):
+    """cases: [(what, data, want_refused, py_message_must_contain)]; both readers on each copy (the
+    C++ ones in a thread pool, radz.py in this process meanwhile)."""
+    files = []
+    for k, (what, data, want, needle) in enumerate(cases):
+        f = os.path.join(tmp, "copy%d.radz" % k)
+        with open(f, "wb") as fh:
+            fh.write(data)
+        files.append(f)
+    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
+        cpp = [pool.submit(refused_by_cpp, binary, f) for f in files]
+        py = [refused_by_py(f) for f in files]
+        cpp = [c.result() for c in cpp]
+    ok = True
+    for (what, data, want, needle), (c_ref, c_msg), (p_ref, p_msg) in zip(cases, cpp, py):
+        good_case = c_ref == want and p_ref == want and (not want or needle is None or needle in p_msg)
+        ok &= good_case
+        print("%s %-52s C++ %-8s radz.py %-8s | %s%s" % ("ok  " if good_case else "FAIL", what,
+              "refuses" if c_ref else "accepts", "refuses" if p_ref else "accepts", p_msg if p_ref else c_msg,
+              "" if not c_ref else "  [C++: %s]" % c_msg.replace("radiosity: error: ", "")))
+    return ok
 
 
 def check_damage(binary, path):
@@ -112,18 +200,374 @@ def check_damage(binary, path):
     struct.pack_into("<I", b, 32 + 24 * k + 4, zlib.crc32(bytes(b[off:off + size])))
     struct.pack_into("<I", b, 24, zlib.crc32(bytes(b[32:32 + 24 * count])))
     copies["forged n = 2^20, valid checksums"] = bytes(b)
+    cases = [("undamaged", good, False, None)] + [(w, d, True, None) for w, d in copies.items()]
+    with tempfile.TemporaryDirectory() as tmp:
+        return judge(binary, cases, tmp)
+
+
+def fnv_rehash(b):
+    """FPRT's settings hash recomputed over bytes 16.. as stored."""
+    struct.pack_into("<Q", b, 8, radz.fnv1a64(bytes(b[16:])))
+
+
+def check_damage_transfer(binary, path, kind_only=False):
+    """Copies that break one rule of RADZ.md's validation step 6 (and version, FPRT), each rebuilt
+    with valid checksums so that the rule itself must refuse it; and copies the format allows.
+    kind_only: the version-2 copy and the cases of the file's own transfer kind only (RECV's kind
+    rules, GATH), for a second file of the other kind (the C++ binary takes ~0.4 s to start)."""
+    good = open(path, "rb").read()
+    r = radz.read(path)
+    n, R, kind = r.n, r.receivers, r.recv_kind
+    T, E, C, P, N = r.triangles, len(r.tmap_entries), len(r.tmap_cuts), len(r.tmap_planes), len(r.neighbours)
+    eo = 20 + 4 * (T + 1)          # TMAP: entries
+    co = eo + 12 * E               # cut records
+    po = co + 12 * C               # planes
+    bo = po + 16 * P               # neighbour begin
+    no = bo + 4 * (R + 1)          # neighbours
+    rec = lambda i: 52 + 60 * i    # RECV: receiver record i
+    cases = [("undamaged (kind %d, R %d, T %d)" % (kind, R, T), good, False, None)]
+
+    def add(what, data, want, needle, common):
+        if not (kind_only and common):
+            cases.append((what, data, want, needle))
+
+    def bad(what, tag, fn, needle=None, common=True):
+        """Section tag edited by fn, every checksum recomputed: refused, radz.py naming needle."""
+        add(what, edited(good, tag, fn), True, needle or "section " + tag, common)
+
+    def kb(what, tag, fn, needle=None):  # a case of this file's kind
+        bad(what, tag, fn, needle, common=False)
+
+    def put(fmt, at, *v):
+        return lambda b: struct.pack_into(fmt, b, at, *v)
+
+    def rehashed(fn):
+        return lambda b: (fn(b), fnv_rehash(b)) and None
+
+    # Version and FPRT.
+    b = bytearray(good)
+    b[8:12] = struct.pack("<I", 2)
+    add("version 2 (version field patched)", bytes(b), True, "version 2", False)
+    b[8:12] = struct.pack("<I", 4)
+    add("version 4", bytes(b), True, "version 4", True)
+    bad("FPRT of version 2's 104 bytes, rehashed", "FPRT", rehashed(lambda b: b.__delitem__(slice(104, None))))
+    bad("FPRT gather rays changed, hash not", "FPRT", put("<I", 100, 12345), "settings hash")
+    bad("FPRT cells per diagonal NaN, rehashed", "FPRT", rehashed(put("<f", 92, math.nan)), "non-finite")
+    add("RECV missing", build([s for s in sections(good) if s[0] != "RECV"]), True, "section RECV", True)
+    add("GATH missing", build([s for s in sections(good) if s[0] != "GATH"]), True, "section GATH", True)
+    # RECV.
+    bad("RECV kind 2", "RECV", put("<I", 0, 2))
+    bad("RECV R = 2^24 + 1", "RECV", put("<I", 4, (1 << 24) + 1))
+    if kind == 0:
+        kb("RECV kind 0 with R = n + 1", "RECV", put("<I", 4, n + 1))
+        kb("RECV kind 0 with M = 1", "RECV", put("<I", 8, 1))
+        kb("RECV kind 0 with rays = 16", "RECV", put("<I", 12, 16))
+        kb("RECV kind 0 with bounces = 1", "RECV", put("<I", 16, 1))
+        kb("RECV kind 0, receiver 1 names patch 0", "RECV", put("<I", rec(1) + 40, 0))
+        kb("RECV kind 0 made kind 1 (M 1, rays 16, bounces 1)", "RECV", put("<5I", 0, 1, R, 1, 16, 1), "needs")
+    else:
+        kb("RECV kind 1 with M = 0", "RECV", put("<I", 8, 0))
+        kb("RECV kind 1 with rays = 65536", "RECV", put("<I", 12, 65536))
+        kb("RECV kind 1 with bounces = 17", "RECV", put("<I", 16, 17))
+        kb("RECV kind 1 with R = n != receivers (size)", "RECV", put("<I", 4, n), "needs")
+        kb("RECV kind 1, receiver 0 names patch n", "RECV", put("<I", rec(0) + 40, n))
+        kb("RECV a sample point NaN", "RECV", put("<f", rec(R) + 24 * (R // 2), math.nan))
+        kb("RECV a sample normal (0, 0, 0)", "RECV", put("<3f", rec(R) + 24 * (R // 2) + 12, 0, 0, 0))
+        kb("RECV one sample point short", "RECV", lambda b: b.__delitem__(slice(len(b) - 24, None)), "needs")
+    bad("RECV cos_max 1.5", "RECV", put("<f", 20, 1.5))
+    bad("RECV cell 0", "RECV", put("<f", 36, 0.0))
+    bad("RECV dims 65536^3 (2^48 voxels)", "RECV", put("<3I", 40, 65536, 65536, 65536))
+    bad("RECV receiver 0 normal (0, 2, 0)", "RECV", put("<3f", rec(0) + 12, 0, 2, 0))
+    bad("RECV receiver 0 albedo 1.5", "RECV", put("<f", rec(0) + 24, 1.5))
+    bad("RECV receiver 0 emitter -1", "RECV", put("<f", rec(0) + 44, -1.0))
+    bad("RECV receiver 0 sky 1.5", "RECV", put("<f", rec(0) + 56, 1.5))
+    bad("RECV last receiver's voxel = the grid's count", "RECV", put("<I", rec(R - 1) + 36, r.recv_cells))
+    last = max(i for i in range(R) if r.recv_voxel[i] > 0)
+    bad("RECV voxels decreasing (receiver %d's to 0)" % last, "RECV", put("<I", rec(last) + 36, 0))
+    # TMAP.
+    bad("TMAP entry receiver = R (out of range)", "TMAP", put("<I", eo + 4, R))
+    bad("TMAP entry voxel = the grid's count", "TMAP", put("<I", eo, r.recv_cells))
+    bad("TMAP entry cut = C (out of range)", "TMAP", put("<I", eo + 8, C))
+    multi = [t for t in range(T) if r.tmap_begin[t + 1] - r.tmap_begin[t] >= 2
+             and r.tmap_entries[r.tmap_begin[t + 1] - 1][0] > r.tmap_entries[r.tmap_begin[t]][0]]
+    if multi:  # the triangle's first entry becomes a copy of its last (a larger voxel)
+        t = multi[0]
+        e, e2 = eo + 12 * r.tmap_begin[t], eo + 12 * (r.tmap_begin[t + 1] - 1)
+        bad("TMAP triangle %d's entries not sorted by voxel" % t, "TMAP",
+            lambda b: b.__setitem__(slice(e, e + 12), bytes(b[e2:e2 + 12])))
+    bad("TMAP begin[T] != E", "TMAP", put("<I", 20 + 4 * T, E - 1))
+    td = next((t for t in range(T - 1) if r.tmap_begin[t + 2] < E), None)
+    if td is not None:
+        bad("TMAP begin decreasing (begin[%d] > begin[%d])" % (td + 1, td + 2), "TMAP",
+            put("<I", 20 + 4 * (td + 1), r.tmap_begin[td + 2] + 1), "bad entry range")
+    bad("TMAP one entry more in its count (size)", "TMAP", put("<I", 4, E + 1), "need")
+    if C:
+        bad("TMAP cut record count 33", "TMAP", put("<I", co + 4, 33))
+        c0 = r.tmap_cuts[0]
+        if c0[1] < 32:
+            bad("TMAP cut record side bit at its count", "TMAP", put("<I", co + 8, c0[2] | 1 << c0[1]))
+        bad("TMAP cut record planes beyond P", "TMAP", put("<I", co, P - c0[1] + 1))
+        bad("TMAP cut plane normal (0, 0, 0.5)", "TMAP", put("<3f", po, 0, 0, 0.5))
+    i0 = next(i for i in range(R) if r.nb_begin[i + 1] - r.nb_begin[i] >= 2)
+    q0 = r.nb_begin[i0]
+    bad("TMAP receiver %d its own neighbour" % i0, "TMAP", put("<I", no + 4 * q0, i0))
+    bad("TMAP receiver %d's neighbours not increasing" % i0, "TMAP",
+        put("<2I", no + 4 * q0, r.neighbours[q0 + 1], r.neighbours[q0]))
+    bad("TMAP a neighbour = R", "TMAP", put("<I", no + 4 * (N - 1), R))
+    # GATH.
+    if kind == 0:
+        kb("GATH of kind 0 with nnz 1", "GATH", put("<I", 0, 1))
+        kb("GATH of kind 0 with width 2", "GATH", put("<I", 4, 2))
+        kb("GATH of kind 0 with 4 bytes more", "GATH", lambda b: bytes(b) + bytes(4))
+    else:
+        nnz, w = r.gather_entries, r.gather_width
+        ro = 8 + 4 * (R + 1)
+        ko = ro + w * nnz
+        fmt = "H" if w == 2 else "I"
+        g0 = next(i for i in range(R) if r.gather_begin[i + 1] - r.gather_begin[i] >= 2)
+        q = r.gather_begin[g0]
+        kb("GATH a count of 0", "GATH", put("<H", ko + 2 * q, 0))
+        kb("GATH row %d unsorted (two receivers swapped)" % g0, "GATH",
+           put("<2" + fmt, ro + w * q, r.gather_receiver[q + 1], r.gather_receiver[q]))
+        kb("GATH a receiver = R", "GATH", put("<" + fmt, ro + w * (nnz - 1), R))
+        kb("GATH row %d counts more rays than cast" % g0, "GATH", put("<H", ko + 2 * q, r.gather_rays))
+        kb("GATH width 4 for R <= 65536", "GATH", put("<I", 4, 4))
+        kb("GATH nnz 0 (size)", "GATH", put("<I", 0, 0), "need")
+        kb("GATH begin[R] != nnz", "GATH", put("<I", 8 + 4 * R, nnz - 1))
+        kb("GATH of a kind-1 file empty (nnz = width = 0)", "GATH", lambda b: bytes(8))
+    # What the format allows: both readers accept. A TMAP with one triangle more (T + 1, an empty
+    # one) is not a reader error: only a renderer checks T against its scene's triangle count.
+    def one_more_triangle(b):
+        struct.pack_into("<I", b, 0, T + 1)
+        return bytes(b[:20 + 4 * (T + 1)]) + struct.pack("<I", E) + bytes(b[20 + 4 * (T + 1):])
+    tplus = edited(good, "TMAP", one_more_triangle)
+    add("TMAP T + 1 (an empty triangle): no reader error", tplus, False, None, True)
+    add("an unknown section XTRA", build(sections(good) + [["XTRA", b"not read"]]), False, None, True)
+    add("sections in reverse table order", build(sections(good)[::-1]), False, None, True)
+    with tempfile.TemporaryDirectory() as tmp:
+        ok = judge(binary, cases, tmp)
+        if not kind_only:
+            # Both lookups on the T + 1 copy: its new triangle has no entry (count 0), the others as before.
+            f, qf, wf = os.path.join(tmp, "t1.radz"), os.path.join(tmp, "q.bin"), os.path.join(tmp, "w.bin")
+            open(f, "wb").write(tplus)
+            t0 = next(t for t in range(T) if r.tmap_begin[t + 1] > r.tmap_begin[t])
+            c = r.recv_center[r.tmap_entries[r.tmap_begin[t0]][1]]
+            nrm = r.recv_normal[r.tmap_entries[r.tmap_begin[t0]][1]]
+            open(qf, "wb").write(struct.pack("<I6f", T, *c, *nrm) + struct.pack("<I6f", t0, *c, *nrm))
+            subprocess.run([binary, "lookup", f, qf, wf], check=True)
+            cpp = open(wf, "rb").read()
+            py = radz.lookup_records(radz.read(f), radz.read_queries(qf))
+            good_t = cpp == py and struct.unpack_from("<I", cpp, 0)[0] == 0 and struct.unpack_from("<I", cpp, 68)[0] >= 1
+            ok &= good_t
+            print("%s lookup on the T + 1 copy: triangle %d (new, no entry) count %d, triangle %d count %d, C++ and radz.py %s"
+                  % ("ok  " if good_t else "FAIL", T, struct.unpack_from("<I", cpp, 0)[0], t0,
+                     struct.unpack_from("<I", cpp, 68)[0], "byte-identical" if cpp == py else "DIFFER"))
+    return ok
+
+
+def lookup_records(data):
+    out = []
+    for k in range(len(data) // 68):
+        v = struct.unpack_from("<I" + "If" * 8, data, 68 * k)
+        out.append((v[0], v[1:1 + 2 * v[0]:2], v[2:2 + 2 * v[0]:2]))
+    return out
+
+
+def compare_lookup(path, queries, cpp_raw, py_raw, label):
+    """Both lookups' W records for the same queries: counts, receivers (in order), weights."""
+    cpp, py = lookup_records(cpp_raw), lookup_records(py_raw)
+    bad_count = sum(a[0] != b[0] for a, b in zip(cpp, py))
+    bad_recv = sum(a[0] == b[0] and a[1] != b[1] for a, b in zip(cpp, py))
+    same_set = sum(a[0] == b[0] and a[1] != b[1] and sorted(a[1]) == sorted(b[1]) for a, b in zip(cpp, py))
+    dw = max([abs(x - y) for a, b in zip(cpp, py) if a[1] == b[1] for x, y in zip(a[2], b[2])] + [0.0])
+    exact = sum(cpp_raw[68 * k:68 * k + 68] == py_raw[68 * k:68 * k + 68] for k in range(len(queries)))
+    hist = [0] * 9
+    for a in py:
+        hist[a[0]] += 1
+    ok = len(cpp) == len(py) == len(queries) and bad_count == 0 and bad_recv == 0 and dw <= 1e-5
+    print("%s radz.py lookup on %s, %d %s: count differs %d, receivers differ %d (same set %d), max |dw| %.2e, "
+          "byte-identical %d / %d; receivers per query 0..8: %s"
+          % ("ok  " if ok else "FAIL", os.path.basename(path), len(queries), label, bad_count, bad_recv, same_set, dw,
+             exact, len(queries), " ".join(str(h) for h in hist)))
+    return ok
+
+
+def check_lookup(binary, path, scene, seed):
+    r = radz.read(path)
+    rng = random.Random(int(seed))
+    sets = []
+    with tempfile.TemporaryDirectory() as tmp:
+        qfile, wfile = os.path.join(tmp, "q.bin"), os.path.join(tmp, "w.bin")
+        subprocess.run([binary, "points", scene, "2000", qfile], check=True, capture_output=True)
+        points = open(qfile, "rb").read()
+        sets.append(("points of `radiosity points`", points))
+        # The same points moved by up to half a receiver cell along each axis (triangle and normal
+        # kept): the neighbours' plane-distance and orientation tests, corners near cell faces.
+        recs = []
+        for k in range(600):
+            t, *pn = struct.unpack_from("<I6f", points, 28 * (k % (len(points) // 28)))
+            p = [pn[a] + rng.uniform(-0.5, 0.5) * r.recv_cell for a in range(3)]
+            recs.append(struct.pack("<I6f", t, *p, *pn[3:]))
+        sets.append(("points moved by up to half a cell", b"".join(recs)))
+        # Off-surface queries: any triangle, a point anywhere around the receivers' grid (30% beyond
+        # it on every side), any unit normal: the nearest-voxel fallback, the clamp, corners outside.
+        lo = [r.recv_origin[a] for a in range(3)]
+        hi = [r.recv_origin[a] + r.recv_cell * r.recv_dims[a] for a in range(3)]
+        recs = []
+        for _ in range(500):
+            p = [rng.uniform(lo[a] - 0.3 * (hi[a] - lo[a]), hi[a] + 0.3 * (hi[a] - lo[a])) for a in range(3)]
+            v = [rng.gauss(0, 1) for _ in range(3)]
+            ln = math.sqrt(sum(x * x for x in v)) or 1.0
+            recs.append(struct.pack("<I6f", rng.randrange(r.triangles), *p, *[x / ln for x in v]))
+        # And points far outside (RADZ.md clamps c, b and f so that a float-to-integer conversion
+        # never overflows), up to the largest float32.
+        for big in (2.6e8, 3e9, 1e30, 3.4e38):
+            for sgn in (1, -1):
+                for axis in range(3):
+                    p = [0.0, 0.0, 0.0]
+                    p[axis] = sgn * big
+                    recs.append(struct.pack("<I6f", rng.randrange(r.triangles), *p, 0.0, 1.0, 0.0))
+            recs.append(struct.pack("<I6f", rng.randrange(r.triangles), big, -big, big, 0.0, 0.0, 1.0))
+        sets.append(("random off-surface and far queries", b"".join(recs)))
+        # One run of each lookup over all the queries.
+        open(qfile, "wb").write(b"".join(q for _, q in sets))
+        subprocess.run([binary, "lookup", path, qfile, wfile], check=True)
+        cpp_raw = open(wfile, "rb").read()
+        queries = radz.read_queries(qfile)
+        py_raw = radz.lookup_records(r, queries, qfile)
+    ok, at = True, 0
+    for label, q in sets:
+        k = len(q) // 28
+        ok &= compare_lookup(path, queries[at:at + k], cpp_raw[68 * at:68 * (at + k)], py_raw[68 * at:68 * (at + k)], label)
+        at += k
+    ok &= len(cpp_raw) == 68 * at
+    return ok
+
+
+def check_receiver_light(path, seed):
+    """RADZ.md "The receivers' light, per frame": numpy and plain agree, and kind 0 is its formula."""
+    r = radz.read(path)
+    rng = random.Random(int(seed) + 7)
+    y = [tuple(rng.uniform(0, 2) for _ in range(3)) for _ in range(r.n)]
+    d = [tuple(rng.uniform(0, 5) for _ in range(3)) for _ in range(r.receivers)]
+    sky = (0.3, 0.5, 0.7)
+    keep = radz.np
+    modes = ([("numpy", keep)] if keep is not None else []) + [("plain", None)]
+    results = []
+    for mode, np in modes:
+        radz.np = np
+        results.append((mode, r.receiver_light(y, d if r.recv_kind == 1 else None, sky)))
+    radz.np = keep
+    ok, worst = True, 0.0
+    base = results[-1][1]
+    for mode, E in results:
+        for a, b in zip(E, base):
+            for c in range(3):
+                worst = max(worst, abs(a[c] - b[c]) / max(1e-30, abs(b[c])))
+    ok &= worst <= 1e-12 and len(base) == r.receivers
+    if r.recv_kind == 0:  # E_r = emitter_r + pi L_sky sky_r + y_r
+        for i in range(r.receivers):
+            for c in range(3):
+                want = r.recv_emitter[i][c] + math.pi * sky[c] * r.recv_sky[i] + y[i][c]
+                ok &= abs(base[i][c] - want) <= 1e-12 * max(1.0, abs(want))
+    mean = [sum(e[c] for e in base) / len(base) for c in range(3)]
+    print("%s radz.py receivers' light on %s (kind %d, %d receivers, %d gather bounces): %s; mean E %.4g %.4g %.4g"
+          % ("ok  " if ok else "FAIL", os.path.basename(path), r.recv_kind, r.receivers, r.gather_bounces,
+             " and ".join(m for m, _ in results) + (" agree to %.1e" % worst if len(results) > 1 else " only"), *mean))
+    return ok
+
+
+def obj_polygons(path):
+    """[(vertex keys of one face, material)] and the materials' Kd, Ke of a plain OBJ + MTL (no
+    textures: their albedo would be the texture's mean); None if the scene is not that simple."""
+    verts, faces, mat, mtls = [], [], None, []
+    key = lambda v: tuple(round(c, 4) for c in v)
+    for line in open(path):
+        w = line.split("#")[0].split()
+        if not w:
+            continue
+        if w[0] == "v":
+            verts.append(tuple(float(x) for x in w[1:4]))
+        elif w[0] == "usemtl":
+            mat = w[1]
+        elif w[0] == "mtllib":
+            mtls.append(os.path.join(os.path.dirname(path), w[1]))
+        elif w[0] == "f":
+            idx = [int(x.split("/")[0]) for x in w[1:]]
+            faces.append(({key(verts[i - 1 if i > 0 else len(verts) + i]) for i in idx}, mat))
+    mats, cur = {}, None
+    for m in mtls:
+        for line in open(m):
+            w = line.split("#")[0].split()
+            if not w:
+                continue
+            if w[0] == "newmtl":
+                cur = mats.setdefault(w[1], {"Kd": (0.0, 0.0, 0.0), "Ke": (0.0, 0.0, 0.0)})
+            elif w[0] in ("Kd", "Ke") and cur is not None:
+                cur[w[0]] = tuple(float(x) for x in w[1:4])
+            elif w[0].startswith("map_"):
+                return None
+    return faces, mats, key
+
+
+def check_bake(binary, path, scene):
+    """End to end, without lights (so d = 0): `radiosity render --bake` writes per triangle corner
+    emission + albedo / pi x (transfer of E at the corner); radz.py computes E from its own S x
+    (x = EMIT + pi L_sky SKYV), its receivers' light and its lookup, for no sky and a sky."""
+    parsed = obj_polygons(scene)
+    if parsed is None:
+        print("ok   bake of %s skipped: textured materials" % os.path.basename(scene))
+        return True
+    faces, mats, key = parsed
+    r = radz.read(path)
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
-        for what, data in [("undamaged", good)] + list(copies.items()):
-            f = os.path.join(tmp, "copy.radz")
-            open(f, "wb").write(data)
-            c_ref, c_msg = refused_by_cpp(binary, f)
-            p_ref, p_msg = refused_by_py(f)
-            want = what != "undamaged"
-            good_case = c_ref == want and p_ref == want
-            ok &= good_case
-            print("%s %-34s C++ %-8s radz.py %-8s | %s" % ("ok  " if good_case else "FAIL", what,
-                  "refuses" if c_ref else "accepts", "refuses" if p_ref else "accepts", p_msg if p_ref else c_msg))
+        for sky in ((0.0, 0.0, 0.0), (0.2, 0.3, 0.5)):
+            glb = os.path.join(tmp, "bake.glb")
+            subprocess.run([binary, "render", scene, path, os.path.join(tmp, "out.png"), "--size", "16x16",
+                            "--sky", "%g,%g,%g" % sky, "--bake", glb], check=True, capture_output=True)
+            d = open(glb, "rb").read()
+            jl = struct.unpack_from("<I", d, 12)[0]
+            j = json.loads(d[20:20 + jl])
+            binary_chunk = 20 + jl + 8
+
+            def accessor(i):
+                a = j["accessors"][i]
+                bv = j["bufferViews"][a["bufferView"]]
+                off = binary_chunk + bv.get("byteOffset", 0) + a.get("byteOffset", 0)
+                return [struct.unpack_from("<3f", d, off + 12 * k) for k in range(a["count"])]
+            prim = j["meshes"][0]["primitives"][0]["attributes"]
+            pos, col = accessor(prim["POSITION"]), accessor(prim["COLOR_0"])
+            x = [tuple(r.emit[i][c] + math.pi * sky[c] * r.sky[i] for c in range(3)) for i in range(r.n)]
+            E = r.receiver_light(r.multiply(x), None, sky)
+            worst, bad_tri = 0.0, 0
+            scale = max(max(c) for c in col) or 1.0
+            by_vertex = {}
+            for ks, m in faces:
+                for v in ks:
+                    by_vertex.setdefault(v, []).append((ks, m))
+            for t in range(len(pos) // 3):
+                tri = pos[3 * t:3 * t + 3]
+                keys = {key(v) for v in tri}
+                ms = {m for ks, m in by_vertex.get(key(tri[0]), []) if keys <= ks}
+                if len(ms) != 1:
+                    bad_tri += 1
+                    continue
+                m = mats[ms.pop()]
+                e1 = [tri[1][a] - tri[0][a] for a in range(3)]
+                e2 = [tri[2][a] - tri[0][a] for a in range(3)]
+                nrm = (e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0])
+                ln = math.sqrt(sum(v * v for v in nrm))
+                for k in range(3):
+                    T = r.transfer_value(E, t, tri[k], tuple(v / ln for v in nrm))
+                    for c in range(3):
+                        want = m["Ke"][c] + m["Kd"][c] / math.pi * T[c]
+                        worst = max(worst, abs(want - col[3 * t + k][c]) / max(abs(col[3 * t + k][c]), 1e-3 * scale))
+            good = worst <= 1e-4 and bad_tri == 0 and len(pos) == 3 * r.triangles
+            ok &= good
+            print("%s radz.py receivers' light + lookup vs `radiosity render --bake` on %s (kind %d, sky %g %g %g): "
+                  "%d corners, max relative difference %.2e%s" % ("ok  " if good else "FAIL", os.path.basename(path),
+                  r.recv_kind, *sky, len(pos), worst, "" if not bad_tri else ", %d triangles without a face" % bad_tri))
     return ok
 
 
@@ -133,6 +577,13 @@ if __name__ == "__main__":
         ok = check_scene_hash(a[1], a[2], a[3:])
     elif a[0] == "--damage":
         ok = check_damage(a[1], a[2])
+    elif a[0] == "--damage-transfer":
+        ok = check_damage_transfer(a[1], a[2], kind_only=len(a) > 3 and a[3] == "kind-only")
+    elif a[0] == "--bake":
+        ok = check_bake(a[1], a[2], a[3])
     else:
         ok = check_multiply(a[0], a[1], a[2])
+        if len(a) > 3:
+            ok &= check_lookup(a[0], a[1], a[3], a[2])
+            ok &= check_receiver_light(a[1], a[2])
     sys.exit(0 if ok else 1)
