@@ -145,6 +145,8 @@ std::vector<float> numbers(const std::string& text, size_t count, const std::str
 // --counts A,B,C: whole patch counts in [4, 20000], or `fallback` without the option.
 std::vector<uint32_t> patch_counts(const Args& args, std::vector<uint32_t> fallback);
 RenderSettings render_settings(const Args& args, const std::vector<std::string>& lights);
+// Throws Error for an option `method` does not read (naming the methods that do).
+void check_method_options(const Args& args, const std::string& method);
 PrecomputeSettings precompute_settings(const Args& args);
 // One --light value: point:..., spot:... or directional:... (README).
 Light parse_light(const std::string& spec);

@@ -889,8 +889,29 @@ const char* kernel_name(Kernel k) {
   return "?";
 }
 
+uint64_t CompressedTransport::key() const {
+  // FNV-1a 64 over the sizes, the scale, and 64 blocks and outliers spread over the arrays: two
+  // matrices of one key are the same matrix but by a coincidence no frame loop produces.
+  uint64_t h = 0xcbf29ce484222325ull;
+  auto add = [&](const void* p, size_t bytes) {
+    for (size_t k = 0; k < bytes; ++k) h = (h ^ static_cast<const uint8_t*>(p)[k]) * 0x100000001b3ull;
+  };
+  add(&n, 4), add(&padded, 4), add(max, sizeof max), add(shift, sizeof shift);
+  const size_t nb = blocks.size(), no = outlier_value.size();
+  add(&nb, sizeof nb), add(&no, sizeof no);
+  for (size_t k = 0; k < 64 && nb; ++k) add(&blocks[k * nb / 64], 8);
+  for (size_t k = 0; k < 64 && no; ++k) add(&outlier_value[k * no / 64], 12);
+  return h;
+}
+
+bool kernel_available(Kernel k) {
+  const Kernel best = best_kernel();
+  return k == Kernel::kAuto || k == Kernel::kPortable || k == best || (k == Kernel::kAvx2 && best == Kernel::kAvx512);
+}
+
 ProductTables product_tables(const CompressedTransport& cm) {
   ProductTables t;
+  t.matrix = cm.key();
   t.lut.resize(3 * 256);
   for (int c = 0; c < 3; ++c)
     for (int v = 0; v < 256; ++v) t.lut[256 * c + v] = cm.decode(c, uint8_t(v));
@@ -909,8 +930,14 @@ void multiply(const CompressedTransport& cm, const ProductTables& pt, std::span<
   const uint32_t n = cm.n, nb = cm.padded / 4;
   assert(x.size() == n && y.size() == n);
   static const Kernel best = best_kernel();
+  // Checked in every build: a kernel this CPU lacks would end in SIGILL, tables of another matrix
+  // in a wrong image.
+  if (!kernel_available(kernel))
+    throw Error(std::string("the ") + kernel_name(kernel) + " product kernel needs instructions this CPU lacks (best: " + kernel_name(best) + ")");
+  if (pt.matrix != cm.key() || pt.lut.size() != 3 * 256 || pt.palette.size() != kTableFloats)
+    throw Error("multiply: the product tables were built for another compressed matrix (product_tables)");
+  if (x.size() != n || y.size() != n) throw Error("multiply: the vectors do not have the matrix's " + std::to_string(n) + " entries");
   if (kernel == Kernel::kAuto) kernel = best;
-  assert(kernel == Kernel::kPortable || (kernel == Kernel::kAvx2 && best != Kernel::kPortable) || kernel == best);
   // x in texture order, times the column factors, interleaved by block column: xi[12 bx + 4 c + k]
   // is channel c of column 4 bx + k, so one block column's x is 48 contiguous bytes behind one
   // pointer (padding columns are 0).
@@ -919,7 +946,6 @@ void multiply(const CompressedTransport& cm, const ProductTables& pt, std::span<
     const glm::vec3 v = x[cm.perm[b]] * cm.column_scale[cm.perm[b]];
     for (int c = 0; c < 3; ++c) xi[12 * (b / 4) + 4 * c + b % 4] = v[c];
   }
-  assert(pt.lut.size() == 3 * 256 && pt.palette.size() == kTableFloats);
   const float* const xp = xi.data();
   // Block rows kRows at a time (the AVX-512 kernel shares x's loads between them); in the last group
   // a missing row repeats the last block row (computed and stored again, with the same values).

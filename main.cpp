@@ -239,8 +239,8 @@ int cmd_export_dds(const Args& args) {
 // ---- rendering ----
 
 
-// The camera: the scene's first, else --camera, else the bounds seen from +z (the Cornell boxes'
-// open side) so that they fill the vertical field of view.
+// The camera: --camera when given, else the scene's first (glTF), else the bounds seen from +z (the
+// Cornell boxes' open side) so that they fill the vertical field of view.
 Camera choose_camera(const Scene& scene, const RenderSettings& r) {
   if (r.has_camera) return r.camera;
   if (!scene.cameras.empty()) return scene.cameras[0];
@@ -489,6 +489,7 @@ int cmd_oneshot(int argc, char** argv) {
   if (args.positional.size() != 2) throw Error("usage: radiosity SCENE OUT.(png|exr) [options] (see --help)");
   check_image_path(args.positional[1]);  // fail on a bad output name before any work
   const RenderSettings r = render_settings(args, lights);
+  check_method_options(args, r.method);
   const PrecomputeSettings ps = precompute_settings(args);
   Stats stats;
   auto t0 = Clock::now();
@@ -497,14 +498,14 @@ int cmd_oneshot(int argc, char** argv) {
   if (!r.quiet) print_warnings(scene);
   if (r.method == "pathtrace") return render_pathtrace(scene, r, args.positional[1], stats);
   if (r.method == "lpv" || r.method == "vpl") {
-    // Per-frame methods: nothing precomputed, no patches to bake or store.
-    for (const char* o : {"radz", "bake", "matvec"})
-      if (args.has(o)) throw Error(std::string("--") + o + " does not apply to --method " + r.method);
+    // Per-frame methods: nothing precomputed, no patches to bake or store (check_method_options).
     return r.method == "lpv" ? render_lpv_method(scene, r, args.positional[1], stats) : render_vpl_method(scene, r, args.positional[1], stats);
   }
   if (r.method == "dense" || r.method == "classic") {
-    if (args.has("radz")) throw Error("--radz holds the compressed matrix; --method " + r.method + " computes its own");
     if (r.method == "classic" && !args.has("bounces")) throw Error("--method classic needs --bounces K");
+    // Classic radiosity is K Jacobi bounces of the float F: it has no exact solve for inf to mean.
+    if (r.method == "classic" && ps.to.bounces == 0)
+      throw Error("--method classic takes a finite --bounces K (K Jacobi bounces after the direct light); inf is the precomputed methods' exact solve");
     // The uncompressed baselines: the same patches, form factors and direct light, the indirect
     // light from the float S (dense) or from K Jacobi bounces with the float F (classic).
     Precomputed d;
@@ -546,7 +547,9 @@ int cmd_oneshot(int argc, char** argv) {
   if (!radz.empty() && std::filesystem::exists(radz)) {
     d = read_radz(radz);
     // Reuse only what this scene and these settings would have produced; never a silent wrong image.
-    const Fingerprint want = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, ps.tr, d.transport.outliers_per_row);
+    // Every setting comes from the command line, the outliers per row too: their rule applied to
+    // the file's patch count (the one count that follows from the scene, not from a setting).
+    const Fingerprint want = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, ps.tr, ps.co.outliers_for(uint32_t(d.patches.size())));
     if (d.fingerprint.scene != want.scene)
       throw Error(radz, 0, "was precomputed for another scene (fingerprint mismatch); delete it or choose another --radz");
     if (d.fingerprint.settings != want.settings)
@@ -565,11 +568,13 @@ int cmd_render(int argc, char** argv) {
   if (args.positional.size() != 3) throw Error("render needs SCENE FILE.radz OUT.(png|exr)");
   check_image_path(args.positional[2]);
   const RenderSettings r = render_settings(args, lights);
+  if (r.method != "radiosity" && r.method != "pathtrace")
+    throw Error("render lights the scene from FILE.radz; --method " + r.method + " needs the one-shot form");
+  check_method_options(args, r.method);
   Stats stats;
   const Scene scene = load_scene(args.positional[0]);
   if (!r.quiet) print_warnings(scene);
   if (r.method == "pathtrace") return render_pathtrace(scene, r, args.positional[2], stats);
-  if (r.method != "radiosity") throw Error("render lights the scene from FILE.radz; --method " + r.method + " needs the one-shot form");
   const Precomputed d = read_radz(args.positional[1]);
   if (d.fingerprint.scene != scene.source_hash)
     throw Error(args.positional[1], 0, "was precomputed for another scene (fingerprint mismatch)");

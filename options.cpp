@@ -258,8 +258,34 @@ std::vector<std::string> take_lights(int& argc, char** argv) {
   return lights;
 }
 
+void check_method_options(const Args& args, const std::string& method) {
+  // Which methods read each option that not every method reads (as pbrt-v4's ParameterDictionary::
+  // ReportUnused): an option the chosen method would ignore is an error naming it, never a silent
+  // no-op. Options every method reads (the scene, camera, lights, size, exposure, sky, seed, stats,
+  // quiet) are not listed.
+  const std::vector<std::string> patch_methods = {"radiosity", "dense", "classic"};
+  const std::vector<std::pair<std::string, std::vector<std::string>>> table = {
+      {"spp", {"pathtrace", "vpl"}},
+      {"lpv-grid", {"lpv"}}, {"lpv-iterations", {"lpv"}}, {"lpv-rsm", {"lpv"}}, {"lpv-occlusion", {"lpv"}}, {"emitter-samples", {"lpv"}},
+      {"vpls", {"vpl"}}, {"vpl-clamp", {"vpl"}},
+      {"gl", {"radiosity", "dense", "classic", "lpv"}},
+      {"matvec", {"radiosity", "classic"}},
+      {"radz", {"radiosity"}},
+      {"preset", {"radiosity"}}, {"shift", {"radiosity"}}, {"outliers", {"radiosity"}}, {"order", {"radiosity"}}, {"encoder", {"radiosity"}},
+      {"bake", patch_methods}, {"frames", patch_methods}, {"image", patch_methods}, {"direct", patch_methods},
+      {"bounces", patch_methods}, {"patches", patch_methods}, {"rays", patch_methods}, {"transfer", patch_methods},
+      {"gather-rays", patch_methods}, {"gather-subdivision", patch_methods}, {"gather-bounces", patch_methods}, {"gather-cells", patch_methods},
+  };
+  for (const auto& [option, methods] : table) {
+    if (!args.has(option) || std::find(methods.begin(), methods.end(), method) != methods.end()) continue;
+    std::string users;
+    for (size_t k = 0; k < methods.size(); ++k) users += (k ? (k + 1 == methods.size() ? " and " : ", ") : "") + methods[k];
+    throw Error("--" + option + " does not apply to --method " + method + " (it is an option of " + users + ")");
+  }
+}
+
 const std::vector<std::string> kRenderOptions = {"light", "camera", "fov", "size", "exposure", "gl", "matvec", "bake", "stats", "quiet",
-                                                 "method", "spp", "sky", "lpv-grid", "lpv-iterations", "lpv-rsm", "lpv-occlusion",
+                                                 "method", "spp", "seed", "sky", "lpv-grid", "lpv-iterations", "lpv-rsm", "lpv-occlusion",
                                                  "emitter-samples", "vpls", "vpl-clamp", "frames", "image", "direct"};
 const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder",
                                                      "transfer", "gather-rays", "gather-subdivision", "gather-bounces", "gather-cells"};

@@ -982,6 +982,17 @@ void cosine_rays(const Patches& patches, uint32_t i, uint32_t s, float eps, Rng&
   }
 }
 
+uint64_t FormFactors::key() const {
+  uint64_t h = 0xcbf29ce484222325ull;
+  auto add = [&](const void* p, size_t bytes) {
+    for (size_t k = 0; k < bytes; ++k) h = (h ^ static_cast<const uint8_t*>(p)[k]) * 0x100000001b3ull;
+  };
+  const size_t size = f.size();
+  add(&n, 4), add(&rays, 8), add(&rays_back, 8), add(&size, sizeof size);
+  for (size_t k = 0; k < 64 && size; ++k) add(&f[(k * size) / 64 + (k * 7919) % std::max<size_t>(1, size / 64)], 4);
+  return h;
+}
+
 FormFactors form_factors(const Patches& patches, const RayScene& rays, const FormFactorOptions& options) {
   const uint32_t n = uint32_t(patches.size());
   FormFactors out;
@@ -1297,8 +1308,9 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
   Transport out;
   out.n = n;
   out.bounces = options.bounces;
-  // Three results plus two work matrices alive at once.
-  check_memory(uint64_t(5) * nn * sizeof(float), "the transport matrices (" + std::to_string(n) + " patches)");
+  // Three results and three work matrices (A, the work matrix, the power) alive at once, beside the
+  // caller's F (already taken from the memory available).
+  check_memory(uint64_t(6) * nn * sizeof(float), "the transport matrices (" + std::to_string(n) + " patches)");
   std::vector<float> a(nn), work(nn), power(nn);
   const auto t0 = std::chrono::steady_clock::now();
   Progress progress("transport", 3, options.progress);

@@ -385,6 +385,9 @@ struct FormFactors {
   // hemisphere open to the sky, so a uniform sky of radiance L gives it irradiance pi L sky[i].
   std::vector<float> sky;
   float operator()(uint32_t i, uint32_t j) const { return f[size_t(i) * n + j]; }
+  // A hash of n, the ray counts and 64 entries spread over F: what the GL classic pass records of
+  // the F it uploaded, to upload again when given another.
+  uint64_t key() const;
 };
 
 // Estimator: cosine-weighted hemisphere shooting (Malley's method; Cohen & Wallace, "Radiosity and
@@ -745,6 +748,9 @@ struct CompressedTransport {
   }
   // Decoded value of a log code in channel c (the inverse of step 2).
   float decode(int c, uint8_t code) const;
+  // A hash of the sizes, the scale factors and a sample of the blocks and outliers: what the
+  // product tables record of their matrix.
+  uint64_t key() const;
   // Filled by compress: root-mean-square error of the BC1 texels against the log codes they encode
   // (code units), and the time of each step.
   double bc1_rmse = 0.0;
@@ -765,14 +771,17 @@ std::vector<uint32_t> reorder(const std::vector<uint8_t> codes[3], uint32_t n, c
 // naming one the CPU lacks is a precondition violation (tests ask best_kernel() first).
 enum class Kernel { kAuto, kPortable, kAvx2, kAvx512 };
 Kernel best_kernel();
+bool kernel_available(Kernel k);  // this CPU can run it
 const char* kernel_name(Kernel k);
 // What the CPU product needs of S besides its stored arrays, depending only on S: each channel's
 // log-decode table (3 x 256) and the decoded palette of every endpoint pair (red 32 x 32, green
 // 64 x 64, blue 32 x 32 entries of 4 floats). Built once per matrix and reused by every frame's
 // product; the overload without it builds it on each call. Pre (multiply): t is product_tables(c)
-// of this c.
+// of this c: multiply checks it (CompressedTransport::key) and throws Error otherwise, as it does for
+// a kernel the CPU lacks (kernel_available) and for vectors of the wrong size.
 struct ProductTables {
   std::vector<float> lut, palette;
+  uint64_t matrix = 0;  // the key of the matrix they were built for
 };
 ProductTables product_tables(const CompressedTransport& c);
 void multiply(const CompressedTransport& c, const ProductTables& t, std::span<const glm::vec3> x, std::span<glm::vec3> y,

@@ -493,7 +493,8 @@ void read_transfer(const std::string& path, uint32_t n, Entry&& entry, Section&&
           ga.fail("row " + std::to_string(i) + " names a receiver out of range or out of order, or counts 0");
         sum += r.row_count[q];
       }
-      if (sum + uint64_t(std::ceil(r.sky[i] * float(r.rays) - 0.5f)) > r.rays) ga.fail("row " + std::to_string(i) + " counts more rays than were cast");
+      if (double(sum) > double(r.rays) * (1.0 - double(r.sky[i])) + 0.5)
+        ga.fail("row " + std::to_string(i) + " counts more rays than were cast (beside its sky share)");
     }
   }
   ga.end();
@@ -664,6 +665,19 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   bc.end();
 
   read_transfer(path, n, entry, section, d.receivers);
+  // Across sections: the transfer FPRT names is the one stored, and the patches as receivers are
+  // the patches.
+  const Receivers& r = d.receivers;
+  if (f.transfer_kind != uint32_t(r.kind))
+    throw Error(path, 0, "section FPRT names transfer kind " + std::to_string(f.transfer_kind) + ", RECV holds kind " + std::to_string(uint32_t(r.kind)));
+  if (r.kind == TransferKind::kPatches) {
+    if (f.transfer_subdivision || f.transfer_cells_per_diagonal != 0.0f || f.transfer_samples || f.transfer_rays || f.transfer_emitter_rays ||
+        f.transfer_bounces)
+      throw Error(path, 0, "section FPRT has gather settings for a transfer through the patches");
+    if (r.center != p.center || r.normal != p.normal || r.albedo != p.albedo || r.voxel != p.voxel || r.emitter_irradiance != d.emitter_irradiance ||
+        r.sky != d.sky_visibility || r.grid.origin != p.grid.origin || r.grid.cell != p.grid.cell || r.grid.dims != p.grid.dims)
+      throw Error(path, 0, "section RECV of kind 0 differs from the patches (PTCH, EMIT, SKYV, GRID)");
+  }
   return d;
 }
 

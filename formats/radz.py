@@ -553,6 +553,20 @@ def read(path):
     r.blocks = bc.data
     # 6. The transfer.
     read_transfer(r, section, n)
+    # Across sections (Validation, step 6): FPRT's transfer is the one stored, and the patches as
+    # receivers are the patches, bit for bit.
+    if r.fp_transfer_kind != r.recv_kind:
+        fail("section FPRT names transfer kind %d, RECV holds kind %d" % (r.fp_transfer_kind, r.recv_kind))
+    if r.recv_kind == 0:
+        if (r.fp_gather_subdivision or r.fp_gather_cells_per_diagonal or r.fp_gather_samples or r.fp_gather_rays or r.fp_gather_emitter_rays
+                or r.fp_gather_bounces):
+            fail("section FPRT has gather settings for a transfer through the patches")
+        same = (list(map(tuple, r.recv_center)) == list(map(tuple, r.center)) and list(map(tuple, r.recv_normal)) == list(map(tuple, r.normal))
+                and list(map(tuple, r.recv_albedo)) == list(map(tuple, r.albedo)) and r.recv_voxel == r.voxel
+                and list(map(tuple, r.recv_emitter)) == list(map(tuple, r.emit)) and r.recv_sky == r.sky
+                and tuple(r.recv_origin) == tuple(r.origin) and r.recv_cell == r.cell and tuple(r.recv_dims) == tuple(r.dims))
+        if not same:
+            fail("section RECV of kind 0 differs from the patches (PTCH, EMIT, SKYV, GRID)")
     return r
 
 
@@ -714,9 +728,8 @@ def read_transfer(r, section, n):
             if c < 1:
                 ga.fail("row %d has a count of 0 (receiver %d)" % (i, s))
             prev, total = s, total + c
-        escaped = round_half_away(r.recv_sky[i] * rays)
-        if total + escaped > rays:
-            ga.fail("row %d's counts (%d) plus its escaped rays (%d) exceed its %d rays" % (i, total, escaped, rays))
+        if total > rays * (1.0 - r.recv_sky[i]) + 0.5:
+            ga.fail("row %d's counts (%d) exceed its %d rays less its sky share %g" % (i, total, rays, r.recv_sky[i]))
 
 
 def round_half_away(x):

@@ -793,14 +793,15 @@ std::vector<glm::vec3> Runtime::classic_bounces(const FormFactors& f, std::span<
   const Api& gl = context_.api();
   State& s = *s_;
   if (f.n != s.n || h1.size() != s.n) throw Error("GL classic bounces: sizes do not match the patch count");
-  if (s.uploaded_f != f.f.data()) {
+  // Uploaded again for another F (its key), not only another address: a new F may reuse one.
+  if (s.uploaded_f != f.key()) {
     for (GLuint* b : {&s.f_buffer, &s.h1_buffer, &s.ha_buffer, &s.hb_buffer})
       if (*b) gl.DeleteBuffers(1, b), *b = 0;
     s.f_buffer = make_buffer(gl, f.f.data(), f.f.size() * sizeof(float));
     s.h1_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
     s.ha_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
     s.hb_buffer = make_buffer(gl, nullptr, size_t(s.n) * sizeof(glm::vec4));
-    s.uploaded_f = f.f.data();
+    s.uploaded_f = f.key();
   }
   const std::vector<glm::vec4> h = widen(h1);
   gl.BindBuffer(GL_SHADER_STORAGE_BUFFER, s.h1_buffer);

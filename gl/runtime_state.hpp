@@ -32,7 +32,7 @@ struct Runtime::State {
   std::vector<GLuint> mask_textures;      // linear copies of the textures that masks sample (Draw::mask_texture)
   GLuint shadow_program = 0, direct_program = 0, matvec_program = 0, decode_program = 0, scene_program = 0, depth_program = 0, classic_program = 0;
   GLuint f_buffer = 0, albedo_buffer = 0, h1_buffer = 0, ha_buffer = 0, hb_buffer = 0;
-  const float* uploaded_f = nullptr;
+  uint64_t uploaded_f = 0;  // FormFactors::key of the F in f_buffer (0: none)
   GLuint cube_shadows = 0, flat_shadows = 0, shadow_depth = 0, fbo = 0;
   GLuint lights_buffer = 0, samples_buffer = 0, out_buffer = 0, x_buffer = 0, perm_buffer = 0, row_buffer = 0,
          col_buffer = 0, obegin_buffer = 0, ocol_buffer = 0, oval_buffer = 0, y_buffer = 0;

@@ -82,17 +82,19 @@ uint receiver_at(uint t, vec3 p) {
     else hi = mid;
   }
   if (lo < e && entry_voxel(lo) == v) {
+    if (entry_cut(lo) == 0xFFFFFFFFu) return entry_receiver(lo);
     uint best = lo;
     int best_score = -1;
     for (uint k = lo; k < e && entry_voxel(k) == v; ++k) {
       uint cut = entry_cut(k);
-      if (cut == 0xFFFFFFFFu) return entry_receiver(k);
-      uint first = cut_first(cut), count = cut_count(cut), sides = cut_sides(cut);
-      int score = 0;
-      for (uint q = 0u; q < count; ++q) {
-        vec4 plane = cut_plane(first + q);
-        uint side = dot(vec3(plane), p) >= plane.w ? 1u : 0u;
-        if (side == ((sides >> q) & 1u)) score += 1;
+      int score = 0;  // an entry without a cut among cut ones matches no plane (the writer makes none)
+      if (cut != 0xFFFFFFFFu) {
+        uint first = cut_first(cut), count = cut_count(cut), sides = cut_sides(cut);
+        for (uint q = 0u; q < count; ++q) {
+          vec4 plane = cut_plane(first + q);
+          uint side = dot(vec3(plane), p) >= plane.w ? 1u : 0u;
+          if (side == ((sides >> q) & 1u)) score += 1;
+        }
       }
       if (score > best_score) {
         best_score = score;

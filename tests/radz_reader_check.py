@@ -255,6 +255,11 @@ def check_damage_transfer(binary, path, kind_only=False):
     bad("FPRT cells per diagonal NaN, rehashed", "FPRT", rehashed(put("<f", 92, math.nan)), "non-finite")
     add("RECV missing", build([s for s in sections(good) if s[0] != "RECV"]), True, "section RECV", True)
     add("GATH missing", build([s for s in sections(good) if s[0] != "GATH"]), True, "section GATH", True)
+    # Across sections: FPRT's transfer kind against RECV's, the patches as receivers against PTCH.
+    bad("FPRT transfer kind %d, RECV %d (rehashed)" % (1 - kind, kind), "FPRT", rehashed(put("<I", 84, 1 - kind)), "transfer kind")
+    if kind == 0:
+        kb("FPRT gather rays 16 with kind 0 (rehashed)", "FPRT", rehashed(put("<I", 100, 16)), "gather settings")
+        kb("RECV kind 0, receiver 0's centre off its patch's", "RECV", put("<f", rec(0), r.center[0][0] + 1.0), "differs from the patches")
     # RECV.
     bad("RECV kind 2", "RECV", put("<I", 0, 2))
     bad("RECV R = 2^24 + 1", "RECV", put("<I", 4, (1 << 24) + 1))
