@@ -293,7 +293,7 @@ int cmd_compare(int argc, char** argv) {
         // The paper's transfer (the patches themselves), the same compressed S.
         dp.transport = d.transport;
         FrameRenderer frp(scene, dp, ctx.get(), rays, r.frame);
-        add("radiosity", "compressed, patch transfer", "n=" + std::to_string(n), t_ff + t_transport + t_compress + t_receivers_patches,
+        add("radiosity", "compressed (patch transfer)", "n=" + std::to_string(n), t_ff + t_transport + t_compress + t_receivers_patches,
             bytes + double(dp.receivers.bytes()), frp, frp.compressed_cpu());
       }
     }

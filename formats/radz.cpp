@@ -94,6 +94,7 @@ class In {
   template <class T> void array(std::vector<T>& v, uint64_t count) {
     if (count > (size_ - at_) / sizeof(T)) fail("shorter than its header says");
     v.resize(count);
+    if (count == 0) return;  // memcpy's pointers must be valid even for zero bytes (C11 7.24.1)
     std::memcpy(v.data(), p_ + at_, count * sizeof(T));
     at_ += count * sizeof(T);
   }
