@@ -59,6 +59,7 @@ const char* kUsage =
     "                                                    sizes and errors of the compressed transport\n"
     "  radiosity precompute SCENE OUT.radz [--patches N] [--bounces K|inf] [--seed S] [--preset paper]\n"
     "                  [--shift NATS] [--outliers K] [--order ...] [--encoder ...] [--rays R]\n"
+    "                  [--transfer gather|patches] [--gather-cells C] [--gather-rays R] [--gather-bounces K]\n"
     "                                                    the whole precompute, written as a .radz file\n"
     "  radiosity inspect FILE.radz                       header, fingerprint and section sizes\n"
     "  radiosity export-dds FILE.radz OUT.dds            the BC1 blocks as a standard DXT1 DDS texture\n"
@@ -66,7 +67,9 @@ const char* kUsage =
     "  radiosity lookup FILE.radz Q.bin W.bin            the transfer lookup at (triangle, point, normal) queries (RADZ.md)\n"
     "  radiosity points SCENE COUNT Q.bin [--seed S]     random points on the scene's triangles as lookup queries\n"
     "  radiosity bench matvec SCENE [--patches N] [--gl osmesa|egl]\n"
-    "  radiosity bench frame SCENE [--counts 1000,4000,8000] [--spp RUNS]  one relight part by part, vs memory\n"
+    "  radiosity bench frame SCENE [--counts 1000,4000,8000] [--spp RUNS] [--size WxH]  one relight and the whole frame, part by part\n"
+    "  radiosity bench transfer SCENE [--counts ...] [--light ...] [--sky R,G,B] [--spp N] [--image-spp N]\n"
+    "                                                    the energy audit: where light goes missing, against the path tracer\n"
     "  radiosity bench stability [--spp N]                 where methods fail: albedo, thin wall, patch counts\n"
     "                                                    per-frame S x: compressed CPU/GL, dense, classic\n"
     "SCENE is .obj (+.mtl), .gltf or .glb. --patches 0 (default) picks the count from the scene.\n";

@@ -1,10 +1,33 @@
 #!/usr/bin/env bash
 # Runs every benchmark quoted in RESULTS.md and keeps the raw output in results/ (about an hour on
-# 2 cores with Sponza). Usage: bash scripts/bench.sh [build/radiosity]
+# 2 cores with Sponza). Usage: bash scripts/bench.sh [build/radiosity [all|transfer]]
+# (transfer: only the runs of the transfer section, about 40 minutes).
 set -euo pipefail
 bin=${1:-build/radiosity}
+only=${2:-all}
 mkdir -p results
 run() { local name=$1; shift; echo "== $name: $*"; "$@" >"results/$name.txt" 2>&1; }
+sponza=../shared/scenes/sponza/Sponza.gltf
+# The transfer of patch light to the pixels (issue 21): the two rooms, the Cornell box and two views
+# of Sponza against the path tracer, the energy audit, and the whole frame as a user gets it.
+transfer_runs() {
+  local door=(--camera 1.9,1.2,1.6,0,1,0.6 --fov 70 --size 128x128)
+  run compare-TwoRooms-door "$bin" compare samples/TwoRooms-door.obj --out results/compare-TwoRooms-door "${door[@]}" \
+    --max-spp 4096 --counts 500,2000 --baselines 0
+  run frame-user-Original "$bin" samples/CornellBox-Original.obj /tmp/radiosity-frame.png --camera 0,1,6.8,0,1,0 --fov 19.5 \
+    --size 512x512 --frames 9 --stats results/frame-user-Original.json
+  [ -f "$sponza" ] || return 0
+  local sun=(--light directional:0.25,-1,0.12:10,10,10)
+  local arcade=(--camera -9,1.5,-3.8,9,2,-3.8 --fov 70 "${sun[@]}") up=(--camera -2,0.5,0,1,8,3 --fov 70 "${sun[@]}" --sky 1,1,1)
+  run frame-user-Sponza "$bin" "$sponza" /tmp/radiosity-frame.png "${arcade[@]}" --size 480x270 --frames 9 \
+    --stats results/frame-user-Sponza.json
+  run compare-Sponza-up "$bin" compare "$sponza" --out results/compare-Sponza-up "${up[@]}" --size 192x108 --max-spp 1024 \
+    --counts 1000,4096 --baselines 0
+  run transfer-Sponza-arcade "$bin" bench transfer "$sponza" "${arcade[@]}" --size 160x90 --counts 1000,4096 --image-spp 1024 --spp 64
+  run compare-Sponza-arcade "$bin" compare "$sponza" --out results/compare-Sponza-arcade "${arcade[@]}" --size 192x108 \
+    --max-spp 2048 --counts 1000,4096,8000 --baselines 0
+}
+if [ "$only" = transfer ]; then transfer_runs; exit 0; fi
 run patches-sphere "$bin" patches samples/CornellBox-Sphere.obj /tmp/radiosity-patches.obj
 run patches-original "$bin" patches samples/CornellBox-Original.obj /tmp/radiosity-patches.obj
 run formfactors-sphere-1000 "$bin" bench formfactors samples/CornellBox-Sphere.obj --patches 1000
@@ -25,7 +48,7 @@ run stability "$bin" bench stability
 # One relight part by part against the memory read and 8 classical bounces (issue 15).
 run frame-Original "$bin" bench frame samples/CornellBox-Original.obj --counts 1000,4000,8000,16000
 run simplify-cornell-360k "$bin" bench simplify samples/CornellBox-Original-fixed.obj --patches 1000 --subdivide 100
-sponza=../shared/scenes/sponza/Sponza.gltf
+transfer_runs
 if [ -f "$sponza" ]; then
   run patches-sponza "$bin" patches "$sponza" /tmp/radiosity-patches.obj
   run frame-Sponza "$bin" bench frame "$sponza" --counts 1000,4000,8000

@@ -52,6 +52,21 @@ expect_error bad-method "--method must be" "$bin" "$scene" "$tmp/m.png" --method
 expect_error classic-needs-bounces "needs --bounces" "$bin" "$scene" "$tmp/m.png" --method classic
 expect_error diff-sizes "differ in size" "$bin" diff "$tmp/a.png" "$tmp/pt.exr"
 expect_error stale-settings "other settings" "$bin" "$scene" "$tmp/b.png" --patches 200 --radz "$tmp/a.radz"
+# Every precompute and compression setting is checked against the stored file (issue 25): each one
+# changed in turn from a.radz's (defaults at --patches 300) is refused, never a silent reuse.
+for opt in "--outliers 0" "--shift 20" "--order none" "--encoder stb" "--preset paper" "--rays 64" "--seed 2" \
+           "--bounces 3" "--transfer patches" "--gather-rays 64" "--gather-cells 20" "--gather-bounces 2" "--gather-subdivision 1"; do
+  # shellcheck disable=SC2086
+  expect_error "stale ${opt// /=}" "other settings" "$bin" "$scene" "$tmp/b.png" "${view[@]}" --radz "$tmp/a.radz" $opt
+done
+# The same settings spelled out (5 outliers = round(300 / 64)) reuse the file.
+"$bin" "$scene" "$tmp/same.png" "${view[@]}" --radz "$tmp/a.radz" --outliers 5 --seed 1 --order similarity >"$tmp/log" 2>&1 &&
+  grep -q reusing "$tmp/log" || { echo "FAIL: the same settings spelled out were not reused"; cat "$tmp/log"; fail=1; }
+expect_error classic-inf "finite --bounces" "$bin" "$scene" "$tmp/b.png" --method classic --bounces inf
+expect_error unused-option "does not apply to --method radiosity" "$bin" "$scene" "$tmp/b.png" --lpv-grid 8
+expect_error unused-spp "does not apply to --method radiosity" "$bin" "$scene" "$tmp/b.png" --spp 4
+# render takes --seed, as its options list says.
+"$bin" render "$scene" "$tmp/a.radz" "$tmp/s1.exr" "${view[@]:0:6}" --seed 3 --quiet || { echo "FAIL: render --seed"; fail=1; }
 expect_error stale-scene "another scene" "$bin" render "$samples/CornellBox-Sphere.obj" "$tmp/a.radz" "$tmp/c.png" --quiet
 expect_error bad-light "--light" "$bin" render "$scene" "$tmp/a.radz" "$tmp/d.png" --light lamp:1,2,3
 expect_error bad-light-number "not a number" "$bin" render "$scene" "$tmp/a.radz" "$tmp/e.png" --light point:1,x,3:1,1,1
