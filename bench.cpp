@@ -122,6 +122,24 @@ int cmd_bench_precompute(const Args& args) {
     auto s2 = Clock::now();
     const Transport tr = transport(f, patches, ps.to);
     t[2] = seconds_since(s2), peak[2] = peak_memory_bytes();
+    // The exact solve's two forms side by side (TransportSolver): the LU solve the symmetric form
+    // replaces, its time, and how far the two S are apart (worst row of |S_lu - S| summed, against
+    // the row's sum; the error of S x for x = 1).
+    double t_lu = 0.0, lu_gflop = 0.0, apart = 0.0;
+    if (tr.cholesky) {
+      TransportOptions lu = ps.to;
+      lu.solver = TransportSolver::kLu;
+      auto sl = Clock::now();
+      const Transport other = transport(f, patches, lu);
+      t_lu = seconds_since(sl), lu_gflop = other.gflop;
+      const size_t n = tr.n;
+      for (int c = 0; c < 3; ++c)
+        for (size_t i = 0; i < n; ++i) {
+          double row = 0.0, diff = 0.0;
+          for (size_t j = 0; j < n; ++j) row += std::abs(other.s[c][i * n + j]), diff += std::abs(other.s[c][i * n + j] - tr.s[c][i * n + j]);
+          if (row > 0.0) apart = std::max(apart, diff / row);
+        }
+    }
     const double rays_cast = double(f.rays);
     f = FormFactors{};  // the runtime keeps only the compressed matrix
     reset_peak_memory();
@@ -131,7 +149,10 @@ int cmd_bench_precompute(const Args& args) {
     const uint32_t n = uint32_t(patches.size());
     std::printf("patches %u (budget %u): total %.1f s", n, count, t[0] + t[1] + t[2] + t[3]);
     for (int k = 0; k < 4; ++k) std::printf(" | %s %.2f s, peak %.0f MiB", stages[k], t[k], peak[k] / 1048576.0);
-    std::printf(" | %.0f rays, %.1f GFLOP, %.3f bits/element\n", rays_cast, tr.gflop, c.bits_per_element());
+    std::printf(" | %.0f rays, %.1f GFLOP (%s), %.3f bits/element", rays_cast, tr.gflop,
+                tr.cholesky ? "symmetric form, Cholesky in double" : tr.bounces == 0 ? "LU" : "bounce polynomial", c.bits_per_element());
+    if (tr.cholesky) std::printf(" | the LU solve instead: %.2f s, %.1f GFLOP, S apart by %.2e of a row", t_lu, lu_gflop, apart);
+    std::printf("\n");
     std::fflush(stdout);
     seconds.push_back(t);
     ns.push_back(n);

@@ -1056,6 +1056,7 @@ FormFactors form_factors(const Patches& patches, const RayScene& rays, const For
   out.rays = uint64_t(per_patch) * n;
   out.rays_back = back;
 
+  out.reciprocal = options.symmetrize;
   if (options.symmetrize) {
     std::vector<double> row_sum(n, 0.0);
     tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
@@ -1301,6 +1302,52 @@ double spectral_radius(uint32_t n, const float* a, int iterations) {
 
 }  // namespace
 
+namespace {
+
+// The exact S of channel c on the symmetric form (TransportSolver in radiosity.hpp), from F and the
+// caller's A = F diag(rho_c) in `a`; S goes to `s` (n x n). Peak: m^2 doubles for the factorisation.
+bool exact_symmetric(const FormFactors& f, const Patches& patches, int c, const std::vector<float>& a, std::vector<float>& s) {
+  const uint32_t n = f.n;
+  std::vector<uint32_t> lit, dark;  // P (albedo > 0) and Z, ascending
+  for (uint32_t i = 0; i < n; ++i) (patches.albedo[i][c] > 0.0f ? lit : dark).push_back(i);
+  const uint32_t m = uint32_t(lit.size());
+  std::vector<double> t(m);  // t_k = sqrt(a_k rho_k) over P
+  for (uint32_t k = 0; k < m; ++k) t[k] = std::sqrt(double(patches.area[lit[k]]) * patches.albedo[lit[k]][c]);
+  // M = I - B, B_kl = sqrt(rho_k rho_l) (a_k F_kl + a_l F_lk) / 2 / sqrt(a_k a_l): the mean of the two
+  // triangles, equal to float rounding, so M is exactly symmetric.
+  std::vector<double> mm(size_t(m) * m);
+  tbb::parallel_for(uint32_t(0), m, [&](uint32_t k) {
+    const uint32_t i = lit[k];
+    const double rho_i = patches.albedo[i][c], a_i = patches.area[i];
+    for (uint32_t l = 0; l < m; ++l) {
+      const uint32_t j = lit[l];
+      const double g = 0.5 * (a_i * f.f[size_t(i) * n + j] + double(patches.area[j]) * f.f[size_t(j) * n + i]);
+      mm[size_t(k) * m + l] = (k == l ? 1.0 : 0.0) - std::sqrt(rho_i * patches.albedo[j][c] / (a_i * patches.area[j])) * g;
+    }
+  });
+  if (!linalg::invert_spd(m, mm.data())) return false;
+  s.assign(size_t(n) * n, 0.0f);
+  // S_ij = Minv_kl t_l / t_k - delta_ij on P x P.
+  tbb::parallel_for(uint32_t(0), m, [&](uint32_t k) {
+    float* row = &s[size_t(lit[k]) * n];
+    const double* mk = &mm[size_t(k) * m];
+    for (uint32_t l = 0; l < m; ++l) row[lit[l]] = float((mk[l] - (k == l ? 1.0 : 0.0)) * t[l] / t[k]);
+  });
+  // Rows of Z: S_iP = A_iP (I - A_PP)^-1 = ((A_iP T^-1) Minv) T, row by row.
+  tbb::parallel_for(size_t(0), dark.size(), [&](size_t r) {
+    std::vector<double> x(m), y(m, 0.0);
+    for (uint32_t l = 0; l < m; ++l) x[l] = a[size_t(dark[r]) * n + lit[l]] / t[l];
+    for (uint32_t l = 0; l < m; ++l)
+      if (x[l] != 0.0)
+        for (uint32_t q = 0; q < m; ++q) y[q] += x[l] * mm[size_t(l) * m + q];
+    float* row = &s[size_t(dark[r]) * n];
+    for (uint32_t l = 0; l < m; ++l) row[lit[l]] = float(y[l] * t[l]);
+  });
+  return true;
+}
+
+}  // namespace
+
 Transport transport(const FormFactors& f, const Patches& patches, const TransportOptions& options) {
   assert(f.n == patches.size());
   const uint32_t n = f.n;
@@ -1310,8 +1357,11 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
   out.bounces = options.bounces;
   // Three results and three work matrices (A, the work matrix, the power) alive at once, beside the
   // caller's F (already taken from the memory available).
+  // (The symmetric exact solve holds A, the results and m^2 <= n^2 doubles: the same six.)
   check_memory(uint64_t(6) * nn * sizeof(float), "the transport matrices (" + std::to_string(n) + " patches)");
-  std::vector<float> a(nn), work(nn), power(nn);
+  const bool symmetric = options.bounces == 0 && (options.solver == TransportSolver::kCholesky ||
+                                                  (options.solver == TransportSolver::kAuto && f.reciprocal));
+  std::vector<float> a(nn), work(symmetric ? 0 : nn), power(symmetric ? 0 : nn);
   const auto t0 = std::chrono::steady_clock::now();
   Progress progress("transport", 3, options.progress);
   for (int c = 0; c < 3; ++c) {
@@ -1327,12 +1377,21 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
         throw Error("the transport does not converge: spectral radius of F diag(albedo) is " +
                     std::to_string(out.spectral_radius[c]) + " in channel " + "RGB"[c] +
                     " (albedo 1 in a closed scene); lower the albedo or use --bounces K");
-      // S = (I - A)^-1 A: one LU solve with A as the right-hand side (2/3 n^3 + 2 n^3 flops).
-      s = a;
-      for (size_t k = 0; k < nn; ++k) work[k] = -a[k];
-      for (uint32_t i = 0; i < n; ++i) work[size_t(i) * n + i] += 1.0f;
-      if (!linalg::solve_commuting(n, work.data(), s.data())) throw Error("the transport matrix I - A is singular");
-      out.gflop += (2.0 / 3.0 + 2.0) * double(n) * n * n * 1e-9;
+      if (symmetric) {
+        // The symmetric form (TransportSolver above): S = T^-1 (I - B)^-1 T - I on the patches P of
+        // non-zero albedo, S_iP = A_iP (I - A_PP)^-1 for the rest, columns of the rest 0.
+        if (!exact_symmetric(f, patches, c, a, s)) throw Error("the transport matrix I - A is not positive definite");
+        const double m = double(std::count_if(patches.albedo.begin(), patches.albedo.end(), [c](glm::vec3 r) { return r[c] > 0.0f; }));
+        out.gflop += (m * m * m + 2.0 * (double(n) - m) * m * m) * 1e-9;  // double-precision flops
+        out.cholesky = true;
+      } else {
+        // S = (I - A)^-1 A: one LU solve with A as the right-hand side (2/3 n^3 + 2 n^3 flops).
+        s = a;
+        for (size_t k = 0; k < nn; ++k) work[k] = -a[k];
+        for (uint32_t i = 0; i < n; ++i) work[size_t(i) * n + i] += 1.0f;
+        if (!linalg::solve_commuting(n, work.data(), s.data())) throw Error("the transport matrix I - A is singular");
+        out.gflop += (2.0 / 3.0 + 2.0) * double(n) * n * n * 1e-9;
+      }
     } else if (options.bounces == 1) {
       s.assign(nn, 0.0f);
     } else {

@@ -384,6 +384,7 @@ struct FormFactors {
   // Per patch, the fraction of its (cosine-weighted) rays that left the scene: the share of its
   // hemisphere open to the sky, so a uniform sky of radiance L gives it irradiance pi L sky[i].
   std::vector<float> sky;
+  bool reciprocal = false;  // a_i F_ij = a_j F_ji to float rounding (symmetrised): the Cholesky solve applies
   float operator()(uint32_t i, uint32_t j) const { return f[size_t(i) * n + j]; }
   // A hash of n, the ray counts and 64 entries spread over F: what the GL classic pass records of
   // the F it uploaded, to upload again when given another.
@@ -644,8 +645,19 @@ std::vector<glm::vec3> bake_corners(const Scene& scene, const Receivers& receive
 // so that indirect = S H1 and H = H1 + S H1: the identity (direct) term never goes through the
 // compressed texture.
 
+// The exact solve (bounces = inf) has two forms. Reciprocity (a_i F_ij = a_j F_ji, exact when the
+// form factors are symmetrised) makes B = T A T^-1 symmetric for T = diag(sqrt(a rho)): B_ij =
+// sqrt(rho_i rho_j) a_i F_ij / sqrt(a_i a_j). So (I - A)^-1 = T^-1 (I - B)^-1 T with I - B symmetric
+// positive definite (it is similar to I - A, whose eigenvalues are real and positive when the
+// spectral radius is below 1): a Cholesky factorisation and its inverse, n^3 flops per channel
+// against 2.67 n^3 for the LU solve with n right-hand sides. Patches of zero albedo (t_i = 0) are
+// left out of B: their columns of S are 0 and their rows S_iP = A_iP (I - A_PP)^-1 (the block form of
+// the inverse with A's columns Z zero).
+enum class TransportSolver { kAuto, kLu, kCholesky };  // kAuto: Cholesky where F is reciprocal
+
 struct TransportOptions {
   uint32_t bounces = 0;  // k as above; 0 = infinite (exact solve)
+  TransportSolver solver = TransportSolver::kAuto;  // bounces = inf only
   bool progress = false;  // progress bar on stderr, one step per channel
 };
 
@@ -655,6 +667,7 @@ struct Transport {
   std::vector<float> s[3];              // per channel, n x n row-major
   double spectral_radius[3] = {0, 0, 0};  // of A_c, estimated by power iteration
   double seconds = 0.0, gflop = 0.0;    // dense algebra time and work
+  bool cholesky = false;                // the exact solve took the symmetric form
 };
 
 // Pre: f.n == patches.size(). Throws Error when bounces = inf and some A_c has spectral radius >= 1

@@ -126,3 +126,49 @@ TEST_CASE("a closed box of albedo 1 is refused: its transport cannot converge", 
   finite.bounces = 4;  // a finite sum is always defined
   CHECK_NOTHROW(transport(s.f, s.patches, finite));
 }
+
+TEST_CASE("the exact solve on the symmetric form (Cholesky) equals the LU solve to float rounding, zero-albedo patches included",
+          "[transport]") {
+  // Reciprocity makes T A T^-1 symmetric for T = diag(sqrt(a rho)) (radiosity.hpp, TransportSolver).
+  // Every 7th patch loses its red albedo, so the red channel takes the block form for rows and
+  // columns of zero albedo; green and blue have none. Reference: the Neumann series in double
+  // precision, summed until its terms are below 1e-13.
+  Setup s = cornell(300);
+  REQUIRE(s.f.reciprocal);
+  for (size_t i = 0; i < s.patches.size(); i += 7) s.patches.albedo[i].r = 0.0f;
+  TransportOptions lu, chol;
+  lu.solver = TransportSolver::kLu;
+  chol.solver = TransportSolver::kCholesky;
+  const Transport a = transport(s.f, s.patches, lu), b = transport(s.f, s.patches, chol);
+  CHECK(!a.cholesky);
+  CHECK(b.cholesky);
+  CHECK(transport(s.f, s.patches, {}).cholesky);  // the default for symmetrised form factors
+  const uint32_t n = s.f.n;
+  for (int c = 0; c < 3; ++c) {
+    const std::vector<double> ac = coloured(s, c);
+    std::vector<double> ref(size_t(n) * n, 0.0), power = ac;
+    for (int k = 0; k < 400; ++k) {
+      double largest_term = 0.0;
+      for (size_t q = 0; q < ref.size(); ++q) ref[q] += power[q], largest_term = std::max(largest_term, std::abs(power[q]));
+      if (largest_term < 1e-13) break;
+      power = product(n, power, ac);
+    }
+    // Per row, sum_j |S_ij - ref_ij| / sum_j ref_ij: the relative error of S x for x = 1.
+    double worst_lu = 0.0, worst_chol = 0.0, largest = 0.0;
+    for (uint32_t i = 0; i < n; ++i) {
+      double row = 0.0, e_lu = 0.0, e_chol = 0.0;
+      for (uint32_t j = 0; j < n; ++j) {
+        const size_t q = size_t(i) * n + j;
+        row += ref[q], largest = std::max(largest, ref[q]);
+        e_lu += std::abs(a.s[c][q] - ref[q]), e_chol += std::abs(b.s[c][q] - ref[q]);
+      }
+      if (row > 0.0) worst_lu = std::max(worst_lu, e_lu / row), worst_chol = std::max(worst_chol, e_chol / row);
+    }
+    CAPTURE(c, largest, worst_lu, worst_chol, max_abs_difference(a.s[c], ref), max_abs_difference(b.s[c], ref));
+    CHECK(max_abs_difference(b.s[c], ref) < 1e-6 * largest);
+    CHECK(worst_chol < 1e-6);  // as the LU solve (1.2-1.7e-7 here); float Cholesky gave 5e-4
+    if (c == 0)
+      for (size_t i = 0; i < n; i += 7)
+        for (uint32_t j = 0; j < n; ++j) REQUIRE(b.s[c][size_t(j) * n + i] == 0.0f);  // zero albedo: nothing reflected from i
+  }
+}
