@@ -104,7 +104,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     std::vector<Ray> primary;
     std::vector<Hit> hit;
     std::vector<uint32_t> pixel_begin, pixel_of;  // per tile pixel: its first sample; per sample: its image pixel
-    std::vector<float> footprint;                 // per sample: its size in samples of the ss x ss grid (1 or ss)
+    std::vector<float> footprint;                 // per sample: its size in samples of the ss x ss grid (ss, 1 or 1/2)
     std::vector<Ray> edge_rays;
     std::vector<size_t> edge_at;  // where each edge ray goes in `primary`
     for (int y = y0; y < y1; ++y)
@@ -125,16 +125,31 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
           footprint.push_back(float(ss));
           continue;
         }
-        for (int j = 0; j < ss; ++j)
-          for (int i = 0; i < ss; ++i) {
-            // The centres of an ss x ss grid over the pixel: the GL pass's samples.
+        // The centres of an es x es grid over the pixel. Without options.adaptive es = ss: the GL
+        // pass's samples. Adaptive, at an emitter's edge (the pixel's or a neighbour's centre on an
+        // emissive surface): twice as fine. An emitter's rim seen at a grazing angle covering under
+        // a quarter of a pixel is otherwise missed by all four samples of a 2 x 2 grid while the
+        // path tracer's jittered samples find it, and its radiance is many times any other pixel's
+        // (on CornellBox-Sphere that was 15 points of block error). Other edges keep ss: twice as
+        // fine everywhere doubled Sponza's final image for no gain in its error.
+        bool emitter_edge = false;
+        if (options.adaptive)
+          for (int k = -1; k < 4 && !emitter_edge; ++k) {
+            const int qx = k < 0 ? x : nx[k], qy = k < 0 ? y : ny[k];
+            if (qx < bx0 || qx >= bx1 || qy < by0 || qy >= by1) continue;
+            const Hit& q = centre_hit[size_t(qy - by0) * bw + (qx - bx0)];
+            emitter_edge = q.triangle != UINT32_MAX && scene.materials[scene.triangle_material[q.triangle]].emission != glm::vec3(0.0f);
+          }
+        const int es = emitter_edge ? std::min(2 * ss, 8) : ss;  // at most 64 samples (done[] below)
+        for (int j = 0; j < es; ++j)
+          for (int i = 0; i < es; ++i) {
             edge_at.push_back(primary.size());
             primary.emplace_back();
-            make_ray(float(x) + (float(i) + 0.5f) / float(ss), float(y) + (float(j) + 0.5f) / float(ss), primary.back());
+            make_ray(float(x) + (float(i) + 0.5f) / float(es), float(y) + (float(j) + 0.5f) / float(es), primary.back());
             edge_rays.push_back(primary.back());
             hit.emplace_back();
             pixel_of.push_back(uint32_t(y * width + x));
-            footprint.push_back(1.0f);
+            footprint.push_back(float(ss) / float(es));
           }
       }
     pixel_begin.push_back(uint32_t(primary.size()));
