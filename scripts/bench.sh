@@ -8,14 +8,19 @@ only=${2:-all}
 mkdir -p results
 run() { local name=$1; shift; echo "== $name: $*"; "$@" >"results/$name.txt" 2>&1; }
 sponza=../shared/scenes/sponza/Sponza.gltf
-# The transfer of patch light to the pixels (issue 21): the two rooms, the Cornell box and two views
-# of Sponza against the path tracer, the energy audit, and the whole frame as a user gets it.
+# The transfer of patch light to the pixels (issue 21): the two rooms with a door, the speed/accuracy
+# comparison on the Cornell boxes (standard view, 128 x 128, reference 4096 spp) and two views of
+# Sponza against the path tracer, the energy audit, and the whole frame as a user gets it (--frames).
 transfer_runs() {
   local door=(--camera 1.9,1.2,1.6,0,1,0.6 --fov 70 --size 128x128)
   run compare-TwoRooms-door "$bin" compare samples/TwoRooms-door.obj --out results/compare-TwoRooms-door "${door[@]}" \
     --max-spp 4096 --counts 500,2000 --baselines 0
   run frame-user-Original "$bin" samples/CornellBox-Original.obj /tmp/radiosity-frame.png --camera 0,1,6.8,0,1,0 --fov 19.5 \
     --size 512x512 --frames 9 --stats results/frame-user-Original.json
+  for scene in Original Sphere; do
+    run "compare-$scene" "$bin" compare "samples/CornellBox-$scene.obj" --out "results/compare-$scene" \
+      --camera 0,1,6.8,0,1,0 --fov 19.5 --size 128x128 --max-spp 4096 --counts 500,1500,3000
+  done
   [ -f "$sponza" ] || return 0
   local sun=(--light directional:0.25,-1,0.12:10,10,10)
   local arcade=(--camera -9,1.5,-3.8,9,2,-3.8 --fov 70 "${sun[@]}") up=(--camera -2,0.5,0,1,8,3 --fov 70 "${sun[@]}" --sky 1,1,1)
@@ -38,11 +43,6 @@ for scene in Original Sphere; do
   run "matvec-$scene-4096" "$bin" bench matvec "samples/CornellBox-$scene.obj" --patches 4096
 done
 run matvec-Original-1500 "$bin" bench matvec samples/CornellBox-Original.obj --patches 1500
-# The speed/accuracy comparison on both scenes (standard view, 128 x 128, reference 4096 spp).
-for scene in Original Sphere; do
-  run "compare-$scene" "$bin" compare "samples/CornellBox-$scene.obj" --out "results/compare-$scene" \
-    --camera 0,1,6.8,0,1,0 --fov 19.5 --size 128x128 --max-spp 4096 --counts 500,1500,3000
-done
 run stability "$bin" bench stability
 # Real scenes: tessellation independence, and Sponza (../shared) per stage and against the path tracer.
 # One relight part by part against the memory read and 8 classical bounces (issue 15).
