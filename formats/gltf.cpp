@@ -142,14 +142,28 @@ Scene load_gltf(const std::string& path) {
   tinygltf::TinyGLTF loader;
   // Every file tinygltf reads enters the scene's SourceHash as it is read: the .gltf or .glb, then
   // the external buffers in index order, then the external images in index order (RADZ.md, FPRT).
-  SourceHash hash;
-  tinygltf::FsCallbacks fs{&tinygltf::FileExists, &tinygltf::ExpandFilePath,
+  // tinygltf looks for a URI in the glTF's folder and then in the current directory; only the first
+  // is the glTF's meaning of a relative URI (and keeps the hash independent of where the tool runs),
+  // so a path outside the glTF's folder does not exist here (RADZ.md, Scene hash).
+  struct Files {
+    SourceHash hash;
+    std::string folder;  // tinygltf's base folder with its '/', or empty: the prefix of every path it may read
+  } files;
+  if (const size_t cut = path.find_last_of("/\\"); cut != std::string::npos) {
+    files.folder = path.substr(0, cut);  // as tinygltf's GetBaseDir and JoinPath make it
+    if (!files.folder.empty() && files.folder.back() != '/') files.folder += '/';
+  }
+  tinygltf::FsCallbacks fs{[](const std::string& file, void* user) {
+                             const std::string& folder = static_cast<Files*>(user)->folder;
+                             return file.compare(0, folder.size(), folder) == 0 && tinygltf::FileExists(file, nullptr);
+                           },
+                           &tinygltf::ExpandFilePath,
                            [](std::vector<unsigned char>* out, std::string* err, const std::string& file, void* user) {
                              if (!tinygltf::ReadWholeFile(out, err, file, nullptr)) return false;
-                             static_cast<SourceHash*>(user)->add_file(*out);
+                             static_cast<Files*>(user)->hash.add_file(*out);
                              return true;
                            },
-                           &tinygltf::WriteWholeFile, &hash};
+                           &tinygltf::WriteWholeFile, &files};
   loader.SetFsCallbacks(fs);
   tinygltf::Model model;
   std::string err, warn;
@@ -161,7 +175,7 @@ Scene load_gltf(const std::string& path) {
   }
   Scene scene;
   scene.source = path;
-  scene.source_hash = hash.value;
+  scene.source_hash = files.hash.value;
   if (!warn.empty()) scene.warnings.push_back(path + ": " + warn.substr(0, warn.find('\n')));
 
   // Textures: one Texture per glTF texture a material uses (image + sampler), converted once.

@@ -122,8 +122,11 @@ void validate_obj(const std::string& file, std::istream& in) {
   }
 }
 
-// The whole file as bytes, or nothing when it cannot be opened.
+// The whole file as bytes, or nothing when it cannot be opened. Only a regular file opens: a folder
+// opens as an ifstream and would read as an empty file (an mtllib name "" is the OBJ's folder).
 std::optional<std::string> file_bytes(const std::string& path) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) return std::nullopt;
   std::ifstream in(path, std::ios::binary);
   if (!in) return std::nullopt;
   std::ostringstream s;
@@ -196,14 +199,16 @@ Scene load_obj(const std::string& path) {
   // when it cannot be read.
   std::map<std::string, int> texture_of;
   auto texture = [&](const std::string& file, const char* what, const std::string& material) -> int {
+    // The OBJ's folder, not the MTL's (as tinyobjloader resolves nothing itself); the file enters
+    // the hash if it opens, whether or not it decodes, so that the hash needs no image decoder.
     const std::string tex = (dir / file).string();
+    if (const std::optional<std::string> bytes = file_bytes(tex)) hash.add_file(as_bytes(*bytes));
     try {
       auto known = texture_of.find(tex);
       if (known == texture_of.end()) {
         scene.textures.push_back(read_texture(tex));
         known = texture_of.emplace(tex, int(scene.textures.size()) - 1).first;
       }
-      if (const std::optional<std::string> bytes = file_bytes(tex)) hash.add_file(as_bytes(*bytes));
       return known->second;
     } catch (const Error& e) {
       scene.warnings.push_back(std::string(e.what()) + " (" + what + " of '" + material + "' ignored)");

@@ -7,6 +7,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <map>
 
 #include "radiosity.hpp"
 #include "scenes.hpp"
@@ -353,6 +354,32 @@ TEST_CASE("a glTF scene's fingerprint covers the .gltf and its external buffer, 
   write_file("fp-quad.bin", std::string(buf.begin(), buf.end()));
   const std::string json = quad_gltf("fp-quad.bin", buf.size());
   const Scene s = load_scene(write_file("fp-quad.gltf", json));
+  CHECK(s.source_hash == source_hash_of({json, std::string(buf.begin(), buf.end())}));
+}
+
+TEST_CASE("an OBJ scene's fingerprint takes map_Kd and map_d names as RADZ.md parses them, from the OBJ's folder", "[scene]") {
+  // RADZ.md, Scene hash: options skipped with their words, the name the rest of the line (spaces kept,
+  // trailing blanks not), the last naming map_Kd wins, keywords case-sensitive, a map_d of options
+  // only names its rest, images in the OBJ's folder (not the MTL's), counted whether or not they decode.
+  std::filesystem::create_directories(temp_path("hash24/sub"));
+  std::filesystem::create_directories(temp_path("hash24/tex"));
+  const std::string mtl = "newmtl a\nKd 0.5 0.5 0.5\nmap_Kd -s 1 1 1 -bm 0.5 first.png\nmap_Kd -s 2 2 2\nmap_Kd my tex.png \t \n"
+                          "map_kd ignored.png\nmap_d -clamp on\nnewmtl b\nmap_Kd tex/wood.png\n";
+  const std::string obj = "mtllib sub/m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl a\nf 1 2 3\n";
+  write_file("hash24/sub/m.mtl", mtl);
+  const std::map<std::string, std::string> images = {{"first.png", "1"}, {"my tex.png", "22"}, {"ignored.png", "333"}, {"-clamp on", "4444"},
+                                                     {"tex/wood.png", "55555"}, {"sub/my tex.png", "decoy"}, {"sub/tex/wood.png", "decoy"}};
+  for (const auto& [name, bytes] : images) write_file("hash24/" + name, bytes);
+  const Scene s = load_scene(write_file("hash24/a.obj", obj));
+  CHECK(s.source_hash == source_hash_of({obj, mtl, "22", "4444", "55555"}));
+}
+
+TEST_CASE("a glTF scene's fingerprint reads percent-decoded URIs (+ a space) in the glTF's folder", "[scene]") {
+  std::filesystem::create_directories(temp_path("hash24g"));
+  const std::vector<uint8_t> buf = quad_buffer();
+  write_file("hash24g/my quad 1+.bin", std::string(buf.begin(), buf.end()));
+  const std::string json = quad_gltf("my%20quad+1%2B.bin", buf.size());
+  const Scene s = load_scene(write_file("hash24g/scene.gltf", json));
   CHECK(s.source_hash == source_hash_of({json, std::string(buf.begin(), buf.end())}));
 }
 
