@@ -844,6 +844,12 @@ struct RadzSection { std::string tag; uint64_t offset, size; uint32_t crc; };
 Precomputed read_radz(const std::string& path, std::vector<RadzSection>* sections = nullptr);
 // Section names and sizes without reading the sections (tests cut files at section boundaries).
 std::vector<RadzSection> radz_sections(const std::string& path);
+// The OUTL section alone (RADZ.md, OUTL): t's outliers as bytes, columns t.outlier_col_bytes() wide;
+// and back into t's outlier arrays, validated against t.n and t.outliers_per_row, `count` outliers
+// of `col_bytes`-byte columns, an Error naming `file` otherwise. write_radz and read_radz use these;
+// they stand alone so that 4-byte columns (n > 65,536, files over 2 GB) are tested on their own.
+std::vector<uint8_t> encode_outliers(const CompressedTransport& t);
+void decode_outliers(const std::string& file, std::span<const uint8_t> bytes, uint32_t count, uint32_t col_bytes, CompressedTransport& t);
 // Writes the BC1 blocks as a standard DXT1 DDS file (one mip level, padded x padded texels).
 void write_dds(const std::string& path, const CompressedTransport& transport);
 

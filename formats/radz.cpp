@@ -21,6 +21,10 @@ constexpr uint32_t kVersion = 3;
 constexpr size_t kHeaderBytes = 32, kEntryBytes = 24, kHeadBytes = 68, kFprtBytes = 112;
 const char* const kTags[] = {"HEAD", "FPRT", "PTCH", "EMIT", "SKYV", "GRID", "PERM", "OUTL", "SCAL", "BC1B", "RECV", "TMAP", "GATH"};
 constexpr size_t kRecvHeaderBytes = 52, kRecvRecordBytes = 60;
+// Voxels of GRID and of RECV's grid: a renderer's per-voxel arrays and the 32-bit voxel arithmetic
+// (VoxelGrid::linear, coords) stay small and exact below it (RADZ.md, Validation).
+constexpr uint64_t kMaxVoxels = uint64_t(1) << 24;
+constexpr uint32_t kMaxBounces = 1u << 16;  // HEAD's and FPRT's bounces: 0 (infinity) or 1 .. 2^16, as `precompute --bounces`
 
 // The fuzzing build (tests/fuzz, libFuzzer's convention) skips the checksum comparisons, so that the
 // fuzzer's mutations reach the section parsers instead of stopping at a CRC; every other check runs.
@@ -98,10 +102,11 @@ class In {
     std::memcpy(v.data(), p_ + at_, count * sizeof(T));
     at_ += count * sizeof(T);
   }
-  void skip_to_alignment(size_t a) {
+  // Skips the padding to a multiple of a (from the section start), which must be zero bytes.
+  void skip_zero_padding(size_t a) {
     while (at_ % a) {
       need(1);
-      ++at_;
+      if (p_[at_++] != 0) fail("has a non-zero padding byte");
     }
   }
   void end() {
@@ -187,6 +192,12 @@ void write_radz(const std::string& path, const Precomputed& d) {
   const CompressedTransport& t = d.transport;
   const uint32_t n = t.n;
   assert(p.size() == n && t.perm.size() == n);
+  // A file no reader accepts is not written: the grids' voxel limit is the one rule of the format
+  // that settings (a fine gather cell) can break.
+  for (const auto& [what, g] : {std::pair<const char*, const VoxelGrid&>{"patches'", p.grid}, {"receivers'", d.receivers.grid}})
+    if (const uint64_t v = uint64_t(g.dims.x) * uint64_t(g.dims.y) * uint64_t(g.dims.z); v > kMaxVoxels)
+      throw Error(path, 0, std::string("the ") + what + " grid has " + std::to_string(v) + " voxels, more than a .radz holds (" +
+                               std::to_string(kMaxVoxels) + "): use a coarser --gather-cells or --gather-subdivision");
   const uint32_t m = n ? p.sample_begin[1] - p.sample_begin[0] : 0;
   std::map<std::string, Out> sec;
 
@@ -225,11 +236,7 @@ void write_radz(const std::string& path, const Precomputed& d) {
 
   sec["PERM"].array(t.perm);
 
-  Out& ol = sec["OUTL"];
-  ol.array(t.outlier_begin);
-  for (uint32_t c : t.outlier_col) t.outlier_col_bytes() == 2 ? ol.pod(uint16_t(c)) : ol.pod(c);
-  ol.align(4);
-  for (const glm::vec3& v : t.outlier_value) ol.vec3(v);
+  sec["OUTL"].b = encode_outliers(t);
 
   Out& sc = sec["SCAL"];
   for (const glm::vec3& v : t.row_scale) sc.vec3(v);
@@ -299,6 +306,36 @@ void write_radz(const std::string& path, const Precomputed& d) {
   write_file_atomic(path, file.b);
 }
 
+// OUTL (RADZ.md): (n + 1) x u32 row index, K columns of col_bytes bytes, zero padding to 4, K x vec3.
+std::vector<uint8_t> encode_outliers(const CompressedTransport& t) {
+  Out ol;
+  ol.array(t.outlier_begin);
+  for (uint32_t c : t.outlier_col) t.outlier_col_bytes() == 2 ? ol.pod(uint16_t(c)) : ol.pod(c);
+  ol.align(4);
+  for (const glm::vec3& v : t.outlier_value) ol.vec3(v);
+  return ol.b;
+}
+
+void decode_outliers(const std::string& file, std::span<const uint8_t> bytes, uint32_t count, uint32_t col_bytes, CompressedTransport& t) {
+  const uint32_t n = t.n;
+  In ol(file, "OUTL", bytes.data(), bytes.size());
+  ol.array(t.outlier_begin, uint64_t(n) + 1);
+  if (t.outlier_begin[0] != 0 || t.outlier_begin[n] != count) ol.fail("row index does not match the outlier count");
+  for (uint32_t i = 0; i < n; ++i)
+    if (t.outlier_begin[i + 1] < t.outlier_begin[i] || t.outlier_begin[i + 1] - t.outlier_begin[i] > t.outliers_per_row)
+      ol.fail("row " + std::to_string(i) + " has a bad outlier range");
+  t.outlier_col.resize(count);
+  for (uint32_t q = 0; q < count; ++q) t.outlier_col[q] = col_bytes == 2 ? ol.pod<uint16_t>() : ol.pod<uint32_t>();
+  ol.skip_zero_padding(4);
+  t.outlier_value.resize(count);
+  for (uint32_t q = 0; q < count; ++q) t.outlier_value[q] = ol.vec3();
+  ol.end();
+  for (uint32_t i = 0; i < n; ++i)
+    for (uint32_t q = t.outlier_begin[i]; q < t.outlier_begin[i + 1]; ++q)
+      if (t.outlier_col[q] >= n || (q > t.outlier_begin[i] && t.outlier_col[q] <= t.outlier_col[q - 1]))
+        ol.fail("row " + std::to_string(i) + " has an outlier column out of range or out of order");
+}
+
 // =============================================================================================
 // Reader
 // =============================================================================================
@@ -353,12 +390,27 @@ Table parse_table(const std::string& path, const std::vector<uint8_t>& data) {
     s.offset = e.pod<uint64_t>();
     s.size = e.pod<uint64_t>();
     if (s.offset < end_of_previous || s.offset > data.size() || s.size > data.size() - s.offset)
-      throw Error(path, 0, "section " + s.tag + " lies outside the file or overlaps another");
+      throw Error(path, 0, "section " + s.tag + " lies outside the file or overlaps the header, the table or another section");
+    // The layout is fixed by the sizes (RADZ.md, Layout): each section at the first multiple of 8
+    // at or after the end of the one before (the table's end, itself a multiple of 8, for the first),
+    // zero bytes between, so that no byte of the file is outside a checksum and not zero.
+    const uint64_t aligned = (end_of_previous + 7) / 8 * 8;
+    if (s.offset != aligned)
+      throw Error(path, 0, "section " + s.tag + " starts at " + std::to_string(s.offset) + ", not at " + std::to_string(aligned) +
+                               " (the first multiple of 8 after the one before it)");
+    for (uint64_t q = end_of_previous; q < s.offset; ++q)
+      if (data[q] != 0) throw Error(path, 0, "non-zero padding byte at " + std::to_string(q) + " before section " + s.tag);
     end_of_previous = s.offset + s.size;
     if (t.index.count(s.tag)) throw Error(path, 0, "section " + s.tag + " appears twice");
     t.index[s.tag] = t.sections.size();
     t.sections.push_back(s);
   }
+  // The file ends with the last section (file_size is the real size, checked above).
+  if (end_of_previous != data.size())
+    throw Error(path, 0, "file has " + std::to_string(data.size() - end_of_previous) + " bytes after its last section");
+  // Each of the thirteen sections, before any is read (RADZ.md, Validation step 2).
+  for (const char* tag : kTags)
+    if (!t.index.count(tag)) throw Error(path, 0, std::string("section ") + tag + " is missing");
   return t;
 }
 
@@ -398,7 +450,7 @@ void read_transfer(const std::string& path, uint32_t n, Entry&& entry, Section&&
   if (!(r.grid.cell > 0.0f)) rv.fail("has a non-positive cell size");
   if (!(r.cos_max >= -1.0f && r.cos_max <= 1.0f)) rv.fail("has an orientation limit outside [-1, 1]");
   const uint64_t cells = uint64_t(r.grid.dims.x) * r.grid.dims.y * r.grid.dims.z;
-  if (cells > (uint64_t(1) << 32)) rv.fail("has more cells than a 32-bit index");
+  if (cells > kMaxVoxels) rv.fail("has " + std::to_string(cells) + " voxels, more than " + std::to_string(kMaxVoxels));
   const uint64_t recv_bytes = kRecvHeaderBytes + uint64_t(nr) * kRecvRecordBytes + (gather ? uint64_t(nr) * m * 24 : 0);
   if (entry("RECV").size != recv_bytes)
     throw Error(path, 0, "section RECV is " + std::to_string(entry("RECV").size) + " bytes, but its counts (" + std::to_string(nr) +
@@ -485,7 +537,7 @@ void read_transfer(const std::string& path, uint32_t n, Entry&& entry, Section&&
     r.row_receiver.resize(nnz);
     for (uint32_t q = 0; q < nnz; ++q) r.row_receiver[q] = width == 2 ? ga.pod<uint16_t>() : ga.pod<uint32_t>();
     ga.array(r.row_count, nnz);
-    ga.skip_to_alignment(4);
+    ga.skip_zero_padding(4);
     for (uint32_t i = 0; i < nr; ++i) {
       if (r.row_begin[i + 1] < r.row_begin[i]) ga.fail("receiver " + std::to_string(i) + " has a bad row range");
       uint64_t sum = 0;
@@ -547,6 +599,9 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   if (col_bytes != t.outlier_col_bytes()) head.fail("outlier column width does not fit the patch count");
   if (m == 0 || m > 4096) head.fail("has an impossible sample count");
   if (t.outliers_per_row > n || uint64_t(outliers) > uint64_t(n) * t.outliers_per_row) head.fail("outlier count exceeds its rule");
+  if (t.bounces > kMaxBounces) head.fail("has " + std::to_string(t.bounces) + " bounces, more than " + std::to_string(kMaxBounces));
+  // k = 1: S = 0, so there is nothing for an outlier to correct.
+  if (t.bounces == 1 && outliers != 0) head.fail("has bounces 1 (S = 0) but " + std::to_string(outliers) + " outliers");
   // Every section's size follows from HEAD's counts (in 64 bits): check them all before reading
   // any, so a forged count is refused before a single array is allocated.
   {
@@ -579,6 +634,9 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
     h.bytes(b.data(), b.size());
     if (h.h != f.settings) fp.fail("settings hash does not match the settings stored after it");
   }
+  // The settings that HEAD states too are the same there (RADZ.md, FPRT).
+  if (f.bounces != t.bounces || f.outliers_per_row != t.outliers_per_row || f.order != order || f.encoder != encoder)
+    fp.fail("disagrees with HEAD on bounces, outliers per row, order or encoder");
 
   In grid = section("GRID");
   p.grid.origin = grid.vec3();
@@ -591,7 +649,7 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   grid.end();
   if (!(p.grid.cell > 0.0f)) grid.fail("has a non-positive cell size");
   const uint64_t cells = uint64_t(p.grid.dims.x) * p.grid.dims.y * p.grid.dims.z;
-  if (cells > (uint64_t(1) << 32)) grid.fail("has more cells than a 32-bit index");
+  if (cells > kMaxVoxels) grid.fail("has " + std::to_string(cells) + " voxels, more than " + std::to_string(kMaxVoxels));
 
   In pt = section("PTCH");
   p.center.resize(n), p.normal.resize(n), p.area.resize(n), p.albedo.resize(n), p.emission.resize(n), p.voxel.resize(n);
@@ -607,7 +665,11 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   p.sample_begin.resize(n + 1);
   for (uint32_t i = 0; i <= n; ++i) p.sample_begin[i] = i * m;
   p.sample_point.resize(size_t(n) * m), p.sample_normal.resize(size_t(n) * m);
-  for (size_t q = 0; q < size_t(n) * m; ++q) p.sample_point[q] = pt.vec3(), p.sample_normal[q] = pt.vec3();
+  for (size_t q = 0; q < size_t(n) * m; ++q) {
+    p.sample_point[q] = pt.vec3(), p.sample_normal[q] = pt.vec3();
+    if (std::abs(glm::length(p.sample_normal[q]) - 1.0f) > 1e-3f)
+      pt.fail("sample point " + std::to_string(q % m) + " of patch " + std::to_string(q / m) + " has a normal that is not unit length");
+  }
   pt.end();
 
   In emit = section("EMIT");
@@ -637,28 +699,21 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
     }
   }
 
-  In ol = section("OUTL");
-  ol.array(t.outlier_begin, uint64_t(n) + 1);
-  if (t.outlier_begin[0] != 0 || t.outlier_begin[n] != outliers) ol.fail("row index does not match the outlier count");
-  for (uint32_t i = 0; i < n; ++i)
-    if (t.outlier_begin[i + 1] < t.outlier_begin[i] || t.outlier_begin[i + 1] - t.outlier_begin[i] > t.outliers_per_row)
-      ol.fail("row " + std::to_string(i) + " has a bad outlier range");
-  t.outlier_col.resize(outliers);
-  for (uint32_t q = 0; q < outliers; ++q) t.outlier_col[q] = col_bytes == 2 ? ol.pod<uint16_t>() : ol.pod<uint32_t>();
-  ol.skip_to_alignment(4);
-  t.outlier_value.resize(outliers);
-  for (uint32_t q = 0; q < outliers; ++q) t.outlier_value[q] = ol.vec3();
-  ol.end();
-  for (uint32_t i = 0; i < n; ++i)
-    for (uint32_t q = t.outlier_begin[i]; q < t.outlier_begin[i + 1]; ++q)
-      if (t.outlier_col[q] >= n || (q > t.outlier_begin[i] && t.outlier_col[q] <= t.outlier_col[q - 1]))
-        ol.fail("row " + std::to_string(i) + " has an outlier column out of range or out of order");
+  {
+    const RadzSection& s = entry("OUTL");
+    section("OUTL");  // its checksum
+    decode_outliers(path, {data.data() + s.offset, size_t(s.size)}, outliers, col_bytes, t);
+  }
 
   In sc = section("SCAL");
   t.row_scale.resize(n), t.column_scale.resize(n);
   for (glm::vec3& v : t.row_scale) v = sc.vec3();
   for (glm::vec3& v : t.column_scale) v = sc.vec3();
   sc.end();
+  // S >= 0 entrywise (F, albedo >= 0) and value_c(q) >= 0, so a negative factor cannot be S's.
+  for (const std::vector<glm::vec3>* f : {&t.row_scale, &t.column_scale})
+    for (const glm::vec3& v : *f)
+      if (glm::any(glm::lessThan(v, glm::vec3(0.0f)))) sc.fail("has a negative factor");
 
   In bc = section("BC1B");
   const uint64_t nb = t.padded / 4;
@@ -679,6 +734,10 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
         r.sky != d.sky_visibility || r.grid.origin != p.grid.origin || r.grid.cell != p.grid.cell || r.grid.dims != p.grid.dims)
       throw Error(path, 0, "section RECV of kind 0 differs from the patches (PTCH, EMIT, SKYV, GRID)");
   }
+  // Last, a section of another tag: not read, but its checksum holds as every other's (RADZ.md,
+  // Validation step 7), so that no byte of a valid file is unchecked.
+  for (const RadzSection& s : table.sections)
+    if (std::find(std::begin(kTags), std::end(kTags), s.tag) == std::end(kTags)) section(s.tag.c_str());
   return d;
 }
 

@@ -3,9 +3,11 @@
 #include <catch2/catch.hpp>
 #include <OpenImageIO/imageio.h>
 
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <map>
 
 #include "fixtures.hpp"
 #include "radiosity.hpp"
@@ -291,4 +293,261 @@ TEST_CASE("the stored settings hash is FNV-1a 64 of the settings stored after it
   const std::string path = temp_path("stale.radz");
   write_radz(path, stale);
   CHECK_THROWS_WITH(read_radz(path), Contains("section FPRT") && Contains("settings hash"));
+}
+
+// =============================================================================================
+// Rules of RADZ.md that the reader enforces (issue 24): each copy breaks one, with valid checksums.
+// =============================================================================================
+
+namespace {
+
+struct Sec {
+  std::string tag;
+  std::vector<uint8_t> bytes;
+};
+
+// The sections of a file, in table order.
+std::vector<Sec> sections_of(const std::vector<uint8_t>& file) {
+  uint32_t count = 0;
+  std::memcpy(&count, &file[12], 4);
+  std::vector<Sec> out;
+  for (uint32_t k = 0; k < count; ++k) {
+    const uint8_t* e = &file[32 + 24 * size_t(k)];
+    uint64_t offset = 0, size = 0;
+    std::memcpy(&offset, e + 8, 8), std::memcpy(&size, e + 16, 8);
+    out.push_back({std::string(reinterpret_cast<const char*>(e), 4), std::vector<uint8_t>(&file[offset], &file[offset] + size)});
+  }
+  return out;
+}
+
+// A file laid out as RADZ.md's Layout says, every checksum and the size computed; section `late`
+// (an index) starts 8 bytes later than it should, zeros before it.
+std::vector<uint8_t> build(const std::vector<Sec>& secs, size_t late = size_t(-1)) {
+  std::vector<uint8_t> f(32 + 24 * secs.size(), 0);
+  for (size_t k = 0; k < secs.size(); ++k) {
+    while (f.size() % 8) f.push_back(0);
+    if (k == late) f.resize(f.size() + 8, 0);
+    const uint64_t offset = f.size(), size = secs[k].bytes.size();
+    const uint32_t crc = crc32(secs[k].bytes.data(), size);
+    uint8_t* e = &f[32 + 24 * k];
+    std::memcpy(e, secs[k].tag.data(), 4), std::memcpy(e + 4, &crc, 4), std::memcpy(e + 8, &offset, 8), std::memcpy(e + 16, &size, 8);
+    f.insert(f.end(), secs[k].bytes.begin(), secs[k].bytes.end());
+  }
+  const char magic[8] = {'R', 'A', 'D', 'Z', '\r', '\n', '\x1a', '\n'};
+  std::memcpy(f.data(), magic, 8);
+  const uint32_t version = 3, count = uint32_t(secs.size()), table_crc = crc32(&f[32], 24 * secs.size());
+  const uint64_t size = f.size();
+  std::memcpy(&f[8], &version, 4), std::memcpy(&f[12], &count, 4), std::memcpy(&f[16], &size, 8), std::memcpy(&f[24], &table_crc, 4);
+  return f;
+}
+
+// The sample file with section `tag`'s bytes edited by `edit`, rebuilt with valid checksums.
+template <class Edit> std::vector<uint8_t> edited(const std::vector<uint8_t>& file, const std::string& tag, Edit&& edit) {
+  std::vector<Sec> secs = sections_of(file);
+  for (Sec& s : secs)
+    if (s.tag == tag) edit(s.bytes);
+  return build(secs);
+}
+
+template <class T> void poke(std::vector<uint8_t>& b, size_t at, T v) { std::memcpy(&b[at], &v, sizeof v); }
+
+// read_radz on bytes.
+Precomputed read_bytes(const std::vector<uint8_t>& b, const std::string& name = "rule.radz") {
+  const std::string path = temp_path(name);
+  put(path, b);
+  return read_radz(path);
+}
+
+std::vector<uint8_t> sample_bytes() {
+  static const std::vector<uint8_t> b = [] {
+    const std::string path = temp_path("rules-good.radz");
+    write_radz(path, sample());
+    return bytes_of(path);
+  }();
+  return b;
+}
+
+// The settings hash recomputed after an edit of FPRT's settings (FNV-1a 64 of bytes 16..111).
+void rehash_fprt(std::vector<uint8_t>& fprt) {
+  uint64_t h = 0xcbf29ce484222325ull;
+  for (size_t k = 16; k < fprt.size(); ++k) h = (h ^ fprt[k]) * 0x100000001b3ull;
+  poke(fprt, 8, h);
+}
+
+}  // namespace
+
+TEST_CASE("the rebuilt sample file is valid, so each copy below is refused by its one broken rule", "[radz]") {
+  const std::vector<uint8_t> good = sample_bytes();
+  CHECK(build(sections_of(good)) == good);  // the writer lays the file out as RADZ.md says
+  CHECK_NOTHROW(read_bytes(good));
+}
+
+TEST_CASE("a .radz section away from its Layout offset, a non-zero padding byte or bytes after the last section is refused", "[radz]") {
+  const std::vector<uint8_t> good = sample_bytes();
+  CHECK_THROWS_WITH(read_bytes(build(sections_of(good), 3)), Contains("not at"));
+  // HEAD is 68 bytes: 4 padding bytes follow it, under no checksum.
+  const std::vector<RadzSection> table = radz_sections(temp_path("rules-good.radz"));
+  REQUIRE(table[0].tag == "HEAD");
+  std::vector<uint8_t> b = good;
+  b[size_t(table[0].offset + table[0].size)] = 1;
+  CHECK_THROWS_WITH(read_bytes(b), Contains("non-zero padding byte"));
+  b = good;
+  b.resize(b.size() + 8, 0);
+  poke(b, 16, uint64_t(b.size()));
+  CHECK_THROWS_WITH(read_bytes(b), Contains("after its last section"));
+  b = good;
+  poke(b, 32 + 8, uint64_t(32));  // HEAD's offset inside the table, the table's checksum updated
+  poke(b, 24, crc32(&b[32], 24 * table.size()));
+  CHECK_THROWS_WITH(read_bytes(b), Contains("overlaps the header, the table"));
+}
+
+TEST_CASE("OUTL's padding before its values must be zero", "[radz]") {
+  Precomputed d = sample();
+  CompressedTransport& t = d.transport;
+  // An odd K with 2-byte columns leaves 2 padding bytes: drop the last outlier if K is even.
+  if (t.outlier_col.size() % 2 == 0) {
+    REQUIRE(!t.outlier_col.empty());
+    t.outlier_col.pop_back(), t.outlier_value.pop_back();
+    for (uint32_t i = t.n; i > 0 && t.outlier_begin[i] > t.outlier_col.size(); --i) t.outlier_begin[i] = uint32_t(t.outlier_col.size());
+  }
+  const std::string path = temp_path("outl-odd.radz");
+  write_radz(path, d);
+  REQUIRE_NOTHROW(read_radz(path));
+  const size_t at = (size_t(t.n) + 1) * 4 + t.outlier_col.size() * 2;
+  CHECK_THROWS_WITH(read_bytes(edited(bytes_of(path), "OUTL", [&](std::vector<uint8_t>& b) { b[at] = 7; })),
+                    Contains("section OUTL has a non-zero padding byte"));
+}
+
+TEST_CASE("a .radz whose patch sample point has a normal that is not unit is refused", "[radz]") {
+  Precomputed d = sample();
+  d.patches.sample_normal[1] = glm::vec3(0.0f);
+  const std::string path = temp_path("sample-normal.radz");
+  write_radz(path, d);
+  CHECK_THROWS_WITH(read_radz(path), Contains("section PTCH sample point 1 of patch 0 has a normal that is not unit"));
+  d = sample();
+  d.patches.sample_normal[0] = glm::vec3(0.0f, 2.0f, 0.0f);
+  write_radz(path, d);
+  CHECK_THROWS_WITH(read_radz(path), Contains("normal that is not unit"));
+}
+
+TEST_CASE("a section of another tag is not read, but may not repeat and its checksum must hold", "[radz]") {
+  std::vector<Sec> secs = sections_of(sample_bytes());
+  secs.push_back({"XTRA", {'o', 'n', 'e'}});
+  CHECK_NOTHROW(read_bytes(build(secs)));
+  std::vector<uint8_t> b = build(secs);
+  b.back() ^= 1;
+  CHECK_THROWS_WITH(read_bytes(b), Contains("section XTRA checksum mismatch"));
+  secs.push_back({"XTRA", {'t', 'w', 'o'}});
+  CHECK_THROWS_WITH(read_bytes(build(secs)), Contains("section XTRA appears twice"));
+}
+
+TEST_CASE("a missing section is reported before HEAD's rules, as Validation's steps are ordered", "[radz]") {
+  std::vector<Sec> secs;
+  for (Sec& s : sections_of(sample_bytes()))
+    if (s.tag != "GATH") secs.push_back(s);
+  poke(secs[0].bytes, 0, uint32_t(0));  // HEAD's n = 0, refused in step 3
+  CHECK_THROWS_WITH(read_bytes(build(secs)), Contains("section GATH is missing"));
+}
+
+TEST_CASE("FPRT's bounces, outliers per row, order and encoder must equal HEAD's", "[radz]") {
+  const std::vector<uint8_t> good = sample_bytes();
+  for (size_t at : {28, 44, 48, 52}) {  // FPRT: bounces, outliers per row, order id, encoder id
+    CAPTURE(at);
+    CHECK_THROWS_WITH(read_bytes(edited(good, "FPRT", [&](std::vector<uint8_t>& b) {
+                        uint32_t v = 0;
+                        std::memcpy(&v, &b[at], 4);
+                        poke(b, at, uint32_t(v == 0 ? 1 : v - 1));
+                        rehash_fprt(b);
+                      })),
+                      Contains("section FPRT disagrees with HEAD"));
+  }
+}
+
+TEST_CASE("HEAD's bounces are 0 or 1 .. 65536, and bounces 1 (S = 0) has no outliers", "[radz]") {
+  const std::vector<uint8_t> good = sample_bytes();
+  auto with_bounces = [&](uint32_t k) {
+    std::vector<Sec> secs = sections_of(good);
+    for (Sec& s : secs) {
+      if (s.tag == "HEAD") poke(s.bytes, 8, k);
+      if (s.tag == "FPRT") poke(s.bytes, 28, k), rehash_fprt(s.bytes);
+    }
+    return build(secs);
+  };
+  CHECK_NOTHROW(read_bytes(with_bounces(65536)));
+  CHECK_THROWS_WITH(read_bytes(with_bounces(65537)), Contains("65537 bounces, more than 65536"));
+  REQUIRE(!sample().transport.outlier_col.empty());
+  CHECK_THROWS_WITH(read_bytes(with_bounces(1)), Contains("bounces 1 (S = 0) but"));
+}
+
+TEST_CASE("a negative SCAL factor and a non-finite GRID origin are refused", "[radz]") {
+  Precomputed d = sample();
+  d.transport.row_scale[0].y = -1.0f;
+  const std::string path = temp_path("negative-scale.radz");
+  write_radz(path, d);
+  CHECK_THROWS_WITH(read_radz(path), Contains("section SCAL has a negative factor"));
+  d = sample();
+  d.transport.column_scale[d.transport.n - 1].z = -0.5f;
+  write_radz(path, d);
+  CHECK_THROWS_WITH(read_radz(path), Contains("section SCAL has a negative factor"));
+  const std::vector<uint8_t> good = sample_bytes();
+  CHECK_THROWS_WITH(read_bytes(edited(good, "GRID", [](std::vector<uint8_t>& b) { poke(b, 0, std::nanf("")); })),
+                    Contains("section GRID non-finite"));
+}
+
+TEST_CASE("GRID and RECV hold at most 2^24 voxels: more is refused by the reader and never written", "[radz]") {
+  const std::vector<uint8_t> good = sample_bytes();
+  auto dims = [&](const char* tag, size_t at, uint32_t x, uint32_t y) {
+    return edited(good, tag, [&](std::vector<uint8_t>& b) { poke(b, at, x), poke(b, at + 4, y), poke(b, at + 8, uint32_t(1)); });
+  };
+  // The sample is a final gather, so its patches' grid is GRID's alone and its voxel indices stay inside.
+  CHECK_NOTHROW(read_bytes(dims("GRID", 16, 4096, 4096)));
+  CHECK_THROWS_WITH(read_bytes(dims("GRID", 16, 4097, 4096)), Contains("section GRID has 16781312 voxels, more than 16777216"));
+  CHECK_NOTHROW(read_bytes(dims("RECV", 40, 4096, 4096)));
+  CHECK_THROWS_WITH(read_bytes(dims("RECV", 40, 4097, 4096)), Contains("section RECV has 16781312 voxels"));
+  Precomputed d = sample();
+  d.receivers.grid.dims = glm::ivec3(4097, 4096, 1);
+  const std::string path = temp_path("too-many-voxels.radz");
+  std::filesystem::remove(path);
+  CHECK_THROWS_WITH(write_radz(path, d), Contains("receivers' grid has 16781312 voxels"));
+  CHECK(!std::filesystem::exists(path));
+}
+
+TEST_CASE("OUTL with 4-byte columns (n > 65,536) encodes as RADZ.md lays it out and decodes back", "[radz]") {
+  // A real file of that width is over 2 GB (BC1B alone): the section is tested on its own.
+  CompressedTransport t;
+  t.n = 70000;
+  t.outliers_per_row = 4;
+  REQUIRE(t.outlier_col_bytes() == 4);
+  t.outlier_begin.assign(t.n + 1, 0);
+  const std::map<uint32_t, std::vector<uint32_t>> rows = {{0, {5, 65535, 65536, 69999}}, {40000, {1}}, {69999, {0, 69998}}};
+  for (uint32_t i = 0; i < t.n; ++i) {
+    if (auto it = rows.find(i); it != rows.end())
+      for (uint32_t j : it->second) t.outlier_col.push_back(j), t.outlier_value.push_back(glm::vec3(float(i), -float(j), 0.5f));
+    t.outlier_begin[i + 1] = uint32_t(t.outlier_col.size());
+  }
+  const std::vector<uint8_t> b = encode_outliers(t);
+  const size_t K = t.outlier_col.size();
+  // Known layout: the row index, K u32 columns, no padding (4-byte columns keep 4-byte alignment), K x vec3.
+  REQUIRE(b.size() == (size_t(t.n) + 1) * 4 + K * 4 + K * 12);
+  uint32_t col = 0;
+  std::memcpy(&col, &b[(size_t(t.n) + 1) * 4 + 2 * 4], 4);
+  CHECK(col == 65536);  // row 0's third column, beyond a u16
+  float v = 0;
+  std::memcpy(&v, &b[(size_t(t.n) + 1) * 4 + K * 4 + 12 * (K - 1) + 4], 4);
+  CHECK(v == -69998.0f);  // the last outlier's green: -j
+  CompressedTransport r;
+  r.n = t.n, r.outliers_per_row = t.outliers_per_row;
+  decode_outliers("synthetic", b, uint32_t(K), 4, r);
+  CHECK(r.outlier_begin == t.outlier_begin);
+  CHECK(r.outlier_col == t.outlier_col);
+  CHECK(r.outlier_value == t.outlier_value);
+  std::vector<uint8_t> bad = b;
+  poke(bad, (size_t(t.n) + 1) * 4 + 3 * 4, t.n);  // row 0's last column = n
+  CHECK_THROWS_WITH(decode_outliers("synthetic", bad, uint32_t(K), 4, r), Contains("out of range"));
+  // 2-byte columns with K odd: two zero bytes before the values.
+  CompressedTransport s;
+  s.n = 2, s.outliers_per_row = 1, s.outlier_begin = {0, 1, 1}, s.outlier_col = {1}, s.outlier_value = {glm::vec3(1.0f, 2.0f, 3.0f)};
+  const std::vector<uint8_t> two = encode_outliers(s);
+  REQUIRE(two.size() == 12 + 2 + 2 + 12);
+  CHECK((two[14] == 0 && two[15] == 0));
 }
