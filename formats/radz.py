@@ -13,13 +13,16 @@ RADZ_NO_NUMPY=1 to force the plain path). Versions 1 and 2 are refused, naming t
   radz.py lookup FILE.radz Q.bin W.bin     the transfer lookup: Q 28-byte queries (triangle u32, point
                                            vec3, normal vec3), W 68-byte records (count u32, 8 x
                                            (receiver u32, weight f32), unused ones zero)
-  radz.py scene-hash FILE...               RADZ.md's scene hash over FILEs in the order given
+  radz.py scene-hash SCENE                 RADZ.md's scene hash of SCENE (.obj, .gltf, .glb) and the files
+                                           its loader reads (scene-files SCENE lists them)
+  radz.py hash-files FILE...               the scene hash over FILEs in the order given
 
 As a module: `read(path) -> Radz` (raises RadzError), `Radz.matrix()`, `Radz.multiply(x)`,
 `Radz.lookup(triangle, point, normal)`, `Radz.receiver_light(y, d, sky)`.
 """
 import math
 import os
+import re
 import struct
 import sys
 import zlib
@@ -35,6 +38,8 @@ MAGIC = b"RADZ\r\n\x1a\n"
 VERSION = 3
 TAGS = ("HEAD", "FPRT", "PTCH", "EMIT", "SKYV", "GRID", "PERM", "OUTL", "SCAL", "BC1B", "RECV", "TMAP", "GATH")
 NO_CUT = 0xFFFFFFFF
+MAX_BOUNCES = 1 << 16
+MAX_VOXELS = 1 << 24  # GRID's and RECV's voxel limit
 FNV_BASIS, FNV_PRIME = 0xCBF29CE484222325, 0x100000001B3
 
 
@@ -57,6 +62,193 @@ def scene_hash(files):
         h = fnv1a64(struct.pack("<Q", len(data)), h)
         h = fnv1a64(data, h)
     return h
+
+
+# The scene hash's files (RADZ.md, "Scene hash"): which files a scene's loader reads, from the scene
+# file alone. Names are bytes, used as written (no separator conversion, no case folding).
+
+def _opens(path):
+    """A name 'opens' when it is a regular file that can be read (a folder does not)."""
+    try:
+        return os.path.isfile(path) and os.access(path, os.R_OK)
+    except ValueError:  # a NUL byte in the name
+        return False
+
+
+def _text_lines(data):
+    """Lines ended by \n, \r\n or a lone \r."""
+    return re.split(rb"\r\n|\n|\r", data)
+
+
+def _split_escaped(s):
+    """An mtllib statement's names: split at spaces (not tabs), a backslash takes the next byte as
+    is; empty names are dropped, except that the last one is always kept."""
+    names, cur, esc = [], b"", False
+    for ch in s:
+        ch = bytes([ch])
+        if esc:
+            esc = False
+        elif ch == b"\\":
+            esc = True
+            continue
+        elif ch == b" ":
+            if cur:
+                names.append(cur)
+            cur = b""
+            continue
+        cur += ch
+    names.append(cur)
+    return names
+
+
+# Texture options of a map line and how many following tokens (split at spaces and tabs) each takes.
+_MAP_OPTIONS = {b"-blendu": 1, b"-blendv": 1, b"-clamp": 1, b"-boost": 1, b"-bm": 1, b"-o": 3, b"-s": 3, b"-t": 3,
+                b"-type": 1, b"-texres": 1, b"-imfchan": 1, b"-mm": 2, b"-colorspace": 1}
+
+
+def _map_name(rest):
+    """The image name of a map_Kd / map_d line, given the text after the keyword and its one
+    separator: options (with their tokens) are skipped; the name is the rest of the line from the
+    first token that is not an option (spaces and all); None if there is none."""
+    at = 0
+    while at < len(rest):
+        while at < len(rest) and rest[at:at + 1] in (b" ", b"\t"):
+            at += 1
+        if at == len(rest):
+            break
+        word_end = at
+        while word_end < len(rest) and rest[word_end:word_end + 1] not in (b" ", b"\t"):
+            word_end += 1
+        word = rest[at:word_end]
+        if word in _MAP_OPTIONS and word_end < len(rest):  # an option needs a space or tab after it
+            at = word_end
+            for _ in range(_MAP_OPTIONS[word]):
+                while at < len(rest) and rest[at:at + 1] in (b" ", b"\t"):
+                    at += 1
+                while at < len(rest) and rest[at:at + 1] not in (b" ", b"\t"):
+                    at += 1
+            continue
+        return rest[at:]
+    return None
+
+
+def _mtl_images(data):
+    """[(map_Kd name or None, map_d name or None)] per material of one MTL file, in file order."""
+    mats, cur, named, any_newmtl = [], [None, None], False, False
+    for line in _text_lines(data):
+        # Trailing spaces and tabs go first, then the text ends at a NUL byte.
+        t = line.rstrip(b" \t").split(b"\0", 1)[0].lstrip(b" \t")
+        if not t or t[:1] == b"#":
+            continue
+        if t[:6] == b"newmtl" and t[6:7] in (b" ", b"\t"):
+            if named:
+                mats.append(tuple(cur))
+            cur, named, any_newmtl = [None, None], True, True
+        elif t[:6] == b"map_Kd" and t[6:7] in (b" ", b"\t"):
+            name = _map_name(t[7:])
+            if name is not None:
+                cur[0] = name
+        elif t[:5] == b"map_d" and t[5:6] in (b" ", b"\t"):
+            name = _map_name(t[6:])
+            cur[1] = name if name is not None else t[6:]  # options only: the rest of the line itself
+    # The material in progress ends with the file; lines before the first newmtl make one only in a
+    # file without newmtl.
+    if named or not any_newmtl:
+        mats.append(tuple(cur))
+    return mats
+
+
+def _obj_files(path):
+    folder = os.path.dirname(os.fsencode(path))
+    with open(path, "rb") as f:
+        obj = f.read()
+    files, loaded, images = [os.fsencode(path)], set(), []
+    for line in _text_lines(obj):
+        t = line.lstrip(b" \t")
+        if not (t[:6] == b"mtllib" and t[6:7] in (b" ", b"\t")):
+            continue
+        for name in _split_escaped(t[7:]):
+            if name in loaded:  # already loaded: skipped, the statement goes on
+                continue
+            full = os.path.join(folder, name)
+            if _opens(full):
+                with open(full, "rb") as f:
+                    data = f.read()
+                files.append(full)
+                loaded.add(name)
+                images += _mtl_images(data)
+                break
+    for kd, d in images:
+        for name in (kd, d):
+            if name:
+                full = os.path.join(folder, name)  # the OBJ's folder, not the MTL's
+                if _opens(full):
+                    files.append(full)
+    return files
+
+
+_DATA_URIS = (b"data:application/octet-stream;base64,", b"data:image/jpeg;base64,", b"data:image/png;base64,",
+              b"data:image/bmp;base64,", b"data:image/gif;base64,", b"data:text/plain;base64,",
+              b"data:application/gltf-buffer;base64,")
+
+
+def _uri_decode(uri):
+    """RADZ.md's URI decoding: %XY is the byte 0xXY (a character that is not a hex digit counts as
+    0), provided two characters follow the %; + is a space; every other byte as is."""
+    def nibble(c):
+        return int(chr(c), 16) if chr(c) in "0123456789abcdefABCDEF" else 0
+    out, i = bytearray(), 0
+    while i < len(uri):
+        c = uri[i]
+        if c == ord("+"):
+            out.append(32)
+        elif c == ord("%") and len(uri) > i + 2:
+            out.append(nibble(uri[i + 1]) << 4 | nibble(uri[i + 2]))
+            i += 2
+        else:
+            out.append(c)
+        i += 1
+    return bytes(out)
+
+
+def _gltf_files(path):
+    import json
+    p = os.fsencode(path)
+    with open(path, "rb") as f:
+        data = f.read()
+    if p.lower().endswith(b".glb"):
+        if len(data) < 20:
+            raise RadzError("%s: not a GLB file" % path)
+        length = struct.unpack_from("<I", data, 12)[0]
+        doc = json.loads(data[20:20 + length])
+    else:
+        doc = json.loads(data)
+    # The folder: the path up to its last / or \ (none: empty), joined with a / to the decoded URI.
+    cut = max(p.rfind(b"/"), p.rfind(b"\\"))
+    folder = p[:cut] if cut >= 0 else b""
+
+    def place(uri):
+        name = _uri_decode(uri.encode("utf-8"))
+        return folder + b"/" + name if folder else name
+    files = [p]
+    for b in doc.get("buffers", []):
+        uri = b.get("uri", "").encode("utf-8")
+        if uri and not any(uri.startswith(h) for h in _DATA_URIS):
+            files.append(place(b["uri"]))
+    for im in doc.get("images", []):
+        if "bufferView" in im:
+            continue
+        uri = im.get("uri", "").encode("utf-8")
+        if uri and not any(uri.startswith(h) for h in _DATA_URIS):
+            full = place(im["uri"])
+            if _opens(full) and os.path.getsize(full) > 0:  # a missing or empty image does not count
+                files.append(full)
+    return files
+
+
+def scene_files(path):
+    """The files RADZ.md's scene hash covers for the scene at path (.obj, .gltf, .glb), in order."""
+    return _gltf_files(path) if path.lower().endswith((".gltf", ".glb")) else _obj_files(path)
 
 
 _F32 = struct.Struct("<f")
@@ -128,7 +320,13 @@ class Section:
         return v
 
     def align4(self):
-        self.at = (self.at + 3) // 4 * 4
+        """Skips the padding to a multiple of 4 bytes from the section start, which must be zero."""
+        end = (self.at + 3) // 4 * 4
+        if end > len(self.data):
+            self.fail("is truncated")
+        if any(self.data[self.at:end]):
+            self.fail("has a non-zero padding byte")
+        self.at = end
 
     def end(self):
         if self.at != len(self.data):
@@ -423,11 +621,19 @@ def read(path):
         tag, crc, offset, size = struct.unpack_from("<4sIQQ", data, 32 + 24 * k)
         tag = tag.decode("latin-1")
         if offset < end_prev or offset > len(data) or size > len(data) - offset:
-            fail("section %s lies outside the file or overlaps another" % tag)
+            fail("section %s lies outside the file or overlaps the header, the table or another section" % tag)
+        # Each section at the first multiple of 8 at or after the end of the one before, zeros between.
+        aligned = (end_prev + 7) // 8 * 8
+        if offset != aligned:
+            fail("section %s starts at %d, not at %d (the first multiple of 8 after the one before it)" % (tag, offset, aligned))
+        if any(data[end_prev:offset]):
+            fail("non-zero padding byte before section %s" % tag)
         end_prev = offset + size
         if tag in entries:
             fail("section %s appears twice" % tag)
         entries[tag] = (crc, offset, size)
+    if end_prev != len(data):
+        fail("file has %d bytes after its last section" % (len(data) - end_prev))
     for tag in TAGS:
         if tag not in entries:
             fail("section %s is missing" % tag)
@@ -464,6 +670,10 @@ def read(path):
         h.fail("has an impossible sample count")
     if r.outliers_per_row > n or K > n * r.outliers_per_row:
         h.fail("outlier count exceeds its rule")
+    if r.bounces > MAX_BOUNCES:
+        h.fail("has %d bounces, more than %d" % (r.bounces, MAX_BOUNCES))
+    if r.bounces == 1 and K != 0:
+        h.fail("has bounces 1 (S = 0) but %d outliers" % K)
     r.n, r.padded, r.samples, r.outliers = n, P, m, K
     # 4. Sizes from HEAD's counts, before reading any array.
     sizes = {"PTCH": n * 56 + n * m * 24, "EMIT": n * 12, "SKYV": n * 4, "PERM": n * 4,
@@ -487,6 +697,8 @@ def read(path):
     fp.end()
     if fnv1a64(settings) != r.settings_hash:
         fp.fail("settings hash does not match the settings stored after it")
+    if (r.fp_bounces, r.fp_outliers_per_row, r.fp_order, r.fp_encoder) != (r.bounces, r.outliers_per_row, r.order, r.encoder):
+        fp.fail("disagrees with HEAD on bounces, outliers per row, order or encoder")
     g = section("GRID")
     r.origin, r.cell = g.floats(3), g.floats(1)[0]
     r.dims = g.take("<III")
@@ -496,8 +708,8 @@ def read(path):
     if not r.cell > 0:
         g.fail("has a non-positive cell size")
     cells = r.dims[0] * r.dims[1] * r.dims[2]
-    if cells > 1 << 32:
-        g.fail("has more cells than a 32-bit index")
+    if cells > MAX_VOXELS:
+        g.fail("has %d voxels, more than %d" % (cells, MAX_VOXELS))
     pt = section("PTCH")
     r.center, r.normal, r.area, r.albedo, r.emission, r.voxel = [], [], [], [], [], []
     for i in range(n):
@@ -512,6 +724,9 @@ def read(path):
         r.center.append(c), r.normal.append(nr), r.area.append(a), r.albedo.append(al), r.emission.append(em), r.voxel.append(v)
     r.sample_points = [(pt.floats(3), pt.floats(3)) for _ in range(n * m)]
     pt.end()
+    for q, (_, nr) in enumerate(r.sample_points):
+        if abs(math.sqrt(nr[0] * nr[0] + nr[1] * nr[1] + nr[2] * nr[2]) - 1) > 1e-3:
+            pt.fail("sample point %d of patch %d has a normal that is not unit" % (q % m, q // m))
     e = section("EMIT")
     r.emit = [e.floats(3) for _ in range(n)]
     e.end()
@@ -530,25 +745,13 @@ def read(path):
         if i >= n or seen[i]:
             p.fail("is not a permutation (entry %d)" % a)
         seen[i] = True
-    o = section("OUTL")
-    r.outlier_begin = list(o.take("<%dI" % (n + 1)))
-    if r.outlier_begin[0] != 0 or r.outlier_begin[n] != K:
-        o.fail("row index does not match the outlier count")
-    for i in range(n):
-        if r.outlier_begin[i + 1] < r.outlier_begin[i] or r.outlier_begin[i + 1] - r.outlier_begin[i] > r.outliers_per_row:
-            o.fail("row %d has a bad outlier range" % i)
-    r.outlier_col = list(o.take("<%d%s" % (K, "H" if width == 2 else "I")))
-    o.at = (o.at + 3) // 4 * 4
-    r.outlier_value = [o.floats(3) for _ in range(K)]
-    o.end()
-    for i in range(n):
-        for q in range(r.outlier_begin[i], r.outlier_begin[i + 1]):
-            if r.outlier_col[q] >= n or (q > r.outlier_begin[i] and r.outlier_col[q] <= r.outlier_col[q - 1]):
-                o.fail("row %d has an outlier column out of range or out of order" % i)
+    r.outlier_begin, r.outlier_col, r.outlier_value = decode_outl(section("OUTL"), n, K, width, r.outliers_per_row)
     sc = section("SCAL")
     r.row_scale = [sc.floats(3) for _ in range(n)]
     r.column_scale = [sc.floats(3) for _ in range(n)]
     sc.end()
+    if any(x < 0 for v in r.row_scale + r.column_scale for x in v):
+        sc.fail("has a negative factor")
     bc = section("BC1B")
     r.blocks = bc.data
     # 6. The transfer.
@@ -567,7 +770,41 @@ def read(path):
                 and tuple(r.recv_origin) == tuple(r.origin) and r.recv_cell == r.cell and tuple(r.recv_dims) == tuple(r.dims))
         if not same:
             fail("section RECV of kind 0 differs from the patches (PTCH, EMIT, SKYV, GRID)")
+    # 7. A section of another tag: not read, but its checksum must hold.
+    for tag in entries:
+        if tag not in TAGS:
+            section(tag)
     return r
+
+
+def encode_outl(begin, cols, values, width):
+    """OUTL's bytes (RADZ.md): (n + 1) u32 row index, K columns of `width` bytes, zero padding to 4,
+    K x vec3 values."""
+    out = bytearray(struct.pack("<%dI" % len(begin), *begin))
+    out += struct.pack("<%d%s" % (len(cols), "H" if width == 2 else "I"), *cols)
+    out += bytes((-len(out)) % 4)
+    out += struct.pack("<%df" % (3 * len(values)), *[x for v in values for x in v])
+    return bytes(out)
+
+
+def decode_outl(o, n, K, width, per_row):
+    """OUTL from a Section o (its size already checked against HEAD): (begin, cols, values), validated."""
+    begin = list(o.take("<%dI" % (n + 1)))
+    if begin[0] != 0 or begin[n] != K:
+        o.fail("row index does not match the outlier count")
+    for i in range(n):
+        if begin[i + 1] < begin[i] or begin[i + 1] - begin[i] > per_row:
+            o.fail("row %d has a bad outlier range" % i)
+    cols = list(o.take("<%d%s" % (K, "H" if width == 2 else "I")))
+    o.align4()
+    flat = o.array("f", 3 * K, finite=True)
+    values = [flat[3 * q:3 * q + 3] for q in range(K)]
+    o.end()
+    for i in range(n):
+        for q in range(begin[i], begin[i + 1]):
+            if cols[q] >= n or (q > begin[i] and cols[q] <= cols[q - 1]):
+                o.fail("row %d has an outlier column out of range or out of order" % i)
+    return begin, cols, values
 
 
 def read_transfer(r, section, n):
@@ -597,8 +834,8 @@ def read_transfer(r, section, n):
     if not all(1 <= d <= 65536 for d in r.recv_dims):
         rv.fail("has an impossible grid dimension")
     cells = r.recv_dims[0] * r.recv_dims[1] * r.recv_dims[2]
-    if cells > 1 << 32:
-        rv.fail("has more cells than a 32-bit index")
+    if cells > MAX_VOXELS:
+        rv.fail("has %d voxels, more than %d" % (cells, MAX_VOXELS))
     want = 52 + 60 * R + (24 * R * M if kind == 1 else 0)
     if len(rv.data) != want:
         rv.fail("is %d bytes, but its header (kind %d, R %d, M %d) needs %d" % (len(rv.data), kind, R, M, want))
@@ -743,6 +980,8 @@ def read_vector(path, n):
     if len(data) != 12 * n:
         raise RadzError("%s: must hold exactly %d x 3 floats" % (path, n))
     v = struct.unpack("<%df" % (3 * n), data)
+    if not all(math.isfinite(x) for x in v):
+        raise RadzError("%s: has a non-finite number" % path)
     return [v[3 * i:3 * i + 3] for i in range(n)]
 
 
@@ -759,6 +998,8 @@ def read_queries(path):
     for k, q in enumerate(struct.iter_unpack("<I6f", data)):
         if not all(math.isfinite(x) for x in q[1:]):
             raise RadzError("%s: query %d has a non-finite number" % (path, k))
+        if not dot32(q[4:7], q[4:7]) > 0:  # its length in float32, as RADZ.md's lookup computes
+            raise RadzError("%s: query %d has a zero normal" % (path, k))
         queries.append((q[0], q[1:4], q[4:7]))
     return queries
 
@@ -799,7 +1040,12 @@ def main(argv):
             y = r.multiply(read_vector(argv[2], r.n))
             with open(argv[3], "wb") as f:
                 f.write(struct.pack("<%df" % (3 * r.n), *[v for row in y for v in row]))
-        elif len(argv) >= 2 and argv[0] == "scene-hash":
+        elif len(argv) == 2 and argv[0] == "scene-hash":
+            print("%016x" % scene_hash(scene_files(argv[1])))
+        elif len(argv) == 2 and argv[0] == "scene-files":
+            for f in scene_files(argv[1]):
+                print(os.fsdecode(f))
+        elif len(argv) >= 2 and argv[0] == "hash-files":
             print("%016x" % scene_hash(argv[1:]))
         else:
             sys.stderr.write(__doc__)

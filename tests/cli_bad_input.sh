@@ -48,6 +48,13 @@ head -c 27 /dev/zero >"$tmp/short.q"
 expect_error lookup-partial "whole 28-byte queries" "$bin" lookup "$tmp/good.radz" "$tmp/short.q" "$tmp/p22.w"
 printf '\377\377\377\377\000\000\000\000\000\000\000\000\000\000\000\000\000\000\000\000\000\000\200\077\000\000\000\000' >"$tmp/far.q"  # triangle 0xFFFFFFFF, normal (0, 1, 0)
 expect_error lookup-triangle "names triangle" "$bin" lookup "$tmp/good.radz" "$tmp/far.q" "$tmp/p23.w"
+# multiply's X (RADZ.md): exactly n x 3 floats, every one finite. n is HEAD's first field; HEAD is the
+# first section, right after the 13-entry table (offset 32 + 13 x 24 = 344).
+n=$(od -An -tu4 -j344 -N4 "$tmp/good.radz" | tr -d ' ')
+head -c $((12 * n - 4)) /dev/zero >"$tmp/short.x"
+head -c $((12 * n)) /dev/zero | tr '\000' '\377' >"$tmp/nan.x"  # 0xFFFFFFFF: NaN
+expect_error multiply-size "must hold exactly" "$bin" multiply "$tmp/good.radz" "$tmp/short.x" "$tmp/p26.y"
+expect_error multiply-nan "non-finite" "$bin" multiply "$tmp/good.radz" "$tmp/nan.x" "$tmp/p27.y"
 expect_error points-count "COUNT must be a whole number" "$bin" points "$tmp/ok.obj" 0 "$tmp/p24.q"
 printf 'v 0 0 0\nv 1 0 0\nv 0 1 0\rf 1 2 4\n' >"$tmp/cr.obj"
 expect_error lone-cr "cr.obj:4: vertex index 4 out of range" "$bin" info "$tmp/cr.obj"
@@ -56,7 +63,7 @@ expect_error nul-byte "nul.obj:2: NUL byte" "$bin" info "$tmp/nul.obj"
 printf 'v 0 0 0\nv 3e38 0 0\nv 0 3e38 0\nf 1 2 3\n' >"$tmp/fmax.obj"
 expect_error huge-coordinates "beyond 1e18" "$bin" "$tmp/fmax.obj" "$tmp/p15.png"
 for k in 13 14 15 20 21; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
-for f in p16.radz p17.radz p18.radz p19.radz p25.radz p22.w p23.w p24.q; do [ -e "$tmp/$f" ] && { echo "FAIL: $f was written"; fail=1; }; done
+for f in p16.radz p17.radz p18.radz p19.radz p25.radz p22.w p23.w p24.q p26.y p27.y; do [ -e "$tmp/$f" ] && { echo "FAIL: $f was written"; fail=1; }; done
 for k in 8 9 10 11 12; do [ -e "$tmp/p$k.dds" ] || [ -e "$tmp/p$k.radz" ] && { echo "FAIL: output $k was written"; fail=1; }; done
 for k in 1 2 3 4 5 6 7; do [ -e "$tmp/p$k.obj" ] && { echo "FAIL: p$k.obj was written"; fail=1; }; done
 ls "$tmp" | grep -q '\.tmp$' && { echo "FAIL: temporary file left behind"; fail=1; }

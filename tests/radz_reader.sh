@@ -20,7 +20,15 @@
 #     RECV, TMAP, GATH of both kinds) are refused by both readers, and copies the format allows
 #     (a TMAP with one triangle more, which only a renderer refuses; an unknown section; another
 #     section order) accepted by both;
-#  6. 1 and 2 again without numpy (RADZ_NO_NUMPY=1) on the two smallest files.
+#  6. 1 and 2 again without numpy (RADZ_NO_NUMPY=1) on the two smallest files;
+#  7. the scene hash rules of RADZ.md, one small scene each (map_Kd options, spaces, a subfolder, a
+#     repeated map, an MTL in another folder, mtllib's names, percent-encoded glTF URIs): radz.py's
+#     scene_files + scene_hash from the scene file alone equal the C++ loader's stored hash;
+#  8. copies that break the layout (section offsets, padding, bytes after the end), the table (a tag
+#     twice, another tag's checksum), HEAD's bounces, FPRT against HEAD, PTCH's sample normals,
+#     SCAL's sign and the 2^24-voxel limit, refused by both readers (the limits themselves accepted),
+#     and multiply's X of the wrong size or with non-finite values refused by both;
+#  9. OUTL with 4-byte columns (n > 65,536) through radz.py's encoder and decoder, synthetic.
 set -u
 export PYTHONDONTWRITEBYTECODE=1
 bin=$1 samples=$2
@@ -61,6 +69,11 @@ check() {  # check FILE ARGS...: radz_reader_check.py ARGS if FILE was written (
   "$py" "$here/radz_reader_check.py" "$@" || fail=1
 }
 check "$tmp/default.radz" --scene-hash "$bin" "$tmp/default.radz" "$obj" "${obj%.obj}.mtl"
+"$py" "$here/radz_reader_check.py" --scene-hash-cases "$bin" "$samples" || fail=1
+"$py" "$here/radz_reader_check.py" --outl || fail=1
+check "$tmp/gather-small.radz" --damage-rules "$bin" "$tmp/gather-small.radz"
+check "$tmp/default.radz" --damage-rules "$bin" "$tmp/default.radz"
+check "$tmp/patches.radz" --damage-rules "$bin" "$tmp/patches.radz"
 check "$tmp/gather-small.radz" --damage "$bin" "$tmp/gather-small.radz"
 check "$tmp/gather-small.radz" --damage-transfer "$bin" "$tmp/gather-small.radz"
 check "$tmp/patches.radz" --damage-transfer "$bin" "$tmp/patches.radz" kind-only

@@ -5,6 +5,11 @@
                                                    with SCENE also the lookup vs `BIN lookup` and the
                                                    receivers' light (numpy vs plain)
   radz_reader_check.py --scene-hash BIN FILE.radz SCENE_FILES...
+  radz_reader_check.py --damage-rules BIN FILE.radz  copies that break the layout, table, HEAD/FPRT, PTCH,
+                                                   SCAL and voxel-limit rules; multiply's bad X
+  radz_reader_check.py --scene-hash-cases BIN SAMPLES
+                                                   RADZ.md's scene hash rules, one small scene each
+  radz_reader_check.py --outl                      OUTL with 4-byte columns on a synthetic section
   radz_reader_check.py --bake BIN FILE.radz SCENE.obj
                                                    receivers' light + lookup vs `BIN render --bake`
   radz_reader_check.py --damage BIN FILE.radz      damaged copies refused by both readers
@@ -370,6 +375,274 @@ def check_damage_transfer(binary, path, kind_only=False):
     return ok
 
 
+def check_damage_rules(binary, path):
+    """Copies that break one of the rules both readers now enforce (RADZ.md: Layout, the table,
+    HEAD's bounces, FPRT against HEAD, PTCH's sample normals, SCAL's sign, GRID's and RECV's voxel
+    limit, a section of another tag), each with valid checksums; the limits' boundary cases accepted;
+    and multiply's X of the wrong size or with a NaN refused by both."""
+    good = open(path, "rb").read()
+    r = radz.read(path)
+    n, m, K, kind = r.n, r.samples, r.outliers, r.recv_kind
+    secs = sections(good)
+    off = {tag: struct.unpack_from("<Q", good, 32 + 24 * k + 8)[0] for k, (tag, _) in enumerate(secs)}
+    cases = [("undamaged (n %d, K %d, kind %d)" % (n, K, kind), good, False, None)]
+
+    def bad(what, data, needle):
+        cases.append((what, data, True, needle))
+
+    def ok(what, data):
+        cases.append((what, data, False, None))
+
+    def put(fmt, at, *v):
+        return lambda b: struct.pack_into(fmt, b, at, *v)
+
+    def retable(b):
+        """The table's checksum recomputed after an edit of the table."""
+        struct.pack_into("<I", b, 24, zlib.crc32(bytes(b[32:32 + 24 * len(secs)])))
+        return bytes(b)
+
+    # 4. Layout: sections at the first multiple of 8 after the one before, zero bytes between, none after.
+    pos, body, table = 32 + 24 * len(secs), bytearray(), b""
+    for k, (tag, data) in enumerate(secs):
+        pad = (-pos) % 8 + (8 if k == 3 else 0)  # the fourth section 8 bytes late, zeros before it
+        body += bytes(pad)
+        pos += pad
+        table += struct.pack("<4sIQQ", tag.encode("latin-1"), zlib.crc32(data), pos, len(data))
+        body += data
+        pos += len(data)
+    late = b"RADZ\r\n\x1a\n" + struct.pack("<IIQII", 3, len(secs), pos, zlib.crc32(table), 0) + table + bytes(body)
+    bad("%s 8 bytes after where Layout puts it (zeros between)" % secs[3][0], late, "not at")
+    head_end = off["HEAD"] + len(secs[0][1])
+    assert secs[0][0] == "HEAD" and head_end % 8
+    b = bytearray(good)
+    b[head_end] = 1  # the padding after HEAD's 68 bytes: under no checksum
+    bad("a non-zero padding byte after HEAD", bytes(b), "padding")
+    b = bytearray(good + bytes(8))
+    struct.pack_into("<Q", b, 16, len(b))
+    bad("8 zero bytes after the last section, file_size updated", bytes(b), "after its last section")
+    b = bytearray(good)
+    struct.pack_into("<Q", b, 32 + 24 * 0 + 8, 32)
+    bad("HEAD's offset inside the table (table checksum updated)", retable(b), "overlaps")
+    # OUTL's zero padding exists when its columns are 2 bytes and K is odd: make K odd if it is not
+    # (one outlier less, HEAD updated), check that copy is valid, then break its padding.
+    begin, cols, vals = list(r.outlier_begin), list(r.outlier_col), list(r.outlier_value)
+    odd = [list(s) for s in secs]
+    if K % 2 == 0 and K > 0:
+        i = max(i for i in range(n) if begin[i + 1] > begin[i])
+        del cols[begin[i + 1] - 1], vals[begin[i + 1] - 1]
+        begin = begin[:i + 1] + [x - 1 for x in begin[i + 1:]]
+        for s in odd:
+            if s[0] == "HEAD":
+                hb = bytearray(s[1])
+                struct.pack_into("<I", hb, 64, K - 1)
+                s[1] = bytes(hb)
+    if len(cols) % 2 == 1:
+        outl = radz.encode_outl(begin, cols, vals, 2)
+        for s in odd:
+            if s[0] == "OUTL":
+                s[1] = outl
+        ok("OUTL with K = %d (odd): 2 padding bytes, zero" % len(cols), build(odd))
+        pad_at = 4 * (n + 1) + 2 * len(cols)
+        for s in odd:
+            if s[0] == "OUTL":
+                ob = bytearray(outl)
+                ob[pad_at] = 7
+                s[1] = bytes(ob)
+        bad("OUTL's padding byte 7 (K = %d)" % len(cols), build(odd), "section OUTL")
+    # 5. The sample points' normals, not only the patches'.
+    bad("PTCH sample point 1's normal (0, 0, 0)", edited(good, "PTCH", put("<3f", 56 * n + 24 + 12, 0, 0, 0)), "sample point")
+    bad("PTCH sample point 0's normal (0, 2, 0)", edited(good, "PTCH", put("<3f", 56 * n + 12, 0, 2, 0)), "sample point")
+    # 6. Another tag: no tag twice, its checksum checked.
+    bad("an unknown section XTRA twice", build(secs + [["XTRA", b"one"], ["XTRA", b"two"]]), "appears twice")
+    x = bytearray(build(secs + [["XTRA", b"not read"]]))
+    x[-1] ^= 1
+    bad("an unknown section XTRA with a wrong checksum", bytes(x), "section XTRA checksum")
+    # 7. The order of the steps: a missing section is found before HEAD's rules.
+    nohead = [list(s) for s in secs if s[0] != "GATH"]
+    for s in nohead:
+        if s[0] == "HEAD":
+            s[1] = struct.pack("<I", 0) + s[1][4:]
+    bad("GATH missing and HEAD's n = 0: the missing section first", build(nohead), "section GATH is missing")
+    # 8. HEAD against FPRT, the bounces' range, k = 1 without outliers, SCAL's sign, GRID's origin.
+    def both_bounces(k):
+        s2 = [list(s) for s in secs]
+        for s in s2:
+            hb = bytearray(s[1])
+            if s[0] == "HEAD":
+                struct.pack_into("<I", hb, 8, k)
+            elif s[0] == "FPRT":
+                struct.pack_into("<I", hb, 28, k)
+                fnv_rehash(hb)
+            s[1] = bytes(hb)
+        return build(s2)
+    bad("FPRT bounces %d, HEAD %d (rehashed)" % (r.fp_bounces + 1, r.bounces),
+        edited(good, "FPRT", lambda b: (struct.pack_into("<I", b, 28, r.fp_bounces + 1), fnv_rehash(b)) and None), "disagrees with HEAD")
+    bad("FPRT outliers per row + 1 (rehashed)",
+        edited(good, "FPRT", lambda b: (struct.pack_into("<I", b, 44, r.fp_outliers_per_row + 1), fnv_rehash(b)) and None), "disagrees with HEAD")
+    bad("HEAD and FPRT bounces 65537", both_bounces(65537), "bounces")
+    if r.bounces != 1:
+        ok("HEAD and FPRT bounces 65536 (the limit)", both_bounces(65536))
+    if K > 0:
+        bad("HEAD and FPRT bounces 1 with K = %d outliers" % K, both_bounces(1), "outliers")
+    bad("SCAL a row factor -1", edited(good, "SCAL", put("<f", 0, -1.0)), "negative factor")
+    bad("SCAL a column factor -0.5", edited(good, "SCAL", put("<f", 12 * n + 4, -0.5)), "negative factor")
+    bad("GRID origin x NaN", edited(good, "GRID", put("<f", 0, math.nan)), "non-finite")
+    # 10. The voxel limit, 2^24 per grid, at read time; exactly 2^24 is valid where nothing else depends on it.
+    bad("GRID dims 4097 x 4096 x 1 (2^24 + 4096 voxels)", edited(good, "GRID", put("<3I", 16, 4097, 4096, 1)), "voxels, more than")
+    bad("RECV dims 4097 x 4096 x 1", edited(good, "RECV", put("<3I", 40, 4097, 4096, 1)), "voxels, more than")
+    if kind == 1 and max(r.voxel) < 1 << 24 and max(r.recv_voxel) < 1 << 24 and max(e[0] for e in r.tmap_entries) < 1 << 24:
+        ok("GRID dims 4096 x 4096 x 1 (2^24 voxels)", edited(good, "GRID", put("<3I", 16, 4096, 4096, 1)))
+        ok("RECV dims 4096 x 4096 x 1 (2^24 voxels)", edited(good, "RECV", put("<3I", 40, 4096, 4096, 1)))
+    with tempfile.TemporaryDirectory() as tmp:
+        good_ok = judge(binary, cases, tmp)
+        # 11. multiply's X: exactly 12 n bytes, every value finite; both refuse anything else.
+        xs = {"X of 12 n - 4 bytes": struct.pack("<%df" % (3 * n - 1), *([1.0] * (3 * n - 1))),
+              "X of 12 n + 12 bytes": struct.pack("<%df" % (3 * n + 3), *([1.0] * (3 * n + 3))),
+              "X with a NaN": struct.pack("<%df" % (3 * n), *([1.0] * (3 * n - 1) + [math.nan])),
+              "X with an infinity": struct.pack("<%df" % (3 * n), *([math.inf] + [1.0] * (3 * n - 1)))}
+        for what, data in xs.items():
+            xf, yf = os.path.join(tmp, "x.f32"), os.path.join(tmp, "y.f32")
+            open(xf, "wb").write(data)
+            c = subprocess.run([binary, "multiply", path, xf, yf], capture_output=True, text=True)
+            p = subprocess.run([sys.executable, os.path.join(os.path.dirname(radz.__file__), "radz.py"), "multiply", path, xf, yf],
+                               capture_output=True, text=True)
+            both = c.returncode == 1 and p.returncode == 1 and len(c.stderr.strip().split("\n")) == 1 and len(p.stderr.strip().split("\n")) == 1
+            good_ok &= both
+            print("%s multiply with %-44s C++ %s, radz.py %s | %s" % ("ok  " if both else "FAIL", what, "refuses" if c.returncode else "accepts",
+                  "refuses" if p.returncode else "accepts", p.stderr.strip()))
+    return good_ok
+
+
+def png(rgba):
+    """A 2 x 2 RGBA PNG of one colour (stored zlib stream, CRCs as PNG says)."""
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+    raw = b"".join(b"\0" + bytes(rgba) * 2 for _ in range(2))
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 2, 2, 8, 6, 0, 0, 0)) +
+            chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+
+
+def check_scene_hash_cases(binary, samples):
+    """RADZ.md's scene hash rules, one scene per rule: radz.py's scene_files + scene_hash on the scene
+    file alone equals the hash the C++ loader stored by `radiosity precompute`, and the files it
+    lists are the ones the rule names (so a rule read wrongly fails here, not only a hash)."""
+    lines = open(os.path.join(samples, "CornellBox-Original.obj"), "rb").read().split(b"\n")
+    geometry = b"\n".join(l for l in lines if not l.startswith(b"mtllib")) + b"\n"
+    mtl = open(os.path.join(samples, "CornellBox-Original.mtl"), "rb").read().rstrip(b"\n") + b"\n"
+    colour = iter(range(1, 200))
+
+    def image():
+        c = next(colour)
+        return png((c, 255 - c, 7 * c % 256, 255))
+    # name: (files {path: bytes}, the scene file, the files the rule says are hashed, in order)
+    cases = {
+        "map_Kd with options -s 1 1 1 -bm 0.5 -clamp on": (
+            {"a.obj": b"mtllib a.mtl\n" + geometry, "a.mtl": mtl + b"map_Kd -s 1 1 1 -bm 0.5 -clamp on wood.png\n",
+             "wood.png": image(), "1": image()}, "a.obj", ["a.obj", "a.mtl", "wood.png"]),
+        "map_Kd name with spaces, trailing blanks, tab separator": (
+            {"a.obj": b"mtllib a.mtl\n" + geometry, "a.mtl": mtl + b"map_Kd\tmy wood.png \t \r\n",
+             "my wood.png": image(), "my": image()}, "a.obj", ["a.obj", "a.mtl", "my wood.png"]),
+        "map_Kd in a subfolder, map_d with options only names its rest": (
+            {"a.obj": b"mtllib a.mtl\n" + geometry, "a.mtl": mtl + b"map_Kd tex/wood.png\nmap_d -clamp on\n",
+             "tex/wood.png": image(), "-clamp on": image()}, "a.obj", ["a.obj", "a.mtl", "tex/wood.png", "-clamp on"]),
+        "a repeated map_Kd: the last that names an image wins": (
+            {"a.obj": b"mtllib a.mtl\n" + geometry, "a.mtl": mtl + b"map_Kd first.png\nmap_Kd -s 2 2 2\nmap_Kd second.png\nmap_kd third.png\n",
+             "first.png": image(), "second.png": image(), "third.png": image()}, "a.obj", ["a.obj", "a.mtl", "second.png"]),
+        "an MTL in another folder names images from the OBJ's folder": (
+            {"a.obj": b"mtllib mtl/b.mtl\n" + geometry, "mtl/b.mtl": mtl + b"map_Kd wood.png\n",
+             "wood.png": image(), "mtl/wood.png": image()}, "a.obj", ["a.obj", "mtl/b.mtl", "wood.png"]),
+        "mtllib names: a missing one passed over, a loaded one skipped, escaped space": (
+            {"a.obj": b"mtllib missing.mtl a.mtl\nmtllib a.mtl my\\ b.mtl c.mtl\n" + geometry,
+             "a.mtl": mtl, "my b.mtl": b"newmtl extra\nmap_Kd wood.png\n", "c.mtl": mtl, "wood.png": image()},
+            "a.obj", ["a.obj", "a.mtl", "my b.mtl", "wood.png"]),
+        "map_Kd of an image that does not decode still counts": (
+            {"a.obj": b"mtllib a.mtl\n" + geometry, "a.mtl": mtl + b"map_Kd notapng.png\n", "notapng.png": b"not a png"},
+            "a.obj", ["a.obj", "a.mtl", "notapng.png"]),
+    }
+    # glTF: two quads (a floor, an emitter above it), an external buffer and images named by
+    # percent-encoded URIs (%20 a space, + a space, %2B a plus), one in a subfolder, one a data URI,
+    # one missing beside the glTF but present in the working directory (which is not searched).
+    pos = [(-1, 0, -1), (1, 0, -1), (1, 0, 1), (-1, 0, 1), (-0.3, 1, -0.3), (-0.3, 1, 0.3), (0.3, 1, 0.3), (0.3, 1, -0.3)]
+    buf = struct.pack("<24f", *[c for p in pos for c in p]) + struct.pack("<12H", 0, 2, 1, 0, 3, 2, 4, 6, 5, 4, 7, 6)
+    import base64
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+           "buffers": [{"uri": "my%20buffer+1.bin", "byteLength": len(buf)}],
+           "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": 96}, {"buffer": 0, "byteOffset": 96, "byteLength": 24}],
+           "accessors": [{"bufferView": 0, "componentType": 5126, "count": 8, "type": "VEC3", "min": [-1, 0, -1], "max": [1, 1, 1]},
+                         {"bufferView": 1, "componentType": 5123, "count": 12, "type": "SCALAR"}],
+           "images": [{"uri": "img/a%20b%2Bc.png"}, {"uri": "data:image/png;base64," + base64.b64encode(image()).decode()},
+                      {"uri": "missing%20image.png"}],
+           "textures": [{"source": 0}, {"source": 1}, {"source": 2}],
+           "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}, "emissiveFactor": [1, 1, 1]}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "material": 0}]}]}
+    cases["glTF: percent-encoded URIs, + as a space, a data URI, a missing image"] = (
+        {"g/scene.gltf": json.dumps(doc).encode(), "g/my buffer 1.bin": buf, "g/img/a b+c.png": image(),
+         "missing image.png": image()}, "g/scene.gltf", ["g/scene.gltf", "g/my buffer 1.bin", "g/img/a b+c.png"])
+    ok = True
+    with tempfile.TemporaryDirectory() as tmp:
+        def run(item):
+            k, (name, (files, scene, want)) = item
+            d = os.path.join(tmp, "case%d" % k)
+            for f, data in files.items():
+                os.makedirs(os.path.dirname(os.path.join(d, f)), exist_ok=True)
+                open(os.path.join(d, f), "wb").write(data)
+            out = os.path.join(d, "out.radz")
+            # From inside the glTF's folder's parent: the tool must not look in the working directory.
+            p = subprocess.run([os.path.abspath(binary), "precompute", os.path.join(d, scene), out, "--patches", "40", "--transfer", "patches"],
+                               capture_output=True, text=True, cwd=d)
+            return name, d, scene, want, p
+        with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
+            results = list(pool.map(run, enumerate(cases.items())))
+        for name, d, scene, want, p in results:
+            if p.returncode != 0:
+                ok = False
+                print("FAIL scene hash case %s: precompute failed: %s" % (name, p.stderr.strip()))
+                continue
+            files = radz.scene_files(os.path.join(d, scene))
+            listed = [os.path.relpath(os.fsdecode(f), d) for f in files]
+            h, stored = radz.scene_hash(files), radz.read(os.path.join(d, "out.radz")).scene_hash
+            good = h == stored and listed == want
+            ok &= good
+            print("%s scene hash: %-70s radz.py %016x, C++ %016x; files %s" % ("ok  " if good else "FAIL", name, h, stored,
+                  " + ".join(listed) + ("" if listed == want else " (RADZ.md says %s)" % " + ".join(want))))
+    return ok
+
+
+def check_outl_wide():
+    """OUTL with 4-byte columns (n > 65,536; a real file is over 2 GB): radz.py's encoder gives the
+    bytes RADZ.md lays out, its decoder reads them back, and refuses a column >= n."""
+    n = 70000
+    begin = [0] * (n + 1)
+    rows = {0: [5, 65535, 65536, 69999], 40000: [1], 69999: [0, 70000 - 2]}
+    cols, vals = [], []
+    for i in range(n):
+        for j in rows.get(i, []):
+            cols.append(j)
+            vals.append((float(i), -float(j), 0.5))
+        begin[i + 1] = len(cols)
+    data = radz.encode_outl(begin, cols, vals, 4)
+    K = len(cols)
+    # Known bytes: the row index, then u32 columns (no padding: 4-byte columns keep 4-byte alignment).
+    want = struct.pack("<%dI" % (n + 1), *begin) + struct.pack("<%dI" % K, *cols) + struct.pack("<%df" % (3 * K), *[x for v in vals for x in v])
+    ok = data == want and len(data) == 4 * (n + 1) + 4 * K + 12 * K
+    b, c, v = radz.decode_outl(radz.Section("synthetic", "OUTL", data), n, K, 4, 4)
+    ok &= b == begin and c == cols and [tuple(x) for x in v] == [tuple(x) for x in vals]
+    bad = bytearray(data)
+    struct.pack_into("<I", bad, 4 * (n + 1) + 4 * 3, n)  # row 0's last column = n
+    try:
+        radz.decode_outl(radz.Section("synthetic", "OUTL", bytes(bad)), n, K, 4, 4)
+        refused = False
+    except radz.RadzError as e:
+        refused = "out of range" in str(e)
+    ok &= refused
+    # And 2-byte columns with K odd: 2 zero padding bytes before the values.
+    two = radz.encode_outl([0, 1, 1], [1], [(1.0, 2.0, 3.0)], 2)
+    ok &= two == struct.pack("<3IH2x3f", 0, 1, 1, 1, 1.0, 2.0, 3.0)
+    print("%s radz.py OUTL with 4-byte columns (n %d, K %d, columns up to %d): encoded as laid out, decoded back, column n refused; "
+          "2-byte columns with K odd padded" % ("ok  " if ok else "FAIL", n, K, max(cols)))
+    return ok
+
+
 def lookup_records(data):
     out = []
     for k in range(len(data) // 68):
@@ -584,6 +857,12 @@ if __name__ == "__main__":
         ok = check_damage(a[1], a[2])
     elif a[0] == "--damage-transfer":
         ok = check_damage_transfer(a[1], a[2], kind_only=len(a) > 3 and a[3] == "kind-only")
+    elif a[0] == "--damage-rules":
+        ok = check_damage_rules(a[1], a[2])
+    elif a[0] == "--scene-hash-cases":
+        ok = check_scene_hash_cases(a[1], a[2])
+    elif a[0] == "--outl":
+        ok = check_outl_wide()
     elif a[0] == "--bake":
         ok = check_bake(a[1], a[2], a[3])
     else:
