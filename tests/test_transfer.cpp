@@ -53,12 +53,13 @@ Camera look(glm::vec3 eye, glm::vec3 target, float fov_deg) {
 
 // The frame of the compressed method, on the CPU or in GL (osmesa), with the given lights.
 std::vector<float> frame_image(const Solved& s, FrameSettings::Where where, const Camera& cam, int size, std::span<const Light> lights = {},
-                               glm::vec3 sky = glm::vec3(0.0f), bool adaptive = true) {
+                               glm::vec3 sky = glm::vec3(0.0f), bool adaptive = true, int supersample = 2) {
   static auto ctx = gl::create_context(gl::Backend::kOsmesa);
   FrameSettings fs;
   fs.image = fs.direct = where;
   fs.sky = sky;
   fs.adaptive = adaptive;
+  fs.supersample = supersample;
   FrameRenderer fr(s.scene, s.d, ctx.get(), *s.rays, fs);
   return fr.render(lights, cam, size, size, fr.compressed_cpu()).image.rgb;
 }
@@ -259,7 +260,8 @@ TEST_CASE("the CPU final image equals the GL final pass's", "[transfer][gl]") {
   // samples (every pixel 2 x 2), with the area light alone (the transfer), within 1e-3 (float
   // rounding, and which triangle the rasteriser and the rays take on a shared edge); with a
   // point light under the ceiling too (shadow rays against 4-tap PCF shadow maps) and with the CPU's
-  // adaptive sampling (one sample inside a surface), within 2.5% over 8 x 8 blocks and 1% in the mean.
+  // adaptive sampling (one sample inside a surface, 2 x 2 at edges, 4 x 4 at the emitter's edges)
+  // against GL's 4 x 4 everywhere, within 2.5% over 8 x 8 blocks and 1% in the mean.
   const Solved s = solve(load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj"), 600, TransferKind::kGather);
   const Camera cam = look({0, 1, 6.8f}, {0, 1, 0}, 19.5f);
   Light lamp;
@@ -274,7 +276,8 @@ TEST_CASE("the CPU final image equals the GL final pass's", "[transfer][gl]") {
     CHECK(e.full < 1e-3);
   }
   const std::vector<float> cpu = frame_image(s, FrameSettings::Where::kCpu, cam, size, std::span<const Light>(&lamp, 1));
-  const std::vector<float> gl = frame_image(s, FrameSettings::Where::kGl, cam, size, std::span<const Light>(&lamp, 1));
+  const std::vector<float> gl =
+      frame_image(s, FrameSettings::Where::kGl, cam, size, std::span<const Light>(&lamp, 1), glm::vec3(0.0f), true, /*supersample=*/4);
   const ImageError e = image_error(cpu, gl, size, size);
   CAPTURE(e.blocks, e.full, mean(cpu) / mean(gl));
   CHECK(e.blocks < 0.025);
