@@ -1359,8 +1359,8 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
   // caller's F (already taken from the memory available).
   // (The symmetric exact solve holds A, the results and m^2 <= n^2 doubles: the same six.)
   check_memory(uint64_t(6) * nn * sizeof(float), "the transport matrices (" + std::to_string(n) + " patches)");
-  const bool symmetric = options.bounces == 0 && (options.solver == TransportSolver::kCholesky ||
-                                                  (options.solver == TransportSolver::kAuto && f.reciprocal));
+  const bool symmetric = options.bounces == 0 && options.solver == TransportSolver::kCholesky;
+  if (symmetric && !f.reciprocal) throw Error("the symmetric (Cholesky) transport needs reciprocal, symmetrised form factors");
   std::vector<float> a(nn), work(symmetric ? 0 : nn), power(symmetric ? 0 : nn);
   const auto t0 = std::chrono::steady_clock::now();
   Progress progress("transport", 3, options.progress);

@@ -237,6 +237,10 @@ void write_baked_glb(const std::string& path, const Scene& scene, const std::vec
 // ---------------------------------------------------------------------------------------------
 
 // A regular grid over the (padded) scene bounds; voxel (x, y, z) has linear index x + nx (y + ny z).
+// The most voxels a grid may have (patches' and receivers' alike): RADZ.md's limit for GRID and
+// RECV, which 32-bit linear indices and a renderer's per-voxel tables meet.
+constexpr uint64_t kMaxGridVoxels = uint64_t(1) << 24;
+
 struct VoxelGrid {
   glm::vec3 origin{0.0f};
   float cell = 1.0f;
@@ -652,12 +656,16 @@ std::vector<glm::vec3> bake_corners(const Scene& scene, const Receivers& receive
 // spectral radius is below 1): a Cholesky factorisation and its inverse, n^3 flops per channel
 // against 2.67 n^3 for the LU solve with n right-hand sides. Patches of zero albedo (t_i = 0) are
 // left out of B: their columns of S are 0 and their rows S_iP = A_iP (I - A_PP)^-1 (the block form of
-// the inverse with A's columns Z zero).
-enum class TransportSolver { kAuto, kLu, kCholesky };  // kAuto: Cholesky where F is reciprocal
+// the inverse with A's columns Z zero). In double precision: the scaling multiplies an entry's
+// absolute error by t_j / t_i, and single precision left 5e-4 of a row's light on a Cornell box
+// (3,000 times the LU's error). Measured (RESULTS.md, "Dense algebra"), OpenBLAS's double
+// factorisation and inverse are slower on this machine than the single-precision LU, so the LU is
+// the default; the symmetric form is the one a distributed solve takes (half the storage).
+enum class TransportSolver { kLu, kCholesky };  // kCholesky needs reciprocal form factors
 
 struct TransportOptions {
   uint32_t bounces = 0;  // k as above; 0 = infinite (exact solve)
-  TransportSolver solver = TransportSolver::kAuto;  // bounces = inf only
+  TransportSolver solver = TransportSolver::kLu;  // bounces = inf only
   bool progress = false;  // progress bar on stderr, one step per channel
 };
 

@@ -295,6 +295,16 @@ Receivers make_receivers(const Scene& scene, const Patches& patches, const RaySc
   SimplifyOptions so;
   so.cell = std::min(patches.grid.cell / float(std::clamp(options.subdivision, 1u, 8u)),
                      scene.bounds.diagonal() / std::max(options.cells_per_diagonal, 1.0f));
+  // The receivers' grid must fit the .radz limit (RADZ.md, GRID and RECV: 2^24 voxels, what a
+  // renderer's 32-bit voxel indices and lookup tables can hold): refuse before the work, not at
+  // write_radz after it. The dims as make_grid computes them.
+  {
+    const glm::dvec3 e = glm::dvec3(scene.bounds.extent()) / double(so.cell);
+    const double voxels = (std::floor(e.x) + 1.0) * (std::floor(e.y) + 1.0) * (std::floor(e.z) + 1.0);
+    if (!(voxels <= double(kMaxGridVoxels)))
+      throw Error("the receivers' grid at a cell of " + std::to_string(so.cell) + " would have " + std::to_string(uint64_t(std::min(voxels, 1e19))) +
+                  " voxels, more than the .radz limit of " + std::to_string(kMaxGridVoxels) + ": use a smaller --gather-cells or --gather-subdivision");
+  }
   so.max_normal_angle_deg = options.max_normal_angle_deg;
   so.samples_per_patch = std::max(1u, options.samples);
   so.seed = options.seed;

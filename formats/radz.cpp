@@ -23,7 +23,7 @@ const char* const kTags[] = {"HEAD", "FPRT", "PTCH", "EMIT", "SKYV", "GRID", "PE
 constexpr size_t kRecvHeaderBytes = 52, kRecvRecordBytes = 60;
 // Voxels of GRID and of RECV's grid: a renderer's per-voxel arrays and the 32-bit voxel arithmetic
 // (VoxelGrid::linear, coords) stay small and exact below it (RADZ.md, Validation).
-constexpr uint64_t kMaxVoxels = uint64_t(1) << 24;
+constexpr uint64_t kMaxVoxels = kMaxGridVoxels;  // radiosity.hpp, RADZ.md
 constexpr uint32_t kMaxBounces = 1u << 16;  // HEAD's and FPRT's bounces: 0 (infinity) or 1 .. 2^16, as `precompute --bounces`
 
 // The fuzzing build (tests/fuzz, libFuzzer's convention) skips the checksum comparisons, so that the

@@ -42,6 +42,8 @@ expect_error bad-gather-rays "--gather-rays must be a whole number" "$bin" preco
 expect_error bad-gather-bounces "--gather-bounces must be a whole number" "$bin" precompute "$tmp/ok.obj" "$tmp/p18.radz" --gather-bounces 17
 expect_error gather-option-alone "need --transfer gather" "$bin" precompute "$tmp/ok.obj" "$tmp/p19.radz" --transfer patches --gather-rays 64
 expect_error bad-gather-cells "--gather-cells must be a whole number" "$bin" precompute "$tmp/ok.obj" "$tmp/p25.radz" --gather-cells 0
+expect_error gather-grid-too-big "more than the .radz limit" "$bin" precompute "$samples/CornellBox-Original-fixed.obj" "$tmp/p28.radz" \
+  --patches 50 --gather-cells 1000
 expect_error bad-image "--image must be cpu, gl or auto" "$bin" "$tmp/ok.obj" "$tmp/p20.png" --image vulkan
 expect_error bad-direct "--direct must be cpu, gl or auto" "$bin" "$tmp/ok.obj" "$tmp/p21.png" --direct gpu
 head -c 27 /dev/zero >"$tmp/short.q"
@@ -63,7 +65,7 @@ expect_error nul-byte "nul.obj:2: NUL byte" "$bin" info "$tmp/nul.obj"
 printf 'v 0 0 0\nv 3e38 0 0\nv 0 3e38 0\nf 1 2 3\n' >"$tmp/fmax.obj"
 expect_error huge-coordinates "beyond 1e18" "$bin" "$tmp/fmax.obj" "$tmp/p15.png"
 for k in 13 14 15 20 21; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
-for f in p16.radz p17.radz p18.radz p19.radz p25.radz p22.w p23.w p24.q p26.y p27.y; do [ -e "$tmp/$f" ] && { echo "FAIL: $f was written"; fail=1; }; done
+for f in p16.radz p17.radz p18.radz p19.radz p25.radz p28.radz p22.w p23.w p24.q p26.y p27.y; do [ -e "$tmp/$f" ] && { echo "FAIL: $f was written"; fail=1; }; done
 for k in 8 9 10 11 12; do [ -e "$tmp/p$k.dds" ] || [ -e "$tmp/p$k.radz" ] && { echo "FAIL: output $k was written"; fail=1; }; done
 for k in 1 2 3 4 5 6 7; do [ -e "$tmp/p$k.obj" ] && { echo "FAIL: p$k.obj was written"; fail=1; }; done
 ls "$tmp" | grep -q '\.tmp$' && { echo "FAIL: temporary file left behind"; fail=1; }
