@@ -122,21 +122,22 @@ int cmd_bench_precompute(const Args& args) {
     auto s2 = Clock::now();
     const Transport tr = transport(f, patches, ps.to);
     t[2] = seconds_since(s2), peak[2] = peak_memory_bytes();
-    // The exact solve's two forms side by side (TransportSolver): the LU solve the symmetric form
-    // replaces, its time, and how far the two S are apart (worst row of |S_lu - S| summed, against
-    // the row's sum; the error of S x for x = 1).
-    double t_lu = 0.0, lu_gflop = 0.0, apart = 0.0;
-    if (tr.cholesky) {
-      TransportOptions lu = ps.to;
-      lu.solver = TransportSolver::kLu;
-      auto sl = Clock::now();
-      const Transport other = transport(f, patches, lu);
-      t_lu = seconds_since(sl), lu_gflop = other.gflop;
+    // The exact solve's two forms side by side (TransportSolver): the symmetric form's time and how
+    // far its S is from the LU's (worst row of |S_chol - S_lu| summed, against the row's sum: the
+    // error of S x for x = 1).
+    double t_chol = 0.0, chol_gflop = 0.0, apart = 0.0;
+    const bool both = tr.bounces == 0 && f.reciprocal;
+    if (both) {
+      TransportOptions ch = ps.to;
+      ch.solver = TransportSolver::kCholesky;
+      auto sc = Clock::now();
+      const Transport other = transport(f, patches, ch);
+      t_chol = seconds_since(sc), chol_gflop = other.gflop;
       const size_t n = tr.n;
       for (int c = 0; c < 3; ++c)
         for (size_t i = 0; i < n; ++i) {
           double row = 0.0, diff = 0.0;
-          for (size_t j = 0; j < n; ++j) row += std::abs(other.s[c][i * n + j]), diff += std::abs(other.s[c][i * n + j] - tr.s[c][i * n + j]);
+          for (size_t j = 0; j < n; ++j) row += std::abs(tr.s[c][i * n + j]), diff += std::abs(other.s[c][i * n + j] - tr.s[c][i * n + j]);
           if (row > 0.0) apart = std::max(apart, diff / row);
         }
     }
@@ -149,9 +150,9 @@ int cmd_bench_precompute(const Args& args) {
     const uint32_t n = uint32_t(patches.size());
     std::printf("patches %u (budget %u): total %.1f s", n, count, t[0] + t[1] + t[2] + t[3]);
     for (int k = 0; k < 4; ++k) std::printf(" | %s %.2f s, peak %.0f MiB", stages[k], t[k], peak[k] / 1048576.0);
-    std::printf(" | %.0f rays, %.1f GFLOP (%s), %.3f bits/element", rays_cast, tr.gflop,
-                tr.cholesky ? "symmetric form, Cholesky in double" : tr.bounces == 0 ? "LU" : "bounce polynomial", c.bits_per_element());
-    if (tr.cholesky) std::printf(" | the LU solve instead: %.2f s, %.1f GFLOP, S apart by %.2e of a row", t_lu, lu_gflop, apart);
+    std::printf(" | %.0f rays, %.1f GFLOP (%s), %.3f bits/element", rays_cast, tr.gflop, tr.bounces == 0 ? "LU" : "bounce polynomial",
+                c.bits_per_element());
+    if (both) std::printf(" | the symmetric form instead (Cholesky in double): %.2f s, %.1f GFLOP, S apart by %.2e of a row", t_chol, chol_gflop, apart);
     std::printf("\n");
     std::fflush(stdout);
     seconds.push_back(t);
@@ -942,7 +943,13 @@ std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::ve
 
 int cmd_bench_transfer(int argc, char** argv) {
   std::vector<std::string> lights_args = take_lights(argc, argv);
-  const Args args(argc, argv, {"light", "camera", "fov", "size", "sky", "counts", "spp", "image-spp", "seed", "gather-rays", "gather-subdivision", "gather-bounces"});
+  const Args args(argc, argv, {"light", "camera", "fov", "size", "sky", "counts", "spp", "image-spp", "seed", "gather-rays", "gather-subdivision", "gather-bounces",
+                               "gather-cells", "maps"});
+  // --maps DIR: per count and transfer, the pixels' irradiance as images (EXR, linear): the path
+  // tracer's at each pixel's own point, the transferred light + direct, and the own receiver's
+  // light + direct, to find where the two part (a ratio of two maps is the audit's per pixel).
+  const std::string maps = args.has("maps") ? args.options.at("maps") : "";
+  if (!maps.empty()) std::filesystem::create_directories(maps);
   if (args.positional.size() != 1) throw Error("bench transfer needs SCENE");
   RenderSettings r = render_settings(args, lights_args);
   if (!args.has("size")) r.width = 160, r.height = 90;
@@ -1037,6 +1044,7 @@ int cmd_bench_transfer(int argc, char** argv) {
       };
       std::vector<PixelPoint> px;
       std::vector<glm::vec3> px_point, px_normal;
+      std::vector<uint32_t> px_pixel;  // each audited point's pixel
       size_t surface = 0, none = 0;
       for (size_t k = 0; k < hits.size(); ++k) {
         const Hit& hh = hits[k];
@@ -1052,6 +1060,7 @@ int cmd_bench_transfer(int argc, char** argv) {
         }
         px.push_back({o, tw});
         px_point.push_back(q), px_normal.push_back(glm::normalize(scene.cross(hh.triangle)));
+        px_pixel.push_back(uint32_t(k));
       }
       const std::vector<glm::vec3> px_direct = lights.empty() ? std::vector<glm::vec3>(px_point.size(), glm::vec3(0.0f))
                                                               : direct_at_samples(px_point, px_normal, 1, rays, lights);
@@ -1075,6 +1084,18 @@ int cmd_bench_transfer(int argc, char** argv) {
         }
         std::vector<float> ones(px.size(), 1.0f);
         const glm::dvec3 pixel_ratio = weighted_ratio(ones, px_rad, px_pt);
+        if (!maps.empty()) {
+          std::vector<float> pt(size_t(w) * h * 3, 0.0f), tr(pt.size(), 0.0f), ow(pt.size(), 0.0f);
+          for (size_t k = 0; k < px.size(); ++k)
+            for (int ch = 0; ch < 3; ++ch) {
+              const size_t at = size_t(px_pixel[k]) * 3 + ch;
+              pt[at] = px_pt[k][ch], tr[at] = px_rad[k][ch], ow[at] = e[px[k].own][ch] + px_direct[k][ch];
+            }
+          const std::string stem = maps + "/n" + std::to_string(n) + "-" + (kind == TransferKind::kGather ? "gather" + std::to_string(bounces) : "patches");
+          if (bounces == variants.back()) write_image(maps + "/n" + std::to_string(n) + "-pathtraced.exr", w, h, pt, 0.0f);
+          write_image(stem + "-transferred.exr", w, h, tr, 0.0f);
+          write_image(stem + "-own.exr", w, h, ow, 0.0f);
+        }
         // 4. The image against the reference.
         FrameSettings fs;
         fs.sky = r.sky;

@@ -142,7 +142,6 @@ TEST_CASE("the exact solve on the symmetric form (Cholesky) equals the LU solve 
   const Transport a = transport(s.f, s.patches, lu), b = transport(s.f, s.patches, chol);
   CHECK(!a.cholesky);
   CHECK(b.cholesky);
-  CHECK(transport(s.f, s.patches, {}).cholesky);  // the default for symmetrised form factors
   const uint32_t n = s.f.n;
   for (int c = 0; c < 3; ++c) {
     const std::vector<double> ac = coloured(s, c);
