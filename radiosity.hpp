@@ -659,8 +659,9 @@ std::vector<glm::vec3> bake_corners(const Scene& scene, const Receivers& receive
 // the inverse with A's columns Z zero). In double precision: the scaling multiplies an entry's
 // absolute error by t_j / t_i, and single precision left 5e-4 of a row's light on a Cornell box
 // (3,000 times the LU's error). Measured (RESULTS.md, "Dense algebra"), OpenBLAS's double
-// factorisation and inverse are slower on this machine than the single-precision LU, so the LU is
-// the default; the symmetric form is the one a distributed solve takes (half the storage).
+// factorisation and inverse are no faster on this machine than the single-precision LU (1.23x
+// slower at 3,878 Sponza patches, 1.09x faster at 8,257), so the LU stays the default; the
+// symmetric form is the one a distributed solve would take (half the storage).
 enum class TransportSolver { kLu, kCholesky };  // kCholesky needs reciprocal form factors
 
 struct TransportOptions {
