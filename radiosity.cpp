@@ -117,8 +117,8 @@ void append_pieces(Voxelization& all, std::span<const Piece> pieces, std::span<c
   all.corners.insert(all.corners.end(), corners.begin(), corners.end());
 }
 
-// A grid with cells of edge `cell` centred on the bounds, with at least half a cell of margin so that
-// flat scenes (zero extent along an axis) still have one layer of voxels.
+}  // namespace
+
 VoxelGrid make_grid(const Bounds& b, float cell) {
   VoxelGrid g;
   g.cell = cell;
@@ -127,6 +127,8 @@ VoxelGrid make_grid(const Bounds& b, float cell) {
   g.origin = 0.5f * (b.lo + b.hi) - 0.5f * cell * glm::vec3(g.dims);
   return g;
 }
+
+namespace {
 
 // Clips every triangle to the voxels it crosses: first into slabs along x, then each slab along y,
 // then along z. Every piece of positive area is kept (a surface's slivers along cell faces depend on
@@ -1306,11 +1308,14 @@ namespace {
 
 // The exact S of channel c on the symmetric form (TransportSolver in radiosity.hpp), from F and the
 // caller's A = F diag(rho_c) in `a`; S goes to `s` (n x n). Peak: m^2 doubles for the factorisation.
-bool exact_symmetric(const FormFactors& f, const Patches& patches, int c, const std::vector<float>& a, std::vector<float>& s) {
+// *lit: the patches of non-zero albedo (the order of the factorisation).
+bool exact_symmetric(const FormFactors& f, const Patches& patches, int c, const std::vector<float>& a, std::vector<float>& s,
+                     uint32_t* lit_count) {
   const uint32_t n = f.n;
   std::vector<uint32_t> lit, dark;  // P (albedo > 0) and Z, ascending
   for (uint32_t i = 0; i < n; ++i) (patches.albedo[i][c] > 0.0f ? lit : dark).push_back(i);
   const uint32_t m = uint32_t(lit.size());
+  *lit_count = m;
   std::vector<double> t(m);  // t_k = sqrt(a_k rho_k) over P
   for (uint32_t k = 0; k < m; ++k) t[k] = std::sqrt(double(patches.area[lit[k]]) * patches.albedo[lit[k]][c]);
   // M = I - B, B_kl = sqrt(rho_k rho_l) (a_k F_kl + a_l F_lk) / 2 / sqrt(a_k a_l): the mean of the two
@@ -1380,8 +1385,9 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
       if (symmetric) {
         // The symmetric form (TransportSolver above): S = T^-1 (I - B)^-1 T - I on the patches P of
         // non-zero albedo, S_iP = A_iP (I - A_PP)^-1 for the rest, columns of the rest 0.
-        if (!exact_symmetric(f, patches, c, a, s)) throw Error("the transport matrix I - A is not positive definite");
-        const double m = double(std::count_if(patches.albedo.begin(), patches.albedo.end(), [c](glm::vec3 r) { return r[c] > 0.0f; }));
+        uint32_t lit = 0;
+        if (!exact_symmetric(f, patches, c, a, s, &lit)) throw Error("the transport matrix I - A is not positive definite");
+        const double m = lit;
         out.gflop += (m * m * m + 2.0 * (double(n) - m) * m * m) * 1e-9;  // double-precision flops
         out.cholesky = true;
       } else {

@@ -253,6 +253,10 @@ struct VoxelGrid {
   }
 };
 
+// A grid with cells of edge `cell` centred on the bounds, with at least half a cell of margin so that
+// flat scenes (zero extent along an axis) still have one layer of voxels. Pre: extent / cell fits an int.
+VoxelGrid make_grid(const Bounds& b, float cell);
+
 struct SimplifyOptions {
   // Target patch count; 0 = automatic: cells of edge diagonal / kAutoCellsPerDiagonal, which gives
   // about 2,000 patches on the Cornell box whatever its tessellation, or kAutoMaxPatches where that

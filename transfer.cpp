@@ -274,15 +274,19 @@ Receivers make_receivers(const Scene& scene, const Patches& patches, const RaySc
   Receivers out;
   out.kind = options.kind;
   out.cos_max = std::cos(glm::radians(options.max_normal_angle_deg));
+  // What the receivers take from the simplification they come from (the patches, or their own).
+  auto take = [&out](const Patches& p) {
+    out.grid = p.grid;
+    out.center = p.center;
+    out.normal = p.normal;
+    out.voxel = p.voxel;
+    out.albedo = p.albedo;
+    out.pieces = p.pieces;
+  };
   if (options.kind == TransferKind::kPatches) {
-    out.grid = patches.grid;
-    out.center = patches.center;
-    out.normal = patches.normal;
-    out.voxel = patches.voxel;
-    out.albedo = patches.albedo;
+    take(patches);
     out.patch.resize(patches.size());
     std::iota(out.patch.begin(), out.patch.end(), 0u);
-    out.pieces = patches.pieces;
     out.emitter_irradiance.assign(patch_emitter_irradiance.begin(), patch_emitter_irradiance.end());
     out.sky.assign(patch_sky.begin(), patch_sky.end());
     out.samples = patches.size() ? patches.sample_begin[1] : 0;
@@ -297,24 +301,20 @@ Receivers make_receivers(const Scene& scene, const Patches& patches, const RaySc
                      scene.bounds.diagonal() / std::max(options.cells_per_diagonal, 1.0f));
   // The receivers' grid must fit the .radz limit (RADZ.md, GRID and RECV: 2^24 voxels, what a
   // renderer's 32-bit voxel indices and lookup tables can hold): refuse before the work, not at
-  // write_radz after it. The dims as make_grid computes them.
+  // write_radz after it.
+  // (The cell is at least diagonal / 1000 / 8, so the dims fit an int.)
   {
-    const glm::dvec3 e = glm::dvec3(scene.bounds.extent()) / double(so.cell);
-    const double voxels = (std::floor(e.x) + 1.0) * (std::floor(e.y) + 1.0) * (std::floor(e.z) + 1.0);
-    if (!(voxels <= double(kMaxGridVoxels)))
-      throw Error("the receivers' grid at a cell of " + std::to_string(so.cell) + " would have " + std::to_string(uint64_t(std::min(voxels, 1e19))) +
+    const glm::ivec3 d = make_grid(scene.bounds, so.cell).dims;
+    const uint64_t voxels = uint64_t(d.x) * uint64_t(d.y) * uint64_t(d.z);
+    if (voxels > kMaxGridVoxels)
+      throw Error("the receivers' grid at a cell of " + std::to_string(so.cell) + " would have " + std::to_string(voxels) +
                   " voxels, more than the .radz limit of " + std::to_string(kMaxGridVoxels) + ": use a smaller --gather-cells or --gather-subdivision");
   }
   so.max_normal_angle_deg = options.max_normal_angle_deg;
   so.samples_per_patch = std::max(1u, options.samples);
   so.seed = options.seed;
   const Patches rp = simplify(scene, so);
-  out.grid = rp.grid;
-  out.center = rp.center;
-  out.normal = rp.normal;
-  out.voxel = rp.voxel;
-  out.albedo = rp.albedo;
-  out.pieces = rp.pieces;
+  take(rp);
   out.patch = receiver_patches(rp, patches);
   out.bounces = std::max(1u, options.bounces);
   const Emitters emitters = find_emitters(scene);
