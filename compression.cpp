@@ -12,6 +12,7 @@
 #include <cstring>
 #include <numeric>
 
+#include "compression.hpp"
 #include "progress.hpp"
 #include "radiosity.hpp"
 #include "sampling.hpp"
@@ -300,7 +301,7 @@ std::vector<uint32_t> morton_order(const Patches& patches) {
   return perm;
 }
 
-constexpr int kFeatures = 48;  // random-projection dimensions of the similarity order
+using compression::kFeatures;
 
 struct Features {
   std::vector<float> v;  // n x kFeatures
@@ -313,9 +314,6 @@ float distance(const float* a, const float* b) {
   return std::sqrt(s);
 }
 
-// Patch i's row and column of codes (all channels summed), projected on kFeatures random +-1
-// directions (Johnson-Lindenstrauss: distances between rows are kept up to a small factor), so a
-// comparison costs kFeatures operations instead of 2n.
 // Sum of a * s over j, vectorised (target_clones: AVX-512, AVX2 or SSE2 at load time).
 __attribute__((target_clones("avx512f", "avx2", "default"))) float dot_signs(const float* a, const float* s, uint32_t n) {
   float sum = 0.0f;
@@ -324,10 +322,12 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) float dot_signs(con
   return sum;
 }
 
-Features project(const std::vector<uint8_t> codes[3], uint32_t n, uint64_t seed) {
-  Features f;
-  f.v.assign(size_t(n) * kFeatures, 0.0f);
-  const int half = kFeatures / 2;
+}  // namespace
+
+// Patch i's row and column of codes (all channels summed), projected on kFeatures random +-1
+// directions (Johnson-Lindenstrauss: distances between rows are kept up to a small factor), so a
+// comparison costs kFeatures operations instead of 2n.
+std::vector<float> compression::projection_signs(uint32_t n, uint64_t seed) {
   // Random signs, one bit each: sign(j, k) for column/row j and direction k, as +-1 tables per
   // direction (k < half for rows, k >= half for columns) so the sums vectorise.
   std::vector<uint64_t> bits(n);
@@ -336,24 +336,27 @@ Features project(const std::vector<uint8_t> codes[3], uint32_t n, uint64_t seed)
   std::vector<float> sign(size_t(kFeatures) * n);
   for (int k = 0; k < kFeatures; ++k)
     for (uint32_t j = 0; j < n; ++j) sign[size_t(k) * n + j] = (bits[j] >> k & 1) ? 1.0f : -1.0f;
-  const float norm = 1.0f / std::sqrt(float(n));
-  // Rows: patch i's row of codes against the row signs.
-  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 8), [&](const tbb::blocked_range<uint32_t>& r) {
-    std::vector<float> row(n);
-    for (uint32_t i = r.begin(); i != r.end(); ++i) {
-      const size_t base = size_t(i) * n;
-      for (uint32_t j = 0; j < n; ++j) row[j] = float(codes[0][base + j] + codes[1][base + j] + codes[2][base + j]);
-      float* out = f.v.data() + size_t(i) * kFeatures;
-      for (int k = 0; k < half; ++k) out[k] = dot_signs(row.data(), &sign[size_t(k) * n], n) * norm;
-    }
-  });
-  // Columns: patch i's column, accumulated row by row (contiguous reads, not n strided ones), each
-  // thread owning a range of columns.
+  return sign;
+}
+
+void compression::project_row(const uint8_t* const codes[3], uint32_t n, const std::vector<float>& sign, float* out) {
+  std::vector<float> row(n);
+  for (uint32_t j = 0; j < n; ++j) row[j] = float(codes[0][j] + codes[1][j] + codes[2][j]);
+  for (int k = 0; k < kFeatures / 2; ++k) out[k] = dot_signs(row.data(), &sign[size_t(k) * n], n);
+}
+
+void compression::project_columns(const uint8_t* const codes[3], std::span<const uint32_t> rows, uint32_t n,
+                                  const std::vector<float>& sign, float* out) {
+  // Row by row (contiguous reads, not n strided ones), each thread owning a range of columns.
+  const int half = kFeatures / 2;
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 256), [&](const tbb::blocked_range<uint32_t>& r) {
     const uint32_t lo = r.begin(), w = r.end() - r.begin();
     std::vector<float> acc(size_t(half) * w, 0.0f), col(w);
-    for (uint32_t j = 0; j < n; ++j) {
-      const size_t base = size_t(j) * n + lo;
+    for (size_t q = 0; q < w; ++q)
+      for (int k = 0; k < half; ++k) acc[size_t(k) * w + q] = out[size_t(lo + q) * half + k];
+    for (size_t rr = 0; rr < rows.size(); ++rr) {
+      const uint32_t j = rows[rr];
+      const size_t base = rr * n + lo;
       for (uint32_t q = 0; q < w; ++q) col[q] = float(codes[0][base + q] + codes[1][base + q] + codes[2][base + q]);
       for (int k = 0; k < half; ++k) {
         const float s = sign[size_t(half + k) * n + j];
@@ -363,16 +366,42 @@ Features project(const std::vector<uint8_t> codes[3], uint32_t n, uint64_t seed)
       }
     }
     for (uint32_t q = 0; q < w; ++q)
-      for (int k = 0; k < half; ++k) f.v[size_t(lo + q) * kFeatures + half + k] = acc[size_t(k) * w + q] * norm;
+      for (int k = 0; k < half; ++k) out[size_t(lo + q) * half + k] = acc[size_t(k) * w + q];
   });
+}
+
+namespace {
+
+Features project(const std::vector<uint8_t> codes[3], uint32_t n, uint64_t seed) {
+  const int half = kFeatures / 2;
+  const std::vector<float> sign = compression::projection_signs(n, seed);
+  Features f;
+  f.v.assign(size_t(n) * kFeatures, 0.0f);
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 8), [&](const tbb::blocked_range<uint32_t>& r) {
+    for (uint32_t i = r.begin(); i != r.end(); ++i) {
+      const size_t base = size_t(i) * n;
+      const uint8_t* row[3] = {&codes[0][base], &codes[1][base], &codes[2][base]};
+      compression::project_row(row, n, sign, f.v.data() + size_t(i) * kFeatures);
+    }
+  });
+  std::vector<float> cols(size_t(n) * half, 0.0f);
+  std::vector<uint32_t> all(n);
+  std::iota(all.begin(), all.end(), 0u);
+  const uint8_t* planes[3] = {codes[0].data(), codes[1].data(), codes[2].data()};
+  compression::project_columns(planes, all, n, sign, cols.data());
+  for (uint32_t i = 0; i < n; ++i)
+    for (int k = 0; k < half; ++k) f.v[size_t(i) * kFeatures + half + k] = cols[size_t(i) * half + k];
   return f;
 }
 
 // Greedy nearest-neighbour chain (the authors' rule, but on projected features: O(n^2 d), not n^3),
 // from the patch farthest from the mean; then 2-opt on the open path with 8-nearest-neighbour
 // candidate lists (Johnson & McGeoch 1997, "The TSP: a case study in local optimization").
-std::vector<uint32_t> similarity_order(const std::vector<uint8_t> codes[3], uint32_t n, uint64_t seed) {
-  const Features f = project(codes, n, seed);
+std::vector<uint32_t> order_by_features(Features f, uint32_t n) {
+  // The projections' sums are integers (exact in any order, compression.hpp); scaled here, as
+  // 1 / sqrt(n) keeps distances between rows of different sizes comparable.
+  const float norm = 1.0f / std::sqrt(float(n));
+  for (float& x : f.v) x *= norm;
   std::vector<uint32_t> path;
   path.reserve(n);
   {
@@ -469,11 +498,16 @@ std::vector<uint32_t> similarity_order(const std::vector<uint8_t> codes[3], uint
 
 }  // namespace
 
+std::vector<uint32_t> compression::similarity_order(std::vector<float> features, uint32_t n) {
+  assert(features.size() == size_t(n) * kFeatures);
+  return order_by_features(Features{std::move(features)}, n);
+}
+
 std::vector<uint32_t> reorder(const std::vector<uint8_t> codes[3], uint32_t n, const Patches& patches, Order order,
                               uint64_t seed) {
   switch (order) {
     case Order::kMorton: return morton_order(patches);
-    case Order::kSimilarity: return n > 2 ? similarity_order(codes, n, seed) : morton_order(patches);
+    case Order::kSimilarity: return n > 2 ? order_by_features(project(codes, n, seed), n) : morton_order(patches);
     case Order::kNone: break;
   }
   std::vector<uint32_t> perm(n);
@@ -484,6 +518,155 @@ std::vector<uint32_t> reorder(const std::vector<uint8_t> codes[3], uint32_t n, c
 // =============================================================================================
 // The compression stage
 // =============================================================================================
+
+compression::RowPart compression::split_row(const float* const s[3], uint32_t n, uint32_t k, std::span<const glm::vec3> column_scale,
+                                             const CompressOptions& options, std::vector<std::pair<float, uint32_t>>& v) {
+  RowPart part;
+  // 1. Outliers: the k largest entries of the row (sum of channels), kept exactly, sorted by column.
+  if (k > 0) {
+    v.resize(n);
+    for (uint32_t j = 0; j < n; ++j) v[j] = {s[0][j] + s[1][j] + s[2][j], j};
+    // Largest first; ties by column, so the choice does not depend on the sort's internals.
+    auto larger = [](const auto& a, const auto& b) { return a.first != b.first ? a.first > b.first : a.second < b.second; };
+    std::nth_element(v.begin(), v.begin() + (k - 1), v.end(), larger);
+    for (uint32_t q = 0; q < k; ++q)
+      if (v[q].first > 0.0f) part.outlier_col.push_back(v[q].second);
+    std::sort(part.outlier_col.begin(), part.outlier_col.end());
+  }
+  part.outlier_value.resize(part.outlier_col.size());
+  for (size_t q = 0; q < part.outlier_col.size(); ++q) {
+    const uint32_t j = part.outlier_col[q];
+    part.outlier_value[q] = {s[0][j], s[1][j], s[2][j]};
+  }
+  // The row's entries that are not outliers, in column order (the outliers are sorted).
+  auto each_kept = [&](auto&& fn) {
+    uint32_t j0 = 0;
+    for (size_t q = 0; q <= part.outlier_col.size(); ++q) {
+      const uint32_t j1 = q < part.outlier_col.size() ? part.outlier_col[q] : n;
+      for (uint32_t j = j0; j < j1; ++j) fn(j);
+      j0 = j1 + 1;
+    }
+  };
+  // 2. The row factor: the row's largest entry after dividing each column by its albedo (see compress).
+  if (options.normalize) {
+    float m = 0.0f;
+    each_kept([&](uint32_t j) {
+      for (int c = 0; c < 3; ++c) m = std::max(m, s[c][j] / column_scale[j][c]);
+    });
+    part.row_max = m > 0.0f ? m : 1.0f;
+  }
+  each_kept([&](uint32_t j) {
+    for (int c = 0; c < 3; ++c) {
+      part.channel_max[c] = std::max(part.channel_max[c], s[c][j] / (column_scale[j][c] * part.row_max));
+      part.exact[c] += s[c][j];
+    }
+  });
+  return part;
+}
+
+void compression::log_codes(const float* const s[3], uint32_t n, const RowPart& part, std::span<const glm::vec3> column_scale,
+                            const float max[3], const float shift[3], uint8_t* const codes[3]) {
+  for (int c = 0; c < 3; ++c) {
+    const float scale = 255.0f / shift[c], inv_max = 1.0f / max[c];
+    size_t q = 0;
+    for (uint32_t j = 0; j < n; ++j) {
+      const bool outlier = q < part.outlier_col.size() && part.outlier_col[q] == j;
+      q += outlier;
+      const float v = outlier ? 0.0f : s[c][j] / (column_scale[j][c] * part.row_max);
+      const float x = v > 0.0f ? (std::log(v * inv_max) + shift[c]) * scale : 0.0f;
+      codes[c][j] = uint8_t(std::clamp(std::lround(x), 0l, 255l));
+    }
+  }
+}
+
+double compression::finish_block_row(const CompressedTransport& out, std::span<const uint32_t> texture_index, uint32_t by,
+                                     TextureRow rows[4], const CompressOptions& options, uint64_t* blocks, glm::vec3* row_scale) {
+  const uint32_t n = out.n, nb = out.padded / 4;
+  double acc = 0.0;
+  // 5. BC1 blocks of the permuted, zero-padded texture.
+  {
+    uint8_t tex[16][3], dec[16][3];
+    for (uint32_t bx = 0; bx < nb; ++bx) {
+      for (int y = 0; y < 4; ++y)
+        for (int x = 0; x < 4; ++x) {
+          const uint32_t b = 4 * bx + x;
+          for (int c = 0; c < 3; ++c) tex[4 * y + x][c] = rows[y].codes[c] && b < n ? rows[y].codes[c][b] : 0;
+        }
+      // Weight each texel by its squared linear value relative to the block's largest (an error
+      // of one code costs v x shift / 255 in linear terms), plus a floor so that small values
+      // are not ignored.
+      float w[16];
+      int top = 0;
+      for (int q = 0; q < 16; ++q) top = std::max({top, int(tex[q][0]), int(tex[q][1]), int(tex[q][2])});
+      if (top == 0) {  // all zero (patches that do not see each other): exact, as the encoder would give
+        blocks[bx] = bc1_force_four_colour(0);
+        continue;
+      }
+      for (int q = 0; q < 16; ++q) {
+        const int m = std::max({int(tex[q][0]), int(tex[q][1]), int(tex[q][2])});
+        w[q] = std::exp(2.0f * float(m - top) * options.shift / 255.0f) + options.weight_floor;
+      }
+      const uint64_t block = bc1_encode(tex, options.encoder, options.weight_floor < 1e3f ? w : nullptr);
+      blocks[bx] = block;
+      bc1_decode(block, dec);
+      for (int q = 0; q < 16; ++q)
+        for (int c = 0; c < 3; ++c) acc += double(int(dec[q][c]) - int(tex[q][c])) * (int(dec[q][c]) - int(tex[q][c]));
+    }
+  }
+
+  // 6. Row factors: r_i, times (with row correction) the ratio of the exact sum of the row's texture
+  // part to its decoded sum, so that each row's product with uniform light is exact.
+  for (int r = 0; r < 4; ++r)
+    if (4 * by + r < n) row_scale[r] = glm::vec3(rows[r].part->row_max);
+  if (options.row_correction) {
+    float lut[3][256];
+    for (int c = 0; c < 3; ++c)
+      for (int v = 0; v < 256; ++v) lut[c][v] = out.decode(c, uint8_t(v));
+    // Outlier positions are made exact below, so they stay out of the texture's row sum.
+    std::vector<uint8_t> outlier(size_t(4) * out.padded, 0);
+    for (int r = 0; r < 4; ++r)
+      if (4 * by + r < n)
+        for (uint32_t j : rows[r].part->outlier_col) outlier[size_t(r) * out.padded + texture_index[j]] = 1;
+    glm::dvec3 decoded[4] = {glm::dvec3(0.0), glm::dvec3(0.0), glm::dvec3(0.0), glm::dvec3(0.0)};
+    uint8_t dec[16][3];
+    for (uint32_t bx = 0; bx < nb; ++bx) {
+      bc1_decode(blocks[bx], dec);
+      for (int q = 0; q < 16; ++q) {
+        const uint32_t a = 4 * by + (q >> 2), b = 4 * bx + (q & 3);
+        if (a < n && b < n && !outlier[size_t(q >> 2) * out.padded + b])
+          decoded[q >> 2] += glm::dvec3(glm::vec3(lut[0][dec[q][0]], lut[1][dec[q][1]], lut[2][dec[q][2]]) *
+                                        out.column_scale[out.perm[b]]);
+      }
+    }
+    for (int r = 0; r < 4; ++r) {
+      if (4 * by + r >= n) continue;
+      for (int c = 0; c < 3; ++c) {
+        const double exact = rows[r].part->exact[c];
+        if (decoded[r][c] > 0.0 && exact > 0.0) row_scale[r][c] = float(exact / decoded[r][c]);
+      }
+    }
+  }
+  // 7. Outliers as residuals (outlier rule 2): the product adds each outlier on top of the decoded
+  // texel at its position, which BC1 rarely decodes to exactly zero (a block's smallest palette entry
+  // is shared by its neighbours). Storing the exact entry minus that texel's contribution makes
+  // texture + outlier = S_ij exactly at every outlier position.
+  for (int r = 0; r < 4; ++r) {
+    if (4 * by + r >= n) continue;
+    RowPart& part = *rows[r].part;
+    uint8_t dec[16][3];
+    uint32_t decoded_bx = UINT32_MAX;
+    for (size_t q = 0; q < part.outlier_col.size(); ++q) {
+      const uint32_t j = part.outlier_col[q], b = texture_index[j];
+      if (b / 4 != decoded_bx) {
+        decoded_bx = b / 4;
+        bc1_decode(blocks[decoded_bx], dec);
+      }
+      const int texel = 4 * r + int(b % 4);
+      for (int c = 0; c < 3; ++c) part.outlier_value[q][c] -= row_scale[r][c] * out.column_scale[j][c] * out.decode(c, dec[texel][c]);
+    }
+  }
+  return acc;
+}
 
 CompressedTransport compress(const Transport& t, const Patches& patches, const CompressOptions& options) {
   assert(t.n == patches.size() && t.n > 0);
@@ -499,43 +682,10 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
   out.outliers_per_row = k;
   using Clock = std::chrono::steady_clock;
   auto since = [](Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); };
-  // The log codes (3 bytes) and the outlier mask (1 byte) per element, next to the caller's S.
-  check_memory(uint64_t(4) * nn, "compressing the transport matrix (" + std::to_string(n) + " patches)");
+  // The log codes (3 bytes per element) next to the caller's S.
+  check_memory(uint64_t(3) * nn, "compressing the transport matrix (" + std::to_string(n) + " patches)");
   auto t0 = Clock::now();
   Progress progress("compress", uint64_t(out.padded / 4) + 2, options.progress);
-
-  // 1. Outliers: the k largest entries of each row (sum of channels), kept exactly, sorted by column.
-  std::vector<std::vector<uint32_t>> row_cols(n);
-  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 8), [&](const tbb::blocked_range<uint32_t>& r) {
-    std::vector<std::pair<float, uint32_t>> v(n);
-    for (uint32_t i = r.begin(); i != r.end(); ++i) {
-      if (k == 0) continue;
-      for (uint32_t j = 0; j < n; ++j) {
-        const size_t ij = size_t(i) * n + j;
-        v[j] = {t.s[0][ij] + t.s[1][ij] + t.s[2][ij], j};
-      }
-      // Largest first; ties by column, so the choice does not depend on the sort's internals.
-      auto larger = [](const auto& a, const auto& b) { return a.first != b.first ? a.first > b.first : a.second < b.second; };
-      std::nth_element(v.begin(), v.begin() + (k - 1), v.end(), larger);
-      auto& cols = row_cols[i];
-      for (uint32_t q = 0; q < k; ++q)
-        if (v[q].first > 0.0f) cols.push_back(v[q].second);
-      std::sort(cols.begin(), cols.end());
-    }
-  });
-  out.outlier_begin.assign(n + 1, 0);
-  for (uint32_t i = 0; i < n; ++i) out.outlier_begin[i + 1] = out.outlier_begin[i] + uint32_t(row_cols[i].size());
-  out.outlier_col.resize(out.outlier_begin[n]);
-  out.outlier_value.resize(out.outlier_begin[n]);
-  std::vector<uint8_t> is_outlier(nn, 0);
-  for (uint32_t i = 0; i < n; ++i)
-    for (size_t q = 0; q < row_cols[i].size(); ++q) {
-      const uint32_t j = row_cols[i][q];
-      const size_t ij = size_t(i) * n + j;
-      out.outlier_col[out.outlier_begin[i] + q] = j;
-      out.outlier_value[out.outlier_begin[i] + q] = {t.s[0][ij], t.s[1][ij], t.s[2][ij]};
-      is_outlier[ij] = 1;
-    }
 
   // 2. Normalisation (ours): dividing column j by the albedo of patch j and row i by its largest
   // entry leaves u_ij = S_ij / (rho_j r_i), whose three channels differ only by the multi-bounce
@@ -543,42 +693,34 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
   // one line through a block's colours. The factors go back in at product time (x_j rho_j, then
   // times r_i), so they cost 12 bytes a patch and nothing per element.
   out.column_scale.assign(n, glm::vec3(1.0f));
-  std::vector<float> row_max(n, 1.0f);
-  if (options.normalize) {
+  if (options.normalize)
     for (uint32_t j = 0; j < n; ++j)
       for (int c = 0; c < 3; ++c)
         if (patches.albedo[j][c] > 0.0f) out.column_scale[j][c] = patches.albedo[j][c];
-    tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
-      float m = 0.0f;
-      for (uint32_t j = 0; j < n; ++j)
-        if (!is_outlier[size_t(i) * n + j])
-          for (int c = 0; c < 3; ++c) m = std::max(m, t.s[c][size_t(i) * n + j] / out.column_scale[j][c]);
-      row_max[i] = m > 0.0f ? m : 1.0f;
-    });
-  }
-  auto normalized = [&](int c, size_t i, uint32_t j) {
-    const size_t ij = i * n + j;
-    return is_outlier[ij] ? 0.0f : t.s[c][ij] / (out.column_scale[j][c] * row_max[i]);
-  };
+  // 1. and 2. row by row: outliers, row factors (compression::split_row).
+  std::vector<compression::RowPart> parts(n);
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 8), [&](const tbb::blocked_range<uint32_t>& r) {
+    std::vector<std::pair<float, uint32_t>> scratch;
+    for (uint32_t i = r.begin(); i != r.end(); ++i) {
+      const float* row[3] = {&t.s[0][size_t(i) * n], &t.s[1][size_t(i) * n], &t.s[2][size_t(i) * n]};
+      parts[i] = compression::split_row(row, n, k, out.column_scale, options, scratch);
+    }
+  });
 
   // 3. Log scale per channel, paper eq. (5), over what the outliers leave.
-  std::vector<uint8_t> codes[3];
   for (int c = 0; c < 3; ++c) {
     float m = 0.0f;
-    for (size_t i = 0; i < n; ++i)
-      for (uint32_t j = 0; j < n; ++j) m = std::max(m, normalized(c, i, j));
+    for (const auto& p : parts) m = std::max(m, p.channel_max[c]);
     out.max[c] = m > 0.0f ? m : 1.0f;
     out.shift[c] = options.shift;
-    codes[c].resize(nn);
-    const float scale = 255.0f / options.shift, inv_max = 1.0f / out.max[c];
-    tbb::parallel_for(size_t(0), size_t(n), [&](size_t i) {
-      for (uint32_t j = 0; j < n; ++j) {
-        const float v = normalized(c, i, j);
-        const float x = v > 0.0f ? (std::log(v * inv_max) + options.shift) * scale : 0.0f;
-        codes[c][i * n + j] = uint8_t(std::clamp(std::lround(x), 0l, 255l));
-      }
-    });
   }
+  std::vector<uint8_t> codes[3];
+  for (auto& c : codes) c.resize(nn);
+  tbb::parallel_for(size_t(0), size_t(n), [&](size_t i) {
+    const float* row[3] = {&t.s[0][i * n], &t.s[1][i * n], &t.s[2][i * n]};
+    uint8_t* code[3] = {&codes[0][i * n], &codes[1][i * n], &codes[2][i * n]};
+    compression::log_codes(row, n, parts[i], out.column_scale, out.max, out.shift, code);
+  });
   out.seconds_log = since(t0);
   progress.advance();
 
@@ -588,104 +730,48 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
   out.seconds_order = since(t1);
   progress.advance();
 
-  // 5. BC1 blocks of the permuted, zero-padded texture.
+  // 5.-7. Block rows of the permuted, zero-padded texture (compression::finish_block_row).
   auto t2 = Clock::now();
   const uint32_t nb = out.padded / 4;
+  std::vector<uint32_t> texture_index(n);  // patch -> texture row/column
+  for (uint32_t a = 0; a < n; ++a) texture_index[out.perm[a]] = a;
   out.blocks.resize(size_t(nb) * nb);
+  out.row_scale.assign(n, glm::vec3(1.0f));
+  std::vector<glm::vec3> scale(out.padded, glm::vec3(1.0f));
   const double sq = tbb::parallel_reduce(
       tbb::blocked_range<uint32_t>(0, nb), 0.0,
       [&](const tbb::blocked_range<uint32_t>& r, double acc) {
-        uint8_t tex[16][3], dec[16][3];
-        for (uint32_t by = r.begin(); by != r.end(); ++by)
-          for (uint32_t bx = 0; bx < nb; ++bx) {
-            for (int y = 0; y < 4; ++y)
-              for (int x = 0; x < 4; ++x) {
-                const uint32_t a = 4 * by + y, b = 4 * bx + x;
-                for (int c = 0; c < 3; ++c)
-                  tex[4 * y + x][c] = a < n && b < n ? codes[c][size_t(out.perm[a]) * n + out.perm[b]] : 0;
-              }
-            // Weight each texel by its squared linear value relative to the block's largest (an error
-            // of one code costs v x shift / 255 in linear terms), plus a floor so that small values
-            // are not ignored.
-            float w[16];
-            int top = 0;
-            for (int q = 0; q < 16; ++q) top = std::max({top, int(tex[q][0]), int(tex[q][1]), int(tex[q][2])});
-            if (top == 0) {  // all zero (patches that do not see each other): exact, as the encoder would give
-              out.blocks[size_t(by) * nb + bx] = bc1_force_four_colour(0);
-              continue;
+        std::vector<uint8_t> rows(size_t(12) * n);  // 4 rows x 3 channels in texture column order
+        for (uint32_t by = r.begin(); by != r.end(); ++by) {
+          compression::TextureRow tr[4];
+          for (int y = 0; y < 4; ++y) {
+            const uint32_t a = 4 * by + y;
+            if (a >= n) continue;
+            const size_t i = out.perm[a];
+            tr[y].part = &parts[i];
+            for (int c = 0; c < 3; ++c) {
+              uint8_t* dst = &rows[size_t(3 * y + c) * n];
+              const uint8_t* src = &codes[c][i * n];
+              for (uint32_t b = 0; b < n; ++b) dst[b] = src[out.perm[b]];
+              tr[y].codes[c] = dst;
             }
-            for (int q = 0; q < 16; ++q) {
-              const int m = std::max({int(tex[q][0]), int(tex[q][1]), int(tex[q][2])});
-              w[q] = std::exp(2.0f * float(m - top) * options.shift / 255.0f) + options.weight_floor;
-            }
-            const uint64_t block = bc1_encode(tex, options.encoder, options.weight_floor < 1e3f ? w : nullptr);
-            out.blocks[size_t(by) * nb + bx] = block;
-            bc1_decode(block, dec);
-            for (int q = 0; q < 16; ++q)
-              for (int c = 0; c < 3; ++c) acc += double(int(dec[q][c]) - int(tex[q][c])) * (int(dec[q][c]) - int(tex[q][c]));
           }
+          acc += compression::finish_block_row(out, texture_index, by, tr, options, &out.blocks[size_t(by) * nb], &scale[size_t(4) * by]);
+        }
         progress.advance(r.size());
         return acc;
       },
       std::plus<double>());
   out.bc1_rmse = std::sqrt(sq / (3.0 * double(out.padded) * out.padded));
-
-  // 6. Row factors: r_i, times (with row correction) the ratio of the exact sum of the row's texture
-  // part to its decoded sum, so that each row's product with uniform light is exact.
-  out.row_scale.assign(n, glm::vec3(1.0f));
-  for (uint32_t a = 0; a < n; ++a) out.row_scale[a] = glm::vec3(row_max[out.perm[a]]);
-  if (options.row_correction) {
-    float lut[3][256];
-    for (int c = 0; c < 3; ++c)
-      for (int v = 0; v < 256; ++v) lut[c][v] = out.decode(c, uint8_t(v));
-    tbb::parallel_for(uint32_t(0), nb, [&](uint32_t by) {
-      glm::dvec3 decoded[4] = {glm::dvec3(0.0), glm::dvec3(0.0), glm::dvec3(0.0), glm::dvec3(0.0)};
-      uint8_t dec[16][3];
-      for (uint32_t bx = 0; bx < nb; ++bx) {
-        bc1_decode(out.blocks[size_t(by) * nb + bx], dec);
-        for (int q = 0; q < 16; ++q) {
-          const uint32_t a = 4 * by + (q >> 2), b = 4 * bx + (q & 3);
-          // Outlier positions are made exact below, so they stay out of the texture's row sum.
-          if (a < n && b < n && !is_outlier[size_t(out.perm[a]) * n + out.perm[b]])
-            decoded[q >> 2] += glm::dvec3(glm::vec3(lut[0][dec[q][0]], lut[1][dec[q][1]], lut[2][dec[q][2]]) *
-                                          out.column_scale[out.perm[b]]);
-        }
-      }
-      for (int row = 0; row < 4; ++row) {
-        const uint32_t a = 4 * by + row;
-        if (a >= n) continue;
-        const size_t i = out.perm[a];
-        for (int c = 0; c < 3; ++c) {
-          double exact = 0.0;
-          for (uint32_t j = 0; j < n; ++j)
-            if (!is_outlier[i * n + j]) exact += t.s[c][i * n + j];
-          if (decoded[row][c] > 0.0 && exact > 0.0) out.row_scale[a][c] = float(exact / decoded[row][c]);
-        }
-      }
-    });
-  }
-  // 7. Outliers as residuals (outlier rule 2): the product adds each outlier on top of the decoded
-  // texel at its position, which BC1 rarely decodes to exactly zero (a block's smallest palette entry
-  // is shared by its neighbours). Storing the exact entry minus that texel's contribution makes
-  // texture + outlier = S_ij exactly at every outlier position.
-  {
-    std::vector<uint32_t> texture_index(n);  // patch -> texture row/column
-    for (uint32_t a = 0; a < n; ++a) texture_index[out.perm[a]] = a;
-    tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
-      const uint32_t a = texture_index[i];
-      uint8_t dec[16][3];
-      uint32_t decoded_bx = UINT32_MAX;
-      for (uint32_t q = out.outlier_begin[i]; q < out.outlier_begin[i + 1]; ++q) {
-        const uint32_t j = out.outlier_col[q], b = texture_index[j];
-        if (b / 4 != decoded_bx) {
-          decoded_bx = b / 4;
-          bc1_decode(out.blocks[size_t(a / 4) * nb + decoded_bx], dec);
-        }
-        const int texel = 4 * int(a % 4) + int(b % 4);
-        for (int c = 0; c < 3; ++c)
-          out.outlier_value[q][c] -= out.row_scale[a][c] * out.column_scale[j][c] * out.decode(c, dec[texel][c]);
-      }
-    });
+  std::copy(scale.begin(), scale.begin() + n, out.row_scale.begin());
+  // The outliers, residuals now, in patch rows (CSR).
+  out.outlier_begin.assign(n + 1, 0);
+  for (uint32_t i = 0; i < n; ++i) out.outlier_begin[i + 1] = out.outlier_begin[i] + uint32_t(parts[i].outlier_col.size());
+  out.outlier_col.resize(out.outlier_begin[n]);
+  out.outlier_value.resize(out.outlier_begin[n]);
+  for (uint32_t i = 0; i < n; ++i) {
+    std::copy(parts[i].outlier_col.begin(), parts[i].outlier_col.end(), out.outlier_col.begin() + out.outlier_begin[i]);
+    std::copy(parts[i].outlier_value.begin(), parts[i].outlier_value.end(), out.outlier_value.begin() + out.outlier_begin[i]);
   }
   out.seconds_encode = since(t2);
   return out;

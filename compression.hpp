@@ -1,0 +1,67 @@
+// compression.hpp - the compression stage (radiosity.hpp, stage 4) split at the places where it
+// needs the whole matrix, so that compress() and the distributed precompute (distributed.hpp) run
+// the same steps: compress() calls these on every row and block row of S in one process; the ranks
+// call them on the rows they hold and reduce between the steps what crosses rows (the channel
+// maxima, the column projections, the permutation). Every function here reads or writes one row or
+// one texture block row; none of them needs the rest of S.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "radiosity.hpp"
+
+namespace radiosity::compression {
+
+// Steps 1 and 2 of compress for one row i of S (its three channels, n values each): the outliers
+// (the k largest entries by the sum of the channels, ties to the lower column; sorted by column;
+// zeros are never outliers), the row factor r_i (the largest entry left, each divided by its
+// column's albedo, when options.normalize; else 1), and what the later steps need of the row.
+struct RowPart {
+  std::vector<uint32_t> outlier_col;
+  std::vector<glm::vec3> outlier_value;  // S_ij exactly (made residuals by finish_block_row)
+  float row_max = 1.0f;                  // r_i
+  glm::dvec3 exact{0.0};                 // the sums of the entries that are not outliers (row correction)
+  float channel_max[3] = {0, 0, 0};      // the largest normalised entry left, per channel (max_c of step 3)
+};
+// column_scale: compress's column factors (the albedo of each patch; 1 where it is 0 or without
+// normalisation). `scratch` is reused between calls (n pairs).
+RowPart split_row(const float* const s[3], uint32_t n, uint32_t k, std::span<const glm::vec3> column_scale, const CompressOptions& options,
+                  std::vector<std::pair<float, uint32_t>>& scratch);
+
+// Step 3 for one row: its log codes per channel (paper eq. 5), max[c] and shift[c] those of the whole
+// matrix (CompressedTransport), the outliers' positions coded 0.
+void log_codes(const float* const s[3], uint32_t n, const RowPart& part, std::span<const glm::vec3> column_scale, const float max[3],
+               const float shift[3], uint8_t* const codes[3]);
+
+// Step 4's random projections (compression.cpp, similarity order): kFeatures directions, the first
+// half for rows, the second for columns. Each feature is a sum of +-codes, an integer below 2^24 for
+// n < 21,900 patches, so exact in float whatever the order of the sum: rows and columns projected
+// by different processes and added give the features of one process bit for bit.
+constexpr int kFeatures = 48;
+std::vector<float> projection_signs(uint32_t n, uint64_t seed);  // kFeatures x n, +-1
+// A row's projections (kFeatures / 2 floats, unnormalised) from its codes.
+void project_row(const uint8_t* const codes[3], uint32_t n, const std::vector<float>& signs, float* out);
+// Adds `rows` rows of codes (codes[c] + r n, row r being patch row[r]) to the column projections
+// acc (n x kFeatures / 2, column j's at j kFeatures / 2), unnormalised.
+void project_columns(const uint8_t* const codes[3], std::span<const uint32_t> row, uint32_t n, const std::vector<float>& signs,
+                     float* acc);
+// The permutation from the whole n x kFeatures feature table (rows' half then columns' half of
+// each patch, unnormalised sums as above): the greedy chain and 2-opt of Order::kSimilarity.
+std::vector<uint32_t> similarity_order(std::vector<float> features, uint32_t n);
+
+// Steps 5 to 7 for texture block row `by` (texture rows a = 4 by .. 4 by + 3, patch perm[a]):
+// rows[r] is row a = 4 by + r's codes in texture column order (codes[c][b] of patch perm[b]),
+// nullptr past n; part[r] that row's RowPart, its outlier values made residuals in place. Writes
+// the block row's padded / 4 blocks and the rows' factors row_scale[4 by + r]; returns the sum of
+// squared code errors of its texels (for bc1_rmse). texture_index is perm's inverse. `out` has n,
+// padded, perm, column_scale, max and shift set.
+struct TextureRow {
+  const uint8_t* codes[3] = {nullptr, nullptr, nullptr};
+  RowPart* part = nullptr;
+};
+double finish_block_row(const CompressedTransport& out, std::span<const uint32_t> texture_index, uint32_t by, TextureRow rows[4],
+                        const CompressOptions& options, uint64_t* blocks, glm::vec3* row_scale);
+
+}  // namespace radiosity::compression
