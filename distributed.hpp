@@ -94,23 +94,24 @@ struct DistMatrix {
   size_t local_elements() const { return size_t(local_rows) * size_t(local_cols); }
 };
 
-// Bytes this rank holds at the peak of each distributed stage for n patches and `bounces` (as
-// TransportOptions; local elements x bytes per element, the biggest local block of any rank), and
-// rank 0's extra for gathering S.
+// Bytes this rank holds at the peak of each distributed stage for n patches, `bounces` (as
+// TransportOptions) and k outliers per row (CompressOptions::outliers_for): local elements x bytes
+// per element, the biggest local block of any rank; and rank 0's at the compression's end.
 struct MemoryEstimate {
   uint64_t form_factors = 0;  // F and its transpose (symmetrisation)
   uint64_t transport = 0;     // F, three S (the sweep works in S's storage) and the float transpose (or A, A^m, a product)
-  uint64_t gather_root = 0;   // rank 0: the whole S (3 n^2 floats) beside its own blocks
+  uint64_t compression = 0;   // S's last channels beside its rows (one channel both ways at once), or the rows beside their codes
+  uint64_t root = 0;          // rank 0 after the compression: the BC1 blocks (n^2 / 2 bytes), one rank's share of them, the outliers
   uint64_t local_elements = 0;
 };
-MemoryEstimate memory_estimate(const Grid& g, uint32_t n, uint32_t bounces);
+MemoryEstimate memory_estimate(const Grid& g, uint32_t n, uint32_t bounces, uint32_t outliers_per_row);
 // The memory this rank may use now: MemAvailable shared among the node's ranks, and the
 // address-space limit (ulimit -v) less what the process already maps.
 uint64_t memory_per_rank(const Grid& g);
 
-// Throws Error when this rank's peak (memory_estimate: the larger of the distributed stages, and on
-// rank 0 the gathered S) exceeds memory_per_rank, naming the stage, the bytes and what to do.
-void check_memory(const Grid& g, uint32_t n, uint32_t bounces);
+// Throws Error when this rank's peak (memory_estimate: the largest of its stages) exceeds
+// memory_per_rank, naming the stage, the bytes and what to do.
+void check_memory(const Grid& g, uint32_t n, uint32_t bounces, uint32_t outliers_per_row);
 
 // Form factors over the ranks: row i is shot (form_factor_row) by one rank of the process row that
 // holds row i, and its pieces go to the ranks of that process row that hold its columns; then
@@ -149,6 +150,20 @@ struct DistTransport {
   double seconds = 0.0, gflop = 0.0;
 };
 DistTransport transport(const Grid& g, DistFormFactors& f, const Patches& patches, const TransportOptions& options);
+
+// The compression (radiosity.hpp's compress, step for step: compression.hpp) where S lives. S's
+// rows are gathered whole from their process row into a slab per rank (one channel at a time, each
+// channel of t freed once copied: t is empty afterwards); each rank splits its rows (outliers, row
+// factors), the channel maxima are reduced over the ranks, the log codes made; the similarity
+// order's column projections are summed over the ranks and the order is found on rank 0 (on_root
+// runs it there: dist::run_on_root with the node's cores) and broadcast; texture block row by goes
+// to rank by mod size with its four rows of codes, and is encoded there; rank 0 gathers the blocks,
+// the row factors and the outliers. Rank 0's result equals compress() of the gathered S bit for bit
+// (the projections and the error sums are sums of integers, exact in any order; bench precompute
+// --check tests it); no rank holds more than its share of S and its codes, rank 0 the blocks
+// (n^2 / 2 bytes) at the end. Other ranks get n, perm and the scale factors only. Collective.
+CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& patches, uint32_t bounces, const CompressOptions& options,
+                             const std::function<void(const std::function<void()>&)>& on_root);
 
 // S to rank 0, one channel at a time, each freed on the other ranks as it goes: rank 0 gets a
 // Transport equal in layout to transport()'s (row-major n x n per channel); the other ranks get

@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cstring>
 #include <cstdio>
 #include <filesystem>
 #include <functional>
@@ -110,15 +111,20 @@ void check_settings(const PrecomputeSettings& ps) {
   if (!ps.fo.symmetrize) throw Error("the distributed precompute needs symmetrised form factors");
 }
 
-void print_estimate(const dist::Grid& g, uint32_t n, uint32_t bounces) {
-  const dist::MemoryEstimate e = dist::memory_estimate(g, n, bounces);
+void print_estimate(const dist::Grid& g, uint32_t n, const PrecomputeSettings& ps) {
+  const dist::MemoryEstimate e = dist::memory_estimate(g, n, ps.to.bounces, ps.co.outliers_for(n));
   const double avail = double(std::min<uint64_t>(dist::memory_per_rank(g), uint64_t(1) << 62));
   if (g.rank == 0)
-    std::printf("memory per rank: %u patches on %d ranks (grid %d x %d, blocks %d): form factors %.0f MiB, transport %.0f MiB; "
-                "rank 0 gathers S: %.0f MiB; %.0f MiB available per rank\n",
-                n, g.size, g.nprow, g.npcol, g.nb, mib(double(e.form_factors)), mib(double(e.transport)), mib(double(e.gather_root)),
-                mib(avail));
+    std::printf("memory per rank: %u patches on %d ranks (grid %d x %d, blocks %d): form factors %.0f MiB, transport %.0f MiB, "
+                "compression %.0f MiB; rank 0 at the end %.0f MiB; %.0f MiB available per rank\n",
+                n, g.size, g.nprow, g.npcol, g.nb, mib(double(e.form_factors)), mib(double(e.transport)), mib(double(e.compression)),
+                mib(double(e.root)), mib(avail));
   std::fflush(stdout);
+}
+
+// dist::compress's on_root: the similarity order on rank 0 with its node's cores.
+std::function<void(const std::function<void()>&)> root_runner(const dist::Grid& g, RankThreads& threads) {
+  return [&g, &threads](const std::function<void()>& fn) { dist::run_on_root(g, "the similarity order", [&] { threads.run_wide(fn); }); };
 }
 
 int mpi_precompute(const dist::Grid& g, RankThreads& threads, int argc, char** argv) {
@@ -139,8 +145,8 @@ int mpi_precompute(const dist::Grid& g, RankThreads& threads, int argc, char** a
   load_and_simplify(g, args->positional[0], p, &t_simplify);
   stats.time("simplify", t_simplify);
   const uint32_t n = uint32_t(p.patches.size());
-  print_estimate(g, n, p.ps.to.bounces);
-  dist::run_stage(g, "the memory check", [&] { dist::check_memory(g, n, p.ps.to.bounces); });
+  print_estimate(g, n, p.ps);
+  dist::run_stage(g, "the memory check", [&] { dist::check_memory(g, n, p.ps.to.bounces, p.ps.co.outliers_for(n)); });
   std::unique_ptr<RayScene> rays;
   dist::run_stage(g, "building the ray scene", [&] { rays = std::make_unique<RayScene>(p.scene); });
 
@@ -155,16 +161,12 @@ int mpi_precompute(const dist::Grid& g, RankThreads& threads, int argc, char** a
   stats.time("transport", dist::max_over_ranks(g, dist::wall_time() - t0));
   ff.f = dist::DistMatrix{};
   t0 = dist::wall_time();
-  const Transport t = dist::gather(g, dt, p.ps.to.bounces);
-  stats.time("gather", dist::max_over_ranks(g, dist::wall_time() - t0));
+  d.transport = dist::compress(g, dt, p.patches, p.ps.to.bounces, p.ps.co, root_runner(g, threads));
+  stats.time("compress", dist::max_over_ranks(g, dist::wall_time() - t0));
 
-  // Compression, the receivers and the file on rank 0 alone (not distributed yet: RESULTS.md),
-  // with its node's cores.
-  dist::run_on_root(g, "compression and writing", [&] {
+  // The receivers and the file on rank 0 alone (not distributed: RESULTS.md), with its node's cores.
+  dist::run_on_root(g, "the receivers and writing", [&] {
     threads.run_wide([&] {
-      auto t3 = Clock::now();
-      d.transport = compress(t, p.patches, p.ps.co);
-      stats.time("compress", seconds_since(t3));
       auto t4 = Clock::now();
       d.patches = std::move(p.patches);
       d.receivers = make_receivers(p.scene, d.patches, *rays, d.emitter_irradiance, d.sky_visibility, p.ps.tr);
@@ -182,6 +184,21 @@ int mpi_precompute(const dist::Grid& g, RankThreads& threads, int argc, char** a
     std::printf("\nwrote %s\n", out.c_str());
   }
   return 0;
+}
+
+// "" when a and b are the same compressed matrix (every stored array and factor equal, bit for
+// bit), else the first thing that differs.
+std::string compression_difference(const CompressedTransport& a, const CompressedTransport& b) {
+  auto same = [](const auto& x, const auto& y) { return x.size() == y.size() && std::memcmp(x.data(), y.data(), x.size() * sizeof(x[0])) == 0; };
+  if (a.n != b.n || a.padded != b.padded || a.outliers_per_row != b.outliers_per_row) return "sizes";
+  if (std::memcmp(a.max, b.max, sizeof a.max) != 0 || std::memcmp(a.shift, b.shift, sizeof a.shift) != 0) return "the channel maxima";
+  if (!same(a.perm, b.perm)) return "the permutation";
+  if (!same(a.blocks, b.blocks)) return "the BC1 blocks";
+  if (!same(a.row_scale, b.row_scale) || !same(a.column_scale, b.column_scale)) return "the scale factors";
+  if (!same(a.outlier_begin, b.outlier_begin) || !same(a.outlier_col, b.outlier_col) || !same(a.outlier_value, b.outlier_value))
+    return "the outliers";
+  if (a.bc1_rmse != b.bc1_rmse) return "the BC1 error";
+  return "";
 }
 
 // bench precompute under mpirun: per count, each stage's time (the slowest rank's) and every
@@ -204,17 +221,18 @@ int mpi_bench_precompute(const dist::Grid& g, RankThreads& threads, const Args& 
   if (g.rank == 0)
     std::printf("scene %s: %zu triangles; %d ranks (grid %d x %d, blocks %d)\n", path.c_str(), p.scene.triangle_count(), g.size, g.nprow,
                 g.npcol, g.nb);
-  const char* stages[] = {"simplify", "form_factors", "transport", "gather", "compress"};
+  const char* stages[] = {"simplify", "form_factors", "transport", "compress"};
+  const bool check = args.has("check");
   for (uint32_t count : counts) {
     p.ps.so.patch_budget = count;
-    std::array<double, 5> t{};
-    std::array<std::vector<double>, 5> peak;
+    std::array<double, 4> t{};
+    std::array<std::vector<double>, 4> peak;
     reset_peak_memory();
     load_and_simplify(g, path, p, &t[0]);
     peak[0] = dist::gather_to_root(g, peak_memory_bytes());
     const uint32_t n = uint32_t(p.patches.size());
-    print_estimate(g, n, p.ps.to.bounces);
-    dist::run_stage(g, "the memory check", [&] { dist::check_memory(g, n, p.ps.to.bounces); });
+    print_estimate(g, n, p.ps);
+    dist::run_stage(g, "the memory check", [&] { dist::check_memory(g, n, p.ps.to.bounces, p.ps.co.outliers_for(n)); });
     reset_peak_memory();
     double t0 = dist::wall_time();
     dist::DistFormFactors ff = dist::form_factors(g, p.patches, *rays, p.ps.fo);
@@ -227,27 +245,35 @@ int mpi_bench_precompute(const dist::Grid& g, RankThreads& threads, const Args& 
     peak[2] = dist::gather_to_root(g, peak_memory_bytes());
     const double gflop = dt.gflop;
     ff.f = dist::DistMatrix{};
+    // --check: S gathered to rank 0 beside the distributed one (a copy: small scenes only), to
+    // compare the distributed compression with compress() of the same S, bit for bit.
+    Transport whole;
+    if (check) {
+      dist::DistTransport copy = dt;
+      whole = dist::gather(g, copy, p.ps.to.bounces);
+    }
     reset_peak_memory();
     t0 = dist::wall_time();
-    const Transport tr = dist::gather(g, dt, p.ps.to.bounces);
+    const CompressedTransport c = dist::compress(g, dt, p.patches, p.ps.to.bounces, p.ps.co, root_runner(g, threads));
     t[3] = dist::max_over_ranks(g, dist::wall_time() - t0);
     peak[3] = dist::gather_to_root(g, peak_memory_bytes());
-    reset_peak_memory();
-    double bits = 0.0;
-    t0 = dist::wall_time();
-    dist::run_on_root(g, "compression", [&] {
-      threads.run_wide([&] { bits = compress(tr, p.patches, p.ps.co).bits_per_element(); });
-    });
-    t[4] = dist::max_over_ranks(g, dist::wall_time() - t0);
-    peak[4] = dist::gather_to_root(g, peak_memory_bytes());
+    if (check) {
+      std::string differ;
+      dist::run_on_root(g, "the single-process compression", [&] {
+        threads.run_wide([&] { differ = compression_difference(compress(whole, p.patches, p.ps.co), c); });
+      });
+      if (g.rank == 0) std::printf("check: the distributed compression %s\n", differ.empty() ? "equals compress() of the gathered S, bit for bit" : differ.c_str());
+      dist::checkpoint(g, g.rank == 0 && !differ.empty() ? "the distributed compression differs from compress() of the same S: " + differ : "");
+    }
     if (g.rank == 0) {
-      std::printf("patches %u (budget %u), %d ranks: total %.1f s", n, count, g.size, t[0] + t[1] + t[2] + t[3] + t[4]);
-      for (int k = 0; k < 5; ++k) {
+      std::printf("patches %u (budget %u), %d ranks: total %.1f s", n, count, g.size, t[0] + t[1] + t[2] + t[3]);
+      for (int k = 0; k < 4; ++k) {
         std::printf(" | %s %.2f s, peak", stages[k], t[k]);
         for (size_t r = 0; r < peak[k].size(); ++r) std::printf("%s%.0f", r ? "/" : " ", mib(peak[k][r]));
         std::printf(" MiB");
       }
-      std::printf(" | %.1f GFLOP (%s), %.3f bits/element\n", gflop, p.ps.to.bounces ? "bounce polynomial, psgemm" : "sweep, float", bits);
+      std::printf(" | %.1f GFLOP (%s), %.3f bits/element\n", gflop, p.ps.to.bounces ? "bounce polynomial, psgemm" : "sweep, float",
+                  c.bits_per_element());
       std::fflush(stdout);
     }
   }
@@ -282,7 +308,8 @@ int run_mpi(int argc, char** argv) {
         args = std::make_unique<Args>(argc - 3, argv + 3,
                                       std::vector<std::string>{"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers",
                                                                "order", "encoder", "counts", "transfer", "gather-rays", "gather-subdivision",
-                                                               "gather-bounces"});
+                                                               "gather-bounces", "check"},
+                                      std::vector<std::string>{"check"});
       });
       return mpi_bench_precompute(g, rank_threads, *args);
     }

@@ -476,7 +476,7 @@ Precomputed precompute_radiosity(const Scene& scene, const RayScene& rays, const
   // The dense stages' peaks (radiosity.hpp): F; F beside the transport's matrices (three results,
   // and three work matrices but for the default sweep: transport_bytes); S (3 n^2) beside the
   // compression's codes (n^2 bytes per channel) and its work matrix.
-  const uint64_t transport_peak = nn4 + transport_bytes(uint32_t(n), ps.to), compress_peak = 5 * nn4;
+  const uint64_t transport_peak = nn4 + transport_bytes(uint32_t(n), ps.to), compress_peak = 4 * nn4;
   if (memory_line)
     std::printf("memory: %llu patches: form factors %llu MiB, transport %llu MiB, compression %llu MiB; %llu MiB available\n",
                 (unsigned long long)n, (unsigned long long)(nn4 >> 20), (unsigned long long)(transport_peak >> 20),

@@ -4,7 +4,8 @@
 # (PTCH, EMIT, SKYV, GRID sections equal) and S x within 1e-4 relative of the single-process file
 # (both solve the symmetric form by the same block sweep in float, the ranks with PBLAS: 5e-8
 # apart here, float rounding); the same with patches of zero albedo (the light, and the left wall's
-# green channel), with --bounces 4, and over several pivot blocks; then the failures: a bad scene path on one
+# green channel), with --bounces 4, and over several pivot blocks; the distributed compression
+# against compress() of the same S, bit for bit; then the failures: a bad scene path on one
 # rank, ranks reading different scenes, a memory limit, each one "radiosity: error:" line, non-zero
 # status, no hang, no file. Exit 77 (CTest: skipped) when MPIRUN is empty or missing (a build
 # without MPI, or no OpenMPI on the machine).
@@ -81,6 +82,21 @@ opts=(--patches 1100 --order morton)
 precompute_pair blocks "$scene"
 opts=(--patches 300)
 
+# The compression where S lives (dist::compress) against compress() of the same S gathered to one
+# rank: bench precompute --check compares every stored array bit for bit, over 1, 2 and 3 block
+# rows' worth of ranks, on the 1 x 2, 1 x 3 and 2 x 2 grids, with the similarity order (whose
+# column projections are summed over the ranks) and with the paper's preset (n / 15 outliers).
+for np in 2 3 4; do
+  for extra in "" "--preset paper"; do
+    if timeout 120 "${run[@]}" -np $np "$bin" bench precompute "$scene" --counts 300,1100 --check $extra >"$tmp/log" 2>&1 &&
+       [ "$(grep -c "^check: the distributed compression equals compress() of the gathered S, bit for bit" "$tmp/log")" -eq 2 ]; then
+      echo "ok   compression np $np ${extra:-default}: equal to compress() bit for bit at 300 and 1100 patches"
+    else
+      echo "FAIL compression np $np ${extra:-default}:"; cat "$tmp/log"; fail=1
+    fi
+  done
+done
+
 # expect_job_error NAME PATTERN COMMAND...: non-zero status within 60 s, exactly one line of ours on
 # stderr matching PATTERN (mpirun adds its own banner), nothing written.
 expect_job_error() {
@@ -103,7 +119,7 @@ expect_job_error "ranks with different options" "precompute options differ betwe
   "${run[@]}" -np 1 "$bin" precompute "$scene" "$tmp/bad.radz" --patches 300 : -np 1 "$bin" precompute "$scene" "$tmp/bad.radz" --patches 301
 # Out of memory: a 2 GB address-space limit on each rank against 12,000 patches (the transport's
 # 20 bytes per local element of 12,000^2 / 2, 1.4 GiB, on each of 2 ranks, beside the MPI library's
-# mappings; rank 0's gathered S, 12 n^2 bytes, more).
+# mappings; the compression's 16 bytes per local element, less).
 expect_job_error "a memory limit on every rank" "needs .* MiB .*use fewer --patches or more ranks" \
   "${run[@]}" -np 2 bash -c "ulimit -v 2000000; exec \"$bin\" precompute \"$scene\" \"$tmp/bad.radz\" --patches 12000"
 expect_job_error "a memory limit on rank 1 alone" "rank 1: the distributed precompute needs .* MiB" \
