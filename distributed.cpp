@@ -307,10 +307,10 @@ MemoryEstimate memory_estimate(const Grid& g, uint32_t n, uint32_t bounces, uint
   MemoryEstimate e;
   e.local_elements = local;
   e.form_factors = local * 8;  // F, its transpose
-  // F and S (3 channels), and the exact solve's float transpose V (M is swept in S's storage) or the
-  // bounce polynomial's A, A^m and a product. PBLAS's panel buffers (a few nb-wide panels) and the
-  // rows of zero albedo (|Z| x n) are small beside them.
-  e.transport = local * (4 + 12 + (bounces == 0 ? 4 : bounces == 1 ? 0 : 12));
+  // F and S (3 channels; the exact solve sweeps M in S's storage and mirrors it in place), or the
+  // bounce polynomial's A, A^m and a product beside them. PBLAS's panel buffers (a few nb-wide
+  // panels), mirror_lower's block column and the rows of zero albedo (|Z| x n) are small beside them.
+  e.transport = local * (4 + 12 + (bounces <= 1 ? 0 : 12));
   // compress (distributed): while channel c moves to whole rows, channels c.. of S and the rows of
   // channels ..c (4 floats per local element at most; this rank's rows are about its local
   // elements / n), then the rows beside their codes (3 floats and 3 bytes), the outliers (16 bytes
@@ -617,13 +617,73 @@ struct PblasSweep {
 
 }  // namespace
 
+namespace {
+
+// Writes the strictly upper triangle of the square distributed matrix s from its lower one,
+// s(j, i) = value(i, j, s(i, j)) for i > j, in place: each lower nb x nb block goes to the rank that
+// holds its mirror block, one all-to-all per block column, and the diagonal blocks stay on their
+// rank. The upper triangle's storage is the destination, so no second matrix is needed (pstran
+// would need one: a whole local copy on every rank, a fifth of the transport's memory).
+template <class Value>
+void mirror_lower(const Grid& g, DistMatrix& s, Value value) {
+  const uint32_t n = s.n, nb = uint32_t(g.nb), blocks = (n + nb - 1) / nb;
+  const size_t lr = size_t(s.local_rows);
+  auto at = [&](uint32_t i, uint32_t j) { return size_t(to_local(j, g.nb, g.npcol)) * lr + to_local(i, g.nb, g.nprow); };
+  auto rank_of = [&](uint32_t bi, uint32_t bj) { return Cblacs_pnum(g.context->blacs, int(bi % uint32_t(g.nprow)), int(bj % uint32_t(g.npcol))); };
+  auto mine = [&](uint32_t bi, uint32_t bj) { return int(bi % uint32_t(g.nprow)) == g.myrow && int(bj % uint32_t(g.npcol)) == g.mycol; };
+  auto size_of = [&](uint32_t b) { return std::min(nb, n - b * nb); };
+  // The diagonal blocks: both halves on one rank.
+  for (uint32_t b = 0; b < blocks; ++b) {
+    if (!mine(b, b)) continue;
+    for (uint32_t i = b * nb; i < b * nb + size_of(b); ++i)
+      for (uint32_t j = b * nb; j < i; ++j) s.a[at(j, i)] = value(i, j, s.a[at(i, j)]);
+  }
+  const size_t procs = size_t(g.size);
+  std::vector<int> send_counts(procs), send_offsets(procs), recv_counts(procs), recv_offsets(procs);
+  for (uint32_t bj = 0; bj + 1 < blocks; ++bj) {
+    // Lower blocks (bi, bj), bi > bj, to the rank of (bj, bi), packed as that block's local
+    // columns (global column i of the mirror, its rows j contiguous); sent in order of bi.
+    std::vector<std::vector<float>> out(procs);
+    std::fill(recv_counts.begin(), recv_counts.end(), 0);
+    for (uint32_t bi = bj + 1; bi < blocks; ++bi) {
+      if (mine(bi, bj)) {
+        std::vector<float>& o = out[size_t(rank_of(bj, bi))];
+        for (uint32_t i = bi * nb; i < bi * nb + size_of(bi); ++i)
+          for (uint32_t j = bj * nb; j < bj * nb + size_of(bj); ++j) o.push_back(value(i, j, s.a[at(i, j)]));
+      }
+      if (mine(bj, bi)) recv_counts[size_t(rank_of(bi, bj))] += int(size_of(bi) * size_of(bj));
+    }
+    std::vector<float> send;
+    for (size_t r = 0; r < procs; ++r) {
+      send_offsets[r] = int(send.size()), send_counts[r] = int(out[r].size());
+      send.insert(send.end(), out[r].begin(), out[r].end());
+    }
+    out.clear();
+    int total = 0;
+    for (size_t r = 0; r < procs; ++r) recv_offsets[r] = total, total += recv_counts[r];
+    std::vector<float> recv(static_cast<size_t>(total));
+    MPI_Alltoallv(send.data(), send_counts.data(), send_offsets.data(), MPI_FLOAT, recv.data(), recv_counts.data(), recv_offsets.data(),
+                  MPI_FLOAT, g.context->world);
+    std::vector<int> from = recv_offsets;
+    for (uint32_t bi = bj + 1; bi < blocks; ++bi) {
+      if (!mine(bj, bi)) continue;
+      int& k = from[size_t(rank_of(bi, bj))];
+      for (uint32_t i = bi * nb; i < bi * nb + size_of(bi); ++i) {
+        std::copy_n(&recv[size_t(k)], size_of(bj), &s.a[at(bj * nb, i)]);
+        k += int(size_of(bj));
+      }
+    }
+  }
+}
+
+}  // namespace
+
 DistTransport transport(const Grid& g, DistFormFactors& ff, const Patches& patches, const TransportOptions& options) {
   const DistMatrix& f = ff.f;
   const uint32_t n = f.n;
   const size_t lr = size_t(f.local_rows), local = f.local_elements();
   const double t0 = MPI_Wtime();
   DistTransport out;
-  DistMatrix v;                // the exact solve: the float transpose V (M is swept in S's storage)
   DistMatrix a, power, work;  // the bounce polynomial: A, A^m, a product
   {
     std::string error;
@@ -635,8 +695,7 @@ DistTransport transport(const Grid& g, DistFormFactors& ff, const Patches& patch
     else
       try {
         for (auto& s : out.s) s = make_matrix(g, n, n);
-        if (options.bounces == 0) v = make_matrix(g, n, n);
-        else if (options.bounces > 1) a = make_matrix(g, n, n), power = make_matrix(g, n, n), work = make_matrix(g, n, n);
+        if (options.bounces > 1) a = make_matrix(g, n, n), power = make_matrix(g, n, n), work = make_matrix(g, n, n);
       } catch (const std::bad_alloc&) {
         error = "out of memory in the transport allocating " + mib(est.transport - local * 4) + " per rank; use fewer --patches or more ranks";
       }
@@ -722,24 +781,21 @@ DistTransport transport(const Grid& g, DistFormFactors& ff, const Patches& patch
       }
     }
     sum_all(g, diagonal);
-    // S_ij = M^-1_ij t_j / t_i off the diagonal, from the lower triangle; the upper one's entries
-    // S_ji = M^-1_ij t_i / t_j go through V and its transpose.
+    // S_ij = M^-1_ij t_j / t_i off the diagonal, from the lower triangle: the upper one's entries
+    // S_ji = M^-1_ij t_i / t_j first (mirror_lower, in place), then the lower's.
+    mirror_lower(g, s, [&](uint32_t i, uint32_t j, float raw) { return lower_lit(i, j) ? float(-double(raw) * t[i] / t[j]) : 0.0f; });
     tbb::parallel_for(0, f.local_cols, [&](int lj) {
       const uint32_t j = gj[size_t(lj)];
       for (size_t li = 0; li < lr; ++li) {
         const uint32_t i = gi[li];
+        if (i < j) continue;
         const size_t at = size_t(lj) * lr + li;
-        float sv = 0.0f, vv = 0.0f;
-        if (lower_lit(i, j)) {
-          const double minv = -double(s.a[at]);
-          sv = i == j ? float(diagonal[i]) : float(minv * t[j] / t[i]);
-          if (i > j) vv = float(minv * t[i] / t[j]);
-        }
-        s.a[at] = sv, v.a[at] = vv;
+        float sv = 0.0f;
+        if (lower_lit(i, j)) sv = i == j ? float(diagonal[i]) : float(-double(s.a[at]) * t[j] / t[i]);
+        s.a[at] = sv;
       }
     });
     const float unit = 1.0f;
-    pstran_(&nn, &nn, &unit, v.a.data(), &one, &one, v.desc, &unit, s.a.data(), &one, &one, s.desc);
     if (!dark.empty()) {
       // Rows of the dark patches Z: S_ZP = A_ZP (I - A_PP)^-1 = A_ZP (I + S_PP); A's columns of Z
       // are zero and so are S's rows of Z so far, so Y = X + X S over all columns with X = A_Z.

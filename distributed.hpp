@@ -99,7 +99,7 @@ struct DistMatrix {
 // per element, the biggest local block of any rank; and rank 0's at the compression's end.
 struct MemoryEstimate {
   uint64_t form_factors = 0;  // F and its transpose (symmetrisation)
-  uint64_t transport = 0;     // F, three S (the sweep works in S's storage) and the float transpose (or A, A^m, a product)
+  uint64_t transport = 0;     // F and three S (the sweep works in S's storage; or A, A^m and a product besides)
   uint64_t compression = 0;   // S's last channels beside its rows (one channel both ways at once), or the rows beside their codes
   uint64_t root = 0;          // rank 0 after the compression: the BC1 blocks (n^2 / 2 bytes), one rank's share of them, the outliers
   uint64_t local_elements = 0;
@@ -137,7 +137,8 @@ std::vector<glm::vec3> direct_from_emitters(const Grid& g, const DistFormFactors
 // Gauss-Jordan sweep of the single-process solve (linalg::sweep_blocks; TransportSolver::kSweep in
 // radiosity.hpp) with nb-row pivot blocks: each block's spotrf / spotri on its owner, pstrsm,
 // pssyrk and psgemm for the rest, n^3 flops in all. S_ij = Minv_ij t_j / t_i off the diagonal,
-// the upper triangle from the lower by pstran; the diagonal from (M^-1 B)_ii, a sum of non-negative
+// the upper triangle from the lower in place (block by block to the mirror block's rank, no second
+// matrix); the diagonal from (M^-1 B)_ii, a sum of non-negative
 // terms (M^-1_ii - 1 cancels in float), each rank's share of it from its own elements of M^-1 and F,
 // reduced over the ranks. So S equals the single-process S to float rounding (the order of the
 // update sums differs).

@@ -118,8 +118,8 @@ expect_job_error "ranks reading different scenes" "scene files .*differ between 
 expect_job_error "ranks with different options" "precompute options differ between ranks" \
   "${run[@]}" -np 1 "$bin" precompute "$scene" "$tmp/bad.radz" --patches 300 : -np 1 "$bin" precompute "$scene" "$tmp/bad.radz" --patches 301
 # Out of memory: a 2 GB address-space limit on each rank against 12,000 patches (the transport's
-# 20 bytes per local element of 12,000^2 / 2, 1.4 GiB, on each of 2 ranks, beside the MPI library's
-# mappings; the compression's 16 bytes per local element, less).
+# and the compression's 16 bytes per local element of 12,000^2 / 2, 1.1 GiB, on each of 2 ranks,
+# beside the MPI library's mappings).
 expect_job_error "a memory limit on every rank" "needs .* MiB .*use fewer --patches or more ranks" \
   "${run[@]}" -np 2 bash -c "ulimit -v 2000000; exec \"$bin\" precompute \"$scene\" \"$tmp/bad.radz\" --patches 12000"
 expect_job_error "a memory limit on rank 1 alone" "rank 1: the distributed precompute needs .* MiB" \
