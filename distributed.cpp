@@ -902,7 +902,7 @@ struct RowSlab {
   std::vector<float> s[3];     // rows.size() x n each
 };
 
-RowSlab to_rows(const Grid& g, DistTransport& t) {
+RowSlab to_rows(const Grid& g, DistTransport& t, size_t round_bytes) {
   const uint32_t n = t.s[0].n;
   const int lr = t.s[0].local_rows, lc = t.s[0].local_cols;
   RowSlab slab;
@@ -911,8 +911,9 @@ RowSlab to_rows(const Grid& g, DistTransport& t) {
   std::vector<std::vector<uint32_t>> cols(size_t(g.npcol));
   for (int pc = 0; pc < g.npcol; ++pc)
     for (int l = 0; l < local_count(n, g.nb, pc, g.npcol); ++l) cols[size_t(pc)].push_back(to_global(uint32_t(l), g.nb, pc, g.npcol));
-  // Rounds of local rows [l0, l1): at most 4 Mi floats (16 MiB) sent by a rank per round.
-  const int round = std::max(1, int((size_t(1) << 22) / size_t(std::max(lc, 1))));
+  // Rounds of local rows [l0, l1), the same on every rank of the process row (the first process
+  // column holds the most columns): at most round_bytes sent by a rank per round.
+  const int round = std::max(1, int(round_bytes / 4 / size_t(std::max(local_count(n, g.nb, 0, g.npcol), 1))));
   for (int c = 0; c < 3; ++c) {
     {
       std::string error;
@@ -961,7 +962,7 @@ RowSlab to_rows(const Grid& g, DistTransport& t) {
 }  // namespace
 
 CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& patches, uint32_t bounces, const CompressOptions& options,
-                             const std::function<void(const std::function<void()>&)>& on_root) {
+                             const std::function<void(const std::function<void()>&)>& on_root, size_t round_bytes) {
   const uint32_t n = t.s[0].n;
   assert(n == patches.size() && n > 0);
   const double t0 = MPI_Wtime();
@@ -982,7 +983,7 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
   Progress progress("compress", uint64_t((nb + uint32_t(g.size) - 1) / uint32_t(g.size)) + 2, options.progress && g.rank == 0);
 
   // 1.-3. On whole rows: outliers and row factors, the channel maxima reduced over the ranks, the log codes.
-  RowSlab slab = to_rows(g, t);
+  RowSlab slab = to_rows(g, t, round_bytes);
   const size_t rows = slab.rows.size();
   std::vector<compression::RowPart> parts(rows);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, rows, 8), [&](const tbb::blocked_range<size_t>& r) {
@@ -1069,7 +1070,8 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
   progress.advance();
 
   // 5.-7. Texture block row `by` on rank by mod size: its four rows of codes (columns permuted) and
-  // their RowParts sent there in rounds of about 64 MiB, encoded on arrival (finish_block_row).
+  // their RowParts sent there in rounds of about 4 round_bytes (all ranks together), encoded on
+  // arrival (finish_block_row).
   const double t2 = MPI_Wtime();
   auto owner_of = [&](uint32_t by) { return int(by % uint32_t(g.size)); };
   std::vector<uint32_t> my_blocks_rows;  // the block rows this rank encodes, ascending
@@ -1089,7 +1091,7 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
   std::vector<uint32_t> local_of(n, UINT32_MAX);  // patch -> index in this rank's rows
   for (size_t q = 0; q < rows; ++q) local_of[slab.rows[q]] = uint32_t(q);
   double sq = 0.0;
-  const uint32_t round = std::max<uint32_t>(uint32_t(g.size), uint32_t((size_t(64) << 20) / (size_t(12) * n)));
+  const uint32_t round = std::max<uint32_t>(uint32_t(g.size), uint32_t(4 * round_bytes / (size_t(12) * n)));
   for (uint32_t by0 = 0; by0 < nb; by0 += round) {
     const uint32_t by1 = std::min(nb, by0 + round);
     std::vector<Writer> send(size_t(g.size));

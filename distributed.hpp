@@ -163,8 +163,11 @@ DistTransport transport(const Grid& g, DistFormFactors& f, const Patches& patche
 // (the projections and the error sums are sums of integers, exact in any order; bench precompute
 // --check tests it); no rank holds more than its share of S and its codes, rank 0 the blocks
 // (n^2 / 2 bytes) at the end. Other ranks get n, perm and the scale factors only. Collective.
+// round_bytes: what a rank sends at most in one round of the row exchange (the block rows' rounds
+// move about 4x that over all ranks); the default keeps the buffers small beside S, and a test
+// passes a few KiB to cross many round boundaries at a small n.
 CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& patches, uint32_t bounces, const CompressOptions& options,
-                             const std::function<void(const std::function<void()>&)>& on_root);
+                             const std::function<void(const std::function<void()>&)>& on_root, size_t round_bytes = size_t(16) << 20);
 
 // S to rank 0, one channel at a time, each freed on the other ranks as it goes: rank 0 gets a
 // Transport equal in layout to transport()'s (row-major n x n per channel); the other ranks get

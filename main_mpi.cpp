@@ -254,7 +254,9 @@ int mpi_bench_precompute(const dist::Grid& g, RankThreads& threads, const Args& 
     }
     reset_peak_memory();
     t0 = dist::wall_time();
-    const CompressedTransport c = dist::compress(g, dt, p.patches, p.ps.to.bounces, p.ps.co, root_runner(g, threads));
+    // With --check, rounds of 16 KiB: many round boundaries even at a few hundred patches.
+    const CompressedTransport c =
+        dist::compress(g, dt, p.patches, p.ps.to.bounces, p.ps.co, root_runner(g, threads), check ? size_t(16) << 10 : size_t(16) << 20);
     t[3] = dist::max_over_ranks(g, dist::wall_time() - t0);
     peak[3] = dist::gather_to_root(g, peak_memory_bytes());
     if (check) {
