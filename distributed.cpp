@@ -314,10 +314,10 @@ MemoryEstimate memory_estimate(const Grid& g, uint32_t n, uint32_t bounces, uint
   // compress (distributed): while channel c moves to whole rows, channels c.. of S and the rows of
   // channels ..c (4 floats per local element at most; this rank's rows are about its local
   // elements / n), then the rows beside their codes (3 floats and 3 bytes), the outliers (16 bytes
-  // each) throughout; the rounds' buffers are 64 MiB.
+  // each) throughout; the row exchange's round buffers, 3 x 16 MiB (the block rows' rounds come once S's rows are freed).
   const uint64_t rows = uint64_t(local_count(n, g.nb, 0, g.nprow) + g.npcol - 1) / uint64_t(g.npcol);
   const uint64_t outliers = rows * outliers_per_row * 16;
-  e.compression = std::max(local * 16, rows * n * 15) + outliers + std::min<uint64_t>(uint64_t(128) << 20, local * 12);
+  e.compression = std::max(local * 16, rows * n * 15) + outliers + std::min<uint64_t>(uint64_t(48) << 20, local * 12);
   const uint64_t blocks = uint64_t((n + 3) / 4) * ((n + 3) / 4) * 8;
   e.root = blocks + blocks / uint64_t(g.size) + uint64_t(n) * outliers_per_row * 32;
   return e;
