@@ -314,9 +314,10 @@ float distance(const float* a, const float* b) {
   return std::sqrt(s);
 }
 
-// Sum of a * s over j, vectorised (target_clones: AVX-512, AVX2 or SSE2 at load time).
-__attribute__((target_clones("avx512f", "avx2", "default"))) float dot_signs(const float* a, const float* s, uint32_t n) {
-  float sum = 0.0f;
+// Sum of a * s over j, vectorised (target_clones: AVX-512, AVX2 or SSE2 at load time); integers,
+// so exact and the same on every CPU (compression.hpp).
+__attribute__((target_clones("avx512f", "avx2", "default"))) int32_t dot_signs(const int32_t* a, const int32_t* s, uint32_t n) {
+  int32_t sum = 0;
 #pragma omp simd reduction(+ : sum)
   for (uint32_t j = 0; j < n; ++j) sum += a[j] * s[j];
   return sum;
@@ -327,40 +328,42 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) float dot_signs(con
 // Patch i's row and column of codes (all channels summed), projected on kFeatures random +-1
 // directions (Johnson-Lindenstrauss: distances between rows are kept up to a small factor), so a
 // comparison costs kFeatures operations instead of 2n.
-std::vector<float> compression::projection_signs(uint32_t n, uint64_t seed) {
+std::vector<int32_t> compression::projection_signs(uint32_t n, uint64_t seed) {
   // Random signs, one bit each: sign(j, k) for column/row j and direction k, as +-1 tables per
   // direction (k < half for rows, k >= half for columns) so the sums vectorise.
   std::vector<uint64_t> bits(n);
   Rng rng(seed * 0x9E3779B97F4A7C15ull + 0x632BE59BD9B4E019ull);
   for (uint32_t j = 0; j < n; ++j) bits[j] = rng.next();
-  std::vector<float> sign(size_t(kFeatures) * n);
+  std::vector<int32_t> sign(size_t(kFeatures) * n);
   for (int k = 0; k < kFeatures; ++k)
-    for (uint32_t j = 0; j < n; ++j) sign[size_t(k) * n + j] = (bits[j] >> k & 1) ? 1.0f : -1.0f;
+    for (uint32_t j = 0; j < n; ++j) sign[size_t(k) * n + j] = (bits[j] >> k & 1) ? 1 : -1;
   return sign;
 }
 
-void compression::project_row(const uint8_t* const codes[3], uint32_t n, const std::vector<float>& sign, float* out) {
-  std::vector<float> row(n);
-  for (uint32_t j = 0; j < n; ++j) row[j] = float(codes[0][j] + codes[1][j] + codes[2][j]);
-  for (int k = 0; k < kFeatures / 2; ++k) out[k] = dot_signs(row.data(), &sign[size_t(k) * n], n);
+void compression::project_row(const uint8_t* const codes[3], uint32_t n, const std::vector<int32_t>& sign, float* out) {
+  std::vector<int32_t> row(n);
+  for (uint32_t j = 0; j < n; ++j) row[j] = int32_t(codes[0][j] + codes[1][j] + codes[2][j]);
+  for (int k = 0; k < kFeatures / 2; ++k) out[k] = float(dot_signs(row.data(), &sign[size_t(k) * n], n));
 }
 
 void compression::project_columns(const uint8_t* const codes[3], std::span<const uint32_t> rows, uint32_t n,
-                                  const std::vector<float>& sign, float* out) {
-  // Row by row (contiguous reads, not n strided ones), each thread owning a range of columns.
+                                  const std::vector<int32_t>& sign, int32_t* out) {
+  // Row by row (contiguous reads, not n strided ones), each thread owning a range of columns; in
+  // 32-bit integers, exact in any row order up to 2.8 M patches (float would be only while every
+  // partial sum stays below 2^24: 21,900 patches).
   const int half = kFeatures / 2;
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 256), [&](const tbb::blocked_range<uint32_t>& r) {
     const uint32_t lo = r.begin(), w = r.end() - r.begin();
-    std::vector<float> acc(size_t(half) * w, 0.0f), col(w);
+    std::vector<int32_t> acc(size_t(half) * w, 0), col(w);
     for (size_t q = 0; q < w; ++q)
       for (int k = 0; k < half; ++k) acc[size_t(k) * w + q] = out[size_t(lo + q) * half + k];
     for (size_t rr = 0; rr < rows.size(); ++rr) {
       const uint32_t j = rows[rr];
       const size_t base = rr * n + lo;
-      for (uint32_t q = 0; q < w; ++q) col[q] = float(codes[0][base + q] + codes[1][base + q] + codes[2][base + q]);
+      for (uint32_t q = 0; q < w; ++q) col[q] = int32_t(codes[0][base + q] + codes[1][base + q] + codes[2][base + q]);
       for (int k = 0; k < half; ++k) {
-        const float s = sign[size_t(half + k) * n + j];
-        float* a = &acc[size_t(k) * w];
+        const int32_t s = sign[size_t(half + k) * n + j];
+        int32_t* a = &acc[size_t(k) * w];
 #pragma omp simd
         for (uint32_t q = 0; q < w; ++q) a[q] += s * col[q];
       }
@@ -374,7 +377,7 @@ namespace {
 
 Features project(const std::vector<uint8_t> codes[3], uint32_t n, uint64_t seed) {
   const int half = kFeatures / 2;
-  const std::vector<float> sign = compression::projection_signs(n, seed);
+  const std::vector<int32_t> sign = compression::projection_signs(n, seed);
   Features f;
   f.v.assign(size_t(n) * kFeatures, 0.0f);
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 8), [&](const tbb::blocked_range<uint32_t>& r) {
@@ -384,13 +387,13 @@ Features project(const std::vector<uint8_t> codes[3], uint32_t n, uint64_t seed)
       compression::project_row(row, n, sign, f.v.data() + size_t(i) * kFeatures);
     }
   });
-  std::vector<float> cols(size_t(n) * half, 0.0f);
+  std::vector<int32_t> cols(size_t(n) * half, 0);
   std::vector<uint32_t> all(n);
   std::iota(all.begin(), all.end(), 0u);
   const uint8_t* planes[3] = {codes[0].data(), codes[1].data(), codes[2].data()};
   compression::project_columns(planes, all, n, sign, cols.data());
   for (uint32_t i = 0; i < n; ++i)
-    for (int k = 0; k < half; ++k) f.v[size_t(i) * kFeatures + half + k] = cols[size_t(i) * half + k];
+    for (int k = 0; k < half; ++k) f.v[size_t(i) * kFeatures + half + k] = float(cols[size_t(i) * half + k]);
   return f;
 }
 
@@ -682,8 +685,9 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
   out.outliers_per_row = k;
   using Clock = std::chrono::steady_clock;
   auto since = [](Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); };
-  // The log codes (3 bytes per element) next to the caller's S.
-  check_memory(uint64_t(3) * nn, "compressing the transport matrix (" + std::to_string(n) + " patches)");
+  // The log codes (3 bytes per element) and the blocks (half a byte) next to the caller's S, and the
+  // outliers (16 bytes each) as found and as stored.
+  check_memory(uint64_t(3) * nn + nn / 2 + uint64_t(32) * n * k, "compressing the transport matrix (" + std::to_string(n) + " patches)");
   auto t0 = Clock::now();
   Progress progress("compress", uint64_t(out.padded / 4) + 2, options.progress);
 
@@ -772,6 +776,7 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
   for (uint32_t i = 0; i < n; ++i) {
     std::copy(parts[i].outlier_col.begin(), parts[i].outlier_col.end(), out.outlier_col.begin() + out.outlier_begin[i]);
     std::copy(parts[i].outlier_value.begin(), parts[i].outlier_value.end(), out.outlier_value.begin() + out.outlier_begin[i]);
+    parts[i] = {};
   }
   out.seconds_encode = since(t2);
   return out;

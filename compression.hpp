@@ -2,8 +2,9 @@
 // needs the whole matrix, so that compress() and the distributed precompute (distributed.hpp) run
 // the same steps: compress() calls these on every row and block row of S in one process; the ranks
 // call them on the rows they hold and reduce between the steps what crosses rows (the channel
-// maxima, the column projections, the permutation). Every function here reads or writes one row or
-// one texture block row; none of them needs the rest of S.
+// maxima, the column projections, the permutation). The functions of steps 1-3 and 5-7 read and
+// write one row or one texture block row; step 4's projections take any set of rows, and its
+// order the features of all.
 #pragma once
 
 #include <cstdint>
@@ -36,17 +37,17 @@ void log_codes(const float* const s[3], uint32_t n, const RowPart& part, std::sp
                const float shift[3], uint8_t* const codes[3]);
 
 // Step 4's random projections (compression.cpp, similarity order): kFeatures directions, the first
-// half for rows, the second for columns. Each feature is a sum of +-codes, an integer below 2^24 for
-// n < 21,900 patches, so exact in float whatever the order of the sum: rows and columns projected
-// by different processes and added give the features of one process bit for bit.
+// half for rows, the second for columns. Each feature is a sum of +-codes, summed in 32-bit
+// integers (exact in any order up to 2.8 M patches) and made float at the end: a column's sums over
+// rows that different processes hold, added, give one process's features bit for bit.
 constexpr int kFeatures = 48;
-std::vector<float> projection_signs(uint32_t n, uint64_t seed);  // kFeatures x n, +-1
+std::vector<int32_t> projection_signs(uint32_t n, uint64_t seed);  // kFeatures x n, +-1
 // A row's projections (kFeatures / 2 floats, unnormalised) from its codes.
-void project_row(const uint8_t* const codes[3], uint32_t n, const std::vector<float>& signs, float* out);
+void project_row(const uint8_t* const codes[3], uint32_t n, const std::vector<int32_t>& signs, float* out);
 // Adds `rows` rows of codes (codes[c] + r n, row r being patch row[r]) to the column projections
 // acc (n x kFeatures / 2, column j's at j kFeatures / 2), unnormalised.
-void project_columns(const uint8_t* const codes[3], std::span<const uint32_t> row, uint32_t n, const std::vector<float>& signs,
-                     float* acc);
+void project_columns(const uint8_t* const codes[3], std::span<const uint32_t> row, uint32_t n, const std::vector<int32_t>& signs,
+                     int32_t* acc);
 // The permutation from the whole n x kFeatures feature table (rows' half then columns' half of
 // each patch, unnormalised sums as above): the greedy chain and 2-opt of Order::kSimilarity.
 std::vector<uint32_t> similarity_order(std::vector<float> features, uint32_t n);

@@ -312,12 +312,14 @@ MemoryEstimate memory_estimate(const Grid& g, uint32_t n, uint32_t bounces, uint
   // panels), mirror_lower's block column and the rows of zero albedo (|Z| x n) are small beside them.
   e.transport = local * (4 + 12 + (bounces <= 1 ? 0 : 12));
   // compress (distributed): while channel c moves to whole rows, channels c.. of S and the rows of
-  // channels ..c (4 floats per local element at most; this rank's rows are about its local
-  // elements / n), then the rows beside their codes (3 floats and 3 bytes), the outliers (16 bytes
+  // channels ..c (this rank's rows are about its local elements / n), then the rows beside their
+  // codes (3 floats and 3 bytes), the outliers (16 bytes
   // each) throughout; the row exchange's round buffers, 3 x 16 MiB (the block rows' rounds come once S's rows are freed).
   const uint64_t rows = uint64_t(local_count(n, g.nb, 0, g.nprow) + g.npcol - 1) / uint64_t(g.npcol);
   const uint64_t outliers = rows * outliers_per_row * 16;
-  e.compression = std::max(local * 16, rows * n * 15) + outliers + std::min<uint64_t>(uint64_t(48) << 20, local * 12);
+  const uint64_t row_elements = rows * n;
+  e.compression = std::max(4 * std::max(3 * local + row_elements, local + 3 * row_elements), row_elements * 15) + outliers +
+                  std::min<uint64_t>(uint64_t(48) << 20, local * 12);
   const uint64_t blocks = uint64_t((n + 3) / 4) * ((n + 3) / 4) * 8;
   e.root = blocks + blocks / uint64_t(g.size) + uint64_t(n) * outliers_per_row * 32;
   return e;
@@ -834,7 +836,9 @@ namespace {
 // A byte stream of plain values (the rows and blocks the ranks send each other).
 struct Writer {
   std::vector<uint8_t> b;
-  void bytes(const void* p, size_t count) { b.insert(b.end(), static_cast<const uint8_t*>(p), static_cast<const uint8_t*>(p) + count); }
+  void bytes(const void* p, size_t count) {
+    if (count) b.insert(b.end(), static_cast<const uint8_t*>(p), static_cast<const uint8_t*>(p) + count);
+  }
   template <class T>
   void put(const T& v) { bytes(&v, sizeof v); }
 };
@@ -843,7 +847,7 @@ struct Reader {
   const uint8_t* end;
   void bytes(void* out, size_t count) {
     assert(size_t(end - p) >= count);
-    std::memcpy(out, p, count);
+    if (count) std::memcpy(out, p, count);
     p += count;
   }
   template <class T>
@@ -877,19 +881,21 @@ std::vector<uint8_t> all_to_all(MPI_Comm comm, const std::vector<Writer>& out) {
   return recv;
 }
 
-// A byte vector of any size from `source` to rank 0 (world), in pieces of at most 2^30 bytes.
+// A byte vector of any size from `source` to rank 0 (world), in pieces of at most 2^30 bytes; tags
+// of their own (gather's are the channels, 0-2).
+constexpr int kTagSize = 101, kTagBytes = 102;
 void send_to_root(const Grid& g, const std::vector<uint8_t>& v) {
   const uint64_t size = v.size();
-  MPI_Send(&size, 1, MPI_UINT64_T, 0, 1, g.context->world);
+  MPI_Send(&size, 1, MPI_UINT64_T, 0, kTagSize, g.context->world);
   for (size_t at = 0; at < v.size(); at += size_t(1) << 30)
-    MPI_Send(v.data() + at, int(std::min(v.size() - at, size_t(1) << 30)), MPI_BYTE, 0, 2, g.context->world);
+    MPI_Send(v.data() + at, int(std::min(v.size() - at, size_t(1) << 30)), MPI_BYTE, 0, kTagBytes, g.context->world);
 }
 std::vector<uint8_t> receive_at_root(const Grid& g, int source) {
   uint64_t size = 0;
-  MPI_Recv(&size, 1, MPI_UINT64_T, source, 1, g.context->world, MPI_STATUS_IGNORE);
+  MPI_Recv(&size, 1, MPI_UINT64_T, source, kTagSize, g.context->world, MPI_STATUS_IGNORE);
   std::vector<uint8_t> v(size);
   for (size_t at = 0; at < v.size(); at += size_t(1) << 30)
-    MPI_Recv(v.data() + at, int(std::min(v.size() - at, size_t(1) << 30)), MPI_BYTE, source, 2, g.context->world, MPI_STATUS_IGNORE);
+    MPI_Recv(v.data() + at, int(std::min(v.size() - at, size_t(1) << 30)), MPI_BYTE, source, kTagBytes, g.context->world, MPI_STATUS_IGNORE);
   return v;
 }
 
@@ -927,20 +933,29 @@ RowSlab to_rows(const Grid& g, DistTransport& t, size_t round_bytes) {
     const DistMatrix& s = t.s[c];
     for (int l0 = 0; l0 < lr; l0 += round) {
       const int l1 = std::min(lr, l0 + round);
+      // Row l's local columns to process column l mod npcol, as the (l - l0) / npcol-th row of
+      // its message; read down the local columns in tiles of 64 rows (S is column-major: a row
+      // walk would miss the cache on every element), the tiles in parallel.
       std::vector<Writer> out(size_t(g.npcol));
-      for (int pc = 0; pc < g.npcol; ++pc) out[size_t(pc)].b.reserve(size_t((l1 - l0 + g.npcol - 1) / g.npcol) * size_t(lc) * 4);
-      // Row l's local columns to process column l mod npcol, read along columns in tiles.
-      constexpr int kTile = 64;
-      for (int t0 = l0; t0 < l1; t0 += kTile) {
-        const int t1 = std::min(l1, t0 + kTile);
-        for (int l = t0; l < t1; ++l) {
-          Writer& w = out[size_t(l % g.npcol)];
-          const size_t at = w.b.size();
-          w.b.resize(at + size_t(lc) * 4);
-          float* row = reinterpret_cast<float*>(w.b.data() + at);
-          for (int j = 0; j < lc; ++j) row[j] = s.a[size_t(j) * size_t(lr) + size_t(l)];
-        }
+      for (int pc = 0; pc < g.npcol; ++pc) {
+        int count = 0;
+        for (int l = l0; l < l1; ++l) count += l % g.npcol == pc;
+        out[size_t(pc)].b.resize(size_t(count) * size_t(lc) * 4);
       }
+      auto row_of = [&](int l) {
+        const int first = l0 + ((l % g.npcol - l0 % g.npcol) + g.npcol) % g.npcol;  // the first row of l's destination in the round
+        return reinterpret_cast<float*>(out[size_t(l % g.npcol)].b.data()) + size_t((l - first) / g.npcol) * size_t(lc);
+      };
+      constexpr int kTile = 64;
+      tbb::parallel_for(0, (l1 - l0 + kTile - 1) / kTile, [&](int tile) {
+        const int t0 = l0 + tile * kTile, t1 = std::min(l1, t0 + kTile);
+        float* rows_out[kTile];
+        for (int l = t0; l < t1; ++l) rows_out[l - t0] = row_of(l);
+        for (int j = 0; j < lc; ++j) {
+          const float* column = &s.a[size_t(j) * size_t(lr)];
+          for (int l = t0; l < t1; ++l) rows_out[l - t0][j] = column[l];
+        }
+      });
       const std::vector<uint8_t> in = all_to_all(g.context->row, out);
       // From process column pc: my rows of this round, each with pc's local columns.
       size_t at = 0;
@@ -1027,8 +1042,9 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
   std::vector<float> features;
   if (similar) {
     constexpr int half = compression::kFeatures / 2;
-    const std::vector<float> signs = compression::projection_signs(n, options.seed);
-    std::vector<float> mine(rows * half), cols(size_t(n) * half, 0.0f);
+    const std::vector<int32_t> signs = compression::projection_signs(n, options.seed);
+    std::vector<float> mine(rows * half);
+    std::vector<int32_t> cols(size_t(n) * half, 0);
     tbb::parallel_for(size_t(0), rows, [&](size_t q) {
       const uint8_t* row[3] = {&codes[0][q * n], &codes[1][q * n], &codes[2][q * n]};
       compression::project_row(row, n, signs, &mine[q * half]);
@@ -1036,8 +1052,8 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
     const uint8_t* planes[3] = {codes[0].data(), codes[1].data(), codes[2].data()};
     compression::project_columns(planes, slab.rows, n, signs, cols.data());
     const MPI_Comm world = g.context->world;
-    if (g.rank == 0) MPI_Reduce(MPI_IN_PLACE, cols.data(), int(cols.size()), MPI_FLOAT, MPI_SUM, 0, world);
-    else MPI_Reduce(cols.data(), nullptr, int(cols.size()), MPI_FLOAT, MPI_SUM, 0, world);
+    if (g.rank == 0) MPI_Reduce(MPI_IN_PLACE, cols.data(), int(cols.size()), MPI_INT32_T, MPI_SUM, 0, world);
+    else MPI_Reduce(cols.data(), nullptr, int(cols.size()), MPI_INT32_T, MPI_SUM, 0, world);
     // The rows' halves with their patch indices.
     const int count = int(rows);
     std::vector<int> counts(size_t(g.size)), offsets(size_t(g.size));
@@ -1054,14 +1070,14 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
       for (size_t q = 0; q < all_rows.size(); ++q) {
         float* f = &features[size_t(all_rows[q]) * compression::kFeatures];
         std::copy_n(&all[q * half], half, f);
-        std::copy_n(&cols[size_t(all_rows[q]) * half], half, f + half);
+        for (int k = 0; k < half; ++k) f[half + k] = float(cols[size_t(all_rows[q]) * half + k]);
       }
     }
   }
   out.perm.assign(n, 0);
   on_root([&] {
     if (similar) out.perm = compression::similarity_order(std::move(features), n);
-    else out.perm = reorder({}, n, patches, options.order, options.seed);
+    else out.perm = reorder({}, n, patches, options.order, options.seed);  // Morton or none (or n <= 2): no codes read
   });
   MPI_Bcast(out.perm.data(), int(n), MPI_UINT32_T, 0, g.context->world);
   std::vector<uint32_t> texture_index(n);
@@ -1070,7 +1086,7 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
   progress.advance();
 
   // 5.-7. Texture block row `by` on rank by mod size: its four rows of codes (columns permuted) and
-  // their RowParts sent there in rounds of about 4 round_bytes (all ranks together), encoded on
+  // their RowParts sent there in rounds of about round_bytes (all ranks together), encoded on
   // arrival (finish_block_row).
   const double t2 = MPI_Wtime();
   auto owner_of = [&](uint32_t by) { return int(by % uint32_t(g.size)); };
@@ -1091,7 +1107,7 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
   std::vector<uint32_t> local_of(n, UINT32_MAX);  // patch -> index in this rank's rows
   for (size_t q = 0; q < rows; ++q) local_of[slab.rows[q]] = uint32_t(q);
   double sq = 0.0;
-  const uint32_t round = std::max<uint32_t>(uint32_t(g.size), uint32_t(4 * round_bytes / (size_t(12) * n)));
+  const uint32_t round = std::max<uint32_t>(uint32_t(g.size), uint32_t(round_bytes / (size_t(12) * n)));
   for (uint32_t by0 = 0; by0 < nb; by0 += round) {
     const uint32_t by1 = std::min(nb, by0 + round);
     std::vector<Writer> send(size_t(g.size));
@@ -1148,10 +1164,25 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
   for (auto& c : codes) std::vector<uint8_t>().swap(c);
   parts.clear();
 
-  // To rank 0: every block row's blocks, row factors and outliers (residuals now).
+  // To rank 0: every block row's blocks, row factors and outliers (residuals now). Rank 0's
+  // blocks are allocated first, so that running out of memory there ends at a checkpoint.
+  {
+    std::string error;
+    if (g.rank == 0) try {
+        out.blocks.assign(size_t(nb) * nb, 0);
+      } catch (const std::bad_alloc&) {
+        error = "out of memory on rank 0 allocating the BC1 blocks (" + mib(uint64_t(nb) * nb * 8) + "); use fewer --patches";
+      }
+    checkpoint(g, error);
+  }
   double sq_all = 0.0;
   MPI_Reduce(&sq, &sq_all, 1, MPI_DOUBLE, MPI_SUM, 0, g.context->world);  // integers: exact in any order
   Writer mine;
+  {
+    size_t bytes = my_blocks_rows.size() * (4 + size_t(nb) * 8);
+    for (const auto& p : done) bytes += 16 + p.outlier_col.size() * 16;
+    mine.b.reserve(bytes);
+  }
   for (size_t q = 0; q < my_blocks_rows.size(); ++q) {
     const uint32_t by = my_blocks_rows[q];
     mine.put(by);
@@ -1169,7 +1200,6 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
     send_to_root(g, mine.b);
     return out;
   }
-  out.blocks.assign(size_t(nb) * nb, 0);
   out.row_scale.assign(n, glm::vec3(1.0f));
   std::vector<std::vector<uint32_t>> ocol(n);
   std::vector<std::vector<glm::vec3>> oval(n);

@@ -162,9 +162,9 @@ DistTransport transport(const Grid& g, DistFormFactors& f, const Patches& patche
 // the row factors and the outliers. Rank 0's result equals compress() of the gathered S bit for bit
 // (the projections and the error sums are sums of integers, exact in any order; bench precompute
 // --check tests it); no rank holds more than its share of S and its codes, rank 0 the blocks
-// (n^2 / 2 bytes) at the end. Other ranks get n, perm and the scale factors only. Collective.
+// (n^2 / 2 bytes) at the end. Other ranks get n, perm, column_scale, max and shift only. Collective.
 // round_bytes: what a rank sends at most in one round of the row exchange (the block rows' rounds
-// move about 4x that over all ranks); the default keeps the buffers small beside S, and a test
+// move about that over all ranks); the default keeps the buffers small beside S, and a test
 // passes a few KiB to cross many round boundaries at a small n.
 CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& patches, uint32_t bounces, const CompressOptions& options,
                              const std::function<void(const std::function<void()>&)>& on_root, size_t round_bytes = size_t(16) << 20);

@@ -304,7 +304,8 @@ int run_mpi(int argc, char** argv) {
     if (cmd == "precompute") return mpi_precompute(g, rank_threads, argc - 2, argv + 2);
     if (cmd == "bench" && argc >= 3 && std::string(argv[2]) == "precompute") {
       if (g.rank == 0)
-        std::printf("%d threads per rank (TBB and OpenBLAS); rank 0 compresses alone with up to %d\n", threads, rank_threads.wide_count());
+        std::printf("%d threads per rank (TBB and OpenBLAS); rank 0 orders the compression and makes the receivers alone with up to %d\n",
+                    threads, rank_threads.wide_count());
       std::unique_ptr<Args> args;
       dist::run_stage(g, "reading the options", [&] {
         args = std::make_unique<Args>(argc - 3, argv + 3,

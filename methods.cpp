@@ -474,9 +474,10 @@ Precomputed precompute_radiosity(const Scene& scene, const RayScene& rays, const
   seconds.push_back({"simplify", since(t0)});
   const uint64_t n = d.patches.size(), nn4 = n * n * 4;
   // The dense stages' peaks (radiosity.hpp): F; F beside the transport's matrices (three results,
-  // and three work matrices but for the default sweep: transport_bytes); S (3 n^2) beside the
-  // compression's codes (n^2 bytes per channel) and its work matrix.
-  const uint64_t transport_peak = nn4 + transport_bytes(uint32_t(n), ps.to), compress_peak = 4 * nn4;
+  // and three work matrices but for the default sweep: transport_bytes); S (3 n^2 floats) beside the
+  // compression's codes (n^2 bytes per channel), its blocks (n^2 / 2 bytes) and outliers (compress).
+  const uint64_t transport_peak = nn4 + transport_bytes(uint32_t(n), ps.to),
+                 compress_peak = 3 * nn4 + 3 * n * n + n * n / 2 + 32 * n * ps.co.outliers_for(uint32_t(n));
   if (memory_line)
     std::printf("memory: %llu patches: form factors %llu MiB, transport %llu MiB, compression %llu MiB; %llu MiB available\n",
                 (unsigned long long)n, (unsigned long long)(nn4 >> 20), (unsigned long long)(transport_peak >> 20),

@@ -83,14 +83,15 @@ precompute_pair blocks "$scene"
 opts=(--patches 300)
 
 # The compression where S lives (dist::compress) against compress() of the same S gathered to one
-# rank: bench precompute --check compares every stored array bit for bit, over 1, 2 and 3 block
-# rows' worth of ranks, on the 1 x 2, 1 x 3 and 2 x 2 grids, with the similarity order (whose
-# column projections are summed over the ranks) and with the paper's preset (n / 15 outliers).
+# rank: bench precompute --check compares every stored array bit for bit, on the 1 x 2, 1 x 3 and
+# 2 x 2 grids, with the similarity order (whose column projections are summed over the ranks), with
+# the paper's preset (n / 15 outliers) and without outliers; its rounds of 16 KiB cross many round
+# boundaries. At 200 patches the 2 x 2 grid's second process row holds no rows at all.
 for np in 2 3 4; do
-  for extra in "" "--preset paper"; do
-    if timeout 120 "${run[@]}" -np $np "$bin" bench precompute "$scene" --counts 300,1100 --check $extra >"$tmp/log" 2>&1 &&
+  for extra in "" "--preset paper" "--outliers 0"; do
+    if timeout 120 "${run[@]}" -np $np "$bin" bench precompute "$scene" --counts 200,1100 --check $extra >"$tmp/log" 2>&1 &&
        [ "$(grep -c "^check: the distributed compression equals compress() of the gathered S, bit for bit" "$tmp/log")" -eq 2 ]; then
-      echo "ok   compression np $np ${extra:-default}: equal to compress() bit for bit at 300 and 1100 patches"
+      echo "ok   compression np $np ${extra:-default}: equal to compress() bit for bit at 200 and 1100 patches"
     else
       echo "FAIL compression np $np ${extra:-default}:"; cat "$tmp/log"; fail=1
     fi
