@@ -40,8 +40,6 @@ void pstrsm_(const char* side, const char* uplo, const char* transa, const char*
              const float* a, const int* ia, const int* ja, const int* desca, float* b, const int* ib, const int* jb, const int* descb);
 void pssyrk_(const char* uplo, const char* trans, const int* n, const int* k, const float* alpha, const float* a, const int* ia,
              const int* ja, const int* desca, const float* beta, float* c, const int* ic, const int* jc, const int* descc);
-void pstran_(const int* m, const int* n, const float* alpha, const float* a, const int* ia, const int* ja, const int* desca,
-             const float* beta, float* c, const int* ic, const int* jc, const int* descc);
 void psgemm_(const char* transa, const char* transb, const int* m, const int* n, const int* k, const float* alpha, const float* a,
              const int* ia, const int* ja, const int* desca, const float* b, const int* ib, const int* jb, const int* descb,
              const float* beta, float* c, const int* ic, const int* jc, const int* descc);
@@ -262,6 +260,90 @@ void copy_rows(const Grid& g, const DistMatrix& src, std::span<const uint32_t> s
 
 void free_matrix(DistMatrix& d) { std::vector<float>().swap(d.a); }
 
+// Replaces every off-diagonal element (r, c) of the square distributed matrix s, in the strictly
+// upper triangle only when `upper_only`, by update(r, c, s(r, c), s(c, r)), both values as they were
+// before any update: in place, the mirror values coming block by block from the rank that holds the
+// mirror block (one all-to-all per block column of the lower triangle, carrying its blocks and,
+// unless upper_only, their mirrors), the diagonal blocks on their own rank. Buffers of one block
+// column, so no second matrix (PBLAS pstran would need one: a whole local copy on every rank).
+template <class Update>
+void update_with_mirror(const Grid& g, DistMatrix& s, bool upper_only, Update update) {
+  const uint32_t n = s.n, nb = uint32_t(g.nb), blocks = (n + nb - 1) / nb;
+  const size_t lr = size_t(s.local_rows);
+  auto at = [&](uint32_t i, uint32_t j) { return size_t(to_local(j, g.nb, g.npcol)) * lr + to_local(i, g.nb, g.nprow); };
+  auto rank_of = [&](uint32_t bi, uint32_t bj) { return Cblacs_pnum(g.context->blacs, int(bi % uint32_t(g.nprow)), int(bj % uint32_t(g.npcol))); };
+  auto mine = [&](uint32_t bi, uint32_t bj) { return int(bi % uint32_t(g.nprow)) == g.myrow && int(bj % uint32_t(g.npcol)) == g.mycol; };
+  auto size_of = [&](uint32_t b) { return std::min(nb, n - b * nb); };
+  // Block (bi, bj)'s values in the order of its mirror's local storage (column i of the mirror,
+  // its rows j contiguous), appended to o; and the same order read back for block (bj, bi).
+  auto pack = [&](uint32_t bi, uint32_t bj, std::vector<float>& o) {
+    for (uint32_t i = bi * nb; i < bi * nb + size_of(bi); ++i)
+      for (uint32_t j = bj * nb; j < bj * nb + size_of(bj); ++j) o.push_back(s.a[at(i, j)]);
+  };
+  auto apply = [&](uint32_t br, uint32_t bc, const float* mirror) {  // block (br, bc), mirror values of (bc, br) packed
+    for (uint32_t c = bc * nb; c < bc * nb + size_of(bc); ++c)
+      for (uint32_t r = br * nb; r < br * nb + size_of(br); ++r) {
+        float& v = s.a[at(r, c)];
+        v = update(r, c, v, *mirror++);
+      }
+  };
+  // The diagonal blocks: both halves on one rank, a copy of the block for the values before.
+  std::vector<float> before;
+  for (uint32_t b = 0; b < blocks; ++b) {
+    if (!mine(b, b)) continue;
+    before.clear();
+    pack(b, b, before);
+    const uint32_t m = size_of(b);  // before[i m + j] = s(b nb + i, b nb + j)
+    for (uint32_t c = 0; c < m; ++c)
+      for (uint32_t r = 0; r < (upper_only ? c : m); ++r) {
+        if (r == c) continue;
+        float& v = s.a[at(b * nb + r, b * nb + c)];
+        v = update(b * nb + r, b * nb + c, v, before[size_t(c) * m + r]);
+      }
+  }
+  const size_t procs = size_t(g.size);
+  std::vector<int> send_counts(procs), send_offsets(procs), recv_counts(procs), recv_offsets(procs);
+  for (uint32_t bj = 0; bj + 1 < blocks; ++bj) {
+    // For each bi > bj in turn: the lower block (bi, bj) to the rank of (bj, bi), then (unless
+    // upper_only) the upper block (bj, bi) to the rank of (bi, bj); each receiver reads in that order.
+    std::vector<std::vector<float>> out(procs);
+    std::fill(recv_counts.begin(), recv_counts.end(), 0);
+    for (uint32_t bi = bj + 1; bi < blocks; ++bi) {
+      const int area = int(size_of(bi) * size_of(bj));
+      if (mine(bi, bj)) pack(bi, bj, out[size_t(rank_of(bj, bi))]);
+      if (!upper_only && mine(bj, bi)) pack(bj, bi, out[size_t(rank_of(bi, bj))]);
+      if (mine(bj, bi)) recv_counts[size_t(rank_of(bi, bj))] += area;
+      if (!upper_only && mine(bi, bj)) recv_counts[size_t(rank_of(bj, bi))] += area;
+    }
+    std::vector<float> send;
+    for (size_t r = 0; r < procs; ++r) {
+      send_offsets[r] = int(send.size()), send_counts[r] = int(out[r].size());
+      send.insert(send.end(), out[r].begin(), out[r].end());
+    }
+    out.clear();
+    int total = 0;
+    for (size_t r = 0; r < procs; ++r) recv_offsets[r] = total, total += recv_counts[r];
+    std::vector<float> recv(static_cast<size_t>(total));
+    MPI_Alltoallv(send.data(), send_counts.data(), send_offsets.data(), MPI_FLOAT, recv.data(), recv_counts.data(), recv_offsets.data(),
+                  MPI_FLOAT, g.context->world);
+    std::vector<int> from = recv_offsets;
+    for (uint32_t bi = bj + 1; bi < blocks; ++bi) {
+      const int area = int(size_of(bi) * size_of(bj));
+      if (mine(bj, bi)) {
+        int& k = from[size_t(rank_of(bi, bj))];
+        apply(bj, bi, &recv[size_t(k)]);
+        k += area;
+      }
+      if (!upper_only && mine(bi, bj)) {
+        int& k = from[size_t(rank_of(bj, bi))];
+        apply(bi, bj, &recv[size_t(k)]);
+        k += area;
+      }
+    }
+  }
+}
+
+
 std::string mib(uint64_t bytes) { return std::to_string((bytes + (1u << 20) - 1) >> 20) + " MiB"; }
 
 }  // namespace
@@ -306,10 +388,10 @@ MemoryEstimate memory_estimate(const Grid& g, uint32_t n, uint32_t bounces, uint
   const uint64_t local = uint64_t(local_count(n, g.nb, 0, g.nprow)) * uint64_t(local_count(n, g.nb, 0, g.npcol));
   MemoryEstimate e;
   e.local_elements = local;
-  e.form_factors = local * 8;  // F, its transpose
+  e.form_factors = local * 4 + std::min<uint64_t>(uint64_t(192) << 20, local * 4);  // F; the rows' buffers (64 MiB) or the mirror blocks' column
   // F and S (3 channels; the exact solve sweeps M in S's storage and mirrors it in place), or the
   // bounce polynomial's A, A^m and a product beside them. PBLAS's panel buffers (a few nb-wide
-  // panels), mirror_lower's block column and the rows of zero albedo (|Z| x n) are small beside them.
+  // panels), update_with_mirror's block column and the rows of zero albedo (|Z| x n) are small beside them.
   e.transport = local * (4 + 12 + (bounces <= 1 ? 0 : 12));
   // compress (distributed): while channel c moves to whole rows, channels c.. of S and the rows of
   // channels ..c (this rank's rows are about its local elements / n), then the rows beside their
@@ -452,27 +534,10 @@ DistFormFactors form_factors(const Grid& g, const Patches& patches, const RaySce
   };
   const std::vector<double> row_sum = partial_row_sums([&](size_t li, int lj) { return double(f.a[size_t(lj) * lr + li]); });
   {
-    // G_ij = (A_i F_ij + A_j F_ji) / 2 with F_ji from the transpose (pstran), then F_ij = G / A_i.
-    DistMatrix w;
-    std::string error;
-    try {
-      w = make_matrix(g, n, n);
-    } catch (const std::bad_alloc&) {
-      error = "out of memory in the form factors' symmetrisation allocating " + mib(f.local_elements() * 4) + "; use fewer --patches or more ranks";
-    }
-    checkpoint(g, error);
-    const int nn = int(n), one = 1;
-    const float alpha = 1.0f, beta = 0.0f;
-    pstran_(&nn, &nn, &alpha, f.a.data(), &one, &one, f.desc, &beta, w.a.data(), &one, &one, w.desc);
-    tbb::parallel_for(0, f.local_cols, [&](int lj) {
-      const uint32_t j = gj[size_t(lj)];
-      for (size_t li = 0; li < lr; ++li) {
-        const uint32_t i = gi[li];
-        if (i == j) continue;  // form_factors leaves the diagonal as shot
-        float& fij = f.a[size_t(lj) * lr + li];
-        const double gg = 0.5 * (double(patches.area[i]) * fij + double(patches.area[j]) * w.a[size_t(lj) * lr + li]);
-        fij = float(gg / patches.area[i]);
-      }
+    // G_ij = (A_i F_ij + A_j F_ji) / 2 with F_ji from the mirror block's rank, then F_ij = G / A_i.
+    update_with_mirror(g, f, false, [&](uint32_t i, uint32_t j, float fij, float fji) {
+      const double gg = 0.5 * (double(patches.area[i]) * fij + double(patches.area[j]) * fji);
+      return float(gg / patches.area[i]);
     });
   }
   // The symmetric Sinkhorn-Knopp scaling x_i x_j F_ij back to the row sums (Knight 2008), as form_factors.
@@ -619,67 +684,6 @@ struct PblasSweep {
 
 }  // namespace
 
-namespace {
-
-// Writes the strictly upper triangle of the square distributed matrix s from its lower one,
-// s(j, i) = value(i, j, s(i, j)) for i > j, in place: each lower nb x nb block goes to the rank that
-// holds its mirror block, one all-to-all per block column, and the diagonal blocks stay on their
-// rank. The upper triangle's storage is the destination, so no second matrix is needed (pstran
-// would need one: a whole local copy on every rank, a fifth of the transport's memory).
-template <class Value>
-void mirror_lower(const Grid& g, DistMatrix& s, Value value) {
-  const uint32_t n = s.n, nb = uint32_t(g.nb), blocks = (n + nb - 1) / nb;
-  const size_t lr = size_t(s.local_rows);
-  auto at = [&](uint32_t i, uint32_t j) { return size_t(to_local(j, g.nb, g.npcol)) * lr + to_local(i, g.nb, g.nprow); };
-  auto rank_of = [&](uint32_t bi, uint32_t bj) { return Cblacs_pnum(g.context->blacs, int(bi % uint32_t(g.nprow)), int(bj % uint32_t(g.npcol))); };
-  auto mine = [&](uint32_t bi, uint32_t bj) { return int(bi % uint32_t(g.nprow)) == g.myrow && int(bj % uint32_t(g.npcol)) == g.mycol; };
-  auto size_of = [&](uint32_t b) { return std::min(nb, n - b * nb); };
-  // The diagonal blocks: both halves on one rank.
-  for (uint32_t b = 0; b < blocks; ++b) {
-    if (!mine(b, b)) continue;
-    for (uint32_t i = b * nb; i < b * nb + size_of(b); ++i)
-      for (uint32_t j = b * nb; j < i; ++j) s.a[at(j, i)] = value(i, j, s.a[at(i, j)]);
-  }
-  const size_t procs = size_t(g.size);
-  std::vector<int> send_counts(procs), send_offsets(procs), recv_counts(procs), recv_offsets(procs);
-  for (uint32_t bj = 0; bj + 1 < blocks; ++bj) {
-    // Lower blocks (bi, bj), bi > bj, to the rank of (bj, bi), packed as that block's local
-    // columns (global column i of the mirror, its rows j contiguous); sent in order of bi.
-    std::vector<std::vector<float>> out(procs);
-    std::fill(recv_counts.begin(), recv_counts.end(), 0);
-    for (uint32_t bi = bj + 1; bi < blocks; ++bi) {
-      if (mine(bi, bj)) {
-        std::vector<float>& o = out[size_t(rank_of(bj, bi))];
-        for (uint32_t i = bi * nb; i < bi * nb + size_of(bi); ++i)
-          for (uint32_t j = bj * nb; j < bj * nb + size_of(bj); ++j) o.push_back(value(i, j, s.a[at(i, j)]));
-      }
-      if (mine(bj, bi)) recv_counts[size_t(rank_of(bi, bj))] += int(size_of(bi) * size_of(bj));
-    }
-    std::vector<float> send;
-    for (size_t r = 0; r < procs; ++r) {
-      send_offsets[r] = int(send.size()), send_counts[r] = int(out[r].size());
-      send.insert(send.end(), out[r].begin(), out[r].end());
-    }
-    out.clear();
-    int total = 0;
-    for (size_t r = 0; r < procs; ++r) recv_offsets[r] = total, total += recv_counts[r];
-    std::vector<float> recv(static_cast<size_t>(total));
-    MPI_Alltoallv(send.data(), send_counts.data(), send_offsets.data(), MPI_FLOAT, recv.data(), recv_counts.data(), recv_offsets.data(),
-                  MPI_FLOAT, g.context->world);
-    std::vector<int> from = recv_offsets;
-    for (uint32_t bi = bj + 1; bi < blocks; ++bi) {
-      if (!mine(bj, bi)) continue;
-      int& k = from[size_t(rank_of(bi, bj))];
-      for (uint32_t i = bi * nb; i < bi * nb + size_of(bi); ++i) {
-        std::copy_n(&recv[size_t(k)], size_of(bj), &s.a[at(bj * nb, i)]);
-        k += int(size_of(bj));
-      }
-    }
-  }
-}
-
-}  // namespace
-
 DistTransport transport(const Grid& g, DistFormFactors& ff, const Patches& patches, const TransportOptions& options) {
   const DistMatrix& f = ff.f;
   const uint32_t n = f.n;
@@ -784,8 +788,10 @@ DistTransport transport(const Grid& g, DistFormFactors& ff, const Patches& patch
     }
     sum_all(g, diagonal);
     // S_ij = M^-1_ij t_j / t_i off the diagonal, from the lower triangle: the upper one's entries
-    // S_ji = M^-1_ij t_i / t_j first (mirror_lower, in place), then the lower's.
-    mirror_lower(g, s, [&](uint32_t i, uint32_t j, float raw) { return lower_lit(i, j) ? float(-double(raw) * t[i] / t[j]) : 0.0f; });
+    // S_ji = M^-1_ij t_i / t_j first (update_with_mirror, in place), then the lower's.
+    update_with_mirror(g, s, true, [&](uint32_t j, uint32_t i, float, float raw) {
+      return lower_lit(i, j) ? float(-double(raw) * t[i] / t[j]) : 0.0f;
+    });
     tbb::parallel_for(0, f.local_cols, [&](int lj) {
       const uint32_t j = gj[size_t(lj)];
       for (size_t li = 0; li < lr; ++li) {

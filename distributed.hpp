@@ -98,7 +98,7 @@ struct DistMatrix {
 // TransportOptions) and k outliers per row (CompressOptions::outliers_for): local elements x bytes
 // per element, the biggest local block of any rank; and rank 0's at the compression's end.
 struct MemoryEstimate {
-  uint64_t form_factors = 0;  // F and its transpose (symmetrisation)
+  uint64_t form_factors = 0;  // F, and the shot rows' or the symmetrisation's buffers
   uint64_t transport = 0;     // F and three S (the sweep works in S's storage; or A, A^m and a product besides)
   uint64_t compression = 0;   // S's last channels beside its rows (one channel both ways at once), or the rows beside their codes
   uint64_t root = 0;          // rank 0 after the compression: the BC1 blocks (n^2 / 2 bytes), one rank's share of them, the outliers
@@ -115,8 +115,9 @@ void check_memory(const Grid& g, uint32_t n, uint32_t bounces, uint32_t outliers
 
 // Form factors over the ranks: row i is shot (form_factor_row) by one rank of the process row that
 // holds row i, and its pieces go to the ranks of that process row that hold its columns; then
-// reciprocity and the symmetric Sinkhorn scaling as form_factors does (radiosity.hpp), with the
-// transpose by PBLAS pstran and the row sums reduced over the ranks. Equal to form_factors' F up
+// reciprocity and the symmetric Sinkhorn scaling as form_factors does (radiosity.hpp), F_ji from
+// the rank of the mirror block (in place, a block column at a time) and the row sums reduced over
+// the ranks. Equal to form_factors' F up
 // to the order of double sums. sky: every rank's copy. Collective; throws Error when the local
 // blocks do not fit (memory_per_rank).
 struct DistFormFactors {
