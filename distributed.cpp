@@ -270,76 +270,83 @@ template <class Update>
 void update_with_mirror(const Grid& g, DistMatrix& s, bool upper_only, Update update) {
   const uint32_t n = s.n, nb = uint32_t(g.nb), blocks = (n + nb - 1) / nb;
   const size_t lr = size_t(s.local_rows);
-  auto at = [&](uint32_t i, uint32_t j) { return size_t(to_local(j, g.nb, g.npcol)) * lr + to_local(i, g.nb, g.nprow); };
   auto rank_of = [&](uint32_t bi, uint32_t bj) { return Cblacs_pnum(g.context->blacs, int(bi % uint32_t(g.nprow)), int(bj % uint32_t(g.npcol))); };
   auto mine = [&](uint32_t bi, uint32_t bj) { return int(bi % uint32_t(g.nprow)) == g.myrow && int(bj % uint32_t(g.npcol)) == g.mycol; };
   auto size_of = [&](uint32_t b) { return std::min(nb, n - b * nb); };
-  // Block (bi, bj)'s values in the order of its mirror's local storage (column i of the mirror,
-  // its rows j contiguous), appended to o; and the same order read back for block (bj, bi).
-  auto pack = [&](uint32_t bi, uint32_t bj, std::vector<float>& o) {
-    for (uint32_t i = bi * nb; i < bi * nb + size_of(bi); ++i)
-      for (uint32_t j = bj * nb; j < bj * nb + size_of(bj); ++j) o.push_back(s.a[at(i, j)]);
+  // Block (bi, bj) of this rank: its first element; the block's columns are lr apart.
+  auto base = [&](uint32_t bi, uint32_t bj) {
+    return s.a.data() + size_t(to_local(bj * nb, g.nb, g.npcol)) * lr + to_local(bi * nb, g.nb, g.nprow);
   };
-  auto apply = [&](uint32_t br, uint32_t bc, const float* mirror) {  // block (br, bc), mirror values of (bc, br) packed
-    for (uint32_t c = bc * nb; c < bc * nb + size_of(bc); ++c)
-      for (uint32_t r = br * nb; r < br * nb + size_of(br); ++r) {
-        float& v = s.a[at(r, c)];
-        v = update(r, c, v, *mirror++);
+  // Block (bi, bj)'s values in the order of its mirror's local storage: dst[ii size(bj) + jj] =
+  // s(bi nb + ii, bj nb + jj) (read down the block's columns).
+  auto pack = [&](uint32_t bi, uint32_t bj, float* dst) {
+    const float* b = base(bi, bj);
+    const uint32_t si = size_of(bi), sj = size_of(bj);
+    for (uint32_t jj = 0; jj < sj; ++jj)
+      for (uint32_t ii = 0; ii < si; ++ii) dst[size_t(ii) * sj + jj] = b[size_t(jj) * lr + ii];
+  };
+  // Block (br, bc) updated from the packed values of its mirror (bc, br), which are in its order.
+  auto apply = [&](uint32_t br, uint32_t bc, const float* mirror) {
+    float* b = base(br, bc);
+    const uint32_t sr = size_of(br), sc = size_of(bc);
+    for (uint32_t cc = 0; cc < sc; ++cc)
+      for (uint32_t rr = 0; rr < sr; ++rr) {
+        float& v = b[size_t(cc) * lr + rr];
+        v = update(br * nb + rr, bc * nb + cc, v, mirror[size_t(cc) * sr + rr]);
       }
   };
   // The diagonal blocks: both halves on one rank, a copy of the block for the values before.
-  std::vector<float> before;
-  for (uint32_t b = 0; b < blocks; ++b) {
-    if (!mine(b, b)) continue;
-    before.clear();
-    pack(b, b, before);
-    const uint32_t m = size_of(b);  // before[i m + j] = s(b nb + i, b nb + j)
+  tbb::parallel_for(uint32_t(0), blocks, [&](uint32_t d) {
+    if (!mine(d, d)) return;
+    const uint32_t m = size_of(d);
+    std::vector<float> before(size_t(m) * m);  // before[i m + j] = s(d nb + i, d nb + j)
+    pack(d, d, before.data());
+    float* b = base(d, d);
     for (uint32_t c = 0; c < m; ++c)
       for (uint32_t r = 0; r < (upper_only ? c : m); ++r) {
         if (r == c) continue;
-        float& v = s.a[at(b * nb + r, b * nb + c)];
-        v = update(b * nb + r, b * nb + c, v, before[size_t(c) * m + r]);
+        float& v = b[size_t(c) * lr + r];
+        v = update(d * nb + r, d * nb + c, v, before[size_t(c) * m + r]);
       }
-  }
+  });
+  // The off-diagonal pairs, a block column bj of the lower triangle at a time: for each bi > bj in
+  // turn, the lower block (bi, bj) to the rank of (bj, bi), then (unless upper_only) the upper block
+  // (bj, bi) to the rank of (bi, bj); each receiver reads in that order. Packing and updating run
+  // in parallel over the blocks, each at its offset in the one send or receive buffer.
   const size_t procs = size_t(g.size);
+  struct Piece { uint32_t bi, bj; size_t at; };
   std::vector<int> send_counts(procs), send_offsets(procs), recv_counts(procs), recv_offsets(procs);
   for (uint32_t bj = 0; bj + 1 < blocks; ++bj) {
-    // For each bi > bj in turn: the lower block (bi, bj) to the rank of (bj, bi), then (unless
-    // upper_only) the upper block (bj, bi) to the rank of (bi, bj); each receiver reads in that order.
-    std::vector<std::vector<float>> out(procs);
+    std::vector<Piece> sends, receives;  // block (bi, bj), at its place in its rank's part of the buffer
+    std::vector<int> send_rank, recv_rank;
+    std::fill(send_counts.begin(), send_counts.end(), 0);
     std::fill(recv_counts.begin(), recv_counts.end(), 0);
+    auto add = [](std::vector<Piece>& list, std::vector<int>& ranks, std::vector<int>& counts, uint32_t bi, uint32_t bj, int rank, int area) {
+      list.push_back({bi, bj, size_t(counts[size_t(rank)])});
+      ranks.push_back(rank);
+      counts[size_t(rank)] += area;
+    };
     for (uint32_t bi = bj + 1; bi < blocks; ++bi) {
       const int area = int(size_of(bi) * size_of(bj));
-      if (mine(bi, bj)) pack(bi, bj, out[size_t(rank_of(bj, bi))]);
-      if (!upper_only && mine(bj, bi)) pack(bj, bi, out[size_t(rank_of(bi, bj))]);
-      if (mine(bj, bi)) recv_counts[size_t(rank_of(bi, bj))] += area;
-      if (!upper_only && mine(bi, bj)) recv_counts[size_t(rank_of(bj, bi))] += area;
+      if (mine(bi, bj)) add(sends, send_rank, send_counts, bi, bj, rank_of(bj, bi), area);
+      if (!upper_only && mine(bj, bi)) add(sends, send_rank, send_counts, bj, bi, rank_of(bi, bj), area);
+      if (mine(bj, bi)) add(receives, recv_rank, recv_counts, bj, bi, rank_of(bi, bj), area);
+      if (!upper_only && mine(bi, bj)) add(receives, recv_rank, recv_counts, bi, bj, rank_of(bj, bi), area);
     }
-    std::vector<float> send;
+    int send_total = 0, recv_total = 0;
     for (size_t r = 0; r < procs; ++r) {
-      send_offsets[r] = int(send.size()), send_counts[r] = int(out[r].size());
-      send.insert(send.end(), out[r].begin(), out[r].end());
+      send_offsets[r] = send_total, send_total += send_counts[r];
+      recv_offsets[r] = recv_total, recv_total += recv_counts[r];
     }
-    out.clear();
-    int total = 0;
-    for (size_t r = 0; r < procs; ++r) recv_offsets[r] = total, total += recv_counts[r];
-    std::vector<float> recv(static_cast<size_t>(total));
+    std::vector<float> send(static_cast<size_t>(send_total)), recv(static_cast<size_t>(recv_total));
+    tbb::parallel_for(size_t(0), sends.size(), [&](size_t k) {
+      pack(sends[k].bi, sends[k].bj, &send[size_t(send_offsets[size_t(send_rank[k])]) + sends[k].at]);
+    });
     MPI_Alltoallv(send.data(), send_counts.data(), send_offsets.data(), MPI_FLOAT, recv.data(), recv_counts.data(), recv_offsets.data(),
                   MPI_FLOAT, g.context->world);
-    std::vector<int> from = recv_offsets;
-    for (uint32_t bi = bj + 1; bi < blocks; ++bi) {
-      const int area = int(size_of(bi) * size_of(bj));
-      if (mine(bj, bi)) {
-        int& k = from[size_t(rank_of(bi, bj))];
-        apply(bj, bi, &recv[size_t(k)]);
-        k += area;
-      }
-      if (!upper_only && mine(bi, bj)) {
-        int& k = from[size_t(rank_of(bj, bi))];
-        apply(bi, bj, &recv[size_t(k)]);
-        k += area;
-      }
-    }
+    tbb::parallel_for(size_t(0), receives.size(), [&](size_t k) {
+      apply(receives[k].bi, receives[k].bj, &recv[size_t(recv_offsets[size_t(recv_rank[k])]) + receives[k].at]);
+    });
   }
 }
 
@@ -388,7 +395,8 @@ MemoryEstimate memory_estimate(const Grid& g, uint32_t n, uint32_t bounces, uint
   const uint64_t local = uint64_t(local_count(n, g.nb, 0, g.nprow)) * uint64_t(local_count(n, g.nb, 0, g.npcol));
   MemoryEstimate e;
   e.local_elements = local;
-  e.form_factors = local * 4 + std::min<uint64_t>(uint64_t(192) << 20, local * 4);  // F; the rows' buffers (64 MiB) or the mirror blocks' column
+  // F, and the shot rows' buffers (192 MiB at most) or two of update_with_mirror's block columns.
+  e.form_factors = local * 4 + std::min<uint64_t>(std::max<uint64_t>(uint64_t(192) << 20, uint64_t(16) * n * uint64_t(g.nb)), local * 4);
   // F and S (3 channels; the exact solve sweeps M in S's storage and mirrors it in place), or the
   // bounce polynomial's A, A^m and a product beside them. PBLAS's panel buffers (a few nb-wide
   // panels), update_with_mirror's block column and the rows of zero albedo (|Z| x n) are small beside them.
