@@ -739,7 +739,7 @@ DistTransport transport(const Grid& g, DistFormFactors& ff, const Patches& patch
         for (int lj = 0; lj < f.local_cols; ++lj) {
           const uint32_t j = gj[size_t(lj)];
           const double coefficient = double(patches.albedo[j][c]) * x[j];
-          const float* column = &f.a[size_t(lj) * lr];
+          const float* column = f.a.data() + size_t(lj) * lr;  // data(): a rank may hold no rows (lr = 0)
 #pragma omp simd
           for (size_t li = 0; li < lr; ++li) y_local[li] += double(column[li]) * coefficient;
         }
@@ -966,7 +966,7 @@ RowSlab to_rows(const Grid& g, DistTransport& t, size_t round_bytes) {
         float* rows_out[kTile];
         for (int l = t0; l < t1; ++l) rows_out[l - t0] = row_of(l);
         for (int j = 0; j < lc; ++j) {
-          const float* column = &s.a[size_t(j) * size_t(lr)];
+          const float* column = s.a.data() + size_t(j) * size_t(lr);
           for (int l = t0; l < t1; ++l) rows_out[l - t0][j] = column[l];
         }
       });

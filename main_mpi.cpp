@@ -189,7 +189,9 @@ int mpi_precompute(const dist::Grid& g, RankThreads& threads, int argc, char** a
 // "" when a and b are the same compressed matrix (every stored array and factor equal, bit for
 // bit), else the first thing that differs.
 std::string compression_difference(const CompressedTransport& a, const CompressedTransport& b) {
-  auto same = [](const auto& x, const auto& y) { return x.size() == y.size() && std::memcmp(x.data(), y.data(), x.size() * sizeof(x[0])) == 0; };
+  auto same = [](const auto& x, const auto& y) {
+    return x.size() == y.size() && (x.empty() || std::memcmp(x.data(), y.data(), x.size() * sizeof(x[0])) == 0);
+  };
   if (a.n != b.n || a.padded != b.padded || a.outliers_per_row != b.outliers_per_row) return "sizes";
   if (std::memcmp(a.max, b.max, sizeof a.max) != 0 || std::memcmp(a.shift, b.shift, sizeof a.shift) != 0) return "the channel maxima";
   if (!same(a.perm, b.perm)) return "the permutation";

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# tests/mpi_precompute.sh RADIOSITY SAMPLES MPIRUN - the distributed precompute (issue 23) against the
+# tests/mpi_precompute.sh RADIOSITY SAMPLES MPIRUN [sanitized] - the distributed precompute (issue 23) against the
 # single-process one on the Cornell box at about 300 patches: at np = 2 and 3 the same patches
 # (PTCH, EMIT, SKYV, GRID sections equal) and S x within 1e-4 relative of the single-process file
 # (both solve the symmetric form by the same block sweep in float, the ranks with PBLAS: 5e-8
@@ -11,6 +11,9 @@
 # without MPI, or no OpenMPI on the machine).
 set -u
 bin=$1; samples=$2; mpirun=${3:-}
+# A 4th argument "sanitized" (scripts/sanitize.sh) skips the memory-limit cases: AddressSanitizer
+# cannot map its shadow memory under ulimit -v.
+sanitized=${4:-}
 if [ -z "$mpirun" ] || ! [ -x "$mpirun" ]; then
   echo "SKIP: no mpirun (or radiosity built without RADIOSITY_MPI): the distributed precompute is not tested"
   exit 77
@@ -118,6 +121,10 @@ expect_job_error "ranks reading different scenes" "scene files .*differ between 
   "${run[@]}" -np 1 "$bin" precompute "$scene" "$tmp/bad.radz" "${opts[@]}" : -np 1 "$bin" precompute "$samples/CornellBox-Sphere.obj" "$tmp/bad.radz" "${opts[@]}"
 expect_job_error "ranks with different options" "precompute options differ between ranks" \
   "${run[@]}" -np 1 "$bin" precompute "$scene" "$tmp/bad.radz" --patches 300 : -np 1 "$bin" precompute "$scene" "$tmp/bad.radz" --patches 301
+if [ "$sanitized" = sanitized ]; then
+  echo "skip the memory limits: a sanitizer build cannot run under ulimit -v"
+  exit $fail
+fi
 # Out of memory: a 2 GB address-space limit on each rank against 12,000 patches (the transport's
 # and the compression's 16 bytes per local element of 12,000^2 / 2, 1.1 GiB, on each of 2 ranks,
 # beside the MPI library's mappings).
