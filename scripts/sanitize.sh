@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs the sanitizer build (make sanitize): the selected Catch2 tests, the CLI's bad-input script, the
-# distributed precompute's script (mpirun; without its memory-limit cases) and
+# distributed precompute at np 2-4 (mpirun) and
 # `radiosity patches` on Sponza (../shared/scenes/sponza) when it is there. Any sanitizer report ends
 # the run with a non-zero status. Usage: scripts/sanitize.sh BUILD_DIR "TEST SPEC"
 set -euo pipefail
@@ -11,9 +11,20 @@ export ASAN_OPTIONS=detect_leaks=0:abort_on_error=1:strict_string_checks=1
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 "$build/radiosity_tests" "$spec"
 bash tests/cli_bad_input.sh "$build/radiosity" samples
-# The distributed precompute (tests/mpi_precompute.sh) where the build has MPI and mpirun is here.
+# The distributed precompute where the build has MPI and mpirun is here: the 1 x 2, 1 x 3 and 2 x 2
+# grids (np 2, 3, 4; at 200 patches the 2 x 2 grid's second process row holds no rows) through
+# every distributed stage, the compression checked against compress() bit for bit. (All of tests/mpi_precompute.sh but its ulimit cases, 2 minutes:
+# `bash tests/mpi_precompute.sh BUILD/radiosity samples $(command -v mpirun) sanitized`.)
 if mpirun=$(command -v mpirun) && grep -q "^RADIOSITY_MPI:BOOL=ON" "$build/CMakeCache.txt"; then
-  bash tests/mpi_precompute.sh "$build/radiosity" samples "$mpirun" sanitized
+  run=("$mpirun" --oversubscribe); [ "$(id -u)" -eq 0 ] && run+=(--allow-run-as-root)
+  log=$(mktemp)
+  for np in 2 3 4; do
+    "${run[@]}" -np $np "$build/radiosity" bench precompute samples/CornellBox-Original-fixed.obj --counts 200,1100 --check >"$log" 2>&1 ||
+      { cat "$log"; exit 1; }
+    [ "$(grep -c "^check: the distributed compression equals compress()" "$log")" -eq 2 ] || { cat "$log"; exit 1; }
+  done
+  rm -f "$log"
+  echo "sanitize: distributed precompute at np 2, 3 and 4 passed"
 else
   echo "sanitize: no mpirun or no MPI in this build, the distributed precompute skipped"
 fi
