@@ -1,5 +1,6 @@
 // distributed.cpp - the one translation unit that owns MPI, BLACS and ScaLAPACK/PBLAS (issue 23):
-// the process grid, checkpoints, the distributed form factors and symmetric transport, the gather.
+// the process grid, checkpoints, the distributed form factors, symmetric transport and compression,
+// the gather (bench precompute --check).
 // Compiled only with RADIOSITY_MPI (CMakeLists.txt).
 #define OMPI_SKIP_MPICXX 1
 #include "distributed.hpp"

@@ -1,7 +1,8 @@
 // distributed.hpp - the precompute's dense stages over MPI ranks (issue 23): form factors written
 // into a ScaLAPACK block-cyclic matrix, the exact transport on its symmetric form (the block
-// Gauss-Jordan sweep in float, PBLAS), S gathered to rank 0. distributed.cpp is the one translation unit that owns MPI, BLACS
-// and ScaLAPACK; it is compiled only when CMake's RADIOSITY_MPI is on. Nothing here names an MPI
+// Gauss-Jordan sweep in float, PBLAS) and the compression where S lives, its result on rank 0.
+// distributed.cpp is the one translation unit that owns MPI, BLACS and ScaLAPACK; it is compiled
+// only when CMake's RADIOSITY_MPI is on. Nothing here names an MPI
 // type: the communicators and the BLACS context live behind Grid.
 //
 // Every stage is collective: all ranks of the grid call it with the same arguments (the same
@@ -170,7 +171,8 @@ DistTransport transport(const Grid& g, DistFormFactors& f, const Patches& patche
 CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& patches, uint32_t bounces, const CompressOptions& options,
                              const std::function<void(const std::function<void()>&)>& on_root, size_t round_bytes = size_t(16) << 20);
 
-// S to rank 0, one channel at a time, each freed on the other ranks as it goes: rank 0 gets a
+// S to rank 0 (bench precompute --check, to compare the distributed compression with compress()
+// of the same S), one channel at a time, each freed on the other ranks as it goes: rank 0 gets a
 // Transport equal in layout to transport()'s (row-major n x n per channel); the other ranks get
 // n, bounces and the statistics only.
 Transport gather(const Grid& g, DistTransport& t, uint32_t bounces);
