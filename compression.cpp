@@ -671,26 +671,14 @@ double compression::finish_block_row(const CompressedTransport& out, std::span<c
   return acc;
 }
 
-CompressedTransport compress(const Transport& t, const Patches& patches, const CompressOptions& options) {
-  assert(t.n == patches.size() && t.n > 0);
-  const uint32_t n = t.n;
-  const size_t nn = size_t(n) * n;
+CompressedTransport compression::begin(uint32_t n, uint32_t bounces, const Patches& patches, const CompressOptions& options) {
   CompressedTransport out;
   out.n = n;
   out.padded = (n + 3) & ~3u;
-  out.bounces = t.bounces;
+  out.bounces = bounces;
   out.order = options.order;
   out.encoder = options.encoder;
-  const uint32_t k = options.outliers_for(n);
-  out.outliers_per_row = k;
-  using Clock = std::chrono::steady_clock;
-  auto since = [](Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); };
-  // The log codes (3 bytes per element) and the blocks (half a byte) next to the caller's S, and the
-  // outliers (16 bytes each) as found and as stored.
-  check_memory(uint64_t(3) * nn + nn / 2 + uint64_t(32) * n * k, "compressing the transport matrix (" + std::to_string(n) + " patches)");
-  auto t0 = Clock::now();
-  Progress progress("compress", uint64_t(out.padded / 4) + 2, options.progress);
-
+  out.outliers_per_row = options.outliers_for(n);
   // 2. Normalisation (ours): dividing column j by the albedo of patch j and row i by its largest
   // entry leaves u_ij = S_ij / (rho_j r_i), whose three channels differ only by the multi-bounce
   // colour ((I - A)^-1 F is nearly grey), and whose rows share one range: both help BC1, which fits
@@ -701,6 +689,45 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
     for (uint32_t j = 0; j < n; ++j)
       for (int c = 0; c < 3; ++c)
         if (patches.albedo[j][c] > 0.0f) out.column_scale[j][c] = patches.albedo[j][c];
+  return out;
+}
+
+void compression::set_log_scale(CompressedTransport& out, const float channel_max[3], const CompressOptions& options) {
+  for (int c = 0; c < 3; ++c) {
+    out.max[c] = channel_max[c] > 0.0f ? channel_max[c] : 1.0f;
+    out.shift[c] = options.shift;
+  }
+}
+
+void compression::finish(CompressedTransport& out, std::vector<RowPart>& parts, double squared_error) {
+  const uint32_t n = out.n;
+  assert(parts.size() == n);
+  out.outlier_begin.assign(n + 1, 0);
+  for (uint32_t i = 0; i < n; ++i) out.outlier_begin[i + 1] = out.outlier_begin[i] + uint32_t(parts[i].outlier_col.size());
+  out.outlier_col.resize(out.outlier_begin[n]);
+  out.outlier_value.resize(out.outlier_begin[n]);
+  for (uint32_t i = 0; i < n; ++i) {
+    std::copy(parts[i].outlier_col.begin(), parts[i].outlier_col.end(), out.outlier_col.begin() + out.outlier_begin[i]);
+    std::copy(parts[i].outlier_value.begin(), parts[i].outlier_value.end(), out.outlier_value.begin() + out.outlier_begin[i]);
+    parts[i] = {};
+  }
+  out.bc1_rmse = std::sqrt(squared_error / (3.0 * double(out.padded) * out.padded));
+}
+
+CompressedTransport compress(const Transport& t, const Patches& patches, const CompressOptions& options) {
+  assert(t.n == patches.size() && t.n > 0);
+  const uint32_t n = t.n;
+  const size_t nn = size_t(n) * n;
+  CompressedTransport out = compression::begin(n, t.bounces, patches, options);
+  const uint32_t k = out.outliers_per_row;
+  using Clock = std::chrono::steady_clock;
+  auto since = [](Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); };
+  // The log codes (3 bytes per element) and the blocks (half a byte) next to the caller's S, and the
+  // outliers (16 bytes each) as found and as stored.
+  check_memory(uint64_t(3) * nn + nn / 2 + uint64_t(32) * n * k, "compressing the transport matrix (" + std::to_string(n) + " patches)");
+  auto t0 = Clock::now();
+  Progress progress("compress", uint64_t(out.padded / 4) + 2, options.progress);
+
   // 1. and 2. row by row: outliers, row factors (compression::split_row).
   std::vector<compression::RowPart> parts(n);
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 8), [&](const tbb::blocked_range<uint32_t>& r) {
@@ -712,12 +739,10 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
   });
 
   // 3. Log scale per channel, paper eq. (5), over what the outliers leave.
-  for (int c = 0; c < 3; ++c) {
-    float m = 0.0f;
-    for (const auto& p : parts) m = std::max(m, p.channel_max[c]);
-    out.max[c] = m > 0.0f ? m : 1.0f;
-    out.shift[c] = options.shift;
-  }
+  float channel_max[3] = {0, 0, 0};
+  for (const auto& p : parts)
+    for (int c = 0; c < 3; ++c) channel_max[c] = std::max(channel_max[c], p.channel_max[c]);
+  compression::set_log_scale(out, channel_max, options);
   std::vector<uint8_t> codes[3];
   for (auto& c : codes) c.resize(nn);
   tbb::parallel_for(size_t(0), size_t(n), [&](size_t i) {
@@ -766,18 +791,8 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
         return acc;
       },
       std::plus<double>());
-  out.bc1_rmse = std::sqrt(sq / (3.0 * double(out.padded) * out.padded));
   std::copy(scale.begin(), scale.begin() + n, out.row_scale.begin());
-  // The outliers, residuals now, in patch rows (CSR).
-  out.outlier_begin.assign(n + 1, 0);
-  for (uint32_t i = 0; i < n; ++i) out.outlier_begin[i + 1] = out.outlier_begin[i] + uint32_t(parts[i].outlier_col.size());
-  out.outlier_col.resize(out.outlier_begin[n]);
-  out.outlier_value.resize(out.outlier_begin[n]);
-  for (uint32_t i = 0; i < n; ++i) {
-    std::copy(parts[i].outlier_col.begin(), parts[i].outlier_col.end(), out.outlier_col.begin() + out.outlier_begin[i]);
-    std::copy(parts[i].outlier_value.begin(), parts[i].outlier_value.end(), out.outlier_value.begin() + out.outlier_begin[i]);
-    parts[i] = {};
-  }
+  compression::finish(out, parts, sq);  // the outliers, residuals now, in patch rows (CSR)
   out.seconds_encode = since(t2);
   return out;
 }

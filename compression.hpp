@@ -15,6 +15,12 @@
 
 namespace radiosity::compression {
 
+// The stage's start: sizes, options and the column factors (step 2's normalisation by albedo).
+CompressedTransport begin(uint32_t n, uint32_t bounces, const Patches& patches, const CompressOptions& options);
+// Step 3's scale: max[c] the largest normalised entry left in channel c over all rows (RowPart's
+// channel_max; 1 where there is none), shift[c] the options'.
+void set_log_scale(CompressedTransport& out, const float channel_max[3], const CompressOptions& options);
+
 // Steps 1 and 2 of compress for one row i of S (its three channels, n values each): the outliers
 // (the k largest entries by the sum of the channels, ties to the lower column; sorted by column;
 // zeros are never outliers), the row factor r_i (the largest entry left, each divided by its
@@ -64,5 +70,9 @@ struct TextureRow {
 };
 double finish_block_row(const CompressedTransport& out, std::span<const uint32_t> texture_index, uint32_t by, TextureRow rows[4],
                         const CompressOptions& options, uint64_t* blocks, glm::vec3* row_scale);
+
+// The stage's end: parts[i], patch row i's outliers (residuals by now), into out's CSR arrays, each
+// part emptied as it is stored; bc1_rmse from the texels' summed squared code errors.
+void finish(CompressedTransport& out, std::vector<RowPart>& parts, double squared_error);
 
 }  // namespace radiosity::compression

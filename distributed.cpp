@@ -351,7 +351,6 @@ void update_with_mirror(const Grid& g, DistMatrix& s, bool upper_only, Update up
   }
 }
 
-
 std::string mib(uint64_t bytes) { return std::to_string((bytes + (1u << 20) - 1) >> 20) + " MiB"; }
 
 }  // namespace
@@ -404,8 +403,8 @@ MemoryEstimate memory_estimate(const Grid& g, uint32_t n, uint32_t bounces, uint
   e.transport = local * (4 + 12 + (bounces <= 1 ? 0 : 12));
   // compress (distributed): while channel c moves to whole rows, channels c.. of S and the rows of
   // channels ..c (this rank's rows are about its local elements / n), then the rows beside their
-  // codes (3 floats and 3 bytes), the outliers (16 bytes
-  // each) throughout; the row exchange's round buffers, 3 x 16 MiB (the block rows' rounds come once S's rows are freed).
+  // codes (3 floats and 3 bytes), the outliers (16 bytes each) throughout; the row exchange's
+  // round buffers, 3 x 16 MiB (the block rows' rounds come once S's rows are freed).
   const uint64_t rows = uint64_t(local_count(n, g.nb, 0, g.nprow) + g.npcol - 1) / uint64_t(g.npcol);
   const uint64_t outliers = rows * outliers_per_row * 16;
   const uint64_t row_elements = rows * n;
@@ -873,6 +872,19 @@ struct Reader {
   }
 };
 
+// A row's outliers in a stream: their count, columns and values.
+void put_outliers(Writer& w, const compression::RowPart& p) {
+  w.put(uint32_t(p.outlier_col.size()));
+  w.bytes(p.outlier_col.data(), p.outlier_col.size() * 4);
+  w.bytes(p.outlier_value.data(), p.outlier_value.size() * sizeof(glm::vec3));
+}
+void get_outliers(Reader& r, compression::RowPart& p) {
+  p.outlier_col.resize(r.get<uint32_t>());
+  p.outlier_value.resize(p.outlier_col.size());
+  r.bytes(p.outlier_col.data(), p.outlier_col.size() * 4);
+  r.bytes(p.outlier_value.data(), p.outlier_value.size() * sizeof(glm::vec3));
+}
+
 // out[r] to rank r of comm, for every r; returns what the ranks sent this one, concatenated in rank
 // order. The caller keeps every piece below 2^31 bytes (rounds).
 std::vector<uint8_t> all_to_all(MPI_Comm comm, const std::vector<Writer>& out) {
@@ -996,19 +1008,8 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
   const uint32_t n = t.s[0].n;
   assert(n == patches.size() && n > 0);
   const double t0 = MPI_Wtime();
-  CompressedTransport out;
-  out.n = n;
-  out.padded = (n + 3) & ~3u;
-  out.bounces = bounces;
-  out.order = options.order;
-  out.encoder = options.encoder;
-  const uint32_t k = options.outliers_for(n);
-  out.outliers_per_row = k;
-  out.column_scale.assign(n, glm::vec3(1.0f));
-  if (options.normalize)
-    for (uint32_t j = 0; j < n; ++j)
-      for (int c = 0; c < 3; ++c)
-        if (patches.albedo[j][c] > 0.0f) out.column_scale[j][c] = patches.albedo[j][c];
+  CompressedTransport out = compression::begin(n, bounces, patches, options);
+  const uint32_t k = out.outliers_per_row;
   const uint32_t nb = out.padded / 4;
   Progress progress("compress", uint64_t((nb + uint32_t(g.size) - 1) / uint32_t(g.size)) + 2, options.progress && g.rank == 0);
 
@@ -1026,11 +1027,9 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
   float local_max[3] = {0, 0, 0};
   for (const auto& p : parts)
     for (int c = 0; c < 3; ++c) local_max[c] = std::max(local_max[c], p.channel_max[c]);
-  MPI_Allreduce(local_max, out.max, 3, MPI_FLOAT, MPI_MAX, g.context->world);  // a maximum: exact in any order
-  for (int c = 0; c < 3; ++c) {
-    if (!(out.max[c] > 0.0f)) out.max[c] = 1.0f;
-    out.shift[c] = options.shift;
-  }
+  float channel_max[3];
+  MPI_Allreduce(local_max, channel_max, 3, MPI_FLOAT, MPI_MAX, g.context->world);  // a maximum: exact in any order
+  compression::set_log_scale(out, channel_max, options);
   std::vector<uint8_t> codes[3];
   {
     std::string error;
@@ -1132,9 +1131,8 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
       if (q == UINT32_MAX) continue;
       Writer& w = send[size_t(owner_of(a / 4))];
       const compression::RowPart& p = parts[q];
-      w.put(a), w.put(p.row_max), w.put(p.exact), w.put(uint32_t(p.outlier_col.size()));
-      w.bytes(p.outlier_col.data(), p.outlier_col.size() * 4);
-      w.bytes(p.outlier_value.data(), p.outlier_value.size() * sizeof(glm::vec3));
+      w.put(a), w.put(p.row_max), w.put(p.exact);
+      put_outliers(w, p);
       for (int c = 0; c < 3; ++c) {
         const uint8_t* src = &codes[c][size_t(q) * n];
         for (uint32_t b = 0; b < n; ++b) permuted[b] = src[out.perm[b]];
@@ -1152,10 +1150,7 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
       compression::RowPart& p = done[size_t(a / 4 / uint32_t(g.size)) * 4 + a % 4];
       p.row_max = rd.get<float>();
       p.exact = rd.get<glm::dvec3>();
-      p.outlier_col.resize(rd.get<uint32_t>());
-      p.outlier_value.resize(p.outlier_col.size());
-      rd.bytes(p.outlier_col.data(), p.outlier_col.size() * 4);
-      rd.bytes(p.outlier_value.data(), p.outlier_value.size() * sizeof(glm::vec3));
+      get_outliers(rd, p);
       compression::TextureRow& tr = texture[a - 4 * by0];
       tr.part = &p;
       for (int c = 0; c < 3; ++c) tr.codes[c] = rd.p, rd.p += n;
@@ -1204,9 +1199,8 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
     mine.bytes(&blocks[q * nb], size_t(nb) * 8);
     for (uint32_t r = 0; r < 4 && 4 * by + r < n; ++r) {
       const compression::RowPart& p = done[q * 4 + r];
-      mine.put(scale[q * 4 + r]), mine.put(uint32_t(p.outlier_col.size()));
-      mine.bytes(p.outlier_col.data(), p.outlier_col.size() * 4);
-      mine.bytes(p.outlier_value.data(), p.outlier_value.size() * sizeof(glm::vec3));
+      mine.put(scale[q * 4 + r]);
+      put_outliers(mine, p);
     }
   }
   std::vector<uint64_t>().swap(blocks);
@@ -1216,8 +1210,7 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
     return out;
   }
   out.row_scale.assign(n, glm::vec3(1.0f));
-  std::vector<std::vector<uint32_t>> ocol(n);
-  std::vector<std::vector<glm::vec3>> oval(n);
+  std::vector<compression::RowPart> by_patch(n);  // the outliers, by patch row
   for (int r = 0; r < g.size; ++r) {
     const std::vector<uint8_t> in = r == 0 ? std::move(mine.b) : receive_at_root(g, r);
     Reader rd{in.data(), in.data() + in.size()};
@@ -1225,24 +1218,13 @@ CompressedTransport compress(const Grid& g, DistTransport& t, const Patches& pat
       const uint32_t by = rd.get<uint32_t>();
       rd.bytes(&out.blocks[size_t(by) * nb], size_t(nb) * 8);
       for (uint32_t y = 0; y < 4 && 4 * by + y < n; ++y) {
-        const uint32_t a = 4 * by + y, i = out.perm[a];
+        const uint32_t a = 4 * by + y;
         out.row_scale[a] = rd.get<glm::vec3>();
-        ocol[i].resize(rd.get<uint32_t>());
-        oval[i].resize(ocol[i].size());
-        rd.bytes(ocol[i].data(), ocol[i].size() * 4);
-        rd.bytes(oval[i].data(), oval[i].size() * sizeof(glm::vec3));
+        get_outliers(rd, by_patch[out.perm[a]]);
       }
     }
   }
-  out.outlier_begin.assign(n + 1, 0);
-  for (uint32_t i = 0; i < n; ++i) out.outlier_begin[i + 1] = out.outlier_begin[i] + uint32_t(ocol[i].size());
-  out.outlier_col.reserve(out.outlier_begin[n]);
-  out.outlier_value.reserve(out.outlier_begin[n]);
-  for (uint32_t i = 0; i < n; ++i) {
-    out.outlier_col.insert(out.outlier_col.end(), ocol[i].begin(), ocol[i].end());
-    out.outlier_value.insert(out.outlier_value.end(), oval[i].begin(), oval[i].end());
-  }
-  out.bc1_rmse = std::sqrt(sq_all / (3.0 * double(out.padded) * out.padded));
+  compression::finish(out, by_patch, sq_all);
   out.seconds_encode = MPI_Wtime() - t2;
   return out;
 }
