@@ -47,7 +47,7 @@ pkg_check_modules(EGL REQUIRED IMPORTED_TARGET egl)
 # libsquish: Debian 12's libsquish.pc points its include path at "/include"; find it directly.
 find_library(SQUISH_LIBRARY squish REQUIRED)
 find_package(Catch2 2 REQUIRED)
-# The distributed precompute (issue 23, distributed.cpp): OpenMPI and ScaLAPACK, Debian's
+# The distributed precompute (distributed/): OpenMPI and ScaLAPACK, Debian's
 # libopenmpi-dev and libscalapack-openmpi-dev. On by default where both are found; OFF builds the
 # single-process binary only (`mpirun` then has nothing to distribute).
 set(MPI_CXX_SKIP_MPICXX ON)
@@ -75,22 +75,32 @@ add_compile_options(-fopenmp-simd)
 # Core stages + formats: linked by the binary and by the test runner.
 add_library(radiosity_core STATIC
   radiosity.cpp
-  visibility.cpp
-  linalg.cpp
-  compression.cpp
-  transfer.cpp
-  final_image.cpp
-  frame.cpp
-  methods.cpp
-  prt.cpp
-  vct.cpp
-  pathtrace.cpp
-  vpl.cpp
+  stages/visibility.cpp
+  stages/simplify.cpp
+  stages/burial.cpp
+  stages/memory.cpp
+  stages/form_factors.cpp
+  stages/lights.cpp
+  stages/linalg.cpp
+  stages/transport.cpp
+  stages/compression.cpp
+  stages/order.cpp
+  stages/bc1.cpp
+  stages/product.cpp
+  stages/receivers.cpp
+  stages/final_image.cpp
+  methods/table.cpp
+  methods/metrics.cpp
+  methods/prt.cpp
+  methods/vct.cpp
+  methods/pathtrace.cpp
+  methods/vpl.cpp
   formats/scene.cpp
   formats/obj.cpp
   formats/gltf.cpp
   formats/image.cpp
   formats/radz.cpp
+  formats/patches_obj.cpp
   formats/bc1_stb.cpp
   formats/bc1_squish.cpp
   gl/context.cpp
@@ -113,22 +123,22 @@ target_link_libraries(radiosity_core PUBLIC glm::glm TBB::tbb
 
 if(RADIOSITY_FUZZ)
   foreach(target obj gltf radz cli)
-    add_executable(fuzz_${target} tests/fuzz/fuzz_${target}.cpp options.cpp)
+    add_executable(fuzz_${target} tests/fuzz/fuzz_${target}.cpp cli/options.cpp)
     target_link_libraries(fuzz_${target} PRIVATE radiosity_core)
     target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
   endforeach()
   return()
 endif()
 
-add_executable(radiosity main.cpp options.cpp compare.cpp bench.cpp)
+add_executable(radiosity cli/main.cpp cli/options.cpp cli/compare.cpp cli/bench.cpp cli/experiments.cpp)
 target_compile_options(radiosity PRIVATE ${RADIOSITY_WARNINGS})
 target_link_libraries(radiosity PRIVATE radiosity_core)
 if(RADIOSITY_MPI)
   # Only the binary links MPI: the core library and the test runner stay MPI-free.
-  add_library(radiosity_distributed STATIC distributed.cpp)
+  add_library(radiosity_distributed STATIC distributed/distributed.cpp)
   target_compile_options(radiosity_distributed PRIVATE ${RADIOSITY_WARNINGS})
   target_link_libraries(radiosity_distributed PUBLIC radiosity_core PRIVATE MPI::MPI_CXX ${SCALAPACK_LIBRARY} PkgConfig::OPENBLAS TBB::tbb)
-  target_sources(radiosity PRIVATE main_mpi.cpp)
+  target_sources(radiosity PRIVATE distributed/main_mpi.cpp)
   target_link_libraries(radiosity PRIVATE radiosity_distributed)
   target_compile_definitions(radiosity PRIVATE RADIOSITY_MPI=1)
 endif()
@@ -150,7 +160,7 @@ add_executable(radiosity_tests
   tests/test_prt.cpp
   tests/test_vct.cpp
   tests/test_fuzz_regressions.cpp
-  options.cpp)
+  cli/options.cpp)
 target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
 target_compile_definitions(radiosity_tests PRIVATE
   RADIOSITY_SAMPLES="${CMAKE_CURRENT_SOURCE_DIR}/samples"
@@ -164,6 +174,8 @@ catch_discover_tests(radiosity_tests)
 add_test(NAME cli_bad_input COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_bad_input.sh $<TARGET_FILE:radiosity>
   ${CMAKE_CURRENT_SOURCE_DIR}/samples)
 add_test(NAME radz_reference_reader COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/radz_reader.sh $<TARGET_FILE:radiosity>
+  ${CMAKE_CURRENT_SOURCE_DIR}/samples)
+add_test(NAME golden_output COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/golden.sh $<TARGET_FILE:radiosity>
   ${CMAKE_CURRENT_SOURCE_DIR}/samples)
 add_test(NAME cli_oneshot COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_oneshot.sh $<TARGET_FILE:radiosity>
   ${CMAKE_CURRENT_SOURCE_DIR}/samples)

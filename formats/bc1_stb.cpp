@@ -4,6 +4,7 @@
 #include <cstring>
 
 #include "radiosity.hpp"
+#include "stages/bc1.hpp"
 
 namespace radiosity {
 

@@ -16,6 +16,8 @@
 #include <sstream>
 
 #include "radiosity.hpp"
+#include "formats/scene.hpp"
+#include "formats/files.hpp"
 
 namespace radiosity {
 namespace {

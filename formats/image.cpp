@@ -9,6 +9,8 @@
 #include <filesystem>
 
 #include "radiosity.hpp"
+#include "formats/scene.hpp"
+#include "formats/files.hpp"
 
 namespace radiosity {
 

@@ -14,6 +14,7 @@
 #include <tuple>
 
 #include "radiosity.hpp"
+#include "formats/scene.hpp"
 
 namespace radiosity {
 namespace {

@@ -12,6 +12,10 @@
 
 #include "formats/radz_prt.hpp"
 #include "radiosity.hpp"
+#include "formats/scene.hpp"
+#include "formats/files.hpp"
+#include "formats/radz.hpp"
+#include "methods/prt.hpp"
 
 namespace radiosity {
 

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "radiosity.hpp"
+#include "methods/prt.hpp"
 
 namespace radiosity {
 

@@ -10,6 +10,8 @@
 #include <tuple>
 
 #include "radiosity.hpp"
+#include "formats/scene.hpp"
+#include "formats/files.hpp"
 
 namespace radiosity {
 

@@ -40,7 +40,8 @@
 
 #include "gl/passes.hpp"
 #include "gl/runtime_state.hpp"
-#include "sampling.hpp"
+#include "stages/sampling.hpp"
+#include "methods/vpl.hpp"
 
 namespace radiosity::gl {
 

@@ -3,6 +3,8 @@
 #include "gl/passes.hpp"
 #include "gl/runtime_state.hpp"
 #include "gl/shading_glsl.hpp"
+#include "stages/lights.hpp"
+#include "stages/receivers.hpp"
 
 #include <glm/gtc/matrix_transform.hpp>
 #include <glm/gtc/type_ptr.hpp>
@@ -31,7 +33,7 @@ struct GpuLight {
 static_assert(sizeof(GpuLight) == 128, "std430 layout");
 
 // The light loop shared by the direct-light compute pass and the final image (same formulas as
-// direct_from_lights in radiosity.cpp), with shadow-map visibility.
+// direct_from_lights in stages/lights.cpp), with shadow-map visibility.
 }  // namespace
 
 const char* kLightGlsl = R"(

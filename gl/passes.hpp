@@ -7,6 +7,7 @@
 
 #include "gl/gl.hpp"
 #include "radiosity.hpp"
+#include "stages/transport.hpp"
 
 namespace radiosity::gl {
 

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "gl/passes.hpp"
+#include "stages/receivers.hpp"
 
 namespace radiosity::gl {
 

@@ -5,7 +5,8 @@
 
 #include "gl/passes.hpp"
 #include "radiosity.hpp"
-#include "visibility.hpp"
+#include "stages/visibility.hpp"
+#include "stages/lights.hpp"
 
 namespace radiosity::test {
 

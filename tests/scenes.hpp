@@ -8,7 +8,8 @@
 #include <unistd.h>
 
 #include "radiosity.hpp"
-#include "visibility.hpp"
+#include "stages/visibility.hpp"
+#include "formats/scene.hpp"
 
 namespace radiosity::test {
 

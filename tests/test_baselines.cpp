@@ -9,7 +9,10 @@
 #include "gl/passes.hpp"
 #include "radiosity.hpp"
 #include "scenes.hpp"
-#include "visibility.hpp"
+#include "stages/visibility.hpp"
+#include "formats/scene.hpp"
+#include "stages/lights.hpp"
+#include "methods/vpl.hpp"
 
 using namespace radiosity;
 

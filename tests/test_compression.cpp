@@ -7,7 +7,12 @@
 
 #include "fixtures.hpp"
 #include "radiosity.hpp"
-#include "sampling.hpp"
+#include "stages/sampling.hpp"
+#include "stages/transport.hpp"
+#include "stages/product.hpp"
+#include "methods/metrics.hpp"
+#include "stages/bc1.hpp"
+#include "stages/compression.hpp"
 
 using namespace radiosity;
 using namespace radiosity::test;

@@ -7,7 +7,9 @@
 
 #include "radiosity.hpp"
 #include "scenes.hpp"
-#include "visibility.hpp"
+#include "stages/visibility.hpp"
+#include "formats/scene.hpp"
+#include "stages/form_factors.hpp"
 
 using namespace radiosity;
 using namespace radiosity::test;

@@ -56,9 +56,17 @@ TEST_CASE("both GL backends create a 4.5 core context and render a known triangl
 // ---- the GL passes ----
 
 #include "fixtures.hpp"
-#include "frame.hpp"
+#include "stages/frame.hpp"
 #include "gl/passes.hpp"
 #include "scenes.hpp"
+#include "formats/scene.hpp"
+#include "stages/lights.hpp"
+#include "stages/receivers.hpp"
+#include "stages/final_image.hpp"
+#include "stages/transport.hpp"
+#include "methods/pathtrace.hpp"
+#include "methods/metrics.hpp"
+#include "stages/bc1.hpp"
 
 namespace {
 

@@ -4,7 +4,10 @@
 
 #include "radiosity.hpp"
 #include "scenes.hpp"
-#include "visibility.hpp"
+#include "stages/visibility.hpp"
+#include "formats/scene.hpp"
+#include "stages/lights.hpp"
+#include "methods/pathtrace.hpp"
 
 using namespace radiosity;
 using namespace radiosity::test;

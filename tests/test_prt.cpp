@@ -6,10 +6,12 @@
 #include <algorithm>
 #include <cmath>
 
-#include "methods.hpp"
+#include "methods/table.hpp"
 #include "radiosity.hpp"
 #include "scenes.hpp"
-#include "visibility.hpp"
+#include "stages/visibility.hpp"
+#include "formats/scene.hpp"
+#include "methods/prt.hpp"
 
 using namespace radiosity;
 using namespace radiosity::test;

@@ -13,7 +13,11 @@
 #include "formats/radz_prt.hpp"
 #include "radiosity.hpp"
 #include "scenes.hpp"
-#include "visibility.hpp"
+#include "stages/visibility.hpp"
+#include "formats/files.hpp"
+#include "formats/radz.hpp"
+#include "methods/prt.hpp"
+#include "stages/bc1.hpp"
 
 using namespace radiosity;
 using radiosity::test::temp_path;

@@ -11,6 +11,7 @@
 
 #include "radiosity.hpp"
 #include "scenes.hpp"
+#include "formats/files.hpp"
 
 using namespace radiosity;
 using radiosity::test::temp_path;

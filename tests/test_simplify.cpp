@@ -6,8 +6,11 @@
 #include <map>
 
 #include "radiosity.hpp"
-#include "sampling.hpp"
+#include "stages/sampling.hpp"
 #include "scenes.hpp"
+#include "formats/scene.hpp"
+#include "stages/simplify.hpp"
+#include "stages/receivers.hpp"
 
 using namespace radiosity;
 using namespace radiosity::test;

@@ -7,11 +7,18 @@
 #include <algorithm>
 #include <cmath>
 
-#include "frame.hpp"
+#include "stages/frame.hpp"
 #include "radiosity.hpp"
-#include "sampling.hpp"
+#include "stages/sampling.hpp"
 #include "scenes.hpp"
-#include "visibility.hpp"
+#include "stages/visibility.hpp"
+#include "formats/scene.hpp"
+#include "stages/lights.hpp"
+#include "stages/receivers.hpp"
+#include "stages/final_image.hpp"
+#include "methods/pathtrace.hpp"
+#include "methods/vpl.hpp"
+#include "methods/metrics.hpp"
 
 using namespace radiosity;
 

@@ -5,10 +5,13 @@
 #include <cmath>
 
 #include "fixtures.hpp"
-#include "linalg.hpp"
+#include "stages/linalg.hpp"
 #include "radiosity.hpp"
 #include "scenes.hpp"
-#include "visibility.hpp"
+#include "stages/visibility.hpp"
+#include "formats/scene.hpp"
+#include "stages/lights.hpp"
+#include "stages/transport.hpp"
 
 using namespace radiosity;
 using namespace radiosity::test;

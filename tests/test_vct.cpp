@@ -6,9 +6,12 @@
 #include <cmath>
 
 #include "radiosity.hpp"
-#include "sampling.hpp"
+#include "stages/sampling.hpp"
 #include "scenes.hpp"
-#include "visibility.hpp"
+#include "stages/visibility.hpp"
+#include "formats/scene.hpp"
+#include "stages/lights.hpp"
+#include "methods/vct.hpp"
 
 using namespace radiosity;
 using namespace radiosity::test;

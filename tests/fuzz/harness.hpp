@@ -12,9 +12,12 @@
 #include <string_view>
 #include <vector>
 
-#include "cli.hpp"
+#include "cli/cli.hpp"
 #include "formats/radz_prt.hpp"
 #include "radiosity.hpp"
+#include "formats/scene.hpp"
+#include "stages/receivers.hpp"
+#include "methods/prt.hpp"
 
 namespace radiosity::fuzz {
 

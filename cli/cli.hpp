@@ -1,0 +1,180 @@
+// cli.hpp - what the command-line front end's files share (main.cpp: the commands that load, render
+// and store; compare.cpp: `radiosity compare`; bench.cpp: `radiosity bench ...`).
+#pragma once
+
+#include <algorithm>
+#include <chrono>
+#include <cstdint>
+#include <cstdlib>
+#include <map>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "stages/frame.hpp"
+#include "gl/passes.hpp"
+#include "methods/table.hpp"
+#include "radiosity.hpp"
+#include "formats/files.hpp"
+#include "methods/prt.hpp"
+#include "methods/vct.hpp"
+#include "methods/vpl.hpp"
+
+namespace radiosity::cli {
+
+using Clock = std::chrono::steady_clock;
+inline double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+// Positional arguments and --key value options; flags listed in `flags` take no value.
+struct Args {
+  std::vector<std::string> positional;
+  std::map<std::string, std::string> options;
+
+  Args(int argc, char** argv, const std::vector<std::string>& allowed, const std::vector<std::string>& flags = {}) {
+    for (int i = 0; i < argc; ++i) {
+      std::string a = argv[i];
+      if (a.rfind("--", 0) != 0) {
+        positional.push_back(a);
+        continue;
+      }
+      std::string key = a.substr(2);
+      if (std::find(allowed.begin(), allowed.end(), key) == allowed.end())
+        throw Error("unknown option '" + a + "'");
+      if (std::find(flags.begin(), flags.end(), key) != flags.end()) {
+        options[key] = "1";
+        continue;
+      }
+      if (i + 1 >= argc) throw Error("option '" + a + "' needs a value");
+      options[key] = argv[++i];
+    }
+  }
+  bool has(const std::string& key) const { return options.count(key) != 0; }
+  // A whole number within [lo, hi]; anything else is an error naming the option.
+  uint64_t integer(const std::string& key, uint64_t fallback, uint64_t lo, uint64_t hi) const {
+    auto it = options.find(key);
+    if (it == options.end()) return fallback;
+    const std::string& s = it->second;
+    char* end = nullptr;
+    unsigned long long v = std::strtoull(s.c_str(), &end, 10);
+    if (s.empty() || s[0] == '-' || *end != '\0' || v < lo || v > hi)
+      throw Error("--" + key + " must be a whole number in [" + std::to_string(lo) + ", " + std::to_string(hi) +
+                  "], got '" + s + "'");
+    return v;
+  }
+};
+
+struct Stats {
+  std::vector<std::pair<std::string, double>> seconds;
+  std::vector<std::pair<std::string, double>> bytes;
+  // A key set again (a part of every frame of --frames) keeps its place and takes the last value.
+  void time(const std::string& k, double v) {
+    for (auto& [key, value] : seconds)
+      if (key == k) {
+        value = v;
+        return;
+      }
+    seconds.push_back({k, v});
+  }
+  void size(const std::string& k, double v) { bytes.push_back({k, v}); }
+  void write(const std::string& path) const {
+    std::string j = "{\n  \"seconds\": {";
+    for (size_t i = 0; i < seconds.size(); ++i)
+      j += (i ? ", " : "") + std::string("\"") + seconds[i].first + "\": " + std::to_string(seconds[i].second);
+    j += "},\n  \"bytes\": {";
+    for (size_t i = 0; i < bytes.size(); ++i)
+      j += (i ? ", " : "") + std::string("\"") + bytes[i].first + "\": " + std::to_string(uint64_t(bytes[i].second));
+    j += "}\n}\n";
+    write_file_atomic(path, std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(j.data()), j.size()));
+  }
+};
+
+struct RenderSettings {
+  std::vector<Light> extra_lights;
+  bool has_camera = false;
+  Camera camera;
+  int width = 512, height = 512;
+  float exposure = 0.0f;
+  gl::Backend backend = gl::Backend::kOsmesa;
+  bool matvec_gl = false;
+  std::string bake, stats;
+  bool quiet = false;
+  std::string method = "radiosity";  // a row of the table of methods (methods/table.hpp)
+  uint32_t spp = 64;
+  uint32_t pt_bounces = 0;  // --pt-bounces: the path tracer's indirect bounces at most (0: no limit)
+  uint64_t seed = 1;
+  glm::vec3 sky{0.0f};  // --sky: uniform radiance of the directions that leave the scene
+  uint32_t frames = 1;  // --frames: the lights orbit once over this many frames
+  FrameSettings frame;  // --image, --direct (CPU or GL), the sky
+  // The per-frame baselines.
+  gl::LpvOptions lpv;
+  uint32_t emitter_samples = 16;  // LPV: the emitters as this many cosine lights (shadow maps, RSMs)
+  VplOptions vpl;
+  PrtOptions prt;              // --sh-order, --prt-bounces
+  bool prt_direct_sh = false;  // --prt-direct sh: pure PRT (default shadow: the hybrid)
+  VctOptions vct;              // --vct-grid
+};
+
+// Median seconds of `fn` over enough repetitions to fill about half a second (at least 5).
+template <class Fn>
+inline double median_seconds(Fn&& fn) {
+  std::vector<double> t;
+  auto start = Clock::now();
+  while (t.size() < 5 || (seconds_since(start) < 0.5 && t.size() < 200)) {
+    auto t0 = Clock::now();
+    fn();
+    t.push_back(seconds_since(t0));
+  }
+  std::sort(t.begin(), t.end());
+  return t[t.size() / 2];
+}
+
+// main.cpp
+void print_warnings(const Scene& scene);
+Camera choose_camera(const Scene& scene, const RenderSettings& r);
+// memory_line: print the dense stages' memory estimate once the patch count is known (precompute).
+Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Stats& stats, bool quiet, bool memory_line = false);
+
+// options.cpp: each option checked and turned into settings; a bad value throws Error naming it.
+extern const std::vector<std::string> kRenderOptions;      // what `render` and the one-shot form take
+extern const std::vector<std::string> kPrecomputeOptions;  // what changes the precompute
+SimplifyOptions simplify_options(const Args& args);
+uint32_t bounces_option(const Args& args);
+CompressOptions compress_options(const Args& args);
+// `count` comma-separated numbers; throws Error naming `what`.
+std::vector<float> numbers(const std::string& text, size_t count, const std::string& what);
+// --counts A,B,C: whole patch counts in [4, 20000], or `fallback` without the option.
+std::vector<uint32_t> patch_counts(const Args& args, std::vector<uint32_t> fallback);
+RenderSettings render_settings(const Args& args, const std::vector<std::string>& lights);
+// Throws Error for an option `method` does not read (naming the methods that do, from the table of
+// methods, methods/table.hpp).
+void check_method_options(const Args& args, const std::string& method);
+// The settings a method's row reads, from the command line's (`bounces_given`: --bounces was passed).
+MethodSettings method_settings(const RenderSettings& r, const PrecomputeSettings& ps, bool bounces_given);
+PrecomputeSettings precompute_settings(const Args& args);
+// One --light value: point:..., spot:... or directional:... (README).
+Light parse_light(const std::string& spec);
+// --light values taken out of argv (repeatable); argc becomes the count of what is left.
+std::vector<std::string> take_lights(int& argc, char** argv);
+
+// compare.cpp
+int cmd_compare(int argc, char** argv);
+
+// bench.cpp
+// Peak resident memory since the last reset, in bytes (Linux: VmHWM, reset by writing 5 to
+// /proc/self/clear_refs); 0 where the system does not say.
+void reset_peak_memory();
+double peak_memory_bytes();
+int cmd_bench_simplify(const Args& args);
+int cmd_bench_precompute(const Args& args);
+int cmd_bench_formfactors(const Args& args);
+int cmd_bench_compression(const Args& args);
+int cmd_bench_matvec(const Args& args);
+int cmd_bench_frame(const Args& args);
+int cmd_bench_stability(const Args& args);
+int cmd_bench_transfer(int argc, char** argv);
+
+// main_mpi.cpp (RADIOSITY_MPI builds): the commands under mpirun, `precompute` and `bench
+// precompute`, every rank through here; returns the process's exit status.
+int run_mpi(int argc, char** argv);
+
+}  // namespace radiosity::cli

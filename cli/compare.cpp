@@ -1,0 +1,412 @@
+// compare.cpp - `radiosity compare`: every method on one scene against the reference, error versus
+// per-frame time, as a CSV table, an SVG chart and contact sheets.
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "cli/cli.hpp"
+#include "gl/passes.hpp"
+#include "stages/progress.hpp"
+#include "radiosity.hpp"
+#include "stages/visibility.hpp"
+#include "formats/files.hpp"
+#include "methods/pathtrace.hpp"
+#include "methods/vpl.hpp"
+#include "methods/metrics.hpp"
+
+namespace radiosity::cli {
+
+// ---- radiosity compare: every method on one scene, error against the reference versus time ----
+
+struct CompareRow {
+  std::string method, series, param;
+  uint32_t patches = 0;
+  double frame_seconds = 0.0, precompute_seconds = 0.0, bytes = 0.0;
+  ImageError error;
+  glm::dvec3 mean_ratio{0.0};  // the image's mean over the reference's, per channel (a bias shows here)
+  std::string image;
+};
+
+// Per channel, the mean of `image` over the mean of `reference`.
+glm::dvec3 mean_ratio(const std::vector<float>& image, const std::vector<float>& reference) {
+  glm::dvec3 a(0.0), b(0.0);
+  for (size_t k = 0; k < image.size(); ++k) a[int(k % 3)] += image[k], b[int(k % 3)] += reference[k];
+  return {b.x > 0 ? a.x / b.x : 0.0, b.y > 0 ? a.y / b.y : 0.0, b.z > 0 ? a.z / b.z : 0.0};
+}
+
+std::string xml_escape(const std::string& s) {
+  std::string o;
+  for (char c : s) o += c == '<' ? "&lt;" : c == '>' ? "&gt;" : c == '&' ? "&amp;" : std::string(1, c);
+  return o;
+}
+
+void write_text(const std::string& path, const std::string& text) {
+  write_file_atomic(path, std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(text.data()), text.size()));
+}
+
+// A PNG beside an SVG through rsvg-convert (librsvg), when it is installed.
+bool svg_to_png(const std::string& svg, const std::string& png) {
+  if (std::system("command -v rsvg-convert >/dev/null 2>&1") != 0) return false;
+  const std::string cmd = "rsvg-convert -b white -o '" + png + "' '" + svg + "'";
+  return std::system(cmd.c_str()) == 0;
+}
+
+// Error (8x8 blocks) against per-frame time, log-log, one polyline per series.
+std::string error_chart(const std::vector<CompareRow>& rows, const std::string& title) {
+  double tmin = INFINITY, tmax = 0.0, emin = INFINITY, emax = 0.0;
+  for (const CompareRow& r : rows) {
+    if (!(r.frame_seconds > 0.0) || !(r.error.blocks > 0.0)) continue;
+    tmin = std::min(tmin, r.frame_seconds), tmax = std::max(tmax, r.frame_seconds);
+    emin = std::min(emin, r.error.blocks), emax = std::max(emax, r.error.blocks);
+  }
+  const double lt0 = std::floor(std::log10(tmin)), lt1 = std::ceil(std::log10(tmax));
+  const double le0 = std::floor(std::log10(emin)), le1 = std::ceil(std::log10(emax));
+  const double W = 760, H = 520, L = 80, R = 220, T = 40, B = 60;
+  auto X = [&](double t) { return L + (std::log10(t) - lt0) / std::max(lt1 - lt0, 1.0) * (W - L - R); };
+  auto Y = [&](double e) { return H - B - (std::log10(e) - le0) / std::max(le1 - le0, 1.0) * (H - T - B); };
+  std::string svg = "<svg xmlns='http://www.w3.org/2000/svg' width='" + std::to_string(int(W)) + "' height='" + std::to_string(int(H)) +
+                    "' font-family='sans-serif' font-size='12'>\n";
+  svg += "<text x='" + std::to_string(int(L)) + "' y='24' font-size='15'>" + xml_escape(title) + "</text>\n";
+  char buf[256];
+  for (double d = lt0; d <= lt1; d += 1.0) {
+    std::snprintf(buf, sizeof buf, "<line x1='%.1f' y1='%.1f' x2='%.1f' y2='%.1f' stroke='#ddd'/><text x='%.1f' y='%.1f' text-anchor='middle'>1e%d s</text>\n",
+                  X(std::pow(10, d)), T, X(std::pow(10, d)), H - B, X(std::pow(10, d)), H - B + 18, int(d));
+    svg += buf;
+  }
+  for (double d = le0; d <= le1; d += 1.0) {
+    std::snprintf(buf, sizeof buf, "<line x1='%.1f' y1='%.1f' x2='%.1f' y2='%.1f' stroke='#ddd'/><text x='%.1f' y='%.1f' text-anchor='end'>%g</text>\n",
+                  L, Y(std::pow(10, d)), W - R, Y(std::pow(10, d)), L - 6, Y(std::pow(10, d)) + 4, std::pow(10, d));
+    svg += buf;
+  }
+  std::snprintf(buf, sizeof buf, "<text x='%.1f' y='%.1f' text-anchor='middle'>time per frame, final image included (s)</text>\n", (L + W - R) / 2, H - 14);
+  svg += buf;
+  std::snprintf(buf, sizeof buf, "<text transform='translate(18,%.1f) rotate(-90)' text-anchor='middle'>relative RMSE, 8x8 blocks (capped at 1)</text>\n", (T + H - B) / 2);
+  svg += buf;
+  std::vector<std::string> series;
+  for (const CompareRow& r : rows)
+    if (std::find(series.begin(), series.end(), r.series) == series.end()) series.push_back(r.series);
+  const char* colours[] = {"#000000", "#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b",
+                           "#e377c2", "#17becf", "#7f7f7f", "#bcbd22", "#393b79", "#e7ba52", "#843c39"};
+  const size_t ncolours = std::size(colours);
+  for (size_t k = 0; k < series.size(); ++k) {
+    std::vector<const CompareRow*> pts;
+    for (const CompareRow& r : rows)
+      if (r.series == series[k] && r.frame_seconds > 0.0 && r.error.blocks > 0.0) pts.push_back(&r);
+    std::sort(pts.begin(), pts.end(), [](auto a, auto b) { return a->frame_seconds < b->frame_seconds; });
+    const char* c = colours[k % ncolours];
+    std::string line;
+    for (const CompareRow* r : pts) {
+      std::snprintf(buf, sizeof buf, "%.1f,%.1f ", X(r->frame_seconds), Y(r->error.blocks));
+      line += buf;
+    }
+    svg += "<polyline fill='none' stroke='" + std::string(c) + "' stroke-width='1.5' points='" + line + "'/>\n";
+    for (const CompareRow* r : pts) {
+      std::snprintf(buf, sizeof buf, "<circle cx='%.1f' cy='%.1f' r='3' fill='%s'><title>%s %s: %.4f</title></circle>\n", X(r->frame_seconds),
+                    Y(r->error.blocks), c, xml_escape(r->series).c_str(), xml_escape(r->param).c_str(), r->error.blocks);
+      svg += buf;
+    }
+    std::snprintf(buf, sizeof buf, "<rect x='%.1f' y='%.1f' width='12' height='3' fill='%s'/><text x='%.1f' y='%.1f'>%s</text>\n", W - R + 16,
+                  T + 18.0 * k + 6, c, W - R + 34, T + 18.0 * k + 11, xml_escape(series[k]).c_str());
+    svg += buf;
+  }
+  return svg + "</svg>\n";
+}
+
+// The images in a grid, each with its method and errors; images embedded as PNG data.
+std::string contact_sheet(const std::vector<CompareRow>& rows, const std::string& dir, int w, int h) {
+  const int cols = 6, cw = std::max(w, 200) + 10, ch = h + 44;
+  const int n = int(rows.size()) + 1;
+  const int H = ((n + cols - 1) / cols) * ch + 10;
+  std::string svg = "<svg xmlns='http://www.w3.org/2000/svg' xmlns:xlink='http://www.w3.org/1999/xlink' width='" + std::to_string(cols * cw + 10) +
+                    "' height='" + std::to_string(H) + "' font-family='sans-serif' font-size='11'>\n";
+  auto cell = [&](int k, const std::string& image, const std::string& l1, const std::string& l2) {
+    const int x = 10 + (k % cols) * cw, y = 10 + (k / cols) * ch;
+    std::ifstream in(dir + "/" + image, std::ios::binary);
+    const std::vector<uint8_t> png((std::istreambuf_iterator<char>(in)), {});
+    svg += "<image x='" + std::to_string(x) + "' y='" + std::to_string(y) + "' width='" + std::to_string(w) + "' height='" + std::to_string(h) +
+           "' xlink:href='data:image/png;base64," + base64(png) + "'/>\n";
+    svg += "<text x='" + std::to_string(x) + "' y='" + std::to_string(y + h + 14) + "'>" + xml_escape(l1) + "</text>\n";
+    svg += "<text x='" + std::to_string(x) + "' y='" + std::to_string(y + h + 28) + "'>" + xml_escape(l2) + "</text>\n";
+  };
+  cell(0, "reference.png", "reference", "path tracer");
+  char buf[128];
+  for (size_t k = 0; k < rows.size(); ++k) {
+    std::snprintf(buf, sizeof buf, "err %.3f / %.3f, %.3g s", rows[k].error.blocks, rows[k].error.full, rows[k].frame_seconds);
+    cell(int(k) + 1, rows[k].image, rows[k].series + " " + rows[k].param, buf);
+  }
+  return svg + "</svg>\n";
+}
+
+int cmd_compare(int argc, char** argv) {
+  std::vector<std::string> lights_args = take_lights(argc, argv);
+  std::vector<std::string> allowed = {"out", "reference", "max-spp", "counts", "light", "camera", "fov", "size", "exposure", "sky", "gl", "quiet", "seed",
+                                      "baselines", "image", "direct"};
+  const Args args(argc, argv, allowed, {"quiet"});
+  // --baselines 0 leaves out LPV and VPL (their series take a minute).
+  const bool skip_baselines = args.integer("baselines", 1, 0, 1) == 0;
+  // LPV (grid, iterations, emitter samples): the cheapest first, then the default 16 samples.
+  struct LpvConfig {
+    int grid, iterations;
+    uint32_t samples;
+  };
+  const std::vector<LpvConfig> lpv_configs = {{8, 8, 4},    {8, 16, 4},   {16, 8, 16},  {16, 16, 16}, {16, 32, 16},
+                                              {16, 64, 16}, {32, 16, 16}, {32, 32, 16}, {32, 64, 16}};
+  const std::vector<uint32_t> vpl_paths = {16, 64, 256, 1024};
+  if (args.positional.size() != 1 || !args.has("out")) throw Error("compare needs SCENE --out DIR");
+  RenderSettings r = render_settings(args, lights_args);
+  if (!args.has("size")) r.width = r.height = 128;
+  const uint32_t max_spp = uint32_t(args.integer("max-spp", 4096, 2, 65536));
+  const std::vector<uint32_t> counts = patch_counts(args, {500, 1500, 3000});
+  const std::string dir = args.options.at("out");
+  std::filesystem::create_directories(dir);
+  const Scene scene = load_scene(args.positional[0]);
+  std::vector<Light> lights = scene.lights;
+  lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
+  const Camera cam = choose_camera(scene, r);
+  const RayScene rays(scene);
+  const int w = r.width, h = r.height;
+  const int pt_runs = int(std::log2(double(max_spp))) + (args.has("reference") ? 1 : 0);
+  Progress progress("compare", uint64_t(pt_runs + 1 + counts.size() * 12 + 4 + (skip_baselines ? 0 : 4 + lpv_configs.size() + vpl_paths.size())),
+                    isatty(2) && !r.quiet);
+  auto save = [&](const std::string& name, const std::vector<float>& img) {
+    write_image(dir + "/" + name + ".png", w, h, img, r.exposure);
+    return name + ".png";
+  };
+
+  // The reference: the path tracer at the most samples, or a given image.
+  std::vector<float> reference;
+  PathTraceOptions po;
+  po.sky = r.sky;
+  if (args.has("reference")) {
+    int rw = 0, rh = 0;
+    reference = read_image(args.options.at("reference"), rw, rh);
+    if (rw != w || rh != h) throw Error("--reference is " + std::to_string(rw) + "x" + std::to_string(rh) + ", the images are " +
+                                        std::to_string(w) + "x" + std::to_string(h) + " (use --size)");
+  } else {
+    po.spp = max_spp;
+    po.seed = r.seed + 1000;  // independent of the series below
+    reference = path_trace(scene, rays, lights, cam, w, h, po);
+  }
+  progress.advance();
+  write_image(dir + "/reference.exr", w, h, reference, 0.0f);
+  save("reference", reference);
+
+  std::vector<CompareRow> rows;
+  auto ctx = gl::create_context(r.backend);
+  // Every row is one method of the table (methods/table.hpp) drawing whole frames as `radiosity render`
+  // draws them, the frame time the median of several (`repeat`) or, for the path tracer, of one.
+  MethodSettings base = method_settings(r, PrecomputeSettings{}, /*bounces_given=*/true);
+  base.progress = false;
+  // `precompute` < 0: the run makes its own, timed by its setup's parts.
+  auto add = [&](const std::string& method, const std::string& series, const std::string& param, const MethodInputs& in,
+                 const MethodSettings& ms, uint32_t patches, double precompute, bool repeat, std::string image_name = "") {
+    const std::unique_ptr<MethodRun> run = method_named(method).create(in, ms);
+    Frame frame;
+    auto once = [&] { frame = run->render(lights, cam, w, h); };
+    double t_frame = 0.0;
+    if (repeat) {
+      t_frame = median_seconds(once);
+    } else {
+      once();
+      t_frame = frame.times.back().second;
+    }
+    CompareRow row;
+    row.method = method, row.series = series, row.param = param;
+    row.patches = patches;
+    row.frame_seconds = t_frame;
+    row.precompute_seconds = precompute;
+    if (precompute < 0.0) {  // the run made its own precompute: its setup's parts
+      row.precompute_seconds = 0.0;
+      for (const auto& [k, v] : run->setup_seconds) row.precompute_seconds += v;
+    }
+    for (const auto& [k, v] : run->bytes) row.bytes += v;
+    row.error = image_error(frame.image.rgb, reference, w, h);
+    row.mean_ratio = mean_ratio(frame.image.rgb, reference);
+    if (image_name.empty())
+      for (char c : series + " " + param) image_name += std::isalnum(static_cast<unsigned char>(c)) ? c : '-';
+    row.image = save(image_name, frame.image.rgb);
+    rows.push_back(row);
+    progress.advance();
+    return frame;
+  };
+
+  const uint32_t last_spp = args.has("reference") ? max_spp : max_spp / 2;
+  for (uint32_t spp = 1; spp <= last_spp; spp *= 2) {
+    MethodSettings ms = base;
+    ms.spp = spp;
+    add("pathtrace", "path tracer", "spp " + std::to_string(spp), MethodInputs{scene, rays, nullptr, nullptr, nullptr, nullptr, nullptr}, ms, 0, 0.0,
+        false, "pathtrace-spp" + std::to_string(spp));
+  }
+
+  for (uint32_t budget : counts) {
+    // The patch methods' precompute at this count, made once and shared by the rows (each row's
+    // precompute time counts the stages it uses).
+    PrecomputeSettings ps;
+    ps.so.patch_budget = budget;
+    ps.so.seed = ps.fo.seed = ps.co.seed = ps.tr.seed = r.seed;
+    auto ff = std::make_shared<FormFactors>();
+    auto tt = std::make_shared<Transport>();
+    std::map<std::string, double> took;
+    PrecomputeHooks hooks;
+    hooks.compress = false;  // below, once per order
+    hooks.keep_form_factors = ff.get(), hooks.keep_transport = tt.get();
+    hooks.after = [&](const char* stage, double seconds) { took[stage] = seconds; };
+    Precomputed d = precompute(scene, rays, ps, hooks);
+    const std::shared_ptr<const FormFactors> f = ff;
+    const std::shared_ptr<const Transport> t = tt;
+    const double t_ff = took["simplify"] + took["form_factors"], t_transport = took["transport"], t_receivers = took["receivers"];
+    // The receivers of both transfers: the default (final gather, made above) and the paper's (the patches).
+    TransferOptions to = ps.tr;
+    Precomputed dp = d;  // the same with the patches as receivers
+    to.kind = TransferKind::kPatches;
+    auto tp = Clock::now();
+    dp.receivers = make_receivers(scene, dp.patches, rays, dp.emitter_irradiance, dp.sky_visibility, to);
+    const double t_receivers_patches = seconds_since(tp);
+    const uint32_t n = uint32_t(d.patches.size());
+    const auto plain = std::make_shared<const Precomputed>(d);
+    for (uint32_t k = 1; k <= 8; ++k) {
+      MethodSettings ms = base;
+      ms.pre.to.bounces = k;
+      add("classic", "classic n=" + std::to_string(n), "K=" + std::to_string(k), MethodInputs{scene, rays, ctx.get(), plain, f, nullptr, nullptr}, ms, n,
+          t_ff + t_receivers, true);
+    }
+    add("dense", "dense float S", "n=" + std::to_string(n), MethodInputs{scene, rays, ctx.get(), plain, nullptr, t, nullptr}, base, n,
+        t_ff + t_transport + t_receivers, true);
+    for (Order order : {Order::kSimilarity, Order::kNone}) {
+      CompressOptions co = ps.co;
+      co.order = order;
+      auto t2 = Clock::now();
+      d.transport = compress(*t, d.patches, co);
+      const double t_compress = seconds_since(t2);
+      add("radiosity", order == Order::kNone ? "compressed (no reordering)" : "compressed (default)", "n=" + std::to_string(n),
+          MethodInputs{scene, rays, ctx.get(), std::make_shared<const Precomputed>(d), nullptr, nullptr, nullptr}, base, n,
+          t_ff + t_transport + t_compress + t_receivers, true);
+      if (order == Order::kSimilarity) {
+        // The paper's transfer (the patches themselves), the same compressed S.
+        dp.transport = d.transport;
+        add("radiosity", "compressed (patch transfer)", "n=" + std::to_string(n),
+            MethodInputs{scene, rays, ctx.get(), std::make_shared<const Precomputed>(dp), nullptr, nullptr, nullptr}, base, n,
+            t_ff + t_transport + t_compress + t_receivers_patches, true);
+      }
+    }
+  }
+
+  // PRT (methods/prt.cpp): distant light only, so only where the scene has no emitters and every light is
+  // directional; orders 3 and 4, each as the hybrid (the lights' direct light per pixel) and pure.
+  bool distant = std::all_of(lights.begin(), lights.end(), [](const Light& l) { return l.type == Light::Type::kDirectional; });
+  for (uint32_t t = 0; t < scene.triangle_count() && distant; ++t)
+    distant = !glm::any(glm::greaterThan(scene.materials[scene.triangle_material[t]].emission, glm::vec3(0.0f)));
+  if (!distant && !r.quiet) std::printf("compare: no PRT rows (the scene has emitters or lights that are not directional)\n");
+  for (uint32_t order : {3u, 4u}) {
+    if (!distant) break;
+    for (bool pure : {false, true}) {
+      MethodSettings ms = base;
+      ms.prt.order = order;
+      ms.prt_direct_sh = pure;
+      add("prt", pure ? "PRT pure (direct light through SH)" : "PRT hybrid (direct light per pixel)", "order " + std::to_string(order),
+          MethodInputs{scene, rays, nullptr, nullptr, nullptr, nullptr, nullptr}, ms, 0, -1.0, true);
+    }
+  }
+
+  // VCT (methods/vct.cpp), a per-frame method like the baselines below: one indirect bounce cone-traced
+  // through the voxel mips, at four grid sizes (its cost against resolution); the emitters as 16
+  // cosine lights, as LPV takes them.
+  for (int grid : {16, 32, 64, 128}) {
+    if (skip_baselines) break;
+    MethodSettings ms = base;
+    ms.vct.grid = grid;
+    add("vct", "VCT (6 cones, one bounce)", "grid " + std::to_string(grid), MethodInputs{scene, rays, nullptr, nullptr, nullptr, nullptr, nullptr}, ms, 0,
+        -1.0, true, "vct-" + std::to_string(grid));
+  }
+
+  // The per-frame baselines (nothing precomputed; all the lighting is per frame). LPV: the
+  // emitters as cosine lights; frame = shadow maps + RSMs, injection and propagation, and the final
+  // image (GL: LPV has no CPU path). VPL: frame = tracing the light paths + gathering at every pixel.
+  if (!skip_baselines) {
+    for (const auto& [grid, iterations, samples] : lpv_configs) {
+      MethodSettings ms = base;
+      ms.emitter_samples = samples;
+      ms.lpv.grid = grid, ms.lpv.iterations = iterations;
+      const Frame frame = add("lpv", "LPV " + std::to_string(grid) + "^3" + (samples == 16 ? "" : " (" + std::to_string(samples) + " emitter samples)"),
+                              "iterations " + std::to_string(iterations), MethodInputs{scene, rays, ctx.get(), nullptr, nullptr, nullptr, nullptr}, ms, 0, 0.0,
+                              true, "lpv-" + std::to_string(grid) + "-it" + std::to_string(iterations) + "-e" + std::to_string(samples));
+      // Where the time goes: the shadow maps (direct light) against RSMs, injection and propagation.
+      if (!r.quiet)
+        std::printf("LPV %d^3, %d iterations, %u emitter samples: frame %.4f s, of which shadow maps %.4f s\n", grid, iterations, samples,
+                    rows.back().frame_seconds, frame.times.front().second);
+    }
+    for (uint32_t paths : vpl_paths) {
+      MethodSettings ms = base;
+      ms.vpl = VplOptions{};  // 4 stratified samples per pixel
+      ms.vpl.paths = paths;
+      ms.vpl.seed = r.seed;
+      ms.vpl.sky = r.sky;
+      add("vpl", "instant radiosity (VPL)", "paths " + std::to_string(paths), MethodInputs{scene, rays, nullptr, nullptr, nullptr, nullptr, nullptr}, ms, 0,
+          0.0, true, "vpl-" + std::to_string(paths));
+    }
+  }
+
+  // RFC 4180: a field with a comma or a quote goes in quotes, its quotes doubled.
+  auto field = [](const std::string& v) {
+    if (v.find_first_of(",\"\n") == std::string::npos) return v;
+    std::string q = "\"";
+    for (char c : v) q += c == '"' ? std::string("\"\"") : std::string(1, c);
+    return q + "\"";
+  };
+  std::string csv = "method,series,param,patches,frame_seconds,precompute_seconds,lighting_bytes,error_full,error_blocks,mean_ratio_r,"
+                    "mean_ratio_g,mean_ratio_b,image\n";
+  for (const CompareRow& row : rows) {
+    char line[640];
+    std::snprintf(line, sizeof line, "%s,%s,%s,%u,%.6g,%.6g,%.0f,%.6f,%.6f,%.4f,%.4f,%.4f,%s\n", field(row.method).c_str(), field(row.series).c_str(),
+                  field(row.param).c_str(), row.patches, row.frame_seconds, row.precompute_seconds, row.bytes, row.error.full, row.error.blocks,
+                  row.mean_ratio.x, row.mean_ratio.y, row.mean_ratio.z, field(row.image).c_str());
+    csv += line;
+  }
+  write_text(dir + "/results.csv", csv);
+  const std::string title = std::filesystem::path(scene.source).filename().string() + ", " + std::to_string(w) + "x" + std::to_string(h) +
+                            ", reference: " + (args.has("reference") ? args.options.at("reference") : "path tracer " + std::to_string(max_spp) + " spp");
+  write_text(dir + "/chart.svg", error_chart(rows, title));
+  write_text(dir + "/sheet.svg", contact_sheet(rows, dir, w, h));
+  bool png = svg_to_png(dir + "/chart.svg", dir + "/chart.png") && svg_to_png(dir + "/sheet.svg", dir + "/sheet.png");
+  // The paper's Fig. 7 side by side: the compressed method at the most patches, the fastest and the
+  // most accurate LPV, the VPL run closest in time to that LPV, and the paper's other two families
+  // at their most accurate: PRT (where the scene has only distant light) and VCT.
+  std::vector<CompareRow> fig;
+  auto pick = [&](const std::string& method, auto better) {
+    const CompareRow* best = nullptr;
+    for (const CompareRow& row : rows)
+      if (row.method == method && (!best || better(row, *best))) best = &row;
+    if (best) fig.push_back(*best);
+    return best;
+  };
+  pick("radiosity", [](const CompareRow& a, const CompareRow& b) {
+    return a.series == "compressed (default)" && (b.series != "compressed (default)" || a.patches > b.patches);
+  });
+  pick("lpv", [](const CompareRow& a, const CompareRow& b) { return a.frame_seconds < b.frame_seconds; });
+  const CompareRow* lpv_best = pick("lpv", [](const CompareRow& a, const CompareRow& b) { return a.error.blocks < b.error.blocks; });
+  if (lpv_best) {
+    const double t = lpv_best->frame_seconds;
+    pick("vpl", [t](const CompareRow& a, const CompareRow& b) { return std::abs(std::log(a.frame_seconds / t)) < std::abs(std::log(b.frame_seconds / t)); });
+  }
+  const auto most_accurate = [](const CompareRow& a, const CompareRow& b) { return a.error.blocks < b.error.blocks; };
+  pick("prt", most_accurate);
+  pick("vct", most_accurate);
+  if (fig.size() > 1) {
+    write_text(dir + "/fig7.svg", contact_sheet(fig, dir, w, h));
+    png = svg_to_png(dir + "/fig7.svg", dir + "/fig7.png") && png;
+  }
+  if (!r.quiet)
+    std::printf("compare: %zu runs; wrote %s/results.csv, chart.svg%s, sheet.svg%s\n", rows.size(), dir.c_str(), png ? ", chart.png" : "",
+                png ? ", sheet.png" : " (install librsvg2-bin for PNG copies)");
+  return 0;
+}
+
+}  // namespace radiosity::cli

@@ -1,0 +1,602 @@
+// experiments.cpp - the experiments behind RESULTS.md that are not benchmarks of a stage: where
+// methods fail (`radiosity bench stability`: albedo, the thin wall, patch counts) and the energy
+// audit of the transfer to the pixels (`radiosity bench transfer`, against the path tracer).
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+#include <unistd.h>
+#include <immintrin.h>
+
+#include <algorithm>
+#include <atomic>
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <memory>
+#include <numeric>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "cli/cli.hpp"
+#include "stages/frame.hpp"
+#include "gl/passes.hpp"
+#include "stages/linalg.hpp"
+#include "stages/progress.hpp"
+#include "radiosity.hpp"
+#include "stages/sampling.hpp"
+#include "stages/visibility.hpp"
+#include "formats/scene.hpp"
+#include "formats/files.hpp"
+#include "stages/simplify.hpp"
+#include "stages/form_factors.hpp"
+#include "stages/lights.hpp"
+#include "stages/receivers.hpp"
+#include "methods/prt.hpp"
+#include "methods/vct.hpp"
+#include "stages/transport.hpp"
+#include "stages/product.hpp"
+#include "methods/pathtrace.hpp"
+#include "methods/vpl.hpp"
+#include "methods/metrics.hpp"
+#include "stages/bc1.hpp"
+#include "stages/compression.hpp"
+
+namespace radiosity::cli {
+
+// ---- radiosity bench stability: where methods fail ----
+
+// Mean over patches (area-weighted) of one channel of B = E pi + rho H.
+double mean_radiosity(const Patches& p, const std::vector<glm::vec3>& h, const std::function<bool(uint32_t)>& keep = nullptr) {
+  double num = 0.0, den = 0.0;
+  for (uint32_t i = 0; i < p.size(); ++i) {
+    if (keep && !keep(i)) continue;
+    num += p.area[i] * (M_PI * p.emission[i].g + p.albedo[i].g * h[i].g);
+    den += p.area[i];
+  }
+  return den > 0.0 ? num / den : 0.0;
+}
+
+int cmd_bench_stability(const Args& args) {
+  const uint64_t seed = args.integer("seed", 1, 0, UINT64_MAX);
+  const uint32_t spp = uint32_t(args.integer("spp", 1024, 1, 65536));
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+
+  // A scene solved at about `budget` patches: H = H1 + S H1 with the exact dense S and compressed.
+  struct Solved {
+    Patches p;
+    std::unique_ptr<RayScene> rays;
+    FormFactors f;
+    Transport t;
+    std::vector<glm::vec3> h1, dense, compressed;
+  };
+  auto solve = [&](const Scene& s, uint32_t budget, uint32_t rays_per_patch) {
+    Solved r;
+    PrecomputeSettings ps;
+    ps.so.patch_budget = budget;
+    ps.fo.seed = seed;
+    ps.fo.rays_per_patch = rays_per_patch;
+    r.rays = std::make_unique<RayScene>(s);
+    PrecomputeHooks hooks;
+    hooks.receivers = false;
+    hooks.keep_form_factors = &r.f, hooks.keep_transport = &r.t;
+    Precomputed d = precompute(s, *r.rays, ps, hooks);
+    r.p = std::move(d.patches);
+    r.h1 = std::move(d.emitter_irradiance);
+    const uint32_t n = r.f.n;
+    std::vector<glm::vec3> y(n);
+    multiply_dense(r.t, r.h1, y);
+    r.dense.resize(n);
+    for (uint32_t i = 0; i < n; ++i) r.dense[i] = r.h1[i] + y[i];
+    multiply(d.transport, r.h1, y);
+    r.compressed.resize(n);
+    for (uint32_t i = 0; i < n; ++i) r.compressed[i] = r.h1[i] + y[i];
+    return r;
+  };
+
+  // A. High albedo in a closed box (furnace): K-bounce deficit against the exact solve, and the
+  // exact and compressed solutions against B = E / (1 - rho).
+  std::printf("A. closed unit box, uniform albedo rho, emitted radiance 1 (B = pi / (1 - rho)), 150 patches\n");
+  for (float rho : {0.95f, 0.99f}) {
+    Scene s;
+    s.materials.push_back(Material{"m", glm::vec3(rho), glm::vec3(1.0f), false});
+    add_box(s, glm::vec3(0.0f), glm::vec3(1.0f), 0, /*inward=*/true);
+    finish_scene(s, "closed box");
+    const Solved sol = solve(s, 150, 16384);
+    const Patches& p = sol.p;
+    const FormFactors& f = sol.f;
+    const Transport& t = sol.t;
+    const std::vector<glm::vec3>& h1 = sol.h1;
+    const double exact = mean_radiosity(p, sol.dense), analytic = M_PI / (1.0 - rho);
+    const double compressed = mean_radiosity(p, sol.compressed);
+    std::printf("  rho %.2f: spectral radius %.5f; exact solve B/analytic %.5f, compressed %.5f\n", rho, t.spectral_radius[1],
+                exact / analytic, compressed / analytic);
+    for (uint32_t k : {1u, 4u, 16u, 64u, 256u}) {
+      const std::vector<glm::vec3> hk = classic_bounces(f, p, h1, k);
+      // K passes after the direct light hold emission and K + 1 reflections: B_K = B (1 - rho^(K+2)).
+      std::printf("    classic %3u bounces: B/exact %.4f (deficit %.1f%%; analytic rho^(K+2) %.1f%%)\n", k, mean_radiosity(p, hk) / exact,
+                  100.0 * (1.0 - mean_radiosity(p, hk) / exact), 100.0 * std::pow(rho, k + 2));
+    }
+  }
+
+  // B. A wall much thinner than a voxel between a lit and a dark room: light leaking through.
+  {
+    Scene s;
+    s.materials = {Material{"white", glm::vec3(0.75f), glm::vec3(0.0f), false}, Material{"lamp", glm::vec3(0.0f), glm::vec3(10.0f), false}};
+    const float wall = 0.002f;
+    add_box(s, {0, 0, 0}, {2, 1, 1}, 0, true);                              // the two rooms' shell
+    add_box(s, {1.0f - wall / 2, 0, 0}, {1.0f + wall / 2, 1, 1}, 0, false);  // the 2 mm wall between them
+    add_quad(s, {0.3f, 0.999f, 0.3f}, {0.3f, 0.999f, 0.7f}, {0.7f, 0.999f, 0.7f}, {0.7f, 0.999f, 0.3f}, 1);  // lamp in room A, facing down
+    finish_scene(s, "thin wall");
+    const Solved sol = solve(s, 1500, 0);
+    const Patches& p = sol.p;
+    const RayScene& rays = *sol.rays;
+    const uint32_t n = sol.f.n;
+    const std::vector<glm::vec3>& hd = sol.dense;
+    const std::vector<glm::vec3>& hc = sol.compressed;
+    auto room_a = [&](uint32_t i) { return p.center[i].x < 1.0f - wall && p.emission[i].g == 0.0f; };
+    auto room_b = [&](uint32_t i) { return p.center[i].x > 1.0f + wall; };
+    std::printf("B. two rooms 2 x 1 x 1 split by a %.0f mm wall, lamp in room A, %u patches (cell %.0f mm)\n", wall * 1e3, n, p.grid.cell * 1e3);
+    std::printf("  radiosity in room B / room A: dense S %.2e, compressed %.2e (light leak)\n", mean_radiosity(p, hd, room_b) / mean_radiosity(p, hd, room_a),
+                mean_radiosity(p, hc, room_b) / mean_radiosity(p, hc, room_a));
+    // The per-frame baselines on the same patches (their irradiance at the patch centres): the LPV's
+    // cells are 60-120 times thicker than the wall; the VPLs' shadow rays see it exactly.
+    Precomputed d;
+    d.patches = p;
+    gl::Runtime rt(*ctx, s, d);
+    const std::vector<Light> lamp = emitter_lights(s, 16, seed);
+    rt.set_lights(lamp);
+    const std::vector<glm::vec3> direct = rt.direct_light();
+    std::printf("  LPV (16 emitter samples, shadow maps): direct light B / A %.2e\n", mean_radiosity(p, direct, room_b) / mean_radiosity(p, direct, room_a));
+    for (int grid : {16, 32}) {
+      gl::LpvOptions lo;
+      lo.grid = grid;
+      lo.iterations = 2 * grid;
+      rt.lpv_configure(lo);
+      rt.lpv_update();
+      std::vector<glm::vec3> h = rt.lpv_irradiance(p.center, p.normal);
+      for (uint32_t i = 0; i < n; ++i) h[i] += direct[i];
+      std::printf("    grid %d (cell %.0f mm), %d iterations: radiosity B / A %.2e\n", grid, rt.lpv_cell() * 1e3, lo.iterations,
+                  mean_radiosity(p, h, room_b) / mean_radiosity(p, h, room_a));
+    }
+    {
+      // VCT (methods/vct.cpp) on the same 16 emitter samples: the direct light by shadow rays at the patch
+      // centres, the cones' one bounce from the voxels, whose cells are 8-60 times the wall.
+      std::vector<glm::vec3> at(n);
+      for (uint32_t i = 0; i < n; ++i) at[i] = p.center[i] + 1e-4f * p.normal[i];
+      const std::vector<glm::vec3> vdirect = direct_at_samples(at, p.normal, 1, rays, lamp);
+      for (int grid : {32, 64, 128, 256}) {
+        VctOptions vo;
+        vo.grid = grid;
+        VctVolume vol = vct_voxelize(s, vo);
+        vct_inject(vol, rays, lamp);
+        std::vector<glm::vec3> h(n);
+        for (uint32_t i = 0; i < n; ++i) h[i] = vdirect[i] + vct_irradiance(vol, p.center[i], p.normal[i], glm::vec3(0.0f));
+        std::printf("  VCT grid %d (cell %.1f mm), 6 cones: radiosity B / A %.2e\n", grid, vol.cell * 1e3,
+                    mean_radiosity(p, h, room_b) / mean_radiosity(p, h, room_a));
+      }
+    }
+    VplOptions vo;
+    vo.paths = 1024;
+    vo.seed = seed;
+    const Vpls v = trace_vpls(s, rays, {}, vo);
+    std::vector<glm::vec3> at(n);
+    for (uint32_t i = 0; i < n; ++i) at[i] = p.center[i] + 1e-4f * p.normal[i];
+    const std::vector<glm::vec3> hv = vpl_irradiance(v, rays, at, p.normal);
+    std::printf("  VPL (1024 paths, %zu VPLs, ray-traced visibility): radiosity B / A %.2e\n", v.size(), mean_radiosity(p, hv, room_b) / mean_radiosity(p, hv, room_a));
+  }
+
+  // C and D: images against the path tracer at very few and very many patches, and with an
+  // emitter touching a wall.
+  const int w = 96, hgt = 96;
+  Camera cam;
+  cam.eye = {0, 1, 6.8f};
+  cam.target = {0, 1, 0};
+  cam.yfov = glm::radians(19.5f);
+  auto image_study = [&](const Scene& scene, const std::vector<uint32_t>& budgets, const char* label) {
+    const RayScene rays(scene);
+    PathTraceOptions po;
+    po.spp = spp;
+    po.seed = seed;
+    const std::vector<float> ref = path_trace(scene, rays, {}, cam, w, hgt, po);
+    std::printf("%s (96 x 96, reference: path tracer %u spp)\n", label, spp);
+    for (uint32_t budget : budgets) {
+      PrecomputeSettings ps;
+      ps.so.patch_budget = budget;
+      ps.fo.seed = seed;
+      Transport t;
+      double pre = 0.0;  // simplify to the compressed S (the receivers apart)
+      PrecomputeHooks hooks;
+      hooks.keep_transport = &t;
+      hooks.after = [&](const char* stage, double seconds) { pre += std::string(stage) == "receivers" ? 0.0 : seconds; };
+      const Precomputed d = precompute(scene, rays, ps, hooks);
+      const uint32_t n = uint32_t(d.patches.size());
+      FrameRenderer fr(scene, d, ctx.get(), rays, FrameSettings{});
+      const Frame fc = fr.render({}, cam, w, hgt, fr.compressed_cpu());
+      const Frame fd = fr.render({}, cam, w, hgt, [&](std::span<const glm::vec3> x) {
+        std::vector<glm::vec3> y(n);
+        multiply_dense(t, x, y);
+        return y;
+      });
+      float hmax = 0.0f;
+      bool finite = true;
+      for (uint32_t i = 0; i < n; ++i) {
+        const glm::vec3 light = fc.direct[i] + fc.indirect[i];
+        hmax = std::max(hmax, light.g);
+        finite = finite && std::isfinite(light.r + light.g + light.b);
+      }
+      const ImageError e = image_error(fc.image.rgb, ref, w, hgt), ed = image_error(fd.image.rgb, ref, w, hgt);
+      std::printf("  %5u patches: block error compressed %.4f, dense %.4f (full resolution %.4f); precompute %.2f s; max patch irradiance %.3g%s\n",
+                  n, e.blocks, ed.blocks, e.full, pre, hmax, finite ? "" : " NON-FINITE");
+    }
+    return ref;
+  };
+  // The same images by the per-frame baselines: their errors, and where they overshoot most.
+  // The worst 8 x 8 block: largest ratio of block means, image / reference (blocks the reference
+  // lights at all), where a VPL's spike or an LPV's leak shows.
+  auto worst_block = [&](const std::vector<float>& img, const std::vector<float>& ref) {
+    double worst = 0.0;
+    for (int by = 0; by + 8 <= hgt; by += 8)
+      for (int bx = 0; bx + 8 <= w; bx += 8) {
+        double a = 0.0, b = 0.0;
+        for (int y = by; y < by + 8; ++y)
+          for (int x = bx; x < bx + 8; ++x) a += img[(size_t(y) * w + x) * 3 + 1], b += ref[(size_t(y) * w + x) * 3 + 1];
+        if (b > 64 * 1e-3) worst = std::max(worst, a / b);
+      }
+    return worst;
+  };
+  // The worst pixel: largest ratio image / reference over pixels the reference shows as lit
+  // surfaces (0.01 < L < 1: not the emitters, which are brighter), where single spikes show.
+  auto worst_pixel = [&](const std::vector<float>& img, const std::vector<float>& ref) {
+    double worst = 0.0;
+    for (size_t k = 1; k < ref.size(); k += 3)
+      if (ref[k] > 0.01f && ref[k] < 1.0f) worst = std::max(worst, double(img[k]) / ref[k]);
+    return worst;
+  };
+  auto baseline_study = [&](const Scene& scene, const std::vector<float>& ref) {
+    const RayScene rays(scene);
+    gl::Runtime rt(*ctx, scene);
+    rt.set_lights(emitter_lights(scene, 16, seed));
+    for (int grid : {16, 32}) {
+      gl::LpvOptions lo;
+      lo.grid = grid;
+      lo.iterations = 2 * grid;
+      rt.lpv_configure(lo);
+      rt.lpv_update();
+      const std::vector<float> img = rt.render(cam, w, hgt, {}, glm::vec3(0.0f)).rgb;
+      const ImageError e = image_error(img, ref, w, hgt);
+      std::printf("  LPV %d^3, %d iterations, 16 emitter samples: block error %.4f (full %.4f); worst block %.2fx the reference, worst pixel %.2fx\n",
+                  grid, lo.iterations, e.blocks, e.full, worst_block(img, ref), worst_pixel(img, ref));
+    }
+    for (uint32_t paths : {256u, 1024u})
+      for (float clamp : {-1.0f, 0.0f}) {
+        VplOptions vo;
+        vo.paths = paths;
+        vo.clamp = clamp;
+        vo.spp = 4;
+        vo.seed = seed;
+        const Vpls v = trace_vpls(scene, rays, {}, vo);
+        const std::vector<float> img = render_vpl(scene, rays, v, cam, w, hgt, vo);
+        const ImageError e = image_error(img, ref, w, hgt);
+        std::printf("  VPL %4u paths, 4 spp, clamp %.3g: block error %.4f (full %.4f); worst block %.2fx the reference, worst pixel %.2fx\n",
+                    paths, v.clamp, e.blocks, e.full, worst_block(img, ref), worst_pixel(img, ref));
+      }
+  };
+  const Scene cornell = load_scene(RADIOSITY_SAMPLES_DIR "/CornellBox-Original.obj");
+  const std::vector<float> cornell_ref = image_study(cornell, {30, 100, 300, 1000, 3000, 6000}, "C. CornellBox-Original at very few and very many patches");
+  baseline_study(cornell, cornell_ref);
+  {
+    // The Cornell box with a second emitter flush on the back wall, touching the floor: the floor
+    // patches next to its lower edge see it at grazing distance (the form factor's singularity).
+    Scene s = cornell;
+    const uint32_t lamp = uint32_t(s.materials.size());
+    s.materials.push_back(Material{"wall lamp", glm::vec3(0.0f), glm::vec3(4.0f, 4.0f, 4.0f), false});
+    const float z = -1.039f;  // 1 mm in front of the back wall
+    add_quad(s, {0.3f, 0.0f, z}, {0.8f, 0.0f, z}, {0.8f, 0.4f, z}, {0.3f, 0.4f, z}, lamp);
+    s.warnings.clear();
+    finish_scene(s, "wall lamp");
+    const std::vector<float> ref = image_study(s, {300, 1500, 4000}, "D. CornellBox-Original with an emitter touching the back wall and the floor");
+    baseline_study(s, ref);
+  }
+  {
+    // E. The LPV against a closed form: an 8 x 8 floor of albedo 0.5 under a directional light of
+    // irradiance 1 (radiosity B = 0.5); irradiance at height h on the axis facing down, from the
+    // square: E = B F, F = (2 / pi) (2 A / sqrt(1 + A^2)) atan(A / sqrt(1 + A^2)), A = 4 / h.
+    Scene s;
+    s.materials.push_back(Material{"floor", glm::vec3(0.5f), glm::vec3(0.0f), false});
+    add_quad(s, {-4, 0, -4}, {-4, 0, 4}, {4, 0, 4}, {4, 0, -4}, 0);
+    const float e = 1e-3f;  // a speck 8 above: the bounds, and so the grid, a cube
+    add_quad(s, {-4, 8, -4}, {-4 + e, 8, -4}, {-4 + e, 8, -4 + e}, {-4, 8, -4 + e}, 0);
+    finish_scene(s, "lit floor");
+    gl::Runtime rt(*ctx, s);
+    Light sun;
+    sun.type = Light::Type::kDirectional;
+    sun.direction = {0, -1, 0};
+    std::vector<glm::vec3> pts, nrm;
+    const float heights[4] = {0.5f, 1.0f, 2.0f, 4.0f};
+    for (float h : heights) pts.push_back({0, h, 0}), nrm.push_back({0, -1, 0});
+    rt.set_lights(std::span<const Light>(&sun, 1));
+    std::printf("E. LPV on an 8 x 8 floor of radiosity 0.5 (directional light): irradiance above its centre / the closed form\n");
+    for (int grid : {16, 32})
+      for (int iterations : {grid, 2 * grid, 4 * grid}) {
+        gl::LpvOptions lo;
+        lo.grid = grid, lo.iterations = iterations, lo.rsm_size = 128;
+        rt.lpv_configure(lo);
+        rt.lpv_update();
+        const std::vector<glm::vec3> got = rt.lpv_irradiance(pts, nrm);
+        std::printf("  grid %d (cell %.2f), %3d iterations:", grid, rt.lpv_cell(), iterations);
+        for (size_t k = 0; k < pts.size(); ++k) {
+          const double a = 4.0 / heights[k], q = a / std::sqrt(1.0 + a * a);
+          const double exact = 0.5 * (2.0 / M_PI) * 2.0 * q * std::atan(q);
+          std::printf("  h %.1f: %.2f", heights[k], got[k].g / exact);
+        }
+        std::printf("\n");
+      }
+  }
+  {
+    // F. The thin wall under the sky (the distant-light methods): two rooms 2 x 1 x 1 split by a
+    // 2 mm wall, room A open to a uniform sky of radiance 1 through its missing ceiling, room B
+    // closed. PRT's transfer sees the wall exactly (its rays), so room B's light should be zero.
+    Scene s;
+    s.materials = {Material{"white", glm::vec3(0.75f), glm::vec3(0.0f), false}};
+    const float wall = 0.002f;
+    add_quad(s, {0, 0, 0}, {0, 0, 1}, {2, 0, 1}, {2, 0, 0}, 0);  // floor, facing up
+    add_quad(s, {1, 1, 0}, {2, 1, 0}, {2, 1, 1}, {1, 1, 1}, 0);  // room B's ceiling, facing down
+    add_quad(s, {0, 0, 0}, {0, 1, 0}, {0, 1, 1}, {0, 0, 1}, 0);  // x = 0, facing +x
+    add_quad(s, {2, 0, 0}, {2, 0, 1}, {2, 1, 1}, {2, 1, 0}, 0);  // x = 2, facing -x
+    add_quad(s, {0, 0, 0}, {2, 0, 0}, {2, 1, 0}, {0, 1, 0}, 0);  // z = 0, facing +z
+    add_quad(s, {0, 0, 1}, {0, 1, 1}, {2, 1, 1}, {2, 0, 1}, 0);  // z = 1, facing -z
+    add_box(s, {1.0f - wall / 2, 0, 0}, {1.0f + wall / 2, 1, 1}, 0, false);
+    finish_scene(s, "thin wall under the sky");
+    const RayScene rays(s);
+    SimplifyOptions so;
+    so.patch_budget = 1500;
+    const Patches p = simplify(s, so);
+    const Receivers rc = make_receivers(s, p, rays, std::vector<glm::vec3>(p.size(), glm::vec3(0.0f)), std::vector<float>(p.size(), 0.0f),
+                                        TransferOptions{});
+    std::printf("F. two rooms 2 x 1 x 1 split by a %.0f mm wall, room A open to a uniform sky (radiance 1), room B closed; %zu receivers\n",
+                wall * 1e3, rc.size());
+    for (uint32_t order : {3u, 4u}) {
+      PrtOptions po;
+      po.order = order;
+      const std::vector<glm::vec3> e = prt_irradiance(prt_transfer(rc, rays, po), sh_light(order, glm::vec3(1.0f), {}));
+      double a = 0.0, b = 0.0, wa = 0.0, wb = 0.0;
+      for (size_t i = 0; i < rc.size(); ++i) {
+        if (rc.center[i].x < 1.0f - wall) a += e[i].g, wa += 1.0;
+        if (rc.center[i].x > 1.0f + wall) b += e[i].g, wb += 1.0;
+      }
+      std::printf("  PRT order %u (16 bounces): mean receiver irradiance room A %.4f, room B %.3g (B / A %.2e)\n", order, a / wa, b / wb,
+                  (b / wb) / (a / wa));
+    }
+    // VCT under the same sky: no light to inject, the cones see the sky where they leave the grid
+    // unblocked (its direct light only; VCT bounces the lights' light, not the sky's).
+    for (int grid : {32, 64, 128}) {
+      VctOptions vo;
+      vo.grid = grid;
+      VctVolume vol = vct_voxelize(s, vo);
+      vct_inject(vol, rays, {});
+      double a = 0.0, b = 0.0, wa = 0.0, wb = 0.0;
+      for (size_t i = 0; i < rc.size(); ++i) {
+        const float e = vct_irradiance(vol, rc.center[i], rc.normal[i], glm::vec3(1.0f)).g;
+        if (rc.center[i].x < 1.0f - wall) a += e, wa += 1.0;
+        if (rc.center[i].x > 1.0f + wall) b += e, wb += 1.0;
+      }
+      std::printf("  VCT grid %d (cell %.1f mm): mean receiver irradiance room A %.4f, room B %.3g (B / A %.2e)\n", grid, vol.cell * 1e3, a / wa,
+                  b / wb, (b / wb) / (a / wa));
+    }
+  }
+  return 0;
+}
+
+// ---- radiosity bench transfer: where the light goes, stage by stage, against the path tracer ----
+
+namespace {
+
+// Per channel, sum w a / sum w b over elements (area-weighted means' ratio).
+glm::dvec3 weighted_ratio(std::span<const float> w, std::span<const glm::vec3> a, std::span<const glm::vec3> b) {
+  glm::dvec3 na(0.0), nb(0.0);
+  for (size_t i = 0; i < w.size(); ++i) na += double(w[i]) * glm::dvec3(a[i]), nb += double(w[i]) * glm::dvec3(b[i]);
+  return {nb.x > 0 ? na.x / nb.x : 0.0, nb.y > 0 ? na.y / nb.y : 0.0, nb.z > 0 ? na.z / nb.z : 0.0};
+}
+
+// `count` of each element's m sample points, evenly spread over its strata (count <= m).
+void first_samples(const std::vector<glm::vec3>& point, const std::vector<glm::vec3>& normal, uint32_t m, size_t n, uint32_t count,
+                   std::vector<glm::vec3>& p, std::vector<glm::vec3>& nn) {
+  p.clear(), nn.clear();
+  for (size_t i = 0; i < n; ++i)
+    for (uint32_t q = 0; q < count; ++q) p.push_back(point[i * m + q * m / count]), nn.push_back(normal[i * m + q * m / count]);
+}
+
+// The mean over each element's `count` consecutive values.
+std::vector<glm::vec3> per_element(const std::vector<glm::vec3>& v, uint32_t count) {
+  std::vector<glm::vec3> out(v.size() / count, glm::vec3(0.0f));
+  for (size_t k = 0; k < v.size(); ++k) out[k / count] += v[k] / float(count);
+  return out;
+}
+
+}  // namespace
+
+int cmd_bench_transfer(int argc, char** argv) {
+  std::vector<std::string> lights_args = take_lights(argc, argv);
+  const Args args(argc, argv, {"light", "camera", "fov", "size", "sky", "counts", "spp", "image-spp", "seed", "gather-rays", "gather-subdivision", "gather-bounces",
+                               "gather-cells", "maps"});
+  // --maps DIR: per count and transfer, the pixels' irradiance as images (EXR, linear): the path
+  // tracer's at each pixel's own point, the transferred light + direct, and the own receiver's
+  // light + direct, to find where the two part (a ratio of two maps is the audit's per pixel).
+  const std::string maps = args.has("maps") ? args.options.at("maps") : "";
+  if (!maps.empty()) std::filesystem::create_directories(maps);
+  if (args.positional.size() != 1) throw Error("bench transfer needs SCENE");
+  RenderSettings r = render_settings(args, lights_args);
+  if (!args.has("size")) r.width = 160, r.height = 90;
+  const uint32_t spp = uint32_t(args.integer("spp", 64, 1, 65536));               // paths per audited point
+  const uint32_t image_spp = uint32_t(args.integer("image-spp", 512, 1, 65536));  // the reference image
+  Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  std::vector<Light> lights = scene.lights;
+  lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
+  const Camera cam = choose_camera(scene, r);
+  const RayScene rays(scene);
+  const int w = r.width, h = r.height;
+  PathTraceOptions po;
+  po.seed = r.seed + 1000;
+  po.sky = r.sky;
+  po.spp = image_spp;
+  auto t0 = Clock::now();
+  const std::vector<float> reference = path_trace(scene, rays, lights, cam, w, h, po);
+  std::printf("scene %s, %zu light(s), sky %g %g %g, %dx%d; reference: path tracer %u spp (%.1f s); audited points: %u paths each\n",
+              scene.source.c_str(), lights.size(), r.sky.r, r.sky.g, r.sky.b, w, h, image_spp, seconds_since(t0), spp);
+  po.spp = spp;
+  po.seed = r.seed + 2000;
+  const std::vector<uint32_t> counts = patch_counts(args, {1000, 4000, 8000});
+  for (uint32_t count : counts) {
+    PrecomputeSettings ps = precompute_settings(args);
+    ps.so.patch_budget = count;
+    ps.so.progress = ps.fo.progress = ps.to.progress = ps.co.progress = ps.tr.progress = false;
+    FormFactors f;
+    Transport t;
+    PrecomputeHooks hooks;
+    hooks.compress = false, hooks.receivers = false;  // the exact S; the receivers below, per transfer
+    hooks.keep_form_factors = &f, hooks.keep_transport = &t;
+    Precomputed d = precompute(scene, rays, ps, hooks);
+    const Patches& p = d.patches;
+    const uint32_t n = uint32_t(p.size()), m = p.sample_begin[1];
+    // The frame on the patches, exact S (the compression's error is bench compression's subject).
+    std::vector<glm::vec3> xl = lights.empty() ? std::vector<glm::vec3>(n, glm::vec3(0.0f)) : direct_from_lights(p, rays, lights);
+    const std::vector<glm::vec3> fixed = fixed_irradiance(d, r.sky);
+    std::vector<glm::vec3> x(n), y(n), total(n);
+    for (uint32_t i = 0; i < n; ++i) x[i] = xl[i] + fixed[i];
+    multiply_dense(t, x, y);
+    for (uint32_t i = 0; i < n; ++i) total[i] = x[i] + y[i];
+    std::printf("\n%u patches (cell %.3g):\n", n, p.grid.cell);
+    // 1. The patches' irradiance H = x + S x against the path tracer at 4 of each patch's sample
+    // points, and the share of the patch area that is buried.
+    const uint32_t audit = std::min(4u, m);
+    std::vector<glm::vec3> pts, nrm;
+    first_samples(p.sample_point, p.sample_normal, m, n, audit, pts, nrm);
+    const std::vector<glm::vec3> h_pt = per_element(path_traced_irradiance(scene, rays, lights, pts, nrm, po, true), audit);
+    const std::vector<uint8_t> buried = buried_points(rays, pts, nrm);
+    double buried_area = 0.0, area = 0.0;
+    std::vector<float> visible_area(n);
+    for (uint32_t i = 0; i < n; ++i) {
+      uint32_t b = 0;
+      for (uint32_t q = 0; q < audit; ++q) b += buried[i * audit + q];
+      buried_area += p.area[i] * b / double(audit);
+      area += p.area[i];
+      visible_area[i] = p.area[i] * float(audit - b) / float(audit);
+    }
+    const glm::dvec3 patch_ratio = weighted_ratio(p.area, total, h_pt);
+    std::printf("  patches   H (x + S x) / path tracer at their sample points (area-weighted): %.3f %.3f %.3f; buried: %.1f%% of the area\n",
+                patch_ratio.x, patch_ratio.y, patch_ratio.z, 100.0 * buried_area / area);
+    for (TransferKind kind : {TransferKind::kPatches, TransferKind::kGather}) {
+      TransferOptions to = ps.tr;
+      to.kind = kind;
+      auto tr0 = Clock::now();
+      d.receivers = make_receivers(scene, p, rays, d.emitter_irradiance, d.sky_visibility, to);
+      const double t_receivers = seconds_since(tr0);
+      Receivers& rc = d.receivers;
+      const uint32_t nr = uint32_t(rc.size());
+      const std::vector<glm::vec3> rdirect = kind == TransferKind::kGather && !lights.empty()
+                                                 ? direct_at_samples(rc.sample_point, rc.sample_normal, rc.samples, rays, lights)
+                                                 : std::vector<glm::vec3>(nr, glm::vec3(0.0f));
+      // 2. Receivers: the path tracer at 4 of their sample points (and the lights' direct light there).
+      std::vector<glm::vec3> rp, rn;
+      const uint32_t ra = std::min(4u, rc.samples);
+      first_samples(rc.sample_point, rc.sample_normal, rc.samples, nr, ra, rp, rn);
+      const std::vector<glm::vec3> direct_r = lights.empty() ? std::vector<glm::vec3>(nr, glm::vec3(0.0f))
+                                                             : direct_at_samples(rp, rn, ra, rays, lights);
+      const std::vector<glm::vec3> e_pt = per_element(path_traced_irradiance(scene, rays, lights, rp, rn, po, true), ra);
+      // 3. Pixels (one ray through each pixel's centre): their own points, receivers and transfer.
+      const float aspect = cam.aspect > 0.0f ? cam.aspect : float(w) / float(h);
+      const PixelRays pr(cam.eye, cam.target, cam.up, cam.yfov, aspect, w, h);
+      std::vector<Ray> primary;
+      for (int yy = 0; yy < h; ++yy)
+        for (int xx = 0; xx < w; ++xx) primary.push_back(Ray{cam.eye, pr.dir(float(xx) + 0.5f, float(yy) + 0.5f), 0.0f, 1e30f});
+      std::vector<Hit> hits(primary.size());
+      rays.intersect(primary, hits, true);
+      struct PixelPoint {
+        uint32_t own;
+        Transfer transfer;
+      };
+      std::vector<PixelPoint> px;
+      std::vector<glm::vec3> px_point, px_normal;
+      std::vector<uint32_t> px_pixel;  // each audited point's pixel
+      size_t surface = 0, none = 0;
+      for (size_t k = 0; k < hits.size(); ++k) {
+        const Hit& hh = hits[k];
+        if (hh.triangle == UINT32_MAX || !hh.front) continue;
+        ++surface;
+        const glm::vec3 a = scene.vertex(hh.triangle, 0);
+        const glm::vec3 q = a + hh.u * (scene.vertex(hh.triangle, 1) - a) + hh.v * (scene.vertex(hh.triangle, 2) - a);
+        const uint32_t o = rc.pieces.at(rc.grid, hh.triangle, q);
+        const Transfer tw = transfer_at(rc, hh.triangle, q, scene.cross(hh.triangle));
+        if (o == UINT32_MAX || tw.count == 0) {
+          ++none;
+          continue;
+        }
+        px.push_back({o, tw});
+        px_point.push_back(q), px_normal.push_back(glm::normalize(scene.cross(hh.triangle)));
+        px_pixel.push_back(uint32_t(k));
+      }
+      const std::vector<glm::vec3> px_direct = lights.empty() ? std::vector<glm::vec3>(px_point.size(), glm::vec3(0.0f))
+                                                              : direct_at_samples(px_point, px_normal, 1, rays, lights);
+      const std::vector<glm::vec3> px_pt = path_traced_irradiance(scene, rays, lights, px_point, px_normal, po, true);
+      const std::vector<uint32_t> variants = kind == TransferKind::kGather ? std::vector<uint32_t>{1, 2, 3} : std::vector<uint32_t>{1};
+      for (uint32_t bounces : variants) {
+        rc.bounces = bounces;
+        const std::vector<glm::vec3> e = receiver_light(rc, rdirect, y, r.sky);
+        std::vector<glm::vec3> e_all(nr);
+        for (uint32_t i = 0; i < nr; ++i) e_all[i] = e[i] + direct_r[i];
+        std::vector<float> unit(nr, 1.0f);
+        const glm::dvec3 receiver_ratio = weighted_ratio(unit, e_all, e_pt);
+        glm::dvec3 transferred(0.0), own(0.0);
+        std::vector<glm::vec3> px_rad(px.size());
+        for (size_t k = 0; k < px.size(); ++k) {
+          own += glm::dvec3(e[px[k].own]);
+          glm::vec3 here(0.0f);
+          for (uint32_t j = 0; j < px[k].transfer.count; ++j) here += px[k].transfer.weight[j] * e[px[k].transfer.receiver[j]];
+          transferred += glm::dvec3(here);
+          px_rad[k] = here + px_direct[k];
+        }
+        std::vector<float> ones(px.size(), 1.0f);
+        const glm::dvec3 pixel_ratio = weighted_ratio(ones, px_rad, px_pt);
+        if (!maps.empty()) {
+          std::vector<float> pt(size_t(w) * h * 3, 0.0f), tr(pt.size(), 0.0f), ow(pt.size(), 0.0f);
+          for (size_t k = 0; k < px.size(); ++k)
+            for (int ch = 0; ch < 3; ++ch) {
+              const size_t at = size_t(px_pixel[k]) * 3 + ch;
+              pt[at] = px_pt[k][ch], tr[at] = px_rad[k][ch], ow[at] = e[px[k].own][ch] + px_direct[k][ch];
+            }
+          const std::string stem = maps + "/n" + std::to_string(n) + "-" + (kind == TransferKind::kGather ? "gather" + std::to_string(bounces) : "patches");
+          if (bounces == variants.back()) write_image(maps + "/n" + std::to_string(n) + "-pathtraced.exr", w, h, pt, 0.0f);
+          write_image(stem + "-transferred.exr", w, h, tr, 0.0f);
+          write_image(stem + "-own.exr", w, h, ow, 0.0f);
+        }
+        // 4. The image against the reference.
+        FrameSettings fs;
+        fs.sky = r.sky;
+        fs.direct = fs.image = FrameSettings::Where::kCpu;
+        FrameRenderer fr(scene, d, nullptr, rays, fs);
+        const Frame frame = fr.render(lights, cam, w, h, [&](std::span<const glm::vec3>) { return y; });
+        const ImageError ie = image_error(frame.image.rgb, reference, w, h);
+        double mi[3] = {0, 0, 0}, mr[3] = {0, 0, 0};
+        for (size_t k = 0; k < reference.size(); ++k) mi[k % 3] += frame.image.rgb[k], mr[k % 3] += reference[k];
+        const std::string name = kind == TransferKind::kGather ? "gather/" + std::to_string(bounces) : "patches";
+        std::printf("  %-9s %6u receivers (%.2f s, %.1f MB, buried parts left out: %.1f%% of the area): light / path tracer at their points %.3f %.3f %.3f\n",
+                    name.c_str(), nr, t_receivers, double(rc.bytes()) * 1e-6, 100.0 * rc.buried, receiver_ratio.x, receiver_ratio.y, receiver_ratio.z);
+        std::printf("            pixels: irradiance / path tracer at their points %.3f %.3f %.3f, transferred / own receiver's %.3f %.3f %.3f,"
+                    " no receiver %.2f%%\n",
+                    pixel_ratio.x, pixel_ratio.y, pixel_ratio.z, own.x > 0 ? transferred.x / own.x : 0.0, own.y > 0 ? transferred.y / own.y : 0.0,
+                    own.z > 0 ? transferred.z / own.z : 0.0, surface ? 100.0 * double(none) / double(surface) : 0.0);
+        std::printf("            image mean / reference %.3f %.3f %.3f, block error %.2f%% (full %.2f%%)\n", mr[0] > 0 ? mi[0] / mr[0] : 0.0,
+                    mr[1] > 0 ? mi[1] / mr[1] : 0.0, mr[2] > 0 ? mi[2] / mr[2] : 0.0, 100.0 * ie.blocks, 100.0 * ie.full);
+        std::fflush(stdout);
+      }
+    }
+    (void)visible_area;
+  }
+  return 0;
+}
+
+}  // namespace radiosity::cli

@@ -1,0 +1,577 @@
+// main.cpp - the radiosity command line: parses arguments, runs stages from radiosity.hpp, prints
+// figures. Every failure ends here as one "radiosity: error: ..." line and exit status 1.
+#include <glm/gtc/matrix_transform.hpp>
+#include <tbb/global_control.h>
+#include <tbb/info.h>
+#include <tbb/task_arena.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <memory>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "cli/cli.hpp"
+#include "formats/radz_prt.hpp"
+#include "stages/frame.hpp"
+#include "gl/passes.hpp"
+#include "radiosity.hpp"
+#include "stages/progress.hpp"
+#include "stages/sampling.hpp"
+#include "stages/visibility.hpp"
+#ifdef RADIOSITY_MPI
+#include "distributed/distributed.hpp"
+#include "formats/scene.hpp"
+#include "formats/files.hpp"
+#include "formats/radz.hpp"
+#include "stages/receivers.hpp"
+#include "methods/prt.hpp"
+#include "stages/final_image.hpp"
+#include "methods/metrics.hpp"
+#include "stages/compression.hpp"
+#endif
+
+namespace radiosity::cli {
+
+const char* kUsage =
+    "usage:\n"
+    "  radiosity SCENE OUT.(png|exr) [render options] [precompute options] [--radz FILE]\n"
+    "                                                    precompute (or reuse --radz) and render\n"
+    "  radiosity render SCENE FILE.radz OUT.(png|exr) [render options]\n"
+    "render options: --light point:X,Y,Z:R,G,B | spot:X,Y,Z:DX,DY,DZ:R,G,B[:OUTER[:INNER]] |\n"
+    "                directional:DX,DY,DZ:R,G,B (repeatable; degrees; see README for units)\n"
+    "                --camera EX,EY,EZ,TX,TY,TZ --fov DEGREES --size WxH --exposure EV\n"
+    "                --sky R,G,B (uniform sky radiance beyond the scene, default 0)\n"
+    "                --frames N (radiosity: the lights orbit the vertical axis over N frames; OUT with %d: every frame)\n"
+    "                --gl osmesa|egl --matvec cpu|gl --bake OUT.glb --stats FILE.json --quiet\n"
+    "                --method radiosity|dense|classic|pathtrace|lpv|vpl|prt|vct [--bounces K] [--spp N] [--seed S]\n"
+    "                (--matvec gl also runs classic's bounces in the GL pass)\n"
+    "                lpv: [--lpv-grid G] [--lpv-iterations N] [--lpv-rsm R] [--lpv-occlusion 0|1] [--emitter-samples K]\n"
+    "                pathtrace: [--spp N] [--pt-bounces K] (paths of at most K bounces: VCT's one-bounce reference)\n"
+    "                vpl: [--vpls PATHS] [--vpl-clamp D] [--spp N]\n"    "                prt: [--sh-order 1..4] [--prt-direct shadow|sh] [--prt-bounces K] [--patches N] [--gather-rays R]\n"
+    "                     (distant light only: --sky and directional lights; shadow: their direct light per pixel)\n"
+    "                vct: [--vct-grid 2..256] [--emitter-samples K]   (voxel cone tracing, one bounce, CPU)\n"
+    "  radiosity diff IMAGE REFERENCE [--cap C]           relative RMSE, full resolution and 8x8 blocks\n"
+    "  radiosity compare SCENE --out DIR [--reference FILE.exr] [--max-spp N] [--counts A,B,C] [--baselines 0|1]\n"
+    "                  [render options]\n"
+    "                                                    every method vs the reference: CSV, chart, contact sheet\n"
+    "  radiosity info SCENE                              load a scene and print what it holds\n"
+    "  radiosity patches SCENE OUT.obj [--patches N]     voxel-simplify, write patches as a coloured mesh\n"
+    "  radiosity bench simplify SCENE [--patches N] [--subdivide K]  the scene against its k x k subdivision\n"
+    "  radiosity bench precompute SCENE [--counts 4000,8000,16000] [--solvers sweep,lu]\n"
+    "                                                    seconds and peak memory of each stage; exact solvers side by side\n"
+    "  radiosity bench formfactors SCENE [--patches N] [--rays R] [--seed S] [--threads T]\n"
+    "                                                    time the form-factor stage, print row sums\n"
+    "  radiosity bench compression SCENE [--patches N] [--bounces K|inf] [--preset paper] [--shift NATS]\n"
+    "                  [--outliers K] [--order none|morton|similarity] [--encoder own|stb|squish]\n"
+    "                                                    sizes and errors of the compressed transport\n"
+    "  radiosity precompute SCENE OUT.radz [--patches N] [--bounces K|inf] [--seed S] [--preset paper]\n"
+    "                  [--shift NATS] [--outliers K] [--order ...] [--encoder ...] [--rays R]\n"
+    "                  [--transfer gather|patches] [--gather-cells C] [--gather-rays R] [--gather-bounces K]\n"
+    "                  [--method prt [--sh-order 1..4] [--prt-bounces K]]\n"
+    "                                                    the whole precompute, written as a .radz file\n"
+    "                                                    (--method prt: PRT's transfer vectors too, for render --method prt)\n"
+    "  radiosity inspect FILE.radz                       header, fingerprint and section sizes\n"
+    "  radiosity export-dds FILE.radz OUT.dds            the BC1 blocks as a standard DXT1 DDS texture\n"
+    "  radiosity multiply FILE.radz X.f32 Y.f32          y = S x, x and y n x 3 little-endian floats (RADZ.md)\n"
+    "  radiosity lookup FILE.radz Q.bin W.bin            the transfer lookup at (triangle, point, normal) queries (RADZ.md)\n"
+    "  radiosity points SCENE COUNT Q.bin [--seed S]     random points on the scene's triangles as lookup queries\n"
+    "  radiosity bench matvec SCENE [--patches N] [--gl osmesa|egl]\n"
+    "  radiosity bench frame SCENE [--counts 1000,4000,8000] [--spp RUNS] [--size WxH]  one relight and the whole frame, part by part\n"
+    "  radiosity bench transfer SCENE [--counts ...] [--light ...] [--sky R,G,B] [--spp N] [--image-spp N]\n"
+    "                                                    the energy audit: where light goes missing, against the path tracer\n"
+    "  radiosity bench stability [--spp N]                 where methods fail: albedo, thin wall, patch counts\n"
+    "                                                    per-frame S x: compressed CPU/GL, dense, classic\n"
+    "SCENE is .obj (+.mtl), .gltf or .glb. --patches 0 (default) picks the count from the scene.\n";
+
+void print_warnings(const Scene& scene) {
+  for (const std::string& w : scene.warnings) std::fprintf(stderr, "radiosity: warning: %s\n", w.c_str());
+}
+
+
+int cmd_info(const Args& args) {
+  if (args.positional.size() != 1) throw Error("info needs SCENE");
+  Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  size_t emitters = 0;
+  for (uint32_t t = 0; t < scene.triangle_count(); ++t)
+    emitters += glm::any(glm::greaterThan(scene.materials[scene.triangle_material[t]].emission, glm::vec3(0.0f)));
+  const Bounds& b = scene.bounds;
+  std::printf("scene      %s\n", scene.source.c_str());
+  const size_t twins = scene.triangle_count() - std::min<size_t>(scene.triangle_count(), scene.twins_begin);
+  std::printf("vertices   %zu\ntriangles  %zu (%zu emissive; %zu of them twins of double-sided ones)\nmaterials  %zu\ngroups     %zu\n",
+              scene.positions.size(), scene.triangle_count(), emitters, twins, scene.materials.size(), scene.groups.size());
+  std::printf("textures   %zu (%.1f MB as 8-bit RGBA)\n", scene.textures.size(), double(scene.texture_bytes()) * 1e-6);
+  std::printf("lights     %zu\ncameras    %zu\narea       %.6g\n", scene.lights.size(), scene.cameras.size(),
+              scene.total_area());
+  std::printf("bounds     (%g, %g, %g) - (%g, %g, %g)\n", b.lo.x, b.lo.y, b.lo.z, b.hi.x, b.hi.y, b.hi.z);
+  return 0;
+}
+
+int cmd_patches(const Args& args) {
+  if (args.positional.size() != 2) throw Error("patches needs SCENE OUT.obj");
+  auto t0 = Clock::now();
+  Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  double t_load = seconds_since(t0);
+  auto t1 = Clock::now();
+  Patches patches = simplify(scene, simplify_options(args));
+  double t_simplify = seconds_since(t1);
+  write_patches_obj(patches, args.positional[1]);
+  std::printf("patches %zu (cell %.4g, grid %dx%dx%d) from %zu triangles\n", patches.size(), patches.grid.cell,
+              patches.grid.dims.x, patches.grid.dims.y, patches.grid.dims.z, scene.triangle_count());
+  std::printf("load %.3f s, simplify %.3f s\nwrote %s\n", t_load, t_simplify, args.positional[1].c_str());
+  return 0;
+}
+
+
+int cmd_inspect(const Args& args) {
+  if (args.positional.size() != 1) throw Error("inspect needs FILE.radz");
+  const std::string& path = args.positional[0];
+  std::vector<RadzSection> sections;
+  const Precomputed d = read_radz(path, &sections);  // validates everything first
+  const CompressedTransport& t = d.transport;
+  const Fingerprint& f = d.fingerprint;
+  std::printf("file          %s (.radz version 3)\n", path.c_str());
+  std::printf("patches       %u (texture %u x %u), bounces %s, samples per patch %u\n", t.n, t.padded, t.padded,
+              t.bounces ? std::to_string(t.bounces).c_str() : "inf", d.patches.sample_begin[1]);
+  std::printf("log scale     max %.6g %.6g %.6g, shift %g %g %g nats\n", t.max[0], t.max[1], t.max[2], t.shift[0], t.shift[1], t.shift[2]);
+  std::printf("outliers      %zu (rule: largest %u of each row), order %s, encoder %s\n", t.outlier_col.size(), t.outliers_per_row,
+              order_name(t.order), encoder_name(t.encoder));
+  std::printf("fingerprint   scene %016llx settings %016llx\n", (unsigned long long)f.scene, (unsigned long long)f.settings);
+  std::printf("settings      patches %u, samples %u, rays %u, bounces %u, seed %llu, shift %g, outliers %u, flags %u,\n"
+              "              normal angle %g, form-factor seed %llu, compress seed %llu, weight floor %g\n",
+              f.patch_budget, f.samples_per_patch, f.rays_per_patch, f.bounces, (unsigned long long)f.seed, f.shift,
+              f.outliers_per_row, f.flags, f.max_normal_angle_deg, (unsigned long long)f.form_factor_seed,
+              (unsigned long long)f.compress_seed, f.weight_floor);
+  const Receivers& r = d.receivers;
+  std::printf("transfer      %s: %zu receivers (cell %g), %zu lookup entries, %zu neighbours", transfer_kind_name(r.kind), r.size(),
+              r.grid.cell, r.pieces.entries(), r.neighbour.size());
+  if (r.kind == TransferKind::kGather)
+    std::printf(", %u samples and %u rays each; %u gather bounces per frame over %zu row entries", r.samples, r.rays, r.bounces, r.row_receiver.size());
+  std::printf("\n              (settings: subdivision %u, cells per diagonal %g, samples %u, rays %u, emitter rays %u, bounces %u)\n",
+              f.transfer_subdivision, f.transfer_cells_per_diagonal, f.transfer_samples, f.transfer_rays, f.transfer_emitter_rays,
+              f.transfer_bounces);
+  std::printf("size          %.3f bits per matrix element; receivers %.1f MB\n", t.bits_per_element(), double(r.bytes()) * 1e-6);
+  std::printf("sections\n");
+  for (const RadzSection& s : sections)
+    std::printf("  %s  offset %10llu  size %10llu  crc32 %08x\n", s.tag.c_str(), (unsigned long long)s.offset,
+                (unsigned long long)s.size, s.crc);
+  if (std::any_of(sections.begin(), sections.end(), [](const RadzSection& s) { return s.tag == "PRTT"; })) {
+    // PRT's transfer vectors (validated as render --method prt reads them), and one figure a second
+    // reader can check them by (formats/radz.py prt): the receivers' mean irradiance under a sky of 1.
+    PrtOptions made;
+    const PrtTransfer t = read_radz_prt(path, d, &made);
+    const std::vector<glm::vec3> e = prt_irradiance(t, sh_light(t.order, glm::vec3(1.0f), {}));
+    double sum = 0.0;
+    for (const glm::vec3& v : e) sum += v.g;
+    std::printf("prt           order %u (%u coefficients), %u bounces, %zu receivers, %u rays each (seed %llu); under a sky of radiance 1 "
+                "the receivers' mean irradiance %.6f\n", t.order, t.order * t.order, t.bounces, t.size(), made.rays,
+                (unsigned long long)made.seed, e.empty() ? 0.0 : sum / double(e.size()));
+  }
+  return 0;
+}
+
+// y = S x for a vector of one's own (formats/RADZ.md): X and Y are n x 3 little-endian f32 in patch
+// order, the interface other tools (and formats/radz.py's test) use to check a decoder against ours.
+int cmd_multiply(const Args& args) {
+  if (args.positional.size() != 3) throw Error("multiply needs FILE.radz X.f32 Y.f32");
+  const Precomputed d = read_radz(args.positional[0]);
+  const size_t n = d.patches.size();
+  std::ifstream in(args.positional[1], std::ios::binary);
+  if (!in) throw Error(args.positional[1], 0, "cannot open file");
+  std::vector<glm::vec3> x(n), y(n);
+  in.read(reinterpret_cast<char*>(x.data()), std::streamsize(n * sizeof(glm::vec3)));
+  if (size_t(in.gcount()) != n * sizeof(glm::vec3) || in.peek() != std::char_traits<char>::eof())
+    throw Error(args.positional[1], 0, "must hold exactly " + std::to_string(n) + " x 3 floats (" + std::to_string(n * 12) + " bytes) for this file's " +
+                                           std::to_string(n) + " patches");
+  for (const glm::vec3& v : x)
+    if (!std::isfinite(v.x) || !std::isfinite(v.y) || !std::isfinite(v.z)) throw Error(args.positional[1], 0, "holds a non-finite number");
+  multiply(d.transport, x, y);
+  write_file_atomic(args.positional[2], std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(y.data()), n * sizeof(glm::vec3)));
+  return 0;
+}
+
+// The transfer lookup at points of one's own (formats/RADZ.md, "The lookup at a point"): Q holds
+// records of (triangle u32, point vec3, normal vec3), W gets (count u32, 8 x (receiver u32, weight
+// f32)) per query: what other tools (and formats/radz.py's test) check their lookup against.
+int cmd_lookup(const Args& args) {
+  if (args.positional.size() != 3) throw Error("lookup needs FILE.radz Q.bin W.bin");
+  const Precomputed d = read_radz(args.positional[0]);
+  std::ifstream in(args.positional[1], std::ios::binary);
+  if (!in) throw Error(args.positional[1], 0, "cannot open file");
+  const std::vector<uint8_t> q((std::istreambuf_iterator<char>(in)), {});
+  if (q.size() % 28 != 0) throw Error(args.positional[1], 0, "must hold whole 28-byte queries (triangle u32, point, normal)");
+  const uint32_t triangles = uint32_t(d.receivers.pieces.begin.size() - 1);
+  std::vector<uint8_t> out;
+  for (size_t at = 0; at < q.size(); at += 28) {
+    uint32_t t = 0;
+    float f[6];
+    std::memcpy(&t, &q[at], 4);
+    std::memcpy(f, &q[at + 4], 24);
+    for (float v : f)
+      if (!std::isfinite(v)) throw Error(args.positional[1], 0, "query " + std::to_string(at / 28) + " holds a non-finite number");
+    if (t >= triangles)
+      throw Error(args.positional[1], 0, "query " + std::to_string(at / 28) + " names triangle " + std::to_string(t) + " of " + std::to_string(triangles));
+    const glm::vec3 n(f[3], f[4], f[5]);
+    if (!(glm::length(n) > 0.0f)) throw Error(args.positional[1], 0, "query " + std::to_string(at / 28) + " has a zero normal");
+    const Transfer w = transfer_at(d.receivers, t, glm::vec3(f[0], f[1], f[2]), n);
+    uint8_t rec[68] = {};
+    std::memcpy(rec, &w.count, 4);
+    for (uint32_t k = 0; k < w.count; ++k) std::memcpy(rec + 4 + 8 * k, &w.receiver[k], 4), std::memcpy(rec + 8 + 8 * k, &w.weight[k], 4);
+    out.insert(out.end(), rec, rec + 68);
+  }
+  write_file_atomic(args.positional[2], out);
+  return 0;
+}
+
+// Points on a scene's triangles as `lookup` queries (uniform in area, fixed seed): what a test of
+// another tool's lookup feeds both implementations.
+int cmd_points(const Args& args) {
+  if (args.positional.size() != 3) throw Error("points needs SCENE COUNT OUT.bin");
+  const Scene scene = load_scene(args.positional[0]);
+  const std::string& cs = args.positional[1];
+  char* end = nullptr;
+  const unsigned long long count = std::strtoull(cs.c_str(), &end, 10);
+  if (cs.empty() || *end != '\0' || count == 0 || count > 10000000) throw Error("COUNT must be a whole number in [1, 10000000], got '" + cs + "'");
+  std::vector<double> cdf(scene.triangle_count());
+  double total = 0.0;
+  for (uint32_t t = 0; t < scene.triangle_count(); ++t) cdf[t] = total += scene.area(t);
+  Rng rng(args.integer("seed", 1, 0, UINT64_MAX), 0x706f696e7473ull);
+  std::vector<uint8_t> out;
+  for (unsigned long long k = 0; k < count; ++k) {
+    const double u = (double(rng.next() >> 11) * 0x1.0p-53) * total;
+    const uint32_t t = uint32_t(std::min<size_t>(size_t(std::upper_bound(cdf.begin(), cdf.end(), u) - cdf.begin()), cdf.size() - 1));
+    const float r1 = std::sqrt(rng.uniform()), r2 = rng.uniform();
+    const glm::vec3 p = (1.0f - r1) * scene.vertex(t, 0) + r1 * (1.0f - r2) * scene.vertex(t, 1) + r1 * r2 * scene.vertex(t, 2);
+    const glm::vec3 n = glm::normalize(scene.cross(t));
+    uint8_t rec[28];
+    std::memcpy(rec, &t, 4), std::memcpy(rec + 4, &p, 12), std::memcpy(rec + 16, &n, 12);
+    out.insert(out.end(), rec, rec + 28);
+  }
+  write_file_atomic(args.positional[2], out);
+  return 0;
+}
+
+int cmd_export_dds(const Args& args) {
+  if (args.positional.size() != 2) throw Error("export-dds needs FILE.radz OUT.dds");
+  const Precomputed d = read_radz(args.positional[0]);
+  write_dds(args.positional[1], d.transport);
+  std::printf("wrote %s (%u x %u DXT1)\n", args.positional[1].c_str(), d.transport.padded, d.transport.padded);
+  return 0;
+}
+
+// ---- rendering ----
+
+
+// The camera: --camera when given, else the scene's first (glTF), else the bounds seen from +z (the
+// Cornell boxes' open side) so that they fill the vertical field of view.
+Camera choose_camera(const Scene& scene, const RenderSettings& r) {
+  if (r.has_camera) return r.camera;
+  if (!scene.cameras.empty()) return scene.cameras[0];
+  Camera c = r.camera;
+  const Bounds& b = scene.bounds;
+  const glm::vec3 center = 0.5f * (b.lo + b.hi), e = b.extent();
+  const float half = 0.5f * std::max(e.x, e.y) * 1.1f;
+  c.target = center;
+  c.eye = center + glm::vec3(0, 0, 0.5f * e.z + half / std::tan(0.5f * c.yfov));
+  c.up = {0, 1, 0};
+  return c;
+}
+
+
+Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Stats& stats, bool quiet, bool memory_line) {
+  auto t0 = Clock::now();
+  const RayScene rays(scene);
+  PrecomputeHooks hooks;
+  hooks.after = [&](const char* stage, double seconds) { stats.time(stage, seconds); };
+  hooks.memory_line = memory_line;
+  Precomputed d = precompute(scene, rays, ps, hooks);
+  const double nn = double(d.patches.size()) * double(d.patches.size());
+  stats.size("form_factors_float", nn * 4);
+  stats.size("transport_float_3ch", nn * 12);
+  stats.size("transport_compressed", double(d.transport.block_bytes() + d.transport.outlier_bytes() +
+                                            d.transport.permutation_bytes() + d.transport.row_scale_bytes()));
+  if (!quiet)
+    std::printf("precompute: %zu patches, %.3f bits per matrix element, %.2f s\n", d.patches.size(), d.transport.bits_per_element(),
+                seconds_since(t0));
+  return d;
+}
+
+int cmd_precompute(const Args& args) {
+  if (args.positional.size() != 2) throw Error("precompute needs SCENE OUT.radz");
+  const std::string out = args.positional[1];
+  if (out.size() < 5 || out.compare(out.size() - 5, 5, ".radz") != 0) throw Error("the output must end in .radz: '" + out + "'");
+  // --method prt: the same file with PRT's transfer vectors for its receivers (section PRTT), so
+  // that `render --method prt` needs no precompute; the other sections are the radiosity method's,
+  // which a .radz always holds.
+  const std::string method = args.has("method") ? args.options.at("method") : "radiosity";
+  if (method != "radiosity" && method != "prt") throw Error("precompute --method must be radiosity or prt (what a .radz holds), got '" + method + "'");
+  const bool with_prt = method == "prt";
+  if (!with_prt && (args.has("sh-order") || args.has("prt-bounces"))) throw Error("--sh-order and --prt-bounces are for precompute --method prt");
+  const PrecomputeSettings ps = precompute_settings(args);
+  PrtOptions po;
+  po.order = uint32_t(args.integer("sh-order", po.order, 1, kMaxShOrder));
+  po.bounces = uint32_t(args.integer("prt-bounces", po.bounces, 0, kMaxPrtBounces));
+  po.rays = ps.tr.rays, po.seed = ps.tr.seed;  // as the prt row makes them (methods/table.cpp)
+  if (with_prt && ps.tr.kind != TransferKind::kGather)
+    throw Error("precompute --method prt needs the final gather's receivers (--transfer gather, the default): their rows carry the interreflection");
+  Stats stats;
+  const Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  if (with_prt) check_prt_scene(scene);
+  const Precomputed d = run_precompute(scene, ps, stats, /*quiet=*/true, /*memory_line=*/true);
+  if (with_prt) {
+    auto t0 = Clock::now();
+    const RayScene rays(scene);
+    const PrtTransfer t = prt_transfer(d.receivers, rays, po);
+    stats.time("prt_transfer", seconds_since(t0));
+    write_radz_prt(out, d, t, po);
+    std::printf("PRT order %u (%u coefficients), %u bounces, %zu receivers\n", t.order, t.order * t.order, t.bounces, t.size());
+  } else {
+    write_radz(out, d);
+  }
+  std::printf("patches %zu, bounces %s, %.3f bits per matrix element, BC1 RMSE %.3f codes\n", d.patches.size(),
+              d.transport.bounces ? std::to_string(d.transport.bounces).c_str() : "inf", d.transport.bits_per_element(),
+              d.transport.bc1_rmse);
+  std::printf("seconds:");
+  for (const auto& [k, v] : stats.seconds) std::printf(" %s %.3f", k.c_str(), v);
+  std::printf("\nwrote %s\n", out.c_str());
+  return 0;
+}
+
+// Every command's frames: the method's row (methods/table.hpp) makes what does not depend on the lights
+// (from `given` when a .radz was read), then lights the frames; the images, --bake and --stats
+// are written here. `radz_out` (the one-shot --radz of a file not there yet) gets the precompute.
+int render_method(const Scene& scene, const Method& method, const MethodSettings& ms, std::shared_ptr<const Precomputed> given,
+                  const RenderSettings& r, const std::string& out, Stats& stats, const std::string& radz_out = "",
+                  std::shared_ptr<const PrtTransfer> prt = nullptr) {
+  std::vector<Light> lights = scene.lights;
+  lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
+  std::unique_ptr<gl::Context> ctx;
+  if (method.gl) {
+    auto t0 = Clock::now();
+    ctx = gl::create_context(r.backend);
+    stats.time("gl_setup", seconds_since(t0));
+  }
+  auto tr = Clock::now();
+  const RayScene rays(scene);
+  stats.time("ray_scene", seconds_since(tr));
+  // Everything that does not depend on the lights is made once (the row's MethodRun): for the
+  // patch methods on a software rasteriser (llvmpipe) the patches' direct light and the final image
+  // run on the CPU with Embree (`radiosity bench frame`), on a real GPU in GL; --image / --direct choose.
+  if (method.check_lights) method.check_lights(lights);
+  auto ts = Clock::now();
+  const std::unique_ptr<MethodRun> run = method.create(MethodInputs{scene, rays, ctx.get(), given, nullptr, nullptr, prt}, ms);
+  for (const auto& [k, v] : run->setup_seconds) stats.time(k, v);
+  if (!r.quiet && method.radz && !given && run->data())
+    std::printf("precompute: %zu patches, %.3f bits per matrix element, %.2f s\n", run->data()->patches.size(),
+                run->data()->transport.bits_per_element(), seconds_since(ts));
+  if (!radz_out.empty()) write_radz(radz_out, *run->data());
+  // --frames N: the punctual lights orbit the bounds' vertical axis, one turn over the N frames
+  // (frame 0 is the scene as given); everything that does not depend on the lights is reused.
+  const glm::vec3 pivot = 0.5f * (scene.bounds.lo + scene.bounds.hi);
+  const std::vector<Light> base_lights = lights;
+  const Camera cam = choose_camera(scene, r);
+  Frame f;
+  std::vector<double> frame_seconds;
+  for (uint32_t frame = 0; frame < r.frames; ++frame) {
+    const float angle = 2.0f * float(M_PI) * float(frame) / float(r.frames);
+    const glm::mat3 turn = glm::mat3(glm::rotate(glm::mat4(1.0f), angle, glm::vec3(0, 1, 0)));
+    for (size_t k = 0; k < lights.size(); ++k) {
+      lights[k].position = pivot + turn * (base_lights[k].position - pivot);
+      lights[k].direction = turn * base_lights[k].direction;
+    }
+    f = run->render(lights, cam, r.width, r.height);
+    for (const auto& [k, v] : f.times) stats.time(k, v);
+    frame_seconds.push_back(f.times.back().second);
+    if (const size_t at = out.find("%d"); at != std::string::npos) {  // every frame, %d -> its number
+      write_image(out.substr(0, at) + std::to_string(frame) + out.substr(at + 2), f.image.width, f.image.height, f.image.rgb, r.exposure);
+    } else if (frame + 1 == r.frames) {
+      write_image(out, f.image.width, f.image.height, f.image.rgb, r.exposure);
+    }
+  }
+  if (r.frames > 1) {
+    // One figure per part: the median over the frames (stats.time keeps the last frame's values).
+    std::vector<double> sorted = frame_seconds;
+    std::sort(sorted.begin(), sorted.end());
+    stats.time("frame_median", sorted[sorted.size() / 2]);
+    stats.time("frame_fastest", sorted.front());
+    stats.time("frame_slowest", sorted.back());
+  }
+  const Precomputed* d = run->data();
+  if (!r.bake.empty()) write_baked_glb(r.bake, scene, bake_corners(scene, d->receivers, f.receiver, rays, lights), r.exposure);
+  for (const auto& [k, v] : run->precompute_bytes) stats.size(k, v);
+  stats.size("image_rgb_float", double(f.image.rgb.size()) * 4);
+  for (const auto& [k, v] : run->bytes) stats.size(k, v);
+  stats.size("textures_rgba8", double(scene.texture_bytes()));  // in memory; on the GPU, plus a third for mipmaps
+  if (!r.stats.empty()) stats.write(r.stats);
+  if (!r.quiet) {
+    std::printf("rendered %s (%dx%d%s) with %zu light(s), %s\n", out.c_str(), f.image.width, f.image.height,
+                r.frames > 1 ? (", " + std::to_string(r.frames) + " frames").c_str() : "", lights.size(), run->summary().c_str());
+    for (const auto& [k, v] : stats.seconds) std::printf("  %-16s %.3f s\n", k.c_str(), v);
+  }
+  return 0;
+}
+
+int cmd_diff(const Args& args) {
+  if (args.positional.size() != 2) throw Error("diff needs IMAGE REFERENCE");
+  int w = 0, h = 0, rw = 0, rh = 0;
+  const std::vector<float> a = read_image(args.positional[0], w, h), b = read_image(args.positional[1], rw, rh);
+  if (w != rw || h != rh)
+    throw Error("images differ in size: " + std::to_string(w) + "x" + std::to_string(h) + " vs " + std::to_string(rw) + "x" + std::to_string(rh));
+  const float cap = args.has("cap") ? numbers(args.options.at("cap"), 1, "--cap")[0] : 1.0f;
+  if (!(cap > 0.0f)) throw Error("--cap must be positive");
+  const ImageError e = image_error(a, b, w, h, cap);
+  std::printf("relative RMSE: full resolution %.4f, 8x8 blocks (capped at %g) %.4f\n", e.full, cap, e.blocks);
+  // The means per channel: a bias (light lost or added) shows here, not in the RMSE.
+  double ma[3] = {0, 0, 0}, mb[3] = {0, 0, 0};
+  for (size_t i = 0; i < a.size(); ++i) ma[i % 3] += a[i], mb[i % 3] += b[i];
+  std::printf("mean R G B: %.5g %.5g %.5g against %.5g %.5g %.5g (ratio %.4f %.4f %.4f)\n", ma[0] / (w * h), ma[1] / (w * h), ma[2] / (w * h),
+              mb[0] / (w * h), mb[1] / (w * h), mb[2] / (w * h), mb[0] > 0 ? ma[0] / mb[0] : 0.0, mb[1] > 0 ? ma[1] / mb[1] : 0.0,
+              mb[2] > 0 ? ma[2] / mb[2] : 0.0);
+  return 0;
+}
+
+// --light may repeat: collect its values and hide them from Args.
+
+int cmd_oneshot(int argc, char** argv) {
+  std::vector<std::string> lights = take_lights(argc, argv);
+  std::vector<std::string> allowed = kRenderOptions;
+  allowed.insert(allowed.end(), kPrecomputeOptions.begin(), kPrecomputeOptions.end());
+  allowed.push_back("radz");
+  const Args args(argc, argv, allowed, {"quiet"});
+  if (args.positional.size() != 2) throw Error("usage: radiosity SCENE OUT.(png|exr) [options] (see --help)");
+  check_image_path(args.positional[1]);  // fail on a bad output name before any work
+  const RenderSettings r = render_settings(args, lights);
+  check_method_options(args, r.method);
+  const PrecomputeSettings ps = precompute_settings(args);
+  Stats stats;
+  auto t0 = Clock::now();
+  const Scene scene = load_scene(args.positional[0]);
+  stats.time("load", seconds_since(t0));
+  if (!r.quiet) print_warnings(scene);
+  const Method& method = method_named(r.method);
+  const MethodSettings ms = method_settings(r, ps, args.has("bounces"));
+  std::shared_ptr<const Precomputed> given;
+  const std::string radz = args.has("radz") ? args.options.at("radz") : "";
+  if (method.radz && !radz.empty() && std::filesystem::exists(radz)) {
+    auto d = std::make_shared<Precomputed>(read_radz(radz));
+    // Reuse only what this scene and these settings would have produced; never a silent wrong image.
+    // Every setting comes from the command line, the outliers per row too: their rule applied to
+    // the file's patch count (the one count that follows from the scene, not from a setting).
+    const Fingerprint want = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, ps.tr, ps.co.outliers_for(uint32_t(d->patches.size())));
+    if (d->fingerprint.scene != want.scene)
+      throw Error(radz, 0, "was precomputed for another scene (fingerprint mismatch); delete it or choose another --radz");
+    if (d->fingerprint.settings != want.settings)
+      throw Error(radz, 0, "was precomputed with other settings (fingerprint mismatch); delete it or pass the same options");
+    if (!r.quiet) std::printf("reusing %s\n", radz.c_str());
+    given = d;
+  }
+  return render_method(scene, method, ms, given, r, args.positional[1], stats, given ? "" : radz);
+}
+
+int cmd_render(int argc, char** argv) {
+  std::vector<std::string> lights = take_lights(argc, argv);
+  const Args args(argc, argv, kRenderOptions, {"quiet"});
+  if (args.positional.size() != 3) throw Error("render needs SCENE FILE.radz OUT.(png|exr)");
+  check_image_path(args.positional[2]);
+  const RenderSettings r = render_settings(args, lights);
+  const Method& method = method_named(r.method);
+  if (!method.render_command) throw Error("render lights the scene from FILE.radz; --method " + r.method + " needs the one-shot form");
+  check_method_options(args, r.method);
+  Stats stats;
+  const Scene scene = load_scene(args.positional[0]);
+  if (!r.quiet) print_warnings(scene);
+  std::shared_ptr<const Precomputed> given;
+  std::shared_ptr<const PrtTransfer> prt;
+  MethodSettings ms = method_settings(r, precompute_settings(args), false);
+  const std::string& file = args.positional[1];
+  if (method.radz || method.radz_prt) {
+    given = std::make_shared<Precomputed>(read_radz(file));
+    if (given->fingerprint.scene != scene.source_hash) throw Error(file, 0, "was precomputed for another scene (fingerprint mismatch)");
+  }
+  if (method.radz_prt) {
+    // The file's transfer vectors as they are: an order or bounce count asked for here that is not
+    // theirs is an error, not a silent other image.
+    PrtOptions made;
+    prt = std::make_shared<PrtTransfer>(read_radz_prt(file, *given, &made));
+    if (args.has("sh-order") && ms.prt.order != made.order)
+      throw Error(file, 0, "holds SH order " + std::to_string(made.order) + " transfer vectors, not --sh-order " + std::to_string(ms.prt.order));
+    if (args.has("prt-bounces") && ms.prt.bounces != made.bounces)
+      throw Error(file, 0, "holds transfer vectors of " + std::to_string(made.bounces) + " bounces, not --prt-bounces " + std::to_string(ms.prt.bounces));
+    ms.prt.order = made.order, ms.prt.bounces = made.bounces;
+  }
+  return render_method(scene, method, ms, given, r, args.positional[2], stats, "", prt);
+}
+
+int run(int argc, char** argv) {
+  if (argc < 2 || std::string(argv[1]) == "--help" || std::string(argv[1]) == "-h") {
+    std::fputs(kUsage, argc < 2 ? stderr : stdout);
+    return argc < 2 ? 2 : 0;
+  }
+  const std::string cmd = argv[1];
+  if (cmd == "info") return cmd_info(Args(argc - 2, argv + 2, {}));
+  if (cmd == "patches") return cmd_patches(Args(argc - 2, argv + 2, {"patches", "seed"}));
+  if (cmd == "precompute") {
+    std::vector<std::string> allowed = kPrecomputeOptions;
+    allowed.insert(allowed.end(), {"method", "sh-order", "prt-bounces"});
+    return cmd_precompute(Args(argc - 2, argv + 2, allowed));
+  }
+  if (cmd == "inspect") return cmd_inspect(Args(argc - 2, argv + 2, {}));
+  if (cmd == "export-dds") return cmd_export_dds(Args(argc - 2, argv + 2, {}));
+  if (cmd == "multiply") return cmd_multiply(Args(argc - 2, argv + 2, {}));
+  if (cmd == "lookup") return cmd_lookup(Args(argc - 2, argv + 2, {}));
+  if (cmd == "points") return cmd_points(Args(argc - 2, argv + 2, {"seed"}));
+  if (cmd == "bench") {
+    if (argc < 3) throw Error("bench needs a stage: formfactors");
+    const std::string stage = argv[2];
+    if (stage == "transfer") return cmd_bench_transfer(argc - 3, argv + 3);
+    Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder", "gl", "spp",
+                                   "subdivide", "counts", "solvers", "camera", "fov", "size", "transfer", "gather-rays", "gather-subdivision", "gather-bounces"});
+    tbb::global_control threads(tbb::global_control::max_allowed_parallelism,
+                                size_t(args.integer("threads", tbb::info::default_concurrency(), 1, 1024)));
+    if (stage == "simplify") return cmd_bench_simplify(args);
+    if (stage == "precompute") return cmd_bench_precompute(args);
+    if (stage == "formfactors") return cmd_bench_formfactors(args);
+    if (stage == "compression") return cmd_bench_compression(args);
+    if (stage == "matvec") return cmd_bench_matvec(args);
+    if (stage == "frame") return cmd_bench_frame(args);
+    if (stage == "stability") return cmd_bench_stability(args);
+    throw Error("unknown bench stage '" + stage + "' (expected simplify, precompute, formfactors, compression, matvec, frame, stability or transfer)");
+  }
+  if (cmd == "render") return cmd_render(argc - 2, argv + 2);
+  if (cmd == "diff") return cmd_diff(Args(argc - 2, argv + 2, {"cap"}));
+  if (cmd == "compare") return cmd_compare(argc - 2, argv + 2);
+  // Anything else that names a scene file is the one-shot form: radiosity SCENE OUT.
+  if (cmd.find('.') != std::string::npos && cmd.rfind("--", 0) != 0) return cmd_oneshot(argc - 1, argv + 1);
+  throw Error("unknown command '" + cmd + "' (see radiosity --help)");
+}
+
+}  // namespace radiosity::cli
+
+int main(int argc, char** argv) {
+#ifdef RADIOSITY_MPI
+  if (radiosity::dist::under_mpirun()) return radiosity::cli::run_mpi(argc, argv);
+#else
+  // Started by mpirun without the MPI build: every rank would run the whole precompute alone.
+  if (const char* size = std::getenv("OMPI_COMM_WORLD_SIZE"); size && std::atoi(size) > 1) {
+    std::fprintf(stderr, "radiosity: error: this binary was built without MPI (RADIOSITY_MPI=OFF); run it without mpirun\n");
+    return 1;
+  }
+#endif
+  try {
+    return radiosity::cli::run(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "radiosity: error: %s\n", e.what());
+    return 1;
+  }
+}

@@ -1,0 +1,324 @@
+// options.cpp - the command line's options turned into stage settings: every value is checked here,
+// so a bad option is one error line before any work. Shared by main.cpp, compare.cpp and bench.cpp,
+// and fuzzed on its own (tests/fuzz/fuzz_cli.cpp).
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+#include <vector>
+
+#include "cli/cli.hpp"
+#include "formats/radz_prt.hpp"
+#include "methods/prt.hpp"
+#include "methods/vct.hpp"
+
+namespace radiosity::cli {
+
+namespace {
+glm::vec3 vec3_of(const std::vector<float>& v, size_t at = 0) { return {v[at], v[at + 1], v[at + 2]}; }
+}  // namespace
+
+SimplifyOptions simplify_options(const Args& args) {
+  SimplifyOptions o;
+  o.patch_budget = uint32_t(args.integer("patches", 0, 0, 1u << 20));
+  o.seed = args.integer("seed", 1, 0, UINT64_MAX);
+  return o;
+}
+
+uint32_t bounces_option(const Args& args) {
+  auto it = args.options.find("bounces");
+  if (it == args.options.end() || it->second == "inf") return 0;
+  return uint32_t(args.integer("bounces", 0, 1, 1u << 16));
+}
+
+CompressOptions compress_options(const Args& args) {
+  CompressOptions o;
+  if (args.has("preset")) {
+    if (args.options.at("preset") != "paper") throw Error("--preset must be 'paper'");
+    o = CompressOptions::paper();
+  }
+  if (args.has("shift")) {
+    const std::string& v = args.options.at("shift");
+    char* end = nullptr;
+    const double x = std::strtod(v.c_str(), &end);
+    if (v.empty() || *end != '\0' || !(x >= 1.0 && x <= 80.0)) throw Error("--shift must be a number of nats in [1, 80], got '" + v + "'");
+    o.shift = float(x);
+  }
+  if (args.has("outliers")) o.outliers_per_row = uint32_t(args.integer("outliers", 0, 0, 1u << 20)), o.outlier_fraction = 0.0f;
+  if (args.has("order")) {
+    const std::string& v = args.options.at("order");
+    if (v == "none") o.order = Order::kNone;
+    else if (v == "morton") o.order = Order::kMorton;
+    else if (v == "similarity") o.order = Order::kSimilarity;
+    else throw Error("--order must be none, morton or similarity, got '" + v + "'");
+  }
+  if (args.has("encoder")) {
+    const std::string& v = args.options.at("encoder");
+    if (v == "own") o.encoder = Encoder::kOwn;
+    else if (v == "stb") o.encoder = Encoder::kStb;
+    else if (v == "squish") o.encoder = Encoder::kSquish;
+    else throw Error("--encoder must be own, stb or squish, got '" + v + "'");
+  }
+  o.seed = args.integer("seed", 1, 0, UINT64_MAX);
+  return o;
+}
+
+std::vector<uint32_t> patch_counts(const Args& args, std::vector<uint32_t> fallback) {
+  if (!args.has("counts")) return fallback;
+  const std::string& text = args.options.at("counts");
+  std::vector<uint32_t> counts;
+  for (float v : numbers(text, size_t(std::count(text.begin(), text.end(), ',') + 1), "--counts")) {
+    if (!(v >= 4 && v <= 20000) || v != std::floor(v)) throw Error("--counts takes whole patch counts in [4, 20000]");
+    counts.push_back(uint32_t(v));
+  }
+  return counts;
+}
+
+std::vector<float> numbers(const std::string& text, size_t count, const std::string& what) {
+  std::vector<float> out;
+  size_t at = 0;
+  while (at <= text.size()) {
+    size_t comma = text.find(',', at);
+    const std::string token = text.substr(at, comma == std::string::npos ? std::string::npos : comma - at);
+    char* end = nullptr;
+    const double v = std::strtod(token.c_str(), &end);
+    if (token.empty() || *end != '\0' || !std::isfinite(v)) throw Error(what + ": '" + token + "' is not a number");
+    out.push_back(float(v));
+    if (comma == std::string::npos) break;
+    at = comma + 1;
+  }
+  if (out.size() != count) throw Error(what + " needs " + std::to_string(count) + " comma-separated numbers, got '" + text + "'");
+  return out;
+}
+
+
+
+// --light forms; colours are intensity (point, spot) or irradiance (directional), see README.
+Light parse_light(const std::string& spec) {
+  std::vector<std::string> parts;
+  for (size_t at = 0;;) {
+    size_t colon = spec.find(':', at);
+    parts.push_back(spec.substr(at, colon == std::string::npos ? std::string::npos : colon - at));
+    if (colon == std::string::npos) break;
+    at = colon + 1;
+  }
+  const std::string what = "--light " + spec;
+  Light l;
+  l.name = spec;
+  auto color = [&](const std::string& t) {
+    glm::vec3 c = vec3_of(numbers(t, 3, what));
+    if (glm::any(glm::lessThan(c, glm::vec3(0.0f)))) throw Error(what + ": negative intensity");
+    return c;
+  };
+  if (parts[0] == "point" && parts.size() == 3) {
+    l.type = Light::Type::kPoint;
+    l.position = vec3_of(numbers(parts[1], 3, what));
+    l.intensity = color(parts[2]);
+  } else if (parts[0] == "spot" && parts.size() >= 4 && parts.size() <= 6) {
+    l.type = Light::Type::kSpot;
+    l.position = vec3_of(numbers(parts[1], 3, what));
+    l.direction = vec3_of(numbers(parts[2], 3, what));
+    l.intensity = color(parts[3]);
+    l.outer_cone = glm::radians(parts.size() > 4 ? numbers(parts[4], 1, what)[0] : 45.0f);
+    l.inner_cone = glm::radians(parts.size() > 5 ? numbers(parts[5], 1, what)[0] : 0.0f);
+    if (!(l.outer_cone > 0.0f && l.outer_cone <= glm::radians(90.0f) && l.inner_cone >= 0.0f && l.inner_cone <= l.outer_cone))
+      throw Error(what + ": cone angles must satisfy 0 <= inner <= outer <= 90 degrees, outer > 0");
+    if (glm::length(l.direction) == 0.0f) throw Error(what + ": zero direction");
+  } else if (parts[0] == "directional" && parts.size() == 3) {
+    l.type = Light::Type::kDirectional;
+    l.direction = vec3_of(numbers(parts[1], 3, what));
+    l.intensity = color(parts[2]);
+    if (glm::length(l.direction) == 0.0f) throw Error(what + ": zero direction");
+  } else {
+    throw Error(what + ": expected point:X,Y,Z:R,G,B, spot:X,Y,Z:DX,DY,DZ:R,G,B[:OUTER[:INNER]] or directional:DX,DY,DZ:R,G,B");
+  }
+  return l;
+}
+
+RenderSettings render_settings(const Args& args, const std::vector<std::string>& lights) {
+  RenderSettings r;
+  for (const std::string& l : lights) r.extra_lights.push_back(parse_light(l));
+  if (args.has("camera")) {
+    const std::vector<float> c = numbers(args.options.at("camera"), 6, "--camera");
+    r.has_camera = true;
+    r.camera.eye = vec3_of(c, 0);
+    r.camera.target = vec3_of(c, 3);
+    if (glm::length(r.camera.target - r.camera.eye) == 0.0f) throw Error("--camera: eye and target coincide");
+    const glm::vec3 dir = glm::normalize(r.camera.target - r.camera.eye);
+    r.camera.up = std::abs(dir.y) > 0.99f ? glm::vec3(0, 0, -1) : glm::vec3(0, 1, 0);
+  }
+  if (args.has("fov")) {
+    const float fov = numbers(args.options.at("fov"), 1, "--fov")[0];
+    if (!(fov > 0.5f && fov < 179.0f)) throw Error("--fov must be in (0.5, 179) degrees");
+    r.camera.yfov = glm::radians(fov);
+  } else {
+    r.camera.yfov = glm::radians(39.6f);
+  }
+  if (args.has("size")) {
+    const std::string& v = args.options.at("size");
+    int w = 0, h = 0;
+    char x = 0, extra = 0;
+    if (std::sscanf(v.c_str(), "%d%c%d%c", &w, &x, &h, &extra) != 3 || x != 'x' || w < 1 || h < 1 || w > 16384 || h > 16384)
+      throw Error("--size must be WxH with 1 <= W, H <= 16384, got '" + v + "'");
+    r.width = w, r.height = h;
+  }
+  if (args.has("exposure")) r.exposure = numbers(args.options.at("exposure"), 1, "--exposure")[0];
+  if (args.has("sky")) {
+    const std::vector<float> c = numbers(args.options.at("sky"), 3, "--sky");
+    if (c[0] < 0.0f || c[1] < 0.0f || c[2] < 0.0f) throw Error("--sky radiance must not be negative, got '" + args.options.at("sky") + "'");
+    r.sky = glm::vec3(c[0], c[1], c[2]);
+  }
+  if (args.has("gl")) {
+    const std::string& v = args.options.at("gl");
+    if (v == "osmesa") r.backend = gl::Backend::kOsmesa;
+    else if (v == "egl") r.backend = gl::Backend::kEgl;
+    else throw Error("--gl must be osmesa or egl, got '" + v + "'");
+  }
+  if (args.has("matvec")) {
+    const std::string& v = args.options.at("matvec");
+    if (v != "cpu" && v != "gl") throw Error("--matvec must be cpu or gl, got '" + v + "'");
+    r.matvec_gl = v == "gl";
+  }
+  if (args.has("method")) {
+    r.method = args.options.at("method");
+    method_named(r.method);  // throws, naming every method of the table
+  }
+  r.frames = uint32_t(args.integer("frames", 1, 1, 100000));
+  r.spp = uint32_t(args.integer("spp", r.method == "vpl" ? r.vpl.spp : 64, 1, 65536));
+  // A path of K bounces has K + 1 vertices, the path tracer's limit of 64 (PathTraceOptions).
+  if (args.has("pt-bounces")) r.pt_bounces = uint32_t(args.integer("pt-bounces", 1, 1, 63));
+  r.seed = args.integer("seed", 1, 0, UINT64_MAX);
+  r.lpv.grid = int(args.integer("lpv-grid", uint64_t(r.lpv.grid), 2, 128));
+  r.lpv.iterations = int(args.integer("lpv-iterations", uint64_t(r.lpv.iterations), 0, 1024));
+  r.lpv.rsm_size = int(args.integer("lpv-rsm", uint64_t(r.lpv.rsm_size), 4, 512));
+  r.lpv.occlusion = args.integer("lpv-occlusion", 1, 0, 1) == 1;
+  r.emitter_samples = uint32_t(args.integer("emitter-samples", r.emitter_samples, 1, gl::Runtime::kMaxLights));
+  r.vpl.paths = uint32_t(args.integer("vpls", r.vpl.paths, 1, 1u << 20));
+  if (args.has("vpl-clamp")) {
+    r.vpl.clamp = numbers(args.options.at("vpl-clamp"), 1, "--vpl-clamp")[0];
+    if (!(r.vpl.clamp >= 0.0f)) throw Error("--vpl-clamp must be a distance >= 0 (0: no clamping)");
+  }
+  // PRT: order 3 (9 coefficients) by default, Sloan et al.'s choice for diffuse transfer: the
+  // clamped cosine's band 3 is zero (Ramamoorthi and Hanrahan 2001), so order 4 adds only what
+  // shadows and bounces put there, for 16 / 9 the storage and the frame's dot products.
+  r.prt.order = uint32_t(args.integer("sh-order", r.prt.order, 1, kMaxShOrder));
+  r.prt.bounces = uint32_t(args.integer("prt-bounces", r.prt.bounces, 0, kMaxPrtBounces));
+  if (args.has("prt-direct")) {
+    const std::string& v = args.options.at("prt-direct");
+    if (v != "shadow" && v != "sh") throw Error("--prt-direct must be shadow or sh, got '" + v + "'");
+    r.prt_direct_sh = v == "sh";
+  }
+  // VCT: the grid's voxels along the bounds' longest side (a power of two at or above it is
+  // allocated); 2 is the smallest grid with an inside, kMaxVctGrid the largest that fits in memory.
+  r.vct.grid = int(args.integer("vct-grid", uint64_t(r.vct.grid), 2, kMaxVctGrid));
+  r.vpl.spp = r.spp;
+  r.vpl.seed = r.seed;
+  r.vpl.sky = r.sky;
+  auto where = [&](const char* key) {
+    if (!args.has(key)) return FrameSettings::Where::kAuto;
+    const std::string& v = args.options.at(key);
+    if (v == "cpu") return FrameSettings::Where::kCpu;
+    if (v == "gl") return FrameSettings::Where::kGl;
+    if (v == "auto") return FrameSettings::Where::kAuto;
+    throw Error(std::string("--") + key + " must be cpu, gl or auto, got '" + v + "'");
+  };
+  r.frame.image = where("image");
+  r.frame.direct = where("direct");
+  r.frame.sky = r.sky;
+  if (args.has("bake")) r.bake = args.options.at("bake");
+  if (args.has("stats")) r.stats = args.options.at("stats");
+  r.quiet = args.has("quiet");
+  return r;
+}
+
+PrecomputeSettings precompute_settings(const Args& args) {
+  PrecomputeSettings p;
+  p.co = compress_options(args);
+  p.to.bounces = bounces_option(args);
+  p.so = simplify_options(args);
+  p.fo.rays_per_patch = uint32_t(args.integer("rays", 0, 0, 1u << 24));
+  p.fo.seed = p.so.seed;
+  if (args.has("transfer")) {
+    const std::string& v = args.options.at("transfer");
+    if (v == "gather") p.tr.kind = TransferKind::kGather;
+    else if (v == "patches") p.tr.kind = TransferKind::kPatches;
+    else throw Error("--transfer must be gather or patches, got '" + v + "'");
+  }
+  p.tr.rays = uint32_t(args.integer("gather-rays", p.tr.rays, 1, 65025));
+  p.tr.subdivision = uint32_t(args.integer("gather-subdivision", p.tr.subdivision, 1, 8));
+  p.tr.bounces = uint32_t(args.integer("gather-bounces", p.tr.bounces, 1, 16));
+  p.tr.cells_per_diagonal = float(args.integer("gather-cells", uint64_t(p.tr.cells_per_diagonal), 1, 1000));
+  if (p.tr.kind == TransferKind::kPatches &&
+      (args.has("gather-rays") || args.has("gather-subdivision") || args.has("gather-bounces") || args.has("gather-cells")))
+    throw Error("--gather-rays, --gather-subdivision, --gather-bounces and --gather-cells need --transfer gather");
+  p.tr.seed = p.so.seed;
+  p.tr.max_normal_angle_deg = p.so.max_normal_angle_deg;
+  p.fo.progress = p.so.progress = p.to.progress = p.co.progress = p.tr.progress = isatty(2);
+  return p;
+}
+
+std::vector<std::string> take_lights(int& argc, char** argv) {
+  std::vector<std::string> lights;
+  int w = 0;
+  for (int i = 0; i < argc; ++i) {
+    if (std::string(argv[i]) == "--light" && i + 1 < argc) {
+      lights.push_back(argv[++i]);
+      continue;
+    }
+    argv[w++] = argv[i];
+  }
+  argc = w;
+  return lights;
+}
+
+void check_method_options(const Args& args, const std::string& method) {
+  // Which methods read each option that not every method reads, from the table's rows (as pbrt-v4's
+  // ParameterDictionary::ReportUnused): an option the chosen method would ignore is an error naming
+  // it, never a silent no-op. Options every method reads (the scene, camera, lights, size,
+  // exposure, sky, seed, stats, quiet) are in no row.
+  const Method& chosen = method_named(method);
+  std::vector<std::string> options;
+  for (const Method& m : methods())
+    for (const std::string& o : m.options)
+      if (std::find(options.begin(), options.end(), o) == options.end()) options.push_back(o);
+  for (const std::string& option : options) {
+    if (!args.has(option) || std::find(chosen.options.begin(), chosen.options.end(), option) != chosen.options.end()) continue;
+    std::vector<std::string> users;
+    for (const Method& m : methods())
+      if (std::find(m.options.begin(), m.options.end(), option) != m.options.end()) users.push_back(m.name);
+    std::string list;
+    for (size_t k = 0; k < users.size(); ++k) list += (k ? (k + 1 == users.size() ? " and " : ", ") : "") + users[k];
+    throw Error("--" + option + " does not apply to --method " + method + " (it is an option of " + list + ")");
+  }
+}
+
+MethodSettings method_settings(const RenderSettings& r, const PrecomputeSettings& ps, bool bounces_given) {
+  MethodSettings m;
+  m.pre = ps;
+  m.bounces_given = bounces_given;
+  m.frame = r.frame;
+  m.matvec_gl = r.matvec_gl;
+  m.spp = r.spp;
+  m.pt_bounces = r.pt_bounces;
+  m.seed = r.seed;
+  m.lpv = r.lpv;
+  m.emitter_samples = r.emitter_samples;
+  m.vpl = r.vpl;
+  m.prt = r.prt;
+  m.prt_direct_sh = r.prt_direct_sh;
+  m.vct = r.vct;
+  m.progress = isatty(2) && !r.quiet;
+  return m;
+}
+
+const std::vector<std::string> kRenderOptions = {"light", "camera", "fov", "size", "exposure", "gl", "matvec", "bake", "stats", "quiet",
+                                                 "method", "spp", "seed", "sky", "lpv-grid", "lpv-iterations", "lpv-rsm", "lpv-occlusion",
+                                                 "emitter-samples", "vpls", "vpl-clamp", "frames", "image", "direct",
+                                                 "sh-order", "prt-direct", "prt-bounces", "vct-grid", "pt-bounces"};
+const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder",
+                                                     "transfer", "gather-rays", "gather-subdivision", "gather-bounces", "gather-cells"};
+
+}  // namespace radiosity::cli

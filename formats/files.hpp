@@ -1,0 +1,45 @@
+// files.hpp - writing results (formats/): atomic files, images, the baked glTF, the patches as a
+// mesh and the BC1 blocks as a DDS texture; reading images back.
+#pragma once
+
+#include <glm/glm.hpp>
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "radiosity.hpp"
+
+namespace radiosity {
+
+// Writes `bytes` to `path` atomically: a temporary file beside it, flushed, then renamed over it, so an
+// interrupted run never leaves a half-written file under the final name. Throws Error.
+void write_file_atomic(const std::string& path, std::span<const uint8_t> bytes);
+// RFC 4648 base64 (data URIs: the contact sheets' embedded images, glTF buffers in tests).
+std::string base64(std::span<const uint8_t> data);
+
+// Writes a linear RGB image (rows top to bottom) by extension: .exr as linear half floats, .png as
+// 8-bit sRGB after multiplying by 2^exposure_ev (no tone curve; values above 1 clip). Atomic.
+// Throws Error unless `path` ends in .png or .exr (any case); write_image checks it too, commands
+// call it first so that a bad name fails before any work.
+void check_image_path(const std::string& path);
+void write_image(const std::string& path, int width, int height, const std::vector<float>& rgb, float exposure_ev);
+
+// Writes the scene as a binary glTF with one colour per triangle corner (COLOR_0, linear radiance
+// times 2^exposure_ev) on an unlit white material (KHR_materials_unlit), so a viewer shows the lit
+// scene as baked. `corner_radiance` has 3 entries per triangle.
+void write_baked_glb(const std::string& path, const Scene& scene, const std::vector<glm::vec3>& corner_radiance,
+                     float exposure_ev);
+
+// Reads an image as linear RGB floats (8-bit files decoded from sRGB); throws Error.
+std::vector<float> read_image(const std::string& path, int& width, int& height);
+
+// Writes the patches as a coloured mesh (one square of the patch's area per patch, albedo as vertex
+// colour, "v x y z r g b"), readable by MeshLab and Blender. Throws Error if the file cannot be written.
+void write_patches_obj(const Patches& patches, const std::string& path);
+
+// Writes the BC1 blocks as a standard DXT1 DDS file (one mip level, padded x padded texels).
+void write_dds(const std::string& path, const CompressedTransport& transport);
+
+}  // namespace radiosity

@@ -1,0 +1,33 @@
+// radz.hpp - the .radz container's parts that stand alone (formats/radz.cpp, formats/RADZ.md):
+// the section table, the OUTL section, the fingerprint of a precompute's settings.
+#pragma once
+
+#include <glm/glm.hpp>
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "radiosity.hpp"
+
+namespace radiosity {
+
+// One entry of the section table (radiosity inspect, tests that cut files at section boundaries).
+struct RadzSection { std::string tag; uint64_t offset, size; uint32_t crc; };
+
+// Section names and sizes without reading the sections (tests cut files at section boundaries).
+std::vector<RadzSection> radz_sections(const std::string& path);
+// The OUTL section alone (RADZ.md, OUTL): t's outliers as bytes, columns t.outlier_col_bytes() wide;
+// and back into t's outlier arrays, validated against t.n and t.outliers_per_row, `count` outliers
+// of `col_bytes`-byte columns, an Error naming `file` otherwise. write_radz and read_radz use these;
+// they stand alone so that 4-byte columns (n > 65,536, files over 2 GB) are tested on their own.
+std::vector<uint8_t> encode_outliers(const CompressedTransport& t);
+void decode_outliers(const std::string& file, std::span<const uint8_t> bytes, uint32_t count, uint32_t col_bytes, CompressedTransport& t);
+
+// The fingerprint of a precompute: the scene's files and every setting that changes S.
+Fingerprint make_fingerprint(const Scene& scene, const SimplifyOptions& so, const FormFactorOptions& fo,
+                             const TransportOptions& to, const CompressOptions& co, const TransferOptions& tr,
+                             uint32_t outliers_per_row);
+
+}  // namespace radiosity

@@ -1,0 +1,160 @@
+// burial.cpp - which sample points lie inside or under other geometry (radiosity.hpp, buried_points):
+// the elements' sampling leaves those parts out, so no patch or receiver takes light through a wall.
+#include "radiosity.hpp"
+
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+#include <sys/resource.h>
+#include <tbb/parallel_sort.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cassert>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <numeric>
+#include <tuple>
+
+#include "gl/shading.hpp"
+#include "stages/linalg.hpp"
+#include "stages/progress.hpp"
+#include "stages/sampling.hpp"
+#include "stages/visibility.hpp"
+#include "stages/simplify.hpp"
+
+namespace radiosity {
+
+std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::vec3> points, std::span<const glm::vec3> normals) {
+  assert(points.size() == normals.size());
+  std::vector<uint8_t> out(points.size(), 0);
+  const float eps = rays.epsilon();
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, points.size(), 64), [&](const tbb::blocked_range<size_t>& r) {
+    std::vector<Ray> ray;
+    std::vector<Hit> hit;
+    for (size_t i = r.begin(); i != r.end(); ++i) {
+      ray.clear();
+      glm::vec3 t, b;
+      basis(normals[i], t, b);
+      // 4 x 4 strata of the disk lifted to the hemisphere (Malley): cosine-distributed directions.
+      for (int k = 0; k < 16; ++k) {
+        const float u = (float(k % 4) + 0.5f) / 4.0f, v = (float(k / 4) + 0.5f) / 4.0f;
+        const float rad = std::sqrt(u), phi = 6.2831853f * v;
+        const float x = rad * std::cos(phi), y = rad * std::sin(phi), z = std::sqrt(std::max(0.0f, 1.0f - rad * rad));
+        ray.push_back(Ray{points[i], x * t + y * b + z * normals[i], eps, 1e30f});
+      }
+      hit.resize(ray.size());
+      rays.intersect(ray, hit);
+      int back = 0;
+      for (const Hit& h : hit) back += h.triangle != UINT32_MAX && !h.front;
+      out[i] = back >= kBuriedHits;
+    }
+  });
+  return out;
+}
+
+double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed) {
+  const uint32_t n = uint32_t(p.size());
+  if (p.fan_a.empty()) return 0.0;  // no elements
+  // Each fan triangle is probed at 4 points (its centroid and the points 4/5 of the way from it to
+  // each corner, so that a long thin triangle across a buried edge shows both sides); where they
+  // disagree it is split in 4 at its edges' midpoints and its parts probed in turn, kMaxDepth times
+  // at most, so the buried part is found to 1/4^kMaxDepth of the triangle however large the
+  // triangle is against it. A part keeps its area times its unburied probes' share. Parts smaller
+  // than 1/256 of a cell face (most of a finely meshed scene's) take their centroid alone.
+  constexpr int kMaxDepth = 4;
+  const float small = p.grid.cell * p.grid.cell / 256.0f;
+  struct Part {
+    uint32_t element, fan;  // the fan triangle it was cut from
+    glm::vec3 a, b, c;
+    int depth;
+    double area() const { return 0.5 * glm::length(glm::cross(b - a, c - a)); }
+  };
+  std::vector<Part> open, next, kept;
+  std::vector<double> weight;  // of `kept`
+  for (uint32_t i = 0; i < n; ++i)
+    for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) open.push_back({i, f, p.fan_a[f], p.fan_b[f], p.fan_c[f], 0});
+  std::vector<uint8_t> touched(n, 0);  // elements with a buried probe
+  while (!open.empty()) {
+    std::vector<glm::vec3> probe, normal;
+    std::vector<uint32_t> first(open.size() + 1, 0);
+    for (size_t k = 0; k < open.size(); ++k) {
+      const Part& t = open[k];
+      const glm::vec3 g = (t.a + t.b + t.c) / 3.0f, nn = glm::normalize(glm::cross(p.fan_b[t.fan] - p.fan_a[t.fan], p.fan_c[t.fan] - p.fan_a[t.fan]));
+      probe.push_back(g);
+      if (t.area() > small)
+        for (const glm::vec3& corner : {t.a, t.b, t.c}) probe.push_back(g + 0.8f * (corner - g));
+      normal.resize(probe.size(), nn);
+      first[k + 1] = uint32_t(probe.size());
+    }
+    const std::vector<uint8_t> buried = buried_points(rays, probe, normal);
+    next.clear();
+    for (size_t k = 0; k < open.size(); ++k) {
+      const Part& t = open[k];
+      const int count = int(first[k + 1] - first[k]);
+      int b = 0;
+      for (uint32_t q = first[k]; q < first[k + 1]; ++q) b += buried[q];
+      if (b > 0) touched[t.element] = 1;
+      if (b > 0 && b < count && t.depth < kMaxDepth) {
+        const glm::vec3 ab = 0.5f * (t.a + t.b), bc = 0.5f * (t.b + t.c), ca = 0.5f * (t.c + t.a);
+        for (const auto& [x, y, z] : {std::tuple{t.a, ab, ca}, std::tuple{ab, t.b, bc}, std::tuple{ca, bc, t.c}, std::tuple{ab, bc, ca}})
+          next.push_back({t.element, t.fan, x, y, z, t.depth + 1});
+        continue;
+      }
+      kept.push_back(t);
+      weight.push_back(t.area() * double(count - b) / count);
+    }
+    std::swap(open, next);
+  }
+  // Rebuild the fans, element by element: untouched elements as they were, the others from their
+  // parts with weight (unless nothing of them is left: buried whole, they keep their sampling).
+  std::vector<std::vector<size_t>> parts(n);
+  for (size_t k = 0; k < kept.size(); ++k) parts[kept[k].element].push_back(k);
+  Patches q;
+  q.fan_begin.assign(n + 1, 0);
+  double total = 0.0, left_out = 0.0;
+  std::vector<uint8_t> redraw(n, 0);
+  for (uint32_t i = 0; i < n; ++i) {
+    double all = 0.0, sum = 0.0;
+    for (size_t k : parts[i]) all += kept[k].area(), sum += weight[k];
+    total += all;
+    if (!touched[i] || !(sum > 0.0)) {
+      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) {
+        q.fan_a.push_back(p.fan_a[f]), q.fan_b.push_back(p.fan_b[f]), q.fan_c.push_back(p.fan_c[f]);
+        q.fan_triangle.push_back(p.fan_triangle[f]), q.fan_cdf.push_back(p.fan_cdf[f]);
+      }
+    } else {
+      left_out += all - sum;
+      redraw[i] = 1;
+      double cum = 0.0;
+      for (size_t k : parts[i]) {
+        if (!(weight[k] > 0.0)) continue;
+        q.fan_a.push_back(kept[k].a), q.fan_b.push_back(kept[k].b), q.fan_c.push_back(kept[k].c);
+        q.fan_triangle.push_back(p.fan_triangle[kept[k].fan]);
+        q.fan_cdf.push_back(float((cum += weight[k]) / sum));
+      }
+      q.fan_cdf.back() = 1.0f;
+    }
+    q.fan_begin[i + 1] = uint32_t(q.fan_a.size());
+  }
+  p.fan_begin = std::move(q.fan_begin);
+  p.fan_a = std::move(q.fan_a), p.fan_b = std::move(q.fan_b), p.fan_c = std::move(q.fan_c);
+  p.fan_triangle = std::move(q.fan_triangle), p.fan_cdf = std::move(q.fan_cdf);
+  tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
+    if (redraw[i]) draw_samples(p, i, seed);
+  });
+  return total > 0.0 ? left_out / total : 0.0;
+}
+
+void Patches::sample(uint32_t i, float u, float v, glm::vec3& point, glm::vec3& normal_out) const {
+  const uint32_t b = fan_begin[i], e = fan_begin[i + 1];
+  const uint32_t f = std::min(uint32_t(std::upper_bound(fan_cdf.begin() + b, fan_cdf.begin() + e, u) - fan_cdf.begin()), e - 1);
+  const float lo = f > b ? fan_cdf[f - 1] : 0.0f;
+  const float w = std::clamp((u - lo) / std::max(fan_cdf[f] - lo, 1e-30f), 0.0f, 1.0f);
+  // Uniform point in a triangle (Turk 1990): sqrt warps the first coordinate.
+  const float r1 = std::sqrt(w);
+  point = (1.0f - r1) * fan_a[f] + r1 * (1.0f - v) * fan_b[f] + r1 * v * fan_c[f];
+  normal_out = glm::normalize(glm::cross(fan_b[f] - fan_a[f], fan_c[f] - fan_a[f]));
+}
+
+}  // namespace radiosity

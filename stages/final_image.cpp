@@ -1,0 +1,381 @@
+// final_image.cpp - the final image on the CPU (paper 3.2, the last runtime step): Embree primary
+// rays, the lights' direct light with shadow rays, the transfer lookup of gl/shading.glsl and
+// mipmapped textures, all cores. The GL final pass (gl/passes.cpp, Runtime::render) draws the same
+// image; on a software rasteriser (llvmpipe) this one is several times faster.
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+
+#include "gl/shading.hpp"
+#include "radiosity.hpp"
+#include "stages/sampling.hpp"
+#include "stages/visibility.hpp"
+#include "formats/scene.hpp"
+#include "stages/lights.hpp"
+#include "stages/receivers.hpp"
+#include "stages/final_image.hpp"
+
+namespace radiosity {
+
+FinalImage::FinalImage(const Scene& scene, const RayScene& rays) : scene_(scene), rays_(rays) {
+  for (const Texture& t : scene.textures) textures_.push_back(make_mip_texture(t));
+  normal_.resize(scene.triangle_count());
+  corner_normal_.resize(scene.triangle_count() * 3);
+  for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
+    normal_[t] = glm::normalize(scene.cross(t));
+    for (int k = 0; k < 3; ++k) corner_normal_[3 * t + k] = scene.corner_normal(t, k);
+  }
+  // Triangles whose shading normals are their face normal (no normals in the file, or flat ones).
+  flat_.assign(scene.triangle_count(), 1);
+  for (uint32_t t = 0; t < scene.triangle_count(); ++t)
+    for (int k = 0; k < 3; ++k) flat_[t] &= glm::dot(corner_normal_[3 * t + k], normal_[t]) >= 0.99999f;
+  // Texels per unit of length on each textured triangle: sqrt(its area in texels / its area), the
+  // scale that turns a sample's footprint into a level of detail.
+  density_.assign(scene.triangle_count(), 0.0f);
+  if (scene.texcoords.empty()) return;
+  for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
+    const Material& m = scene.materials[scene.triangle_material[t]];
+    if (m.albedo_texture < 0) continue;
+    const Texture& tex = scene.textures[size_t(m.albedo_texture)];
+    const glm::vec2 s(float(tex.width), float(tex.height));
+    const glm::vec2 a = scene.texcoord(t, 0) * s, b = scene.texcoord(t, 1) * s, c = scene.texcoord(t, 2) * s;
+    const float uv_area = 0.5f * std::abs((b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x));
+    const float area = scene.area(t);
+    density_[t] = area > 0.0f && std::isfinite(uv_area) ? std::sqrt(uv_area / area) : 0.0f;
+  }
+}
+
+std::vector<float> FinalImage::render(const Receivers* receivers, std::span<const glm::vec3> receiver_light, std::span<const Light> lights,
+                                      const Camera& camera, int width, int height, const ImageOptions& options) const {
+  assert(width > 0 && height > 0);
+  assert(!receivers || receiver_light.size() == receivers->size());
+  const Scene& scene = scene_;
+  const int ss = std::clamp(options.supersample, 1, 8);
+  const float aspect = camera.aspect > 0.0f ? camera.aspect : float(width) / float(height);
+  const PixelRays cam(camera.eye, camera.target, camera.up, camera.yfov, aspect, width, height);
+  // One sample's angular size: the footprint that picks the texture level, as GL's derivatives of
+  // the image rendered at ss times the size do.
+  const float sample_angle = 2.0f * std::tan(0.5f * camera.yfov) / float(height * ss);
+  const float eps = rays_.epsilon();
+  std::vector<float> image(size_t(width) * height * 3, 0.0f);
+  std::vector<PreparedLight> prepared;
+  for (const Light& l : lights) prepared.push_back(prepare_light(l));
+  // The transfer lookup of gl/shading.glsl, with the receivers' voxel coordinates at hand.
+  shading::Shading lookup;
+  std::vector<glm::ivec3> cells;
+  if (receivers) {
+    lookup = shading::over(*receivers);
+    cells.resize(receivers->size());
+    for (size_t i = 0; i < cells.size(); ++i) cells[i] = receivers->grid.coords(receivers->voxel[i]);
+    lookup.cells = cells.data();
+  }
+  // Per sample (samples [pixel_begin[k], pixel_begin[k+1]) make the k-th pixel of the batch, each
+  // covering footprint[] samples of the ss x ss grid along an axis): its colour, emission + albedo /
+  // pi x irradiance. Per pixel and triangle one transfer lookup at the mean of its samples there (the
+  // receivers' light varies over a receiver's cell, not within a pixel); with shared_shadow also one
+  // shadow ray per light there (each sample keeping its own cosine and light: what it would get to
+  // second order in the pixel's size; a shadow edge inside the pixel is what it cannot split, and
+  // the refinement below shades such pixels with a shadow ray per sample). Without options.adaptive
+  // every sample is a group of its own: the GL pass's lookups exactly.
+  auto shade = [&](const std::vector<Ray>& primary, const std::vector<Hit>& hit, const std::vector<uint32_t>& pixel_begin,
+                   const std::vector<float>& footprint, bool shared_shadow) {
+    std::vector<glm::vec3> color(primary.size(), glm::vec3(0.0f)), irradiance(primary.size(), glm::vec3(0.0f));
+    std::vector<glm::vec3> albedo(primary.size(), glm::vec3(0.0f)), point(primary.size());
+    std::vector<glm::vec3> shading_normal(primary.size());
+    for (size_t k = 0; k < primary.size(); ++k) {
+      const Hit& h = hit[k];
+      if (h.triangle == UINT32_MAX) {
+        color[k] = options.sky;
+        continue;
+      }
+      if (!h.front) continue;  // one-sided surfaces: a back face is black (a double-sided one's twin is hit instead)
+      const uint32_t t = h.triangle;
+      const Material& m = scene.materials[scene.triangle_material[t]];
+      const glm::vec3 a = scene.vertex(t, 0);
+      const glm::vec3 p = a + h.u * (scene.vertex(t, 1) - a) + h.v * (scene.vertex(t, 2) - a);
+      const glm::vec3 ng = normal_[t];
+      glm::vec3 ns = ng;
+      if (!scene.normals.empty()) {
+        const glm::vec3 n = (1.0f - h.u - h.v) * corner_normal_[3 * t] + h.u * corner_normal_[3 * t + 1] + h.v * corner_normal_[3 * t + 2];
+        const float len = glm::length(n);
+        if (len > 0.0f) ns = n / len;  // Scene::shading_normal, with the corners at hand
+      }
+      if (m.albedo_texture >= 0 && !scene.texcoords.empty()) {
+        const float cosine = std::max(std::abs(glm::dot(primary[k].dir, ng)), 1e-3f);
+        const float lod = std::log2(std::max(density_[t] * footprint[k] * sample_angle * h.t / cosine, 1e-30f));
+        albedo[k] = glm::min(m.albedo_factor * glm::vec3(sample_mip(textures_[size_t(m.albedo_texture)], scene.uv_at(t, h.u, h.v), lod)),
+                             glm::vec3(1.0f));
+      } else {
+        albedo[k] = m.albedo;
+      }
+      color[k] = m.emission;
+      point[k] = p;
+      shading_normal[k] = ns;
+    }
+    std::vector<Ray> shadow;
+    struct Pending {
+      uint32_t ray, sample;
+      glm::vec3 value;
+    };
+    std::vector<Pending> pending;
+    for (size_t px = 0; px + 1 < pixel_begin.size(); ++px) {
+      const size_t first = pixel_begin[px], per_pixel = pixel_begin[px + 1] - first;
+      assert(per_pixel <= 64);  // at most an 8 x 8 grid
+      uint8_t done[64] = {};
+      for (size_t a = 0; a < per_pixel; ++a) {
+        const Hit& h = hit[first + a];
+        if (done[a] || h.triangle == UINT32_MAX || !h.front) continue;
+        const uint32_t t = h.triangle;
+        auto member = [&](size_t b) { return (options.adaptive || b == a) && hit[first + b].triangle == t && hit[first + b].front; };
+        glm::vec3 mean(0.0f);
+        int count = 0;
+        for (size_t b = a; b < per_pixel; ++b)
+          if (member(b)) mean += point[first + b], ++count, done[b] = 1;
+        mean /= float(count);
+        if (receivers) {
+          shading::Shading s = lookup;
+          const shading::Shading::TransferWeights w = s.transfer_weights_at(t, mean, normal_[t]);
+          glm::vec3 e(0.0f);
+          for (uint32_t q = 0; q < w.count; ++q) e += w.weight[q] * receiver_light[w.receiver[q]];
+          for (size_t b = a; b < per_pixel; ++b)
+            if (member(b)) irradiance[first + b] += e;
+        }
+        for (const PreparedLight& l : prepared) {
+          uint32_t index = 0;
+          if (shared_shadow) {
+            Ray ray;
+            if (light_irradiance(l, mean, normal_[t], eps, &ray) == glm::vec3(0.0f)) continue;  // behind the geometric surface
+            index = uint32_t(shadow.size());
+            shadow.push_back(ray);
+          }
+          for (size_t b = a; b < per_pixel; ++b) {
+            if (!member(b)) continue;
+            Ray own;
+            const glm::vec3 e = light_irradiance(l, point[first + b], shading_normal[first + b], eps, &own);
+            if (e == glm::vec3(0.0f) || glm::dot(normal_[t], own.dir) <= 0.0f) continue;
+            if (!shared_shadow) index = uint32_t(shadow.size()), shadow.push_back(own);
+            pending.push_back({index, uint32_t(first + b), e});
+          }
+        }
+      }
+    }
+    std::vector<uint8_t> visible(shadow.size());
+    rays_.occluded(shadow, visible, /*coherent=*/true);  // a tile's rays towards each light
+    for (const Pending& q : pending)
+      if (visible[q.ray]) irradiance[q.sample] += q.value;
+    for (size_t k = 0; k < primary.size(); ++k) color[k] += albedo[k] * float(M_1_PI) * irradiance[k];
+    return color;
+  };
+  auto make_ray = [&](float u, float v, Ray& r) {  // field by field: a whole Ray through a temporary stalls on its store
+    r.origin = camera.eye;
+    r.dir = cam.dir(u, v);
+    r.tnear = 0.0f;
+    r.tfar = 1e30f;
+  };
+  auto luminance = [](const glm::vec3& c) { return (c.r + c.g + c.b) / 3.0f; };
+  // Per pixel after the first pass: the samples per axis it took and its samples' luminance range.
+  std::vector<uint8_t> taken(size_t(width) * height, 1);
+  std::vector<float> lowest(size_t(width) * height, 0.0f), highest(size_t(width) * height, 0.0f);
+  constexpr int kTile = 16;
+  const int tiles_x = (width + kTile - 1) / kTile, tiles_y = (height + kTile - 1) / kTile;
+  tbb::parallel_for(0, tiles_x * tiles_y, [&](int tile) {
+    const int x0 = (tile % tiles_x) * kTile, y0 = (tile / tiles_x) * kTile;
+    const int x1 = std::min(width, x0 + kTile), y1 = std::min(height, y0 + kTile);
+    // Pass 1: one ray through the centre of each pixel of the tile and of a one-pixel border.
+    const int bx0 = std::max(0, x0 - 1), by0 = std::max(0, y0 - 1), bx1 = std::min(width, x1 + 1), by1 = std::min(height, y1 + 1);
+    const int bw = bx1 - bx0;
+    std::vector<Ray> centre(size_t(bw) * size_t(by1 - by0));
+    for (int y = by0; y < by1; ++y)
+      for (int x = bx0; x < bx1; ++x) make_ray(float(x) + 0.5f, float(y) + 0.5f, centre[size_t(y - by0) * bw + (x - bx0)]);
+    std::vector<Hit> centre_hit(centre.size());
+    rays_.intersect(centre, centre_hit, /*coherent=*/true);
+    // A pixel whose four neighbours' centres lie on the same plane of the same material (or all see
+    // the sky) is inside a surface: its one centre sample stands for the ss x ss grid (their mean,
+    // to second order in the pixel's size, with the texture level of the whole pixel). Elsewhere (an
+    // edge, a silhouette, a crease) it takes the whole grid.
+    auto same_surface = [&](const Hit& a, const Hit& b, const Ray& ra, const Ray& rb) {
+      const bool sa = a.triangle != UINT32_MAX, sb = b.triangle != UINT32_MAX;
+      if (!sa || !sb) return sa == sb;
+      if (!a.front || !b.front) return false;
+      if (a.triangle == b.triangle) return true;
+      if (scene.triangle_material[a.triangle] != scene.triangle_material[b.triangle] || !flat_[a.triangle] || !flat_[b.triangle]) return false;
+      const glm::vec3 na = normal_[a.triangle];
+      if (glm::dot(na, normal_[b.triangle]) < 0.99999f) return false;
+      const glm::vec3 pa = ra.origin + a.t * ra.dir, pb = rb.origin + b.t * rb.dir;
+      return std::abs(glm::dot(na, pb - pa)) <= 1e-4f * std::max(a.t, b.t);
+    };
+    std::vector<Ray> primary;
+    std::vector<Hit> hit;
+    std::vector<uint32_t> pixel_begin, pixel_of;  // per tile pixel: its first sample; per sample: its image pixel
+    std::vector<float> footprint;                 // per sample: its size in samples of the ss x ss grid (ss, 1 or 1/2)
+    std::vector<Ray> edge_rays;
+    std::vector<size_t> edge_at;  // where each edge ray goes in `primary`
+    for (int y = y0; y < y1; ++y)
+      for (int x = x0; x < x1; ++x) {
+        pixel_begin.push_back(uint32_t(primary.size()));
+        const size_t c = size_t(y - by0) * bw + (x - bx0);
+        bool inside = ss > 1 && options.adaptive;
+        const int nx[4] = {x - 1, x + 1, x, x}, ny[4] = {y, y, y - 1, y + 1};
+        for (int k = 0; k < 4 && inside; ++k) {
+          if (nx[k] < bx0 || nx[k] >= bx1 || ny[k] < by0 || ny[k] >= by1) continue;
+          const size_t o = size_t(ny[k] - by0) * bw + (nx[k] - bx0);
+          inside = same_surface(centre_hit[c], centre_hit[o], centre[c], centre[o]);
+        }
+        if (inside || ss == 1) {
+          primary.push_back(centre[c]);
+          hit.push_back(centre_hit[c]);
+          pixel_of.push_back(uint32_t(y * width + x));
+          footprint.push_back(float(ss));
+          continue;
+        }
+        // The centres of an es x es grid over the pixel. Without options.adaptive es = ss: the GL
+        // pass's samples. Adaptive, at an emitter's edge (the pixel's or a neighbour's centre on an
+        // emissive surface): twice as fine. An emitter's rim seen at a grazing angle covering under
+        // a quarter of a pixel is otherwise missed by all four samples of a 2 x 2 grid while the
+        // path tracer's jittered samples find it, and its radiance is many times any other pixel's
+        // (on CornellBox-Sphere that was 15 points of block error). Other edges keep ss here, and
+        // the refinement below takes the finer grid where the samples disagree.
+        bool emitter_edge = false;
+        if (options.adaptive)
+          for (int k = -1; k < 4 && !emitter_edge; ++k) {
+            const int qx = k < 0 ? x : nx[k], qy = k < 0 ? y : ny[k];
+            if (qx < bx0 || qx >= bx1 || qy < by0 || qy >= by1) continue;
+            const Hit& q = centre_hit[size_t(qy - by0) * bw + (qx - bx0)];
+            emitter_edge = q.triangle != UINT32_MAX && scene.materials[scene.triangle_material[q.triangle]].emission != glm::vec3(0.0f);
+          }
+        const int es = emitter_edge ? std::min(2 * ss, 8) : ss;
+        taken[size_t(y) * width + x] = uint8_t(es);
+        for (int j = 0; j < es; ++j)
+          for (int i = 0; i < es; ++i) {
+            edge_at.push_back(primary.size());
+            primary.emplace_back();
+            make_ray(float(x) + (float(i) + 0.5f) / float(es), float(y) + (float(j) + 0.5f) / float(es), primary.back());
+            edge_rays.push_back(primary.back());
+            hit.emplace_back();
+            pixel_of.push_back(uint32_t(y * width + x));
+            footprint.push_back(float(ss) / float(es));
+          }
+      }
+    pixel_begin.push_back(uint32_t(primary.size()));
+    // Pass 2: the edge pixels' grids.
+    std::vector<Hit> edge_hit(edge_rays.size());
+    rays_.intersect(edge_rays, edge_hit, /*coherent=*/true);
+    for (size_t k = 0; k < edge_at.size(); ++k) hit[edge_at[k]] = edge_hit[k];
+    const std::vector<glm::vec3> color = shade(primary, hit, pixel_begin, footprint, /*shared_shadow=*/true);
+    for (size_t px = 0; px + 1 < pixel_begin.size(); ++px) {
+      const uint32_t pixel = pixel_of[pixel_begin[px]];
+      float lo = INFINITY, hi = -INFINITY;
+      for (uint32_t k = pixel_begin[px]; k < pixel_begin[px + 1]; ++k) {
+        const float weight = footprint[k] * footprint[k] / float(ss * ss);  // the sample's share of its pixel
+        for (int ch = 0; ch < 3; ++ch) image[size_t(pixel) * 3 + ch] += weight * color[k][ch];
+        lo = std::min(lo, luminance(color[k])), hi = std::max(hi, luminance(color[k]));
+      }
+      lowest[pixel] = lo, highest[pixel] = hi;
+    }
+  });
+  if (!options.adaptive || ss == 1) return image;
+  // Refinement: a pixel whose samples, or whose value and a neighbour's, differ by more than twice
+  // the image's RMS luminance (its brightest 1% clipped, so that a visible emitter does not set the
+  // scale) is shaded again from (ss + 1)^2 points of the Hammersley set, with a shadow ray each.
+  // These are the sub-pixel features a regular 2 x 2 grid aliases: a sunlit sliver between columns
+  // that two of its four samples hit while it covers a tenth of the pixel (Sponza's arcade: one such
+  // block was 19% of the squared block error), a shadow edge across a pixel of one triangle.
+  // Contrast-driven adaptive sampling, as Mitchell (1987). On the arcade at 480 x 270, 2.4% of the
+  // pixels; half the RMS refined 5.6% for the same error (RESULTS.md, issue 21).
+  const size_t pixels = size_t(width) * height;
+  std::vector<float> value(pixels);
+  for (size_t k = 0; k < pixels; ++k) value[k] = luminance(glm::vec3(image[3 * k], image[3 * k + 1], image[3 * k + 2]));
+  std::vector<float> sorted = value;
+  const size_t top = std::min(pixels - 1, size_t(0.99 * double(pixels)));
+  std::nth_element(sorted.begin(), sorted.begin() + top, sorted.end());
+  const float clip = sorted[top];
+  double squares = 0.0;
+  for (float v : value) squares += double(std::min(v, clip)) * std::min(v, clip);
+  const float threshold = 2.0f * float(std::sqrt(squares / double(pixels)));
+  const int fine = std::min(ss + 1, 8);  // (ss + 1)^2 points: 9 for the default 2 x 2
+  std::vector<uint32_t> refine;
+  for (int y = 0; y < height; ++y)
+    for (int x = 0; x < width; ++x) {
+      const size_t k = size_t(y) * width + x;
+      if (taken[k] >= fine || !(threshold > 0.0f)) continue;  // (an emitter's edge has its 2 ss x 2 ss grid)
+      bool differs = highest[k] - lowest[k] > threshold;
+      const int nx[4] = {x - 1, x + 1, x, x}, ny[4] = {y, y, y - 1, y + 1};
+      for (int q = 0; q < 4 && !differs; ++q)
+        if (nx[q] >= 0 && nx[q] < width && ny[q] >= 0 && ny[q] < height) differs = std::abs(value[size_t(ny[q]) * width + nx[q]] - value[k]) > threshold;
+      if (differs) refine.push_back(uint32_t(k));
+    }
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, refine.size(), 64), [&](const tbb::blocked_range<size_t>& r) {
+    std::vector<Ray> primary;
+    std::vector<uint32_t> pixel_begin;
+    std::vector<float> footprint;
+    for (size_t q = r.begin(); q != r.end(); ++q) {
+      const int x = int(refine[q] % uint32_t(width)), y = int(refine[q] / uint32_t(width));
+      pixel_begin.push_back(uint32_t(primary.size()));
+      // The Hammersley set rather than a grid: its n points take n distinct columns and n distinct
+      // rows, so a sliver along a column (Sponza's are vertical) is covered in steps of 1 / n of the
+      // pixel, not 1 / sqrt(n).
+      const uint32_t n = uint32_t(fine * fine);
+      for (uint32_t j = 0; j < n; ++j) {
+        primary.emplace_back();
+        make_ray(float(x) + (float(j) + 0.5f) / float(n), float(y) + radical_inverse2(j) + 0.5f / float(n), primary.back());
+        footprint.push_back(float(ss) / float(fine));
+      }
+    }
+    pixel_begin.push_back(uint32_t(primary.size()));
+    std::vector<Hit> hit(primary.size());
+    rays_.intersect(primary, hit, /*coherent=*/true);
+    const std::vector<glm::vec3> color = shade(primary, hit, pixel_begin, footprint, /*shared_shadow=*/false);
+    for (size_t q = r.begin(); q != r.end(); ++q) {
+      glm::vec3 sum(0.0f);
+      for (uint32_t k = pixel_begin[q - r.begin()]; k < pixel_begin[q - r.begin() + 1]; ++k) sum += color[k];
+      const glm::vec3 mean = sum / float(fine * fine);
+      for (int ch = 0; ch < 3; ++ch) image[size_t(refine[q]) * 3 + ch] = mean[ch];
+    }
+  });
+  return image;
+}
+
+std::vector<glm::vec3> bake_corners(const Scene& scene, const Receivers& receivers, std::span<const glm::vec3> receiver_light,
+                                    const RayScene& rays, std::span<const Light> lights) {
+  std::vector<glm::vec3> corners(scene.triangle_count() * 3, glm::vec3(0.0f));
+  const float eps = rays.epsilon();
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, uint32_t(scene.triangle_count()), 256), [&](const tbb::blocked_range<uint32_t>& r) {
+    std::vector<Ray> shadow;
+    std::vector<glm::vec3> value;
+    std::vector<uint32_t> corner;
+    std::vector<uint8_t> visible;
+    std::vector<glm::vec3> e(3 * r.size());
+    for (uint32_t t = r.begin(); t != r.end(); ++t) {
+      const glm::vec3 ng = glm::normalize(scene.cross(t));
+      const glm::vec3 centroid = (scene.vertex(t, 0) + scene.vertex(t, 1) + scene.vertex(t, 2)) / 3.0f;
+      for (int k = 0; k < 3; ++k) {
+        const glm::vec3 p = scene.vertex(t, k) + 1e-6f * (centroid - scene.vertex(t, k));
+        const uint32_t at = 3 * (t - r.begin()) + uint32_t(k);
+        e[at] = glm::vec3(0.0f);
+        if (!receivers.center.empty()) {
+          const Transfer w = transfer_at(receivers, t, p, ng);
+          for (uint32_t q = 0; q < w.count; ++q) e[at] += w.weight[q] * receiver_light[w.receiver[q]];
+        }
+        for (const Light& l : lights) {
+          Ray ray;
+          const glm::vec3 irr = light_irradiance(l, p, scene.corner_normal(t, k), eps, &ray);
+          if (irr == glm::vec3(0.0f) || glm::dot(ng, ray.dir) <= 0.0f) continue;
+          shadow.push_back(ray), value.push_back(irr), corner.push_back(at);
+        }
+      }
+    }
+    visible.resize(shadow.size());
+    rays.occluded(shadow, visible);
+    for (size_t q = 0; q < shadow.size(); ++q)
+      if (visible[q]) e[corner[q]] += value[q];
+    for (uint32_t t = r.begin(); t != r.end(); ++t) {
+      const Material& m = scene.materials[scene.triangle_material[t]];
+      for (int k = 0; k < 3; ++k) corners[3 * t + k] = m.emission + m.albedo * float(M_1_PI) * e[3 * (t - r.begin()) + k];
+    }
+  });
+  return corners;
+}
+
+}  // namespace radiosity

@@ -1,0 +1,61 @@
+// final_image.hpp - the final image on the CPU (stages/final_image.cpp): what the GL pass draws, from
+// Embree primary rays; and the lit scene per triangle corner for the baked glTF.
+#pragma once
+
+#include <glm/glm.hpp>
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "radiosity.hpp"
+#include "formats/scene.hpp"
+
+namespace radiosity {
+
+struct ImageOptions {
+  int supersample = 2;    // samples per pixel along each axis, at the centres of a regular grid
+  glm::vec3 sky{0.0f};    // radiance where the camera sees no surface (--sky)
+  // One sample (the pixel's centre) for a pixel whose neighbours lie on its own surface; false:
+  // every pixel its whole grid, the GL pass's samples exactly.
+  bool adaptive = true;
+};
+
+// The image gl::Runtime::render draws, from Embree primary rays on all cores: per sample, the first
+// hit's emission + albedo / pi x (the lights' direct light with shadow rays, its cosine at the
+// shading normal and nothing from behind the geometric surface, + the receivers' light through
+// transfer_at); the albedo texture sampled trilinearly at the level of the sample's footprint; a
+// back face black; `sky` where no surface is hit. The box filter over ss x ss samples per pixel
+// where a pixel's four neighbours' centres lie on another surface (an edge: another plane or
+// material, a silhouette, the sky), its centre alone elsewhere (options.adaptive; the texture level
+// of the whole pixel); per pixel and triangle, one transfer lookup and one shadow ray per light at
+// the mean of its samples there (each sample keeps its own cosine). Then (options.adaptive) a pixel
+// whose samples or whose neighbours differ by more than twice the image's RMS luminance is shaded
+// again from (ss + 1)^2 Hammersley points with a shadow ray each: a sub-pixel sliver of sunlight or
+// a shadow edge inside a pixel gets its share of the pixel, not 0, 1/2 or 1 of it.
+// Holds the scene's textures as mip pyramids, so a frame loop builds it once. Linear RGB, rows top
+// to bottom. `receivers` may be null (no transfer term).
+class FinalImage {
+ public:
+  FinalImage(const Scene& scene, const RayScene& rays);
+  std::vector<float> render(const Receivers* receivers, std::span<const glm::vec3> receiver_light, std::span<const Light> lights,
+                            const Camera& camera, int width, int height, const ImageOptions& options) const;
+
+ private:
+  const Scene& scene_;
+  const RayScene& rays_;
+  std::vector<MipTexture> textures_;  // by Scene::textures index
+  std::vector<float> density_;        // per triangle: its albedo texture's texels per unit length (0: none)
+  std::vector<glm::vec3> normal_, corner_normal_;  // per triangle: unit geometric normal; 3 shading normals
+  std::vector<uint8_t> flat_;                      // per triangle: its shading normals are its face normal
+};
+
+// The lit scene per triangle corner, for write_baked_glb: emission + albedo / pi x (the lights'
+// direct irradiance at the corner, cosine at its shading normal, with a shadow ray + the receivers'
+// light through transfer_at), the material's mean albedo (a vertex colour cannot hold a texture).
+// Each corner is taken a millionth of the way towards the triangle's centroid, inside its triangle.
+std::vector<glm::vec3> bake_corners(const Scene& scene, const Receivers& receivers, std::span<const glm::vec3> receiver_light,
+                                    const RayScene& rays, std::span<const Light> lights);
+
+}  // namespace radiosity

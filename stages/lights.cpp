@@ -1,0 +1,176 @@
+// lights.cpp - the direct light on the patches (the incident1 of paper 3.2 steps 1-2, by ray casting on
+// the CPU): the emitters' first flight through F, and the punctual lights with shadow rays.
+#include "radiosity.hpp"
+
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+#include <sys/resource.h>
+#include <tbb/parallel_sort.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cassert>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <numeric>
+#include <tuple>
+
+#include "gl/shading.hpp"
+#include "stages/linalg.hpp"
+#include "stages/progress.hpp"
+#include "stages/sampling.hpp"
+#include "stages/visibility.hpp"
+#include "stages/lights.hpp"
+
+namespace radiosity {
+
+// =============================================================================================
+// Direct light on patches (CPU reference)
+// =============================================================================================
+
+std::vector<glm::vec3> direct_from_emitters(const FormFactors& f, const Patches& patches) {
+  const uint32_t n = f.n;
+  std::vector<glm::vec3> h(n, glm::vec3(0.0f));
+  std::vector<uint32_t> emitters;
+  for (uint32_t j = 0; j < n; ++j)
+    if (glm::any(glm::greaterThan(patches.emission[j], glm::vec3(0.0f)))) emitters.push_back(j);
+  tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
+    glm::dvec3 sum(0.0);
+    for (uint32_t j : emitters) sum += double(f(i, j)) * glm::dvec3(patches.emission[j]);
+    h[i] = glm::vec3(sum * M_PI);
+  });
+  return h;
+}
+
+std::vector<glm::vec3> fixed_irradiance(const Precomputed& d, glm::vec3 sky) {
+  assert(d.sky_visibility.size() == d.emitter_irradiance.size());
+  std::vector<glm::vec3> h = d.emitter_irradiance;
+  for (size_t i = 0; i < h.size(); ++i) h[i] += float(M_PI) * d.sky_visibility[i] * sky;
+  return h;
+}
+
+int light_type_code(Light::Type type) {
+  switch (type) {
+    case Light::Type::kSpot: return 1;
+    case Light::Type::kDirectional: return 2;
+    case Light::Type::kCosine: return 3;
+    case Light::Type::kPoint: break;
+  }
+  return 0;
+}
+
+PreparedLight prepare_light(const Light& l) {
+  PreparedLight p;
+  p.type = light_type_code(l.type);
+  p.position = l.position;
+  p.direction = glm::length(l.direction) > 0.0f ? glm::normalize(l.direction) : glm::vec3(0.0f, 0.0f, -1.0f);
+  p.range = l.range;
+  p.cos_outer = std::cos(l.outer_cone);
+  p.cos_inner = std::cos(l.inner_cone);
+  p.intensity = l.intensity;
+  return p;
+}
+
+glm::vec3 light_irradiance(const PreparedLight& l, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow) {
+  // The formula is gl/shading.glsl's light_unshadowed, which the GL passes run too.
+  static const shading::Shading formulas;
+  const glm::vec4 e = const_cast<shading::Shading&>(formulas).light_unshadowed(l.type, l.position, l.direction, l.range, l.intensity,
+                                                                               l.cos_outer, l.cos_inner, p, n);
+  const glm::vec3 irradiance(e);
+  if (irradiance == glm::vec3(0.0f)) return irradiance;
+  if (l.type == 2) *shadow = Ray{p, -l.direction, eps, 1e30f};
+  else *shadow = Ray{p, l.position - p, eps, 1.0f - 1e-4f};  // t in units of |to|: stop short of the light
+  return irradiance;
+}
+
+glm::vec3 light_irradiance(const Light& l, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow) {
+  return light_irradiance(prepare_light(l), p, n, eps, shadow);
+}
+
+std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t seed) {
+  std::vector<uint32_t> tri;
+  std::vector<double> cdf;
+  double total = 0.0;
+  for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
+    const glm::vec3 le = scene.materials[scene.triangle_material[t]].emission;
+    const double w = double(scene.area(t)) * std::max({le.r, le.g, le.b});
+    if (!(w > 0.0)) continue;
+    tri.push_back(t);
+    total += w;
+    cdf.push_back(total);
+  }
+  std::vector<Light> lights;
+  if (tri.empty() || count == 0) return lights;
+  const float eps = 1e-4f * scene.bounds.diagonal();
+  Rng rng(seed, 0x656d6974);  // one Cranley-Patterson rotation of the whole point set
+  const float shift_u = rng.uniform(), shift_v = rng.uniform();
+  for (uint32_t k = 0; k < count; ++k) {
+    // Stratified in the power CDF (first dimension), radical inverse in the second (Hammersley).
+    double u = (double(k) + shift_u) / double(count);
+    float v = radical_inverse2(k) + shift_v;
+    v -= std::floor(v);
+    const size_t e = std::min(size_t(std::upper_bound(cdf.begin(), cdf.end(), u * total) - cdf.begin()), tri.size() - 1);
+    const double lo = e == 0 ? 0.0 : cdf[e - 1];
+    const float ut = float(std::clamp((u * total - lo) / (cdf[e] - lo), 0.0, 1.0 - 1e-7));  // reused inside the triangle
+    const uint32_t t = tri[e];
+    const float r1 = std::sqrt(ut);
+    const glm::vec3 q = (1.0f - r1) * scene.vertex(t, 0) + r1 * (1.0f - v) * scene.vertex(t, 1) + r1 * v * scene.vertex(t, 2);
+    const Material& m = scene.materials[scene.triangle_material[t]];
+    const glm::vec3 n = glm::normalize(scene.cross(t));
+    // p(x) = (w_t / total) / A_t, so I = L / (count p) = L A_t total / (count w_t).
+    const double w_t = cdf[e] - lo;
+    const glm::vec3 intensity = m.emission * float(double(scene.area(t)) * total / (double(count) * w_t));
+    // One-sided: a double-sided emitter's other side is its twin triangle, sampled in its own right.
+    Light l;
+    l.type = Light::Type::kCosine;
+    l.name = "emitter sample";
+    l.direction = n;
+    l.position = q + eps * l.direction;
+    l.intensity = intensity;
+    lights.push_back(l);
+  }
+  return lights;
+}
+
+std::vector<glm::vec3> direct_at_samples(std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t m,
+                                         const RayScene& rays, std::span<const Light> light_list) {
+  assert(m > 0 && points.size() % m == 0 && normals.size() == points.size());
+  std::vector<PreparedLight> lights;
+  for (const Light& l : light_list) lights.push_back(prepare_light(l));
+  const uint32_t n = uint32_t(points.size() / m);
+  std::vector<glm::vec3> h(n, glm::vec3(0.0f));
+  const float eps = rays.epsilon();
+  // The shadow rays of a range of elements in one query: an element's m rays alone would fill
+  // Embree's 16-wide packets by halves (m = 8), and a frame casts them for every receiver.
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
+    std::vector<Ray> shadow;
+    std::vector<glm::vec3> value;
+    std::vector<uint32_t> element;
+    std::vector<uint8_t> visible;
+    for (uint32_t i = r.begin(); i != r.end(); ++i)
+      for (size_t q = size_t(i) * m; q < size_t(i + 1) * m; ++q)
+        for (const PreparedLight& l : lights) {
+          Ray ray;
+          const glm::vec3 e_irr = light_irradiance(l, points[q], normals[q], eps, &ray);
+          if (e_irr == glm::vec3(0.0f)) continue;
+          shadow.push_back(ray);
+          value.push_back(e_irr);
+          element.push_back(i);
+        }
+    visible.resize(shadow.size());
+    rays.occluded(shadow, visible, /*coherent=*/true);  // neighbouring elements' rays towards the same lights
+    for (size_t k = 0; k < shadow.size(); ++k)
+      if (visible[k]) h[element[k]] += value[k];
+    for (uint32_t i = r.begin(); i != r.end(); ++i) h[i] /= float(m);
+  });
+  return h;
+}
+
+std::vector<glm::vec3> direct_from_lights(const Patches& patches, const RayScene& rays, std::span<const Light> lights) {
+  // Every patch has the same number of sample points (simplify, read_radz).
+  const uint32_t m = patches.size() ? patches.sample_begin[1] : 1;
+  return direct_at_samples(patches.sample_point, patches.sample_normal, m, rays, lights);
+}
+
+}  // namespace radiosity

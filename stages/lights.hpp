@@ -1,0 +1,56 @@
+// lights.hpp - direct light by ray casting on the CPU (stages/lights.cpp): the emitters through F, the
+// punctual lights with shadow rays, and the emitters as cosine lights for the per-frame methods.
+#pragma once
+
+#include <glm/glm.hpp>
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "radiosity.hpp"
+
+namespace radiosity {
+
+struct Ray;
+
+// Irradiance at each patch from the emitters' first flight: H1_i = sum_j F_ij pi L_j (a Lambertian
+// emitter of radiance L has radiosity pi L; reciprocity form of the gathering sum).
+std::vector<glm::vec3> direct_from_emitters(const FormFactors& f, const Patches& patches);
+
+// The unshadowed irradiance from one punctual light at point p with normal n (the formulas above,
+// and I max(0, d . -w) cos(theta) / d^2 for a cosine light; 0 when p faces away or lies outside the
+// cone, range or hemisphere), and the shadow ray that decides visibility.
+glm::vec3 light_irradiance(const Light& light, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow);
+// The same with what it derives from a light (the cones' cosines, the unit direction) computed once:
+// for the loops that evaluate one light at many points.
+struct PreparedLight {
+  int type = 0;  // light_type_code
+  glm::vec3 position{0.0f}, direction{0.0f, 0.0f, -1.0f};  // direction unit length
+  float range = 0.0f, cos_outer = 0.0f, cos_inner = 1.0f;
+  glm::vec3 intensity{0.0f};
+};
+PreparedLight prepare_light(const Light& light);
+glm::vec3 light_irradiance(const PreparedLight& light, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow);
+// The light type as gl/shading.glsl numbers it: 0 point, 1 spot, 2 directional, 3 cosine.
+int light_type_code(Light::Type type);
+
+// The emitters as `count` cosine lights for the per-frame methods (LPV, VPL), which have no form
+// factors: points stratified over the emissive triangles in proportion to their power (area x
+// brightest channel of L), each standing for an equal share. A point on triangle t chosen with
+// probability density p(x) (per area) carries intensity L_t / (count p(x)) along the normal, so the
+// lights' total flux sum(pi I) is the emitters' flux sum(pi L A) exactly. Points sit eps above the
+// surface; a double-sided emitter gives two lights per point, one per face. Deterministic per seed.
+std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t seed);
+
+// The lights' direct irradiance at points, the mean over each element's `m` consecutive sample
+// points (direct_from_lights's formula and shadow rays).
+std::vector<glm::vec3> direct_at_samples(std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t m,
+                                         const RayScene& rays, std::span<const Light> lights);
+
+// The direct irradiance on each patch from what does not move: the emitters (emitter_irradiance)
+// and a uniform sky of radiance `sky`, pi sky times the patch's sky visibility.
+std::vector<glm::vec3> fixed_irradiance(const Precomputed& d, glm::vec3 sky);
+
+}  // namespace radiosity

@@ -1,0 +1,414 @@
+// receivers.cpp - the transfer of patch light to the full-resolution scene (paper 3.2 step 4): the
+// receivers (the patches themselves, or the finer receivers of a final gather with their own rows of
+// form factors), which receivers of a surface see each other past its walls, the per-frame light of
+// each receiver, and the lookup at a point (the formulas themselves are in gl/shading.glsl).
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cassert>
+#include <cmath>
+#include <numeric>
+
+#include "gl/shading.hpp"
+#include "stages/progress.hpp"
+#include "radiosity.hpp"
+#include "stages/sampling.hpp"
+#include "stages/visibility.hpp"
+#include "stages/simplify.hpp"
+#include "stages/form_factors.hpp"
+#include "stages/receivers.hpp"
+
+namespace radiosity {
+
+const char* transfer_kind_name(TransferKind k) { return k == TransferKind::kGather ? "gather" : "patches"; }
+
+size_t Receivers::bytes() const {
+  const PieceTable& t = pieces;
+  return center.size() * (12 + 12 + 4 + 12 + 4 + 12 + 4) + neighbour_begin.size() * 4 + neighbour.size() * 4 + row_begin.size() * 4 +
+         row_receiver.size() * (center.size() <= 65536 ? 2 : 4) + row_count.size() * 2 + t.begin.size() * 4 + t.entries() * 12 + t.cut_first.size() * 12 +
+         t.cut_plane.size() * 16 + (kind == TransferKind::kGather ? sample_point.size() * 24 : 0);
+}
+
+namespace {
+
+// Which elements of a simplification see each other past the scene's surfaces (Receivers'
+// neighbours). For each pair (i, j) in neighbouring voxels that face the same way within the angle
+// and lie within a cell of each other's plane, three segments must hit nothing: from a point of i
+// (its sample point nearest its centre) up along i's normal by h, across to the point of j lifted
+// the same way, and down to that point. h = d / 4 + a thousandth of a cell for points d apart: on a
+// convex surface bent by up to the orientation limit (60 degrees) the chord between two points
+// lifted by more than 0.155 d stays outside it, so a column's receivers still join; a wall standing
+// between them blocks every such path however thin it is. Pairs are tested once (i < j) and
+// mirrored, so the relation is symmetric.
+void connect(const Patches& e, const RayScene& rays, float cos_max, std::vector<uint32_t>& begin, std::vector<uint32_t>& list,
+             bool progress_bar) {
+  const uint32_t n = uint32_t(e.size());
+  const VoxelGrid& g = e.grid;
+  const float eps = rays.epsilon();
+  std::vector<glm::vec3> rep(n);
+  for (uint32_t i = 0; i < n; ++i) {
+    float best = INFINITY;
+    for (uint32_t q = e.sample_begin[i]; q < e.sample_begin[i + 1]; ++q) {
+      const float d = glm::length(e.sample_point[q] - e.center[i]);
+      if (d < best) best = d, rep[i] = e.sample_point[q];
+    }
+  }
+  std::vector<std::vector<uint32_t>> upper(n);  // j > i connected to i
+  Progress progress("neighbours", n, progress_bar);
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 64), [&](const tbb::blocked_range<uint32_t>& r) {
+    std::vector<Ray> segments;
+    std::vector<uint8_t> visible;
+    std::vector<uint32_t> candidate;
+    for (uint32_t i = r.begin(); i != r.end(); ++i) {
+      segments.clear();
+      candidate.clear();
+      const glm::ivec3 ci = g.coords(e.voxel[i]);
+      for (int dz = -1; dz <= 1; ++dz)
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx) {
+            const glm::ivec3 c = ci + glm::ivec3(dx, dy, dz);
+            if ((dx == 0 && dy == 0 && dz == 0) || glm::any(glm::lessThan(c, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(c, g.dims)))
+              continue;
+            const auto [first, last] = e.voxel_patches(g.linear(c));
+            for (uint32_t j = std::max(first, i + 1); j < last; ++j) {
+              if (glm::dot(e.normal[i], e.normal[j]) < cos_max) continue;
+              if (std::abs(glm::dot(e.center[j] - e.center[i], e.normal[i])) > g.cell ||
+                  std::abs(glm::dot(e.center[i] - e.center[j], e.normal[j])) > g.cell)
+                continue;
+              const float h = 0.25f * glm::length(rep[j] - rep[i]) + 1e-3f * g.cell;
+              const glm::vec3 a = rep[i] + h * e.normal[i], b = rep[j] + h * e.normal[j];
+              auto segment = [&](glm::vec3 from, glm::vec3 to) {
+                const float len = glm::length(to - from);
+                segments.push_back(Ray{from, (to - from) / std::max(len, 1e-30f), eps, std::max(len - eps, 0.0f)});
+              };
+              segment(rep[i], a);
+              segment(a, b);
+              segment(b, rep[j]);
+              candidate.push_back(j);
+            }
+          }
+      visible.resize(segments.size());
+      rays.occluded(segments, visible);
+      for (size_t k = 0; k < candidate.size(); ++k)
+        if (visible[3 * k] && visible[3 * k + 1] && visible[3 * k + 2]) upper[i].push_back(candidate[k]);
+      progress.advance();
+    }
+  });
+  std::vector<uint32_t> count(n, 0);
+  for (uint32_t i = 0; i < n; ++i) {
+    count[i] += uint32_t(upper[i].size());
+    for (uint32_t j : upper[i]) count[j]++;
+  }
+  begin.assign(n + 1, 0);
+  for (uint32_t i = 0; i < n; ++i) begin[i + 1] = begin[i] + count[i];
+  list.assign(begin[n], 0);
+  std::vector<uint32_t> fill(begin.begin(), begin.end() - 1);
+  for (uint32_t i = 0; i < n; ++i)
+    for (uint32_t j : upper[i]) list[fill[i]++] = j, list[fill[j]++] = i;
+  for (uint32_t i = 0; i < n; ++i) std::sort(list.begin() + begin[i], list.begin() + begin[i + 1]);
+}
+
+// Power heuristic with beta = 2 (Veach 1997, sec. 9.2) for a and b samples per receiver of densities
+// pa and pb (solid angle): the weight of the first strategy's sample.
+inline float mis_weight(float na, float pa, float nb, float pb) {
+  const float a = na * pa, b = nb * pb;
+  return a * a / std::max(a * a + b * b, 1e-30f);
+}
+
+// The final gather's rows (make_receivers, kGather): per receiver, the counts of its cosine-weighted
+// rays that reach the front of each receiver, and the share that escapes to the sky. The rays that
+// reach an emitter add its light to `emitted`, weighted against the next-event estimation of
+// emitter_direct (multiple importance sampling): near an emitter the rays find it better than
+// points sampled on it, whose 1/d^2 grows without bound.
+void gather_rows(const Scene& scene, const Emitters& emitters, const Patches& rp, const RayScene& rays, const TransferOptions& o,
+                 Receivers& out, std::vector<glm::vec3>& emitted) {
+  const uint32_t nr = uint32_t(rp.size());
+  const uint32_t s = std::max(1u, uint32_t(std::ceil(std::sqrt(double(std::max(1u, o.rays))))));
+  out.rays = s * s;
+  assert(out.rays <= 65535);  // the counts are 16-bit
+  const float eps = rays.epsilon();
+  std::vector<std::vector<std::pair<uint32_t, uint16_t>>> rows(nr);
+  out.sky.assign(nr, 0.0f);
+  emitted.assign(nr, glm::vec3(0.0f));
+  const float n_light = float(o.emitter_rays), n_bsdf = float(out.rays);
+  struct Scratch {
+    std::vector<Ray> rays;
+    std::vector<Hit> hits;
+    std::vector<uint32_t> perm, count, touched;
+    std::vector<float> cosines;
+  };
+  tbb::enumerable_thread_specific<Scratch> scratch;
+  Progress progress("final gather", nr, o.progress);
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nr, 16), [&](const tbb::blocked_range<uint32_t>& range) {
+    Scratch& sc = scratch.local();
+    sc.count.resize(nr, 0);
+    for (uint32_t r = range.begin(); r != range.end(); ++r) {
+      Rng rng(o.seed ^ 0x6761746865720000ull, r);
+      cosine_rays(rp, r, s, eps, rng, sc.perm, sc.rays, &sc.cosines);
+      sc.hits.resize(sc.rays.size());
+      rays.intersect(sc.rays, sc.hits);
+      uint32_t escaped = 0;
+      sc.touched.clear();
+      for (size_t k = 0; k < sc.rays.size(); ++k) {
+        const Hit& h = sc.hits[k];
+        if (h.triangle == UINT32_MAX) {
+          ++escaped;
+          continue;
+        }
+        if (!h.front) continue;  // the back of a surface absorbs, as in form_factors
+        if (!emitters.empty() && emitters.triangle_pdf[h.triangle] > 0.0f) {
+          // E = pi L per cosine-weighted ray; the light sampling's density of this direction is
+          // pdf_area d^2 / cos at the emitter (the ray's direction is unit length).
+          const float cos_l = std::abs(glm::dot(glm::normalize(scene.cross(h.triangle)), sc.rays[k].dir));
+          const float p_light = emitters.triangle_pdf[h.triangle] * h.t * h.t / std::max(cos_l, 1e-8f);
+          const float p_bsdf = sc.cosines[k] * float(M_1_PI);
+          emitted[r] += scene.materials[scene.triangle_material[h.triangle]].emission * (float(M_PI) / n_bsdf) *
+                        mis_weight(n_bsdf, p_bsdf, n_light, p_light);
+        }
+        const uint32_t j = rp.patch_at(h.triangle, sc.rays[k].origin + h.t * sc.rays[k].dir);
+        if (j == UINT32_MAX) continue;
+        if (sc.count[j]++ == 0) sc.touched.push_back(j);
+      }
+      std::sort(sc.touched.begin(), sc.touched.end());
+      rows[r].reserve(sc.touched.size());
+      for (uint32_t j : sc.touched) {
+        rows[r].push_back({j, uint16_t(sc.count[j])});
+        sc.count[j] = 0;
+      }
+      out.sky[r] = float(escaped) / float(out.rays);
+      progress.advance();
+    }
+  });
+  out.row_begin.assign(nr + 1, 0);
+  for (uint32_t r = 0; r < nr; ++r) out.row_begin[r + 1] = out.row_begin[r] + uint32_t(rows[r].size());
+  out.row_receiver.resize(out.row_begin[nr]);
+  out.row_count.resize(out.row_begin[nr]);
+  for (uint32_t r = 0; r < nr; ++r) {
+    for (size_t k = 0; k < rows[r].size(); ++k) {
+      out.row_receiver[out.row_begin[r] + k] = rows[r][k].first;
+      out.row_count[out.row_begin[r] + k] = rows[r][k].second;
+    }
+    rows[r] = {};
+  }
+}
+
+// The patch holding most of each receiver's area: its fan triangles' centroids looked up in the
+// patches' piece table, weighted by area.
+std::vector<uint32_t> receiver_patches(const Patches& rp, const Patches& patches) {
+  std::vector<uint32_t> out(rp.size(), 0);
+  tbb::parallel_for(uint32_t(0), uint32_t(rp.size()), [&](uint32_t r) {
+    std::vector<std::pair<uint32_t, float>> area;
+    for (uint32_t f = rp.fan_begin[r]; f < rp.fan_begin[r + 1]; ++f) {
+      const glm::vec3 c = (rp.fan_a[f] + rp.fan_b[f] + rp.fan_c[f]) / 3.0f;
+      const float a = 0.5f * glm::length(glm::cross(rp.fan_b[f] - rp.fan_a[f], rp.fan_c[f] - rp.fan_a[f]));
+      const uint32_t j = patches.patch_at(rp.fan_triangle[f], c);
+      if (j == UINT32_MAX) continue;
+      auto it = std::find_if(area.begin(), area.end(), [j](const auto& e) { return e.first == j; });
+      if (it == area.end()) area.push_back({j, a});
+      else it->second += a;
+    }
+    uint32_t best = 0;
+    float best_area = -1.0f;
+    for (const auto& [j, a] : area)
+      if (a > best_area) best_area = a, best = j;
+    out[r] = best;
+  });
+  return out;
+}
+
+// The emitters' direct irradiance at each receiver by next-event estimation: `count` shadow rays per
+// receiver, from its sample points in turn, each to a point of an emissive triangle chosen by power
+// (stratified in the power's distribution), E = mean of L cos_r cos_e / (d^2 pdf_area) over the
+// unoccluded ones (a one-sided emitter lights its front only; a double-sided one is two triangles),
+// each weighted against the `gather_rays` cosine-weighted rays that find emitters too (the power
+// heuristic; gather_rows adds their part).
+std::vector<glm::vec3> emitter_direct(const Scene& scene, const Emitters& emitters, const Patches& rp, const RayScene& rays, uint32_t count,
+                                      uint32_t gather_rays, uint64_t seed) {
+  const uint32_t nr = uint32_t(rp.size());
+  std::vector<glm::vec3> out(nr, glm::vec3(0.0f));
+  if (emitters.empty() || count == 0) return out;
+  const float eps = rays.epsilon();
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nr, 16), [&](const tbb::blocked_range<uint32_t>& range) {
+    std::vector<Ray> shadow;
+    std::vector<glm::vec3> value;
+    std::vector<uint8_t> visible;
+    for (uint32_t r = range.begin(); r != range.end(); ++r) {
+      Rng rng(seed ^ 0x6e65650000000000ull, r);
+      shadow.clear();
+      value.clear();
+      const uint32_t b = rp.sample_begin[r], m = rp.sample_begin[r + 1] - b;
+      for (uint32_t k = 0; k < count; ++k) {
+        const glm::vec3 x = rp.sample_point[b + k % m], nx = rp.sample_normal[b + k % m];
+        const size_t e = emitters.pick((double(k) + rng.uniform()) / double(count));
+        const uint32_t t = emitters.triangle[e];
+        const float r1 = std::sqrt(rng.uniform()), r2 = rng.uniform();
+        const glm::vec3 q = (1.0f - r1) * scene.vertex(t, 0) + r1 * (1.0f - r2) * scene.vertex(t, 1) + r1 * r2 * scene.vertex(t, 2);
+        const glm::vec3 to = q - x;
+        const float d2 = glm::dot(to, to);
+        if (!(d2 > 0.0f)) continue;
+        const glm::vec3 w = to / std::sqrt(d2);
+        const float cx = glm::dot(nx, w), cl = -glm::dot(glm::normalize(scene.cross(t)), w);
+        if (cx <= 0.0f || cl <= 0.0f) continue;
+        shadow.push_back(Ray{x, to, eps, 1.0f - 1e-4f});
+        // Weighted against the gather rays that could find the same point (gather_rows).
+        const float p_light = emitters.pdf[e] * d2 / cl, p_bsdf = cx * float(M_1_PI);
+        value.push_back(scene.materials[scene.triangle_material[t]].emission * (cx * cl / (d2 * emitters.pdf[e])) *
+                        mis_weight(float(count), p_light, float(gather_rays), p_bsdf));
+      }
+      visible.resize(shadow.size());
+      rays.occluded(shadow, visible);
+      glm::dvec3 sum(0.0);
+      for (size_t k = 0; k < shadow.size(); ++k)
+        if (visible[k]) sum += glm::dvec3(value[k]);
+      out[r] = glm::vec3(sum / double(count));
+    }
+  });
+  return out;
+}
+
+}  // namespace
+
+Receivers make_receivers(const Scene& scene, const Patches& patches, const RayScene& rays,
+                         std::span<const glm::vec3> patch_emitter_irradiance, std::span<const float> patch_sky,
+                         const TransferOptions& options) {
+  assert(patch_emitter_irradiance.size() == patches.size() && patch_sky.size() == patches.size());
+  Receivers out;
+  out.kind = options.kind;
+  out.cos_max = std::cos(glm::radians(options.max_normal_angle_deg));
+  // What the receivers take from the simplification they come from (the patches, or their own).
+  auto take = [&out](const Patches& p) {
+    out.grid = p.grid;
+    out.center = p.center;
+    out.normal = p.normal;
+    out.voxel = p.voxel;
+    out.albedo = p.albedo;
+    out.pieces = p.pieces;
+  };
+  if (options.kind == TransferKind::kPatches) {
+    take(patches);
+    out.patch.resize(patches.size());
+    std::iota(out.patch.begin(), out.patch.end(), 0u);
+    out.emitter_irradiance.assign(patch_emitter_irradiance.begin(), patch_emitter_irradiance.end());
+    out.sky.assign(patch_sky.begin(), patch_sky.end());
+    out.samples = patches.size() ? patches.sample_begin[1] : 0;
+    out.sample_point = patches.sample_point;
+    out.sample_normal = patches.sample_normal;
+    connect(patches, rays, out.cos_max, out.neighbour_begin, out.neighbour, options.progress);
+    return out;
+  }
+  // kGather: the same simplification at the receivers' cell (walls, thin-wall sides and all).
+  SimplifyOptions so;
+  so.cell = std::min(patches.grid.cell / float(std::clamp(options.subdivision, 1u, 8u)),
+                     scene.bounds.diagonal() / std::max(options.cells_per_diagonal, 1.0f));
+  // The receivers' grid must fit the .radz limit (RADZ.md, GRID and RECV: 2^24 voxels, what a
+  // renderer's 32-bit voxel indices and lookup tables can hold): refuse before the work, not at
+  // write_radz after it.
+  // (The cell is at least diagonal / 1000 / 8, so the dims fit an int.)
+  {
+    const glm::ivec3 d = make_grid(scene.bounds, so.cell).dims;
+    const uint64_t voxels = uint64_t(d.x) * uint64_t(d.y) * uint64_t(d.z);
+    if (voxels > kMaxGridVoxels)
+      throw Error("the receivers' grid at a cell of " + std::to_string(so.cell) + " would have " + std::to_string(voxels) +
+                  " voxels, more than the .radz limit of " + std::to_string(kMaxGridVoxels) + ": use a smaller --gather-cells or --gather-subdivision");
+  }
+  so.max_normal_angle_deg = options.max_normal_angle_deg;
+  so.samples_per_patch = std::max(1u, options.samples);
+  so.seed = options.seed;
+  Patches rp = simplify(scene, so);
+  // The receivers' light is the mean over their sampling (the gather rays' origins, the sample
+  // points of their direct light): leave out what is buried inside other geometry, which no pixel shows.
+  out.buried = sample_unburied(rp, rays, so.seed);
+  take(rp);
+  out.patch = receiver_patches(rp, patches);
+  out.bounces = std::max(1u, options.bounces);
+  const Emitters emitters = find_emitters(scene);
+  std::vector<glm::vec3> emitted;
+  gather_rows(scene, emitters, rp, rays, options, out, emitted);
+  out.emitter_irradiance = emitter_direct(scene, emitters, rp, rays, options.emitter_rays, out.rays, options.seed);
+  for (size_t r = 0; r < rp.size(); ++r) out.emitter_irradiance[r] += emitted[r];
+  connect(rp, rays, out.cos_max, out.neighbour_begin, out.neighbour, options.progress);
+  out.samples = so.samples_per_patch;
+  out.sample_point = rp.sample_point;
+  out.sample_normal = rp.sample_normal;
+  return out;
+}
+
+std::vector<glm::vec3> receiver_light(const Receivers& r, std::span<const glm::vec3> direct, std::span<const glm::vec3> indirect,
+                                      glm::vec3 sky) {
+  const uint32_t nr = uint32_t(r.size());
+  std::vector<glm::vec3> out(nr);
+  const glm::vec3 sky_irradiance = float(M_PI) * sky;
+  if (r.kind == TransferKind::kPatches) {
+    assert(indirect.size() == nr);
+    for (uint32_t i = 0; i < nr; ++i) out[i] = r.emitter_irradiance[i] + r.sky[i] * sky_irradiance + indirect[i];
+    return out;
+  }
+  assert(direct.size() == nr);
+  // H_s starts as the receiver's direct irradiance plus its patch's indirect (S x); each gather
+  // bounce replaces the indirect part by what the receivers reflect, B_s = albedo_s H_s, through
+  // the rows: H <- x + G B (Jacobi). After K of them the first K bounces come from the receivers
+  // and the rest from S. (The receivers' emission reaches them by next-event estimation, in
+  // emitter_irradiance, never through G.)
+  std::vector<glm::vec3> x(nr), h(nr), next(nr);
+  for (uint32_t s = 0; s < nr; ++s) {
+    x[s] = direct[s] + r.emitter_irradiance[s] + r.sky[s] * sky_irradiance;
+    h[s] = x[s] + indirect[r.patch[s]];
+  }
+  const float inv = 1.0f / float(std::max(1u, r.rays));
+  for (uint32_t bounce = 0; bounce < std::max(1u, r.bounces); ++bounce) {
+    for (uint32_t s = 0; s < nr; ++s) h[s] *= r.albedo[s];  // now B
+    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nr, 256), [&](const tbb::blocked_range<uint32_t>& range) {
+      for (uint32_t i = range.begin(); i != range.end(); ++i) {
+        glm::vec3 sum(0.0f);
+        for (uint32_t k = r.row_begin[i]; k < r.row_begin[i + 1]; ++k) sum += float(r.row_count[k]) * h[r.row_receiver[k]];
+        next[i] = x[i] + inv * sum;
+      }
+    });
+    std::swap(h, next);
+  }
+  // What the pixels take from the receivers: all but the lights' direct light (per pixel).
+  for (uint32_t i = 0; i < nr; ++i) out[i] = h[i] - direct[i];
+  return out;
+}
+
+Transfer transfer_at(const Receivers& receivers, uint32_t triangle, glm::vec3 p, glm::vec3 n) {
+  shading::Shading s = shading::over(receivers);
+  const shading::Shading::TransferWeights w = s.transfer_weights_at(triangle, p, glm::normalize(n));
+  Transfer out;
+  out.count = w.count;
+  for (uint32_t k = 0; k < 8; ++k) out.receiver[k] = w.receiver[k], out.weight[k] = w.weight[k];
+  return out;
+}
+
+TransferTable transfer_table(const Receivers& r) {
+  TransferTable t;
+  const PieceTable& p = r.pieces;
+  t.grid = r.grid;
+  t.cos_max = r.cos_max;
+  t.triangles = uint32_t(p.begin.size() - 1);
+  t.receivers = uint32_t(r.size());
+  std::vector<uint32_t>& u = t.u;
+  u.insert(u.end(), p.begin.begin(), p.begin.end());
+  t.off_entry = uint32_t(u.size());
+  for (size_t e = 0; e < p.entries(); ++e) u.insert(u.end(), {p.voxel[e], p.element[e], p.cut[e]});
+  t.off_cut = uint32_t(u.size());
+  for (size_t c = 0; c < p.cut_first.size(); ++c) u.insert(u.end(), {p.cut_first[c], p.cut_count[c], p.cut_sides[c]});
+  t.off_voxel = uint32_t(u.size());
+  u.insert(u.end(), r.voxel.begin(), r.voxel.end());
+  t.off_nb_begin = uint32_t(u.size());
+  u.insert(u.end(), r.neighbour_begin.begin(), r.neighbour_begin.end());
+  t.off_nb = uint32_t(u.size());
+  u.insert(u.end(), r.neighbour.begin(), r.neighbour.end());
+  t.off_plane = 0;
+  t.f.assign(p.cut_plane.begin(), p.cut_plane.end());
+  t.off_element = uint32_t(t.f.size());
+  for (size_t i = 0; i < r.size(); ++i) {
+    t.f.push_back(glm::vec4(r.center[i], 0.0f));
+    t.f.push_back(glm::vec4(r.normal[i], 0.0f));
+  }
+  return t;
+}
+
+}  // namespace radiosity

@@ -1,0 +1,63 @@
+// receivers.hpp - the transfer from patches to the full-resolution scene (paper 3.2 step 4;
+// stages/receivers.cpp): the lookup a point takes its light through, packed for the GL pass.
+#pragma once
+
+#include <glm/glm.hpp>
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "radiosity.hpp"
+
+namespace radiosity {
+
+// ---------------------------------------------------------------------------------------------
+//
+// The pixels take their light (all of it but the punctual lights' direct light, which the final
+// image computes per pixel) from receivers: elements of the scene's surfaces, each carrying the
+// irradiance it receives. Two kinds:
+//  - kPatches, the paper's transfer: the receivers are the patches themselves, each carrying the
+//    emitters' and the sky's direct light and its indirect light S x.
+//  - kGather, a final gather (beyond the paper, as production systems decouple the resolution of
+//    indirect light from their input clusters): receivers from a finer simplification of the scene
+//    (the patch cell split `subdivision` times along each axis), each with its own visibility: a
+//    sparse row of form factors to the patches from cosine-weighted rays cast at precompute time.
+//    A receiver's light is the patches' reflected radiosity through that row (sum_j G_rj rho_j H_j,
+//    H the patches' total irradiance), the sky through the same rays' escapes, and the emitters'
+//    direct light by next-event estimation at the receiver itself.
+// Either way a point takes its light from its own receiver (PieceTable: the one its triangle's piece
+// went to) and from the receivers around it that belong to the same surface with no wall between
+// (the neighbours below), trilinear over the voxels: light never crosses a wall, however thin, yet
+// blends across receiver borders, whatever the tessellation (gl/shading.glsl, transfer_weights_at).
+
+const char* transfer_kind_name(TransferKind k);
+
+// The receivers' lookup packed into two arrays, as the GL final pass uploads them (storage buffers
+// that gl/shading.glsl's accessors read in gl/passes.cpp): u holds, from the given offsets, the
+// triangles' entry ranges (at 0, triangle count + 1), the entries (voxel, receiver, cut: 3 each),
+// the cut records (first, count, sides: 3 each), each receiver's voxel, the neighbour ranges
+// (receivers + 1) and the neighbours; f the cut planes and per receiver (centre, 0), (normal, 0).
+struct TransferTable {
+  std::vector<uint32_t> u;
+  std::vector<glm::vec4> f;
+  uint32_t off_entry = 0, off_cut = 0, off_voxel = 0, off_nb_begin = 0, off_nb = 0, off_plane = 0, off_element = 0;
+  VoxelGrid grid;
+  float cos_max = 0.5f;
+  uint32_t triangles = 0, receivers = 0;
+};
+TransferTable transfer_table(const Receivers& receivers);
+
+// Up to 8 receivers with weights summing to 1 (count 0: the triangle has no receiver).
+struct Transfer {
+  uint32_t count = 0;
+  uint32_t receiver[8] = {};
+  float weight[8] = {};
+};
+// The transfer at point p of scene triangle t with geometric normal n (gl/shading.glsl,
+// transfer_weights_at; the GL final pass runs the same text). Pre: triangle < the scene's
+// triangle count the receivers were made for.
+Transfer transfer_at(const Receivers& receivers, uint32_t triangle, glm::vec3 p, glm::vec3 n);
+
+}  // namespace radiosity

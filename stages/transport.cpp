@@ -1,0 +1,397 @@
+// transport.cpp - paper 3.1 step 3 (and 2.1): the multi-bounce matrix S per colour channel, a
+// geometric series of A = F diag(rho) for k bounces or the exact (I - A)^-1, and classical radiosity.
+#include "radiosity.hpp"
+
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+#include <sys/resource.h>
+#include <tbb/parallel_sort.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cassert>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <numeric>
+#include <tuple>
+
+#include "gl/shading.hpp"
+#include "stages/linalg.hpp"
+#include "stages/progress.hpp"
+#include "stages/sampling.hpp"
+#include "stages/visibility.hpp"
+#include "stages/form_factors.hpp"
+#include "stages/transport.hpp"
+
+namespace radiosity {
+
+// =============================================================================================
+// Stage 3: multi-bounce transport (paper 2.1, 3.1 step 3)
+// =============================================================================================
+
+namespace {
+
+// y = M x for a dense row-major n x n matrix, rows in parallel.
+void matvec(uint32_t n, const float* m, const double* x, double* y) {
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
+    for (uint32_t i = r.begin(); i != r.end(); ++i) {
+      const float* row = m + size_t(i) * n;
+      double sum = 0.0;
+      for (uint32_t j = 0; j < n; ++j) sum += double(row[j]) * x[j];
+      y[i] = sum;
+    }
+  });
+}
+
+// Perron root of a non-negative matrix by power iteration from the all-ones vector; the estimate
+// |A x| / |x| approaches it from below for non-negative A.
+double spectral_radius(uint32_t n, const float* a, int iterations) {
+  std::vector<double> x(n, 1.0), y(n);
+  double rho = 0.0;
+  for (int it = 0; it < iterations; ++it) {
+    matvec(n, a, x.data(), y.data());
+    rho = power_step(x, y);
+    if (rho == 0.0) break;
+  }
+  return rho;
+}
+
+}  // namespace
+
+namespace {
+
+// The symmetric form's index sets for channel c (TransportSolver in radiosity.hpp).
+struct SymmetricForm {
+  std::vector<uint32_t> lit, dark;  // P (albedo > 0) and Z, ascending
+  std::vector<double> t;            // t_k = sqrt(a_k rho_k) over P
+  std::vector<double> w;            // w_k = sqrt(rho_k / a_k) over P: B_kl = w_k w_l g_kl
+};
+
+SymmetricForm symmetric_form(const Patches& patches, int c) {
+  SymmetricForm p;
+  for (uint32_t i = 0; i < patches.size(); ++i) (patches.albedo[i][c] > 0.0f ? p.lit : p.dark).push_back(i);
+  for (uint32_t i : p.lit) {
+    p.t.push_back(std::sqrt(double(patches.area[i]) * patches.albedo[i][c]));
+    p.w.push_back(std::sqrt(double(patches.albedo[i][c]) / patches.area[i]));
+  }
+  return p;
+}
+
+// M = I - B over P (m x m, row-major, into out), B_kl = w_k w_l (a_i F_ij + a_j F_ji) / 2 for i = P_k,
+// j = P_l: the mean of the two triangles, equal to float rounding, so M is exactly symmetric. In
+// 64 x 64 tiles, so that the transposed read F_ji stays in cache. T: float for the sweep, double for
+// the Cholesky reference.
+template <class T>
+void symmetric_matrix(const FormFactors& f, const Patches& patches, const SymmetricForm& p, T* out) {
+  const uint32_t n = f.n, m = uint32_t(p.lit.size());
+  constexpr uint32_t kTile = 64;
+  const uint32_t tiles = (m + kTile - 1) / kTile;
+  tbb::parallel_for(uint32_t(0), tiles * tiles, [&](uint32_t tile) {
+    const uint32_t bk = tile / tiles * kTile, bl = tile % tiles * kTile;
+    for (uint32_t k = bk; k < std::min(m, bk + kTile); ++k) {
+      const uint32_t i = p.lit[k];
+      const double a_i = patches.area[i];
+      for (uint32_t l = bl; l < std::min(m, bl + kTile); ++l) {
+        const uint32_t j = p.lit[l];
+        const double g = 0.5 * (a_i * f.f[size_t(i) * n + j] + double(patches.area[j]) * f.f[size_t(j) * n + i]);
+        out[size_t(k) * m + l] = T((k == l ? 1.0 : 0.0) - p.w[k] * p.w[l] * g);
+      }
+    }
+  });
+}
+
+// The exact S of channel c on the symmetric form (TransportSolver in radiosity.hpp), from F and the
+// caller's A = F diag(rho_c) in `a`; S goes to `s` (n x n). Peak: m^2 doubles for the factorisation.
+// *lit: the patches of non-zero albedo (the order of the factorisation).
+bool exact_symmetric(const FormFactors& f, const Patches& patches, int c, const std::vector<float>& a, std::vector<float>& s,
+                     uint32_t* lit_count) {
+  const uint32_t n = f.n;
+  const SymmetricForm p = symmetric_form(patches, c);
+  const std::vector<uint32_t>& lit = p.lit;
+  const std::vector<uint32_t>& dark = p.dark;
+  const std::vector<double>& t = p.t;
+  const uint32_t m = uint32_t(lit.size());
+  *lit_count = m;
+  std::vector<double> mm(size_t(m) * m);
+  symmetric_matrix(f, patches, p, mm.data());
+  if (!linalg::invert_spd(m, mm.data())) return false;
+  s.assign(size_t(n) * n, 0.0f);
+  // S_ij = Minv_kl t_l / t_k - delta_ij on P x P.
+  tbb::parallel_for(uint32_t(0), m, [&](uint32_t k) {
+    float* row = &s[size_t(lit[k]) * n];
+    const double* mk = &mm[size_t(k) * m];
+    for (uint32_t l = 0; l < m; ++l) row[lit[l]] = float((mk[l] - (k == l ? 1.0 : 0.0)) * t[l] / t[k]);
+  });
+  // Rows of Z: S_iP = A_iP (I - A_PP)^-1 = ((A_iP T^-1) Minv) T, row by row.
+  tbb::parallel_for(size_t(0), dark.size(), [&](size_t r) {
+    std::vector<double> x(m), y(m, 0.0);
+    for (uint32_t l = 0; l < m; ++l) x[l] = a[size_t(dark[r]) * n + lit[l]] / t[l];
+    for (uint32_t l = 0; l < m; ++l)
+      if (x[l] != 0.0)
+        for (uint32_t q = 0; q < m; ++q) y[q] += x[l] * mm[size_t(l) * m + q];
+    float* row = &s[size_t(dark[r]) * n];
+    for (uint32_t l = 0; l < m; ++l) row[lit[l]] = float(y[l] * t[l]);
+  });
+  return true;
+}
+
+// Perron root of B = I - M (non-negative, similar to A_PP, whose eigenvalues with 0 are A's: A's
+// columns over Z are zero) by power iteration, as spectral_radius.
+double spectral_radius_symmetric(uint32_t m, const float* mm, int iterations) {
+  std::vector<double> x(m, 1.0), y(m);
+  double rho = 0.0;
+  for (int it = 0; it < iterations && m > 0; ++it) {
+    matvec(m, mm, x.data(), y.data());
+    for (uint32_t k = 0; k < m; ++k) y[k] = x[k] - y[k];
+    rho = power_step(x, y);
+    if (rho == 0.0) break;
+  }
+  return rho;
+}
+
+// S of channel c from M^-1 (row-major m x m in the first m^2 floats of s, from invert_spd_sweep),
+// in place: S_ij = M^-1_kl t_l / t_k for i = P_k, j = P_l (k != l); the diagonal from
+// S = M^-1 B (below); rows of Z from S_iP = A_iP (I - A_PP)^-1 = ((A_iP T^-1) M^-1) T; columns of Z 0.
+void spread_inverse(const FormFactors& f, const Patches& patches, int c, const SymmetricForm& p, std::vector<float>& s) {
+  const uint32_t n = f.n, m = uint32_t(p.lit.size());
+  const float* minv = s.data();
+  // The diagonal: S_ii = (M^-1 - I)_kk cancels (M^-1_kk = 1 + S_ii rounds to 6e-8 of 1, and S_ii of a
+  // patch that sees little is 1e-4 of that or less), so it is taken from (I - B)^-1 - I = M^-1 B:
+  // S_ii = sum_l M^-1_kl B_lk, every term >= 0 (M^-1 = I + B + B^2 + ... >= 0), summed in double.
+  // B_kl = w_k w_l a_i F_ij from row i alone (reciprocity holds to float rounding).
+  std::vector<double> diagonal(m);
+  tbb::parallel_for(uint32_t(0), m, [&](uint32_t k) {
+    const uint32_t i = p.lit[k];
+    const float* fi = &f.f[size_t(i) * n];
+    const float* row = minv + size_t(k) * m;
+    double sum = 0.0;
+    for (uint32_t l = 0; l < m; ++l) sum += double(row[l]) * p.w[l] * fi[p.lit[l]];
+    diagonal[k] = sum * p.w[k] * patches.area[i];
+  });
+  // Rows of Z, (A_iP T^-1) M^-1 by sgemm, 256 rows at a time; kept apart until M^-1 is spread.
+  const uint32_t z = uint32_t(p.dark.size());
+  std::vector<float> dark_rows(size_t(z) * m);
+  constexpr uint32_t kChunk = 256;
+  std::vector<float> x(size_t(std::min(z, kChunk)) * m);
+  for (uint32_t r0 = 0; r0 < z; r0 += kChunk) {
+    const uint32_t rows = std::min(kChunk, z - r0);
+    tbb::parallel_for(uint32_t(0), rows, [&](uint32_t r) {
+      const float* fi = &f.f[size_t(p.dark[r0 + r]) * n];
+      for (uint32_t l = 0; l < m; ++l) x[size_t(r) * m + l] = float(fi[p.lit[l]] * patches.albedo[p.lit[l]][c] / p.t[l]);
+    });
+    linalg::multiply_rect(rows, m, m, x.data(), minv, dark_rows.data() + size_t(r0) * m);
+  }
+  // Spread M^-1 into S. With Z empty, row k stays where it is. Otherwise row k moves from k m to
+  // P_k n, from the last row to the first, through a copy: the rows not yet moved (0 .. k-1) end at
+  // k m <= P_k n, and the rows already moved start at P_k' n >= (k + 1) n, past row k's own source.
+  const auto spread_row = [&](uint32_t k, const float* from, float* to) {
+    const double inv_t = 1.0 / p.t[k];
+    if (z == 0) {
+      for (uint32_t l = 0; l < m; ++l) to[l] = float(from[l] * p.t[l] * inv_t);
+    } else {
+      std::fill(to, to + n, 0.0f);
+      for (uint32_t l = 0; l < m; ++l) to[p.lit[l]] = float(from[l] * p.t[l] * inv_t);
+    }
+    to[p.lit[k]] = float(diagonal[k]);
+  };
+  if (z == 0) {
+    tbb::parallel_for(uint32_t(0), m, [&](uint32_t k) { spread_row(k, &s[size_t(k) * m], &s[size_t(k) * n]); });
+  } else {
+    std::vector<float> copy(m);
+    for (uint32_t k = m; k-- > 0;) {
+      std::copy_n(&s[size_t(k) * m], m, copy.data());
+      spread_row(k, copy.data(), &s[size_t(p.lit[k]) * n]);
+    }
+  }
+  tbb::parallel_for(uint32_t(0), z, [&](uint32_t r) {
+    float* row = &s[size_t(p.dark[r]) * n];
+    std::fill(row, row + n, 0.0f);
+    for (uint32_t l = 0; l < m; ++l) row[p.lit[l]] = float(double(dark_rows[size_t(r) * m + l]) * p.t[l]);
+  });
+}
+
+}  // namespace
+
+uint64_t transport_bytes(uint32_t n, const TransportOptions& options) {
+  const bool sweep = options.bounces == 0 && options.solver == TransportSolver::kSweep;
+  return uint64_t(sweep ? 3 : 6) * n * n * sizeof(float);
+}
+
+Transport transport(const FormFactors& f, const Patches& patches, const TransportOptions& options) {
+  assert(f.n == patches.size());
+  const uint32_t n = f.n;
+  const size_t nn = size_t(n) * n;
+  Transport out;
+  out.n = n;
+  out.bounces = options.bounces;
+  const bool sweep = options.bounces == 0 && options.solver == TransportSolver::kSweep;
+  const bool symmetric = options.bounces == 0 && options.solver == TransportSolver::kCholesky;
+  if ((sweep || symmetric) && !f.reciprocal)
+    throw Error("the symmetric transport (Cholesky or sweep) needs reciprocal, symmetrised form factors");
+  // Beside the caller's F (already taken from the memory available): the sweep holds the three
+  // results (each channel's M in its own) and the rows of zero albedo, z m floats; the others
+  // three results and three work matrices (A, the work matrix, the power; the Cholesky solve's
+  // A and m^2 <= n^2 doubles are two of them).
+  uint64_t needed = transport_bytes(n, options);
+  if (sweep) {
+    uint64_t dark_rows = 0;
+    for (int c = 0; c < 3; ++c) {
+      uint64_t z = 0;
+      for (uint32_t i = 0; i < n; ++i) z += patches.albedo[i][c] > 0.0f ? 0 : 1;
+      dark_rows = std::max(dark_rows, z * (n - z));
+    }
+    needed += dark_rows * sizeof(float);
+  }
+  check_memory(needed, "the transport matrices (" + std::to_string(n) + " patches)");
+  std::vector<float> a(sweep ? 0 : nn), work(symmetric || sweep ? 0 : nn), power(symmetric || sweep ? 0 : nn);
+  const auto t0 = std::chrono::steady_clock::now();
+  Progress progress("transport", 3, options.progress);
+  // The series converges only if the spectral radius is below 1 (Neumann series).
+  const auto check_converges = [&](int c) {
+    if (out.spectral_radius[c] >= 1.0 - 1e-4)
+      throw Error("the transport does not converge: spectral radius of F diag(albedo) is " + std::to_string(out.spectral_radius[c]) +
+                  " in channel " + "RGB"[c] + " (albedo 1 in a closed scene); lower the albedo or use --bounces K");
+  };
+  for (int c = 0; c < 3; ++c) {
+    std::vector<float>& s = out.s[c];
+    if (sweep) {
+      // The symmetric form in single precision (TransportSolver::kSweep): M = I - B built in S's own
+      // storage, swept to M^-1 there and spread to S; no A.
+      const SymmetricForm p = symmetric_form(patches, c);
+      const uint32_t m = uint32_t(p.lit.size());
+      s.resize(nn);
+      symmetric_matrix(f, patches, p, s.data());
+      out.spectral_radius[c] = spectral_radius_symmetric(m, s.data(), 40);
+      check_converges(c);
+      if (!linalg::invert_spd_sweep(m, s.data())) throw Error("the transport matrix I - A is not positive definite");
+      spread_inverse(f, patches, c, p, s);
+      out.gflop += (double(m) * m * m + 2.0 * (double(n) - m) * m * m) * 1e-9;
+      out.cholesky = true;
+      progress.advance();
+      continue;
+    }
+    // A_c = F diag(rho_c).
+    tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
+      for (uint32_t j = 0; j < n; ++j) a[size_t(i) * n + j] = f.f[size_t(i) * n + j] * patches.albedo[j][c];
+    });
+    out.spectral_radius[c] = spectral_radius(n, a.data(), 40);
+    if (options.bounces == 0) {
+      check_converges(c);
+      if (symmetric) {
+        // The symmetric form (TransportSolver above): S = T^-1 (I - B)^-1 T - I on the patches P of
+        // non-zero albedo, S_iP = A_iP (I - A_PP)^-1 for the rest, columns of the rest 0.
+        uint32_t lit = 0;
+        if (!exact_symmetric(f, patches, c, a, s, &lit)) throw Error("the transport matrix I - A is not positive definite");
+        const double m = lit;
+        out.gflop += (m * m * m + 2.0 * (double(n) - m) * m * m) * 1e-9;  // double-precision flops
+        out.cholesky = true;
+      } else {
+        // S = (I - A)^-1 A: one LU solve with A as the right-hand side (2/3 n^3 + 2 n^3 flops).
+        s = a;
+        for (size_t k = 0; k < nn; ++k) work[k] = -a[k];
+        for (uint32_t i = 0; i < n; ++i) work[size_t(i) * n + i] += 1.0f;
+        if (!linalg::solve_commuting(n, work.data(), s.data())) throw Error("the transport matrix I - A is singular");
+        out.gflop += (2.0 / 3.0 + 2.0) * double(n) * n * n * 1e-9;
+      }
+    } else if (options.bounces == 1) {
+      s.assign(nn, 0.0f);
+    } else {
+      // Q_m = A + ... + A^m with m = k - 1, by binary powering from the top bit of m:
+      // doubling Q_2m = Q_m + A^m Q_m, A^2m = (A^m)^2; increment Q_m+1 = A (I + Q_m), A^m+1 = A A^m.
+      const uint32_t m = options.bounces - 1;
+      int top = 31;
+      while (!(m >> top & 1u)) --top;
+      s = a;      // Q_1
+      power = a;  // A^1
+      for (int bit = top - 1; bit >= 0; --bit) {
+        const bool last = bit == 0;  // the increment step below needs only A, not A^2m
+        linalg::multiply(n, power.data(), s.data(), work.data());
+        for (size_t k = 0; k < nn; ++k) s[k] += work[k];
+        out.gflop += 2.0 * double(n) * n * n * 1e-9;
+        if (!last) {
+          linalg::multiply(n, power.data(), power.data(), work.data());
+          std::swap(power, work);
+          out.gflop += 2.0 * double(n) * n * n * 1e-9;
+        }
+        if (m >> bit & 1u) {
+          for (uint32_t i = 0; i < n; ++i) s[size_t(i) * n + i] += 1.0f;  // I + Q_m
+          linalg::multiply(n, a.data(), s.data(), work.data());
+          std::swap(s, work);
+          out.gflop += 2.0 * double(n) * n * n * 1e-9;
+          if (bit > 0) {
+            linalg::multiply(n, a.data(), power.data(), work.data());
+            std::swap(power, work);
+            out.gflop += 2.0 * double(n) * n * n * 1e-9;
+          }
+        }
+      }
+    }
+    progress.advance();
+  }
+  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return out;
+}
+
+namespace {
+// Three dot products of one float row with three vectors. target_clones picks AVX-512, AVX2 or
+// baseline SSE2 code at load time, so the default x86-64 build still uses the wide units.
+__attribute__((target_clones("avx512f", "avx2", "default"))) void dot3(const float* row, const float* x0,
+                                                                        const float* x1, const float* x2, uint32_t n,
+                                                                        float out[3]) {
+  float a = 0.0f, b = 0.0f, c = 0.0f;
+#pragma omp simd reduction(+ : a, b, c)
+  for (uint32_t j = 0; j < n; ++j) {
+    a += row[j] * x0[j];
+    b += row[j] * x1[j];
+    c += row[j] * x2[j];
+  }
+  out[0] = a, out[1] = b, out[2] = c;
+}
+
+__attribute__((target_clones("avx512f", "avx2", "default"))) float dot1(const float* row, const float* x, uint32_t n) {
+  float a = 0.0f;
+#pragma omp simd reduction(+ : a)
+  for (uint32_t j = 0; j < n; ++j) a += row[j] * x[j];
+  return a;
+}
+}  // namespace
+
+void multiply_dense(const Transport& t, std::span<const glm::vec3> x, std::span<glm::vec3> y) {
+  assert(x.size() == t.n && y.size() == t.n);
+  const uint32_t n = t.n;
+  std::vector<float> xs[3];
+  for (int c = 0; c < 3; ++c) {
+    xs[c].resize(n);
+    for (uint32_t j = 0; j < n; ++j) xs[c][j] = x[j][c];
+  }
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
+    for (uint32_t i = r.begin(); i != r.end(); ++i)
+      for (int c = 0; c < 3; ++c) y[i][c] = dot1(t.s[c].data() + size_t(i) * n, xs[c].data(), n);
+  });
+}
+
+std::vector<glm::vec3> classic_bounces(const FormFactors& f, const Patches& patches, std::span<const glm::vec3> h1,
+                                       uint32_t bounces) {
+  const uint32_t n = f.n;
+  assert(h1.size() == n);
+  std::vector<glm::vec3> h(h1.begin(), h1.end());
+  std::vector<float> b[3];  // reflected radiosity rho H per channel (structure of arrays for SIMD)
+  for (auto& v : b) v.resize(n);
+  std::vector<glm::vec3> next(n);
+  for (uint32_t k = 0; k < bounces; ++k) {
+    for (uint32_t j = 0; j < n; ++j)
+      for (int c = 0; c < 3; ++c) b[c][j] = patches.albedo[j][c] * h[j][c];
+    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
+      for (uint32_t i = r.begin(); i != r.end(); ++i) {
+        float acc[3];
+        dot3(f.f.data() + size_t(i) * n, b[0].data(), b[1].data(), b[2].data(), n, acc);
+        next[i] = h1[i] + glm::vec3(acc[0], acc[1], acc[2]);
+      }
+    });
+    std::swap(h, next);
+  }
+  return h;
+}
+
+}  // namespace radiosity

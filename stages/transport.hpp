@@ -1,0 +1,58 @@
+// transport.hpp - the transport's solvers and helpers beside transport() (stages/transport.cpp), and
+// classical radiosity, the paper's baseline, on the same form factors.
+#pragma once
+
+#include <glm/glm.hpp>
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "radiosity.hpp"
+
+namespace radiosity {
+
+// The exact solve (bounces = inf) has two forms. Reciprocity (a_i F_ij = a_j F_ji, exact when the
+// form factors are symmetrised) makes B = T A T^-1 symmetric for T = diag(sqrt(a rho)): B_ij =
+// sqrt(rho_i rho_j) a_i F_ij / sqrt(a_i a_j). So (I - A)^-1 = T^-1 (I - B)^-1 T with I - B symmetric
+// positive definite (it is similar to I - A, whose eigenvalues are real and positive when the
+// spectral radius is below 1): a Cholesky factorisation and its inverse, n^3 flops per channel
+// against 2.67 n^3 for the LU solve with n right-hand sides. Patches of zero albedo (t_i = 0) are
+// left out of B: their columns of S are 0 and their rows S_iP = A_iP (I - A_PP)^-1 (the block form of
+// the inverse with A's columns Z zero).
+// Two ways to the inverse of I - B:
+// - kSweep (the default): single precision, the block Gauss-Jordan sweep (linalg::invert_spd_sweep),
+//   n^3 flops in large ssyrk / sgemm calls; the distributed solve runs the same sweep on its
+//   block-cyclic matrices (linalg::sweep_blocks with PBLAS, distributed/distributed.hpp), so the two agree to
+//   float rounding. Every intermediate of the sweep of an M-matrix keeps its
+//   sign (I - B has off-diagonals <= 0 and a non-negative inverse), so entries are computed without
+//   cancellation, to a relative error of a few float roundings, except the diagonal of
+//   S = (I - B)^-1 - I, where 1 + S_ii is rounded to 6e-8 of 1 before the 1 is taken away; it is
+//   taken instead from S = (I - B)^-1 B, a sum of non-negative terms (spread_inverse in
+//   stages/transport.cpp). Measured against a double Neumann series (tests/test_transport.cpp) it is as
+//   accurate as the LU; without the diagonal's correction it was not (RESULTS.md, "Dense algebra").
+// - kCholesky: double precision, LAPACK dpotrf + dpotri (linalg::invert_spd), the reference the
+//   sweep is measured against; OpenBLAS runs it at a third of the single-precision rate here.
+// kLu: S = (I - A)^-1 A by one float LU solve with n right-hand sides (sgesv), 8/3 n^3 flops; it
+// does not need reciprocity.
+
+// Bytes of n x n matrices the transport holds beside the caller's F: the three results, and three
+// work matrices but for the sweep (whose rows of zero albedo add z (n - z) floats, checked inside).
+uint64_t transport_bytes(uint32_t n, const TransportOptions& options);
+
+// One step of the power iteration for a non-negative matrix's Perron root (the transport's
+// spectral radius, single-process and distributed): for y = A x, returns |y| / |x| and sets
+// x <- y / |y|; returns 0 (x as it was) when y = 0.
+double power_step(std::span<double> x, std::span<const double> y);
+
+// Reference products for tests and benchmarks: y = S_c x per channel, dense float.
+void multiply_dense(const Transport& t, std::span<const glm::vec3> x, std::span<glm::vec3> y);
+
+// Classical radiosity, the paper's baseline: K Jacobi bounces with the float form factors,
+// H_0 = H1, H_k+1 = H1 + F (rho H_k), all three channels in one pass over F per bounce. Returns H_K,
+// the total irradiance after K bounces (H1 + S H1 with S of bounces = K + 1).
+std::vector<glm::vec3> classic_bounces(const FormFactors& f, const Patches& patches, std::span<const glm::vec3> h1,
+                                       uint32_t bounces);
+
+}  // namespace radiosity
