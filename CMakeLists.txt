@@ -135,7 +135,7 @@ target_compile_options(radiosity PRIVATE ${RADIOSITY_WARNINGS})
 target_link_libraries(radiosity PRIVATE radiosity_core)
 if(RADIOSITY_MPI)
   # Only the binary links MPI: the core library and the test runner stay MPI-free.
-  add_library(radiosity_distributed STATIC distributed/distributed.cpp)
+  add_library(radiosity_distributed STATIC distributed/distributed.cpp distributed/compression.cpp)
   target_compile_options(radiosity_distributed PRIVATE ${RADIOSITY_WARNINGS})
   target_link_libraries(radiosity_distributed PUBLIC radiosity_core PRIVATE MPI::MPI_CXX ${SCALAPACK_LIBRARY} PkgConfig::OPENBLAS TBB::tbb)
   target_sources(radiosity PRIVATE distributed/main_mpi.cpp)

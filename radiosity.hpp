@@ -342,14 +342,14 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
 // Stage 4: compression of S (paper 2.2, 3.1 steps 4-6)
 // ---------------------------------------------------------------------------------------------
 //
-// 1. Outliers: the largest values of each row (by the sum of the three channels) are kept exactly in a
-//    sparse list and zeroed in the matrix. Rule: `outliers_per_row` values per row, or n / 15 with
-//    the paper preset.
-// 2. Log scale (paper eq. 5): code = round(max(ln(v / max_c) + shift_c, 0) * 255 / shift_c) per
-//    channel, max_c the largest value left after step 1; code 0 decodes to 0.
-// 3. Reordering: one permutation of the patches for rows and columns together, so that neighbouring
-//    texels are similar (see Order).
-// 4. BC1 (DXT1) in 4-colour mode over the padded (multiple of 4) matrix, the three channels as RGB.
+// - Outliers: the largest values of each row (by the sum of the three channels) are kept exactly in a
+//   sparse list and zeroed in the matrix. Rule: `outliers_per_row` values per row, else round(n x
+//   outlier_fraction) (n / 64 by default), or n / 15 with the paper preset.
+// - Log scale (paper eq. 5): code = round(max(ln(v / max_c) + shift_c, 0) * 255 / shift_c) per
+//   channel, max_c the largest value the outliers leave; code 0 decodes to 0.
+// - Reordering: one permutation of the patches for rows and columns together, so that neighbouring
+//   texels are similar (see Order).
+// - BC1 (DXT1) in 4-colour mode over the padded (multiple of 4) matrix, the three channels as RGB.
 
 enum class Order : uint32_t {
   kNone = 0,        // patch order (voxel scan order)

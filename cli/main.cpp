@@ -250,8 +250,8 @@ int cmd_points(const Args& args) {
   for (unsigned long long k = 0; k < count; ++k) {
     const double u = (double(rng.next() >> 11) * 0x1.0p-53) * total;
     const uint32_t t = uint32_t(std::min<size_t>(size_t(std::upper_bound(cdf.begin(), cdf.end(), u) - cdf.begin()), cdf.size() - 1));
-    const float r1 = std::sqrt(rng.uniform()), r2 = rng.uniform();
-    const glm::vec3 p = (1.0f - r1) * scene.vertex(t, 0) + r1 * (1.0f - r2) * scene.vertex(t, 1) + r1 * r2 * scene.vertex(t, 2);
+    const float ut = rng.uniform(), vt = rng.uniform();
+    const glm::vec3 p = sample_triangle(scene.vertex(t, 0), scene.vertex(t, 1), scene.vertex(t, 2), ut, vt);
     const glm::vec3 n = glm::normalize(scene.cross(t));
     uint8_t rec[28];
     std::memcpy(rec, &t, 4), std::memcpy(rec + 4, &p, 12), std::memcpy(rec + 16, &n, 12);

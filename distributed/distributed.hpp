@@ -1,9 +1,9 @@
-// distributed.hpp - the precompute's dense stages over MPI ranks (issue 23): form factors written
+// distributed.hpp - the precompute's dense stages over MPI ranks: form factors written
 // into a ScaLAPACK block-cyclic matrix, the exact transport on its symmetric form (the block
 // Gauss-Jordan sweep in float, PBLAS) and the compression where S lives, its result on rank 0.
-// distributed.cpp is the one translation unit that owns MPI, BLACS and ScaLAPACK; it is compiled
-// only when CMake's RADIOSITY_MPI is on. Nothing here names an MPI
-// type: the communicators and the BLACS context live behind Grid.
+// distributed.cpp and compression.cpp are the only translation units that use MPI, BLACS and
+// ScaLAPACK (mpi.hpp holds what they share); they are compiled only when CMake's RADIOSITY_MPI is
+// on. Nothing here names an MPI type: the communicators and the BLACS context live behind Grid.
 //
 // Every stage is collective: all ranks of the grid call it with the same arguments (the same
 // patches: check_same on patch_hash first). Errors: a stage that fails on some ranks (a file, the
@@ -45,9 +45,8 @@ struct Context;  // MPI communicators (world, process row, process column) and t
 // pivot block too (transport below), so that each pivot block lives on one rank. 256 as the
 // single-process sweep (linalg::invert_spd_sweep): each PBLAS update is then one rank-256 local
 // sgemm / ssyrk per rank, and the serial pivot steps and panel broadcasts (n / nb of each) stay few;
-// a smaller nb balances the last blocks better but halves each update's rank. Measured at np 2 on
-// 4,054 Cornell patches, the transport took 2.46-2.82 s at 256, 2.79-2.84 s at 128 and 2.52-2.53 s
-// at 64 in alternating runs (results/mpi-blocksize-cornell-4k.txt): the fastest, by a few percent.
+// a smaller nb balances the last blocks better but halves each update's rank (measured against 128
+// and 64 in results/mpi-blocksize-cornell-4k.txt: 256 the fastest, by a few percent).
 struct Grid {
   std::shared_ptr<Context> context;
   int rank = 0, size = 1;

@@ -405,8 +405,8 @@ void Runtime::lpv_configure(const LpvOptions& o) {
     const glm::vec4 lobe = glm::vec4(0.886226925f, -1.023326708f * n) * (area / float(k) / s2);
     Rng rng(1, t);
     for (uint32_t q = 0; q < k; ++q) {
-      const float r1 = std::sqrt((float(q) + rng.uniform()) / float(k)), r2 = rng.uniform();
-      const glm::vec3 p = (1.0f - r1) * a + r1 * (1.0f - r2) * b + r1 * r2 * cc;
+      const float u = (float(q) + rng.uniform()) / float(k), v = rng.uniform();
+      const glm::vec3 p = sample_triangle(a, b, cc, u, v);
       const glm::ivec3 c = glm::clamp(glm::ivec3(glm::floor((p - s.lpv_origin) / s.lpv_cell + 0.5f)), glm::ivec3(0), gd - 1);
       gv[(size_t(c.z) * gd.y + c.y) * gd.x + c.x] += lobe;
     }

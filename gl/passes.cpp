@@ -93,7 +93,7 @@ vec3 light_irradiance(vec3 p, vec3 ns, vec3 ng) {
     vec3 e = unshadowed(l, p, ns, d);
     if (e == vec3(0)) continue;
     if (dot(ng, light_direction(int(l.pos_type.w), l.pos_type.xyz, l.dir_range.xyz, p)) <= 0.0) continue;
-    sum += e * (int(l.pos_type.w) == 2 ? flat_visibility(l, p) : cube_visibility(l, p, d));
+    sum += e * (int(l.pos_type.w) == kLightDirectional ? flat_visibility(l, p) : cube_visibility(l, p, d));
   }
   return sum;
 }

@@ -65,7 +65,7 @@ class Runtime {
   // receiver_light(), through the transfer lookup transfer_at, which this pass runs from the same
   // text, gl/shading.glsl); `sky` where the camera sees no surface. Each pixel averages
   // supersample x supersample samples at the centres of a regular grid over its area (a box
-  // filter), as render_image does on the CPU. When an LPV is configured, its lookup
+  // filter), as FinalImage::render does on the CPU (stages/final_image.hpp). When an LPV is configured, its lookup
   // (lpv_irradiance) joins the irradiance. A Runtime made without receivers (an empty Precomputed)
   // takes an empty `receiver_light` and has no transfer term.
   Image render(const Camera& camera, int width, int height, std::span<const glm::vec3> receiver_light, glm::vec3 sky = glm::vec3(0.0f),

@@ -17,24 +17,37 @@
 // parameters (nor variables named out, a GLSL keyword), no implicit int <-> uint conversions,
 // structs returned by value.
 
-// ---- Punctual lights (radiosity.hpp, light_irradiance) ----
-// The unshadowed irradiance at p with normal n from a light of `type` (0 point, 1 spot,
-// 2 directional, 3 cosine): I cos(theta) / d^2 for point lights, times the spot cone's smoothstep
+// C++ (gl/shading.hpp) includes this text twice: once at namespace scope for the stateless formulas
+// (lights, the log decode; SHADING_INLINE is `inline` there), once inside struct Shading for the
+// transfer lookup alone (SHADING_TRANSFER_ONLY). GLSL reads it once, whole.
+#ifndef SHADING_INLINE
+#define SHADING_INLINE
+#endif
+#ifndef SHADING_TRANSFER_ONLY
+
+// ---- Punctual lights (stages/lights.hpp, light_irradiance) ----
+// The light types as both sides number them (C++: light_type_code, stages/lights.cpp).
+const int kLightPoint = 0;
+const int kLightSpot = 1;
+const int kLightDirectional = 2;
+const int kLightCosine = 3;
+
+// The unshadowed irradiance at p with normal n from a light of `type` (kLight*): I cos(theta) / d^2 for point lights, times the spot cone's smoothstep
 // from the outer to the inner angle (glTF's reference) or the cosine light's max(0, dir . -w);
 // E cos(theta) for a directional light; 0 beyond `range` (> 0) or facing away. Returns the
 // irradiance and d^2 (0 for a directional light, or when there is none).
-vec4 light_unshadowed(int type, vec3 position, vec3 direction, float range, vec3 intensity, float cos_outer, float cos_inner,
+SHADING_INLINE vec4 light_unshadowed(int type, vec3 position, vec3 direction, float range, vec3 intensity, float cos_outer, float cos_inner,
                       vec3 p, vec3 n) {
-  vec3 to = type == 2 ? -normalize(direction) : position - p;
+  vec3 to = type == kLightDirectional ? -normalize(direction) : position - p;
   float d2 = dot(to, to);
   if (!(d2 > 0.0f)) return vec4(0.0f);
   vec3 w = to / sqrt(d2);
   float c = dot(n, w);
   if (c <= 0.0f) return vec4(0.0f);
-  if (type == 2) return vec4(intensity * c, 0.0f);
+  if (type == kLightDirectional) return vec4(intensity * c, 0.0f);
   float falloff = 1.0f;
-  if (type == 3) falloff = max(0.0f, -dot(normalize(direction), w));
-  if (type == 1) {
+  if (type == kLightCosine) falloff = max(0.0f, -dot(normalize(direction), w));
+  if (type == kLightSpot) {
     float cd = dot(-w, normalize(direction));
     falloff = cos_inner > cos_outer ? clamp((cd - cos_outer) / (cos_inner - cos_outer), 0.0f, 1.0f) : (cd >= cos_outer ? 1.0f : 0.0f);
     falloff = falloff * falloff * (3.0f - 2.0f * falloff);
@@ -45,13 +58,15 @@ vec4 light_unshadowed(int type, vec3 position, vec3 direction, float range, vec3
 
 // The unit direction from p towards the light (for a directional light, against its direction): a
 // shading normal's cosine comes from light_unshadowed, the geometric normal's test from this.
-vec3 light_direction(int type, vec3 position, vec3 direction, vec3 p) {
-  return type == 2 ? -normalize(direction) : normalize(position - p);
+SHADING_INLINE vec3 light_direction(int type, vec3 position, vec3 direction, vec3 p) {
+  return type == kLightDirectional ? -normalize(direction) : normalize(position - p);
 }
 
 // ---- The compressed matrix (paper eq. 5 inverted; formats/RADZ.md, "Decoding S") ----
 // Code 0 stands for zero, any other code for max exp(code shift / 255 - shift).
-float log_decode(float code, float maxv, float shift) { return code > 0.5f ? maxv * exp(code * shift / 255.0f - shift) : 0.0f; }
+SHADING_INLINE float log_decode(float code, float maxv, float shift) { return code > 0.5f ? maxv * exp(code * shift / 255.0f - shift) : 0.0f; }
+
+#endif  // SHADING_TRANSFER_ONLY
 
 // ---- The transfer lookup (formats/RADZ.md, "The transfer") ----
 // Only where the host defines the receivers' accessors (SHADING_TRANSFER).

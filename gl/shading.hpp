@@ -16,6 +16,10 @@ namespace radiosity::shading {
 using namespace glm;
 using uint = uint32_t;
 
+// The stateless formulas (the lights, the log decode) as free functions.
+#define SHADING_INLINE inline
+#include "gl/shading.glsl"
+
 struct Shading {
   // The receivers' voxel grid and orientation limit (uniforms on the GL side).
   vec3 grid_origin{0.0f};
@@ -49,9 +53,12 @@ struct Shading {
   uint nb(uint q) const { return receivers->neighbour[q]; }
 
 #define SHADING_TRANSFER 1
+#define SHADING_TRANSFER_ONLY 1
 #include "gl/shading.glsl"
+#undef SHADING_TRANSFER_ONLY
 #undef SHADING_TRANSFER
 };
+#undef SHADING_INLINE
 
 // A Shading over a piece table and its grid (receiver_at only).
 inline Shading over(const PieceTable& table, const VoxelGrid& grid) {

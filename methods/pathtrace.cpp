@@ -54,8 +54,6 @@ struct Path {
   float bsdf_pdf;  // solid-angle density of the direction that led here (cos / pi), for MIS
 };
 
-// Power heuristic with beta = 2 (Veach 1997, sec. 9.2).
-inline float power_heuristic(float a, float b) { return a * a / (a * a + b * b); }
 
 // Scratch of one wavefront (per task).
 struct Wavefront {
@@ -113,8 +111,8 @@ void run_paths(const Scene& scene, const RayScene& rays, std::span<const Light> 
       if (!emitters.empty() && glm::any(glm::greaterThan(albedo, glm::vec3(0.0f)))) {
         const size_t e = emitters.pick(p.rng.uniform());
         const uint32_t t = emitters.triangle[e];
-        const float r1 = std::sqrt(p.rng.uniform()), r2 = p.rng.uniform();
-        const glm::vec3 q = (1.0f - r1) * scene.vertex(t, 0) + r1 * (1.0f - r2) * scene.vertex(t, 1) + r1 * r2 * scene.vertex(t, 2);
+        const float u = p.rng.uniform(), v = p.rng.uniform();
+        const glm::vec3 q = sample_triangle(scene.vertex(t, 0), scene.vertex(t, 1), scene.vertex(t, 2), u, v);
         const glm::vec3 ln = glm::normalize(scene.cross(t));
         const glm::vec3 to = q - x;
         const float d2 = glm::dot(to, to);
@@ -126,14 +124,14 @@ void run_paths(const Scene& scene, const RayScene& rays, std::span<const Light> 
           // Area measure: L cos_x cos_l / d^2 / pdf_area, weighted against BSDF sampling.
           const float light_pdf = emitters.pdf[e] * d2 / cl, bsdf_pdf = cx * float(M_1_PI);
           const glm::vec3 c = f * lm.emission * (cx * cl / (d2 * emitters.pdf[e]) * power_heuristic(light_pdf, bsdf_pdf));
-          w.shadow.push_back(Ray{x, to, eps, 1.0f - 1e-4f});
+          w.shadow.push_back(Ray{x, to, eps, kShadowStop});
           w.pending.push_back({p.slot, c});
         }
       }
       for (const Light& l : lights) {  // punctual lights, each once (the formulas of direct_from_lights)
         Ray sray;
-        const glm::vec3 e = light_irradiance(l, x, ns, eps, &sray);
-        if (e == glm::vec3(0.0f) || glm::dot(ng, sray.dir) <= 0.0f) continue;
+        const glm::vec3 e = surface_light(l, x, ns, ng, eps, &sray);
+        if (e == glm::vec3(0.0f)) continue;
         w.shadow.push_back(sray);
         w.pending.push_back({p.slot, f * e});
       }

@@ -181,8 +181,8 @@ class Gather {
     value_.clear();
     for (const Light& l : v_.direct) {
       Ray r;
-      const glm::vec3 e = light_irradiance(l, p, n, eps_, &r);
-      if (e == glm::vec3(0.0f) || glm::dot(ng, r.dir) <= 0.0f) continue;
+      const glm::vec3 e = surface_light(l, p, n, ng, eps_, &r);
+      if (e == glm::vec3(0.0f)) continue;
       shadow_.push_back(r);
       value_.push_back(e);
     }
@@ -194,7 +194,7 @@ class Gather {
       const glm::vec3 w = to / std::sqrt(d2);
       const float cr = glm::dot(n, w), cs = -glm::dot(v_.normal[j], w);
       if (cr <= 0.0f || cs <= 0.0f || glm::dot(ng, w) <= 0.0f) continue;
-      shadow_.push_back(Ray{p, to, eps_, 1.0f - 1e-4f});
+      shadow_.push_back(Ray{p, to, eps_, kShadowStop});
       value_.push_back(v_.flux[j] * (cs * cr / (float(M_PI) * std::max(d2, c2))));
     }
     visible_.resize(shadow_.size());

@@ -17,6 +17,7 @@
 #include "stages/sampling.hpp"
 #include "stages/form_factors.hpp"
 #include "stages/bc1.hpp"
+#include "gl/shading.hpp"
 #include "stages/compression.hpp"
 
 namespace radiosity {
@@ -56,8 +57,8 @@ uint32_t CompressOptions::outliers_for(uint32_t n) const {
 }
 
 float CompressedTransport::decode(int c, uint8_t code) const {
-  // Inverse of paper eq. (5): v = max exp(code shift / 255 - shift); code 0 stands for "below range".
-  return code == 0 ? 0.0f : max[c] * std::exp(float(code) * shift[c] / 255.0f - shift[c]);
+  // Inverse of paper eq. (5), written once for C++ and GLSL (gl/shading.glsl).
+  return shading::log_decode(float(code), max[c], shift[c]);
 }
 
 // =============================================================================================
@@ -67,7 +68,7 @@ float CompressedTransport::decode(int c, uint8_t code) const {
 compression::RowPart compression::split_row(const float* const s[3], uint32_t n, uint32_t k, std::span<const glm::vec3> column_scale,
                                              const CompressOptions& options, std::vector<std::pair<float, uint32_t>>& v) {
   RowPart part;
-  // 1. Outliers: the k largest entries of the row (sum of channels), kept exactly, sorted by column.
+  // Outliers: the k largest entries of the row (sum of channels), kept exactly, sorted by column.
   if (k > 0) {
     v.resize(n);
     for (uint32_t j = 0; j < n; ++j) v[j] = {s[0][j] + s[1][j] + s[2][j], j};
@@ -92,7 +93,7 @@ compression::RowPart compression::split_row(const float* const s[3], uint32_t n,
       j0 = j1 + 1;
     }
   };
-  // 2. The row factor: the row's largest entry after dividing each column by its albedo (see compress).
+  // The row factor: the row's largest entry after dividing each column by its albedo (see compress).
   if (options.normalize) {
     float m = 0.0f;
     each_kept([&](uint32_t j) {
@@ -128,7 +129,7 @@ double compression::finish_block_row(const CompressedTransport& out, std::span<c
                                      TextureRow rows[4], const CompressOptions& options, uint64_t* blocks, glm::vec3* row_scale) {
   const uint32_t n = out.n, nb = out.padded / 4;
   double acc = 0.0;
-  // 5. BC1 blocks of the permuted, zero-padded texture.
+  // BC1 blocks of the permuted, zero-padded texture.
   {
     uint8_t tex[16][3], dec[16][3];
     for (uint32_t bx = 0; bx < nb; ++bx) {
@@ -159,7 +160,7 @@ double compression::finish_block_row(const CompressedTransport& out, std::span<c
     }
   }
 
-  // 6. Row factors: r_i, times (with row correction) the ratio of the exact sum of the row's texture
+  // Row factors: r_i, times (with row correction) the ratio of the exact sum of the row's texture
   // part to its decoded sum, so that each row's product with uniform light is exact.
   for (int r = 0; r < 4; ++r)
     if (4 * by + r < n) row_scale[r] = glm::vec3(rows[r].part->row_max);
@@ -191,7 +192,7 @@ double compression::finish_block_row(const CompressedTransport& out, std::span<c
       }
     }
   }
-  // 7. Outliers as residuals (outlier rule 2): the product adds each outlier on top of the decoded
+  // Outliers as residuals (outlier rule 2): the product adds each outlier on top of the decoded
   // texel at its position, which BC1 rarely decodes to exactly zero (a block's smallest palette entry
   // is shared by its neighbours). Storing the exact entry minus that texel's contribution makes
   // texture + outlier = S_ij exactly at every outlier position.
@@ -221,7 +222,7 @@ CompressedTransport compression::begin(uint32_t n, uint32_t bounces, const Patch
   out.order = options.order;
   out.encoder = options.encoder;
   out.outliers_per_row = options.outliers_for(n);
-  // 2. Normalisation (ours): dividing column j by the albedo of patch j and row i by its largest
+  // Normalisation (ours): dividing column j by the albedo of patch j and row i by its largest
   // entry leaves u_ij = S_ij / (rho_j r_i), whose three channels differ only by the multi-bounce
   // colour ((I - A)^-1 F is nearly grey), and whose rows share one range: both help BC1, which fits
   // one line through a block's colours. The factors go back in at product time (x_j rho_j, then
@@ -270,7 +271,7 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
   auto t0 = Clock::now();
   Progress progress("compress", uint64_t(out.padded / 4) + 2, options.progress);
 
-  // 1. and 2. row by row: outliers, row factors (compression::split_row).
+  // Row by row: outliers, row factors (compression::split_row).
   std::vector<compression::RowPart> parts(n);
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 8), [&](const tbb::blocked_range<uint32_t>& r) {
     std::vector<std::pair<float, uint32_t>> scratch;
@@ -280,7 +281,7 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
     }
   });
 
-  // 3. Log scale per channel, paper eq. (5), over what the outliers leave.
+  // Log scale per channel, paper eq. (5), over what the outliers leave.
   float channel_max[3] = {0, 0, 0};
   for (const auto& p : parts)
     for (int c = 0; c < 3; ++c) channel_max[c] = std::max(channel_max[c], p.channel_max[c]);
@@ -295,13 +296,13 @@ CompressedTransport compress(const Transport& t, const Patches& patches, const C
   out.seconds_log = since(t0);
   progress.advance();
 
-  // 4. One permutation for rows and columns.
+  // Reordering (paper 2.2): one permutation for rows and columns.
   auto t1 = Clock::now();
   out.perm = reorder(codes, n, patches, options.order, options.seed);
   out.seconds_order = since(t1);
   progress.advance();
 
-  // 5.-7. Block rows of the permuted, zero-padded texture (compression::finish_block_row).
+  // BC1, row correction and residual outliers: block rows of the permuted, zero-padded texture (compression::finish_block_row).
   auto t2 = Clock::now();
   const uint32_t nb = out.padded / 4;
   std::vector<uint32_t> texture_index(n);  // patch -> texture row/column

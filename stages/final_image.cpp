@@ -153,8 +153,8 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
           for (size_t b = a; b < per_pixel; ++b) {
             if (!member(b)) continue;
             Ray own;
-            const glm::vec3 e = light_irradiance(l, point[first + b], shading_normal[first + b], eps, &own);
-            if (e == glm::vec3(0.0f) || glm::dot(normal_[t], own.dir) <= 0.0f) continue;
+            const glm::vec3 e = surface_light(l, point[first + b], shading_normal[first + b], normal_[t], eps, &own);
+            if (e == glm::vec3(0.0f)) continue;
             if (!shared_shadow) index = uint32_t(shadow.size()), shadow.push_back(own);
             pending.push_back({index, uint32_t(first + b), e});
           }
@@ -280,10 +280,9 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   // the image's RMS luminance (its brightest 1% clipped, so that a visible emitter does not set the
   // scale) is shaded again from (ss + 1)^2 points of the Hammersley set, with a shadow ray each.
   // These are the sub-pixel features a regular 2 x 2 grid aliases: a sunlit sliver between columns
-  // that two of its four samples hit while it covers a tenth of the pixel (Sponza's arcade: one such
-  // block was 19% of the squared block error), a shadow edge across a pixel of one triangle.
-  // Contrast-driven adaptive sampling, as Mitchell (1987). On the arcade at 480 x 270, 2.4% of the
-  // pixels; half the RMS refined 5.6% for the same error (RESULTS.md, issue 21).
+  // that two of its four samples hit while it covers a tenth of the pixel, a shadow edge across a
+  // pixel of one triangle. Contrast-driven adaptive sampling, as Mitchell (1987); the threshold and
+  // the share of pixels it refines are measured in RESULTS.md ("The final image's refinement").
   const size_t pixels = size_t(width) * height;
   std::vector<float> value(pixels);
   for (size_t k = 0; k < pixels; ++k) value[k] = luminance(glm::vec3(image[3 * k], image[3 * k + 1], image[3 * k + 2]));
@@ -360,8 +359,8 @@ std::vector<glm::vec3> bake_corners(const Scene& scene, const Receivers& receive
         }
         for (const Light& l : lights) {
           Ray ray;
-          const glm::vec3 irr = light_irradiance(l, p, scene.corner_normal(t, k), eps, &ray);
-          if (irr == glm::vec3(0.0f) || glm::dot(ng, ray.dir) <= 0.0f) continue;
+          const glm::vec3 irr = surface_light(l, p, scene.corner_normal(t, k), ng, eps, &ray);
+          if (irr == glm::vec3(0.0f)) continue;
           shadow.push_back(ray), value.push_back(irr), corner.push_back(at);
         }
       }

@@ -52,12 +52,12 @@ std::vector<glm::vec3> fixed_irradiance(const Precomputed& d, glm::vec3 sky) {
 
 int light_type_code(Light::Type type) {
   switch (type) {
-    case Light::Type::kSpot: return 1;
-    case Light::Type::kDirectional: return 2;
-    case Light::Type::kCosine: return 3;
+    case Light::Type::kSpot: return shading::kLightSpot;
+    case Light::Type::kDirectional: return shading::kLightDirectional;
+    case Light::Type::kCosine: return shading::kLightCosine;
     case Light::Type::kPoint: break;
   }
-  return 0;
+  return shading::kLightPoint;
 }
 
 PreparedLight prepare_light(const Light& l) {
@@ -74,18 +74,25 @@ PreparedLight prepare_light(const Light& l) {
 
 glm::vec3 light_irradiance(const PreparedLight& l, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow) {
   // The formula is gl/shading.glsl's light_unshadowed, which the GL passes run too.
-  static const shading::Shading formulas;
-  const glm::vec4 e = const_cast<shading::Shading&>(formulas).light_unshadowed(l.type, l.position, l.direction, l.range, l.intensity,
-                                                                               l.cos_outer, l.cos_inner, p, n);
+  const glm::vec4 e = shading::light_unshadowed(l.type, l.position, l.direction, l.range, l.intensity, l.cos_outer, l.cos_inner, p, n);
   const glm::vec3 irradiance(e);
   if (irradiance == glm::vec3(0.0f)) return irradiance;
-  if (l.type == 2) *shadow = Ray{p, -l.direction, eps, 1e30f};
-  else *shadow = Ray{p, l.position - p, eps, 1.0f - 1e-4f};  // t in units of |to|: stop short of the light
+  if (l.type == shading::kLightDirectional) *shadow = Ray{p, -l.direction, eps, 1e30f};
+  else *shadow = Ray{p, l.position - p, eps, kShadowStop};
   return irradiance;
 }
 
 glm::vec3 light_irradiance(const Light& l, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow) {
   return light_irradiance(prepare_light(l), p, n, eps, shadow);
+}
+
+glm::vec3 surface_light(const PreparedLight& l, glm::vec3 p, glm::vec3 ns, glm::vec3 ng, float eps, Ray* shadow) {
+  const glm::vec3 e = light_irradiance(l, p, ns, eps, shadow);
+  return e == glm::vec3(0.0f) || glm::dot(ng, shadow->dir) <= 0.0f ? glm::vec3(0.0f) : e;
+}
+
+glm::vec3 surface_light(const Light& l, glm::vec3 p, glm::vec3 ns, glm::vec3 ng, float eps, Ray* shadow) {
+  return surface_light(prepare_light(l), p, ns, ng, eps, shadow);
 }
 
 std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t seed) {
@@ -114,8 +121,7 @@ std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t s
     const double lo = e == 0 ? 0.0 : cdf[e - 1];
     const float ut = float(std::clamp((u * total - lo) / (cdf[e] - lo), 0.0, 1.0 - 1e-7));  // reused inside the triangle
     const uint32_t t = tri[e];
-    const float r1 = std::sqrt(ut);
-    const glm::vec3 q = (1.0f - r1) * scene.vertex(t, 0) + r1 * (1.0f - v) * scene.vertex(t, 1) + r1 * v * scene.vertex(t, 2);
+    const glm::vec3 q = sample_triangle(scene.vertex(t, 0), scene.vertex(t, 1), scene.vertex(t, 2), ut, v);
     const Material& m = scene.materials[scene.triangle_material[t]];
     const glm::vec3 n = glm::normalize(scene.cross(t));
     // p(x) = (w_t / total) / A_t, so I = L / (count p) = L A_t total / (count w_t).

@@ -26,13 +26,19 @@ glm::vec3 light_irradiance(const Light& light, glm::vec3 p, glm::vec3 n, float e
 // The same with what it derives from a light (the cones' cosines, the unit direction) computed once:
 // for the loops that evaluate one light at many points.
 struct PreparedLight {
-  int type = 0;  // light_type_code
+  int type = 0;  // light_type_code: gl/shading.glsl's kLight* numbers
   glm::vec3 position{0.0f}, direction{0.0f, 0.0f, -1.0f};  // direction unit length
   float range = 0.0f, cos_outer = 0.0f, cos_inner = 1.0f;
   glm::vec3 intensity{0.0f};
 };
 PreparedLight prepare_light(const Light& light);
 glm::vec3 light_irradiance(const PreparedLight& light, glm::vec3 p, glm::vec3 n, float eps, Ray* shadow);
+// The light at p on a surface of geometric normal ng shaded with normal ns (the file's vertex
+// normals, or ng): light_irradiance's, with its cosine at ns, and nothing from a light behind the
+// geometric surface (one a smooth normal would reach): the rule of the final image, the bake, the
+// path tracer and VPL (gl/passes.cpp's light_irradiance has it in GLSL).
+glm::vec3 surface_light(const PreparedLight& light, glm::vec3 p, glm::vec3 ns, glm::vec3 ng, float eps, Ray* shadow);
+glm::vec3 surface_light(const Light& light, glm::vec3 p, glm::vec3 ns, glm::vec3 ng, float eps, Ray* shadow);
 // The light type as gl/shading.glsl numbers it: 0 point, 1 spot, 2 directional, 3 cosine.
 int light_type_code(Light::Type type);
 

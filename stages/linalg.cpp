@@ -56,9 +56,9 @@ bool invert_spd(uint32_t n, double* m) {
 }
 
 namespace {
-// Runs LAPACK on a small diagonal block with one thread: OpenBLAS's threaded spotrf / spotri on a
-// 256 x 256 block spent 0.1-0.2 s each in thread synchronisation on this loaded 2-core machine
-// (development runs), more than the whole rank-256 update of a 3,000 x 3,000 matrix.
+// Runs LAPACK on a small diagonal block with one thread: on a 256 x 256 block OpenBLAS's threaded
+// spotrf / spotri spend longer synchronising their threads than the work takes (more, in
+// development runs, than the whole rank-256 update of a 3,000 x 3,000 matrix).
 template <class F>
 int single_threaded(F&& f) {
   const int count = openblas_get_num_threads();

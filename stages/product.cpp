@@ -95,10 +95,9 @@ void block_row_product_scalar(const uint64_t* blocks, uint32_t begin, uint32_t e
 // PEXT of the block shifted left by 4, with the mask shifted by 4 and its 4 low bits set (they
 // select the 4 zero bits the shift brought in), gives the pair index times 16: the entry's byte
 // offset: one shift per block instead of one per channel.
-// Why: the first kernel (palette indices by shifts, lane-crossing permutes, one row) ran at 8.4x
-// the memory read of S at 8k patches; these changes and the outlier pass below are measured in
-// RESULTS.md ("One relight, part by part"). R = 4 was the fastest of 2, 4, 6 and 8 in development
-// runs once the three table pointers were one (with three, R = 2 was).
+// Why: the first kernel (palette indices by shifts, lane-crossing permutes, one row) was several
+// times slower than reading S from memory; these changes, the outlier pass below and the choice of
+// R = 4 among 2, 4, 6 and 8 are measured in RESULTS.md ("One relight, part by part").
 // GCC 12's avx512fintrin.h builds some intrinsics on _mm512_undefined_*(), which -Wmaybe-uninitialized
 // reports inside the header; the values are fully defined.
 #pragma GCC diagnostic push

@@ -27,7 +27,7 @@ const char* transfer_kind_name(TransferKind k) { return k == TransferKind::kGath
 size_t Receivers::bytes() const {
   const PieceTable& t = pieces;
   return center.size() * (12 + 12 + 4 + 12 + 4 + 12 + 4) + neighbour_begin.size() * 4 + neighbour.size() * 4 + row_begin.size() * 4 +
-         row_receiver.size() * (center.size() <= 65536 ? 2 : 4) + row_count.size() * 2 + t.begin.size() * 4 + t.entries() * 12 + t.cut_first.size() * 12 +
+         row_receiver.size() * 4 + row_count.size() * 2 + t.begin.size() * 4 + t.entries() * 12 + t.cut_first.size() * 12 +
          t.cut_plane.size() * 16 + (kind == TransferKind::kGather ? sample_point.size() * 24 : 0);
 }
 
@@ -110,12 +110,9 @@ void connect(const Patches& e, const RayScene& rays, float cos_max, std::vector<
   for (uint32_t i = 0; i < n; ++i) std::sort(list.begin() + begin[i], list.begin() + begin[i + 1]);
 }
 
-// Power heuristic with beta = 2 (Veach 1997, sec. 9.2) for a and b samples per receiver of densities
-// pa and pb (solid angle): the weight of the first strategy's sample.
-inline float mis_weight(float na, float pa, float nb, float pb) {
-  const float a = na * pa, b = nb * pb;
-  return a * a / std::max(a * a + b * b, 1e-30f);
-}
+// The power heuristic (stages/sampling.hpp) for na and nb samples per receiver of densities pa and
+// pb (solid angle): the weight of the first strategy's sample.
+inline float mis_weight(float na, float pa, float nb, float pb) { return power_heuristic(na * pa, nb * pb); }
 
 // The final gather's rows (make_receivers, kGather): per receiver, the counts of its cosine-weighted
 // rays that reach the front of each receiver, and the share that escapes to the sky. The rays that
@@ -243,15 +240,15 @@ std::vector<glm::vec3> emitter_direct(const Scene& scene, const Emitters& emitte
         const glm::vec3 x = rp.sample_point[b + k % m], nx = rp.sample_normal[b + k % m];
         const size_t e = emitters.pick((double(k) + rng.uniform()) / double(count));
         const uint32_t t = emitters.triangle[e];
-        const float r1 = std::sqrt(rng.uniform()), r2 = rng.uniform();
-        const glm::vec3 q = (1.0f - r1) * scene.vertex(t, 0) + r1 * (1.0f - r2) * scene.vertex(t, 1) + r1 * r2 * scene.vertex(t, 2);
+        const float u = rng.uniform(), v = rng.uniform();
+        const glm::vec3 q = sample_triangle(scene.vertex(t, 0), scene.vertex(t, 1), scene.vertex(t, 2), u, v);
         const glm::vec3 to = q - x;
         const float d2 = glm::dot(to, to);
         if (!(d2 > 0.0f)) continue;
         const glm::vec3 w = to / std::sqrt(d2);
         const float cx = glm::dot(nx, w), cl = -glm::dot(glm::normalize(scene.cross(t)), w);
         if (cx <= 0.0f || cl <= 0.0f) continue;
-        shadow.push_back(Ray{x, to, eps, 1.0f - 1e-4f});
+        shadow.push_back(Ray{x, to, eps, kShadowStop});
         // Weighted against the gather rays that could find the same point (gather_rows).
         const float p_light = emitters.pdf[e] * d2 / cl, p_bsdf = cx * float(M_1_PI);
         value.push_back(scene.materials[scene.triangle_material[t]].emission * (cx * cl / (d2 * emitters.pdf[e])) *

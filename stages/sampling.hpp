@@ -4,6 +4,7 @@
 
 #include <glm/glm.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <vector>
@@ -58,6 +59,19 @@ struct PixelRays {
   }
   float w, h;
 };
+
+// A point uniform in area on triangle (a, b, c) for (u, v) uniform in [0, 1)^2: barycentrics
+// (1 - sqrt u, sqrt u (1 - v), sqrt u v) (Turk 1990; pbrt-v4's SampleUniformTriangle is the same
+// warp). Stratifying u stratifies the points.
+inline glm::vec3 sample_triangle(glm::vec3 a, glm::vec3 b, glm::vec3 c, float u, float v) {
+  const float r1 = std::sqrt(u);
+  return (1.0f - r1) * a + r1 * (1.0f - v) * b + r1 * v * c;
+}
+
+// Multiple importance sampling's power heuristic with beta = 2 (Veach 1997, sec. 9.2): the weight of
+// a sample of the strategy with a = n_a p_a against one with b = n_b p_b (sample counts times
+// densities in the same measure); 0 where both densities vanish.
+inline float power_heuristic(float a, float b) { return a * a / std::max(a * a + b * b, 1e-30f); }
 
 struct Scene;
 

@@ -621,7 +621,7 @@ std::vector<uint32_t> group_voxels(const Scene& scene, Voxelization& vox, float 
 
 }  // namespace
 
-// What one clipped piece of a triangle reflects and how much of it is there (issue 12): its mean
+// What one clipped piece of a triangle reflects and how much of it is there (alpha masks): its mean
 // albedo over the covered part (a patch on the red stripe of a banner reflects red) and the covered
 // fraction of its area under an alpha mask (a leaf card at 40% coverage carries 40% of its area).
 // Each fan triangle of the piece is cut into an L x L lattice of equal sub-triangles whose centroids

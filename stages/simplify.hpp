@@ -46,11 +46,10 @@ std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::ve
 // points towards the corners), split in 4 where the probes disagree (at most 4 times), and each part
 // weighs in fan_cdf its area times its unburied probes' share; the sample points are drawn again
 // over what is left (the same strata and seed as simplify). An element buried whole keeps its
-// sampling. Areas, pieces and the lookup stay as they are. Why: an element's light is the mean over its sampling, and the pixels show only what
-// is not buried; a receiver on Sponza's arch soffit that runs on into the wall averaged in its dark
-// buried part and showed 0.7x the path tracer's light (RESULTS.md, "The transfer to the pixels").
-// Returns the share of the elements' area left out. Cost 16 rays per probe (Sponza's receivers:
-// 707k fan triangles, 18 s on 2 loaded cores).
+// sampling. Areas, pieces and the lookup stay as they are. Why: an element's light is the mean over
+// its sampling, and the pixels show only what is not buried: a receiver that runs on into a wall
+// would average in its dark buried part (RESULTS.md, "The transfer to the pixels", measures it).
+// Returns the share of the elements' area left out. Cost 16 rays per probe.
 double sample_unburied(Patches& patches, const RayScene& rays, uint64_t seed);
 
 // How far two patch sets are from being the same (the same scene at two tessellations: tests and

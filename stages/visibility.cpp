@@ -42,7 +42,7 @@ size_t fill_packet(std::span<const Ray> rays, size_t base, int valid[16], RTCRay
   return m;
 }
 
-// Alpha masks (issue 12): Embree calls this for every candidate hit of a masked geometry, in
+// Alpha masks (glTF MASK, OBJ map_d): Embree calls this for every candidate hit of a masked geometry, in
 // intersection and occlusion queries alike; a hit in a hole of the mask is rejected (valid = 0), so
 // the ray goes on through it (Embree 3 "Filter Functions").
 // Double-sided surfaces are a triangle and its twin of opposite winding (Scene::triangle_twin): a hit

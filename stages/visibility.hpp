@@ -18,6 +18,10 @@ struct Ray {
   float tfar = 1e30f;
 };
 
+// A shadow ray towards a point q is Ray{p, q - p, eps, kShadowStop}: t runs in units of |q - p|, and
+// the ray stops short of q so that the surface q lies on does not shadow it.
+constexpr float kShadowStop = 1.0f - 1e-4f;
+
 struct Hit {
   uint32_t triangle = UINT32_MAX;  // UINT32_MAX: the ray left the scene
   float t = 0.0f;
