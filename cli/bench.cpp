@@ -242,7 +242,6 @@ int cmd_bench_formfactors(const Args& args) {
   return 0;
 }
 
-// Whether p lies inside a closed object: most of 26 rays from it first reach the back of a surface.
 bool inside_closed_geometry(const RayScene& rays, glm::vec3 p) {
   std::vector<Ray> r;
   for (int x = -1; x <= 1; ++x)

@@ -172,6 +172,10 @@ int cmd_bench_matvec(const Args& args);
 int cmd_bench_frame(const Args& args);
 int cmd_bench_stability(const Args& args);
 int cmd_bench_transfer(int argc, char** argv);
+// experiments.cpp: random views of a scene against the path tracer.
+int cmd_bench_views(int argc, char** argv);
+// Whether p lies inside a closed object: most of 26 rays from it first reach the back of a surface.
+bool inside_closed_geometry(const RayScene& rays, glm::vec3 p);
 
 // main_mpi.cpp (RADIOSITY_MPI builds): the commands under mpirun, `precompute` and `bench
 // precompute`, every rank through here; returns the process's exit status.

@@ -599,4 +599,109 @@ int cmd_bench_transfer(int argc, char** argv) {
   return 0;
 }
 
+// ---- radiosity bench views: the image from views nobody tuned for ----
+
+namespace {
+
+// A camera drawn at random inside the scene: the eye uniform in the bounds (shrunk by 5% on each
+// side, at most `height` of the way up), kept only where it stands in open space (most of 26 rays
+// from it reach front faces or the sky) and its central ray travels at least 2% of the diagonal;
+// yaw uniform, pitch uniform in [pitch_lo, pitch_hi] (radians). Deterministic per seed and index.
+bool random_view(const Scene& scene, const RayScene& rays, uint64_t seed, uint32_t index, float pitch_lo, float pitch_hi, float height,
+                 Camera& cam) {
+  Rng rng(seed, index);
+  const Bounds& b = scene.bounds;
+  const glm::vec3 lo = b.lo + 0.05f * b.extent(), hi = b.hi - 0.05f * b.extent();
+  for (int attempt = 0; attempt < 1000; ++attempt) {
+    glm::vec3 eye = lo + glm::vec3(rng.uniform(), rng.uniform(), rng.uniform()) * (hi - lo);
+    eye.y = lo.y + (eye.y - lo.y) * height;
+    const float yaw = 6.28318531f * rng.uniform(), pitch = pitch_lo + (pitch_hi - pitch_lo) * rng.uniform();
+    const glm::vec3 dir(std::cos(pitch) * std::cos(yaw), std::sin(pitch), std::cos(pitch) * std::sin(yaw));
+    if (inside_closed_geometry(rays, eye)) continue;
+    std::vector<Ray> r{Ray{eye, dir, 0.0f, 1e30f}};
+    std::vector<Hit> h(1);
+    rays.intersect(r, h);
+    if (h[0].triangle != UINT32_MAX && (!h[0].front || h[0].t < 0.02f * b.diagonal())) continue;
+    cam.eye = eye, cam.target = eye + dir, cam.up = glm::vec3(0.0f, 1.0f, 0.0f);
+    return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+int cmd_bench_views(int argc, char** argv) {
+  std::vector<std::string> lights_args = take_lights(argc, argv);
+  std::vector<std::string> allowed = kPrecomputeOptions;
+  allowed.insert(allowed.end(), {"light", "fov", "size", "sky", "spp", "view-seed", "views", "pitch", "height", "out"});
+  const Args args(argc, argv, allowed);
+  if (args.positional.size() != 1) throw Error("bench views needs SCENE");
+  RenderSettings r = render_settings(args, lights_args);
+  if (!args.has("size")) r.width = 192, r.height = 144;
+  const float yfov = args.has("fov") ? r.camera.yfov : glm::radians(60.0f);
+  const uint32_t views = uint32_t(args.integer("views", 10, 1, 1000));
+  const uint32_t spp = uint32_t(args.integer("spp", 1024, 1, 1 << 20));
+  const uint64_t view_seed = args.integer("view-seed", 1, 0, UINT64_MAX);
+  float pitch_lo = -0.2f, pitch_hi = 0.6f;
+  if (args.has("pitch")) {
+    const std::vector<float> p = numbers(args.options.at("pitch"), 2, "--pitch");
+    pitch_lo = p[0], pitch_hi = p[1];
+    if (!(pitch_lo <= pitch_hi) || std::abs(pitch_lo) > 1.5f || std::abs(pitch_hi) > 1.5f) throw Error("--pitch needs -1.5 <= LO <= HI <= 1.5 (radians)");
+  }
+  const float height = args.has("height") ? numbers(args.options.at("height"), 1, "--height")[0] : 1.0f;
+  if (!(height > 0.0f && height <= 1.0f)) throw Error("--height must be in (0, 1]: how far up the bounds the eye may stand");
+  const std::string out = args.has("out") ? args.options.at("out") : "";
+  if (!out.empty()) std::filesystem::create_directories(out);
+  Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  std::vector<Light> lights = scene.lights;
+  lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
+  const RayScene rays(scene);
+  // The default precompute (or the one the options ask for), once; every view a frame of it.
+  PrecomputeSettings ps = precompute_settings(args);
+  ps.so.progress = ps.fo.progress = ps.to.progress = ps.co.progress = ps.tr.progress = false;
+  double pre = 0.0;
+  PrecomputeHooks hooks;
+  hooks.after = [&](const char*, double seconds) { pre += seconds; };
+  const Precomputed d = precompute(scene, rays, ps, hooks);
+  FrameSettings fs = r.frame;
+  fs.direct = fs.image = FrameSettings::Where::kCpu;
+  FrameRenderer fr(scene, d, nullptr, rays, fs);
+  std::printf("scene %s: %zu patches, %zu receivers, precompute %.1f s; %u random views (seed %llu, pitch %.2f..%.2f, fov %g, %dx%d), "
+              "reference: path tracer %u spp\n",
+              scene.source.c_str(), d.patches.size(), d.receivers.size(), pre, views, (unsigned long long)view_seed, pitch_lo, pitch_hi,
+              glm::degrees(yfov), r.width, r.height, spp);
+  std::printf("view  eye                      target                   blocks    full     mean R/G/B (of the path tracer's)\n");
+  std::vector<double> blocks;
+  for (uint32_t v = 0; v < views; ++v) {
+    Camera cam;
+    if (!random_view(scene, rays, view_seed, v, pitch_lo, pitch_hi, height, cam)) throw Error("bench views: no open place for a camera found");
+    cam.yfov = yfov;
+    const Frame f = fr.render(lights, cam, r.width, r.height, fr.compressed_cpu());
+    PathTraceOptions po;
+    po.spp = spp;
+    po.seed = view_seed * 7919 + v;
+    po.sky = r.sky;
+    const std::vector<float> ref = path_trace(scene, rays, lights, cam, r.width, r.height, po);
+    const ImageError e = image_error(f.image.rgb, ref, r.width, r.height);
+    glm::dvec3 sum_img(0.0), sum_ref(0.0);
+    for (size_t k = 0; k < ref.size(); k += 3)
+      sum_img += glm::dvec3(f.image.rgb[k], f.image.rgb[k + 1], f.image.rgb[k + 2]), sum_ref += glm::dvec3(ref[k], ref[k + 1], ref[k + 2]);
+    const glm::dvec3 mean = sum_img / glm::max(sum_ref, glm::dvec3(1e-30));
+    std::printf("%4u  %6.2f,%6.2f,%6.2f      %6.2f,%6.2f,%6.2f      %6.2f%%  %6.2f%%   %.3f / %.3f / %.3f\n", v, cam.eye.x, cam.eye.y, cam.eye.z,
+                cam.target.x, cam.target.y, cam.target.z, 100.0 * e.blocks, 100.0 * e.full, mean.r, mean.g, mean.b);
+    std::fflush(stdout);
+    blocks.push_back(e.blocks);
+    if (!out.empty()) {
+      write_image(out + "/view" + std::to_string(v) + "-radiosity.exr", r.width, r.height, f.image.rgb, 0.0f);
+      write_image(out + "/view" + std::to_string(v) + "-pathtrace.exr", r.width, r.height, ref, 0.0f);
+    }
+  }
+  std::vector<double> sorted = blocks;
+  std::sort(sorted.begin(), sorted.end());
+  const double median = sorted.size() % 2 ? sorted[sorted.size() / 2] : 0.5 * (sorted[sorted.size() / 2 - 1] + sorted[sorted.size() / 2]);
+  std::printf("block error over %u views: median %.2f%%, worst %.2f%%\n", views, 100.0 * median, 100.0 * sorted.back());
+  return 0;
+}
+
 }  // namespace radiosity::cli

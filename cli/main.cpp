@@ -86,6 +86,8 @@ const char* kUsage =
     "  radiosity points SCENE COUNT Q.bin [--seed S]     random points on the scene's triangles as lookup queries\n"
     "  radiosity bench matvec SCENE [--patches N] [--gl osmesa|egl]\n"
     "  radiosity bench frame SCENE [--counts 1000,4000,8000] [--spp RUNS] [--size WxH]  one relight and the whole frame, part by part\n"
+    "  radiosity bench views SCENE [--views N] [--view-seed S] [--spp N] [--light ...] [--sky R,G,B] [--pitch LO,HI] [--height H] [--out DIR]\n"
+    "                                                    random cameras in the scene: each view's error against the path tracer\n"
     "  radiosity bench transfer SCENE [--counts ...] [--light ...] [--sky R,G,B] [--spp N] [--image-spp N]\n"
     "                                                    the energy audit: where light goes missing, against the path tracer\n"
     "  radiosity bench stability [--spp N]                 where methods fail: albedo, thin wall, patch counts\n"
@@ -535,6 +537,7 @@ int run(int argc, char** argv) {
     if (argc < 3) throw Error("bench needs a stage: formfactors");
     const std::string stage = argv[2];
     if (stage == "transfer") return cmd_bench_transfer(argc - 3, argv + 3);
+    if (stage == "views") return cmd_bench_views(argc - 3, argv + 3);
     Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder", "gl", "spp",
                                    "subdivide", "counts", "solvers", "camera", "fov", "size", "transfer", "gather-rays", "gather-subdivision", "gather-bounces"});
     tbb::global_control threads(tbb::global_control::max_allowed_parallelism,
@@ -546,7 +549,7 @@ int run(int argc, char** argv) {
     if (stage == "matvec") return cmd_bench_matvec(args);
     if (stage == "frame") return cmd_bench_frame(args);
     if (stage == "stability") return cmd_bench_stability(args);
-    throw Error("unknown bench stage '" + stage + "' (expected simplify, precompute, formfactors, compression, matvec, frame, stability or transfer)");
+    throw Error("unknown bench stage '" + stage + "' (expected simplify, precompute, formfactors, compression, matvec, frame, stability, transfer or views)");
   }
   if (cmd == "render") return cmd_render(argc - 2, argv + 2);
   if (cmd == "diff") return cmd_diff(Args(argc - 2, argv + 2, {"cap"}));
