@@ -603,26 +603,55 @@ int cmd_bench_transfer(int argc, char** argv) {
 
 namespace {
 
-// A camera drawn at random inside the scene: the eye uniform in the bounds (shrunk by 5% on each
-// side, at most `height` of the way up), kept only where it stands in open space (most of 26 rays
-// from it reach front faces or the sky) and its central ray travels at least 2% of the diagonal;
-// yaw uniform, pitch uniform in [pitch_lo, pitch_hi] (radians). Deterministic per seed and index.
+// A camera where a visitor would stand: a point drawn uniformly in the bounds (shrunk by 5% on each
+// side) drops onto the floor below it (the first surface down must face up, within 45 degrees),
+// and the eye stands 3-5% of the scene's diagonal above it (1.2-2 m in Sponza), on any floor, the
+// upper galleries too; `height` keeps only floors in the lowest share of the bounds. Yaw uniform,
+// pitch uniform in [pitch_lo, pitch_hi] (radians). Kept only in open space that sees the scene
+// (below). cam.yfov and cam.aspect are the view's. Deterministic per seed and index.
 bool random_view(const Scene& scene, const RayScene& rays, uint64_t seed, uint32_t index, float pitch_lo, float pitch_hi, float height,
                  Camera& cam) {
   Rng rng(seed, index);
   const Bounds& b = scene.bounds;
+  const float diag = b.diagonal();
   const glm::vec3 lo = b.lo + 0.05f * b.extent(), hi = b.hi - 0.05f * b.extent();
-  for (int attempt = 0; attempt < 1000; ++attempt) {
-    glm::vec3 eye = lo + glm::vec3(rng.uniform(), rng.uniform(), rng.uniform()) * (hi - lo);
-    eye.y = lo.y + (eye.y - lo.y) * height;
+  for (int attempt = 0; attempt < 10000; ++attempt) {
+    const glm::vec3 drop = lo + glm::vec3(rng.uniform(), rng.uniform(), rng.uniform()) * (hi - lo);
+    const float above = (0.03f + 0.02f * rng.uniform()) * diag;
     const float yaw = 6.28318531f * rng.uniform(), pitch = pitch_lo + (pitch_hi - pitch_lo) * rng.uniform();
+    std::vector<Ray> down{Ray{drop, glm::vec3(0.0f, -1.0f, 0.0f), 0.0f, 1e30f}};
+    std::vector<Hit> floor(1);
+    rays.intersect(down, floor);
+    if (floor[0].triangle == UINT32_MAX || !floor[0].front) continue;
+    if (glm::normalize(scene.cross(floor[0].triangle)).y < 0.7071f) continue;
+    const glm::vec3 eye = drop - glm::vec3(0.0f, floor[0].t - above, 0.0f);
+    if (eye.y - above > b.lo.y + height * b.extent().y) continue;
     const glm::vec3 dir(std::cos(pitch) * std::cos(yaw), std::sin(pitch), std::cos(pitch) * std::sin(yaw));
-    if (inside_closed_geometry(rays, eye)) continue;
-    std::vector<Ray> r{Ray{eye, dir, 0.0f, 1e30f}};
-    std::vector<Hit> h(1);
+    // Open space: none of 26 rays around the eye meets the back of a surface or a surface within
+    // 1% of the diagonal (inside masonry, or squeezed under a ledge).
+    std::vector<Ray> r;
+    for (int x = -1; x <= 1; ++x)
+      for (int y = -1; y <= 1; ++y)
+        for (int z = -1; z <= 1; ++z)
+          if (x || y || z) r.push_back(Ray{eye, glm::normalize(glm::vec3(x, y, z)), 0.0f, 1e30f});
+    // And the view itself: an 8 x 6 grid of its rays sees no back face and nothing nearer than 2% of
+    // the diagonal (a camera against a wall shows one texel), and at least half of them hit the scene.
+    Camera c;
+    c.eye = eye, c.target = eye + dir, c.up = glm::vec3(0.0f, 1.0f, 0.0f), c.yfov = cam.yfov, c.aspect = cam.aspect;
+    const PixelRays view(c.eye, c.target, c.up, c.yfov, c.aspect, 8, 6);
+    for (int j = 0; j < 6; ++j)
+      for (int i = 0; i < 8; ++i) r.push_back(Ray{eye, view.dir(float(i) + 0.5f, float(j) + 0.5f), 0.0f, 1e30f});
+    std::vector<Hit> h(r.size());
     rays.intersect(r, h);
-    if (h[0].triangle != UINT32_MAX && (!h[0].front || h[0].t < 0.02f * b.diagonal())) continue;
-    cam.eye = eye, cam.target = eye + dir, cam.up = glm::vec3(0.0f, 1.0f, 0.0f);
+    bool open = true;
+    int hits = 0;
+    for (size_t k = 0; k < h.size(); ++k) {
+      if (h[k].triangle == UINT32_MAX) continue;
+      if (!h[k].front || h[k].t < (k < 26 ? 0.01f : 0.02f) * diag) open = false;
+      hits += k >= 26;
+    }
+    if (!open || hits < 24) continue;
+    cam = c;
     return true;
   }
   return false;
@@ -649,7 +678,7 @@ int cmd_bench_views(int argc, char** argv) {
     if (!(pitch_lo <= pitch_hi) || std::abs(pitch_lo) > 1.5f || std::abs(pitch_hi) > 1.5f) throw Error("--pitch needs -1.5 <= LO <= HI <= 1.5 (radians)");
   }
   const float height = args.has("height") ? numbers(args.options.at("height"), 1, "--height")[0] : 1.0f;
-  if (!(height > 0.0f && height <= 1.0f)) throw Error("--height must be in (0, 1]: how far up the bounds the eye may stand");
+  if (!(height > 0.0f && height <= 1.0f)) throw Error("--height must be in (0, 1]: the share of the bounds, from the bottom, whose floors the eye may stand on");
   const std::string out = args.has("out") ? args.options.at("out") : "";
   if (!out.empty()) std::filesystem::create_directories(out);
   Scene scene = load_scene(args.positional[0]);
@@ -675,8 +704,8 @@ int cmd_bench_views(int argc, char** argv) {
   std::vector<double> blocks;
   for (uint32_t v = 0; v < views; ++v) {
     Camera cam;
+    cam.yfov = yfov, cam.aspect = float(r.width) / float(r.height);
     if (!random_view(scene, rays, view_seed, v, pitch_lo, pitch_hi, height, cam)) throw Error("bench views: no open place for a camera found");
-    cam.yfov = yfov;
     const Frame f = fr.render(lights, cam, r.width, r.height, fr.compressed_cpu());
     PathTraceOptions po;
     po.spp = spp;
