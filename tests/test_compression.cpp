@@ -287,3 +287,85 @@ TEST_CASE("compressing a permuted matrix and un-permuting gives the same product
   CHECK(e2 < 0.04);
   CHECK(patch_error(p.patches, y1, y2back) < 0.06);
 }
+
+namespace {
+// The decoded texture's contribution at S's entry (i, j), c's own arithmetic in double:
+// row_scale[a] x column_scale[j] x decode(code) at texture row a = perm^-1(i), column b = perm^-1(j).
+glm::dvec3 texel_at(const CompressedTransport& c, const std::vector<uint32_t>& inverse, uint32_t i, uint32_t j) {
+  const uint32_t a = inverse[i], b = inverse[j], nb = c.padded / 4;
+  uint8_t dec[16][3];
+  bc1_decode(c.blocks[size_t(a / 4) * nb + b / 4], dec);
+  const int texel = int(4 * (a % 4) + b % 4);
+  glm::dvec3 v;
+  for (int ch = 0; ch < 3; ++ch) v[ch] = double(c.row_scale[a][ch]) * c.column_scale[j][ch] * c.decode(ch, dec[texel][ch]);
+  return v;
+}
+
+std::vector<CompressOptions> outlier_settings() {
+  CompressOptions stb_many, plain;
+  stb_many.encoder = Encoder::kStb;
+  stb_many.outliers_per_row = 10;
+  plain.order = Order::kNone;
+  plain.normalize = false;
+  plain.row_correction = false;
+  return {CompressOptions{}, CompressOptions::paper(), stb_many, plain};
+}
+}  // namespace
+
+TEST_CASE("outliers are exact: decoded texel plus stored outlier equals S at every outlier position", "[compression][outliers]") {
+  // RADZ.md, OUTL: the writer stores each outlier as S_ij minus the decoded texel there, so
+  // texel + outlier = S_ij to float rounding. The residual is one float subtraction of values no
+  // larger than max(S_ij, texel): the bound is a few ulps of that, 1e-6 relative (2^-23 = 1.2e-7).
+  const Precompute& p = cornell_precompute(200);
+  const uint32_t n = p.t.n;
+  for (const CompressOptions& o : outlier_settings()) {
+    const CompressedTransport c = compress(p.t, p.patches, o);
+    CAPTURE(n, c.outliers_per_row, encoder_name(o.encoder), order_name(o.order), o.normalize);
+    REQUIRE(c.outlier_col.size() > size_t(n));  // at least one per row on average: the check has work
+    std::vector<uint32_t> inverse(n);
+    for (uint32_t a = 0; a < n; ++a) inverse[c.perm[a]] = a;
+    double worst = 0.0;
+    for (uint32_t i = 0; i < n; ++i)
+      for (uint32_t q = c.outlier_begin[i]; q < c.outlier_begin[i + 1]; ++q) {
+        const uint32_t j = c.outlier_col[q];
+        const glm::dvec3 texel = texel_at(c, inverse, i, j);
+        for (int ch = 0; ch < 3; ++ch) {
+          const double s = p.t.s[ch][size_t(i) * n + j], back = texel[ch] + double(c.outlier_value[q][ch]);
+          const double scale = std::max(std::abs(s), std::abs(texel[ch]));
+          if (scale > 0.0) worst = std::max(worst, std::abs(back - s) / scale);
+        }
+      }
+    CAPTURE(worst);
+    CHECK(worst < 1e-6);
+  }
+}
+
+TEST_CASE("each row's outliers are its largest entries by the sum of channels, ties to the lower column, in column order", "[compression][outliers]") {
+  // compression.cpp, split_row and RADZ.md: k = outliers_for(n) per row, the k largest of
+  // S_0 + S_1 + S_2 (as floats, summed in that order), ties broken by the smaller column, entries of 0
+  // never kept, stored by strictly increasing column. The reference here sorts the whole row.
+  const Precompute& p = cornell_precompute(200);
+  const uint32_t n = p.t.n;
+  for (const CompressOptions& o : outlier_settings()) {
+    const CompressedTransport c = compress(p.t, p.patches, o);
+    const uint32_t k = o.outliers_for(n);
+    CAPTURE(n, k, encoder_name(o.encoder));
+    REQUIRE(c.outliers_per_row == k);
+    REQUIRE(c.outlier_begin.size() == size_t(n) + 1);
+    for (uint32_t i = 0; i < n; ++i) {
+      std::vector<std::pair<float, uint32_t>> v(n);
+      for (uint32_t j = 0; j < n; ++j) {
+        const size_t e = size_t(i) * n + j;
+        v[j] = {p.t.s[0][e] + p.t.s[1][e] + p.t.s[2][e], j};
+      }
+      std::sort(v.begin(), v.end(), [](const auto& a, const auto& b) { return a.first != b.first ? a.first > b.first : a.second < b.second; });
+      std::vector<uint32_t> expected;
+      for (uint32_t q = 0; q < k; ++q)
+        if (v[q].first > 0.0f) expected.push_back(v[q].second);
+      std::sort(expected.begin(), expected.end());
+      const std::vector<uint32_t> stored(c.outlier_col.begin() + c.outlier_begin[i], c.outlier_col.begin() + c.outlier_begin[i + 1]);
+      CAPTURE(i);
+      REQUIRE(stored == expected);
+    }
+  }
+}

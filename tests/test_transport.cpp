@@ -219,3 +219,46 @@ TEST_CASE("the block sweep refuses a matrix that is not positive definite", "[tr
   std::vector<float> m = {1.0f, 2.0f, 2.0f, 1.0f};
   CHECK_FALSE(linalg::invert_spd_sweep(2, m.data(), 1));
 }
+
+TEST_CASE("classical radiosity after K Jacobi bounces equals H1 + S H1 with S of K + 1 bounces, and the explicit series", "[transport][classic]") {
+  // radiosity.hpp, classic_bounces: H_0 = H1, H_k+1 = H1 + A H_k, so H_K = sum_{i=0..K} A^i H1 =
+  // H1 + S H1 for S = A + ... + A^K, the transport of bounces = K + 1. Checked against that dense
+  // transport and against the series summed here in double. Float rounding of ~200-term dot
+  // products repeated K times stays below 1e-6 of the largest value; 1e-5 is the bound (an
+  // off-by-one in K changes H by A^(K+1) H1, at K = 8 and albedo <= 0.8 still ~1e-2 of H).
+  const Setup s = cornell(200);
+  const uint32_t n = s.f.n;
+  const std::vector<glm::vec3> h1 = direct_from_emitters(s.f, s.patches);
+  for (uint32_t k : {0u, 1u, 4u, 8u}) {
+    CAPTURE(n, k);
+    const std::vector<glm::vec3> h = classic_bounces(s.f, s.patches, h1, k);
+    TransportOptions to;
+    to.bounces = k + 1;
+    const Transport t = transport(s.f, s.patches, to);
+    std::vector<glm::vec3> sh(n);
+    multiply_dense(t, h1, sh);
+    double top = 0.0, worst_dense = 0.0, worst_series = 0.0;
+    for (int c = 0; c < 3; ++c) {
+      // The series in double: term_{i+1} = A term_i.
+      const std::vector<double> a = coloured(s, c);
+      std::vector<double> term(n), sum(n);
+      for (uint32_t i = 0; i < n; ++i) term[i] = sum[i] = h1[i][c];
+      for (uint32_t b = 0; b < k; ++b) {
+        std::vector<double> next(n, 0.0);
+        for (uint32_t i = 0; i < n; ++i)
+          for (uint32_t j = 0; j < n; ++j) next[i] += a[size_t(i) * n + j] * term[j];
+        term = next;
+        for (uint32_t i = 0; i < n; ++i) sum[i] += term[i];
+      }
+      for (uint32_t i = 0; i < n; ++i) {
+        top = std::max(top, sum[i]);
+        worst_dense = std::max(worst_dense, std::abs(double(h[i][c]) - (double(h1[i][c]) + sh[i][c])));
+        worst_series = std::max(worst_series, std::abs(double(h[i][c]) - sum[i]));
+      }
+    }
+    REQUIRE(top > 0.0);
+    CAPTURE(worst_dense / top, worst_series / top);
+    CHECK(worst_dense / top < 1e-5);
+    CHECK(worst_series / top < 1e-5);
+  }
+}
