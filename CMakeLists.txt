@@ -178,4 +178,8 @@ else()
 endif()
 add_test(NAME mpi_precompute COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/mpi_precompute.sh $<TARGET_FILE:radiosity>
   ${CMAKE_CURRENT_SOURCE_DIR}/samples "${RADIOSITY_MPIRUN}")
-set_tests_properties(mpi_precompute PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+# The script's own step limits stay inside ctest's (it reads the same number): a hung step fails
+# with its own line. In CI (CI=true) a missing MPI fails instead of skipping (tests/ci_lib.sh).
+set(RADIOSITY_MPI_TEST_TIMEOUT 300)
+set_tests_properties(mpi_precompute PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT ${RADIOSITY_MPI_TEST_TIMEOUT}
+  ENVIRONMENT RADIOSITY_TEST_TIMEOUT=${RADIOSITY_MPI_TEST_TIMEOUT})

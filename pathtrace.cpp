@@ -121,9 +121,13 @@ void run_paths(const Scene& scene, const RayScene& rays, std::span<const Light> 
         const Material& lm = scene.materials[scene.triangle_material[t]];
         const float cl = -glm::dot(ln, dir);  // one-sided: a double-sided emitter's twin is sampled too
         if (cx > 0.0f && cl > 0.0f && d2 > 0.0f && glm::dot(ng, dir) > 0.0f) {
-          // Area measure: L cos_x cos_l / d^2 / pdf_area, weighted against BSDF sampling.
+          // Area measure: L cos_x cos_l / d^2 / pdf_area, weighted against BSDF sampling; at the
+          // path's last vertex (max_depth) no bounce follows to find the emitter the other way, so
+          // light sampling takes all of it (a weight below 1 there lost part of the last bounce's
+          // light: --pt-bounces K gave less than K bounces' worth; tests/cli_values.sh, the furnace).
           const float light_pdf = emitters.pdf[e] * d2 / cl, bsdf_pdf = cx * float(M_1_PI);
-          const glm::vec3 c = f * lm.emission * (cx * cl / (d2 * emitters.pdf[e]) * power_heuristic(light_pdf, bsdf_pdf));
+          const float weight = p.depth + 1 >= options.max_depth ? 1.0f : power_heuristic(light_pdf, bsdf_pdf);
+          const glm::vec3 c = f * lm.emission * (cx * cl / (d2 * emitters.pdf[e]) * weight);
           w.shadow.push_back(Ray{x, to, eps, 1.0f - 1e-4f});
           w.pending.push_back({p.slot, c});
         }
