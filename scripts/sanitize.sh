@@ -6,6 +6,8 @@
 set -euo pipefail
 build=$1; spec=$2
 cd "$(dirname "$0")/.."
+# In CI (CI=true) a part that cannot run fails unless RADIOSITY_ALLOW_SKIP names it (tests/ci_lib.sh).
+source tests/ci_lib.sh
 # Leak checking is off: Mesa and TBB keep allocations alive until exit by design.
 export ASAN_OPTIONS=detect_leaks=0:abort_on_error=1:strict_string_checks=1
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
@@ -25,6 +27,9 @@ if mpirun=$(command -v mpirun) && grep -q "^RADIOSITY_MPI:BOOL=ON" "$build/CMake
   done
   rm -f "$log"
   echo "sanitize: distributed precompute at np 2, 3 and 4 passed"
+elif must_run mpi; then
+  echo "sanitize: FAIL: no mpirun or no MPI in this build, and CI=true (RADIOSITY_ALLOW_SKIP=mpi skips it on purpose)"
+  exit 1
 else
   echo "sanitize: no mpirun or no MPI in this build, the distributed precompute skipped"
 fi
@@ -32,6 +37,9 @@ sponza=../shared/scenes/sponza/Sponza.gltf
 if [ -f "$sponza" ]; then
   out=$(mktemp -d); trap 'rm -rf "$out"' EXIT
   "$build/radiosity" patches "$sponza" "$out/sponza-patches.obj"
+elif must_run sponza; then
+  echo "sanitize: FAIL: $sponza not found, and CI=true (RADIOSITY_ALLOW_SKIP=sponza skips it on purpose)"
+  exit 1
 else
   echo "sanitize: $sponza not found, real-scene check skipped"
 fi

@@ -14,10 +14,26 @@ bin=$1; samples=$2; mpirun=${3:-}
 # A 4th argument "sanitized" (scripts/sanitize.sh) skips the memory-limit cases: AddressSanitizer
 # cannot map its shadow memory under ulimit -v.
 sanitized=${4:-}
+source "$(dirname "$0")/ci_lib.sh"
 if [ -z "$mpirun" ] || ! [ -x "$mpirun" ]; then
+  # In CI (CI=true) a missing MPI fails unless RADIOSITY_ALLOW_SKIP names it (tests/ci_lib.sh).
+  if must_run mpi; then
+    echo "FAIL: no mpirun (or radiosity built without RADIOSITY_MPI) and CI=true: the distributed precompute must run (RADIOSITY_ALLOW_SKIP=mpi skips it on purpose)"
+    exit 1
+  fi
   echo "SKIP: no mpirun (or radiosity built without RADIOSITY_MPI): the distributed precompute is not tested"
   exit 77
 fi
+# Time limits inside ctest's (CMakeLists.txt passes the same number as RADIOSITY_TEST_TIMEOUT): each
+# step gets at most 120 s (60 s for the failure cases) and never more than what is left of the
+# whole script's limit less 10 s, so a hung step ends as this script's FAIL line, not as ctest's
+# silent kill of the script.
+limit=${RADIOSITY_TEST_TIMEOUT:-300}
+step_limit() {  # step_limit MAX: seconds for the next step
+  local left=$((limit - 10 - SECONDS))
+  [ $left -lt 1 ] && left=1
+  echo $(($1 < left ? $1 : left))
+}
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 fail=0
 py=/usr/bin/python3; [ -x "$py" ] || py=python3
@@ -53,7 +69,7 @@ precompute_pair() {  # precompute_pair NAME SCENE [NP...]: single process, then 
   local nps=("$@"); [ ${#nps[@]} -gt 0 ] || nps=(2 3)
   "$bin" precompute "$s" "$tmp/$name-1.radz" "${opts[@]}" >"$tmp/log" 2>&1 || { echo "FAIL $name: single-process precompute"; cat "$tmp/log"; fail=1; return; }
   for np in "${nps[@]}"; do
-    if timeout 120 "${run[@]}" -np $np "$bin" precompute "$s" "$tmp/$name-np$np.radz" "${opts[@]}" >"$tmp/log" 2>&1; then
+    if timeout "$(step_limit 120)" "${run[@]}" -np $np "$bin" precompute "$s" "$tmp/$name-np$np.radz" "${opts[@]}" >"$tmp/log" 2>&1; then
       grep -q "^memory per rank: .* on $np ranks" "$tmp/log" || { echo "FAIL $name np $np: no memory estimate line"; fail=1; }
       compare "$name np $np" "$tmp/$name-1.radz" "$tmp/$name-np$np.radz"
     else
@@ -92,7 +108,7 @@ opts=(--patches 300)
 # boundaries. At 200 patches the 2 x 2 grid's second process row holds no rows at all.
 for np in 2 3 4; do
   for extra in "" "--preset paper" "--outliers 0"; do
-    if timeout 120 "${run[@]}" -np $np "$bin" bench precompute "$scene" --counts 200,1100 --check $extra >"$tmp/log" 2>&1 &&
+    if timeout "$(step_limit 120)" "${run[@]}" -np $np "$bin" bench precompute "$scene" --counts 200,1100 --check $extra >"$tmp/log" 2>&1 &&
        [ "$(grep -c "^check: the distributed compression equals compress() of the gathered S, bit for bit" "$tmp/log")" -eq 2 ]; then
       echo "ok   compression np $np ${extra:-default}: equal to compress() bit for bit at 200 and 1100 patches"
     else
@@ -106,7 +122,7 @@ done
 expect_job_error() {
   local name=$1 pattern=$2; shift 2
   rm -f "$tmp/bad.radz"
-  timeout 60 "$@" >"$tmp/out" 2>"$tmp/err"; local rc=$?
+  timeout "$(step_limit 60)" "$@" >"$tmp/out" 2>"$tmp/err"; local rc=$?
   local ours; ours=$(grep -c "^radiosity: error:" "$tmp/err")
   if [ $rc -eq 0 ] || [ $rc -eq 124 ] || [ "$ours" -ne 1 ] || ! grep -q "^radiosity: error: .*$pattern" "$tmp/err" ||
      grep -qi "bad_alloc\|segmentation\|core dumped" "$tmp/err" || [ -e "$tmp/bad.radz" ]; then

@@ -5,6 +5,7 @@
 #include <cstring>
 #include <numeric>
 
+#include "ci.hpp"
 #include "fixtures.hpp"
 #include "radiosity.hpp"
 #include "sampling.hpp"
@@ -204,6 +205,20 @@ CompressedTransport random_compressed(uint32_t n, double three_colour_share, uin
   return c;
 }
 }  // namespace
+
+TEST_CASE("in CI the AVX2 and AVX-512 kernels run, or the run says why not", "[compression][ci]") {
+  // kernels_here() tests only the kernels this CPU has: on a machine without AVX2 or AVX-512 the
+  // kernel tests below pass without running them. CI's machine has both (tests/ci.hpp: CI=true
+  // makes a missing one fail, RADIOSITY_ALLOW_SKIP=avx2 / avx512 opts out on purpose).
+  for (Kernel k : {Kernel::kAvx2, Kernel::kAvx512}) {
+    const std::string name = k == Kernel::kAvx2 ? "avx2" : "avx512";
+    CAPTURE(kernel_name(k), kernel_available(k), running_in_ci());
+    if (kernel_available(k)) continue;
+    if (must_run(name)) FAIL("the " << kernel_name(k) << " kernel cannot run on this CPU and CI=true: set RADIOSITY_ALLOW_SKIP=" << name << " to skip it on purpose");
+    WARN("the " << kernel_name(k) << " kernel is not tested: this CPU lacks it");
+  }
+  SUCCEED();
+}
 
 TEST_CASE("every CPU kernel gives the texel-by-texel product of the decoded matrix within float rounding", "[compression]") {
   // Real S: our encoder, and libsquish (which writes 3-colour blocks); 300 patches.

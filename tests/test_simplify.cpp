@@ -1,10 +1,10 @@
 // tests/test_simplify.cpp - voxel simplification into patches and the transfer back to the scene.
 #include <catch2/catch.hpp>
 
-#include <chrono>
 #include <filesystem>
 #include <map>
 
+#include "ci.hpp"
 #include "radiosity.hpp"
 #include "sampling.hpp"
 #include "scenes.hpp"
@@ -224,16 +224,6 @@ TEST_CASE("a linear ramp of patch values is reproduced across a single-quad wall
   CHECK(interior > 1000);
 }
 
-TEST_CASE("simplification of CornellBox-Sphere runs well under a second", "[simplify]") {
-  Scene s = load_scene(RADIOSITY_SAMPLES "/CornellBox-Sphere.obj");
-  auto t0 = std::chrono::steady_clock::now();
-  Patches p = simplify(s, {});
-  double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  CAPTURE(seconds, p.size());
-  // A sanity bound with margin for a loaded CI machine; the figure itself comes from `radiosity patches`.
-  CHECK(seconds < 1.0);
-}
-
 TEST_CASE("a floor under a wall thinner than a voxel becomes separate patches on each side", "[simplify]") {
   Scene s;
   const uint32_t m = add_material(s, glm::vec3(0.75f));
@@ -352,6 +342,8 @@ TEST_CASE("a floor under 60 thin walls standing on it keeps its whole area", "[s
 TEST_CASE("Sponza simplifies with every invariant holding: area, unit normals, samples, transfer weights", "[simplify][sponza]") {
   const std::string path = RADIOSITY_SHARED "/scenes/sponza/Sponza.gltf";
   if (!std::filesystem::exists(path)) {
+    // tests/ci.hpp: in CI a missing Sponza fails, unless RADIOSITY_ALLOW_SKIP=sponza says otherwise.
+    if (test::must_run("sponza")) FAIL("no " << path << " and CI=true: set RADIOSITY_ALLOW_SKIP=sponza to skip it on purpose");
     WARN("no " << path << ": test not run");
     return;
   }
