@@ -216,7 +216,7 @@ TEST_CASE("a closed box lit on one wall reflects the same light in total through
     }
 }
 
-TEST_CASE("where the camera sees no surface, every method shows the sky radiance", "[transfer][sky]") {
+TEST_CASE("where the camera sees no surface, every method shows the sky radiance, and a lone floor rho times it", "[transfer][sky]") {
   // A 4 x 4 floor seen from above its edge, looking at the horizon: the upper half of the image is
   // sky. Every method's pixels there are the sky's radiance exactly, the floor's lit by it.
   Scene scene;
@@ -230,14 +230,25 @@ TEST_CASE("where the camera sees no surface, every method shows the sky radiance
     for (int y = 0; y < size / 2 - 1; ++y)
       for (int x = 0; x < size; ++x)
         for (int c = 0; c < 3; ++c) REQUIRE(img[(size_t(y) * size + x) * 3 + c] == sky[c]);
-    // The floor in view is lit by the sky: its radiance is rho L_sky (an infinite plane's) or less.
-    const float floor_px = img[(size_t(size - 1) * size + size / 2) * 3 + 2];
-    CHECK(floor_px > 0.0f);
-    CHECK(floor_px <= 0.5f * sky.b * 1.02f);
+    // The floor in view is lit by the sky alone and sees all of it (nothing above a lone plane):
+    // irradiance pi L_sky, radiance rho L_sky exactly. Every gather ray and form-factor ray escapes
+    // (sky visibility 1 exactly) and every path's bounce ray leaves the scene (weight rho exactly), so
+    // the only error is float rounding: 1e-3 is the bound. The bottom three rows look 12.5 degrees
+    // or more down, onto the floor (z > -0.4, |x| < 0.9).
+    for (int y = size - 3; y < size; ++y)
+      for (int x = 0; x < size; ++x)
+        for (int c = 0; c < 3; ++c) {
+          CAPTURE(y, x, c);
+          REQUIRE(img[(size_t(y) * size + x) * 3 + c] == Approx(0.5f * sky[c]).epsilon(1e-3));
+        }
   };
+  for (TransferKind kind : {TransferKind::kGather, TransferKind::kPatches}) {
+    CAPTURE(transfer_kind_name(kind));
+    const Solved s = solve(scene, 64, kind);
+    top_rows_are_sky(frame_image(s, FrameSettings::Where::kCpu, cam, size, {}, sky), "radiosity, CPU image");
+    top_rows_are_sky(frame_image(s, FrameSettings::Where::kGl, cam, size, {}, sky), "radiosity, GL image");
+  }
   const Solved s = solve(scene, 64, TransferKind::kGather);
-  top_rows_are_sky(frame_image(s, FrameSettings::Where::kCpu, cam, size, {}, sky), "radiosity, CPU image");
-  top_rows_are_sky(frame_image(s, FrameSettings::Where::kGl, cam, size, {}, sky), "radiosity, GL image");
   PathTraceOptions po;
   po.spp = 16;
   po.sky = sky;
