@@ -663,7 +663,7 @@ def read(path):
     if not all(v > 0 for v in r.max) or not all(0 < v <= 100 for v in r.shift):
         h.fail("has a non-positive scale")
     if rule != 2:
-        h.fail("names outlier rule %d (version 2 has rule 2 only)" % rule)
+        h.fail("names outlier rule %d (version 3 has rule 2 only)" % rule)
     if r.encoder > 2 or r.order > 2:
         h.fail("names an unknown encoder or order")
     if width != (2 if n <= 65536 else 4):

@@ -7,6 +7,8 @@
   radz_reader_check.py --scene-hash BIN FILE.radz SCENE_FILES...
   radz_reader_check.py --damage-rules BIN FILE.radz  copies that break the layout, table, HEAD/FPRT, PTCH,
                                                    SCAL and voxel-limit rules; multiply's bad X
+  radz_reader_check.py --damage-values BIN FILE.radz HEAD, PTCH, EMIT, SKYV, PERM and OUTL value rules
+                                                   broken one at a time (valid checksums): both refuse
   radz_reader_check.py --scene-hash-cases BIN SAMPLES
                                                    RADZ.md's scene hash rules, one small scene each
   radz_reader_check.py --outl                      OUTL with 4-byte columns on a synthetic section
@@ -517,6 +519,128 @@ def check_damage_rules(binary, path):
     return good_ok
 
 
+def check_damage_values(binary, path):
+    """RADZ.md's value rules (radz.cpp's read_radz, radz.py's read: HEAD's channels, outlier rule,
+    encoder and order ids, max and shift, outliers per row, sample count; PTCH's area, normal,
+    albedo, emission and voxel order; EMIT's sign; SKYV's range; PERM; OUTL's row ranges and column
+    order), each broken alone in a copy with every checksum recomputed (and FPRT rehashed where
+    it repeats a HEAD field, so that only the rule under test can refuse it): both readers must
+    refuse each, for the rule's own reason (the message names it, in both readers), and accept the
+    boundary values the rules allow. The file must have a final gather (RECV kind 1): with kind 0,
+    RECV repeats PTCH, EMIT and SKYV and its own check would refuse those copies first."""
+    good = open(path, "rb").read()
+    r = radz.read(path)
+    n, m, K, opr = r.n, r.samples, r.outliers, r.outliers_per_row
+    assert r.recv_kind == 1, "needs a file with a final gather"
+    cases = [("undamaged (n %d, K %d, %d outliers per row)" % (n, K, opr), good, False, None)]
+
+    def bad(what, data, needle):
+        cases.append((what, data, True, needle))
+
+    def ok(what, data):
+        cases.append((what, data, False, None))
+
+    def put(fmt, at, *v):
+        return lambda b: struct.pack_into(fmt, b, at, *v)
+
+    def head_and_fprt(head_at, fprt_at, v):
+        """HEAD's u32 at head_at and FPRT's at fprt_at both v, FPRT rehashed."""
+        secs = sections(good)
+        for sec in secs:
+            b = bytearray(sec[1])
+            if sec[0] == "HEAD":
+                struct.pack_into("<I", b, head_at, v)
+            elif sec[0] == "FPRT":
+                struct.pack_into("<I", b, fprt_at, v)
+                fnv_rehash(b)
+            sec[1] = bytes(b)
+        return build(secs)
+
+    # HEAD (RADZ.md, HEAD): channels 3; outlier rule 2; encoder and order ids 0..2; max_c > 0;
+    # 0 < shift_c <= 100; outliers per row <= n; 1 <= m <= 4096.
+    bad("HEAD channels 4", edited(good, "HEAD", put("<I", 12, 4)), "3 channels")
+    bad("HEAD outlier rule 1 (version 1's)", edited(good, "HEAD", put("<I", 40, 1)), "outlier rule 1 (version 3 has rule 2 only)")
+    bad("HEAD outlier rule 3", edited(good, "HEAD", put("<I", 40, 3)), "outlier rule 3")
+    bad("HEAD and FPRT encoder 3", head_and_fprt(48, 52, 3), "unknown encoder or order")
+    bad("HEAD and FPRT order 3", head_and_fprt(52, 48, 3), "unknown encoder or order")
+    ok("HEAD and FPRT encoder 2 (informative)", head_and_fprt(48, 52, 2))
+    ok("HEAD and FPRT order 0 (informative)", head_and_fprt(52, 48, 0))
+    bad("HEAD max_g 0", edited(good, "HEAD", put("<f", 20, 0.0)), "non-positive scale")
+    bad("HEAD max_r -1", edited(good, "HEAD", put("<f", 16, -1.0)), "non-positive scale")
+    bad("HEAD shift_b 0", edited(good, "HEAD", put("<f", 36, 0.0)), "non-positive scale")
+    bad("HEAD shift_r 100.01", edited(good, "HEAD", put("<f", 28, 100.01)), "non-positive scale")
+    ok("HEAD shift_r 100 (the limit)", edited(good, "HEAD", put("<f", 28, 100.0)))
+    bad("HEAD max_b NaN", edited(good, "HEAD", put("<f", 24, math.nan)), "non-finite")
+    bad("HEAD and FPRT outliers per row n + 1", head_and_fprt(44, 44, n + 1), "exceeds its rule")
+    if K > 0:
+        bad("HEAD and FPRT outliers per row 0 with K = %d" % K, head_and_fprt(44, 44, 0), "exceeds its rule")
+    bad("HEAD sample count 0", edited(good, "HEAD", put("<I", 60, 0)), "impossible sample count")
+    bad("HEAD sample count 4097", edited(good, "HEAD", put("<I", 60, 4097)), "impossible sample count")
+    bad("HEAD K + 1 (OUTL's size no longer fits)", edited(good, "HEAD", put("<I", 64, K + 1)), "section OUTL is")
+    # PTCH, 56 bytes per patch: centre, normal, area at 24, albedo at 28, emission at 40, voxel at 52.
+    bad("PTCH patch 2's area 0", edited(good, "PTCH", put("<f", 56 * 2 + 24, 0.0)), "bad area or normal")
+    bad("PTCH patch 0's area -1", edited(good, "PTCH", put("<f", 24, -1.0)), "bad area or normal")
+    bad("PTCH patch 1's normal (0, 2, 0)", edited(good, "PTCH", put("<3f", 56 + 12, 0.0, 2.0, 0.0)), "bad area or normal")
+    bad("PTCH patch 3's albedo r 1.001", edited(good, "PTCH", put("<f", 56 * 3 + 28, 1.001)), "albedo outside [0, 1]")
+    bad("PTCH patch 0's albedo g -0.01", edited(good, "PTCH", put("<f", 28 + 4, -0.01)), "albedo outside [0, 1]")
+    bad("PTCH patch 4's emission b -0.5", edited(good, "PTCH", put("<f", 56 * 4 + 48, -0.5)), "negative emission")
+    ok("PTCH patch 3's albedo (1, 0, 1) (the limits)", edited(good, "PTCH", put("<3f", 56 * 3 + 28, 1.0, 0.0, 1.0)))
+    last = n - 1
+    bad("PTCH last patch's voxel below the one before",
+        edited(good, "PTCH", put("<I", 56 * last + 52, r.voxel[last - 1] - 1 if r.voxel[last - 1] > 0 else 0)) if r.voxel[last - 1] > 0 else
+        edited(good, "PTCH", put("<I", 52, r.voxel[1] + 1)), "bad voxel index")
+    # EMIT: irradiance >= 0; SKYV: visibility in [0, 1]; PERM a permutation.
+    bad("EMIT patch 5's irradiance g -1e-3", edited(good, "EMIT", put("<f", 12 * 5 + 4, -1e-3)), "negative irradiance")
+    bad("SKYV patch 2's visibility 1.0001", edited(good, "SKYV", put("<f", 8, 1.0001)), "sky visibility outside [0, 1]")
+    bad("SKYV patch 0's visibility -0.25", edited(good, "SKYV", put("<f", 0, -0.25)), "sky visibility outside [0, 1]")
+    ok("SKYV visibilities 0 and 1 (the limits)", edited(good, "SKYV", lambda b: struct.pack_into("<2f", b, 0, 0.0, 1.0)))
+    bad("PERM entry 1 equal to entry 0", edited(good, "PERM", put("<I", 4, r.perm[0])), "not a permutation")
+    bad("PERM entry 0 = n", edited(good, "PERM", put("<I", 0, n)), "not a permutation")
+    # OUTL: (n + 1) u32 row index, K u16 columns strictly increasing within a row.
+    rows2 = [i for i in range(n) if r.outlier_begin[i + 1] - r.outlier_begin[i] >= 2]
+    if rows2:
+        i = rows2[0]
+        q = r.outlier_begin[i]
+        a, b2 = r.outlier_col[q], r.outlier_col[q + 1]
+        col = 4 * (n + 1)
+        bad("OUTL row %d's first two columns swapped" % i,
+            edited(good, "OUTL", lambda b: struct.pack_into("<2H", b, col + 2 * q, b2, a)), "out of range or out of order")
+        bad("OUTL row %d's second column equal to its first" % i,
+            edited(good, "OUTL", lambda b: struct.pack_into("<H", b, col + 2 * (q + 1), a)), "out of range or out of order")
+        bad("OUTL row %d's first column n" % i,
+            edited(good, "OUTL", lambda b: struct.pack_into("<H", b, col + 2 * q, n)), "out of range or out of order")
+        # Row i one outlier shorter, row i - 1 (or i + 1) one longer: sizes still fit HEAD's K.
+        j = i + 1 if i + 1 < n else i - 1
+        lo = min(i, j)
+        bad("OUTL rows %d and %d: an index out of order" % (lo, lo + 1),
+            edited(good, "OUTL", lambda b: struct.pack_into("<I", b, 4 * (lo + 1), r.outlier_begin[lo + 2] + 1)), "bad outlier range")
+    full = [i for i in range(n) if r.outlier_begin[i + 1] - r.outlier_begin[i] == opr]
+    if full and opr > 0:
+        i = full[0]
+        # Row i takes the next row's first outlier: opr + 1 in one row (begin[i + 1] one later).
+        if i + 1 < n and r.outlier_begin[i + 2] > r.outlier_begin[i + 1]:
+            bad("OUTL row %d with %d outliers (per row %d)" % (i, opr + 1, opr),
+                edited(good, "OUTL", lambda b: struct.pack_into("<I", b, 4 * (i + 1), r.outlier_begin[i + 1] + 1)), "bad outlier range")
+    with tempfile.TemporaryDirectory() as tmp:
+        files = []
+        for k, (what, data, want, needle) in enumerate(cases):
+            f = os.path.join(tmp, "copy%d.radz" % k)
+            with open(f, "wb") as fh:
+                fh.write(data)
+            files.append(f)
+        with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
+            cpp = [pool.submit(refused_by_cpp, binary, f) for f in files]
+            py = [refused_by_py(f) for f in files]
+            cpp = [c.result() for c in cpp]
+        all_ok = True
+        for (what, data, want, needle), (c_ref, c_msg), (p_ref, p_msg) in zip(cases, cpp, py):
+            good_case = c_ref == want and p_ref == want and (not want or (needle in p_msg and needle in c_msg))
+            all_ok &= good_case
+            print("%s %-56s C++ %-8s radz.py %-8s | %s%s" % ("ok  " if good_case else "FAIL", what, "refuses" if c_ref else "accepts",
+                  "refuses" if p_ref else "accepts", p_msg if p_ref else "", "" if not c_ref else "  [C++: %s]" % c_msg.replace("radiosity: error: ", "")))
+    return all_ok
+
+
 def png(rgba):
     """A 2 x 2 RGBA PNG of one colour (stored zlib stream, CRCs as PNG says)."""
     def chunk(kind, data):
@@ -919,6 +1043,8 @@ if __name__ == "__main__":
         ok = check_damage_transfer(a[1], a[2], kind_only=len(a) > 3 and a[3] == "kind-only")
     elif a[0] == "--damage-rules":
         ok = check_damage_rules(a[1], a[2])
+    elif a[0] == "--damage-values":
+        ok = check_damage_values(a[1], a[2])
     elif a[0] == "--scene-hash-cases":
         ok = check_scene_hash_cases(a[1], a[2])
     elif a[0] == "--prt":
