@@ -151,6 +151,7 @@ add_executable(radiosity_tests
   tests/test_vct.cpp
   tests/test_fuzz_regressions.cpp
   tests/test_metrics.cpp
+  tests/test_lights.cpp
   options.cpp)
 target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
 target_compile_definitions(radiosity_tests PRIVATE
