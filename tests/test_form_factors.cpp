@@ -153,7 +153,12 @@ TEST_CASE("form factors are finite, non-negative, with row sums at most one, and
   }
   CAPTURE(pairs, worst);
   CHECK(pairs > 1000);
-  CHECK(worst <= 0.02);
+  // Symmetrised (the default): a_i F_ij = a_j F_ji = x_i x_j G_ij exactly before F is rounded to
+  // float (radiosity.hpp, form_factors), so the two sides differ by the roundings of F_ij, F_ji and
+  // the products (a few 2^-24 = 6e-8): 1e-5 is the bound. Unsymmetrised estimates differ by their
+  // Monte Carlo noise, percents.
+  REQUIRE(f.reciprocal);
+  CHECK(worst <= 1e-5);
 }
 
 TEST_CASE("a plate blocking half the receiver halves the form factor", "[formfactors]") {

@@ -28,7 +28,11 @@ TEST_CASE("total patch area equals total mesh area", "[simplify]") {
       o.patch_budget = budget;
       Patches p = simplify(s, o);
       CAPTURE(file, budget, p.size());
-      CHECK(patch_area(p) == Approx(s.total_area()).epsilon(0.01));
+      // Clipping is exact (Sutherland-Hodgman against the grid planes, radiosity.hpp, simplify): the
+      // pieces tile every triangle, so the sum differs from the mesh's area by float rounding of the
+      // piece areas only (~1e-7 each, summed over a few thousand): 1e-4 is the bound. A dropped
+      // piece or a cut counted twice costs at least a share of a cell face, above 1e-3 here.
+      CHECK(patch_area(p) == Approx(s.total_area()).epsilon(1e-4));
     }
   }
 }
@@ -360,7 +364,16 @@ TEST_CASE("Sponza simplifies with every invariant holding: area, unit normals, s
     const Patches p = simplify(s, o);
     CAPTURE(budget, p.size(), p.grid.cell);
     if (budget) CHECK(std::abs(double(p.size()) - budget) <= kBudgetTolerance * budget);
-    CHECK(patch_area(p) == Approx(s.total_area()).epsilon(0.01));
+    // Exact clipping, as in "total patch area" above, but a piece under an alpha mask weighs its
+    // area times its covered share (radiosity.cpp, simplify): the patches hold all of the unmasked
+    // materials' area (to 1e-4, rounding) and at most the whole mesh's.
+    double unmasked = 0.0;
+    for (uint32_t t = 0; t < s.triangle_count(); ++t)
+      if (!s.materials[s.triangle_material[t]].masked) unmasked += s.area(t);
+    CAPTURE(unmasked, s.total_area(), patch_area(p));
+    CHECK(unmasked < s.total_area());  // Sponza has masked materials (the plants, the chains)
+    CHECK(patch_area(p) >= unmasked * (1.0 - 1e-4));
+    CHECK(patch_area(p) <= s.total_area() * (1.0 + 1e-4));
     const RayScene rays(s);
     const Receivers r = patch_receivers(s, p, rays);
     uint32_t bad = 0, queries = 0, unmatched = 0, elsewhere = 0;
