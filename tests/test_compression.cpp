@@ -206,6 +206,27 @@ CompressedTransport random_compressed(uint32_t n, double three_colour_share, uin
 }
 }  // namespace
 
+TEST_CASE("the CI rule: with CI=true a test that cannot run fails unless RADIOSITY_ALLOW_SKIP names it", "[ci]") {
+  // tests/ci.hpp, as the test cases and scripts use it; the environment is put back afterwards.
+  const char* ci = std::getenv("CI");
+  const char* allow = std::getenv("RADIOSITY_ALLOW_SKIP");
+  const std::string ci_was = ci ? ci : "", allow_was = allow ? allow : "";
+  ::unsetenv("CI"), ::unsetenv("RADIOSITY_ALLOW_SKIP");
+  CHECK(!must_run("avx512"));
+  ::setenv("CI", "false", 1);
+  CHECK(!must_run("avx512"));
+  ::setenv("CI", "true", 1);
+  CHECK(must_run("avx512"));
+  ::setenv("RADIOSITY_ALLOW_SKIP", "sponza,avx512,mpi", 1);
+  CHECK(!must_run("avx512"));
+  CHECK(!must_run("sponza"));
+  CHECK(must_run("avx2"));
+  ::setenv("RADIOSITY_ALLOW_SKIP", "avx5120", 1);
+  CHECK(must_run("avx512"));
+  if (ci) ::setenv("CI", ci_was.c_str(), 1); else ::unsetenv("CI");
+  if (allow) ::setenv("RADIOSITY_ALLOW_SKIP", allow_was.c_str(), 1); else ::unsetenv("RADIOSITY_ALLOW_SKIP");
+}
+
 TEST_CASE("in CI the AVX2 and AVX-512 kernels run, or the run says why not", "[compression][ci]") {
   // kernels_here() tests only the kernels this CPU has: on a machine without AVX2 or AVX-512 the
   // kernel tests below pass without running them. CI's machine has both (tests/ci.hpp: CI=true
