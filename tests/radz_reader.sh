@@ -29,13 +29,11 @@
 #     SCAL's sign and the 2^24-voxel limit, refused by both readers (the limits themselves accepted),
 #     and multiply's X of the wrong size or with non-finite values refused by both;
 #  9. OUTL with 4-byte columns (n > 65,536) through radz.py's encoder and decoder, synthetic;
-# 11. (below 10) copies that break one value rule of HEAD (channels, outlier rule, encoder and
-#     order ids, max and shift, outliers per row, sample count), PTCH (area, normal, albedo,
-#     emission, voxel order), EMIT's sign, SKYV's range, PERM and OUTL (row ranges, column order),
-#     checksums recomputed, refused by both readers for that rule's reason; the limits accepted;
 # 10. PRTT (PRT's transfer vectors, `precompute --method prt`): both readers accept the written file
 #     and agree on its receivers' mean irradiance under a sky of 1, and refuse copies that break one
 #     of its rules (checksums recomputed).
+# The value rules of HEAD, PTCH, EMIT, SKYV, PERM and OUTL have their own, quicker test
+# (tests/radz_value_rules.sh).
 set -u
 export PYTHONDONTWRITEBYTECODE=1
 bin=$1 samples=$2
@@ -84,8 +82,6 @@ check "$tmp/prt.radz" --prt "$bin" "$tmp/prt.radz"
 check "$tmp/gather-small.radz" --damage-rules "$bin" "$tmp/gather-small.radz"
 check "$tmp/default.radz" --damage-rules "$bin" "$tmp/default.radz"
 check "$tmp/patches.radz" --damage-rules "$bin" "$tmp/patches.radz"
-check "$tmp/gather-small.radz" --damage-values "$bin" "$tmp/gather-small.radz"
-check "$tmp/default.radz" --damage-values "$bin" "$tmp/default.radz"
 check "$tmp/gather-small.radz" --damage "$bin" "$tmp/gather-small.radz"
 check "$tmp/gather-small.radz" --damage-transfer "$bin" "$tmp/gather-small.radz"
 check "$tmp/patches.radz" --damage-transfer "$bin" "$tmp/patches.radz" kind-only
