@@ -1,6 +1,7 @@
 // tests/test_prt.cpp - precomputed radiance transfer (prt.cpp): the SH basis, a plane under a
 // uniform sky and under a directional light (known answers), a closed box (no sky transfer), the
-// interreflections' energy, and --method prt's frames against the path tracer.
+// interreflections' energy, and --method prt's frame of a lone floor under sky and sun against the path
+// tracer and the closed form.
 #include <catch2/catch.hpp>
 
 #include <algorithm>
@@ -196,4 +197,41 @@ TEST_CASE("PRT refuses point lights and emitters with one clear error", "[prt]")
   s.materials[0].emission = glm::vec3(1.0f);
   const RayScene rays(s);
   CHECK_THROWS_WITH(method_named("prt").create(MethodInputs{s, rays, nullptr, nullptr, nullptr, nullptr, nullptr}, ms), Catch::Contains("emissive"));
+}
+
+TEST_CASE("--method prt's frame of a lone floor under the sky and the sun equals the path tracer's and rho L + rho / pi E cos", "[prt][pathtrace]") {
+  // A 4 x 4 floor of albedo 0.5 sees the whole sky and nothing else. PRT (the hybrid form, the
+  // default): the sky through T0, exactly pi y_0 in band 0 for an unoccluded plane, which is all a
+  // uniform sky has; the sun's direct light per pixel with a shadow ray (its SH part, T0 L_sun,
+  // taken out again exactly: no bounce, the floor sees nothing). The path tracer: the sun by
+  // next-event estimation, the sky by every bounce ray, each exactly. Both: rho L_sky + rho / pi
+  // E cos theta at every pixel, to float rounding (1e-3).
+  const Scene s = floor_scene();
+  const RayScene rays(s);
+  MethodSettings ms;
+  ms.frame.sky = {0.3f, 0.5f, 0.9f};
+  ms.frame.image = ms.frame.direct = FrameSettings::Where::kCpu;
+  Light sun;
+  sun.type = Light::Type::kDirectional;
+  sun.direction = glm::normalize(glm::vec3(0.3f, -1.0f, 0.2f));
+  sun.intensity = {2.0f, 1.5f, 1.0f};
+  const std::span<const Light> lights(&sun, 1);
+  Camera cam;
+  cam.eye = {0, 2, 2}, cam.target = {0, 0, 0}, cam.up = {0, 1, 0};
+  cam.yfov = glm::radians(30.0f);
+  const int size = 12;
+  const float cos_sun = -sun.direction.y;
+  const glm::vec3 want = 0.5f * ms.frame.sky + 0.5f / float(M_PI) * sun.intensity * cos_sun;
+  auto run = method_named("prt").create(MethodInputs{s, rays, nullptr, nullptr, nullptr, nullptr, nullptr}, ms);
+  const std::vector<float> prt = run->render(lights, cam, size, size).image.rgb;
+  PathTraceOptions po;
+  po.spp = 4;
+  po.sky = ms.frame.sky;
+  const std::vector<float> pt = path_trace(s, rays, lights, cam, size, size, po);
+  REQUIRE(prt.size() == pt.size());
+  for (size_t k = 0; k < prt.size(); ++k) {
+    CAPTURE(k / 3, k % 3, prt[k], pt[k], want[int(k % 3)]);
+    REQUIRE(prt[k] == Approx(want[int(k % 3)]).epsilon(1e-3));
+    REQUIRE(pt[k] == Approx(want[int(k % 3)]).epsilon(1e-3));
+  }
 }

@@ -454,3 +454,56 @@ TEST_CASE("an OBJ map_d of a grey image masks where it is below one half", "[sce
   CHECK_FALSE(s.covered_at(0, 0.1f, 0.1f));  // u = 0.1: the black texel's side
   CHECK(s.covered_at(0, 0.9f, 0.05f));       // u = 0.9: the white one
 }
+
+TEST_CASE("an OBJ's unmodelled materials are named in one warning, and an albedo above 1 is clamped with one", "[scene]") {
+  // formats/obj.cpp: a specular Ks or a reflective illum model (3-7) is treated as diffuse with its
+  // Kd, all such materials named in one line; formats/scene.cpp clamps an albedo above 1 with a line
+  // of its own. A plain Kd material adds nothing.
+  write_file("warn.mtl",
+                                     "newmtl plain\nKd 0.5 0.5 0.5\n"
+                                     "newmtl shiny\nKd 0.5 0.5 0.5\nKs 0.3 0.3 0.3\n"
+                                     "newmtl mirror\nKd 0.5 0.5 0.5\nillum 3\n"
+                                     "newmtl both\nKd 0.5 0.5 0.5\nKs 0.1 0 0\nillum 5\n"
+                                     "newmtl bright\nKd 1.25 0.5 0.5\n"
+                                     "newmtl rough\nKd 0.5 0.5 0.5\nillum 2\n");
+  std::string obj = "mtllib warn.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\n";
+  const char* names[] = {"plain", "shiny", "mirror", "both", "bright", "rough"};
+  for (int k = 0; k < 6; ++k) obj += std::string("usemtl ") + names[k] + "\nf 1 " + std::to_string(2 + k % 5) + " " + std::to_string(3 + k % 4) + "\n";
+  const Scene s = load_scene(write_file("warn.obj", obj));
+  std::string all;
+  for (const std::string& w : s.warnings) all += w + "\n";
+  CAPTURE(s.warnings.size(), all);
+  REQUIRE(s.warnings.size() == 2);
+  const std::string& unmodelled = s.warnings[0].find("specular") != std::string::npos ? s.warnings[0] : s.warnings[1];
+  const std::string& clamped = s.warnings[0].find("specular") != std::string::npos ? s.warnings[1] : s.warnings[0];
+  CHECK_THAT(unmodelled, Contains("3 of 6 materials have a specular Ks or a reflective illum model (3-7), treated as diffuse with their Kd"));
+  CHECK_THAT(unmodelled, Contains("'shiny' (Ks)") && Contains("'mirror' (illum 3)") && Contains("'both' (Ks, illum 5)"));
+  CHECK_THAT(unmodelled, !Contains("plain") && !Contains("rough") && !Contains("bright"));
+  CHECK_THAT(clamped, Contains("material 'bright' has albedo above 1; clamped to 1"));
+  CHECK(material_named(s, "bright").albedo == glm::vec3(1.0f, 0.5f, 0.5f));
+  CHECK(material_named(s, "shiny").albedo == glm::vec3(0.5f));  // treated as diffuse with its Kd
+}
+
+TEST_CASE("the automatic patch count stops at kAutoMaxPatches on a scene whose diagonal rule would give more", "[scene][simplify]") {
+  // radiosity.hpp, SimplifyOptions: budget 0 means cells of diagonal / 30, or kAutoMaxPatches where
+  // that would make more, and the budget search then targets it (within kBudgetTolerance). Thirty
+  // 1 x 1 plates 1/30 apart in a unit cube: at cells of sqrt 3 / 30 each plate covers about 300
+  // cells, 9,000 patches in all, so the cap decides; one plate alone (about 300) stays under it.
+  Scene many;
+  const uint32_t m = test::add_material(many, glm::vec3(0.5f));
+  for (int k = 0; k < 30; ++k) {
+    const float y = float(k) / 30.0f;
+    add_quad(many, {0, y, 1}, {1, y, 1}, {1, y, 0}, {0, y, 0}, m);
+  }
+  many = test::finished(many);
+  const Patches capped = simplify(many, SimplifyOptions{});
+  CAPTURE(capped.size(), capped.grid.cell);
+  CHECK(std::abs(double(capped.size()) - kAutoMaxPatches) <= kBudgetTolerance * kAutoMaxPatches);
+  Scene one;
+  add_quad(one, {0, 0, 1}, {1, 0, 1}, {1, 0, 0}, {0, 0, 0}, test::add_material(one, glm::vec3(0.5f)));
+  one = test::finished(one);
+  const Patches free = simplify(one, SimplifyOptions{});
+  CAPTURE(free.size(), free.grid.cell);
+  CHECK(free.size() < kAutoMaxPatches / 4);
+  CHECK(free.grid.cell == Approx(one.bounds.diagonal() / kAutoCellsPerDiagonal).epsilon(1e-3));
+}

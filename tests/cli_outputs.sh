@@ -1,0 +1,84 @@
+#!/usr/bin/env bash
+# tests/cli_outputs.sh RADIOSITY - what `radiosity patches` and `radiosity export-dds` write, checked
+# against what they must hold (issue 31, "also untested"):
+#  1. patches: a closed unit box (inward, albedo 0.2 0.4 0.6): one square per patch (the count the
+#     command prints), each square facing its patch's normal, into the box, its vertex colour the
+#     albedo, and the squares' areas summing to the box's 6 (exact clipping; 1e-4, the file's six
+#     significant digits);
+#  2. export-dds: a standard DXT1 DDS of the .radz's texture: "DDS ", a 124-byte header, width =
+#     height = P (the padded size `inspect` reports), the DDPF_FOURCC flag with "DXT1", one mip
+#     level, then exactly the BC1B section's bytes.
+set -u
+bin=$1
+tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
+fail=0
+py=/usr/bin/python3
+[ -x "$py" ] || py=python3
+cat >"$tmp/box.obj" <<'EOF'
+mtllib box.mtl
+v 0 0 0
+v 1 0 0
+v 1 1 0
+v 0 1 0
+v 0 0 1
+v 1 0 1
+v 1 1 1
+v 0 1 1
+usemtl wall
+f 1 2 3 4
+f 5 8 7 6
+f 1 5 6 2
+f 4 3 7 8
+f 1 4 8 5
+f 2 6 7 3
+EOF
+printf 'newmtl wall\nKd 0.2 0.4 0.6\n' >"$tmp/box.mtl"
+out=$("$bin" patches "$tmp/box.obj" "$tmp/patches.obj" --patches 96) || { echo "FAIL: radiosity patches"; fail=1; }
+count=$(echo "$out" | sed -n 's/^patches \([0-9]*\) .*/\1/p')
+"$py" - "$tmp/patches.obj" "${count:-0}" <<'PY' || fail=1
+import math, sys
+verts, faces = [], []
+for line in open(sys.argv[1]):
+    p = line.split()
+    if p and p[0] == "v":
+        verts.append([float(x) for x in p[1:7]])
+    elif p and p[0] == "f":
+        faces.append([int(x) - 1 for x in p[1:]])
+count = int(sys.argv[2])
+area, worst_colour, inward = 0.0, 0.0, 0
+for f in faces:
+    a, b, c, d = (verts[k] for k in f)
+    e1 = [b[i] - a[i] for i in range(3)]
+    e2 = [d[i] - a[i] for i in range(3)]
+    n = (e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0])
+    area += math.sqrt(sum(x * x for x in n))  # a square: |e1 x e2| is its area
+    centre = [sum(v[i] for v in (a, b, c, d)) / 4 for i in range(3)]
+    inward += sum(n[i] * (0.5 - centre[i]) for i in range(3)) > 0
+    for v in (a, b, c, d):
+        worst_colour = max(worst_colour, max(abs(v[3 + i] - w) for i, w in enumerate((0.2, 0.4, 0.6))))
+ok = count > 0 and len(faces) == count and len(verts) == 4 * count and abs(area - 6.0) <= 6e-4 and inward == count and worst_colour < 1e-5
+print("%s patches: %d squares (printed %d), area %.6f (box 6), %d facing into the box, colour off by %.1e"
+      % ("ok  " if ok else "FAIL", len(faces), count, area, inward, worst_colour))
+sys.exit(0 if ok else 1)
+PY
+"$bin" precompute "$tmp/box.obj" "$tmp/box.radz" --patches 60 --transfer patches >/dev/null 2>&1 || { echo "FAIL: precompute"; fail=1; }
+"$bin" export-dds "$tmp/box.radz" "$tmp/box.dds" >/dev/null || { echo "FAIL: export-dds"; fail=1; }
+padded=$("$bin" inspect "$tmp/box.radz" | sed -n 's/^patches *[0-9]* (texture \([0-9]*\) x.*/\1/p')
+"$py" - "$tmp/box.radz" "$tmp/box.dds" "${padded:-0}" <<'PY' || fail=1
+import struct, sys
+radz, dds, P = open(sys.argv[1], "rb").read(), open(sys.argv[2], "rb").read(), int(sys.argv[3])
+count = struct.unpack_from("<I", radz, 12)[0]
+blocks = None
+for k in range(count):
+    tag, crc, off, size = struct.unpack_from("<4sIQQ", radz, 32 + 24 * k)
+    if tag == b"BC1B":
+        blocks = radz[off:off + size]
+size, flags, height, width, pitch, depth, mips = struct.unpack_from("<7I", dds, 4)
+pf_size, pf_flags, fourcc = struct.unpack_from("<II4s", dds, 76)
+ok = (dds[:4] == b"DDS " and size == 124 and pf_size == 32 and pf_flags & 4 and fourcc == b"DXT1" and width == P and height == P
+      and P > 0 and P % 4 == 0 and mips in (0, 1) and blocks is not None and len(blocks) == (P // 4) ** 2 * 8 and dds[128:] == blocks)
+print("%s export-dds: %d x %d DXT1 (P %d), %d bytes of blocks, equal to BC1B: %s"
+      % ("ok  " if ok else "FAIL", width, height, P, len(dds) - 128, blocks is not None and dds[128:] == blocks))
+sys.exit(0 if ok else 1)
+PY
+exit $fail
