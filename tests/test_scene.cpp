@@ -486,24 +486,25 @@ TEST_CASE("an OBJ's unmodelled materials are named in one warning, and an albedo
 
 TEST_CASE("the automatic patch count stops at kAutoMaxPatches on a scene whose diagonal rule would give more", "[scene][simplify]") {
   // radiosity.hpp, SimplifyOptions: budget 0 means cells of diagonal / 30, or kAutoMaxPatches where
-  // that would make more, and the budget search then targets it (within kBudgetTolerance). Thirty
-  // 1 x 1 plates 1/30 apart in a unit cube: at cells of sqrt 3 / 30 each plate covers about 300
-  // cells, 9,000 patches in all, so the cap decides; one plate alone (about 300) stays under it.
-  Scene many;
-  const uint32_t m = test::add_material(many, glm::vec3(0.5f));
-  for (int k = 0; k < 30; ++k) {
-    const float y = float(k) / 30.0f;
-    add_quad(many, {0, y, 1}, {1, y, 1}, {1, y, 0}, {0, y, 0}, m);
-  }
-  many = test::finished(many);
-  const Patches capped = simplify(many, SimplifyOptions{});
-  CAPTURE(capped.size(), capped.grid.cell);
+  // that would make more, and the budget search then targets it (within kBudgetTolerance). K unit
+  // plates 1/30 apart: at cells of diagonal / 30 each plate covers about 21 x 21 cells, so 8 plates
+  // make about 3,500 patches (under the cap: the diagonal rule's cell) and 12 plates about 5,300
+  // (over it: the cap's count, from a larger cell). The two sit either side of the cap, so a cap
+  // applied from another count than kAutoMaxPatches fails one of them.
+  auto plates = [](int k) {
+    Scene s;
+    const uint32_t m = test::add_material(s, glm::vec3(0.5f));
+    for (int q = 0; q < k; ++q) {
+      const float y = float(q) / 30.0f;
+      add_quad(s, {0, y, 1}, {1, y, 1}, {1, y, 0}, {0, y, 0}, m);
+    }
+    return test::finished(s);
+  };
+  const Scene under = plates(8), over = plates(12);
+  const Patches free = simplify(under, SimplifyOptions{}), capped = simplify(over, SimplifyOptions{});
+  CAPTURE(free.size(), free.grid.cell, capped.size(), capped.grid.cell);
+  CHECK(free.size() < kAutoMaxPatches);
+  CHECK(free.grid.cell == Approx(under.bounds.diagonal() / kAutoCellsPerDiagonal).epsilon(1e-3));
   CHECK(std::abs(double(capped.size()) - kAutoMaxPatches) <= kBudgetTolerance * kAutoMaxPatches);
-  Scene one;
-  add_quad(one, {0, 0, 1}, {1, 0, 1}, {1, 0, 0}, {0, 0, 0}, test::add_material(one, glm::vec3(0.5f)));
-  one = test::finished(one);
-  const Patches free = simplify(one, SimplifyOptions{});
-  CAPTURE(free.size(), free.grid.cell);
-  CHECK(free.size() < kAutoMaxPatches / 4);
-  CHECK(free.grid.cell == Approx(one.bounds.diagonal() / kAutoCellsPerDiagonal).epsilon(1e-3));
+  CHECK(capped.grid.cell > 1.05f * over.bounds.diagonal() / kAutoCellsPerDiagonal);
 }
