@@ -199,7 +199,7 @@ TEST_CASE("PRT refuses point lights and emitters with one clear error", "[prt]")
   CHECK_THROWS_WITH(method_named("prt").create(MethodInputs{s, rays, nullptr, nullptr, nullptr, nullptr, nullptr}, ms), Catch::Contains("emissive"));
 }
 
-TEST_CASE("--method prt's frame of a lone floor under the sky and the sun equals the path tracer's and rho L + rho / pi E cos", "[prt][pathtrace]") {
+TEST_CASE("PRT's frame (--method prt) of a lone floor under the sky and the sun equals the path tracer's and rho L + rho / pi E cos", "[prt][pathtrace]") {
   // A 4 x 4 floor of albedo 0.5 sees the whole sky and nothing else. PRT (the hybrid form, the
   // default): the sky through T0, exactly pi y_0 in band 0 for an unoccluded plane, which is all a
   // uniform sky has; the sun's direct light per pixel with a shadow ray (its SH part, T0 L_sun,
