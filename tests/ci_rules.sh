@@ -6,14 +6,14 @@
 set -u
 bin=$1 samples=$2
 here=$(cd "$(dirname "$0")" && pwd)
+tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 fail=0
 expect() {  # expect RC ENV... : mpi_precompute.sh with no mpirun under ENV returns RC
   local want=$1; shift
-  env -u CI -u RADIOSITY_ALLOW_SKIP "$@" bash "$here/mpi_precompute.sh" "$bin" "$samples" "" >/tmp/ci_rules.$$ 2>&1
+  env -u CI -u RADIOSITY_ALLOW_SKIP "$@" bash "$here/mpi_precompute.sh" "$bin" "$samples" "" >"$tmp/out" 2>&1
   local rc=$?
   if [ $rc -eq "$want" ]; then echo "ok   ${*:-no CI}: rc $rc"
-  else echo "FAIL ${*:-no CI}: rc $rc, expected $want:"; cat /tmp/ci_rules.$$; fail=1; fi
-  rm -f /tmp/ci_rules.$$
+  else echo "FAIL ${*:-no CI}: rc $rc, expected $want:"; cat "$tmp/out"; fail=1; fi
 }
 expect 77
 expect 77 CI=false
