@@ -184,8 +184,10 @@ else()
 endif()
 add_test(NAME mpi_precompute COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/mpi_precompute.sh $<TARGET_FILE:radiosity>
   ${CMAKE_CURRENT_SOURCE_DIR}/samples "${RADIOSITY_MPIRUN}")
-# The script's own step limits stay inside ctest's (it reads the same number): a hung step fails
-# with its own line. In CI (CI=true) a missing MPI fails instead of skipping (tests/ci_lib.sh).
-set(RADIOSITY_MPI_TEST_TIMEOUT 300)
+# The script's own step limits stay inside ctest's (it reads the same number): a hung or slow step
+# fails with its own line. 600 s: the script takes 215 s on 2 cores beside the rest of the suite and
+# reached 300 under a concurrent build. In CI (CI=true) a missing MPI fails instead of skipping
+# (tests/ci_lib.sh).
+set(RADIOSITY_MPI_TEST_TIMEOUT 600)
 set_tests_properties(mpi_precompute PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT ${RADIOSITY_MPI_TEST_TIMEOUT}
   ENVIRONMENT RADIOSITY_TEST_TIMEOUT=${RADIOSITY_MPI_TEST_TIMEOUT})

@@ -25,14 +25,21 @@ if [ -z "$mpirun" ] || ! [ -x "$mpirun" ]; then
   exit 77
 fi
 # Time limits inside ctest's (CMakeLists.txt passes the same number as RADIOSITY_TEST_TIMEOUT): each
-# step gets at most 120 s (60 s for the failure cases) and never more than what is left of the
-# whole script's limit less 10 s, so a hung step ends as this script's FAIL line, not as ctest's
-# silent kill of the script.
-limit=${RADIOSITY_TEST_TIMEOUT:-300}
+# mpirun step gets at most 120 s (60 s for the failure cases) and never more than what is left of
+# the whole script's limit less 30 s; before each case, when less than 30 s are left, the script
+# stops with a FAIL line naming the case it did not reach. A hung or slow step thus ends as this
+# script's own failure, never as ctest's silent kill of it.
+limit=${RADIOSITY_TEST_TIMEOUT:-600}
 step_limit() {  # step_limit MAX: seconds for the next step
-  local left=$((limit - 10 - SECONDS))
+  local left=$((limit - 30 - SECONDS))
   [ $left -lt 1 ] && left=1
   echo $(($1 < left ? $1 : left))
+}
+time_left_for() {  # time_left_for CASE: stop here, failing, when the limit is less than 30 s away
+  if [ $((limit - 30 - SECONDS)) -lt 1 ]; then
+    echo "FAIL: ${SECONDS} s of the ${limit} s limit spent before \"$1\"; the cases from there on were not run"
+    exit 1
+  fi
 }
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 fail=0
@@ -66,6 +73,7 @@ compare() {  # compare NAME REF.radz OTHER.radz
 
 precompute_pair() {  # precompute_pair NAME SCENE [NP...]: single process, then each NP (default 2 and 3)
   local name=$1 s=$2; shift 2
+  time_left_for "$name"
   local nps=("$@"); [ ${#nps[@]} -gt 0 ] || nps=(2 3)
   "$bin" precompute "$s" "$tmp/$name-1.radz" "${opts[@]}" >"$tmp/log" 2>&1 || { echo "FAIL $name: single-process precompute"; cat "$tmp/log"; fail=1; return; }
   for np in "${nps[@]}"; do
@@ -108,6 +116,7 @@ opts=(--patches 300)
 # boundaries. At 200 patches the 2 x 2 grid's second process row holds no rows at all.
 for np in 2 3 4; do
   for extra in "" "--preset paper" "--outliers 0"; do
+    time_left_for "compression np $np ${extra:-default}"
     if timeout "$(step_limit 120)" "${run[@]}" -np $np "$bin" bench precompute "$scene" --counts 200,1100 --check $extra >"$tmp/log" 2>&1 &&
        [ "$(grep -c "^check: the distributed compression equals compress() of the gathered S, bit for bit" "$tmp/log")" -eq 2 ]; then
       echo "ok   compression np $np ${extra:-default}: equal to compress() bit for bit at 200 and 1100 patches"
@@ -121,6 +130,7 @@ done
 # stderr matching PATTERN (mpirun adds its own banner), nothing written.
 expect_job_error() {
   local name=$1 pattern=$2; shift 2
+  time_left_for "$name"
   rm -f "$tmp/bad.radz"
   timeout "$(step_limit 60)" "$@" >"$tmp/out" 2>"$tmp/err"; local rc=$?
   local ours; ours=$(grep -c "^radiosity: error:" "$tmp/err")
