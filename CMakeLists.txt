@@ -160,6 +160,8 @@ add_executable(radiosity_tests
   tests/test_prt.cpp
   tests/test_vct.cpp
   tests/test_fuzz_regressions.cpp
+  tests/test_metrics.cpp
+  tests/test_lights.cpp
   cli/options.cpp)
 target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
 target_compile_definitions(radiosity_tests PRIVATE
@@ -177,6 +179,11 @@ add_test(NAME radz_reference_reader COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/ra
   ${CMAKE_CURRENT_SOURCE_DIR}/samples)
 add_test(NAME golden_output COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/golden.sh $<TARGET_FILE:radiosity>
   ${CMAKE_CURRENT_SOURCE_DIR}/samples)
+add_test(NAME radz_value_rules COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/radz_value_rules.sh $<TARGET_FILE:radiosity>
+  ${CMAKE_CURRENT_SOURCE_DIR}/samples)
+add_test(NAME ci_rules COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/ci_rules.sh $<TARGET_FILE:radiosity> ${CMAKE_CURRENT_SOURCE_DIR}/samples)
+add_test(NAME cli_outputs COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_outputs.sh $<TARGET_FILE:radiosity>)
+add_test(NAME cli_values COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_values.sh $<TARGET_FILE:radiosity>)
 add_test(NAME cli_oneshot COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_oneshot.sh $<TARGET_FILE:radiosity>
   ${CMAKE_CURRENT_SOURCE_DIR}/samples)
 
@@ -189,4 +196,10 @@ else()
 endif()
 add_test(NAME mpi_precompute COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/mpi_precompute.sh $<TARGET_FILE:radiosity>
   ${CMAKE_CURRENT_SOURCE_DIR}/samples "${RADIOSITY_MPIRUN}")
-set_tests_properties(mpi_precompute PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+# The script's own step limits stay inside ctest's (it reads the same number): a hung or slow step
+# fails with its own line. 600 s: the script takes 215 s on 2 cores beside the rest of the suite and
+# reached 300 under a concurrent build. In CI (CI=true) a missing MPI fails instead of skipping
+# (tests/ci_lib.sh).
+set(RADIOSITY_MPI_TEST_TIMEOUT 600)
+set_tests_properties(mpi_precompute PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT ${RADIOSITY_MPI_TEST_TIMEOUT}
+  ENVIRONMENT RADIOSITY_TEST_TIMEOUT=${RADIOSITY_MPI_TEST_TIMEOUT})

@@ -31,18 +31,14 @@
 #include "formats/scene.hpp"
 #include "formats/files.hpp"
 #include "stages/simplify.hpp"
-#include "stages/form_factors.hpp"
 #include "stages/lights.hpp"
 #include "stages/receivers.hpp"
 #include "methods/prt.hpp"
 #include "methods/vct.hpp"
 #include "stages/transport.hpp"
-#include "stages/product.hpp"
 #include "methods/pathtrace.hpp"
 #include "methods/vpl.hpp"
 #include "methods/metrics.hpp"
-#include "stages/bc1.hpp"
-#include "stages/compression.hpp"
 
 namespace radiosity::cli {
 

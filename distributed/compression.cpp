@@ -24,10 +24,6 @@
 #include "stages/linalg.hpp"
 #include "stages/progress.hpp"
 #include "stages/visibility.hpp"
-#include "stages/simplify.hpp"
-#include "stages/form_factors.hpp"
-#include "stages/lights.hpp"
-#include "stages/transport.hpp"
 #include "stages/compression.hpp"
 
 namespace radiosity::dist {

@@ -28,7 +28,6 @@
 #include "stages/form_factors.hpp"
 #include "stages/lights.hpp"
 #include "stages/transport.hpp"
-#include "stages/compression.hpp"
 
 namespace radiosity::dist {
 

@@ -15,9 +15,9 @@
 #include "stages/progress.hpp"
 #include "radiosity.hpp"
 #include "stages/sampling.hpp"
+#include "gl/shading.hpp"
 #include "stages/form_factors.hpp"
 #include "stages/bc1.hpp"
-#include "gl/shading.hpp"
 #include "stages/compression.hpp"
 
 namespace radiosity {

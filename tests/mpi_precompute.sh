@@ -14,10 +14,33 @@ bin=$1; samples=$2; mpirun=${3:-}
 # A 4th argument "sanitized" (scripts/sanitize.sh) skips the memory-limit cases: AddressSanitizer
 # cannot map its shadow memory under ulimit -v.
 sanitized=${4:-}
+source "$(dirname "$0")/ci_lib.sh"
 if [ -z "$mpirun" ] || ! [ -x "$mpirun" ]; then
+  # In CI (CI=true) a missing MPI fails unless RADIOSITY_ALLOW_SKIP names it (tests/ci_lib.sh).
+  if must_run mpi; then
+    echo "FAIL: no mpirun (or radiosity built without RADIOSITY_MPI) and CI=true: the distributed precompute must run (RADIOSITY_ALLOW_SKIP=mpi skips it on purpose)"
+    exit 1
+  fi
   echo "SKIP: no mpirun (or radiosity built without RADIOSITY_MPI): the distributed precompute is not tested"
   exit 77
 fi
+# Time limits inside ctest's (CMakeLists.txt passes the same number as RADIOSITY_TEST_TIMEOUT): each
+# mpirun step gets at most 120 s (60 s for the failure cases) and never more than what is left of
+# the whole script's limit less 30 s; before each case, when less than 30 s are left, the script
+# stops with a FAIL line naming the case it did not reach. A hung or slow step thus ends as this
+# script's own failure, never as ctest's silent kill of it.
+limit=${RADIOSITY_TEST_TIMEOUT:-600}
+step_limit() {  # step_limit MAX: seconds for the next step
+  local left=$((limit - 30 - SECONDS))
+  [ $left -lt 1 ] && left=1
+  echo $(($1 < left ? $1 : left))
+}
+time_left_for() {  # time_left_for CASE: stop here, failing, when the limit is less than 30 s away
+  if [ $((limit - 30 - SECONDS)) -lt 1 ]; then
+    echo "FAIL: ${SECONDS} s of the ${limit} s limit spent before \"$1\"; the cases from there on were not run"
+    exit 1
+  fi
+}
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 fail=0
 py=/usr/bin/python3; [ -x "$py" ] || py=python3
@@ -50,10 +73,11 @@ compare() {  # compare NAME REF.radz OTHER.radz
 
 precompute_pair() {  # precompute_pair NAME SCENE [NP...]: single process, then each NP (default 2 and 3)
   local name=$1 s=$2; shift 2
+  time_left_for "$name"
   local nps=("$@"); [ ${#nps[@]} -gt 0 ] || nps=(2 3)
   "$bin" precompute "$s" "$tmp/$name-1.radz" "${opts[@]}" >"$tmp/log" 2>&1 || { echo "FAIL $name: single-process precompute"; cat "$tmp/log"; fail=1; return; }
   for np in "${nps[@]}"; do
-    if timeout 120 "${run[@]}" -np $np "$bin" precompute "$s" "$tmp/$name-np$np.radz" "${opts[@]}" >"$tmp/log" 2>&1; then
+    if timeout "$(step_limit 120)" "${run[@]}" -np $np "$bin" precompute "$s" "$tmp/$name-np$np.radz" "${opts[@]}" >"$tmp/log" 2>&1; then
       grep -q "^memory per rank: .* on $np ranks" "$tmp/log" || { echo "FAIL $name np $np: no memory estimate line"; fail=1; }
       compare "$name np $np" "$tmp/$name-1.radz" "$tmp/$name-np$np.radz"
     else
@@ -92,7 +116,8 @@ opts=(--patches 300)
 # boundaries. At 200 patches the 2 x 2 grid's second process row holds no rows at all.
 for np in 2 3 4; do
   for extra in "" "--preset paper" "--outliers 0"; do
-    if timeout 120 "${run[@]}" -np $np "$bin" bench precompute "$scene" --counts 200,1100 --check $extra >"$tmp/log" 2>&1 &&
+    time_left_for "compression np $np ${extra:-default}"
+    if timeout "$(step_limit 120)" "${run[@]}" -np $np "$bin" bench precompute "$scene" --counts 200,1100 --check $extra >"$tmp/log" 2>&1 &&
        [ "$(grep -c "^check: the distributed compression equals compress() of the gathered S, bit for bit" "$tmp/log")" -eq 2 ]; then
       echo "ok   compression np $np ${extra:-default}: equal to compress() bit for bit at 200 and 1100 patches"
     else
@@ -105,8 +130,9 @@ done
 # stderr matching PATTERN (mpirun adds its own banner), nothing written.
 expect_job_error() {
   local name=$1 pattern=$2; shift 2
+  time_left_for "$name"
   rm -f "$tmp/bad.radz"
-  timeout 60 "$@" >"$tmp/out" 2>"$tmp/err"; local rc=$?
+  timeout "$(step_limit 60)" "$@" >"$tmp/out" 2>"$tmp/err"; local rc=$?
   local ours; ours=$(grep -c "^radiosity: error:" "$tmp/err")
   if [ $rc -eq 0 ] || [ $rc -eq 124 ] || [ "$ours" -ne 1 ] || ! grep -q "^radiosity: error: .*$pattern" "$tmp/err" ||
      grep -qi "bad_alloc\|segmentation\|core dumped" "$tmp/err" || [ -e "$tmp/bad.radz" ]; then

@@ -32,6 +32,8 @@
 # 10. PRTT (PRT's transfer vectors, `precompute --method prt`): both readers accept the written file
 #     and agree on its receivers' mean irradiance under a sky of 1, and refuse copies that break one
 #     of its rules (checksums recomputed).
+# The value rules of HEAD, PTCH, EMIT, SKYV, PERM and OUTL have their own, quicker test
+# (tests/radz_value_rules.sh).
 set -u
 export PYTHONDONTWRITEBYTECODE=1
 bin=$1 samples=$2

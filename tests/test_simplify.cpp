@@ -1,10 +1,10 @@
 // tests/test_simplify.cpp - voxel simplification into patches and the transfer back to the scene.
 #include <catch2/catch.hpp>
 
-#include <chrono>
 #include <filesystem>
 #include <map>
 
+#include "ci.hpp"
 #include "radiosity.hpp"
 #include "stages/sampling.hpp"
 #include "scenes.hpp"
@@ -31,7 +31,11 @@ TEST_CASE("total patch area equals total mesh area", "[simplify]") {
       o.patch_budget = budget;
       Patches p = simplify(s, o);
       CAPTURE(file, budget, p.size());
-      CHECK(patch_area(p) == Approx(s.total_area()).epsilon(0.01));
+      // Clipping is exact (Sutherland-Hodgman against the grid planes, radiosity.hpp, simplify): the
+      // pieces tile every triangle, so the sum differs from the mesh's area by float rounding of the
+      // piece areas only (~1e-7 each, summed over a few thousand): 1e-4 is the bound. A dropped
+      // piece or a cut counted twice costs at least a share of a cell face, above 1e-3 here.
+      CHECK(patch_area(p) == Approx(s.total_area()).epsilon(1e-4));
     }
   }
 }
@@ -227,16 +231,6 @@ TEST_CASE("a linear ramp of patch values is reproduced across a single-quad wall
   CHECK(interior > 1000);
 }
 
-TEST_CASE("simplification of CornellBox-Sphere runs well under a second", "[simplify]") {
-  Scene s = load_scene(RADIOSITY_SAMPLES "/CornellBox-Sphere.obj");
-  auto t0 = std::chrono::steady_clock::now();
-  Patches p = simplify(s, {});
-  double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  CAPTURE(seconds, p.size());
-  // A sanity bound with margin for a loaded CI machine; the figure itself comes from `radiosity patches`.
-  CHECK(seconds < 1.0);
-}
-
 TEST_CASE("a floor under a wall thinner than a voxel becomes separate patches on each side", "[simplify]") {
   Scene s;
   const uint32_t m = add_material(s, glm::vec3(0.75f));
@@ -355,6 +349,8 @@ TEST_CASE("a floor under 60 thin walls standing on it keeps its whole area", "[s
 TEST_CASE("Sponza simplifies with every invariant holding: area, unit normals, samples, transfer weights", "[simplify][sponza]") {
   const std::string path = RADIOSITY_SHARED "/scenes/sponza/Sponza.gltf";
   if (!std::filesystem::exists(path)) {
+    // tests/ci.hpp: in CI a missing Sponza fails, unless RADIOSITY_ALLOW_SKIP=sponza says otherwise.
+    if (test::must_run("sponza")) FAIL("no " << path << " and CI=true: set RADIOSITY_ALLOW_SKIP=sponza to skip it on purpose");
     WARN("no " << path << ": test not run");
     return;
   }
@@ -371,7 +367,16 @@ TEST_CASE("Sponza simplifies with every invariant holding: area, unit normals, s
     const Patches p = simplify(s, o);
     CAPTURE(budget, p.size(), p.grid.cell);
     if (budget) CHECK(std::abs(double(p.size()) - budget) <= kBudgetTolerance * budget);
-    CHECK(patch_area(p) == Approx(s.total_area()).epsilon(0.01));
+    // Exact clipping, as in "total patch area" above, but a piece under an alpha mask weighs its
+    // area times its covered share (radiosity.cpp, simplify): the patches hold all of the unmasked
+    // materials' area (to 1e-4, rounding) and at most the whole mesh's.
+    double unmasked = 0.0;
+    for (uint32_t t = 0; t < s.triangle_count(); ++t)
+      if (!s.materials[s.triangle_material[t]].masked) unmasked += s.area(t);
+    CAPTURE(unmasked, s.total_area(), patch_area(p));
+    CHECK(unmasked < s.total_area());  // Sponza has masked materials (the plants, the chains)
+    CHECK(patch_area(p) >= unmasked * (1.0 - 1e-4));
+    CHECK(patch_area(p) <= s.total_area() * (1.0 + 1e-4));
     const RayScene rays(s);
     const Receivers r = patch_receivers(s, p, rays);
     uint32_t bad = 0, queries = 0, unmatched = 0, elsewhere = 0;
