@@ -90,6 +90,8 @@ add_library(radiosity_core STATIC
   stages/receivers.cpp
   stages/final_image.cpp
   methods/table.cpp
+  methods/patch.cpp
+  methods/lpv.cpp
   methods/metrics.cpp
   methods/prt.cpp
   methods/vct.cpp

@@ -16,19 +16,16 @@
 #include "methods/table.hpp"
 #include "radiosity.hpp"
 #include "formats/files.hpp"
-#include "methods/prt.hpp"
-#include "methods/vct.hpp"
-#include "methods/vpl.hpp"
 
 namespace radiosity::cli {
 
 using Clock = std::chrono::steady_clock;
 inline double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
-// Positional arguments and --key value options; flags listed in `flags` take no value.
-struct Args {
+// Positional arguments and --key value options (a Parameters: what was read is remembered, and a
+// method's row reads its own); flags listed in `flags` take no value.
+struct Args : Parameters {
   std::vector<std::string> positional;
-  std::map<std::string, std::string> options;
 
   Args(int argc, char** argv, const std::vector<std::string>& allowed, const std::vector<std::string>& flags = {}) {
     for (int i = 0; i < argc; ++i) {
@@ -47,19 +44,6 @@ struct Args {
       if (i + 1 >= argc) throw Error("option '" + a + "' needs a value");
       options[key] = argv[++i];
     }
-  }
-  bool has(const std::string& key) const { return options.count(key) != 0; }
-  // A whole number within [lo, hi]; anything else is an error naming the option.
-  uint64_t integer(const std::string& key, uint64_t fallback, uint64_t lo, uint64_t hi) const {
-    auto it = options.find(key);
-    if (it == options.end()) return fallback;
-    const std::string& s = it->second;
-    char* end = nullptr;
-    unsigned long long v = std::strtoull(s.c_str(), &end, 10);
-    if (s.empty() || s[0] == '-' || *end != '\0' || v < lo || v > hi)
-      throw Error("--" + key + " must be a whole number in [" + std::to_string(lo) + ", " + std::to_string(hi) +
-                  "], got '" + s + "'");
-    return v;
   }
 };
 
@@ -88,6 +72,7 @@ struct Stats {
   }
 };
 
+// The options every method takes (the method's own are read by its row, methods/table.hpp).
 struct RenderSettings {
   std::vector<Light> extra_lights;
   bool has_camera = false;
@@ -95,23 +80,13 @@ struct RenderSettings {
   int width = 512, height = 512;
   float exposure = 0.0f;
   gl::Backend backend = gl::Backend::kOsmesa;
-  bool matvec_gl = false;
   std::string bake, stats;
   bool quiet = false;
   std::string method = "radiosity";  // a row of the table of methods (methods/table.hpp)
-  uint32_t spp = 64;
-  uint32_t pt_bounces = 0;  // --pt-bounces: the path tracer's indirect bounces at most (0: no limit)
   uint64_t seed = 1;
   glm::vec3 sky{0.0f};  // --sky: uniform radiance of the directions that leave the scene
   uint32_t frames = 1;  // --frames: the lights orbit once over this many frames
   FrameSettings frame;  // --image, --direct (CPU or GL), the sky
-  // The per-frame baselines.
-  gl::LpvOptions lpv;
-  uint32_t emitter_samples = 16;  // LPV: the emitters as this many cosine lights (shadow maps, RSMs)
-  VplOptions vpl;
-  PrtOptions prt;              // --sh-order, --prt-bounces
-  bool prt_direct_sh = false;  // --prt-direct sh: pure PRT (default shadow: the hybrid)
-  VctOptions vct;              // --vct-grid
 };
 
 // Median seconds of `fn` over enough repetitions to fill about half a second (at least 5).
@@ -135,8 +110,11 @@ Camera choose_camera(const Scene& scene, const RenderSettings& r);
 Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Stats& stats, bool quiet, bool memory_line = false);
 
 // options.cpp: each option checked and turned into settings; a bad value throws Error naming it.
-extern const std::vector<std::string> kRenderOptions;      // what `render` and the one-shot form take
+// What `render` and the one-shot form take: the options every method takes and every row's.
+std::vector<std::string> render_options();
 extern const std::vector<std::string> kPrecomputeOptions;  // what changes the precompute
+// --help: the commands, the methods' lines from their rows.
+std::string usage();
 SimplifyOptions simplify_options(const Args& args);
 uint32_t bounces_option(const Args& args);
 CompressOptions compress_options(const Args& args);
@@ -145,11 +123,14 @@ std::vector<float> numbers(const std::string& text, size_t count, const std::str
 // --counts A,B,C: whole patch counts in [4, 20000], or `fallback` without the option.
 std::vector<uint32_t> patch_counts(const Args& args, std::vector<uint32_t> fallback);
 RenderSettings render_settings(const Args& args, const std::vector<std::string>& lights);
-// Throws Error for an option `method` does not read (naming the methods that do, from the table of
+// Throws Error for an option `method` does not take (naming the methods that do, from the table of
 // methods, methods/table.hpp).
 void check_method_options(const Args& args, const std::string& method);
-// The settings a method's row reads, from the command line's (`bounces_given`: --bounces was passed).
-MethodSettings method_settings(const RenderSettings& r, const PrecomputeSettings& ps, bool bounces_given);
+// The settings every row reads, from the command line's.
+MethodSettings method_settings(const RenderSettings& r, const PrecomputeSettings& ps);
+// The chosen method's row reads its options (a bad one throws here, before any work), then an
+// option nobody read is an error naming it (report_unused).
+CreateRun configure_method(const Args& args, const Method& method, const MethodSettings& ms);
 PrecomputeSettings precompute_settings(const Args& args);
 // One --light value: point:..., spot:... or directional:... (README).
 Light parse_light(const std::string& spec);

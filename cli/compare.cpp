@@ -18,8 +18,6 @@
 #include "radiosity.hpp"
 #include "stages/visibility.hpp"
 #include "formats/files.hpp"
-#include "methods/pathtrace.hpp"
-#include "methods/vpl.hpp"
 #include "methods/metrics.hpp"
 
 namespace radiosity::cli {
@@ -145,21 +143,48 @@ std::string contact_sheet(const std::vector<CompareRow>& rows, const std::string
   return svg + "</svg>\n";
 }
 
+// The patch methods' precompute at one patch count, made once and shared by their runs (each run's
+// precompute time counts the stages it uses): F and the float S, the receivers of both transfers
+// (the final gather's and the paper's, the patches), and the compressed S for each order asked.
+struct SharedPrecompute {
+  Precomputed plain;
+  std::shared_ptr<const Precomputed> plain_ptr;
+  std::shared_ptr<const FormFactors> f;
+  std::shared_ptr<const Transport> t;
+  Receivers patch_receivers;
+  double t_ff = 0, t_transport = 0, t_receivers = 0, t_receivers_patches = 0;
+  std::map<Order, std::pair<CompressedTransport, double>> compressed;  // with the compression's seconds
+};
+
+SharedPrecompute shared_precompute(const Scene& scene, const RayScene& rays, const PrecomputeSettings& ps) {
+  SharedPrecompute sp;
+  auto ff = std::make_shared<FormFactors>();
+  auto tt = std::make_shared<Transport>();
+  std::map<std::string, double> took;
+  PrecomputeHooks hooks;
+  hooks.compress = false;  // per order, as the runs ask
+  hooks.keep_form_factors = ff.get(), hooks.keep_transport = tt.get();
+  hooks.after = [&](const char* stage, double seconds) { took[stage] = seconds; };
+  sp.plain = precompute(scene, rays, ps, hooks);
+  sp.plain_ptr = std::make_shared<const Precomputed>(sp.plain);
+  sp.f = ff, sp.t = tt;
+  sp.t_ff = took["simplify"] + took["form_factors"], sp.t_transport = took["transport"], sp.t_receivers = took["receivers"];
+  TransferOptions to = ps.tr;
+  to.kind = TransferKind::kPatches;
+  auto tp = Clock::now();
+  sp.patch_receivers = make_receivers(scene, sp.plain.patches, rays, sp.plain.emitter_irradiance, sp.plain.sky_visibility, to);
+  sp.t_receivers_patches = seconds_since(tp);
+  return sp;
+}
+
 int cmd_compare(int argc, char** argv) {
   std::vector<std::string> lights_args = take_lights(argc, argv);
   std::vector<std::string> allowed = {"out", "reference", "max-spp", "counts", "light", "camera", "fov", "size", "exposure", "sky", "gl", "quiet", "seed",
                                       "baselines", "image", "direct"};
   const Args args(argc, argv, allowed, {"quiet"});
-  // --baselines 0 leaves out LPV and VPL (their series take a minute).
-  const bool skip_baselines = args.integer("baselines", 1, 0, 1) == 0;
-  // LPV (grid, iterations, emitter samples): the cheapest first, then the default 16 samples.
-  struct LpvConfig {
-    int grid, iterations;
-    uint32_t samples;
-  };
-  const std::vector<LpvConfig> lpv_configs = {{8, 8, 4},    {8, 16, 4},   {16, 8, 16},  {16, 16, 16}, {16, 32, 16},
-                                              {16, 64, 16}, {32, 16, 16}, {32, 32, 16}, {32, 64, 16}};
-  const std::vector<uint32_t> vpl_paths = {16, 64, 256, 1024};
+  // --baselines 0 leaves out the rows marked as baselines (Method::baseline: the per-frame baselines,
+  // whose series take a minute).
+  const bool baselines = args.integer("baselines", 1, 0, 1) == 1;
   if (args.positional.size() != 1 || !args.has("out")) throw Error("compare needs SCENE --out DIR");
   RenderSettings r = render_settings(args, lights_args);
   if (!args.has("size")) r.width = r.height = 128;
@@ -173,53 +198,65 @@ int cmd_compare(int argc, char** argv) {
   const Camera cam = choose_camera(scene, r);
   const RayScene rays(scene);
   const int w = r.width, h = r.height;
-  const int pt_runs = int(std::log2(double(max_spp))) + (args.has("reference") ? 1 : 0);
-  Progress progress("compare", uint64_t(pt_runs + 1 + counts.size() * 12 + 4 + (skip_baselines ? 0 : 4 + lpv_configs.size() + vpl_paths.size())),
-                    isatty(2) && !r.quiet);
+  // What the rows' sweeps (methods/table.hpp) depend on. Distant light (PRT's): no emitters, every
+  // light directional.
+  SweepContext sc;
+  sc.max_spp = max_spp, sc.reference_given = args.has("reference"), sc.seed = r.seed;
+  sc.distant_light = std::all_of(lights.begin(), lights.end(), [](const Light& l) { return l.type == Light::Type::kDirectional; });
+  for (uint32_t t = 0; t < scene.triangle_count() && sc.distant_light; ++t)
+    sc.distant_light = !glm::any(glm::greaterThan(scene.materials[scene.triangle_material[t]].emission, glm::vec3(0.0f)));
+  if (!sc.distant_light && !r.quiet) std::printf("compare: no PRT rows (the scene has emitters or lights that are not directional)\n");
+  const std::vector<SweepRun> per_frame = sweep_runs(sc, baselines);
+  SweepContext at_count = sc;
+  at_count.patches = 1;  // the runs per count (their number does not depend on it)
+  const size_t per_count = sweep_runs(at_count, baselines).size();
+  Progress progress("compare", uint64_t(1 + per_frame.size() + counts.size() * per_count), isatty(2) && !r.quiet);
   auto save = [&](const std::string& name, const std::vector<float>& img) {
     write_image(dir + "/" + name + ".png", w, h, img, r.exposure);
     return name + ".png";
   };
 
-  // The reference: the path tracer at the most samples, or a given image.
+  std::vector<CompareRow> rows;
+  auto ctx = gl::create_context(r.backend);
+  // Every run is one method of the table drawing whole frames as `radiosity render` draws them,
+  // the frame time the median of several (`repeat`) or of one.
+  MethodSettings base = method_settings(r, PrecomputeSettings{});
+  base.progress = false;
+  auto inputs = [&](const Method& m) { return MethodInputs{scene, rays, m.gl ? ctx.get() : nullptr, nullptr, nullptr, nullptr, nullptr}; };
+
+  // The reference: the reference row (the path tracer) at the most samples, or a given image.
   std::vector<float> reference;
-  PathTraceOptions po;
-  po.sky = r.sky;
   if (args.has("reference")) {
     int rw = 0, rh = 0;
     reference = read_image(args.options.at("reference"), rw, rh);
     if (rw != w || rh != h) throw Error("--reference is " + std::to_string(rw) + "x" + std::to_string(rh) + ", the images are " +
                                         std::to_string(w) + "x" + std::to_string(h) + " (use --size)");
   } else {
-    po.spp = max_spp;
-    po.seed = r.seed + 1000;  // independent of the series below
-    reference = path_trace(scene, rays, lights, cam, w, h, po);
+    const auto m = std::find_if(methods().begin(), methods().end(), [](const Method& x) { return x.reference; });
+    if (m == methods().end()) throw Error("compare needs a reference method in the table");
+    MethodSettings ms = base;
+    ms.seed = r.seed + 1000;  // independent of the runs below
+    reference = m->create(inputs(*m), ms, Parameters({{"spp", std::to_string(max_spp)}}))->render(lights, cam, w, h).image.rgb;
   }
   progress.advance();
   write_image(dir + "/reference.exr", w, h, reference, 0.0f);
   save("reference", reference);
 
-  std::vector<CompareRow> rows;
-  auto ctx = gl::create_context(r.backend);
-  // Every row is one method of the table (methods/table.hpp) drawing whole frames as `radiosity render`
-  // draws them, the frame time the median of several (`repeat`) or, for the path tracer, of one.
-  MethodSettings base = method_settings(r, PrecomputeSettings{}, /*bounces_given=*/true);
-  base.progress = false;
   // `precompute` < 0: the run makes its own, timed by its setup's parts.
-  auto add = [&](const std::string& method, const std::string& series, const std::string& param, const MethodInputs& in,
-                 const MethodSettings& ms, uint32_t patches, double precompute, bool repeat, std::string image_name = "") {
-    const std::unique_ptr<MethodRun> run = method_named(method).create(in, ms);
+  auto add = [&](const SweepRun& sr, const MethodInputs& in, uint32_t patches, double precompute) {
+    const Method& m = method_named(sr.method);
+    const std::unique_ptr<MethodRun> run = m.create(in, base, Parameters(sr.options));
     Frame frame;
     auto once = [&] { frame = run->render(lights, cam, w, h); };
     double t_frame = 0.0;
-    if (repeat) {
+    if (sr.repeat) {
       t_frame = median_seconds(once);
     } else {
       once();
       t_frame = frame.times.back().second;
     }
     CompareRow row;
-    row.method = method, row.series = series, row.param = param;
+    row.method = sr.method, row.series = sr.series, row.param = sr.param;
     row.patches = patches;
     row.frame_seconds = t_frame;
     row.precompute_seconds = precompute;
@@ -230,127 +267,57 @@ int cmd_compare(int argc, char** argv) {
     for (const auto& [k, v] : run->bytes) row.bytes += v;
     row.error = image_error(frame.image.rgb, reference, w, h);
     row.mean_ratio = mean_ratio(frame.image.rgb, reference);
+    std::string image_name = sr.image;
     if (image_name.empty())
-      for (char c : series + " " + param) image_name += std::isalnum(static_cast<unsigned char>(c)) ? c : '-';
+      for (char c : sr.series + " " + sr.param) image_name += std::isalnum(static_cast<unsigned char>(c)) ? c : '-';
     row.image = save(image_name, frame.image.rgb);
     rows.push_back(row);
     progress.advance();
-    return frame;
   };
 
-  const uint32_t last_spp = args.has("reference") ? max_spp : max_spp / 2;
-  for (uint32_t spp = 1; spp <= last_spp; spp *= 2) {
-    MethodSettings ms = base;
-    ms.spp = spp;
-    add("pathtrace", "path tracer", "spp " + std::to_string(spp), MethodInputs{scene, rays, nullptr, nullptr, nullptr, nullptr, nullptr}, ms, 0, 0.0,
-        false, "pathtrace-spp" + std::to_string(spp));
+  for (const SweepRun& sr : per_frame) {
+    const Method& m = method_named(sr.method);
+    add(sr, inputs(m), 0, m.setup_is_precompute ? -1.0 : 0.0);
   }
 
   for (uint32_t budget : counts) {
-    // The patch methods' precompute at this count, made once and shared by the rows (each row's
-    // precompute time counts the stages it uses).
     PrecomputeSettings ps;
     ps.so.patch_budget = budget;
     ps.so.seed = ps.fo.seed = ps.co.seed = ps.tr.seed = r.seed;
-    auto ff = std::make_shared<FormFactors>();
-    auto tt = std::make_shared<Transport>();
-    std::map<std::string, double> took;
-    PrecomputeHooks hooks;
-    hooks.compress = false;  // below, once per order
-    hooks.keep_form_factors = ff.get(), hooks.keep_transport = tt.get();
-    hooks.after = [&](const char* stage, double seconds) { took[stage] = seconds; };
-    Precomputed d = precompute(scene, rays, ps, hooks);
-    const std::shared_ptr<const FormFactors> f = ff;
-    const std::shared_ptr<const Transport> t = tt;
-    const double t_ff = took["simplify"] + took["form_factors"], t_transport = took["transport"], t_receivers = took["receivers"];
-    // The receivers of both transfers: the default (final gather, made above) and the paper's (the patches).
-    TransferOptions to = ps.tr;
-    Precomputed dp = d;  // the same with the patches as receivers
-    to.kind = TransferKind::kPatches;
-    auto tp = Clock::now();
-    dp.receivers = make_receivers(scene, dp.patches, rays, dp.emitter_irradiance, dp.sky_visibility, to);
-    const double t_receivers_patches = seconds_since(tp);
-    const uint32_t n = uint32_t(d.patches.size());
-    const auto plain = std::make_shared<const Precomputed>(d);
-    for (uint32_t k = 1; k <= 8; ++k) {
-      MethodSettings ms = base;
-      ms.pre.to.bounces = k;
-      add("classic", "classic n=" + std::to_string(n), "K=" + std::to_string(k), MethodInputs{scene, rays, ctx.get(), plain, f, nullptr, nullptr}, ms, n,
-          t_ff + t_receivers, true);
-    }
-    add("dense", "dense float S", "n=" + std::to_string(n), MethodInputs{scene, rays, ctx.get(), plain, nullptr, t, nullptr}, base, n,
-        t_ff + t_transport + t_receivers, true);
-    for (Order order : {Order::kSimilarity, Order::kNone}) {
-      CompressOptions co = ps.co;
-      co.order = order;
-      auto t2 = Clock::now();
-      d.transport = compress(*t, d.patches, co);
-      const double t_compress = seconds_since(t2);
-      add("radiosity", order == Order::kNone ? "compressed (no reordering)" : "compressed (default)", "n=" + std::to_string(n),
-          MethodInputs{scene, rays, ctx.get(), std::make_shared<const Precomputed>(d), nullptr, nullptr, nullptr}, base, n,
-          t_ff + t_transport + t_compress + t_receivers, true);
-      if (order == Order::kSimilarity) {
-        // The paper's transfer (the patches themselves), the same compressed S.
-        dp.transport = d.transport;
-        add("radiosity", "compressed (patch transfer)", "n=" + std::to_string(n),
-            MethodInputs{scene, rays, ctx.get(), std::make_shared<const Precomputed>(dp), nullptr, nullptr, nullptr}, base, n,
-            t_ff + t_transport + t_compress + t_receivers_patches, true);
+    SharedPrecompute sp = shared_precompute(scene, rays, ps);
+    const uint32_t n = uint32_t(sp.plain.patches.size());
+    at_count.patches = n;
+    for (const SweepRun& sr : sweep_runs(at_count, baselines)) {
+      const Method& m = method_named(sr.method);
+      MethodInputs in = inputs(m);
+      in.precomputed = sp.plain_ptr;
+      double t = sp.t_ff + sp.t_receivers;
+      if (m.shares == Shares::kFormFactors) in.form_factors = sp.f;
+      if (m.shares == Shares::kTransport) in.transport = sp.t, t += sp.t_transport;
+      if (m.shares == Shares::kCompressed) {
+        // The run's compression and transfer options, as the command line would give them.
+        const Parameters options(sr.options);
+        CompressOptions co = ps.co;
+        co.order = Order::kSimilarity;
+        if (options.has("order")) co.order = options.text("order") == "none" ? Order::kNone : options.text("order") == "morton" ? Order::kMorton : Order::kSimilarity;
+        auto it = sp.compressed.find(co.order);
+        if (it == sp.compressed.end()) {
+          auto t2 = Clock::now();
+          CompressedTransport c = compress(*sp.t, sp.plain.patches, co);
+          it = sp.compressed.emplace(co.order, std::make_pair(std::move(c), seconds_since(t2))).first;
+        }
+        Precomputed d = sp.plain;
+        d.transport = it->second.first;
+        const bool patch_transfer = options.has("transfer") && options.text("transfer") == "patches";
+        if (patch_transfer) d.receivers = sp.patch_receivers;
+        in.precomputed = std::make_shared<const Precomputed>(std::move(d));
+        t += sp.t_transport + it->second.second + (patch_transfer ? sp.t_receivers_patches - sp.t_receivers : 0.0);
+        SweepRun row_run = sr;
+        row_run.options.erase("order"), row_run.options.erase("transfer");  // the precompute's, made here
+        add(row_run, in, n, t);
+        continue;
       }
-    }
-  }
-
-  // PRT (methods/prt.cpp): distant light only, so only where the scene has no emitters and every light is
-  // directional; orders 3 and 4, each as the hybrid (the lights' direct light per pixel) and pure.
-  bool distant = std::all_of(lights.begin(), lights.end(), [](const Light& l) { return l.type == Light::Type::kDirectional; });
-  for (uint32_t t = 0; t < scene.triangle_count() && distant; ++t)
-    distant = !glm::any(glm::greaterThan(scene.materials[scene.triangle_material[t]].emission, glm::vec3(0.0f)));
-  if (!distant && !r.quiet) std::printf("compare: no PRT rows (the scene has emitters or lights that are not directional)\n");
-  for (uint32_t order : {3u, 4u}) {
-    if (!distant) break;
-    for (bool pure : {false, true}) {
-      MethodSettings ms = base;
-      ms.prt.order = order;
-      ms.prt_direct_sh = pure;
-      add("prt", pure ? "PRT pure (direct light through SH)" : "PRT hybrid (direct light per pixel)", "order " + std::to_string(order),
-          MethodInputs{scene, rays, nullptr, nullptr, nullptr, nullptr, nullptr}, ms, 0, -1.0, true);
-    }
-  }
-
-  // VCT (methods/vct.cpp), a per-frame method like the baselines below: one indirect bounce cone-traced
-  // through the voxel mips, at four grid sizes (its cost against resolution); the emitters as 16
-  // cosine lights, as LPV takes them.
-  for (int grid : {16, 32, 64, 128}) {
-    if (skip_baselines) break;
-    MethodSettings ms = base;
-    ms.vct.grid = grid;
-    add("vct", "VCT (6 cones, one bounce)", "grid " + std::to_string(grid), MethodInputs{scene, rays, nullptr, nullptr, nullptr, nullptr, nullptr}, ms, 0,
-        -1.0, true, "vct-" + std::to_string(grid));
-  }
-
-  // The per-frame baselines (nothing precomputed; all the lighting is per frame). LPV: the
-  // emitters as cosine lights; frame = shadow maps + RSMs, injection and propagation, and the final
-  // image (GL: LPV has no CPU path). VPL: frame = tracing the light paths + gathering at every pixel.
-  if (!skip_baselines) {
-    for (const auto& [grid, iterations, samples] : lpv_configs) {
-      MethodSettings ms = base;
-      ms.emitter_samples = samples;
-      ms.lpv.grid = grid, ms.lpv.iterations = iterations;
-      const Frame frame = add("lpv", "LPV " + std::to_string(grid) + "^3" + (samples == 16 ? "" : " (" + std::to_string(samples) + " emitter samples)"),
-                              "iterations " + std::to_string(iterations), MethodInputs{scene, rays, ctx.get(), nullptr, nullptr, nullptr, nullptr}, ms, 0, 0.0,
-                              true, "lpv-" + std::to_string(grid) + "-it" + std::to_string(iterations) + "-e" + std::to_string(samples));
-      // Where the time goes: the shadow maps (direct light) against RSMs, injection and propagation.
-      if (!r.quiet)
-        std::printf("LPV %d^3, %d iterations, %u emitter samples: frame %.4f s, of which shadow maps %.4f s\n", grid, iterations, samples,
-                    rows.back().frame_seconds, frame.times.front().second);
-    }
-    for (uint32_t paths : vpl_paths) {
-      MethodSettings ms = base;
-      ms.vpl = VplOptions{};  // 4 stratified samples per pixel
-      ms.vpl.paths = paths;
-      ms.vpl.seed = r.seed;
-      ms.vpl.sky = r.sky;
-      add("vpl", "instant radiosity (VPL)", "paths " + std::to_string(paths), MethodInputs{scene, rays, nullptr, nullptr, nullptr, nullptr, nullptr}, ms, 0,
-          0.0, true, "vpl-" + std::to_string(paths));
+      add(sr, in, n, t);
     }
   }
 
@@ -376,29 +343,14 @@ int cmd_compare(int argc, char** argv) {
   write_text(dir + "/chart.svg", error_chart(rows, title));
   write_text(dir + "/sheet.svg", contact_sheet(rows, dir, w, h));
   bool png = svg_to_png(dir + "/chart.svg", dir + "/chart.png") && svg_to_png(dir + "/sheet.svg", dir + "/sheet.png");
-  // The paper's Fig. 7 side by side: the compressed method at the most patches, the fastest and the
-  // most accurate LPV, the VPL run closest in time to that LPV, and the paper's other two families
-  // at their most accurate: PRT (where the scene has only distant light) and VCT.
+  // The paper's Fig. 7 side by side: each row's picks (methods/table.hpp), in the table's order.
+  std::vector<Outcome> all;
+  for (const CompareRow& row : rows) all.push_back({row.method, row.series, row.patches, row.frame_seconds, row.error.blocks});
   std::vector<CompareRow> fig;
-  auto pick = [&](const std::string& method, auto better) {
-    const CompareRow* best = nullptr;
-    for (const CompareRow& row : rows)
-      if (row.method == method && (!best || better(row, *best))) best = &row;
-    if (best) fig.push_back(*best);
-    return best;
-  };
-  pick("radiosity", [](const CompareRow& a, const CompareRow& b) {
-    return a.series == "compressed (default)" && (b.series != "compressed (default)" || a.patches > b.patches);
-  });
-  pick("lpv", [](const CompareRow& a, const CompareRow& b) { return a.frame_seconds < b.frame_seconds; });
-  const CompareRow* lpv_best = pick("lpv", [](const CompareRow& a, const CompareRow& b) { return a.error.blocks < b.error.blocks; });
-  if (lpv_best) {
-    const double t = lpv_best->frame_seconds;
-    pick("vpl", [t](const CompareRow& a, const CompareRow& b) { return std::abs(std::log(a.frame_seconds / t)) < std::abs(std::log(b.frame_seconds / t)); });
-  }
-  const auto most_accurate = [](const CompareRow& a, const CompareRow& b) { return a.error.blocks < b.error.blocks; };
-  pick("prt", most_accurate);
-  pick("vct", most_accurate);
+  std::vector<Outcome> picked;
+  for (const Method& m : methods())
+    if (m.fig7)
+      for (size_t k : m.fig7(all, picked)) fig.push_back(rows[k]), picked.push_back(all[k]);
   if (fig.size() > 1) {
     write_text(dir + "/fig7.svg", contact_sheet(fig, dir, w, h));
     png = svg_to_png(dir + "/fig7.svg", dir + "/fig7.png") && png;

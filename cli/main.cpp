@@ -41,57 +41,6 @@
 
 namespace radiosity::cli {
 
-const char* kUsage =
-    "usage:\n"
-    "  radiosity SCENE OUT.(png|exr) [render options] [precompute options] [--radz FILE]\n"
-    "                                                    precompute (or reuse --radz) and render\n"
-    "  radiosity render SCENE FILE.radz OUT.(png|exr) [render options]\n"
-    "render options: --light point:X,Y,Z:R,G,B | spot:X,Y,Z:DX,DY,DZ:R,G,B[:OUTER[:INNER]] |\n"
-    "                directional:DX,DY,DZ:R,G,B (repeatable; degrees; see README for units)\n"
-    "                --camera EX,EY,EZ,TX,TY,TZ --fov DEGREES --size WxH --exposure EV\n"
-    "                --sky R,G,B (uniform sky radiance beyond the scene, default 0)\n"
-    "                --frames N (radiosity: the lights orbit the vertical axis over N frames; OUT with %d: every frame)\n"
-    "                --gl osmesa|egl --matvec cpu|gl --bake OUT.glb --stats FILE.json --quiet\n"
-    "                --method radiosity|dense|classic|pathtrace|lpv|vpl|prt|vct [--bounces K] [--spp N] [--seed S]\n"
-    "                (--matvec gl also runs classic's bounces in the GL pass)\n"
-    "                lpv: [--lpv-grid G] [--lpv-iterations N] [--lpv-rsm R] [--lpv-occlusion 0|1] [--emitter-samples K]\n"
-    "                pathtrace: [--spp N] [--pt-bounces K] (paths of at most K bounces: VCT's one-bounce reference)\n"
-    "                vpl: [--vpls PATHS] [--vpl-clamp D] [--spp N]\n"    "                prt: [--sh-order 1..4] [--prt-direct shadow|sh] [--prt-bounces K] [--patches N] [--gather-rays R]\n"
-    "                     (distant light only: --sky and directional lights; shadow: their direct light per pixel)\n"
-    "                vct: [--vct-grid 2..256] [--emitter-samples K]   (voxel cone tracing, one bounce, CPU)\n"
-    "  radiosity diff IMAGE REFERENCE [--cap C]           relative RMSE, full resolution and 8x8 blocks\n"
-    "  radiosity compare SCENE --out DIR [--reference FILE.exr] [--max-spp N] [--counts A,B,C] [--baselines 0|1]\n"
-    "                  [render options]\n"
-    "                                                    every method vs the reference: CSV, chart, contact sheet\n"
-    "  radiosity info SCENE                              load a scene and print what it holds\n"
-    "  radiosity patches SCENE OUT.obj [--patches N]     voxel-simplify, write patches as a coloured mesh\n"
-    "  radiosity bench simplify SCENE [--patches N] [--subdivide K]  the scene against its k x k subdivision\n"
-    "  radiosity bench precompute SCENE [--counts 4000,8000,16000] [--solvers sweep,lu]\n"
-    "                                                    seconds and peak memory of each stage; exact solvers side by side\n"
-    "  radiosity bench formfactors SCENE [--patches N] [--rays R] [--seed S] [--threads T]\n"
-    "                                                    time the form-factor stage, print row sums\n"
-    "  radiosity bench compression SCENE [--patches N] [--bounces K|inf] [--preset paper] [--shift NATS]\n"
-    "                  [--outliers K] [--order none|morton|similarity] [--encoder own|stb|squish]\n"
-    "                                                    sizes and errors of the compressed transport\n"
-    "  radiosity precompute SCENE OUT.radz [--patches N] [--bounces K|inf] [--seed S] [--preset paper]\n"
-    "                  [--shift NATS] [--outliers K] [--order ...] [--encoder ...] [--rays R]\n"
-    "                  [--transfer gather|patches] [--gather-cells C] [--gather-rays R] [--gather-bounces K]\n"
-    "                  [--method prt [--sh-order 1..4] [--prt-bounces K]]\n"
-    "                                                    the whole precompute, written as a .radz file\n"
-    "                                                    (--method prt: PRT's transfer vectors too, for render --method prt)\n"
-    "  radiosity inspect FILE.radz                       header, fingerprint and section sizes\n"
-    "  radiosity export-dds FILE.radz OUT.dds            the BC1 blocks as a standard DXT1 DDS texture\n"
-    "  radiosity multiply FILE.radz X.f32 Y.f32          y = S x, x and y n x 3 little-endian floats (RADZ.md)\n"
-    "  radiosity lookup FILE.radz Q.bin W.bin            the transfer lookup at (triangle, point, normal) queries (RADZ.md)\n"
-    "  radiosity points SCENE COUNT Q.bin [--seed S]     random points on the scene's triangles as lookup queries\n"
-    "  radiosity bench matvec SCENE [--patches N] [--gl osmesa|egl]\n"
-    "  radiosity bench frame SCENE [--counts 1000,4000,8000] [--spp RUNS] [--size WxH]  one relight and the whole frame, part by part\n"
-    "  radiosity bench transfer SCENE [--counts ...] [--light ...] [--sky R,G,B] [--spp N] [--image-spp N]\n"
-    "                                                    the energy audit: where light goes missing, against the path tracer\n"
-    "  radiosity bench stability [--spp N]                 where methods fail: albedo, thin wall, patch counts\n"
-    "                                                    per-frame S x: compressed CPU/GL, dense, classic\n"
-    "SCENE is .obj (+.mtl), .gltf or .glb. --patches 0 (default) picks the count from the scene.\n";
-
 void print_warnings(const Scene& scene) {
   for (const std::string& w : scene.warnings) std::fprintf(stderr, "radiosity: warning: %s\n", w.c_str());
 }
@@ -318,10 +267,8 @@ int cmd_precompute(const Args& args) {
   const bool with_prt = method == "prt";
   if (!with_prt && (args.has("sh-order") || args.has("prt-bounces"))) throw Error("--sh-order and --prt-bounces are for precompute --method prt");
   const PrecomputeSettings ps = precompute_settings(args);
-  PrtOptions po;
-  po.order = uint32_t(args.integer("sh-order", po.order, 1, kMaxShOrder));
-  po.bounces = uint32_t(args.integer("prt-bounces", po.bounces, 0, kMaxPrtBounces));
-  po.rays = ps.tr.rays, po.seed = ps.tr.seed;  // as the prt row makes them (methods/table.cpp)
+  PrtOptions po = prt_options(args);
+  po.rays = ps.tr.rays, po.seed = ps.tr.seed;  // as the prt row makes them (methods/prt.cpp)
   if (with_prt && ps.tr.kind != TransferKind::kGather)
     throw Error("precompute --method prt needs the final gather's receivers (--transfer gather, the default): their rows carry the interreflection");
   Stats stats;
@@ -351,9 +298,9 @@ int cmd_precompute(const Args& args) {
 // Every command's frames: the method's row (methods/table.hpp) makes what does not depend on the lights
 // (from `given` when a .radz was read), then lights the frames; the images, --bake and --stats
 // are written here. `radz_out` (the one-shot --radz of a file not there yet) gets the precompute.
-int render_method(const Scene& scene, const Method& method, const MethodSettings& ms, std::shared_ptr<const Precomputed> given,
+int render_method(const Scene& scene, const Method& method, const CreateRun& create, std::shared_ptr<const Precomputed> given,
                   const RenderSettings& r, const std::string& out, Stats& stats, const std::string& radz_out = "",
-                  std::shared_ptr<const PrtTransfer> prt = nullptr) {
+                  std::shared_ptr<const PrtTransfer> prt = nullptr, const std::string& source = "") {
   std::vector<Light> lights = scene.lights;
   lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
   std::unique_ptr<gl::Context> ctx;
@@ -370,7 +317,7 @@ int render_method(const Scene& scene, const Method& method, const MethodSettings
   // run on the CPU with Embree (`radiosity bench frame`), on a real GPU in GL; --image / --direct choose.
   if (method.check_lights) method.check_lights(lights);
   auto ts = Clock::now();
-  const std::unique_ptr<MethodRun> run = method.create(MethodInputs{scene, rays, ctx.get(), given, nullptr, nullptr, prt}, ms);
+  const std::unique_ptr<MethodRun> run = create(MethodInputs{scene, rays, ctx.get(), given, nullptr, nullptr, prt, source});
   for (const auto& [k, v] : run->setup_seconds) stats.time(k, v);
   if (!r.quiet && method.radz && !given && run->data())
     std::printf("precompute: %zu patches, %.3f bits per matrix element, %.2f s\n", run->data()->patches.size(),
@@ -445,7 +392,7 @@ int cmd_diff(const Args& args) {
 
 int cmd_oneshot(int argc, char** argv) {
   std::vector<std::string> lights = take_lights(argc, argv);
-  std::vector<std::string> allowed = kRenderOptions;
+  std::vector<std::string> allowed = render_options();
   allowed.insert(allowed.end(), kPrecomputeOptions.begin(), kPrecomputeOptions.end());
   allowed.push_back("radz");
   const Args args(argc, argv, allowed, {"quiet"});
@@ -454,15 +401,15 @@ int cmd_oneshot(int argc, char** argv) {
   const RenderSettings r = render_settings(args, lights);
   check_method_options(args, r.method);
   const PrecomputeSettings ps = precompute_settings(args);
+  const Method& method = method_named(r.method);
+  const std::string radz = args.has("radz") ? args.text("radz") : "";
+  const CreateRun create = configure_method(args, method, method_settings(r, ps));
   Stats stats;
   auto t0 = Clock::now();
   const Scene scene = load_scene(args.positional[0]);
   stats.time("load", seconds_since(t0));
   if (!r.quiet) print_warnings(scene);
-  const Method& method = method_named(r.method);
-  const MethodSettings ms = method_settings(r, ps, args.has("bounces"));
   std::shared_ptr<const Precomputed> given;
-  const std::string radz = args.has("radz") ? args.options.at("radz") : "";
   if (method.radz && !radz.empty() && std::filesystem::exists(radz)) {
     auto d = std::make_shared<Precomputed>(read_radz(radz));
     // Reuse only what this scene and these settings would have produced; never a silent wrong image.
@@ -476,49 +423,53 @@ int cmd_oneshot(int argc, char** argv) {
     if (!r.quiet) std::printf("reusing %s\n", radz.c_str());
     given = d;
   }
-  return render_method(scene, method, ms, given, r, args.positional[1], stats, given ? "" : radz);
+  return render_method(scene, method, create, given, r, args.positional[1], stats, given ? "" : radz);
 }
 
 int cmd_render(int argc, char** argv) {
   std::vector<std::string> lights = take_lights(argc, argv);
-  const Args args(argc, argv, kRenderOptions, {"quiet"});
+  std::vector<std::string> allowed = render_options();
+  const Args args(argc, argv, allowed, {"quiet"});
   if (args.positional.size() != 3) throw Error("render needs SCENE FILE.radz OUT.(png|exr)");
   check_image_path(args.positional[2]);
   const RenderSettings r = render_settings(args, lights);
   const Method& method = method_named(r.method);
   if (!method.render_command) throw Error("render lights the scene from FILE.radz; --method " + r.method + " needs the one-shot form");
   check_method_options(args, r.method);
+  const CreateRun create = configure_method(args, method, method_settings(r, precompute_settings(args)));
   Stats stats;
   const Scene scene = load_scene(args.positional[0]);
   if (!r.quiet) print_warnings(scene);
   std::shared_ptr<const Precomputed> given;
   std::shared_ptr<const PrtTransfer> prt;
-  MethodSettings ms = method_settings(r, precompute_settings(args), false);
   const std::string& file = args.positional[1];
   if (method.radz || method.radz_prt) {
     given = std::make_shared<Precomputed>(read_radz(file));
     if (given->fingerprint.scene != scene.source_hash) throw Error(file, 0, "was precomputed for another scene (fingerprint mismatch)");
   }
-  if (method.radz_prt) {
-    // The file's transfer vectors as they are: an order or bounce count asked for here that is not
-    // theirs is an error, not a silent other image.
-    PrtOptions made;
-    prt = std::make_shared<PrtTransfer>(read_radz_prt(file, *given, &made));
-    if (args.has("sh-order") && ms.prt.order != made.order)
-      throw Error(file, 0, "holds SH order " + std::to_string(made.order) + " transfer vectors, not --sh-order " + std::to_string(ms.prt.order));
-    if (args.has("prt-bounces") && ms.prt.bounces != made.bounces)
-      throw Error(file, 0, "holds transfer vectors of " + std::to_string(made.bounces) + " bounces, not --prt-bounces " + std::to_string(ms.prt.bounces));
-    ms.prt.order = made.order, ms.prt.bounces = made.bounces;
-  }
-  return render_method(scene, method, ms, given, r, args.positional[2], stats, "", prt);
+  // The file's transfer vectors as they are (the row refuses an order or bounce count asked for
+  // that is not theirs).
+  if (method.radz_prt) prt = std::make_shared<PrtTransfer>(read_radz_prt(file, *given));
+  return render_method(scene, method, create, given, r, args.positional[2], stats, "", prt, file);
 }
 
 int run(int argc, char** argv) {
   if (argc < 2 || std::string(argv[1]) == "--help" || std::string(argv[1]) == "-h") {
-    std::fputs(kUsage, argc < 2 ? stderr : stdout);
+    std::fputs(usage().c_str(), argc < 2 ? stderr : stdout);
     return argc < 2 ? 2 : 0;
   }
   const std::string cmd = argv[1];
+  // Hidden: the table's methods, one a line with the options each takes (its own, then those the
+  // command line reads for it): tests/cli_oneshot.sh renders with each and checks --help names it.
+  if (cmd == "methods") {
+    for (const Method& m : methods()) {
+      std::printf("%s", m.name.c_str());
+      for (const OptionDoc& o : m.options) std::printf(" %s", o.name.c_str());
+      for (const std::string& o : m.accepts) std::printf(" %s", o.c_str());
+      std::printf("\n");
+    }
+    return 0;
+  }
   if (cmd == "info") return cmd_info(Args(argc - 2, argv + 2, {}));
   if (cmd == "patches") return cmd_patches(Args(argc - 2, argv + 2, {"patches", "seed"}));
   if (cmd == "precompute") {
@@ -532,11 +483,12 @@ int run(int argc, char** argv) {
   if (cmd == "lookup") return cmd_lookup(Args(argc - 2, argv + 2, {}));
   if (cmd == "points") return cmd_points(Args(argc - 2, argv + 2, {"seed"}));
   if (cmd == "bench") {
-    if (argc < 3) throw Error("bench needs a stage: formfactors");
+    if (argc < 3) throw Error("bench needs a stage: simplify, precompute, formfactors, compression, matvec, frame, stability or transfer");
     const std::string stage = argv[2];
     if (stage == "transfer") return cmd_bench_transfer(argc - 3, argv + 3);
     Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder", "gl", "spp",
-                                   "subdivide", "counts", "solvers", "camera", "fov", "size", "transfer", "gather-rays", "gather-subdivision", "gather-bounces"});
+                                   "subdivide", "counts", "solvers", "camera", "fov", "size", "transfer", "gather-rays", "gather-subdivision", "gather-bounces",
+                                   "gather-cells"});
     tbb::global_control threads(tbb::global_control::max_allowed_parallelism,
                                 size_t(args.integer("threads", tbb::info::default_concurrency(), 1, 1024)));
     if (stage == "simplify") return cmd_bench_simplify(args);

@@ -11,9 +11,6 @@
 #include <vector>
 
 #include "cli/cli.hpp"
-#include "formats/radz_prt.hpp"
-#include "methods/prt.hpp"
-#include "methods/vct.hpp"
 
 namespace radiosity::cli {
 
@@ -29,8 +26,7 @@ SimplifyOptions simplify_options(const Args& args) {
 }
 
 uint32_t bounces_option(const Args& args) {
-  auto it = args.options.find("bounces");
-  if (it == args.options.end() || it->second == "inf") return 0;
+  if (!args.has("bounces") || args.text("bounces") == "inf") return 0;
   return uint32_t(args.integer("bounces", 0, 1, 1u << 16));
 }
 
@@ -177,46 +173,12 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
     else if (v == "egl") r.backend = gl::Backend::kEgl;
     else throw Error("--gl must be osmesa or egl, got '" + v + "'");
   }
-  if (args.has("matvec")) {
-    const std::string& v = args.options.at("matvec");
-    if (v != "cpu" && v != "gl") throw Error("--matvec must be cpu or gl, got '" + v + "'");
-    r.matvec_gl = v == "gl";
-  }
   if (args.has("method")) {
     r.method = args.options.at("method");
     method_named(r.method);  // throws, naming every method of the table
   }
   r.frames = uint32_t(args.integer("frames", 1, 1, 100000));
-  r.spp = uint32_t(args.integer("spp", r.method == "vpl" ? r.vpl.spp : 64, 1, 65536));
-  // A path of K bounces has K + 1 vertices, the path tracer's limit of 64 (PathTraceOptions).
-  if (args.has("pt-bounces")) r.pt_bounces = uint32_t(args.integer("pt-bounces", 1, 1, 63));
   r.seed = args.integer("seed", 1, 0, UINT64_MAX);
-  r.lpv.grid = int(args.integer("lpv-grid", uint64_t(r.lpv.grid), 2, 128));
-  r.lpv.iterations = int(args.integer("lpv-iterations", uint64_t(r.lpv.iterations), 0, 1024));
-  r.lpv.rsm_size = int(args.integer("lpv-rsm", uint64_t(r.lpv.rsm_size), 4, 512));
-  r.lpv.occlusion = args.integer("lpv-occlusion", 1, 0, 1) == 1;
-  r.emitter_samples = uint32_t(args.integer("emitter-samples", r.emitter_samples, 1, gl::Runtime::kMaxLights));
-  r.vpl.paths = uint32_t(args.integer("vpls", r.vpl.paths, 1, 1u << 20));
-  if (args.has("vpl-clamp")) {
-    r.vpl.clamp = numbers(args.options.at("vpl-clamp"), 1, "--vpl-clamp")[0];
-    if (!(r.vpl.clamp >= 0.0f)) throw Error("--vpl-clamp must be a distance >= 0 (0: no clamping)");
-  }
-  // PRT: order 3 (9 coefficients) by default, Sloan et al.'s choice for diffuse transfer: the
-  // clamped cosine's band 3 is zero (Ramamoorthi and Hanrahan 2001), so order 4 adds only what
-  // shadows and bounces put there, for 16 / 9 the storage and the frame's dot products.
-  r.prt.order = uint32_t(args.integer("sh-order", r.prt.order, 1, kMaxShOrder));
-  r.prt.bounces = uint32_t(args.integer("prt-bounces", r.prt.bounces, 0, kMaxPrtBounces));
-  if (args.has("prt-direct")) {
-    const std::string& v = args.options.at("prt-direct");
-    if (v != "shadow" && v != "sh") throw Error("--prt-direct must be shadow or sh, got '" + v + "'");
-    r.prt_direct_sh = v == "sh";
-  }
-  // VCT: the grid's voxels along the bounds' longest side (a power of two at or above it is
-  // allocated); 2 is the smallest grid with an inside, kMaxVctGrid the largest that fits in memory.
-  r.vct.grid = int(args.integer("vct-grid", uint64_t(r.vct.grid), 2, kMaxVctGrid));
-  r.vpl.spp = r.spp;
-  r.vpl.seed = r.seed;
-  r.vpl.sky = r.sky;
   auto where = [&](const char* key) {
     if (!args.has(key)) return FrameSettings::Where::kAuto;
     const std::string& v = args.options.at(key);
@@ -274,51 +236,86 @@ std::vector<std::string> take_lights(int& argc, char** argv) {
   return lights;
 }
 
-void check_method_options(const Args& args, const std::string& method) {
-  // Which methods read each option that not every method reads, from the table's rows (as pbrt-v4's
-  // ParameterDictionary::ReportUnused): an option the chosen method would ignore is an error naming
-  // it, never a silent no-op. Options every method reads (the scene, camera, lights, size,
-  // exposure, sky, seed, stats, quiet) are in no row.
-  const Method& chosen = method_named(method);
-  std::vector<std::string> options;
-  for (const Method& m : methods())
-    for (const std::string& o : m.options)
-      if (std::find(options.begin(), options.end(), o) == options.end()) options.push_back(o);
-  for (const std::string& option : options) {
-    if (!args.has(option) || std::find(chosen.options.begin(), chosen.options.end(), option) != chosen.options.end()) continue;
-    std::vector<std::string> users;
-    for (const Method& m : methods())
-      if (std::find(m.options.begin(), m.options.end(), option) != m.options.end()) users.push_back(m.name);
-    std::string list;
-    for (size_t k = 0; k < users.size(); ++k) list += (k ? (k + 1 == users.size() ? " and " : ", ") : "") + users[k];
-    throw Error("--" + option + " does not apply to --method " + method + " (it is an option of " + list + ")");
-  }
-}
+// The options every method takes: the scene's view, lights and sky, the seed, what is written.
+const std::vector<std::string> kCommonOptions = {"light", "camera", "fov", "size", "exposure", "sky", "seed", "stats", "quiet", "method"};
+// What the command line reads for the methods whose rows accept them (main.cpp, render_settings).
+const std::vector<std::string> kCliOptions = {"gl", "bake", "frames", "image", "direct"};
 
-MethodSettings method_settings(const RenderSettings& r, const PrecomputeSettings& ps, bool bounces_given) {
+void check_method_options(const Args& args, const std::string& method) { radiosity::check_method_options(args, method, kCommonOptions); }
+
+MethodSettings method_settings(const RenderSettings& r, const PrecomputeSettings& ps) {
   MethodSettings m;
   m.pre = ps;
-  m.bounces_given = bounces_given;
   m.frame = r.frame;
-  m.matvec_gl = r.matvec_gl;
-  m.spp = r.spp;
-  m.pt_bounces = r.pt_bounces;
   m.seed = r.seed;
-  m.lpv = r.lpv;
-  m.emitter_samples = r.emitter_samples;
-  m.vpl = r.vpl;
-  m.prt = r.prt;
-  m.prt_direct_sh = r.prt_direct_sh;
-  m.vct = r.vct;
   m.progress = isatty(2) && !r.quiet;
   return m;
 }
 
-const std::vector<std::string> kRenderOptions = {"light", "camera", "fov", "size", "exposure", "gl", "matvec", "bake", "stats", "quiet",
-                                                 "method", "spp", "seed", "sky", "lpv-grid", "lpv-iterations", "lpv-rsm", "lpv-occlusion",
-                                                 "emitter-samples", "vpls", "vpl-clamp", "frames", "image", "direct",
-                                                 "sh-order", "prt-direct", "prt-bounces", "vct-grid", "pt-bounces"};
+CreateRun configure_method(const Args& args, const Method& method, const MethodSettings& ms) {
+  CreateRun create = method.configure(args, ms);
+  report_unused(args);
+  return create;
+}
+
+std::vector<std::string> render_options() {
+  std::vector<std::string> o = kCommonOptions;
+  o.insert(o.end(), kCliOptions.begin(), kCliOptions.end());
+  for (const Method& m : methods())
+    for (const OptionDoc& d : m.options)
+      if (std::find(o.begin(), o.end(), d.name) == o.end() &&
+          std::find(kPrecomputeOptions.begin(), kPrecomputeOptions.end(), d.name) == kPrecomputeOptions.end())
+        o.push_back(d.name);
+  return o;
+}
+
 const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder",
                                                      "transfer", "gather-rays", "gather-subdivision", "gather-bounces", "gather-cells"};
+
+std::string usage() {
+  return "usage:\n"
+         "  radiosity SCENE OUT.(png|exr) [render options] [precompute options] [--radz FILE]\n"
+         "                                                    precompute (or reuse --radz) and render\n"
+         "  radiosity render SCENE FILE.radz OUT.(png|exr) [render options]\n"
+         "render options: --light point:X,Y,Z:R,G,B | spot:X,Y,Z:DX,DY,DZ:R,G,B[:OUTER[:INNER]] |\n"
+         "                directional:DX,DY,DZ:R,G,B (repeatable; degrees; see README for units)\n"
+         "                --camera EX,EY,EZ,TX,TY,TZ --fov DEGREES --size WxH --exposure EV\n"
+         "                --sky R,G,B (uniform sky radiance beyond the scene, default 0)\n"
+         "                --frames N (the lights orbit the vertical axis over N frames; OUT with %d: every frame)\n"
+         "                --gl osmesa|egl --bake OUT.glb --stats FILE.json --quiet\n" +
+         methods_help("                ") +
+         "  radiosity diff IMAGE REFERENCE [--cap C]           relative RMSE, full resolution and 8x8 blocks\n"
+         "  radiosity compare SCENE --out DIR [--reference FILE.exr] [--max-spp N] [--counts A,B,C] [--baselines 0|1]\n"
+         "                  [render options]\n"
+         "                                                    every method vs the reference: CSV, chart, contact sheet\n"
+         "  radiosity info SCENE                              load a scene and print what it holds\n"
+         "  radiosity patches SCENE OUT.obj [--patches N]     voxel-simplify, write patches as a coloured mesh\n"
+         "  radiosity bench simplify SCENE [--patches N] [--subdivide K]  the scene against its k x k subdivision\n"
+         "  radiosity bench precompute SCENE [--counts 4000,8000,16000] [--solvers sweep,lu]\n"
+         "                                                    seconds and peak memory of each stage; exact solvers side by side\n"
+         "  radiosity bench formfactors SCENE [--patches N] [--rays R] [--seed S] [--threads T]\n"
+         "                                                    time the form-factor stage, print row sums\n"
+         "  radiosity bench compression SCENE [--patches N] [--bounces K|inf] [--preset paper] [--shift NATS]\n"
+         "                  [--outliers K] [--order none|morton|similarity] [--encoder own|stb|squish]\n"
+         "                                                    sizes and errors of the compressed transport\n"
+         "  radiosity precompute SCENE OUT.radz [--patches N] [--bounces K|inf] [--seed S] [--preset paper]\n"
+         "                  [--shift NATS] [--outliers K] [--order ...] [--encoder ...] [--rays R]\n"
+         "                  [--transfer gather|patches] [--gather-cells C] [--gather-rays R] [--gather-bounces K]\n"
+         "                  [--method prt [--sh-order 1..4] [--prt-bounces K]]\n"
+         "                                                    the whole precompute, written as a .radz file\n"
+         "                                                    (--method prt: PRT's transfer vectors too, for render --method prt)\n"
+         "  radiosity inspect FILE.radz                       header, fingerprint and section sizes\n"
+         "  radiosity export-dds FILE.radz OUT.dds            the BC1 blocks as a standard DXT1 DDS texture\n"
+         "  radiosity multiply FILE.radz X.f32 Y.f32          y = S x, x and y n x 3 little-endian floats (RADZ.md)\n"
+         "  radiosity lookup FILE.radz Q.bin W.bin            the transfer lookup at (triangle, point, normal) queries (RADZ.md)\n"
+         "  radiosity points SCENE COUNT Q.bin [--seed S]     random points on the scene's triangles as lookup queries\n"
+         "  radiosity bench matvec SCENE [--patches N] [--gl osmesa|egl]\n"
+         "                                                    per-frame S x: compressed CPU/GL, dense, classic\n"
+         "  radiosity bench frame SCENE [--counts 1000,4000,8000] [--spp RUNS] [--size WxH]  one relight and the whole frame, part by part\n"
+         "  radiosity bench transfer SCENE [--counts ...] [--light ...] [--sky R,G,B] [--spp N] [--image-spp N]\n"
+         "                                                    the energy audit: where light goes missing, against the path tracer\n"
+         "  radiosity bench stability [--spp N]               where methods fail: albedo, thin wall, patch counts\n"
+         "SCENE is .obj (+.mtl), .gltf or .glb. --patches 0 (default) picks the count from the scene.\n";
+}
 
 }  // namespace radiosity::cli

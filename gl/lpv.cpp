@@ -41,7 +41,6 @@
 #include "gl/passes.hpp"
 #include "gl/runtime_state.hpp"
 #include "stages/sampling.hpp"
-#include "methods/vpl.hpp"
 
 namespace radiosity::gl {
 

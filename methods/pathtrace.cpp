@@ -13,6 +13,9 @@
 #include "stages/visibility.hpp"
 #include "stages/lights.hpp"
 #include "methods/pathtrace.hpp"
+#include "methods/table.hpp"
+#include <chrono>
+#include <cstdio>
 
 namespace radiosity {
 
@@ -262,6 +265,69 @@ std::vector<glm::vec3> path_traced_irradiance(const Scene& scene, const RayScene
     for (size_t i = r.begin(); i != r.end(); ++i) out[i] = glm::vec3(sum[i - r.begin()]);
   });
   return out;
+}
+
+
+// ---- the row (methods/table.hpp): the reference, paths traced per frame ----
+
+namespace {
+
+class PathTraceRun : public MethodRun {
+ public:
+  PathTraceRun(const MethodInputs& in, const MethodSettings& s, PathTraceOptions o, uint32_t bounces)
+      : scene_(in.scene), rays_(in.rays), o_(o), bounces_(bounces) {
+    o_.seed = s.seed;
+    o_.progress = s.progress;
+    o_.sky = s.frame.sky;
+  }
+  Frame render(std::span<const Light> lights, const Camera& camera, int width, int height) override {
+    Frame f;
+    auto t0 = std::chrono::steady_clock::now();
+    f.image.width = width, f.image.height = height;
+    f.image.rgb = path_trace(scene_, rays_, lights, camera, width, height, o_);
+    const double t = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    f.times = {{"path_trace", t}, {"frame", t}};
+    return f;
+  }
+  std::string summary() const override {
+    return "path tracer, " + std::to_string(o_.spp) + " spp" + (bounces_ ? ", at most " + std::to_string(bounces_) + " bounces" : std::string()) +
+           ", on the CPU";
+  }
+
+ private:
+  const Scene& scene_;
+  const RayScene& rays_;
+  PathTraceOptions o_;
+  uint32_t bounces_ = 0;
+};
+
+}  // namespace
+
+Method pathtrace_method() {
+  Method m;
+  m.name = "pathtrace";
+  m.precomputes = "nothing (the reference: paths traced per frame)";
+  m.options = {{"spp", "N"}, {"pt-bounces", "K"}};
+  m.help = {"(paths of at most K bounces: a reference for the one-bounce methods)"};
+  m.render_command = true;
+  m.reference = true;
+  m.configure = [](const Parameters& p, const MethodSettings& s) -> CreateRun {
+    PathTraceOptions o;
+    o.spp = uint32_t(p.integer("spp", o.spp, 1, 65536));
+    // A path of K bounces has K + 1 vertices, the path tracer's limit of 64 (PathTraceOptions).
+    const uint32_t bounces = uint32_t(p.integer("pt-bounces", 0, 1, 63));
+    if (bounces) o.max_depth = bounces + 1;  // the camera's hit and K bounces
+    return [s, o, bounces](const MethodInputs& in) { return std::make_unique<PathTraceRun>(in, s, o, bounces); };
+  };
+  // Error against time as the samples double, up to half the reference's (all of them against a
+  // given reference); one frame each (a frame is seconds at the most samples).
+  m.sweep = [](const SweepContext& c) {
+    std::vector<SweepRun> runs;
+    for (uint32_t spp = 1; spp <= (c.reference_given ? c.max_spp : c.max_spp / 2); spp *= 2)
+      runs.push_back({"", "path tracer", "spp " + std::to_string(spp), "pathtrace-spp" + std::to_string(spp), {{"spp", std::to_string(spp)}}, false});
+    return runs;
+  };
+  return m;
 }
 
 }  // namespace radiosity

@@ -14,6 +14,12 @@
 #include "stages/sampling.hpp"
 #include "stages/visibility.hpp"
 #include "methods/prt.hpp"
+#include "methods/table.hpp"
+#include "formats/radz_prt.hpp"
+#include "stages/final_image.hpp"
+#include "stages/receivers.hpp"
+
+#include <chrono>
 
 namespace radiosity {
 
@@ -194,6 +200,151 @@ std::vector<glm::vec3> prt_irradiance(const PrtTransfer& t, const ShLight& total
     }
   });
   return e;
+}
+
+
+// ---- the row (methods/table.hpp): distant light through SH transfer vectors ----
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+void check_prt_lights(std::span<const Light> lights) {
+  for (const Light& l : lights)
+    if (l.type != Light::Type::kDirectional)
+      throw Error("--method prt carries distant light only (--sky, directional lights); light '" + l.name +
+                  "' is not directional (use --method radiosity for point and spot lights)");
+}
+
+class PrtRun : public MethodRun {
+ public:
+  PrtRun(const MethodInputs& in, const MethodSettings& s, const PrtOptions& po, bool direct_sh)
+      : s_(s), direct_sh_(direct_sh), image_(in.scene, in.rays) {
+    // Distant light only (the paper's lighting model): the emitters inside the scene are local
+    // light, which the SH of a distant environment cannot carry.
+    check_prt_scene(in.scene);
+    if (in.prt) {
+      // Read from a .radz (`precompute --method prt`): its receivers and their transfer vectors.
+      assert(in.precomputed && in.prt->size() == in.precomputed->receivers.size());
+      receivers_ = in.precomputed->receivers;
+      if (receivers_.pieces.begin.size() != in.scene.triangle_count() + 1)
+        throw Error("the receivers' lookup was made for " + std::to_string(receivers_.pieces.begin.size() - 1) + " triangles, the scene has " +
+                    std::to_string(in.scene.triangle_count()));
+      transfer_ = *in.prt;
+      bytes = {{"prt_transfer", double(transfer_.total.size() + transfer_.direct.size()) * 4}, {"receivers", double(receivers_.bytes())}};
+      return;
+    }
+    // The receivers are the final gather's (make_receivers): the same lookup to the pixels as the
+    // radiosity method, and their gather rows carry the interreflections. Their cell follows the
+    // patches', so the patches are made first (no form factors: PRT needs none).
+    auto t0 = Clock::now();
+    const Patches patches = simplify(in.scene, s.pre.so);
+    setup_seconds.push_back({"simplify", since(t0)});
+    TransferOptions to = s.pre.tr;
+    to.kind = TransferKind::kGather;
+    const std::vector<glm::vec3> none(patches.size(), glm::vec3(0.0f));  // no emitters
+    const std::vector<float> no_sky(patches.size(), 0.0f);              // the sky goes through SH
+    auto t1 = Clock::now();
+    receivers_ = make_receivers(in.scene, patches, in.rays, none, no_sky, to);
+    setup_seconds.push_back({"receivers", since(t1)});
+    auto t2 = Clock::now();
+    PrtOptions o = po;
+    o.rays = to.rays;
+    o.seed = s.pre.tr.seed;
+    transfer_ = prt_transfer(receivers_, in.rays, o);
+    setup_seconds.push_back({"prt_transfer", since(t2)});
+    bytes = {{"prt_transfer", double(transfer_.total.size() + transfer_.direct.size()) * 4}, {"receivers", double(receivers_.bytes())}};
+  }
+  Frame render(std::span<const Light> lights, const Camera& camera, int width, int height) override {
+    check_prt_lights(lights);
+    Frame f;
+    // The lighting's projection: the sky and every directional light (windowed), and in the hybrid
+    // form the directional lights alone, whose direct part comes from the per-pixel shadow rays.
+    auto t0 = Clock::now();
+    const ShLight total = sh_light(transfer_.order, s_.frame.sky, lights);
+    const ShLight direct = sh_light(transfer_.order, glm::vec3(0.0f), lights);
+    const double t_project = since(t0);
+    auto t1 = Clock::now();
+    f.receiver = prt_irradiance(transfer_, total, direct_sh_ ? nullptr : &direct);
+    const double t_dot = since(t1);
+    auto t2 = Clock::now();
+    ImageOptions io;
+    io.supersample = s_.frame.supersample;
+    io.sky = s_.frame.sky;
+    io.adaptive = s_.frame.adaptive;
+    f.image.width = width, f.image.height = height;
+    f.image.rgb = image_.render(&receivers_, f.receiver, direct_sh_ ? std::span<const Light>() : lights, camera, width, height, io);
+    const double t_image = since(t2);
+    f.times = {{"sh_projection", t_project}, {"prt_dot", t_dot}, {"final_image_cpu", t_image}, {"frame", t_project + t_dot + t_image}};
+    return f;
+  }
+  std::string summary() const override {
+    return "PRT order " + std::to_string(transfer_.order) + " (" + std::to_string(transfer_.order * transfer_.order) + " coefficients), " +
+           std::to_string(transfer_.bounces) + " bounces, " + (direct_sh_ ? "pure (direct light through SH)" : "hybrid (direct light per pixel)") +
+           ", " + std::to_string(receivers_.size()) + " receivers, on the CPU";
+  }
+
+ private:
+  MethodSettings s_;
+  bool direct_sh_ = false;
+  Receivers receivers_;
+  PrtTransfer transfer_;
+  FinalImage image_;
+};
+
+}  // namespace
+
+PrtOptions prt_options(const Parameters& p) {
+  // Order 3 (9 coefficients) by default, Sloan et al.'s choice for diffuse transfer: the clamped
+  // cosine's band 3 is zero (Ramamoorthi and Hanrahan 2001), so order 4 adds only what shadows and
+  // bounces put there, for 16 / 9 the storage and the frame's dot products.
+  PrtOptions o;
+  o.order = uint32_t(p.integer("sh-order", o.order, 1, kMaxShOrder));
+  o.bounces = uint32_t(p.integer("prt-bounces", o.bounces, 0, kMaxPrtBounces));
+  return o;
+}
+
+Method prt_method() {
+  Method m;
+  m.name = "prt";
+  m.precomputes = "the final gather's receivers and their SH transfer vectors, shadowed and interreflected (Sloan et al. 2002)";
+  m.options = {{"sh-order", "1..4"}, {"prt-direct", "shadow|sh"}, {"prt-bounces", "K"}};
+  m.accepts = {"frames", "patches", "gather-rays", "gather-subdivision", "gather-cells"};
+  m.help = {"(distant light only: --sky and directional lights; shadow: their direct light per pixel; --patches N, --gather-rays R)"};
+  m.render_command = m.radz_prt = m.setup_is_precompute = true;
+  m.check_lights = check_prt_lights;
+  m.configure = [](const Parameters& p, const MethodSettings& s) -> CreateRun {
+    const PrtOptions po = prt_options(p);
+    const bool direct_sh = p.choice("prt-direct", "shadow", {"shadow", "sh"}) == "sh";
+    const bool order_given = p.has("sh-order"), bounces_given = p.has("prt-bounces");
+    return [=](const MethodInputs& in) {
+      // Transfer vectors from a .radz as they are: an order or bounce count asked for that is not
+      // theirs is an error, not a silent other image.
+      if (in.prt && order_given && po.order != in.prt->order)
+        throw Error(in.source, 0, "holds SH order " + std::to_string(in.prt->order) + " transfer vectors, not --sh-order " + std::to_string(po.order));
+      if (in.prt && bounces_given && po.bounces != in.prt->bounces)
+        throw Error(in.source, 0, "holds transfer vectors of " + std::to_string(in.prt->bounces) + " bounces, not --prt-bounces " + std::to_string(po.bounces));
+      return std::make_unique<PrtRun>(in, s, po, direct_sh);
+    };
+  };
+  // Where the scene has only distant light: orders 3 and 4, each as the hybrid and pure.
+  m.sweep = [](const SweepContext& c) {
+    std::vector<SweepRun> runs;
+    for (uint32_t order : {3u, 4u})
+      for (bool pure : {false, true})
+        if (c.distant_light)
+          runs.push_back({"", pure ? "PRT pure (direct light through SH)" : "PRT hybrid (direct light per pixel)", "order " + std::to_string(order), "",
+                          {{"sh-order", std::to_string(order)}, {"prt-direct", pure ? "sh" : "shadow"}}});
+    return runs;
+  };
+  m.fig7 = [](std::span<const Outcome> all, std::span<const Outcome>) {
+    std::vector<size_t> best;
+    for (size_t k = 0; k < all.size(); ++k)
+      if (all[k].method == "prt" && (best.empty() || all[k].error < all[best[0]].error)) best = {k};
+    return best;
+  };
+  return m;
 }
 
 }  // namespace radiosity

@@ -13,6 +13,8 @@
 
 namespace radiosity {
 
+class Parameters;  // methods/table.hpp
+
 //
 // `--method prt`: distant lighting (the sky, directional lights) as SH coefficients, each receiver
 // of the final gather (make_receivers, kGather: the same receivers and the same lookup to the
@@ -68,5 +70,9 @@ PrtTransfer prt_transfer(const Receivers& receivers, const RayScene& rays, const
 // lights' direct light then comes from the per-pixel shadow rays, so T0 L_dir is taken out); never
 // below zero. O(R K).
 std::vector<glm::vec3> prt_irradiance(const PrtTransfer& transfer, const ShLight& total, const ShLight* less_direct = nullptr);
+
+// --sh-order and --prt-bounces (the row's and `precompute --method prt`'s): order and bounces of a
+// PrtOptions, the rest its defaults.
+PrtOptions prt_options(const Parameters& p);
 
 }  // namespace radiosity

@@ -1,12 +1,16 @@
 // table.hpp - the table of rendering methods (as pbrt-v4's Integrator::Create maps a name to a
-// constructor and its parameters): each row names a method, says what it precomputes, lists the
-// options it reads and makes the object that lights its frames. `radiosity render`, the one-shot
-// form, `compare` and `bench` draw every frame through a row's MethodRun, so a new method is one
-// file and one row (table.cpp).
+// constructor and its parameters). A method is one file and one row: its file (methods/*.cpp) holds
+// the object that lights its frames and its row, which names the method, lists and documents its
+// options, reads them from the command line's Parameters (as pbrt-v4's ParameterDictionary: each by
+// name, with its default and bounds), and gives the runs `compare` makes of it and its Fig. 7 picks.
+// `--help`, option validation, compare and the fuzz dictionary's check read the rows. The built-in
+// rows are listed once, in table.cpp; a Registrar adds one from elsewhere (the test binary's).
 #pragma once
 
 #include <functional>
+#include <map>
 #include <memory>
+#include <set>
 #include <span>
 #include <string>
 #include <utility>
@@ -16,36 +20,55 @@
 #include "gl/passes.hpp"
 #include "radiosity.hpp"
 #include "stages/visibility.hpp"
-#include "methods/prt.hpp"
-#include "methods/vct.hpp"
-#include "methods/vpl.hpp"
 
 namespace radiosity {
 
-// Everything a method reads beyond the scene: each row takes its own fields, the table's option
-// list says which command-line options set them (options.cpp).
+struct PrtTransfer;  // methods/prt.hpp
+
+// Options given by name (the command line's --key value pairs), each read with its default and
+// bounds; what was read is remembered, so that an option nobody read can be named (unused(), as
+// pbrt-v4's ParameterDictionary::ReportUnused). A bad value throws Error naming the option.
+class Parameters {
+ public:
+  Parameters() = default;
+  explicit Parameters(std::map<std::string, std::string> given) : options(std::move(given)) {}
+  bool has(const std::string& key) const;
+  // The text of `key` (which must be given).
+  const std::string& text(const std::string& key) const;
+  // A whole number within [lo, hi], `fallback` when not given.
+  uint64_t integer(const std::string& key, uint64_t fallback, uint64_t lo, uint64_t hi) const;
+  // A finite number, `fallback` when not given.
+  float number(const std::string& key, float fallback) const;
+  // One of `allowed` ("--key must be a, b or c, got 'x'"), `fallback` when not given.
+  std::string choice(const std::string& key, const std::string& fallback, const std::vector<std::string>& allowed) const;
+  // The options given that nothing has read, in name order.
+  std::vector<std::string> unused() const;
+  void forget_reads() const { read_.clear(); }
+
+  std::map<std::string, std::string> options;
+
+ private:
+  mutable std::set<std::string> read_;
+};
+
+// What every method reads beyond its own options: the command line's common settings.
 struct MethodSettings {
-  PrecomputeSettings pre;
-  bool bounces_given = false;  // classic: --bounces K is required (its K Jacobi bounces)
-  FrameSettings frame;         // where the patch methods' parts run; the sky
-  bool matvec_gl = false;      // radiosity, classic: S x / the bounces in the GL pass
-  uint32_t spp = 64;           // pathtrace: samples per pixel
-  uint32_t pt_bounces = 0;     // pathtrace: indirect bounces at most, 0 none (a K-bounce reference: VCT's one)
+  PrecomputeSettings pre;  // the patch methods' (and PRT's receivers') precompute
+  FrameSettings frame;     // where the patch methods' parts run; the sky
   uint64_t seed = 1;
-  gl::LpvOptions lpv;
-  uint32_t emitter_samples = 16;  // lpv, vct: the emitters as this many cosine lights
-  VplOptions vpl;
-  PrtOptions prt;
-  bool prt_direct_sh = false;  // prt: the directional lights' direct light through SH too (pure PRT)
-  VctOptions vct;
   bool progress = false;  // a progress line on stderr (the path tracer)
 };
 
 // What a method draws from: the scene, its Embree scene, a GL context (null when no part runs in
 // GL) and, for the patch methods, a precompute made elsewhere (a .radz file, or one that compare's
-// rows at one patch count share; form factors and the dense S when the method needs them). A row
+// runs at one patch count share; form factors and the dense S when the method needs them). A row
 // computes what it needs and is not given.
 struct MethodInputs {
+  MethodInputs(const Scene& scene_, const RayScene& rays_, gl::Context* gl_ = nullptr, std::shared_ptr<const Precomputed> precomputed_ = nullptr,
+               std::shared_ptr<const FormFactors> form_factors_ = nullptr, std::shared_ptr<const Transport> transport_ = nullptr,
+               std::shared_ptr<const PrtTransfer> prt_ = nullptr, std::string source_ = "")
+      : scene(scene_), rays(rays_), gl(gl_), precomputed(std::move(precomputed_)), form_factors(std::move(form_factors_)),
+        transport(std::move(transport_)), prt(std::move(prt_)), source(std::move(source_)) {}
   const Scene& scene;
   const RayScene& rays;
   gl::Context* gl = nullptr;
@@ -55,6 +78,7 @@ struct MethodInputs {
   // PRT: transfer vectors read from a .radz (formats/radz_prt.hpp), made for `precomputed`'s
   // receivers; the row then makes neither.
   std::shared_ptr<const PrtTransfer> prt;
+  std::string source;  // the .radz file `precomputed` came from (its errors name it)
 };
 
 // A method set up on one scene: everything that does not depend on the lights is made once, then
@@ -75,33 +99,104 @@ class MethodRun {
   Figures precompute_bytes;  // what its precompute held on the way (the dense stages' matrices)
 };
 
+// One option of a row: its name (without --) and the form of its value in --help.
+struct OptionDoc {
+  std::string name, form;
+};
+
+// What compare's runs at one patch count share (cli/compare.cpp makes it once per count): the patch
+// methods draw from these stages' results instead of each making its own.
+enum class Shares {
+  kNothing,      // a per-frame method or one that makes its own precompute
+  kFormFactors,  // the patches, F and the receivers
+  kTransport,    // ... and the float S
+  kCompressed,   // ... and the compressed S (the run's --order), the receivers of the run's --transfer
+};
+
+// What compare knows before it makes the runs of a row.
+struct SweepContext {
+  uint32_t patches = 0;       // the shared precompute's patch count (rows that share one; else 0)
+  uint32_t max_spp = 4096;    // compare --max-spp: the reference's samples
+  bool reference_given = false;  // compare --reference: the path tracer's last run is not the reference
+  uint64_t seed = 1;
+  bool distant_light = false;  // the scene has no emitters and every light is directional
+};
+
+// One run compare makes of a method: its names in the table and the chart, and the options it takes
+// (as they would be given on the command line).
+struct SweepRun {
+  std::string method, series, param, image;  // image: the file's stem ("": from series and param)
+  std::map<std::string, std::string> options;
+  bool repeat = true;  // the frame time is the median of several frames (false: of one)
+};
+
+// A run's outcome, for the Fig. 7 picks.
+struct Outcome {
+  std::string method, series;
+  uint32_t patches = 0;
+  double frame_seconds = 0.0, error = 0.0;  // error: relative RMSE over 8x8 blocks
+};
+
+// Makes a run of the method on the inputs (with the options configure() read).
+using CreateRun = std::function<std::unique_ptr<MethodRun>(const MethodInputs&)>;
+
 struct Method {
   std::string name;
-  std::string precomputes;           // one line: what it makes before the first frame
-  std::vector<std::string> options;  // the method-specific options it reads (check_method_options)
-  bool gl = false;                   // needs a GL context
-  bool render_command = false;       // `radiosity render SCENE FILE.radz` takes it
-  bool radz = false;                 // its precompute is what a .radz file stores
-  // Throws Error for settings the method refuses (before any work where it can).
-  std::function<std::unique_ptr<MethodRun>(const MethodInputs&, const MethodSettings&)> create;
+  std::string precomputes;            // one line: what it makes before the first frame
+  std::vector<OptionDoc> options;     // its own options, read by configure(), listed in --help
+  std::vector<std::string> accepts;   // options the command line reads that apply to it (--bake, --patches, ...)
+  std::vector<std::string> help;      // lines of --help after its option list
+  bool gl = false;                    // needs a GL context
+  bool render_command = false;        // `radiosity render SCENE FILE.radz` takes it
+  bool radz = false;                  // its precompute is what a .radz file stores
+  bool radz_prt = false;              // `render SCENE FILE.radz` reads the file's PRTT section too
+  bool baseline = false;              // compare --baselines 0 leaves it out
+  bool reference = false;             // compare's reference (the path tracer): its runs at max_spp
+  bool setup_is_precompute = false;   // compare counts create()'s parts as its precompute time
+  Shares shares = Shares::kNothing;
+  // Reads the row's options from `p` (a bad value throws Error, before any work) and returns what
+  // makes its runs.
+  std::function<CreateRun(const Parameters& p, const MethodSettings& s)> configure;
   // Throws Error for lights the method cannot draw (null: it draws every kind); the CLI asks
   // before the precompute, render() asks again.
   std::function<void(std::span<const Light> lights)> check_lights = nullptr;
-  // `render SCENE FILE.radz` reads the file's receivers and its PRTT section (formats/radz_prt.hpp).
-  bool radz_prt = false;
+  // compare's runs of it (rows that share a precompute: at c.patches, once per count).
+  std::function<std::vector<SweepRun>(const SweepContext& c)> sweep = nullptr;
+  // The paper's Fig. 7 sheet: the indices in `all` of this method's runs that go on it, given the
+  // runs picked before (rows in table order).
+  std::function<std::vector<size_t>(std::span<const Outcome> all, std::span<const Outcome> picked)> fig7 = nullptr;
+
+  // configure then create, for callers that hold the options as Parameters already.
+  std::unique_ptr<MethodRun> create(const MethodInputs& in, const MethodSettings& s, const Parameters& p = Parameters()) const {
+    return configure(p, s)(in);
+  }
 };
 
 // The table, in the order --help, the README and the option errors list the methods.
 const std::vector<Method>& methods();
 // The row of `name`; throws Error naming every method otherwise.
 const Method& method_named(const std::string& name);
+// Adds a row from outside table.cpp (a static object: the test binary's test-only method).
+struct Registrar {
+  explicit Registrar(Method m);
+};
+
+// --help's lines for the methods: "--method a|b|..." and one line per row with its options.
+std::string methods_help(const std::string& indent);
+// Throws Error for an option given in `p` that `method` does not take (naming the methods that do),
+// where `common` lists the options every method takes.
+void check_method_options(const Parameters& p, const std::string& method, const std::vector<std::string>& common);
+// Throws Error naming an option given in `p` that nothing read (ReportUnused).
+void report_unused(const Parameters& p);
+// compare's runs of every row (leaving out the baselines when asked): the rows that share a
+// precompute when `c.patches` > 0, the others when it is 0.
+std::vector<SweepRun> sweep_runs(const SweepContext& c, bool baselines);
 
 // PRT's scene: distant light only, so a scene with emissive triangles (local light) is refused with
 // an Error naming their count (the row and `precompute --method prt` both ask).
 void check_prt_scene(const Scene& scene);
 
-// The scene's punctual lights for the per-frame methods (LPV): the emitters as `count` cosine lights
-// (emitter_lights) after `lights`; throws Error beyond the GL runtime's kMaxLights.
-std::vector<Light> with_emitter_lights(const Scene& scene, std::span<const Light> lights, uint32_t count, uint64_t seed);
+// The methods' rows, each in its method's file (table.cpp lists them in the table's order).
+std::vector<Method> patch_methods();  // radiosity, dense, classic (methods/patch.cpp)
 
 }  // namespace radiosity

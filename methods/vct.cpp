@@ -16,6 +16,9 @@
 #include "formats/scene.hpp"
 #include "stages/lights.hpp"
 #include "methods/vct.hpp"
+#include "methods/table.hpp"
+
+#include <chrono>
 
 namespace radiosity {
 
@@ -363,6 +366,90 @@ std::vector<float> vct_render(const Scene& scene, const RayScene& rays, const Vc
     }
   });
   return out;
+}
+
+
+// ---- the row (methods/table.hpp): per frame, the direct light injected and cone-traced ----
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+class VctRun : public MethodRun {
+ public:
+  VctRun(const MethodInputs& in, const MethodSettings& s, VctOptions o, uint32_t emitter_samples) : scene_(in.scene), rays_(in.rays), s_(s) {
+    // The emitters as cosine lights (as LPV takes them): their light on the voxels and, per pixel,
+    // the direct light with shadow rays.
+    emitters_ = emitter_lights(in.scene, emitter_samples, s.seed);
+    auto t0 = Clock::now();
+    o.seed = s.seed;
+    volume_ = vct_voxelize(in.scene, o);
+    setup_seconds.push_back({"voxelize", since(t0)});
+    bytes = {{"vct_volume", double(volume_.bytes())}};
+  }
+  Frame render(std::span<const Light> lights, const Camera& camera, int width, int height) override {
+    std::vector<Light> lit(lights.begin(), lights.end());
+    lit.insert(lit.end(), emitters_.begin(), emitters_.end());
+    lights_ = lit.size();
+    Frame f;
+    auto t0 = Clock::now();
+    vct_inject(volume_, rays_, lit);
+    const double t_inject = since(t0);
+    auto t1 = Clock::now();
+    f.image.width = width, f.image.height = height;
+    f.image.rgb = vct_render(scene_, rays_, volume_, lit, camera, width, height, s_.frame.sky, s_.frame.supersample);
+    const double t_image = since(t1);
+    f.times = {{"vct_inject", t_inject}, {"vct_cones_image", t_image}, {"frame", t_inject + t_image}};
+    return f;
+  }
+  std::string summary() const override {
+    return "VCT " + std::to_string(volume_.size) + "^3 voxels (cell " + std::to_string(volume_.cell) + "), 6 cones, " + std::to_string(lights_) +
+           " lights, on the CPU";
+  }
+
+ private:
+  const Scene& scene_;
+  const RayScene& rays_;
+  MethodSettings s_;
+  std::vector<Light> emitters_;
+  VctVolume volume_;
+  size_t lights_ = 0;
+};
+
+}  // namespace
+
+Method vct_method() {
+  Method m;
+  m.name = "vct";
+  m.precomputes = "the voxelised scene: surface samples and each voxel's opacity (Crassin et al. 2011; light injected per frame)";
+  m.options = {{"vct-grid", "2..256"}, {"emitter-samples", "K"}};
+  m.help = {"(voxel cone tracing, one bounce, CPU)"};
+  // render SCENE FILE.radz: VCT takes nothing from the file (it voxelises the scene), as the path tracer.
+  m.render_command = m.baseline = m.setup_is_precompute = true;
+  m.configure = [](const Parameters& p, const MethodSettings& s) -> CreateRun {
+    VctOptions o;
+    // The grid's voxels along the bounds' longest side (a power of two at or above it is
+    // allocated); 2 is the smallest grid with an inside, kMaxVctGrid the largest that fits in memory.
+    o.grid = int(p.integer("vct-grid", uint64_t(o.grid), 2, kMaxVctGrid));
+    const uint32_t samples = uint32_t(p.integer("emitter-samples", 16, 1, gl::Runtime::kMaxLights));
+    return [s, o, samples](const MethodInputs& in) { return std::make_unique<VctRun>(in, s, o, samples); };
+  };
+  // One indirect bounce cone-traced through the voxel mips at four grid sizes (its cost against
+  // resolution); the emitters as 16 cosine lights, as LPV takes them.
+  m.sweep = [](const SweepContext&) {
+    std::vector<SweepRun> runs;
+    for (int grid : {16, 32, 64, 128})
+      runs.push_back({"", "VCT (6 cones, one bounce)", "grid " + std::to_string(grid), "vct-" + std::to_string(grid), {{"vct-grid", std::to_string(grid)}}});
+    return runs;
+  };
+  m.fig7 = [](std::span<const Outcome> all, std::span<const Outcome>) {
+    std::vector<size_t> best;
+    for (size_t k = 0; k < all.size(); ++k)
+      if (all[k].method == "vct" && (best.empty() || all[k].error < all[best[0]].error)) best = {k};
+    return best;
+  };
+  return m;
 }
 
 }  // namespace radiosity

@@ -12,6 +12,9 @@
 #include "stages/visibility.hpp"
 #include "stages/lights.hpp"
 #include "methods/vpl.hpp"
+#include "methods/table.hpp"
+#include <chrono>
+#include <cstdio>
 
 namespace radiosity {
 
@@ -277,6 +280,83 @@ std::vector<float> render_vpl(const Scene& scene, const RayScene& rays, const Vp
     }
   });
   return image;
+}
+
+
+// ---- the row (methods/table.hpp): instant radiosity, the light paths traced per frame ----
+
+namespace {
+
+// Trace the light paths, then gather from every VPL per pixel (all on the CPU).
+class VplRun : public MethodRun {
+ public:
+  VplRun(const MethodInputs& in, const VplOptions& o) : scene_(in.scene), rays_(in.rays), o_(o) {}
+  Frame render(std::span<const Light> lights, const Camera& camera, int width, int height) override {
+    using Clock = std::chrono::steady_clock;
+    auto since = [](Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); };
+    Frame f;
+    auto t0 = Clock::now();
+    const Vpls v = trace_vpls(scene_, rays_, lights, o_);
+    const double t_trace = since(t0);
+    auto t1 = Clock::now();
+    f.image.width = width, f.image.height = height;
+    f.image.rgb = render_vpl(scene_, rays_, v, camera, width, height, o_);
+    const double t_gather = since(t1);
+    f.times = {{"trace_vpls", t_trace}, {"gather", t_gather}, {"frame", t_trace + t_gather}};
+    direct_ = v.direct.size(), vpls_ = v.size(), clamp_ = v.clamp;
+    bytes = {{"vpls", double(v.size() + v.direct.size()) * 36}};  // position, normal, flux
+    return f;
+  }
+  std::string summary() const override {
+    char b[160];
+    std::snprintf(b, sizeof b, "instant radiosity: %zu direct lights, %zu VPLs (clamp %.3g), %u spp, on the CPU", direct_, vpls_, clamp_, o_.spp);
+    return b;
+  }
+
+ private:
+  const Scene& scene_;
+  const RayScene& rays_;
+  VplOptions o_;
+  size_t direct_ = 0, vpls_ = 0;
+  float clamp_ = 0.0f;
+};
+
+}  // namespace
+
+Method vpl_method() {
+  Method m;
+  m.name = "vpl";
+  m.precomputes = "nothing (instant radiosity: light paths traced per frame)";
+  m.options = {{"vpls", "PATHS"}, {"vpl-clamp", "D"}, {"spp", "N"}};
+  m.baseline = true;
+  m.configure = [](const Parameters& p, const MethodSettings& s) -> CreateRun {
+    VplOptions o;
+    o.paths = uint32_t(p.integer("vpls", o.paths, 1, 1u << 20));
+    o.clamp = p.number("vpl-clamp", o.clamp);
+    if (p.has("vpl-clamp") && !(o.clamp >= 0.0f)) throw Error("--vpl-clamp must be a distance >= 0 (0: no clamping)");
+    o.spp = uint32_t(p.integer("spp", o.spp, 1, 65536));  // its own default: 4 stratified samples
+    o.seed = s.seed;
+    o.sky = s.frame.sky;
+    return [o](const MethodInputs& in) { return std::make_unique<VplRun>(in, o); };
+  };
+  m.sweep = [](const SweepContext&) {
+    std::vector<SweepRun> runs;
+    for (uint32_t paths : {16u, 64u, 256u, 1024u})
+      runs.push_back({"", "instant radiosity (VPL)", "paths " + std::to_string(paths), "vpl-" + std::to_string(paths), {{"vpls", std::to_string(paths)}}});
+    return runs;
+  };
+  // Fig. 7: the run closest in time to the most accurate LPV (picked before it), as in the paper.
+  m.fig7 = [](std::span<const Outcome> all, std::span<const Outcome> picked) {
+    std::vector<size_t> best;
+    if (picked.empty() || picked.back().method != "lpv") return best;
+    const double t = picked.back().frame_seconds;
+    for (size_t k = 0; k < all.size(); ++k)
+      if (all[k].method == "vpl" &&
+          (best.empty() || std::abs(std::log(all[k].frame_seconds / t)) < std::abs(std::log(all[best[0]].frame_seconds / t))))
+        best = {k};
+    return best;
+  };
+  return m;
 }
 
 }  // namespace radiosity

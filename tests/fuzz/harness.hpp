@@ -119,7 +119,7 @@ inline void run_cli(std::string_view input) {
   std::vector<char*> argv;
   for (size_t i = 1; i < words.size(); ++i) argv.push_back(words[i].data());
   int argc = int(argv.size());
-  std::vector<std::string> allowed = kRenderOptions;
+  std::vector<std::string> allowed = render_options();
   if (command == "precompute" || command == "bench" || command == "patches") allowed = kPrecomputeOptions;
   else if (command != "render") allowed.insert(allowed.end(), kPrecomputeOptions.begin(), kPrecomputeOptions.end());
   if (command == "bench") allowed.insert(allowed.end(), {"threads", "gl", "spp", "subdivide", "counts"});
