@@ -43,7 +43,6 @@ class Parameters {
   std::string choice(const std::string& key, const std::string& fallback, const std::vector<std::string>& allowed) const;
   // The options given that nothing has read, in name order.
   std::vector<std::string> unused() const;
-  void forget_reads() const { read_.clear(); }
 
   std::map<std::string, std::string> options;
 
