@@ -162,6 +162,7 @@ add_executable(radiosity_tests
   tests/test_prt.cpp
   tests/test_vct.cpp
   tests/test_fuzz_regressions.cpp
+  tests/test_methods.cpp
   cli/options.cpp)
 target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
 target_compile_definitions(radiosity_tests PRIVATE
