@@ -55,6 +55,24 @@ for m in "prt --sh-order 3" "prt --sh-order 4 --prt-direct sh --prt-bounces 4"; 
   awk -v m="${mean:-0}" 'BEGIN { exit !(m > 0.05) }' || { echo "FAIL: --method $m: image mean ${mean:-?} too dark"; fail=1; }
   rm -f "$tmp/prt.exr"
 done
+# Every method of the table (the binary lists them with their options): --help names it, and it
+# renders the lampless box under sun and sky (the light every method draws), small settings for the
+# options it takes.
+help=$("$bin" --help)
+while read -r m options; do
+  echo "$help" | grep -qE -- "--method ([^ ]*\|)?$m[| ]" && echo "$help" | grep -q "^ *$m:" || { echo "FAIL: --help lacks --method $m"; fail=1; }
+  extra=()
+  for o in $options; do
+    case $o in
+      patches) extra+=(--patches 50) ;; bounces) extra+=(--bounces 2) ;; gather-rays) extra+=(--gather-rays 16) ;; spp) extra+=(--spp 1) ;;
+      vct-grid) extra+=(--vct-grid 8) ;; lpv-grid) extra+=(--lpv-grid 8) ;; vpls) extra+=(--vpls 16) ;; emitter-samples) extra+=(--emitter-samples 4) ;;
+    esac
+  done
+  "$bin" "$samples/CornellBox-Daylight.obj" "$tmp/every.exr" --size 8x8 --sky 0.5,0.6,0.8 --light directional:0.3,-0.5,-1:3,3,3 \
+    --method "$m" "${extra[@]}" --quiet && [ -s "$tmp/every.exr" ] || { echo "FAIL: --method $m ${extra[*]}"; fail=1; }
+  rm -f "$tmp/every.exr"
+done < <("$bin" methods)
+[ "$("$bin" methods | wc -l)" -ge 8 ] || { echo "FAIL: radiosity methods lists $("$bin" methods | wc -l) methods"; fail=1; }
 expect_error lpv-grid "--lpv-grid" "$bin" "$scene" "$tmp/j.png" --method lpv --lpv-grid 1
 expect_error lpv-samples "--emitter-samples" "$bin" "$scene" "$tmp/j.png" --method lpv --emitter-samples 65
 expect_error vpl-clamp "--vpl-clamp" "$bin" "$scene" "$tmp/j.png" --method vpl --vpl-clamp -1
