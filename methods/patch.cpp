@@ -202,6 +202,7 @@ std::vector<Method> patch_methods() {
   classic.precomputes = "patches, form factors (n^2 floats) and the receivers; K Jacobi bounces per frame";
   classic.options = {{"bounces", "K"}, {"matvec", "cpu|gl"}};
   classic.accepts = kPatchOptions;
+  std::erase(classic.accepts, "bounces");  // its own option (K), listed above
   classic.help = {"(K Jacobi bounces after the direct light, K required; --matvec gl runs them in the GL pass)"};
   classic.gl = true;
   classic.shares = Shares::kFormFactors;
