@@ -115,9 +115,9 @@ std::vector<std::string> render_options();
 extern const std::vector<std::string> kPrecomputeOptions;  // what changes the precompute
 // --help: the commands, the methods' lines from their rows.
 std::string usage();
-SimplifyOptions simplify_options(const Args& args);
-uint32_t bounces_option(const Args& args);
-CompressOptions compress_options(const Args& args);
+SimplifyOptions simplify_options(const Parameters& args);
+uint32_t bounces_option(const Parameters& args);
+CompressOptions compress_options(const Parameters& args);
 // `count` comma-separated numbers; throws Error naming `what`.
 std::vector<float> numbers(const std::string& text, size_t count, const std::string& what);
 // --counts A,B,C: whole patch counts in [4, 20000], or `fallback` without the option.
@@ -131,7 +131,7 @@ MethodSettings method_settings(const RenderSettings& r, const PrecomputeSettings
 // The chosen method's row reads its options (a bad one throws here, before any work), then an
 // option nobody read is an error naming it (report_unused).
 CreateRun configure_method(const Args& args, const Method& method, const MethodSettings& ms);
-PrecomputeSettings precompute_settings(const Args& args);
+PrecomputeSettings precompute_settings(const Parameters& args);
 // One --light value: point:..., spot:... or directional:... (README).
 Light parse_light(const std::string& spec);
 // --light values taken out of argv (repeatable); argc becomes the count of what is left.

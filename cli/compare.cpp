@@ -295,11 +295,11 @@ int cmd_compare(int argc, char** argv) {
       if (m.shares == Shares::kFormFactors) in.form_factors = sp.f;
       if (m.shares == Shares::kTransport) in.transport = sp.t, t += sp.t_transport;
       if (m.shares == Shares::kCompressed) {
-        // The run's compression and transfer options, as the command line would give them.
-        const Parameters options(sr.options);
-        CompressOptions co = ps.co;
-        co.order = Order::kSimilarity;
-        if (options.has("order")) co.order = options.text("order") == "none" ? Order::kNone : options.text("order") == "morton" ? Order::kMorton : Order::kSimilarity;
+        // The run's compression and transfer options, read as the command line's are.
+        Parameters given(sr.options);
+        given.options["patches"] = std::to_string(budget), given.options["seed"] = std::to_string(r.seed);
+        const PrecomputeSettings rps = precompute_settings(given);
+        const CompressOptions& co = rps.co;
         auto it = sp.compressed.find(co.order);
         if (it == sp.compressed.end()) {
           auto t2 = Clock::now();
@@ -308,12 +308,12 @@ int cmd_compare(int argc, char** argv) {
         }
         Precomputed d = sp.plain;
         d.transport = it->second.first;
-        const bool patch_transfer = options.has("transfer") && options.text("transfer") == "patches";
+        const bool patch_transfer = rps.tr.kind == TransferKind::kPatches;
         if (patch_transfer) d.receivers = sp.patch_receivers;
         in.precomputed = std::make_shared<const Precomputed>(std::move(d));
         t += sp.t_transport + it->second.second + (patch_transfer ? sp.t_receivers_patches - sp.t_receivers : 0.0);
         SweepRun row_run = sr;
-        row_run.options.erase("order"), row_run.options.erase("transfer");  // the precompute's, made here
+        for (const std::string& k : kPrecomputeOptions) row_run.options.erase(k);  // the precompute's, made here
         add(row_run, in, n, t);
         continue;
       }

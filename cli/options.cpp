@@ -18,19 +18,19 @@ namespace {
 glm::vec3 vec3_of(const std::vector<float>& v, size_t at = 0) { return {v[at], v[at + 1], v[at + 2]}; }
 }  // namespace
 
-SimplifyOptions simplify_options(const Args& args) {
+SimplifyOptions simplify_options(const Parameters& args) {
   SimplifyOptions o;
   o.patch_budget = uint32_t(args.integer("patches", 0, 0, 1u << 20));
   o.seed = args.integer("seed", 1, 0, UINT64_MAX);
   return o;
 }
 
-uint32_t bounces_option(const Args& args) {
+uint32_t bounces_option(const Parameters& args) {
   if (!args.has("bounces") || args.text("bounces") == "inf") return 0;
   return uint32_t(args.integer("bounces", 0, 1, 1u << 16));
 }
 
-CompressOptions compress_options(const Args& args) {
+CompressOptions compress_options(const Parameters& args) {
   CompressOptions o;
   if (args.has("preset")) {
     if (args.options.at("preset") != "paper") throw Error("--preset must be 'paper'");
@@ -196,7 +196,7 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
   return r;
 }
 
-PrecomputeSettings precompute_settings(const Args& args) {
+PrecomputeSettings precompute_settings(const Parameters& args) {
   PrecomputeSettings p;
   p.co = compress_options(args);
   p.to.bounces = bounces_option(args);
