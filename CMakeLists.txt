@@ -90,6 +90,8 @@ add_library(radiosity_core STATIC
   stages/receivers.cpp
   stages/final_image.cpp
   methods/table.cpp
+  methods/patch.cpp
+  methods/lpv.cpp
   methods/metrics.cpp
   methods/prt.cpp
   methods/vct.cpp
@@ -162,6 +164,7 @@ add_executable(radiosity_tests
   tests/test_fuzz_regressions.cpp
   tests/test_metrics.cpp
   tests/test_lights.cpp
+  tests/test_methods.cpp
   cli/options.cpp)
 target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
 target_compile_definitions(radiosity_tests PRIVATE

@@ -698,6 +698,7 @@ int cmd_bench_views(int argc, char** argv) {
               glm::degrees(yfov), r.width, r.height, spp);
   std::printf("view  eye                      target                   blocks    full     mean R/G/B (of the path tracer's)\n");
   std::vector<double> blocks;
+  uint32_t enclosed = 0;
   for (uint32_t v = 0; v < views; ++v) {
     Camera cam;
     cam.yfov = yfov, cam.aspect = float(r.width) / float(r.height);
@@ -712,7 +713,15 @@ int cmd_bench_views(int argc, char** argv) {
     glm::dvec3 sum_img(0.0), sum_ref(0.0);
     for (size_t k = 0; k < ref.size(); k += 3)
       sum_img += glm::dvec3(f.image.rgb[k], f.image.rgb[k + 1], f.image.rgb[k + 2]), sum_ref += glm::dvec3(ref[k], ref[k + 1], ref[k + 2]);
-    const glm::dvec3 mean = sum_img / glm::max(sum_ref, glm::dvec3(1e-30));
+    if (!(sum_ref.r + sum_ref.g + sum_ref.b > 0.0)) {
+      // No light reaches what this camera sees (an enclosed place): no error to take; the image
+      // there should be black too, and what it holds is light that leaked in.
+      std::printf("%4u  %6.2f,%6.2f,%6.2f      %6.2f,%6.2f,%6.2f      reference black (enclosed); this image's mean %.3g\n", v, cam.eye.x,
+                  cam.eye.y, cam.eye.z, cam.target.x, cam.target.y, cam.target.z, (sum_img.r + sum_img.g + sum_img.b) / double(ref.size()));
+      ++enclosed;
+      continue;
+    }
+    const glm::dvec3 mean = sum_img / sum_ref;
     std::printf("%4u  %6.2f,%6.2f,%6.2f      %6.2f,%6.2f,%6.2f      %6.2f%%  %6.2f%%   %.3f / %.3f / %.3f\n", v, cam.eye.x, cam.eye.y, cam.eye.z,
                 cam.target.x, cam.target.y, cam.target.z, 100.0 * e.blocks, 100.0 * e.full, mean.r, mean.g, mean.b);
     std::fflush(stdout);
@@ -722,10 +731,12 @@ int cmd_bench_views(int argc, char** argv) {
       write_image(out + "/view" + std::to_string(v) + "-pathtrace.exr", r.width, r.height, ref, 0.0f);
     }
   }
+  if (blocks.empty()) throw Error("bench views: every view's reference is black");
   std::vector<double> sorted = blocks;
   std::sort(sorted.begin(), sorted.end());
   const double median = sorted.size() % 2 ? sorted[sorted.size() / 2] : 0.5 * (sorted[sorted.size() / 2 - 1] + sorted[sorted.size() / 2]);
-  std::printf("block error over %u views: median %.2f%%, worst %.2f%%\n", views, 100.0 * median, 100.0 * sorted.back());
+  std::printf("block error over %zu views (%u more enclosed, their reference black): median %.2f%%, worst %.2f%%\n", blocks.size(), enclosed,
+              100.0 * median, 100.0 * sorted.back());
   return 0;
 }
 
