@@ -26,7 +26,8 @@
 //              themselves (the paper's transfer) or the finer elements of a final gather.
 //   transfer   the step from patches to pixels: each point of the scene takes its receiver's light.
 //   piece      one triangle's part inside one voxel; PieceTable says which element holds it.
-//   lookup     the transfer's weights at a point: up to 8 receivers (transfer_at, stages/receivers.hpp).
+//   lookup     the transfer's weights at a point: up to 8 receivers (LookupWeights from transfer_at,
+//              stages/receivers.hpp; LookupTable packs the lookup for the GL pass).
 //
 // Conventions (../shared/REFERENCE.md): scene-linear RGB; MTL Kd / glTF baseColor are diffuse albedo;
 // MTL Ke / glTF emissive are emitted radiance L, so an emitter's radiosity is B = pi L. A triangle's

@@ -513,7 +513,7 @@ int cmd_bench_transfer(int argc, char** argv) {
       rays.intersect(primary, hits, true);
       struct PixelPoint {
         uint32_t own;
-        Transfer transfer;
+        LookupWeights transfer;
       };
       std::vector<PixelPoint> px;
       std::vector<glm::vec3> px_point, px_normal;
@@ -526,7 +526,7 @@ int cmd_bench_transfer(int argc, char** argv) {
         const glm::vec3 a = scene.vertex(hh.triangle, 0);
         const glm::vec3 q = a + hh.u * (scene.vertex(hh.triangle, 1) - a) + hh.v * (scene.vertex(hh.triangle, 2) - a);
         const uint32_t o = rc.pieces.at(rc.grid, hh.triangle, q);
-        const Transfer tw = transfer_at(rc, hh.triangle, q, scene.cross(hh.triangle));
+        const LookupWeights tw = transfer_at(rc, hh.triangle, q, scene.cross(hh.triangle));
         if (o == UINT32_MAX || tw.count == 0) {
           ++none;
           continue;

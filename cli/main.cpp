@@ -118,7 +118,7 @@ int cmd_inspect(const Args& args) {
     // PRT's transfer vectors (validated as render --method prt reads them), and one figure a second
     // reader can check them by (formats/radz.py prt): the receivers' mean irradiance under a sky of 1.
     PrtOptions made;
-    const PrtTransfer t = read_radz_prt(path, d, &made);
+    const PrtVectors t = read_radz_prt(path, d, &made);
     const std::vector<glm::vec3> e = prt_irradiance(t, sh_light(t.order, glm::vec3(1.0f), {}));
     double sum = 0.0;
     for (const glm::vec3& v : e) sum += v.g;
@@ -172,7 +172,7 @@ int cmd_lookup(const Args& args) {
       throw Error(args.positional[1], 0, "query " + std::to_string(at / 28) + " names triangle " + std::to_string(t) + " of " + std::to_string(triangles));
     const glm::vec3 n(f[3], f[4], f[5]);
     if (!(glm::length(n) > 0.0f)) throw Error(args.positional[1], 0, "query " + std::to_string(at / 28) + " has a zero normal");
-    const Transfer w = transfer_at(d.receivers, t, glm::vec3(f[0], f[1], f[2]), n);
+    const LookupWeights w = transfer_at(d.receivers, t, glm::vec3(f[0], f[1], f[2]), n);
     uint8_t rec[68] = {};
     std::memcpy(rec, &w.count, 4);
     for (uint32_t k = 0; k < w.count; ++k) std::memcpy(rec + 4 + 8 * k, &w.receiver[k], 4), std::memcpy(rec + 8 + 8 * k, &w.weight[k], 4);
@@ -279,7 +279,7 @@ int cmd_precompute(const Args& args) {
   if (with_prt) {
     auto t0 = Clock::now();
     const RayScene rays(scene);
-    const PrtTransfer t = prt_transfer(d.receivers, rays, po);
+    const PrtVectors t = prt_transfer(d.receivers, rays, po);
     stats.time("prt_transfer", seconds_since(t0));
     write_radz_prt(out, d, t, po);
     std::printf("PRT order %u (%u coefficients), %u bounces, %zu receivers\n", t.order, t.order * t.order, t.bounces, t.size());
@@ -300,7 +300,7 @@ int cmd_precompute(const Args& args) {
 // are written here. `radz_out` (the one-shot --radz of a file not there yet) gets the precompute.
 int render_method(const Scene& scene, const Method& method, const CreateRun& create, std::shared_ptr<const Precomputed> given,
                   const RenderSettings& r, const std::string& out, Stats& stats, const std::string& radz_out = "",
-                  std::shared_ptr<const PrtTransfer> prt = nullptr, const std::string& source = "") {
+                  std::shared_ptr<const PrtVectors> prt = nullptr, const std::string& source = "") {
   std::vector<Light> lights = scene.lights;
   lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
   std::unique_ptr<gl::Context> ctx;
@@ -441,7 +441,7 @@ int cmd_render(int argc, char** argv) {
   const Scene scene = load_scene(args.positional[0]);
   if (!r.quiet) print_warnings(scene);
   std::shared_ptr<const Precomputed> given;
-  std::shared_ptr<const PrtTransfer> prt;
+  std::shared_ptr<const PrtVectors> prt;
   const std::string& file = args.positional[1];
   if (method.radz || method.radz_prt) {
     given = std::make_shared<Precomputed>(read_radz(file));
@@ -449,7 +449,7 @@ int cmd_render(int argc, char** argv) {
   }
   // The file's transfer vectors as they are (the row refuses an order or bounce count asked for
   // that is not theirs).
-  if (method.radz_prt) prt = std::make_shared<PrtTransfer>(read_radz_prt(file, *given));
+  if (method.radz_prt) prt = std::make_shared<PrtVectors>(read_radz_prt(file, *given));
   return render_method(scene, method, create, given, r, args.positional[2], stats, "", prt, file);
 }
 

@@ -325,7 +325,7 @@ void write_radz(const std::string& path, const Precomputed& d) { write_sections(
 
 // PRTT (RADZ.md): order, bounces, R, rays u32, seed u64, then R x K floats of the shadowed transfer
 // and R x 3 x K of the interreflected one, K = order^2.
-void write_radz_prt(const std::string& path, const Precomputed& d, const PrtTransfer& prt, const PrtOptions& options) {
+void write_radz_prt(const std::string& path, const Precomputed& d, const PrtVectors& prt, const PrtOptions& options) {
   [[maybe_unused]] const uint32_t nr = uint32_t(d.receivers.size()), K = prt.order * prt.order;
   assert(d.receivers.kind == TransferKind::kGather && prt.size() == nr && prt.total.size() == size_t(nr) * 3 * K);
   Out o;
@@ -771,7 +771,7 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   return d;
 }
 
-PrtTransfer read_radz_prt(const std::string& path, const Precomputed& d, PrtOptions* options) {
+PrtVectors read_radz_prt(const std::string& path, const Precomputed& d, PrtOptions* options) {
   const std::vector<uint8_t> data = read_file(path);
   const Table table = parse_table(path, data);
   auto it = table.index.find("PRTT");
@@ -780,7 +780,7 @@ PrtTransfer read_radz_prt(const std::string& path, const Precomputed& d, PrtOpti
   const RadzSection& s = table.sections[it->second];
   if (kCompareChecksums && crc32(data.data() + s.offset, s.size) != s.crc) throw Error(path, 0, "section PRTT checksum mismatch (file is corrupt)");
   In in(path, "PRTT", data.data() + s.offset, s.size);
-  PrtTransfer t;
+  PrtVectors t;
   t.order = in.pod<uint32_t>();
   t.bounces = in.pod<uint32_t>();
   const uint32_t nr = in.pod<uint32_t>(), rays = in.pod<uint32_t>();

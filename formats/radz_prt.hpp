@@ -18,7 +18,7 @@ constexpr uint32_t kMaxPrtBounces = 256;  // --prt-bounces' range, and PRTT's
 // Writes d as write_radz does, with a fourteenth section PRTT last: `prt` and the options that made
 // it (rays, seed: informative). Pre: d's receivers are a final gather's (kGather) and `prt` was made
 // from them (prt.size() == d.receivers.size()).
-void write_radz_prt(const std::string& path, const Precomputed& d, const PrtTransfer& prt, const PrtOptions& options);
+void write_radz_prt(const std::string& path, const Precomputed& d, const PrtVectors& prt, const PrtOptions& options);
 
 // PRTT of `path`, whose other sections read_radz has read into `d` (call it first): throws Error
 // when the file has none, or when PRTT breaks a rule (RADZ.md, Validation step 8: its checksum, an
@@ -26,6 +26,6 @@ void write_radz_prt(const std::string& path, const Precomputed& d, const PrtTran
 // as it holds, its size from order and count, finite floats, band 0 of the shadowed transfer in
 // [0, pi y_0] and the interreflected one at least that). `options`, when given, gets the order,
 // bounces, rays and seed it was made with.
-PrtTransfer read_radz_prt(const std::string& path, const Precomputed& d, PrtOptions* options = nullptr);
+PrtVectors read_radz_prt(const std::string& path, const Precomputed& d, PrtOptions* options = nullptr);
 
 }  // namespace radiosity

@@ -41,7 +41,6 @@
 #include "gl/passes.hpp"
 #include "gl/runtime_state.hpp"
 #include "stages/sampling.hpp"
-#include "methods/vpl.hpp"
 
 namespace radiosity::gl {
 
@@ -108,7 +107,7 @@ uniform int rsm_size;
 layout(binding = 8) uniform sampler2DArray rsm_position;
 layout(binding = 9) uniform sampler2DArray rsm_normal;
 layout(binding = 10) uniform sampler2DArray rsm_flux;
-layout(std430, binding = 0) readonly buffer Vpls { vec4 vpl[]; };  // position, normal, flux
+layout(std430, binding = 0) readonly buffer Injected { vec4 injected[]; };  // position, normal, flux
 uniform vec3 origin;
 uniform float cell;
 uniform ivec3 dims;
@@ -124,9 +123,9 @@ void main() {
     n = texelFetch(rsm_normal, t, 0).xyz;
     f = pw.w > 0.0 ? texelFetch(rsm_flux, t, 0).rgb : vec3(0);
   } else {
-    p = vpl[3 * k].xyz;
-    n = vpl[3 * k + 1].xyz;
-    f = vpl[3 * k + 2].rgb;
+    p = injected[3 * k].xyz;
+    n = injected[3 * k + 1].xyz;
+    f = injected[3 * k + 2].rgb;
   }
   flux = f;
   nrm = n;
@@ -284,7 +283,7 @@ void copy_atlas(const Api& gl, Runtime::State& s) {
   gl.MemoryBarrier(GL_SHADER_IMAGE_ACCESS_BARRIER_BIT | GL_TEXTURE_FETCH_BARRIER_BIT | GL_TEXTURE_UPDATE_BARRIER_BIT);
 }
 
-// Draws `count` injection points (from the RSM arrays or the VPL buffer) into the atlas.
+// Draws `count` injection points (from the RSM arrays or the buffer of injected points) into the atlas.
 void inject_points(const Api& gl, Runtime::State& s, bool from_rsm, GLsizei count) {
   const GLuint program = s.lpv_inject_program;
   gl.UseProgram(program);
@@ -450,7 +449,7 @@ void Runtime::lpv_inject(std::span<const glm::vec3> position, std::span<const gl
   gl.DeleteBuffers(1, &buffer);
   copy_atlas(gl, s);
   s.lpv_steps = 0;
-  check(gl, "injecting VPLs into the LPV");
+  check(gl, "injecting the RSM texels into the LPV");
 }
 
 void Runtime::lpv_propagate(int steps) {

@@ -294,7 +294,7 @@ uniform int has_texture;
 uniform vec3 albedo_factor;
 
 vec3 transfer(vec3 p, vec3 n) {
-  TransferWeights tw = transfer_weights_at(face_triangle, p, n);
+  LookupWeights tw = transfer_weights_at(face_triangle, p, n);
   vec3 sum = vec3(0);
   for (uint k = 0u; k < tw.count; ++k) sum += tw.weight[k] * receiver_light[tw.receiver[k]].rgb;
   return sum;
@@ -319,7 +319,7 @@ void main() {
 }
 )";
 
-// The transfer lookup's accessors (gl/shading.glsl) over the packed TransferTable.
+// The transfer lookup's accessors (gl/shading.glsl) over the packed LookupTable.
 const char* kTransferAccessGlsl = R"(
 layout(std430, binding = 14) readonly buffer TransferU { uint table_u[]; };
 layout(std430, binding = 15) readonly buffer TransferF { vec4 table_f[]; };
@@ -520,7 +520,7 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   }
 
   // Patch data: sample points (direct light), albedo (classic bounces); the receivers' lookup
-  // (TransferTable) and their light.
+  // (LookupTable) and their light.
   std::vector<glm::vec4> samples(size_t(s.n) * s.m * 2);
   for (size_t q = 0; q < size_t(s.n) * s.m; ++q) {
     samples[2 * q] = glm::vec4(p.sample_point[q], 1.0f);
@@ -547,7 +547,7 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
     if (data.receivers.pieces.begin.size() != scene.triangle_count() + 1)
       throw Error("GL: the receivers were made for " + std::to_string(data.receivers.pieces.begin.size() - 1) + " triangles, the scene has " +
                   std::to_string(scene.triangle_count()));
-    s.table = transfer_table(data.receivers);
+    s.table = lookup_table(data.receivers);
     s.table_u_buffer = make_buffer(gl, s.table.u.data(), s.table.u.size() * 4);
     s.table_f_buffer = make_buffer(gl, s.table.f.data(), s.table.f.size() * sizeof(glm::vec4));
     s.table.u = {};
@@ -912,7 +912,7 @@ Image Runtime::render(const Camera& camera, int out_width, int out_height, std::
   gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 14, s.table_u_buffer ? s.table_u_buffer : s.rlight_buffer);
   gl.BindBufferBase(GL_SHADER_STORAGE_BUFFER, 15, s.table_f_buffer ? s.table_f_buffer : s.rlight_buffer);
   gl.UniformMatrix4fv(gl.GetUniformLocation(program, "view_proj"), 1, GL_FALSE, glm::value_ptr(vp));
-  const TransferTable& t = s.table;
+  const LookupTable& t = s.table;
   const std::pair<const char*, uint32_t> offsets[] = {{"off_entry", t.off_entry}, {"off_cut", t.off_cut}, {"off_voxel", t.off_voxel},
                                                       {"off_nb_begin", t.off_nb_begin}, {"off_nb", t.off_nb}, {"off_element", t.off_element}};
   for (const auto& [name, value] : offsets) gl.Uniform1ui(gl.GetUniformLocation(program, name), value);

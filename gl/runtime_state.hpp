@@ -37,9 +37,9 @@ struct Runtime::State {
   GLuint cube_shadows = 0, flat_shadows = 0, shadow_depth = 0, fbo = 0;
   GLuint lights_buffer = 0, samples_buffer = 0, out_buffer = 0, x_buffer = 0, perm_buffer = 0, row_buffer = 0,
          col_buffer = 0, obegin_buffer = 0, ocol_buffer = 0, oval_buffer = 0, y_buffer = 0;
-  // The transfer lookup (TransferTable: its arrays are uploaded and then dropped) and the
+  // The transfer lookup (LookupTable: its arrays are uploaded and then dropped) and the
   // receivers' light of the frame.
-  TransferTable table;
+  LookupTable table;
   GLuint table_u_buffer = 0, table_f_buffer = 0, rlight_buffer = 0;
   uint32_t receivers = 0;
   GLuint receiver_samples_buffer = 0;  // a final gather's receivers' sample points (point, normal pairs)

@@ -4,7 +4,7 @@
 // weights over the receivers of its surface). gl/passes.cpp pastes this text into its shaders
 // (CMake turns it into a string); gl/shading.hpp includes it as C++ inside struct Shading. Both
 // sides define SHADING_TRANSFER and, before this text, what the transfer lookup reads of the
-// receivers (radiosity.hpp, Receivers and PieceTable; the GL side from the packed TransferTable in
+// receivers (radiosity.hpp, Receivers and PieceTable; the GL side from the packed LookupTable in
 // storage buffers); shaders without the lookup leave them out:
 //   uint tri_begin(uint t)            first entry of triangle t (t + 1: one past its last)
 //   uint entry_voxel(uint e), entry_receiver(uint e), entry_cut(uint e)
@@ -133,7 +133,7 @@ uint receiver_at(uint t, vec3 p) {
 }
 
 // Up to 8 receivers with weights summing to 1 (count 0: the point's triangle has no receiver).
-struct TransferWeights {
+struct LookupWeights {
   uint count;
   uint receiver[8];
   float weight[8];
@@ -147,8 +147,8 @@ struct TransferWeights {
 // one cell of p (the first in the neighbour list on a tie); voxels without one drop out and the
 // weights of the rest are renormalised. So light never crosses a wall, however thin, yet blends
 // smoothly across receiver borders; a one-quad wall still shows the gradient.
-TransferWeights transfer_weights_at(uint t, vec3 p, vec3 n) {
-  TransferWeights tw;
+LookupWeights transfer_weights_at(uint t, vec3 p, vec3 n) {
+  LookupWeights tw;
   tw.count = 0u;
   for (int k = 0; k < 8; ++k) {
     tw.receiver[k] = 0xFFFFFFFFu;

@@ -97,10 +97,10 @@ ShLight sh_light(uint32_t order, glm::vec3 sky, std::span<const Light> direction
   return L;
 }
 
-PrtTransfer prt_transfer(const Receivers& r, const RayScene& rays, const PrtOptions& options) {
+PrtVectors prt_transfer(const Receivers& r, const RayScene& rays, const PrtOptions& options) {
   assert(options.order >= 1 && options.order <= kMaxShOrder);
   assert(r.kind == TransferKind::kGather && r.samples > 0);
-  PrtTransfer t;
+  PrtVectors t;
   t.order = options.order;
   t.bounces = options.bounces;
   const uint32_t K = t.order * t.order;
@@ -173,7 +173,7 @@ PrtTransfer prt_transfer(const Receivers& r, const RayScene& rays, const PrtOpti
   return t;
 }
 
-std::vector<glm::vec3> prt_irradiance(const PrtTransfer& t, const ShLight& total, const ShLight* less_direct) {
+std::vector<glm::vec3> prt_irradiance(const PrtVectors& t, const ShLight& total, const ShLight* less_direct) {
   assert(total.order == t.order && (!less_direct || less_direct->order == t.order));
   const uint32_t K = t.order * t.order;
   const size_t nr = t.direct.size() / K;
@@ -288,7 +288,7 @@ class PrtRun : public MethodRun {
   MethodSettings s_;
   bool direct_sh_ = false;
   Receivers receivers_;
-  PrtTransfer transfer_;
+  PrtVectors transfer_;
   FinalImage image_;
 };
 

@@ -41,7 +41,7 @@ struct PrtOptions {
 // Per receiver r: the shadowed transfer without interreflection T0 (one vector, the same for every
 // channel), direct[r K + k], and the interreflected transfer (coloured by the albedos),
 // total[(3 r + c) K + k]; K = order^2. Irradiance from lighting coefficients L: E_rc = sum_k T_rck L_ck.
-struct PrtTransfer {
+struct PrtVectors {
   uint32_t order = 3, bounces = 0;
   std::vector<float> direct, total;
   size_t size() const { return order ? direct.size() / (size_t(order) * order) : 0; }
@@ -63,13 +63,13 @@ ShLight sh_light(uint32_t order, glm::vec3 sky, std::span<const Light> direction
 // final gather's rows G. Deterministic per seed, whatever the thread count. A closed scene gives
 // zero transfer everywhere; an unoccluded plane's T0 is exactly pi y_0 in band 0.
 // Pre: receivers of kind kGather with sample points. Cost O(R rays) rays + O(bounces nnz(G) 3 K).
-PrtTransfer prt_transfer(const Receivers& receivers, const RayScene& rays, const PrtOptions& options);
+PrtVectors prt_transfer(const Receivers& receivers, const RayScene& rays, const PrtOptions& options);
 
 // Per frame: each receiver's irradiance from the lighting `total` through the interreflected
 // transfer, less `less_direct` through the shadowed transfer T0 when given (the hybrid form: the
 // lights' direct light then comes from the per-pixel shadow rays, so T0 L_dir is taken out); never
 // below zero. O(R K).
-std::vector<glm::vec3> prt_irradiance(const PrtTransfer& transfer, const ShLight& total, const ShLight* less_direct = nullptr);
+std::vector<glm::vec3> prt_irradiance(const PrtVectors& transfer, const ShLight& total, const ShLight* less_direct = nullptr);
 
 // --sh-order and --prt-bounces (the row's and `precompute --method prt`'s): order and bounces of a
 // PrtOptions, the rest its defaults.

@@ -24,7 +24,7 @@
 
 namespace radiosity {
 
-struct PrtTransfer;  // methods/prt.hpp
+struct PrtVectors;  // methods/prt.hpp
 
 // Options given by name (the command line's --key value pairs), each read with its default and
 // bounds; what was read is remembered, so that an option nobody read can be named (unused(), as
@@ -66,7 +66,7 @@ struct MethodSettings {
 struct MethodInputs {
   MethodInputs(const Scene& scene_, const RayScene& rays_, gl::Context* gl_ = nullptr, std::shared_ptr<const Precomputed> precomputed_ = nullptr,
                std::shared_ptr<const FormFactors> form_factors_ = nullptr, std::shared_ptr<const Transport> transport_ = nullptr,
-               std::shared_ptr<const PrtTransfer> prt_ = nullptr, std::string source_ = "")
+               std::shared_ptr<const PrtVectors> prt_ = nullptr, std::string source_ = "")
       : scene(scene_), rays(rays_), gl(gl_), precomputed(std::move(precomputed_)), form_factors(std::move(form_factors_)),
         transport(std::move(transport_)), prt(std::move(prt_)), source(std::move(source_)) {}
   const Scene& scene;
@@ -77,7 +77,7 @@ struct MethodInputs {
   std::shared_ptr<const Transport> transport;
   // PRT: transfer vectors read from a .radz (formats/radz_prt.hpp), made for `precomputed`'s
   // receivers; the row then makes neither.
-  std::shared_ptr<const PrtTransfer> prt;
+  std::shared_ptr<const PrtVectors> prt;
   std::string source;  // the .radz file `precomputed` came from (its errors name it)
 };
 

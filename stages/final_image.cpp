@@ -136,7 +136,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
         mean /= float(count);
         if (receivers) {
           shading::Shading s = lookup;
-          const shading::Shading::TransferWeights w = s.transfer_weights_at(t, mean, normal_[t]);
+          const shading::Shading::LookupWeights w = s.transfer_weights_at(t, mean, normal_[t]);
           glm::vec3 e(0.0f);
           for (uint32_t q = 0; q < w.count; ++q) e += w.weight[q] * receiver_light[w.receiver[q]];
           for (size_t b = a; b < per_pixel; ++b)
@@ -354,7 +354,7 @@ std::vector<glm::vec3> bake_corners(const Scene& scene, const Receivers& receive
         const uint32_t at = 3 * (t - r.begin()) + uint32_t(k);
         e[at] = glm::vec3(0.0f);
         if (!receivers.center.empty()) {
-          const Transfer w = transfer_at(receivers, t, p, ng);
+          const LookupWeights w = transfer_at(receivers, t, p, ng);
           for (uint32_t q = 0; q < w.count; ++q) e[at] += w.weight[q] * receiver_light[w.receiver[q]];
         }
         for (const Light& l : lights) {

@@ -36,13 +36,13 @@ glm::vec3 light_irradiance(const PreparedLight& light, glm::vec3 p, glm::vec3 n,
 // The light at p on a surface of geometric normal ng shaded with normal ns (the file's vertex
 // normals, or ng): light_irradiance's, with its cosine at ns, and nothing from a light behind the
 // geometric surface (one a smooth normal would reach): the rule of the final image, the bake, the
-// path tracer and VPL (gl/passes.cpp's light_irradiance has it in GLSL).
+// per-pixel baselines (gl/passes.cpp's light_irradiance has it in GLSL).
 glm::vec3 surface_light(const PreparedLight& light, glm::vec3 p, glm::vec3 ns, glm::vec3 ng, float eps, Ray* shadow);
 glm::vec3 surface_light(const Light& light, glm::vec3 p, glm::vec3 ns, glm::vec3 ng, float eps, Ray* shadow);
 // The light type as gl/shading.glsl numbers it: 0 point, 1 spot, 2 directional, 3 cosine.
 int light_type_code(Light::Type type);
 
-// The emitters as `count` cosine lights for the per-frame methods (LPV, VPL), which have no form
+// The emitters as `count` cosine lights for the per-frame methods, which have no form
 // factors: points stratified over the emissive triangles in proportion to their power (area x
 // brightest channel of L), each standing for an equal share. A point on triangle t chosen with
 // probability density p(x) (per area) carries intensity L_t / (count p(x)) along the normal, so the

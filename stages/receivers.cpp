@@ -370,17 +370,17 @@ std::vector<glm::vec3> receiver_light(const Receivers& r, std::span<const glm::v
   return out;
 }
 
-Transfer transfer_at(const Receivers& receivers, uint32_t triangle, glm::vec3 p, glm::vec3 n) {
+LookupWeights transfer_at(const Receivers& receivers, uint32_t triangle, glm::vec3 p, glm::vec3 n) {
   shading::Shading s = shading::over(receivers);
-  const shading::Shading::TransferWeights w = s.transfer_weights_at(triangle, p, glm::normalize(n));
-  Transfer out;
+  const shading::Shading::LookupWeights w = s.transfer_weights_at(triangle, p, glm::normalize(n));
+  LookupWeights out;
   out.count = w.count;
   for (uint32_t k = 0; k < 8; ++k) out.receiver[k] = w.receiver[k], out.weight[k] = w.weight[k];
   return out;
 }
 
-TransferTable transfer_table(const Receivers& r) {
-  TransferTable t;
+LookupTable lookup_table(const Receivers& r) {
+  LookupTable t;
   const PieceTable& p = r.pieces;
   t.grid = r.grid;
   t.cos_max = r.cos_max;

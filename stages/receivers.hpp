@@ -39,7 +39,7 @@ const char* transfer_kind_name(TransferKind k);
 // triangles' entry ranges (at 0, triangle count + 1), the entries (voxel, receiver, cut: 3 each),
 // the cut records (first, count, sides: 3 each), each receiver's voxel, the neighbour ranges
 // (receivers + 1) and the neighbours; f the cut planes and per receiver (centre, 0), (normal, 0).
-struct TransferTable {
+struct LookupTable {
   std::vector<uint32_t> u;
   std::vector<glm::vec4> f;
   uint32_t off_entry = 0, off_cut = 0, off_voxel = 0, off_nb_begin = 0, off_nb = 0, off_plane = 0, off_element = 0;
@@ -47,10 +47,10 @@ struct TransferTable {
   float cos_max = 0.5f;
   uint32_t triangles = 0, receivers = 0;
 };
-TransferTable transfer_table(const Receivers& receivers);
+LookupTable lookup_table(const Receivers& receivers);
 
 // Up to 8 receivers with weights summing to 1 (count 0: the triangle has no receiver).
-struct Transfer {
+struct LookupWeights {
   uint32_t count = 0;
   uint32_t receiver[8] = {};
   float weight[8] = {};
@@ -58,6 +58,6 @@ struct Transfer {
 // The transfer at point p of scene triangle t with geometric normal n (gl/shading.glsl,
 // transfer_weights_at; the GL final pass runs the same text). Pre: triangle < the scene's
 // triangle count the receivers were made for.
-Transfer transfer_at(const Receivers& receivers, uint32_t triangle, glm::vec3 p, glm::vec3 n);
+LookupWeights transfer_at(const Receivers& receivers, uint32_t triangle, glm::vec3 p, glm::vec3 n);
 
 }  // namespace radiosity

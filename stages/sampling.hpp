@@ -46,7 +46,7 @@ inline void basis(glm::vec3 n, glm::vec3& t, glm::vec3& b) {
 }
 
 // Primary rays of a pinhole camera through image positions (x, y in pixels from the top-left
-// corner; a pixel's area is [x, x + 1) x [y, y + 1)), as the path tracer and the VPL renderer cast them.
+// corner; a pixel's area is [x, x + 1) x [y, y + 1)), as the per-pixel baselines cast them.
 struct PixelRays {
   glm::vec3 eye, forward, right, up;
   float th, tw;
@@ -77,7 +77,7 @@ struct Scene;
 
 // The emissive triangles for next-event estimation, each chosen with probability proportional to
 // its power (area x brightest channel of its emitted radiance): the path tracer's light sampling and
-// the final gather's direct light at receivers (methods/pathtrace.cpp).
+// the final gather's direct light at receivers.
 struct Emitters {
   std::vector<uint32_t> triangle;
   std::vector<double> cdf;          // cumulative weight, normalised to 1

@@ -88,7 +88,7 @@ TEST_CASE("an unoccluded plane under a uniform sky of radiance L receives pi L a
     PrtOptions o;
     o.order = order;
     o.rays = 64;
-    const PrtTransfer t = prt_transfer(r, rays, o);
+    const PrtVectors t = prt_transfer(r, rays, o);
     const std::vector<glm::vec3> e = prt_irradiance(t, sh_light(order, L, {}));
     // Every ray escapes, so band 0 is exactly pi y_0 (float rounding: 1e-5); the other bands meet
     // the sky's zero coefficients. Nothing is above the plane: no bounce.
@@ -108,7 +108,7 @@ TEST_CASE("a plane under a directional light receives E cos(theta) within the wi
     PrtOptions o;
     o.order = order;
     o.rays = 4096;  // Monte Carlo noise of the stratified transfer well under the 2% below
-    const PrtTransfer t = prt_transfer(r, rays, o);
+    const PrtVectors t = prt_transfer(r, rays, o);
     // The bound: the largest gap between the windowed series and E max(0, cos) over all angles
     // (closed form above, 0.01 degree steps).
     double bound = 0.0;
@@ -149,7 +149,7 @@ TEST_CASE("a receiver in a closed box has zero sky transfer, with or without bou
   REQUIRE(r.size() > 0);
   PrtOptions o;
   o.bounces = 8;
-  const PrtTransfer t = prt_transfer(r, rays, o);
+  const PrtVectors t = prt_transfer(r, rays, o);
   CHECK(std::all_of(t.direct.begin(), t.direct.end(), [](float v) { return v == 0.0f; }));
   CHECK(std::all_of(t.total.begin(), t.total.end(), [](float v) { return v == 0.0f; }));
   const std::vector<glm::vec3> e = prt_irradiance(t, sh_light(3, glm::vec3(5.0f), {}));

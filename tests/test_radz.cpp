@@ -566,7 +566,7 @@ namespace {
 // The sample's receivers' transfer vectors, small (64 rays, 2 bounces), and the file that holds them.
 struct PrtSample {
   PrtOptions options;
-  PrtTransfer transfer;
+  PrtVectors transfer;
   std::vector<uint8_t> file;
 };
 const PrtSample& prt_sample() {
@@ -584,7 +584,7 @@ const PrtSample& prt_sample() {
 }
 
 // read_radz, then read_radz_prt, on bytes.
-PrtTransfer read_prt_bytes(const std::vector<uint8_t>& b, PrtOptions* options = nullptr) {
+PrtVectors read_prt_bytes(const std::vector<uint8_t>& b, PrtOptions* options = nullptr) {
   const std::string path = temp_path("prt-rule.radz");
   put(path, b);
   const Precomputed d = read_radz(path);
@@ -597,7 +597,7 @@ TEST_CASE("PRT's transfer vectors round trip through the PRTT section bit for bi
   const PrtSample& s = prt_sample();
   REQUIRE(s.transfer.size() == sample().receivers.size());
   PrtOptions got;
-  const PrtTransfer r = read_prt_bytes(s.file, &got);
+  const PrtVectors r = read_prt_bytes(s.file, &got);
   CHECK(r.order == s.transfer.order);
   CHECK(r.bounces == s.transfer.bounces);
   CHECK(r.direct == s.transfer.direct);

@@ -175,7 +175,7 @@ TEST_CASE("transfer weights sum to one and never mix opposite orientations", "[s
         const uint32_t tri = triangle_at(s, x, n);
         CAPTURE(i, j, side);
         REQUIRE(tri != UINT32_MAX);
-        Transfer t = transfer_at(r, tri, x, n);
+        LookupWeights t = transfer_at(r, tri, x, n);
         REQUIRE(t.count > 0);
         float sum = 0.0f;
         for (uint32_t k = 0; k < t.count; ++k) {
@@ -214,7 +214,7 @@ TEST_CASE("a linear ramp of patch values is reproduced across a single-quad wall
       glm::vec3 x(0.05f * i, 0.05f * j, 0.0f);
       const uint32_t tri = triangle_at(s, x, {0, 0, 1});
       REQUIRE(tri != UINT32_MAX);
-      Transfer t = transfer_at(r, tri, x, {0, 0, 1});
+      LookupWeights t = transfer_at(r, tri, x, {0, 0, 1});
       REQUIRE(t.count > 0);
       float v = 0.0f;
       for (uint32_t k = 0; k < t.count; ++k) v += t.weight[k] * value[t.receiver[k]];
@@ -390,7 +390,7 @@ TEST_CASE("Sponza simplifies with every invariant holding: area, unit normals, s
         ++queries;
         const uint32_t own = p.patch_at(p.fan_triangle[f], x);
         elsewhere += own != i;
-        const Transfer t = transfer_at(r, p.fan_triangle[f], x, n);
+        const LookupWeights t = transfer_at(r, p.fan_triangle[f], x, n);
         if (t.count == 0) {
           ++unmatched;
           continue;

@@ -165,7 +165,7 @@ TEST_CASE("points on either side of a wall inside one voxel take their own side'
           const glm::vec3 q(-x, p.y, p.z);
           shared_voxel += r.grid.cell_of(p) == r.grid.cell_of(q);
           const uint32_t own = r.pieces.at(r.grid, t, p);
-          const Transfer w = transfer_at(r, t, p, face.n);
+          const LookupWeights w = transfer_at(r, t, p, face.n);
           CAPTURE(transfer_kind_name(kind), p.x, p.y, p.z, own);
           REQUIRE(own != UINT32_MAX);
           CHECK(r.center[own].x * side > 0.0f);
@@ -214,7 +214,7 @@ TEST_CASE("a closed box lit on one wall reflects the same light in total through
         const uint32_t t = uint32_t(rng.next() % scene.triangle_count());  // the triangles have equal areas
         const float r1 = std::sqrt(rng.uniform()), r2 = rng.uniform();
         const glm::vec3 q = (1.0f - r1) * scene.vertex(t, 0) + r1 * (1.0f - r2) * scene.vertex(t, 1) + r1 * r2 * scene.vertex(t, 2);
-        const Transfer w = transfer_at(r, t, q, scene.cross(t));
+        const LookupWeights w = transfer_at(r, t, q, scene.cross(t));
         for (uint32_t j = 0; j < w.count; ++j) transferred += w.weight[j] * e[w.receiver[j]].g;
       }
       transferred *= 0.6 * scene.total_area() / points;

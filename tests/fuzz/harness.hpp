@@ -96,10 +96,10 @@ inline void run_radz(std::string_view input) {
   const uint32_t triangles = uint32_t(r.pieces.begin.size() - 1);
   for (uint32_t t = 0; t < std::min(triangles, 8u); ++t)
     for (const glm::vec3 p : {r.center[t % r.size()], glm::vec3(1e30f, -1e30f, 0.0f)}) {
-      const Transfer w = transfer_at(r, t, p, r.normal[t % r.size()]);
+      const LookupWeights w = transfer_at(r, t, p, r.normal[t % r.size()]);
       for (uint32_t k = 0; k < w.count; ++k) (void)e.at(w.receiver[k]);
     }
-  const PrtTransfer prt = read_radz_prt(path, d);
+  const PrtVectors prt = read_radz_prt(path, d);
   (void)prt_irradiance(prt, sh_light(prt.order, glm::vec3(1.0f), {}), nullptr);
 }
 
