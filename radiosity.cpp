@@ -89,12 +89,15 @@ Precomputed precompute(const Scene& scene, const RayScene& rays, const Precomput
       d.transport = stage(hooks, "compress", [&] { return memory_guarded("the compression", compress_peak, [&] { return compress(t, d.patches, ps.co); }); });
     if (hooks.keep_transport) *hooks.keep_transport = std::move(t);
   }
+  // F is kept or given back here: the receivers need none of it (they take the emitters' and the
+  // sky's light copied above), so it does not sit beside their gather.
+  if (hooks.keep_form_factors) *hooks.keep_form_factors = std::move(f);
+  else f = FormFactors{};
 
   // 3.2 step 4's receivers: where each point of the full-resolution scene takes its light from.
   if (hooks.receivers)
     d.receivers = stage(hooks, "receivers", [&] { return make_receivers(scene, d.patches, rays, d.emitter_irradiance, d.sky_visibility, ps.tr); });
   d.fingerprint = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, ps.tr, d.transport.outliers_per_row);
-  if (hooks.keep_form_factors) *hooks.keep_form_factors = std::move(f);
   return d;
 }
 
