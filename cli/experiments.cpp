@@ -34,13 +34,40 @@
 #include "stages/lights.hpp"
 #include "stages/receivers.hpp"
 #include "methods/prt.hpp"
-#include "methods/vct.hpp"
+#include "methods/table.hpp"
 #include "stages/transport.hpp"
-#include "methods/pathtrace.hpp"
-#include "methods/vpl.hpp"
 #include "methods/metrics.hpp"
 
 namespace radiosity::cli {
+
+// The experiments reach the baselines through the method table (methods/table.hpp), as compare
+// does: the reference row at a sample count, and each row's stress runs.
+
+// The table's reference (the path tracer) with `spp` paths per pixel or audited point, a seed and a sky.
+std::unique_ptr<MethodRun> reference_run(const Scene& scene, const RayScene& rays, uint32_t spp, uint64_t seed, glm::vec3 sky) {
+  MethodSettings s;
+  s.seed = seed;
+  s.frame.sky = sky;
+  for (const Method& m : methods())
+    if (m.reference) return m.create(MethodInputs(scene, rays), s, Parameters({{"spp", std::to_string(spp)}}));
+  throw Error("the method table has no reference method");
+}
+
+// Each row's stress runs (Method::stress) made on the scene in turn, each handed to `study` with
+// its label and freed before the next (a 256^3 voxel grid is large).
+void each_stress_run(const Scene& scene, const RayScene& rays, gl::Context* ctx, uint64_t seed, glm::vec3 sky,
+                     const std::function<void(const std::string& label, MethodRun& run)>& study) {
+  MethodSettings s;
+  s.seed = seed;
+  s.frame.sky = sky;
+  for (const Method& m : methods()) {
+    if (!m.stress || (m.gl && !ctx)) continue;
+    for (const SweepRun& r : m.stress()) {
+      const std::unique_ptr<MethodRun> run = m.create(MethodInputs(scene, rays, ctx), s, Parameters(r.options));
+      study(r.series + ", " + r.param, *run);
+    }
+  }
+}
 
 // ---- radiosity bench stability: where methods fail ----
 
@@ -137,51 +164,17 @@ int cmd_bench_stability(const Args& args) {
     std::printf("B. two rooms 2 x 1 x 1 split by a %.0f mm wall, lamp in room A, %u patches (cell %.0f mm)\n", wall * 1e3, n, p.grid.cell * 1e3);
     std::printf("  radiosity in room B / room A: dense S %.2e, compressed %.2e (light leak)\n", mean_radiosity(p, hd, room_b) / mean_radiosity(p, hd, room_a),
                 mean_radiosity(p, hc, room_b) / mean_radiosity(p, hc, room_a));
-    // The per-frame baselines on the same patches (their irradiance at the patch centres): the LPV's
-    // cells are 60-120 times thicker than the wall; the VPLs' shadow rays see it exactly.
-    Precomputed d;
-    d.patches = p;
-    gl::Runtime rt(*ctx, s, d);
-    const std::vector<Light> lamp = emitter_lights(s, 16, seed);
-    rt.set_lights(lamp);
-    const std::vector<glm::vec3> direct = rt.direct_light();
-    std::printf("  LPV (16 emitter samples, shadow maps): direct light B / A %.2e\n", mean_radiosity(p, direct, room_b) / mean_radiosity(p, direct, room_a));
-    for (int grid : {16, 32}) {
-      gl::LpvOptions lo;
-      lo.grid = grid;
-      lo.iterations = 2 * grid;
-      rt.lpv_configure(lo);
-      rt.lpv_update();
-      std::vector<glm::vec3> h = rt.lpv_irradiance(p.center, p.normal);
-      for (uint32_t i = 0; i < n; ++i) h[i] += direct[i];
-      std::printf("    grid %d (cell %.0f mm), %d iterations: radiosity B / A %.2e\n", grid, rt.lpv_cell() * 1e3, lo.iterations,
-                  mean_radiosity(p, h, room_b) / mean_radiosity(p, h, room_a));
-    }
-    {
-      // VCT (methods/vct.cpp) on the same 16 emitter samples: the direct light by shadow rays at the patch
-      // centres, the cones' one bounce from the voxels, whose cells are 8-60 times the wall.
-      std::vector<glm::vec3> at(n);
-      for (uint32_t i = 0; i < n; ++i) at[i] = p.center[i] + 1e-4f * p.normal[i];
-      const std::vector<glm::vec3> vdirect = direct_at_samples(at, p.normal, 1, rays, lamp);
-      for (int grid : {32, 64, 128, 256}) {
-        VctOptions vo;
-        vo.grid = grid;
-        VctVolume vol = vct_voxelize(s, vo);
-        vct_inject(vol, rays, lamp);
-        std::vector<glm::vec3> h(n);
-        for (uint32_t i = 0; i < n; ++i) h[i] = vdirect[i] + vct_irradiance(vol, p.center[i], p.normal[i], glm::vec3(0.0f));
-        std::printf("  VCT grid %d (cell %.1f mm), 6 cones: radiosity B / A %.2e\n", grid, vol.cell * 1e3,
-                    mean_radiosity(p, h, room_b) / mean_radiosity(p, h, room_a));
-      }
-    }
-    VplOptions vo;
-    vo.paths = 1024;
-    vo.seed = seed;
-    const Vpls v = trace_vpls(s, rays, {}, vo);
+    // The per-frame baselines on the same scene (the table's stress runs, the lamp taken as each
+    // takes an emitter), their irradiance just above the patch centres: a volume's cells are many
+    // times thicker than the wall; shadow rays from virtual lights see it exactly.
     std::vector<glm::vec3> at(n);
     for (uint32_t i = 0; i < n; ++i) at[i] = p.center[i] + 1e-4f * p.normal[i];
-    const std::vector<glm::vec3> hv = vpl_irradiance(v, rays, at, p.normal);
-    std::printf("  VPL (1024 paths, %zu VPLs, ray-traced visibility): radiosity B / A %.2e\n", v.size(), mean_radiosity(p, hv, room_b) / mean_radiosity(p, hv, room_a));
+    each_stress_run(s, rays, ctx.get(), seed, glm::vec3(0.0f), [&](const std::string& label, MethodRun& run) {
+      const std::vector<glm::vec3> h = run.irradiance_at({}, at, p.normal);
+      if (h.empty()) return;
+      std::printf("  %s: radiosity B / A %.2e (%s)\n", label.c_str(), mean_radiosity(p, h, room_b) / mean_radiosity(p, h, room_a),
+                  run.summary().c_str());
+    });
   }
 
   // C and D: images against the path tracer at very few and very many patches, and with an
@@ -193,10 +186,7 @@ int cmd_bench_stability(const Args& args) {
   cam.yfov = glm::radians(19.5f);
   auto image_study = [&](const Scene& scene, const std::vector<uint32_t>& budgets, const char* label) {
     const RayScene rays(scene);
-    PathTraceOptions po;
-    po.spp = spp;
-    po.seed = seed;
-    const std::vector<float> ref = path_trace(scene, rays, {}, cam, w, hgt, po);
+    const std::vector<float> ref = reference_run(scene, rays, spp, seed, glm::vec3(0.0f))->render({}, cam, w, hgt).image.rgb;
     std::printf("%s (96 x 96, reference: path tracer %u spp)\n", label, spp);
     for (uint32_t budget : budgets) {
       PrecomputeSettings ps;
@@ -231,7 +221,7 @@ int cmd_bench_stability(const Args& args) {
   };
   // The same images by the per-frame baselines: their errors, and where they overshoot most.
   // The worst 8 x 8 block: largest ratio of block means, image / reference (blocks the reference
-  // lights at all), where a VPL's spike or an LPV's leak shows.
+  // lights at all), where a virtual light's spike or a volume's leak shows.
   auto worst_block = [&](const std::vector<float>& img, const std::vector<float>& ref) {
     double worst = 0.0;
     for (int by = 0; by + 8 <= hgt; by += 8)
@@ -253,32 +243,12 @@ int cmd_bench_stability(const Args& args) {
   };
   auto baseline_study = [&](const Scene& scene, const std::vector<float>& ref) {
     const RayScene rays(scene);
-    gl::Runtime rt(*ctx, scene);
-    rt.set_lights(emitter_lights(scene, 16, seed));
-    for (int grid : {16, 32}) {
-      gl::LpvOptions lo;
-      lo.grid = grid;
-      lo.iterations = 2 * grid;
-      rt.lpv_configure(lo);
-      rt.lpv_update();
-      const std::vector<float> img = rt.render(cam, w, hgt, {}, glm::vec3(0.0f)).rgb;
+    each_stress_run(scene, rays, ctx.get(), seed, glm::vec3(0.0f), [&](const std::string& label, MethodRun& run) {
+      const std::vector<float> img = run.render({}, cam, w, hgt).image.rgb;
       const ImageError e = image_error(img, ref, w, hgt);
-      std::printf("  LPV %d^3, %d iterations, 16 emitter samples: block error %.4f (full %.4f); worst block %.2fx the reference, worst pixel %.2fx\n",
-                  grid, lo.iterations, e.blocks, e.full, worst_block(img, ref), worst_pixel(img, ref));
-    }
-    for (uint32_t paths : {256u, 1024u})
-      for (float clamp : {-1.0f, 0.0f}) {
-        VplOptions vo;
-        vo.paths = paths;
-        vo.clamp = clamp;
-        vo.spp = 4;
-        vo.seed = seed;
-        const Vpls v = trace_vpls(scene, rays, {}, vo);
-        const std::vector<float> img = render_vpl(scene, rays, v, cam, w, hgt, vo);
-        const ImageError e = image_error(img, ref, w, hgt);
-        std::printf("  VPL %4u paths, 4 spp, clamp %.3g: block error %.4f (full %.4f); worst block %.2fx the reference, worst pixel %.2fx\n",
-                    paths, v.clamp, e.blocks, e.full, worst_block(img, ref), worst_pixel(img, ref));
-      }
+      std::printf("  %s: block error %.4f (full %.4f); worst block %.2fx the reference, worst pixel %.2fx\n", label.c_str(), e.blocks, e.full,
+                  worst_block(img, ref), worst_pixel(img, ref));
+    });
   };
   const Scene cornell = load_scene(RADIOSITY_SAMPLES_DIR "/CornellBox-Original.obj");
   const std::vector<float> cornell_ref = image_study(cornell, {30, 100, 300, 1000, 3000, 6000}, "C. CornellBox-Original at very few and very many patches");
@@ -366,22 +336,19 @@ int cmd_bench_stability(const Args& args) {
       std::printf("  PRT order %u (16 bounces): mean receiver irradiance room A %.4f, room B %.3g (B / A %.2e)\n", order, a / wa, b / wb,
                   (b / wb) / (a / wa));
     }
-    // VCT under the same sky: no light to inject, the cones see the sky where they leave the grid
-    // unblocked (its direct light only; VCT bounces the lights' light, not the sky's).
-    for (int grid : {32, 64, 128}) {
-      VctOptions vo;
-      vo.grid = grid;
-      VctVolume vol = vct_voxelize(s, vo);
-      vct_inject(vol, rays, {});
+    // The baselines' stress runs under the same sky (those that light points under one): cones
+    // see the sky where they leave the voxel grid unblocked (the sky's direct light only: the cone
+    // tracer bounces the lights' light, not the sky's).
+    each_stress_run(s, rays, ctx.get(), 1, glm::vec3(1.0f), [&](const std::string& label, MethodRun& run) {
+      const std::vector<glm::vec3> e = run.irradiance_at({}, rc.center, rc.normal);
+      if (e.empty()) return;
       double a = 0.0, b = 0.0, wa = 0.0, wb = 0.0;
       for (size_t i = 0; i < rc.size(); ++i) {
-        const float e = vct_irradiance(vol, rc.center[i], rc.normal[i], glm::vec3(1.0f)).g;
-        if (rc.center[i].x < 1.0f - wall) a += e, wa += 1.0;
-        if (rc.center[i].x > 1.0f + wall) b += e, wb += 1.0;
+        if (rc.center[i].x < 1.0f - wall) a += e[i].g, wa += 1.0;
+        if (rc.center[i].x > 1.0f + wall) b += e[i].g, wb += 1.0;
       }
-      std::printf("  VCT grid %d (cell %.1f mm): mean receiver irradiance room A %.4f, room B %.3g (B / A %.2e)\n", grid, vol.cell * 1e3, a / wa,
-                  b / wb, (b / wb) / (a / wa));
-    }
+      std::printf("  %s: mean receiver irradiance room A %.4f, room B %.3g (B / A %.2e)\n", label.c_str(), a / wa, b / wb, (b / wb) / (a / wa));
+    });
   }
   return 0;
 }
@@ -435,16 +402,11 @@ int cmd_bench_transfer(int argc, char** argv) {
   const Camera cam = choose_camera(scene, r);
   const RayScene rays(scene);
   const int w = r.width, h = r.height;
-  PathTraceOptions po;
-  po.seed = r.seed + 1000;
-  po.sky = r.sky;
-  po.spp = image_spp;
   auto t0 = Clock::now();
-  const std::vector<float> reference = path_trace(scene, rays, lights, cam, w, h, po);
+  const std::vector<float> reference = reference_run(scene, rays, image_spp, r.seed + 1000, r.sky)->render(lights, cam, w, h).image.rgb;
   std::printf("scene %s, %zu light(s), sky %g %g %g, %dx%d; reference: path tracer %u spp (%.1f s); audited points: %u paths each\n",
               scene.source.c_str(), lights.size(), r.sky.r, r.sky.g, r.sky.b, w, h, image_spp, seconds_since(t0), spp);
-  po.spp = spp;
-  po.seed = r.seed + 2000;
+  const std::unique_ptr<MethodRun> audit_reference = reference_run(scene, rays, spp, r.seed + 2000, r.sky);
   const std::vector<uint32_t> counts = patch_counts(args, {1000, 4000, 8000});
   for (uint32_t count : counts) {
     PrecomputeSettings ps = precompute_settings(args);
@@ -471,7 +433,7 @@ int cmd_bench_transfer(int argc, char** argv) {
     const uint32_t audit = std::min(4u, m);
     std::vector<glm::vec3> pts, nrm;
     first_samples(p.sample_point, p.sample_normal, m, n, audit, pts, nrm);
-    const std::vector<glm::vec3> h_pt = per_element(path_traced_irradiance(scene, rays, lights, pts, nrm, po, true), audit);
+    const std::vector<glm::vec3> h_pt = per_element(audit_reference->irradiance_at(lights, pts, nrm), audit);
     const std::vector<uint8_t> buried = buried_points(rays, pts, nrm);
     double buried_area = 0.0, area = 0.0;
     std::vector<float> visible_area(n);
@@ -502,7 +464,7 @@ int cmd_bench_transfer(int argc, char** argv) {
       first_samples(rc.sample_point, rc.sample_normal, rc.samples, nr, ra, rp, rn);
       const std::vector<glm::vec3> direct_r = lights.empty() ? std::vector<glm::vec3>(nr, glm::vec3(0.0f))
                                                              : direct_at_samples(rp, rn, ra, rays, lights);
-      const std::vector<glm::vec3> e_pt = per_element(path_traced_irradiance(scene, rays, lights, rp, rn, po, true), ra);
+      const std::vector<glm::vec3> e_pt = per_element(audit_reference->irradiance_at(lights, rp, rn), ra);
       // 3. Pixels (one ray through each pixel's centre): their own points, receivers and transfer.
       const float aspect = cam.aspect > 0.0f ? cam.aspect : float(w) / float(h);
       const PixelRays pr(cam.eye, cam.target, cam.up, cam.yfov, aspect, w, h);
@@ -537,7 +499,7 @@ int cmd_bench_transfer(int argc, char** argv) {
       }
       const std::vector<glm::vec3> px_direct = lights.empty() ? std::vector<glm::vec3>(px_point.size(), glm::vec3(0.0f))
                                                               : direct_at_samples(px_point, px_normal, 1, rays, lights);
-      const std::vector<glm::vec3> px_pt = path_traced_irradiance(scene, rays, lights, px_point, px_normal, po, true);
+      const std::vector<glm::vec3> px_pt = audit_reference->irradiance_at(lights, px_point, px_normal);
       const std::vector<uint32_t> variants = kind == TransferKind::kGather ? std::vector<uint32_t>{1, 2, 3} : std::vector<uint32_t>{1};
       for (uint32_t bounces : variants) {
         rc.bounces = bounces;
@@ -704,11 +666,7 @@ int cmd_bench_views(int argc, char** argv) {
     cam.yfov = yfov, cam.aspect = float(r.width) / float(r.height);
     if (!random_view(scene, rays, view_seed, v, pitch_lo, pitch_hi, height, cam)) throw Error("bench views: no open place for a camera found");
     const Frame f = fr.render(lights, cam, r.width, r.height, fr.compressed_cpu());
-    PathTraceOptions po;
-    po.spp = spp;
-    po.seed = view_seed * 7919 + v;
-    po.sky = r.sky;
-    const std::vector<float> ref = path_trace(scene, rays, lights, cam, r.width, r.height, po);
+    const std::vector<float> ref = reference_run(scene, rays, spp, view_seed * 7919 + v, r.sky)->render(lights, cam, r.width, r.height).image.rgb;
     const ImageError e = image_error(f.image.rgb, ref, r.width, r.height);
     glm::dvec3 sum_img(0.0), sum_ref(0.0);
     for (size_t k = 0; k < ref.size(); k += 3)
@@ -728,7 +686,7 @@ int cmd_bench_views(int argc, char** argv) {
     blocks.push_back(e.blocks);
     if (!out.empty()) {
       write_image(out + "/view" + std::to_string(v) + "-radiosity.exr", r.width, r.height, f.image.rgb, 0.0f);
-      write_image(out + "/view" + std::to_string(v) + "-pathtrace.exr", r.width, r.height, ref, 0.0f);
+      write_image(out + "/view" + std::to_string(v) + "-reference.exr", r.width, r.height, ref, 0.0f);
     }
   }
   if (blocks.empty()) throw Error("bench views: every view's reference is black");

@@ -20,7 +20,7 @@ double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock:
 class LpvRun : public MethodRun {
  public:
   LpvRun(const MethodInputs& in, const MethodSettings& s, const gl::LpvOptions& o, uint32_t emitter_samples)
-      : ctx_(*in.gl), s_(s), o_(o) {
+      : ctx_(*in.gl), rays_(in.rays), s_(s), o_(o) {
     emitters_ = emitter_lights(in.scene, emitter_samples, s.seed);
     auto t0 = Clock::now();
     rt_ = std::make_unique<gl::Runtime>(ctx_, in.scene);
@@ -32,14 +32,7 @@ class LpvRun : public MethodRun {
     bytes = {{"lpv", double(d.x) * d.y * d.z * 3 * 48 + double(d.x + 1) * (d.y + 1) * (d.z + 1) * 16}};
   }
   Frame render(std::span<const Light> lights, const Camera& camera, int width, int height) override {
-    // The one check of the light count: the lights and the emitter samples (a double-sided emitter
-    // gives two per sample) share the runtime's kMaxLights shadow maps.
-    std::vector<Light> lit(lights.begin(), lights.end());
-    lit.insert(lit.end(), emitters_.begin(), emitters_.end());
-    if (lit.size() > size_t(gl::Runtime::kMaxLights))
-      throw Error("--method lpv: " + std::to_string(lit.size()) + " lights with the emitter samples, at most " +
-                  std::to_string(gl::Runtime::kMaxLights) + " (lower --emitter-samples)");
-    lights_ = lit.size();
+    const std::vector<Light> lit = with_emitters(lights);
     Frame f;
     auto t0 = Clock::now();
     rt_->set_lights(lit);
@@ -55,6 +48,19 @@ class LpvRun : public MethodRun {
     f.times = {{"shadow_maps", t_shadows}, {"lpv", t_lpv}, {"final_image", t_image}, {"frame", t_shadows + t_lpv + t_image}};
     return f;
   }
+  // The direct light by shadow rays at the points (what the shadow maps approximate), the volume's
+  // propagated light at them; the LPV bounces no sky: no answer under one.
+  std::vector<glm::vec3> irradiance_at(std::span<const Light> lights, std::span<const glm::vec3> points,
+                                       std::span<const glm::vec3> normals) override {
+    if (s_.frame.sky != glm::vec3(0.0f)) return {};
+    const std::vector<Light> lit = with_emitters(lights);
+    rt_->set_lights(lit);
+    rt_->lpv_update();
+    std::vector<glm::vec3> e = rt_->lpv_irradiance(points, normals);
+    const std::vector<glm::vec3> direct = direct_at_samples(points, normals, 1, rays_, lit);
+    for (size_t i = 0; i < e.size(); ++i) e[i] += direct[i];
+    return e;
+  }
   std::string summary() const override {
     const glm::ivec3 d = rt_->lpv_dims();
     char b[200];
@@ -64,7 +70,20 @@ class LpvRun : public MethodRun {
   }
 
  private:
+  // The lights and the emitter samples (a double-sided emitter gives two per sample), which share
+  // the runtime's kMaxLights shadow maps: the one check of the light count.
+  std::vector<Light> with_emitters(std::span<const Light> lights) {
+    std::vector<Light> lit(lights.begin(), lights.end());
+    lit.insert(lit.end(), emitters_.begin(), emitters_.end());
+    if (lit.size() > size_t(gl::Runtime::kMaxLights))
+      throw Error("--method lpv: " + std::to_string(lit.size()) + " lights with the emitter samples, at most " +
+                  std::to_string(gl::Runtime::kMaxLights) + " (lower --emitter-samples)");
+    lights_ = lit.size();
+    return lit;
+  }
+
   gl::Context& ctx_;
+  const RayScene& rays_;
   MethodSettings s_;
   gl::LpvOptions o_;
   std::vector<Light> emitters_;
@@ -107,6 +126,14 @@ Method lpv_method() {
                       "iterations " + std::to_string(iterations),
                       "lpv-" + std::to_string(grid) + "-it" + std::to_string(iterations) + "-e" + std::to_string(samples),
                       {{"lpv-grid", std::to_string(grid)}, {"lpv-iterations", std::to_string(iterations)}, {"emitter-samples", std::to_string(samples)}}});
+    return runs;
+  };
+  // Cells 30 and 60 times a 2 mm wall (bench stability's rooms), light propagated twice across the grid.
+  m.stress = [] {
+    std::vector<SweepRun> runs;
+    for (int grid : {16, 32})
+      runs.push_back({"", "LPV " + std::to_string(grid) + "^3", std::to_string(2 * grid) + " iterations, 16 emitter samples", "",
+                      {{"lpv-grid", std::to_string(grid)}, {"lpv-iterations", std::to_string(2 * grid)}}});
     return runs;
   };
   // Fig. 7: the fastest run and the most accurate.

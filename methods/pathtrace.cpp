@@ -291,6 +291,10 @@ class PathTraceRun : public MethodRun {
     f.times = {{"path_trace", t}, {"frame", t}};
     return f;
   }
+  std::vector<glm::vec3> irradiance_at(std::span<const Light> lights, std::span<const glm::vec3> points,
+                                       std::span<const glm::vec3> normals) override {
+    return path_traced_irradiance(scene_, rays_, lights, points, normals, o_, /*with_lights=*/true);
+  }
   std::string summary() const override {
     return "path tracer, " + std::to_string(o_.spp) + " spp" + (bounces_ ? ", at most " + std::to_string(bounces_) + " bounces" : std::string()) +
            ", on the CPU";

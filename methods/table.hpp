@@ -93,6 +93,15 @@ class MethodRun {
   virtual const Precomputed* data() const { return nullptr; }
   // One line saying what the last frame was drawn with (the CLI's summary).
   virtual std::string summary() const = 0;
+  // The irradiance the method gives at `points` facing `normals` under `lights` (and the run's
+  // sky), direct light included: what the studies compare point by point (bench stability's thin
+  // wall, bench transfer's audit against the reference). Empty where the method lights pixels only,
+  // or cannot light points under the run's sky.
+  virtual std::vector<glm::vec3> irradiance_at(std::span<const Light> lights, std::span<const glm::vec3> points,
+                                               std::span<const glm::vec3> normals) {
+    (void)lights, (void)points, (void)normals;
+    return {};
+  }
 
   Figures setup_seconds;  // what create() spent, part by part (precompute stages, GL setup)
   Figures bytes;          // what the method holds to light a frame (compare's lighting_bytes: the sum)
@@ -162,6 +171,9 @@ struct Method {
   std::function<void(std::span<const Light> lights)> check_lights = nullptr;
   // compare's runs of it (rows that share a precompute: at c.patches, once per count).
   std::function<std::vector<SweepRun>(const SweepContext& c)> sweep = nullptr;
+  // The runs `bench stability` makes of it, at the settings where its failures show (cells
+  // against a wall thinner than one, unclamped VPLs); null: not in that study.
+  std::function<std::vector<SweepRun>()> stress = nullptr;
   // The paper's Fig. 7 sheet: the indices in `all` of this method's runs that go on it, given the
   // runs picked before (rows in table order).
   std::function<std::vector<size_t>(std::span<const Outcome> all, std::span<const Outcome> picked)> fig7 = nullptr;

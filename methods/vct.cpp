@@ -403,6 +403,17 @@ class VctRun : public MethodRun {
     f.times = {{"vct_inject", t_inject}, {"vct_cones_image", t_image}, {"frame", t_inject + t_image}};
     return f;
   }
+  // The direct light by shadow rays at the points, the cones' one bounce from the voxels.
+  std::vector<glm::vec3> irradiance_at(std::span<const Light> lights, std::span<const glm::vec3> points,
+                                       std::span<const glm::vec3> normals) override {
+    std::vector<Light> lit(lights.begin(), lights.end());
+    lit.insert(lit.end(), emitters_.begin(), emitters_.end());
+    lights_ = lit.size();
+    vct_inject(volume_, rays_, lit);
+    std::vector<glm::vec3> e = direct_at_samples(points, normals, 1, rays_, lit);
+    for (size_t i = 0; i < points.size(); ++i) e[i] += vct_irradiance(volume_, points[i], normals[i], s_.frame.sky);
+    return e;
+  }
   std::string summary() const override {
     return "VCT " + std::to_string(volume_.size) + "^3 voxels (cell " + std::to_string(volume_.cell) + "), 6 cones, " + std::to_string(lights_) +
            " lights, on the CPU";
@@ -441,6 +452,12 @@ Method vct_method() {
     std::vector<SweepRun> runs;
     for (int grid : {16, 32, 64, 128})
       runs.push_back({"", "VCT (6 cones, one bounce)", "grid " + std::to_string(grid), "vct-" + std::to_string(grid), {{"vct-grid", std::to_string(grid)}}});
+    return runs;
+  };
+  // Cells from 8 to 60 times a 2 mm wall (bench stability's rooms): what the voxels let through.
+  m.stress = [] {
+    std::vector<SweepRun> runs;
+    for (int grid : {32, 64, 128, 256}) runs.push_back({"", "VCT", "grid " + std::to_string(grid), "", {{"vct-grid", std::to_string(grid)}}});
     return runs;
   };
   m.fig7 = [](std::span<const Outcome> all, std::span<const Outcome>) {

@@ -307,6 +307,14 @@ class VplRun : public MethodRun {
     bytes = {{"vpls", double(v.size() + v.direct.size()) * 36}};  // position, normal, flux
     return f;
   }
+  // The VPLs light nothing with the sky: no answer under one.
+  std::vector<glm::vec3> irradiance_at(std::span<const Light> lights, std::span<const glm::vec3> points,
+                                       std::span<const glm::vec3> normals) override {
+    if (o_.sky != glm::vec3(0.0f)) return {};
+    const Vpls v = trace_vpls(scene_, rays_, lights, o_);
+    direct_ = v.direct.size(), vpls_ = v.size(), clamp_ = v.clamp;
+    return vpl_irradiance(v, rays_, points, normals);
+  }
   std::string summary() const override {
     char b[160];
     std::snprintf(b, sizeof b, "instant radiosity: %zu direct lights, %zu VPLs (clamp %.3g), %u spp, on the CPU", direct_, vpls_, clamp_, o_.spp);
@@ -343,6 +351,17 @@ Method vpl_method() {
     std::vector<SweepRun> runs;
     for (uint32_t paths : {16u, 64u, 256u, 1024u})
       runs.push_back({"", "instant radiosity (VPL)", "paths " + std::to_string(paths), "vpl-" + std::to_string(paths), {{"vpls", std::to_string(paths)}}});
+    return runs;
+  };
+  // Few and many paths, each clamped (the default) and not: where a VPL's spike shows.
+  m.stress = [] {
+    std::vector<SweepRun> runs;
+    for (uint32_t paths : {256u, 1024u})
+      for (bool clamp : {true, false}) {
+        SweepRun r{"", "VPL", std::to_string(paths) + " paths, 4 spp" + (clamp ? ", clamped" : ", not clamped"), "", {{"vpls", std::to_string(paths)}, {"spp", "4"}}};
+        if (!clamp) r.options["vpl-clamp"] = "0";
+        runs.push_back(r);
+      }
     return runs;
   };
   // Fig. 7: the run closest in time to the most accurate LPV (picked before it), as in the paper.

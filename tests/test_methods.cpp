@@ -154,3 +154,58 @@ TEST_CASE("the CLI fuzz dictionary names every method and option of the table", 
     }
   }
 }
+
+TEST_CASE("every stress run of the table is options its row reads", "[methods]") {
+  size_t rows = 0;
+  for (const Method& m : methods()) {
+    if (!m.stress) continue;
+    ++rows;
+    for (const SweepRun& r : m.stress()) {
+      CAPTURE(m.name, r.series, r.param);
+      const Parameters p(r.options);
+      CHECK_NOTHROW(m.configure(p, MethodSettings{}));
+      CHECK(p.unused().empty());
+    }
+  }
+  CHECK(rows > 0);  // bench stability studies at least one row
+}
+
+TEST_CASE("the reference row's irradiance at points is a lone floor's direct sunlight", "[methods]") {
+  // A lone floor under the sun, the sky black: no surface sees another, so the irradiance at any
+  // point on it is the sun's alone, E = |intensity| cos(theta) (cos 0.8 here), the paths adding 0.
+  Scene s;
+  const uint32_t grey = test::add_material(s, glm::vec3(0.5f));
+  add_quad(s, {-1, 0, -1}, {-1, 0, 1}, {1, 0, 1}, {1, 0, -1}, grey);
+  s = test::finished(s);
+  const RayScene rays(s);
+  Light sun;
+  sun.type = Light::Type::kDirectional;
+  sun.direction = {0.6f, -0.8f, 0.0f};
+  sun.intensity = glm::vec3(3.0f);
+  const std::vector<glm::vec3> points = {{0, 1e-4f, 0}, {0.5f, 1e-4f, -0.7f}}, normals(2, glm::vec3(0, 1, 0));
+  size_t references = 0;
+  for (const Method& m : methods()) {
+    if (!m.reference) continue;
+    ++references;
+    const std::unique_ptr<MethodRun> run = m.create(MethodInputs(s, rays), MethodSettings{}, Parameters(std::map<std::string, std::string>{{"spp", "16"}}));
+    const std::vector<glm::vec3> e = run->irradiance_at(std::span<const Light>(&sun, 1), points, normals);
+    REQUIRE(e.size() == points.size());
+    for (const glm::vec3& v : e) CHECK(v.g == Approx(2.4).epsilon(1e-5));
+  }
+  CHECK(references == 1);
+}
+
+TEST_CASE("a method that lights no sky gives no irradiance at points under one", "[methods]") {
+  Scene s;
+  add_quad(s, {-1, 0, -1}, {-1, 0, 1}, {1, 0, 1}, {1, 0, -1}, test::add_material(s, glm::vec3(0.5f)));
+  s = test::finished(s);
+  const RayScene rays(s);
+  MethodSettings sky;
+  sky.frame.sky = glm::vec3(1.0f);
+  const std::vector<glm::vec3> points = {{0, 1e-4f, 0}}, normals = {{0, 1, 0}};
+  // Instant radiosity's virtual lights come from the lights alone (methods/vpl.hpp): under a sky it
+  // has no answer, rather than a wrong one; without the sky the same run answers.
+  const Method& vpl = method_named("vpl");
+  CHECK(vpl.create(MethodInputs(s, rays), sky, Parameters())->irradiance_at({}, points, normals).empty());
+  CHECK(vpl.create(MethodInputs(s, rays), MethodSettings{}, Parameters())->irradiance_at({}, points, normals).size() == 1);
+}
