@@ -83,6 +83,8 @@ std::vector<float> numbers(const std::string& text, size_t count, const std::str
     char* end = nullptr;
     const double v = std::strtod(token.c_str(), &end);
     if (token.empty() || *end != '\0' || !std::isfinite(v)) throw Error(what + ": '" + token + "' is not a number");
+    // Every stage computes in 32-bit floats: a value beyond their range would be infinity there.
+    if (!std::isfinite(float(v))) throw Error(what + ": '" + token + "' is beyond a 32-bit float's range (3.4e38)");
     out.push_back(float(v));
     if (comma == std::string::npos) break;
     at = comma + 1;

@@ -83,6 +83,10 @@ void check_image_path(const std::string& path) {
 
 void write_image(const std::string& path, int width, int height, const std::vector<float>& rgb, float exposure_ev) {
   check_image_path(path);
+  // No image with NaN or infinity in it: light whose products overflow 32-bit floats (an intensity
+  // of 1e38, say) is refused here, before anything is written, as one error line.
+  const size_t bad = size_t(std::count_if(rgb.begin(), rgb.end(), [](float v) { return !std::isfinite(v); }));
+  if (bad) throw Error(path, 0, std::to_string(bad) + " of the image's values are not finite (NaN or infinity): its light overflows 32-bit floats; lower the lights' intensity or the emitters' radiance");
   std::filesystem::path final_path(path);
   const std::string ext = lower_extension(path);
   // Written beside the target under a temporary name with the same extension, then renamed.
@@ -91,7 +95,10 @@ void write_image(const std::string& path, int width, int height, const std::vect
   if (!out) throw Error(path, 0, "cannot write image: " + OIIO::geterror());
   bool ok = false;
   if (ext == ".exr") {
-    OIIO::ImageSpec spec(width, height, 3, OIIO::TypeDesc::HALF);
+    // Half floats (the usual EXR pixel) hold up to 65504; brighter values would read back as
+    // infinity, so such an image is stored in 32-bit floats.
+    const bool fits_half = std::all_of(rgb.begin(), rgb.end(), [](float v) { return std::abs(v) <= 65504.0f; });
+    OIIO::ImageSpec spec(width, height, 3, fits_half ? OIIO::TypeDesc::HALF : OIIO::TypeDesc::FLOAT);
     spec.attribute("compression", "zip");
     ok = out->open(tmp, spec) && out->write_image(OIIO::TypeDesc::FLOAT, rgb.data());
   } else {

@@ -312,6 +312,13 @@ void finish_scene(Scene& scene, const std::string& file) {
     }
   }
 
+  for (const Light& l : scene.lights) {
+    const bool finite = std::isfinite(l.position.x + l.position.y + l.position.z) && std::isfinite(l.direction.x + l.direction.y + l.direction.z) &&
+                        std::isfinite(l.range) && std::isfinite(l.inner_cone) && std::isfinite(l.outer_cone);
+    if (!finite || !(glm::all(glm::greaterThanEqual(l.intensity, glm::vec3(0.0f))) && std::isfinite(l.intensity.r + l.intensity.g + l.intensity.b)))
+      throw Error(file, 0, "light '" + l.name + "' has a negative or non-finite intensity, or a non-finite position, direction, range or cone");
+  }
+
   // A scene finished before (subdivide, tests) drops its twins first; they are made again below.
   // Triangles added after that finish (after the twins) stay.
   if (scene.twins_begin < scene.triangles.size()) {

@@ -131,7 +131,7 @@ void run_paths(const Scene& scene, const RayScene& rays, std::span<const Light> 
           const float light_pdf = emitters.pdf[e] * d2 / cl, bsdf_pdf = cx * float(M_1_PI);
           const float weight = p.depth + 1 >= options.max_depth ? 1.0f : power_heuristic(light_pdf, bsdf_pdf);
           const glm::vec3 c = f * lm.emission * (cx * cl / (d2 * emitters.pdf[e]) * weight);
-          w.shadow.push_back(Ray{x, to, eps, kShadowStop});
+          w.shadow.push_back(shadow_ray(x, q, eps));
           w.pending.push_back({p.slot, c});
         }
       }

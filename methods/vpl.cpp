@@ -197,7 +197,7 @@ class Gather {
       const glm::vec3 w = to / std::sqrt(d2);
       const float cr = glm::dot(n, w), cs = -glm::dot(v_.normal[j], w);
       if (cr <= 0.0f || cs <= 0.0f || glm::dot(ng, w) <= 0.0f) continue;
-      shadow_.push_back(Ray{p, to, eps_, kShadowStop});
+      shadow_.push_back(shadow_ray(p, v_.position[j], eps_));
       value_.push_back(v_.flux[j] * (cs * cr / (float(M_PI) * std::max(d2, c2))));
     }
     visible_.resize(shadow_.size());

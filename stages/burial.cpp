@@ -154,7 +154,11 @@ void Patches::sample(uint32_t i, float u, float v, glm::vec3& point, glm::vec3& 
   // Uniform point in a triangle (Turk 1990): sqrt warps the first coordinate.
   const float r1 = std::sqrt(w);
   point = (1.0f - r1) * fan_a[f] + r1 * (1.0f - v) * fan_b[f] + r1 * v * fan_c[f];
-  normal_out = glm::normalize(glm::cross(fan_b[f] - fan_a[f], fan_c[f] - fan_a[f]));
+  // The cross product in double: a sliver of a micrometre scene has |cross|^2 below float's range
+  // (normalize would give NaN); a fan triangle with no area at all takes the patch's normal.
+  const glm::dvec3 c = glm::cross(glm::dvec3(fan_b[f] - fan_a[f]), glm::dvec3(fan_c[f] - fan_a[f]));
+  const double length = glm::length(c);
+  normal_out = length > 0.0 ? glm::vec3(c / length) : normal[i];
 }
 
 }  // namespace radiosity

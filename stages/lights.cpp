@@ -78,7 +78,7 @@ glm::vec3 light_irradiance(const PreparedLight& l, glm::vec3 p, glm::vec3 n, flo
   const glm::vec3 irradiance(e);
   if (irradiance == glm::vec3(0.0f)) return irradiance;
   if (l.type == shading::kLightDirectional) *shadow = Ray{p, -l.direction, eps, 1e30f};
-  else *shadow = Ray{p, l.position - p, eps, kShadowStop};
+  else *shadow = shadow_ray(p, l.position, eps);
   return irradiance;
 }
 

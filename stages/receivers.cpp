@@ -248,7 +248,7 @@ std::vector<glm::vec3> emitter_direct(const Scene& scene, const Emitters& emitte
         const glm::vec3 w = to / std::sqrt(d2);
         const float cx = glm::dot(nx, w), cl = -glm::dot(glm::normalize(scene.cross(t)), w);
         if (cx <= 0.0f || cl <= 0.0f) continue;
-        shadow.push_back(Ray{x, to, eps, kShadowStop});
+        shadow.push_back(shadow_ray(x, q, eps));
         // Weighted against the gather rays that could find the same point (gather_rows).
         const float p_light = emitters.pdf[e] * d2 / cl, p_bsdf = cx * float(M_1_PI);
         value.push_back(scene.materials[scene.triangle_material[t]].emission * (cx * cl / (d2 * emitters.pdf[e])) *

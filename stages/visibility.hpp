@@ -18,9 +18,18 @@ struct Ray {
   float tfar = 1e30f;
 };
 
-// A shadow ray towards a point q is Ray{p, q - p, eps, kShadowStop}: t runs in units of |q - p|, and
-// the ray stops short of q so that the surface q lies on does not shadow it.
+// A shadow ray towards a point q: Ray{p, q - p, ...} with t in units of |q - p|, stopping short of
+// q (kShadowStop, a share of the distance) so that the surface q lies on does not shadow it.
 constexpr float kShadowStop = 1.0f - 1e-4f;
+
+// The shadow ray from p to q, leaving p past `eps`, a distance (RayScene::epsilon, a share of the
+// scene's size): tnear = eps / |q - p| in the ray's units. A tnear of eps itself would be eps |q - p|
+// in distance, scaling with the square of the scene's size: below float's resolution at the
+// surface in a millimetre scene (the ray meets its own surface), metres past nearby occluders at 1e5.
+inline Ray shadow_ray(glm::vec3 p, glm::vec3 q, float eps) {
+  const float d = glm::length(q - p);
+  return Ray{p, q - p, d > 0.0f ? eps / d : 0.0f, kShadowStop};
+}
 
 struct Hit {
   uint32_t triangle = UINT32_MAX;  // UINT32_MAX: the ray left the scene

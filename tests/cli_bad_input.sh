@@ -98,6 +98,13 @@ for k in 45 46 47 48 49 50 51; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png
 for k in 40 41 42 43 44; do [ -e "$tmp/p$k.radz" ] && { echo "FAIL: p$k.radz was written"; fail=1; }; done
 for k in 29 30 31 32 33 34 35 36 37 38; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
 for k in 13 14 15 20 21; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
+# Light beyond 32-bit floats (issue 32): refused as given, or where its products overflow, before
+# any image is written.
+expect_error light-beyond-float "beyond a 32-bit float's range" "$bin" "$samples/CornellBox-Original.obj" "$tmp/huge1.png" --size 8x8 \
+  --patches 50 --light point:0,1,0:1,1,1e40
+expect_error light-overflow "not finite (NaN or infinity)" "$bin" "$samples/CornellBox-Original-fixed.obj" "$tmp/huge2.exr" --size 8x8 \
+  --patches 50 --light point:0,1,0:1,1,1e38 --bake "$tmp/huge2.glb"
+for f in huge1.png huge2.exr huge2.glb; do [ -e "$tmp/$f" ] && { echo "FAIL: $f was written"; fail=1; }; done
 for f in p16.radz p17.radz p18.radz p19.radz p25.radz p28.radz p22.w p23.w p24.q p26.y p27.y; do [ -e "$tmp/$f" ] && { echo "FAIL: $f was written"; fail=1; }; done
 for k in 8 9 10 11 12; do [ -e "$tmp/p$k.dds" ] || [ -e "$tmp/p$k.radz" ] && { echo "FAIL: output $k was written"; fail=1; }; done
 for k in 1 2 3 4 5 6 7; do [ -e "$tmp/p$k.obj" ] && { echo "FAIL: p$k.obj was written"; fail=1; }; done

@@ -6,6 +6,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <limits>
 #include <cstring>
 #include <fstream>
 
@@ -261,4 +262,21 @@ TEST_CASE("on a software rasteriser the automatic placement puts the frame's dir
   FrameRenderer named(s, d, ctx.get(), rays, gl_both);
   CHECK(!named.direct_on_cpu());
   CHECK(!named.image_on_cpu());
+}
+
+TEST_CASE("a light with a negative or non-finite intensity or position is refused when the scene is finished", "[lights][scene]") {
+  // The loaders' boundary (a glTF intensity of 1e40 is infinity as a float): one Error, not NaN pixels.
+  for (int bad = 0; bad < 3; ++bad) {
+    Scene s;
+    s.materials.push_back(Material{"m", glm::vec3(0.5f), glm::vec3(0.0f), false});
+    add_quad(s, {-1, 0, -1}, {-1, 0, 1}, {1, 0, 1}, {1, 0, -1}, 0);
+    Light l;
+    l.name = "lamp";
+    if (bad == 0) l.intensity = glm::vec3(1.0f, std::numeric_limits<float>::infinity(), 1.0f);
+    if (bad == 1) l.intensity = glm::vec3(-1.0f);
+    if (bad == 2) l.position = glm::vec3(std::numeric_limits<float>::quiet_NaN());
+    s.lights.push_back(l);
+    CAPTURE(bad);
+    CHECK_THROWS_WITH(finish_scene(s, "lights.gltf"), Catch::Contains("light 'lamp'"));
+  }
 }

@@ -1,0 +1,98 @@
+// test_scale.cpp - the method at every scale (issue 32): lengths are relative to the scene, so the
+// same scene in micrometres or in thousands of kilometres gives the same patches and the same image.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+
+#include "formats/scene.hpp"
+#include "methods/metrics.hpp"
+#include "methods/pathtrace.hpp"
+#include "radiosity.hpp"
+#include "stages/final_image.hpp"
+#include "stages/frame.hpp"
+#include "stages/simplify.hpp"
+#include "stages/visibility.hpp"
+
+using namespace radiosity;
+
+namespace {
+
+// CornellBox-Original with every vertex multiplied by `scale` (Ke is radiance, so the image must
+// not change), and REFERENCE.md's standard camera scaled with it.
+Scene scaled_cornell(float scale, Camera& cam) {
+  Scene s = load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj");
+  for (glm::vec3& p : s.positions) p *= scale;
+  s.warnings.clear();
+  finish_scene(s, "scaled Cornell box");
+  cam.eye = glm::vec3(0.0f, 1.0f, 6.8f) * scale;
+  cam.target = glm::vec3(0.0f, 1.0f, 0.0f) * scale;
+  cam.yfov = glm::radians(19.5f);
+  return s;
+}
+
+}  // namespace
+
+TEST_CASE("a shadow ray leaves its point by a distance, whatever the distance to its target", "[scale]") {
+  // tnear is in units of |q - p|: the offset in distance, tnear |q - p|, is eps at every length
+  // (a tnear of eps itself scaled with the square of the scene's size).
+  for (float d : {1e-6f, 1.0f, 1e6f}) {
+    const Ray r = shadow_ray(glm::vec3(d), glm::vec3(d) + glm::vec3(0.0f, 0.0f, d), 1e-5f * d);
+    CAPTURE(d);
+    CHECK(r.tnear * glm::length(r.dir) == Approx(1e-5f * d).epsilon(1e-5));
+    CHECK(r.tfar == kShadowStop);
+  }
+}
+
+TEST_CASE("the Cornell box from 1e-6 to 1e6 gives the same patches and the same image as at scale 1, within 0.5% in 8x8 blocks", "[scale][pathtrace]") {
+  // Every length-dependent constant is a share of the scene's size (RayScene::epsilon) or of a
+  // distance (shadow_ray), so the scaled scenes differ from the unscaled one only by rounding:
+  // 0.5% (the issue's bound) is far above it and far below the 4-21% the absolute offsets gave.
+  const int size = 32;
+  PrecomputeSettings ps;
+  ps.so.patch_budget = 300;
+  FrameSettings fs;
+  fs.image = fs.direct = FrameSettings::Where::kCpu;
+  PathTraceOptions po;
+  po.spp = 4;
+  std::vector<float> image1, traced1;
+  size_t patches1 = 0;
+  for (float scale : {1.0f, 1e-6f, 1e-3f, 1e3f, 1e6f}) {
+    CAPTURE(scale);
+    Camera cam;
+    const Scene s = scaled_cornell(scale, cam);
+    const RayScene rays(s);
+    const Precomputed d = precompute(s, rays, ps, PrecomputeHooks{});
+    FrameRenderer fr(s, d, nullptr, rays, fs);
+    const std::vector<float> image = fr.render({}, cam, size, size, fr.compressed_cpu()).image.rgb;
+    const std::vector<float> traced = path_trace(s, rays, {}, cam, size, size, po);
+    if (scale == 1.0f) {
+      image1 = image, traced1 = traced, patches1 = d.patches.size();
+      continue;
+    }
+    CHECK(d.patches.size() == patches1);
+    CHECK(image_error(image, image1, size, size).blocks < 0.005);
+    CHECK(image_error(traced, traced1, size, size).blocks < 0.005);
+  }
+}
+
+TEST_CASE("a micrometre scene's patches sample unit normals on every piece, slivers included", "[scale]") {
+  // At 1e-6 and 1e-5 some clipped pieces are slivers whose |cross|^2 is below float's range: their
+  // sample normal must still be the unit normal of their plane (a NaN ray direction aborted Embree).
+  size_t bad = 0, samples = 0;
+  for (float scale : {1e-6f, 1e-5f}) {
+    Camera cam;
+    const Patches p = simplify(scaled_cornell(scale, cam), SimplifyOptions{});  // the automatic patch count
+    // Each fan triangle of each patch, at the middle of its share of the patch's area (sample's u).
+    for (uint32_t i = 0; i < p.size(); ++i)
+      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) {
+        const float lo = f > p.fan_begin[i] ? p.fan_cdf[f - 1] : 0.0f;
+        if (!(p.fan_cdf[f] > lo)) continue;  // no area: never sampled
+        glm::vec3 x, n;
+        p.sample(i, 0.5f * (lo + p.fan_cdf[f]), 0.5f, x, n);
+        ++samples;
+        if (!(std::abs(glm::length(n) - 1.0f) < 1e-5f)) ++bad;
+      }
+  }
+  CAPTURE(samples);
+  CHECK(bad == 0);
+}
