@@ -189,6 +189,10 @@ double compression::finish_block_row(const CompressedTransport& out, std::span<c
       for (int c = 0; c < 3; ++c) {
         const double exact = rows[r].part->exact[c];
         if (decoded[r][c] > 0.0 && exact > 0.0) row_scale[r][c] = float(exact / decoded[r][c]);
+        // A row with nothing outside its outliers (a patch that sees nothing, or only black, in this
+        // channel) takes nothing from the texture, though its texels decode to its block neighbours'
+        // palette (BC1 shares one line per block): without this its product was theirs at factor 1.
+        else if (exact == 0.0) row_scale[r][c] = 0.0f;
       }
     }
   }

@@ -101,22 +101,191 @@ TEST_CASE("the log scale round trip stays within half a code and clips below its
   CHECK(c.decode(1, 255) == Approx(2.0f));
 }
 
-TEST_CASE("the compressed product matches the dense product on the Cornell box", "[compression]") {
+namespace {
+constexpr double kUnitRoundoff = 1.0 / 16777216.0;  // float's u = 2^-24
+
+// S's entry (i, j) as the file format defines it (RADZ.md, "Decoding S"), written out here apart from
+// the codec and the product: value(q) = 0 for q = 0, else max exp(q shift / 255 - shift), times
+// the row factor (texture row a = perm^-1(i)) and column factor, plus the outlier at (i, j). The
+// whole decoded matrix in double, channel-major like Transport::s.
+std::vector<double> decoded_matrix(const CompressedTransport& c, int ch) {
+  const uint32_t n = c.n, nb = c.padded / 4;
+  std::vector<double> out(size_t(n) * n, 0.0);
+  for (uint32_t by = 0; by < nb; ++by)
+    for (uint32_t bx = 0; bx < nb; ++bx) {
+      uint8_t dec[16][3];
+      bc1_decode(c.blocks[size_t(by) * nb + bx], dec);
+      for (int k = 0; k < 16; ++k) {
+        const uint32_t a = 4 * by + k / 4, b = 4 * bx + k % 4;
+        if (a >= n || b >= n) continue;
+        const uint32_t i = c.perm[a], j = c.perm[b], q = dec[k][ch];
+        const double value = q == 0 ? 0.0 : double(c.max[ch]) * std::exp(double(q) * c.shift[ch] / 255.0 - c.shift[ch]);
+        out[size_t(i) * n + j] = double(c.row_scale[a][ch]) * c.column_scale[j][ch] * value;
+      }
+    }
+  for (uint32_t i = 0; i < n; ++i)
+    for (uint32_t q = c.outlier_begin[i]; q < c.outlier_begin[i + 1]; ++q) out[size_t(i) * n + c.outlier_col[q]] += c.outlier_value[q][ch];
+  return out;
+}
+
+// The float rounding of one row of the product (Higham, "Accuracy and Stability of Numerical
+// Algorithms", eq. 4.4: a sum of n terms in any order is within gamma_(n-1) sum |terms|, gamma_k =
+// k u / (1 - k u)), plus a few roundings per term (the row and column factors, the decode's exp, the
+// stored outlier's residual): (n + 8) u of the terms' magnitudes.
+double rounding_bound(uint32_t n) { return (double(n) + 8.0) * kUnitRoundoff; }
+}  // namespace
+
+TEST_CASE("with row correction each row of the compressed S times uniform light equals the row's sum of S", "[compression]") {
+  // compression.cpp, finish_block_row: row_scale = (the exact sum of the row's entries that are not
+  // outliers) / (the decoded texture's sum over the same columns, column factors included), and each
+  // outlier is S_ij minus the texel there. So for x = 1 (every patch, every channel) the product is
+  // sum_j S_ij exactly, whatever BC1 did to the codes: only float rounding is left (rounding_bound).
   const Precompute& p = cornell_precompute(600);
   const uint32_t n = p.t.n;
-  std::vector<glm::vec3> exact(n), approx(n);
+  CompressOptions stb;
+  stb.encoder = Encoder::kStb;
+  for (const CompressOptions& o : {CompressOptions{}, stb}) {
+    const CompressedTransport c = compress(p.t, p.patches, o);
+    const std::vector<glm::vec3> ones(n, glm::vec3(1.0f));
+    std::vector<glm::vec3> y(n);
+    multiply(c, ones, y);
+    double worst = 0.0;
+    for (int ch = 0; ch < 3; ++ch) {
+      const std::vector<double> d = decoded_matrix(c, ch);
+      for (uint32_t i = 0; i < n; ++i) {
+        double sum = 0.0, mag = 0.0;
+        for (uint32_t j = 0; j < n; ++j) sum += p.t.s[ch][size_t(i) * n + j], mag += std::abs(d[size_t(i) * n + j]);
+        // A row of zeros (a patch that sees only black in this channel, or nothing) decodes to zeros.
+        if (mag > 0.0) worst = std::max(worst, std::abs(double(y[i][ch]) - sum) / mag);
+        else if (y[i][ch] != 0.0f || sum != 0.0) worst = INFINITY;
+      }
+    }
+    CAPTURE(encoder_name(o.encoder), n, worst, rounding_bound(n));
+    CHECK(worst <= rounding_bound(n));
+  }
+}
+
+TEST_CASE("a matrix of log-code values, one 5:6:5 colour per 4 x 4 block, compresses without error", "[compression]") {
+  // A known answer: entries max exp(k / 255 shift - shift) for integer codes k are the log code's own
+  // values (paper eq. 5: no rounding), and a block of one colour that 5:6:5 represents (k = r5 << 3 |
+  // r5 >> 2 for red and blue, g6 << 2 | g6 >> 4 for green) is one BC1 palette entry, so each
+  // decoded entry is S_ij to float rounding (the exp of up to shift = 8 nats: 8 u relative, 1e-6
+  // with margin) and the product S x too (rounding_bound). Patch order, no normalisation, no
+  // outliers: the texture is S itself.
+  const uint32_t n = 62;  // not a multiple of 4: the last block row and column are partly padding
+  const float kMaxValue = 0.05f;
+  CompressOptions o;
+  o.order = Order::kNone;
+  o.normalize = false;
+  o.outlier_fraction = 0.0f;
+  Rng rng(31, 0);
+  const uint32_t nb = (n + 3) / 4;
+  std::vector<glm::ivec3> code(size_t(nb) * nb);
+  for (glm::ivec3& k : code) {
+    const int r5 = int(rng.next() % 32), g6 = int(rng.next() % 64), b5 = int(rng.next() % 32);
+    k = {r5 << 3 | r5 >> 2, g6 << 2 | g6 >> 4, b5 << 3 | b5 >> 2};
+  }
+  code[0] = glm::ivec3(255);  // each channel's largest entry is kMaxValue: max_c of the log scale
+  Transport t;
+  t.n = n;
+  for (int ch = 0; ch < 3; ++ch) {
+    t.s[ch].resize(size_t(n) * n);
+    for (uint32_t i = 0; i < n; ++i)
+      for (uint32_t j = 0; j < n; ++j) {
+        const int k = code[size_t(i / 4) * nb + j / 4][ch];
+        t.s[ch][size_t(i) * n + j] = k == 0 ? 0.0f : kMaxValue * std::exp(float(k) / 255.0f * o.shift - o.shift);
+      }
+  }
+  Patches patches;
+  patches.area.assign(n, 1.0f);
+  patches.albedo.assign(n, glm::vec3(0.5f));
+  patches.center.assign(n, glm::vec3(0.0f));
+  std::vector<glm::vec3> x(n);
+  for (glm::vec3& v : x) v = glm::vec3(float(rng.uniform()), float(rng.uniform()), float(rng.uniform()));
+  for (Encoder enc : {Encoder::kOwn, Encoder::kStb}) {
+    o.encoder = enc;
+    const CompressedTransport c = compress(t, patches, o);
+    CAPTURE(encoder_name(enc), c.bc1_rmse);
+    CHECK(c.bc1_rmse == 0.0);
+    std::vector<glm::vec3> y(n);
+    multiply(c, x, y);
+    double worst_entry = 0.0, worst_row = 0.0;
+    for (int ch = 0; ch < 3; ++ch) {
+      const std::vector<double> d = decoded_matrix(c, ch);
+      for (uint32_t i = 0; i < n; ++i) {
+        double exact = 0.0, mag = 0.0;
+        for (uint32_t j = 0; j < n; ++j) {
+          const double s = t.s[ch][size_t(i) * n + j];
+          if (s > 0.0) worst_entry = std::max(worst_entry, std::abs(d[size_t(i) * n + j] / s - 1.0));
+          else if (d[size_t(i) * n + j] != 0.0) worst_entry = INFINITY;
+          exact += s * x[j][ch], mag += s * x[j][ch];
+        }
+        if (mag > 0.0) worst_row = std::max(worst_row, std::abs(double(y[i][ch]) - exact) / mag);
+      }
+    }
+    CAPTURE(worst_entry, worst_row);
+    CHECK(worst_entry < 1e-6);
+    CHECK(worst_row <= rounding_bound(n));
+  }
+}
+
+TEST_CASE("the compressed product's error on each row is within the summed error of its decoded entries", "[compression]") {
+  // For any x >= 0: |(S x)_i - y_i| <= sum_j |S_ij - D_ij| x_j, D the matrix the file format defines
+  // (decoded_matrix, computed here apart from the product's kernels), plus float rounding
+  // (rounding_bound of the terms). The triangle inequality: it holds whatever the codec's error,
+  // the similarity order or BLAS's rounding of S, so no figure from a run enters it. What BC1 makes
+  // of the codes has no a-priori bound on such a matrix (its error depends on how far a block's
+  // colours lie from one line); the tests above and the BC1 tests check the codec where the answer
+  // is known.
+  const Precompute& p = cornell_precompute(600);
+  const uint32_t n = p.t.n;
+  std::vector<glm::vec3> x(n);
+  Rng rng(9, 0);
+  for (uint32_t i = 0; i < n; ++i) x[i] = glm::vec3(float(rng.uniform()), float(rng.uniform()), float(rng.uniform()));
+  for (const CompressOptions& o : {CompressOptions{}, CompressOptions::paper()}) {
+    const CompressedTransport c = compress(p.t, p.patches, o);
+    for (const std::vector<glm::vec3>* light : {&p.emitters, static_cast<const std::vector<glm::vec3>*>(&x)}) {
+      std::vector<glm::vec3> y(n);
+      multiply(c, *light, y);
+      double worst = 0.0;  // |error| / bound, over rows and channels
+      for (int ch = 0; ch < 3; ++ch) {
+        const std::vector<double> d = decoded_matrix(c, ch);
+        for (uint32_t i = 0; i < n; ++i) {
+          double exact = 0.0, spread = 0.0, mag = 0.0;
+          for (uint32_t j = 0; j < n; ++j) {
+            const size_t e = size_t(i) * n + j;
+            const double xj = (*light)[j][ch];
+            exact += p.t.s[ch][e] * xj;
+            spread += std::abs(p.t.s[ch][e] - d[e]) * xj;
+            mag += std::abs(d[e]) * xj;
+          }
+          const double bound = spread + rounding_bound(n) * mag;
+          if (bound > 0.0) worst = std::max(worst, std::abs(double(y[i][ch]) - exact) / bound);
+          else if (double(y[i][ch]) != exact) worst = INFINITY;
+        }
+      }
+      CAPTURE(o.shift, light == &x, worst);
+      CHECK(worst <= 1.0);
+    }
+  }
+}
+
+TEST_CASE("the paper's preset gives a larger product error than ours at more bits per element", "[compression]") {
+  // The method's reasons, not a run's figures: the paper's log step is 25 / 255 nats against our
+  // 8 / 255 (paper eq. 5; 3.1 x coarser, so its rounding error alone is 3.1 x ours), with no
+  // normalisation or row correction, and its n / 15 outliers a row cost more bits than our n / 64.
+  // How much BC1 adds to either depends on the matrix, so the ratio of the errors is not derived:
+  // the bound is only "larger" (factor 1), and the storage is compared exactly.
+  const Precompute& p = cornell_precompute(600);
+  const uint32_t n = p.t.n;
+  std::vector<glm::vec3> exact(n), ours(n), theirs(n);
   multiply_dense(p.t, p.emitters, exact);
-  const CompressedTransport c = compress(p.t, p.patches, {});
-  multiply(c, p.emitters, approx);
-  const double error = patch_error(p.patches, exact, approx);
-  CAPTURE(error, c.bits_per_element(), c.bc1_rmse);
-  CHECK(error < 0.03);
-  // The paper's preset is worse by several times at twice the storage.
-  const CompressedTransport paper = compress(p.t, p.patches, CompressOptions::paper());
-  multiply(paper, p.emitters, approx);
-  const double paper_error = patch_error(p.patches, exact, approx);
-  CAPTURE(paper_error, paper.bits_per_element());
-  CHECK(paper_error > 2.0 * error);
+  const CompressedTransport c = compress(p.t, p.patches, {}), paper = compress(p.t, p.patches, CompressOptions::paper());
+  multiply(c, p.emitters, ours);
+  multiply(paper, p.emitters, theirs);
+  const double error = patch_error(p.patches, exact, ours), paper_error = patch_error(p.patches, exact, theirs);
+  CAPTURE(error, paper_error, c.bits_per_element(), paper.bits_per_element());
+  CHECK(paper_error > error);
   CHECK(paper.bits_per_element() > c.bits_per_element());
 }
 
@@ -281,32 +450,99 @@ TEST_CASE("every CPU kernel gives the texel-by-texel product of the decoded matr
   }
 }
 
-TEST_CASE("the similarity order lowers the BC1 error below the patch order", "[compression]") {
+namespace {
+// A shuffled block matrix: 16 groups of 4 patches, S_ij = the log-code value (as in the test of
+// log-code values) of a 5:6:5-representable colour chosen per pair of groups (group(i), group(j)),
+// the groups' members scattered by a random relabelling. Rows (and columns) of one group are equal.
+struct Grouped {
+  Transport t;
+  Patches patches;
+  std::vector<uint32_t> group;  // of each patch
+};
+Grouped grouped_matrix(uint64_t seed) {
+  const uint32_t groups = 16, n = 4 * groups;
+  const float shift = CompressOptions{}.shift;
+  Rng rng(seed, 0);
+  std::vector<glm::ivec3> code(groups * groups);
+  for (glm::ivec3& k : code) {
+    const int r5 = 1 + int(rng.next() % 31), g6 = 1 + int(rng.next() % 63), b5 = 1 + int(rng.next() % 31);
+    k = {r5 << 3 | r5 >> 2, g6 << 2 | g6 >> 4, b5 << 3 | b5 >> 2};
+  }
+  code[0] = glm::ivec3(255);
+  Grouped g;
+  g.group.resize(n);
+  for (uint32_t i = 0; i < n; ++i) g.group[i] = i / 4;
+  for (uint32_t a = n - 1; a > 0; --a) std::swap(g.group[a], g.group[rng.next() % (a + 1)]);
+  g.t.n = n;
+  for (int ch = 0; ch < 3; ++ch) {
+    g.t.s[ch].resize(size_t(n) * n);
+    for (uint32_t i = 0; i < n; ++i)
+      for (uint32_t j = 0; j < n; ++j)
+        g.t.s[ch][size_t(i) * n + j] = 0.05f * std::exp(float(code[g.group[i] * groups + g.group[j]][ch]) / 255.0f * shift - shift);
+  }
+  g.patches.area.assign(n, 1.0f);
+  g.patches.albedo.assign(n, glm::vec3(0.5f));
+  g.patches.center.assign(n, glm::vec3(0.0f));
+  return g;
+}
+}  // namespace
+
+TEST_CASE("the similarity order puts equal rows together: a shuffled block matrix compresses without error, the patch order does not", "[compression]") {
+  // A known answer for the order (paper 2.2): equal rows and columns have equal codes, so equal
+  // projections (integer sums, compression.hpp) at distance exactly 0; the greedy chain takes a
+  // group's members one after the other, and 2-opt never splits a group (by the triangle inequality
+  // no reversal that cuts a zero-length edge shortens the path; it needs a gain above 1e-6). The
+  // groups, 4 each from position 0, then fill whole 4 x 4 blocks of one colour, which BC1 stores
+  // exactly (as in the test of log-code values). In the patch order a block holds up to 16 colours.
+  // No run's figure enters: the one is exact, the other merely not.
+  for (uint64_t seed : {1u, 2u, 3u}) {
+    const Grouped g = grouped_matrix(seed);
+    const uint32_t n = g.t.n;
+    CompressOptions similar, none;
+    similar.order = Order::kSimilarity;
+    none.order = Order::kNone;
+    similar.normalize = none.normalize = false;
+    similar.outlier_fraction = none.outlier_fraction = 0.0f;
+    const CompressedTransport a = compress(g.t, g.patches, similar), b = compress(g.t, g.patches, none);
+    CAPTURE(seed, a.bc1_rmse, b.bc1_rmse);
+    for (uint32_t q = 0; q < n; q += 4) {
+      CAPTURE(q);
+      for (uint32_t r = 1; r < 4; ++r) REQUIRE(g.group[a.perm[q + r]] == g.group[a.perm[q]]);
+    }
+    CHECK(a.bc1_rmse == 0.0);
+    CHECK(b.bc1_rmse > 0.0);
+    std::vector<uint8_t> seen(n, 0);
+    for (uint32_t x : a.perm) seen.at(x)++;
+    CHECK(std::all_of(seen.begin(), seen.end(), [](uint8_t v) { return v == 1; }));
+  }
+}
+
+TEST_CASE("the similarity order lowers the BC1 error below the patch order on the Cornell box", "[compression]") {
+  // The claim itself ("lower"), not a factor: the ratio of the two errors on a real matrix is a
+  // property of that matrix (measured 3.2 in MSE), not of the method, and the similarity chain can
+  // change under a float rounding of S; the known answer above tests the order itself.
   const Precompute& p = cornell_precompute(600);
   CompressOptions none, similar;
   none.order = Order::kNone;
   similar.order = Order::kSimilarity;
   const CompressedTransport a = compress(p.t, p.patches, none), b = compress(p.t, p.patches, similar);
   CAPTURE(a.bc1_rmse, b.bc1_rmse);
-  CHECK(b.bc1_rmse * b.bc1_rmse * 2.0 < a.bc1_rmse * a.bc1_rmse);  // MSE at least 2x lower
-  std::vector<uint8_t> seen(p.t.n, 0);
-  for (uint32_t x : b.perm) seen.at(x)++;
-  CHECK(std::all_of(seen.begin(), seen.end(), [](uint8_t v) { return v == 1; }));
+  CHECK(b.bc1_rmse < a.bc1_rmse);
 }
 
-TEST_CASE("compressing a permuted matrix and un-permuting gives the same product within the codec error", "[compression]") {
-  // 600 patches: at 300 the codec error itself swings between 3.5% and 4.3% with the permutation and
-  // small changes of the patch set, which would test the codec's noise rather than the invariance.
+TEST_CASE("compressing a relabelled matrix in Morton order gives the same blocks and product, relabelled", "[compression]") {
+  // Morton order sorts the patches by their centres' positions, so relabelling patches (S'_{q(i)
+  // q(j)} = S_ij, centres and albedos moved with them) gives the same texture: the same blocks bit
+  // for bit, the same factors by texture row, and the same product up to float rounding (the
+  // outliers are summed in patch order, which the relabelling changes: rounding_bound).
+  // (The similarity order's projections depend on the labels through their random signs, so its
+  // texture differs; the per-row bound above holds for any order.)
   const Precompute& p = cornell_precompute(600);
   const uint32_t n = p.t.n;
-  // A random relabelling of the patches: S'_{q(i) q(j)} = S_ij.
   std::vector<uint32_t> q(n);
   std::iota(q.begin(), q.end(), 0u);
-  uint64_t state = 12345;
-  for (uint32_t k = n - 1; k > 0; --k) {
-    state = state * 6364136223846793005ull + 1442695040888963407ull;
-    std::swap(q[k], q[(state >> 33) % (k + 1)]);
-  }
+  Rng rng(12345, 0);
+  for (uint32_t k = n - 1; k > 0; --k) std::swap(q[k], q[rng.next() % (k + 1)]);
   Transport t2;
   t2.n = n;
   Patches p2 = p.patches;
@@ -316,17 +552,27 @@ TEST_CASE("compressing a permuted matrix and un-permuting gives the same product
       for (uint32_t j = 0; j < n; ++j) t2.s[c][size_t(q[i]) * n + q[j]] = p.t.s[c][size_t(i) * n + j];
   }
   for (uint32_t i = 0; i < n; ++i) p2.albedo[q[i]] = p.patches.albedo[i], p2.center[q[i]] = p.patches.center[i];
-  std::vector<glm::vec3> x2(n), exact(n), y1(n), y2(n), y2back(n);
+  CompressOptions morton;
+  morton.order = Order::kMorton;
+  const CompressedTransport c1 = compress(p.t, p.patches, morton), c2 = compress(t2, p2, morton);
+  for (uint32_t a = 0; a < n; ++a) REQUIRE(c2.perm[a] == q[c1.perm[a]]);  // needs distinct Morton keys: 600 patches in 1024^3 cells
+  CHECK(c1.blocks == c2.blocks);
+  CHECK(c1.row_scale == c2.row_scale);
+  std::vector<glm::vec3> x2(n), y1(n), y2(n);
   for (uint32_t i = 0; i < n; ++i) x2[q[i]] = p.emitters[i];
-  multiply_dense(p.t, p.emitters, exact);
-  multiply(compress(p.t, p.patches, {}), p.emitters, y1);
-  multiply(compress(t2, p2, {}), x2, y2);
-  for (uint32_t i = 0; i < n; ++i) y2back[i] = y2[q[i]];
-  const double e1 = patch_error(p.patches, exact, y1), e2 = patch_error(p.patches, exact, y2back);
-  CAPTURE(e1, e2);
-  CHECK(e1 < 0.04);
-  CHECK(e2 < 0.04);
-  CHECK(patch_error(p.patches, y1, y2back) < 0.06);
+  multiply(c1, p.emitters, y1);
+  multiply(c2, x2, y2);
+  double worst = 0.0;
+  for (int ch = 0; ch < 3; ++ch) {
+    const std::vector<double> d = decoded_matrix(c1, ch);
+    for (uint32_t i = 0; i < n; ++i) {
+      double mag = 0.0;
+      for (uint32_t j = 0; j < n; ++j) mag += std::abs(d[size_t(i) * n + j]) * p.emitters[j][ch];
+      if (mag > 0.0) worst = std::max(worst, std::abs(double(y1[i][ch]) - y2[q[i]][ch]) / mag);
+    }
+  }
+  CAPTURE(worst);
+  CHECK(worst <= 2.0 * rounding_bound(n));  // each product within rounding_bound of the same exact sum
 }
 
 namespace {
