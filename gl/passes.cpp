@@ -426,7 +426,7 @@ const Precomputed& no_precompute() {
 
 Runtime::Runtime(Context& context, const Scene& scene, int shadow_size) : Runtime(context, scene, no_precompute(), shadow_size) {}
 
-Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, int shadow_size)
+Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, int shadow_size, uint32_t max_texture)
     : context_(context), s_(std::make_unique<State>()) {
   context_.make_current();
   const Api& gl = context_.api();
@@ -441,9 +441,10 @@ Runtime::Runtime(Context& context, const Scene& scene, const Precomputed& data, 
   s.padded = t.blocks.empty() ? 0 : t.padded;
   // The texture's side is the padded patch count; beyond the GL's limit (16,384 on llvmpipe) the
   // matrix stays on the CPU (multiply() refuses, naming the limit) and everything else still runs.
-  GLint max_texture = 0;
-  gl.GetIntegerv(GL_MAX_TEXTURE_SIZE, &max_texture);
-  s.texture_limit = uint32_t(std::max(max_texture, 0));
+  GLint gl_max_texture = 0;
+  gl.GetIntegerv(GL_MAX_TEXTURE_SIZE, &gl_max_texture);
+  s.texture_limit = uint32_t(std::max(gl_max_texture, 0));
+  if (max_texture > 0) s.texture_limit = std::min(s.texture_limit, max_texture);
   if (s.padded > s.texture_limit) s.padded = 0, s.too_large = true;
   std::memcpy(s.max, t.max, sizeof s.max);
   std::memcpy(s.shift, t.shift, sizeof s.shift);

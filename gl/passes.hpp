@@ -29,7 +29,10 @@ class Runtime {
  public:
   // Uploads the scene (one vertex per triangle corner, with the triangle's normal and material) and
   // the precomputed data. The context must stay alive and current while the Runtime is used.
-  Runtime(Context& context, const Scene& scene, const Precomputed& data, int shadow_size = 512);
+  // max_texture: the widest BC1 texture of S to upload, 0 for the GL's GL_MAX_TEXTURE_SIZE (a
+  // smaller value is taken below it: tests reach the too-wide path with a small matrix). A matrix
+  // wider than that stays on the CPU: multiply() refuses, naming the limit; the other passes run.
+  Runtime(Context& context, const Scene& scene, const Precomputed& data, int shadow_size = 512, uint32_t max_texture = 0);
   // The per-frame methods' runtime (LPV): the scene and its lights only, no patches, receivers or
   // matrix (render takes an empty receiver_light).
   Runtime(Context& context, const Scene& scene, int shadow_size = 512);

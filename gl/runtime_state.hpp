@@ -48,7 +48,7 @@ struct Runtime::State {
   int shadow_size = 512;
   int cube_layers = 0, flat_layers = 0;  // cube maps and flat maps allocated
   uint32_t n = 0, m = 0, padded = 0;  // padded: the BC1 texture's side, 0 when none was uploaded
-  uint32_t texture_limit = 0;         // GL_MAX_TEXTURE_SIZE
+  uint32_t texture_limit = 0;         // GL_MAX_TEXTURE_SIZE, or the constructor's smaller max_texture
   bool too_large = false;             // the matrix was wider than texture_limit
   float max[3] = {}, shift[3] = {};
   Bounds bounds;

@@ -124,6 +124,31 @@ TEST_CASE("GL and CPU products with the compressed matrix agree within 1e-3", "[
   }
 }
 
+TEST_CASE("a matrix wider than the GL's texture limit stays on the CPU: the GL product refuses naming the limit, the other passes run", "[gl]") {
+  // gl/passes.cpp: the BC1 texture of S is padded x padded texels; wider than the limit
+  // (GL_MAX_TEXTURE_SIZE, or the Runtime's max_texture below it) it is not uploaded, multiply()
+  // throws naming the limit (the CPU product, --matvec cpu, is the way) and the direct light and
+  // classical passes, which do not read the texture, give what they give with the matrix uploaded.
+  const test::Precompute& p = test::cornell_precompute(300);
+  const Precomputed d = precomputed_from(p);
+  const uint32_t side = d.transport.padded;
+  auto ctx = gl::create_context(gl::Backend::kOsmesa);
+  gl::Runtime full(*ctx, p.scene, d), at_limit(*ctx, p.scene, d, 512, side), below(*ctx, p.scene, d, 512, side - 4);
+  CAPTURE(side);
+  // At the limit the texture fits (the test is padded > limit): the same product.
+  CHECK(at_limit.multiply(p.emitters) == full.multiply(p.emitters));
+  CHECK_THROWS_WITH(below.multiply(p.emitters), Catch::Contains("largest texture (" + std::to_string(side - 4) + " texels)") &&
+                                                    Catch::Contains("--matvec cpu"));
+  Light l;
+  l.type = Light::Type::kPoint;
+  l.position = {0.0f, 1.5f, 0.0f};
+  l.intensity = glm::vec3(1.0f);
+  full.set_lights(std::span<const Light>(&l, 1));
+  below.set_lights(std::span<const Light>(&l, 1));
+  CHECK(below.direct_light() == full.direct_light());
+  CHECK(below.classic_bounces(p.f, p.emitters, 2) == full.classic_bounces(p.f, p.emitters, 2));
+}
+
 TEST_CASE("classical bounces in the GL pass equal the CPU ones", "[gl]") {
   const test::Precompute& p = test::cornell_precompute(300);
   const Precomputed d = precomputed_from(p);
