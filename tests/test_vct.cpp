@@ -1,5 +1,5 @@
-// tests/test_vct.cpp - voxel cone tracing (vct.cpp): one bounce between two facing walls against a
-// ray-traced one-bounce estimate, no light gives no indirect light, the anisotropic mips' rule, and
+// tests/test_vct.cpp - voxel cone tracing (vct.cpp): a uniform sky gives pi L, one bounce between two
+// facing walls against a ray-traced one-bounce estimate, no light gives no indirect light, the anisotropic mips' rule, and
 // a closed box under the sky stays dark.
 #include <catch2/catch.hpp>
 
@@ -67,7 +67,45 @@ double one_bounce(const Scene& s, const RayScene& rays, const Light& light, glm:
 
 }  // namespace
 
-TEST_CASE("a lit wall facing a white wall gives one-bounce light within 30% of the ray-traced one bounce", "[vct]") {
+TEST_CASE("a point whose cones leave the grid unblocked receives pi times the sky's radiance", "[vct]") {
+  // A known answer: vct.cpp's six cone weights (axis cosine times solid angle) are normalised to sum
+  // to 1, and a cone that meets nothing keeps its whole transmittance for the sky, so a uniform
+  // radiance L gives E = pi L. The scene is two specks 1 mm across at opposite corners of a 4 m cube
+  // (they fix the grid); the point at its centre has nothing around it. A speck's voxel has opacity
+  // 2 x its area / a cell face (vct_voxelize): below 2e-5 at grid 16 (cell 0.27 m), so a cone that
+  // crosses it loses less than that of the sky: 1e-4 is the bound. (A floor below the point would not
+  // do: the 60-degree cones' lower edges run parallel to it, and at coarse levels their trilinear
+  // footprints reach it: 3% of the sky at grid 16, 0.1% at 64.)
+  Scene s;
+  const uint32_t m = add_material(s, glm::vec3(0.8f));
+  const float e = 1e-3f;
+  add_quad(s, {-2, -2, -2}, {-2 + e, -2, -2}, {-2 + e, -2 + e, -2}, {-2, -2 + e, -2}, m);
+  add_quad(s, {2, 2, 2}, {2 - e, 2, 2}, {2 - e, 2 - e, 2}, {2, 2 - e, 2}, m);
+  s = finished(s);
+  const RayScene rays(s);
+  const glm::vec3 sky(0.3f, 0.5f, 0.9f);
+  for (int grid : {16, 32, 64})
+    for (const glm::vec3& n : {glm::vec3(0, 1, 0), glm::normalize(glm::vec3(1, -2, 0.5f))}) {
+      VctOptions o;
+      o.grid = grid;
+      VctVolume v = vct_voxelize(s, o);
+      vct_inject(v, rays, {});
+      const glm::vec3 got = vct_irradiance(v, {0.0f, 0.0f, 0.0f}, n, sky);
+      CAPTURE(grid, n.x, n.y, n.z, got.r, got.g, got.b);
+      for (int c = 0; c < 3; ++c) CHECK(got[c] == Approx(float(M_PI) * sky[c]).epsilon(1e-4));
+    }
+}
+
+TEST_CASE("a lit wall facing a white wall gives one-bounce light within 50% of the ray-traced one bounce, closer at the finer grid", "[vct]") {
+  // No bound is derived here: VCT has no error bound to derive one from. Its approximations (six
+  // wide cones, trilinear footprints, the 2-cell start, optical depths interpolated, which make the
+  // lit wall's edge voxels block and shine more than their coverage) are not controlled errors with
+  // a known order. Two checks that are not tuned to a run instead. (1) A guard, +-50%: errors of
+  // structure move the light by more (pi lost or doubled; the first version's opacities gave 2-4%
+  // of the light); the measured +32% at grid 32 and +8% at 64 (RESULTS.md) are inside it by a
+  // margin, not at its edge (the bound was 35% once). (2) What the method does promise: the
+  // approximations that depend on the grid (the footprints, the start offset, the edge voxels'
+  // extent) shrink with the cell, so grid 64 is closer to the ray-traced bounce than grid 32.
   const Walls w = facing_walls();
   const RayScene rays(w.scene);
   // Points over B's middle (away from its edges, where the cones leave the grid).
@@ -78,22 +116,21 @@ TEST_CASE("a lit wall facing a white wall gives one-bounce light within 30% of t
   for (const glm::vec3& p : pts) ref += one_bounce(w.scene, rays, w.spot, p, {-1, 0, 0}, 16384, 3);
   ref /= double(pts.size());
   REQUIRE(ref > 0.0);
-  for (int grid : {32, 64}) {
+  double error[2] = {0.0, 0.0};
+  for (int k = 0; k < 2; ++k) {
     VctOptions o;
-    o.grid = grid;
+    o.grid = k == 0 ? 32 : 64;
     VctVolume v = vct_voxelize(w.scene, o);
     vct_inject(v, rays, std::span<const Light>(&w.spot, 1));
     double got = 0.0;
     for (const glm::vec3& p : pts) got += vct_irradiance(v, p, {-1, 0, 0}, glm::vec3(0.0f)).g;
     got /= double(pts.size());
-    CAPTURE(grid, got, ref, got / ref);
-    // The tolerance, set after measuring (RESULTS.md): VCT's own approximations (six wide cones,
-    // trilinear footprints, the 2-cell start, and optical depths interpolated, which make the lit
-    // wall's edge voxels block and shine more than their coverage) leave the mean 32% high at grid
-    // 32 and 8% high at 64 here (the isotropic pyramid before: 26% low at 64); 35% holds both
-    // grids, and the first version (2-4% of the light) fails it.
-    CHECK(std::abs(got / ref - 1.0) < 0.35);
+    error[k] = got / ref - 1.0;
+    CAPTURE(o.grid, got, ref, error[k]);
+    CHECK(std::abs(error[k]) < 0.5);
   }
+  CAPTURE(error[0], error[1]);
+  CHECK(std::abs(error[1]) < std::abs(error[0]));
 }
 
 TEST_CASE("with no light injected, voxel cone tracing gives no indirect light", "[vct]") {
