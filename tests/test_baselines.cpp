@@ -12,6 +12,7 @@
 #include "stages/visibility.hpp"
 #include "formats/scene.hpp"
 #include "stages/lights.hpp"
+#include "stages/transport.hpp"
 #include "methods/vpl.hpp"
 
 using namespace radiosity;
@@ -313,11 +314,28 @@ TEST_CASE("LPV frames are deterministic and light the Cornell box beyond its dir
   rt.lpv_update();
   const std::vector<float> b = rt.lpv_coefficients();
   CHECK(a == b);
-  // The ceiling sees no direct light (the lamp faces down) but the LPV's indirect light.
+  // The ceiling sees no direct light (the lamp faces down) but the LPV's indirect light. No
+  // tolerance is derived: LPV (2 SH bands propagated cell to cell, Kaplanyan and Dachsbacher 2010)
+  // has no error bound, and on a 16^3 grid it delivers only a small share of the light that the
+  // exact transport brings to the ceiling with the same lights (measured 0.019 against 0.250, 7.6%;
+  // stated in the comment, not used as a bound). The claim is the light's arrival: at least 1% of
+  // the exact indirect irradiance at the ceiling patch nearest the point (a floor for "arrived",
+  // under the measured share by 7 x, not a tolerance).
   const glm::vec3 p(0, 1.98f, 0.5f), n(0, -1, 0);
   const glm::vec3 e = rt.lpv_irradiance(std::span<const glm::vec3>(&p, 1), std::span<const glm::vec3>(&n, 1))[0];
-  CAPTURE(e.g);
-  CHECK(e.g > 0.01f);
+  const test::Precompute& pre = test::cornell_precompute(600);
+  const uint32_t count = pre.t.n;
+  const RayScene rays(pre.scene);
+  const std::vector<glm::vec3> direct = direct_from_lights(pre.patches, rays, lights);
+  std::vector<glm::vec3> indirect(count);
+  multiply_dense(pre.t, direct, indirect);
+  uint32_t at = 0;
+  float nearest = INFINITY;
+  for (uint32_t i = 0; i < count; ++i)
+    if (pre.patches.normal[i].y < -0.9f && glm::length(pre.patches.center[i] - p) < nearest) nearest = glm::length(pre.patches.center[i] - p), at = i;
+  CAPTURE(e.g, indirect[at].g, direct[at].g, nearest);
+  REQUIRE(direct[at].g == 0.0f);  // the ceiling gets no direct light: all of it is indirect
+  CHECK(e.g > 0.01f * indirect[at].g);
 }
 
 TEST_CASE("LPV: the reflective shadow maps inject the flux a lit floor reflects, rho I Omega (point) or rho E A (directional)",
