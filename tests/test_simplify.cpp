@@ -506,7 +506,7 @@ TEST_CASE("the part of a floor buried inside a slab through it is left out of th
   const RayScene rays(s);
   SimplifyOptions so;
   so.cell = 1.3f;
-  so.samples_per_patch = 64;
+  so.samples_per_patch = 16384;  // for the bound on `before` below
   Patches p = simplify(s, so);
   const float half = 0.1f / std::sin(a);
   // The floor's area in the strip by its samples: each stands for its patch's area / its count.
@@ -522,21 +522,52 @@ TEST_CASE("the part of a floor buried inside a slab through it is left out of th
       }
     return in / floor;
   };
+  // The spread of `before` (stratified sampling, Cochran, "Sampling Techniques", 5.2): patch i's m_i
+  // samples are one per stratum of its area coordinate, independent. `before` is N / D, the
+  // samples' weights a_i / m_i summed over those in the strip (N, expected 0.585) and over those on
+  // the floor (D, expected the floor's 16 m^2; some patches hold the slab's face beside the floor).
+  // To first order (the delta method) before - 0.585 / 16 = sum of (a_i / m_i)(c - b 0.585 / 16) / 16
+  // over the samples, c and b their being in the strip and on the floor: one term per stratum with
+  // a range of 1, so a variance of at most 1/4 each: in all sum_i (a_i / 16)^2 / (4 m_i) over the
+  // patches with samples on the floor.
+  const double floor_area = 16.0;
+  double variance = 0.0;
+  for (uint32_t i = 0; i < p.size(); ++i) {
+    bool on_floor = false;
+    for (uint32_t k = p.sample_begin[i]; k < p.sample_begin[i + 1]; ++k)
+      on_floor = on_floor || (std::abs(p.sample_point[k].y) <= 1e-4f && p.sample_normal[k].y >= 0.99f);
+    if (on_floor) variance += double(p.area[i]) * p.area[i] / (floor_area * floor_area * 4.0 * double(p.sample_begin[i + 1] - p.sample_begin[i]));
+  }
+  // The resolution of sample_unburied's subdivision: a fan triangle of edge h is split kMaxDepth = 4
+  // times where its probes disagree, so the parts left across an edge of the buried region have
+  // edge h / 16 and lie in a band that wide along the region's boundary: on the floor the strip's
+  // perimeter 2 (2 x 0.292 + 1) = 3.17 m, on the slab the 1 m where it crosses the floor (its other
+  // edges are the face's own). Each such part counts between all and none of its area.
+  double edge = 0.0;
+  for (size_t f = 0; f < p.fan_a.size(); ++f)
+    edge = std::max({edge, double(glm::length(p.fan_b[f] - p.fan_a[f])), double(glm::length(p.fan_c[f] - p.fan_b[f])),
+                  double(glm::length(p.fan_a[f] - p.fan_c[f]))});
+  const double band = edge / 16.0, strip = 4.0 * half * 0.5, face = 0.1 / std::tan(a);
   const double before = floor_samples_in_slab(p);
   const double share = sample_unburied(p, rays, so.seed);
   const double after = floor_samples_in_slab(p);
   double total = 0.0;
   for (float x : p.area) total += x;
-  CAPTURE(before, after, share, total);
-  // The strip is 0.585 / 16 of the floor's area: its share of the samples drawn over the whole floor.
-  CHECK(before == Approx(0.585 / 16.0).margin(0.015));
-  // After: only in the smallest parts the probes split the triangles across the strip's edge into.
-  CHECK(after < 0.1 * before);
-  // Left out: the strip, and the slab's upper face below the floor (x' < -0.1 cot 20 deg: 1.225 m^2),
-  // which faces the back of the floor (no camera above the floor sees it), to within the fan
-  // triangles their edges cut.
-  CHECK(share > 0.5 * 0.585 / total);
-  CHECK(share < 1.2 * (0.585 + 1.225) / total);
+  CAPTURE(before, after, share, share * total, total, std::sqrt(variance), band);
+  // The strip is 2 x 0.292 x 1 = 0.585 of the floor's 16 m^2: the expected share of its samples,
+  // within 4 standard deviations of the bound above (+-0.006 at 16,384 samples a patch, 16%; it was
+  // a margin of 0.015, 41%, at 64).
+  CHECK(std::abs(before - strip / 16.0) <= 4.0 * std::sqrt(variance));
+  // After: only in the parts of the band the strip's edge runs through (at most band x perimeter /
+  // the floor's area; measured 0.0005).
+  CHECK(after <= band * 3.17 / 16.0);
+  // Left out: at least the strip (inside the slab every ray meets its inner faces: buried), at most
+  // the strip and the slab's upper face below the floor (1 x (1.5 - 0.1 cot 20 deg) = 1.225 m^2,
+  // which faces the floor's back; near the slab's lower end some of its rays pass the floor's edge,
+  // so less of it may count), each to within the band along its boundary. (It was 0.5 x the strip
+  // to 1.2 x both, a window of 7 x.)
+  CHECK(share * total >= strip - band * 3.17);
+  CHECK(share * total <= strip + (1.5 - face) + band * (3.17 + 1.0));
   // The samples drawn again still lie in their own patch's voxel, on its surface.
   const float h = p.grid.cell, tol = 1e-4f * h;
   for (uint32_t i = 0; i < p.size(); ++i) {
