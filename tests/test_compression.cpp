@@ -75,6 +75,40 @@ TEST_CASE("BC1 encoding of a smooth gradient stays within a few codes", "[bc1]")
   }
 }
 
+TEST_CASE("BC1 encoding of grey blocks stays within the format's quantisation bound", "[bc1]") {
+  // BC1's error on texels that lie on a line, here the grey diagonal (R = G = B, as the normalised
+  // channels of S nearly are), from the format alone: our encoder's first candidate has its
+  // endpoints at the texels' extremes along their principal axis (the diagonal: lo and hi, range
+  // r = hi - lo), each quantised to 5:6:5 and expanded by bit replication (off by at most half a
+  // step, 255 / 31 / 2 = 4.11 for red and blue, 255 / 63 / 2 = 2.02 for green, plus up to 0.5
+  // from the replication); the palette's thirds between them (llvmpipe's (85 d) >> 8: below d / 3
+  // by at most 1 + d / 768, d <= 255) put every texel within r / 6 of one entry before those
+  // offsets. So each texel is within e_c = r / 6 + (4.61 or 2.52) + 1.34 per channel of its entry,
+  // and as the encoder keeps a later candidate only if its squared error is lower, the block's
+  // RMS error over its 48 values is at most sqrt((2 e_R^2 + e_G^2) / 3). Random blocks, fixed seed.
+  Rng rng(95, 0);
+  double worst = 0.0;  // RMS error / bound
+  for (int b = 0; b < 4000; ++b) {
+    const int lo = int(rng.next() % 256), span = int(rng.next() % (256 - lo));
+    uint8_t tex[16][3], dec[16][3];
+    int got_lo = 255, got_hi = 0;
+    for (auto& t : tex) {
+      const int v = lo + int(rng.next() % uint64_t(span + 1));
+      t[0] = t[1] = t[2] = uint8_t(v);
+      got_lo = std::min(got_lo, v), got_hi = std::max(got_hi, v);
+    }
+    const double r = got_hi - got_lo, e_rb = r / 6.0 + 4.61 + 1.34, e_g = r / 6.0 + 2.52 + 1.34;
+    const double bound = std::sqrt((2.0 * e_rb * e_rb + e_g * e_g) / 3.0);
+    bc1_decode(bc1_encode(tex, Encoder::kOwn), dec);
+    double sq = 0.0;
+    for (int k = 0; k < 16; ++k)
+      for (int c = 0; c < 3; ++c) sq += double(int(dec[k][c]) - int(tex[k][c])) * (int(dec[k][c]) - int(tex[k][c]));
+    worst = std::max(worst, std::sqrt(sq / 48.0) / bound);
+  }
+  CAPTURE(worst);
+  CHECK(worst <= 1.0);
+}
+
 TEST_CASE("forcing 4-colour mode keeps the texels of 4-colour, endpoint-only and flat blocks", "[bc1]") {
   for (uint64_t block : {make_block(0x5678, 0x1234, 0xE4E4E4E4u), make_block(0x1234, 0x5678, 0x11111111u),
                          make_block(0x4321, 0x4321, 0x00000000u), make_block(0x0000, 0x0000, 0x0u)}) {
