@@ -165,7 +165,7 @@ add_executable(radiosity_tests
   tests/test_metrics.cpp
   tests/test_lights.cpp
   tests/test_methods.cpp
-  tests/test_scale.cpp
+  tests/test_robust.cpp
   cli/options.cpp)
 target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
 target_compile_definitions(radiosity_tests PRIVATE

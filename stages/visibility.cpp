@@ -85,6 +85,11 @@ RayScene::RayScene(const Scene& scene) : impl_(std::make_unique<Impl>()) {
   rtcSetDeviceErrorFunction(impl_->device, on_embree_error, &impl_->error);
   impl_->scene = rtcNewScene(impl_->device);
   rtcSetSceneBuildQuality(impl_->scene, RTC_BUILD_QUALITY_HIGH);
+  // Watertight: Embree's robust mode (its watertight triangle test, robust traversal), so that a
+  // ray through an edge two triangles share meets one of them; the fast test let such rays through
+  // (a pixel of a closed furnace box 6% dark, light escaping through edges). It costs 8-18% of the
+  // ray rate (RESULTS.md, issue 32).
+  rtcSetSceneFlags(impl_->scene, RTC_SCENE_FLAG_ROBUST);
   RTCGeometry geom = rtcNewGeometry(impl_->device, RTC_GEOMETRY_TYPE_TRIANGLE);
   auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0,
                                                          RTC_FORMAT_FLOAT3, 3 * sizeof(float),

@@ -1,5 +1,6 @@
-// test_scale.cpp - the method at every scale (issue 32): lengths are relative to the scene, so the
-// same scene in micrometres or in thousands of kilometres gives the same patches and the same image.
+// test_robust.cpp - robust at every scale and in every ray (issue 32): lengths are relative to the
+// scene (the same scene in micrometres or in thousands of kilometres gives the same patches and the
+// same image), and rays are watertight (a closed furnace box is 1.0 at every pixel, from anywhere).
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -95,4 +96,40 @@ TEST_CASE("a micrometre scene's patches sample unit normals on every piece, sliv
   }
   CAPTURE(samples);
   CHECK(bad == 0);
+}
+
+TEST_CASE("a closed furnace box is 1.0 at every pixel, within 1%, seen from corners, edges and grazing views inside", "[watertight]") {
+  // Albedo 0.9 and emitted radiance 0.1 on every face of a closed box: B = Ke / (1 - rho) = 1 at
+  // every point (REFERENCE.md's furnace), whatever a patch sees. A pixel below it is a sample that
+  // went between two triangles (a crack along an edge they share) or took a wrong receiver's light.
+  Scene s;
+  s.materials.push_back(Material{"furnace", glm::vec3(0.9f), glm::vec3(0.1f), false});
+  add_box(s, glm::vec3(0.0f), glm::vec3(1.0f), 0, /*inward=*/true);
+  finish_scene(s, "furnace");
+  const RayScene rays(s);
+  PrecomputeSettings ps;
+  ps.so.patch_budget = 150;
+  const Precomputed d = precompute(s, rays, ps, PrecomputeHooks{});
+  FrameSettings fs;
+  fs.image = fs.direct = FrameSettings::Where::kCpu;
+  FrameRenderer fr(s, d, nullptr, rays, fs);
+  const glm::vec3 views[][2] = {{{0.5f, 0.5f, 0.95f}, {0.5f, 0.5f, 0.0f}},     {{0.02f, 0.02f, 0.02f}, {1.0f, 1.0f, 1.0f}},
+                                {{0.98f, 0.98f, 0.02f}, {0.0f, 0.0f, 1.0f}},   {{0.5f, 0.01f, 0.5f}, {0.5f, 0.01f, 0.0f}},
+                                {{0.01f, 0.5f, 0.5f}, {1.0f, 0.5f, 0.5f}},     {{0.5f, 0.5f, 0.5f}, {1.0f, 0.0f, 1.0f}},
+                                {{0.99f, 0.5f, 0.99f}, {0.0f, 0.5f, 0.0f}},    {{0.5f, 0.999f, 0.5f}, {0.5f, 0.999f, 0.0f}},
+                                {{0.001f, 0.001f, 0.5f}, {1.0f, 1.0f, 0.5f}}};
+  size_t pixels = 0;
+  for (const auto& v : views)
+    for (float fov : {20.0f, 90.0f, 150.0f}) {
+      Camera cam;
+      cam.eye = v[0], cam.target = v[1], cam.yfov = glm::radians(fov);
+      const std::vector<float> img = fr.render({}, cam, 96, 96, fr.compressed_cpu()).image.rgb;
+      float lo = 1.0f, hi = 1.0f;
+      for (float x : img) lo = std::min(lo, x), hi = std::max(hi, x);
+      pixels += img.size() / 3;
+      CAPTURE(v[0].x, v[0].y, v[0].z, v[1].x, v[1].y, v[1].z, fov);
+      CHECK(lo > 0.99f);
+      CHECK(hi < 1.01f);
+    }
+  CHECK(pixels == 27u * 96 * 96);
 }
