@@ -3,10 +3,14 @@
 // same image), and rays are watertight (a closed furnace box is 1.0 at every pixel, from anywhere).
 #include <catch2/catch.hpp>
 
+#include <unistd.h>
+
 #include <cmath>
+#include <fstream>
 
 #include "formats/scene.hpp"
 #include "methods/metrics.hpp"
+#include "methods/table.hpp"
 #include "methods/pathtrace.hpp"
 #include "radiosity.hpp"
 #include "stages/final_image.hpp"
@@ -132,4 +136,48 @@ TEST_CASE("a closed furnace box is 1.0 at every pixel, within 1%, seen from corn
       CHECK(hi < 1.01f);
     }
   CHECK(pixels == 27u * 96 * 96);
+}
+
+namespace {
+
+// This process's resident memory in bytes (/proc/self/statm: size, resident, ... in pages).
+double resident_bytes() {
+  std::ifstream in("/proc/self/statm");
+  double size = 0.0, resident = 0.0;
+  in >> size >> resident;
+  return resident * double(sysconf(_SC_PAGESIZE));
+}
+
+}  // namespace
+
+TEST_CASE("2,000 relit frames of one precompute keep resident memory flat", "[robust][frames]") {
+  // What `render --frames 2000` does (cli/main.cpp): the method's run made once, a point light
+  // orbiting, one frame each. Every buffer a frame needs is made by frame 100; from there to frame
+  // 2,000 the resident memory may grow by allocator noise only: 1 MiB, which a leak of 600 bytes a
+  // frame passes.
+  const Scene s = load_scene(RADIOSITY_SAMPLES "/CornellBox-Original-fixed.obj");
+  const RayScene rays(s);
+  MethodSettings ms;
+  ms.pre.so.patch_budget = 100;
+  ms.pre.tr.kind = TransferKind::kPatches;  // the patches as receivers: a frame of a few milliseconds
+  ms.frame.image = ms.frame.direct = FrameSettings::Where::kCpu;
+  const std::unique_ptr<MethodRun> run = method_named("radiosity").create(MethodInputs(s, rays), ms, Parameters());
+  Camera cam;
+  cam.eye = {0.0f, 1.0f, 6.8f}, cam.target = {0.0f, 1.0f, 0.0f}, cam.yfov = glm::radians(19.5f);
+  Light lamp;
+  lamp.position = {0.5f, 1.5f, 0.0f};
+  lamp.intensity = glm::vec3(1.0f);
+  double after100 = 0.0;
+  float sum = 0.0f;
+  for (int frame = 0; frame < 2000; ++frame) {
+    const float a = 6.2831853f * float(frame) / 2000.0f;
+    lamp.position = {0.5f * std::cos(a), 1.5f, 0.5f * std::sin(a)};
+    const Frame f = run->render(std::span<const Light>(&lamp, 1), cam, 8, 8);
+    sum += f.image.rgb[0];
+    if (frame == 99) after100 = resident_bytes();
+  }
+  const double after2000 = resident_bytes();
+  CAPTURE(after100, after2000);
+  CHECK(std::isfinite(sum));
+  CHECK(after2000 - after100 < 1048576.0);
 }
