@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.25)
-project(radiosity LANGUAGES CXX)
+project(radiosity VERSION 0.9.0 LANGUAGES CXX)
 
 # Release by default: the stages are hot loops. Portable x86-64 code; hot loops pick their ISA at
 # run time (target_clones), so the binary runs on any x86-64.
@@ -144,7 +144,7 @@ if(RADIOSITY_MPI)
   target_link_libraries(radiosity PRIVATE radiosity_distributed)
   target_compile_definitions(radiosity PRIVATE RADIOSITY_MPI=1)
 endif()
-target_compile_definitions(radiosity PRIVATE RADIOSITY_SAMPLES_DIR="${CMAKE_CURRENT_SOURCE_DIR}/samples")
+target_compile_definitions(radiosity PRIVATE RADIOSITY_SAMPLES_DIR="${CMAKE_CURRENT_SOURCE_DIR}/samples" RADIOSITY_VERSION="${PROJECT_VERSION}")
 
 enable_testing()
 add_executable(radiosity_tests

@@ -46,6 +46,12 @@ void print_warnings(const Scene& scene) {
 }
 
 
+// Every output's folder exists and can be written (the empty names: outputs not asked for).
+static void check_outputs(std::initializer_list<std::string> paths) {
+  for (const std::string& p : paths)
+    if (!p.empty()) check_output_folder(p);
+}
+
 int cmd_info(const Args& args) {
   if (args.positional.size() != 1) throw Error("info needs SCENE");
   Scene scene = load_scene(args.positional[0]);
@@ -259,6 +265,7 @@ int cmd_precompute(const Args& args) {
   if (args.positional.size() != 2) throw Error("precompute needs SCENE OUT.radz");
   const std::string out = args.positional[1];
   if (out.size() < 5 || out.compare(out.size() - 5, 5, ".radz") != 0) throw Error("the output must end in .radz: '" + out + "'");
+  check_outputs({out});
   // --method prt: the same file with PRT's transfer vectors for its receivers (section PRTT), so
   // that `render --method prt` needs no precompute; the other sections are the radiosity method's,
   // which a .radz always holds.
@@ -403,6 +410,7 @@ int cmd_oneshot(int argc, char** argv) {
   const PrecomputeSettings ps = precompute_settings(args);
   const Method& method = method_named(r.method);
   const std::string radz = args.has("radz") ? args.text("radz") : "";
+  check_outputs({args.positional[1], r.bake, r.stats, radz});
   const CreateRun create = configure_method(args, method, method_settings(r, ps));
   Stats stats;
   auto t0 = Clock::now();
@@ -433,6 +441,7 @@ int cmd_render(int argc, char** argv) {
   if (args.positional.size() != 3) throw Error("render needs SCENE FILE.radz OUT.(png|exr)");
   check_image_path(args.positional[2]);
   const RenderSettings r = render_settings(args, lights);
+  check_outputs({args.positional[2], r.bake, r.stats});
   const Method& method = method_named(r.method);
   if (!method.render_command) throw Error("render lights the scene from FILE.radz; --method " + r.method + " needs the one-shot form");
   check_method_options(args, r.method);
@@ -459,6 +468,14 @@ int run(int argc, char** argv) {
     return argc < 2 ? 2 : 0;
   }
   const std::string cmd = argv[1];
+  if (cmd == "--version") {
+#ifdef RADIOSITY_MPI
+    std::printf("radiosity %s (distributed precompute under mpirun: yes)\n", RADIOSITY_VERSION);
+#else
+    std::printf("radiosity %s (distributed precompute under mpirun: no)\n", RADIOSITY_VERSION);
+#endif
+    return 0;
+  }
   // Hidden: the table's methods, one a line with the options each takes (its own, then those the
   // command line reads for it): tests/cli_oneshot.sh renders with each and checks --help names it.
   if (cmd == "methods") {

@@ -280,6 +280,7 @@ std::string usage() {
          "  radiosity SCENE OUT.(png|exr) [render options] [precompute options] [--radz FILE]\n"
          "                                                    precompute (or reuse --radz) and render\n"
          "  radiosity render SCENE FILE.radz OUT.(png|exr) [render options]\n"
+         "  radiosity --version                               the version; whether mpirun runs the distributed precompute\n"
          "render options: --light point:X,Y,Z:R,G,B | spot:X,Y,Z:DX,DY,DZ:R,G,B[:OUTER[:INNER]] |\n"
          "                directional:DX,DY,DZ:R,G,B (repeatable; degrees; see README for units)\n"
          "                --camera EX,EY,EZ,TX,TY,TZ --fov DEGREES --size WxH --exposure EV\n"

@@ -24,6 +24,10 @@ std::string base64(std::span<const uint8_t> data);
 // Throws Error unless `path` ends in .png or .exr (any case); write_image checks it too, commands
 // call it first so that a bad name fails before any work.
 void check_image_path(const std::string& path);
+// Throws Error unless the folder `path` would be written in exists and can be written: commands
+// call it for every output (image, --bake, --stats, --radz) before any work, so that a missing
+// folder fails in a second, not after the precompute.
+void check_output_folder(const std::string& path);
 void write_image(const std::string& path, int width, int height, const std::vector<float>& rgb, float exposure_ev);
 
 // Writes the scene as a binary glTF with one colour per triangle corner (COLOR_0, linear radiance

@@ -1,6 +1,7 @@
 // formats/image.cpp - the one translation unit that owns OpenImageIO: material textures for the loaders,
 // and image files in and out.
 #include <OpenImageIO/imageio.h>
+#include <unistd.h>
 
 #include <algorithm>
 
@@ -79,6 +80,14 @@ std::string lower_extension(const std::string& path) {
 void check_image_path(const std::string& path) {
   const std::string ext = lower_extension(path);
   if (ext != ".png" && ext != ".exr") throw Error(path, 0, "the output must end in .png or .exr, not '" + ext + "'");
+}
+
+void check_output_folder(const std::string& path) {
+  const std::filesystem::path folder = std::filesystem::path(path).parent_path();
+  const std::string shown = folder.empty() ? "." : folder.string();
+  std::error_code ec;
+  if (!folder.empty() && !std::filesystem::is_directory(folder, ec)) throw Error(path, 0, "cannot write: no folder '" + shown + "'");
+  if (::access(folder.empty() ? "." : folder.c_str(), W_OK) != 0) throw Error(path, 0, "cannot write: the folder '" + shown + "' is not writable");
 }
 
 void write_image(const std::string& path, int width, int height, const std::vector<float>& rgb, float exposure_ev) {

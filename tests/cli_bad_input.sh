@@ -98,6 +98,18 @@ for k in 45 46 47 48 49 50 51; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png
 for k in 40 41 42 43 44; do [ -e "$tmp/p$k.radz" ] && { echo "FAIL: p$k.radz was written"; fail=1; }; done
 for k in 29 30 31 32 33 34 35 36 37 38; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
 for k in 13 14 15 20 21; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
+# A missing output folder, for every output, is refused before any precompute (issue 34): in under
+# a second (the default precompute of the Cornell box takes several).
+for out in "x.png" "--bake nodir/x.glb" "--stats nodir/x.json" "--radz nodir/x.radz"; do
+  start=$(date +%s%N)
+  if [ "$out" = "x.png" ]; then set -- "$tmp/nodir/x.png"; else set -- "$tmp/y.png" ${out%% *} "$tmp/${out#* }"; fi
+  expect_error "missing-folder-${out%% *}" "cannot write: no folder" "$bin" "$samples/CornellBox-Original-fixed.obj" "$@"
+  ms=$(( ($(date +%s%N) - start) / 1000000 ))
+  [ "$ms" -lt 1000 ] || { echo "FAIL: missing folder for $out refused after $ms ms, not before the precompute"; fail=1; }
+done
+expect_error missing-folder-precompute "cannot write: no folder" "$bin" precompute "$samples/CornellBox-Original-fixed.obj" "$tmp/nodir/x.radz"
+[ -e "$tmp/y.png" ] && { echo "FAIL: y.png was written"; fail=1; }
+
 # Light beyond 32-bit floats (issue 32): refused as given, or where its products overflow, before
 # any image is written.
 expect_error light-beyond-float "beyond a 32-bit float's range" "$bin" "$samples/CornellBox-Original.obj" "$tmp/huge1.png" --size 8x8 \

@@ -7,7 +7,8 @@
 #     significant digits);
 #  2. export-dds: a standard DXT1 DDS of the .radz's texture: "DDS ", a 124-byte header, width =
 #     height = P (the padded size `inspect` reports), the DDPF_FOURCC flag with "DXT1", one mip
-#     level, then exactly the BC1B section's bytes.
+#     level, then exactly the BC1B section's bytes;
+#  3. --version: one line, "radiosity" and the project's version from CMakeLists.txt (issue 34).
 set -u
 bin=$1
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
@@ -81,4 +82,9 @@ print("%s export-dds: %d x %d DXT1 (P %d), %d bytes of blocks, equal to BC1B: %s
       % ("ok  " if ok else "FAIL", width, height, P, len(dds) - 128, blocks is not None and dds[128:] == blocks))
 sys.exit(0 if ok else 1)
 PY
+# 3. --version: the version CMakeLists.txt gives the project.
+want=$(sed -n 's/^project(radiosity VERSION \([0-9.]*\).*/\1/p' "$(dirname "$0")/../CMakeLists.txt")
+got=$("$bin" --version)
+case "$got" in "radiosity $want "*) ;; *) echo "FAIL: --version printed '$got', want 'radiosity $want ...'"; fail=1;; esac
+[ "$(printf '%s\n' "$got" | wc -l)" = 1 ] || { echo "FAIL: --version printed more than one line"; fail=1; }
 exit $fail
