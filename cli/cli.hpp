@@ -76,6 +76,8 @@ struct Stats {
 struct RenderSettings {
   std::vector<Light> extra_lights;
   bool has_camera = false;
+  uint32_t scene_camera = 0;  // --camera K: the scene's K-th camera (glTF), when it has cameras
+  bool has_size = false;      // --size given (else a scene camera's aspect ratio picks the width)
   Camera camera;
   int width = 512, height = 512;
   float exposure = 0.0f;
@@ -106,6 +108,9 @@ inline double median_seconds(Fn&& fn) {
 // main.cpp
 void print_warnings(const Scene& scene);
 Camera choose_camera(const Scene& scene, const RenderSettings& r);
+// The image's width and height: --size, or 512 high and as wide as the scene's camera's aspect
+// ratio when it has one and --size is not given (a camera's frame keeps its shape).
+glm::ivec2 image_size(const Scene& scene, const RenderSettings& r);
 // memory_line: print the dense stages' memory estimate once the patch count is known (precompute).
 Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Stats& stats, bool quiet, bool memory_line = false);
 

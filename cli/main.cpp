@@ -229,20 +229,6 @@ int cmd_export_dds(const Args& args) {
 
 // The camera: --camera when given, else the scene's first (glTF), else the bounds seen from +z (the
 // Cornell boxes' open side) so that they fill the vertical field of view.
-Camera choose_camera(const Scene& scene, const RenderSettings& r) {
-  if (r.has_camera) return r.camera;
-  if (!scene.cameras.empty()) return scene.cameras[0];
-  Camera c = r.camera;
-  const Bounds& b = scene.bounds;
-  const glm::vec3 center = 0.5f * (b.lo + b.hi), e = b.extent();
-  const float half = 0.5f * std::max(e.x, e.y) * 1.1f;
-  c.target = center;
-  c.eye = center + glm::vec3(0, 0, 0.5f * e.z + half / std::tan(0.5f * c.yfov));
-  c.up = {0, 1, 0};
-  return c;
-}
-
-
 Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Stats& stats, bool quiet, bool memory_line) {
   auto t0 = Clock::now();
   const RayScene rays(scene);
@@ -335,6 +321,7 @@ int render_method(const Scene& scene, const Method& method, const CreateRun& cre
   const glm::vec3 pivot = 0.5f * (scene.bounds.lo + scene.bounds.hi);
   const std::vector<Light> base_lights = lights;
   const Camera cam = choose_camera(scene, r);
+  const glm::ivec2 size = image_size(scene, r);
   Frame f;
   std::vector<double> frame_seconds;
   for (uint32_t frame = 0; frame < r.frames; ++frame) {
@@ -344,7 +331,7 @@ int render_method(const Scene& scene, const Method& method, const CreateRun& cre
       lights[k].position = pivot + turn * (base_lights[k].position - pivot);
       lights[k].direction = turn * base_lights[k].direction;
     }
-    f = run->render(lights, cam, r.width, r.height);
+    f = run->render(lights, cam, size.x, size.y);
     for (const auto& [k, v] : f.times) stats.time(k, v);
     frame_seconds.push_back(f.times.back().second);
     if (const size_t at = out.find("%d"); at != std::string::npos) {  // every frame, %d -> its number
@@ -371,6 +358,9 @@ int render_method(const Scene& scene, const Method& method, const CreateRun& cre
   if (!r.quiet) {
     std::printf("rendered %s (%dx%d%s) with %zu light(s), %s\n", out.c_str(), f.image.width, f.image.height,
                 r.frames > 1 ? (", " + std::to_string(r.frames) + " frames").c_str() : "", lights.size(), run->summary().c_str());
+    // The camera as --camera and --fov take it, so that a chosen view can be adjusted.
+    std::printf("  camera: --camera %g,%g,%g,%g,%g,%g --fov %g%s\n", cam.eye.x, cam.eye.y, cam.eye.z, cam.target.x, cam.target.y, cam.target.z,
+                glm::degrees(cam.yfov), r.has_camera ? "" : scene.cameras.empty() ? " (framing the bounds)" : " (the scene's camera)");
     for (const auto& [k, v] : stats.seconds) std::printf("  %-16s %.3f s\n", k.c_str(), v);
   }
   return 0;

@@ -137,10 +137,42 @@ Light parse_light(const std::string& spec) {
   return l;
 }
 
+Camera choose_camera(const Scene& scene, const RenderSettings& r) {
+  if (r.has_camera) return r.camera;
+  if (r.scene_camera > 0 && r.scene_camera >= scene.cameras.size())
+    throw Error("--camera " + std::to_string(r.scene_camera) + ": the scene has " + std::to_string(scene.cameras.size()) +
+                " camera(s), numbered from 0");
+  if (!scene.cameras.empty()) {
+    // The camera's vertical field of view, and the image's own shape: a glTF aspectRatio that is
+    // not the image's would stretch it (image_size gives the image that shape when --size is not given).
+    Camera c = scene.cameras[r.scene_camera];
+    c.aspect = 0.0f;
+    return c;
+  }
+  Camera c = r.camera;
+  const Bounds& b = scene.bounds;
+  const glm::vec3 center = 0.5f * (b.lo + b.hi), e = b.extent();
+  const float half = 0.5f * std::max(e.x, e.y) * 1.1f;
+  c.target = center;
+  c.eye = center + glm::vec3(0, 0, 0.5f * e.z + half / std::tan(0.5f * c.yfov));
+  c.up = {0, 1, 0};
+  return c;
+}
+
+glm::ivec2 image_size(const Scene& scene, const RenderSettings& r) {
+  if (r.has_size || r.has_camera || r.scene_camera >= scene.cameras.size()) return {r.width, r.height};
+  const float aspect = scene.cameras[r.scene_camera].aspect;
+  if (!(aspect > 0.0f)) return {r.width, r.height};
+  return {int(std::clamp(std::lround(double(r.height) * aspect), 1l, 16384l)), r.height};
+}
+
 RenderSettings render_settings(const Args& args, const std::vector<std::string>& lights) {
   RenderSettings r;
   for (const std::string& l : lights) r.extra_lights.push_back(parse_light(l));
-  if (args.has("camera")) {
+  if (args.has("camera") && args.options.at("camera").find(',') == std::string::npos) {
+    // --camera K: the scene's own camera K (0 is the first, the default).
+    r.scene_camera = uint32_t(args.integer("camera", 0, 0, 1u << 20));
+  } else if (args.has("camera")) {
     const std::vector<float> c = numbers(args.options.at("camera"), 6, "--camera");
     r.has_camera = true;
     r.camera.eye = vec3_of(c, 0);
@@ -162,7 +194,7 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
     char x = 0, extra = 0;
     if (std::sscanf(v.c_str(), "%d%c%d%c", &w, &x, &h, &extra) != 3 || x != 'x' || w < 1 || h < 1 || w > 16384 || h > 16384)
       throw Error("--size must be WxH with 1 <= W, H <= 16384, got '" + v + "'");
-    r.width = w, r.height = h;
+    r.width = w, r.height = h, r.has_size = true;
   }
   if (args.has("exposure")) r.exposure = numbers(args.options.at("exposure"), 1, "--exposure")[0];
   if (args.has("sky")) {

@@ -7,9 +7,11 @@
 #include <sstream>
 
 #include "cli/cli.hpp"
+#include "methods/pathtrace.hpp"
 #include "methods/table.hpp"
 #include "scenes.hpp"
 #include "formats/scene.hpp"
+#include "stages/visibility.hpp"
 
 using namespace radiosity;
 
@@ -208,4 +210,40 @@ TEST_CASE("a method that lights no sky gives no irradiance at points under one",
   const Method& vpl = method_named("vpl");
   CHECK(vpl.create(MethodInputs(s, rays), sky, Parameters())->irradiance_at({}, points, normals).empty());
   CHECK(vpl.create(MethodInputs(s, rays), MethodSettings{}, Parameters())->irradiance_at({}, points, normals).size() == 1);
+}
+
+TEST_CASE("a scene camera's image is not stretched at any size: a wide image's middle is the square one", "[cli][camera]") {
+  // A glTF camera of aspectRatio 2 (issue 34: rendered 512 x 512 it drew spheres as tall ellipses).
+  // The image keeps the camera's vertical field of view and takes its width from the image, so the
+  // middle 32 columns of a 64 x 32 image are the rays, and so the pixels, of a 32 x 32 one; with no
+  // --size the image takes the camera's shape.
+  Scene s;
+  const uint32_t grey = test::add_material(s, glm::vec3(0.5f), glm::vec3(1.0f));
+  add_quad(s, {-1, -1, 0}, {1, -1, 0}, {1, 1, 0}, {-1, 1, 0}, grey);
+  add_quad(s, {-0.3f, -0.2f, 0.5f}, {0.3f, -0.2f, 0.5f}, {0.3f, 0.4f, 0.5f}, {-0.3f, 0.4f, 0.5f}, test::add_material(s, glm::vec3(0.2f), glm::vec3(3.0f)));
+  Camera c;
+  c.eye = {0.1f, 0.05f, 3.0f}, c.target = {0.0f, 0.0f, 0.0f}, c.yfov = 0.5f, c.aspect = 2.0f;
+  s.cameras.push_back(c);
+  s = test::finished(s);
+  cli::RenderSettings r;
+  const glm::ivec2 fitted = cli::image_size(s, r);
+  CHECK(fitted == glm::ivec2(1024, 512));
+  const Camera cam = cli::choose_camera(s, r);
+  CHECK(cam.aspect == 0.0f);
+  CHECK(cam.yfov == c.yfov);
+  const RayScene rays(s);
+  const std::vector<float> square = path_trace(s, rays, {}, cam, 32, 32, PathTraceOptions{});
+  const std::vector<float> wide = path_trace(s, rays, {}, cam, 64, 32, PathTraceOptions{});
+  // Emission seen directly (depth 0, a camera ray through each pixel's jittered point): compare the
+  // pixels' means over the two emitters' areas and the coverage by rows, tolerant to sampling noise.
+  double in_square = 0.0, in_wide = 0.0;
+  size_t differ = 0;
+  for (int y = 0; y < 32; ++y)
+    for (int x = 0; x < 32; ++x) {
+      const float a = square[(size_t(y) * 32 + x) * 3 + 1], b = wide[(size_t(y) * 64 + x + 16) * 3 + 1];
+      in_square += a, in_wide += b;
+      differ += std::abs(a - b) > 0.5f;
+    }
+  CHECK(in_wide == Approx(in_square).epsilon(0.02));
+  CHECK(differ < 32);  // a row's worth at the bright quad's edges, where one jitter lands either side
 }
