@@ -46,6 +46,48 @@ void print_warnings(const Scene& scene) {
 }
 
 
+// What would make the image black or nearly, said before any work (issue 34: each of these gave a
+// silent black image): nothing emits light; the camera inside closed geometry (most rays around
+// the eye meet the backs of surfaces); much of the view on back faces, which one-sided surfaces
+// show black (normals facing away: a room exported inside out).
+static std::vector<std::string> view_warnings(const Scene& scene, const RayScene& rays, const Camera& cam, glm::ivec2 size,
+                                              std::span<const Light> lights, glm::vec3 sky) {
+  std::vector<std::string> out;
+  const bool emitters = std::any_of(scene.triangle_material.begin(), scene.triangle_material.end(), [&](uint32_t m) {
+    return glm::any(glm::greaterThan(scene.materials[m].emission, glm::vec3(0.0f)));
+  });
+  const bool lit = std::any_of(lights.begin(), lights.end(), [](const Light& l) { return glm::any(glm::greaterThan(l.intensity, glm::vec3(0.0f))); });
+  if (!emitters && !lit && !glm::any(glm::greaterThan(sky, glm::vec3(0.0f))))
+    out.push_back("nothing emits light (no light, no emitting material, no --sky): the image is black; add --light or --sky");
+  // 26 rays from the eye along the axes, edges and corners of a cube.
+  std::vector<Ray> around;
+  for (int x = -1; x <= 1; ++x)
+    for (int y = -1; y <= 1; ++y)
+      for (int z = -1; z <= 1; ++z)
+        if (x || y || z) around.push_back(Ray{cam.eye, glm::normalize(glm::vec3(x, y, z)), 0.0f, 1e30f});
+  std::vector<Hit> hit(around.size());
+  rays.intersect(around, hit);
+  const size_t back_around = size_t(std::count_if(hit.begin(), hit.end(), [](const Hit& h) { return h.triangle != UINT32_MAX && !h.front; }));
+  if (2 * back_around > around.size()) {
+    out.push_back("the camera is inside closed geometry, or inside a room whose normals face out: " + std::to_string(back_around) + " of " +
+                  std::to_string(around.size()) + " rays around the eye meet the backs of surfaces (one-sided: black)");
+    return out;
+  }
+  // The view on a 64 x 48 grid of its rays (the image's shape).
+  const int gw = 64, gh = std::max(1, int(std::lround(64.0 * size.y / size.x)));
+  const PixelRays view(cam.eye, cam.target, cam.up, cam.yfov, cam.aspect > 0.0f ? cam.aspect : float(size.x) / float(size.y), gw, gh);
+  std::vector<Ray> grid;
+  for (int j = 0; j < gh; ++j)
+    for (int i = 0; i < gw; ++i) grid.push_back(Ray{cam.eye, view.dir(float(i) + 0.5f, float(j) + 0.5f), 0.0f, 1e30f});
+  hit.assign(grid.size(), Hit{});
+  rays.intersect(grid, hit, /*coherent=*/true);
+  const size_t back = size_t(std::count_if(hit.begin(), hit.end(), [](const Hit& h) { return h.triangle != UINT32_MAX && !h.front; }));
+  if (5 * back > grid.size())
+    out.push_back(std::to_string((100 * back + grid.size() / 2) / grid.size()) +
+                  "% of the view sees the backs of surfaces, which are black (one-sided): are the normals facing away?");
+  return out;
+}
+
 // Every output's folder exists and can be written (the empty names: outputs not asked for).
 static void check_outputs(std::initializer_list<std::string> paths) {
   for (const std::string& p : paths)
@@ -309,8 +351,14 @@ int render_method(const Scene& scene, const Method& method, const CreateRun& cre
   // patch methods on a software rasteriser (llvmpipe) the patches' direct light and the final image
   // run on the CPU with Embree (`radiosity bench frame`), on a real GPU in GL; --image / --direct choose.
   if (method.check_lights) method.check_lights(lights);
+  const Camera cam = choose_camera(scene, r);
+  const glm::ivec2 size = image_size(scene, r);
+  const std::vector<std::string> warnings = view_warnings(scene, rays, cam, size, lights, r.sky);
   auto ts = Clock::now();
   const std::unique_ptr<MethodRun> run = create(MethodInputs{scene, rays, ctx.get(), given, nullptr, nullptr, prt, source});
+  // Said once the run is made (an error making it is then the one line), before the frames.
+  if (!r.quiet)
+    for (const std::string& w : warnings) std::fprintf(stderr, "radiosity: warning: %s\n", w.c_str());
   for (const auto& [k, v] : run->setup_seconds) stats.time(k, v);
   if (!r.quiet && method.radz && !given && run->data())
     std::printf("precompute: %zu patches, %.3f bits per matrix element, %.2f s\n", run->data()->patches.size(),
@@ -320,8 +368,6 @@ int render_method(const Scene& scene, const Method& method, const CreateRun& cre
   // (frame 0 is the scene as given); everything that does not depend on the lights is reused.
   const glm::vec3 pivot = 0.5f * (scene.bounds.lo + scene.bounds.hi);
   const std::vector<Light> base_lights = lights;
-  const Camera cam = choose_camera(scene, r);
-  const glm::ivec2 size = image_size(scene, r);
   Frame f;
   std::vector<double> frame_seconds;
   for (uint32_t frame = 0; frame < r.frames; ++frame) {
@@ -340,6 +386,13 @@ int render_method(const Scene& scene, const Method& method, const CreateRun& cre
       write_image(out, f.image.width, f.image.height, f.image.rgb, r.exposure);
     }
   }
+  // A black image that nothing above explains (the lights reach nothing the camera sees, or too
+  // little): its brightest pixel below half of an 8-bit sRGB step at the exposure (linear 0.5 / 255
+  // / 12.92, sRGB's linear segment) shows as 0 everywhere in a PNG.
+  const float brightest = f.image.rgb.empty() ? 0.0f : *std::max_element(f.image.rgb.begin(), f.image.rgb.end());
+  if (!r.quiet && warnings.empty() && brightest * std::exp2(r.exposure) < 0.5f / 255.0f / 12.92f)
+    std::fprintf(stderr, "radiosity: warning: the image is black: its brightest pixel, %.3g, shows as 0 in 8 bits at --exposure %g; no light reaches what the camera sees, or raise --exposure\n",
+                 brightest, r.exposure);
   if (r.frames > 1) {
     // One figure per part: the median over the frames (stats.time keeps the last frame's values).
     std::vector<double> sorted = frame_seconds;

@@ -8,7 +8,11 @@
 #  2. export-dds: a standard DXT1 DDS of the .radz's texture: "DDS ", a 124-byte header, width =
 #     height = P (the padded size `inspect` reports), the DDPF_FOURCC flag with "DXT1", one mip
 #     level, then exactly the BC1B section's bytes;
-#  3. --version: one line, "radiosity" and the project's version from CMakeLists.txt (issue 34).
+#  3. --version: one line, "radiosity" and the project's version from CMakeLists.txt (issue 34);
+#  4. no silent black image (issue 34): one warning line each for nothing emitting light, the camera
+#     inside closed geometry (a box whose normals face out, seen from inside), a view of back faces
+#     (an inward box seen from outside) and a black image nothing else explains (a lamp outside a
+#     closed room); none for the Cornell box as shipped.
 set -u
 bin=$1
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
@@ -87,4 +91,24 @@ want=$(sed -n 's/^project(radiosity VERSION \([0-9.]*\).*/\1/p' "$(dirname "$0")
 got=$("$bin" --version)
 case "$got" in "radiosity $want "*) ;; *) echo "FAIL: --version printed '$got', want 'radiosity $want ...'"; fail=1;; esac
 [ "$(printf '%s\n' "$got" | wc -l)" = 1 ] || { echo "FAIL: --version printed more than one line"; fail=1; }
+# 4. The warnings for a black image, each one line on stderr, the image written (exit 0).
+printf 'newmtl w\nKd 0.7 0.7 0.7\n' >"$tmp/w.mtl"
+printf 'mtllib w.mtl\nusemtl w\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n' >"$tmp/inward.obj"
+cp "$tmp/inward.obj" "$tmp/outward.obj"
+printf 'f 1 2 3 4\nf 5 8 7 6\nf 1 5 6 2\nf 4 3 7 8\nf 1 4 8 5\nf 2 6 7 3\n' >>"$tmp/inward.obj"
+printf 'f 4 3 2 1\nf 6 7 8 5\nf 2 6 5 1\nf 8 7 3 4\nf 5 8 4 1\nf 3 7 6 2\n' >>"$tmp/outward.obj"
+warns() {  # NAME WANT(regex, or "" for none) ARGS...: stderr's warning lines, exactly one matching WANT (or none)
+  local name=$1 want=$2; shift 2
+  "$bin" "$@" --patches 30 --size 16x16 >/dev/null 2>"$tmp/err" || { echo "FAIL warn $name: exit $?"; fail=1; return; }
+  local lines; lines=$(grep -c "warning" "$tmp/err")
+  if [ -z "$want" ]; then [ "$lines" = 0 ] && echo "ok   warn $name: none" || { echo "FAIL warn $name: $(cat "$tmp/err")"; fail=1; }
+  elif [ "$lines" = 1 ] && grep -q -- "$want" "$tmp/err"; then echo "ok   warn $name: $(cat "$tmp/err")"
+  else echo "FAIL warn $name: want one line matching '$want', got: $(cat "$tmp/err")"; fail=1; fi
+}
+here=$(cd "$(dirname "$0")" && pwd)
+warns no-light "nothing emits light" "$tmp/inward.obj" "$tmp/a.png" --camera 0.5,0.5,0.9,0.5,0.5,0
+warns inside "inside closed geometry" "$tmp/outward.obj" "$tmp/b.png" --camera 0.5,0.5,0.9,0.5,0.5,0 --sky 1,1,1
+warns back-faces "of the view sees the backs of surfaces" "$tmp/inward.obj" "$tmp/c.png" --camera 0.5,0.5,4,0.5,0.5,0 --sky 1,1,1
+warns black "the image is black" "$tmp/inward.obj" "$tmp/d.png" --camera 0.5,0.5,0.9,0.5,0.5,0 --light point:0.5,0.5,3:1,1,1
+warns cornell "" "$here/../samples/CornellBox-Original-fixed.obj" "$tmp/e.png"
 exit $fail
