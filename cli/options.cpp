@@ -315,7 +315,7 @@ std::string usage() {
          "  radiosity --version                               the version; whether mpirun runs the distributed precompute\n"
          "render options: --light point:X,Y,Z:R,G,B | spot:X,Y,Z:DX,DY,DZ:R,G,B[:OUTER[:INNER]] |\n"
          "                directional:DX,DY,DZ:R,G,B (repeatable; degrees; see README for units)\n"
-         "                --camera EX,EY,EZ,TX,TY,TZ --fov DEGREES --size WxH --exposure EV\n"
+         "                --camera EX,EY,EZ,TX,TY,TZ | --camera K (the scene's K-th camera) --fov DEGREES --size WxH --exposure EV\n"
          "                --sky R,G,B (uniform sky radiance beyond the scene, default 0)\n"
          "                --frames N (the lights orbit the vertical axis over N frames; OUT with %d: every frame)\n"
          "                --gl osmesa|egl --bake OUT.glb --stats FILE.json --quiet\n" +
