@@ -160,6 +160,80 @@ class HashingMaterialReader : public tinyobj::MaterialReader {
   SourceHash& hash_;
 };
 
+// Ear clipping's limit: a face of more corners is cut as a fan (convex assumed), since the clipping
+// below takes up to n^3 steps on an adversarial polygon; a wall's n-gon has tens.
+constexpr size_t kMaxEarClipCorners = 256;
+
+// The triangles (indices into `p`, the face's winding kept) of a planar polygon that may be concave,
+// its holes bridged in as modellers write them (Blender's boolean: the outline, an edge to a hole,
+// the hole the other way round, back): ear clipping (Eberly, "Triangulation by Ear Clipping", 2002)
+// in the plane across the largest component of the face's Newell normal: repeatedly cut off a
+// convex corner whose triangle holds no other corner. Collinear corners are dropped; a polygon with
+// no ear left (self-intersecting) has its rest cut as a fan.
+std::vector<std::array<uint32_t, 3>> ear_clip(const std::vector<glm::vec3>& p) {
+  const size_t n = p.size();
+  std::vector<std::array<uint32_t, 3>> out;
+  auto fan = [&](const std::vector<uint32_t>& v) {
+    for (size_t k = 1; k + 1 < v.size(); ++k) out.push_back({v[0], v[k], v[k + 1]});
+  };
+  std::vector<uint32_t> left(n);
+  for (size_t k = 0; k < n; ++k) left[k] = uint32_t(k);
+  glm::dvec3 normal(0.0);  // Newell's method: robust for a non-convex, slightly non-planar polygon
+  for (size_t k = 0; k < n; ++k) {
+    const glm::dvec3 a(p[k]), b(p[(k + 1) % n]);
+    normal += glm::dvec3((a.y - b.y) * (a.z + b.z), (a.z - b.z) * (a.x + b.x), (a.x - b.x) * (a.y + b.y));
+  }
+  const glm::dvec3 m = glm::abs(normal);
+  if (n == 3 || n > kMaxEarClipCorners || !(m.x + m.y + m.z > 0.0)) {
+    fan(left);
+    return out;
+  }
+  // Project to 2D, axes chosen so that the polygon's own winding is counter-clockwise there.
+  const int drop = m.x >= m.y && m.x >= m.z ? 0 : m.y >= m.z ? 1 : 2;
+  const int u = (drop + 1) % 3, v = (drop + 2) % 3;
+  const double flip = normal[drop] < 0.0 ? -1.0 : 1.0;
+  std::vector<glm::dvec2> q(n);
+  for (size_t k = 0; k < n; ++k) q[k] = glm::dvec2(p[k][u], flip * p[k][v]);
+  auto area = [&](uint32_t a, uint32_t b, uint32_t c) {
+    return (q[b].x - q[a].x) * (q[c].y - q[a].y) - (q[b].y - q[a].y) * (q[c].x - q[a].x);
+  };
+  while (left.size() > 3) {
+    const size_t r = left.size();
+    bool cut = false;
+    // From the second corner on: a convex polygon is then cut as the fan from its first corner,
+    // the triangles tinyobjloader made before.
+    for (size_t step = 0; step < r && !cut; ++step) {
+      const size_t k = (step + 1) % r;
+      const uint32_t a = left[(k + r - 1) % r], b = left[k], c = left[(k + 1) % r];
+      const double abc = area(a, b, c);
+      if (abc == 0.0) {  // collinear: no triangle, the corner goes
+        left.erase(left.begin() + std::ptrdiff_t(k));
+        cut = true;
+        break;
+      }
+      if (abc < 0.0) continue;  // reflex
+      bool ear = true;
+      for (uint32_t j : left) {
+        if (j == a || j == b || j == c || q[j] == q[a] || q[j] == q[b] || q[j] == q[c]) continue;  // a bridge's twin corners
+        if (area(a, b, j) > 0.0 && area(b, c, j) > 0.0 && area(c, a, j) > 0.0) {
+          ear = false;
+          break;
+        }
+      }
+      if (!ear) continue;
+      out.push_back({a, b, c});
+      left.erase(left.begin() + std::ptrdiff_t(k));
+      cut = true;
+    }
+    if (!cut) {  // no ear: not a simple polygon
+      fan(left);
+      return out;
+    }
+  }
+  if (area(left[0], left[1], left[2]) != 0.0) out.push_back({left[0], left[1], left[2]});
+  return out;
+}
+
 }  // namespace
 
 Scene load_obj(const std::string& path) {
@@ -179,7 +253,9 @@ Scene load_obj(const std::string& path) {
   std::vector<tinyobj::material_t> materials;
   std::string warn, err;
   std::istringstream in(*text);
-  if (!tinyobj::LoadObj(&attrib, &shapes, &materials, &warn, &err, &in, &mtl, /*triangulate=*/true,
+  // Polygons as written: ear_clip below triangulates them (tinyobjloader's own triangulation is a
+  // fan, wrong for a concave face such as a wall with a window).
+  if (!tinyobj::LoadObj(&attrib, &shapes, &materials, &warn, &err, &in, &mtl, /*triangulate=*/false,
                         /*default_vcols_fallback=*/false)) {
     std::string message = err;
     while (!message.empty() && (message.back() == '\n' || message.back() == '\r')) message.pop_back();
@@ -293,16 +369,19 @@ Scene load_obj(const std::string& path) {
     const auto& mesh = shape.mesh;
     size_t offset = 0;
     for (size_t f = 0; f < mesh.num_face_vertices.size(); ++f) {
-      size_t nfv = mesh.num_face_vertices[f];
-      if (nfv == 3) {
-        glm::uvec3 t(vertex(mesh.indices[offset]), vertex(mesh.indices[offset + 1]),
-                     vertex(mesh.indices[offset + 2]));
-        int mid = mesh.material_ids[f];
-        uint32_t material = mid >= 0 && size_t(mid) < scene.materials.size() ? uint32_t(mid) : default_material;
+      const size_t nfv = mesh.num_face_vertices[f];
+      if (nfv >= 3) {
+        const int mid = mesh.material_ids[f];
+        const uint32_t material = mid >= 0 && size_t(mid) < scene.materials.size() ? uint32_t(mid) : default_material;
         used_default |= material == default_material;
-        scene.triangles.push_back(t);
-        scene.triangle_material.push_back(material);
-        scene.triangle_group.push_back(group);
+        std::vector<uint32_t> corner(nfv);
+        std::vector<glm::vec3> at(nfv);
+        for (size_t k = 0; k < nfv; ++k) corner[k] = vertex(mesh.indices[offset + k]), at[k] = scene.positions[corner[k]];
+        for (const std::array<uint32_t, 3>& t : ear_clip(at)) {
+          scene.triangles.push_back(glm::uvec3(corner[t[0]], corner[t[1]], corner[t[2]]));
+          scene.triangle_material.push_back(material);
+          scene.triangle_group.push_back(group);
+        }
       }
       offset += nfv;
     }

@@ -511,3 +511,29 @@ TEST_CASE("the automatic patch count stops at kAutoMaxPatches on a scene whose d
   CHECK(std::abs(double(capped.size()) - kAutoMaxPatches) <= kBudgetTolerance * kAutoMaxPatches);
   CHECK(capped.grid.cell > 1.05f * over.bounds.diagonal() / kAutoCellsPerDiagonal);
 }
+
+TEST_CASE("a concave OBJ face, a wall with a window bridged in as Blender writes it, is triangulated without covering the window", "[scene]") {
+  // A 4 x 3 wall with a 2 x 1 window: the outline counter-clockwise, an edge in to the window,
+  // the window clockwise, the same edge back (10 corners, two of them repeated, one face). A fan
+  // from the first corner (tinyobjloader's triangulation) covers the window; the wall's area is
+  // 12 - 2 = 10.
+  const std::string path = test::temp_path("window.obj");
+  {
+    std::ofstream f(path);
+    f << "v 0 0 0\nv 4 0 0\nv 4 3 0\nv 0 3 0\nv 1 2 0\nv 3 2 0\nv 3 1 0\nv 1 1 0\nf 1 2 3 4 5 6 7 8 5 4\n";
+  }
+  const Scene s = load_scene(path);
+  double area = 0.0;
+  for (uint32_t t = 0; t < s.triangle_count(); ++t) {
+    area += s.area(t);
+    CHECK(glm::normalize(s.cross(t)).z == Approx(1.0f));  // the face's winding kept
+  }
+  CHECK(area == Approx(10.0).epsilon(1e-6));
+  const RayScene rays(s);
+  std::vector<Ray> r = {Ray{{2.0f, 1.5f, 1.0f}, {0, 0, -1}, 0.0f, 1e30f}, Ray{{0.5f, 0.5f, 1.0f}, {0, 0, -1}, 0.0f, 1e30f},
+                        Ray{{2.0f, 2.5f, 1.0f}, {0, 0, -1}, 0.0f, 1e30f}, Ray{{3.5f, 1.5f, 1.0f}, {0, 0, -1}, 0.0f, 1e30f}};
+  std::vector<Hit> h(r.size());
+  rays.intersect(r, h);
+  CHECK(h[0].triangle == UINT32_MAX);  // through the window
+  for (size_t k = 1; k < r.size(); ++k) CHECK(h[k].triangle != UINT32_MAX);  // the wall around it
+}
