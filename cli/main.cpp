@@ -402,7 +402,11 @@ int render_method(const Scene& scene, const Method& method, const CreateRun& cre
     stats.time("frame_slowest", sorted.back());
   }
   const Precomputed* d = run->data();
-  if (!r.bake.empty()) write_baked_glb(r.bake, scene, bake_corners(scene, d->receivers, f.receiver, rays, lights), r.exposure);
+  if (!r.bake.empty()) {
+    auto tb = Clock::now();
+    write_baked_glb(r.bake, scene, bake_corners(scene, d->receivers, f.receiver, rays, lights), r.exposure);
+    stats.time("bake", seconds_since(tb));
+  }
   for (const auto& [k, v] : run->precompute_bytes) stats.size(k, v);
   stats.size("image_rgb_float", double(f.image.rgb.size()) * 4);
   for (const auto& [k, v] : run->bytes) stats.size(k, v);
@@ -414,6 +418,7 @@ int render_method(const Scene& scene, const Method& method, const CreateRun& cre
     // The camera as --camera and --fov take it, so that a chosen view can be adjusted.
     std::printf("  camera: --camera %g,%g,%g,%g,%g,%g --fov %g%s\n", cam.eye.x, cam.eye.y, cam.eye.z, cam.target.x, cam.target.y, cam.target.z,
                 glm::degrees(cam.yfov), r.has_camera ? "" : scene.cameras.empty() ? " (framing the bounds)" : " (the scene's camera)");
+    if (!r.bake.empty()) std::printf("  baked %s (the last frame's light per triangle corner)\n", r.bake.c_str());
     for (const auto& [k, v] : stats.seconds) std::printf("  %-16s %.3f s\n", k.c_str(), v);
   }
   return 0;

@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <filesystem>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -225,7 +226,12 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
   r.frame.image = where("image");
   r.frame.direct = where("direct");
   r.frame.sky = r.sky;
-  if (args.has("bake")) r.bake = args.options.at("bake");
+  if (args.has("bake")) {
+    r.bake = args.options.at("bake");
+    // The bake is binary glTF (one file, the buffer inside): a .gltf name would hold GLB bytes.
+    const std::string ext = std::filesystem::path(r.bake).extension().string();
+    if (ext != ".glb" && ext != ".GLB") throw Error("--bake writes binary glTF: the name must end in .glb, got '" + r.bake + "'");
+  }
   if (args.has("stats")) r.stats = args.options.at("stats");
   r.quiet = args.has("quiet");
   return r;

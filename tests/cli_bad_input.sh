@@ -110,6 +110,9 @@ done
 expect_error missing-folder-precompute "cannot write: no folder" "$bin" precompute "$samples/CornellBox-Original-fixed.obj" "$tmp/nodir/x.radz"
 [ -e "$tmp/y.png" ] && { echo "FAIL: y.png was written"; fail=1; }
 
+expect_error bake-not-glb "must end in .glb" "$bin" "$samples/CornellBox-Original-fixed.obj" "$tmp/z.png" --bake "$tmp/z.gltf"
+[ -e "$tmp/z.png" ] || [ -e "$tmp/z.gltf" ] && { echo "FAIL: z.png or z.gltf was written"; fail=1; }
+
 # Light beyond 32-bit floats (issue 32): refused as given, or where its products overflow, before
 # any image is written.
 expect_error light-beyond-float "beyond a 32-bit float's range" "$bin" "$samples/CornellBox-Original.obj" "$tmp/huge1.png" --size 8x8 \
