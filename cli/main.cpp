@@ -361,8 +361,9 @@ int render_method(const Scene& scene, const Method& method, const CreateRun& cre
     for (const std::string& w : warnings) std::fprintf(stderr, "radiosity: warning: %s\n", w.c_str());
   for (const auto& [k, v] : run->setup_seconds) stats.time(k, v);
   if (!r.quiet && method.radz && !given && run->data())
-    std::printf("precompute: %zu patches, %.3f bits per matrix element, %.2f s\n", run->data()->patches.size(),
-                run->data()->transport.bits_per_element(), seconds_since(ts));
+    std::printf("precompute: %zu patches, %.3f bits per matrix element, %.2f s%s\n", run->data()->patches.size(),
+                run->data()->transport.bits_per_element(), seconds_since(ts),
+                radz_out.empty() ? " (--radz FILE keeps it for the next run)" : "");
   if (!radz_out.empty()) write_radz(radz_out, *run->data());
   // --frames N: the punctual lights orbit the bounds' vertical axis, one turn over the N frames
   // (frame 0 is the scene as given); everything that does not depend on the lights is reused.
@@ -393,6 +394,26 @@ int render_method(const Scene& scene, const Method& method, const CreateRun& cre
   if (!r.quiet && warnings.empty() && brightest * std::exp2(r.exposure) < 0.5f / 255.0f / 12.92f)
     std::fprintf(stderr, "radiosity: warning: the image is black: its brightest pixel, %.3g, shows as 0 in 8 bits at --exposure %g; no light reaches what the camera sees, or raise --exposure\n",
                  brightest, r.exposure);
+  // An 8-bit image far from a usual exposure (EXR is linear: no hint): its mean luminance more than
+  // two stops from middle grey (0.18), or a tenth of it clipped to white; the exposure that would
+  // put the mean at middle grey is printed (--exposure stays exact: nothing is changed).
+  const bool png = out.size() >= 4 && (out.compare(out.size() - 4, 4, ".png") == 0 || out.compare(out.size() - 4, 4, ".PNG") == 0);
+  if (!r.quiet && png && warnings.empty() && brightest * std::exp2(r.exposure) >= 0.5f / 255.0f / 12.92f) {
+    const float scale = std::exp2(r.exposure);
+    double luminance = 0.0;
+    size_t clipped = 0;
+    for (size_t k = 0; k + 2 < f.image.rgb.size(); k += 3) {
+      const float* c = &f.image.rgb[k];
+      luminance += 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
+      clipped += std::max({c[0], c[1], c[2]}) * scale >= 1.0f;
+    }
+    const size_t pixels = f.image.rgb.size() / 3;
+    const double mean = luminance / double(std::max<size_t>(pixels, 1)) * scale;
+    const double suggest = r.exposure + std::log2(0.18 / std::max(mean, 1e-30));
+    if (mean > 0.0 && (std::abs(std::log2(mean / 0.18)) > 2.0 || 10 * clipped > pixels))
+      std::fprintf(stderr, "radiosity: warning: %s at --exposure %g: mean %.3g, %.0f%% of the pixels clipped to white; --exposure %.1f puts the mean at middle grey (0.18)\n",
+                   out.c_str(), r.exposure, mean, 100.0 * double(clipped) / double(pixels), suggest);
+  }
   if (r.frames > 1) {
     // One figure per part: the median over the frames (stats.time keeps the last frame's values).
     std::vector<double> sorted = frame_seconds;
