@@ -16,6 +16,7 @@
 #include <cstdio>
 #include <cstring>
 #include <map>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -86,6 +87,47 @@ static std::vector<std::string> view_warnings(const Scene& scene, const RayScene
     out.push_back(std::to_string((100 * back + grid.size() / 2) / grid.size()) +
                   "% of the view sees the backs of surfaces, which are black (one-sided): are the normals facing away?");
   return out;
+}
+
+// Which of a .radz file's settings (its FPRT fields) differ from the command line's, named by the
+// option that sets each: "--patches 1000 in the file, 0 here".
+static std::string settings_difference(const Fingerprint& file, const Fingerprint& here) {
+  std::vector<std::string> out;
+  auto field = [&](const char* option, auto a, auto b) {
+    if (a != b) {
+      std::ostringstream s;
+      s << option << " " << a << " in the file, " << b << " here";
+      out.push_back(s.str());
+    }
+  };
+  field("--patches", file.patch_budget, here.patch_budget);
+  field("--rays", file.rays_per_patch, here.rays_per_patch);
+  field("--bounces", file.bounces, here.bounces);
+  field("--seed", file.seed, here.seed);
+  field("--shift", file.shift, here.shift);
+  field("outliers per row (--outliers)", file.outliers_per_row, here.outliers_per_row);
+  auto name = [](uint32_t id, std::initializer_list<const char*> names) {
+    return id < names.size() ? std::string(names.begin()[id]) : std::to_string(id);
+  };
+  field("--order", name(file.order, {"none", "morton", "similarity"}), name(here.order, {"none", "morton", "similarity"}));
+  field("--encoder", name(file.encoder, {"own", "stb", "squish"}), name(here.encoder, {"own", "stb", "squish"}));
+  field("normalisation flags (--preset)", file.flags, here.flags);
+  field("samples per patch", file.samples_per_patch, here.samples_per_patch);
+  field("the largest normal angle", file.max_normal_angle_deg, here.max_normal_angle_deg);
+  field("the form factors' seed (--seed)", file.form_factor_seed, here.form_factor_seed);
+  field("the compression's seed (--seed)", file.compress_seed, here.compress_seed);
+  field("the compression's weight floor", file.weight_floor, here.weight_floor);
+  field("--transfer", name(file.transfer_kind, {"patches", "gather"}), name(here.transfer_kind, {"patches", "gather"}));
+  field("--gather-subdivision", file.transfer_subdivision, here.transfer_subdivision);
+  field("--gather-cells", file.transfer_cells_per_diagonal, here.transfer_cells_per_diagonal);
+  field("the receivers' samples", file.transfer_samples, here.transfer_samples);
+  field("--gather-rays", file.transfer_rays, here.transfer_rays);
+  field("the emitters' rays", file.transfer_emitter_rays, here.transfer_emitter_rays);
+  field("--gather-bounces", file.transfer_bounces, here.transfer_bounces);
+  if (out.empty()) return "fingerprint mismatch";
+  std::string text;
+  for (size_t k = 0; k < out.size(); ++k) text += (k ? "; " : "") + out[k];
+  return text;
 }
 
 // Every output's folder exists and can be written (the empty names: outputs not asked for).
@@ -496,7 +538,8 @@ int cmd_oneshot(int argc, char** argv) {
     if (d->fingerprint.scene != want.scene)
       throw Error(radz, 0, "was precomputed for another scene (fingerprint mismatch); delete it or choose another --radz");
     if (d->fingerprint.settings != want.settings)
-      throw Error(radz, 0, "was precomputed with other settings (fingerprint mismatch); delete it or pass the same options");
+      throw Error(radz, 0, "was precomputed with other settings (" + settings_difference(d->fingerprint, want) +
+                               "); delete it or pass the same options");
     if (!r.quiet) std::printf("reusing %s\n", radz.c_str());
     given = d;
   }

@@ -81,13 +81,14 @@ expect_error vpl-bake "does not apply" "$bin" "$scene" "$tmp/j.png" --method vpl
 expect_error bad-method "--method must be" "$bin" "$scene" "$tmp/m.png" --method magic
 expect_error classic-needs-bounces "needs --bounces" "$bin" "$scene" "$tmp/m.png" --method classic
 expect_error diff-sizes "differ in size" "$bin" diff "$tmp/a.png" "$tmp/pt.exr"
-expect_error stale-settings "other settings" "$bin" "$scene" "$tmp/b.png" --patches 200 --radz "$tmp/a.radz"
+expect_error stale-settings "other settings (--patches 300 in the file, 200 here)" "$bin" "$scene" "$tmp/b.png" --patches 200 --radz "$tmp/a.radz"
 # Every precompute and compression setting is checked against the stored file (issue 25): each one
 # changed in turn from a.radz's (defaults at --patches 300) is refused, never a silent reuse.
 for opt in "--outliers 0" "--shift 20" "--order none" "--encoder stb" "--preset paper" "--rays 64" "--seed 2" \
            "--bounces 3" "--transfer patches" "--gather-rays 64" "--gather-cells 20" "--gather-bounces 2" "--gather-subdivision 1"; do
   # shellcheck disable=SC2086
-  expect_error "stale ${opt// /=}" "other settings" "$bin" "$scene" "$tmp/b.png" "${view[@]}" --radz "$tmp/a.radz" $opt
+  # ... naming the option (issue 34: the message says which setting differs).
+  expect_error "stale ${opt// /=}" "other settings (.*${opt%% *}" "$bin" "$scene" "$tmp/b.png" "${view[@]}" --radz "$tmp/a.radz" $opt
 done
 # The same settings spelled out (5 outliers = round(300 / 64)) reuse the file.
 "$bin" "$scene" "$tmp/same.png" "${view[@]}" --radz "$tmp/a.radz" --outliers 5 --seed 1 --order similarity >"$tmp/log" 2>&1 &&
