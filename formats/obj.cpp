@@ -169,7 +169,9 @@ constexpr size_t kMaxEarClipCorners = 256;
 // the hole the other way round, back): ear clipping (Eberly, "Triangulation by Ear Clipping", 2002)
 // in the plane across the largest component of the face's Newell normal: repeatedly cut off a
 // convex corner whose triangle holds no other corner. Collinear corners are dropped; a polygon with
-// no ear left (self-intersecting) has its rest cut as a fan.
+// no ear left (self-intersecting) has its rest cut as a fan. A convex quad is split on its shorter
+// diagonal and a convex polygon as the fan from its first corner: the triangles tinyobjloader
+// made, whose order RADZ.md's TMAP is indexed by.
 std::vector<std::array<uint32_t, 3>> ear_clip(const std::vector<glm::vec3>& p) {
   const size_t n = p.size();
   std::vector<std::array<uint32_t, 3>> out;
@@ -187,6 +189,21 @@ std::vector<std::array<uint32_t, 3>> ear_clip(const std::vector<glm::vec3>& p) {
   if (n == 3 || n > kMaxEarClipCorners || !(m.x + m.y + m.z > 0.0)) {
     fan(left);
     return out;
+  }
+  if (n == 4) {
+    // A quad on its shorter diagonal, as tinyobjloader (and so RADZ.md's triangle order) split
+    // quads before: (0 1 2)(0 2 3) when |p2 - p0| < |p3 - p1|, else (0 1 3)(1 2 3); kept where both
+    // halves face the quad's way (a convex quad), ear clipping below for a concave one.
+    auto sq = [&](size_t a, size_t b) {
+      const glm::vec3 d = p[b] - p[a];
+      return d.x * d.x + d.y * d.y + d.z * d.z;
+    };
+    const std::array<std::array<uint32_t, 3>, 2> split =
+        sq(0, 2) < sq(1, 3) ? std::array<std::array<uint32_t, 3>, 2>{{{0, 1, 2}, {0, 2, 3}}} : std::array<std::array<uint32_t, 3>, 2>{{{0, 1, 3}, {1, 2, 3}}};
+    auto facing = [&](const std::array<uint32_t, 3>& t) {
+      return glm::dot(glm::cross(glm::dvec3(p[t[1]] - p[t[0]]), glm::dvec3(p[t[2]] - p[t[0]])), normal) > 0.0;
+    };
+    if (facing(split[0]) && facing(split[1])) return {split[0], split[1]};
   }
   // Project to 2D, axes chosen so that the polygon's own winding is counter-clockwise there.
   const int drop = m.x >= m.y && m.x >= m.z ? 0 : m.y >= m.z ? 1 : 2;

@@ -9,6 +9,8 @@
 #include <fstream>
 #include <map>
 
+#include <tiny_obj_loader.h>
+
 #include "radiosity.hpp"
 #include "scenes.hpp"
 #include "formats/scene.hpp"
@@ -536,4 +538,34 @@ TEST_CASE("a concave OBJ face, a wall with a window bridged in as Blender writes
   rays.intersect(r, h);
   CHECK(h[0].triangle == UINT32_MAX);  // through the window
   for (size_t k = 1; k < r.size(); ++k) CHECK(h[k].triangle != UINT32_MAX);  // the wall around it
+}
+
+TEST_CASE("convex OBJ faces are split as tinyobjloader splits them: quads on the shorter diagonal, the rest as a fan (RADZ.md's triangle order)", "[scene]") {
+  // TMAP is indexed by the scene's triangles in order (RADZ.md): the ear clipping must leave every
+  // convex face of the bundled samples as tinyobjloader's own triangulation had it.
+  for (const char* name : {"CornellBox-Original-fixed.obj", "CornellBox-Sphere.obj", "TwoRooms-door.obj", "CornellBox-Daylight.obj"}) {
+    CAPTURE(name);
+    const std::string path = std::string(RADIOSITY_SAMPLES) + "/" + name;
+    tinyobj::attrib_t attrib;
+    std::vector<tinyobj::shape_t> shapes;
+    std::vector<tinyobj::material_t> materials;
+    std::string warn, err;
+    REQUIRE(tinyobj::LoadObj(&attrib, &shapes, &materials, &warn, &err, path.c_str(), RADIOSITY_SAMPLES, /*triangulate=*/true));
+    std::vector<std::array<glm::vec3, 3>> want;
+    for (const tinyobj::shape_t& sh : shapes)
+      for (size_t k = 0; k + 2 < sh.mesh.indices.size(); k += 3) {
+        std::array<glm::vec3, 3> t;
+        for (int c = 0; c < 3; ++c) {
+          const float* p = &attrib.vertices[3 * size_t(sh.mesh.indices[k + size_t(c)].vertex_index)];
+          t[size_t(c)] = {p[0], p[1], p[2]};
+        }
+        want.push_back(t);
+      }
+    const Scene s = load_scene(path);
+    REQUIRE(s.twins_begin == want.size());  // no face dropped in these files
+    size_t differ = 0;
+    for (uint32_t t = 0; t < s.twins_begin; ++t)
+      for (int c = 0; c < 3; ++c) differ += s.vertex(t, c) != want[t][size_t(c)];
+    CHECK(differ == 0);
+  }
 }
