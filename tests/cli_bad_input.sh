@@ -98,14 +98,12 @@ for k in 45 46 47 48 49 50 51; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png
 for k in 40 41 42 43 44; do [ -e "$tmp/p$k.radz" ] && { echo "FAIL: p$k.radz was written"; fail=1; }; done
 for k in 29 30 31 32 33 34 35 36 37 38; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
 for k in 13 14 15 20 21; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
-# A missing output folder, for every output, is refused before any precompute (issue 34): in under
-# a second (the default precompute of the Cornell box takes several).
+# A missing output folder, for every output, is refused before any precompute (issue 34): nothing
+# on stdout (a precompute prints its "precompute: N patches" line before any output is written).
 for out in "x.png" "--bake nodir/x.glb" "--stats nodir/x.json" "--radz nodir/x.radz"; do
-  start=$(date +%s%N)
   if [ "$out" = "x.png" ]; then set -- "$tmp/nodir/x.png"; else set -- "$tmp/y.png" ${out%% *} "$tmp/${out#* }"; fi
-  expect_error "missing-folder-${out%% *}" "cannot write: no folder" "$bin" "$samples/CornellBox-Original-fixed.obj" "$@"
-  ms=$(( ($(date +%s%N) - start) / 1000000 ))
-  [ "$ms" -lt 1000 ] || { echo "FAIL: missing folder for $out refused after $ms ms, not before the precompute"; fail=1; }
+  expect_error "missing-folder-${out%% *}" "cannot write: no folder" "$bin" "$samples/CornellBox-Original-fixed.obj" "$@" --patches 100
+  [ -s "$tmp/out" ] && { echo "FAIL: missing folder for $out refused after work was done: $(head -1 "$tmp/out")"; fail=1; }
 done
 expect_error missing-folder-precompute "cannot write: no folder" "$bin" precompute "$samples/CornellBox-Original-fixed.obj" "$tmp/nodir/x.radz"
 [ -e "$tmp/y.png" ] && { echo "FAIL: y.png was written"; fail=1; }

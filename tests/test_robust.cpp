@@ -23,15 +23,18 @@ using namespace radiosity;
 namespace {
 
 // CornellBox-Original with every vertex multiplied by `scale` (Ke is radiance, so the image must
-// not change), and REFERENCE.md's standard camera scaled with it.
+// not change), and a camera inside the box scaled with it. (Not REFERENCE.md's view from outside:
+// there the box's open front edge crosses the image's corner against the black beyond it, and a
+// sample on that silhouette falls in or out with the coordinates' rounding, 0.45-0.53% in 8 x 8
+// blocks at 1e6 on 32 x 32 pixels: a sample-level effect, not a length constant.)
 Scene scaled_cornell(float scale, Camera& cam) {
   Scene s = load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj");
   for (glm::vec3& p : s.positions) p *= scale;
   s.warnings.clear();
   finish_scene(s, "scaled Cornell box");
-  cam.eye = glm::vec3(0.0f, 1.0f, 6.8f) * scale;
-  cam.target = glm::vec3(0.0f, 1.0f, 0.0f) * scale;
-  cam.yfov = glm::radians(19.5f);
+  cam.eye = glm::vec3(0.0f, 1.0f, 0.95f) * scale;
+  cam.target = glm::vec3(0.0f, 0.9f, -1.0f) * scale;
+  cam.yfov = glm::radians(60.0f);
   return s;
 }
 
