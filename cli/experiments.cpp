@@ -604,9 +604,10 @@ namespace {
 // and the eye stands 3-5% of the scene's diagonal above it (1.2-2 m in Sponza), on any floor, the
 // upper galleries too; `height` keeps only floors in the lowest share of the bounds. Yaw uniform,
 // pitch uniform in [pitch_lo, pitch_hi] (radians). Kept only in open space that sees the scene
-// (below). cam.yfov and cam.aspect are the view's. Deterministic per seed and index.
-bool random_view(const Scene& scene, const RayScene& rays, uint64_t seed, uint32_t index, float pitch_lo, float pitch_hi, float height,
-                 Camera& cam) {
+// and that light reaches (below). cam.yfov and cam.aspect are the view's. Deterministic per seed
+// and index.
+bool random_view(const Scene& scene, const RayScene& rays, std::span<const Light> lights, glm::vec3 sky, uint64_t seed, uint32_t index,
+                 float pitch_lo, float pitch_hi, float height, Camera& cam) {
   Rng rng(seed, index);
   const Bounds& b = scene.bounds;
   const float diag = b.diagonal();
@@ -647,6 +648,19 @@ bool random_view(const Scene& scene, const RayScene& rays, uint64_t seed, uint32
       hits += k >= 26;
     }
     if (!open || hits < 24) continue;
+    // And light reaches what it sees: a quick path-traced image (16 x 12, 4 paths a pixel) finds
+    // light for at least half of its pixels. Inside enclosed geometry whose faces point inwards
+    // (Sponza's corners below the floors: the tests above pass it) no path finds a light, and
+    // such a view's reference is black; in any lit room, even one lit only by bounced light, a
+    // pixel's 4 paths of up to 64 vertices find light unless the room is closed to it.
+    PathTraceOptions quick;
+    quick.spp = 4;
+    quick.seed = seed * 1000003u + index * 10007u + uint64_t(attempt);
+    quick.sky = sky;
+    const std::vector<float> img = path_trace(scene, rays, lights, c, 16, 12, quick);
+    int lit = 0;
+    for (size_t k = 0; k < img.size(); k += 3) lit += img[k] + img[k + 1] + img[k + 2] > 0.0f;
+    if (2 * lit < 16 * 12) continue;
     cam = c;
     return true;
   }
@@ -658,15 +672,18 @@ bool random_view(const Scene& scene, const RayScene& rays, uint64_t seed, uint32
 int cmd_bench_views(int argc, char** argv) {
   std::vector<std::string> lights_args = take_lights(argc, argv);
   std::vector<std::string> allowed = kPrecomputeOptions;
-  allowed.insert(allowed.end(), {"light", "fov", "size", "sky", "spp", "view-seed", "views", "pitch", "height", "out"});
-  const Args args(argc, argv, allowed);
+  allowed.insert(allowed.end(), {"light", "fov", "size", "sky", "spp", "view-seed", "views", "pitch", "height", "out", "cameras", "noise", "radz", "refs"});
+  const Args args(argc, argv, allowed, {"noise"});
   if (args.positional.size() != 1) throw Error("bench views needs SCENE");
   RenderSettings r = render_settings(args, lights_args);
   if (!args.has("size")) r.width = 192, r.height = 144;
   const float yfov = args.has("fov") ? r.camera.yfov : glm::radians(60.0f);
-  const uint32_t views = uint32_t(args.integer("views", 10, 1, 1000));
+  const uint32_t views = uint32_t(args.integer("views", 10, 0, 1000));
   const uint32_t spp = uint32_t(args.integer("spp", 1024, 1, 1 << 20));
   const uint64_t view_seed = args.integer("view-seed", 1, 0, UINT64_MAX);
+  // --noise: a second reference from other seeds; the reference is the two's mean, and the noise
+  // column its own block error against the converged image (half the one between the two).
+  const bool noise = args.has("noise");
   float pitch_lo = -0.2f, pitch_hi = 0.6f;
   if (args.has("pitch")) {
     const std::vector<float> p = numbers(args.options.at("pitch"), 2, "--pitch");
@@ -675,6 +692,22 @@ int cmd_bench_views(int argc, char** argv) {
   }
   const float height = args.has("height") ? numbers(args.options.at("height"), 1, "--height")[0] : 1.0f;
   if (!(height > 0.0f && height <= 1.0f)) throw Error("--height must be in (0, 1]: the share of the bounds, from the bottom, whose floors the eye may stand on");
+  // --cameras EX,EY,EZ,TX,TY,TZ;...: named views after the random ones (c0, c1, ...), up +y.
+  std::vector<Camera> named;
+  if (args.has("cameras")) {
+    const std::string text = args.options.at("cameras");
+    for (size_t at = 0; at <= text.size();) {
+      const size_t semi = text.find(';', at);
+      const std::vector<float> c = numbers(text.substr(at, semi == std::string::npos ? std::string::npos : semi - at), 6, "--cameras");
+      Camera cam;
+      cam.eye = {c[0], c[1], c[2]}, cam.target = {c[3], c[4], c[5]}, cam.up = {0.0f, 1.0f, 0.0f};
+      if (!(glm::length(cam.target - cam.eye) > 0.0f)) throw Error("--cameras: a camera's target is its eye");
+      named.push_back(cam);
+      if (semi == std::string::npos) break;
+      at = semi + 1;
+    }
+  }
+  if (views + named.size() == 0) throw Error("bench views: no views (--views 0 and no --cameras)");
   const std::string out = args.has("out") ? args.options.at("out") : "";
   if (!out.empty()) std::filesystem::create_directories(out);
   Scene scene = load_scene(args.positional[0]);
@@ -688,55 +721,131 @@ int cmd_bench_views(int argc, char** argv) {
   double pre = 0.0;
   PrecomputeHooks hooks;
   hooks.after = [&](const char*, double seconds) { pre += seconds; };
-  const Precomputed d = precompute(scene, rays, ps, hooks);
+  // --radz FILE: the precompute read from FILE when it exists, else made and written there (a
+  // second run of the views, another frame setting, skips the precompute).
+  const std::string radz = args.has("radz") ? args.options.at("radz") : "";
+  const bool reuse = !radz.empty() && std::filesystem::exists(radz);
+  const Precomputed d = reuse ? read_radz(radz) : precompute(scene, rays, ps, hooks);
+  if (!radz.empty() && !reuse) write_radz(radz, d);
   FrameSettings fs = r.frame;
   fs.direct = fs.image = FrameSettings::Where::kCpu;
   FrameRenderer fr(scene, d, nullptr, rays, fs);
-  std::printf("scene %s: %zu patches, %zu receivers, precompute %.1f s; %u random views (seed %llu, pitch %.2f..%.2f, fov %g, %dx%d), "
+  std::printf("scene %s: %zu patches, %zu receivers, precompute %.1f s; %u random views (seed %llu, pitch %.2f..%.2f, fov %g, %dx%d) and %zu named, "
               "reference: path tracer %u spp\n",
               scene.source.c_str(), d.patches.size(), d.receivers.size(), pre, views, (unsigned long long)view_seed, pitch_lo, pitch_hi,
-              glm::degrees(yfov), r.width, r.height, spp);
-  std::printf("view  eye                      target                   blocks    full     mean R/G/B (of the path tracer's)\n");
-  std::vector<double> blocks;
-  uint32_t enclosed = 0;
-  for (uint32_t v = 0; v < views; ++v) {
+              glm::degrees(yfov), r.width, r.height, named.size(), spp);
+  std::printf("view  eye                      target                   blocks    full     mean R/G/B (of the path tracer's)   reference mean   frame ms%s\n",
+              noise ? "   reference noise" : "");
+  struct Row {
+    std::string name;
+    double blocks = 0.0, reference = 0.0, image = 0.0;
+    glm::dvec3 mean{0.0};
+  };
+  std::vector<Row> rows;
+  for (uint32_t v = 0; v < views + named.size(); ++v) {
     Camera cam;
     cam.yfov = yfov, cam.aspect = float(r.width) / float(r.height);
-    if (!random_view(scene, rays, view_seed, v, pitch_lo, pitch_hi, height, cam)) throw Error("bench views: no open place for a camera found");
+    if (v < views) {
+      if (!random_view(scene, rays, lights, r.sky, view_seed, v, pitch_lo, pitch_hi, height, cam))
+        throw Error("bench views: no open place that light reaches found for a camera");
+    } else {
+      const Camera& c = named[v - views];
+      cam.eye = c.eye, cam.target = c.target, cam.up = c.up;
+    }
+    const auto t0 = Clock::now();
     const Frame f = fr.render(lights, cam, r.width, r.height, fr.compressed_cpu());
+    const double frame_ms = 1e3 * seconds_since(t0);
     PathTraceOptions po;
     po.spp = spp;
     po.seed = view_seed * 7919 + v;
     po.sky = r.sky;
-    const std::vector<float> ref = path_trace(scene, rays, lights, cam, r.width, r.height, po);
+    // --refs DIR: each reference kept as raw floats under a key of everything it depends on (the
+    // scene's path, the lights, the sky, the camera, the size, the count and the seed), so a rerun
+    // with other frame settings renders only our frames.
+    auto reference = [&](const PathTraceOptions& o) {
+      if (!args.has("refs")) return path_trace(scene, rays, lights, cam, r.width, r.height, o);
+      uint64_t key = 0xcbf29ce484222325ull;
+      auto add = [&](const void* p, size_t bytes) {
+        for (size_t k = 0; k < bytes; ++k) key = (key ^ static_cast<const uint8_t*>(p)[k]) * 0x100000001b3ull;
+      };
+      add(scene.source.data(), scene.source.size());
+      for (const std::string& l : lights_args) add(l.data(), l.size());
+      add(&r.sky, sizeof r.sky), add(&cam.eye, sizeof cam.eye), add(&cam.target, sizeof cam.target), add(&cam.yfov, sizeof cam.yfov);
+      add(&r.width, sizeof r.width), add(&r.height, sizeof r.height), add(&o.spp, sizeof o.spp), add(&o.seed, sizeof o.seed);
+      char name[32];
+      std::snprintf(name, sizeof name, "/ref-%016llx.f32", (unsigned long long)key);
+      const std::string path = args.options.at("refs") + name;
+      std::vector<float> img(size_t(r.width) * r.height * 3);
+      std::ifstream in(path, std::ios::binary);
+      if (in.read(reinterpret_cast<char*>(img.data()), std::streamsize(img.size() * sizeof(float)))) return img;
+      img = path_trace(scene, rays, lights, cam, r.width, r.height, o);
+      std::filesystem::create_directories(args.options.at("refs"));
+      std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(img.data()), std::streamsize(img.size() * sizeof(float)));
+      return img;
+    };
+    std::vector<float> ref = reference(po);
+    std::string noise_text;
+    if (noise) {
+      // Two references from different seeds; the view's reference is their mean, whose own error
+      // against the converged image is the block error between them over 2 (each has the variance
+      // s^2 of one, their difference 2 s^2, their mean s^2 / 2).
+      PathTraceOptions p2 = po;
+      p2.seed = po.seed + 0x9e3779b9ull;
+      const std::vector<float> ref2 = reference(p2);
+      char buf[64];
+      std::snprintf(buf, sizeof buf, "   %6.2f%%", 50.0 * image_error(ref2, ref, r.width, r.height).blocks);
+      noise_text = buf;
+      for (size_t k = 0; k < ref.size(); ++k) ref[k] = 0.5f * (ref[k] + ref2[k]);
+    }
     const ImageError e = image_error(f.image.rgb, ref, r.width, r.height);
     glm::dvec3 sum_img(0.0), sum_ref(0.0);
     for (size_t k = 0; k < ref.size(); k += 3)
       sum_img += glm::dvec3(f.image.rgb[k], f.image.rgb[k + 1], f.image.rgb[k + 2]), sum_ref += glm::dvec3(ref[k], ref[k + 1], ref[k + 2]);
-    if (!(sum_ref.r + sum_ref.g + sum_ref.b > 0.0)) {
-      // No light reaches what this camera sees (an enclosed place): no error to take; the image
-      // there should be black too, and what it holds is light that leaked in.
-      std::printf("%4u  %6.2f,%6.2f,%6.2f      %6.2f,%6.2f,%6.2f      reference black (enclosed); this image's mean %.3g\n", v, cam.eye.x,
-                  cam.eye.y, cam.eye.z, cam.target.x, cam.target.y, cam.target.z, (sum_img.r + sum_img.g + sum_img.b) / double(ref.size()));
-      ++enclosed;
-      continue;
-    }
-    const glm::dvec3 mean = sum_img / sum_ref;
-    std::printf("%4u  %6.2f,%6.2f,%6.2f      %6.2f,%6.2f,%6.2f      %6.2f%%  %6.2f%%   %.3f / %.3f / %.3f\n", v, cam.eye.x, cam.eye.y, cam.eye.z,
-                cam.target.x, cam.target.y, cam.target.z, 100.0 * e.blocks, 100.0 * e.full, mean.r, mean.g, mean.b);
+    Row row;
+    row.name = v < views ? std::to_string(v) : "c" + std::to_string(v - views);
+    row.reference = (sum_ref.r + sum_ref.g + sum_ref.b) / double(ref.size());
+    row.image = (sum_img.r + sum_img.g + sum_img.b) / double(ref.size());
+    row.blocks = e.blocks;
+    row.mean = glm::dvec3(sum_ref.r > 0 ? sum_img.r / sum_ref.r : 0.0, sum_ref.g > 0 ? sum_img.g / sum_ref.g : 0.0,
+                          sum_ref.b > 0 ? sum_img.b / sum_ref.b : 0.0);
+    std::printf("%4s  %6.2f,%6.2f,%6.2f      %6.2f,%6.2f,%6.2f      %6.2f%%  %6.2f%%   %.3f / %.3f / %.3f   %10.3g   %8.1f%s\n", row.name.c_str(),
+                cam.eye.x, cam.eye.y, cam.eye.z, cam.target.x, cam.target.y, cam.target.z, 100.0 * e.blocks, 100.0 * e.full, row.mean.r,
+                row.mean.g, row.mean.b, row.reference, frame_ms, noise_text.c_str());
     std::fflush(stdout);
-    blocks.push_back(e.blocks);
+    rows.push_back(row);
     if (!out.empty()) {
-      write_image(out + "/view" + std::to_string(v) + "-radiosity.exr", r.width, r.height, f.image.rgb, 0.0f);
-      write_image(out + "/view" + std::to_string(v) + "-pathtrace.exr", r.width, r.height, ref, 0.0f);
+      write_image(out + "/view" + row.name + "-radiosity.exr", r.width, r.height, f.image.rgb, 0.0f);
+      write_image(out + "/view" + row.name + "-pathtrace.exr", r.width, r.height, ref, 0.0f);
     }
   }
-  if (blocks.empty()) throw Error("bench views: every view's reference is black");
+  // A view whose reference is near black (its mean under 1% of the median view's: no light reaches
+  // what it sees, or almost none) has no relative error worth taking; what our image holds there is
+  // reported in absolute terms, against a lit view's level.
+  std::vector<double> level;
+  for (const Row& row : rows) level.push_back(row.reference);
+  std::sort(level.begin(), level.end());
+  const double typical = level[level.size() / 2];
+  std::vector<double> blocks;
+  glm::dvec3 lo(INFINITY), hi(-INFINITY);
+  size_t within = 0;
+  for (const Row& row : rows) {
+    if (!(row.reference > 0.01 * typical)) {
+      std::printf("view %s: reference near black (mean %.3g, %.2g of the median view's %.3g); this image's mean %.3g (%.2g of the median view's)\n",
+                  row.name.c_str(), row.reference, row.reference / typical, typical, row.image, row.image / typical);
+      continue;
+    }
+    blocks.push_back(row.blocks);
+    lo = glm::min(lo, row.mean), hi = glm::max(hi, row.mean);
+    within += glm::all(glm::lessThanEqual(glm::abs(row.mean - 1.0), glm::dvec3(0.05)));
+  }
+  if (blocks.empty()) throw Error("bench views: every view's reference is near black");
   std::vector<double> sorted = blocks;
   std::sort(sorted.begin(), sorted.end());
   const double median = sorted.size() % 2 ? sorted[sorted.size() / 2] : 0.5 * (sorted[sorted.size() / 2 - 1] + sorted[sorted.size() / 2]);
-  std::printf("block error over %zu views (%u more enclosed, their reference black): median %.2f%%, worst %.2f%%\n", blocks.size(), enclosed,
-              100.0 * median, 100.0 * sorted.back());
+  std::printf("block error over %zu views (%zu more near black): median %.2f%%, worst %.2f%%; means R %.3f..%.3f, G %.3f..%.3f, B %.3f..%.3f; "
+              "%zu of %zu views with every channel within 5%%\n",
+              blocks.size(), rows.size() - blocks.size(), 100.0 * median, 100.0 * sorted.back(), lo.r, hi.r, lo.g, hi.g, lo.b, hi.b, within,
+              blocks.size());
   return 0;
 }
 
