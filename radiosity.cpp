@@ -184,6 +184,17 @@ Frame FrameRenderer::render(std::span<const Light> lights, const Camera& camera,
     io.supersample = settings_.supersample;
     io.sky = settings_.sky;
     io.adaptive = settings_.adaptive;
+    // The per-pixel first bounce: the receivers' radiosity B = albedo (their light + the lights'
+    // direct light on them) for the pixels' rays to find, and what the lookup still carries, the
+    // emitters' next-event light (their gather, sky and bounces the pixel's rays take instead).
+    std::vector<glm::vec3> radiosity;
+    if (settings_.pixel_gather > 0 && rc.kind == TransferKind::kGather) {
+      radiosity.resize(rc.size());
+      for (size_t i = 0; i < rc.size(); ++i) radiosity[i] = rc.albedo[i] * (f.receiver[i] + f.receiver_direct[i]);
+      io.gather = settings_.pixel_gather;
+      io.gather_spacing = settings_.pixel_gather_spacing;
+      io.gather_radiosity = radiosity, io.gather_base = rc.emitter_irradiance;
+    }
     f.image.width = width, f.image.height = height;
     f.image.rgb = cpu_image_->render(&data_.receivers, f.receiver, lights, camera, width, height, io);
   } else {

@@ -19,6 +19,18 @@
 
 namespace radiosity {
 
+namespace {
+
+// A pixel's samples on one triangle, for the per-pixel gather (FinalImage::render): the pixel, the
+// samples' mean point and the triangle's normal, and what its irradiance adds to the pixel's
+// colour per unit (the sum over the samples of their share of the pixel x albedo / pi).
+struct GatherSite {
+  uint32_t pixel;
+  glm::vec3 point, normal, factor;
+};
+
+}  // namespace
+
 FinalImage::FinalImage(const Scene& scene, const RayScene& rays) : scene_(scene), rays_(rays) {
   for (const Texture& t : scene.textures) textures_.push_back(make_mip_texture(t));
   normal_.resize(scene.triangle_count());
@@ -64,6 +76,8 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   for (const Light& l : lights) prepared.push_back(prepare_light(l));
   // The transfer lookup of gl/shading.glsl, with the receivers' voxel coordinates at hand.
   shading::Shading lookup;
+  assert(options.gather == 0 || (receivers && options.gather_radiosity.size() == receivers->size() &&
+                                 options.gather_base.size() == receivers->size()));
   std::vector<glm::ivec3> cells;
   if (receivers) {
     lookup = shading::over(*receivers);
@@ -79,8 +93,14 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   // second order in the pixel's size; a shadow edge inside the pixel is what it cannot split, and
   // the refinement below shades such pixels with a shadow ray per sample). Without options.adaptive
   // every sample is a group of its own: the GL pass's lookups exactly.
+  // With the per-pixel gather (options.gather) the lookup carries gather_base alone, and each group
+  // (a pixel's samples on one triangle) becomes a GatherSite: its image pixel, its point and
+  // normal, and what its gathered irradiance adds to the pixel, the sum over its samples of their
+  // share of the pixel x albedo / pi. The sites are resolved after the pass (resolve below).
+  const bool gather = receivers && options.gather > 0 && !options.gather_radiosity.empty();
   auto shade = [&](const std::vector<Ray>& primary, const std::vector<Hit>& hit, const std::vector<uint32_t>& pixel_begin,
-                   const std::vector<float>& footprint, bool shared_shadow) {
+                   const std::vector<float>& footprint, bool shared_shadow, const std::vector<uint32_t>& sample_pixel,
+                   const std::vector<float>& sample_share, std::vector<GatherSite>& sites) {
     std::vector<glm::vec3> color(primary.size(), glm::vec3(0.0f)), irradiance(primary.size(), glm::vec3(0.0f));
     std::vector<glm::vec3> albedo(primary.size(), glm::vec3(0.0f)), point(primary.size());
     std::vector<glm::vec3> shading_normal(primary.size());
@@ -137,10 +157,17 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
         if (receivers) {
           shading::Shading s = lookup;
           const shading::Shading::LookupWeights w = s.transfer_weights_at(t, mean, normal_[t]);
+          const bool own_gather = gather && w.count > 0;
+          const std::span<const glm::vec3> light = own_gather ? options.gather_base : receiver_light;
           glm::vec3 e(0.0f);
-          for (uint32_t q = 0; q < w.count; ++q) e += w.weight[q] * receiver_light[w.receiver[q]];
-          for (size_t b = a; b < per_pixel; ++b)
-            if (member(b)) irradiance[first + b] += e;
+          for (uint32_t q = 0; q < w.count; ++q) e += w.weight[q] * light[w.receiver[q]];
+          GatherSite site{sample_pixel[first + a], mean, normal_[t], glm::vec3(0.0f)};
+          for (size_t b = a; b < per_pixel; ++b) {
+            if (!member(b)) continue;
+            irradiance[first + b] += e;
+            site.factor += sample_share[first + b] * float(M_1_PI) * albedo[first + b];
+          }
+          if (own_gather) sites.push_back(site);
         }
         for (const PreparedLight& l : prepared) {
           uint32_t index = 0;
@@ -180,6 +207,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   std::vector<float> lowest(size_t(width) * height, 0.0f), highest(size_t(width) * height, 0.0f);
   constexpr int kTile = 16;
   const int tiles_x = (width + kTile - 1) / kTile, tiles_y = (height + kTile - 1) / kTile;
+  std::vector<std::vector<GatherSite>> tile_sites(size_t(tiles_x) * tiles_y);
   tbb::parallel_for(0, tiles_x * tiles_y, [&](int tile) {
     const int x0 = (tile % tiles_x) * kTile, y0 = (tile / tiles_x) * kTile;
     const int x1 = std::min(width, x0 + kTile), y1 = std::min(height, y0 + kTile);
@@ -263,7 +291,9 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     std::vector<Hit> edge_hit(edge_rays.size());
     rays_.intersect(edge_rays, edge_hit, /*coherent=*/true);
     for (size_t k = 0; k < edge_at.size(); ++k) hit[edge_at[k]] = edge_hit[k];
-    const std::vector<glm::vec3> color = shade(primary, hit, pixel_begin, footprint, /*shared_shadow=*/true);
+    std::vector<float> share(primary.size());
+    for (size_t k = 0; k < share.size(); ++k) share[k] = footprint[k] * footprint[k] / float(ss * ss);  // the sample's share of its pixel
+    const std::vector<glm::vec3> color = shade(primary, hit, pixel_begin, footprint, /*shared_shadow=*/true, pixel_of, share, tile_sites[tile]);
     for (size_t px = 0; px + 1 < pixel_begin.size(); ++px) {
       const uint32_t pixel = pixel_of[pixel_begin[px]];
       float lo = INFINITY, hi = -INFINITY;
@@ -275,6 +305,77 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
       lowest[pixel] = lo, highest[pixel] = hi;
     }
   });
+  // The per-pixel gather (options.gather): rays from every k-th pixel's sites along each axis (the
+  // anchors, k = options.gather_spacing), and at every other site the anchors' irradiance within k
+  // pixels on its own plane, weighted by the tent (1 - |dx| / k)(1 - |dy| / k), or its own rays
+  // where no anchor is on its plane (an edge, a surface a few pixels wide). Irradiance caching
+  // (Ward, Rubinstein and Clear 1988) in screen space: the irradiance from a sparse gather
+  // interpolated over a surface, never across a crease or a silhouette.
+  const int k = std::max(1, int(options.gather_spacing));
+  std::vector<uint32_t> anchor_begin;  // per grid pixel (gx, gy) = ((x - k / 2) / k, ...): its anchors
+  std::vector<GatherSite> anchors;
+  std::vector<glm::vec3> anchor_light;
+  const int gw = (width + k - 1) / k, gh = (height + k - 1) / k;
+  auto on_grid = [&](uint32_t pixel) { return int(pixel % uint32_t(width)) % k == k / 2 && int(pixel / uint32_t(width)) % k == k / 2; };
+  auto gather_sites = [&](const std::vector<GatherSite>& sites) {
+    std::vector<glm::vec3> points(sites.size()), normals(sites.size());
+    for (size_t q = 0; q < sites.size(); ++q) points[q] = sites[q].point, normals[q] = sites[q].normal;
+    return gather_at(*receivers, options.gather_radiosity, options.sky, rays_, points, normals, options.gather);
+  };
+  // Adds each site's gathered light to its pixel: interpolated from the anchors or its own.
+  auto resolve = [&](const std::vector<GatherSite>& sites) {
+    std::vector<glm::vec3> light(sites.size(), glm::vec3(0.0f));
+    std::vector<uint8_t> found(sites.size(), 0);
+    std::vector<GatherSite> own;
+    std::vector<size_t> own_at;
+    for (size_t q = 0; q < sites.size(); ++q) {
+      const GatherSite& site = sites[q];
+      const int x = int(site.pixel % uint32_t(width)), y = int(site.pixel / uint32_t(width));
+      const float depth = glm::length(site.point - camera.eye);
+      const int gx0 = int(std::floor(float(x - k / 2) / float(k))), gy0 = int(std::floor(float(y - k / 2) / float(k)));
+      glm::vec3 sum(0.0f);
+      float total = 0.0f;
+      for (int gy = gy0; gy <= gy0 + 1; ++gy)
+        for (int gx = gx0; gx <= gx0 + 1; ++gx) {
+          if (gx < 0 || gy < 0 || gx >= gw || gy >= gh) continue;
+          const float w = (1.0f - std::abs(float(gx * k + k / 2 - x)) / float(k)) * (1.0f - std::abs(float(gy * k + k / 2 - y)) / float(k));
+          if (w <= 0.0f) continue;
+          const size_t cell = size_t(gy) * gw + gx;
+          for (uint32_t a = anchor_begin[cell]; a < anchor_begin[cell + 1]; ++a) {
+            const GatherSite& an = anchors[a];
+            // The same plane: normals within 25 degrees, the anchor within 1% of the depth of the
+            // site's plane and 10% of the depth of it.
+            const glm::vec3 d = an.point - site.point;
+            if (glm::dot(an.normal, site.normal) < 0.9f || std::abs(glm::dot(d, site.normal)) > 0.01f * depth || glm::length(d) > 0.1f * depth)
+              continue;
+            sum += w * anchor_light[a], total += w;
+          }
+        }
+      if (total > 0.0f) light[q] = sum / total, found[q] = 1;
+      else own.push_back(site), own_at.push_back(q);
+    }
+    const std::vector<glm::vec3> own_light = gather_sites(own);
+    for (size_t q = 0; q < own.size(); ++q) light[own_at[q]] = own_light[q];
+    for (size_t q = 0; q < sites.size(); ++q)
+      for (int ch = 0; ch < 3; ++ch) image[size_t(sites[q].pixel) * 3 + ch] += sites[q].factor[ch] * light[q][ch];
+  };
+  if (gather) {
+    std::vector<GatherSite> sites;
+    for (const std::vector<GatherSite>& t : tile_sites) sites.insert(sites.end(), t.begin(), t.end());
+    tile_sites = {};
+    // The anchors: the sites of the grid's pixels, by grid pixel (a stable sort keeps each pixel's
+    // sites in their order).
+    std::vector<uint32_t> count(size_t(gw) * gh + 1, 0);
+    auto cell_of = [&](const GatherSite& q) { return size_t(int(q.pixel / uint32_t(width)) / k) * gw + int(q.pixel % uint32_t(width)) / k; };
+    for (const GatherSite& q : sites)
+      if (on_grid(q.pixel)) anchors.push_back(q);
+    std::stable_sort(anchors.begin(), anchors.end(), [&](const GatherSite& a, const GatherSite& b) { return cell_of(a) < cell_of(b); });
+    for (const GatherSite& q : anchors) count[cell_of(q) + 1]++;
+    anchor_begin.assign(count.size(), 0);
+    for (size_t c = 1; c < count.size(); ++c) anchor_begin[c] = anchor_begin[c - 1] + count[c];
+    anchor_light = gather_sites(anchors);
+    resolve(sites);
+  }
   if (!options.adaptive || ss == 1) return image;
   // Refinement: a pixel whose samples, or whose value and a neighbour's, differ by more than twice
   // the image's RMS luminance (its brightest 1% clipped, so that a visible emitter does not set the
@@ -305,10 +406,13 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
         if (nx[q] >= 0 && nx[q] < width && ny[q] >= 0 && ny[q] < height) differs = std::abs(value[size_t(ny[q]) * width + nx[q]] - value[k]) > threshold;
       if (differs) refine.push_back(uint32_t(k));
     }
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, refine.size(), 64), [&](const tbb::blocked_range<size_t>& r) {
+  // The refined pixels' gather sites, by chunk of 64 refined pixels.
+  std::vector<std::vector<GatherSite>> refined_sites((refine.size() + 63) / 64);
+  tbb::parallel_for(size_t(0), refined_sites.size(), [&](size_t chunk) {
+    const tbb::blocked_range<size_t> r(64 * chunk, std::min(refine.size(), 64 * chunk + 64));  // 64 refined pixels
     std::vector<Ray> primary;
-    std::vector<uint32_t> pixel_begin;
-    std::vector<float> footprint;
+    std::vector<uint32_t> pixel_begin, sample_pixel;
+    std::vector<float> footprint, sample_share;
     for (size_t q = r.begin(); q != r.end(); ++q) {
       const int x = int(refine[q] % uint32_t(width)), y = int(refine[q] / uint32_t(width));
       pixel_begin.push_back(uint32_t(primary.size()));
@@ -320,12 +424,15 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
         primary.emplace_back();
         make_ray(float(x) + (float(j) + 0.5f) / float(n), float(y) + radical_inverse2(j) + 0.5f / float(n), primary.back());
         footprint.push_back(float(ss) / float(fine));
+        sample_pixel.push_back(refine[q]), sample_share.push_back(1.0f / float(n));
       }
     }
     pixel_begin.push_back(uint32_t(primary.size()));
     std::vector<Hit> hit(primary.size());
     rays_.intersect(primary, hit, /*coherent=*/true);
-    const std::vector<glm::vec3> color = shade(primary, hit, pixel_begin, footprint, /*shared_shadow=*/false);
+    std::vector<GatherSite> sites;
+    const std::vector<glm::vec3> color = shade(primary, hit, pixel_begin, footprint, /*shared_shadow=*/false, sample_pixel, sample_share, sites);
+    refined_sites[chunk] = std::move(sites);
     for (size_t q = r.begin(); q != r.end(); ++q) {
       glm::vec3 sum(0.0f);
       for (uint32_t k = pixel_begin[q - r.begin()]; k < pixel_begin[q - r.begin() + 1]; ++k) sum += color[k];
@@ -333,6 +440,11 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
       for (int ch = 0; ch < 3; ++ch) image[size_t(refine[q]) * 3 + ch] = mean[ch];
     }
   });
+  if (gather) {
+    std::vector<GatherSite> sites;
+    for (const std::vector<GatherSite>& t : refined_sites) sites.insert(sites.end(), t.begin(), t.end());
+    resolve(sites);
+  }
   return image;
 }
 

@@ -20,6 +20,19 @@ struct ImageOptions {
   // One sample (the pixel's centre) for a pixel whose neighbours lie on its own surface; false:
   // every pixel its whole grid, the GL pass's samples exactly.
   bool adaptive = true;
+  // A first bounce gathered per pixel (0: none): `gather` cosine-weighted rays (rounded down to a
+  // square, stratified) from each pixel's point where the lookup is taken (gather_at), each ray
+  // that meets the front of a surface bringing the radiosity of the receiver there
+  // (gather_radiosity, albedo x irradiance), one that leaves the scene pi x sky; the lookup then
+  // carries gather_base alone (the receivers' light less what their own gather brings: the
+  // emitters' next-event part). The receivers' light is right on average over a receiver's sample
+  // points; this follows the surface within a receiver (a crevice, a moulding's sunlit face, a wall
+  // a few centimetres from the eye) where the camera looks. Both spans per receiver; empty: none.
+  uint32_t gather = 0;
+  // The gather's rays leave every gather_spacing-th pixel along each axis; the pixels between take
+  // their irradiance from those on their own plane (FinalImage::render). 1: every pixel its own.
+  uint32_t gather_spacing = 4;
+  std::span<const glm::vec3> gather_radiosity, gather_base;
 };
 
 // The image gl::Runtime::render draws, from Embree primary rays on all cores: per sample, the first

@@ -34,6 +34,11 @@ struct FrameSettings {
   int supersample = 2;    // final image samples per pixel along each axis
   bool adaptive = true;   // the CPU image's one sample inside a surface (ImageOptions)
   glm::vec3 sky{0.0f};    // uniform sky radiance (--sky)
+  // The CPU image's first bounce gathered per pixel from the receivers' radiosity, this many rays
+  // a pixel (ImageOptions::gather; 0: none, the receivers' light through the lookup). A final
+  // gather's receivers only (--transfer gather).
+  uint32_t pixel_gather = 0;
+  uint32_t pixel_gather_spacing = 4;  // ImageOptions::gather_spacing
 };
 
 // Seconds of each part of one frame.

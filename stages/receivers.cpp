@@ -379,6 +379,50 @@ LookupWeights transfer_at(const Receivers& receivers, uint32_t triangle, glm::ve
   return out;
 }
 
+std::vector<glm::vec3> gather_at(const Receivers& receivers, std::span<const glm::vec3> radiosity, glm::vec3 sky, const RayScene& rays,
+                                 std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t count) {
+  assert(points.size() == normals.size() && radiosity.size() == receivers.size());
+  std::vector<glm::vec3> out(points.size(), glm::vec3(0.0f));
+  if (points.empty() || receivers.size() == 0) return out;  // no receivers: nothing to gather
+  const uint32_t s = std::max(1u, uint32_t(std::sqrt(double(count)))), per_point = s * s;
+  const float eps = rays.epsilon();
+  const glm::vec3 escaped = float(M_PI) * sky;
+  const shading::Shading table = shading::over(receivers);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, points.size(), 32), [&](const tbb::blocked_range<size_t>& range) {
+    std::vector<Ray> r(range.size() * per_point);
+    for (size_t i = range.begin(); i != range.end(); ++i) {
+      const glm::uvec3 bits = glm::floatBitsToUint(points[i]);
+      Rng rng(0x7069786761746865ull ^ bits.x, (uint64_t(bits.y) << 32) ^ bits.z);
+      glm::vec3 tx, ty;
+      basis(normals[i], tx, ty);
+      for (uint32_t a = 0; a < s; ++a)
+        for (uint32_t c = 0; c < s; ++c) {
+          const float u = 2.0f * (float(a) + rng.uniform()) / float(s) - 1.0f, v = 2.0f * (float(c) + rng.uniform()) / float(s) - 1.0f;
+          float rad = 0.0f, phi = 0.0f;
+          if (std::abs(u) > std::abs(v)) rad = u, phi = 0.78539816f * (v / u);
+          else if (v != 0.0f) rad = v, phi = 1.57079633f - 0.78539816f * (u / v);
+          const float x = rad * std::cos(phi), y = rad * std::sin(phi), z = std::sqrt(std::max(0.0f, 1.0f - x * x - y * y));
+          r[(i - range.begin()) * per_point + a * s + c] = Ray{points[i], x * tx + y * ty + z * normals[i], eps, 1e30f};
+        }
+    }
+    std::vector<Hit> h(r.size());
+    rays.intersect(r, h);
+    shading::Shading lookup = table;
+    for (size_t k = 0; k < r.size(); ++k) {
+      glm::vec3& e = out[range.begin() + k / per_point];
+      if (h[k].triangle == UINT32_MAX) {
+        e += escaped;
+        continue;
+      }
+      if (!h[k].front) continue;  // the back of a surface absorbs, as in the receivers' rows
+      const uint32_t j = lookup.receiver_at(h[k].triangle, r[k].origin + h[k].t * r[k].dir);
+      if (j != UINT32_MAX) e += radiosity[j];
+    }
+    for (size_t i = range.begin(); i != range.end(); ++i) out[i] /= float(per_point);
+  });
+  return out;
+}
+
 LookupTable lookup_table(const Receivers& r) {
   LookupTable t;
   const PieceTable& p = r.pieces;

@@ -60,4 +60,15 @@ struct LookupWeights {
 // triangle count the receivers were made for.
 LookupWeights transfer_at(const Receivers& receivers, uint32_t triangle, glm::vec3 p, glm::vec3 n);
 
+// The first bounce gathered at points (FinalImage's per-pixel gather, ImageOptions::gather): per
+// point, s x s cosine-weighted rays for s = floor(sqrt(count)) (jittered strata of the concentric
+// map, Shirley & Chiu 1997, lifted to the hemisphere of its unit normal), each bringing the
+// radiosity of the receiver whose front it meets (receiver_at of the hit; `radiosity` per
+// receiver, B = albedo x irradiance = pi L of a diffuse surface), pi x sky where it leaves the
+// scene and nothing from the back of a surface, as the receivers' own rows count them: E = mean
+// over the rays. The jitter comes from a stream of the point's own bits: the same point gets the
+// same rays in every frame, on any thread schedule. O(points x count) rays.
+std::vector<glm::vec3> gather_at(const Receivers& receivers, std::span<const glm::vec3> radiosity, glm::vec3 sky, const RayScene& rays,
+                                 std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t count);
+
 }  // namespace radiosity

@@ -356,3 +356,103 @@ TEST_CASE("a sliver of light narrower than a pixel gets its width's share of the
   CHECK(worst < 0.19);
   CHECK(sum_ratio / 8.0 == Approx(1.0).epsilon(0.04));
 }
+
+namespace {
+
+// A floor (y = 0, albedo 0.5) in front of a black wall 1 high and 60 long standing on it at z = 0,
+// facing the floor: under a uniform sky a floor point at distance d from the wall sees the sky
+// but for the wall, whose view factor from it is (1 - d / sqrt(d^2 + 1)) / 2 (an infinitely long
+// strip seen from a planar element, Howell's catalogue: (sin a2 - sin a1) / 2 over the strip's
+// angles from the normal); the part of the wall beyond 30 of length adds under H^2 d / (3 pi 30^3)
+// < 1e-5 for d <= 2. So the floor's irradiance is pi L (1 + d / sqrt(d^2 + 1)) / 2: 0.52 pi L at the
+// wall's foot, 0.95 pi L two heights away.
+Scene floor_before_wall() {
+  Scene s;
+  const uint32_t floor = test::add_material(s, glm::vec3(0.5f)), wall = test::add_material(s, glm::vec3(0.0f), glm::vec3(0.0f), "black");
+  add_quad(s, {-30, 0, 0}, {-30, 0, 10}, {30, 0, 10}, {30, 0, 0}, floor);
+  add_quad(s, {-30, 0, 0}, {30, 0, 0}, {30, 1, 0}, {-30, 1, 0}, wall);
+  return test::finished(std::move(s));
+}
+
+double sky_share_before_wall(double d) { return 0.5 * (1.0 + d / std::sqrt(d * d + 1.0)); }
+
+}  // namespace
+
+TEST_CASE("the first bounce gathered at a point follows the point: a floor before a wall gets its own sky share", "[transfer][gather]") {
+  // gather_at with every receiver's radiosity 0 (the wall black; the floor cannot see itself):
+  // E = pi L x the point's sky share, at four distances from the wall's foot. 64 x 64 strata: each
+  // stratum the wall's top edge crosses can be counted wrong by its whole share 1 / s^2, and the
+  // edge, a curve of length at most pi in the concentric map's square of side 2, crosses at most
+  // pi s / 2 + 1 columns and as many rows: the bound is (pi s + 2) / s^2 of pi L.
+  const Scene scene = floor_before_wall();
+  const RayScene rays(scene);
+  const Patches p = simplify(scene, {});
+  const Receivers r = test::patch_receivers(scene, p, rays);
+  const std::vector<glm::vec3> zero(r.size(), glm::vec3(0.0f));
+  const glm::vec3 sky(1.0f, 0.5f, 0.25f);
+  const std::vector<glm::vec3> points = {{0, 0, 0.05f}, {0, 0, 0.25f}, {0, 0, 1.0f}, {2.0f, 0, 2.0f}}, normals(points.size(), {0, 1, 0});
+  const uint32_t s = 64;
+  const std::vector<glm::vec3> e = gather_at(r, zero, sky, rays, points, normals, s * s);
+  const double bound = (M_PI * s + 2.0) / double(s * s);
+  for (size_t k = 0; k < points.size(); ++k)
+    for (int c = 0; c < 3; ++c) {
+      const double share = double(e[k][c]) / (M_PI * sky[c]), expected = sky_share_before_wall(points[k].z);
+      CAPTURE(points[k].z, c, share, expected, bound);
+      CHECK(std::abs(share - expected) <= bound);
+    }
+  // And the receivers' radiosity comes back in full at a point that sees only them: 1e-3 in front
+  // of the wall, facing it, every ray meets the wall's front but those within 1 / 500 of grazing
+  // (about 1e-5 of the cosine-weighted ones); the wall's receivers at radiosity 2.
+  std::vector<glm::vec3> lit(r.size(), glm::vec3(0.0f));
+  for (size_t j = 0; j < r.size(); ++j)
+    if (r.normal[j].z > 0.5f) lit[j] = glm::vec3(2.0f);
+  const std::vector<glm::vec3> point = {{0, 0.5f, 1e-3f}}, facing = {{0, 0, -1}};
+  const glm::vec3 back = gather_at(r, lit, glm::vec3(0.0f), rays, point, facing, s * s)[0];
+  CAPTURE(back.r);
+  CHECK(back.r == Approx(2.0f).epsilon(1e-3));
+}
+
+TEST_CASE("with the per-pixel gather, the CPU image shows each pixel's own sky share, not its receiver's mean", "[transfer][gather]") {
+  // The floor before the wall seen from 0.6 up, looking at the wall's foot, sky L: a floor pixel's
+  // radiance is rho / pi x pi L x its point's sky share (the wall reflects nothing, the floor sees
+  // no floor), 0.52 to 0.75 of rho L over the floor in view, varying most within a receiver's cell
+  // (about 1) of the wall. With 4096 rays a pixel (s = 64) from every pixel, the bound of the test
+  // above, (pi s + 2) / s^2 = 5% of rho L, per pixel; through the lookup alone a pixel gets its
+  // receivers' mean (CAPTUREd beside it).
+  const Scene scene = floor_before_wall();
+  const Solved s = solve(scene, 200, TransferKind::kGather);
+  const glm::vec3 sky(1.0f);
+  const Camera cam = look({0, 0.6f, 0.9f}, {0, 0, 0.15f}, 50.0f);
+  const int size = 16;
+  auto render = [&](uint32_t gather) {  // the frame's CPU image, one sample a pixel
+    FrameSettings fs;
+    fs.image = fs.direct = FrameSettings::Where::kCpu;
+    fs.sky = sky;
+    fs.supersample = 1;
+    fs.pixel_gather = gather;
+    fs.pixel_gather_spacing = 1;
+    FrameRenderer fr(s.scene, s.d, nullptr, *s.rays, fs);
+    return fr.render({}, cam, size, size, fr.compressed_cpu()).image.rgb;
+  };
+  const std::vector<float> gathered = render(4096), looked_up = render(0);
+  const PixelRays pr(cam.eye, cam.target, cam.up, cam.yfov, 1.0f, size, size);
+  std::vector<Ray> centre;
+  for (int y = 0; y < size; ++y)
+    for (int x = 0; x < size; ++x) centre.push_back(Ray{cam.eye, pr.dir(float(x) + 0.5f, float(y) + 0.5f), 0.0f, 1e30f});
+  std::vector<Hit> hits(centre.size());
+  s.rays->intersect(centre, hits);
+  const double bound = (M_PI * 64 + 2.0) / (64.0 * 64.0);
+  int floor_pixels = 0;
+  double worst_lookup = 0.0;
+  for (size_t k = 0; k < centre.size(); ++k) {
+    const glm::vec3 q = centre[k].origin + hits[k].t * centre[k].dir;
+    if (hits[k].triangle == UINT32_MAX || std::abs(q.y) > 1e-4f) continue;  // the floor's pixels
+    ++floor_pixels;
+    const double expected = sky_share_before_wall(q.z), got = gathered[k * 3] / 0.5, lookup = looked_up[k * 3] / 0.5;
+    worst_lookup = std::max(worst_lookup, std::abs(lookup - expected));
+    CAPTURE(k, q.z, got, expected, lookup, bound);
+    CHECK(std::abs(got - expected) <= bound);
+  }
+  CAPTURE(worst_lookup);
+  CHECK(floor_pixels > size * size / 4);
+}
