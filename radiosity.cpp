@@ -190,7 +190,9 @@ Frame FrameRenderer::render(std::span<const Light> lights, const Camera& camera,
     std::vector<glm::vec3> radiosity;
     if (settings_.pixel_gather > 0 && rc.kind == TransferKind::kGather) {
       radiosity.resize(rc.size());
-      for (size_t i = 0; i < rc.size(); ++i) radiosity[i] = rc.albedo[i] * (f.receiver[i] + f.receiver_direct[i]);
+      const bool at_hits = settings_.pixel_gather_lights;  // the lights' direct light at the rays' hits instead
+      for (size_t i = 0; i < rc.size(); ++i) radiosity[i] = rc.albedo[i] * (f.receiver[i] + (at_hits ? glm::vec3(0.0f) : f.receiver_direct[i]));
+      io.gather_lights = at_hits;
       io.gather = settings_.pixel_gather;
       io.gather_spacing = settings_.pixel_gather_spacing;
       io.gather_radiosity = radiosity, io.gather_base = rc.emitter_irradiance;

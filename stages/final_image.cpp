@@ -320,7 +320,8 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   auto gather_sites = [&](const std::vector<GatherSite>& sites) {
     std::vector<glm::vec3> points(sites.size()), normals(sites.size());
     for (size_t q = 0; q < sites.size(); ++q) points[q] = sites[q].point, normals[q] = sites[q].normal;
-    return gather_at(*receivers, options.gather_radiosity, options.sky, rays_, points, normals, options.gather);
+    return gather_at(*receivers, options.gather_radiosity, options.sky, rays_, points, normals, options.gather, &scene_,
+                     options.gather_lights ? std::span<const PreparedLight>(prepared) : std::span<const PreparedLight>());
   };
   // Adds each site's gathered light to its pixel: interpolated from the anchors or its own.
   auto resolve = [&](const std::vector<GatherSite>& sites) {

@@ -33,6 +33,9 @@ struct ImageOptions {
   // their irradiance from those on their own plane (FinalImage::render). 1: every pixel its own.
   uint32_t gather_spacing = 4;
   std::span<const glm::vec3> gather_radiosity, gather_base;
+  // The lights' direct light at each gather ray's hit, with a shadow ray (gather_at's `lights`):
+  // gather_radiosity then leaves it out.
+  bool gather_lights = false;
 };
 
 // The image gl::Runtime::render draws, from Embree primary rays on all cores: per sample, the first

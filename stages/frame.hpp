@@ -39,6 +39,7 @@ struct FrameSettings {
   // gather's receivers only (--transfer gather).
   uint32_t pixel_gather = 0;
   uint32_t pixel_gather_spacing = 4;  // ImageOptions::gather_spacing
+  bool pixel_gather_lights = false;   // ImageOptions::gather_lights
 };
 
 // Seconds of each part of one frame.

@@ -19,6 +19,7 @@
 #include "stages/simplify.hpp"
 #include "stages/form_factors.hpp"
 #include "stages/receivers.hpp"
+#include "stages/lights.hpp"
 
 namespace radiosity {
 
@@ -380,7 +381,9 @@ LookupWeights transfer_at(const Receivers& receivers, uint32_t triangle, glm::ve
 }
 
 std::vector<glm::vec3> gather_at(const Receivers& receivers, std::span<const glm::vec3> radiosity, glm::vec3 sky, const RayScene& rays,
-                                 std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t count) {
+                                 std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t count,
+                                 const Scene* scene, std::span<const PreparedLight> lights) {
+  assert(lights.empty() || scene);
   assert(points.size() == normals.size() && radiosity.size() == receivers.size());
   std::vector<glm::vec3> out(points.size(), glm::vec3(0.0f));
   if (points.empty() || receivers.size() == 0) return out;  // no receivers: nothing to gather
@@ -408,6 +411,9 @@ std::vector<glm::vec3> gather_at(const Receivers& receivers, std::span<const glm
     std::vector<Hit> h(r.size());
     rays.intersect(r, h);
     shading::Shading lookup = table;
+    std::vector<Ray> shadow;
+    std::vector<glm::vec3> value;
+    std::vector<uint32_t> owner;
     for (size_t k = 0; k < r.size(); ++k) {
       glm::vec3& e = out[range.begin() + k / per_point];
       if (h[k].triangle == UINT32_MAX) {
@@ -415,9 +421,23 @@ std::vector<glm::vec3> gather_at(const Receivers& receivers, std::span<const glm
         continue;
       }
       if (!h[k].front) continue;  // the back of a surface absorbs, as in the receivers' rows
-      const uint32_t j = lookup.receiver_at(h[k].triangle, r[k].origin + h[k].t * r[k].dir);
-      if (j != UINT32_MAX) e += radiosity[j];
+      const glm::vec3 q = r[k].origin + h[k].t * r[k].dir;
+      const uint32_t j = lookup.receiver_at(h[k].triangle, q);
+      if (j == UINT32_MAX) continue;
+      e += radiosity[j];
+      // The lights' direct light at the hit itself (a shadow ray each), reflected by its receiver.
+      const glm::vec3 ng = lights.empty() ? glm::vec3(0.0f) : glm::normalize(scene->cross(h[k].triangle));
+      for (const PreparedLight& l : lights) {
+        Ray ray;
+        const glm::vec3 irr = light_irradiance(l, q, ng, eps, &ray);
+        if (irr == glm::vec3(0.0f)) continue;
+        shadow.push_back(ray), value.push_back(receivers.albedo[j] * irr), owner.push_back(uint32_t(k / per_point));
+      }
     }
+    std::vector<uint8_t> visible(shadow.size());
+    rays.occluded(shadow, visible);
+    for (size_t q = 0; q < shadow.size(); ++q)
+      if (visible[q]) out[range.begin() + owner[q]] += value[q];
     for (size_t i = range.begin(); i != range.end(); ++i) out[i] /= float(per_point);
   });
   return out;

@@ -13,6 +13,8 @@
 
 namespace radiosity {
 
+struct PreparedLight;  // stages/lights.hpp
+
 // ---------------------------------------------------------------------------------------------
 //
 // The pixels take their light (all of it but the punctual lights' direct light, which the final
@@ -67,8 +69,13 @@ LookupWeights transfer_at(const Receivers& receivers, uint32_t triangle, glm::ve
 // receiver, B = albedo x irradiance = pi L of a diffuse surface), pi x sky where it leaves the
 // scene and nothing from the back of a surface, as the receivers' own rows count them: E = mean
 // over the rays. The jitter comes from a stream of the point's own bits: the same point gets the
-// same rays in every frame, on any thread schedule. O(points x count) rays.
+// same rays in every frame, on any thread schedule. O(points x count) rays. With `lights` (and
+// the scene, for the hits' geometric normals), each hit adds its receiver's albedo x the lights'
+// direct irradiance at the hit point itself (a shadow ray per light): `radiosity` then holds the
+// rest (albedo x the receivers' light), and the sunlit and shaded parts of a receiver the point
+// sees are told apart.
 std::vector<glm::vec3> gather_at(const Receivers& receivers, std::span<const glm::vec3> radiosity, glm::vec3 sky, const RayScene& rays,
-                                 std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t count);
+                                 std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t count,
+                                 const Scene* scene = nullptr, std::span<const PreparedLight> lights = {});
 
 }  // namespace radiosity

@@ -412,6 +412,32 @@ TEST_CASE("the first bounce gathered at a point follows the point: a floor befor
   CHECK(back.r == Approx(2.0f).epsilon(1e-3));
 }
 
+TEST_CASE("the gather's rays take the lights' direct light at the points they hit, a shadow ray each", "[transfer][gather]") {
+  // The wall (its receivers' albedo rho, here 0 in the scene, so set on the receivers) lit by a
+  // directional light of irradiance I at normal incidence from (0, 0.5, 1) / sqrt(1.25): its front
+  // gets I / sqrt(1.25) wherever nothing shadows it (nothing does: the light comes from above the
+  // floor, in front). A point 1e-3 in front of the wall, facing it, sees the wall alone (all but
+  // about 1e-5 of the cosine-weighted rays): E = rho I / sqrt(1.25), with the receivers' own
+  // radiosity 0 (without the lights the gather gives exactly that 0).
+  Scene scene = floor_before_wall();
+  const RayScene rays(scene);
+  const Patches p = simplify(scene, {});
+  Receivers r = test::patch_receivers(scene, p, rays);
+  for (glm::vec3& a : r.albedo) a = glm::vec3(0.5f);
+  const std::vector<glm::vec3> zero(r.size(), glm::vec3(0.0f));
+  Light sun;
+  sun.type = Light::Type::kDirectional;
+  sun.direction = glm::normalize(glm::vec3(0.0f, -0.5f, -1.0f));
+  sun.intensity = glm::vec3(2.0f);
+  const PreparedLight prepared = prepare_light(sun);
+  const std::vector<glm::vec3> point = {{0, 0.5f, 1e-3f}}, facing = {{0, 0, -1}};
+  const glm::vec3 e = gather_at(r, zero, glm::vec3(0.0f), rays, point, facing, 64 * 64, &scene, std::span<const PreparedLight>(&prepared, 1))[0];
+  const float expected = 0.5f * 2.0f / std::sqrt(1.25f);
+  CAPTURE(e.r, expected);
+  CHECK(e.r == Approx(expected).epsilon(1e-3));
+  CHECK(gather_at(r, zero, glm::vec3(0.0f), rays, point, facing, 64 * 64)[0].r == 0.0f);  // without the lights: the receivers' 0
+}
+
 TEST_CASE("with the per-pixel gather, the CPU image shows each pixel's own sky share, not its receiver's mean", "[transfer][gather]") {
   // The floor before the wall seen from 0.6 up, looking at the wall's foot, sky L: a floor pixel's
   // radiance is rho / pi x pi L x its point's sky share (the wall reflects nothing, the floor sees
