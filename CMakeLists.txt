@@ -187,6 +187,7 @@ add_test(NAME radz_value_rules COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/radz_va
 add_test(NAME ci_rules COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/ci_rules.sh $<TARGET_FILE:radiosity> ${CMAKE_CURRENT_SOURCE_DIR}/samples)
 add_test(NAME cli_outputs COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_outputs.sh $<TARGET_FILE:radiosity>)
 add_test(NAME cli_values COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_values.sh $<TARGET_FILE:radiosity>)
+add_test(NAME cli_views COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_views.sh $<TARGET_FILE:radiosity>)
 add_test(NAME cli_oneshot COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_oneshot.sh $<TARGET_FILE:radiosity>
   ${CMAKE_CURRENT_SOURCE_DIR}/samples)
 
