@@ -326,7 +326,6 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   // Adds each site's gathered light to its pixel: interpolated from the anchors or its own.
   auto resolve = [&](const std::vector<GatherSite>& sites) {
     std::vector<glm::vec3> light(sites.size(), glm::vec3(0.0f));
-    std::vector<uint8_t> found(sites.size(), 0);
     std::vector<GatherSite> own;
     std::vector<size_t> own_at;
     for (size_t q = 0; q < sites.size(); ++q) {
@@ -352,7 +351,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
             sum += w * anchor_light[a], total += w;
           }
         }
-      if (total > 0.0f) light[q] = sum / total, found[q] = 1;
+      if (total > 0.0f) light[q] = sum / total;
       else own.push_back(site), own_at.push_back(q);
     }
     const std::vector<glm::vec3> own_light = gather_sites(own);
@@ -360,6 +359,8 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     for (size_t q = 0; q < sites.size(); ++q)
       for (int ch = 0; ch < 3; ++ch) image[size_t(sites[q].pixel) * 3 + ch] += sites[q].factor[ch] * light[q][ch];
   };
+  // (Before the refinement, whose contrast test then sees the pixels' whole light; a pixel's
+  // samples' range, lowest / highest, leaves out the gather, which adds about the same to each.)
   if (gather) {
     std::vector<GatherSite> sites;
     for (const std::vector<GatherSite>& t : tile_sites) sites.insert(sites.end(), t.begin(), t.end());
