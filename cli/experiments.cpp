@@ -651,8 +651,10 @@ bool random_view(const Scene& scene, const RayScene& rays, std::span<const Light
     // And light reaches what it sees: a quick path-traced image (16 x 12, 4 paths a pixel) finds
     // light for at least half of its pixels. Inside enclosed geometry whose faces point inwards
     // (Sponza's corners below the floors: the tests above pass it) no path finds a light, and
-    // such a view's reference is black; in any lit room, even one lit only by bounced light, a
-    // pixel's 4 paths of up to 64 vertices find light unless the room is closed to it.
+    // such a view's reference is black. NOTE: stricter than "light reaches it" where the only light
+    // is bounced sunlight: under the sun alone, 4 paths a pixel in Sponza's upper galleries find
+    // the sun for fewer than half the pixels and the eye is refused; with the sky it passes
+    // (RESULTS.md, "Random views, the fix").
     PathTraceOptions quick;
     quick.spp = 4;
     quick.seed = seed * 1000003u + index * 10007u + uint64_t(attempt);
