@@ -11,3 +11,13 @@ expect_error() {
     echo "ok   $name: $(cat "$tmp/err")"
   fi
 }
+
+# unit_box MTL MATERIAL FACE...: an OBJ of the unit cube's 8 corners (1 = origin, 2 = +x, 3 = +x+y,
+# 4 = +y, 5-8 the same at z = 1) on stdout, with material MATERIAL of MTL and the faces given (each
+# "a b c d", in the winding that decides which way it faces).
+unit_box() {
+  local mtl=$1 material=$2; shift 2
+  printf 'mtllib %s\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\nusemtl %s\n' "$mtl" "$material"
+  local f
+  for f in "$@"; do printf 'f %s\n' "$f"; done
+}

@@ -20,24 +20,8 @@ tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 fail=0
 py=/usr/bin/python3
 [ -x "$py" ] || py=python3
-cat >"$tmp/box.obj" <<'EOF'
-mtllib box.mtl
-v 0 0 0
-v 1 0 0
-v 1 1 0
-v 0 1 0
-v 0 0 1
-v 1 0 1
-v 1 1 1
-v 0 1 1
-usemtl wall
-f 1 2 3 4
-f 5 8 7 6
-f 1 5 6 2
-f 4 3 7 8
-f 1 4 8 5
-f 2 6 7 3
-EOF
+source "$(dirname "$0")/cli_lib.sh"
+unit_box box.mtl wall "1 2 3 4" "5 8 7 6" "1 5 6 2" "4 3 7 8" "1 4 8 5" "2 6 7 3" >"$tmp/box.obj"
 printf 'newmtl wall\nKd 0.2 0.4 0.6\n' >"$tmp/box.mtl"
 out=$("$bin" patches "$tmp/box.obj" "$tmp/patches.obj" --patches 96) || { echo "FAIL: radiosity patches"; fail=1; }
 count=$(echo "$out" | sed -n 's/^patches \([0-9]*\) .*/\1/p')
@@ -94,10 +78,8 @@ case "$got" in "radiosity $want "*) ;; *) echo "FAIL: --version printed '$got', 
 [ "$(printf '%s\n' "$got" | wc -l)" = 1 ] || { echo "FAIL: --version printed more than one line"; fail=1; }
 # 4. The warnings for a black image, each one line on stderr, the image written (exit 0).
 printf 'newmtl w\nKd 0.7 0.7 0.7\n' >"$tmp/w.mtl"
-printf 'mtllib w.mtl\nusemtl w\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n' >"$tmp/inward.obj"
-cp "$tmp/inward.obj" "$tmp/outward.obj"
-printf 'f 1 2 3 4\nf 5 8 7 6\nf 1 5 6 2\nf 4 3 7 8\nf 1 4 8 5\nf 2 6 7 3\n' >>"$tmp/inward.obj"
-printf 'f 4 3 2 1\nf 6 7 8 5\nf 2 6 5 1\nf 8 7 3 4\nf 5 8 4 1\nf 3 7 6 2\n' >>"$tmp/outward.obj"
+unit_box w.mtl w "1 2 3 4" "5 8 7 6" "1 5 6 2" "4 3 7 8" "1 4 8 5" "2 6 7 3" >"$tmp/inward.obj"
+unit_box w.mtl w "4 3 2 1" "6 7 8 5" "2 6 5 1" "8 7 3 4" "5 8 4 1" "3 7 6 2" >"$tmp/outward.obj"
 warns() {  # NAME WANT(regex, or "" for none) ARGS...: stderr's warning lines, exactly one matching WANT (or none)
   local name=$1 want=$2; shift 2
   "$bin" "$@" --patches 30 --size 16x16 >/dev/null 2>"$tmp/err" || { echo "FAIL warn $name: exit $?"; fail=1; return; }

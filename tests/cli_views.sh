@@ -10,24 +10,8 @@ set -u
 bin=$1
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 fail=0
-cat >"$tmp/box.obj" <<'OBJ'
-mtllib box.mtl
-v 0 0 0
-v 1 0 0
-v 1 1 0
-v 0 1 0
-v 0 0 1
-v 1 0 1
-v 1 1 1
-v 0 1 1
-usemtl grey
-f 1 5 6 2
-f 4 3 7 8
-f 1 4 8 5
-f 2 6 7 3
-f 1 2 3 4
-f 5 8 7 6
-OBJ
+source "$(dirname "$0")/cli_lib.sh"
+unit_box box.mtl grey "1 5 6 2" "4 3 7 8" "1 4 8 5" "2 6 7 3" "1 2 3 4" "5 8 7 6" >"$tmp/box.obj"
 printf 'newmtl grey\nKd 0.5 0.5 0.5\n' >"$tmp/box.mtl"
 common=(--views 1 --spp 16 --size 32x24 --radz "$tmp/box.radz")
 if out=$("$bin" bench views "$tmp/box.obj" "${common[@]}" 2>&1); then

@@ -142,21 +142,30 @@ constexpr double kUnitRoundoff = 1.0 / 16777216.0;  // float's u = 2^-24
 // the codec and the product: value(q) = 0 for q = 0, else max exp(q shift / 255 - shift), times
 // the row factor (texture row a = perm^-1(i)) and column factor, plus the outlier at (i, j). The
 // whole decoded matrix in double, channel-major like Transport::s.
-std::vector<double> decoded_matrix(const CompressedTransport& c, int ch) {
-  const uint32_t n = c.n, nb = c.padded / 4;
-  std::vector<double> out(size_t(n) * n, 0.0);
+// Each texel of the BC1 texture inside the n x n matrix, decoded: fn(texture row, texture column,
+// its three codes).
+template <class F>
+void for_each_texel(const CompressedTransport& c, F&& fn) {
+  const uint32_t nb = c.padded / 4;
   for (uint32_t by = 0; by < nb; ++by)
     for (uint32_t bx = 0; bx < nb; ++bx) {
       uint8_t dec[16][3];
       bc1_decode(c.blocks[size_t(by) * nb + bx], dec);
       for (int k = 0; k < 16; ++k) {
-        const uint32_t a = 4 * by + k / 4, b = 4 * bx + k % 4;
-        if (a >= n || b >= n) continue;
-        const uint32_t i = c.perm[a], j = c.perm[b], q = dec[k][ch];
-        const double value = q == 0 ? 0.0 : double(c.max[ch]) * std::exp(double(q) * c.shift[ch] / 255.0 - c.shift[ch]);
-        out[size_t(i) * n + j] = double(c.row_scale[a][ch]) * c.column_scale[j][ch] * value;
+        const uint32_t row = 4 * by + k / 4, col = 4 * bx + k % 4;
+        if (row < c.n && col < c.n) fn(row, col, dec[k]);
       }
     }
+}
+
+std::vector<double> decoded_matrix(const CompressedTransport& c, int ch) {
+  const uint32_t n = c.n;
+  std::vector<double> out(size_t(n) * n, 0.0);
+  for_each_texel(c, [&](uint32_t a, uint32_t b, const uint8_t* code) {
+    const uint32_t i = c.perm[a], j = c.perm[b], q = code[ch];
+    const double value = q == 0 ? 0.0 : double(c.max[ch]) * std::exp(double(q) * c.shift[ch] / 255.0 - c.shift[ch]);
+    out[size_t(i) * n + j] = double(c.row_scale[a][ch]) * c.column_scale[j][ch] * value;
+  });
   for (uint32_t i = 0; i < n; ++i)
     for (uint32_t q = c.outlier_begin[i]; q < c.outlier_begin[i + 1]; ++q) out[size_t(i) * n + c.outlier_col[q]] += c.outlier_value[q][ch];
   return out;
@@ -337,22 +346,14 @@ std::vector<Kernel> kernels_here() {
 void texel_product(const CompressedTransport& c, std::span<const glm::vec3> x, std::vector<glm::dvec3>& y, std::vector<glm::dvec3>& mag) {
   y.assign(c.n, glm::dvec3(0.0));
   mag.assign(c.n, glm::dvec3(0.0));
-  const uint32_t nb = c.padded / 4;
-  for (uint32_t by = 0; by < nb; ++by)
-    for (uint32_t bx = 0; bx < nb; ++bx) {
-      uint8_t dec[16][3];
-      bc1_decode(c.blocks[size_t(by) * nb + bx], dec);
-      for (int k = 0; k < 16; ++k) {
-        const uint32_t row = 4 * by + k / 4, col = 4 * bx + k % 4;
-        if (row >= c.n || col >= c.n) continue;
-        const uint32_t i = c.perm[row], j = c.perm[col];
-        for (int ch = 0; ch < 3; ++ch) {
-          const double term = double(c.row_scale[row][ch]) * c.column_scale[j][ch] * c.decode(ch, dec[k][ch]) * x[j][ch];
-          y[i][ch] += term;
-          mag[i][ch] += std::abs(term);
-        }
-      }
+  for_each_texel(c, [&](uint32_t row, uint32_t col, const uint8_t* code) {
+    const uint32_t i = c.perm[row], j = c.perm[col];
+    for (int ch = 0; ch < 3; ++ch) {
+      const double term = double(c.row_scale[row][ch]) * c.column_scale[j][ch] * c.decode(ch, code[ch]) * x[j][ch];
+      y[i][ch] += term;
+      mag[i][ch] += std::abs(term);
     }
+  });
   for (uint32_t i = 0; i < c.n; ++i)
     for (uint32_t q = c.outlier_begin[i]; q < c.outlier_begin[i + 1]; ++q) {
       const glm::dvec3 term = glm::dvec3(c.outlier_value[q]) * glm::dvec3(x[c.outlier_col[q]]);
