@@ -92,9 +92,25 @@ expect_error render-prt-order "holds SH order 3 transfer vectors, not --sh-order
 expect_error render-prt-bounces "holds transfer vectors of 2 bounces" "$bin" render "$day" "$tmp/prt.radz" "$tmp/p47.png" --method prt --prt-bounces 16
 expect_error render-prt-corrupt "section PRTT checksum mismatch" "$bin" render "$day" "$tmp/prt-flipped.radz" "$tmp/p48.png" --method prt
 expect_error render-prt-scene "another scene" "$bin" render "$samples/CornellBox-Original-fixed.obj" "$tmp/prt.radz" "$tmp/p49.png" --method prt
+# A PRTT breaking a rule of its own with valid checksums (receiver 0's band-0 T0 set to -1, RADZ.md
+# "Which tool applies which steps"): inspect and render --method prt refuse it (step 8), render of
+# the radiosity method reads the file (steps 1-7 check PRTT by its checksum only).
+py=/usr/bin/python3; [ -x "$py" ] || py=python3
+PYTHONDONTWRITEBYTECODE=1 "$py" -c "
+import struct, sys
+sys.path.insert(0, '$(dirname "$0")')
+import radz_reader_check as r
+data = open('$tmp/prt.radz', 'rb').read()
+open('$tmp/prt-rule.radz', 'wb').write(r.edited(data, 'PRTT', lambda b: struct.pack_into('<f', b, 24, -1.0)))
+" || { echo "FAIL: editing PRTT"; fail=1; }
+expect_error inspect-prtt-rule "band-0 shadowed transfer outside" "$bin" inspect "$tmp/prt-rule.radz"
+expect_error render-prtt-rule "band-0 shadowed transfer outside" "$bin" render "$day" "$tmp/prt-rule.radz" "$tmp/p52.png" --method prt
+"$bin" render "$day" "$tmp/prt-rule.radz" "$tmp/p53.png" --sky 1,1,1 --size 8x8 --quiet 2>"$tmp/err" &&
+  echo "ok   render-prtt-checksum-only: the radiosity method reads the file" ||
+  { echo "FAIL render-prtt-checksum-only: $(cat "$tmp/err")"; fail=1; }
 expect_error bad-pt-bounces "--pt-bounces must be a whole number in \[1, 63\]" "$bin" "$tmp/ok.obj" "$tmp/p50.png" --method pathtrace --pt-bounces 0
 expect_error pt-bounces-elsewhere "--pt-bounces does not apply to --method vct" "$bin" "$tmp/ok.obj" "$tmp/p51.png" --method vct --pt-bounces 1
-for k in 45 46 47 48 49 50 51; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
+for k in 45 46 47 48 49 50 51 52; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
 for k in 40 41 42 43 44; do [ -e "$tmp/p$k.radz" ] && { echo "FAIL: p$k.radz was written"; fail=1; }; done
 for k in 29 30 31 32 33 34 35 36 37 38; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
 for k in 13 14 15 20 21; do [ -e "$tmp/p$k.png" ] && { echo "FAIL: p$k.png was written"; fail=1; }; done
