@@ -589,10 +589,7 @@ bool random_view(const Scene& scene, const RayScene& rays, std::span<const Light
     // Open space: none of 26 rays around the eye meets the back of a surface or a surface within
     // 1% of the diagonal (inside masonry, or squeezed under a ledge).
     std::vector<Ray> r;
-    for (int x = -1; x <= 1; ++x)
-      for (int y = -1; y <= 1; ++y)
-        for (int z = -1; z <= 1; ++z)
-          if (x || y || z) r.push_back(Ray{eye, glm::normalize(glm::vec3(x, y, z)), 0.0f, 1e30f});
+    for (const glm::vec3& d : cube_directions()) r.push_back(Ray{eye, d, 0.0f, 1e30f});
     // And the view itself: an 8 x 6 grid of its rays sees no back face and nothing nearer than 2% of
     // the diagonal (a camera against a wall shows one texel), and at least half of them hit the scene.
     Camera c;

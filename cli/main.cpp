@@ -60,12 +60,8 @@ static std::vector<std::string> view_warnings(const Scene& scene, const RayScene
   const bool lit = std::any_of(lights.begin(), lights.end(), [](const Light& l) { return glm::any(glm::greaterThan(l.intensity, glm::vec3(0.0f))); });
   if (!emitters && !lit && !glm::any(glm::greaterThan(sky, glm::vec3(0.0f))))
     out.push_back("nothing emits light (no light, no emitting material, no --sky): the image is black; add --light or --sky");
-  // 26 rays from the eye along the axes, edges and corners of a cube.
   std::vector<Ray> around;
-  for (int x = -1; x <= 1; ++x)
-    for (int y = -1; y <= 1; ++y)
-      for (int z = -1; z <= 1; ++z)
-        if (x || y || z) around.push_back(Ray{cam.eye, glm::normalize(glm::vec3(x, y, z)), 0.0f, 1e30f});
+  for (const glm::vec3& d : cube_directions()) around.push_back(Ray{cam.eye, d, 0.0f, 1e30f});
   std::vector<Hit> hit(around.size());
   rays.intersect(around, hit);
   const size_t back_around = size_t(std::count_if(hit.begin(), hit.end(), [](const Hit& h) { return h.triangle != UINT32_MAX && !h.front; }));
@@ -311,8 +307,6 @@ int cmd_export_dds(const Args& args) {
 // ---- rendering ----
 
 
-// The camera: --camera when given, else the scene's first (glTF), else the bounds seen from +z (the
-// Cornell boxes' open side) so that they fill the vertical field of view.
 Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Stats& stats, bool quiet, bool memory_line) {
   auto t0 = Clock::now();
   const RayScene rays(scene);
@@ -433,15 +427,15 @@ int render_method(const Scene& scene, const Method& method, const CreateRun& cre
   // little): its brightest pixel below half of an 8-bit sRGB step at the exposure (linear 0.5 / 255
   // / 12.92, sRGB's linear segment) shows as 0 everywhere in a PNG.
   const float brightest = f.image.rgb.empty() ? 0.0f : *std::max_element(f.image.rgb.begin(), f.image.rgb.end());
-  if (!r.quiet && warnings.empty() && brightest * std::exp2(r.exposure) < 0.5f / 255.0f / 12.92f)
+  const float scale = std::exp2(r.exposure);
+  const bool black = brightest * scale < 0.5f / 255.0f / 12.92f;
+  if (!r.quiet && warnings.empty() && black)
     std::fprintf(stderr, "radiosity: warning: the image is black: its brightest pixel, %.3g, shows as 0 in 8 bits at --exposure %g; no light reaches what the camera sees, or raise --exposure\n",
                  brightest, r.exposure);
   // An 8-bit image far from a usual exposure (EXR is linear: no hint): its mean luminance more than
   // two stops from middle grey (0.18), or a tenth of it clipped to white; the exposure that would
   // put the mean at middle grey is printed (--exposure stays exact: nothing is changed).
-  const bool png = out.size() >= 4 && (out.compare(out.size() - 4, 4, ".png") == 0 || out.compare(out.size() - 4, 4, ".PNG") == 0);
-  if (!r.quiet && png && warnings.empty() && brightest * std::exp2(r.exposure) >= 0.5f / 255.0f / 12.92f) {
-    const float scale = std::exp2(r.exposure);
+  if (!r.quiet && !black && warnings.empty() && lower_extension(out) == ".png") {
     double luminance = 0.0;
     size_t clipped = 0;
     for (size_t k = 0; k + 2 < f.image.rgb.size(); k += 3) {

@@ -4,7 +4,6 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <filesystem>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -138,6 +137,9 @@ Light parse_light(const std::string& spec) {
   return l;
 }
 
+// The camera: --camera when given, else the scene's (glTF; --camera K its K-th, the first by
+// default), else the bounds seen from +z (the Cornell boxes' open side) so that they fill the
+// vertical field of view.
 Camera choose_camera(const Scene& scene, const RenderSettings& r) {
   if (r.has_camera) return r.camera;
   if (r.scene_camera > 0 && r.scene_camera >= scene.cameras.size())
@@ -229,8 +231,7 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
   if (args.has("bake")) {
     r.bake = args.options.at("bake");
     // The bake is binary glTF (one file, the buffer inside): a .gltf name would hold GLB bytes.
-    const std::string ext = std::filesystem::path(r.bake).extension().string();
-    if (ext != ".glb" && ext != ".GLB") throw Error("--bake writes binary glTF: the name must end in .glb, got '" + r.bake + "'");
+    if (lower_extension(r.bake) != ".glb") throw Error("--bake writes binary glTF: the name must end in .glb, got '" + r.bake + "'");
   }
   if (args.has("stats")) r.stats = args.options.at("stats");
   r.quiet = args.has("quiet");

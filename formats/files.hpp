@@ -24,6 +24,8 @@ std::string base64(std::span<const uint8_t> data);
 // Throws Error unless `path` ends in .png or .exr (any case); write_image checks it too, commands
 // call it first so that a bad name fails before any work.
 void check_image_path(const std::string& path);
+// The extension of `path` in lower case, with its dot (".png"), as the writers decide by it.
+std::string lower_extension(const std::string& path);
 // Throws Error unless the folder `path` would be written in exists and can be written: commands
 // call it for every output (image, --bake, --stats, --radz) before any work, so that a missing
 // folder fails in a second, not after the precompute.

@@ -69,13 +69,11 @@ std::vector<float> read_image(const std::string& path, int& width, int& height) 
   return rgb;
 }
 
-namespace {
 std::string lower_extension(const std::string& path) {
   std::string ext = std::filesystem::path(path).extension().string();
   for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
   return ext;
 }
-}  // namespace
 
 void check_image_path(const std::string& path) {
   const std::string ext = lower_extension(path);

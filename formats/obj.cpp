@@ -270,8 +270,8 @@ Scene load_obj(const std::string& path) {
   std::vector<tinyobj::material_t> materials;
   std::string warn, err;
   std::istringstream in(*text);
-  // Polygons as written: ear_clip below triangulates them (tinyobjloader's own triangulation is a
-  // fan, wrong for a concave face such as a wall with a window).
+  // Polygons as written: ear_clip below triangulates them (tinyobjloader's own triangulation, its
+  // clipping past 4 corners, covered half the window of a wall with one bridged in).
   if (!tinyobj::LoadObj(&attrib, &shapes, &materials, &warn, &err, &in, &mtl, /*triangulate=*/false,
                         /*default_vcols_fallback=*/false)) {
     std::string message = err;
@@ -380,6 +380,8 @@ Scene load_obj(const std::string& path) {
     }
     return it->second;
   };
+  std::vector<uint32_t> corner;  // a face's vertices, reused from face to face
+  std::vector<glm::vec3> at;     // and their positions
   for (const tinyobj::shape_t& shape : shapes) {
     uint32_t group = uint32_t(scene.groups.size());
     scene.groups.push_back(shape.name);
@@ -391,14 +393,16 @@ Scene load_obj(const std::string& path) {
         const int mid = mesh.material_ids[f];
         const uint32_t material = mid >= 0 && size_t(mid) < scene.materials.size() ? uint32_t(mid) : default_material;
         used_default |= material == default_material;
-        std::vector<uint32_t> corner(nfv);
-        std::vector<glm::vec3> at(nfv);
+        corner.resize(nfv), at.resize(nfv);
         for (size_t k = 0; k < nfv; ++k) corner[k] = vertex(mesh.indices[offset + k]), at[k] = scene.positions[corner[k]];
-        for (const std::array<uint32_t, 3>& t : ear_clip(at)) {
-          scene.triangles.push_back(glm::uvec3(corner[t[0]], corner[t[1]], corner[t[2]]));
+        auto add = [&](uint32_t a, uint32_t b, uint32_t c) {
+          scene.triangles.push_back(glm::uvec3(corner[a], corner[b], corner[c]));
           scene.triangle_material.push_back(material);
           scene.triangle_group.push_back(group);
-        }
+        };
+        if (nfv == 3) add(0, 1, 2);  // most faces: no triangulation to run
+        else
+          for (const std::array<uint32_t, 3>& t : ear_clip(at)) add(t[0], t[1], t[2]);
       }
       offset += nfv;
     }

@@ -45,6 +45,17 @@ inline void basis(glm::vec3 n, glm::vec3& t, glm::vec3& b) {
   b = {c, s + n.y * n.y * a, -n.y};
 }
 
+// The 26 unit directions from a cube's centre to its face centres, edge midpoints and corners:
+// the probes that tell whether a point is in open space or inside closed geometry.
+inline std::vector<glm::vec3> cube_directions() {
+  std::vector<glm::vec3> d;
+  for (int x = -1; x <= 1; ++x)
+    for (int y = -1; y <= 1; ++y)
+      for (int z = -1; z <= 1; ++z)
+        if (x || y || z) d.push_back(glm::normalize(glm::vec3(x, y, z)));
+  return d;
+}
+
 // Primary rays of a pinhole camera through image positions (x, y in pixels from the top-left
 // corner; a pixel's area is [x, x + 1) x [y, y + 1)), as the per-pixel baselines cast them.
 struct PixelRays {

@@ -87,8 +87,8 @@ RayScene::RayScene(const Scene& scene) : impl_(std::make_unique<Impl>()) {
   rtcSetSceneBuildQuality(impl_->scene, RTC_BUILD_QUALITY_HIGH);
   // Watertight: Embree's robust mode (its watertight triangle test, robust traversal), so that a
   // ray through an edge two triangles share meets one of them; the fast test let such rays through
-  // (a pixel of a closed furnace box 6% dark, light escaping through edges). It costs 8-18% of the
-  // ray rate (RESULTS.md, issue 32).
+  // (a pixel of a closed furnace box dark, light escaping through edges). Its cost in rays per
+  // second is measured in RESULTS.md ("At every scale", watertight rays).
   rtcSetSceneFlags(impl_->scene, RTC_SCENE_FLAG_ROBUST);
   RTCGeometry geom = rtcNewGeometry(impl_->device, RTC_GEOMETRY_TYPE_TRIANGLE);
   auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0,
