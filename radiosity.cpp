@@ -125,7 +125,10 @@ FrameRenderer::FrameRenderer(const Scene& scene, const Precomputed& data, gl::Co
   const bool software = !context || software_renderer(*context);
   auto on_cpu = [&](FrameSettings::Where w) { return w == FrameSettings::Where::kCpu || (w == FrameSettings::Where::kAuto && software); };
   direct_cpu_ = on_cpu(settings.direct);
-  image_cpu_ = on_cpu(settings.image);
+  // The per-pixel gather casts rays (Embree): with it, the automatic choice draws the image on the
+  // CPU on a GPU too (the GL pass has the receivers' lookup only).
+  image_cpu_ = on_cpu(settings.image) ||
+               (settings.image == FrameSettings::Where::kAuto && settings.pixel_gather > 0 && data.receivers.kind == TransferKind::kGather);
   if ((!direct_cpu_ || !image_cpu_) && !context) throw Error("a GL part of the frame needs a GL context");
   fixed_ = fixed_irradiance(data, settings.sky);
   if (!data.transport.blocks.empty()) tables_ = product_tables(data.transport);
@@ -204,6 +207,8 @@ Frame FrameRenderer::render(std::span<const Light> all_lights, const Camera& cam
       io.gather_lights = at_hits;
       io.gather = settings_.pixel_gather;
       io.gather_spacing = settings_.pixel_gather_spacing;
+      io.gather_radius = settings_.pixel_gather_radius, io.gather_window = settings_.pixel_gather_window;
+      io.gather_emitter_rays = settings_.pixel_gather_emitter_rays;
       io.gather_radiosity = radiosity, io.gather_base = rc.emitter_irradiance;
     }
     f.image.width = width, f.image.height = height;

@@ -641,8 +641,8 @@ bool random_view(const Scene& scene, const RayScene& rays, std::span<const Light
 int cmd_bench_views(int argc, char** argv) {
   std::vector<std::string> lights_args = take_lights(argc, argv);
   std::vector<std::string> allowed = kPrecomputeOptions;
-  allowed.insert(allowed.end(), {"light", "fov", "size", "sky", "spp", "view-seed", "views", "pitch", "height", "out", "cameras", "noise", "pixel-gather", "gather-spacing", "gather-lights", "radz", "refs"});
-  const Args args(argc, argv, allowed, {"noise", "gather-lights"});
+  allowed.insert(allowed.end(), {"light", "fov", "size", "sky", "spp", "view-seed", "views", "pitch", "height", "out", "cameras", "noise", "pixel-gather", "gather-spacing", "gather-radius", "gather-window", "gather-emitters", "radz", "refs"});
+  const Args args(argc, argv, allowed, {"noise"});
   if (args.positional.size() != 1) throw Error("bench views needs SCENE");
   RenderSettings r = render_settings(args, lights_args);
   if (!args.has("size")) r.width = 192, r.height = 144;
@@ -698,12 +698,13 @@ int cmd_bench_views(int argc, char** argv) {
   if (!radz.empty() && !reuse) write_radz(radz, d);
   FrameSettings fs = r.frame;
   fs.direct = fs.image = FrameSettings::Where::kCpu;
-  fs.pixel_gather = uint32_t(args.integer("pixel-gather", 0, 0, 4096));
-  fs.pixel_gather_spacing = uint32_t(args.integer("gather-spacing", 4, 1, 64));
-  fs.pixel_gather_lights = args.has("gather-lights");
+  if (args.has("gather-radius")) fs.pixel_gather_radius = numbers(args.options.at("gather-radius"), 1, "--gather-radius")[0];
+  fs.pixel_gather_window = uint32_t(args.integer("gather-window", fs.pixel_gather_window, 1, 64));
+  fs.pixel_gather_emitter_rays = uint32_t(args.integer("gather-emitters", fs.pixel_gather_emitter_rays, 0, 4096));
   FrameRenderer fr(scene, d, nullptr, rays, fs);
   if (fs.pixel_gather) std::printf("the first bounce gathered per pixel: %u rays from every %u-th pixel along each axis\n", fs.pixel_gather, fs.pixel_gather_spacing);
-  if (fs.pixel_gather && fs.pixel_gather_lights) std::printf("the lights' direct light at the gather rays' hits, with shadow rays\n");
+  if (fs.pixel_gather) std::printf("the lights' direct light at the gather rays' hits, with shadow rays; the emitters' at the pixels, %u rays\n", fs.pixel_gather_emitter_rays);
+  if (fs.pixel_gather) std::printf("interpolated within %g of the harmonic mean distance, at most %u anchors away\n", fs.pixel_gather_radius, fs.pixel_gather_window);
   std::printf("scene %s: %zu patches, %zu receivers, precompute %.1f s; %u random views (seed %llu, pitch %.2f..%.2f, fov %g, %dx%d) and %zu named, "
               "reference: path tracer %u spp\n",
               scene.source.c_str(), d.patches.size(), d.receivers.size(), pre, views, (unsigned long long)view_seed, pitch_lo, pitch_hi,

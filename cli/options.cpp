@@ -359,6 +359,13 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
   r.frame.image = where("image");
   r.frame.direct = where("direct");
   r.frame.sky = r.sky;
+  // The CPU image's first bounce gathered per pixel (FrameSettings::pixel_gather), the lights'
+  // light at the rays' hits and the emitters' at the pixels: 256 rays from every second pixel
+  // meet issue 37's targets on random views of Sponza (RESULTS.md, "Random views, third run");
+  // 0: the receivers' light through the lookup alone, the paper's transfer, the fast relight.
+  r.frame.pixel_gather = uint32_t(args.integer("pixel-gather", 256, 0, 4096));
+  r.frame.pixel_gather_spacing = uint32_t(args.integer("gather-spacing", 2, 1, 64));
+  r.frame.pixel_gather_lights = true;
   if (args.has("bake")) {
     r.bake = args.options.at("bake");
     // The bake is binary glTF (one file, the buffer inside): a .gltf name would hold GLB bytes.
@@ -422,7 +429,7 @@ std::vector<std::string> take_lights(int& argc, char** argv) {
 // The options every method takes: the scene's view, lights and sky, the seed, what is written.
 const std::vector<std::string> kCommonOptions = {"light", "camera", "fov", "size", "exposure", "tone", "sky", "seed", "stats", "quiet", "method"};
 // What the command line reads for the methods whose rows accept them (main.cpp, render_settings).
-const std::vector<std::string> kCliOptions = {"gl", "bake", "lightmap-density", "lightmap-texels", "frames", "image", "direct"};
+const std::vector<std::string> kCliOptions = {"gl", "bake", "lightmap-density", "lightmap-texels", "frames", "image", "direct", "pixel-gather", "gather-spacing"};
 
 void check_method_options(const Args& args, const std::string& method) { radiosity::check_method_options(args, method, kCommonOptions); }
 
@@ -468,6 +475,8 @@ std::string usage() {
          "                --tone linear|reinhard (default: reinhard with the automatic exposure, linear with --exposure)\n"
          "                --sky R,G,B (uniform sky radiance beyond the scene, default 0)\n"
          "                --frames N (the lights orbit the vertical axis over N frames; OUT with %d: every frame)\n"
+         "                --pixel-gather N (the CPU image's first bounce per pixel, N rays; default 256, 0: the receivers' lookup)\n"
+         "                --gather-spacing K (those rays from every K-th pixel along each axis; default 2)\n"
          "                --gl osmesa|egl --stats FILE.json --quiet\n"
          "                --bake OUT.glb (the scene with its materials and a lightmap on TEXCOORD_1; beside it OUT-lightmap.exr\n"
          "                and OUT-unlit.glb) --lightmap-density TEXELS_PER_UNIT | --lightmap-texels N (default 4194304)\n" +
@@ -500,7 +509,7 @@ std::string usage() {
          "  radiosity bench matvec SCENE [--patches N] [--gl osmesa|egl]\n"
          "                                                    per-frame S x: compressed CPU/GL, dense, classic\n"
          "  radiosity bench frame SCENE [--counts 1000,4000,8000] [--spp RUNS] [--size WxH]  one relight and the whole frame, part by part\n"
-         "  radiosity bench views SCENE [--views N] [--view-seed S] [--spp N] [--light ...] [--sky R,G,B] [--pitch LO,HI] [--height H] [--cameras EX,EY,EZ,TX,TY,TZ;...] [--noise] [--pixel-gather N] [--gather-spacing K] [--gather-lights] [--radz FILE] [--refs DIR] [--out DIR]\n"
+         "  radiosity bench views SCENE [--views N] [--view-seed S] [--spp N] [--light ...] [--sky R,G,B] [--pitch LO,HI] [--height H] [--cameras EX,EY,EZ,TX,TY,TZ;...] [--noise] [--pixel-gather N] [--gather-spacing K] [--gather-radius A] [--gather-window W] [--gather-emitters N] [--radz FILE] [--refs DIR] [--out DIR]\n"
          "                                                    random cameras on the scene's floors: each view's error against the path tracer\n"
          "  radiosity bench transfer SCENE [--counts ...] [--light ...] [--sky R,G,B] [--spp N] [--image-spp N]\n"
          "                                                    the energy audit: where light goes missing, against the path tracer\n"

@@ -31,7 +31,7 @@ struct GatherSite {
 
 }  // namespace
 
-FinalImage::FinalImage(const Scene& scene, const RayScene& rays) : scene_(scene), rays_(rays) {
+FinalImage::FinalImage(const Scene& scene, const RayScene& rays) : scene_(scene), rays_(rays), emitters_(find_emitters(scene)) {
   for (const Texture& t : scene.textures) textures_.push_back(make_mip_texture(t));
   normal_.resize(scene.triangle_count());
   corner_normal_.resize(scene.triangle_count() * 3);
@@ -160,7 +160,8 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
           const bool own_gather = gather && w.count > 0;
           const std::span<const glm::vec3> light = own_gather ? options.gather_base : receiver_light;
           glm::vec3 e(0.0f);
-          for (uint32_t q = 0; q < w.count; ++q) e += w.weight[q] * light[w.receiver[q]];
+          if (!(own_gather && options.gather_emitter_rays > 0))  // (the site's own next-event light instead)
+            for (uint32_t q = 0; q < w.count; ++q) e += w.weight[q] * light[w.receiver[q]];
           GatherSite site{sample_pixel[first + a], mean, normal_[t], glm::vec3(0.0f)};
           for (size_t b = a; b < per_pixel; ++b) {
             if (!member(b)) continue;
@@ -306,55 +307,68 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     }
   });
   // The per-pixel gather (options.gather): rays from every k-th pixel's sites along each axis (the
-  // anchors, k = options.gather_spacing), and at every other site the anchors' irradiance within k
-  // pixels on its own plane, weighted by the tent (1 - |dx| / k)(1 - |dy| / k), or its own rays
-  // where no anchor is on its plane (an edge, a surface a few pixels wide). Irradiance caching
-  // (Ward, Rubinstein and Clear 1988) in screen space: the irradiance from a sparse gather
-  // interpolated over a surface, never across a crease or a silhouette.
+  // anchors, k = options.gather_spacing), and every site (the anchors too) takes the anchors'
+  // irradiance around it on its own plane, weighted by (1 - d / R) over those within R of it in the
+  // scene, or its own rays where none is (an edge, a surface a few pixels wide). Irradiance caching
+  // (Ward, Rubinstein and Clear 1988) in screen space: an anchor's light holds within a fraction
+  // (options.gather_radius) of the harmonic mean distance to the surfaces its rays meet (the split
+  // sphere: irradiance changes over the distance to what casts it), that radius kept between 1.5 k
+  // and gather_window k pixels at the anchor's depth, as Tabellion and Lamorlette (2004) bound it in
+  // screen space. So an open floor averages many anchors (their noise with it) and a crevice or a
+  // wall's foot keeps its own, never across a crease or a silhouette.
   const int k = std::max(1, int(options.gather_spacing));
+  const int window = std::max(1, int(options.gather_window));
+  const float pixel_angle = 2.0f * std::tan(0.5f * camera.yfov) / float(height);  // a pixel's size at unit depth
   std::vector<uint32_t> anchor_begin;  // per grid pixel (gx, gy) = ((x - k / 2) / k, ...): its anchors
   std::vector<GatherSite> anchors;
   std::vector<glm::vec3> anchor_light;
+  std::vector<float> anchor_radius;
   const int gw = (width + k - 1) / k, gh = (height + k - 1) / k;
   auto on_grid = [&](uint32_t pixel) { return int(pixel % uint32_t(width)) % k == k / 2 && int(pixel / uint32_t(width)) % k == k / 2; };
-  auto gather_sites = [&](const std::vector<GatherSite>& sites) {
+  auto gather_sites = [&](const std::vector<GatherSite>& sites, std::vector<float>* inverse_distance) {
     std::vector<glm::vec3> points(sites.size()), normals(sites.size());
     for (size_t q = 0; q < sites.size(); ++q) points[q] = sites[q].point, normals[q] = sites[q].normal;
-    return gather_at(*receivers, options.gather_radiosity, options.sky, rays_, points, normals, options.gather, &scene_,
-                     options.gather_lights ? std::span<const PreparedLight>(prepared) : std::span<const PreparedLight>());
+    GatherOptions go;
+    go.count = options.gather, go.sky = options.sky, go.scene = &scene_;
+    if (options.gather_lights) go.lights = prepared;
+    if (options.gather_emitter_rays > 0) go.emitters = &emitters_, go.emitter_rays = options.gather_emitter_rays;
+    Gathered g = gather_at(*receivers, options.gather_radiosity, rays_, points, normals, go);
+    if (inverse_distance) *inverse_distance = std::move(g.inverse_distance);
+    return std::move(g.irradiance);
   };
   // Adds each site's gathered light to its pixel: interpolated from the anchors or its own.
   auto resolve = [&](const std::vector<GatherSite>& sites) {
     std::vector<glm::vec3> light(sites.size(), glm::vec3(0.0f));
-    std::vector<GatherSite> own;
-    std::vector<size_t> own_at;
-    for (size_t q = 0; q < sites.size(); ++q) {
+    std::vector<uint8_t> alone(sites.size(), 0);
+    tbb::parallel_for(size_t(0), sites.size(), [&](size_t q) {
       const GatherSite& site = sites[q];
       const int x = int(site.pixel % uint32_t(width)), y = int(site.pixel / uint32_t(width));
       const float depth = glm::length(site.point - camera.eye);
-      const int gx0 = int(std::floor(float(x - k / 2) / float(k))), gy0 = int(std::floor(float(y - k / 2) / float(k)));
+      const int gx0 = int(std::ceil(float(x - k / 2 - window * k) / float(k))), gx1 = int(std::floor(float(x - k / 2 + window * k) / float(k)));
+      const int gy0 = int(std::ceil(float(y - k / 2 - window * k) / float(k))), gy1 = int(std::floor(float(y - k / 2 + window * k) / float(k)));
       glm::vec3 sum(0.0f);
       float total = 0.0f;
-      for (int gy = gy0; gy <= gy0 + 1; ++gy)
-        for (int gx = gx0; gx <= gx0 + 1; ++gx) {
-          if (gx < 0 || gy < 0 || gx >= gw || gy >= gh) continue;
-          const float w = (1.0f - std::abs(float(gx * k + k / 2 - x)) / float(k)) * (1.0f - std::abs(float(gy * k + k / 2 - y)) / float(k));
-          if (w <= 0.0f) continue;
+      for (int gy = std::max(gy0, 0); gy <= std::min(gy1, gh - 1); ++gy)
+        for (int gx = std::max(gx0, 0); gx <= std::min(gx1, gw - 1); ++gx) {
           const size_t cell = size_t(gy) * gw + gx;
           for (uint32_t a = anchor_begin[cell]; a < anchor_begin[cell + 1]; ++a) {
             const GatherSite& an = anchors[a];
             // The same plane: normals within 25 degrees, the anchor within 1% of the depth of the
-            // site's plane and 10% of the depth of it.
+            // site's plane; and within the anchor's radius.
             const glm::vec3 d = an.point - site.point;
-            if (glm::dot(an.normal, site.normal) < 0.9f || std::abs(glm::dot(d, site.normal)) > 0.01f * depth || glm::length(d) > 0.1f * depth)
-              continue;
-            sum += w * anchor_light[a], total += w;
+            if (glm::dot(an.normal, site.normal) < 0.9f || std::abs(glm::dot(d, site.normal)) > 0.01f * depth) continue;
+            const float w = 1.0f - glm::length(d) / anchor_radius[a];
+            if (w > 0.0f) sum += w * anchor_light[a], total += w;
           }
         }
       if (total > 0.0f) light[q] = sum / total;
-      else own.push_back(site), own_at.push_back(q);
-    }
-    const std::vector<glm::vec3> own_light = gather_sites(own);
+      else alone[q] = 1;
+    });
+    std::vector<GatherSite> own;
+    std::vector<size_t> own_at;
+    for (size_t q = 0; q < sites.size(); ++q)
+      if (alone[q]) own.push_back(sites[q]), own_at.push_back(q);
+    const std::vector<glm::vec3> own_light = gather_sites(own, nullptr);
     for (size_t q = 0; q < own.size(); ++q) light[own_at[q]] = own_light[q];
     for (size_t q = 0; q < sites.size(); ++q)
       for (int ch = 0; ch < 3; ++ch) image[size_t(sites[q].pixel) * 3 + ch] += sites[q].factor[ch] * light[q][ch];
@@ -375,7 +389,14 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     for (const GatherSite& q : anchors) count[cell_of(q) + 1]++;
     anchor_begin.assign(count.size(), 0);
     for (size_t c = 1; c < count.size(); ++c) anchor_begin[c] = anchor_begin[c - 1] + count[c];
-    anchor_light = gather_sites(anchors);
+    std::vector<float> inverse_distance;
+    anchor_light = gather_sites(anchors, &inverse_distance);
+    anchor_radius.resize(anchors.size());
+    for (size_t a = 0; a < anchors.size(); ++a) {
+      const float footprint = pixel_angle * glm::length(anchors[a].point - camera.eye) * float(k);  // k pixels at its depth
+      const float harmonic = inverse_distance[a] > 0.0f ? 1.0f / inverse_distance[a] : INFINITY;
+      anchor_radius[a] = std::clamp(options.gather_radius * harmonic, 1.5f * footprint, std::max(1.5f, float(window)) * footprint);
+    }
     resolve(sites);
   }
   if (!options.adaptive || ss == 1) return image;

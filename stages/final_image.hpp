@@ -11,6 +11,7 @@
 
 #include "radiosity.hpp"
 #include "formats/scene.hpp"
+#include "stages/sampling.hpp"
 
 namespace radiosity {
 
@@ -32,10 +33,17 @@ struct ImageOptions {
   // The gather's rays leave every gather_spacing-th pixel along each axis; the pixels between take
   // their irradiance from those on their own plane (FinalImage::render). 1: every pixel its own.
   uint32_t gather_spacing = 4;
+  // A site takes the anchors within gather_radius x their rays' harmonic mean hit distance (in the
+  // scene, on its own plane), that radius kept within [1.5, gather_window] x gather_spacing pixels.
+  float gather_radius = 0.05f;
+  uint32_t gather_window = 3;
   std::span<const glm::vec3> gather_radiosity, gather_base;
   // The lights' direct light at each gather ray's hit, with a shadow ray (gather_at's `lights`):
   // gather_radiosity then leaves it out.
   bool gather_lights = false;
+  // The emitters' direct light at each gather site by next-event estimation, this many shadow rays
+  // (gather_at's emitters); 0: the receivers' next-event light through the lookup (gather_base).
+  uint32_t gather_emitter_rays = 0;
 };
 
 // The image gl::Runtime::render draws, from Embree primary rays on all cores: per sample, the first
@@ -65,6 +73,7 @@ class FinalImage {
   std::vector<float> density_;        // per triangle: its albedo texture's texels per unit length (0: none)
   std::vector<glm::vec3> normal_, corner_normal_;  // per triangle: unit geometric normal; 3 shading normals
   std::vector<uint8_t> flat_;                      // per triangle: its shading normals are its face normal
+  Emitters emitters_;                              // for the per-pixel gather's next-event light
 };
 
 // The lit scene per triangle corner, the bake's COLOR_0 (write_lightmapped_glb): emission + albedo / pi x (the lights'

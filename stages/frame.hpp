@@ -36,10 +36,13 @@ struct FrameSettings {
   glm::vec3 sky{0.0f};    // uniform sky radiance (--sky)
   // The CPU image's first bounce gathered per pixel from the receivers' radiosity, this many rays
   // a pixel (ImageOptions::gather; 0: none, the receivers' light through the lookup). A final
-  // gather's receivers only (--transfer gather).
+  // gather's receivers only (--transfer gather); with it kAuto draws the image on the CPU.
   uint32_t pixel_gather = 0;
   uint32_t pixel_gather_spacing = 4;  // ImageOptions::gather_spacing
   bool pixel_gather_lights = false;   // ImageOptions::gather_lights
+  float pixel_gather_radius = 0.05f;  // ImageOptions::gather_radius
+  uint32_t pixel_gather_window = 3;   // ImageOptions::gather_window
+  uint32_t pixel_gather_emitter_rays = 64;  // ImageOptions::gather_emitter_rays
 };
 
 // Seconds of each part of one frame.

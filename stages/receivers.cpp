@@ -380,19 +380,23 @@ LookupWeights transfer_at(const Receivers& receivers, uint32_t triangle, glm::ve
   return out;
 }
 
-std::vector<glm::vec3> gather_at(const Receivers& receivers, std::span<const glm::vec3> radiosity, glm::vec3 sky, const RayScene& rays,
-                                 std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t count,
-                                 const Scene* scene, std::span<const PreparedLight> lights) {
-  assert(lights.empty() || scene);
+Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radiosity, const RayScene& rays, std::span<const glm::vec3> points,
+                   std::span<const glm::vec3> normals, const GatherOptions& o) {
+  assert((o.lights.empty() && !o.emitters) || o.scene);
   assert(points.size() == normals.size() && radiosity.size() == receivers.size());
-  std::vector<glm::vec3> out(points.size(), glm::vec3(0.0f));
+  Gathered out;
+  out.irradiance.assign(points.size(), glm::vec3(0.0f));
+  out.inverse_distance.assign(points.size(), 0.0f);
   if (points.empty() || receivers.size() == 0) return out;  // no receivers: nothing to gather
-  const uint32_t s = std::max(1u, uint32_t(std::sqrt(double(count)))), per_point = s * s;
+  const uint32_t s = std::max(1u, uint32_t(std::sqrt(double(o.count)))), per_point = s * s;
   const float eps = rays.epsilon();
-  const glm::vec3 escaped = float(M_PI) * sky;
+  const glm::vec3 escaped = float(M_PI) * o.sky;
+  const Emitters* emitters = o.emitters && !o.emitters->empty() && o.emitter_rays > 0 ? o.emitters : nullptr;
+  const float n_bsdf = float(per_point), n_light = emitters ? float(o.emitter_rays) : 0.0f;
   const shading::Shading table = shading::over(receivers);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, points.size(), 32), [&](const tbb::blocked_range<size_t>& range) {
     std::vector<Ray> r(range.size() * per_point);
+    std::vector<float> cosine(r.size());
     for (size_t i = range.begin(); i != range.end(); ++i) {
       const glm::uvec3 bits = glm::floatBitsToUint(points[i]);
       Rng rng(0x7069786761746865ull ^ bits.x, (uint64_t(bits.y) << 32) ^ bits.z);
@@ -405,7 +409,9 @@ std::vector<glm::vec3> gather_at(const Receivers& receivers, std::span<const glm
           if (std::abs(u) > std::abs(v)) rad = u, phi = 0.78539816f * (v / u);
           else if (v != 0.0f) rad = v, phi = 1.57079633f - 0.78539816f * (u / v);
           const float x = rad * std::cos(phi), y = rad * std::sin(phi), z = std::sqrt(std::max(0.0f, 1.0f - x * x - y * y));
-          r[(i - range.begin()) * per_point + a * s + c] = Ray{points[i], x * tx + y * ty + z * normals[i], eps, 1e30f};
+          const size_t at = (i - range.begin()) * per_point + a * s + c;
+          r[at] = Ray{points[i], x * tx + y * ty + z * normals[i], eps, 1e30f};
+          cosine[at] = z;
         }
     }
     std::vector<Hit> h(r.size());
@@ -415,30 +421,68 @@ std::vector<glm::vec3> gather_at(const Receivers& receivers, std::span<const glm
     std::vector<glm::vec3> value;
     std::vector<uint32_t> owner;
     for (size_t k = 0; k < r.size(); ++k) {
-      glm::vec3& e = out[range.begin() + k / per_point];
+      const size_t i = range.begin() + k / per_point;
+      glm::vec3& e = out.irradiance[i];
       if (h[k].triangle == UINT32_MAX) {
         e += escaped;
         continue;
       }
+      out.inverse_distance[i] += 1.0f / std::max(h[k].t, eps);
       if (!h[k].front) continue;  // the back of a surface absorbs, as in the receivers' rows
+      const uint32_t t = h[k].triangle;
+      if (emitters && emitters->triangle_pdf[t] > 0.0f) {
+        // pi L per cosine-weighted ray, weighted against the next-event samples below (their
+        // density of this direction: pdf_area d^2 / cos at the emitter).
+        const float cos_l = std::abs(glm::dot(glm::normalize(o.scene->cross(t)), r[k].dir));
+        const float p_light = emitters->triangle_pdf[t] * h[k].t * h[k].t / std::max(cos_l, 1e-8f);
+        e += o.scene->materials[o.scene->triangle_material[t]].emission * float(M_PI) *
+             mis_weight(n_bsdf, cosine[k] * float(M_1_PI), n_light, p_light);
+      }
       const glm::vec3 q = r[k].origin + h[k].t * r[k].dir;
-      const uint32_t j = lookup.receiver_at(h[k].triangle, q);
+      const uint32_t j = lookup.receiver_at(t, q);
       if (j == UINT32_MAX) continue;
       e += radiosity[j];
       // The lights' direct light at the hit itself (a shadow ray each), reflected by its receiver.
-      const glm::vec3 ng = lights.empty() ? glm::vec3(0.0f) : glm::normalize(scene->cross(h[k].triangle));
-      for (const PreparedLight& l : lights) {
+      const glm::vec3 ng = o.lights.empty() ? glm::vec3(0.0f) : glm::normalize(o.scene->cross(t));
+      for (const PreparedLight& l : o.lights) {
         Ray ray;
         const glm::vec3 irr = light_irradiance(l, q, ng, eps, &ray);
         if (irr == glm::vec3(0.0f)) continue;
         shadow.push_back(ray), value.push_back(receivers.albedo[j] * irr), owner.push_back(uint32_t(k / per_point));
       }
     }
+    // The emitters' next-event samples, each already divided by the ray count (the gather rays'
+    // sum is divided by per_point below, so these are scaled up by it first).
+    if (emitters)
+      for (size_t i = range.begin(); i != range.end(); ++i) {
+        const glm::uvec3 bits = glm::floatBitsToUint(points[i]);
+        Rng rng(0x6e65657069786c00ull ^ bits.x, (uint64_t(bits.y) << 32) ^ bits.z);
+        for (uint32_t k = 0; k < o.emitter_rays; ++k) {
+          const size_t em = emitters->pick((double(k) + rng.uniform()) / double(o.emitter_rays));
+          const uint32_t t = emitters->triangle[em];
+          const float u = rng.uniform(), v = rng.uniform();
+          const glm::vec3 q = sample_triangle(o.scene->vertex(t, 0), o.scene->vertex(t, 1), o.scene->vertex(t, 2), u, v);
+          const glm::vec3 to = q - points[i];
+          const float d2 = glm::dot(to, to);
+          if (!(d2 > 0.0f)) continue;
+          const glm::vec3 w = to / std::sqrt(d2);
+          const float cx = glm::dot(normals[i], w), cl = -glm::dot(glm::normalize(o.scene->cross(t)), w);
+          if (cx <= 0.0f || cl <= 0.0f) continue;
+          const float p_light = emitters->pdf[em] * d2 / cl;
+          shadow.push_back(shadow_ray(points[i], q, eps));
+          value.push_back(o.scene->materials[o.scene->triangle_material[t]].emission * (cx * cl / (d2 * emitters->pdf[em])) *
+                          mis_weight(n_light, p_light, n_bsdf, cx * float(M_1_PI)) * (n_bsdf / n_light));
+          owner.push_back(uint32_t(i - range.begin()));
+        }
+      }
     std::vector<uint8_t> visible(shadow.size());
     rays.occluded(shadow, visible);
     for (size_t q = 0; q < shadow.size(); ++q)
-      if (visible[q]) out[range.begin() + owner[q]] += value[q];
-    for (size_t i = range.begin(); i != range.end(); ++i) out[i] /= float(per_point);
+      if (visible[q]) out.irradiance[range.begin() + owner[q]] += value[q];
+    for (size_t i = range.begin(); i != range.end(); ++i) {
+      out.irradiance[i] /= float(per_point);
+      out.inverse_distance[i] /= float(per_point);
+    }
   });
   return out;
 }

@@ -14,6 +14,7 @@
 namespace radiosity {
 
 struct PreparedLight;  // stages/lights.hpp
+struct Emitters;       // stages/sampling.hpp
 
 // ---------------------------------------------------------------------------------------------
 //
@@ -62,20 +63,43 @@ struct LookupWeights {
 // triangle count the receivers were made for.
 LookupWeights transfer_at(const Receivers& receivers, uint32_t triangle, glm::vec3 p, glm::vec3 n);
 
+// What gather_at takes besides the receivers' radiosity. With `lights` (and the scene, for the
+// hits' geometric normals), each hit adds its receiver's albedo x the lights' direct irradiance at
+// the hit point itself (a shadow ray per light): the radiosity then holds the rest (albedo x the
+// receivers' light), and the sunlit and shaded parts of a receiver the point sees are told apart.
+// With `emitters` (and the scene), the emitters' direct light at the point itself by next-event
+// estimation, emitter_rays shadow rays to points chosen by power (stratified), weighted against
+// the gather rays that find an emitter's front and bring its emitted radiance (multiple importance
+// sampling, the power heuristic, as the receivers' own next-event light): near an emitter the rays
+// find it better than points sampled on it.
+struct GatherOptions {
+  uint32_t count = 256;  // rays per point, rounded down to a square
+  glm::vec3 sky{0.0f};
+  const Scene* scene = nullptr;
+  std::span<const PreparedLight> lights;
+  const Emitters* emitters = nullptr;
+  uint32_t emitter_rays = 64;
+};
+
+// Per point, what gather_at finds: its irradiance, and the mean over its rays of 1 / the hit
+// distance (0 for a ray that leaves the scene): 1 / the harmonic mean distance to the surfaces
+// around it, the scale over which its irradiance changes (Ward, Rubinstein and Clear 1988's split
+// sphere), for FinalImage's interpolation between gathered points.
+struct Gathered {
+  std::vector<glm::vec3> irradiance;
+  std::vector<float> inverse_distance;
+};
+
 // The first bounce gathered at points (FinalImage's per-pixel gather, ImageOptions::gather): per
 // point, s x s cosine-weighted rays for s = floor(sqrt(count)) (jittered strata of the concentric
 // map, Shirley & Chiu 1997, lifted to the hemisphere of its unit normal), each bringing the
 // radiosity of the receiver whose front it meets (receiver_at of the hit; `radiosity` per
 // receiver, B = albedo x irradiance = pi L of a diffuse surface), pi x sky where it leaves the
 // scene and nothing from the back of a surface, as the receivers' own rows count them: E = mean
-// over the rays. The jitter comes from a stream of the point's own bits: the same point gets the
-// same rays in every frame, on any thread schedule. O(points x count) rays. With `lights` (and
-// the scene, for the hits' geometric normals), each hit adds its receiver's albedo x the lights'
-// direct irradiance at the hit point itself (a shadow ray per light): `radiosity` then holds the
-// rest (albedo x the receivers' light), and the sunlit and shaded parts of a receiver the point
-// sees are told apart.
-std::vector<glm::vec3> gather_at(const Receivers& receivers, std::span<const glm::vec3> radiosity, glm::vec3 sky, const RayScene& rays,
-                                 std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t count,
-                                 const Scene* scene = nullptr, std::span<const PreparedLight> lights = {});
+// over the rays; with the options' lights and emitters as above. The jitter comes from a stream of
+// the point's own bits: the same point gets the same rays in every frame, on any thread schedule.
+// O(points x (count (1 + lights) + emitter_rays)) rays.
+Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radiosity, const RayScene& rays, std::span<const glm::vec3> points,
+                   std::span<const glm::vec3> normals, const GatherOptions& options);
 
 }  // namespace radiosity

@@ -12,7 +12,8 @@
 # At the default lightmap budget (4,194,304 texels: Cornell 376 texels per unit, Sponza 13.3), on the
 # Cornell box (the standard view) and on Sponza's sun view when ../shared has it (its precompute at
 # 1,000 patches and 64 gather rays to keep the test short: the check compares the bake with the
-# tool's image of the same precompute).
+# tool's image of the same precompute). The tool's images here are its lookup's (--pixel-gather 0): the
+# lightmap's texels carry the receivers' light, not the per-pixel gather of the default image.
 set -u
 bin=$1; samples=$2; sponza=${3:-}
 here=$(cd "$(dirname "$0")" && pwd)
@@ -34,7 +35,9 @@ at_most() { "$py" -c "import sys; sys.exit(0 if '$1' and float('$1') <= $2 else 
 # check NAME SCENE CAMERA FOV SIZE DIAGONAL [OPTIONS...]
 check() {
   local name=$1 scene=$2 camera=$3 fov=$4 size=$5 diagonal=$6; shift 6
-  local view=(--camera "$camera" --fov "$fov" --size "$size")
+  # The bake holds the receivers' light through the lookup at every texel (a view-independent
+  # lightmap: no per-pixel gather), so the tool's images to compare with are drawn the same way.
+  local view=(--camera "$camera" --fov "$fov" --size "$size" --pixel-gather 0)
   "$bin" "$scene" "$tmp/$name.exr" "${view[@]}" "$@" --radz "$tmp/$name.radz" --bake "$tmp/$name.glb" --quiet ||
     { echo "FAIL $name: the bake (EXR)"; fail=1; return; }
   "$bin" "$scene" "$tmp/$name.png" "${view[@]}" "$@" --radz "$tmp/$name.radz" --bake "$tmp/$name-png.glb" >"$tmp/$name.log" 2>&1 ||

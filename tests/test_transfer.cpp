@@ -392,7 +392,9 @@ TEST_CASE("the first bounce gathered at a point follows the point: a floor befor
   const glm::vec3 sky(1.0f, 0.5f, 0.25f);
   const std::vector<glm::vec3> points = {{0, 0, 0.05f}, {0, 0, 0.25f}, {0, 0, 1.0f}, {2.0f, 0, 2.0f}}, normals(points.size(), {0, 1, 0});
   const uint32_t s = 64;
-  const std::vector<glm::vec3> e = gather_at(r, zero, sky, rays, points, normals, s * s);
+  GatherOptions go;
+  go.count = s * s, go.sky = sky;
+  const std::vector<glm::vec3> e = gather_at(r, zero, rays, points, normals, go).irradiance;
   const double bound = (M_PI * s + 2.0) / double(s * s);
   for (size_t k = 0; k < points.size(); ++k)
     for (int c = 0; c < 3; ++c) {
@@ -407,7 +409,8 @@ TEST_CASE("the first bounce gathered at a point follows the point: a floor befor
   for (size_t j = 0; j < r.size(); ++j)
     if (r.normal[j].z > 0.5f) lit[j] = glm::vec3(2.0f);
   const std::vector<glm::vec3> point = {{0, 0.5f, 1e-3f}}, facing = {{0, 0, -1}};
-  const glm::vec3 back = gather_at(r, lit, glm::vec3(0.0f), rays, point, facing, s * s)[0];
+  go.sky = glm::vec3(0.0f);
+  const glm::vec3 back = gather_at(r, lit, rays, point, facing, go).irradiance[0];
   CAPTURE(back.r);
   CHECK(back.r == Approx(2.0f).epsilon(1e-3));
 }
@@ -431,11 +434,50 @@ TEST_CASE("the gather's rays take the lights' direct light at the points they hi
   sun.intensity = glm::vec3(2.0f);
   const PreparedLight prepared = prepare_light(sun);
   const std::vector<glm::vec3> point = {{0, 0.5f, 1e-3f}}, facing = {{0, 0, -1}};
-  const glm::vec3 e = gather_at(r, zero, glm::vec3(0.0f), rays, point, facing, 64 * 64, &scene, std::span<const PreparedLight>(&prepared, 1))[0];
+  GatherOptions go;
+  go.count = 64 * 64, go.scene = &scene, go.lights = std::span<const PreparedLight>(&prepared, 1);
+  const glm::vec3 e = gather_at(r, zero, rays, point, facing, go).irradiance[0];
   const float expected = 0.5f * 2.0f / std::sqrt(1.25f);
   CAPTURE(e.r, expected);
   CHECK(e.r == Approx(expected).epsilon(1e-3));
-  CHECK(gather_at(r, zero, glm::vec3(0.0f), rays, point, facing, 64 * 64)[0].r == 0.0f);  // without the lights: the receivers' 0
+  go.lights = {};
+  CHECK(gather_at(r, zero, rays, point, facing, go).irradiance[0].r == 0.0f);  // without the lights: the receivers' 0
+}
+
+TEST_CASE("the gather's emitters' light at a point is the rectangle's analytic form factor, next to it and far", "[transfer][gather]") {
+  // A rectangle a x b of radiance L facing down at height h over a floor; at the floor point under
+  // its corner E = pi L F, F = (1 / 2 pi) (A / sqrt(1 + A^2) atan(B / sqrt(1 + A^2)) + B / sqrt(1 + B^2)
+  // atan(A / sqrt(1 + B^2))) for A = a / h, B = b / h (the differential element parallel to a
+  // rectangle at its corner: Howell's catalogue, factor B-3). At h = 1 the next-event samples carry
+  // most of it; at h = 0.02 (A = B = 50) their 1 / d^2 has no bound near the corner and the gather
+  // rays, weighted against them, carry it. 64 x 64 rays and 256 samples: within 2%. Without the
+  // emitters the rays bring the receivers' radiosity only (0 here).
+  for (const float h : {1.0f, 0.02f}) {
+    Scene scene;
+    const uint32_t floor = test::add_material(scene, glm::vec3(0.5f));
+    const uint32_t lamp = test::add_material(scene, glm::vec3(0.0f), glm::vec3(3.0f, 2.0f, 1.0f), "lamp");
+    add_quad(scene, {-5, 0, -5}, {-5, 0, 5}, {5, 0, 5}, {5, 0, -5}, floor);
+    add_quad(scene, {0, h, 0}, {1, h, 0}, {1, h, 1}, {0, h, 1}, lamp);
+    scene = test::finished(std::move(scene));
+    const RayScene rays(scene);
+    const Patches p = simplify(scene, {});
+    const Receivers r = test::patch_receivers(scene, p, rays);
+    const std::vector<glm::vec3> zero(r.size(), glm::vec3(0.0f));
+    const Emitters emitters = find_emitters(scene);
+    GatherOptions go;
+    go.count = 64 * 64, go.scene = &scene, go.emitters = &emitters, go.emitter_rays = 256;
+    const std::vector<glm::vec3> point = {{0, 0, 0}}, up = {{0, 1, 0}};
+    const glm::vec3 e = gather_at(r, zero, rays, point, up, go).irradiance[0];
+    const double a = 1.0 / h, ra = std::sqrt(1.0 + a * a);
+    const double f = (2.0 * a / ra * std::atan(a / ra)) / (2.0 * M_PI);
+    for (int c = 0; c < 3; ++c) {
+      const double expected = M_PI * scene.materials[lamp].emission[c] * f;
+      CAPTURE(h, c, e[c], expected);
+      CHECK(double(e[c]) == Approx(expected).epsilon(0.02));
+    }
+    go.emitters = nullptr;
+    CHECK(gather_at(r, zero, rays, point, up, go).irradiance[0].r == 0.0f);
+  }
 }
 
 TEST_CASE("with the per-pixel gather, the CPU image shows each pixel's own sky share, not its receiver's mean", "[transfer][gather]") {
