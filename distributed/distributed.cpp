@@ -1,4 +1,4 @@
-// distributed.cpp - the distributed precompute over MPI, BLACS and ScaLAPACK/PBLAS (with
+// distributed.cpp - the distributed precompute over MPI, BLACS and ScaLAPACK's descriptors (with
 // compression.cpp, the only units that use them; mpi.hpp what they share): the process grid,
 // checkpoints, the distributed form factors and symmetric transport, the gather (bench precompute --check).
 // Compiled only with RADIOSITY_MPI (CMakeLists.txt).
@@ -247,6 +247,21 @@ void sum_all(const Grid& g, std::vector<double>& v) {
 }
 
 
+// Each row's total of its parts (n rows of `blocks` parts, each part made on one rank alone, zero
+// on the others, so that their sum over the ranks is exact), the parts in block order, as
+// blocked_sum and diagonal_sum add them on one process; the same bits on every rank.
+std::vector<double> blocked_totals(const Grid& g, std::vector<double>& parts, uint32_t blocks) {
+  const MPI_Comm world = g.context->world;
+  const size_t n = parts.size() / blocks;
+  if (g.rank == 0) MPI_Reduce(MPI_IN_PLACE, parts.data(), int(parts.size()), MPI_DOUBLE, MPI_SUM, 0, world);
+  else MPI_Reduce(parts.data(), nullptr, int(parts.size()), MPI_DOUBLE, MPI_SUM, 0, world);
+  std::vector<double> total(n, 0.0);
+  if (g.rank == 0)
+    for (size_t i = 0; i < n; ++i) total[i] = diagonal_sum(&parts[i * blocks], blocks);
+  MPI_Bcast(total.data(), int(n), MPI_DOUBLE, 0, world);
+  return total;
+}
+
 DistMatrix make_matrix(const Grid& g, uint32_t m, uint32_t n) {
   DistMatrix d;
   d.m = m, d.n = n;
@@ -447,8 +462,8 @@ MemoryEstimate memory_estimate(const Grid& g, uint32_t n, uint32_t bounces, uint
   // F, and the shot rows' buffers (192 MiB at most) or two of update_with_mirror's block columns.
   e.form_factors = local * 4 + std::min<uint64_t>(std::max<uint64_t>(uint64_t(192) << 20, uint64_t(16) * n * uint64_t(g.nb)), local * 4);
   // F and S (3 channels; the exact solve sweeps M in S's storage and mirrors it in place), or the
-  // bounce polynomial's A, A^m and a product beside them. PBLAS's panel buffers (a few nb-wide
-  // panels), update_with_mirror's block column and the rows of zero albedo (|Z| x n) are small beside them.
+  // bounce polynomial's A, A^m and a product beside them. The sweep's cross (2 n nb floats) or
+  // SUMMA's panels, update_with_mirror's block column and the rows of zero albedo (|Z| x n) are small beside them.
   e.transport = local * (4 + 12 + (bounces <= 1 ? 0 : 12));
   // compress (distributed): while channel c moves to whole rows, channels c.. of S and the rows of
   // channels ..c (this rank's rows are about its local elements / n), then the rows beside their
@@ -582,12 +597,23 @@ DistFormFactors form_factors(const Grid& g, const Patches& patches, const RaySce
 
   // Reciprocity, as form_factors (stages/form_factors.cpp) does it on one process.
   const std::vector<uint32_t> gi = local_rows(g, f), gj = local_cols(g, f);
+  // Row sums in the single process's order (blocked_sum, stages/form_factors.hpp): each rank the
+  // parts of its blocks of kSumBlock columns (within one nb-block, so on one rank), then each
+  // row's parts in block order (blocked_totals).
+  assert(nb % int(kSumBlock) == 0);
+  const uint32_t sum_blocks = (n + kSumBlock - 1) / kSumBlock;
   auto partial_row_sums = [&](auto&& value) {
-    std::vector<double> sum(n, 0.0);
-    for (int lj = 0; lj < f.local_cols; ++lj)
-      for (size_t li = 0; li < lr; ++li) sum[gi[li]] += value(li, lj);
-    sum_all(g, sum);
-    return sum;
+    std::vector<double> parts(size_t(n) * sum_blocks, 0.0);
+    // One task per kSumBlock local columns (one global block: nb is a multiple of it), each
+    // writing its block's parts alone, columns left to right.
+    const int groups = (f.local_cols + int(kSumBlock) - 1) / int(kSumBlock);
+    tbb::parallel_for(0, groups, [&](int group) {
+      for (int lj = group * int(kSumBlock); lj < std::min(f.local_cols, (group + 1) * int(kSumBlock)); ++lj) {
+        const uint32_t block = gj[size_t(lj)] / kSumBlock;
+        for (size_t li = 0; li < lr; ++li) parts[size_t(gi[li]) * sum_blocks + block] += value(li, lj);
+      }
+    });
+    return blocked_totals(g, parts, sum_blocks);
   };
   const std::vector<double> row_sum = partial_row_sums([&](size_t li, int lj) { return double(f.a[size_t(lj) * lr + li]); });
   {
@@ -622,14 +648,19 @@ std::vector<glm::vec3> direct_from_emitters(const Grid& g, const DistFormFactors
   const uint32_t n = f.n;
   const size_t lr = size_t(f.local_rows);
   const std::vector<uint32_t> gi = local_rows(g, f), gj = local_cols(g, f);
-  std::vector<double> sum(size_t(n) * 3, 0.0);
+  // Each row's parts over blocks of kSumBlock columns, then the parts in order (blocked_totals), as
+  // direct_from_emitters (stages/lights.cpp) adds them on one process.
+  const uint32_t blocks = (n + kSumBlock - 1) / kSumBlock;
+  std::vector<double> parts(size_t(n) * 3 * blocks, 0.0);
   for (int lj = 0; lj < f.local_cols; ++lj) {
     const glm::vec3 e = patches.emission[gj[size_t(lj)]];
     if (!glm::any(glm::greaterThan(e, glm::vec3(0.0f)))) continue;
+    const uint32_t block = gj[size_t(lj)] / kSumBlock;
     for (size_t li = 0; li < lr; ++li)
-      for (int c = 0; c < 3; ++c) sum[size_t(gi[li]) * 3 + size_t(c)] += double(f.a[size_t(lj) * lr + li]) * double(e[c]);
+      for (int c = 0; c < 3; ++c)
+        parts[(size_t(gi[li]) * 3 + size_t(c)) * blocks + block] += double(f.a[size_t(lj) * lr + li]) * double(e[c]);
   }
-  sum_all(g, sum);
+  const std::vector<double> sum = blocked_totals(g, parts, blocks);
   std::vector<glm::vec3> h(n);
   for (uint32_t i = 0; i < n; ++i) h[i] = glm::vec3(glm::dvec3(sum[3 * i], sum[3 * i + 1], sum[3 * i + 2]) * M_PI);
   return h;
@@ -641,12 +672,50 @@ std::vector<glm::vec3> direct_from_emitters(const Grid& g, const DistFormFactors
 
 namespace {
 
-// c = a b for n x n distributed matrices (PBLAS psgemm), in global indices as linalg::multiply.
-void multiply(const DistMatrix& a, const DistMatrix& b, DistMatrix& c) {
-  const int nn = int(a.n), one = 1;
-  const float alpha = 1.0f, beta = 0.0f;
-  psgemm_("N", "N", &nn, &nn, &nn, &alpha, a.a.data(), &one, &one, a.desc, b.a.data(), &one, &one, b.desc, &beta, c.a.data(), &one, &one,
-          c.desc);
+// linalg::multiply_blocks' storage for distributed c = a b (or c += a b) with a rows x n, b n x n
+// and c rows x n, all in the grid's blocks: SUMMA, step k's block column of a broadcast along each
+// process row from process column k mod npcol, b's block row k along each process column from
+// process row k mod nprow, each into a panel buffer; then every block of c is one sgemm per step.
+struct SummaBlocks {
+  const Grid& g;
+  const DistMatrix &a, &b;
+  DistMatrix& c;
+  std::vector<float> a_panel, b_panel;  // lr_a x nb (ld lr_a), nb x lc_b (ld nb)
+  SummaBlocks(const Grid& grid, const DistMatrix& a_, const DistMatrix& b_, DistMatrix& c_)
+      : g(grid), a(a_), b(b_), c(c_), a_panel(size_t(a_.local_rows) * size_t(grid.nb)), b_panel(size_t(grid.nb) * size_t(b_.local_cols)) {}
+  uint32_t size(uint32_t k) const { return std::min(uint32_t(g.nb), b.m - k * uint32_t(g.nb)); }
+  bool holds(uint32_t bi, uint32_t bj) const {
+    return int(bi % uint32_t(g.nprow)) == g.myrow && int(bj % uint32_t(g.npcol)) == g.mycol;
+  }
+  void share(uint32_t k) {
+    const uint32_t nb = uint32_t(g.nb), kb = size(k);
+    const int a_root = owner(k * nb, g.nb, g.npcol), b_root = owner(k * nb, g.nb, g.nprow);
+    const size_t lra = size_t(a.local_rows), lcb = size_t(b.local_cols), lrb = size_t(b.local_rows);
+    if (g.mycol == a_root) std::copy_n(a.a.data() + size_t(to_local(k * nb, g.nb, g.npcol)) * lra, lra * kb, a_panel.data());
+    if (g.myrow == b_root) {
+      const size_t r0 = to_local(k * nb, g.nb, g.nprow);
+      for (size_t lj = 0; lj < lcb; ++lj) std::copy_n(b.a.data() + lj * lrb + r0, kb, b_panel.data() + lj * nb);
+    }
+    MPI_Bcast(a_panel.data(), int(lra * kb), MPI_FLOAT, a_root, g.context->row);
+    MPI_Bcast(b_panel.data(), int(nb * lcb), MPI_FLOAT, b_root, g.context->col);
+  }
+  const float* a_block(uint32_t bi, uint32_t) const { return a_panel.data() + to_local(bi * uint32_t(g.nb), g.nb, g.nprow); }
+  const float* b_block(uint32_t, uint32_t bj) const {
+    return b_panel.data() + size_t(to_local(bj * uint32_t(g.nb), g.nb, g.npcol)) * size_t(g.nb);
+  }
+  float* c_block(uint32_t bi, uint32_t bj) const {
+    return c.a.data() + size_t(to_local(bj * uint32_t(g.nb), g.nb, g.npcol)) * size_t(c.local_rows) + to_local(bi * uint32_t(g.nb), g.nb, g.nprow);
+  }
+  int lda() const { return std::max(1, a.local_rows); }
+  int ldb() const { return g.nb; }
+  int ldc() const { return std::max(1, c.local_rows); }
+};
+
+// c = a b (c += a b when accumulate) in the same bits as linalg::multiply_blocks on one process.
+void multiply(const Grid& g, const DistMatrix& a, const DistMatrix& b, DistMatrix& c, bool accumulate = false) {
+  SummaBlocks st(g, a, b, c);
+  linalg::OneThread one;
+  linalg::multiply_blocks(a.m, b.n, uint32_t(g.nb), accumulate, st);
 }
 
 void add(DistMatrix& s, const DistMatrix& w) {
@@ -655,9 +724,10 @@ void add(DistMatrix& s, const DistMatrix& w) {
 
 // S = A + A^2 + ... + A^(k-1) for channel c by binary powering, the same steps as transport()
 // (stages/transport.cpp): doubling Q_2m = Q_m + A^m Q_m, A^2m = (A^m)^2; increment Q_m+1 = A (I + Q_m),
-// A^m+1 = A A^m; every product a psgemm. k = 1: S = 0.
+// A^m+1 = A A^m; every product by multiply (linalg::multiply_blocks). k = 1: S = 0.
 void bounce_polynomial(const Grid& g, const DistMatrix& f, const Patches& patches, int c, uint32_t k, DistMatrix& a, DistMatrix& power,
                        DistMatrix& work, DistMatrix& s, double* gflop) {
+  const auto multiply = [&](const DistMatrix& x, const DistMatrix& y, DistMatrix& z) { dist::multiply(g, x, y, z); };
   if (k == 1) return;  // s is all zeros
   const size_t lr = size_t(f.local_rows);
   const std::vector<uint32_t> gi = local_rows(g, f), gj = local_cols(g, f);
@@ -701,41 +771,50 @@ void bounce_polynomial(const Grid& g, const DistMatrix& f, const Patches& patche
 }
 
 
-// linalg::sweep_blocks' operations on a distributed n x n matrix whose descriptor's blocks are the
-// sweep's (every pivot block on one rank): the pivot block's spotrf / spotri on its owner, its
-// result agreed on by every rank; the solves and updates by PBLAS pstrsm / pssyrk / psgemm on
-// sub-matrices, which broadcast the pivot row and column panels along the process rows and columns.
-struct PblasSweep {
+// linalg::sweep_blocks' storage for a distributed n x n matrix whose descriptor's blocks are the
+// sweep's (every pivot block on one rank): the pivot block's spotrf / spotri on its holder, L
+// broadcast to every rank; the cross's blocks broadcast from their holders (every rank gets the
+// whole cross, n x nb floats twice, so that each can update its own blocks with one call each).
+struct DistBlocks {
   const Grid& g;
   DistMatrix& m;
-  static constexpr float kOne = 1.0f, kMinusOne = -1.0f;
-  // The pivot block's owner runs step(kb, block, lld); every rank learns whether it succeeded.
-  template <class Step>
-  bool on_owner(uint32_t k0, uint32_t kb, Step&& step) {
-    int failed = 0;
-    if (owner(k0, g.nb, g.nprow) == g.myrow && owner(k0, g.nb, g.npcol) == g.mycol) {
-      const size_t li = to_local(k0, g.nb, g.nprow), lj = to_local(k0, g.nb, g.npcol), lld = size_t(m.desc[8]);
-      failed = step(int(kb), m.a.data() + lj * lld + li, int(lld)) ? 0 : 1;
+  int rank_of(uint32_t bi, uint32_t bj) const {
+    return Cblacs_pnum(g.context->blacs, int(bi % uint32_t(g.nprow)), int(bj % uint32_t(g.npcol)));
+  }
+  bool holds(uint32_t bi, uint32_t bj) const { return rank_of(bi, bj) == g.rank; }
+  float* block(uint32_t bi, uint32_t bj) const {
+    return m.a.data() + size_t(to_local(bj * uint32_t(g.nb), g.nb, g.npcol)) * size_t(ld()) + to_local(bi * uint32_t(g.nb), g.nb, g.nprow);
+  }
+  int ld() const { return m.desc[8]; }
+  bool factor(uint32_t k, uint32_t kb, float* l) const {
+    int ok = 0;
+    const int root = rank_of(k, k);
+    if (root == g.rank) {
+      float* b = block(k, k);
+      ok = linalg::factor_block(int(kb), b, ld()) ? 1 : 0;
+      for (uint32_t j = 0; j < kb; ++j) std::copy_n(b + size_t(j) * size_t(ld()), kb, l + size_t(j) * kb);
     }
+    MPI_Bcast(&ok, 1, MPI_INT, root, g.context->world);
+    if (ok) MPI_Bcast(l, int(kb * kb), MPI_FLOAT, root, g.context->world);
+    return ok != 0;
+  }
+  void share_cross(uint32_t k, uint32_t kb, float* row, float* col) const {
+    const uint32_t nb = uint32_t(g.nb), n = m.n, blocks = (n + nb - 1) / nb;
+    std::vector<MPI_Request> requests;
+    for (uint32_t b = 0; b < blocks; ++b) {
+      if (b == k) continue;
+      const int count = int(kb * std::min(nb, n - b * nb));
+      float* at = (b < k ? row : col) + size_t(b) * nb * kb;
+      requests.emplace_back();
+      MPI_Ibcast(at, count, MPI_FLOAT, b < k ? rank_of(k, b) : rank_of(b, k), g.context->world, &requests.back());
+    }
+    MPI_Waitall(int(requests.size()), requests.data(), MPI_STATUSES_IGNORE);
+  }
+  bool invert(uint32_t k, uint32_t kb) const {
+    int failed = 0;
+    if (holds(k, k)) failed = linalg::invert_negate_block(int(kb), block(k, k), ld()) ? 0 : 1;
     MPI_Allreduce(MPI_IN_PLACE, &failed, 1, MPI_INT, MPI_MAX, g.context->world);
     return failed == 0;
-  }
-  bool factor(uint32_t k0, uint32_t kb) { return on_owner(k0, kb, linalg::factor_block); }
-  bool invert(uint32_t k0, uint32_t kb) { return on_owner(k0, kb, linalg::invert_negate_block); }
-  void solve(bool left, bool transpose, uint32_t k0, uint32_t, uint32_t r0, uint32_t c0, uint32_t rows, uint32_t cols) {
-    const int ik = int(k0) + 1, ir = int(r0) + 1, ic = int(c0) + 1, mr = int(rows), nc = int(cols);
-    pstrsm_(left ? "L" : "R", "L", transpose ? "T" : "N", "N", &mr, &nc, &kOne, m.a.data(), &ik, &ik, m.desc, m.a.data(), &ir, &ic, m.desc);
-  }
-  void rank_update(bool transpose, uint32_t c0, uint32_t size, uint32_t r0, uint32_t a0, uint32_t k) {
-    const int ic = int(c0) + 1, ir = int(r0) + 1, ia = int(a0) + 1, nn = int(size), kk = int(k);
-    pssyrk_("L", transpose ? "T" : "N", &nn, &kk, &kMinusOne, m.a.data(), &ir, &ia, m.desc, &kOne, m.a.data(), &ic, &ic, m.desc);
-  }
-  void subtract_product(uint32_t r0, uint32_t c0, uint32_t rows, uint32_t cols, uint32_t k, uint32_t a_r0, uint32_t a_c0, uint32_t b_r0,
-                        uint32_t b_c0) {
-    const int ir = int(r0) + 1, ic = int(c0) + 1, iar = int(a_r0) + 1, iac = int(a_c0) + 1, ibr = int(b_r0) + 1, ibc = int(b_c0) + 1;
-    const int mr = int(rows), nc = int(cols), kk = int(k);
-    psgemm_("N", "N", &mr, &nc, &kk, &kMinusOne, m.a.data(), &iar, &iac, m.desc, m.a.data(), &ibr, &ibc, m.desc, &kOne, m.a.data(), &ir,
-            &ic, m.desc);
   }
 };
 
@@ -765,7 +844,6 @@ DistTransport transport(const Grid& g, DistFormFactors& ff, const Patches& patch
     checkpoint(g, error);
   }
   const std::vector<uint32_t> gi = local_rows(g, f), gj = local_cols(g, f);
-  const int nn = int(n), one = 1;
   Progress progress("transport", 3, options.progress && g.rank == 0);
   for (int c = 0; c < 3; ++c) {
     // w_j = sqrt(rho_j / a_j), so that B_ij = w_i w_j a_i F_ij (B = T A T^-1, T = diag(sqrt(a rho))).
@@ -819,35 +897,49 @@ DistTransport transport(const Grid& g, DistFormFactors& ff, const Patches& patch
         const uint32_t i = gi[li];
         const size_t at = size_t(lj) * lr + li;
         double value = i == j ? 1.0 : 0.0;
-        if (lower_lit(i, j)) value -= w[i] * w[j] * (double(patches.area[i]) * f.a[at]);
+        if (lower_lit(i, j)) value -= symmetric_coupling(w[i], w[j], patches.area[i], f.a[at]);
         s.a[at] = float(value);
       }
     });
     // The sweep leaves -M^-1 in the lower triangle (linalg::sweep_blocks), in float as the
-    // single-process solve (TransportSolver::kSweep in radiosity.hpp), block for block the same steps.
-    PblasSweep ops{g, s};
-    if (!linalg::sweep_blocks(n, uint32_t(g.nb), ops)) throw AgreedError("the transport matrix I - A is not positive definite");
-    // The diagonal S_ii = (M^-1 B)_ii = sum_l M^-1_il B_li, every term >= 0, summed in double (not
-    // M^-1_ii - 1, which cancels in float: spread_inverse in stages/transport.cpp). Both factors are
-    // symmetric, so each lower-triangle element (i, l) gives its product to S_ii and, off the
-    // diagonal, to S_ll; the partial sums are reduced over the ranks.
-    std::vector<double> diagonal(n, 0.0);
-    for (int lj = 0; lj < f.local_cols; ++lj) {
-      const uint32_t j = gj[size_t(lj)];
-      for (size_t li = 0; li < lr; ++li) {
-        const uint32_t i = gi[li];
-        if (!lower_lit(i, j)) continue;
-        const size_t at = size_t(lj) * lr + li;
-        const double product = -double(s.a[at]) * w[i] * w[j] * (double(patches.area[i]) * f.a[at]);
-        diagonal[i] += product;
-        if (i != j) diagonal[j] += product;
-      }
+    // single-process solve (TransportSolver::kSweep in radiosity.hpp), the same one-block calls.
+    {
+      DistBlocks blocks{g, s};
+      linalg::OneThread one;
+      if (!linalg::sweep_blocks(n, uint32_t(g.nb), blocks)) throw AgreedError("the transport matrix I - A is not positive definite");
     }
-    sum_all(g, diagonal);
+    // The diagonal S_ii = (M^-1 B)_ii = sum_l M^-1_il B_li (not M^-1_ii - 1, which cancels in
+    // float), in the single process's order (diagonal_parts in stages/transport.hpp): each rank the
+    // parts of its lower blocks, each part made on one rank alone, so that their sum over the
+    // ranks is exact; then each row's parts in block order.
+    const uint32_t nb = uint32_t(g.nb), blocks = (n + nb - 1) / nb;
+    std::vector<double> parts(size_t(n) * blocks, 0.0), diagonal(n);
+    {
+      DistBlocks st{g, s};
+      std::vector<std::pair<uint32_t, uint32_t>> lower;
+      for (uint32_t bj = 0; bj < blocks; ++bj)
+        for (uint32_t bi = bj; bi < blocks; ++bi)
+          if (st.holds(bi, bj)) lower.push_back({bi, bj});
+      tbb::parallel_for(size_t(0), lower.size(), [&](size_t k) {
+        const auto [bi, bj] = lower[k];
+        const float* sb = st.block(bi, bj);
+        const float* fb = f.a.data() + (sb - s.a.data());  // F's block at the same place
+        const size_t ld = size_t(st.ld());
+        diagonal_parts(n, nb, bi, bj,
+                       [&](uint32_t i, uint32_t l) {
+                         if (!(rho[i] > 0.0 && rho[l] > 0.0)) return 0.0;
+                         const size_t at = size_t(l - bj * nb) * ld + (i - bi * nb);
+                         return -double(sb[at]) * symmetric_coupling(w[i], w[l], patches.area[i], fb[at]);
+                       },
+                       parts.data());
+      });
+    }
+    diagonal = blocked_totals(g, parts, blocks);
+    std::vector<double>().swap(parts);
     // S_ij = M^-1_ij t_j / t_i off the diagonal, from the lower triangle: the upper one's entries
     // S_ji = M^-1_ij t_i / t_j first (update_with_mirror, in place), then the lower's.
     update_with_mirror(g, s, true, [&](uint32_t j, uint32_t i, float, float raw) {
-      return lower_lit(i, j) ? float(-double(raw) * t[i] / t[j]) : 0.0f;
+      return lower_lit(i, j) ? transport_entry(raw, t[j], t[i]) : 0.0f;
     });
     tbb::parallel_for(0, f.local_cols, [&](int lj) {
       const uint32_t j = gj[size_t(lj)];
@@ -856,11 +948,10 @@ DistTransport transport(const Grid& g, DistFormFactors& ff, const Patches& patch
         if (i < j) continue;
         const size_t at = size_t(lj) * lr + li;
         float sv = 0.0f;
-        if (lower_lit(i, j)) sv = i == j ? float(diagonal[i]) : float(-double(s.a[at]) * t[j] / t[i]);
+        if (lower_lit(i, j)) sv = i == j ? float(diagonal[i]) : transport_entry(s.a[at], t[i], t[j]);
         s.a[at] = sv;
       }
     });
-    const float unit = 1.0f;
     if (!dark.empty()) {
       // Rows of the dark patches Z: S_ZP = A_ZP (I - A_PP)^-1 = A_ZP (I + S_PP); A's columns of Z
       // are zero and so are S's rows of Z so far, so Y = X + X S over all columns with X = A_Z.
@@ -877,13 +968,11 @@ DistTransport transport(const Grid& g, DistFormFactors& ff, const Patches& patch
         }
       }
       y.a = xz.a;
-      const int dd = int(d);
-      psgemm_("N", "N", &dd, &nn, &nn, &unit, xz.a.data(), &one, &one, xz.desc, s.a.data(), &one, &one, s.desc, &unit, y.a.data(), &one,
-              &one, y.desc);
+      multiply(g, xz, s, y, true);
       copy_rows(g, y, rows, s, dark);
     }
-    const double mm = double(n) - double(dark.size());
-    out.gflop += (mm * mm * mm + 2.0 * double(dark.size()) * mm * mm) * 1e-9;
+    // The sweep of all n x n (dark rows and columns too) and the product of the rows of Z.
+    out.gflop += (double(n) * n * n + 2.0 * double(dark.size()) * n * n) * 1e-9;
     progress.advance();
   }
   out.seconds = MPI_Wtime() - t0;

@@ -1,6 +1,6 @@
 // distributed.hpp - the precompute's dense stages over MPI ranks: form factors written
 // into a ScaLAPACK block-cyclic matrix, the exact transport on its symmetric form (the block
-// Gauss-Jordan sweep in float, PBLAS) and the compression where S lives, its result on rank 0.
+// Gauss-Jordan sweep in float, one-block BLAS calls) and the compression where S lives, its result on rank 0.
 // distributed.cpp and compression.cpp are the only translation units that use MPI, BLACS and
 // ScaLAPACK (mpi.hpp holds what they share); they are compiled only when CMake's RADIOSITY_MPI is
 // on. Nothing here names an MPI type: the communicators and the BLACS context live behind Grid.
@@ -43,8 +43,8 @@ struct Context;  // MPI communicators (world, process row, process column) and t
 // The ranks as a BLACS process grid nprow x npcol (as square as the rank count allows, nprow <=
 // npcol; row-major rank order), and the block size nb of every distributed matrix: the sweep's
 // pivot block too (transport below), so that each pivot block lives on one rank. 256 as the
-// single-process sweep (linalg::invert_spd_sweep): each PBLAS update is then one rank-256 local
-// sgemm / ssyrk per rank, and the serial pivot steps and panel broadcasts (n / nb of each) stay few;
+// single-process sweep (linalg::kBlock), whose blocks it must be for the same bits: each update is
+// then one rank-256 sgemm per block, and the serial pivot steps and cross broadcasts (n / nb of each) stay few;
 // a smaller nb balances the last blocks better but halves each update's rank (measured against 128
 // and 64 in results/mpi-blocksize-cornell-4k.txt: 256 the fastest, by a few percent).
 // A failure made on purpose, for the tests (tests/mpi_precompute.sh): the environment variable
@@ -162,18 +162,21 @@ std::vector<glm::vec3> direct_from_emitters(const Grid& g, const DistFormFactors
 // with B = T A T^-1, T = diag(sqrt(a rho)), from F's lower triangle (a_i F_ij, equal to the upper's
 // a_j F_ji to float rounding after symmetrisation); patches of zero albedo get M's identity rows and
 // columns, so M stays positive definite, and their rows of S come after, S_ZP = A_ZP (I + S_PP), by
-// one PBLAS psgemm of |Z| rows. M is inverted in float, in S's own storage, by the block
-// Gauss-Jordan sweep of the single-process solve (linalg::sweep_blocks; TransportSolver::kSweep in
-// radiosity.hpp) with nb-row pivot blocks: each block's spotrf / spotri on its owner, pstrsm,
-// pssyrk and psgemm for the rest, n^3 flops in all. S_ij = Minv_ij t_j / t_i off the diagonal,
-// the upper triangle from the lower in place (block by block to the mirror block's rank, no second
-// matrix); the diagonal from (M^-1 B)_ii, a sum of non-negative
-// terms (M^-1_ii - 1 cancels in float), each rank's share of it from its own elements of M^-1 and F,
-// reduced over the ranks. So S equals the single-process S to float rounding (the order of the
-// update sums differs).
+// one SUMMA product of |Z| rows (linalg::multiply_blocks). M is inverted in float, in S's own
+// storage, by the block Gauss-Jordan sweep of the single-process solve (linalg::sweep_blocks;
+// TransportSolver::kSweep in radiosity.hpp) with nb-row pivot blocks: each block's spotrf / spotri
+// on its holder, L and the cross (the pivot's block row and column, n x nb twice) broadcast to
+// every rank, each rank's blocks solved and updated by one strsm / sgemm each, n^3 flops in all.
+// S_ij = Minv_ij t_j / t_i off the diagonal, the upper triangle from the lower in place (block by
+// block to the mirror block's rank, no second matrix); the diagonal from (M^-1 B)_ii, a sum of
+// non-negative terms (M^-1_ii - 1 cancels in float), each row's part over each block made on the
+// rank that holds it, the parts added in block order on rank 0. So S equals the single-process S
+// bit for bit at every rank count: the same one-block calls on the same values in the same order,
+// and every sum in the same order (diagonal_parts and the rest in stages/transport.hpp).
 // Throws AgreedError when some channel's spectral radius is >= 1 or M is not positive definite.
 // Finite bounces (options.bounces = K > 0): S = A + ... + A^(K-1) by the binary powering of
-// transport() (radiosity.hpp), every product a PBLAS psgemm on the distributed A, in float.
+// transport() (radiosity.hpp), every product by linalg::multiply_blocks (SUMMA broadcasts, one sgemm
+// per block and step) on the distributed A, in float: the single process's bits.
 struct DistTransport {
   DistMatrix s[3];
   double spectral_radius[3] = {0, 0, 0};

@@ -290,7 +290,7 @@ int mpi_bench_precompute(const dist::Grid& g, RankThreads& threads, const Args& 
         for (size_t r = 0; r < peak[k].size(); ++r) std::printf("%s%.0f", r ? "/" : " ", mib(peak[k][r]));
         std::printf(" MiB");
       }
-      std::printf(" | %.1f GFLOP (%s), %.3f bits/element\n", gflop, p.ps.to.bounces ? "bounce polynomial, psgemm" : "sweep, float",
+      std::printf(" | %.1f GFLOP (%s), %.3f bits/element\n", gflop, p.ps.to.bounces ? "bounce polynomial, block sgemm" : "sweep, float",
                   c.bits_per_element());
       std::fflush(stdout);
     }

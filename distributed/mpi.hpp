@@ -13,7 +13,7 @@
 
 #include "distributed/distributed.hpp"
 
-// BLACS (C interface) and ScaLAPACK / PBLAS (Fortran interface), as libscalapack-openmpi exports them.
+// BLACS (C interface) and ScaLAPACK's descriptor tools (Fortran interface), as libscalapack-openmpi exports them.
 extern "C" {
 int Csys2blacs_handle(MPI_Comm comm);
 void Cblacs_gridinit(int* context, const char* order, int nprow, int npcol);
@@ -23,13 +23,6 @@ int Cblacs_pnum(int context, int prow, int pcol);
 int numroc_(const int* n, const int* nb, const int* iproc, const int* isrcproc, const int* nprocs);
 void descinit_(int* desc, const int* m, const int* n, const int* mb, const int* nb, const int* irsrc, const int* icsrc,
                const int* context, const int* lld, int* info);
-void pstrsm_(const char* side, const char* uplo, const char* transa, const char* diag, const int* m, const int* n, const float* alpha,
-             const float* a, const int* ia, const int* ja, const int* desca, float* b, const int* ib, const int* jb, const int* descb);
-void pssyrk_(const char* uplo, const char* trans, const int* n, const int* k, const float* alpha, const float* a, const int* ia,
-             const int* ja, const int* desca, const float* beta, float* c, const int* ic, const int* jc, const int* descc);
-void psgemm_(const char* transa, const char* transb, const int* m, const int* n, const int* k, const float* alpha, const float* a,
-             const int* ia, const int* ja, const int* desca, const float* b, const int* ib, const int* jb, const int* descb,
-             const float* beta, float* c, const int* ic, const int* jc, const int* descc);
 }
 
 namespace radiosity::dist {

@@ -158,7 +158,7 @@ FormFactors form_factors(const Patches& patches, const RayScene& rays, const For
   if (options.symmetrize) {
     std::vector<double> row_sum(n, 0.0);
     tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
-      for (uint32_t j = 0; j < n; ++j) row_sum[i] += out.f[size_t(i) * n + j];
+      row_sum[i] = blocked_sum(n, [&](uint32_t j) { return double(out.f[size_t(i) * n + j]); });
     });
     // G_ij = (A_i F_ij + A_j F_ji) / 2, in tiles so that both triangles stay in cache.
     const uint32_t tile = 64;
@@ -184,16 +184,14 @@ FormFactors form_factors(const Patches& patches, const RayScene& rays, const For
     for (int iter = 0; iter < 100; ++iter) {
       tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
         const float* row = &out.f[size_t(i) * n];
-        double sum = 0.0;
-        for (uint32_t j = 0; j < n; ++j) sum += double(row[j]) * x[j];
-        fx[i] = sum;
+        fx[i] = blocked_sum(n, [&](uint32_t j) { return double(row[j]) * x[j]; });
       });
       if (sinkhorn_step(x, fx, row_sum) < 1e-5) break;
     }
     tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
       float* row = &out.f[size_t(i) * n];
-      double sum = 0.0;
-      for (uint32_t j = 0; j < n; ++j) sum += (row[j] = float(x[i] * x[j] * row[j]));
+      for (uint32_t j = 0; j < n; ++j) row[j] = float(x[i] * x[j] * row[j]);
+      const double sum = blocked_sum(n, [&](uint32_t j) { return double(row[j]); });
       if (sum > 1.0)  // float rounding only: keep the bound exact
         for (uint32_t j = 0; j < n; ++j) row[j] = float(row[j] / sum);
     });

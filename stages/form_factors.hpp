@@ -4,6 +4,7 @@
 
 #include <glm/glm.hpp>
 
+#include <algorithm>
 #include <cstdint>
 #include <span>
 #include <string>
@@ -37,6 +38,21 @@ struct Rng;
 // reciprocity average (Knight 2008): x_i <- x_i sqrt(r_i / (x_i (F x)_i)) for fx = F x, rows with
 // nothing to scale left alone. Returns the largest relative row-sum error before the step.
 double sinkhorn_step(std::span<double> x, std::span<const double> fx, std::span<const double> row_sum);
+
+// The sums over a row of F in one order on every process grid (the distributed form factors sum
+// the same parts on the ranks that hold them, dist::form_factors): each block of kSumBlock columns
+// (the grid's nb) left to right, then the blocks' parts in order. term(j): the row's term j.
+constexpr uint32_t kSumBlock = 256;
+template <class Term>
+double blocked_sum(uint32_t n, Term term) {
+  double total = 0.0;
+  for (uint32_t j0 = 0; j0 < n; j0 += kSumBlock) {
+    double part = 0.0;
+    for (uint32_t j = j0; j < std::min(n, j0 + kSumBlock); ++j) part += term(j);
+    total += part;
+  }
+  return total;
+}
 
 // The estimator's pieces, shared with the distributed precompute (distributed/distributed.hpp), which computes
 // each rank's rows with them: the strata per axis s for n patches (s x s rays per patch, at least

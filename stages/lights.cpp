@@ -21,6 +21,7 @@
 #include "stages/progress.hpp"
 #include "stages/sampling.hpp"
 #include "stages/visibility.hpp"
+#include "stages/form_factors.hpp"
 #include "stages/lights.hpp"
 
 namespace radiosity {
@@ -35,9 +36,17 @@ std::vector<glm::vec3> direct_from_emitters(const FormFactors& f, const Patches&
   std::vector<uint32_t> emitters;
   for (uint32_t j = 0; j < n; ++j)
     if (glm::any(glm::greaterThan(patches.emission[j], glm::vec3(0.0f)))) emitters.push_back(j);
+  // Summed as blocked_sum adds (stages/form_factors.hpp: each block of kSumBlock columns, then the
+  // blocks' parts in order; a block without emitters adds 0), so that the distributed form
+  // factors' sum (dist::direct_from_emitters) gives the same bits.
   tbb::parallel_for(uint32_t(0), n, [&](uint32_t i) {
-    glm::dvec3 sum(0.0);
-    for (uint32_t j : emitters) sum += double(f(i, j)) * glm::dvec3(patches.emission[j]);
+    glm::dvec3 sum(0.0), part(0.0);
+    uint32_t block = emitters.empty() ? 0 : emitters[0] / kSumBlock;
+    for (uint32_t j : emitters) {
+      if (j / kSumBlock != block) sum += part, part = glm::dvec3(0.0), block = j / kSumBlock;
+      part += double(f(i, j)) * glm::dvec3(patches.emission[j]);
+    }
+    sum += part;
     h[i] = glm::vec3(sum * M_PI);
   });
   return h;

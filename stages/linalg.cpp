@@ -1,8 +1,10 @@
-// linalg.cpp - the one translation unit that owns OpenBLAS (BLAS sgemm, ssyrk, strsm; LAPACK sgesv, spotrf, spotri, dpotrf and dpotri), which picks
+// linalg.cpp - the one translation unit that owns OpenBLAS (BLAS sgemm, strsm; LAPACK sgesv, spotrf, spotri, dpotrf and dpotri), which picks
 // its kernels for the running CPU, so the portable binary still uses AVX-512 where there is one.
 #include "stages/linalg.hpp"
 
 #include <cblas.h>
+
+#include <tbb/parallel_for.h>
 
 #include <algorithm>
 #include <vector>
@@ -19,12 +21,6 @@ namespace radiosity::linalg {
 void multiply(uint32_t n, const float* a, const float* b, float* c) {
   const int k = int(n);
   cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, k, k, k, 1.0f, a, k, b, k, 0.0f, c, k);
-}
-
-void multiply_rect(uint32_t rows, uint32_t inner, uint32_t cols, const float* a, const float* b, float* c) {
-  if (rows == 0 || cols == 0) return;
-  cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, int(rows), int(cols), int(inner), 1.0f, a, int(inner), b, int(cols), 0.0f, c,
-              int(cols));
 }
 
 bool solve_commuting(uint32_t n, float* m, float* b) {
@@ -89,37 +85,92 @@ bool invert_negate_block(int kb, float* a, int ld) {
   return true;
 }
 
+void block_solve(bool left, bool transpose, int rows, int cols, const float* l, int ldl, float* x, int ldx) {
+  if (rows == 0 || cols == 0) return;
+  cblas_strsm(CblasColMajor, left ? CblasLeft : CblasRight, CblasLower, transpose ? CblasTrans : CblasNoTrans, CblasNonUnit, rows, cols,
+              1.0f, l, ldl, x, ldx);
+}
+
+void block_product(bool transpose_a, bool transpose_b, int rows, int cols, int k, float alpha, const float* a, int lda, const float* b,
+                   int ldb, float beta, float* c, int ldc) {
+  if (rows == 0 || cols == 0) return;
+  cblas_sgemm(CblasColMajor, transpose_a ? CblasTrans : CblasNoTrans, transpose_b ? CblasTrans : CblasNoTrans, rows, cols, k, alpha, a,
+              lda, b, ldb, beta, c, ldc);
+}
+
+void parallel_blocks(size_t count, const std::function<void(size_t)>& body) {
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, count, 1), [&](const tbb::blocked_range<size_t>& r) {
+    for (size_t t = r.begin(); t != r.end(); ++t) body(t);
+  });
+}
+
+OneThread::OneThread() : saved_(openblas_get_num_threads()) { openblas_set_num_threads(1); }
+OneThread::~OneThread() { openblas_set_num_threads(saved_); }
+
 namespace {
-// sweep_blocks' operations on one column-major n x n matrix (BLAS, OpenBLAS's threads).
-struct BlasSweep {
+// sweep_blocks' storage for one column-major n x n matrix: every block here.
+struct LocalBlocks {
   float* m;
-  int n;
-  float* at(uint32_t i, uint32_t j) const { return m + size_t(j) * size_t(n) + i; }
-  bool factor(uint32_t k0, uint32_t kb) const { return factor_block(int(kb), at(k0, k0), n); }
-  void solve(bool left, bool transpose, uint32_t k0, uint32_t kb, uint32_t r0, uint32_t c0, uint32_t rows, uint32_t cols) const {
-    (void)kb;
-    cblas_strsm(CblasColMajor, left ? CblasLeft : CblasRight, CblasLower, transpose ? CblasTrans : CblasNoTrans, CblasNonUnit, int(rows),
-                int(cols), 1.0f, at(k0, k0), n, at(r0, c0), n);
+  uint32_t n, nb;
+  bool holds(uint32_t, uint32_t) const { return true; }
+  float* block(uint32_t bi, uint32_t bj) const { return m + size_t(bj) * nb * n + size_t(bi) * nb; }
+  int ld() const { return int(n); }
+  bool factor(uint32_t k, uint32_t kb, float* l) const {
+    float* b = block(k, k);
+    if (!factor_block(int(kb), b, int(n))) return false;
+    for (uint32_t j = 0; j < kb; ++j) std::copy_n(b + size_t(j) * n, kb, l + size_t(j) * kb);
+    return true;
   }
-  void rank_update(bool transpose, uint32_t c0, uint32_t size, uint32_t r0, uint32_t a0, uint32_t k) const {
-    cblas_ssyrk(CblasColMajor, CblasLower, transpose ? CblasTrans : CblasNoTrans, int(size), int(k), -1.0f, at(r0, a0), n, 1.0f,
-                at(c0, c0), n);
-  }
-  void subtract_product(uint32_t r0, uint32_t c0, uint32_t rows, uint32_t cols, uint32_t k, uint32_t a_r0, uint32_t a_c0, uint32_t b_r0,
-                        uint32_t b_c0) const {
-    cblas_sgemm(CblasColMajor, CblasNoTrans, CblasNoTrans, int(rows), int(cols), int(k), -1.0f, at(a_r0, a_c0), n, at(b_r0, b_c0), n,
-                1.0f, at(r0, c0), n);
-  }
-  bool invert(uint32_t k0, uint32_t kb) const { return invert_negate_block(int(kb), at(k0, k0), n); }
+  void share_cross(uint32_t, uint32_t, float*, float*) const {}
+  bool invert(uint32_t k, uint32_t kb) const { return invert_negate_block(int(kb), block(k, k), int(n)); }
 };
 }  // namespace
 
-bool invert_spd_sweep(uint32_t n, float* m, uint32_t block) {
+namespace {
+// multiply_blocks' storage for column-major n x n matrices on one process.
+struct LocalProduct {
+  const float *a, *b;
+  float* c;
+  uint32_t n, nb;
+  bool holds(uint32_t, uint32_t) const { return true; }
+  void share(uint32_t) const {}
+  const float* a_block(uint32_t i, uint32_t k) const { return a + size_t(k) * nb * n + size_t(i) * nb; }
+  const float* b_block(uint32_t k, uint32_t j) const { return b + size_t(j) * nb * n + size_t(k) * nb; }
+  float* c_block(uint32_t i, uint32_t j) const { return c + size_t(j) * nb * n + size_t(i) * nb; }
+  int lda() const { return int(n); }
+  int ldb() const { return int(n); }
+  int ldc() const { return int(n); }
+};
+}  // namespace
+
+void multiply_blocked(uint32_t n, const float* a, const float* b, float* c) {
+  LocalProduct st{a, b, c, n, kBlock};
+  OneThread one;
+  multiply_blocks(n, n, kBlock, false, st);
+}
+
+bool sweep_lower(uint32_t n, float* m, uint32_t block) {
   // Block size: the rank of each update. 256 keeps the triangular solves at 4 nb / n of the flops
-  // (6% at n = 16,000) while each ssyrk stays a long, wide call (k = 256 is one OpenBLAS k-panel).
+  // (6% at n = 16,000) while each block's sgemm stays a long call (k = 256 is one OpenBLAS k-panel).
+  LocalBlocks blocks{m, n, block};
+  OneThread one;
+  return sweep_blocks(n, block, blocks);
+}
+
+void transpose_square(uint32_t n, float* m) {
+  constexpr uint32_t kTile = 64;
+  const uint32_t tiles = (n + kTile - 1) / kTile;
+  tbb::parallel_for(uint32_t(0), tiles, [&](uint32_t bi) {
+    for (uint32_t bj = 0; bj <= bi; ++bj)
+      for (uint32_t i = bi * kTile; i < std::min(n, (bi + 1) * kTile); ++i)
+        for (uint32_t j = bj * kTile; j < std::min(bi == bj ? i : n, (bj + 1) * kTile); ++j)
+          std::swap(m[size_t(i) * n + j], m[size_t(j) * n + i]);
+  });
+}
+
+bool invert_spd_sweep(uint32_t n, float* m, uint32_t block) {
   // Row-major M is the column-major M^T = M, as sweep_blocks reads it.
-  BlasSweep ops{m, int(n)};
-  if (!sweep_blocks(n, block, ops)) return false;
+  if (!sweep_lower(n, m, block)) return false;
   // M holds -M^-1 in the lower triangle (column-major): negate it and mirror it into the upper, in
   // 64 x 64 tiles as in invert_spd.
   constexpr uint32_t kTile = 64;

@@ -150,65 +150,104 @@ double spectral_radius_symmetric(uint32_t m, const float* mm, int iterations) {
   return rho;
 }
 
-// S of channel c from M^-1 (row-major m x m in the first m^2 floats of s, from invert_spd_sweep),
-// in place: S_ij = M^-1_kl t_l / t_k for i = P_k, j = P_l (k != l); the diagonal from
-// S = M^-1 B (below); rows of Z from S_iP = A_iP (I - A_PP)^-1 = ((A_iP T^-1) M^-1) T; columns of Z 0.
-void spread_inverse(const FormFactors& f, const Patches& patches, int c, const SymmetricForm& p, std::vector<float>& s) {
-  const uint32_t n = f.n, m = uint32_t(p.lit.size());
-  const float* minv = s.data();
-  // The diagonal: S_ii = (M^-1 - I)_kk cancels (M^-1_kk = 1 + S_ii rounds to 6e-8 of 1, and S_ii of a
-  // patch that sees little is 1e-4 of that or less), so it is taken from (I - B)^-1 - I = M^-1 B:
-  // S_ii = sum_l M^-1_kl B_lk, every term >= 0 (M^-1 = I + B + B^2 + ... >= 0), summed in double.
-  // B_kl = w_k w_l a_i F_ij from row i alone (reciprocity holds to float rounding).
-  std::vector<double> diagonal(m);
-  tbb::parallel_for(uint32_t(0), m, [&](uint32_t k) {
-    const uint32_t i = p.lit[k];
-    const float* fi = &f.f[size_t(i) * n];
-    const float* row = minv + size_t(k) * m;
-    double sum = 0.0;
-    for (uint32_t l = 0; l < m; ++l) sum += double(row[l]) * p.w[l] * fi[p.lit[l]];
-    diagonal[k] = sum * p.w[k] * patches.area[i];
-  });
-  // Rows of Z, (A_iP T^-1) M^-1 by sgemm, 256 rows at a time; kept apart until M^-1 is spread.
-  const uint32_t z = uint32_t(p.dark.size());
-  std::vector<float> dark_rows(size_t(z) * m);
-  constexpr uint32_t kChunk = 256;
-  std::vector<float> x(size_t(std::min(z, kChunk)) * m);
-  for (uint32_t r0 = 0; r0 < z; r0 += kChunk) {
-    const uint32_t rows = std::min(kChunk, z - r0);
-    tbb::parallel_for(uint32_t(0), rows, [&](uint32_t r) {
-      const float* fi = &f.f[size_t(p.dark[r0 + r]) * n];
-      for (uint32_t l = 0; l < m; ++l) x[size_t(r) * m + l] = float(fi[p.lit[l]] * patches.albedo[p.lit[l]][c] / p.t[l]);
-    });
-    linalg::multiply_rect(rows, m, m, x.data(), minv, dark_rows.data() + size_t(r0) * m);
+// S of channel c by the block sweep (TransportSolver::kSweep), into s (n x n, row-major): the same
+// steps as the distributed transport (dist::transport), with the same helpers (transport.hpp) and
+// the same one-block calls (linalg::sweep_blocks, multiply_blocks), so that S comes out in the same
+// bits: M = I - B over all n patches (a dark patch's row and column the identity's) from F's lower
+// triangle, swept to -M^-1 in place; the diagonal from S = M^-1 B; the rest spread from the lower
+// triangle; rows of Z from S_ZP = A_ZP (I + S_PP). Returns false when M is not positive definite.
+bool sweep_channel(const FormFactors& f, const Patches& patches, int c, std::vector<float>& s, double* radius) {
+  const uint32_t n = f.n, nb = linalg::kBlock, blocks = (n + nb - 1) / nb;
+  std::vector<double> t(n), w(n);
+  std::vector<uint32_t> dark;
+  std::vector<uint8_t> lit(n);
+  for (uint32_t i = 0; i < n; ++i) {
+    const double rho = patches.albedo[i][c];
+    t[i] = std::sqrt(double(patches.area[i]) * rho);
+    w[i] = std::sqrt(rho / double(patches.area[i]));
+    lit[i] = patches.albedo[i][c] > 0.0f;
+    if (!lit[i]) dark.push_back(i);
   }
-  // Spread M^-1 into S. With Z empty, row k stays where it is. Otherwise row k moves from k m to
-  // P_k n, from the last row to the first, through a copy: the rows not yet moved (0 .. k-1) end at
-  // k m <= P_k n, and the rows already moved start at P_k' n >= (k + 1) n, past row k's own source.
-  const auto spread_row = [&](uint32_t k, const float* from, float* to) {
-    const double inv_t = 1.0 / p.t[k];
-    if (z == 0) {
-      for (uint32_t l = 0; l < m; ++l) to[l] = float(from[l] * p.t[l] * inv_t);
-    } else {
-      std::fill(to, to + n, 0.0f);
-      for (uint32_t l = 0; l < m; ++l) to[p.lit[l]] = float(from[l] * p.t[l] * inv_t);
-    }
-    to[p.lit[k]] = float(diagonal[k]);
-  };
-  if (z == 0) {
-    tbb::parallel_for(uint32_t(0), m, [&](uint32_t k) { spread_row(k, &s[size_t(k) * m], &s[size_t(k) * n]); });
-  } else {
-    std::vector<float> copy(m);
-    for (uint32_t k = m; k-- > 0;) {
-      std::copy_n(&s[size_t(k) * m], m, copy.data());
-      spread_row(k, copy.data(), &s[size_t(p.lit[k]) * n]);
-    }
-  }
-  tbb::parallel_for(uint32_t(0), z, [&](uint32_t r) {
-    float* row = &s[size_t(p.dark[r]) * n];
-    std::fill(row, row + n, 0.0f);
-    for (uint32_t l = 0; l < m; ++l) row[p.lit[l]] = float(double(dark_rows[size_t(r) * m + l]) * p.t[l]);
+  const auto fij = [&](uint32_t i, uint32_t j) { return f.f[size_t(i) * n + j]; };
+  // M, symmetric: element (i, j) from F's lower element (max, min), both triangles written (the
+  // power iteration reads whole rows).
+  s.resize(size_t(n) * n);
+  constexpr uint32_t kTile = 64;
+  const uint32_t tiles = (n + kTile - 1) / kTile;
+  tbb::parallel_for(uint32_t(0), tiles * tiles, [&](uint32_t tile) {
+    const uint32_t bi = tile / tiles * kTile, bj = tile % tiles * kTile;
+    for (uint32_t i = bi; i < std::min(n, bi + kTile); ++i)
+      for (uint32_t j = bj; j < std::min(n, bj + kTile); ++j) {
+        const uint32_t hi = std::max(i, j), lo = std::min(i, j);
+        double value = i == j ? 1.0 : 0.0;
+        if (lit[hi] && lit[lo]) value -= symmetric_coupling(w[hi], w[lo], patches.area[hi], fij(hi, lo));
+        s[size_t(i) * n + j] = float(value);
+      }
   });
+  *radius = spectral_radius_symmetric(n, s.data(), 40);
+  if (*radius >= 1.0 - 1e-4) return true;  // the caller refuses it
+  if (!linalg::sweep_lower(n, s.data(), nb)) return false;
+  // Column-major from here: element (i, j) at j n + i; the lower triangle holds -M^-1.
+  const auto raw = [&](uint32_t i, uint32_t j) { return s[size_t(j) * n + i]; };
+  std::vector<double> parts(size_t(n) * blocks, 0.0), diagonal(n);
+  std::vector<std::pair<uint32_t, uint32_t>> lower;
+  for (uint32_t bj = 0; bj < blocks; ++bj)
+    for (uint32_t bi = bj; bi < blocks; ++bi) lower.push_back({bi, bj});
+  tbb::parallel_for(size_t(0), lower.size(), [&](size_t k) {
+    diagonal_parts(n, nb, lower[k].first, lower[k].second,
+                   [&](uint32_t i, uint32_t l) {
+                     return lit[i] && lit[l] ? -double(raw(i, l)) * symmetric_coupling(w[i], w[l], patches.area[i], fij(i, l)) : 0.0;
+                   },
+                   parts.data());
+  });
+  for (uint32_t i = 0; i < n; ++i) diagonal[i] = diagonal_sum(&parts[size_t(i) * blocks], blocks);
+  // S off the diagonal from the lower triangle, each pair (i, j), i > j, read once and both
+  // entries written: row-major when no rows of Z follow, else column-major (the rows of Z are
+  // made on it, as the ranks make them), transposed at the end.
+  const bool column_major = !dark.empty();
+  tbb::parallel_for(uint32_t(0), tiles, [&](uint32_t ti) {
+    for (uint32_t tj = 0; tj <= ti; ++tj)
+      for (uint32_t i = ti * kTile; i < std::min(n, (ti + 1) * kTile); ++i)
+        for (uint32_t j = tj * kTile; j < std::min(ti == tj ? i : n, (tj + 1) * kTile); ++j) {
+          const float v = raw(i, j);
+          const bool both = lit[i] && lit[j];
+          const float sij = both ? transport_entry(v, t[i], t[j]) : 0.0f, sji = both ? transport_entry(v, t[j], t[i]) : 0.0f;
+          s[column_major ? size_t(j) * n + i : size_t(i) * n + j] = sij;
+          s[column_major ? size_t(i) * n + j : size_t(j) * n + i] = sji;
+        }
+  });
+  for (uint32_t i = 0; i < n; ++i) s[size_t(i) * n + i] = lit[i] ? float(diagonal[i]) : 0.0f;
+  if (!column_major) return true;
+  // Rows of Z: S_ZP = A_ZP (I - A_PP)^-1 = A_ZP (I + S_PP); A's columns of Z are zero and so are S's
+  // rows of Z so far, so Y = X + X S over all columns with X = A_Z (z x n, column-major).
+  const uint32_t z = uint32_t(dark.size());
+  std::vector<float> x(size_t(z) * n), y;
+  tbb::parallel_for(uint32_t(0), n, [&](uint32_t l) {
+    for (uint32_t r = 0; r < z; ++r) x[size_t(l) * z + r] = fij(dark[r], l) * patches.albedo[l][c];
+  });
+  y = x;
+  struct Product {
+    const float *a, *b;
+    float* c;
+    uint32_t z, n, nb;
+    bool holds(uint32_t, uint32_t) const { return true; }
+    void share(uint32_t) const {}
+    const float* a_block(uint32_t i, uint32_t k) const { return a + size_t(k) * nb * z + size_t(i) * nb; }
+    const float* b_block(uint32_t k, uint32_t j) const { return b + size_t(j) * nb * n + size_t(k) * nb; }
+    float* c_block(uint32_t i, uint32_t j) const { return c + size_t(j) * nb * z + size_t(i) * nb; }
+    int lda() const { return int(z); }
+    int ldb() const { return int(n); }
+    int ldc() const { return int(z); }
+  } product{x.data(), s.data(), y.data(), z, n, nb};
+  {
+    linalg::OneThread one;
+    linalg::multiply_blocks(z, n, nb, true, product);
+  }
+  tbb::parallel_for(uint32_t(0), n, [&](uint32_t l) {
+    for (uint32_t r = 0; r < z; ++r) s[size_t(l) * n + dark[r]] = y[size_t(l) * z + r];
+  });
+  linalg::transpose_square(n, s.data());
+  return true;
 }
 
 }  // namespace
@@ -230,7 +269,7 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
   if ((sweep || symmetric) && !f.reciprocal)
     throw Error("the symmetric transport (Cholesky or sweep) needs reciprocal, symmetrised form factors");
   // Beside the caller's F (already taken from the memory available): the sweep holds the three
-  // results (each channel's M in its own) and the rows of zero albedo, z m floats; the others
+  // results (each channel's M in its own) and the rows of zero albedo, X and Y (2 z n floats); the others
   // three results and three work matrices (A, the work matrix, the power; the Cholesky solve's
   // A and m^2 <= n^2 doubles are two of them).
   uint64_t needed = transport_bytes(n, options);
@@ -239,7 +278,7 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
     for (int c = 0; c < 3; ++c) {
       uint64_t z = 0;
       for (uint32_t i = 0; i < n; ++i) z += patches.albedo[i][c] > 0.0f ? 0 : 1;
-      dark_rows = std::max(dark_rows, z * (n - z));
+      dark_rows = std::max(dark_rows, 2 * z * n);
     }
     needed += dark_rows * sizeof(float);
   }
@@ -258,15 +297,11 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
     if (sweep) {
       // The symmetric form in single precision (TransportSolver::kSweep): M = I - B built in S's own
       // storage, swept to M^-1 there and spread to S; no A.
-      const SymmetricForm p = symmetric_form(patches, c);
-      const uint32_t m = uint32_t(p.lit.size());
-      s.resize(nn);
-      symmetric_matrix(f, patches, p, s.data());
-      out.spectral_radius[c] = spectral_radius_symmetric(m, s.data(), 40);
+      if (!sweep_channel(f, patches, c, s, &out.spectral_radius[c])) throw Error("the transport matrix I - A is not positive definite");
       check_converges(c);
-      if (!linalg::invert_spd_sweep(m, s.data())) throw Error("the transport matrix I - A is not positive definite");
-      spread_inverse(f, patches, c, p, s);
-      out.gflop += (double(m) * m * m + 2.0 * (double(n) - m) * m * m) * 1e-9;
+      // The sweep of all n x n (dark rows and columns too) and the product of the z rows of Z.
+      const double z = double(std::count_if(patches.albedo.begin(), patches.albedo.end(), [&](const glm::vec3& a) { return !(a[c] > 0.0f); }));
+      out.gflop += (double(n) * n * n + 2.0 * z * n * n) * 1e-9;
       out.cholesky = true;
       progress.advance();
       continue;
@@ -299,33 +334,37 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
     } else {
       // Q_m = A + ... + A^m with m = k - 1, by binary powering from the top bit of m:
       // doubling Q_2m = Q_m + A^m Q_m, A^2m = (A^m)^2; increment Q_m+1 = A (I + Q_m), A^m+1 = A A^m.
+      // Column-major from here, as the distributed product holds its blocks, and every product by
+      // linalg::multiply_blocked: the same bits as the ranks' (dist::multiply). Transposed back at the end.
       const uint32_t m = options.bounces - 1;
       int top = 31;
       while (!(m >> top & 1u)) --top;
+      linalg::transpose_square(n, a.data());
       s = a;      // Q_1
       power = a;  // A^1
       for (int bit = top - 1; bit >= 0; --bit) {
         const bool last = bit == 0;  // the increment step below needs only A, not A^2m
-        linalg::multiply(n, power.data(), s.data(), work.data());
+        linalg::multiply_blocked(n, power.data(), s.data(), work.data());
         for (size_t k = 0; k < nn; ++k) s[k] += work[k];
         out.gflop += 2.0 * double(n) * n * n * 1e-9;
         if (!last) {
-          linalg::multiply(n, power.data(), power.data(), work.data());
+          linalg::multiply_blocked(n, power.data(), power.data(), work.data());
           std::swap(power, work);
           out.gflop += 2.0 * double(n) * n * n * 1e-9;
         }
         if (m >> bit & 1u) {
           for (uint32_t i = 0; i < n; ++i) s[size_t(i) * n + i] += 1.0f;  // I + Q_m
-          linalg::multiply(n, a.data(), s.data(), work.data());
+          linalg::multiply_blocked(n, a.data(), s.data(), work.data());
           std::swap(s, work);
           out.gflop += 2.0 * double(n) * n * n * 1e-9;
           if (bit > 0) {
-            linalg::multiply(n, a.data(), power.data(), work.data());
+            linalg::multiply_blocked(n, a.data(), power.data(), work.data());
             std::swap(power, work);
             out.gflop += 2.0 * double(n) * n * n * 1e-9;
           }
         }
       }
+      linalg::transpose_square(n, s.data());
     }
     progress.advance();
   }
