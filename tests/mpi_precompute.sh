@@ -2,12 +2,12 @@
 # tests/mpi_precompute.sh RADIOSITY SAMPLES MPIRUN [sanitized] - the distributed precompute (issue 23) against the
 # single-process one on the Cornell box at about 300 patches: at np = 2 and 3 the same patches
 # (PTCH, EMIT, SKYV, GRID sections equal) and S x within 1e-4 relative of the single-process file
-# (both solve the symmetric form by the same block sweep in float, the ranks with PBLAS: 5e-8
-# apart here, float rounding); the same with patches of zero albedo (the light, and the left wall's
-# green channel), with --bounces 4, and over several pivot blocks; the distributed compression
+# (both solve the symmetric form by the same block sweep in float); the same with patches of zero
+# albedo (the light, and the left wall's green channel) and over several pivot blocks; the distributed compression
 # against compress() of the same S, bit for bit; then the failures: a bad scene path on one
 # rank, ranks reading different scenes, a memory limit, each one "radiosity: error:" line, non-zero
-# status, no hang, no file. Exit 77 (CTest: skipped) when MPIRUN is empty or missing (a build
+# status, no hang, no file; and the same .radz as the single process at np 1-4, byte for byte, at
+# 1,500 patches with the default order, with zero albedo and with --bounces 4 (issue 32). Exit 77 (CTest: skipped) when MPIRUN is empty or missing (a build
 # without MPI, or no OpenMPI on the machine).
 set -u
 bin=$1; samples=$2; mpirun=${3:-}
@@ -93,20 +93,52 @@ cp "$scene" "$tmp/dark/"
 sed -e 's/^Kd 0.78 0.78 0.78/Kd 0 0 0/' -e 's/^Kd 0.63 0.065 0.05/Kd 0.63 0 0.05/' "$samples/CornellBox-Original.mtl" >"$tmp/dark/CornellBox-Original.mtl"
 grep -q "^Kd 0 0 0" "$tmp/dark/CornellBox-Original.mtl" || { echo "FAIL: the zero-albedo copy has no black material"; fail=1; }
 precompute_pair dark "$tmp/dark/$(basename "$scene")"
-# The bounce polynomial (--bounces 4: S = A + A^2 + A^3, PBLAS products in float) with the Morton
-# order: the similarity order is computed from S itself, and at --bounces 4 on 2 ranks the float
-# rounding of psgemm against sgemm flips one of its greedy choices here (another permutation, S x
-# 1.7e-2 apart: the compression's own error, not the transport's); Morton's order depends on the
-# patch centres alone, so what is left to compare is the transport.
-opts=(--patches 300 --bounces 4 --order morton)
-precompute_pair bounces4 "$scene" 2
 # The sweep over several pivot blocks: about 1,100 patches are 5 blocks of 256 rows, so every rank
 # of the 1 x 2 and 1 x 3 grids holds more than one block column and the middle pivot blocks have
-# swept columns before them and rows after them (the cross update). Morton's order, as above: at
-# this size the similarity order's greedy choices already differ between two float solves (the
-# double Cholesky against the float sweep too, S x 7e-3 apart), which is not the transport's error.
+# swept columns before them and rows after them (the cross update); with Morton's order, which
+# depends on the patch centres alone, the comparison of S x holds whatever the order would do.
 opts=(--patches 1100 --order morton)
 precompute_pair blocks "$scene"
+# The same .radz at any rank count (issue 32): CornellBox-Sphere at 1,500 patches (1,487: 6 pivot
+# blocks of 256), seed 3, the default (similarity) order, whose greedy chain turned the old solves'
+# rounding differences (4e-8 to 1.6e-5 in S x) into another permutation, 1.5e-2 apart. The
+# single-process file against np 1, 2, 3 and 4 (the 1 x 1, 1 x 2, 1 x 3 and 2 x 2 grids): byte for
+# byte, every section (both transports run the same one-block calls in the same order:
+# linalg::sweep_blocks); S x is printed beside it, and within 1e-6 is what a failure reports.
+same_file() {  # same_file NAME SCENE NP...: the single process's file, then each NP's, byte for byte
+  local name=$1 s=$2; shift 2
+  time_left_for "$name"
+  "$bin" precompute "$s" "$tmp/$name-1.radz" "${opts[@]}" >"$tmp/log" 2>&1 || { echo "FAIL $name: single-process precompute"; cat "$tmp/log"; fail=1; return; }
+  for np in "$@"; do
+    if ! timeout "$(step_limit 120)" "${run[@]}" -np $np "$bin" precompute "$s" "$tmp/$name-np$np.radz" "${opts[@]}" >"$tmp/log" 2>&1; then
+      echo "FAIL $name: mpirun -np $np precompute"; cat "$tmp/log"; fail=1; continue
+    fi
+    local n; n=$(patches_of "$tmp/$name-1.radz")
+    make_x "$n" "$tmp/x.f32"
+    "$bin" multiply "$tmp/$name-1.radz" "$tmp/x.f32" "$tmp/ref.y" && "$bin" multiply "$tmp/$name-np$np.radz" "$tmp/x.f32" "$tmp/other.y" ||
+      { echo "FAIL $name np $np: multiply"; fail=1; continue; }
+    local sx; sx=$("$py" "$here/sx_compare.py" "$tmp/ref.y" "$tmp/other.y" 1e-6)
+    if cmp -s "$tmp/$name-1.radz" "$tmp/$name-np$np.radz"; then
+      echo "ok   $name np $np: $n patches, the single-process file byte for byte ($sx)"
+    else
+      local differ=""
+      for tag in $("$bin" inspect "$tmp/$name-1.radz" | awk '/^  [A-Z0-9]{4} / { print $1 }'); do
+        [ "$(crc_of "$tmp/$name-1.radz" $tag)" = "$(crc_of "$tmp/$name-np$np.radz" $tag)" ] || differ="$differ $tag"
+      done
+      echo "FAIL $name np $np: $n patches, not the single-process file (sections differing:${differ:- none, the bytes elsewhere}; $sx)"; fail=1
+    fi
+  done
+}
+opts=(--patches 1500 --seed 3)
+same_file sphere "$samples/CornellBox-Sphere.obj" 1 2 3 4
+# With patches of zero albedo (the light and the left wall's green): their rows of S come from
+# another product (S_ZP = A_ZP (I + S_PP)), over several blocks.
+opts=(--patches 1100)
+same_file dark-blocks "$tmp/dark/$(basename "$scene")" 2 4
+# The bounce polynomial (--bounces 4: S = A + A^2 + A^3, block products in float on both sides),
+# over several blocks, the default order.
+opts=(--patches 1100 --bounces 4)
+same_file bounces4 "$scene" 2
 opts=(--patches 300)
 
 # The compression where S lives (dist::compress) against compress() of the same S gathered to one
