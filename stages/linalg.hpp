@@ -183,9 +183,10 @@ void multiply_blocks(uint32_t rows_n, uint32_t n, uint32_t nb, bool accumulate, 
   }
 }
 
-// The pivot block's two steps on the process that holds it (sweep_blocks' factor and invert): the lower triangle of the kb x kb
-// column-major block at a (leading dimension ld) becomes L (M = L L^T; false: not positive
-// definite), then from L -(L L^T)^-1 (false: singular). LAPACK spotrf / spotri, one thread.
+// The pivot block's two steps on the process that holds it (sweep_blocks' factor and invert):
+// the lower triangle of the kb x kb column-major block at a (leading dimension ld) becomes L
+// (M = L L^T; false: not positive definite), then from L -(L L^T)^-1 (false: singular). LAPACK
+// spotrf / spotri, one thread.
 bool factor_block(int kb, float* a, int ld);
 bool invert_negate_block(int kb, float* a, int ld);
 
