@@ -122,7 +122,7 @@ same_file() {  # same_file NAME SCENE NP...: the single process's file, then eac
       echo "ok   $name np $np: $n patches, the single-process file byte for byte ($sx)"
     else
       local differ=""
-      for tag in $("$bin" inspect "$tmp/$name-1.radz" | awk '/^  [A-Z0-9]{4} / { print $1 }'); do
+      for tag in $("$bin" inspect "$tmp/$name-1.radz" | awk '/^  [A-Z0-9][A-Z0-9][A-Z0-9][A-Z0-9]  / { print $1 }'); do
         [ "$(crc_of "$tmp/$name-1.radz" $tag)" = "$(crc_of "$tmp/$name-np$np.radz" $tag)" ] || differ="$differ $tag"
       done
       echo "FAIL $name np $np: $n patches, not the single-process file (sections differing:${differ:- none, the bytes elsewhere}; $sx)"; fail=1
