@@ -617,9 +617,14 @@ int cmd_bench_frame(const Args& args) {
       auto tr = Clock::now();
       d.receivers = make_receivers(scene, d.patches, rays, d.emitter_irradiance, d.sky_visibility, to);
       const double t_receivers = seconds_since(tr);
-      for (FrameSettings::Where where : {FrameSettings::Where::kCpu, FrameSettings::Where::kGl}) {
+      // The CPU image twice for a final gather: the lookup alone, and with the command line's
+      // per-pixel gather (--pixel-gather, default 256; issue 37).
+      std::vector<std::pair<FrameSettings::Where, uint32_t>> paths = {{FrameSettings::Where::kCpu, 0u}, {FrameSettings::Where::kGl, 0u}};
+      if (kind == TransferKind::kGather && view.frame.pixel_gather > 0) paths.insert(paths.begin() + 1, {FrameSettings::Where::kCpu, view.frame.pixel_gather});
+      for (const auto& [where, gather] : paths) {
         FrameSettings fs;
         fs.direct = fs.image = where;
+        fs.pixel_gather = gather, fs.pixel_gather_spacing = view.frame.pixel_gather_spacing, fs.pixel_gather_lights = true;
         FrameRenderer fr(scene, d, ctx.get(), rays, fs);
         const IndirectFn product = fr.compressed_cpu();
         std::vector<FrameParts> parts;
@@ -627,9 +632,10 @@ int cmd_bench_frame(const Args& args) {
         for (int k = 0; k < std::max(3, reps / 3); ++k) parts.push_back(fr.render(std::span<const Light>(&light, 1), cam, view.width, view.height, product).parts);
         std::sort(parts.begin(), parts.end(), [](const FrameParts& a, const FrameParts& b) { return a.total() < b.total(); });
         const FrameParts& m = parts[parts.size() / 2];
-        std::printf("        whole frame %dx%d, %s, %s path (%zu receivers, %.2f s to make, %.1f MB): shadow maps %.1f, direct %.1f, S x %.1f,"
+        const std::string with = gather ? " + per-pixel gather, " + std::to_string(gather) + " rays every " + std::to_string(fs.pixel_gather_spacing) + " pixels" : "";
+        std::printf("        whole frame %dx%d, %s, %s path%s (%zu receivers, %.2f s to make, %.1f MB): shadow maps %.1f, direct %.1f, S x %.1f,"
                     " receivers %.1f, final image %.1f = %.1f ms (fastest %.1f, slowest %.1f)\n",
-                    view.width, view.height, transfer_kind_name(kind), where == FrameSettings::Where::kCpu ? "CPU" : "GL", d.receivers.size(),
+                    view.width, view.height, transfer_kind_name(kind), where == FrameSettings::Where::kCpu ? "CPU" : "GL", with.c_str(), d.receivers.size(),
                     t_receivers, double(d.receivers.bytes()) * 1e-6, 1e3 * m.shadow_maps, 1e3 * m.direct, 1e3 * m.indirect, 1e3 * m.receivers,
                     1e3 * m.image, 1e3 * m.total(), 1e3 * parts.front().total(), 1e3 * parts.back().total());
         std::fflush(stdout);
