@@ -115,6 +115,41 @@ void connect(const Patches& e, const RayScene& rays, float cos_max, std::vector<
 // pb (solid angle): the weight of the first strategy's sample.
 inline float mis_weight(float na, float pa, float nb, float pb) { return power_heuristic(na * pa, nb * pb); }
 
+// A cosine-weighted ray (its cosine at the origin `cosine`) that meets emitter triangle t at distance
+// `distance` along unit `dir`: its weight against `n_light` next-event samples that could choose the
+// same point (their density of this direction: pdf_area d^2 / cos at the emitter). gather_rows and
+// gather_at multiply it into the emitted radiance the ray brings.
+inline float emitter_ray_weight(const Scene& scene, const Emitters& emitters, uint32_t t, glm::vec3 dir, float distance, float cosine,
+                                float n_bsdf, float n_light) {
+  const float cos_l = std::abs(glm::dot(glm::normalize(scene.cross(t)), dir));
+  const float p_light = emitters.triangle_pdf[t] * distance * distance / std::max(cos_l, 1e-8f);
+  return mis_weight(n_bsdf, cosine * float(M_1_PI), n_light, p_light);
+}
+
+// The k-th of `count` next-event samples from point x (unit normal nx) towards the emitters: a point
+// of a triangle chosen by power (stratified in the power's distribution), its shadow ray and its
+// irradiance estimate L cos_x cos_e / (d^2 pdf_area), weighted against `gather_rays` cosine-weighted
+// rays (the power heuristic); false where the point faces away or the emitter shows its back (a
+// one-sided emitter lights its front only). emitter_direct and gather_at average it over the count.
+inline bool emitter_sample(const Scene& scene, const Emitters& emitters, glm::vec3 x, glm::vec3 nx, uint32_t k, uint32_t count, float gather_rays,
+                           float eps, Rng& rng, Ray& shadow, glm::vec3& value) {
+  const size_t e = emitters.pick((double(k) + rng.uniform()) / double(count));
+  const uint32_t t = emitters.triangle[e];
+  const float u = rng.uniform(), v = rng.uniform();
+  const glm::vec3 q = sample_triangle(scene.vertex(t, 0), scene.vertex(t, 1), scene.vertex(t, 2), u, v);
+  const glm::vec3 to = q - x;
+  const float d2 = glm::dot(to, to);
+  if (!(d2 > 0.0f)) return false;
+  const glm::vec3 w = to / std::sqrt(d2);
+  const float cx = glm::dot(nx, w), cl = -glm::dot(glm::normalize(scene.cross(t)), w);
+  if (cx <= 0.0f || cl <= 0.0f) return false;
+  shadow = shadow_ray(x, q, eps);
+  const float p_light = emitters.pdf[e] * d2 / cl, p_bsdf = cx * float(M_1_PI);
+  value = scene.materials[scene.triangle_material[t]].emission * (cx * cl / (d2 * emitters.pdf[e])) *
+          mis_weight(float(count), p_light, gather_rays, p_bsdf);
+  return true;
+}
+
 // The final gather's rows (make_receivers, kGather): per receiver, the counts of its cosine-weighted
 // rays that reach the front of each receiver, and the share that escapes to the sky. The rays that
 // reach an emitter add its light to `emitted`, weighted against the next-event estimation of
@@ -156,15 +191,9 @@ void gather_rows(const Scene& scene, const Emitters& emitters, const Patches& rp
           continue;
         }
         if (!h.front) continue;  // the back of a surface absorbs, as in form_factors
-        if (!emitters.empty() && emitters.triangle_pdf[h.triangle] > 0.0f) {
-          // E = pi L per cosine-weighted ray; the light sampling's density of this direction is
-          // pdf_area d^2 / cos at the emitter (the ray's direction is unit length).
-          const float cos_l = std::abs(glm::dot(glm::normalize(scene.cross(h.triangle)), sc.rays[k].dir));
-          const float p_light = emitters.triangle_pdf[h.triangle] * h.t * h.t / std::max(cos_l, 1e-8f);
-          const float p_bsdf = sc.cosines[k] * float(M_1_PI);
+        if (!emitters.empty() && emitters.triangle_pdf[h.triangle] > 0.0f)  // E = pi L per cosine-weighted ray
           emitted[r] += scene.materials[scene.triangle_material[h.triangle]].emission * (float(M_PI) / n_bsdf) *
-                        mis_weight(n_bsdf, p_bsdf, n_light, p_light);
-        }
+                        emitter_ray_weight(scene, emitters, h.triangle, sc.rays[k].dir, h.t, sc.cosines[k], n_bsdf, n_light);
         const uint32_t j = rp.patch_at(h.triangle, sc.rays[k].origin + h.t * sc.rays[k].dir);
         if (j == UINT32_MAX) continue;
         if (sc.count[j]++ == 0) sc.touched.push_back(j);
@@ -238,22 +267,12 @@ std::vector<glm::vec3> emitter_direct(const Scene& scene, const Emitters& emitte
       value.clear();
       const uint32_t b = rp.sample_begin[r], m = rp.sample_begin[r + 1] - b;
       for (uint32_t k = 0; k < count; ++k) {
-        const glm::vec3 x = rp.sample_point[b + k % m], nx = rp.sample_normal[b + k % m];
-        const size_t e = emitters.pick((double(k) + rng.uniform()) / double(count));
-        const uint32_t t = emitters.triangle[e];
-        const float u = rng.uniform(), v = rng.uniform();
-        const glm::vec3 q = sample_triangle(scene.vertex(t, 0), scene.vertex(t, 1), scene.vertex(t, 2), u, v);
-        const glm::vec3 to = q - x;
-        const float d2 = glm::dot(to, to);
-        if (!(d2 > 0.0f)) continue;
-        const glm::vec3 w = to / std::sqrt(d2);
-        const float cx = glm::dot(nx, w), cl = -glm::dot(glm::normalize(scene.cross(t)), w);
-        if (cx <= 0.0f || cl <= 0.0f) continue;
-        shadow.push_back(shadow_ray(x, q, eps));
         // Weighted against the gather rays that could find the same point (gather_rows).
-        const float p_light = emitters.pdf[e] * d2 / cl, p_bsdf = cx * float(M_1_PI);
-        value.push_back(scene.materials[scene.triangle_material[t]].emission * (cx * cl / (d2 * emitters.pdf[e])) *
-                        mis_weight(float(count), p_light, float(gather_rays), p_bsdf));
+        Ray ray;
+        glm::vec3 v;
+        if (!emitter_sample(scene, emitters, rp.sample_point[b + k % m], rp.sample_normal[b + k % m], k, count, float(gather_rays), eps, rng, ray, v))
+          continue;
+        shadow.push_back(ray), value.push_back(v);
       }
       visible.resize(shadow.size());
       rays.occluded(shadow, visible);
@@ -430,14 +449,9 @@ Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radios
       out.inverse_distance[i] += 1.0f / std::max(h[k].t, eps);
       if (!h[k].front) continue;  // the back of a surface absorbs, as in the receivers' rows
       const uint32_t t = h[k].triangle;
-      if (emitters && emitters->triangle_pdf[t] > 0.0f) {
-        // pi L per cosine-weighted ray, weighted against the next-event samples below (their
-        // density of this direction: pdf_area d^2 / cos at the emitter).
-        const float cos_l = std::abs(glm::dot(glm::normalize(o.scene->cross(t)), r[k].dir));
-        const float p_light = emitters->triangle_pdf[t] * h[k].t * h[k].t / std::max(cos_l, 1e-8f);
+      if (emitters && emitters->triangle_pdf[t] > 0.0f)  // pi L per cosine-weighted ray, against the next-event samples below
         e += o.scene->materials[o.scene->triangle_material[t]].emission * float(M_PI) *
-             mis_weight(n_bsdf, cosine[k] * float(M_1_PI), n_light, p_light);
-      }
+             emitter_ray_weight(*o.scene, *emitters, t, r[k].dir, h[k].t, cosine[k], n_bsdf, n_light);
       const glm::vec3 q = r[k].origin + h[k].t * r[k].dir;
       const uint32_t j = lookup.receiver_at(t, q);
       if (j == UINT32_MAX) continue;
@@ -458,21 +472,10 @@ Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radios
         const glm::uvec3 bits = glm::floatBitsToUint(points[i]);
         Rng rng(0x6e65657069786c00ull ^ bits.x, (uint64_t(bits.y) << 32) ^ bits.z);
         for (uint32_t k = 0; k < o.emitter_rays; ++k) {
-          const size_t em = emitters->pick((double(k) + rng.uniform()) / double(o.emitter_rays));
-          const uint32_t t = emitters->triangle[em];
-          const float u = rng.uniform(), v = rng.uniform();
-          const glm::vec3 q = sample_triangle(o.scene->vertex(t, 0), o.scene->vertex(t, 1), o.scene->vertex(t, 2), u, v);
-          const glm::vec3 to = q - points[i];
-          const float d2 = glm::dot(to, to);
-          if (!(d2 > 0.0f)) continue;
-          const glm::vec3 w = to / std::sqrt(d2);
-          const float cx = glm::dot(normals[i], w), cl = -glm::dot(glm::normalize(o.scene->cross(t)), w);
-          if (cx <= 0.0f || cl <= 0.0f) continue;
-          const float p_light = emitters->pdf[em] * d2 / cl;
-          shadow.push_back(shadow_ray(points[i], q, eps));
-          value.push_back(o.scene->materials[o.scene->triangle_material[t]].emission * (cx * cl / (d2 * emitters->pdf[em])) *
-                          mis_weight(n_light, p_light, n_bsdf, cx * float(M_1_PI)) * (n_bsdf / n_light));
-          owner.push_back(uint32_t(i - range.begin()));
+          Ray ray;
+          glm::vec3 v;
+          if (!emitter_sample(*o.scene, *emitters, points[i], normals[i], k, o.emitter_rays, n_bsdf, eps, rng, ray, v)) continue;
+          shadow.push_back(ray), value.push_back(v * (n_bsdf / n_light)), owner.push_back(uint32_t(i - range.begin()));
         }
       }
     std::vector<uint8_t> visible(shadow.size());
