@@ -3,13 +3,16 @@
 // once (surface samples with albedo and normal, each voxel's coverage from the area it holds), per
 // frame the lights' direct light injected into the voxels and filtered into a mip pyramid whose
 // coarser levels are anisotropic (six directions, the paper's sec. 4.2), then per pixel six diffuse
-// cones marched through the levels, front to back; one indirect bounce.
+// cones marched through the levels, front to back. The paper's voxels hold one bounce; here, by
+// default, passes that gather at the voxels' surfaces and inject again add the later bounces and
+// the sky's (vct_inject; issue 35: a room open to the sky got a third of its light without them).
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
 #include <cassert>
 #include <cmath>
 #include <tuple>
+#include <unordered_map>
 #include <utility>
 
 #include "radiosity.hpp"
@@ -96,6 +99,50 @@ struct Lookup {
   float weight = 0.0f, depth = 0.0f;
 };
 
+// What level-0 voxel `at` shows a cone travelling along unit d, premultiplied (radiance x alpha,
+// alpha): the light of the faces turned to the cone (normal . d < 0), weighted by their area
+// projected across d, over that projected area (Lambertian faces: the same radiance at any angle).
+// So a wall thinner than the voxel shows each side only its own side's light, where the mean of
+// both (the isotropic voxel) leaked a lit room's wall into the dark room behind it once the
+// voxels held the sky's bounces (bench stability's part F, issue 35). A voxel whose faces all
+// turn away shows none (the back of a one-sided surface, black as everywhere here); one without
+// samples its isotropic light (none); one whose faces all lie along d its darkest face's (below).
+glm::vec4 level0_toward(const VctVolume& v, size_t at, glm::vec3 d) {
+  const glm::vec4 iso = v.levels[0][at];
+  const uint32_t slot = v.face_slot[at];
+  if (slot == UINT32_MAX) return iso;
+  const glm::vec4* f = &v.faces[size_t(slot) * 6];
+  glm::vec4 facing(0.0f);
+  float across = 0.0f;
+  for (int a = 0; a < 3; ++a) {
+    const float w = std::abs(d[a]);
+    if (w == 0.0f) continue;
+    facing += w * f[2 * a + (d[a] > 0.0f)];  // travelling +a, the cone sees the faces turned to -a
+    across += w * (f[2 * a].w + f[2 * a + 1].w);
+  }
+  if (across == 0.0f) {
+    // Every face edge-on to the cone: the darkest face's light. Which side of a thin wall the
+    // cone passes the voxel does not tell, and the mean of both showed the lit side's light to
+    // the dark room beyond (5.6% of the lit side's, 0.5 m off the wall, through level 1's blocks
+    // along the wall: issue 35); one face alone (a floor seen along it) keeps its light.
+    glm::vec3 least(0.0f);
+    float lowest = INFINITY;
+    for (int k = 0; k < 6; ++k)
+      if (f[k].w > 0.0f) {
+        const glm::vec3 c = glm::vec3(f[k]) / f[k].w;
+        if (c.r + c.g + c.b < lowest) lowest = c.r + c.g + c.b, least = c;
+      }
+    return std::isfinite(lowest) ? glm::vec4(least * iso.a, iso.a) : iso;
+  }
+  return glm::vec4(facing.w > 0.0f ? glm::vec3(facing) / facing.w * iso.a : glm::vec3(0.0f), iso.a);
+}
+// The same along an axis, for level 1's directional blocks.
+glm::vec4 level0_along(const VctVolume& v, size_t at, int axis, bool negative) {
+  glm::vec3 d(0.0f);
+  d[axis] = negative ? -1.0f : 1.0f;
+  return level0_toward(v, at, d);
+}
+
 // Trilinear lookup of level `level` at world point p (voxel centres at (i + 0.5) cells of that
 // level) for a cone along unit d, scaled by `scale`, into `out`; outside the grid: empty. The three
 // blocks d faces are combined: their optical depths by |d_axis| (a cone crossing a voxel's walls
@@ -150,7 +197,8 @@ void sample_level(const VctVolume& v, int level, glm::vec3 p, glm::vec3 d, float
         glm::ivec3 c;
         c[a] = index[a][s], c[u] = index[u][ou], c[w] = index[w][ow];
         const float wb = (ou ? f[u] : 1.0f - f[u]) * (ow ? f[w] : 1.0f - f[w]);
-        const glm::vec4 q = L[base + size_t(c.x) + size_t(n) * (size_t(c.y) + size_t(n) * size_t(c.z))];
+        const size_t at = size_t(c.x) + size_t(n) * (size_t(c.y) + size_t(n) * size_t(c.z));
+        const glm::vec4 q = level == 0 ? level0_toward(v, at, d) : L[base + at];
         const glm::vec3 centre = v.origin + (glm::vec3(c) + 0.5f) * cell;
         alpha += wb * q.a;
         if (glm::dot(centre - at_surface.point, at_surface.normal) >= 0.5f * cell) lit_alpha += wb * q.a, colour += wb * glm::vec3(q);
@@ -231,7 +279,8 @@ void clip_to_cells(const VctVolume& v, Polygon p, const F& f) { clip_axis(v, std
 }  // namespace
 
 size_t VctVolume::bytes() const {
-  size_t b = (sample_point.size() * 3 * 3 + sample_area.size() + sample_voxel.size()) * 4 + coverage.size() * 4;
+  size_t b = (sample_point.size() * 3 * 3 + sample_area.size() + sample_voxel.size() + sample_surface.size()) * 4 + coverage.size() * 4;
+  b += (surface_point.size() + surface_normal.size()) * sizeof(glm::vec3) + face_slot.size() * 4 + faces.size() * sizeof(glm::vec4);
   for (const auto& l : levels) b += l.size() * sizeof(glm::vec4);
   return b;
 }
@@ -278,6 +327,37 @@ VctVolume vct_voxelize(const Scene& scene, const VctOptions& options) {
       v.sample_voxel.push_back(voxel);
     }
   }
+  // The voxels' surfaces, where the bounces gather: a voxel's samples grouped by the signed axis
+  // their normal is closest to (a corner's floor and wall apart; a thin wall's two sides apart),
+  // each group's area-weighted mean point and normal.
+  {
+    std::unordered_map<uint64_t, uint32_t> index;
+    std::vector<glm::dvec3> point_sum, normal_sum;
+    std::vector<double> area_sum;
+    v.sample_surface.resize(v.sample_point.size());
+    for (size_t k = 0; k < v.sample_point.size(); ++k) {
+      const glm::vec3 n = v.sample_normal[k], a = glm::abs(n);
+      const int axis = a.x >= a.y && a.x >= a.z ? 0 : a.y >= a.z ? 1 : 2;
+      const uint64_t key = uint64_t(v.sample_voxel[k]) * 6 + uint64_t(2 * axis + (n[axis] < 0.0f));
+      const auto [it, added] = index.emplace(key, uint32_t(area_sum.size()));
+      if (added) point_sum.emplace_back(0.0), normal_sum.emplace_back(0.0), area_sum.push_back(0.0);
+      const double w = v.sample_area[k];
+      point_sum[it->second] += w * glm::dvec3(v.sample_point[k]);
+      normal_sum[it->second] += w * glm::dvec3(n);
+      area_sum[it->second] += w;
+      v.sample_surface[k] = it->second;
+    }
+    v.face_slot.assign(n0, UINT32_MAX);
+    uint32_t slots = 0;
+    for (uint32_t voxel : v.sample_voxel)
+      if (v.face_slot[voxel] == UINT32_MAX) v.face_slot[voxel] = slots++;
+    v.faces.assign(size_t(slots) * 6, glm::vec4(0.0f));
+    for (size_t g = 0; g < area_sum.size(); ++g) {
+      v.surface_point.push_back(glm::vec3(point_sum[g] / std::max(area_sum[g], 1e-30)));
+      const double len = glm::length(normal_sum[g]);
+      v.surface_normal.push_back(len > 0.0 ? glm::vec3(normal_sum[g] / len) : glm::vec3(0.0f, 1.0f, 0.0f));
+    }
+  }
   // Coverage: each triangle clipped to the cells it crosses (clip_to_cells), the area each voxel
   // holds over a cell face's, at most 1. Exact, so a wall through a voxel covers it whole and a
   // surface's edge only its share. (The samples' area before gave 0.93-0.99 of a face for a wall,
@@ -295,23 +375,35 @@ VctVolume vct_voxelize(const Scene& scene, const VctOptions& options) {
   return v;
 }
 
-void vct_inject(VctVolume& v, const RayScene& rays, std::span<const Light> lights) {
+namespace {
+
+// Level 0 from the samples' outgoing radiance, then the mips above it. Each voxel's radiance is
+// the area-weighted mean over its samples (what a cone sees of surfaces edge-on to it), and by
+// side in `faces` (level0_toward: a voxel sent its mean both ways before, which is how a wall
+// thinner than it leaked its lit side's light); its opacity is isotropic at level 0, only the mips
+// above are directional. `sum` and `area`: work space of a voxel each.
+void fill_levels(VctVolume& v, std::span<const glm::vec3> radiance, std::vector<glm::dvec3>& sum, std::vector<double>& area) {
   const size_t n0 = size_t(v.size) * v.size * v.size;
-  // Each voxel's radiance: the area-weighted mean over its samples of the light they reflect,
-  // albedo E / pi (Lambertian), isotropic at level 0 (a voxel sends its light both ways, which is
-  // how light leaks through a wall thinner than it; only the mips above are directional).
-  std::vector<glm::vec3> e = lights.empty() ? std::vector<glm::vec3>(v.sample_point.size(), glm::vec3(0.0f))
-                                            : direct_at_samples(v.sample_point, v.sample_normal, 1, rays, lights);
-  std::vector<glm::dvec3> sum(n0, glm::dvec3(0.0));
-  std::vector<double> area(n0, 0.0);
-  for (size_t k = 0; k < e.size(); ++k) {
-    sum[v.sample_voxel[k]] += double(v.sample_area[k]) * glm::dvec3(v.sample_albedo[k] * e[k] / float(M_PI));
+  sum.assign(n0, glm::dvec3(0.0));
+  area.assign(n0, 0.0);
+  for (size_t k = 0; k < radiance.size(); ++k) {
+    sum[v.sample_voxel[k]] += double(v.sample_area[k]) * glm::dvec3(radiance[k]);
     area[v.sample_voxel[k]] += v.sample_area[k];
   }
-  // Level 0: (radiance alpha, alpha), alpha the voxel's coverage.
+  // Level 0: (radiance alpha, alpha), alpha the voxel's coverage; the radiance the mean of both
+  // sides of what it holds (what a cone sees of surfaces edge-on to it), and by side in `faces`.
   for (size_t i = 0; i < n0; ++i) {
     const glm::vec3 radiance = area[i] > 0.0 ? glm::vec3(sum[i] / area[i]) : glm::vec3(0.0f);
     v.levels[0][i] = glm::vec4(radiance * v.coverage[i], v.coverage[i]);
+  }
+  std::fill(v.faces.begin(), v.faces.end(), glm::vec4(0.0f));
+  for (size_t k = 0; k < radiance.size(); ++k) {
+    const glm::vec3 n = v.sample_normal[k];
+    glm::vec4* f = &v.faces[size_t(v.face_slot[v.sample_voxel[k]]) * 6];
+    for (int a = 0; a < 3; ++a) {
+      const float w = v.sample_area[k] * std::abs(n[a]);
+      f[2 * a + (n[a] < 0.0f)] += glm::vec4(w * radiance[k], w);
+    }
   }
   // The mips, anisotropic (Crassin et al. sec. 4.2): for each direction of travel, each voxel is
   // what a cone sees crossing its 2 x 2 x 2 children that way: the two children of each of the four
@@ -330,7 +422,8 @@ void vct_inject(VctVolume& v, const RayScene& rays, std::span<const Light> light
     tbb::parallel_for(0, 6 * n, [&](int zd) {
       const int dir = zd / n, z = zd % n, axis = dir / 2;
       const bool negative = dir & 1;
-      // Level 1's children are level 0's isotropic voxels, the same for every direction.
+      // Level 1's children are level 0's voxels as a cone along the block's axis sees them
+      // (level0_along); the levels above have six blocks.
       const size_t from = block_of(int(l) - 1, axis, negative) * nc3;
       for (int y = 0; y < n; ++y)
         for (int x = 0; x < n; ++x) {
@@ -341,7 +434,8 @@ void vct_inject(VctVolume& v, const RayScene& rays, std::span<const Light> light
               for (int k = 0; k < 2; ++k) {
                 const glm::ivec3 o = axis == 0 ? glm::ivec3(k, u, w) : axis == 1 ? glm::ivec3(u, k, w) : glm::ivec3(u, w, k);
                 const glm::ivec3 c = 2 * glm::ivec3(x, y, z) + o;
-                pair[k] = child[from + size_t(c.x) + size_t(nc) * (size_t(c.y) + size_t(nc) * size_t(c.z))];
+                const size_t at = size_t(c.x) + size_t(nc) * (size_t(c.y) + size_t(nc) * size_t(c.z));
+                pair[k] = l == 1 ? level0_along(v, at, axis, negative) : child[from + at];
               }
               const glm::vec4& front = pair[negative ? 1 : 0];
               const glm::vec4& back = pair[negative ? 0 : 1];
@@ -353,6 +447,43 @@ void vct_inject(VctVolume& v, const RayScene& rays, std::span<const Light> light
   }
 }
 
+}  // namespace
+
+VctInjected vct_inject(VctVolume& v, const RayScene& rays, std::span<const Light> lights, glm::vec3 sky, int bounces) {
+  assert(bounces >= 0 && bounces <= kMaxVctBounces);
+  const size_t samples = v.sample_point.size();
+  // The first reflection of the lights' direct light, albedo E / pi (Lambertian).
+  const std::vector<glm::vec3> e = lights.empty() ? std::vector<glm::vec3>(samples, glm::vec3(0.0f))
+                                                  : direct_at_samples(v.sample_point, v.sample_normal, 1, rays, lights);
+  std::vector<glm::vec3> out(samples);
+  for (size_t k = 0; k < samples; ++k) out[k] = v.sample_albedo[k] * e[k] / float(M_PI);
+  std::vector<glm::dvec3> sum;
+  std::vector<double> area;
+  fill_levels(v, out, sum, area);
+  // More bounces: x <- b + T x, each pass gathering the previous pass's voxels (and the sky) at
+  // every voxel surface with six whole cones (the image's own gather keeps its cones; the bounces
+  // after the first are smoother). Starting from x = b every pass adds light (T >= 0), so what the
+  // last pass added bounds what is left to a geometric tail: at a pass gain g, added x g / (1 - g).
+  if (bounces == 1) return {};
+  const int passes = bounces == 0 ? kMaxVctBounces - 1 : bounces - 1;
+  std::vector<glm::vec3> gathered(v.surface_point.size());
+  for (int pass = 1; pass <= passes; ++pass) {
+    tbb::parallel_for(size_t(0), gathered.size(), [&](size_t g) {
+      gathered[g] = vct_irradiance(v, v.surface_point[g], v.surface_normal[g], sky, kVctConesWhole);
+    });
+    double power = 0.0, added = 0.0;
+    for (size_t k = 0; k < samples; ++k) {
+      const glm::vec3 now = v.sample_albedo[k] * (e[k] + gathered[v.sample_surface[k]]) / float(M_PI);
+      added += double(v.sample_area[k]) * double(glm::dot(glm::abs(now - out[k]), glm::vec3(1.0f)));
+      power += double(v.sample_area[k]) * double(glm::dot(now, glm::vec3(1.0f)));
+      out[k] = now;
+    }
+    fill_levels(v, out, sum, area);
+    if (bounces == 0 && added <= kVctConverged * power) return {pass, true};
+  }
+  return {passes, false};
+}
+
 namespace {
 
 // One cone from p (normal n) along unit d of half-angle tan^-1(tan_half), front to back (Crassin et
@@ -361,7 +492,10 @@ namespace {
 // depth it crosses. The march starts kStartCells off the surface, with a sample there: a first
 // sample a cell further on (as before) lay past a floor 1.5 cm from a corner receiver, whose cone
 // then missed most of the floor's depth and saw the sky below it (room B's corners in bench
-// stability's part F, up to 0.44 of the sky). Returns the light met and the opacity a.
+// stability's part F, up to 0.44 of the sky). Returns the light met and the transmittance left for
+// the sky: 1 - a where the cone left the grid, none where it stopped at a >= 0.99. (Giving the sky
+// the last 1 - a of an opaque cone too let every cone in a closed room see up to 1% of it: part F's
+// room B got 0.3% of the sky at every point at grid 256, 2.3% of room A's light, issue 35.)
 std::pair<glm::vec3, float> march(const VctVolume& v, glm::vec3 p, glm::vec3 n, glm::vec3 d, float tan_half, float bias) {
   const float extent = v.cell * float(v.size);
   glm::vec3 c(0.0f);
@@ -386,7 +520,7 @@ std::pair<glm::vec3, float> march(const VctVolume& v, glm::vec3 p, glm::vec3 n, 
     a += (1.0f - a) * alpha;
     dist += step;
   }
-  return {c, a};
+  return {c, a < 0.99f ? 1.0f - a : 0.0f};
 }
 
 }  // namespace
@@ -403,11 +537,11 @@ glm::vec3 vct_irradiance(const VctVolume& v, glm::vec3 p, glm::vec3 n, glm::vec3
   glm::vec3 e(0.0f);
   for (int k = 0; k < kCones; ++k) {
     glm::vec3 c(0.0f);
-    float a = 0.0f;
+    float open = 0.0f;
     const float phi = 2.0f * float(M_PI) * float(k - 1) / 5.0f;
     const glm::vec3 d = k == 0 ? n : 0.5f * n + 0.8660254f * (std::cos(phi) * t + std::sin(phi) * b);  // 60 degrees from n
     if (k == 0 || cones == kVctConesWhole) {
-      std::tie(c, a) = march(v, p, n, d, std::tan(kConeHalfAngle), kLodBias);
+      std::tie(c, open) = march(v, p, n, d, std::tan(kConeHalfAngle), kLodBias);
     } else {
       glm::vec3 dt, db;
       basis(d, dt, db);
@@ -415,14 +549,14 @@ glm::vec3 vct_irradiance(const VctVolume& v, glm::vec3 p, glm::vec3 n, glm::vec3
         const float psi = 2.0f * float(M_PI) * float(j - 1) / float(kSubCones - 1);
         const glm::vec3 dj = j == 0 ? d : std::cos(kSubTilt) * d + std::sin(kSubTilt) * (std::cos(psi) * dt + std::sin(psi) * db);
         const float w = j == 0 ? inner : (1.0f - inner) / float(kSubCones - 1);
-        const auto [cj, aj] = march(v, p, n, dj, std::tan(kSubHalfAngle), kSubLodBias);
-        c += w * cj, a += w * aj;
+        const auto [cj, oj] = march(v, p, n, dj, std::tan(kSubHalfAngle), kSubLodBias);
+        c += w * cj, open += w * oj;
       }
     }
     // The sky for what the cone did not meet once it has left the grid (Crassin et al.: the
     // environment for the remaining transmittance): zero from a closed room, whose walls' optical
     // depth the cone has crossed (the [vct] test's closed box).
-    c += (1.0f - a) * sky;
+    c += open * sky;
     e += kConeWeight[k] * c;
   }
   return float(M_PI) * e;  // E = integral of L cos: pi times the cones' weighted mean radiance
@@ -506,7 +640,7 @@ double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock:
 class VctRun : public MethodRun {
  public:
   VctRun(const MethodInputs& in, const MethodSettings& s, VctOptions o, uint32_t emitter_samples)
-      : scene_(in.scene), rays_(in.rays), s_(s), cones_(o.cones) {
+      : scene_(in.scene), rays_(in.rays), s_(s), cones_(o.cones), bounces_(o.bounces) {
     // The emitters as cosine lights (as LPV takes them): their light on the voxels and, per pixel,
     // the direct light with shadow rays.
     emitters_ = emitter_lights(in.scene, emitter_samples, s.seed);
@@ -522,7 +656,7 @@ class VctRun : public MethodRun {
     lights_ = lit.size();
     Frame f;
     auto t0 = Clock::now();
-    vct_inject(volume_, rays_, lit);
+    injected_ = vct_inject(volume_, rays_, lit, s_.frame.sky, bounces_);
     const double t_inject = since(t0);
     auto t1 = Clock::now();
     f.image.width = width, f.image.height = height;
@@ -531,21 +665,24 @@ class VctRun : public MethodRun {
     f.times = {{"vct_inject", t_inject}, {"vct_cones_image", t_image}, {"frame", t_inject + t_image}};
     return f;
   }
-  // The direct light by shadow rays at the points, the cones' one bounce from the voxels.
+  // The direct light by shadow rays at the points, the cones' indirect light from the voxels.
   std::vector<glm::vec3> irradiance_at(std::span<const Light> lights, std::span<const glm::vec3> points,
                                        std::span<const glm::vec3> normals) override {
     std::vector<Light> lit(lights.begin(), lights.end());
     lit.insert(lit.end(), emitters_.begin(), emitters_.end());
     lights_ = lit.size();
-    vct_inject(volume_, rays_, lit);
+    injected_ = vct_inject(volume_, rays_, lit, s_.frame.sky, bounces_);
     std::vector<glm::vec3> e = direct_at_samples(points, normals, 1, rays_, lit);
     for (size_t i = 0; i < points.size(); ++i) e[i] += vct_irradiance(volume_, points[i], normals[i], s_.frame.sky, cones_);
     return e;
   }
   std::string summary() const override {
     const std::string cones = cones_ == kVctConesSplit ? "26 cones (the 5 side ones as 5 each)" : "6 cones";
-    return "VCT " + std::to_string(volume_.size) + "^3 voxels (cell " + std::to_string(volume_.cell) + "), " + cones + ", " + std::to_string(lights_) +
-           " lights, on the CPU";
+    const int n = injected_.passes + 1;
+    const std::string bounces = std::to_string(n) + (n == 1 ? " bounce" : " bounces") +
+                                (bounces_ != 0 ? "" : injected_.converged ? " (to convergence)" : " (the cap, not converged)");
+    return "VCT " + std::to_string(volume_.size) + "^3 voxels (cell " + std::to_string(volume_.cell) + "), " + cones + ", " + bounces + ", " +
+           std::to_string(lights_) + " lights, on the CPU";
   }
 
  private:
@@ -554,7 +691,8 @@ class VctRun : public MethodRun {
   MethodSettings s_;
   std::vector<Light> emitters_;
   VctVolume volume_;
-  int cones_;
+  int cones_, bounces_;
+  VctInjected injected_;
   size_t lights_ = 0;
 };
 
@@ -564,8 +702,8 @@ Method vct_method() {
   Method m;
   m.name = "vct";
   m.precomputes = "the voxelised scene: surface samples and each voxel's coverage (Crassin et al. 2011; light injected per frame)";
-  m.options = {{"vct-grid", "2..256"}, {"vct-cones", "6|26"}, {"emitter-samples", "K"}};
-  m.help = {"(voxel cone tracing, one bounce, CPU)"};
+  m.options = {{"vct-grid", "2..256"}, {"vct-cones", "6|26"}, {"vct-bounces", "0..64"}, {"emitter-samples", "K"}};
+  m.help = {"(voxel cone tracing, CPU; --vct-bounces 1 is Crassin et al.'s one bounce, 0 until converged)"};
   // render SCENE FILE.radz: VCT takes nothing from the file (it voxelises the scene), as the path tracer.
   m.render_command = m.baseline = m.setup_is_precompute = true;
   m.configure = [](const Parameters& p, const MethodSettings& s) -> CreateRun {
@@ -578,15 +716,21 @@ Method vct_method() {
                       std::to_string(kVctConesWhole)
                   ? kVctConesWhole
                   : kVctConesSplit;
+    // Bounces in the voxels: 0 (the default) until a pass adds under 1% of the light, which the
+    // sky's bounces in an open room need (issue 35); 1 the published method.
+    o.bounces = int(p.integer("vct-bounces", uint64_t(o.bounces), 0, kMaxVctBounces));
     const uint32_t samples = uint32_t(p.integer("emitter-samples", 16, 1, gl::Runtime::kMaxLights));
     return [s, o, samples](const MethodInputs& in) { return std::make_unique<VctRun>(in, s, o, samples); };
   };
-  // One indirect bounce cone-traced through the voxel mips at four grid sizes (its cost against
+  // The indirect light cone-traced through the voxel mips at four grid sizes (its cost against
   // resolution); the emitters as 16 cosine lights, as LPV takes them.
   m.sweep = [](const SweepContext&) {
     std::vector<SweepRun> runs;
     for (int grid : {16, 32, 64, 128})
-      runs.push_back({"", "VCT (26 cones, one bounce)", "grid " + std::to_string(grid), "vct-" + std::to_string(grid), {{"vct-grid", std::to_string(grid)}}});
+      // One frame each: a frame of seconds (the cones, the bounce passes) needs no median of
+      // five, which made compare's VCT rows minutes at grid 128.
+      runs.push_back({"", "VCT (26 cones, bounces to convergence)", "grid " + std::to_string(grid), "vct-" + std::to_string(grid),
+                      {{"vct-grid", std::to_string(grid)}}, false});
     return runs;
   };
   // Cells from 8 to 60 times a 2 mm wall (bench stability's rooms): what the voxels let through.

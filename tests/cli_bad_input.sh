@@ -76,6 +76,7 @@ expect_error prt-point-light "not directional" "$bin" "$samples/CornellBox-Dayli
 expect_error bad-vct-grid "--vct-grid must be a whole number in \[2, 256\]" "$bin" "$tmp/ok.obj" "$tmp/p36.png" --method vct --vct-grid 1
 expect_error huge-vct-grid "--vct-grid must be a whole number in \[2, 256\]" "$bin" "$tmp/ok.obj" "$tmp/p37.png" --method vct --vct-grid 100000
 expect_error vct-grid-elsewhere "--vct-grid does not apply to --method lpv" "$bin" "$tmp/ok.obj" "$tmp/p38.png" --method lpv --vct-grid 32
+expect_error bad-vct-bounces "--vct-bounces must be a whole number in \[0, 64\]" "$bin" "$tmp/ok.obj" "$tmp/p38b.png" --method vct --vct-bounces 65
 # PRT from a .radz (section PRTT): what precompute --method prt refuses, and render's checks.
 day=$samples/CornellBox-Daylight.obj
 "$bin" precompute "$day" "$tmp/prt.radz" --patches 60 --method prt --gather-rays 64 --prt-bounces 2 >/dev/null 2>&1 || { echo "FAIL: precompute --method prt"; fail=1; }

@@ -82,6 +82,70 @@ double one_bounce(const Scene& s, const RayScene& rays, const Light& light, glm:
   return M_PI * sum / count;
 }
 
+// bench stability's part F, smaller: two rooms 2 x 1 x 1 split by a 2 mm wall (grid 64: cells of
+// 32 mm, 16 times the wall), room A (x < 1) open to a uniform sky of radiance 1 through its missing
+// ceiling, room B closed, all white 0.75; a 10 x 10 grid of points on each room's floor and walls
+// (and B's ceiling).
+struct TwoRooms {
+  Scene scene;
+  std::vector<glm::vec3> points, normals;
+};
+TwoRooms two_rooms_under_sky() {
+  TwoRooms r;
+  Scene& s = r.scene;
+  const uint32_t m = add_material(s, glm::vec3(0.75f));
+  const float wall = 0.002f;
+  add_quad(s, {0, 0, 0}, {0, 0, 1}, {2, 0, 1}, {2, 0, 0}, m);  // floor, facing up
+  add_quad(s, {1, 1, 0}, {2, 1, 0}, {2, 1, 1}, {1, 1, 1}, m);  // room B's ceiling, facing down
+  add_quad(s, {0, 0, 0}, {0, 1, 0}, {0, 1, 1}, {0, 0, 1}, m);  // x = 0, facing +x
+  add_quad(s, {2, 0, 0}, {2, 0, 1}, {2, 1, 1}, {2, 1, 0}, m);  // x = 2, facing -x
+  add_quad(s, {0, 0, 0}, {2, 0, 0}, {2, 1, 0}, {0, 1, 0}, m);  // z = 0, facing +z
+  add_quad(s, {0, 0, 1}, {0, 1, 1}, {2, 1, 1}, {2, 0, 1}, m);  // z = 1, facing -z
+  add_box(s, {1.0f - wall / 2, 0, 0}, {1.0f + wall / 2, 1, 1}, m, false);
+  s = finished(s);
+  for (float a = 0.05f; a < 1.0f; a += 0.1f)
+    for (float b = 0.05f; b < 1.0f; b += 0.1f)
+      for (int room = 0; room < 2; ++room) {
+        const float x0 = room ? 1.0f + wall / 2 : 0.0f, x = x0 + a * (1.0f - wall / 2);
+        const auto add = [&](glm::vec3 p, glm::vec3 n) { r.points.push_back(p), r.normals.push_back(n); };
+        add({x, 0, b}, {0, 1, 0});
+        add({room ? 2.0f : 0.0f, a, b}, {room ? -1.0f : 1.0f, 0, 0});
+        add({room ? 1.0f + wall / 2 : 1.0f - wall / 2, a, b}, {room ? 1.0f : -1.0f, 0, 0});
+        add({x, b, 0}, {0, 0, 1});
+        add({x, b, 1}, {0, 0, -1});
+        if (room) add({x, 1, b}, {0, -1, 0});
+      }
+  return r;
+}
+
+// The irradiance at p (normal n) under a uniform sky of radiance 1 with every bounce, by path
+// tracing: cosine-weighted paths, each hit's albedo (green) the path's weight, a back face ends it,
+// a path that escapes brings the sky; E = pi x the mean.
+double path_traced_sky(const Scene& s, const RayScene& rays, glm::vec3 p, glm::vec3 n, uint32_t count, uint64_t seed) {
+  Rng rng(seed, 9);
+  double sum = 0.0;
+  for (uint32_t k = 0; k < count; ++k) {
+    glm::vec3 o = p, nn = n;
+    double w = 1.0;
+    for (int depth = 0; depth < 100 && w > 1e-4; ++depth) {
+      glm::vec3 t, b;
+      basis(nn, t, b);
+      const float u1 = rng.uniform(), u2 = rng.uniform(), r = std::sqrt(u1), phi = 2.0f * float(M_PI) * u2;
+      const Ray ray{o + 1e-4f * nn, r * std::cos(phi) * t + r * std::sin(phi) * b + std::sqrt(1.0f - u1) * nn, 0.0f, 1e30f};
+      Hit h;
+      rays.intersect(std::span<const Ray>(&ray, 1), std::span<Hit>(&h, 1));
+      if (h.triangle == UINT32_MAX) {
+        sum += w;
+        break;
+      }
+      if (!h.front) break;
+      w *= s.materials[s.triangle_material[h.triangle]].albedo.g;
+      o = ray.origin + h.t * ray.dir, nn = glm::normalize(s.cross(h.triangle));
+    }
+  }
+  return M_PI * sum / count;
+}
+
 }  // namespace
 
 TEST_CASE("a point whose cones leave the grid unblocked receives pi times the sky's radiance", "[vct]") {
@@ -157,10 +221,14 @@ TEST_CASE("with no light injected, voxel cone tracing gives no indirect light", 
   VctOptions o;
   o.grid = 32;
   VctVolume v = vct_voxelize(w.scene, o);
-  vct_inject(v, rays, {});
-  for (const auto& level : v.levels)
-    for (const glm::vec4& c : level) REQUIRE(glm::vec3(c) == glm::vec3(0.0f));
-  for (float y : {0.2f, 1.0f, 1.8f}) REQUIRE(vct_irradiance(v, {1.0f, y, 0.0f}, {-1, 0, 0}, glm::vec3(0.0f)) == glm::vec3(0.0f));
+  // One bounce, and bounces to convergence with no sky either: the passes gather nothing.
+  for (int bounces : {1, 0}) {
+    vct_inject(v, rays, {}, glm::vec3(0.0f), bounces);
+    for (const auto& level : v.levels)
+      for (const glm::vec4& c : level) REQUIRE(glm::vec3(c) == glm::vec3(0.0f));
+    for (const glm::vec4& f : v.faces) REQUIRE(glm::vec3(f) == glm::vec3(0.0f));
+    for (float y : {0.2f, 1.0f, 1.8f}) REQUIRE(vct_irradiance(v, {1.0f, y, 0.0f}, {-1, 0, 0}, glm::vec3(0.0f)) == glm::vec3(0.0f));
+  }
 }
 
 TEST_CASE("a mip voxel is opaque to cones crossing a wall in it, and composites its columns along the wall", "[vct]") {
@@ -224,9 +292,11 @@ TEST_CASE("a mip voxel is opaque to cones crossing a wall in it, and composites 
 TEST_CASE("a closed box under a uniform sky gets almost no light from voxel cone tracing, an open one its share of the sky", "[vct]") {
   // The unit box facing inward, no light, sky radiance 1: the cones' sky is the transmittance left
   // when they leave the grid, which a closed box's walls take to near zero (ray traced: 0). The
-  // tolerance, set after measuring: mean under 0.5% of the sky's irradiance pi, none over 1%; this
-  // version gives 0.13-0.23% (max 0.58%) at these grids, the version before it 0.26-0.39% (max
-  // 0.87%), the isotropic pyramid before that 2.1-3.9% (RESULTS.md). Without its top the same
+  // tolerance, set after measuring: mean under 0.25% of the sky's irradiance pi, none over 0.5%;
+  // this version gives 0 at grids 16 and 32 and 0.11% (max 0.36%) at 64 (a cone stopped by the
+  // walls' opacity gets no sky), the versions before 0.13-0.23% (max 0.58%) while the last 1% of
+  // an opaque cone's transmittance still saw the sky, 0.26-0.39% before that, the isotropic
+  // pyramid 2.1-3.9% (RESULTS.md). Without its top the same
   // floor's centre must see its share of the sky (ray traced: 0.240): within 10%, issue 35's target
   // 15% tightened to what the method reaches (+4.3%); the version before gave 0.09-0.15
   // (its receiver's own voxels closed its central cone at coarse levels).
@@ -260,8 +330,8 @@ TEST_CASE("a closed box under a uniform sky gets almost no light from voxel cone
           sum += share, most = std::max(most, share), ++count;
         }
     CAPTURE(grid, sum / count, most);
-    CHECK(sum / count < 0.005);
-    CHECK(most < 0.01);
+    CHECK(sum / count < 0.0025);
+    CHECK(most < 0.005);
     VctVolume w = vct_voxelize(o2, o);
     vct_inject(w, open_rays, {});
     const double open_share = vct_irradiance(w, {0.5f, 0.0f, 0.5f}, {0, 1, 0}, glm::vec3(1.0f)).g / M_PI;
@@ -270,56 +340,121 @@ TEST_CASE("a closed box under a uniform sky gets almost no light from voxel cone
   }
 }
 
-TEST_CASE("a closed room beside one open to the sky, split by a wall thinner than a voxel, gets at most 2% of its light", "[vct]") {
-  // bench stability's part F, smaller: two rooms 2 x 1 x 1 split by a 2 mm wall (grid 64: cells of
-  // 32 mm, 16 times the wall), room A open to a uniform sky of radiance 1 through its missing
-  // ceiling, room B closed; irradiance at a 10 x 10 grid of points on each room's floor and walls
-  // (and B's ceiling). Ray traced, room B gets none. Room B at most 2% of room A (issue 35's target;
-  // this version 0.9%, the version before 5%); room A within 35% of its ray-traced sky (this
-  // version 26% dark, the version before 79%: its receivers' own voxels and its edge voxels
-  // blocked the sky).
-  Scene s;
-  const uint32_t m = add_material(s, glm::vec3(0.75f));
-  const float wall = 0.002f;
-  add_quad(s, {0, 0, 0}, {0, 0, 1}, {2, 0, 1}, {2, 0, 0}, m);  // floor, facing up
-  add_quad(s, {1, 1, 0}, {2, 1, 0}, {2, 1, 1}, {1, 1, 1}, m);  // room B's ceiling, facing down
-  add_quad(s, {0, 0, 0}, {0, 1, 0}, {0, 1, 1}, {0, 0, 1}, m);  // x = 0, facing +x
-  add_quad(s, {2, 0, 0}, {2, 0, 1}, {2, 1, 1}, {2, 1, 0}, m);  // x = 2, facing -x
-  add_quad(s, {0, 0, 0}, {2, 0, 0}, {2, 1, 0}, {0, 1, 0}, m);  // z = 0, facing +z
-  add_quad(s, {0, 0, 1}, {0, 1, 1}, {2, 1, 1}, {2, 0, 1}, m);  // z = 1, facing -z
-  add_box(s, {1.0f - wall / 2, 0, 0}, {1.0f + wall / 2, 1, 1}, m, false);
-  s = finished(s);
-  const RayScene rays(s);
-  std::vector<glm::vec3> points, normals;
-  for (float a = 0.05f; a < 1.0f; a += 0.1f)
-    for (float b = 0.05f; b < 1.0f; b += 0.1f)
-      for (int room = 0; room < 2; ++room) {
-        const float x0 = room ? 1.0f + wall / 2 : 0.0f, x = x0 + a * (1.0f - wall / 2);
-        const auto add = [&](glm::vec3 p, glm::vec3 n) { points.push_back(p), normals.push_back(n); };
-        add({x, 0, b}, {0, 1, 0});
-        add({room ? 2.0f : 0.0f, a, b}, {room ? -1.0f : 1.0f, 0, 0});
-        add({room ? 1.0f + wall / 2 : 1.0f - wall / 2, a, b}, {room ? 1.0f : -1.0f, 0, 0});
-        add({x, b, 0}, {0, 0, 1});
-        add({x, b, 1}, {0, 0, -1});
-        if (room) add({x, 1, b}, {0, -1, 0});
-      }
+TEST_CASE("a closed room beside one open to the sky, split by a wall thinner than a voxel, gets at most 0.5% of its light", "[vct]") {
+  // bench stability's part F, smaller (two_rooms_under_sky). Ray traced, room B gets none. Room B
+  // at most 0.5% of room A (issue 35's target 2%; this version 0, with the last 1% of an opaque
+  // cone's transmittance seeing the sky 0.9%, the version before 5%); room A
+  // within 35% of its ray-traced sky (this version 26% dark, the version before 79%: its
+  // receivers' own voxels and its edge voxels blocked the sky). One bounce (Crassin et al.'s): the
+  // voxels hold no light, the sky comes in through the cones' transmittance alone.
+  const TwoRooms r = two_rooms_under_sky();
+  const RayScene rays(r.scene);
   VctOptions o;
   o.grid = 64;
-  VctVolume v = vct_voxelize(s, o);
+  VctVolume v = vct_voxelize(r.scene, o);
   vct_inject(v, rays, {});
   double a = 0.0, b = 0.0, traced = 0.0;
   size_t na = 0, nb = 0;
-  for (size_t i = 0; i < points.size(); ++i) {
-    const double e = vct_irradiance(v, points[i], normals[i], glm::vec3(1.0f)).g;
-    if (points[i].x < 1.0f) {
+  for (size_t i = 0; i < r.points.size(); ++i) {
+    const double e = vct_irradiance(v, r.points[i], r.normals[i], glm::vec3(1.0f)).g;
+    if (r.points[i].x < 1.0f) {
       a += e, ++na;
-      traced += M_PI * sky_share(rays, points[i], normals[i], 1000, 11 + i);
+      traced += M_PI * sky_share(rays, r.points[i], r.normals[i], 1000, 11 + i);
     } else {
       b += e, ++nb;
     }
   }
   a /= double(na), b /= double(nb), traced /= double(na);
   CAPTURE(a, b, b / a, traced, a / traced);
-  CHECK(b / a < 0.02);
+  CHECK(b / a < 0.005);
   CHECK(std::abs(a / traced - 1.0) < 0.35);
+}
+
+TEST_CASE("with the sky's bounces in the voxels, a room open to the sky gets within 25% of its path-traced light and the closed room beside it at most 0.5%", "[vct]") {
+  // The same rooms, the voxels carrying bounces (vct_inject's passes, the sky's light gathered at
+  // their surfaces and injected again) against a path tracer at the points (cosine-weighted paths,
+  // albedo 0.75 at every bounce, the sky's radiance 1 where a path escapes): room A 1.52 where the
+  // sky seen directly gives 0.63 (bench stability's PRT, 16 bounces, 1.52). Tolerance set after
+  // measuring: to convergence 17% dark at grid 64 (the sky's direct share is already 27% dark), so
+  // 25%; room B 0.10% of room A, bound 0.5% (with the voxels' light the mean of a thin wall's two
+  // sides, 2.1%). Each bounce adds light: 1, 2 and 4 bounces and convergence in increasing order.
+  const TwoRooms r = two_rooms_under_sky();
+  const RayScene rays(r.scene);
+  double traced = 0.0;
+  size_t count = 0;
+  for (size_t i = 0; i < r.points.size(); i += 2)
+    if (r.points[i].x < 1.0f) traced += path_traced_sky(r.scene, rays, r.points[i], r.normals[i], 1000, 23 + i), ++count;
+  traced /= double(count);
+  VctOptions o;
+  o.grid = 64;
+  VctVolume v = vct_voxelize(r.scene, o);
+  double previous = 0.0;
+  for (int bounces : {1, 2, 4, 0}) {
+    const VctInjected injected = vct_inject(v, rays, {}, glm::vec3(1.0f), bounces);
+    const int passes = injected.passes;
+    if (bounces != 0) CHECK(passes == bounces - 1);
+    CHECK(injected.converged == (bounces == 0));
+    double a = 0.0, b = 0.0, am = 0.0;
+    size_t na = 0, nb = 0, nm = 0;
+    for (size_t i = 0; i < r.points.size(); ++i) {
+      const double e = vct_irradiance(v, r.points[i], r.normals[i], glm::vec3(1.0f)).g;
+      if (r.points[i].x < 1.0f) {
+        a += e, ++na;
+        if (i % 2 == 0) am += e, ++nm;
+      } else {
+        b += e, ++nb;
+      }
+    }
+    a /= double(na), b /= double(nb), am /= double(nm);
+    CAPTURE(bounces, passes, a, b, b / a, traced, am / traced);
+    CHECK(a > previous);
+    previous = a;
+    CHECK(b / a < 0.005);
+    if (bounces == 0) {
+      CHECK(passes > 3);  // more than the 4 bounces before it (else the light could not grow)
+      CHECK(std::abs(am / traced - 1.0) < 0.25);
+    }
+  }
+}
+
+TEST_CASE("a voxel holding both sides of a thin wall shows each side only its own side's light", "[vct]") {
+  // A wall 2 mm thick (a closed box, both faces white) in 32 mm voxels, a spot light lighting its
+  // -x face. Points 0.5 m in front of each face, facing it: the lit side's get the wall's one
+  // bounce, the dark side's none (ray traced: exactly none; the wall is all there is). Measured:
+  // 0.01% of the lit side's 0.5 m off, 0 at 0.1 m; with the voxels' light the mean of both faces
+  // 125% and 100%; with the faces by side but the mean of edge-on faces in level 1's blocks along
+  // the wall, 5.6% 0.5 m off. Bound: 0.5%.
+  Scene s;
+  const uint32_t m = add_material(s, glm::vec3(0.8f));
+  add_box(s, {0.999f, 0.0f, -1.0f}, {1.001f, 2.0f, 1.0f}, m, false);
+  // A speck 0.5 m behind the dark side moves the grid's centre off the wall: centred on it, the
+  // grid's middle cell boundary split its two faces into two voxels (grid 64: the wall at 24.1-24.2
+  // cells from the grid's side, both faces in one voxel).
+  add_quad(s, {1.5f, 1.0f, 0.0f}, {1.5f, 1.001f, 0.0f}, {1.5f, 1.001f, 0.001f}, {1.5f, 1.0f, 0.001f}, m);
+  s = finished(s);
+  const RayScene rays(s);
+  Light spot;
+  spot.type = Light::Type::kSpot;
+  spot.position = {0.2f, 1.0f, 0.0f};
+  spot.direction = {1, 0, 0};
+  spot.intensity = glm::vec3(4.0f);
+  spot.outer_cone = glm::radians(60.0f);
+  spot.inner_cone = glm::radians(50.0f);
+  VctOptions o;
+  o.grid = 64;
+  VctVolume v = vct_voxelize(s, o);
+  vct_inject(v, rays, std::span<const Light>(&spot, 1));
+  // 0.5 m off, the cones see the wall through level 1's blocks; 0.1 m off, through level 0's
+  // voxels themselves.
+  for (float off : {0.5f, 0.1f}) {
+    double lit = 0.0, dark = 0.0;
+    for (float y = 0.6f; y < 1.45f; y += 0.2f)
+      for (float z = -0.4f; z < 0.45f; z += 0.2f) {
+        lit += vct_irradiance(v, {1.0f - off, y, z}, {1, 0, 0}, glm::vec3(0.0f)).g;
+        dark += vct_irradiance(v, {1.0f + off, y, z}, {-1, 0, 0}, glm::vec3(0.0f)).g;
+      }
+    CAPTURE(off, lit, dark, dark / lit);
+    REQUIRE(lit > 0.0);
+    CHECK(dark / lit < 0.005);
+  }
 }
