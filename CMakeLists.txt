@@ -191,6 +191,7 @@ add_test(NAME ci_rules COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/ci_rules.sh $<T
 add_test(NAME cli_outputs COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_outputs.sh $<TARGET_FILE:radiosity>)
 add_test(NAME cli_values COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_values.sh $<TARGET_FILE:radiosity>)
 add_test(NAME cli_views COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_views.sh $<TARGET_FILE:radiosity>)
+add_test(NAME cli_bench_oneshot COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_bench_oneshot.sh $<TARGET_FILE:radiosity>)
 add_test(NAME cli_newcomer COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_newcomer.sh $<TARGET_FILE:radiosity>)
 add_test(NAME cli_bake_viewer COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/cli_bake_viewer.sh $<TARGET_FILE:radiosity>
   ${CMAKE_CURRENT_SOURCE_DIR}/samples ${CMAKE_CURRENT_SOURCE_DIR}/../shared/scenes/sponza/Sponza.gltf)

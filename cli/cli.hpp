@@ -141,6 +141,8 @@ uint32_t bounces_option(const Parameters& args);
 CompressOptions compress_options(const Parameters& args);
 // `count` comma-separated numbers; throws Error naming `what`.
 std::vector<float> numbers(const std::string& text, size_t count, const std::string& what);
+// --counts A,B,C: whole numbers in [lo, hi] (else Error(`error`)), or `fallback` without the option.
+std::vector<uint32_t> whole_counts(const Args& args, std::vector<uint32_t> fallback, uint32_t lo, uint32_t hi, const std::string& error);
 // --counts A,B,C: whole patch counts in [4, 20000], or `fallback` without the option.
 std::vector<uint32_t> patch_counts(const Args& args, std::vector<uint32_t> fallback);
 RenderSettings render_settings(const Args& args, const std::vector<std::string>& lights);
@@ -177,6 +179,10 @@ int cmd_bench_stability(const Args& args);
 int cmd_bench_transfer(int argc, char** argv);
 // experiments.cpp: random views of a scene against the path tracer.
 int cmd_bench_views(int argc, char** argv);
+// experiments.cpp: the precompute's stages, the frame and the path tracer at several counts on one
+// view, each image's error against a reference, the path tracer's time to the frame's error and
+// the break-even frame count (issue 36).
+int cmd_bench_oneshot(int argc, char** argv);
 // Whether p lies inside a closed object: most of 26 rays from it first reach the back of a surface.
 bool inside_closed_geometry(const RayScene& rays, glm::vec3 p);
 

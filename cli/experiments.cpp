@@ -1,6 +1,7 @@
 // experiments.cpp - the experiments behind RESULTS.md that are not benchmarks of a stage: where
 // methods fail (`radiosity bench stability`: albedo, the thin wall, patch counts) and the energy
-// audit of the transfer to the pixels (`radiosity bench transfer`, against the path tracer).
+// audit of the transfer to the pixels (`radiosity bench transfer`, against the path tracer), random
+// views (`bench views`) and what the precompute buys on one view (`bench oneshot`).
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 #include <unistd.h>
@@ -826,6 +827,149 @@ int cmd_bench_views(int argc, char** argv) {
               "%zu of %zu views with every channel within 5%%\n",
               blocks.size(), rows.size() - blocks.size(), 100.0 * median, 100.0 * sorted.back(), lo.r, hi.r, lo.g, hi.g, lo.b, hi.b, within,
               blocks.size());
+  return 0;
+}
+
+}  // namespace radiosity::cli
+
+// ---- radiosity bench oneshot: what the precompute buys, against path tracing the same view ----
+
+namespace radiosity::cli {
+
+namespace {
+
+// err(spp) = c / sqrt(spp), c fitted to the runs (the mean of log(err) + log(spp) / 2); the count
+// that reaches `target`, or 0 where no run has an error.
+double spp_for_error(const std::vector<std::pair<uint32_t, double>>& runs, double target) {
+  double sum = 0.0;
+  size_t count = 0;
+  for (const auto& [spp, err] : runs)
+    if (err > 0.0) sum += std::log(err) + 0.5 * std::log(double(spp)), ++count;
+  if (count == 0 || !(target > 0.0)) return 0.0;
+  const double c = std::exp(sum / double(count));
+  return (c / target) * (c / target);
+}
+
+}  // namespace
+
+int cmd_bench_oneshot(int argc, char** argv) {
+  std::vector<std::string> lights_args = take_lights(argc, argv);
+  std::vector<std::string> allowed = kPrecomputeOptions;
+  allowed.insert(allowed.end(), {"light", "camera", "fov", "size", "sky", "counts", "ref", "pixel-gather", "gather-spacing", "frames"});
+  const Args args(argc, argv, allowed);
+  if (args.positional.size() != 1) throw Error("bench oneshot needs SCENE");
+  RenderSettings r = render_settings(args, lights_args);
+  if (!args.has("size")) r.width = 256, r.height = 192;
+  std::vector<uint32_t> counts =
+      whole_counts(args, {1, 4, 16, 64, 256}, 1, 1u << 20, "--counts needs whole numbers of paths per pixel in [1, 1048576]");
+  std::sort(counts.begin(), counts.end());
+  counts.erase(std::unique(counts.begin(), counts.end()), counts.end());
+  const uint32_t frames = uint32_t(args.integer("frames", 5, 1, 1000));  // relit frames timed (the median is reported)
+  // --ref FILE: the converged image the errors are taken against (its size the view's); without it
+  // the path tracer's highest count, which is then left out of the fit.
+  std::vector<float> ref;
+  if (args.has("ref")) {
+    int w = 0, h = 0;
+    ref = read_image(args.options.at("ref"), w, h);
+    if (w != r.width || h != r.height)
+      throw Error(args.options.at("ref"), 0, "is " + std::to_string(w) + "x" + std::to_string(h) + ", the view is " + std::to_string(r.width) + "x" +
+                                                 std::to_string(r.height) + " (--size)");
+  } else if (counts.size() < 2) {
+    throw Error("bench oneshot without --ref needs two --counts at least: the highest is the reference");
+  }
+  auto t0 = Clock::now();
+  Scene scene = load_scene(args.positional[0]);
+  print_warnings(scene);
+  const double t_load = seconds_since(t0);
+  std::vector<Light> lights = scene.lights;
+  lights.insert(lights.end(), r.extra_lights.begin(), r.extra_lights.end());
+  t0 = Clock::now();
+  const RayScene rays(scene);
+  const double t_rays = seconds_since(t0);
+  const Camera cam = choose_camera(scene, r, &rays);
+  // The precompute as the one-shot runs it (the command line's settings), stage by stage.
+  PrecomputeSettings ps = precompute_settings(args);
+  ps.so.progress = ps.fo.progress = ps.to.progress = ps.co.progress = ps.tr.progress = false;
+  std::vector<std::pair<std::string, double>> stages;
+  PrecomputeHooks hooks;
+  hooks.after = [&](const char* stage, double seconds) { stages.push_back({stage, seconds}); };
+  const Precomputed d = precompute(scene, rays, ps, hooks);
+  double t_pre = 0.0;
+  for (const auto& s : stages) t_pre += s.second;
+  // The frame as the one-shot draws it on the CPU (its default per-pixel gather included): the
+  // first, then `frames` more, the median.
+  FrameSettings fs = r.frame;
+  fs.direct = fs.image = FrameSettings::Where::kCpu;
+  FrameRenderer fr(scene, d, nullptr, rays, fs);
+  t0 = Clock::now();
+  Frame f = fr.render(lights, cam, r.width, r.height, fr.compressed_cpu());
+  const double t_first = seconds_since(t0);
+  std::vector<double> times;
+  for (uint32_t k = 0; k < frames; ++k) {
+    t0 = Clock::now();
+    f = fr.render(lights, cam, r.width, r.height, fr.compressed_cpu());
+    times.push_back(seconds_since(t0));
+  }
+  std::sort(times.begin(), times.end());
+  const double t_frame = times[times.size() / 2];
+  // The path tracer at each count, one seed each.
+  struct Run {
+    uint32_t spp;
+    double seconds;
+    std::vector<float> image;
+  };
+  std::vector<Run> pt;
+  for (uint32_t spp : counts) {
+    t0 = Clock::now();
+    std::vector<float> img = reference_run(scene, rays, spp, r.seed + spp, r.sky)->render(lights, cam, r.width, r.height).image.rgb;
+    pt.push_back({spp, seconds_since(t0), std::move(img)});
+  }
+  const bool own_reference = ref.empty();
+  if (own_reference) ref = pt.back().image;
+  // A black reference (no light reaches the view) makes every relative error 0: nothing to compare.
+  if (std::all_of(ref.begin(), ref.end(), [](float x) { return !(x > 0.0f); }))
+    throw Error("bench oneshot: the reference image is black (no light reaches the view: give --light or --sky, or another --camera)");
+  const size_t fitted = own_reference ? pt.size() - 1 : pt.size();
+  std::printf("scene %s: %zu triangles, %zu patches, %zu receivers; view %dx%d, %zu lights, sky %g,%g,%g; reference: %s\n", scene.source.c_str(),
+              size_t(scene.triangle_count()), d.patches.size(), d.receivers.size(), r.width, r.height, lights.size(), r.sky.r, r.sky.g, r.sky.b,
+              own_reference ? ("the path tracer at " + std::to_string(pt.back().spp) + " spp").c_str() : args.options.at("ref").c_str());
+  std::printf("load %.3f s, ray scene %.3f s (both shared by the two ways)\n", t_load, t_rays);
+  std::printf("precompute %.2f s:", t_pre);
+  for (const auto& [stage, seconds] : stages) std::printf(" %s %.2f", stage.c_str(), seconds);
+  std::printf("\n");
+  const ImageError ours = image_error(f.image.rgb, ref, r.width, r.height);
+  std::printf("frame (CPU, %s): first %.3f s, median of %u %.3f s; error blocks %.2f%%, full %.2f%%\n",
+              fs.pixel_gather ? ("per-pixel gather " + std::to_string(fs.pixel_gather) + " rays every " + std::to_string(fs.pixel_gather_spacing) + " pixels").c_str()
+                              : "lookup",
+              t_first, frames, t_frame, 100.0 * ours.blocks, 100.0 * ours.full);
+  std::vector<std::pair<uint32_t, double>> fit_full, fit_blocks;
+  double slope = 0.0;  // seconds per spp, from the highest fitted count (the fixed part is small)
+  for (size_t k = 0; k < pt.size(); ++k) {
+    const ImageError e = image_error(pt[k].image, ref, r.width, r.height);
+    const bool is_ref = own_reference && k + 1 == pt.size();
+    std::printf("path tracer %6u spp: %8.3f s; error blocks %.2f%%, full %.2f%%%s\n", pt[k].spp, pt[k].seconds, 100.0 * e.blocks, 100.0 * e.full,
+                is_ref ? " (the reference)" : "");
+    if (k < fitted) fit_full.push_back({pt[k].spp, e.full}), fit_blocks.push_back({pt[k].spp, e.blocks}), slope = pt[k].seconds / pt[k].spp;
+  }
+  // The path tracer's time to the frame's error, error ~ 1 / sqrt(spp), and where the precompute
+  // pays for itself: N frames at t_frame + t_pre = N path-traced images at that time.
+  for (int metric = 0; metric < 2; ++metric) {
+    const double target = metric == 0 ? ours.full : ours.blocks;
+    const double spp = spp_for_error(metric == 0 ? fit_full : fit_blocks, target);
+    const double t_pt = spp * slope;
+    if (!(spp > 0.0)) {
+      std::printf("to the frame's %s error (%.2f%%): no path-traced run has an error to fit\n", metric == 0 ? "full-resolution" : "block", 100.0 * target);
+      continue;
+    }
+    std::printf("to the frame's %s error (%.2f%%) the path tracer needs about %.0f spp, %.3f s: ", metric == 0 ? "full-resolution" : "block",
+                100.0 * target, spp, t_pt);
+    if (t_pt > t_frame)
+      std::printf("break-even after %.1f frames; the one-shot (precompute + frame, %.2f s) costs %.2fx the path tracer's\n", t_pre / (t_pt - t_frame),
+                  t_pre + t_first, (t_pre + t_first) / t_pt);
+    else
+      std::printf("a frame costs %.2fx it, so the precompute never pays for itself; the one-shot costs %.2fx the path tracer's\n", t_frame / t_pt,
+                  (t_pre + t_first) / t_pt);
+  }
   return 0;
 }
 

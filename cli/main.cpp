@@ -677,10 +677,11 @@ int run(int argc, char** argv) {
   if (cmd == "lookup") return cmd_lookup(Args(argc - 2, argv + 2, {}));
   if (cmd == "points") return cmd_points(Args(argc - 2, argv + 2, {"seed"}));
   if (cmd == "bench") {
-    if (argc < 3) throw Error("bench needs a stage: simplify, precompute, formfactors, compression, matvec, frame, frames, stability, transfer or views");
+    if (argc < 3) throw Error("bench needs a stage: simplify, precompute, formfactors, compression, matvec, frame, frames, stability, transfer, views or oneshot");
     const std::string stage = argv[2];
     if (stage == "transfer") return cmd_bench_transfer(argc - 3, argv + 3);
     if (stage == "views") return cmd_bench_views(argc - 3, argv + 3);
+    if (stage == "oneshot") return cmd_bench_oneshot(argc - 3, argv + 3);
     Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder", "gl", "spp",
                                    "subdivide", "counts", "solvers", "camera", "fov", "size", "transfer", "gather-rays", "gather-subdivision", "gather-bounces",
                                    "gather-cells", "frames", "pixel-gather", "gather-spacing"});
@@ -694,7 +695,7 @@ int run(int argc, char** argv) {
     if (stage == "frame") return cmd_bench_frame(args);
     if (stage == "frames") return cmd_bench_frames(args);
     if (stage == "stability") return cmd_bench_stability(args);
-    throw Error("unknown bench stage '" + stage + "' (expected simplify, precompute, formfactors, compression, matvec, frame, frames, stability, transfer or views)");
+    throw Error("unknown bench stage '" + stage + "' (expected simplify, precompute, formfactors, compression, matvec, frame, frames, stability, transfer, views or oneshot)");
   }
   if (cmd == "render") return cmd_render(argc - 2, argv + 2);
   if (cmd == "diff") return cmd_diff(Args(argc - 2, argv + 2, {"cap"}));

@@ -66,15 +66,19 @@ CompressOptions compress_options(const Parameters& args) {
   return o;
 }
 
-std::vector<uint32_t> patch_counts(const Args& args, std::vector<uint32_t> fallback) {
+std::vector<uint32_t> whole_counts(const Args& args, std::vector<uint32_t> fallback, uint32_t lo, uint32_t hi, const std::string& error) {
   if (!args.has("counts")) return fallback;
   const std::string& text = args.options.at("counts");
   std::vector<uint32_t> counts;
   for (float v : numbers(text, size_t(std::count(text.begin(), text.end(), ',') + 1), "--counts")) {
-    if (!(v >= 4 && v <= 20000) || v != std::floor(v)) throw Error("--counts takes whole patch counts in [4, 20000]");
+    if (!(v >= float(lo) && v <= float(hi)) || v != std::floor(v)) throw Error(error);
     counts.push_back(uint32_t(v));
   }
   return counts;
+}
+
+std::vector<uint32_t> patch_counts(const Args& args, std::vector<uint32_t> fallback) {
+  return whole_counts(args, std::move(fallback), 4, 20000, "--counts takes whole patch counts in [4, 20000]");
 }
 
 std::vector<float> numbers(const std::string& text, size_t count, const std::string& what) {

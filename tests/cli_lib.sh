@@ -21,3 +21,9 @@ unit_box() {
   local f
   for f in "$@"; do printf 'f %s\n' "$f"; done
 }
+
+# grey_box DIR: DIR/box.obj and DIR/box.mtl, the closed unit box faces inward, albedo 0.5.
+grey_box() {
+  unit_box box.mtl grey "1 5 6 2" "4 3 7 8" "1 4 8 5" "2 6 7 3" "1 2 3 4" "5 8 7 6" >"$1/box.obj"
+  printf 'newmtl grey\nKd 0.5 0.5 0.5\n' >"$1/box.mtl"
+}

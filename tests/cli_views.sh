@@ -11,8 +11,7 @@ bin=$1
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 fail=0
 source "$(dirname "$0")/cli_lib.sh"
-unit_box box.mtl grey "1 5 6 2" "4 3 7 8" "1 4 8 5" "2 6 7 3" "1 2 3 4" "5 8 7 6" >"$tmp/box.obj"
-printf 'newmtl grey\nKd 0.5 0.5 0.5\n' >"$tmp/box.mtl"
+grey_box "$tmp"
 common=(--views 1 --spp 16 --size 32x24 --radz "$tmp/box.radz")
 if out=$("$bin" bench views "$tmp/box.obj" "${common[@]}" 2>&1); then
   echo "FAIL: bench views kept an eye in a box no light reaches"; echo "$out"; fail=1
