@@ -277,7 +277,7 @@ class RayScene;  // Embree, see stages/visibility.hpp
 // patch that runs on into masonry averaged in the light of its buried part, and a light inside the
 // masonry lit that part, then the room through the patch (issue 32: Sponza's vault). A patch buried
 // whole keeps its sampling and area (nothing outside sees it or is seen by it). Deterministic per
-// seed. Cost 16 rays per probe, 4 probes per fan triangle and its parts.
+// seed. Cost 4 to 16 rays per probe (buried_points), 4 probes per fan triangle and its parts.
 void leave_out_buried(Patches& patches, const RayScene& rays, uint64_t seed);
 
 // ---------------------------------------------------------------------------------------------

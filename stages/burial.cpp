@@ -27,28 +27,49 @@ namespace radiosity {
 
 std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::vec3> points, std::span<const glm::vec3> normals) {
   assert(points.size() == normals.size());
+  static_assert(kBuriedHits > 12, "below 13 the first four rays could never settle a point as open");
   std::vector<uint8_t> out(points.size(), 0);
   const float eps = rays.epsilon();
+  // 4 x 4 strata of the disk lifted to the hemisphere (Malley): cosine-distributed directions,
+  // stratum k at (k mod 4, k div 4). A point is buried when at least kBuriedHits of its 16 rays meet
+  // the back of a surface, so once 17 - kBuriedHits of them have not, it is open whatever the rest
+  // meet. The diagonal strata (every ring, every quarter turn) go first; only the points they leave
+  // in doubt (few: most of a scene's points are plainly open) cast the other 12. The answer is
+  // the one all 16 rays give, for a sixth to a quarter of the rays.
+  constexpr int kFirst[4] = {0, 5, 10, 15}, kRest[12] = {1, 2, 3, 4, 6, 7, 8, 9, 11, 12, 13, 14};
+  auto direction = [](glm::vec3 n, glm::vec3 t, glm::vec3 b, int k) {
+    const float u = (float(k % 4) + 0.5f) / 4.0f, v = (float(k / 4) + 0.5f) / 4.0f;
+    const float rad = std::sqrt(u), phi = 6.2831853f * v;
+    const float x = rad * std::cos(phi), y = rad * std::sin(phi), z = std::sqrt(std::max(0.0f, 1.0f - rad * rad));
+    return x * t + y * b + z * n;
+  };
   tbb::parallel_for(tbb::blocked_range<size_t>(0, points.size(), 64), [&](const tbb::blocked_range<size_t>& r) {
     std::vector<Ray> ray;
     std::vector<Hit> hit;
-    for (size_t i = r.begin(); i != r.end(); ++i) {
+    std::vector<size_t> doubt;
+    std::vector<int> back(r.size(), 0);
+    auto cast = [&](std::span<const size_t> which, std::span<const int> strata) {
       ray.clear();
-      glm::vec3 t, b;
-      basis(normals[i], t, b);
-      // 4 x 4 strata of the disk lifted to the hemisphere (Malley): cosine-distributed directions.
-      for (int k = 0; k < 16; ++k) {
-        const float u = (float(k % 4) + 0.5f) / 4.0f, v = (float(k / 4) + 0.5f) / 4.0f;
-        const float rad = std::sqrt(u), phi = 6.2831853f * v;
-        const float x = rad * std::cos(phi), y = rad * std::sin(phi), z = std::sqrt(std::max(0.0f, 1.0f - rad * rad));
-        ray.push_back(Ray{points[i], x * t + y * b + z * normals[i], eps, 1e30f});
+      for (size_t i : which) {
+        glm::vec3 t, b;
+        basis(normals[i], t, b);
+        for (int k : strata) ray.push_back(Ray{points[i], direction(normals[i], t, b, k), eps, 1e30f});
       }
       hit.resize(ray.size());
       rays.intersect(ray, hit);
-      int back = 0;
-      for (const Hit& h : hit) back += h.triangle != UINT32_MAX && !h.front;
-      out[i] = back >= kBuriedHits;
-    }
+      for (size_t q = 0; q < which.size(); ++q)
+        for (size_t k = 0; k < strata.size(); ++k) {
+          const Hit& h = hit[q * strata.size() + k];
+          back[which[q] - r.begin()] += h.triangle != UINT32_MAX && !h.front;
+        }
+    };
+    std::vector<size_t> all(r.size());
+    std::iota(all.begin(), all.end(), r.begin());
+    cast(all, kFirst);
+    for (size_t i : all)
+      if (back[i - r.begin()] + 12 >= kBuriedHits) doubt.push_back(i);
+    if (!doubt.empty()) cast(doubt, kRest);
+    for (size_t i : all) out[i] = back[i - r.begin()] >= kBuriedHits;
   });
   return out;
 }

@@ -38,6 +38,7 @@ double polygon_area(std::span<const glm::vec3> polygon, glm::vec3 n);
 // where no camera sees it (overlapping and interpenetrating meshes: a column standing in the floor,
 // an arch running on into the wall). At least kBuriedHits of 16 cosine-distributed rays from the
 // point hit the back of a surface; a point on a surface in the open sees front faces and the sky.
+// Cost 4 rays for a point that 4 of them settle as open (two that do not meet a back face), else 16.
 constexpr int kBuriedHits = 15;
 std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::vec3> points, std::span<const glm::vec3> normals);
 
@@ -49,7 +50,7 @@ std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::ve
 // sampling. Areas, pieces and the lookup stay as they are. Why: an element's light is the mean over
 // its sampling, and the pixels show only what is not buried: a receiver that runs on into a wall
 // would average in its dark buried part (RESULTS.md, "The transfer to the pixels", measures it).
-// Returns the share of the elements' area left out. Cost 16 rays per probe. `visible`, when given,
+// Returns the share of the elements' area left out. Cost 4 to 16 rays per probe. `visible`, when given,
 // gets each element's share of its area still sampled (1 for an element untouched or buried whole).
 double sample_unburied(Patches& patches, const RayScene& rays, uint64_t seed, std::vector<double>* visible = nullptr);
 

@@ -11,6 +11,7 @@
 #include "formats/scene.hpp"
 #include "stages/simplify.hpp"
 #include "stages/receivers.hpp"
+#include "stages/visibility.hpp"
 
 using namespace radiosity;
 using namespace radiosity::test;
@@ -579,4 +580,64 @@ TEST_CASE("the part of a floor buried inside a slab through it is left out of th
       REQUIRE(glm::dot(p.sample_normal[k], p.normal[i]) > 0.4f);
     }
   }
+}
+
+TEST_CASE("a point is buried exactly where 15 of its 16 strata's rays meet a back face, its first four rays settling most points", "[simplify]") {
+  // An open-topped box whose faces point outwards (from inside, every wall is a back face) with a
+  // tilted slab through it, and points drawn inside, around and above it with normals of every
+  // tilt: buried_points must give the answer of all 16 rays (4 x 4 strata of the disk, Malley's
+  // lift) at every point, whichever it casts.
+  Scene s;
+  const uint32_t m = add_material(s, glm::vec3(0.5f));
+  add_box(s, {0, 0, 0}, {1, 1, 1}, m, /*inward=*/false);
+  // No lid: add_box's fourth face is the one at y = hi (triangles 6 and 7).
+  s.triangles.erase(s.triangles.begin() + 6, s.triangles.begin() + 8);
+  s.triangle_material.erase(s.triangle_material.begin() + 6, s.triangle_material.begin() + 8);
+  s.triangle_group.erase(s.triangle_group.begin() + 6, s.triangle_group.begin() + 8);
+  const size_t first = s.positions.size();
+  add_box(s, {-0.2f, 0.4f, 0.3f}, {1.2f, 0.5f, 0.7f}, m, /*inward=*/false);
+  for (size_t k = first; k < s.positions.size(); ++k) {
+    const glm::vec3 q = s.positions[k] - glm::vec3(0.5f);
+    s.positions[k] = glm::vec3(0.5f) + glm::vec3(q.x * 0.94f - q.y * 0.34f, q.x * 0.34f + q.y * 0.94f, q.z);
+  }
+  s = finished(std::move(s));
+  const RayScene rays(s);
+  Rng rng(11, 0);
+  std::vector<glm::vec3> points, normals;
+  for (int i = 0; i < 4000; ++i) {
+    points.push_back(glm::vec3(-0.3f, -0.2f, -0.3f) + glm::vec3(1.6f * rng.uniform(), 1.6f * rng.uniform(), 1.6f * rng.uniform()));
+    const float z = 2.0f * rng.uniform() - 1.0f, phi = 6.2831853f * rng.uniform(), r = std::sqrt(std::max(0.0f, 1.0f - z * z));
+    normals.push_back({r * std::cos(phi), z, r * std::sin(phi)});
+  }
+  const std::vector<uint8_t> got = buried_points(rays, points, normals);
+  int buried = 0, settled_by_four = 0, near_the_line = 0;
+  for (size_t i = 0; i < points.size(); ++i) {
+    glm::vec3 t, b;
+    basis(normals[i], t, b);
+    std::vector<Ray> ray;
+    for (int k = 0; k < 16; ++k) {
+      const float u = (float(k % 4) + 0.5f) / 4.0f, v = (float(k / 4) + 0.5f) / 4.0f;
+      const float rad = std::sqrt(u), phi = 6.2831853f * v;
+      const float x = rad * std::cos(phi), y = rad * std::sin(phi), z = std::sqrt(std::max(0.0f, 1.0f - rad * rad));
+      ray.push_back(Ray{points[i], x * t + y * b + z * normals[i], rays.epsilon(), 1e30f});
+    }
+    std::vector<Hit> hit(ray.size());
+    rays.intersect(ray, hit);
+    int back = 0, back_diagonal = 0;
+    for (int k = 0; k < 16; ++k) {
+      const bool is_back = hit[size_t(k)].triangle != UINT32_MAX && !hit[size_t(k)].front;
+      back += is_back;
+      back_diagonal += is_back && k % 5 == 0;
+    }
+    CAPTURE(i, back, back_diagonal);
+    CHECK(bool(got[i]) == (back >= kBuriedHits));
+    buried += got[i];
+    settled_by_four += back_diagonal <= 2;
+    near_the_line += back >= 13 && back <= 15 && back_diagonal == 3;
+  }
+  // The sample holds buried and open points, most settled by four rays, and points where the
+  // second stage decides (three of the four back, the rest deciding).
+  CHECK(buried > 100);
+  CHECK(settled_by_four > 2000);
+  CHECK(near_the_line > 10);
 }
