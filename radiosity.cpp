@@ -81,7 +81,7 @@ Precomputed precompute(const Scene& scene, const RayScene& rays, const Precomput
                "the dense stages (F beside the transport's matrices, then S beside the compression's, " + std::to_string(n) + " patches)");
 
   // Step 2: form factors between the patches, visibility by ray casting.
-  FormFactors f = stage(hooks, "form_factors", [&] { return memory_guarded("the form factors", nn4, [&] { return form_factors(d.patches, rays, ps.fo); }); });
+  FormFactors f = stage(hooks, "form_factors", [&] { return memory_guarded("the form factors", nn4, [&] { return form_factors(d.patches, rays, form_factor_options(ps)); }); });
   // What does not move lights the patches directly too: the emitters through F, the sky through
   // the rays that left the scene (3.2 adds it to the lights' direct light every frame).
   d.emitter_irradiance = direct_from_emitters(f, d.patches);
@@ -105,6 +105,12 @@ Precomputed precompute(const Scene& scene, const RayScene& rays, const Precomput
     d.receivers = stage(hooks, "receivers", [&] { return make_receivers(scene, d.patches, rays, d.emitter_irradiance, d.sky_visibility, ps.tr); });
   d.fingerprint = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, ps.tr, d.transport.outliers_per_row);
   return d;
+}
+
+FormFactorOptions form_factor_options(const PrecomputeSettings& ps) {
+  FormFactorOptions fo = ps.fo;
+  if (fo.rays_per_patch == 0 && ps.tr.kind == TransferKind::kGather) fo.rays_per_patch = kGatherFormFactorRays;
+  return fo;
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -284,7 +284,9 @@ void leave_out_buried(Patches& patches, const RayScene& rays, uint64_t seed);
 // Stage 2: form factors (paper 3.1 step 2)
 // ---------------------------------------------------------------------------------------------
 struct FormFactorOptions {
-  uint32_t rays_per_patch = 0;  // 0 = automatic: max(1024, 4 n); rounded up to a square number
+  // 0 = automatic: max(1024, 4 n), or kGatherFormFactorRays where the precompute's transfer is a
+  // final gather (form_factor_options); rounded up to a square number
+  uint32_t rays_per_patch = 0;
   bool symmetrize = true;       // enforce reciprocity A_i F_ij = A_j F_ji (see form_factors)
   uint64_t seed = 1;
   bool progress = false;        // progress bar on stderr (the CLI sets it when stderr is a terminal)
@@ -446,16 +448,27 @@ struct TransferOptions {
   uint32_t subdivision = 2;
   float cells_per_diagonal = 60.0f;
   uint32_t samples = 8;          // kGather: sample points per receiver (its direct light each frame)
-  // kGather: gather rays per receiver, rounded up to a square. The rows' Monte Carlo counts serve
-  // every bounce of receiver_light, so a path back through one row takes its noise squared and too
-  // few rays bias the bounces up (RESULTS.md, "The receivers' gather rays").
-  uint32_t rays = 1024;
+  // kGather: gather rays per receiver, rounded up to a square; 0 = automatic (gather_rays).
+  uint32_t rays = 0;
   uint32_t emitter_rays = 64;    // kGather: next-event rays per receiver towards the emitters
-  uint32_t bounces = 3;          // kGather: bounces resolved at the receivers (receiver_light), >= 1
+  // kGather: bounces resolved at the receivers (receiver_light), >= 1. One by default: the pixels
+  // gather their own first bounce (FinalImage's per-pixel gather), the receivers' rows give the
+  // next, and S the rest, a row's noise entering each light path once (RESULTS.md, "A faster
+  // precompute": 3 bounces at 1,024 rays gave the same images, at twice the precompute).
+  uint32_t bounces = 1;
   uint64_t seed = 1;
   float max_normal_angle_deg = 60.0f;  // as SimplifyOptions: a receiver's orientation limit
   bool progress = false;
 };
+
+// The gather rays per receiver that make_receivers casts for `options` (rays, or where 0 the
+// automatic count): kGatherRays where the rows serve one bounce; kGatherRaysReused where they
+// serve several (bounces > 1, PRT's interreflection): the rows' Monte Carlo counts then serve every
+// bounce, a path back through one row takes its noise squared, and too few rays bias the bounces up
+// (RESULTS.md, "The receivers' gather rays": 1.042 of the light in red at 256 rays and 3 bounces,
+// 1.013 at 1,024).
+constexpr uint32_t kGatherRays = 256, kGatherRaysReused = 1024;
+uint32_t gather_rays(const TransferOptions& options);
 
 struct Receivers {
   TransferKind kind = TransferKind::kPatches;
@@ -567,6 +580,15 @@ struct PrecomputeHooks {
 // seeds. The one writing of the chain: the command line, compare and bench call it; the
 // distributed precompute (distributed/) runs the same stages over MPI ranks.
 Precomputed precompute(const Scene& scene, const RayScene& rays, const PrecomputeSettings& settings, const PrecomputeHooks& hooks = {});
+
+// The form factors' options as the precompute (and the distributed one) runs them. Behind a final
+// gather S carries only the bounces the receivers leave to it (receiver_light: bounce K + 1 on,
+// then the pixels' own first bounce on top), and their image is the same from 256 rays per patch
+// to max(1024, 4 n) (RESULTS.md, "A faster precompute"): the automatic count is then
+// kGatherFormFactorRays, whatever n. The patch transfer's S carries all of the indirect light,
+// and keeps max(1024, 4 n). An explicit rays_per_patch is kept either way.
+constexpr uint32_t kGatherFormFactorRays = 1024;
+FormFactorOptions form_factor_options(const PrecomputeSettings& settings);
 
 // ---------------------------------------------------------------------------------------------
 // Stage 5: the .radz container (formats/radz.cpp, specified in formats/RADZ.md)

@@ -357,9 +357,12 @@ int cmd_precompute(const Args& args) {
   if (method != "radiosity" && method != "prt") throw Error("precompute --method must be radiosity or prt (what a .radz holds), got '" + method + "'");
   const bool with_prt = method == "prt";
   if (!with_prt && (args.has("sh-order") || args.has("prt-bounces"))) throw Error("--sh-order and --prt-bounces are for precompute --method prt");
-  const PrecomputeSettings ps = precompute_settings(args);
+  PrecomputeSettings ps = precompute_settings(args);
+  // PRT's rows serve every interreflection pass: the reused rows' ray count unless asked, as the
+  // prt row makes them (methods/prt.cpp).
+  if (with_prt && ps.tr.rays == 0) ps.tr.rays = kGatherRaysReused;
   PrtOptions po = prt_options(args);
-  po.rays = ps.tr.rays, po.seed = ps.tr.seed;  // as the prt row makes them (methods/prt.cpp)
+  po.rays = ps.tr.rays, po.seed = ps.tr.seed;
   if (with_prt && ps.tr.kind != TransferKind::kGather)
     throw Error("precompute --method prt needs the final gather's receivers (--transfer gather, the default): their rows carry the interreflection");
   Stats stats;

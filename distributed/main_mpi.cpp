@@ -164,7 +164,7 @@ int mpi_precompute(const dist::Grid& g, RankThreads& threads, int argc, char** a
   dist::DistFormFactors ff;
   Precomputed d;
   dist::collective_stage(g, "the form factors", [&] {
-    ff = dist::form_factors(g, p.patches, *rays, p.ps.fo);
+    ff = dist::form_factors(g, p.patches, *rays, form_factor_options(p.ps));
     d.emitter_irradiance = dist::direct_from_emitters(g, ff, p.patches);
   });
   stats.time("form_factors", dist::max_over_ranks(g, dist::wall_time() - t0));
@@ -251,7 +251,7 @@ int mpi_bench_precompute(const dist::Grid& g, RankThreads& threads, const Args& 
     dist::run_stage(g, "the memory check", [&] { dist::check_memory(g, n, p.ps.to.bounces, p.ps.co.outliers_for(n)); });
     reset_peak_memory();
     double t0 = dist::wall_time();
-    dist::DistFormFactors ff = dist::form_factors(g, p.patches, *rays, p.ps.fo);
+    dist::DistFormFactors ff = dist::form_factors(g, p.patches, *rays, form_factor_options(p.ps));
     t[1] = dist::max_over_ranks(g, dist::wall_time() - t0);
     peak[1] = dist::gather_to_root(g, peak_memory_bytes());
     reset_peak_memory();

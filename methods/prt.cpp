@@ -242,6 +242,8 @@ class PrtRun : public MethodRun {
     setup_seconds.push_back({"simplify", since(t0)});
     TransferOptions to = s.pre.tr;
     to.kind = TransferKind::kGather;
+    // The rows serve every interreflection pass (prt_transfer): the reused rows' count, unless asked.
+    if (to.rays == 0) to.rays = kGatherRaysReused;
     const std::vector<glm::vec3> none(patches.size(), glm::vec3(0.0f));  // no emitters
     const std::vector<float> no_sky(patches.size(), 0.0f);              // the sky goes through SH
     auto t1 = Clock::now();

@@ -158,7 +158,7 @@ inline bool emitter_sample(const Scene& scene, const Emitters& emitters, glm::ve
 void gather_rows(const Scene& scene, const Emitters& emitters, const Patches& rp, const RayScene& rays, const TransferOptions& o,
                  Receivers& out, std::vector<glm::vec3>& emitted) {
   const uint32_t nr = uint32_t(rp.size());
-  const uint32_t s = std::max(1u, uint32_t(std::ceil(std::sqrt(double(std::max(1u, o.rays))))));
+  const uint32_t s = std::max(1u, uint32_t(std::ceil(std::sqrt(double(gather_rays(o))))));
   out.rays = s * s;
   assert(out.rays <= 65535);  // the counts are 16-bit
   const float eps = rays.epsilon();
@@ -286,6 +286,8 @@ std::vector<glm::vec3> emitter_direct(const Scene& scene, const Emitters& emitte
 }
 
 }  // namespace
+
+uint32_t gather_rays(const TransferOptions& o) { return o.rays ? o.rays : o.bounces > 1 ? kGatherRaysReused : kGatherRays; }
 
 Receivers make_receivers(const Scene& scene, const Patches& patches, const RayScene& rays,
                          std::span<const glm::vec3> patch_emitter_irradiance, std::span<const float> patch_sky,

@@ -16,6 +16,7 @@
 #include "stages/lights.hpp"
 #include "stages/receivers.hpp"
 #include "stages/final_image.hpp"
+#include "stages/form_factors.hpp"
 #include "methods/pathtrace.hpp"
 #include "methods/vpl.hpp"
 #include "methods/metrics.hpp"
@@ -523,4 +524,40 @@ TEST_CASE("with the per-pixel gather, the CPU image shows each pixel's own sky s
   }
   CAPTURE(worst_lookup);
   CHECK(floor_pixels > size * size / 4);
+}
+
+TEST_CASE("the automatic ray counts follow what each carries: 256 gather rays for one bounce, 1,024 for rows reused, 1,024 form-factor rays behind a gather", "[transfer]") {
+  // The receivers' rows: one bounce takes a row's noise once; several take it squared (the bias
+  // RESULTS.md "The receivers' gather rays" measured), so they get the reused rows' count.
+  TransferOptions to;
+  CHECK(to.bounces == 1);
+  CHECK(gather_rays(to) == kGatherRays);
+  to.bounces = 3;
+  CHECK(gather_rays(to) == kGatherRaysReused);
+  to.rays = 100;
+  CHECK(gather_rays(to) == 100);  // asked for: kept
+  // S behind a gather carries only the bounces after the receivers': a fixed count; the patch
+  // transfer's S carries all of the indirect light: max(1024, 4 n) (form_factor_strata).
+  PrecomputeSettings ps;
+  CHECK(form_factor_options(ps).rays_per_patch == kGatherFormFactorRays);
+  ps.tr.kind = TransferKind::kPatches;
+  CHECK(form_factor_options(ps).rays_per_patch == 0);
+  CHECK(form_factor_strata(5000, form_factor_options(ps)) == 142);  // ceil(sqrt(20000))
+  ps.fo.rays_per_patch = 77;
+  ps.tr.kind = TransferKind::kGather;
+  CHECK(form_factor_options(ps).rays_per_patch == 77);
+  // What make_receivers casts: the rounded-up square of the automatic count.
+  Scene s;
+  add_box(s, {0, 0, 0}, {1, 1, 1}, test::add_material(s, glm::vec3(0.5f)), /*inward=*/true);
+  s = test::finished(s);
+  const RayScene rays(s);
+  SimplifyOptions so;
+  so.patch_budget = 24;
+  const Patches p = simplify(s, so);
+  const std::vector<glm::vec3> none(p.size(), glm::vec3(0.0f));
+  const std::vector<float> no_sky(p.size(), 0.0f);
+  CHECK(make_receivers(s, p, rays, none, no_sky, TransferOptions{}).rays == 256);
+  TransferOptions three;
+  three.bounces = 3;
+  CHECK(make_receivers(s, p, rays, none, no_sky, three).rays == 1024);
 }
