@@ -103,13 +103,13 @@ Precomputed precompute(const Scene& scene, const RayScene& rays, const Precomput
   // 3.2 step 4's receivers: where each point of the full-resolution scene takes its light from.
   if (hooks.receivers)
     d.receivers = stage(hooks, "receivers", [&] { return make_receivers(scene, d.patches, rays, d.emitter_irradiance, d.sky_visibility, ps.tr); });
-  d.fingerprint = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, ps.tr, d.transport.outliers_per_row);
+  d.fingerprint = make_fingerprint(scene, ps.so, form_factor_options(ps), ps.to, ps.co, ps.tr, d.transport.outliers_per_row);
   return d;
 }
 
 FormFactorOptions form_factor_options(const PrecomputeSettings& ps) {
   FormFactorOptions fo = ps.fo;
-  if (fo.rays_per_patch == 0 && ps.tr.kind == TransferKind::kGather) fo.rays_per_patch = kGatherFormFactorRays;
+  if (fo.rays_per_patch == 0 && ps.tr.kind == TransferKind::kGather && !fo.patch_transfer_too) fo.rays_per_patch = kGatherFormFactorRays;
   return fo;
 }
 

@@ -287,6 +287,9 @@ struct FormFactorOptions {
   // 0 = automatic: max(1024, 4 n), or kGatherFormFactorRays where the precompute's transfer is a
   // final gather (form_factor_options); rounded up to a square number
   uint32_t rays_per_patch = 0;
+  // The automatic count for the patch transfer whatever the precompute's own: for a caller that
+  // builds the patch transfer too from the same S (compare's patch-transfer rows, bench transfer).
+  bool patch_transfer_too = false;
   bool symmetrize = true;       // enforce reciprocity A_i F_ij = A_j F_ji (see form_factors)
   uint64_t seed = 1;
   bool progress = false;        // progress bar on stderr (the CLI sets it when stderr is a terminal)
@@ -454,7 +457,7 @@ struct TransferOptions {
   // kGather: bounces resolved at the receivers (receiver_light), >= 1. One by default: the pixels
   // gather their own first bounce (FinalImage's per-pixel gather), the receivers' rows give the
   // next, and S the rest, a row's noise entering each light path once (RESULTS.md, "A faster
-  // precompute": 3 bounces at 1,024 rays gave the same images, at twice the precompute).
+  // precompute": 3 bounces at 1,024 rays gave the same images, the receivers' stage 2.2x as long).
   uint32_t bounces = 1;
   uint64_t seed = 1;
   float max_normal_angle_deg = 60.0f;  // as SimplifyOptions: a receiver's orientation limit
@@ -504,7 +507,7 @@ struct Receivers {
 
 // The receivers of a precompute. kPatches: the patches, with their emitters' irradiance and sky
 // visibility as given (direct_from_emitters, FormFactors::sky). kGather: simplify at the receiver
-// cell (TransferOptions), then per receiver `rays` gather rays from its sample points (stratified
+// cell (TransferOptions), then per receiver gather_rays(options) rays from its sample points (stratified
 // as form_factors casts them; a hit goes to the receiver holding it, PieceTable::at, a back face
 // absorbs, an escape counts towards the sky) and emitter_rays shadow rays to points of the emissive
 // triangles chosen by power. Both: the neighbours by segment tests (Embree). Deterministic per seed,

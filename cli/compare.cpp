@@ -177,7 +177,12 @@ SharedPrecompute shared_precompute(const Scene& scene, const RayScene& rays, con
   hooks.compress = false;  // per order, as the runs ask
   hooks.keep_form_factors = ff.get(), hooks.keep_transport = tt.get();
   hooks.after = [&](const char* stage, double seconds) { took[stage] = seconds; };
-  sp.plain = precompute(scene, rays, ps, hooks);
+  // The patch-transfer rows below take the same S: cast the count S needs when it carries all the
+  // indirect light (form_factor_options). The gather rows' images do not change with it (RESULTS.md,
+  // "A faster precompute"), but their precompute times include it.
+  PrecomputeSettings shared = ps;
+  shared.fo.patch_transfer_too = true;
+  sp.plain = precompute(scene, rays, shared, hooks);
   sp.plain_ptr = std::make_shared<const Precomputed>(sp.plain);
   sp.f = ff, sp.t = tt;
   sp.t_ff = took["simplify"] + took["form_factors"], sp.t_transport = took["transport"], sp.t_receivers = took["receivers"];

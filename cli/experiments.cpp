@@ -321,8 +321,9 @@ int cmd_bench_stability(const Args& args) {
     SimplifyOptions so;
     so.patch_budget = 1500;
     const Patches p = simplify(s, so);
-    const Receivers rc = make_receivers(s, p, rays, std::vector<glm::vec3>(p.size(), glm::vec3(0.0f)), std::vector<float>(p.size(), 0.0f),
-                                        TransferOptions{});
+    TransferOptions reused;  // PRT's passes below reuse the rows (gather_rays)
+    reused.rays = kGatherRaysReused;
+    const Receivers rc = make_receivers(s, p, rays, std::vector<glm::vec3>(p.size(), glm::vec3(0.0f)), std::vector<float>(p.size(), 0.0f), reused);
     std::printf("F. two rooms 2 x 1 x 1 split by a %.0f mm wall, room A open to a uniform sky (radiance 1), room B closed; %zu receivers\n",
                 wall * 1e3, rc.size());
     {
@@ -424,6 +425,7 @@ int cmd_bench_transfer(int argc, char** argv) {
     PrecomputeSettings ps = precompute_settings(args);
     ps.so.patch_budget = count;
     ps.so.progress = ps.fo.progress = ps.to.progress = ps.co.progress = ps.tr.progress = false;
+    ps.fo.patch_transfer_too = true;  // the patch transfer below takes the same S
     FormFactors f;
     Transport t;
     PrecomputeHooks hooks;
@@ -462,6 +464,8 @@ int cmd_bench_transfer(int argc, char** argv) {
     for (TransferKind kind : {TransferKind::kPatches, TransferKind::kGather}) {
       TransferOptions to = ps.tr;
       to.kind = kind;
+      // The rows serve 1 to 3 bounces below: the reused rows' count, unless asked (gather_rays).
+      if (to.rays == 0) to.rays = kGatherRaysReused;
       auto tr0 = Clock::now();
       d.receivers = make_receivers(scene, p, rays, d.emitter_irradiance, d.sky_visibility, to);
       const double t_receivers = seconds_since(tr0);

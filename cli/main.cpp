@@ -599,7 +599,7 @@ int cmd_oneshot(int argc, char** argv) {
     // Reuse only what this scene and these settings would have produced; never a silent wrong image.
     // Every setting comes from the command line, the outliers per row too: their rule applied to
     // the file's patch count (the one count that follows from the scene, not from a setting).
-    const Fingerprint want = make_fingerprint(scene, ps.so, ps.fo, ps.to, ps.co, ps.tr, ps.co.outliers_for(uint32_t(d->patches.size())));
+    const Fingerprint want = make_fingerprint(scene, ps.so, form_factor_options(ps), ps.to, ps.co, ps.tr, ps.co.outliers_for(uint32_t(d->patches.size())));
     if (d->fingerprint.scene != want.scene)
       throw Error(radz, 0, "was precomputed for another scene (fingerprint mismatch); delete it or choose another --radz");
     if (d->fingerprint.settings != want.settings)

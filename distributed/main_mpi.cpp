@@ -101,7 +101,7 @@ void load_and_simplify(const dist::Grid& g, const std::string& path, Prepared& p
   dist::run_stage(g, "loading the scene", [&] { p.scene = load_scene(path); });
   if (g.rank == 0) print_warnings(p.scene);
   dist::check_same(g, p.scene.source_hash, "the scene files (their hash)");
-  dist::check_same(g, make_fingerprint(p.scene, p.ps.so, p.ps.fo, p.ps.to, p.ps.co, p.ps.tr, 0).settings, "the precompute options");
+  dist::check_same(g, make_fingerprint(p.scene, p.ps.so, form_factor_options(p.ps), p.ps.to, p.ps.co, p.ps.tr, 0).settings, "the precompute options");
   if (!rays) dist::run_stage(g, "building the ray scene", [&] { rays = std::make_unique<RayScene>(p.scene); });
   const double t0 = dist::wall_time();
   // As precompute() makes them (radiosity.cpp): simplify, then the buried parts left out.
@@ -185,7 +185,7 @@ int mpi_precompute(const dist::Grid& g, RankThreads& threads, int argc, char** a
       d.patches = std::move(p.patches);
       d.receivers = make_receivers(p.scene, d.patches, *rays, d.emitter_irradiance, d.sky_visibility, p.ps.tr);
       stats.time("receivers", seconds_since(t4));
-      d.fingerprint = make_fingerprint(p.scene, p.ps.so, p.ps.fo, p.ps.to, p.ps.co, p.ps.tr, d.transport.outliers_per_row);
+      d.fingerprint = make_fingerprint(p.scene, p.ps.so, form_factor_options(p.ps), p.ps.to, p.ps.co, p.ps.tr, d.transport.outliers_per_row);
       write_radz(out, d);
     });
   });

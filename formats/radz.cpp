@@ -178,7 +178,7 @@ Fingerprint make_fingerprint(const Scene& scene, const SimplifyOptions& so, cons
     f.transfer_subdivision = tr.subdivision;
     f.transfer_cells_per_diagonal = tr.cells_per_diagonal;
     f.transfer_samples = tr.samples;
-    f.transfer_rays = tr.rays;
+    f.transfer_rays = gather_rays(tr);  // as cast: an automatic count and the same count asked for match
     f.transfer_emitter_rays = tr.emitter_rays;
     f.transfer_bounces = tr.bounces;
   }

@@ -25,7 +25,9 @@ std::vector<RadzSection> radz_sections(const std::string& path);
 std::vector<uint8_t> encode_outliers(const CompressedTransport& t);
 void decode_outliers(const std::string& file, std::span<const uint8_t> bytes, uint32_t count, uint32_t col_bytes, CompressedTransport& t);
 
-// The fingerprint of a precompute: the scene's files and every setting that changes S.
+// The fingerprint of a precompute: the scene's files and every setting that changes S, the ray
+// counts as the precompute casts them (fo from form_factor_options; gather_rays of tr), so that an
+// automatic count and the same count asked for match.
 Fingerprint make_fingerprint(const Scene& scene, const SimplifyOptions& so, const FormFactorOptions& fo,
                              const TransportOptions& to, const CompressOptions& co, const TransferOptions& tr,
                              uint32_t outliers_per_row);

@@ -112,8 +112,9 @@ for opt in "--outliers 0" "--shift 20" "--order none" "--encoder stb" "--preset 
   # ... naming the option (issue 34: the message says which setting differs).
   expect_error "stale ${opt// /=}" "other settings (.*${opt%% *}" "$bin" "$scene" "$tmp/b.png" "${view[@]}" --radz "$tmp/a.radz" $opt
 done
-# The same settings spelled out (5 outliers = round(300 / 64)) reuse the file.
-"$bin" "$scene" "$tmp/same.png" "${view[@]}" --radz "$tmp/a.radz" --outliers 5 --seed 1 --order similarity >"$tmp/log" 2>&1 &&
+# The same settings spelled out (5 outliers = round(300 / 64); the automatic ray counts, 1024 per
+# patch behind the gather and 256 per receiver for its one bounce) reuse the file.
+"$bin" "$scene" "$tmp/same.png" "${view[@]}" --radz "$tmp/a.radz" --outliers 5 --seed 1 --order similarity --rays 1024 --gather-rays 256 >"$tmp/log" 2>&1 &&
   grep -q reusing "$tmp/log" || { echo "FAIL: the same settings spelled out were not reused"; cat "$tmp/log"; fail=1; }
 expect_error classic-inf "finite --bounces" "$bin" "$scene" "$tmp/b.png" --method classic --bounces inf
 expect_error unused-option "does not apply to --method radiosity" "$bin" "$scene" "$tmp/b.png" --lpv-grid 8

@@ -543,8 +543,10 @@ TEST_CASE("the automatic ray counts follow what each carries: 256 gather rays fo
   ps.tr.kind = TransferKind::kPatches;
   CHECK(form_factor_options(ps).rays_per_patch == 0);
   CHECK(form_factor_strata(5000, form_factor_options(ps)) == 142);  // ceil(sqrt(20000))
-  ps.fo.rays_per_patch = 77;
   ps.tr.kind = TransferKind::kGather;
+  ps.fo.patch_transfer_too = true;  // a caller building the patch transfer from the same S
+  CHECK(form_factor_options(ps).rays_per_patch == 0);
+  ps.fo.rays_per_patch = 77;
   CHECK(form_factor_options(ps).rays_per_patch == 77);
   // What make_receivers casts: the rounded-up square of the automatic count.
   Scene s;
