@@ -904,15 +904,19 @@ int cmd_bench_oneshot(int argc, char** argv) {
   // first, then `frames` more, the median.
   FrameSettings fs = r.frame;
   fs.direct = fs.image = FrameSettings::Where::kCpu;
+  fs.pixel_gather_cache_bytes = size_t(1) << 30;  // the relit frames of this one view keep the gather's paths
   FrameRenderer fr(scene, d, nullptr, rays, fs);
   t0 = Clock::now();
   Frame f = fr.render(lights, cam, r.width, r.height, fr.compressed_cpu());
   const double t_first = seconds_since(t0);
+  const size_t kept = fr.gather_cache_bytes();
   std::vector<double> times;
   for (uint32_t k = 0; k < frames; ++k) {
     t0 = Clock::now();
-    f = fr.render(lights, cam, r.width, r.height, fr.compressed_cpu());
+    const Frame again = fr.render(lights, cam, r.width, r.height, fr.compressed_cpu());
     times.push_back(seconds_since(t0));
+    // A relit frame from the kept paths is the first frame's image exactly (the same lights here).
+    if (again.image.rgb != f.image.rgb) throw Error("bench oneshot: a relit frame differs from the first under the same lights");
   }
   std::sort(times.begin(), times.end());
   const double t_frame = times[times.size() / 2];
@@ -946,6 +950,7 @@ int cmd_bench_oneshot(int argc, char** argv) {
               fs.pixel_gather ? ("per-pixel gather " + std::to_string(fs.pixel_gather) + " rays every " + std::to_string(fs.pixel_gather_spacing) + " pixels").c_str()
                               : "lookup",
               t_first, frames, t_frame, 100.0 * ours.blocks, 100.0 * ours.full);
+  if (fs.pixel_gather && kept) std::printf("the relit frames take the first frame's gather paths (%.1f MB kept), the same image\n", double(kept) / 1e6);
   std::vector<std::pair<uint32_t, double>> fit_full, fit_blocks;
   double slope = 0.0;  // seconds per spp, from the highest fitted count (the fixed part is small)
   for (size_t k = 0; k < pt.size(); ++k) {
@@ -956,7 +961,7 @@ int cmd_bench_oneshot(int argc, char** argv) {
     if (k < fitted) fit_full.push_back({pt[k].spp, e.full}), fit_blocks.push_back({pt[k].spp, e.blocks}), slope = pt[k].seconds / pt[k].spp;
   }
   // The path tracer's time to the frame's error, error ~ 1 / sqrt(spp), and where the precompute
-  // pays for itself: N frames at t_frame + t_pre = N path-traced images at that time.
+  // pays for itself: t_pre + t_first + (N - 1) t_frame = N path-traced images at that time.
   for (int metric = 0; metric < 2; ++metric) {
     const double target = metric == 0 ? ours.full : ours.blocks;
     const double spp = spp_for_error(metric == 0 ? fit_full : fit_blocks, target);
@@ -968,7 +973,8 @@ int cmd_bench_oneshot(int argc, char** argv) {
     std::printf("to the frame's %s error (%.2f%%) the path tracer needs about %.0f spp, %.3f s: ", metric == 0 ? "full-resolution" : "block",
                 100.0 * target, spp, t_pt);
     if (t_pt > t_frame)
-      std::printf("break-even after %.1f frames; the one-shot (precompute + frame, %.2f s) costs %.2fx the path tracer's\n", t_pre / (t_pt - t_frame),
+      std::printf("break-even after %.1f frames; the one-shot (precompute + frame, %.2f s) costs %.2fx the path tracer's\n",
+                  (t_pre + t_first - t_frame) / (t_pt - t_frame),
                   t_pre + t_first, (t_pre + t_first) / t_pt);
     else
       std::printf("a frame costs %.2fx it, so the precompute never pays for itself; the one-shot costs %.2fx the path tracer's\n", t_frame / t_pt,

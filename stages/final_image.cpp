@@ -325,19 +325,45 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   std::vector<float> anchor_radius;
   const int gw = (width + k - 1) / k, gh = (height + k - 1) / k;
   auto on_grid = [&](uint32_t pixel) { return int(pixel % uint32_t(width)) % k == k / 2 && int(pixel / uint32_t(width)) % k == k / 2; };
-  auto gather_sites = [&](const std::vector<GatherSite>& sites, std::vector<float>* inverse_distance) {
+  // The gather's paths from the cache when it holds this view's (a relit frame), else traced
+  // (and kept in the cache when it has room): the same light either way (gather_light).
+  GatherCache* cache = gather ? options.gather_cache : nullptr;
+  const bool at_hits = options.gather_lights && !prepared.empty();
+  std::vector<float> view;
+  if (cache) {
+    const glm::vec3 v[] = {camera.eye, camera.target, camera.up, options.sky};
+    for (const glm::vec3& x : v) view.insert(view.end(), {x.x, x.y, x.z});
+    // (Whether the hits' points are kept: only for a frame whose lights are tested at the hits.)
+    view.insert(view.end(), {camera.yfov, aspect, float(width), float(height), float(ss), float(options.adaptive), float(options.gather),
+                             float(k), options.gather_radius, float(window), float(options.gather_emitter_rays), float(at_hits)});
+    if (cache->view != view) *cache = GatherCache{{}, {}, {}, false, false, cache->limit};
+    if (cache->over) cache = nullptr;  // (traced as without a cache, as the frame before)
+  }
+  const bool cached = cache && cache->valid;
+  auto gather_sites = [&](const std::vector<GatherSite>& sites, std::vector<float>* inverse_distance, GatherPaths* kept) {
     std::vector<glm::vec3> points(sites.size()), normals(sites.size());
     for (size_t q = 0; q < sites.size(); ++q) points[q] = sites[q].point, normals[q] = sites[q].normal;
     GatherOptions go;
     go.count = options.gather, go.sky = options.sky, go.scene = &scene_;
-    if (options.gather_lights) go.lights = prepared;
+    if (at_hits) go.lights = prepared;
+    go.keep_points = at_hits;
     if (options.gather_emitter_rays > 0) go.emitters = &emitters_, go.emitter_rays = options.gather_emitter_rays;
-    Gathered g = gather_at(*receivers, options.gather_radiosity, rays_, points, normals, go);
+    Gathered g;
+    if (cached && kept && kept->size() == sites.size()) {  // (always the same sites: the view is the same)
+      g = gather_light(*kept, *receivers, options.gather_radiosity, rays_, go);
+    } else if (kept) {
+      *kept = gather_paths(*receivers, rays_, points, normals, go);
+      g = gather_light(*kept, *receivers, options.gather_radiosity, rays_, go);
+    } else {
+      g = gather_at(*receivers, options.gather_radiosity, rays_, points, normals, go);
+    }
     if (inverse_distance) *inverse_distance = std::move(g.inverse_distance);
     return std::move(g.irradiance);
   };
   // Adds each site's gathered light to its pixel: interpolated from the anchors or its own.
-  auto resolve = [&](const std::vector<GatherSite>& sites) {
+  // `kept`: where the paths of the sites that take their own rays are kept (GatherCache::own), for
+  // the first pass's sites; the refined pixels' (chosen by the frame's light) trace theirs anew.
+  auto resolve = [&](const std::vector<GatherSite>& sites, GatherPaths* kept) {
     std::vector<glm::vec3> light(sites.size(), glm::vec3(0.0f));
     std::vector<uint8_t> alone(sites.size(), 0);
     tbb::parallel_for(size_t(0), sites.size(), [&](size_t q) {
@@ -368,7 +394,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     std::vector<size_t> own_at;
     for (size_t q = 0; q < sites.size(); ++q)
       if (alone[q]) own.push_back(sites[q]), own_at.push_back(q);
-    const std::vector<glm::vec3> own_light = gather_sites(own, nullptr);
+    const std::vector<glm::vec3> own_light = gather_sites(own, nullptr, kept);
     for (size_t q = 0; q < own.size(); ++q) light[own_at[q]] = own_light[q];
     for (size_t q = 0; q < sites.size(); ++q)
       for (int ch = 0; ch < 3; ++ch) image[size_t(sites[q].pixel) * 3 + ch] += sites[q].factor[ch] * light[q][ch];
@@ -390,14 +416,20 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     anchor_begin.assign(count.size(), 0);
     for (size_t c = 1; c < count.size(); ++c) anchor_begin[c] = anchor_begin[c - 1] + count[c];
     std::vector<float> inverse_distance;
-    anchor_light = gather_sites(anchors, &inverse_distance);
+    anchor_light = gather_sites(anchors, &inverse_distance, cache ? &cache->anchors : nullptr);
     anchor_radius.resize(anchors.size());
     for (size_t a = 0; a < anchors.size(); ++a) {
       const float footprint = pixel_angle * glm::length(anchors[a].point - camera.eye) * float(k);  // k pixels at its depth
       const float harmonic = inverse_distance[a] > 0.0f ? 1.0f / inverse_distance[a] : INFINITY;
       anchor_radius[a] = std::clamp(options.gather_radius * harmonic, 1.5f * footprint, std::max(1.5f, float(window)) * footprint);
     }
-    resolve(sites);
+    resolve(sites, cache ? &cache->own : nullptr);
+    // Kept for the next frame of this view, where they fit.
+    if (cache && !cached) {
+      cache->valid = true;
+      if (cache->bytes() > cache->limit) *cache = GatherCache{{}, {}, {}, false, true, cache->limit};
+      cache->view = std::move(view);
+    }
   }
   if (!options.adaptive || ss == 1) return image;
   // Refinement: a pixel whose samples, or whose value and a neighbour's, differ by more than twice
@@ -466,7 +498,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   if (gather) {
     std::vector<GatherSite> sites;
     for (const std::vector<GatherSite>& t : refined_sites) sites.insert(sites.end(), t.begin(), t.end());
-    resolve(sites);
+    resolve(sites, nullptr);
   }
   return image;
 }

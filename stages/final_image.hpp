@@ -11,9 +11,26 @@
 
 #include "radiosity.hpp"
 #include "formats/scene.hpp"
+#include "stages/receivers.hpp"
 #include "stages/sampling.hpp"
 
 namespace radiosity {
+
+// The per-pixel gather's paths of one view (gather_paths of its anchors and of the sites that take
+// their own rays), kept by their owner between frames that differ only in their lights: a relit
+// frame then casts the lights' shadow rays at the hits and no gather rays (ImageOptions::
+// gather_cache; FrameRenderer holds one). `view` is what the paths depend on (the camera, the image
+// size, the sampling and gather options), compared at every frame: another view traces anew. Paths
+// over `limit` bytes in all are not kept (4 bytes a hit, 20 where the frame's lights are tested at
+// the hits: 256 rays from every second pixel of Sponza's sun view at 256 x 192 keep 100 MB).
+struct GatherCache {
+  std::vector<float> view;
+  GatherPaths anchors, own;
+  bool valid = false;
+  bool over = false;  // this view's paths did not fit: its frames trace anew without keeping
+  size_t limit = size_t(1) << 30;
+  size_t bytes() const { return valid ? anchors.bytes() + own.bytes() : 0; }
+};
 
 struct ImageOptions {
   int supersample = 2;    // samples per pixel along each axis, at the centres of a regular grid
@@ -44,6 +61,8 @@ struct ImageOptions {
   // The emitters' direct light at each gather site by next-event estimation, this many shadow rays
   // (gather_at's emitters); 0: the receivers' next-event light through the lookup (gather_base).
   uint32_t gather_emitter_rays = 0;
+  // Where the gather's paths are kept between frames of one view (GatherCache); null: traced anew.
+  GatherCache* gather_cache = nullptr;
 };
 
 // The image gl::Runtime::render draws, from Embree primary rays on all cores: per sample, the first

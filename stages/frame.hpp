@@ -43,6 +43,9 @@ struct FrameSettings {
   float pixel_gather_radius = 0.05f;  // ImageOptions::gather_radius
   uint32_t pixel_gather_window = 3;   // ImageOptions::gather_window
   uint32_t pixel_gather_emitter_rays = 64;  // ImageOptions::gather_emitter_rays
+  // The per-pixel gather's paths kept between frames of one view, up to this many bytes
+  // (GatherCache; 0: traced every frame). A relit frame of the same camera then casts no gather rays.
+  size_t pixel_gather_cache_bytes = 0;
 };
 
 // Seconds of each part of one frame.
@@ -81,6 +84,8 @@ class FrameRenderer {
 
   bool direct_on_cpu() const { return direct_cpu_; }
   bool image_on_cpu() const { return image_cpu_; }
+  // Bytes the gather paths of the last view hold (0 without the cache, or over its limit).
+  size_t gather_cache_bytes() const { return gather_cache_.bytes(); }
   // The GL runtime, made on first use (throws Error without a context).
   gl::Runtime& runtime();
 
@@ -94,6 +99,7 @@ class FrameRenderer {
   std::vector<glm::vec3> fixed_;
   ProductTables tables_;
   std::unique_ptr<FinalImage> cpu_image_;
+  GatherCache gather_cache_;  // the CPU image's gather paths of the last view (settings.pixel_gather_cache_bytes)
   std::unique_ptr<gl::Runtime> runtime_;
 };
 

@@ -10,6 +10,7 @@
 #include <cassert>
 #include <cmath>
 #include <numeric>
+#include <stdexcept>
 
 #include "gl/shading.hpp"
 #include "stages/progress.hpp"
@@ -401,6 +402,173 @@ LookupWeights transfer_at(const Receivers& receivers, uint32_t triangle, glm::ve
   return out;
 }
 
+size_t GatherPaths::size() const {
+  size_t n = 0;
+  for (const Block& b : blocks) n += b.fixed.size();
+  return n;
+}
+
+size_t GatherPaths::bytes() const {
+  size_t n = 0;
+  for (const Block& b : blocks)
+    n += b.fixed.size() * sizeof(glm::vec3) + b.inverse_distance.size() * sizeof(float) + b.begin.size() * sizeof(uint32_t) +
+         b.receiver.size() * sizeof(uint32_t) + b.triangle.size() * sizeof(uint32_t) + b.point.size() * sizeof(glm::vec3);
+  return n;
+}
+
+namespace {
+// gather_paths for points [i0, i1): their rays, traced, into one block (its per-point arrays from i0).
+void trace_gather(const Receivers& receivers, const RayScene& rays, std::span<const glm::vec3> points, std::span<const glm::vec3> normals,
+                  const GatherOptions& o, size_t i0, size_t i1, GatherPaths::Block& out) {
+  const uint32_t s = std::max(1u, uint32_t(std::sqrt(double(o.count)))), per_point = s * s;
+  const float eps = rays.epsilon();
+  const glm::vec3 escaped = float(M_PI) * o.sky;
+  const Emitters* emitters = o.emitters && !o.emitters->empty() && o.emitter_rays > 0 ? o.emitters : nullptr;
+  const float n_bsdf = float(per_point), n_light = emitters ? float(o.emitter_rays) : 0.0f;
+  out.fixed.assign(i1 - i0, glm::vec3(0.0f));
+  out.inverse_distance.assign(i1 - i0, 0.0f);
+  out.begin.assign(1, 0);
+  std::vector<Ray> r((i1 - i0) * per_point);
+  std::vector<float> cosine(r.size());
+  for (size_t i = i0; i != i1; ++i) {
+    const glm::uvec3 bits = glm::floatBitsToUint(points[i]);
+    Rng rng(0x7069786761746865ull ^ bits.x, (uint64_t(bits.y) << 32) ^ bits.z);
+    glm::vec3 tx, ty;
+    basis(normals[i], tx, ty);
+    for (uint32_t a = 0; a < s; ++a)
+      for (uint32_t c = 0; c < s; ++c) {
+        const float u = 2.0f * (float(a) + rng.uniform()) / float(s) - 1.0f, v = 2.0f * (float(c) + rng.uniform()) / float(s) - 1.0f;
+        float rad = 0.0f, phi = 0.0f;
+        if (std::abs(u) > std::abs(v)) rad = u, phi = 0.78539816f * (v / u);
+        else if (v != 0.0f) rad = v, phi = 1.57079633f - 0.78539816f * (u / v);
+        const float x = rad * std::cos(phi), y = rad * std::sin(phi), z = std::sqrt(std::max(0.0f, 1.0f - x * x - y * y));
+        const size_t at = (i - i0) * per_point + a * s + c;
+        r[at] = Ray{points[i], x * tx + y * ty + z * normals[i], eps, 1e30f};
+        cosine[at] = z;
+      }
+  }
+  std::vector<Hit> h(r.size());
+  rays.intersect(r, h);
+  shading::Shading lookup = shading::over(receivers);
+  for (size_t k = 0; k < r.size(); ++k) {
+    const size_t i = k / per_point;
+    if (k > 0 && k % per_point == 0) out.begin.push_back(uint32_t(out.receiver.size()));
+    if (h[k].triangle == UINT32_MAX) {
+      out.fixed[i] += escaped;
+      continue;
+    }
+    out.inverse_distance[i] += 1.0f / std::max(h[k].t, eps);
+    if (!h[k].front) continue;  // the back of a surface absorbs, as in the receivers' rows
+    const uint32_t t = h[k].triangle;
+    if (emitters && emitters->triangle_pdf[t] > 0.0f)  // pi L per cosine-weighted ray, against the next-event samples below
+      out.fixed[i] += o.scene->materials[o.scene->triangle_material[t]].emission * float(M_PI) *
+                      emitter_ray_weight(*o.scene, *emitters, t, r[k].dir, h[k].t, cosine[k], n_bsdf, n_light);
+    const glm::vec3 q = r[k].origin + h[k].t * r[k].dir;
+    const uint32_t j = lookup.receiver_at(t, q);
+    if (j == UINT32_MAX) continue;
+    out.receiver.push_back(j);
+    if (o.keep_points) out.triangle.push_back(t), out.point.push_back(q);
+  }
+  out.begin.push_back(uint32_t(out.receiver.size()));
+  // The emitters' next-event samples, each already divided by the ray count (the gather rays' sum
+  // is divided by per_point in gather_light, so these are scaled up by it first).
+  if (emitters) {
+    std::vector<Ray> shadow;
+    std::vector<glm::vec3> value;
+    std::vector<uint32_t> owner;
+    for (size_t i = i0; i != i1; ++i) {
+      const glm::uvec3 bits = glm::floatBitsToUint(points[i]);
+      Rng rng(0x6e65657069786c00ull ^ bits.x, (uint64_t(bits.y) << 32) ^ bits.z);
+      for (uint32_t k = 0; k < o.emitter_rays; ++k) {
+        Ray ray;
+        glm::vec3 v;
+        if (!emitter_sample(*o.scene, *emitters, points[i], normals[i], k, o.emitter_rays, n_bsdf, eps, rng, ray, v)) continue;
+        shadow.push_back(ray), value.push_back(v * (n_bsdf / n_light)), owner.push_back(uint32_t(i - i0));
+      }
+    }
+    std::vector<uint8_t> visible(shadow.size());
+    rays.occluded(shadow, visible);
+    for (size_t q = 0; q < shadow.size(); ++q)
+      if (visible[q]) out.fixed[owner[q]] += value[q];
+  }
+  for (float& d : out.inverse_distance) d /= float(per_point);
+}
+
+// gather_light for one block's points: the receivers' radiosity at the hits and the lights' direct
+// light there, into irradiance[0 .. the block's points).
+void light_gather(const GatherPaths::Block& block, uint32_t per_point, const Receivers& receivers, std::span<const glm::vec3> radiosity,
+                  const RayScene& rays, const GatherOptions& o, glm::vec3* irradiance) {
+  const float eps = rays.epsilon();
+  std::vector<Ray> shadow;
+  std::vector<glm::vec3> value;
+  std::vector<uint32_t> owner;
+  for (size_t i = 0; i < block.fixed.size(); ++i) {
+    glm::vec3 e = block.fixed[i];
+    for (uint32_t k = block.begin[i]; k < block.begin[i + 1]; ++k) {
+      const uint32_t j = block.receiver[k];
+      e += radiosity[j];
+      // The lights' direct light at the hit itself (a shadow ray each), reflected by its receiver.
+      if (o.lights.empty()) continue;
+      const glm::vec3 ng = glm::normalize(o.scene->cross(block.triangle[k]));
+      for (const PreparedLight& l : o.lights) {
+        Ray ray;
+        const glm::vec3 irr = light_irradiance(l, block.point[k], ng, eps, &ray);
+        if (irr == glm::vec3(0.0f)) continue;
+        shadow.push_back(ray), value.push_back(receivers.albedo[j] * irr), owner.push_back(uint32_t(i));
+      }
+    }
+    irradiance[i] = e;
+  }
+  std::vector<uint8_t> visible(shadow.size());
+  rays.occluded(shadow, visible);
+  for (size_t q = 0; q < shadow.size(); ++q)
+    if (visible[q]) irradiance[owner[q]] += value[q];
+  for (size_t i = 0; i < block.fixed.size(); ++i) irradiance[i] /= float(per_point);
+}
+}  // namespace
+
+GatherPaths gather_paths(const Receivers& receivers, const RayScene& rays, std::span<const glm::vec3> points, std::span<const glm::vec3> normals,
+                         const GatherOptions& o) {
+  assert(!o.emitters || o.scene);
+  assert(points.size() == normals.size());
+  GatherPaths out;
+  const uint32_t s = std::max(1u, uint32_t(std::sqrt(double(o.count))));
+  out.per_point = s * s;
+  out.points = o.keep_points;
+  const size_t blocks = (points.size() + GatherPaths::kBlock - 1) / GatherPaths::kBlock;
+  out.blocks.resize(blocks);
+  const bool none = receivers.size() == 0;  // nothing to gather: every point 0
+  tbb::parallel_for(size_t(0), blocks, [&](size_t b) {
+    const size_t i0 = b * GatherPaths::kBlock, i1 = std::min(points.size(), i0 + GatherPaths::kBlock);
+    GatherPaths::Block& block = out.blocks[b];
+    if (none) {
+      block.fixed.assign(i1 - i0, glm::vec3(0.0f)), block.inverse_distance.assign(i1 - i0, 0.0f), block.begin.assign(i1 - i0 + 1, 0);
+      return;
+    }
+    trace_gather(receivers, rays, points, normals, o, i0, i1, block);
+    block.receiver.shrink_to_fit(), block.triangle.shrink_to_fit(), block.point.shrink_to_fit();
+  });
+  return out;
+}
+
+Gathered gather_light(const GatherPaths& paths, const Receivers& receivers, std::span<const glm::vec3> radiosity, const RayScene& rays,
+                      const GatherOptions& o) {
+  assert(o.lights.empty() || o.scene);
+  assert(radiosity.size() == receivers.size());
+  if (!o.lights.empty() && !paths.points) throw std::logic_error("gather_light: lights along paths kept without their hit points");
+  Gathered out;
+  const size_t n = paths.size();
+  out.irradiance.assign(n, glm::vec3(0.0f));
+  out.inverse_distance.assign(n, 0.0f);
+  tbb::parallel_for(size_t(0), paths.blocks.size(), [&](size_t b) {
+    const GatherPaths::Block& block = paths.blocks[b];
+    const size_t i0 = b * GatherPaths::kBlock;
+    std::copy(block.inverse_distance.begin(), block.inverse_distance.end(), out.inverse_distance.begin() + std::ptrdiff_t(i0));
+    if (receivers.size() > 0) light_gather(block, paths.per_point, receivers, radiosity, rays, o, &out.irradiance[i0]);
+  });
+  return out;
+}
+
 Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radiosity, const RayScene& rays, std::span<const glm::vec3> points,
                    std::span<const glm::vec3> normals, const GatherOptions& o) {
   assert((o.lights.empty() && !o.emitters) || o.scene);
@@ -409,85 +577,14 @@ Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radios
   out.irradiance.assign(points.size(), glm::vec3(0.0f));
   out.inverse_distance.assign(points.size(), 0.0f);
   if (points.empty() || receivers.size() == 0) return out;  // no receivers: nothing to gather
-  const uint32_t s = std::max(1u, uint32_t(std::sqrt(double(o.count)))), per_point = s * s;
-  const float eps = rays.epsilon();
-  const glm::vec3 escaped = float(M_PI) * o.sky;
-  const Emitters* emitters = o.emitters && !o.emitters->empty() && o.emitter_rays > 0 ? o.emitters : nullptr;
-  const float n_bsdf = float(per_point), n_light = emitters ? float(o.emitter_rays) : 0.0f;
-  const shading::Shading table = shading::over(receivers);
+  // Block by block, the paths of each kept only while its light is taken: gather_light's sums
+  // exactly (the same blocks' code), without holding every point's hits at once.
   tbb::parallel_for(tbb::blocked_range<size_t>(0, points.size(), 32), [&](const tbb::blocked_range<size_t>& range) {
-    std::vector<Ray> r(range.size() * per_point);
-    std::vector<float> cosine(r.size());
-    for (size_t i = range.begin(); i != range.end(); ++i) {
-      const glm::uvec3 bits = glm::floatBitsToUint(points[i]);
-      Rng rng(0x7069786761746865ull ^ bits.x, (uint64_t(bits.y) << 32) ^ bits.z);
-      glm::vec3 tx, ty;
-      basis(normals[i], tx, ty);
-      for (uint32_t a = 0; a < s; ++a)
-        for (uint32_t c = 0; c < s; ++c) {
-          const float u = 2.0f * (float(a) + rng.uniform()) / float(s) - 1.0f, v = 2.0f * (float(c) + rng.uniform()) / float(s) - 1.0f;
-          float rad = 0.0f, phi = 0.0f;
-          if (std::abs(u) > std::abs(v)) rad = u, phi = 0.78539816f * (v / u);
-          else if (v != 0.0f) rad = v, phi = 1.57079633f - 0.78539816f * (u / v);
-          const float x = rad * std::cos(phi), y = rad * std::sin(phi), z = std::sqrt(std::max(0.0f, 1.0f - x * x - y * y));
-          const size_t at = (i - range.begin()) * per_point + a * s + c;
-          r[at] = Ray{points[i], x * tx + y * ty + z * normals[i], eps, 1e30f};
-          cosine[at] = z;
-        }
-    }
-    std::vector<Hit> h(r.size());
-    rays.intersect(r, h);
-    shading::Shading lookup = table;
-    std::vector<Ray> shadow;
-    std::vector<glm::vec3> value;
-    std::vector<uint32_t> owner;
-    for (size_t k = 0; k < r.size(); ++k) {
-      const size_t i = range.begin() + k / per_point;
-      glm::vec3& e = out.irradiance[i];
-      if (h[k].triangle == UINT32_MAX) {
-        e += escaped;
-        continue;
-      }
-      out.inverse_distance[i] += 1.0f / std::max(h[k].t, eps);
-      if (!h[k].front) continue;  // the back of a surface absorbs, as in the receivers' rows
-      const uint32_t t = h[k].triangle;
-      if (emitters && emitters->triangle_pdf[t] > 0.0f)  // pi L per cosine-weighted ray, against the next-event samples below
-        e += o.scene->materials[o.scene->triangle_material[t]].emission * float(M_PI) *
-             emitter_ray_weight(*o.scene, *emitters, t, r[k].dir, h[k].t, cosine[k], n_bsdf, n_light);
-      const glm::vec3 q = r[k].origin + h[k].t * r[k].dir;
-      const uint32_t j = lookup.receiver_at(t, q);
-      if (j == UINT32_MAX) continue;
-      e += radiosity[j];
-      // The lights' direct light at the hit itself (a shadow ray each), reflected by its receiver.
-      const glm::vec3 ng = o.lights.empty() ? glm::vec3(0.0f) : glm::normalize(o.scene->cross(t));
-      for (const PreparedLight& l : o.lights) {
-        Ray ray;
-        const glm::vec3 irr = light_irradiance(l, q, ng, eps, &ray);
-        if (irr == glm::vec3(0.0f)) continue;
-        shadow.push_back(ray), value.push_back(receivers.albedo[j] * irr), owner.push_back(uint32_t(k / per_point));
-      }
-    }
-    // The emitters' next-event samples, each already divided by the ray count (the gather rays'
-    // sum is divided by per_point below, so these are scaled up by it first).
-    if (emitters)
-      for (size_t i = range.begin(); i != range.end(); ++i) {
-        const glm::uvec3 bits = glm::floatBitsToUint(points[i]);
-        Rng rng(0x6e65657069786c00ull ^ bits.x, (uint64_t(bits.y) << 32) ^ bits.z);
-        for (uint32_t k = 0; k < o.emitter_rays; ++k) {
-          Ray ray;
-          glm::vec3 v;
-          if (!emitter_sample(*o.scene, *emitters, points[i], normals[i], k, o.emitter_rays, n_bsdf, eps, rng, ray, v)) continue;
-          shadow.push_back(ray), value.push_back(v * (n_bsdf / n_light)), owner.push_back(uint32_t(i - range.begin()));
-        }
-      }
-    std::vector<uint8_t> visible(shadow.size());
-    rays.occluded(shadow, visible);
-    for (size_t q = 0; q < shadow.size(); ++q)
-      if (visible[q]) out.irradiance[range.begin() + owner[q]] += value[q];
-    for (size_t i = range.begin(); i != range.end(); ++i) {
-      out.irradiance[i] /= float(per_point);
-      out.inverse_distance[i] /= float(per_point);
-    }
+    GatherPaths::Block part;
+    trace_gather(receivers, rays, points, normals, o, range.begin(), range.end(), part);
+    const uint32_t s = std::max(1u, uint32_t(std::sqrt(double(o.count))));
+    light_gather(part, s * s, receivers, radiosity, rays, o, &out.irradiance[range.begin()]);
+    std::copy(part.inverse_distance.begin(), part.inverse_distance.end(), out.inverse_distance.begin() + std::ptrdiff_t(range.begin()));
   });
   return out;
 }

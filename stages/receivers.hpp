@@ -79,6 +79,7 @@ struct GatherOptions {
   std::span<const PreparedLight> lights;
   const Emitters* emitters = nullptr;
   uint32_t emitter_rays = 64;
+  bool keep_points = true;  // gather_paths: the hits' triangles and points too (for gather_light's lights)
 };
 
 // Per point, what gather_at finds: its irradiance, and the mean over its rays of 1 / the hit
@@ -101,5 +102,37 @@ struct Gathered {
 // O(points x (count (1 + lights) + emitter_rays)) rays.
 Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radiosity, const RayScene& rays, std::span<const glm::vec3> points,
                    std::span<const glm::vec3> normals, const GatherOptions& options);
+
+// gather_at in two parts, for frames that change only their lights (FinalImage's GatherCache):
+// gather_paths traces what does not depend on the lights or the receivers' radiosity, and
+// gather_light takes a frame's light along those paths. gather_light(gather_paths(...)) equals
+// gather_at's result exactly (the same per-point sums in the same order).
+// Per point, in blocks of kBlock consecutive points: `fixed`, the sum over its rays of pi x sky where
+// they leave the scene and the emitters' light (their hits and next-event samples:
+// options.emitters), not yet divided by per_point; the mean inverse hit distance
+// (Gathered::inverse_distance); and each ray that met a receiver's front, hits begin[i] ..
+// begin[i+1]-1 of its block: the receiver and, with options.keep_points (`points`), the scene
+// triangle and the hit point, where a frame's lights are tested by shadow rays (4 bytes a hit
+// without them, 20 with). gather_paths uses options.count, sky, scene, emitters, emitter_rays and
+// keep_points; gather_light options.lights (which need the points) and scene.
+struct GatherPaths {
+  static constexpr size_t kBlock = 32;
+  struct Block {
+    std::vector<glm::vec3> fixed;
+    std::vector<float> inverse_distance;
+    std::vector<uint32_t> begin;
+    std::vector<uint32_t> receiver, triangle;
+    std::vector<glm::vec3> point;
+  };
+  uint32_t per_point = 0;
+  bool points = true;
+  std::vector<Block> blocks;  // points [b kBlock, (b + 1) kBlock)
+  size_t size() const;        // points
+  size_t bytes() const;
+};
+GatherPaths gather_paths(const Receivers& receivers, const RayScene& rays, std::span<const glm::vec3> points, std::span<const glm::vec3> normals,
+                         const GatherOptions& options);
+Gathered gather_light(const GatherPaths& paths, const Receivers& receivers, std::span<const glm::vec3> radiosity, const RayScene& rays,
+                      const GatherOptions& options);
 
 }  // namespace radiosity

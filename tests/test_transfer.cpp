@@ -526,6 +526,47 @@ TEST_CASE("with the per-pixel gather, the CPU image shows each pixel's own sky s
   CHECK(floor_pixels > size * size / 4);
 }
 
+TEST_CASE("a relit frame from the kept gather paths is the image traced afresh under its own lights, exactly", "[transfer][gather]") {
+  // The Cornell box's lamp (the gather sites' next-event light, kept), a sky (the rays that leave
+  // through the open front, kept) and a point light that moves between frames (tested at the kept
+  // hits each frame). A renderer that keeps the paths must give, frame after frame, the image of
+  // one that traces them anew; a moved camera must not take the old view's paths.
+  const Solved s = solve(load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj"), 300, TransferKind::kGather);
+  Camera cam = look({0, 1, 3.5f}, {0, 1, 0}, 50.0f);
+  auto settings = [](size_t cache_bytes) {
+    FrameSettings fs;
+    fs.image = fs.direct = FrameSettings::Where::kCpu;
+    fs.sky = glm::vec3(0.2f);
+    fs.pixel_gather = 64, fs.pixel_gather_spacing = 2, fs.pixel_gather_lights = true;
+    fs.pixel_gather_cache_bytes = cache_bytes;
+    return fs;
+  };
+  FrameRenderer kept(s.scene, s.d, nullptr, *s.rays, settings(size_t(1) << 30));
+  const int size = 24;
+  for (int frame = 0; frame < 3; ++frame) {
+    if (frame == 2) cam = look({0.002f, 1, 3.5f}, {0, 1, 0}, 50.0f);  // another view, its sites as many
+    Light l;
+    l.type = Light::Type::kPoint;
+    l.position = glm::vec3(-0.5f + 0.5f * float(frame), 1.2f, 0.3f);
+    l.intensity = glm::vec3(2.0f);
+    const std::vector<Light> lights{l};
+    const std::vector<float> relit = kept.render(lights, cam, size, size, kept.compressed_cpu()).image.rgb;
+    CHECK(kept.gather_cache_bytes() > 0);
+    FrameRenderer fresh(s.scene, s.d, nullptr, *s.rays, settings(0));
+    const std::vector<float> traced = fresh.render(lights, cam, size, size, fresh.compressed_cpu()).image.rgb;
+    CHECK(fresh.gather_cache_bytes() == 0);
+    CAPTURE(frame);
+    CHECK(relit == traced);
+  }
+  // Over its byte limit nothing is kept, frame after frame, and the image is the same.
+  FrameRenderer small(s.scene, s.d, nullptr, *s.rays, settings(1000)), fresh(s.scene, s.d, nullptr, *s.rays, settings(0));
+  const std::vector<float> traced = fresh.render({}, cam, size, size, fresh.compressed_cpu()).image.rgb;
+  for (int frame = 0; frame < 2; ++frame) {
+    CHECK(small.render({}, cam, size, size, small.compressed_cpu()).image.rgb == traced);
+    CHECK(small.gather_cache_bytes() == 0);
+  }
+}
+
 TEST_CASE("the automatic ray counts follow what each carries: 256 gather rays for one bounce, 1,024 for rows reused, 1,024 form-factor rays behind a gather", "[transfer]") {
   // The receivers' rows: one bounce takes a row's noise once; several take it squared (the bias
   // RESULTS.md "The receivers' gather rays" measured), so they get the reused rows' count.
