@@ -27,16 +27,19 @@ namespace radiosity {
 
 std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::vec3> points, std::span<const glm::vec3> normals) {
   assert(points.size() == normals.size());
-  static_assert(kBuriedHits > 12, "below 13 the first four rays could never settle a point as open");
+  static_assert(kBuriedHits > 14, "below 15 the first two rays could never settle a point as open");
   std::vector<uint8_t> out(points.size(), 0);
   const float eps = rays.epsilon();
   // 4 x 4 strata of the disk lifted to the hemisphere (Malley): cosine-distributed directions,
   // stratum k at (k mod 4, k div 4). A point is buried when at least kBuriedHits of its 16 rays meet
   // the back of a surface, so once 17 - kBuriedHits of them have not, it is open whatever the rest
-  // meet. The diagonal strata (every ring, every quarter turn) go first; only the points they leave
-  // in doubt (few: most of a scene's points are plainly open) cast the other 12. The answer is
-  // the one all 16 rays give, for a sixth to a quarter of the rays.
-  constexpr int kFirst[4] = {0, 5, 10, 15}, kRest[12] = {1, 2, 3, 4, 6, 7, 8, 9, 11, 12, 13, 14};
+  // meet. The rays go in three stages: two opposite diagonal strata (0 and 15: the inner ring's
+  // first quarter turn, the outer ring's last), the other two diagonal ones, then the other 12,
+  // each stage cast only from the points the ones before leave in doubt (few: most of a scene's
+  // points are plainly open, and two rays that miss the back of a surface settle it). The answer is
+  // the one all 16 rays give, for an eighth to a quarter of the rays.
+  constexpr int kOrder[16] = {0, 15, 5, 10, 1, 2, 3, 4, 6, 7, 8, 9, 11, 12, 13, 14};
+  constexpr size_t kStage[4] = {0, 2, 4, 16};  // stage s casts kOrder[kStage[s] .. kStage[s + 1])
   auto direction = [](glm::vec3 n, glm::vec3 t, glm::vec3 b, int k) {
     const float u = (float(k % 4) + 0.5f) / 4.0f, v = (float(k / 4) + 0.5f) / 4.0f;
     const float rad = std::sqrt(u), phi = 6.2831853f * v;
@@ -63,13 +66,14 @@ std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::ve
           back[which[q] - r.begin()] += h.triangle != UINT32_MAX && !h.front;
         }
     };
-    std::vector<size_t> all(r.size());
-    std::iota(all.begin(), all.end(), r.begin());
-    cast(all, kFirst);
-    for (size_t i : all)
-      if (back[i - r.begin()] + 12 >= kBuriedHits) doubt.push_back(i);
-    if (!doubt.empty()) cast(doubt, kRest);
-    for (size_t i : all) out[i] = back[i - r.begin()] >= kBuriedHits;
+    doubt.resize(r.size());
+    std::iota(doubt.begin(), doubt.end(), r.begin());
+    for (size_t stage = 0; stage < 3 && !doubt.empty(); ++stage) {
+      cast(doubt, std::span<const int>(kOrder + kStage[stage], kStage[stage + 1] - kStage[stage]));
+      const int left = int(16 - kStage[stage + 1]);  // rays not yet cast
+      std::erase_if(doubt, [&](size_t i) { return back[i - r.begin()] + left < kBuriedHits; });
+    }
+    for (size_t i = r.begin(); i != r.end(); ++i) out[i] = back[i - r.begin()] >= kBuriedHits;
   });
   return out;
 }
