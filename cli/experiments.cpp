@@ -909,7 +909,7 @@ int cmd_bench_oneshot(int argc, char** argv) {
   t0 = Clock::now();
   Frame f = fr.render(lights, cam, r.width, r.height, fr.compressed_cpu());
   const double t_first = seconds_since(t0);
-  const size_t kept = fr.gather_cache_bytes();
+  const size_t kept = fr.gather_cache().bytes();
   std::vector<double> times;
   for (uint32_t k = 0; k < frames; ++k) {
     t0 = Clock::now();

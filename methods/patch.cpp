@@ -58,11 +58,10 @@ class PatchRun : public MethodRun {
   Frame render(std::span<const Light> lights, const Camera& camera, int width, int height) override {
     Frame f = fr_->render(lights, camera, width, height, indirect_);
     // The per-pixel gather's paths kept for the next frame of this view (--frames), when any.
-    if (const size_t kept = fr_->gather_cache_bytes(); kept > 0) {
-      auto at = std::find_if(bytes.begin(), bytes.end(), [](const auto& b) { return b.first == "gather_paths"; });
-      if (at == bytes.end()) bytes.push_back({"gather_paths", double(kept)});
-      else at->second = double(kept);
-    }
+    const size_t kept = fr_->gather_cache().bytes();
+    auto at = std::find_if(bytes.begin(), bytes.end(), [](const auto& b) { return b.first == "gather_paths"; });
+    if (at != bytes.end()) at->second = double(kept);
+    else if (kept > 0) bytes.push_back({"gather_paths", double(kept)});
     const FrameParts& p = f.parts;
     f.times = {{"shadow_maps", p.shadow_maps},
                {fr_->direct_on_cpu() ? "direct_light_cpu" : "direct_light_gl", p.direct},

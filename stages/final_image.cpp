@@ -329,17 +329,21 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   // (and kept in the cache when it has room): the same light either way (gather_light).
   GatherCache* cache = gather ? options.gather_cache : nullptr;
   const bool at_hits = options.gather_lights && !prepared.empty();
-  std::vector<float> view;
+  std::vector<uint32_t> view;
   if (cache) {
-    const glm::vec3 v[] = {camera.eye, camera.target, camera.up, options.sky};
-    for (const glm::vec3& x : v) view.insert(view.end(), {x.x, x.y, x.z});
-    // (Whether the hits' points are kept: only for a frame whose lights are tested at the hits.)
-    view.insert(view.end(), {camera.yfov, aspect, float(width), float(height), float(ss), float(options.adaptive), float(options.gather),
-                             float(k), options.gather_radius, float(window), float(options.gather_emitter_rays), float(at_hits)});
-    if (cache->view != view) *cache = GatherCache{{}, {}, {}, false, false, cache->limit};
+    std::vector<float> v;
+    for (const glm::vec3& x : {camera.eye, camera.target, camera.up, options.sky}) v.insert(v.end(), {x.x, x.y, x.z});
+    v.insert(v.end(), {camera.yfov, aspect, float(width), float(height), float(ss), float(options.adaptive), float(options.gather), float(k),
+                       options.gather_radius, float(window), float(options.gather_emitter_rays), float(receivers->size())});
+    for (float x : v) view.push_back(glm::floatBitsToUint(x));
+    const uint64_t at = uint64_t(reinterpret_cast<uintptr_t>(receivers));
+    view.insert(view.end(), {uint32_t(at), uint32_t(at >> 32)});
+    // Another view, or kept paths without the points this frame's lights are tested at: anew.
+    if (cache->view != view || (cache->valid && at_hits && !cache->anchors.points)) *cache = GatherCache{{}, {}, {}, false, false, 0, cache->limit};
     if (cache->over) cache = nullptr;  // (traced as without a cache, as the frame before)
   }
   const bool cached = cache && cache->valid;
+  if (cached) ++cache->reused;
   auto gather_sites = [&](const std::vector<GatherSite>& sites, std::vector<float>* inverse_distance, GatherPaths* kept) {
     std::vector<glm::vec3> points(sites.size()), normals(sites.size());
     for (size_t q = 0; q < sites.size(); ++q) points[q] = sites[q].point, normals[q] = sites[q].normal;
@@ -415,6 +419,15 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     for (const GatherSite& q : anchors) count[cell_of(q) + 1]++;
     anchor_begin.assign(count.size(), 0);
     for (size_t c = 1; c < count.size(); ++c) anchor_begin[c] = anchor_begin[c - 1] + count[c];
+    // Paths that could exceed the limit are not traced to be kept (the anchors' and at most every
+    // site's own, every ray a hit): this view's frames trace anew, as without a cache.
+    if (cache && !cached) {
+      const size_t s = std::max(1u, uint32_t(std::sqrt(double(options.gather))));  // gather_at's s x s rays a point
+      if ((anchors.size() + sites.size()) * s * s * (at_hits ? 20 : 4) > cache->limit) {
+        cache->over = true, cache->view = std::move(view);
+        cache = nullptr;
+      }
+    }
     std::vector<float> inverse_distance;
     anchor_light = gather_sites(anchors, &inverse_distance, cache ? &cache->anchors : nullptr);
     anchor_radius.resize(anchors.size());
@@ -427,7 +440,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     // Kept for the next frame of this view, where they fit.
     if (cache && !cached) {
       cache->valid = true;
-      if (cache->bytes() > cache->limit) *cache = GatherCache{{}, {}, {}, false, true, cache->limit};
+      if (cache->bytes() > cache->limit) *cache = GatherCache{{}, {}, {}, false, true, 0, cache->limit};
       cache->view = std::move(view);
     }
   }

@@ -20,14 +20,17 @@ namespace radiosity {
 // their own rays), kept by their owner between frames that differ only in their lights: a relit
 // frame then casts the lights' shadow rays at the hits and no gather rays (ImageOptions::
 // gather_cache; FrameRenderer holds one). `view` is what the paths depend on (the camera, the image
-// size, the sampling and gather options), compared at every frame: another view traces anew. Paths
-// over `limit` bytes in all are not kept (4 bytes a hit, 20 where the frame's lights are tested at
-// the hits: 256 rays from every second pixel of Sponza's sun view at 256 x 192 keep 100 MB).
+// size, the sampling and gather options, the receivers; bit for bit), compared at every frame:
+// another view traces anew. A view whose paths could exceed `limit` bytes (every ray a hit: 4
+// bytes a hit, 20 where the frame's lights are tested at the hits) keeps none; 256 rays from every
+// second pixel of Sponza's sun view at 256 x 192 keep 100 MB. Paths kept without the hits' points
+// (a frame without lights) serve frames without lights; one with lights traces them anew, with.
 struct GatherCache {
-  std::vector<float> view;
+  std::vector<uint32_t> view;
   GatherPaths anchors, own;
   bool valid = false;
-  bool over = false;  // this view's paths did not fit: its frames trace anew without keeping
+  bool over = false;   // this view's paths would not fit: its frames trace anew without keeping
+  size_t reused = 0;   // frames that took these paths
   size_t limit = size_t(1) << 30;
   size_t bytes() const { return valid ? anchors.bytes() + own.bytes() : 0; }
 };

@@ -84,8 +84,8 @@ class FrameRenderer {
 
   bool direct_on_cpu() const { return direct_cpu_; }
   bool image_on_cpu() const { return image_cpu_; }
-  // Bytes the gather paths of the last view hold (0 without the cache, or over its limit).
-  size_t gather_cache_bytes() const { return gather_cache_.bytes(); }
+  // The gather paths of the last view (GatherCache: bytes() 0 without the cache, or over its limit).
+  const GatherCache& gather_cache() const { return gather_cache_; }
   // The GL runtime, made on first use (throws Error without a context).
   gl::Runtime& runtime();
 

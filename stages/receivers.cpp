@@ -409,10 +409,10 @@ size_t GatherPaths::size() const {
 }
 
 size_t GatherPaths::bytes() const {
-  size_t n = 0;
+  size_t n = blocks.capacity() * sizeof(Block);
   for (const Block& b : blocks)
-    n += b.fixed.size() * sizeof(glm::vec3) + b.inverse_distance.size() * sizeof(float) + b.begin.size() * sizeof(uint32_t) +
-         b.receiver.size() * sizeof(uint32_t) + b.triangle.size() * sizeof(uint32_t) + b.point.size() * sizeof(glm::vec3);
+    n += b.fixed.capacity() * sizeof(glm::vec3) + b.inverse_distance.capacity() * sizeof(float) + b.begin.capacity() * sizeof(uint32_t) +
+         b.receiver.capacity() * sizeof(uint32_t) + b.triangle.capacity() * sizeof(uint32_t) + b.point.capacity() * sizeof(glm::vec3);
   return n;
 }
 
@@ -546,7 +546,7 @@ GatherPaths gather_paths(const Receivers& receivers, const RayScene& rays, std::
       return;
     }
     trace_gather(receivers, rays, points, normals, o, i0, i1, block);
-    block.receiver.shrink_to_fit(), block.triangle.shrink_to_fit(), block.point.shrink_to_fit();
+    block.begin.shrink_to_fit(), block.receiver.shrink_to_fit(), block.triangle.shrink_to_fit(), block.point.shrink_to_fit();
   });
   return out;
 }
@@ -577,11 +577,13 @@ Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radios
   out.irradiance.assign(points.size(), glm::vec3(0.0f));
   out.inverse_distance.assign(points.size(), 0.0f);
   if (points.empty() || receivers.size() == 0) return out;  // no receivers: nothing to gather
-  // Block by block, the paths of each kept only while its light is taken: gather_light's sums
-  // exactly (the same blocks' code), without holding every point's hits at once.
+  // Range by range (TBB's, from 32 points up), the paths of each kept only while its light is taken:
+  // gather_light's sums exactly (the same code per point), without holding every point's hits.
+  GatherOptions with_points = o;
+  with_points.keep_points = o.keep_points || !o.lights.empty();
   tbb::parallel_for(tbb::blocked_range<size_t>(0, points.size(), 32), [&](const tbb::blocked_range<size_t>& range) {
     GatherPaths::Block part;
-    trace_gather(receivers, rays, points, normals, o, range.begin(), range.end(), part);
+    trace_gather(receivers, rays, points, normals, with_points, range.begin(), range.end(), part);
     const uint32_t s = std::max(1u, uint32_t(std::sqrt(double(o.count))));
     light_gather(part, s * s, receivers, radiosity, rays, o, &out.irradiance[range.begin()]);
     std::copy(part.inverse_distance.begin(), part.inverse_distance.end(), out.inverse_distance.begin() + std::ptrdiff_t(range.begin()));

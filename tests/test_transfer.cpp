@@ -528,11 +528,11 @@ TEST_CASE("with the per-pixel gather, the CPU image shows each pixel's own sky s
 
 TEST_CASE("a relit frame from the kept gather paths is the image traced afresh under its own lights, exactly", "[transfer][gather]") {
   // The Cornell box's lamp (the gather sites' next-event light, kept), a sky (the rays that leave
-  // through the open front, kept) and a point light that moves between frames (tested at the kept
-  // hits each frame). A renderer that keeps the paths must give, frame after frame, the image of
-  // one that traces them anew; a moved camera must not take the old view's paths.
+  // through the open front, kept) and a point light that moves, goes and comes back between frames
+  // (tested at the kept hits each frame). A renderer that keeps the paths must give, frame after
+  // frame, the image of one that traces them anew, and take the kept paths for every frame of the
+  // view; a camera moved by 2 mm (its sites as many) must not take the old view's paths.
   const Solved s = solve(load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj"), 300, TransferKind::kGather);
-  Camera cam = look({0, 1, 3.5f}, {0, 1, 0}, 50.0f);
   auto settings = [](size_t cache_bytes) {
     FrameSettings fs;
     fs.image = fs.direct = FrameSettings::Where::kCpu;
@@ -541,29 +541,42 @@ TEST_CASE("a relit frame from the kept gather paths is the image traced afresh u
     fs.pixel_gather_cache_bytes = cache_bytes;
     return fs;
   };
-  FrameRenderer kept(s.scene, s.d, nullptr, *s.rays, settings(size_t(1) << 30));
-  const int size = 24;
-  for (int frame = 0; frame < 3; ++frame) {
-    if (frame == 2) cam = look({0.002f, 1, 3.5f}, {0, 1, 0}, 50.0f);  // another view, its sites as many
+  auto light_at = [](float x) {
     Light l;
     l.type = Light::Type::kPoint;
-    l.position = glm::vec3(-0.5f + 0.5f * float(frame), 1.2f, 0.3f);
+    l.position = glm::vec3(x, 1.2f, 0.3f);
     l.intensity = glm::vec3(2.0f);
-    const std::vector<Light> lights{l};
-    const std::vector<float> relit = kept.render(lights, cam, size, size, kept.compressed_cpu()).image.rgb;
-    CHECK(kept.gather_cache_bytes() > 0);
+    return std::vector<Light>{l};
+  };
+  const int size = 24;
+  struct Step {
+    Camera camera;
+    std::vector<Light> lights;
+    size_t reused;  // frames of this view that took the kept paths, after this one
+  };
+  const Camera a = look({0, 1, 3.5f}, {0, 1, 0}, 50.0f), b = look({0.002f, 1, 3.5f}, {0, 1, 0}, 50.0f);
+  // Paths kept without points (no light) serve a frame without lights; a light then needs them.
+  const std::vector<Step> steps = {{a, light_at(-0.5f), 0}, {a, {}, 1}, {a, light_at(0.0f), 2}, {b, {}, 0},
+                                   {b, {}, 1}, {b, light_at(0.2f), 0}, {b, light_at(-0.2f), 1}, {b, {}, 2}};
+  FrameRenderer kept(s.scene, s.d, nullptr, *s.rays, settings(size_t(1) << 30));
+  for (size_t k = 0; k < steps.size(); ++k) {
+    const Step& step = steps[k];
+    const std::vector<float> relit = kept.render(step.lights, step.camera, size, size, kept.compressed_cpu()).image.rgb;
     FrameRenderer fresh(s.scene, s.d, nullptr, *s.rays, settings(0));
-    const std::vector<float> traced = fresh.render(lights, cam, size, size, fresh.compressed_cpu()).image.rgb;
-    CHECK(fresh.gather_cache_bytes() == 0);
-    CAPTURE(frame);
+    const std::vector<float> traced = fresh.render(step.lights, step.camera, size, size, fresh.compressed_cpu()).image.rgb;
+    CAPTURE(k);
     CHECK(relit == traced);
+    CHECK(kept.gather_cache().bytes() > 0);
+    CHECK(kept.gather_cache().own.size() > 0);  // some sites take their own rays: those are kept too
+    CHECK(kept.gather_cache().reused == step.reused);
+    CHECK(fresh.gather_cache().bytes() == 0);
   }
   // Over its byte limit nothing is kept, frame after frame, and the image is the same.
   FrameRenderer small(s.scene, s.d, nullptr, *s.rays, settings(1000)), fresh(s.scene, s.d, nullptr, *s.rays, settings(0));
-  const std::vector<float> traced = fresh.render({}, cam, size, size, fresh.compressed_cpu()).image.rgb;
+  const std::vector<float> traced = fresh.render(light_at(0.0f), a, size, size, fresh.compressed_cpu()).image.rgb;
   for (int frame = 0; frame < 2; ++frame) {
-    CHECK(small.render({}, cam, size, size, small.compressed_cpu()).image.rgb == traced);
-    CHECK(small.gather_cache_bytes() == 0);
+    CHECK(small.render(light_at(0.0f), a, size, size, small.compressed_cpu()).image.rgb == traced);
+    CHECK(small.gather_cache().bytes() == 0);
   }
 }
 
