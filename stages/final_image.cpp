@@ -344,6 +344,12 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   }
   const bool cached = cache && cache->valid;
   if (cached) ++cache->reused;
+  // What the cache would hold with `more` points' paths kept beside those it has, every ray a hit
+  // (gather_at's s x s rays a point): paths that could pass the limit are not traced to be kept.
+  auto kept_bound = [&](size_t more) {
+    const size_t s = std::max(1u, uint32_t(std::sqrt(double(options.gather))));
+    return cache->anchors.bytes() + cache->own.bytes() + more * (s * s * (at_hits ? 20 : 4) + 32);
+  };
   auto gather_sites = [&](const std::vector<GatherSite>& sites, std::vector<float>* inverse_distance, GatherPaths* kept) {
     std::vector<glm::vec3> points(sites.size()), normals(sites.size());
     for (size_t q = 0; q < sites.size(); ++q) points[q] = sites[q].point, normals[q] = sites[q].normal;
@@ -355,10 +361,11 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     Gathered g;
     if (cached && kept && kept->size() == sites.size()) {  // (always the same sites: the view is the same)
       g = gather_light(*kept, *receivers, options.gather_radiosity, rays_, go);
-    } else if (kept) {
+    } else if (kept && !cache->over && kept_bound(points.size()) <= cache->limit) {
       *kept = gather_paths(*receivers, rays_, points, normals, go);
       g = gather_light(*kept, *receivers, options.gather_radiosity, rays_, go);
     } else {
+      if (kept) cache->over = true;  // (then this view's frames trace anew, as without a cache)
       g = gather_at(*receivers, options.gather_radiosity, rays_, points, normals, go);
     }
     if (inverse_distance) *inverse_distance = std::move(g.inverse_distance);
@@ -419,15 +426,6 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     for (const GatherSite& q : anchors) count[cell_of(q) + 1]++;
     anchor_begin.assign(count.size(), 0);
     for (size_t c = 1; c < count.size(); ++c) anchor_begin[c] = anchor_begin[c - 1] + count[c];
-    // Paths that could exceed the limit are not traced to be kept (the anchors' and at most every
-    // site's own, every ray a hit): this view's frames trace anew, as without a cache.
-    if (cache && !cached) {
-      const size_t s = std::max(1u, uint32_t(std::sqrt(double(options.gather))));  // gather_at's s x s rays a point
-      if ((anchors.size() + sites.size()) * s * s * (at_hits ? 20 : 4) > cache->limit) {
-        cache->over = true, cache->view = std::move(view);
-        cache = nullptr;
-      }
-    }
     std::vector<float> inverse_distance;
     anchor_light = gather_sites(anchors, &inverse_distance, cache ? &cache->anchors : nullptr);
     anchor_radius.resize(anchors.size());
@@ -439,8 +437,8 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     resolve(sites, cache ? &cache->own : nullptr);
     // Kept for the next frame of this view, where they fit.
     if (cache && !cached) {
-      cache->valid = true;
-      if (cache->bytes() > cache->limit) *cache = GatherCache{{}, {}, {}, false, true, 0, cache->limit};
+      cache->valid = !cache->over && cache->bytes() <= cache->limit;
+      if (!cache->valid) *cache = GatherCache{{}, {}, {}, false, true, 0, cache->limit};
       cache->view = std::move(view);
     }
   }
