@@ -502,7 +502,16 @@ struct Receivers {
   std::vector<glm::vec3> sample_point, sample_normal;
   double buried = 0.0;  // kGather: the share of the receivers' area their sampling leaves out (sample_unburied)
   size_t size() const { return center.size(); }
-  size_t bytes() const;  // what the runtime holds
+  // What the runtime holds, part by part (bytes() their sum): the receivers' records (centre,
+  // normal, albedo, voxel, patch, emitter irradiance, sky: RECV's 60 bytes each), a final gather's
+  // sample points (RECV's, 24 bytes each), the lookup (TMAP's triangle table, pieces, cuts and
+  // planes), the neighbours (TMAP's links) and the gather's rows (GATH).
+  struct Bytes {
+    size_t records = 0, samples = 0, lookup = 0, neighbours = 0, rows = 0;
+    size_t total() const { return records + samples + lookup + neighbours + rows; }
+  };
+  Bytes part_bytes() const;
+  size_t bytes() const { return part_bytes().total(); }
 };
 
 // The receivers of a precompute. kPatches: the patches, with their emitters' irradiance and sky

@@ -215,7 +215,11 @@ int cmd_inspect(const Args& args) {
   std::printf("\n              (settings: subdivision %u, cells per diagonal %g, samples %u, rays %u, emitter rays %u, bounces %u)\n",
               f.transfer_subdivision, f.transfer_cells_per_diagonal, f.transfer_samples, f.transfer_rays, f.transfer_emitter_rays,
               f.transfer_bounces);
-  std::printf("size          %.3f bits per matrix element; receivers %.1f MB\n", t.bits_per_element(), double(r.bytes()) * 1e-6);
+  const Receivers::Bytes rb = r.part_bytes();
+  std::printf("size          %.3f bits per matrix element; receivers %.1f MB\n", t.bits_per_element(), double(rb.total()) * 1e-6);
+  std::printf("runtime       compressed S %.1f MB; receivers: records %.1f, sample points %.1f, lookup %.1f, neighbours %.1f, gather rows %.1f MB\n",
+              double(t.block_bytes() + t.outlier_bytes() + t.permutation_bytes() + t.row_scale_bytes()) * 1e-6, double(rb.records) * 1e-6, double(rb.samples) * 1e-6,
+              double(rb.lookup) * 1e-6, double(rb.neighbours) * 1e-6, double(rb.rows) * 1e-6);
   std::printf("sections\n");
   for (const RadzSection& s : sections)
     std::printf("  %s  offset %10llu  size %10llu  crc32 %08x\n", s.tag.c_str(), (unsigned long long)s.offset,

@@ -53,7 +53,11 @@ class PatchRun : public MethodRun {
     auto t0 = Clock::now();
     fr_ = std::make_unique<FrameRenderer>(in.scene, *stages_.data, in.gl, in.rays, s.frame);
     setup_seconds.push_back({"frame_setup", since(t0)});
-    bytes.push_back({"receivers", double(stages_.data->receivers.bytes())});
+    // The receivers part by part (Receivers::part_bytes): records, sample points, lookup, neighbours, rows.
+    const Receivers::Bytes rb = stages_.data->receivers.part_bytes();
+    bytes.insert(bytes.end(), {{"receivers_records", double(rb.records)}, {"receivers_samples", double(rb.samples)},
+                               {"receivers_lookup", double(rb.lookup)}, {"receivers_neighbours", double(rb.neighbours)},
+                               {"receivers_rows", double(rb.rows)}});
   }
   Frame render(std::span<const Light> lights, const Camera& camera, int width, int height) override {
     Frame f = fr_->render(lights, camera, width, height, indirect_);

@@ -26,11 +26,15 @@ namespace radiosity {
 
 const char* transfer_kind_name(TransferKind k) { return k == TransferKind::kGather ? "gather" : "patches"; }
 
-size_t Receivers::bytes() const {
+Receivers::Bytes Receivers::part_bytes() const {
   const PieceTable& t = pieces;
-  return center.size() * (12 + 12 + 4 + 12 + 4 + 12 + 4) + neighbour_begin.size() * 4 + neighbour.size() * 4 + row_begin.size() * 4 +
-         row_receiver.size() * 4 + row_count.size() * 2 + t.begin.size() * 4 + t.entries() * 12 + t.cut_first.size() * 12 +
-         t.cut_plane.size() * 16 + (kind == TransferKind::kGather ? sample_point.size() * 24 : 0);
+  Bytes b;
+  b.records = center.size() * (12 + 12 + 12 + 4 + 4 + 12 + 4);
+  b.samples = kind == TransferKind::kGather ? sample_point.size() * 24 : 0;
+  b.lookup = t.begin.size() * 4 + t.entries() * 12 + t.cut_first.size() * 12 + t.cut_plane.size() * 16;
+  b.neighbours = neighbour_begin.size() * 4 + neighbour.size() * 4;
+  b.rows = row_begin.size() * 4 + row_receiver.size() * 4 + row_count.size() * 2;
+  return b;
 }
 
 namespace {
