@@ -339,16 +339,15 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     const uint64_t at = uint64_t(reinterpret_cast<uintptr_t>(receivers));
     view.insert(view.end(), {uint32_t(at), uint32_t(at >> 32)});
     // Another view, or kept paths without the points this frame's lights are tested at: anew.
-    if (cache->view != view || (cache->valid && at_hits && !cache->anchors.points)) *cache = GatherCache{{}, {}, {}, false, false, 0, cache->limit};
+    if (cache->view != view || (cache->valid && at_hits && !cache->anchors.points)) cache->clear(false);
     if (cache->over) cache = nullptr;  // (traced as without a cache, as the frame before)
   }
   const bool cached = cache && cache->valid;
   if (cached) ++cache->reused;
-  // What the cache would hold with `more` points' paths kept beside those it has, every ray a hit
-  // (gather_at's s x s rays a point): paths that could pass the limit are not traced to be kept.
+  // What the cache would hold with `more` points' paths kept beside those it has, every ray a hit:
+  // paths that could pass the limit are not traced to be kept.
   auto kept_bound = [&](size_t more) {
-    const size_t s = std::max(1u, uint32_t(std::sqrt(double(options.gather))));
-    return cache->anchors.bytes() + cache->own.bytes() + more * (s * s * (at_hits ? 20 : 4) + 32);
+    return cache->anchors.bytes() + cache->own.bytes() + GatherPaths::bound(more, options.gather, at_hits);
   };
   auto gather_sites = [&](const std::vector<GatherSite>& sites, std::vector<float>* inverse_distance, GatherPaths* kept) {
     std::vector<glm::vec3> points(sites.size()), normals(sites.size());
@@ -438,7 +437,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     // Kept for the next frame of this view, where they fit.
     if (cache && !cached) {
       cache->valid = !cache->over && cache->bytes() <= cache->limit;
-      if (!cache->valid) *cache = GatherCache{{}, {}, {}, false, true, 0, cache->limit};
+      if (!cache->valid) cache->clear(true);
       cache->view = std::move(view);
     }
   }

@@ -21,10 +21,11 @@ namespace radiosity {
 // frame then casts the lights' shadow rays at the hits and no gather rays (ImageOptions::
 // gather_cache; FrameRenderer holds one). `view` is what the paths depend on (the camera, the image
 // size, the sampling and gather options, the receivers; bit for bit), compared at every frame:
-// another view traces anew. A view whose paths could exceed `limit` bytes (every ray of the sites
-// to be traced a hit: 4 bytes a hit, 20 where the frame's lights are tested at the hits) keeps
-// none; 256 rays from every second pixel of Sponza's sun view at 256 x 192 keep 100 MB. Paths kept without the hits' points
-// (a frame without lights) serve frames without lights; one with lights traces them anew, with.
+// another view traces anew. A view whose paths could exceed `limit` bytes (GatherPaths::bound of
+// the sites to be traced: 4 bytes a hit, 20 where the frame's lights are tested at the hits) keeps
+// none; 256 rays from every second pixel of Sponza's sun view at 256 x 192 keep 100 MB. Paths kept
+// without the hits' points (a frame without lights) serve frames without lights; one with lights
+// traces them anew, with.
 struct GatherCache {
   std::vector<uint32_t> view;
   GatherPaths anchors, own;
@@ -33,6 +34,8 @@ struct GatherCache {
   size_t reused = 0;   // frames that took these paths
   size_t limit = size_t(1) << 30;
   size_t bytes() const { return valid ? anchors.bytes() + own.bytes() : 0; }
+  // Empty for the next view (its limit kept); `too_big`: the view just seen does not fit.
+  void clear(bool too_big) { *this = GatherCache{{}, {}, {}, false, too_big, 0, limit}; }
 };
 
 struct ImageOptions {

@@ -406,6 +406,16 @@ LookupWeights transfer_at(const Receivers& receivers, uint32_t triangle, glm::ve
   return out;
 }
 
+uint32_t gather_strata(uint32_t count) { return std::max(1u, uint32_t(std::sqrt(double(count)))); }
+
+size_t GatherPaths::bound(size_t points, uint32_t count, bool with_points) {
+  // As bytes() counts them: per hit the receiver (4) and with points the triangle (4) and the point
+  // (12); per point fixed (12), inverse distance (4) and begin (4); per block its record and
+  // begin's last entry.
+  const size_t s = gather_strata(count), blocks = (points + kBlock - 1) / kBlock;
+  return points * (s * s * (with_points ? 20 : 4) + 20) + blocks * (sizeof(Block) + 4);
+}
+
 size_t GatherPaths::size() const {
   size_t n = 0;
   for (const Block& b : blocks) n += b.fixed.size();
@@ -424,7 +434,7 @@ namespace {
 // gather_paths for points [i0, i1): their rays, traced, into one block (its per-point arrays from i0).
 void trace_gather(const Receivers& receivers, const RayScene& rays, std::span<const glm::vec3> points, std::span<const glm::vec3> normals,
                   const GatherOptions& o, size_t i0, size_t i1, GatherPaths::Block& out) {
-  const uint32_t s = std::max(1u, uint32_t(std::sqrt(double(o.count)))), per_point = s * s;
+  const uint32_t s = gather_strata(o.count), per_point = s * s;
   const float eps = rays.epsilon();
   const glm::vec3 escaped = float(M_PI) * o.sky;
   const Emitters* emitters = o.emitters && !o.emitters->empty() && o.emitter_rays > 0 ? o.emitters : nullptr;
@@ -536,8 +546,7 @@ GatherPaths gather_paths(const Receivers& receivers, const RayScene& rays, std::
   assert(!o.emitters || o.scene);
   assert(points.size() == normals.size());
   GatherPaths out;
-  const uint32_t s = std::max(1u, uint32_t(std::sqrt(double(o.count))));
-  out.per_point = s * s;
+  out.per_point = gather_strata(o.count) * gather_strata(o.count);
   out.points = o.keep_points;
   const size_t blocks = (points.size() + GatherPaths::kBlock - 1) / GatherPaths::kBlock;
   out.blocks.resize(blocks);
@@ -583,13 +592,13 @@ Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radios
   if (points.empty() || receivers.size() == 0) return out;  // no receivers: nothing to gather
   // Range by range (TBB's, from 32 points up), the paths of each kept only while its light is taken:
   // gather_light's sums exactly (the same code per point), without holding every point's hits.
-  GatherOptions with_points = o;
-  with_points.keep_points = o.keep_points || !o.lights.empty();
+  GatherOptions traced = o;
+  traced.keep_points = !o.lights.empty();  // what this frame's lights need, and no more
+  const uint32_t per_point = gather_strata(o.count) * gather_strata(o.count);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, points.size(), 32), [&](const tbb::blocked_range<size_t>& range) {
     GatherPaths::Block part;
-    trace_gather(receivers, rays, points, normals, with_points, range.begin(), range.end(), part);
-    const uint32_t s = std::max(1u, uint32_t(std::sqrt(double(o.count))));
-    light_gather(part, s * s, receivers, radiosity, rays, o, &out.irradiance[range.begin()]);
+    trace_gather(receivers, rays, points, normals, traced, range.begin(), range.end(), part);
+    light_gather(part, per_point, receivers, radiosity, rays, o, &out.irradiance[range.begin()]);
     std::copy(part.inverse_distance.begin(), part.inverse_distance.end(), out.inverse_distance.begin() + std::ptrdiff_t(range.begin()));
   });
   return out;

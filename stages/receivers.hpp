@@ -100,6 +100,7 @@ struct Gathered {
 // over the rays; with the options' lights and emitters as above. The jitter comes from a stream of
 // the point's own bits: the same point gets the same rays in every frame, on any thread schedule.
 // O(points x (count (1 + lights) + emitter_rays)) rays.
+uint32_t gather_strata(uint32_t count);  // s = floor(sqrt(count)), at least 1: s x s rays a point
 Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radiosity, const RayScene& rays, std::span<const glm::vec3> points,
                    std::span<const glm::vec3> normals, const GatherOptions& options);
 
@@ -117,6 +118,8 @@ Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radios
 // keep_points; gather_light options.lights (which need the points) and scene.
 struct GatherPaths {
   static constexpr size_t kBlock = 32;
+  // The most bytes the paths of `points` points can take (every ray a hit), for `count` rays a point.
+  static size_t bound(size_t points, uint32_t count, bool with_points);
   struct Block {
     std::vector<glm::vec3> fixed;
     std::vector<float> inverse_distance;
