@@ -36,6 +36,7 @@ find_package(TBB REQUIRED)
 find_package(tinyobjloader REQUIRED)
 find_package(TinyGLTF REQUIRED)
 find_package(glm REQUIRED)
+find_package(ZLIB REQUIRED)
 # OpenImageIO through pkg-config: Debian 12's CMake package config names OpenCV and PyImath paths that
 # only exist when unrelated -dev packages are installed.
 find_package(PkgConfig REQUIRED)
@@ -103,6 +104,7 @@ add_library(radiosity_core STATIC
   formats/gltf.cpp
   formats/image.cpp
   formats/radz.cpp
+  formats/deflate.cpp
   formats/patches_obj.cpp
   formats/bc1_stb.cpp
   formats/bc1_squish.cpp
@@ -122,7 +124,7 @@ set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CMAKE_CURRENT_S
 target_include_directories(radiosity_core PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_compile_options(radiosity_core PRIVATE ${RADIOSITY_WARNINGS})
 target_link_libraries(radiosity_core PUBLIC glm::glm TBB::tbb
-  PRIVATE embree tinyobjloader::tinyobjloader TinyGLTF::TinyGLTF PkgConfig::OIIO PkgConfig::OPENBLAS PkgConfig::STB ${SQUISH_LIBRARY} PkgConfig::OSMESA PkgConfig::EGL)
+  PRIVATE embree tinyobjloader::tinyobjloader TinyGLTF::TinyGLTF PkgConfig::OIIO PkgConfig::OPENBLAS PkgConfig::STB ${SQUISH_LIBRARY} PkgConfig::OSMESA PkgConfig::EGL ZLIB::ZLIB)
 
 if(RADIOSITY_FUZZ)
   foreach(target obj gltf radz cli)

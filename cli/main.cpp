@@ -195,7 +195,7 @@ int cmd_inspect(const Args& args) {
   const Precomputed d = read_radz(path, &sections);  // validates everything first
   const CompressedTransport& t = d.transport;
   const Fingerprint& f = d.fingerprint;
-  std::printf("file          %s (.radz version 3)\n", path.c_str());
+  std::printf("file          %s (.radz version 4)\n", path.c_str());
   std::printf("patches       %u (texture %u x %u), bounces %s, samples per patch %u\n", t.n, t.padded, t.padded,
               t.bounces ? std::to_string(t.bounces).c_str() : "inf", d.patches.sample_begin[1]);
   std::printf("log scale     max %.6g %.6g %.6g, shift %g %g %g nats\n", t.max[0], t.max[1], t.max[2], t.shift[0], t.shift[1], t.shift[2]);
@@ -221,9 +221,12 @@ int cmd_inspect(const Args& args) {
               double(t.block_bytes() + t.outlier_bytes() + t.permutation_bytes() + t.row_scale_bytes()) * 1e-6, double(rb.records) * 1e-6, double(rb.samples) * 1e-6,
               double(rb.lookup) * 1e-6, double(rb.neighbours) * 1e-6, double(rb.rows) * 1e-6);
   std::printf("sections\n");
-  for (const RadzSection& s : sections)
-    std::printf("  %s  offset %10llu  size %10llu  crc32 %08x\n", s.tag.c_str(), (unsigned long long)s.offset,
+  for (const RadzSection& s : sections) {
+    std::printf("  %s  offset %10llu  size %10llu  crc32 %08x", s.tag.c_str(), (unsigned long long)s.offset,
                 (unsigned long long)s.size, s.crc);
+    if (s.unpacked) std::printf("  packed from %llu bytes", (unsigned long long)s.unpacked);  // RADZ.md, Packed sections
+    std::printf("\n");
+  }
   if (std::any_of(sections.begin(), sections.end(), [](const RadzSection& s) { return s.tag == "PRTT"; })) {
     // PRT's transfer vectors (validated as render --method prt reads them), and one figure a second
     // reader can check them by (formats/radz.py prt): the receivers' mean irradiance under a sky of 1.

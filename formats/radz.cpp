@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <exception>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -15,14 +16,18 @@
 #include "formats/scene.hpp"
 #include "formats/files.hpp"
 #include "formats/radz.hpp"
+#include "formats/deflate.hpp"
 #include "methods/prt.hpp"
+
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 
 namespace radiosity {
 
 namespace {
 
 constexpr char kMagic[8] = {'R', 'A', 'D', 'Z', '\r', '\n', '\x1a', '\n'};
-constexpr uint32_t kVersion = 3;
+constexpr uint32_t kVersion = 4;
 constexpr size_t kHeaderBytes = 32, kEntryBytes = 24, kHeadBytes = 68, kFprtBytes = 112;
 const char* const kTags[] = {"HEAD", "FPRT", "PTCH", "EMIT", "SKYV", "GRID", "PERM", "OUTL", "SCAL", "BC1B", "RECV", "TMAP", "GATH"};
 constexpr size_t kRecvHeaderBytes = 52, kRecvRecordBytes = 60;
@@ -129,7 +134,134 @@ class In {
   size_t size_, at_ = 0;
 };
 
+// ---------------------------------------------------------------------------------------------
+// Packed sections (RADZ.md, "Packed sections"): RECV, TMAP and GATH are stored as their plain
+// header, the plain section's size (u64), then one zlib stream of the rest with each array's
+// fields as byte planes, sorted fields delta-coded. The transform only reorders and re-codes bytes
+// (the body keeps its size), so both readers validate the plain layout exactly as written.
+// ---------------------------------------------------------------------------------------------
+
+// One array of a plain section's body: `count` records of `fields` little-endian unsigned values of
+// `width` bytes (2 or 4); bit f of `delta` set: field f is stored as zigzag-coded differences.
+struct PackedArray {
+  uint64_t count;
+  uint32_t fields, width, delta;
+};
+
+size_t plain_header_bytes(const std::string& tag) { return tag == "RECV" ? kRecvHeaderBytes : tag == "TMAP" ? 20 : 8; }
+
+uint32_t header_u32(std::span<const uint8_t> header, size_t at) {
+  uint32_t v;
+  std::memcpy(&v, header.data() + at, 4);
+  return v;
+}
+
+// The arrays of a plain section's body, in order, from its header's counts; R is RECV's receiver
+// count (TMAP's neighbour index and GATH's row index have R + 1 entries). Any header gives a list:
+// a reader refuses a section whose counts do not match its size after unpacking it.
+std::vector<PackedArray> packed_arrays(const std::string& tag, std::span<const uint8_t> header, uint64_t R) {
+  if (tag == "RECV") {
+    // Records: centre, normal, albedo (9 floats), voxel (non-decreasing: delta), patch, emitter
+    // irradiance, sky; then a final gather's sample points (point, normal).
+    const uint64_t nr = header_u32(header, 4), m = header_u32(header, 8);
+    std::vector<PackedArray> a = {{nr, 15, 4, 1u << 9}};
+    if (header_u32(header, 0) == 1) a.push_back({nr * m, 6, 4, 0});
+    return a;
+  }
+  if (tag == "TMAP") {
+    const uint64_t T = header_u32(header, 0), E = header_u32(header, 4), C = header_u32(header, 8), P = header_u32(header, 12),
+                   N = header_u32(header, 16);
+    return {{T + 1, 1, 4, 1}, {E, 3, 4, 7}, {C, 3, 4, 1}, {P, 4, 4, 0}, {R + 1, 1, 4, 1}, {N, 1, 4, 1}};
+  }
+  assert(tag == "GATH");
+  const uint64_t nnz = header_u32(header, 0), width = header_u32(header, 4);
+  if (width != 2 && width != 4) return {};  // kind 0 (width 0), or a width a reader refuses
+  return {{R + 1, 1, 4, 1}, {nnz, 1, uint32_t(width), 1}, {nnz, 1, 2, 0}};
+}
+
+// Plain body -> packed body (pack) or back. An array that does not fit in what is left, and every
+// one after it, stays as it is, as do the bytes after the last array (GATH's padding).
+std::vector<uint8_t> transform_body(std::span<const uint8_t> in, const std::vector<PackedArray>& arrays, bool pack) {
+  std::vector<uint8_t> out(in.begin(), in.end());
+  uint64_t at = 0;
+  for (const PackedArray& a : arrays) {
+    // A forged count (R M can pass 2^64) must not wrap: an array has at most as many records as bytes.
+    if (a.count > in.size() - at || a.count * a.fields * a.width > in.size() - at) break;
+    const uint64_t bytes = a.count * a.fields * a.width;
+    const uint32_t w = a.width;
+    const uint64_t mask = w == 4 ? 0xFFFFFFFFull : 0xFFFFull, sign = 1ull << (8 * w - 1);
+    for (uint32_t f = 0; f < a.fields; ++f) {
+      const uint8_t* src = in.data() + at;
+      uint8_t* dst = out.data() + at;
+      const uint64_t planes = uint64_t(f) * a.count * w;  // field f's planes: byte k of value i at k count + i
+      const bool delta = (a.delta >> f) & 1;
+      uint64_t prev = 0;
+      for (uint64_t i = 0; i < a.count; ++i) {
+        const uint64_t rec = (i * a.fields + f) * w;  // value i of field f in the record layout
+        uint64_t v = 0;
+        if (pack) {
+          for (uint32_t k = 0; k < w; ++k) v |= uint64_t(src[rec + k]) << (8 * k);
+          if (delta) {
+            const uint64_t d = (v - prev) & mask;  // the difference as a w-byte two's complement value
+            prev = v;
+            v = ((d << 1) ^ (d & sign ? mask : 0)) & mask;  // zigzag: 0, -1, 1, -2 .. -> 0, 1, 2, 3 ..
+          }
+          for (uint32_t k = 0; k < w; ++k) dst[planes + k * a.count + i] = uint8_t(v >> (8 * k));
+        } else {
+          for (uint32_t k = 0; k < w; ++k) v |= uint64_t(src[planes + k * a.count + i]) << (8 * k);
+          if (delta) {
+            const uint64_t d = (v >> 1) ^ (v & 1 ? mask : 0);
+            v = prev = (prev + d) & mask;
+          }
+          for (uint32_t k = 0; k < w; ++k) dst[rec + k] = uint8_t(v >> (8 * k));
+        }
+      }
+    }
+    at += bytes;
+  }
+  return out;
+}
+
+std::vector<uint8_t> pack_section(const std::string& tag, const std::vector<uint8_t>& plain, uint64_t R) {
+  const size_t h = plain_header_bytes(tag);
+  assert(plain.size() >= h);
+  const std::span<const uint8_t> header(plain.data(), h), body(plain.data() + h, plain.size() - h);
+  const std::vector<uint8_t> z = zlib_compress(transform_body(body, packed_arrays(tag, header, R), true));
+  std::vector<uint8_t> out(plain.begin(), plain.begin() + ptrdiff_t(h));
+  const uint64_t size = plain.size();
+  const auto* sp = reinterpret_cast<const uint8_t*>(&size);
+  out.insert(out.end(), sp, sp + 8);
+  out.insert(out.end(), z.begin(), z.end());
+  return out;
+}
+
+std::vector<uint8_t> unpack_section(const std::string& file, const std::string& tag, std::span<const uint8_t> stored, uint64_t R) {
+  const size_t h = plain_header_bytes(tag);
+  auto fail = [&](const std::string& what) { return Error(file, 0, "section " + tag + " " + what); };
+  if (stored.size() < h + 8)
+    throw fail("is " + std::to_string(stored.size()) + " bytes, shorter than its " + std::to_string(h) + "-byte header and plain size");
+  uint64_t size;
+  std::memcpy(&size, stored.data() + h, 8);
+  if (size < h) throw fail("states a plain size of " + std::to_string(size) + " bytes, less than its header");
+  std::string why;
+  std::optional<std::vector<uint8_t>> body = zlib_inflate_exact(stored.subspan(h + 8), size - h, why);
+  if (!body) throw fail("(packed) " + why);
+  const std::span<const uint8_t> header(stored.data(), h);
+  std::vector<uint8_t> plain(stored.begin(), stored.begin() + ptrdiff_t(h));
+  const std::vector<uint8_t> b = transform_body(*body, packed_arrays(tag, header, R), false);
+  plain.insert(plain.end(), b.begin(), b.end());
+  return plain;
+}
+
 }  // namespace
+
+std::vector<uint8_t> pack_radz_section(const std::string& tag, const std::vector<uint8_t>& plain, uint64_t receivers) {
+  return pack_section(tag, plain, receivers);
+}
+
+std::vector<uint8_t> unpack_radz_section(const std::string& file, const std::string& tag, std::span<const uint8_t> stored, uint64_t receivers) {
+  return unpack_section(file, tag, stored, receivers);
+}
 
 // =============================================================================================
 // Fingerprints
@@ -292,6 +424,10 @@ void write_sections(const std::string& path, const Precomputed& d, const std::pa
     ga.align(4);
   }
 
+  // The transfer's three sections are stored packed, each on its own thread (zlib is serial).
+  tbb::parallel_invoke([&] { rv.b = pack_section("RECV", rv.b, nr); }, [&] { tm.b = pack_section("TMAP", tm.b, nr); },
+                       [&] { ga.b = pack_section("GATH", ga.b, nr); });
+
   // Layout: header, table, then the sections in kTags order (and the extra one last), each 8-byte
   // aligned.
   std::vector<std::pair<const char*, const Out*>> order;
@@ -396,9 +532,9 @@ Table parse_table(const std::string& path, const std::vector<uint8_t>& data) {
   const uint32_t version = h.pod<uint32_t>(), count = h.pod<uint32_t>();
   const uint64_t file_size = h.pod<uint64_t>();
   const uint32_t table_crc = h.pod<uint32_t>(), reserved = h.pod<uint32_t>();
-  if (version == 1 || version == 2)
-    throw Error(path, 0, ".radz version " + std::to_string(version) + " (an older radiosity wrote it); this build reads version 3 only: run `radiosity precompute` again");
-  if (version != kVersion) throw Error(path, 0, "unsupported .radz version " + std::to_string(version) + " (this build reads 3)");
+  if (version >= 1 && version < kVersion)
+    throw Error(path, 0, ".radz version " + std::to_string(version) + " (an older radiosity wrote it); this build reads version 4 only: run `radiosity precompute` again");
+  if (version != kVersion) throw Error(path, 0, "unsupported .radz version " + std::to_string(version) + " (this build reads 4)");
   if (file_size > data.size())
     throw Error(path, 0, "file is " + std::to_string(data.size()) + " bytes but its header says " + std::to_string(file_size) + " (truncated)");
   if (file_size < data.size())
@@ -455,9 +591,10 @@ namespace {
 
 // RECV, TMAP and GATH (RADZ.md, "The transfer"): every count checked against its section's size
 // before an array is read, every index against what it points into.
-template <class Entry, class Section>
-void read_transfer(const std::string& path, uint32_t n, Entry&& entry, Section&& section, Receivers& r) {
-  In rv = section("RECV");
+template <class Unpacked>
+void read_transfer(const std::string& path, uint32_t n, Unpacked&& unpacked, Receivers& r) {
+  std::vector<uint8_t> plain;  // the plain section being read (RADZ.md, Packed sections)
+  In rv = unpacked("RECV", 0, plain);
   const uint32_t kind = rv.pod<uint32_t>(), nr = rv.pod<uint32_t>(), m = rv.pod<uint32_t>();
   r.rays = rv.pod<uint32_t>();
   r.bounces = rv.pod<uint32_t>();
@@ -482,8 +619,8 @@ void read_transfer(const std::string& path, uint32_t n, Entry&& entry, Section&&
   const uint64_t cells = uint64_t(r.grid.dims.x) * r.grid.dims.y * r.grid.dims.z;
   if (cells > kMaxVoxels) rv.fail("has " + std::to_string(cells) + " voxels, more than " + std::to_string(kMaxVoxels));
   const uint64_t recv_bytes = kRecvHeaderBytes + uint64_t(nr) * kRecvRecordBytes + (gather ? uint64_t(nr) * m * 24 : 0);
-  if (entry("RECV").size != recv_bytes)
-    throw Error(path, 0, "section RECV is " + std::to_string(entry("RECV").size) + " bytes, but its counts (" + std::to_string(nr) +
+  if (plain.size() != recv_bytes)
+    throw Error(path, 0, "section RECV is " + std::to_string(plain.size()) + " bytes unpacked, but its counts (" + std::to_string(nr) +
                              " receivers, " + std::to_string(m) + " samples) need " + std::to_string(recv_bytes));
   r.center.resize(nr), r.normal.resize(nr), r.albedo.resize(nr), r.voxel.resize(nr), r.patch.resize(nr);
   r.emitter_irradiance.resize(nr), r.sky.resize(nr);
@@ -510,11 +647,11 @@ void read_transfer(const std::string& path, uint32_t n, Entry&& entry, Section&&
   }
   rv.end();
 
-  In tm = section("TMAP");
+  In tm = unpacked("TMAP", nr, plain);
   const uint32_t T = tm.pod<uint32_t>(), E = tm.pod<uint32_t>(), C = tm.pod<uint32_t>(), P = tm.pod<uint32_t>(), N = tm.pod<uint32_t>();
   const uint64_t tmap_bytes = 20 + (uint64_t(T) + 1) * 4 + uint64_t(E) * 12 + uint64_t(C) * 12 + uint64_t(P) * 16 + (uint64_t(nr) + 1) * 4 + uint64_t(N) * 4;
-  if (entry("TMAP").size != tmap_bytes)
-    throw Error(path, 0, "section TMAP is " + std::to_string(entry("TMAP").size) + " bytes, but its counts need " + std::to_string(tmap_bytes));
+  if (plain.size() != tmap_bytes)
+    throw Error(path, 0, "section TMAP is " + std::to_string(plain.size()) + " bytes unpacked, but its counts need " + std::to_string(tmap_bytes));
   PieceTable& pt = r.pieces;
   tm.array(pt.begin, uint64_t(T) + 1);
   if (pt.begin[0] != 0 || pt.begin[T] != E) tm.fail("triangle ranges do not cover the entries");
@@ -554,13 +691,13 @@ void read_transfer(const std::string& path, uint32_t n, Entry&& entry, Section&&
         tm.fail("receiver " + std::to_string(i) + " has a neighbour out of range or out of order");
   tm.end();
 
-  In ga = section("GATH");
+  In ga = unpacked("GATH", nr, plain);
   const uint32_t nnz = ga.pod<uint32_t>(), width = ga.pod<uint32_t>();
   if (!gather && (nnz != 0 || width != 0)) ga.fail("of a transfer through the patches must be empty");
   if (gather && width != (nr <= 65536 ? 2u : 4u)) ga.fail("receiver index width does not fit the receiver count");
   const uint64_t gath_bytes = gather ? (8 + (uint64_t(nr) + 1) * 4 + uint64_t(nnz) * (width + 2) + 3) / 4 * 4 : 8;
-  if (entry("GATH").size != gath_bytes)
-    throw Error(path, 0, "section GATH is " + std::to_string(entry("GATH").size) + " bytes, but its counts need " + std::to_string(gath_bytes));
+  if (plain.size() != gath_bytes)
+    throw Error(path, 0, "section GATH is " + std::to_string(plain.size()) + " bytes unpacked, but its counts need " + std::to_string(gath_bytes));
   if (gather) {
     ga.array(r.row_begin, uint64_t(nr) + 1);
     if (r.row_begin[0] != 0 || r.row_begin[nr] != nnz) ga.fail("row ranges do not cover the rows");
@@ -614,7 +751,7 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   for (float& v : t.shift) v = head.finite();
   // Rule 2: the largest entries of each row, stored as residuals (texture + outlier = S_ij). Rule 1
   // (the entries themselves) was version 1's and is not read.
-  if (const uint32_t rule = head.pod<uint32_t>(); rule != 2) head.fail("names outlier rule " + std::to_string(rule) + " (version 3 has rule 2 only)");
+  if (const uint32_t rule = head.pod<uint32_t>(); rule != 2) head.fail("names outlier rule " + std::to_string(rule) + " (version 4 has rule 2 only)");
   t.outliers_per_row = head.pod<uint32_t>();
   const uint32_t encoder = head.pod<uint32_t>(), order = head.pod<uint32_t>();
   const uint32_t col_bytes = head.pod<uint32_t>(), m = head.pod<uint32_t>(), outliers = head.pod<uint32_t>();
@@ -750,7 +887,39 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
   bc.array(t.blocks, nb * nb);
   bc.end();
 
-  read_transfer(path, n, entry, section, d.receivers);
+  // The transfer's sections are packed: the three inflate at once, each on its own thread, and
+  // each one's failure (checksum, packing) is raised when read_transfer comes to it, so the first
+  // rule broken in Validation's order is still the error. R is RECV's, from its header as stored.
+  const char* const packed_tags[3] = {"RECV", "TMAP", "GATH"};
+  struct Plain {
+    std::vector<uint8_t> bytes;
+    std::exception_ptr error;
+  } plain[3];
+  const RadzSection& recv = entry("RECV");
+  uint32_t stored_r = 0;
+  if (recv.size >= 8) std::memcpy(&stored_r, data.data() + recv.offset + 4, 4);
+  tbb::parallel_for(0, 3, [&](int k) {
+    try {
+      const RadzSection& s = entry(packed_tags[k]);
+      if (kCompareChecksums && crc32(data.data() + s.offset, s.size) != s.crc)
+        throw Error(path, 0, std::string("section ") + packed_tags[k] + " checksum mismatch (file is corrupt)");
+      plain[k].bytes = unpack_section(path, packed_tags[k], std::span<const uint8_t>(data.data() + s.offset, s.size), stored_r);
+    } catch (...) {
+      plain[k].error = std::current_exception();
+    }
+  });
+  auto unpacked = [&](const char* tag, uint64_t R, std::vector<uint8_t>& bytes) {
+    const int k = int(std::find_if(packed_tags, packed_tags + 3, [&](const char* t) { return std::strcmp(t, tag) == 0; }) - packed_tags);
+    assert(k < 3 && (k == 0 || R == stored_r));
+    (void)R;
+    if (plain[k].error) std::rethrow_exception(plain[k].error);
+    bytes = std::move(plain[k].bytes);
+    if (sections)
+      for (RadzSection& e : *sections)
+        if (e.tag == tag) e.unpacked = bytes.size();
+    return In(path, tag, bytes.data(), bytes.size());
+  };
+  read_transfer(path, n, unpacked, d.receivers);
   // Across sections: the transfer FPRT names is the one stored, and the patches as receivers are
   // the patches.
   const Receivers& r = d.receivers;

@@ -14,7 +14,9 @@
 namespace radiosity {
 
 // One entry of the section table (radiosity inspect, tests that cut files at section boundaries).
-struct RadzSection { std::string tag; uint64_t offset, size; uint32_t crc; };
+// `unpacked`: a packed section's plain size (RECV, TMAP, GATH; RADZ.md, Packed sections) once
+// read_radz has read it, else 0.
+struct RadzSection { std::string tag; uint64_t offset, size; uint32_t crc; uint64_t unpacked = 0; };
 
 // Section names and sizes without reading the sections (tests cut files at section boundaries).
 std::vector<RadzSection> radz_sections(const std::string& path);
@@ -24,6 +26,14 @@ std::vector<RadzSection> radz_sections(const std::string& path);
 // they stand alone so that 4-byte columns (n > 65,536, files over 2 GB) are tested on their own.
 std::vector<uint8_t> encode_outliers(const CompressedTransport& t);
 void decode_outliers(const std::string& file, std::span<const uint8_t> bytes, uint32_t count, uint32_t col_bytes, CompressedTransport& t);
+
+// The packed sections RECV, TMAP and GATH (RADZ.md, Packed sections): a plain section (its version 3
+// layout) as stored, `receivers` being RECV's R (TMAP and GATH hold R + 1 begins); and back, an
+// Error naming `file` and the section where the stored bytes are not a packed section (too short, a
+// damaged or cut zlib stream, bytes after it, another plain size than stated). tag: "RECV", "TMAP"
+// or "GATH". write_radz and read_radz use these; they stand alone for known-answer tests.
+std::vector<uint8_t> pack_radz_section(const std::string& tag, const std::vector<uint8_t>& plain, uint64_t receivers);
+std::vector<uint8_t> unpack_radz_section(const std::string& file, const std::string& tag, std::span<const uint8_t> stored, uint64_t receivers);
 
 // The fingerprint of a precompute: the scene's files and every setting that changes S, the ray
 // counts as the precompute casts them (fo from form_factor_options; gather_rays of tr), so that an

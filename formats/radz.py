@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Reference reader for the .radz container, version 3, written from formats/RADZ.md alone.
+"""Reference reader for the .radz container, version 4, written from formats/RADZ.md alone.
 
 The second implementation of the format (the first is formats/radz.cpp). It validates a file the way
 RADZ.md's "Validation a reader performs" lists, decodes the BC1 texture with the palette rules given
@@ -37,7 +37,7 @@ except ImportError:
     np = None
 
 MAGIC = b"RADZ\r\n\x1a\n"
-VERSION = 3
+VERSION = 4
 TAGS = ("HEAD", "FPRT", "PTCH", "EMIT", "SKYV", "GRID", "PERM", "OUTL", "SCAL", "BC1B", "RECV", "TMAP", "GATH")
 NO_CUT = 0xFFFFFFFF
 MAX_BOUNCES = 1 << 16
@@ -603,8 +603,8 @@ def read(path):
     if data[:8] != MAGIC:
         fail("not a .radz file (wrong magic)")
     version, count, file_size, table_crc, reserved = struct.unpack_from("<IIQII", data, 8)
-    if version in (1, 2):
-        fail(".radz version %d; this reader reads version 3 only (run `radiosity precompute` again)" % version)
+    if version in (1, 2, 3):
+        fail(".radz version %d; this reader reads version 4 only (run `radiosity precompute` again)" % version)
     if version != VERSION:
         fail("unsupported .radz version %d" % version)
     if file_size > len(data):
@@ -663,7 +663,7 @@ def read(path):
     if not all(v > 0 for v in r.max) or not all(0 < v <= 100 for v in r.shift):
         h.fail("has a non-positive scale")
     if rule != 2:
-        h.fail("names outlier rule %d (version 3 has rule 2 only)" % rule)
+        h.fail("names outlier rule %d (version 4 has rule 2 only)" % rule)
     if r.encoder > 2 or r.order > 2:
         h.fail("names an unknown encoder or order")
     if width != (2 if n <= 65536 else 4):
@@ -757,7 +757,10 @@ def read(path):
     bc = section("BC1B")
     r.blocks = bc.data
     # 6. The transfer.
-    read_transfer(r, section, n)
+    def unpacked(tag, R):
+        s = section(tag)
+        return Section(path, tag, unpack_section(path, tag, s.data, R))
+    read_transfer(r, unpacked, n)
     # Across sections (Validation, step 6): FPRT's transfer is the one stored, and the patches as
     # receivers are the patches, bit for bit.
     if r.fp_transfer_kind != r.recv_kind:
@@ -863,10 +866,136 @@ def decode_outl(o, n, K, width, per_row):
     return begin, cols, values
 
 
+# Packed sections (RADZ.md): RECV, TMAP and GATH are stored as their plain header, the plain size
+# (u64), then one zlib stream of the body with each array's fields as byte planes, sorted fields as
+# zigzag-coded differences.
+PLAIN_HEADER = {"RECV": 52, "TMAP": 20, "GATH": 8}
+
+
+def packed_arrays(tag, header, R):
+    """The arrays of a plain section's body: (count, fields, width, delta bits), from its header."""
+    u = lambda at: struct.unpack_from("<I", header, at)[0]
+    if tag == "RECV":
+        a = [(u(4), 15, 4, 1 << 9)]
+        if u(0) == 1:
+            a.append((u(4) * u(8), 6, 4, 0))
+        return a
+    if tag == "TMAP":
+        T, E, C, P, N = (u(k) for k in range(0, 20, 4))
+        return [(T + 1, 1, 4, 1), (E, 3, 4, 7), (C, 3, 4, 1), (P, 4, 4, 0), (R + 1, 1, 4, 1), (N, 1, 4, 1)]
+    nnz, width = u(0), u(4)
+    if width not in (2, 4):
+        return []
+    return [(R + 1, 1, 4, 1), (nnz, 1, width, 1), (nnz, 1, 2, 0)]
+
+
+def _field_values(b, w):
+    """The little-endian w-byte values of bytes b, as a list of ints."""
+    if np is not None:
+        return np.frombuffer(bytes(b), dtype="<u%d" % w).astype(np.int64)
+    return list(struct.unpack("<%d%s" % (len(b) // w, "H" if w == 2 else "I"), bytes(b)))
+
+
+def _values_bytes(v, w):
+    if np is not None:
+        return np.asarray(v, dtype=np.int64).astype("<u%d" % w).tobytes()
+    return struct.pack("<%d%s" % (len(v), "H" if w == 2 else "I"), *v)
+
+
+def _zigzag(v, w, pack):
+    """pack: values -> zigzag-coded differences (w-byte two's complement); else back."""
+    mask, sign = (1 << 8 * w) - 1, 1 << (8 * w - 1)
+    if np is not None:
+        v = np.asarray(v, dtype=np.int64)
+        if pack:
+            d = np.diff(v, prepend=0) & mask
+            return ((d << 1) ^ np.where(d & sign, mask, 0)) & mask
+        d = (v >> 1) ^ np.where(v & 1, mask, 0)
+        return np.cumsum(d) & mask if len(d) else d
+    out, prev = [], 0
+    for x in v:
+        if pack:
+            d = (x - prev) & mask
+            prev = x
+            out.append(((d << 1) ^ (mask if d & sign else 0)) & mask)
+        else:
+            prev = (prev + ((x >> 1) ^ (mask if x & 1 else 0))) & mask
+            out.append(prev)
+    return out
+
+
+def transform_body(body, arrays, pack):
+    """Plain body -> packed body (pack) or back; an array that does not fit what is left, and every
+    one after it, stays as it is, as do the bytes after the last array."""
+    src, out, at = bytes(body), bytearray(body), 0
+    for count, fields, w, delta in arrays:
+        size = count * fields * w
+        if size > len(src) - at:
+            break
+        block = src[at:at + size]
+        packed = bytearray(size)
+        for f in range(fields):
+            base = f * count * w
+            if pack:
+                vb = bytearray(count * w)  # field f's values, w bytes each
+                for k in range(w):
+                    vb[k::w] = block[f * w + k::fields * w]
+                if delta >> f & 1:
+                    vb = _values_bytes(_zigzag(_field_values(vb, w), w, True), w)
+                for k in range(w):
+                    packed[base + k * count:base + (k + 1) * count] = vb[k::w]
+            else:
+                vb = bytearray(count * w)
+                for k in range(w):
+                    vb[k::w] = block[base + k * count:base + (k + 1) * count]
+                if delta >> f & 1:
+                    vb = _values_bytes(_zigzag(_field_values(vb, w), w, False), w)
+                for k in range(w):
+                    packed[f * w + k::fields * w] = vb[k::w]
+        out[at:at + size] = packed
+        at += size
+    return bytes(out)
+
+
+def pack_section(tag, plain, R):
+    """A plain section as stored (the writer's side; tests build damaged copies with it)."""
+    h = PLAIN_HEADER[tag]
+    body = transform_body(plain[h:], packed_arrays(tag, plain[:h], R), True)
+    return bytes(plain[:h]) + struct.pack("<Q", len(plain)) + zlib.compress(body, 6)
+
+
+def unpack_section(path, tag, stored, R):
+    """The plain section from its stored bytes; RadzError naming the section if they are not packed
+    as RADZ.md says."""
+    h = PLAIN_HEADER[tag]
+
+    def fail(what):
+        raise RadzError("%s: section %s %s" % (path, tag, what))
+    if len(stored) < h + 8:
+        fail("is %d bytes, shorter than its %d-byte header and plain size" % (len(stored), h))
+    size = struct.unpack_from("<Q", stored, h)[0]
+    if size < h:
+        fail("states a plain size of %d bytes, less than its header" % size)
+    z = zlib.decompressobj()
+    try:
+        body = z.decompress(stored[h + 8:], size - h + 1)  # one byte more shows a stream too long
+    except zlib.error as e:
+        fail("(packed) has a damaged zlib stream (%s)" % e)
+    if len(body) > size - h:
+        fail("(packed) inflates to more than the %d bytes it states" % (size - h))
+    if not z.eof:
+        fail("(packed) has a zlib stream that ends early")
+    if z.unused_data or z.unconsumed_tail:
+        fail("(packed) has %d bytes after its zlib stream" % (len(z.unused_data) + len(z.unconsumed_tail)))
+    if len(body) != size - h:
+        fail("(packed) inflates to %d bytes, not the %d it states" % (len(body), size - h))
+    return bytes(stored[:h]) + transform_body(body, packed_arrays(tag, stored[:h], R), False)
+
+
 def read_transfer(r, section, n):
     """RECV, TMAP and GATH (RADZ.md, Validation step 6); fills r's receiver, lookup and gather fields."""
     # RECV: header first, its size from it, then the arrays.
-    rv = section("RECV")
+    rv = section("RECV", 0)
     if len(rv.data) < 52:
         rv.fail("is %d bytes, shorter than its 52-byte header" % len(rv.data))
     kind, R, M, rays, bounces = rv.take("<IIIII")
@@ -894,7 +1023,7 @@ def read_transfer(r, section, n):
         rv.fail("has %d voxels, more than %d" % (cells, MAX_VOXELS))
     want = 52 + 60 * R + (24 * R * M if kind == 1 else 0)
     if len(rv.data) != want:
-        rv.fail("is %d bytes, but its header (kind %d, R %d, M %d) needs %d" % (len(rv.data), kind, R, M, want))
+        rv.fail("is %d bytes unpacked, but its header (kind %d, R %d, M %d) needs %d" % (len(rv.data), kind, R, M, want))
     r.recv_kind, r.receivers, r.recv_samples_per, r.gather_rays, r.gather_bounces = kind, R, M, rays, bounces
     r.recv_cells = cells
     r.recv_center, r.recv_normal, r.recv_albedo, r.recv_voxel = [], [], [], []
@@ -932,13 +1061,13 @@ def read_transfer(r, section, n):
     rv.end()
 
     # TMAP: five counts, its size from them, then the arrays.
-    tm = section("TMAP")
+    tm = section("TMAP", R)
     if len(tm.data) < 20:
         tm.fail("is %d bytes, shorter than its 20-byte header" % len(tm.data))
     T, E, C, P, N = tm.take("<IIIII")
     want = 20 + 4 * (T + 1) + 12 * E + 12 * C + 16 * P + 4 * (R + 1) + 4 * N
     if len(tm.data) != want:
-        tm.fail("is %d bytes, but its counts (T %d, E %d, C %d, P %d, N %d) and R %d need %d"
+        tm.fail("is %d bytes unpacked, but its counts (T %d, E %d, C %d, P %d, N %d) and R %d need %d"
                 % (len(tm.data), T, E, C, P, N, R, want))
     r.triangles, r.tmap_begin = T, tm.array("I", T + 1)
     b = r.tmap_begin
@@ -986,7 +1115,7 @@ def read_transfer(r, section, n):
     tm.end()
 
     # GATH: kind 0 empty; kind 1 the rows of counts.
-    ga = section("GATH")
+    ga = section("GATH", R)
     if len(ga.data) < 8:
         ga.fail("is %d bytes, shorter than its 8-byte header" % len(ga.data))
     nnz, width = ga.take("<II")
@@ -1001,7 +1130,7 @@ def read_transfer(r, section, n):
         ga.fail("receiver width %d does not fit the receiver count %d" % (width, R))
     want = (8 + 4 * (R + 1) + (width + 2) * nnz + 3) // 4 * 4
     if len(ga.data) != want:
-        ga.fail("is %d bytes, but nnz %d, width %d and R %d need %d" % (len(ga.data), nnz, width, R, want))
+        ga.fail("is %d bytes unpacked, but nnz %d, width %d and R %d need %d" % (len(ga.data), nnz, width, R, want))
     gb = r.gather_begin = ga.array("I", R + 1)
     if gb[0] != 0 or gb[R] != nnz:
         ga.fail("row index does not match the entry count (begin[0] %d, begin[R] %d, nnz %d)" % (gb[0], gb[R], nnz))
@@ -1079,7 +1208,7 @@ def main(argv):
         if len(argv) == 2 and argv[0] == "validate":
             r = read(argv[1])
             three = sum(1 for k in range(0, len(r.blocks), 8) if struct.unpack_from("<HH", r.blocks, k)[0] <= struct.unpack_from("<HH", r.blocks, k)[1])
-            print("%s: valid .radz version 3: %d patches, bounces %s, %d outliers, %d of %d blocks 3-colour, scene %016x settings %016x"
+            print("%s: valid .radz version 4: %d patches, bounces %s, %d outliers, %d of %d blocks 3-colour, scene %016x settings %016x"
                   % (argv[1], r.n, r.bounces or "inf", r.outliers, three, len(r.blocks) // 8, r.scene_hash, r.settings_hash))
             print("%s: transfer %s: %d receivers (cell %g), %d triangles, %d lookup entries, %d cuts, %d planes, %d neighbours%s"
                   % (argv[1], "patches" if r.recv_kind == 0 else "gather", r.receivers, r.recv_cell, r.triangles,

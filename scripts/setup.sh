@@ -7,7 +7,7 @@
 set -eu
 pkgs="cmake g++ make pkg-config libembree-dev libtbb-dev libtinyobjloader-dev libtinygltf-dev
 nlohmann-json3-dev libstb-dev libglm-dev libopenimageio-dev openimageio-tools libosmesa6-dev
-libegl-dev libegl-mesa0 libgl1-mesa-dri libgl-dev catch2 libsquish-dev libopenblas-dev liblapacke-dev librsvg2-bin
+libegl-dev libegl-mesa0 libgl1-mesa-dri libgl-dev catch2 libsquish-dev zlib1g-dev libopenblas-dev liblapacke-dev librsvg2-bin
 clang libclang-rt-14-dev python3 python3-numpy openmpi-bin libopenmpi-dev libscalapack-openmpi-dev"
 testing=0
 [ "${1:-}" = "--test" ] && testing=1

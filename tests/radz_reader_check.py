@@ -131,7 +131,7 @@ def sections(data):
     return out
 
 
-def build(secs, version=3):
+def build(secs, version=4):
     """A file from [tag, bytes] in table order, laid out as RADZ.md says (sections at multiples of 8,
     zero padding), every checksum and the file size computed: only the rules can refuse it."""
     pos = 32 + 24 * len(secs)
@@ -146,15 +146,20 @@ def build(secs, version=3):
     return b"RADZ\r\n\x1a\n" + struct.pack("<IIQII", version, len(secs), pos, zlib.crc32(table), 0) + table + bytes(body)
 
 
-def edited(data, tag, fn):
+def edited(data, tag, fn, packed=False):
     """data with section tag's bytes passed through fn (which edits a bytearray in place or returns
-    new bytes), rebuilt with valid checksums."""
+    new bytes), rebuilt with valid checksums. RECV, TMAP and GATH are stored packed (RADZ.md, Packed
+    sections): fn edits their plain bytes, packed again as the writer packs them (R from RECV's
+    header), unless packed is True (fn edits the stored bytes)."""
     secs = sections(data)
+    R = struct.unpack_from("<I", dict(secs)["RECV"], 4)[0]
     for s in secs:
         if s[0] == tag:
-            b = bytearray(s[1])
+            plain = tag in radz.PLAIN_HEADER and not packed
+            b = bytearray(radz.unpack_section("edited", tag, s[1], R) if plain else s[1])
             res = fn(b)
-            s[1] = bytes(b if res is None else res)
+            b = bytes(b if res is None else res)
+            s[1] = radz.pack_section(tag, b, R) if plain else b
     return build(secs, struct.unpack_from("<I", data, 8)[0])
 
 
@@ -242,9 +247,10 @@ def check_damage_transfer(binary, path, kind_only=False):
         if not (kind_only and common):
             cases.append((what, data, want, needle))
 
-    def bad(what, tag, fn, needle=None, common=True):
-        """Section tag edited by fn, every checksum recomputed: refused, radz.py naming needle."""
-        add(what, edited(good, tag, fn), True, needle or "section " + tag, common)
+    def bad(what, tag, fn, needle=None, common=True, packed=False):
+        """Section tag edited by fn (its plain bytes; packed: as stored), every checksum recomputed:
+        refused, radz.py naming needle."""
+        add(what, edited(good, tag, fn, packed), True, needle or "section " + tag, common)
 
     def kb(what, tag, fn, needle=None):  # a case of this file's kind
         bad(what, tag, fn, needle, common=False)
@@ -257,10 +263,10 @@ def check_damage_transfer(binary, path, kind_only=False):
 
     # Version and FPRT.
     b = bytearray(good)
-    b[8:12] = struct.pack("<I", 2)
-    add("version 2 (version field patched)", bytes(b), True, "version 2", False)
-    b[8:12] = struct.pack("<I", 4)
-    add("version 4", bytes(b), True, "version 4", True)
+    b[8:12] = struct.pack("<I", 3)
+    add("version 3 (version field patched)", bytes(b), True, "version 3", False)
+    b[8:12] = struct.pack("<I", 5)
+    add("version 5", bytes(b), True, "version 5", True)
     bad("FPRT of version 2's 104 bytes, rehashed", "FPRT", rehashed(lambda b: b.__delitem__(slice(104, None))))
     bad("FPRT gather rays changed, hash not", "FPRT", put("<I", 100, 12345), "settings hash")
     bad("FPRT cells per diagonal NaN, rehashed", "FPRT", rehashed(put("<f", 92, math.nan)), "non-finite")
@@ -351,6 +357,19 @@ def check_damage_transfer(binary, path, kind_only=False):
         kb("GATH nnz 0 (size)", "GATH", put("<I", 0, 0), "need")
         kb("GATH begin[R] != nnz", "GATH", put("<I", 8 + 4 * R, nnz - 1))
         kb("GATH of a kind-1 file empty (nnz = width = 0)", "GATH", lambda b: bytes(8))
+    # The packing itself (RADZ.md, Packed sections), every checksum valid: a stream cut short, a byte
+    # after it, a plain size one more or less than the stream gives, a damaged stream, a section too
+    # short for its plain size.
+    for tag in ("RECV", "TMAP", "GATH"):
+        h = radz.PLAIN_HEADER[tag]
+        bad("%s packed stream cut short by 1 byte" % tag, tag, lambda b: bytes(b[:-1]), "ends early", packed=True)
+        bad("%s packed stream with a byte after it" % tag, tag, lambda b: bytes(b) + b"\0", "after its zlib stream", packed=True)
+        size = struct.unpack_from("<Q", dict(sections(good))[tag], h)[0]
+        bad("%s plain size stated 1 more" % tag, tag, put("<Q", h, size + 1), "it states", packed=True)
+        bad("%s plain size stated 1 less" % tag, tag, put("<Q", h, size - 1), "more than", packed=True)
+        bad("%s plain size less than its header" % tag, tag, put("<Q", h, h - 1), "less than its header", packed=True)
+        bad("%s zlib header damaged" % tag, tag, put("<B", h + 8, 0x79), "zlib stream", packed=True)
+        bad("%s only its header" % tag, tag, lambda b: bytes(b[:h]), "shorter than", packed=True)
     # What the format allows: both readers accept. A TMAP with one triangle more (T + 1, an empty
     # one) is not a reader error: only a renderer checks T against its scene's triangle count.
     def one_more_triangle(b):
@@ -416,7 +435,7 @@ def check_damage_rules(binary, path):
         table += struct.pack("<4sIQQ", tag.encode("latin-1"), zlib.crc32(data), pos, len(data))
         body += data
         pos += len(data)
-    late = b"RADZ\r\n\x1a\n" + struct.pack("<IIQII", 3, len(secs), pos, zlib.crc32(table), 0) + table + bytes(body)
+    late = b"RADZ\r\n\x1a\n" + struct.pack("<IIQII", radz.VERSION, len(secs), pos, zlib.crc32(table), 0) + table + bytes(body)
     bad("%s 8 bytes after where Layout puts it (zeros between)" % secs[3][0], late, "not at")
     head_end = off["HEAD"] + len(secs[0][1])
     assert secs[0][0] == "HEAD" and head_end % 8
@@ -559,7 +578,7 @@ def check_damage_values(binary, path):
     # HEAD (RADZ.md, HEAD): channels 3; outlier rule 2; encoder and order ids 0..2; max_c > 0;
     # 0 < shift_c <= 100; outliers per row <= n; 1 <= m <= 4096.
     bad("HEAD channels 4", edited(good, "HEAD", put("<I", 12, 4)), "3 channels")
-    bad("HEAD outlier rule 1 (version 1's)", edited(good, "HEAD", put("<I", 40, 1)), "outlier rule 1 (version 3 has rule 2 only)")
+    bad("HEAD outlier rule 1 (version 1's)", edited(good, "HEAD", put("<I", 40, 1)), "outlier rule 1 (version 4 has rule 2 only)")
     bad("HEAD outlier rule 3", edited(good, "HEAD", put("<I", 40, 3)), "outlier rule 3")
     bad("HEAD and FPRT encoder 3", head_and_fprt(48, 52, 3), "unknown encoder or order")
     bad("HEAD and FPRT order 3", head_and_fprt(52, 48, 3), "unknown encoder or order")

@@ -16,6 +16,7 @@
 #include "stages/visibility.hpp"
 #include "formats/files.hpp"
 #include "formats/radz.hpp"
+#include "formats/deflate.hpp"
 #include "methods/prt.hpp"
 #include "stages/bc1.hpp"
 
@@ -340,7 +341,7 @@ std::vector<uint8_t> build(const std::vector<Sec>& secs, size_t late = size_t(-1
   }
   const char magic[8] = {'R', 'A', 'D', 'Z', '\r', '\n', '\x1a', '\n'};
   std::memcpy(f.data(), magic, 8);
-  const uint32_t version = 3, count = uint32_t(secs.size()), table_crc = crc32(&f[32], 24 * secs.size());
+  const uint32_t version = 4, count = uint32_t(secs.size()), table_crc = crc32(&f[32], 24 * secs.size());
   const uint64_t size = f.size();
   std::memcpy(&f[8], &version, 4), std::memcpy(&f[12], &count, 4), std::memcpy(&f[16], &size, 8), std::memcpy(&f[24], &table_crc, 4);
   return f;
@@ -515,6 +516,69 @@ TEST_CASE("GRID and RECV hold at most 2^24 voxels: more is refused by the reader
   std::filesystem::remove(path);
   CHECK_THROWS_WITH(write_radz(path, d), Contains("receivers' grid has 16781312 voxels"));
   CHECK(!std::filesystem::exists(path));
+}
+
+TEST_CASE("a packed section is its plain header, its plain size and one zlib stream of its arrays as byte planes, sorted fields zigzag-coded", "[radz]") {
+  // A hand-worked GATH of R = 2 receivers (RADZ.md, Packed sections): nnz 3, width 2; row begins
+  // 0 2 3, receivers 0 1 | 0, counts 5 1 300. The plain body is begin (3 u32), receivers (3 u16),
+  // counts (3 u16): 24 bytes, no padding.
+  std::vector<uint8_t> plain;
+  auto u32 = [&](uint32_t v) { for (int k = 0; k < 4; ++k) plain.push_back(uint8_t(v >> (8 * k))); };
+  auto u16 = [&](uint16_t v) { plain.push_back(uint8_t(v)), plain.push_back(uint8_t(v >> 8)); };
+  u32(3), u32(2);
+  for (uint32_t v : {0u, 2u, 3u}) u32(v);
+  for (uint16_t v : {0, 1, 0}) u16(v);
+  for (uint16_t v : {5, 1, 300}) u16(v);
+  REQUIRE(plain.size() == 32);
+  const std::vector<uint8_t> stored = pack_radz_section("GATH", plain, 2);
+  REQUIRE(stored.size() > 16);
+  CHECK(std::vector<uint8_t>(stored.begin(), stored.begin() + 8) == std::vector<uint8_t>(plain.begin(), plain.begin() + 8));
+  uint64_t size = 0;
+  std::memcpy(&size, &stored[8], 8);
+  CHECK(size == 32);
+  // begin: differences 0 2 1, zigzag 0 4 2, then its four byte planes; receivers: differences
+  // 0 1 -1, zigzag 0 2 1, two planes; counts as they are (300 = 0x012c), two planes.
+  const std::vector<uint8_t> body = {0, 4, 2, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 2, 1, 0, 0, 0, 5, 1, 0x2c, 0, 0, 1};
+  std::string why;
+  const std::optional<std::vector<uint8_t>> inflated = zlib_inflate_exact(std::span<const uint8_t>(stored).subspan(16), 24, why);
+  REQUIRE(inflated);
+  CHECK(*inflated == body);
+  CHECK(unpack_radz_section("synthetic", "GATH", stored, 2) == plain);
+  // Width 4 (R > 65,536) with nnz odd: two zero bytes of padding follow the arrays, kept as they are.
+  // R = 1: begins 0 1, receiver 70000 (0x11170, zigzag 0x222e0), count 7.
+  plain.clear();
+  u32(1), u32(4), u32(0), u32(1), u32(70000), u16(7), u16(0);
+  REQUIRE(plain.size() == 24);
+  const std::vector<uint8_t> wide = pack_radz_section("GATH", plain, 1);
+  const std::vector<uint8_t> wide_body = {0, 2, 0, 0, 0, 0, 0, 0, 0xe0, 0x22, 0x02, 0, 7, 0, 0, 0};
+  const std::optional<std::vector<uint8_t>> w = zlib_inflate_exact(std::span<const uint8_t>(wide).subspan(16), 16, why);
+  REQUIRE(w);
+  CHECK(*w == wide_body);
+  CHECK(unpack_radz_section("synthetic", "GATH", wide, 1) == plain);
+}
+
+TEST_CASE("a packed section cut short, with a byte after its stream or stating another plain size is refused naming it", "[radz]") {
+  std::vector<uint8_t> plain(52, 0);  // RECV of kind 0 with R = 0: a header only, whatever its rules
+  for (int k = 0; k < 10; ++k) plain.push_back(uint8_t(k));
+  const std::vector<uint8_t> stored = pack_radz_section("RECV", plain, 0);
+  REQUIRE(unpack_radz_section("f", "RECV", stored, 0) == plain);
+  auto refused = [&](std::vector<uint8_t> b, const char* what) {
+    CHECK_THROWS_WITH(unpack_radz_section("f", "RECV", b, 0), Contains("f: section RECV") && Contains(what));
+  };
+  refused(std::vector<uint8_t>(stored.begin(), stored.end() - 1), "ends early");
+  std::vector<uint8_t> more = stored;
+  more.push_back(0);
+  refused(more, "1 bytes after its zlib stream");
+  std::vector<uint8_t> bigger = stored;
+  bigger[52] += 1;
+  refused(bigger, "inflates to 10 bytes, not the 11 it states");
+  std::vector<uint8_t> smaller = stored;
+  smaller[52] -= 1;
+  refused(smaller, "inflates to more than the 9 bytes it states");
+  std::vector<uint8_t> damaged = stored;
+  damaged[60] ^= 0x01;  // the zlib header's check bits
+  refused(damaged, "damaged zlib stream");
+  refused(std::vector<uint8_t>(stored.begin(), stored.begin() + 59), "shorter than its 52-byte header and plain size");
 }
 
 TEST_CASE("OUTL with 4-byte columns (n > 65,536) encodes as RADZ.md lays it out and decodes back", "[radz]") {
