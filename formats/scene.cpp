@@ -215,6 +215,26 @@ glm::vec4 sample_mip(const MipTexture& m, glm::vec2 uv, float lod) {
   return a > 0.0f ? glm::mix(v0, at(l1), a) : v0;
 }
 
+glm::vec4 sample_footprint(const MipTexture& m, glm::vec2 uv, glm::vec2 a, glm::vec2 b) {
+  const glm::vec2 texels(m.size[0]);
+  float la = glm::length(a * texels), lb = glm::length(b * texels);
+  if (la < lb) std::swap(a, b), std::swap(la, lb);  // a: the longer axis
+  if (!std::isfinite(la)) return sample_mip(m, uv, float(m.levels.size()));  // no footprint: the mean texel
+  // Taps along the longer axis, one per shorter axis' length (at least a texel: a magnified texture
+  // needs no more taps than the texels the footprint spans), each standing for a box of that width w.
+  // The level: a texel of width s of the 2 x 2 box pyramid, read bilinearly, spreads a value with
+  // variance s^2 / 12 + s^2 / 6 = s^2 / 4 (its box, then the tent between texel centres), a box of
+  // width w with w^2 / 12: they match at s = w / sqrt(3), the level log2(w) - log2(sqrt(3)). The
+  // level of w itself (GL's) would filter the texture with three times the box's variance.
+  const float ratio = la / std::max(lb, 1.0f);
+  const int taps = ratio > 1.0f ? int(std::min(std::ceil(ratio), float(kMaxAnisotropy))) : 1;
+  const float lod = std::log2(std::max(std::max(lb, la / float(kMaxAnisotropy)), 1e-30f)) - 0.5f * std::log2(3.0f);
+  if (taps == 1) return sample_mip(m, uv, lod);
+  glm::vec4 sum(0.0f);
+  for (int i = 0; i < taps; ++i) sum += sample_mip(m, uv + a * ((float(i) + 0.5f) / float(taps) - 0.5f), lod);
+  return sum / float(taps);
+}
+
 glm::vec4 sample_texture(const Texture& t, glm::vec2 uv) {
   const std::array<float, 256>& lin = srgb_table();
   return bilinear(t, uv, [&](const uint8_t* px) { return glm::vec4(lin[px[0]], lin[px[1]], lin[px[2]], float(px[3]) / 255.0f); });

@@ -28,6 +28,14 @@ MipTexture make_mip_texture(const Texture& texture);
 // Trilinear lookup at level of detail `lod` (log2 of texels per sample; clamped to the pyramid), as
 // GL_LINEAR_MIPMAP_LINEAR samples.
 glm::vec4 sample_mip(const MipTexture& texture, glm::vec2 uv, float lod);
+// An area filter over a sample's footprint, as GL's anisotropic filtering (EXT_texture_filter_
+// anisotropic) approximates one: `axis_a`, `axis_b` the footprint's two axes in uv units (its whole
+// extent along each). Up to kMaxAnisotropy trilinear taps evenly spread along the longer axis, each
+// at the level whose bilinear texel spreads a value as a box as wide as the shorter axis does (the
+// same variance: log2 of its length in texels less log2(sqrt 3); the longer's / kMaxAnisotropy when
+// that is more). A footprint about as long as it is wide takes one tap: sample_mip at its level.
+inline constexpr int kMaxAnisotropy = 16;
+glm::vec4 sample_footprint(const MipTexture& texture, glm::vec2 uv, glm::vec2 axis_a, glm::vec2 axis_b);
 
 // The .radz scene fingerprint (formats/RADZ.md, FPRT): FNV-1a 64 over the files a loader read, in the
 // order the spec lists, each as its size (u64, little-endian) followed by its bytes. Another tool with

@@ -54,7 +54,7 @@ namespace radiosity::gl {
   X(PFNGLDISPATCHCOMPUTEPROC, DispatchCompute) X(PFNGLMEMORYBARRIERPROC, MemoryBarrier)                 \
   X(PFNGLBINDIMAGETEXTUREPROC, BindImageTexture) X(PFNGLBLENDFUNCPROC, BlendFunc)                       \
   X(PFNGLGETTEXIMAGEPROC, GetTexImage) X(PFNGLCLEARTEXIMAGEPROC, ClearTexImage)                         \
-  X(PFNGLGENERATEMIPMAPPROC, GenerateMipmap)
+  X(PFNGLGENERATEMIPMAPPROC, GenerateMipmap) X(PFNGLTEXPARAMETERFPROC, TexParameterf)
 
 struct Api {
 #define RADIOSITY_GL_MEMBER(type, name) type name = nullptr;

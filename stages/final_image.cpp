@@ -43,19 +43,24 @@ FinalImage::FinalImage(const Scene& scene, const RayScene& rays) : scene_(scene)
   flat_.assign(scene.triangle_count(), 1);
   for (uint32_t t = 0; t < scene.triangle_count(); ++t)
     for (int k = 0; k < 3; ++k) flat_[t] &= glm::dot(corner_normal_[3 * t + k], normal_[t]) >= 0.99999f;
-  // Texels per unit of length on each textured triangle: sqrt(its area in texels / its area), the
-  // scale that turns a sample's footprint into a level of detail.
-  density_.assign(scene.triangle_count(), 0.0f);
+  // Per textured triangle, the gradients of u and v across its plane (uv units per unit of length):
+  // du = dot(gu, d) for a step d in the plane. From the edges e1, e2 and their uv steps t1, t2: a
+  // step d = alpha e1 + beta e2 has (alpha, beta) = G^-1 (d . e1, d . e2), G the edges' Gram matrix,
+  // and uv step alpha t1 + beta t2. They turn a sample's footprint on the surface into one in the
+  // texture (sample_footprint).
+  uv_gradient_.assign(scene.triangle_count(), {glm::vec3(0.0f), glm::vec3(0.0f)});
   if (scene.texcoords.empty()) return;
   for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
     const Material& m = scene.materials[scene.triangle_material[t]];
     if (m.albedo_texture < 0) continue;
-    const Texture& tex = scene.textures[size_t(m.albedo_texture)];
-    const glm::vec2 s(float(tex.width), float(tex.height));
-    const glm::vec2 a = scene.texcoord(t, 0) * s, b = scene.texcoord(t, 1) * s, c = scene.texcoord(t, 2) * s;
-    const float uv_area = 0.5f * std::abs((b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x));
-    const float area = scene.area(t);
-    density_[t] = area > 0.0f && std::isfinite(uv_area) ? std::sqrt(uv_area / area) : 0.0f;
+    const glm::vec3 e1 = scene.vertex(t, 1) - scene.vertex(t, 0), e2 = scene.vertex(t, 2) - scene.vertex(t, 0);
+    const glm::vec2 t1 = scene.texcoord(t, 1) - scene.texcoord(t, 0), t2 = scene.texcoord(t, 2) - scene.texcoord(t, 0);
+    const double g11 = glm::dot(e1, e1), g12 = glm::dot(e1, e2), g22 = glm::dot(e2, e2), det = g11 * g22 - g12 * g12;
+    if (!(det > 0.0)) continue;
+    const double i11 = g22 / det, i12 = -g12 / det, i22 = g11 / det;  // G^-1, symmetric
+    const glm::vec3 gu = float(t1.x * i11 + t2.x * i12) * e1 + float(t1.x * i12 + t2.x * i22) * e2;
+    const glm::vec3 gv = float(t1.y * i11 + t2.y * i12) * e1 + float(t1.y * i12 + t2.y * i22) * e2;
+    if (std::isfinite(glm::dot(gu, gu) + glm::dot(gv, gv))) uv_gradient_[t] = {gu, gv};
   }
 }
 
@@ -123,9 +128,23 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
         if (len > 0.0f) ns = n / len;  // Scene::shading_normal, with the corners at hand
       }
       if (m.albedo_texture >= 0 && !scene.texcoords.empty()) {
-        const float cosine = std::max(std::abs(glm::dot(primary[k].dir, ng)), 1e-3f);
-        const float lod = std::log2(std::max(density_[t] * footprint[k] * sample_angle * h.t / cosine, 1e-30f));
-        albedo[k] = glm::min(m.albedo_factor * glm::vec3(sample_mip(textures_[size_t(m.albedo_texture)], scene.uv_at(t, h.u, h.v), lod)),
+        // The sample's footprint on the surface: its width d across the ray, and d / cos along the
+        // ray's projection on the plane; in the texture through the triangle's uv gradients, an
+        // area filter over it (sample_footprint), as the converged image averages the texture over
+        // the pixel. A lone level from the longer axis (GL's isotropic mipmaps) blurs a floor seen
+        // at a grazing angle across the view.
+        const glm::vec3 dir = primary[k].dir;
+        const float cosine = std::max(std::abs(glm::dot(dir, ng)), 1e-3f);
+        const float d = footprint[k] * sample_angle * h.t;
+        glm::vec3 along = dir - glm::dot(dir, ng) * ng;
+        const float len = glm::length(along);
+        along = len > 1e-6f ? along / len : glm::normalize(scene.vertex(t, 1) - a);  // head-on: any direction in the plane
+        const glm::vec3 across = glm::cross(ng, along);
+        const auto& [gu, gv] = uv_gradient_[t];
+        const glm::vec2 axis_along = glm::vec2(glm::dot(gu, along), glm::dot(gv, along)) * (d / cosine);
+        const glm::vec2 axis_across = glm::vec2(glm::dot(gu, across), glm::dot(gv, across)) * d;
+        albedo[k] = glm::min(m.albedo_factor * glm::vec3(sample_footprint(textures_[size_t(m.albedo_texture)], scene.uv_at(t, h.u, h.v),
+                                                                          axis_along, axis_across)),
                              glm::vec3(1.0f));
       } else {
         albedo[k] = m.albedo;

@@ -4,6 +4,7 @@
 
 #include <glm/glm.hpp>
 
+#include <array>
 #include <cstdint>
 #include <span>
 #include <string>
@@ -74,7 +75,8 @@ struct ImageOptions {
 // The image gl::Runtime::render draws, from Embree primary rays on all cores: per sample, the first
 // hit's emission + albedo / pi x (the lights' direct light with shadow rays, its cosine at the
 // shading normal and nothing from behind the geometric surface, + the receivers' light through
-// transfer_at); the albedo texture sampled trilinearly at the level of the sample's footprint; a
+// transfer_at); the albedo texture area-filtered over the sample's footprint on the surface
+// (sample_footprint: up to 16 trilinear taps along its longer axis, at the shorter's level); a
 // back face black; `sky` where no surface is hit. The box filter over ss x ss samples per pixel
 // where a pixel's four neighbours' centres lie on another surface (an edge: another plane or
 // material, a silhouette, the sky), its centre alone elsewhere (options.adaptive; the texture level
@@ -95,7 +97,7 @@ class FinalImage {
   const Scene& scene_;
   const RayScene& rays_;
   std::vector<MipTexture> textures_;  // by Scene::textures index
-  std::vector<float> density_;        // per triangle: its albedo texture's texels per unit length (0: none)
+  std::vector<std::array<glm::vec3, 2>> uv_gradient_;  // per triangle: gradients of u and v in its plane (0: none)
   std::vector<glm::vec3> normal_, corner_normal_;  // per triangle: unit geometric normal; 3 shading normals
   std::vector<uint8_t> flat_;                      // per triangle: its shading normals are its face normal
   Emitters emitters_;                              // for the per-pixel gather's next-event light

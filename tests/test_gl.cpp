@@ -342,6 +342,96 @@ TEST_CASE("the CPU texture lookup is bilinear between texel centres and wraps as
   CHECK(sample_texture(t, {1.25f, 0.5f}).r == Approx(1.0f));  // mirrored: u = 0.75
 }
 
+TEST_CASE("a footprint along a texture's stripes keeps their contrast, one across them averages them, as the area under each does", "[scene][texture]") {
+  // 64 x 64 texels of rows alternately white and black, 4 texels each (texel row y is white where
+  // (y / 4) is even). At the centre of a white band, a footprint 16 texels long along the rows and
+  // 1 texel wide covers only white: 1 (an isotropic level from its length would average 16 rows:
+  // 0.5); the same footprint turned across the rows covers 4 bands: 0.5.
+  Texture t;
+  t.width = t.height = 64;
+  for (int y = 0; y < 64; ++y)
+    for (int x = 0; x < 64; ++x) {
+      const uint8_t v = (y / 4) % 2 ? 0 : 255;
+      t.rgba.insert(t.rgba.end(), {v, v, v, 255});
+    }
+  const MipTexture mip = make_mip_texture(t);
+  const glm::vec2 centre(0.5f, 2.0f / 64.0f);  // the middle of rows 0-3 (white)
+  const float texel = 1.0f / 64.0f;
+  CHECK(sample_footprint(mip, centre, {16 * texel, 0}, {0, texel}).r == Approx(1.0f).margin(1e-4));
+  CHECK(sample_footprint(mip, centre, {0, 16 * texel}, {texel, 0}).r == Approx(0.5f).margin(0.02));
+  CHECK(sample_mip(mip, centre, 4.0f).r == Approx(0.5f).margin(0.02));  // the isotropic level of the longer axis
+  // A footprint of one texel each way is sample_mip at level 0 (its level, 0 - log2(sqrt 3), clamped);
+  // beyond kMaxAnisotropy the taps stop at 16 and the level follows the longer axis / 16: 4 texels,
+  // level 2 - log2(sqrt 3).
+  CHECK(sample_footprint(mip, {0.3f, 0.7f}, {texel, 0}, {0, texel}) == sample_mip(mip, {0.3f, 0.7f}, 0.0f));
+  const float level = 2.0f - 0.5f * std::log2(3.0f);
+  glm::vec4 sum(0.0f);
+  for (int i = 0; i < 16; ++i) sum += sample_mip(mip, centre + glm::vec2(64 * texel * ((float(i) + 0.5f) / 16.0f - 0.5f), 0.0f), level);
+  CHECK(sample_footprint(mip, centre, {64 * texel, 0}, {0, 0.1f * texel}).r == Approx(sum.r / 16.0f).margin(1e-5));
+  // The level of a 2 x 2 texel footprint: 1 - log2(sqrt 3) = 0.21, not 1. On rows alternately white
+  // and black, one texel each, level 1 is grey (0.5) and level 0 at a white row's centre white, so
+  // the footprint there reads 1 - 0.21 x 0.5 = 0.896 (level 1 would give 0.5).
+  Texture fine;
+  fine.width = fine.height = 64;
+  for (int y = 0; y < 64; ++y)
+    for (int x = 0; x < 64; ++x) {
+      const uint8_t v = y % 2 ? 0 : 255;
+      fine.rgba.insert(fine.rgba.end(), {v, v, v, 255});
+    }
+  const MipTexture rows = make_mip_texture(fine);
+  const float expected = 1.0f - (1.0f - 0.5f * std::log2(3.0f)) * 0.5f;
+  CHECK(sample_footprint(rows, {0.5f, 0.5f / 64.0f}, {2 * texel, 0}, {0, 2 * texel}).r == Approx(expected).margin(1e-4));
+}
+
+TEST_CASE("a striped floor seen at a grazing angle is the box-filtered image at four times its resolution", "[texture]") {
+  // A 40 x 40 floor (y = 0) with stripes of 1 unit running away from the camera, 40 repeats, under
+  // a sun; the camera 1 unit above it looks 10 units ahead: the far stripes are a pixel or two wide
+  // and hundreds of texels long per pixel. The final image (no transfer) against the same renderer
+  // at 4 x 4 times the size, box-filtered down (each small pixel's footprint 16 times smaller): the
+  // area filter gives within 6% (full resolution); a level from the footprint's length alone
+  // blurs the far stripes to grey (measured 24% on this scene).
+  Scene s;
+  const uint32_t m = test::add_material(s, glm::vec3(0.8f));
+  s.materials[m].albedo_factor = glm::vec3(1.0f);
+  s.materials[m].albedo_texture = 0;
+  Texture t;
+  t.width = t.height = 16;
+  for (int y = 0; y < 16; ++y)
+    for (int x = 0; x < 16; ++x) {
+      const uint8_t v = x < 8 ? 230 : 20;
+      t.rgba.insert(t.rgba.end(), {v, v, v, 255});
+    }
+  s.textures.push_back(t);
+  s.positions = {{-20, 0, 20}, {20, 0, 20}, {20, 0, -20}, {-20, 0, -20}};
+  s.texcoords = {{0, 0}, {40, 0}, {40, 40}, {0, 40}};  // u across the view (x), 40 stripes over the floor
+  s.triangles = {{0, 1, 2}, {0, 2, 3}};
+  s.triangle_material = {m, m};
+  s.triangle_group = {0, 0};
+  s.groups = {"floor"};
+  s = test::finished(s);
+  const RayScene rays(s);
+  Light l;
+  l.type = Light::Type::kDirectional;
+  l.direction = glm::normalize(glm::vec3(0.3f, -1.0f, 0.2f));
+  l.intensity = glm::vec3(3.0f);
+  Camera cam;
+  cam.eye = {0.3f, 1.0f, 15.0f};
+  cam.target = {0.3f, 0.0f, 5.0f};
+  cam.up = {0, 1, 0};
+  cam.yfov = 0.6f;
+  const int w = 64, h = 48, k = 4;
+  const FinalImage image(s, rays);
+  const std::vector<float> small = image.render(nullptr, {}, std::span<const Light>(&l, 1), cam, w, h, ImageOptions{});
+  const std::vector<float> large = image.render(nullptr, {}, std::span<const Light>(&l, 1), cam, w * k, h * k, ImageOptions{});
+  std::vector<float> reference(small.size(), 0.0f);
+  for (int y = 0; y < h * k; ++y)
+    for (int x = 0; x < w * k; ++x)
+      for (int c = 0; c < 3; ++c) reference[(size_t(y / k) * w + x / k) * 3 + c] += large[(size_t(y) * w * k + x) * 3 + c] / float(k * k);
+  const ImageError e = image_error(small, reference, w, h);
+  CAPTURE(e.full, e.blocks);
+  CHECK(e.full < 0.06);
+}
+
 TEST_CASE("an alpha-masked plate over a lit floor lets through its hole fraction, in rays, shadow maps and the path tracer",
           "[gl][texture][mask]") {
   // A 2 x 2 floor (albedo 0.5) under a 2 x 2 plate at height 1 (albedo 0: no indirect light) whose
