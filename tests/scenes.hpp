@@ -1,6 +1,8 @@
 // tests/scenes.hpp - small scenes with known answers, built in code.
 #pragma once
 
+#include <array>
+
 #include <cmath>
 #include <filesystem>
 #include <string>
@@ -31,6 +33,27 @@ inline std::string temp_path(const std::string& name) {
 inline uint32_t add_material(Scene& s, glm::vec3 albedo, glm::vec3 emission = glm::vec3(0.0f), const std::string& name = "m") {
   s.materials.push_back(Material{name, albedo, emission, false});
   return uint32_t(s.materials.size() - 1);
+}
+
+// A material whose albedo is `factor` x texture `texture` of s.textures (the texture added apart).
+inline uint32_t add_textured_material(Scene& s, glm::vec3 factor, int texture = 0) {
+  const uint32_t m = add_material(s, glm::vec3(0.5f));
+  s.materials[m].albedo_factor = factor;
+  s.materials[m].albedo_texture = texture;
+  return m;
+}
+
+// A w x h opaque texture whose texel (x, y) (rows top to bottom) is the sRGB bytes rgb(x, y) returns
+// (a std::array<uint8_t, 3>).
+template <class Rgb> Texture make_texture(int w, int h, Rgb rgb) {
+  Texture t;
+  t.width = w, t.height = h;
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const std::array<uint8_t, 3> c = rgb(x, y);
+      t.rgba.insert(t.rgba.end(), {c[0], c[1], c[2], 255});
+    }
+  return t;
 }
 
 // add_quad and add_box come from radiosity.hpp.

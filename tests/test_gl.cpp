@@ -284,17 +284,11 @@ TEST_CASE("a checkerboard texture on a quad is reproduced per pixel under unifor
   // no indirect light). The colours are stored sRGB-encoded; albedo = factor x decoded texel.
   const uint8_t c0[3] = {200, 40, 40}, c1[3] = {30, 60, 220};
   Scene s;
-  const uint32_t m = test::add_material(s, glm::vec3(0.5f));
-  s.materials[m].albedo_factor = glm::vec3(0.9f);
-  s.materials[m].albedo_texture = 0;
-  Texture t;
-  t.width = t.height = 8;
-  for (int y = 0; y < 8; ++y)
-    for (int x = 0; x < 8; ++x) {
-      const uint8_t* c = ((x / 4) + (y / 4)) % 2 ? c1 : c0;
-      t.rgba.insert(t.rgba.end(), {c[0], c[1], c[2], 255});
-    }
-  s.textures.push_back(t);
+  const uint32_t m = test::add_textured_material(s, glm::vec3(0.9f));
+  s.textures.push_back(test::make_texture(8, 8, [&](int x, int y) {
+    const uint8_t* c = ((x / 4) + (y / 4)) % 2 ? c1 : c0;
+    return std::array<uint8_t, 3>{c[0], c[1], c[2]};
+  }));
   s.positions = {{-1, -1, 0}, {1, -1, 0}, {1, 1, 0}, {-1, 1, 0}};
   s.texcoords = {{0, 1}, {1, 1}, {1, 0}, {0, 0}};  // image rows top to bottom: the first row at y = +1
   s.triangles = {{0, 1, 2}, {0, 2, 3}};
@@ -347,14 +341,10 @@ TEST_CASE("a footprint along a texture's stripes keeps their contrast, one acros
   // (y / 4) is even). At the centre of a white band, a footprint 16 texels long along the rows and
   // 1 texel wide covers only white: 1 (an isotropic level from its length would average 16 rows:
   // 0.5); the same footprint turned across the rows covers 4 bands: 0.5.
-  Texture t;
-  t.width = t.height = 64;
-  for (int y = 0; y < 64; ++y)
-    for (int x = 0; x < 64; ++x) {
-      const uint8_t v = (y / 4) % 2 ? 0 : 255;
-      t.rgba.insert(t.rgba.end(), {v, v, v, 255});
-    }
-  const MipTexture mip = make_mip_texture(t);
+  auto grey_rows = [](int band) {  // rows alternately white and black, `band` texels each
+    return [band](int, int y) { const uint8_t v = (y / band) % 2 ? 0 : 255; return std::array<uint8_t, 3>{v, v, v}; };
+  };
+  const MipTexture mip = make_mip_texture(test::make_texture(64, 64, grey_rows(4)));
   const glm::vec2 centre(0.5f, 2.0f / 64.0f);  // the middle of rows 0-3 (white)
   const float texel = 1.0f / 64.0f;
   CHECK(sample_footprint(mip, centre, {16 * texel, 0}, {0, texel}).r == Approx(1.0f).margin(1e-4));
@@ -371,14 +361,7 @@ TEST_CASE("a footprint along a texture's stripes keeps their contrast, one acros
   // The level of a 2 x 2 texel footprint: 1 - log2(sqrt 3) = 0.21, not 1. On rows alternately white
   // and black, one texel each, level 1 is grey (0.5) and level 0 at a white row's centre white, so
   // the footprint there reads 1 - 0.21 x 0.5 = 0.896 (level 1 would give 0.5).
-  Texture fine;
-  fine.width = fine.height = 64;
-  for (int y = 0; y < 64; ++y)
-    for (int x = 0; x < 64; ++x) {
-      const uint8_t v = y % 2 ? 0 : 255;
-      fine.rgba.insert(fine.rgba.end(), {v, v, v, 255});
-    }
-  const MipTexture rows = make_mip_texture(fine);
+  const MipTexture rows = make_mip_texture(test::make_texture(64, 64, grey_rows(1)));
   const float expected = 1.0f - (1.0f - 0.5f * std::log2(3.0f)) * 0.5f;
   CHECK(sample_footprint(rows, {0.5f, 0.5f / 64.0f}, {2 * texel, 0}, {0, 2 * texel}).r == Approx(expected).margin(1e-4));
 }
@@ -391,17 +374,11 @@ TEST_CASE("a striped floor seen at a grazing angle is the box-filtered image at 
   // area filter gives within 6% (full resolution); a level from the footprint's length alone
   // blurs the far stripes to grey (measured 24% on this scene).
   Scene s;
-  const uint32_t m = test::add_material(s, glm::vec3(0.8f));
-  s.materials[m].albedo_factor = glm::vec3(1.0f);
-  s.materials[m].albedo_texture = 0;
-  Texture t;
-  t.width = t.height = 16;
-  for (int y = 0; y < 16; ++y)
-    for (int x = 0; x < 16; ++x) {
-      const uint8_t v = x < 8 ? 230 : 20;
-      t.rgba.insert(t.rgba.end(), {v, v, v, 255});
-    }
-  s.textures.push_back(t);
+  const uint32_t m = test::add_textured_material(s, glm::vec3(1.0f));
+  s.textures.push_back(test::make_texture(16, 16, [](int x, int) {
+    const uint8_t v = x < 8 ? 230 : 20;
+    return std::array<uint8_t, 3>{v, v, v};
+  }));
   s.positions = {{-20, 0, 20}, {20, 0, 20}, {20, 0, -20}, {-20, 0, -20}};
   s.texcoords = {{0, 0}, {40, 0}, {40, 40}, {0, 40}};  // u across the view (x), 40 stripes over the floor
   s.triangles = {{0, 1, 2}, {0, 2, 3}};

@@ -442,13 +442,9 @@ TEST_CASE("a patch on a two-colour texture gets the area-weighted mean of the te
   // patch's albedo must equal the texture integrated over the patch's own clipped triangles (done
   // here independently, on a 64 x 64 lattice per triangle), not the material's 50/50 mean.
   Scene s;
-  const uint32_t m = test::add_material(s, glm::vec3(0.5f));
-  s.materials[m].albedo_factor = glm::vec3(1.0f);
-  s.materials[m].albedo_texture = 0;
-  Texture t;
-  t.width = 64, t.height = 1;
+  const uint32_t m = test::add_textured_material(s, glm::vec3(1.0f));
+  Texture t = test::make_texture(64, 1, [](int x, int) { return std::array<uint8_t, 3>{uint8_t(x < 32 ? 255 : 0), 0, uint8_t(x < 32 ? 0 : 255)}; });
   t.wrap_s = t.wrap_t = Texture::Wrap::kClamp;
-  for (int x = 0; x < 64; ++x) t.rgba.insert(t.rgba.end(), {uint8_t(x < 32 ? 255 : 0), 0, uint8_t(x < 32 ? 0 : 255), 255});
   s.textures.push_back(t);
   s.positions = {{0, 0, 0}, {2, 0, 0}, {2, 1, 0}, {0, 1, 0}};
   s.texcoords = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
