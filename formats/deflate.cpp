@@ -4,14 +4,14 @@
 #include <zlib.h>
 
 #include <algorithm>
+#include <limits>
 #include <stdexcept>
 
 namespace radiosity {
 
 std::vector<uint8_t> zlib_compress(std::span<const uint8_t> bytes) {
-  // compress2 takes one uLong length; the transfer's sections stay far below 4 GiB (RECV's receiver
-  // limit), and a larger one would be a writer's bug.
-  if (bytes.size() > 0xFFFFFFFFull) throw std::length_error("zlib_compress: more than 4 GiB in one section");
+  // compress2 takes one uLong length (64 bits on Linux x86-64).
+  if (bytes.size() > std::numeric_limits<uLong>::max()) throw std::length_error("zlib_compress: a section too large for zlib's uLong");
   uLongf size = compressBound(uLong(bytes.size()));
   std::vector<uint8_t> out(size);
   if (compress2(out.data(), &size, bytes.data(), uLong(bytes.size()), Z_DEFAULT_COMPRESSION) != Z_OK)
@@ -20,9 +20,21 @@ std::vector<uint8_t> zlib_compress(std::span<const uint8_t> bytes) {
   return out;
 }
 
-std::optional<std::vector<uint8_t>> zlib_inflate_exact(std::span<const uint8_t> stream, uint64_t size, std::string& why) {
+namespace {
+// The inflate state, ended however the caller leaves (a std::bad_alloc from the output included).
+struct Inflater {
   z_stream z{};
-  if (inflateInit(&z) != Z_OK) {
+  bool started = inflateInit(&z) == Z_OK;
+  ~Inflater() {
+    if (started) inflateEnd(&z);
+  }
+};
+}  // namespace
+
+std::optional<std::vector<uint8_t>> zlib_inflate_exact(std::span<const uint8_t> stream, uint64_t size, std::string& why) {
+  Inflater inflater;
+  z_stream& z = inflater.z;
+  if (!inflater.started) {
     why = "zlib cannot start";
     return std::nullopt;
   }
@@ -49,16 +61,17 @@ std::optional<std::vector<uint8_t>> zlib_inflate_exact(std::span<const uint8_t> 
     out.resize(at + (room - z.avail_out));
     if (out.size() > size) {
       why = "inflates to more than the " + std::to_string(size) + " bytes it states";
-      inflateEnd(&z);
       return std::nullopt;
     }
     // Z_BUF_ERROR: no progress although there was room for output, so the input ended mid-stream.
   }
   const bool ended = rc == Z_STREAM_END;
   const uint64_t trailing = z.avail_in + in_left;
-  inflateEnd(&z);
   if (!ended) {
-    why = rc == Z_DATA_ERROR ? "has a damaged zlib stream" : rc == Z_MEM_ERROR ? "cannot be inflated (out of memory)" : "has a zlib stream that ends early";
+    why = rc == Z_DATA_ERROR  ? "has a damaged zlib stream"
+          : rc == Z_NEED_DICT ? "has a damaged zlib stream (it asks for a preset dictionary)"
+          : rc == Z_MEM_ERROR ? "cannot be inflated (out of memory)"
+                              : "has a zlib stream that ends early";
     return std::nullopt;
   }
   if (trailing != 0) {

@@ -143,6 +143,8 @@ class In {
 
 // One array of a plain section's body: `count` records of `fields` little-endian unsigned values of
 // `width` bytes (2 or 4); bit f of `delta` set: field f is stored as zigzag-coded differences.
+constexpr uint64_t kMaxDeflateRatio = 1032;  // RADZ.md, Packed sections
+
 struct PackedArray {
   uint64_t count;
   uint32_t fields, width, delta;
@@ -243,13 +245,20 @@ std::vector<uint8_t> unpack_section(const std::string& file, const std::string& 
   uint64_t size;
   std::memcpy(&size, stored.data() + h, 8);
   if (size < h) throw fail("states a plain size of " + std::to_string(size) + " bytes, less than its header");
+  // Deflate gives at most 1,032 bytes a byte of stream (a 258-byte match costs at least two bits),
+  // so a larger stated size is refused before a byte is inflated: the plain sections a file can
+  // claim stay within about a thousand times its own size, as they stay within its size unpacked.
+  const uint64_t stream = stored.size() - h - 8;
+  if (size - h > kMaxDeflateRatio * stream + 1024)
+    throw fail("states a plain size of " + std::to_string(size) + " bytes, more than its " + std::to_string(stream) +
+               "-byte zlib stream can hold");
   std::string why;
   std::optional<std::vector<uint8_t>> body = zlib_inflate_exact(stored.subspan(h + 8), size - h, why);
   if (!body) throw fail("(packed) " + why);
   const std::span<const uint8_t> header(stored.data(), h);
-  std::vector<uint8_t> plain(stored.begin(), stored.begin() + ptrdiff_t(h));
-  const std::vector<uint8_t> b = transform_body(*body, packed_arrays(tag, header, R), false);
-  plain.insert(plain.end(), b.begin(), b.end());
+  std::vector<uint8_t> plain = transform_body(*body, packed_arrays(tag, header, R), false);
+  body.reset();
+  plain.insert(plain.begin(), stored.begin(), stored.begin() + ptrdiff_t(h));
   return plain;
 }
 

@@ -870,6 +870,7 @@ def decode_outl(o, n, K, width, per_row):
 # (u64), then one zlib stream of the body with each array's fields as byte planes, sorted fields as
 # zigzag-coded differences.
 PLAIN_HEADER = {"RECV": 52, "TMAP": 20, "GATH": 8}
+MAX_DEFLATE_RATIO = 1032
 
 
 def packed_arrays(tag, header, R):
@@ -976,6 +977,9 @@ def unpack_section(path, tag, stored, R):
     size = struct.unpack_from("<Q", stored, h)[0]
     if size < h:
         fail("states a plain size of %d bytes, less than its header" % size)
+    stream = len(stored) - h - 8
+    if size - h > MAX_DEFLATE_RATIO * stream + 1024:  # deflate gives at most 1,032 bytes a stream byte
+        fail("states a plain size of %d bytes, more than its %d-byte zlib stream can hold" % (size, stream))
     z = zlib.decompressobj()
     try:
         body = z.decompress(stored[h + 8:], size - h + 1)  # one byte more shows a stream too long

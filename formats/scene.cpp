@@ -219,7 +219,10 @@ glm::vec4 sample_footprint(const MipTexture& m, glm::vec2 uv, glm::vec2 a, glm::
   const glm::vec2 texels(m.size[0]);
   float la = glm::length(a * texels), lb = glm::length(b * texels);
   if (la < lb) std::swap(a, b), std::swap(la, lb);  // a: the longer axis
-  if (!std::isfinite(la)) return sample_mip(m, uv, float(m.levels.size()));  // no footprint: the mean texel
+  // A footprint wider than the whole texture kMaxAnisotropy times over (or not finite) reads its
+  // mean: the pyramid's 1 x 1 top, whatever uv (taps far out of [0, 1] would leave float precision).
+  const float widest = float(std::max(m.size[0].x, m.size[0].y));
+  if (!(la < float(kMaxAnisotropy) * widest)) return sample_mip(m, glm::vec2(0.5f), float(m.levels.size()));
   // Taps along the longer axis, one per shorter axis' length (at least a texel: a magnified texture
   // needs no more taps than the texels the footprint spans), each standing for a box of that width w.
   // The level: a texel of width s of the 2 x 2 box pyramid, read bilinearly, spreads a value with

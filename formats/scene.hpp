@@ -33,7 +33,9 @@ glm::vec4 sample_mip(const MipTexture& texture, glm::vec2 uv, float lod);
 // extent along each). Up to kMaxAnisotropy trilinear taps evenly spread along the longer axis, each
 // at the level whose bilinear texel spreads a value as a box as wide as the shorter axis does (the
 // same variance: log2 of its length in texels less log2(sqrt 3); the longer's / kMaxAnisotropy when
-// that is more). A footprint about as long as it is wide takes one tap: sample_mip at its level.
+// that is more). A footprint no longer than it is wide, or magnified (its longer axis within a
+// texel), takes one tap: sample_mip at its level; one wider than kMaxAnisotropy times the texture
+// reads the texture's mean.
 inline constexpr int kMaxAnisotropy = 16;
 glm::vec4 sample_footprint(const MipTexture& texture, glm::vec2 uv, glm::vec2 axis_a, glm::vec2 axis_b);
 

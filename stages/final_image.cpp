@@ -53,13 +53,16 @@ FinalImage::FinalImage(const Scene& scene, const RayScene& rays) : scene_(scene)
   for (uint32_t t = 0; t < scene.triangle_count(); ++t) {
     const Material& m = scene.materials[scene.triangle_material[t]];
     if (m.albedo_texture < 0) continue;
-    const glm::vec3 e1 = scene.vertex(t, 1) - scene.vertex(t, 0), e2 = scene.vertex(t, 2) - scene.vertex(t, 0);
-    const glm::vec2 t1 = scene.texcoord(t, 1) - scene.texcoord(t, 0), t2 = scene.texcoord(t, 2) - scene.texcoord(t, 0);
+    // In double: for a sliver the Gram determinant is a small difference of large products.
+    const glm::dvec3 e1 = glm::dvec3(scene.vertex(t, 1)) - glm::dvec3(scene.vertex(t, 0));
+    const glm::dvec3 e2 = glm::dvec3(scene.vertex(t, 2)) - glm::dvec3(scene.vertex(t, 0));
+    const glm::dvec2 t1 = glm::dvec2(scene.texcoord(t, 1)) - glm::dvec2(scene.texcoord(t, 0));
+    const glm::dvec2 t2 = glm::dvec2(scene.texcoord(t, 2)) - glm::dvec2(scene.texcoord(t, 0));
     const double g11 = glm::dot(e1, e1), g12 = glm::dot(e1, e2), g22 = glm::dot(e2, e2), det = g11 * g22 - g12 * g12;
-    if (!(det > 0.0)) continue;
+    if (!(det > 1e-12 * g11 * g22)) continue;  // degenerate: no gradient, the sharpest level
     const double i11 = g22 / det, i12 = -g12 / det, i22 = g11 / det;  // G^-1, symmetric
-    const glm::vec3 gu = float(t1.x * i11 + t2.x * i12) * e1 + float(t1.x * i12 + t2.x * i22) * e2;
-    const glm::vec3 gv = float(t1.y * i11 + t2.y * i12) * e1 + float(t1.y * i12 + t2.y * i22) * e2;
+    const glm::vec3 gu((t1.x * i11 + t2.x * i12) * e1 + (t1.x * i12 + t2.x * i22) * e2);
+    const glm::vec3 gv((t1.y * i11 + t2.y * i12) * e1 + (t1.y * i12 + t2.y * i22) * e2);
     if (std::isfinite(glm::dot(gu, gu) + glm::dot(gv, gv))) uv_gradient_[t] = {gu, gv};
   }
 }

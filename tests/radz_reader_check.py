@@ -368,6 +368,8 @@ def check_damage_transfer(binary, path, kind_only=False):
         bad("%s plain size stated 1 more" % tag, tag, put("<Q", h, size + 1), "it states", packed=True)
         bad("%s plain size stated 1 less" % tag, tag, put("<Q", h, size - 1), "more than", packed=True)
         bad("%s plain size less than its header" % tag, tag, put("<Q", h, h - 1), "less than its header", packed=True)
+        bad("%s plain size 2^40 (more than deflate gives)" % tag, tag, put("<Q", h, 1 << 40), "stream can hold", packed=True)
+        bad("%s plain size 2^64 - 1" % tag, tag, put("<Q", h, (1 << 64) - 1), "stream can hold", packed=True)
         bad("%s zlib header damaged" % tag, tag, put("<B", h + 8, 0x79), "zlib stream", packed=True)
         bad("%s only its header" % tag, tag, lambda b: bytes(b[:h]), "shorter than", packed=True)
     # What the format allows: both readers accept. A TMAP with one triangle more (T + 1, an empty

@@ -576,9 +576,15 @@ TEST_CASE("a packed section cut short, with a byte after its stream or stating a
   smaller[52] -= 1;
   refused(smaller, "inflates to more than the 9 bytes it states");
   std::vector<uint8_t> damaged = stored;
-  damaged[60] ^= 0x01;  // the zlib header's check bits
+  damaged[60] ^= 0x01;  // the zlib header's compression method: 8 (deflate) becomes 9
   refused(damaged, "damaged zlib stream");
   refused(std::vector<uint8_t>(stored.begin(), stored.begin() + 59), "shorter than its 52-byte header and plain size");
+  // A plain size no stream of this length can give (deflate: at most 1,032 bytes a byte), refused
+  // before inflating: 2^40 bytes stated for a stream of a few bytes.
+  std::vector<uint8_t> bomb = stored;
+  const uint64_t huge = uint64_t(1) << 40;
+  std::memcpy(&bomb[52], &huge, 8);
+  refused(bomb, "zlib stream can hold");
 }
 
 TEST_CASE("OUTL with 4-byte columns (n > 65,536) encodes as RADZ.md lays it out and decodes back", "[radz]") {
