@@ -362,9 +362,10 @@ std::string with_transfer(const char* body) {
 std::string with_mask(const char* body) { return std::string("#version 450 core\n") + kMaskGlsl + body; }
 
 // A material texture as a GL texture: `internal_format` (GL_SRGB8_ALPHA8 for colour, GL_RGBA8 for
-// masks), trilinear mipmaps, the texture's wrap modes; a colour texture with sample_footprint's level
-// bias (a bilinear texel spreading a value as a box of the footprint's width: -log2(sqrt 3)), a mask
-// without (its alpha test is a threshold, not an average). Not GL's anisotropic
+// masks), trilinear mipmaps with sample_footprint's level bias (a bilinear texel spreading a value as
+// a box of the footprint's width: -log2(sqrt 3)), the texture's wrap modes. A mask takes the bias
+// too: its alpha test then reads sharper levels, nearer the rays' test at the texture itself
+// (Sponza's sun view, GL image: 4.03% in blocks with it, 4.20% without; RESULTS.md). Not GL's anisotropic
 // filtering (GL 4.6, ARB/EXT_texture_filter_anisotropic), the CPU image's other half: Mesa 22.3's
 // llvmpipe has it, and on Sponza's sun view at 256 x 192 it took the GL image from 4.19% to 4.56% in
 // 8 x 8 blocks against the path tracer (the bias alone: 4.03%; RESULTS.md).
@@ -384,7 +385,7 @@ GLuint upload_texture(const Api& gl, const Texture& t, GLenum internal_format) {
   gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
   gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, wrap(t.wrap_s));
   gl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, wrap(t.wrap_t));
-  if (internal_format == GL_SRGB8_ALPHA8) gl.TexParameterf(GL_TEXTURE_2D, GL_TEXTURE_LOD_BIAS, -0.5f * std::log2(3.0f));
+  gl.TexParameterf(GL_TEXTURE_2D, GL_TEXTURE_LOD_BIAS, -0.5f * std::log2(3.0f));
   return id;
 }
 }  // namespace
