@@ -491,11 +491,30 @@ struct Receivers {
   std::vector<glm::vec3> emitter_irradiance;
   std::vector<float> sky;
   // kGather: receiver r's row of gather form factors G_rs = row_count / rays over the receivers s
-  // its rays reach (row_receiver in [row_begin[r], row_begin[r+1]), ascending).
+  // its rays reach (entries [row_begin[r], row_begin[r+1]), receivers ascending). A receiver index
+  // takes 2 bytes where R <= 65,536 (row_receiver16, as GATH stores it), else 4 (row_receiver32);
+  // the other vector is empty. with_rows passes the one in use to a generic callable.
   uint32_t rays = 0;
   uint32_t bounces = 1;  // kGather: gather bounces per frame (receiver_light)
-  std::vector<uint32_t> row_begin, row_receiver;
+  std::vector<uint32_t> row_begin;
+  std::vector<uint16_t> row_receiver16;
+  std::vector<uint32_t> row_receiver32;
   std::vector<uint16_t> row_count;
+  static bool narrow_rows(size_t receivers) { return receivers <= 65536; }
+  size_t row_entries() const { return row_count.size(); }
+  uint32_t row_receiver(size_t k) const { return row_receiver32.empty() ? row_receiver16[k] : row_receiver32[k]; }
+  template <class F> decltype(auto) with_rows(F&& f) const {
+    return row_receiver32.empty() ? f(row_receiver16) : f(row_receiver32);
+  }
+  // Sets entry k's receiver in whichever vector narrow_rows(size()) picks (sized by resize_rows).
+  void resize_rows(size_t entries) {
+    row_count.resize(entries);
+    (narrow_rows(center.size()) ? row_receiver16.resize(entries) : row_receiver32.resize(entries));
+  }
+  void set_row_receiver(size_t k, uint32_t j) {
+    if (narrow_rows(center.size())) row_receiver16[k] = uint16_t(j);
+    else row_receiver32[k] = j;
+  }
   // Sample points on each receiver's own geometry, `samples` per receiver, with their geometric
   // normals: a receiver's direct light is their mean (kGather; kPatches: the patches' own).
   uint32_t samples = 0;

@@ -211,7 +211,7 @@ int cmd_inspect(const Args& args) {
   std::printf("transfer      %s: %zu receivers (cell %g), %zu lookup entries, %zu neighbours", transfer_kind_name(r.kind), r.size(),
               r.grid.cell, r.pieces.entries(), r.neighbour.size());
   if (r.kind == TransferKind::kGather)
-    std::printf(", %u samples and %u rays each; %u gather bounces per frame over %zu row entries", r.samples, r.rays, r.bounces, r.row_receiver.size());
+    std::printf(", %u samples and %u rays each; %u gather bounces per frame over %zu row entries", r.samples, r.rays, r.bounces, r.row_entries());
   std::printf("\n              (settings: subdivision %u, cells per diagonal %g, samples %u, rays %u, emitter rays %u, bounces %u)\n",
               f.transfer_subdivision, f.transfer_cells_per_diagonal, f.transfer_samples, f.transfer_rays, f.transfer_emitter_rays,
               f.transfer_bounces);

@@ -425,10 +425,11 @@ void write_sections(const std::string& path, const Precomputed& d, const std::pa
 
   Out& ga = sec["GATH"];
   const uint32_t width = nr <= 65536 ? 2 : 4;  // bytes per receiver index, as OUTL's columns
-  ga.pod(uint32_t(gather ? r.row_receiver.size() : 0)), ga.pod(gather ? width : 0u);
+  ga.pod(uint32_t(gather ? r.row_entries() : 0)), ga.pod(gather ? width : 0u);
   if (gather) {
+    assert((width == 2) == r.row_receiver32.empty());
     ga.array(r.row_begin);
-    for (uint32_t j : r.row_receiver) width == 2 ? ga.pod(uint16_t(j)) : ga.pod(j);
+    width == 2 ? ga.array(r.row_receiver16) : ga.array(r.row_receiver32);
     ga.array(r.row_count);
     ga.align(4);
   }
@@ -710,15 +711,14 @@ void read_transfer(const std::string& path, uint32_t n, Unpacked&& unpacked, Rec
   if (gather) {
     ga.array(r.row_begin, uint64_t(nr) + 1);
     if (r.row_begin[0] != 0 || r.row_begin[nr] != nnz) ga.fail("row ranges do not cover the rows");
-    r.row_receiver.resize(nnz);
-    for (uint32_t q = 0; q < nnz; ++q) r.row_receiver[q] = width == 2 ? ga.pod<uint16_t>() : ga.pod<uint32_t>();
+    width == 2 ? ga.array(r.row_receiver16, nnz) : ga.array(r.row_receiver32, nnz);
     ga.array(r.row_count, nnz);
     ga.skip_zero_padding(4);
     for (uint32_t i = 0; i < nr; ++i) {
       if (r.row_begin[i + 1] < r.row_begin[i]) ga.fail("receiver " + std::to_string(i) + " has a bad row range");
       uint64_t sum = 0;
       for (uint32_t q = r.row_begin[i]; q < r.row_begin[i + 1]; ++q) {
-        if (r.row_receiver[q] >= nr || (q > r.row_begin[i] && r.row_receiver[q] <= r.row_receiver[q - 1]) || r.row_count[q] == 0)
+        if (r.row_receiver(q) >= nr || (q > r.row_begin[i] && r.row_receiver(q) <= r.row_receiver(q - 1)) || r.row_count[q] == 0)
           ga.fail("row " + std::to_string(i) + " names a receiver out of range or out of order, or counts 0");
         sum += r.row_count[q];
       }

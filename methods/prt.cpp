@@ -158,7 +158,7 @@ PrtVectors prt_transfer(const Receivers& r, const RayScene& rays, const PrtOptio
         float* out = &next[size_t(i) * 3 * K];
         for (int c = 0; c < 3; ++c) std::copy_n(&t.direct[size_t(i) * K], K, out + size_t(c) * K);
         for (uint32_t e = r.row_begin[i]; e < r.row_begin[i + 1]; ++e) {
-          const uint32_t j = r.row_receiver[e];
+          const uint32_t j = r.row_receiver(e);
           const float g = inv * float(r.row_count[e]);
           const float* in = &t.total[size_t(j) * 3 * K];
           for (int c = 0; c < 3; ++c) {

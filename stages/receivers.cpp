@@ -33,7 +33,7 @@ Receivers::Bytes Receivers::part_bytes() const {
   b.samples = kind == TransferKind::kGather ? sample_point.size() * 24 : 0;
   b.lookup = t.begin.size() * 4 + t.entries() * 12 + t.cut_first.size() * 12 + t.cut_plane.size() * 16;
   b.neighbours = neighbour_begin.size() * 4 + neighbour.size() * 4;
-  b.rows = row_begin.size() * 4 + row_receiver.size() * 4 + row_count.size() * 2;
+  b.rows = row_begin.size() * 4 + row_receiver16.size() * 2 + row_receiver32.size() * 4 + row_count.size() * 2;
   return b;
 }
 
@@ -215,11 +215,10 @@ void gather_rows(const Scene& scene, const Emitters& emitters, const Patches& rp
   });
   out.row_begin.assign(nr + 1, 0);
   for (uint32_t r = 0; r < nr; ++r) out.row_begin[r + 1] = out.row_begin[r] + uint32_t(rows[r].size());
-  out.row_receiver.resize(out.row_begin[nr]);
-  out.row_count.resize(out.row_begin[nr]);
+  out.resize_rows(out.row_begin[nr]);
   for (uint32_t r = 0; r < nr; ++r) {
     for (size_t k = 0; k < rows[r].size(); ++k) {
-      out.row_receiver[out.row_begin[r] + k] = rows[r][k].first;
+      out.set_row_receiver(out.row_begin[r] + k, rows[r][k].first);
       out.row_count[out.row_begin[r] + k] = rows[r][k].second;
     }
     rows[r] = {};
@@ -383,12 +382,14 @@ std::vector<glm::vec3> receiver_light(const Receivers& r, std::span<const glm::v
   const float inv = 1.0f / float(std::max(1u, r.rays));
   for (uint32_t bounce = 0; bounce < std::max(1u, r.bounces); ++bounce) {
     for (uint32_t s = 0; s < nr; ++s) h[s] *= r.albedo[s];  // now B
-    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nr, 256), [&](const tbb::blocked_range<uint32_t>& range) {
-      for (uint32_t i = range.begin(); i != range.end(); ++i) {
-        glm::vec3 sum(0.0f);
-        for (uint32_t k = r.row_begin[i]; k < r.row_begin[i + 1]; ++k) sum += float(r.row_count[k]) * h[r.row_receiver[k]];
-        next[i] = x[i] + inv * sum;
-      }
+    r.with_rows([&](const auto& receiver) {
+      tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nr, 256), [&](const tbb::blocked_range<uint32_t>& range) {
+        for (uint32_t i = range.begin(); i != range.end(); ++i) {
+          glm::vec3 sum(0.0f);
+          for (uint32_t k = r.row_begin[i]; k < r.row_begin[i + 1]; ++k) sum += float(r.row_count[k]) * h[receiver[k]];
+          next[i] = x[i] + inv * sum;
+        }
+      });
     });
     std::swap(h, next);
   }

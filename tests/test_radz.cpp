@@ -103,7 +103,7 @@ TEST_CASE("a .radz round trip is lossless for what it stores", "[radz]") {
   CHECK((v.center == u.center && v.normal == u.normal && v.voxel == u.voxel && v.albedo == u.albedo && v.patch == u.patch));
   CHECK((v.emitter_irradiance == u.emitter_irradiance && v.sky == u.sky));
   CHECK((v.samples == u.samples && v.sample_point == u.sample_point && v.sample_normal == u.sample_normal));
-  CHECK((v.rays == u.rays && v.bounces == u.bounces && v.row_begin == u.row_begin && v.row_receiver == u.row_receiver &&
+  CHECK((v.rays == u.rays && v.bounces == u.bounces && v.row_begin == u.row_begin && v.row_receiver16 == u.row_receiver16 && v.row_receiver32 == u.row_receiver32 &&
          v.row_count == u.row_count));
   CHECK((v.neighbour_begin == u.neighbour_begin && v.neighbour == u.neighbour));
   const PieceTable &pa = u.pieces, &pb = v.pieces;
