@@ -74,24 +74,27 @@ print("%s export-dds: %d x %d DXT1 (P %d), %d bytes of blocks, equal to BC1B: %s
 sys.exit(0 if ok else 1)
 PY
 # The runtime's bytes part by part (issue 36): `render --stats` names the receivers' five parts, a
-# gather's records 60 bytes each as in RECV and its sample points 24 bytes each, and `inspect` prints
-# the same parts.
+# gather's records 60 bytes each as in RECV, its sample points 24 bytes each, its rows 4 bytes a
+# begin and 4 an entry (a 2-byte receiver, R <= 65,536, and a 2-byte count, as GATH stores them), and
+# `inspect` prints the same parts.
 "$bin" precompute "$tmp/box.obj" "$tmp/gather.radz" --patches 60 >/dev/null 2>&1 || { echo "FAIL: precompute (gather)"; fail=1; }
 ins=$("$bin" inspect "$tmp/gather.radz")
 echo "$ins" | grep -qE "^runtime +compressed S [0-9.]+ MB; receivers: records [0-9.]+, sample points [0-9.]+, lookup [0-9.]+, neighbours [0-9.]+, gather rows [0-9.]+ MB$" ||
   { echo "FAIL: inspect printed no runtime line"; echo "$ins"; fail=1; }
 nr=$(echo "$ins" | sed -n 's/^transfer *gather: \([0-9]*\) receivers.*/\1/p')
 ns=$(echo "$ins" | sed -n 's/^transfer .* \([0-9]*\) samples and .*/\1/p')
+nz=$(echo "$ins" | sed -n 's/^transfer .* over \([0-9]*\) row entries.*/\1/p')
 "$bin" render "$tmp/box.obj" "$tmp/gather.radz" "$tmp/g.png" --size 16x16 --light point:0.5,0.8,0.5:1,1,1 --stats "$tmp/g.json" --quiet 2>/dev/null ||
   { echo "FAIL: render --stats"; fail=1; }
-"$py" - "$tmp/g.json" "${nr:-0}" "${ns:-0}" <<'PY' || fail=1
+"$py" - "$tmp/g.json" "${nr:-0}" "${ns:-0}" "${nz:-0}" <<'PY' || fail=1
 import json, sys
 b = json.load(open(sys.argv[1]))["bytes"]
-nr, ns = int(sys.argv[2]), int(sys.argv[3])
+nr, ns, nz = int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
 parts = ["receivers_records", "receivers_samples", "receivers_lookup", "receivers_neighbours", "receivers_rows"]
 missing = [p for p in parts if p not in b]
-if missing or nr == 0 or b["receivers_records"] != 60 * nr or b["receivers_samples"] != 24 * nr * ns or b["receivers_rows"] <= 0:
-    print("FAIL: --stats receivers parts %s (missing %s) for %d receivers of %d samples" % ({p: b.get(p) for p in parts}, missing, nr, ns))
+if missing or nr == 0 or b["receivers_records"] != 60 * nr or b["receivers_samples"] != 24 * nr * ns or nz == 0 or b["receivers_rows"] != 4 * (nr + 1) + 4 * nz:
+    print("FAIL: --stats receivers parts %s (missing %s) for %d receivers of %d samples, %d row entries"
+          % ({p: b.get(p) for p in parts}, missing, nr, ns, nz))
     sys.exit(1)
 PY
 # 3. --version: the version CMakeLists.txt gives the project.
