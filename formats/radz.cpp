@@ -141,10 +141,10 @@ class In {
 // (the body keeps its size), so both readers validate the plain layout exactly as written.
 // ---------------------------------------------------------------------------------------------
 
-// One array of a plain section's body: `count` records of `fields` little-endian unsigned values of
-// `width` bytes (2 or 4); bit f of `delta` set: field f is stored as zigzag-coded differences.
 constexpr uint64_t kMaxDeflateRatio = 1032;  // RADZ.md, Packed sections
 
+// One array of a plain section's body: `count` records of `fields` little-endian unsigned values of
+// `width` bytes (2 or 4); bit f of `delta` set: field f is stored as zigzag-coded differences.
 struct PackedArray {
   uint64_t count;
   uint32_t fields, width, delta;
@@ -183,8 +183,9 @@ std::vector<PackedArray> packed_arrays(const std::string& tag, std::span<const u
 
 // Plain body -> packed body (pack) or back. An array that does not fit in what is left, and every
 // one after it, stays as it is, as do the bytes after the last array (GATH's padding).
-std::vector<uint8_t> transform_body(std::span<const uint8_t> in, const std::vector<PackedArray>& arrays, bool pack) {
-  std::vector<uint8_t> out(in.begin(), in.end());
+void transform_body(std::span<const uint8_t> in, std::span<uint8_t> out, const std::vector<PackedArray>& arrays, bool pack) {
+  assert(out.size() == in.size());
+  std::copy(in.begin(), in.end(), out.begin());
   uint64_t at = 0;
   for (const PackedArray& a : arrays) {
     // A forged count (R M can pass 2^64) must not wrap: an array has at most as many records as bytes.
@@ -221,14 +222,17 @@ std::vector<uint8_t> transform_body(std::span<const uint8_t> in, const std::vect
     }
     at += bytes;
   }
-  return out;
 }
 
-std::vector<uint8_t> pack_section(const std::string& tag, const std::vector<uint8_t>& plain, uint64_t R) {
+}  // namespace
+
+std::vector<uint8_t> pack_radz_section(const std::string& tag, const std::vector<uint8_t>& plain, uint64_t R) {
   const size_t h = plain_header_bytes(tag);
   assert(plain.size() >= h);
   const std::span<const uint8_t> header(plain.data(), h), body(plain.data() + h, plain.size() - h);
-  const std::vector<uint8_t> z = zlib_compress(transform_body(body, packed_arrays(tag, header, R), true));
+  std::vector<uint8_t> packed(body.size());
+  transform_body(body, packed, packed_arrays(tag, header, R), true);
+  const std::vector<uint8_t> z = zlib_compress(packed);
   std::vector<uint8_t> out(plain.begin(), plain.begin() + ptrdiff_t(h));
   const uint64_t size = plain.size();
   const auto* sp = reinterpret_cast<const uint8_t*>(&size);
@@ -237,7 +241,7 @@ std::vector<uint8_t> pack_section(const std::string& tag, const std::vector<uint
   return out;
 }
 
-std::vector<uint8_t> unpack_section(const std::string& file, const std::string& tag, std::span<const uint8_t> stored, uint64_t R) {
+std::vector<uint8_t> unpack_radz_section(const std::string& file, const std::string& tag, std::span<const uint8_t> stored, uint64_t R) {
   const size_t h = plain_header_bytes(tag);
   auto fail = [&](const std::string& what) { return Error(file, 0, "section " + tag + " " + what); };
   if (stored.size() < h + 8)
@@ -256,20 +260,10 @@ std::vector<uint8_t> unpack_section(const std::string& file, const std::string& 
   std::optional<std::vector<uint8_t>> body = zlib_inflate_exact(stored.subspan(h + 8), size - h, why);
   if (!body) throw fail("(packed) " + why);
   const std::span<const uint8_t> header(stored.data(), h);
-  std::vector<uint8_t> plain = transform_body(*body, packed_arrays(tag, header, R), false);
-  body.reset();
-  plain.insert(plain.begin(), stored.begin(), stored.begin() + ptrdiff_t(h));
+  std::vector<uint8_t> plain(h + body->size());
+  std::copy(header.begin(), header.end(), plain.begin());
+  transform_body(*body, std::span<uint8_t>(plain).subspan(h), packed_arrays(tag, header, R), false);
   return plain;
-}
-
-}  // namespace
-
-std::vector<uint8_t> pack_radz_section(const std::string& tag, const std::vector<uint8_t>& plain, uint64_t receivers) {
-  return pack_section(tag, plain, receivers);
-}
-
-std::vector<uint8_t> unpack_radz_section(const std::string& file, const std::string& tag, std::span<const uint8_t> stored, uint64_t receivers) {
-  return unpack_section(file, tag, stored, receivers);
 }
 
 // =============================================================================================
@@ -424,7 +418,7 @@ void write_sections(const std::string& path, const Precomputed& d, const std::pa
   tm.array(r.neighbour);
 
   Out& ga = sec["GATH"];
-  const uint32_t width = nr <= 65536 ? 2 : 4;  // bytes per receiver index, as OUTL's columns
+  const uint32_t width = Receivers::narrow_rows(nr) ? 2 : 4;  // bytes per receiver index, as OUTL's columns
   ga.pod(uint32_t(gather ? r.row_entries() : 0)), ga.pod(gather ? width : 0u);
   if (gather) {
     assert((width == 2) == r.row_receiver32.empty());
@@ -435,8 +429,8 @@ void write_sections(const std::string& path, const Precomputed& d, const std::pa
   }
 
   // The transfer's three sections are stored packed, each on its own thread (zlib is serial).
-  tbb::parallel_invoke([&] { rv.b = pack_section("RECV", rv.b, nr); }, [&] { tm.b = pack_section("TMAP", tm.b, nr); },
-                       [&] { ga.b = pack_section("GATH", ga.b, nr); });
+  tbb::parallel_invoke([&] { rv.b = pack_radz_section("RECV", rv.b, nr); }, [&] { tm.b = pack_radz_section("TMAP", tm.b, nr); },
+                       [&] { ga.b = pack_radz_section("GATH", ga.b, nr); });
 
   // Layout: header, table, then the sections in kTags order (and the extra one last), each 8-byte
   // aligned.
@@ -604,7 +598,7 @@ namespace {
 template <class Unpacked>
 void read_transfer(const std::string& path, uint32_t n, Unpacked&& unpacked, Receivers& r) {
   std::vector<uint8_t> plain;  // the plain section being read (RADZ.md, Packed sections)
-  In rv = unpacked("RECV", 0, plain);
+  In rv = unpacked("RECV", plain);
   const uint32_t kind = rv.pod<uint32_t>(), nr = rv.pod<uint32_t>(), m = rv.pod<uint32_t>();
   r.rays = rv.pod<uint32_t>();
   r.bounces = rv.pod<uint32_t>();
@@ -657,7 +651,7 @@ void read_transfer(const std::string& path, uint32_t n, Unpacked&& unpacked, Rec
   }
   rv.end();
 
-  In tm = unpacked("TMAP", nr, plain);
+  In tm = unpacked("TMAP", plain);
   const uint32_t T = tm.pod<uint32_t>(), E = tm.pod<uint32_t>(), C = tm.pod<uint32_t>(), P = tm.pod<uint32_t>(), N = tm.pod<uint32_t>();
   const uint64_t tmap_bytes = 20 + (uint64_t(T) + 1) * 4 + uint64_t(E) * 12 + uint64_t(C) * 12 + uint64_t(P) * 16 + (uint64_t(nr) + 1) * 4 + uint64_t(N) * 4;
   if (plain.size() != tmap_bytes)
@@ -701,10 +695,10 @@ void read_transfer(const std::string& path, uint32_t n, Unpacked&& unpacked, Rec
         tm.fail("receiver " + std::to_string(i) + " has a neighbour out of range or out of order");
   tm.end();
 
-  In ga = unpacked("GATH", nr, plain);
+  In ga = unpacked("GATH", plain);
   const uint32_t nnz = ga.pod<uint32_t>(), width = ga.pod<uint32_t>();
   if (!gather && (nnz != 0 || width != 0)) ga.fail("of a transfer through the patches must be empty");
-  if (gather && width != (nr <= 65536 ? 2u : 4u)) ga.fail("receiver index width does not fit the receiver count");
+  if (gather && width != (Receivers::narrow_rows(nr) ? 2u : 4u)) ga.fail("receiver index width does not fit the receiver count");
   const uint64_t gath_bytes = gather ? (8 + (uint64_t(nr) + 1) * 4 + uint64_t(nnz) * (width + 2) + 3) / 4 * 4 : 8;
   if (plain.size() != gath_bytes)
     throw Error(path, 0, "section GATH is " + std::to_string(plain.size()) + " bytes unpacked, but its counts need " + std::to_string(gath_bytes));
@@ -912,15 +906,14 @@ Precomputed read_radz(const std::string& path, std::vector<RadzSection>* section
       const RadzSection& s = entry(packed_tags[k]);
       if (kCompareChecksums && crc32(data.data() + s.offset, s.size) != s.crc)
         throw Error(path, 0, std::string("section ") + packed_tags[k] + " checksum mismatch (file is corrupt)");
-      plain[k].bytes = unpack_section(path, packed_tags[k], std::span<const uint8_t>(data.data() + s.offset, s.size), stored_r);
+      plain[k].bytes = unpack_radz_section(path, packed_tags[k], std::span<const uint8_t>(data.data() + s.offset, s.size), stored_r);
     } catch (...) {
       plain[k].error = std::current_exception();
     }
   });
-  auto unpacked = [&](const char* tag, uint64_t R, std::vector<uint8_t>& bytes) {
+  auto unpacked = [&](const char* tag, std::vector<uint8_t>& bytes) {
     const int k = int(std::find_if(packed_tags, packed_tags + 3, [&](const char* t) { return std::strcmp(t, tag) == 0; }) - packed_tags);
-    assert(k < 3 && (k == 0 || R == stored_r));
-    (void)R;
+    assert(k < 3);
     if (plain[k].error) std::rethrow_exception(plain[k].error);
     bytes = std::move(plain[k].bytes);
     if (sections)

@@ -364,11 +364,11 @@ std::string with_mask(const char* body) { return std::string("#version 450 core\
 // A material texture as a GL texture: `internal_format` (GL_SRGB8_ALPHA8 for colour, GL_RGBA8 for
 // masks), trilinear mipmaps with sample_footprint's level bias (a bilinear texel spreading a value as
 // a box of the footprint's width: -log2(sqrt 3)), the texture's wrap modes. A mask takes the bias
-// too: its alpha test then reads sharper levels, nearer the rays' test at the texture itself
-// (Sponza's sun view, GL image: 4.03% in blocks with it, 4.20% without; RESULTS.md). Not GL's anisotropic
-// filtering (GL 4.6, ARB/EXT_texture_filter_anisotropic), the CPU image's other half: Mesa 22.3's
-// llvmpipe has it, and on Sponza's sun view at 256 x 192 it took the GL image from 4.19% to 4.56% in
-// 8 x 8 blocks against the path tracer (the bias alone: 4.03%; RESULTS.md).
+// too: its alpha test then reads sharper levels, nearer the rays' test at the texture itself. Not
+// GL's anisotropic filtering (ARB/EXT_texture_filter_anisotropic), the CPU image's other half:
+// Mesa 22.3's llvmpipe has it, but it made the GL image worse. Sponza's sun view at 256 x 192, GL
+// image against the path tracer in 8 x 8 blocks (RESULTS.md): 4.19% before, 4.03% with the bias,
+// 4.20% with it off the masks, 4.56% with anisotropic filtering.
 namespace {
 GLuint upload_texture(const Api& gl, const Texture& t, GLenum internal_format) {
   auto wrap = [](Texture::Wrap w) {
