@@ -71,11 +71,12 @@ int cmd_bench_simplify(const Args& args) {
     auto t2 = Clock::now();
     run_precompute(*scenes[s], ps, stats, /*quiet=*/true);
     t_precompute[s] = seconds_since(t2);
-    std::printf("%-10s %8zu triangles: %6zu patches (cell %.4g), simplify %.3f s (median), precompute %.2f s "
-                "(simplify %.2f, form factors %.2f, transport %.2f, compress %.2f)\n",
+    std::printf("%-10s %8zu triangles: %6zu patches (cell %.4g), simplify %.3f s (median), precompute %.2f s (",
                 s ? "subdivided" : "original", scenes[s]->triangle_count(), p[s].size(), p[s].grid.cell, t_simplify[s],
-                t_precompute[s], stats.seconds[0].second, stats.seconds[1].second, stats.seconds[2].second,
-                stats.seconds[3].second);
+                t_precompute[s]);
+    for (size_t k = 0; k < stats.seconds.size(); ++k)
+      std::printf("%s%s %.2f", k ? ", " : "", stats.seconds[k].first.c_str(), stats.seconds[k].second);
+    std::printf(")\n");
   }
   const PatchSetDifference diff = compare_patch_sets(p[0], p[1]);
   std::printf("same patches: %s (largest area difference %.2e of the patch's area or a cell face, centre difference %.2e cells)\n",

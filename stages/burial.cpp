@@ -25,8 +25,10 @@
 
 namespace radiosity {
 
-std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::vec3> points, std::span<const glm::vec3> normals) {
+std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::vec3> points, std::span<const glm::vec3> normals,
+                                   std::vector<uint8_t>* clear) {
   assert(points.size() == normals.size());
+  if (clear) clear->assign(points.size(), 0);
   static_assert(kBuriedHits > 14, "below 15 the first two rays could never settle a point as open");
   std::vector<uint8_t> out(points.size(), 0);
   const float eps = rays.epsilon();
@@ -73,12 +75,15 @@ std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::ve
       const int left = int(16 - kStage[stage + 1]);  // rays not yet cast
       std::erase_if(doubt, [&](size_t i) { return back[i - r.begin()] + left < kBuriedHits; });
     }
-    for (size_t i = r.begin(); i != r.end(); ++i) out[i] = back[i - r.begin()] >= kBuriedHits;
+    for (size_t i = r.begin(); i != r.end(); ++i) {
+      out[i] = back[i - r.begin()] >= kBuriedHits;
+      if (clear) (*clear)[i] = back[i - r.begin()] == 0;
+    }
   });
   return out;
 }
 
-double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed, std::vector<double>* visible) {
+double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed, std::vector<double>* visible, bool first_look) {
   const uint32_t n = uint32_t(p.size());
   if (visible) visible->assign(n, 1.0);
   if (p.fan_a.empty()) return 0.0;  // no elements
@@ -98,8 +103,42 @@ double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed, std::vec
   };
   std::vector<Part> open, next, kept;
   std::vector<double> weight;  // of `kept`
+  // The first look (receivers): an element of many fan triangles (a finely meshed surface: more
+  // probes at depth 0 than kElementProbes) is first probed at kElementProbes points spread over its
+  // area, stratified along its fan_cdf as Patches::sample draws them. If none of their rays meets
+  // the back of a surface, the element is open, as it would be after its fans' probes, and they are
+  // never probed one by one: the probes follow the element's area more than its tessellation (the
+  // 360,000-triangle Cornell box: 2.64 M probes before, 1.06 M with it, the same share left out;
+  // its 36 triangles take 91,000). Otherwise its fans go through the probes below, as every
+  // element of a coarse mesh does. Not for the patches: 16 points over a patch of Sponza (4 m cells) lie a metre apart,
+  // and missed buried parts there changed the transport (RESULTS.md, "Costs that follow the area").
+  std::vector<uint8_t> settled(n, 0);  // open by the first look
+  if (first_look) {
+    constexpr uint32_t kElementProbes = 16;
+    std::vector<uint32_t> many;
+    for (uint32_t i = 0; i < n; ++i) {
+      uint32_t probes = 0;
+      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1] && probes <= kElementProbes; ++f)
+        probes += 0.5f * glm::length(glm::cross(p.fan_b[f] - p.fan_a[f], p.fan_c[f] - p.fan_a[f])) > small ? 4 : 1;
+      if (probes > kElementProbes) many.push_back(i);
+    }
+    std::vector<glm::vec3> point(size_t(many.size()) * kElementProbes), normal(point.size());
+    tbb::parallel_for(size_t(0), many.size(), [&](size_t k) {
+      for (uint32_t s = 0; s < kElementProbes; ++s) {
+        // Golden-ratio second coordinate: the 16 points spread across each fan as well as along.
+        const float u = (float(s) + 0.5f) / float(kElementProbes), v = std::fmod(0.5f + 0.618034f * float(s), 1.0f);
+        p.sample(many[k], u, v, point[k * kElementProbes + s], normal[k * kElementProbes + s]);
+      }
+    });
+    std::vector<uint8_t> clear;
+    buried_points(rays, point, normal, &clear);
+    for (size_t k = 0; k < many.size(); ++k)
+      settled[many[k]] = std::all_of(clear.begin() + std::ptrdiff_t(k * kElementProbes),
+                                     clear.begin() + std::ptrdiff_t((k + 1) * kElementProbes), [](uint8_t c) { return c != 0; });
+  }
   for (uint32_t i = 0; i < n; ++i)
-    for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) open.push_back({i, f, p.fan_a[f], p.fan_b[f], p.fan_c[f], 0});
+    if (!settled[i])
+      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) open.push_back({i, f, p.fan_a[f], p.fan_b[f], p.fan_c[f], 0});
   std::vector<uint8_t> touched(n, 0);  // elements with a buried probe
   while (!open.empty()) {
     std::vector<glm::vec3> probe, normal;
@@ -147,6 +186,8 @@ double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed, std::vec
   for (uint32_t i = 0; i < n; ++i) {
     double all = 0.0, sum = 0.0;
     for (size_t k : parts[i]) all += kept[k].area(), sum += weight[k];
+    if (settled[i])
+      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) all += Part{i, f, p.fan_a[f], p.fan_b[f], p.fan_c[f], 0}.area();
     total += all;
     if (!touched[i] || !(sum > 0.0)) {
       for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) {

@@ -154,6 +154,18 @@ Voxelization voxelize(const Scene& scene, const VoxelGrid& grid) {
       for (int k = 0; k < 3; ++k) tri[k] = scene.vertex(t, k);
       const glm::ivec3 c0 = grid.cell_of(glm::min(tri[0], glm::min(tri[1], tri[2])));
       const glm::ivec3 c1 = grid.cell_of(glm::max(tri[0], glm::max(tri[1], tri[2])));
+      if (c0 == c1) {  // inside one voxel (a finely meshed scene's common case): the triangle is its piece
+        Piece piece;
+        piece.area = polygon_area(tri.data(), 3, n, &piece.centroid);
+        if (!(piece.area > 0.0f)) continue;
+        piece.voxel = grid.linear(c0);
+        piece.triangle = t;
+        piece.poly_begin = uint32_t(out.corners.size());
+        piece.poly_count = 3;
+        out.corners.insert(out.corners.end(), tri.begin(), tri.end());
+        out.pieces.push_back(piece);
+        continue;
+      }
       glm::ivec3 cell;
       // Slab split along `axis`; `rest` is what lies above the planes cut so far.
       auto slabs = [&](auto&& self, const Polygon& poly, int axis) -> void {
@@ -190,6 +202,10 @@ Voxelization voxelize(const Scene& scene, const VoxelGrid& grid) {
     }
   });
   Voxelization all;
+  size_t pieces = 0, corners = 0;
+  for (const Local& lc : local) pieces += lc.out.pieces.size(), corners += lc.out.corners.size();
+  all.pieces.reserve(pieces);
+  all.corners.reserve(corners);
   for (Local& lc : local) append_pieces(all, lc.out.pieces, lc.out.corners);
   tbb::parallel_sort(all.pieces.begin(), all.pieces.end(), [](const Piece& a, const Piece& b) {
     return a.voxel != b.voxel ? a.voxel < b.voxel : a.triangle < b.triangle;
@@ -215,9 +231,32 @@ std::vector<glm::vec3> plane_hull(std::span<const glm::vec3> points, glm::vec3 n
   basis(n, t, b);  // t x b = n: counter-clockwise in (t, b) is counter-clockwise about n
   std::vector<glm::dvec2> p(points.size());
   for (size_t k = 0; k < points.size(); ++k) p[k] = {glm::dot(points[k], t), glm::dot(points[k], b)};
+  auto turn = [](glm::dvec2 o, glm::dvec2 a, glm::dvec2 c) { return (a.x - o.x) * (c.y - o.y) - (a.y - o.y) * (c.x - o.x); };
+  // Points well inside the octagon of the extremes along x, y and the diagonals cannot be corners
+  // of the hull (Akl and Toussaint 1978): dropped before the sort. A finely meshed surface puts
+  // thousands of corners in a voxel, nearly all inside. The margin (1e-9 of the extent squared,
+  // far above the rounding of `turn`) keeps every point near the outline, so the hull is the same.
+  if (p.size() > 16) {
+    size_t e[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+    // Directions in counter-clockwise order; the extreme point along each is a corner of the hull.
+    const glm::dvec2 dir[8] = {{-1, 0}, {-1, -1}, {0, -1}, {1, -1}, {1, 0}, {1, 1}, {0, 1}, {-1, 1}};
+    for (size_t k = 1; k < p.size(); ++k)
+      for (int d = 0; d < 8; ++d)
+        if (glm::dot(dir[d], p[k]) > glm::dot(dir[d], p[e[d]])) e[d] = k;
+    std::vector<glm::dvec2> octagon;
+    for (size_t i : e)
+      if (octagon.empty() || (p[i] != octagon.back() && p[i] != octagon.front())) octagon.push_back(p[i]);
+    const double extent = std::max(p[e[4]].x - p[e[0]].x, p[e[6]].y - p[e[2]].y), margin = 1e-9 * extent * extent;
+    if (octagon.size() >= 3 && margin > 0.0) {
+      std::erase_if(p, [&](glm::dvec2 q) {
+        for (size_t i = 0; i < octagon.size(); ++i)
+          if (!(turn(octagon[i], octagon[(i + 1) % octagon.size()], q) > margin)) return false;
+        return true;
+      });
+    }
+  }
   std::sort(p.begin(), p.end(), [](glm::dvec2 a, glm::dvec2 c) { return a.x != c.x ? a.x < c.x : a.y < c.y; });
   p.erase(std::unique(p.begin(), p.end()), p.end());
-  auto turn = [](glm::dvec2 o, glm::dvec2 a, glm::dvec2 c) { return (a.x - o.x) * (c.y - o.y) - (a.y - o.y) * (c.x - o.x); };
   std::vector<glm::dvec2> h(2 * p.size() + 1);
   size_t k = 0;
   for (size_t i = 0; i < p.size(); ++i) {  // lower chain
@@ -598,22 +637,51 @@ std::vector<uint32_t> group_voxels(const Scene& scene, Voxelization& vox, float 
   tbb::parallel_for(tbb::blocked_range<size_t>(0, runs, 16), [&](const tbb::blocked_range<size_t>& r) {
     for (size_t v = r.begin(); v != r.end(); ++v) cut_and_group(scene, vox, run_begin[v], run_begin[v + 1], cos_max, cell, result[v]);
   });
-  Voxelization all;
-  std::vector<uint32_t> patch_of;
-  uint32_t next = 0;
-  *cuts = PieceCuts{};
-  for (VoxelPatches& vp : result) {
-    append_pieces(all, vp.pieces, vp.corners);
-    for (uint32_t q : vp.patch) patch_of.push_back(next + q);
-    next += vp.patch_count;
-    const uint32_t records = uint32_t(cuts->first.size()), planes = uint32_t(cuts->plane.size());
-    for (uint32_t c : vp.cut) cuts->cut.push_back(c == PieceTable::kNoCut ? c : records + c);
-    for (uint32_t f : vp.cut_first) cuts->first.push_back(planes + f);
-    cuts->count.insert(cuts->count.end(), vp.cut_count.begin(), vp.cut_count.end());
-    cuts->sides.insert(cuts->sides.end(), vp.cut_sides.begin(), vp.cut_sides.end());
-    cuts->plane.insert(cuts->plane.end(), vp.cut_plane.begin(), vp.cut_plane.end());
-    vp = VoxelPatches{};
+  // The voxels' results joined in voxel order: each voxel's place in every joined array from a prefix
+  // sum, then the copies in parallel (a serial join of 400,000 pieces cost as much as the grouping).
+  struct Offsets {
+    size_t piece = 0, corner = 0, record = 0, plane = 0;
+    uint32_t patch = 0;
+  };
+  std::vector<Offsets> at(runs + 1);
+  for (size_t v = 0; v < runs; ++v) {
+    const VoxelPatches& vp = result[v];
+    at[v + 1] = {at[v].piece + vp.pieces.size(), at[v].corner + vp.corners.size(), at[v].record + vp.cut_first.size(),
+                 at[v].plane + vp.cut_plane.size(), at[v].patch + vp.patch_count};
   }
+  const Offsets& total = at[runs];
+  Voxelization all;
+  all.pieces.resize(total.piece);
+  all.corners.resize(total.corner);
+  std::vector<uint32_t> patch_of(total.piece);
+  *cuts = PieceCuts{};
+  cuts->cut.resize(total.piece);
+  cuts->first.resize(total.record);
+  cuts->count.resize(total.record);
+  cuts->sides.resize(total.record);
+  cuts->plane.resize(total.plane);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, runs, 64), [&](const tbb::blocked_range<size_t>& r) {
+    for (size_t v = r.begin(); v != r.end(); ++v) {
+      VoxelPatches& vp = result[v];
+      const Offsets& o = at[v];
+      for (size_t k = 0; k < vp.pieces.size(); ++k) {
+        Piece p = vp.pieces[k];
+        p.poly_begin += uint32_t(o.corner);
+        all.pieces[o.piece + k] = p;
+        patch_of[o.piece + k] = o.patch + vp.patch[k];
+        cuts->cut[o.piece + k] = vp.cut[k] == PieceTable::kNoCut ? vp.cut[k] : uint32_t(o.record) + vp.cut[k];
+      }
+      std::copy(vp.corners.begin(), vp.corners.end(), all.corners.begin() + std::ptrdiff_t(o.corner));
+      for (size_t k = 0; k < vp.cut_first.size(); ++k) {
+        cuts->first[o.record + k] = uint32_t(o.plane) + vp.cut_first[k];
+        cuts->count[o.record + k] = vp.cut_count[k];
+        cuts->sides[o.record + k] = vp.cut_sides[k];
+      }
+      std::copy(vp.cut_plane.begin(), vp.cut_plane.end(), cuts->plane.begin() + std::ptrdiff_t(o.plane));
+      vp = VoxelPatches{};
+    }
+  });
+  const uint32_t next = total.patch;
   vox = std::move(all);
   *patch_count = next;
   return patch_of;
@@ -717,9 +785,8 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
   std::vector<uint32_t> patch_of;
   uint32_t n = 0;
   VoxelGrid grid;
-  // Attempts: the automatic cell, then (for a budget or the automatic cap) up to 8 secant steps and
-  // a last one at the best cell.
-  Progress progress("simplify", options.cell > 0.0f ? 1 : options.patch_budget ? 9 : 10, options.progress);
+  // Attempts: the automatic cell, then (for a budget or the automatic cap) up to 8 secant steps.
+  Progress progress("simplify", options.cell > 0.0f ? 1 : options.patch_budget ? 8 : 9, options.progress);
   PieceCuts cuts;
   auto attempt = [&](float c) {
     progress.advance();
@@ -742,19 +809,34 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
     // so both take the same path to the same count. On Sponza the count falls slowly with the cell
     // (many surfaces per voxel): 4,000 patches need cells of about 4 m.
     cell = std::max(min_cell, float(std::sqrt(total_area / target)));
-    float best_cell = cell;
+    // The best attempt so far is kept (swapped aside), not made again at the end: one attempt
+    // fewer (Sponza's search ends on a jump of the count, 4,491 at 4.13 m and 3,662 at 4.32 m, and
+    // takes the best of its eight steps).
+    struct Kept {
+      VoxelGrid grid;
+      Voxelization vox;
+      std::vector<uint32_t> patch_of;
+      PieceCuts cuts;
+      uint32_t n = 0;
+    } best;
+    bool best_is_current = false;
+    auto swap_best = [&] {
+      std::swap(best.grid, grid), std::swap(best.vox, vox), std::swap(best.patch_of, patch_of);
+      std::swap(best.cuts, cuts), std::swap(best.n, n);
+    };
     double best_error = INFINITY;
     for (int iter = 0; iter < 8; ++iter) {
+      if (best_is_current) swap_best(), best_is_current = false;  // the best aside before this attempt
       attempt(cell);
       double error = std::abs(double(n) - target) / target;
       if (error < best_error) {
         best_error = error;
-        best_cell = cell;
+        best_is_current = true;
       }
       if (error <= kBudgetTolerance * 0.5 || n == 0) break;
       cell = std::max(min_cell, float(cell * std::sqrt(double(n) / target)));
     }
-    if (best_cell != grid.cell) attempt(best_cell);
+    if (!best_is_current) swap_best();
   }
 
   // Aggregate the pieces of each patch: area-weighted centroid, normal, albedo and emission.

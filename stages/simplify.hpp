@@ -40,7 +40,9 @@ double polygon_area(std::span<const glm::vec3> polygon, glm::vec3 n);
 // point hit the back of a surface; a point on a surface in the open sees front faces and the sky.
 // Cost 4 rays for a point that 4 of them settle as open (two that do not meet a back face), else 16.
 constexpr int kBuriedHits = 15;
-std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::vec3> points, std::span<const glm::vec3> normals);
+// `clear`, when given, gets per point whether none of the rays cast met the back of a surface.
+std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::vec3> points, std::span<const glm::vec3> normals,
+                                   std::vector<uint8_t>* clear = nullptr);
 
 // Leaves the buried parts of each element out of its sampling: its fan triangles are probed
 // (buried_points: the centroid of a triangle under 1/256 of a cell face, else the centroid and 3
@@ -52,7 +54,10 @@ std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::ve
 // would average in its dark buried part (RESULTS.md, "The transfer to the pixels", measures it).
 // Returns the share of the elements' area left out. Cost 4 to 16 rays per probe. `visible`, when given,
 // gets each element's share of its area still sampled (1 for an element untouched or buried whole).
-double sample_unburied(Patches& patches, const RayScene& rays, uint64_t seed, std::vector<double>* visible = nullptr);
+// `first_look` (the receivers): an element of many small fan triangles is first probed at 16 points
+// over its area, and only probed fan by fan when a ray of those meets the back of a surface.
+double sample_unburied(Patches& patches, const RayScene& rays, uint64_t seed, std::vector<double>* visible = nullptr,
+                       bool first_look = false);
 
 // How far two patch sets are from being the same (the same scene at two tessellations: tests and
 // `bench simplify`). Patches are matched in the order (voxel, normal, centre); `same` when the

@@ -578,6 +578,41 @@ TEST_CASE("the part of a floor buried inside a slab through it is left out of th
   }
 }
 
+TEST_CASE("the receivers' first look leaves out what probing every fan leaves out, on a finely meshed floor", "[simplify][transfer]") {
+  // The slab through the floor above, every triangle split 12 x 12 (the floor's 2 into 288, about
+  // 40 fans a receiver of 0.65 m cells, 4 probes each): the first look probes each receiver at 16
+  // points and settles those whose rays meet no back face; the rest go fan by fan. The receivers
+  // that hold the buried strip see the slab's inside, so they must not be settled: the share left
+  // out, and each element's sampling, are then exactly the ones without the first look.
+  Scene s;
+  const uint32_t m = add_material(s, glm::vec3(0.5f));
+  add_quad(s, {-2, 0, -2}, {-2, 0, 2}, {2, 0, 2}, {2, 0, -2}, m);
+  const size_t first = s.positions.size();
+  add_box(s, {-1.5f, -0.1f, -0.5f}, {1.5f, 0.1f, 0.5f}, m, /*inward=*/false);
+  const float a = glm::radians(20.0f);
+  for (size_t k = first; k < s.positions.size(); ++k) {
+    const glm::vec3 q = s.positions[k];
+    s.positions[k] = {q.x * std::cos(a) - q.y * std::sin(a), q.x * std::sin(a) + q.y * std::cos(a), q.z};
+  }
+  const Scene fine = subdivide(finished(std::move(s)), 12);
+  const RayScene rays(fine);
+  SimplifyOptions so;
+  so.cell = 0.65f;
+  const Patches p = simplify(fine, so);
+  Patches all = p, first_look = p;
+  const double share_all = sample_unburied(all, rays, so.seed);
+  const double share_first = sample_unburied(first_look, rays, so.seed, nullptr, /*first_look=*/true);
+  CAPTURE(share_all, share_first, p.size(), p.fan_a.size());
+  // The strip inside the slab (0.585 m^2 of the floor) and the slab's face under the floor are
+  // buried: well above nothing (the test above bounds it), so a first look that settled the
+  // strip's receivers would show.
+  CHECK(share_all > 0.585 / 24.0);
+  CHECK(share_first == share_all);
+  REQUIRE(first_look.fan_begin == all.fan_begin);
+  CHECK(first_look.fan_cdf == all.fan_cdf);
+  CHECK(first_look.sample_point == all.sample_point);
+}
+
 TEST_CASE("a point is buried exactly where 15 of its 16 strata's rays meet a back face, its first four rays settling most points", "[simplify]") {
   // An open-topped box whose faces point outwards (from inside, every wall is a back face) with a
   // tilted slab through it, and points drawn inside, around and above it with normals of every
