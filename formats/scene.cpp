@@ -147,25 +147,37 @@ int wrap(int i, int n, Texture::Wrap mode) {
 
 // Bilinear over the 4 texels around uv (texel centres at (i + 0.5) / width, as GL samples) of a
 // width x height image with the given wrap modes; `texel(i, j)` is the value at column i, row j.
+// The value type is the texel's (a float, vec3 or vec4: the same per-channel arithmetic), so a
+// caller reads only the channels it uses.
 template <class Texel>
-glm::vec4 bilinear(int width, int height, Texture::Wrap wrap_s, Texture::Wrap wrap_t, glm::vec2 uv, Texel texel) {
+auto bilinear(int width, int height, Texture::Wrap wrap_s, Texture::Wrap wrap_t, glm::vec2 uv, Texel texel) {
   assert(width > 0 && height > 0);
+  using Value = decltype(texel(0, 0));
   const float x = uv.x * float(width) - 0.5f, y = uv.y * float(height) - 0.5f;
-  if (!std::isfinite(x) || !std::isfinite(y) || std::abs(x) > 1e9f || std::abs(y) > 1e9f) return glm::vec4(0.0f);
+  if (!std::isfinite(x) || !std::isfinite(y) || std::abs(x) > 1e9f || std::abs(y) > 1e9f) return Value(0.0f);
   const float fx = std::floor(x), fy = std::floor(y);
   const int x0 = int(fx), y0 = int(fy);
   const float ax = x - fx, ay = y - fy;
-  glm::vec4 out(0.0f);
+  // The two columns and rows, wrapped once each (repeat: the next one is the first's successor
+  // modulo the size), not once per texel: the modulo's divisions were most of a lookup's cost.
+  auto pair = [](int i, int n, Texture::Wrap mode, int out[2]) {
+    out[0] = wrap(i, n, mode);
+    out[1] = mode == Texture::Wrap::kRepeat ? (out[0] + 1 == n ? 0 : out[0] + 1) : wrap(i + 1, n, mode);
+  };
+  int xs[2], ys[2];
+  pair(x0, width, wrap_s, xs);
+  pair(y0, height, wrap_t, ys);
+  Value out(0.0f);
   for (int k = 0; k < 4; ++k) {
     const int dx = k & 1, dy = k >> 1;
     const float w = (dx ? ax : 1.0f - ax) * (dy ? ay : 1.0f - ay);
-    out += w * texel(wrap(x0 + dx, width, wrap_s), wrap(y0 + dy, height, wrap_t));
+    out += w * texel(xs[dx], ys[dy]);
   }
   return out;
 }
 // The same over a texture's bytes; `texel` turns one texel's 4 bytes into the value to filter.
 template <class Texel>
-glm::vec4 bilinear(const Texture& t, glm::vec2 uv, Texel texel) {
+auto bilinear(const Texture& t, glm::vec2 uv, Texel texel) {
   return bilinear(t.width, t.height, t.wrap_s, t.wrap_t, uv, [&](int i, int j) { return texel(&t.rgba[(size_t(j) * t.width + i) * 4]); });
 }
 }  // namespace
@@ -243,10 +255,15 @@ glm::vec4 sample_texture(const Texture& t, glm::vec2 uv) {
   return bilinear(t, uv, [&](const uint8_t* px) { return glm::vec4(lin[px[0]], lin[px[1]], lin[px[2]], float(px[3]) / 255.0f); });
 }
 
+glm::vec3 sample_albedo(const Texture& t, glm::vec2 uv) {
+  const std::array<float, 256>& lin = srgb_table();
+  return bilinear(t, uv, [&](const uint8_t* px) { return glm::vec3(lin[px[0]], lin[px[1]], lin[px[2]]); });
+}
+
 namespace {
-// The stored values (/ 255), no sRGB decoding: what an alpha or mask channel means.
-glm::vec4 sample_stored(const Texture& t, glm::vec2 uv) {
-  return bilinear(t, uv, [](const uint8_t* px) { return glm::vec4(px[0], px[1], px[2], px[3]) / 255.0f; });
+// One channel's stored value (/ 255), no sRGB decoding: what an alpha or mask channel means.
+float sample_stored(const Texture& t, glm::vec2 uv, int channel) {
+  return bilinear(t, uv, [channel](const uint8_t* px) { return float(px[channel]) / 255.0f; });
 }
 }  // namespace
 
@@ -268,7 +285,7 @@ size_t Scene::texture_bytes() const {
 glm::vec3 Scene::albedo_at(uint32_t t, float u, float v) const {
   const Material& m = materials[triangle_material[t]];
   if (m.albedo_texture < 0 || texcoords.empty()) return m.albedo;
-  return glm::min(m.albedo_factor * glm::vec3(sample_texture(textures[size_t(m.albedo_texture)], uv_at(t, u, v))), glm::vec3(1.0f));
+  return glm::min(m.albedo_factor * sample_albedo(textures[size_t(m.albedo_texture)], uv_at(t, u, v)), glm::vec3(1.0f));
 }
 
 bool Scene::covered_at(uint32_t t, float u, float v) const {
@@ -278,7 +295,7 @@ bool Scene::covered_at(uint32_t t, float u, float v) const {
   if (m.alpha_texture >= 0 && !texcoords.empty()) {
       const Texture& tex = textures[size_t(m.alpha_texture)];
     // Alpha and a grey map_d are coverage as stored, not sRGB-decoded colour.
-    alpha *= sample_stored(tex, uv_at(t, u, v))[m.alpha_channel];
+    alpha *= sample_stored(tex, uv_at(t, u, v), m.alpha_channel);
   }
   return alpha >= m.alpha_cutoff;
 }

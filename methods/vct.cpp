@@ -316,7 +316,7 @@ VctVolume vct_voxelize(const Scene& scene, const VctOptions& options) {
       glm::vec3 albedo = m.albedo;
       if (m.albedo_texture >= 0 && !scene.texcoords.empty()) {
         const glm::vec2 uv = (1.0f - b1 - b2) * scene.texcoord(t, 0) + b1 * scene.texcoord(t, 1) + b2 * scene.texcoord(t, 2);
-        albedo = m.albedo_factor * glm::vec3(sample_texture(scene.textures[size_t(m.albedo_texture)], uv));
+        albedo = m.albedo_factor * sample_albedo(scene.textures[size_t(m.albedo_texture)], uv);
       }
       const glm::ivec3 c = glm::clamp(glm::ivec3(glm::floor((p - v.origin) / v.cell)), glm::ivec3(0), glm::ivec3(size - 1));
       const uint32_t voxel = uint32_t(c.x + size * (c.y + size * c.z));
@@ -595,7 +595,7 @@ std::vector<float> vct_render(const Scene& scene, const RayScene& rays, const Vc
       if (m.albedo_texture >= 0 && !scene.texcoords.empty()) {
         const float w0 = 1.0f - h.u - h.v;
         const glm::vec2 uv = w0 * scene.texcoord(h.triangle, 0) + h.u * scene.texcoord(h.triangle, 1) + h.v * scene.texcoord(h.triangle, 2);
-        albedo[k] = m.albedo_factor * glm::vec3(sample_texture(scene.textures[size_t(m.albedo_texture)], uv));
+        albedo[k] = m.albedo_factor * sample_albedo(scene.textures[size_t(m.albedo_texture)], uv);
       }
       for (const PreparedLight& l : prepared) {
         Ray s;

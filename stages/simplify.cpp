@@ -749,7 +749,7 @@ PieceSurface piece_surface(const Scene& scene, const Piece& p, const std::vector
           ++inside;
           // Unmasked and textured (the common case): the texture at the point's uv directly.
           tri += m.masked || m.albedo_texture < 0 ? glm::dvec3(scene.albedo_at(p.triangle, b.x, b.y))
-                                                 : glm::dvec3(m.albedo_factor) * glm::dvec3(sample_texture(tex, (x0 + s1 * (x1 - x0) + s2 * (x2 - x0)) / texels));
+                                                 : glm::dvec3(m.albedo_factor) * glm::dvec3(sample_albedo(tex, (x0 + s1 * (x1 - x0) + s2 * (x2 - x0)) / texels));
         }
     if (inside) sum += area * tri / double(inside);
     covered += area * double(inside) / double(count);

@@ -32,15 +32,20 @@ namespace radiosity {
 
 namespace {
 
+// One float row against a double vector, summed in double in SIMD lanes (target_clones, as dot1
+// below): a single running sum waits on each addition in turn (120 such products of 4,491 x 4,491,
+// the power iterations' of Sponza's three channels, took 0.8 s of its transport).
+__attribute__((target_clones("avx512f", "avx2", "default"))) double dot_mixed(const float* row, const double* x, uint32_t n) {
+  double a = 0.0;
+#pragma omp simd reduction(+ : a)
+  for (uint32_t j = 0; j < n; ++j) a += double(row[j]) * x[j];
+  return a;
+}
+
 // y = M x for a dense row-major n x n matrix, rows in parallel.
 void matvec(uint32_t n, const float* m, const double* x, double* y) {
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
-    for (uint32_t i = r.begin(); i != r.end(); ++i) {
-      const float* row = m + size_t(i) * n;
-      double sum = 0.0;
-      for (uint32_t j = 0; j < n; ++j) sum += double(row[j]) * x[j];
-      y[i] = sum;
-    }
+    for (uint32_t i = r.begin(); i != r.end(); ++i) y[i] = dot_mixed(m + size_t(i) * n, x, n);
   });
 }
 
