@@ -263,7 +263,8 @@ struct Patches {
 // each voxel the pieces form surfaces (plane, orientation, emission), cut along the walls standing on
 // them and grouped unless a wall lies between (stages/simplify.cpp, cut_and_group); each patch's
 // albedo integrates its pieces' textures and alpha masks. Cost O(T log T) per budget attempt,
-// independent of tessellation; at most 9 attempts when a budget is given.
+// independent of tessellation; at most 8 attempts when a budget is given (9 for the automatic cap),
+// fewer when a step would come back to within 1% of a cell already tried.
 // Pre: scene passed finish_scene (non-empty, finite). Post: sum of patch areas == scene area (up to
 // rounding), every patch has area > 0 and unit normal, at least one sample point.
 Patches simplify(const Scene& scene, const SimplifyOptions& options);

@@ -825,9 +825,11 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
       std::swap(best.cuts, cuts), std::swap(best.n, n);
     };
     double best_error = INFINITY;
+    std::vector<float> tried;
     for (int iter = 0; iter < 8; ++iter) {
       if (best_is_current) swap_best(), best_is_current = false;  // the best aside before this attempt
       attempt(cell);
+      tried.push_back(cell);
       double error = std::abs(double(n) - target) / target;
       if (error < best_error) {
         best_error = error;
@@ -835,6 +837,11 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
       }
       if (error <= kBudgetTolerance * 0.5 || n == 0) break;
       cell = std::max(min_cell, float(cell * std::sqrt(double(n) / target)));
+      // A step back to within 1% of a cell tried already (about 2% in the count, under the
+      // tolerance) finds nothing new but the jump the steps straddle: the count is a step function
+      // of the cell (the grid moves with it). Sponza's search went 4.13 m (4,491), 4.32 (3,662),
+      // 4.08 (4,622), 4.34 (3,637), 4.09 (4,588) and kept the first: it now stops before 4.08.
+      if (std::any_of(tried.begin(), tried.end(), [&](float c) { return std::abs(cell - c) <= 0.01f * c; })) break;
     }
     if (!best_is_current) swap_best();
   }
