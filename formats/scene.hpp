@@ -16,8 +16,6 @@ namespace radiosity {
 // Bilinear lookup at uv with the texture's wrap modes (the GL pass samples the same, mipmapped):
 // linear RGB (sRGB decoded per texel before filtering) and alpha.
 glm::vec4 sample_texture(const Texture& texture, glm::vec2 uv);
-// Its RGB alone, the same values (the albedo's lookups, which never read alpha).
-glm::vec3 sample_albedo(const Texture& texture, glm::vec2 uv);
 
 // A texture's mip pyramid for the CPU final image: linear RGB and alpha per texel, level 0 the
 // texture, each next level the 2 x 2 box mean of the one before (as glGenerateMipmap), down to 1 x 1.

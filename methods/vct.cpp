@@ -20,6 +20,7 @@
 #include "stages/visibility.hpp"
 #include "methods/table.hpp"
 #include "formats/scene.hpp"
+#include "formats/texel.hpp"
 #include "stages/lights.hpp"
 #include "methods/vct.hpp"
 

@@ -23,6 +23,7 @@
 #include "stages/sampling.hpp"
 #include "stages/visibility.hpp"
 #include "formats/scene.hpp"
+#include "formats/texel.hpp"
 #include "stages/simplify.hpp"
 
 namespace radiosity {
