@@ -278,7 +278,9 @@ class RayScene;  // Embree, see stages/visibility.hpp
 // patch that runs on into masonry averaged in the light of its buried part, and a light inside the
 // masonry lit that part, then the room through the patch (issue 32: Sponza's vault). A patch buried
 // whole keeps its sampling and area (nothing outside sees it or is seen by it). Deterministic per
-// seed. Cost 4 to 16 rays per probe (buried_points), 4 probes per fan triangle and its parts.
+// seed. Cost 4 to 16 rays per probe (buried_points), 4 probes per fan triangle and its parts; a
+// patch of many small fans is first probed at 64 points over its area, its fans only when a ray of
+// those meets a back face (sample_unburied's first look).
 void leave_out_buried(Patches& patches, const RayScene& rays, uint64_t seed);
 
 // ---------------------------------------------------------------------------------------------

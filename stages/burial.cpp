@@ -83,7 +83,7 @@ std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::ve
   return out;
 }
 
-double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed, std::vector<double>* visible, bool first_look) {
+double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed, std::vector<double>* visible, uint32_t first_look) {
   const uint32_t n = uint32_t(p.size());
   if (visible) visible->assign(n, 1.0);
   if (p.fan_a.empty()) return 0.0;  // no elements
@@ -103,18 +103,20 @@ double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed, std::vec
   };
   std::vector<Part> open, next, kept;
   std::vector<double> weight;  // of `kept`
-  // The first look (receivers): an element of many fan triangles (a finely meshed surface: more
-  // probes at depth 0 than kElementProbes) is first probed at kElementProbes points spread over its
-  // area, stratified along its fan_cdf as Patches::sample draws them. If none of their rays meets
-  // the back of a surface, the element is open, as it would be after its fans' probes, and they are
-  // never probed one by one: the probes follow the element's area more than its tessellation (the
-  // 360,000-triangle Cornell box: 2.64 M probes before, 1.06 M with it, the same share left out;
-  // its 36 triangles take 91,000). Otherwise its fans go through the probes below, as every
-  // element of a coarse mesh does. Not for the patches: 16 points over a patch of Sponza (4 m cells) lie a metre apart,
-  // and missed buried parts there changed the transport (RESULTS.md, "Costs that follow the area").
+  // The first look (first_look probes an element, 0 for none): an element of many fan triangles
+  // (a finely meshed surface: more probes at depth 0 than first_look) is first probed at first_look
+  // points spread over its area, stratified along its fan_cdf as Patches::sample draws them. If
+  // none of their rays meets the back of a surface, the element is open, as it would be after its
+  // fans' probes, and they are never probed one by one: the probes follow the element's area more
+  // than its tessellation. Otherwise its fans go through the probes below, as every element of a
+  // coarse mesh does. The 360,000-triangle Cornell box: 2.64 M probes before, 1.06 M with the
+  // receivers' look alone, the same share left out (its 36 triangles take 91,000). Sponza's patches
+  // (4 m cells) miss buried parts at 16 points, a metre apart (0.07% of the area more kept, and the
+  // transport's light changed by up to 0.6% in a view); at 64 they keep 0.008% more, and every
+  // view is within 0.2% of before (RESULTS.md, "Costs that follow the surface").
   std::vector<uint8_t> settled(n, 0);  // open by the first look
-  if (first_look) {
-    constexpr uint32_t kElementProbes = 16;
+  if (first_look > 0) {
+    const uint32_t kElementProbes = first_look;
     std::vector<uint32_t> many;
     for (uint32_t i = 0; i < n; ++i) {
       uint32_t probes = 0;
@@ -220,7 +222,7 @@ double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed, std::vec
 
 void leave_out_buried(Patches& p, const RayScene& rays, uint64_t seed) {
   std::vector<double> visible;
-  sample_unburied(p, rays, seed, &visible);
+  sample_unburied(p, rays, seed, &visible, kPatchFirstLook);
   for (size_t i = 0; i < p.size(); ++i) p.area[i] = float(double(p.area[i]) * visible[i]);
 }
 

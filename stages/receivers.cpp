@@ -342,7 +342,7 @@ Receivers make_receivers(const Scene& scene, const Patches& patches, const RaySc
   Patches rp = simplify(scene, so);
   // The receivers' light is the mean over their sampling (the gather rays' origins, the sample
   // points of their direct light): leave out what is buried inside other geometry, which no pixel shows.
-  out.buried = sample_unburied(rp, rays, so.seed, nullptr, /*first_look=*/true);
+  out.buried = sample_unburied(rp, rays, so.seed, nullptr, kReceiverFirstLook);
   take(rp);
   out.patch = receiver_patches(rp, patches);
   out.bounces = std::max(1u, options.bounces);

@@ -54,10 +54,13 @@ std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::ve
 // would average in its dark buried part (RESULTS.md, "The transfer to the pixels", measures it).
 // Returns the share of the elements' area left out. Cost 4 to 16 rays per probe. `visible`, when given,
 // gets each element's share of its area still sampled (1 for an element untouched or buried whole).
-// `first_look` (the receivers): an element of many small fan triangles is first probed at 16 points
-// over its area, and only probed fan by fan when a ray of those meets the back of a surface.
+// `first_look` > 0: an element of many small fan triangles is first probed at that many points over
+// its area, and only probed fan by fan when a ray of those meets the back of a surface. The
+// patches take kPatchFirstLook (about an eighth of their cell apart), the receivers
+// kReceiverFirstLook (a quarter of theirs, a sixteenth of the patches' at the default subdivision).
+constexpr uint32_t kPatchFirstLook = 64, kReceiverFirstLook = 16;
 double sample_unburied(Patches& patches, const RayScene& rays, uint64_t seed, std::vector<double>* visible = nullptr,
-                       bool first_look = false);
+                       uint32_t first_look = 0);
 
 // How far two patch sets are from being the same (the same scene at two tessellations: tests and
 // `bench simplify`). Patches are matched in the order (voxel, normal, centre); `same` when the

@@ -601,7 +601,7 @@ TEST_CASE("the receivers' first look leaves out what probing every fan leaves ou
   const Patches p = simplify(fine, so);
   Patches all = p, first_look = p;
   const double share_all = sample_unburied(all, rays, so.seed);
-  const double share_first = sample_unburied(first_look, rays, so.seed, nullptr, /*first_look=*/true);
+  const double share_first = sample_unburied(first_look, rays, so.seed, nullptr, kReceiverFirstLook);
   CAPTURE(share_all, share_first, p.size(), p.fan_a.size());
   // The strip inside the slab (0.585 m^2 of the floor) and the slab's face under the floor are
   // buried: well above nothing (the test above bounds it), so a first look that settled the
