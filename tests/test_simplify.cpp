@@ -484,22 +484,29 @@ TEST_CASE("a patch on a two-colour texture gets the area-weighted mean of the te
   CHECK(blue >= 1);
 }
 
-TEST_CASE("the part of a floor buried inside a slab through it is left out of the floor's sampling", "[simplify][transfer]") {
-  // A 4 x 4 m floor and a slab 3 m long, 1 m wide and 0.2 m thick pierced through it at 20 degrees:
-  // the slab's broad faces are not walls of the floor (steeper than 60 degrees), so the floor around
-  // the slab stays whole patches, each with the strip inside the slab (|x| < 0.1 / sin 20 deg, |z| <
-  // 0.5: 0.585 m^2) buried, where every ray hits the inside of the slab (buried_points).
+namespace {
+// A 4 x 4 m floor and a slab 3 m long, 1 m wide and 0.2 m thick pierced through it at angle a (radians).
+Scene slab_through_floor(float a) {
   Scene s;
   const uint32_t m = add_material(s, glm::vec3(0.5f));
   add_quad(s, {-2, 0, -2}, {-2, 0, 2}, {2, 0, 2}, {2, 0, -2}, m);
   const size_t first = s.positions.size();
   add_box(s, {-1.5f, -0.1f, -0.5f}, {1.5f, 0.1f, 0.5f}, m, /*inward=*/false);
-  const float a = glm::radians(20.0f);
   for (size_t k = first; k < s.positions.size(); ++k) {
     const glm::vec3 q = s.positions[k];
     s.positions[k] = {q.x * std::cos(a) - q.y * std::sin(a), q.x * std::sin(a) + q.y * std::cos(a), q.z};
   }
-  s = finished(std::move(s));
+  return finished(std::move(s));
+}
+}  // namespace
+
+TEST_CASE("the part of a floor buried inside a slab through it is left out of the floor's sampling", "[simplify][transfer]") {
+  // A 4 x 4 m floor and a slab 3 m long, 1 m wide and 0.2 m thick pierced through it at 20 degrees:
+  // the slab's broad faces are not walls of the floor (steeper than 60 degrees), so the floor around
+  // the slab stays whole patches, each with the strip inside the slab (|x| < 0.1 / sin 20 deg, |z| <
+  // 0.5: 0.585 m^2) buried, where every ray hits the inside of the slab (buried_points).
+  const float a = glm::radians(20.0f);
+  const Scene s = slab_through_floor(a);
   const RayScene rays(s);
   SimplifyOptions so;
   so.cell = 1.3f;
@@ -584,17 +591,7 @@ TEST_CASE("the receivers' first look leaves out what probing every fan leaves ou
   // points and settles those whose rays meet no back face; the rest go fan by fan. The receivers
   // that hold the buried strip see the slab's inside, so they must not be settled: the share left
   // out, and each element's sampling, are then exactly the ones without the first look.
-  Scene s;
-  const uint32_t m = add_material(s, glm::vec3(0.5f));
-  add_quad(s, {-2, 0, -2}, {-2, 0, 2}, {2, 0, 2}, {2, 0, -2}, m);
-  const size_t first = s.positions.size();
-  add_box(s, {-1.5f, -0.1f, -0.5f}, {1.5f, 0.1f, 0.5f}, m, /*inward=*/false);
-  const float a = glm::radians(20.0f);
-  for (size_t k = first; k < s.positions.size(); ++k) {
-    const glm::vec3 q = s.positions[k];
-    s.positions[k] = {q.x * std::cos(a) - q.y * std::sin(a), q.x * std::sin(a) + q.y * std::cos(a), q.z};
-  }
-  const Scene fine = subdivide(finished(std::move(s)), 12);
+  const Scene fine = subdivide(slab_through_floor(glm::radians(20.0f)), 12);
   const RayScene rays(fine);
   SimplifyOptions so;
   so.cell = 0.65f;
