@@ -109,12 +109,15 @@ double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed, std::vec
   // none of their rays meets the back of a surface, the element is open, as it would be after its
   // fans' probes, and they are never probed one by one: the probes follow the element's area more
   // than its tessellation. Otherwise its fans go through the probes below, as every element of a
-  // coarse mesh does. The 360,000-triangle Cornell box: 2.64 M probes before, 1.06 M with the
-  // receivers' look alone, the same share left out (its 36 triangles take 91,000). Sponza's patches
-  // (4 m cells) miss buried parts at 16 points, a metre apart (0.07% of the area more kept, and the
-  // transport's light changed by up to 0.6% in a view); at 64 they keep 0.008% more, and every
-  // view is within 0.2% of before (RESULTS.md, "Costs that follow the surface").
+  // coarse mesh does, but a fan below the element's area / first_look is probed at its centroid
+  // alone: no more densely than the first look's points, whatever the tessellation (the centroids
+  // are probes of the full search too, so an element it leaves whole stays whole).
+  // The 360,000-triangle Cornell box: 2.64 M probes before, 1.06 M with the receivers' look alone
+  // and the same share left out (its 36 triangles take 91,000). Sponza's patches (4 m cells) miss
+  // buried parts at 16 points, a metre apart (0.07% of the area more kept, and the transport's
+  // light changed by up to 0.6% in a view), not at 64 (RESULTS.md, "Costs that follow the surface").
   std::vector<uint8_t> settled(n, 0);  // open by the first look
+  std::vector<float> centroid_only(n, small);  // per element: fans of this area or less, one probe
   if (first_look > 0) {
     const uint32_t kElementProbes = first_look;
     std::vector<uint32_t> many;
@@ -122,7 +125,12 @@ double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed, std::vec
       uint32_t probes = 0;
       for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1] && probes <= kElementProbes; ++f)
         probes += 0.5f * glm::length(glm::cross(p.fan_b[f] - p.fan_a[f], p.fan_c[f] - p.fan_a[f])) > small ? 4 : 1;
-      if (probes > kElementProbes) many.push_back(i);
+      if (probes <= kElementProbes) continue;
+      many.push_back(i);
+      float area = 0.0f;
+      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f)
+        area += 0.5f * glm::length(glm::cross(p.fan_b[f] - p.fan_a[f], p.fan_c[f] - p.fan_a[f]));
+      centroid_only[i] = std::max(small, area / float(kElementProbes));
     }
     std::vector<glm::vec3> point(size_t(many.size()) * kElementProbes), normal(point.size());
     tbb::parallel_for(size_t(0), many.size(), [&](size_t k) {
@@ -153,7 +161,7 @@ double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed, std::vec
       const double length = glm::length(cr);
       const glm::vec3 g = (t.a + t.b + t.c) / 3.0f, nn = length > 0.0 ? glm::vec3(cr / length) : p.normal[t.element];
       probe.push_back(g);
-      if (t.area() > small)
+      if (t.area() > centroid_only[t.element])
         for (const glm::vec3& corner : {t.a, t.b, t.c}) probe.push_back(g + 0.8f * (corner - g));
       normal.resize(probe.size(), nn);
       first[k + 1] = uint32_t(probe.size());

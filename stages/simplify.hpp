@@ -55,7 +55,8 @@ std::vector<uint8_t> buried_points(const RayScene& rays, std::span<const glm::ve
 // Returns the share of the elements' area left out. Cost 4 to 16 rays per probe. `visible`, when given,
 // gets each element's share of its area still sampled (1 for an element untouched or buried whole).
 // `first_look` > 0: an element of many small fan triangles is first probed at that many points over
-// its area, and only probed fan by fan when a ray of those meets the back of a surface. The
+// its area, and only probed fan by fan (a fan below the element's area / first_look at its centroid
+// alone) when a ray of those meets the back of a surface. The
 // patches take kPatchFirstLook (about an eighth of their cell apart), the receivers
 // kReceiverFirstLook (a quarter of theirs, a sixteenth of the patches' at the default subdivision).
 constexpr uint32_t kPatchFirstLook = 64, kReceiverFirstLook = 16;

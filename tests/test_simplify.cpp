@@ -585,29 +585,54 @@ TEST_CASE("the part of a floor buried inside a slab through it is left out of th
   }
 }
 
-TEST_CASE("the receivers' first look leaves out what probing every fan leaves out, on a finely meshed floor", "[simplify][transfer]") {
-  // The slab through the floor above, every triangle split 12 x 12 (the floor's 2 into 288, about
-  // 40 fans a receiver of 0.65 m cells, 4 probes each): the first look probes each receiver at 16
-  // points and settles those whose rays meet no back face; the rest go fan by fan. The receivers
-  // that hold the buried strip see the slab's inside, so they must not be settled: the share left
-  // out, and each element's sampling, are then exactly the ones without the first look.
-  const Scene fine = subdivide(slab_through_floor(glm::radians(20.0f)), 12);
+TEST_CASE("the receivers' first look leaves the strip inside the slab out of a finely meshed floor, and no element that probing every fan leaves whole", "[simplify][transfer]") {
+  // The slab through the floor above, every triangle split 40 x 40 (the floor's fans 0.1 m on a
+  // side, about 60 of them a receiver of 0.65 m cells): the first look probes each receiver at 16
+  // points and settles those whose rays meet no back face; the rest go fan by fan, each fan below
+  // the receiver's area / 16 probed at its centroid alone. So:
+  // - a fan wholly inside the strip has its centroid inside the slab, where every ray meets the
+  //   slab's inside (buried): no sample point is drawn that deep inside the strip (a first look
+  //   that settled the strip's receivers would draw 3.7% of the floor's samples there);
+  // - the centroids it probes are probes of the full search too, so an element that the full
+  //   search leaves whole (no probe of it buried) the first look leaves whole, with its sampling.
+  const float tilt = glm::radians(20.0f);
+  const Scene fine = subdivide(slab_through_floor(tilt), 40);
   const RayScene rays(fine);
   SimplifyOptions so;
   so.cell = 0.65f;
+  so.samples_per_patch = 256;
   const Patches p = simplify(fine, so);
   Patches all = p, first_look = p;
   const double share_all = sample_unburied(all, rays, so.seed);
   const double share_first = sample_unburied(first_look, rays, so.seed, nullptr, kReceiverFirstLook);
-  CAPTURE(share_all, share_first, p.size(), p.fan_a.size());
-  // The strip inside the slab (0.585 m^2 of the floor) and the slab's face under the floor are
-  // buried: well above nothing (the test above bounds it), so a first look that settled the
-  // strip's receivers would show.
-  CHECK(share_all > 0.585 / 24.0);
-  CHECK(share_first == share_all);
-  REQUIRE(first_look.fan_begin == all.fan_begin);
-  CHECK(first_look.fan_cdf == all.fan_cdf);
-  CHECK(first_look.sample_point == all.sample_point);
+  double edge = 0.0;
+  for (size_t f = 0; f < p.fan_a.size(); ++f)
+    edge = std::max({edge, double(glm::length(p.fan_b[f] - p.fan_a[f])), double(glm::length(p.fan_c[f] - p.fan_b[f])),
+                     double(glm::length(p.fan_a[f] - p.fan_c[f]))});
+  const double half = 0.1 / std::sin(tilt);  // the strip: |x| < half, |z| < 0.5
+  CAPTURE(share_all, share_first, p.size(), p.fan_a.size(), edge);
+  REQUIRE(half - edge > 0.1);  // a region of the strip that only fans wholly inside it reach
+  size_t deep = 0, floor = 0;
+  for (uint32_t i = 0; i < first_look.size(); ++i)
+    for (uint32_t k = first_look.sample_begin[i]; k < first_look.sample_begin[i + 1]; ++k) {
+      const glm::vec3 x = first_look.sample_point[k];
+      if (std::abs(x.y) > 1e-4f || first_look.sample_normal[k].y < 0.99f) continue;
+      ++floor;
+      deep += std::abs(x.x) < half - edge && std::abs(x.z) < 0.5 - edge;
+    }
+  CHECK(floor > 1000);
+  CHECK(deep == 0);
+  CHECK(share_first > 0.0);
+  for (uint32_t i = 0; i < p.size(); ++i) {
+    const bool whole = all.fan_begin[i + 1] - all.fan_begin[i] == p.fan_begin[i + 1] - p.fan_begin[i] &&
+                       std::equal(p.fan_cdf.begin() + p.fan_begin[i], p.fan_cdf.begin() + p.fan_begin[i + 1], all.fan_cdf.begin() + all.fan_begin[i]);
+    if (!whole) continue;
+    CAPTURE(i);
+    REQUIRE(first_look.fan_begin[i + 1] - first_look.fan_begin[i] == p.fan_begin[i + 1] - p.fan_begin[i]);
+    CHECK(std::equal(p.fan_cdf.begin() + p.fan_begin[i], p.fan_cdf.begin() + p.fan_begin[i + 1], first_look.fan_cdf.begin() + first_look.fan_begin[i]));
+    CHECK(std::equal(p.sample_point.begin() + p.sample_begin[i], p.sample_point.begin() + p.sample_begin[i + 1],
+                     first_look.sample_point.begin() + first_look.sample_begin[i]));
+  }
 }
 
 TEST_CASE("a point is buried exactly where 15 of its 16 strata's rays meet a back face, its first four rays settling most points", "[simplify]") {
