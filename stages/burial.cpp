@@ -120,22 +120,21 @@ double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed, std::vec
   std::vector<float> centroid_only(n, small);  // per element: fans of this area or less, one probe
   if (first_look > 0) {
     const uint32_t kElementProbes = first_look;
+    auto fan_area = [&](uint32_t f) { return 0.5f * glm::length(glm::cross(p.fan_b[f] - p.fan_a[f], p.fan_c[f] - p.fan_a[f])); };
     std::vector<uint32_t> many;
     for (uint32_t i = 0; i < n; ++i) {
       uint32_t probes = 0;
-      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1] && probes <= kElementProbes; ++f)
-        probes += 0.5f * glm::length(glm::cross(p.fan_b[f] - p.fan_a[f], p.fan_c[f] - p.fan_a[f])) > small ? 4 : 1;
+      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1] && probes <= kElementProbes; ++f) probes += fan_area(f) > small ? 4 : 1;
       if (probes <= kElementProbes) continue;
       many.push_back(i);
       float area = 0.0f;
-      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f)
-        area += 0.5f * glm::length(glm::cross(p.fan_b[f] - p.fan_a[f], p.fan_c[f] - p.fan_a[f]));
+      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) area += fan_area(f);
       centroid_only[i] = std::max(small, area / float(kElementProbes));
     }
     std::vector<glm::vec3> point(size_t(many.size()) * kElementProbes), normal(point.size());
     tbb::parallel_for(size_t(0), many.size(), [&](size_t k) {
       for (uint32_t s = 0; s < kElementProbes; ++s) {
-        // Golden-ratio second coordinate: the 16 points spread across each fan as well as along.
+        // Golden-ratio second coordinate: the points spread across each fan as well as along.
         const float u = (float(s) + 0.5f) / float(kElementProbes), v = std::fmod(0.5f + 0.618034f * float(s), 1.0f);
         p.sample(many[k], u, v, point[k * kElementProbes + s], normal[k * kElementProbes + s]);
       }
