@@ -123,12 +123,15 @@ double sample_unburied(Patches& p, const RayScene& rays, uint64_t seed, std::vec
     auto fan_area = [&](uint32_t f) { return 0.5f * glm::length(glm::cross(p.fan_b[f] - p.fan_a[f], p.fan_c[f] - p.fan_a[f])); };
     std::vector<uint32_t> many;
     for (uint32_t i = 0; i < n; ++i) {
-      uint32_t probes = 0;
-      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1] && probes <= kElementProbes; ++f) probes += fan_area(f) > small ? 4 : 1;
+      uint32_t probes = 0;  // at depth 0
+      float area = 0.0f;
+      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) {
+        const float a = fan_area(f);
+        probes += a > small ? 4 : 1;
+        area += a;
+      }
       if (probes <= kElementProbes) continue;
       many.push_back(i);
-      float area = 0.0f;
-      for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) area += fan_area(f);
       centroid_only[i] = std::max(small, area / float(kElementProbes));
     }
     std::vector<glm::vec3> point(size_t(many.size()) * kElementProbes), normal(point.size());

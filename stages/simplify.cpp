@@ -155,16 +155,20 @@ Voxelization voxelize(const Scene& scene, const VoxelGrid& grid) {
       for (int k = 0; k < 3; ++k) tri[k] = scene.vertex(t, k);
       const glm::ivec3 c0 = grid.cell_of(glm::min(tri[0], glm::min(tri[1], tri[2])));
       const glm::ivec3 c1 = grid.cell_of(glm::max(tri[0], glm::max(tri[1], tri[2])));
-      if (c0 == c1) {  // inside one voxel (a finely meshed scene's common case): the triangle is its piece
+      // A piece of positive area in voxel `cell`, its corners appended.
+      auto add_piece = [&](const Polygon& poly, glm::ivec3 cell) {
         Piece piece;
-        piece.area = polygon_area(tri.data(), 3, n, &piece.centroid);
-        if (!(piece.area > 0.0f)) continue;
-        piece.voxel = grid.linear(c0);
+        piece.area = polygon_area(poly.data(), poly.size(), n, &piece.centroid);
+        if (!(piece.area > 0.0f)) return;
+        piece.voxel = grid.linear(cell);
         piece.triangle = t;
         piece.poly_begin = uint32_t(out.corners.size());
-        piece.poly_count = 3;
-        out.corners.insert(out.corners.end(), tri.begin(), tri.end());
+        piece.poly_count = uint32_t(poly.size());
+        out.corners.insert(out.corners.end(), poly.begin(), poly.end());
         out.pieces.push_back(piece);
+      };
+      if (c0 == c1) {  // inside one voxel (a finely meshed scene's common case): the triangle is its piece
+        add_piece(tri, c0);
         continue;
       }
       glm::ivec3 cell;
@@ -184,19 +188,8 @@ Voxelization voxelize(const Scene& scene, const VoxelGrid& grid) {
           }
           if (part->size() < 3) continue;
           cell[axis] = i;
-          if (axis < 2) {
-            self(self, *part, axis + 1);
-            continue;
-          }
-          Piece piece;
-          piece.area = polygon_area(part->data(), part->size(), n, &piece.centroid);
-          if (!(piece.area > 0.0f)) continue;
-          piece.voxel = grid.linear(cell);
-          piece.triangle = t;
-          piece.poly_begin = uint32_t(out.corners.size());
-          piece.poly_count = uint32_t(part->size());
-          out.corners.insert(out.corners.end(), part->begin(), part->end());
-          out.pieces.push_back(piece);
+          if (axis < 2) self(self, *part, axis + 1);
+          else add_piece(*part, cell);
         }
       };
       slabs(slabs, tri, 0);
@@ -810,9 +803,9 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
     // so both take the same path to the same count. On Sponza the count falls slowly with the cell
     // (many surfaces per voxel): 4,000 patches need cells of about 4 m.
     cell = std::max(min_cell, float(std::sqrt(total_area / target)));
-    // The best attempt so far is kept (swapped aside), not made again at the end: one attempt
-    // fewer (Sponza's search ends on a jump of the count, 4,491 at 4.13 m and 3,662 at 4.32 m, and
-    // takes the best of its eight steps).
+    // The best attempt so far is swapped aside as it is made (the next attempt overwrites what it
+    // leaves), not made again at the end: one attempt fewer (Sponza's search ends on a jump of the
+    // count, 4,491 at 4.13 m and 3,662 at 4.32 m, and takes the best of its steps).
     struct Kept {
       VoxelGrid grid;
       Voxelization vox;
@@ -820,7 +813,6 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
       PieceCuts cuts;
       uint32_t n = 0;
     } best;
-    bool best_is_current = false;
     auto swap_best = [&] {
       std::swap(best.grid, grid), std::swap(best.vox, vox), std::swap(best.patch_of, patch_of);
       std::swap(best.cuts, cuts), std::swap(best.n, n);
@@ -828,23 +820,23 @@ Patches simplify(const Scene& scene, const SimplifyOptions& options) {
     double best_error = INFINITY;
     std::vector<float> tried;
     for (int iter = 0; iter < 8; ++iter) {
-      if (best_is_current) swap_best(), best_is_current = false;  // the best aside before this attempt
       attempt(cell);
       tried.push_back(cell);
       double error = std::abs(double(n) - target) / target;
+      const uint32_t count = n;
       if (error < best_error) {
         best_error = error;
-        best_is_current = true;
+        swap_best();
       }
-      if (error <= kBudgetTolerance * 0.5 || n == 0) break;
-      cell = std::max(min_cell, float(cell * std::sqrt(double(n) / target)));
+      if (error <= kBudgetTolerance * 0.5 || count == 0) break;
+      cell = std::max(min_cell, float(cell * std::sqrt(double(count) / target)));
       // A step back to within 1% of a cell tried already (about 2% in the count, under the
       // tolerance) finds nothing new but the jump the steps straddle: the count is a step function
       // of the cell (the grid moves with it). Sponza's search went 4.13 m (4,491), 4.32 (3,662),
       // 4.08 (4,622), 4.34 (3,637), 4.09 (4,588) and kept the first: it now stops before 4.08.
       if (std::any_of(tried.begin(), tried.end(), [&](float c) { return std::abs(cell - c) <= 0.01f * c; })) break;
     }
-    if (!best_is_current) swap_best();
+    swap_best();  // the best attempt back in place (the first always is one)
   }
 
   // Aggregate the pieces of each patch: area-weighted centroid, normal, albedo and emission.
