@@ -216,8 +216,8 @@ Frame FrameRenderer::render(std::span<const Light> all_lights, const Camera& cam
       io.gather_radius = settings_.pixel_gather_radius, io.gather_window = settings_.pixel_gather_window;
       io.gather_emitter_rays = settings_.pixel_gather_emitter_rays;
       io.gather_radiosity = radiosity, io.gather_base = rc.emitter_irradiance;
-      if (settings_.pixel_gather_cache_bytes > 0) gather_cache_.limit = settings_.pixel_gather_cache_bytes, io.gather_cache = &gather_cache_;
     }
+    if (settings_.view_cache_bytes > 0) view_cache_.limit = settings_.view_cache_bytes, io.view_cache = &view_cache_;
     f.image.width = width, f.image.height = height;
     f.image.rgb = cpu_image_->render(&data_.receivers, f.receiver, lights, camera, width, height, io);
   } else {

@@ -694,6 +694,7 @@ int cmd_bench_frames(const Args& args) {
   MethodSettings ms;
   ms.pre = ps;
   ms.frame.image = ms.frame.direct = FrameSettings::Where::kCpu;
+  ms.frame.view_cache_bytes = size_t(1) << 30;  // as `render --frames N`: the view's surface kept between frames
   auto t0 = Clock::now();
   const std::unique_ptr<MethodRun> run = method_named("radiosity").create(MethodInputs(scene, rays), ms, Parameters());
   const double setup = seconds_since(t0);

@@ -904,12 +904,12 @@ int cmd_bench_oneshot(int argc, char** argv) {
   // first, then `frames` more, the median.
   FrameSettings fs = r.frame;
   fs.direct = fs.image = FrameSettings::Where::kCpu;
-  fs.pixel_gather_cache_bytes = size_t(1) << 30;  // the relit frames of this one view keep the gather's paths
+  fs.view_cache_bytes = size_t(1) << 30;  // the relit frames of this one view keep its surface and the gather's paths
   FrameRenderer fr(scene, d, nullptr, rays, fs);
   t0 = Clock::now();
   Frame f = fr.render(lights, cam, r.width, r.height, fr.compressed_cpu());
   const double t_first = seconds_since(t0);
-  const size_t kept = fr.gather_cache().bytes();
+  const size_t kept = fr.view_cache().bytes(), kept_surface = fr.view_cache().surface_bytes();
   std::vector<double> times;
   for (uint32_t k = 0; k < frames; ++k) {
     t0 = Clock::now();
@@ -950,7 +950,9 @@ int cmd_bench_oneshot(int argc, char** argv) {
               fs.pixel_gather ? ("per-pixel gather " + std::to_string(fs.pixel_gather) + " rays every " + std::to_string(fs.pixel_gather_spacing) + " pixels").c_str()
                               : "lookup",
               t_first, frames, t_frame, 100.0 * ours.blocks, 100.0 * ours.full);
-  if (fs.pixel_gather && kept) std::printf("the relit frames take the first frame's gather paths (%.1f MB kept), the same image\n", double(kept) / 1e6);
+  if (kept)
+    std::printf("the relit frames take the first frame's surface%s (%.1f MB kept, %.1f MB of it the surface), the same image\n",
+                kept > kept_surface ? " and gather paths" : "", double(kept) / 1e6, double(kept_surface) / 1e6);
   std::vector<std::pair<uint32_t, double>> fit_full, fit_blocks;
   double slope = 0.0;  // seconds per spp, from the highest fitted count (the fixed part is small)
   for (size_t k = 0; k < pt.size(); ++k) {
@@ -960,6 +962,9 @@ int cmd_bench_oneshot(int argc, char** argv) {
                 is_ref ? " (the reference)" : "");
     if (k < fitted) fit_full.push_back({pt[k].spp, e.full}), fit_blocks.push_back({pt[k].spp, e.blocks}), slope = pt[k].seconds / pt[k].spp;
   }
+  // A frame against a 1-spp path-traced one (issue 36's frame target), from a new view and relit.
+  if (pt.front().spp == 1)
+    std::printf("a frame against the path tracer's 1-spp image: first %.2fx, relit %.2fx\n", t_first / pt.front().seconds, t_frame / pt.front().seconds);
   // The path tracer's time to the frame's error, error ~ 1 / sqrt(spp), and where the precompute
   // pays for itself: t_pre + t_first + (N - 1) t_frame = N path-traced images at that time.
   for (int metric = 0; metric < 2; ++metric) {

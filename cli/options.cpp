@@ -370,9 +370,10 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
   r.frame.pixel_gather = uint32_t(args.integer("pixel-gather", 256, 0, 4096));
   r.frame.pixel_gather_spacing = uint32_t(args.integer("gather-spacing", 2, 1, 64));
   r.frame.pixel_gather_lights = true;
-  // Frames of one camera (--frames N) keep the gather's paths, up to 1 GiB: each relit frame after
-  // the first casts only the lights' shadow rays at their hits (GatherCache). One frame keeps none.
-  r.frame.pixel_gather_cache_bytes = r.frames > 1 ? size_t(1) << 30 : 0;
+  // Frames of one camera (--frames N) keep its surface samples and the gather's paths, up to 1 GiB:
+  // each relit frame after the first casts only the lights' shadow rays, at the pixels and at the
+  // gather's hits (ViewCache). One frame keeps none.
+  r.frame.view_cache_bytes = r.frames > 1 ? size_t(1) << 30 : 0;
   if (args.has("bake")) {
     r.bake = args.options.at("bake");
     // The bake is binary glTF (one file, the buffer inside): a .gltf name would hold GLB bytes.
@@ -482,7 +483,7 @@ std::string usage() {
          "                --tone linear|reinhard (default: reinhard with the automatic exposure, linear with --exposure)\n"
          "                --sky R,G,B (uniform sky radiance beyond the scene, default 0)\n"
          "                --frames N (the lights orbit the vertical axis over N frames; OUT with %d: every frame; the\n"
-         "                per-pixel gather's paths are kept between them, up to 1 GiB)\n"
+         "                view's surface samples and the per-pixel gather's paths are kept between them, up to 1 GiB)\n"
          "                --pixel-gather N (the CPU image's first bounce per pixel, N rays; default 256, 0: the receivers' lookup)\n"
          "                --gather-spacing K (those rays from every K-th pixel along each axis; default 2)\n"
          "                --gl osmesa|egl --stats FILE.json --quiet\n"

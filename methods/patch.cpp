@@ -61,11 +61,14 @@ class PatchRun : public MethodRun {
   }
   Frame render(std::span<const Light> lights, const Camera& camera, int width, int height) override {
     Frame f = fr_->render(lights, camera, width, height, indirect_);
-    // The per-pixel gather's paths kept for the next frame of this view (--frames), when any.
-    const size_t kept = fr_->gather_cache().bytes();
-    auto at = std::find_if(bytes.begin(), bytes.end(), [](const auto& b) { return b.first == "gather_paths"; });
-    if (at != bytes.end()) at->second = double(kept);
-    else if (kept > 0) bytes.push_back({"gather_paths", double(kept)});
+    // What the image keeps for the next frame of this view (--frames), when anything: its surface
+    // samples and the per-pixel gather's paths.
+    const ViewCache& kept = fr_->view_cache();
+    for (const auto& [name, value] : {std::pair<const char*, size_t>{"view_surface", kept.surface_bytes()}, {"gather_paths", kept.bytes() - kept.surface_bytes()}}) {
+      auto at = std::find_if(bytes.begin(), bytes.end(), [&](const auto& b) { return b.first == name; });
+      if (at != bytes.end()) at->second = double(value);
+      else if (value > 0) bytes.push_back({name, double(value)});
+    }
     const FrameParts& p = f.parts;
     f.times = {{"shadow_maps", p.shadow_maps},
                {fr_->direct_on_cpu() ? "direct_light_cpu" : "direct_light_gl", p.direct},

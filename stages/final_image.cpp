@@ -29,7 +29,50 @@ struct GatherSite {
   glm::vec3 point, normal, factor;
 };
 
+// A batch of the image's samples (a tile's, or the refined pixels') with all that does not depend
+// on the lights: per sample its colour without light (emission; the sky; 0 on a back face), albedo,
+// point and shading normal, its pixel and share of it, and its group; per group (a pixel's samples
+// on one triangle, or one sample alone without options.adaptive) the triangle, the samples' mean
+// point, the transfer lookup's weights there and which light they take, and the gather sites.
+struct Samples {
+  struct Group {
+    uint32_t first, end;  // its samples lie in [first, end): those whose group is this one
+    uint32_t triangle;
+    glm::vec3 mean;
+    uint32_t weights;     // its lookup weights: [weights, the next group's)
+    bool own_gather;      // the lookup carries gather_base (the pixel gathers its own first bounce)
+  };
+  std::vector<uint32_t> pixel_begin;  // per pixel of the batch: its first sample
+  std::vector<uint32_t> pixel;        // per sample: its image pixel
+  std::vector<float> share;           // per sample: its share of its pixel
+  std::vector<glm::vec3> base, albedo, point, shading_normal;
+  std::vector<uint32_t> group;  // per sample; UINT32_MAX where no light reaches it (the sky, a back face)
+  std::vector<Group> groups;
+  std::vector<uint32_t> receiver;  // the groups' lookup weights
+  std::vector<float> weight;
+  std::vector<GatherSite> sites;
+  size_t bytes() const {
+    return (pixel_begin.capacity() + pixel.capacity() + group.capacity() + receiver.capacity()) * sizeof(uint32_t) +
+           (share.capacity() + weight.capacity()) * sizeof(float) +
+           (base.capacity() + albedo.capacity() + point.capacity() + shading_normal.capacity()) * sizeof(glm::vec3) +
+           groups.capacity() * sizeof(Group) + sites.capacity() * sizeof(GatherSite);
+  }
+};
+
 }  // namespace
+
+// The first pass's samples of one view, tile by tile, and per pixel the samples per axis it took.
+struct ViewSurface {
+  std::vector<Samples> tiles;
+  std::vector<uint8_t> taken;
+};
+
+size_t ViewCache::surface_bytes() const {
+  if (!surface) return 0;
+  size_t n = sizeof(ViewSurface) + surface->taken.capacity();
+  for (const Samples& t : surface->tiles) n += sizeof(Samples) + t.bytes();
+  return n;
+}
 
 FinalImage::FinalImage(const Scene& scene, const RayScene& rays) : scene_(scene), rays_(rays), emitters_(find_emitters(scene)) {
   for (const Texture& t : scene.textures) textures_.push_back(make_mip_texture(t));
@@ -106,16 +149,18 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   // normal, and what its gathered irradiance adds to the pixel, the sum over its samples of their
   // share of the pixel x albedo / pi. The sites are resolved after the pass (resolve below).
   const bool gather = receivers && options.gather > 0 && !options.gather_radiosity.empty();
-  auto shade = [&](const std::vector<Ray>& primary, const std::vector<Hit>& hit, const std::vector<uint32_t>& pixel_begin,
-                   const std::vector<float>& footprint, bool shared_shadow, const std::vector<uint32_t>& sample_pixel,
-                   const std::vector<float>& sample_share, std::vector<GatherSite>& sites) {
-    std::vector<glm::vec3> color(primary.size(), glm::vec3(0.0f)), irradiance(primary.size(), glm::vec3(0.0f));
-    std::vector<glm::vec3> albedo(primary.size(), glm::vec3(0.0f)), point(primary.size());
-    std::vector<glm::vec3> shading_normal(primary.size());
+  // What does not depend on the lights (kept between relit frames, ViewCache::surface).
+  auto surface = [&](const std::vector<Ray>& primary, const std::vector<Hit>& hit, const std::vector<uint32_t>& pixel_begin,
+                     const std::vector<float>& footprint, const std::vector<uint32_t>& sample_pixel, const std::vector<float>& sample_share) {
+    Samples out;
+    out.pixel_begin = pixel_begin, out.pixel = sample_pixel, out.share = sample_share;
+    out.base.assign(primary.size(), glm::vec3(0.0f)), out.albedo.assign(primary.size(), glm::vec3(0.0f));
+    out.point.resize(primary.size()), out.shading_normal.resize(primary.size());
+    out.group.assign(primary.size(), UINT32_MAX);
     for (size_t k = 0; k < primary.size(); ++k) {
       const Hit& h = hit[k];
       if (h.triangle == UINT32_MAX) {
-        color[k] = options.sky;
+        out.base[k] = options.sky;
         continue;
       }
       if (!h.front) continue;  // one-sided surfaces: a back face is black (a double-sided one's twin is hit instead)
@@ -146,68 +191,81 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
         const auto& [gu, gv] = uv_gradient_[t];
         const glm::vec2 axis_along = glm::vec2(glm::dot(gu, along), glm::dot(gv, along)) * (d / cosine);
         const glm::vec2 axis_across = glm::vec2(glm::dot(gu, across), glm::dot(gv, across)) * d;
-        albedo[k] = glm::min(m.albedo_factor * glm::vec3(sample_footprint(textures_[size_t(m.albedo_texture)], scene.uv_at(t, h.u, h.v),
-                                                                          axis_along, axis_across)),
-                             glm::vec3(1.0f));
+        out.albedo[k] = glm::min(m.albedo_factor * glm::vec3(sample_footprint(textures_[size_t(m.albedo_texture)], scene.uv_at(t, h.u, h.v),
+                                                                              axis_along, axis_across)),
+                                 glm::vec3(1.0f));
       } else {
-        albedo[k] = m.albedo;
+        out.albedo[k] = m.albedo;
       }
-      color[k] = m.emission;
-      point[k] = p;
-      shading_normal[k] = ns;
+      out.base[k] = m.emission;
+      out.point[k] = p;
+      out.shading_normal[k] = ns;
     }
+    for (size_t px = 0; px + 1 < pixel_begin.size(); ++px) {
+      const uint32_t first = pixel_begin[px], end = pixel_begin[px + 1];
+      assert(end - first <= 64);  // at most an 8 x 8 grid
+      for (uint32_t a = first; a < end; ++a) {
+        const Hit& h = hit[a];
+        if (out.group[a] != UINT32_MAX || h.triangle == UINT32_MAX || !h.front) continue;
+        const uint32_t t = h.triangle, g = uint32_t(out.groups.size());
+        glm::vec3 mean(0.0f);
+        int count = 0;
+        for (uint32_t b = a; b < end; ++b)
+          if ((options.adaptive || b == a) && hit[b].triangle == t && hit[b].front) mean += out.point[b], ++count, out.group[b] = g;
+        mean /= float(count);
+        Samples::Group group{a, end, t, mean, uint32_t(out.receiver.size()), false};
+        if (receivers) {
+          shading::Shading sh = lookup;
+          const shading::Shading::LookupWeights w = sh.transfer_weights_at(t, mean, normal_[t]);
+          group.own_gather = gather && w.count > 0;
+          if (!(group.own_gather && options.gather_emitter_rays > 0))  // (the site's own next-event light instead)
+            for (uint32_t q = 0; q < w.count; ++q) out.receiver.push_back(w.receiver[q]), out.weight.push_back(w.weight[q]);
+          GatherSite site{sample_pixel[a], mean, normal_[t], glm::vec3(0.0f)};
+          for (uint32_t b = a; b < end; ++b)
+            if (out.group[b] == g) site.factor += sample_share[b] * float(M_1_PI) * out.albedo[b];
+          if (group.own_gather) out.sites.push_back(site);
+        }
+        out.groups.push_back(group);
+      }
+    }
+    return out;
+  };
+  // Per sample its colour under this frame's lights: the lookup's light per group, and per light a
+  // shadow ray per group (shared_shadow) or per sample.
+  auto light = [&](const Samples& s, bool shared_shadow) {
+    std::vector<glm::vec3> irradiance(s.base.size(), glm::vec3(0.0f));
     std::vector<Ray> shadow;
     struct Pending {
       uint32_t ray, sample;
       glm::vec3 value;
     };
     std::vector<Pending> pending;
-    for (size_t px = 0; px + 1 < pixel_begin.size(); ++px) {
-      const size_t first = pixel_begin[px], per_pixel = pixel_begin[px + 1] - first;
-      assert(per_pixel <= 64);  // at most an 8 x 8 grid
-      uint8_t done[64] = {};
-      for (size_t a = 0; a < per_pixel; ++a) {
-        const Hit& h = hit[first + a];
-        if (done[a] || h.triangle == UINT32_MAX || !h.front) continue;
-        const uint32_t t = h.triangle;
-        auto member = [&](size_t b) { return (options.adaptive || b == a) && hit[first + b].triangle == t && hit[first + b].front; };
-        glm::vec3 mean(0.0f);
-        int count = 0;
-        for (size_t b = a; b < per_pixel; ++b)
-          if (member(b)) mean += point[first + b], ++count, done[b] = 1;
-        mean /= float(count);
-        if (receivers) {
-          shading::Shading s = lookup;
-          const shading::Shading::LookupWeights w = s.transfer_weights_at(t, mean, normal_[t]);
-          const bool own_gather = gather && w.count > 0;
-          const std::span<const glm::vec3> light = own_gather ? options.gather_base : receiver_light;
-          glm::vec3 e(0.0f);
-          if (!(own_gather && options.gather_emitter_rays > 0))  // (the site's own next-event light instead)
-            for (uint32_t q = 0; q < w.count; ++q) e += w.weight[q] * light[w.receiver[q]];
-          GatherSite site{sample_pixel[first + a], mean, normal_[t], glm::vec3(0.0f)};
-          for (size_t b = a; b < per_pixel; ++b) {
-            if (!member(b)) continue;
-            irradiance[first + b] += e;
-            site.factor += sample_share[first + b] * float(M_1_PI) * albedo[first + b];
-          }
-          if (own_gather) sites.push_back(site);
+    for (size_t g = 0; g < s.groups.size(); ++g) {
+      const Samples::Group& group = s.groups[g];
+      const uint32_t weights_end = g + 1 < s.groups.size() ? s.groups[g + 1].weights : uint32_t(s.receiver.size());
+      if (group.weights < weights_end) {
+        const std::span<const glm::vec3> from = group.own_gather ? options.gather_base : receiver_light;
+        glm::vec3 e(0.0f);
+        for (uint32_t q = group.weights; q < weights_end; ++q) e += s.weight[q] * from[s.receiver[q]];
+        for (uint32_t b = group.first; b < group.end; ++b)
+          if (s.group[b] == g) irradiance[b] += e;
+      }
+      const uint32_t t = group.triangle;
+      for (const PreparedLight& l : prepared) {
+        uint32_t index = 0;
+        if (shared_shadow) {
+          Ray ray;
+          if (light_irradiance(l, group.mean, normal_[t], eps, &ray) == glm::vec3(0.0f)) continue;  // behind the geometric surface
+          index = uint32_t(shadow.size());
+          shadow.push_back(ray);
         }
-        for (const PreparedLight& l : prepared) {
-          uint32_t index = 0;
-          if (shared_shadow) {
-            Ray ray;
-            if (light_irradiance(l, mean, normal_[t], eps, &ray) == glm::vec3(0.0f)) continue;  // behind the geometric surface
-            index = uint32_t(shadow.size());
-            shadow.push_back(ray);
-          }
-          for (size_t b = a; b < per_pixel; ++b) {
-            if (!member(b)) continue;
-            Ray own;
-            const glm::vec3 e = surface_light(l, point[first + b], shading_normal[first + b], normal_[t], eps, &own);
-            if (e == glm::vec3(0.0f)) continue;
-            if (!shared_shadow) index = uint32_t(shadow.size()), shadow.push_back(own);
-            pending.push_back({index, uint32_t(first + b), e});
-          }
+        for (uint32_t b = group.first; b < group.end; ++b) {
+          if (s.group[b] != g) continue;
+          Ray own;
+          const glm::vec3 e = surface_light(l, s.point[b], s.shading_normal[b], normal_[t], eps, &own);
+          if (e == glm::vec3(0.0f)) continue;
+          if (!shared_shadow) index = uint32_t(shadow.size()), shadow.push_back(own);
+          pending.push_back({index, b, e});
         }
       }
     }
@@ -215,7 +273,8 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     rays_.occluded(shadow, visible, /*coherent=*/true);  // a tile's rays towards each light
     for (const Pending& q : pending)
       if (visible[q.ray]) irradiance[q.sample] += q.value;
-    for (size_t k = 0; k < primary.size(); ++k) color[k] += albedo[k] * float(M_1_PI) * irradiance[k];
+    std::vector<glm::vec3> color(s.base.size());
+    for (size_t k = 0; k < color.size(); ++k) color[k] = s.base[k] + s.albedo[k] * float(M_1_PI) * irradiance[k];
     return color;
   };
   auto make_ray = [&](float u, float v, Ray& r) {  // field by field: a whole Ray through a temporary stalls on its store
@@ -225,13 +284,36 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     r.tfar = 1e30f;
   };
   auto luminance = [](const glm::vec3& c) { return (c.r + c.g + c.b) / 3.0f; };
-  // Per pixel after the first pass: the samples per axis it took and its samples' luminance range.
-  std::vector<uint8_t> taken(size_t(width) * height, 1);
-  std::vector<float> lowest(size_t(width) * height, 0.0f), highest(size_t(width) * height, 0.0f);
+  // What this view keeps between relit frames (ViewCache): another view's is dropped, and paths
+  // kept without the points this frame's lights are tested at are traced anew.
+  const int k = std::max(1, int(options.gather_spacing));
+  const int window = std::max(1, int(options.gather_window));
+  const bool at_hits = options.gather_lights && !prepared.empty();
+  ViewCache* const view_cache = options.view_cache;
+  if (view_cache) {
+    std::vector<float> v;
+    for (const glm::vec3& x : {camera.eye, camera.target, camera.up, options.sky}) v.insert(v.end(), {x.x, x.y, x.z});
+    v.insert(v.end(), {camera.yfov, aspect, float(width), float(height), float(ss), float(options.adaptive), float(options.gather), float(k),
+                       options.gather_radius, float(window), float(options.gather_emitter_rays), receivers ? float(receivers->size()) : -1.0f});
+    std::vector<uint32_t> view;
+    for (float x : v) view.push_back(glm::floatBitsToUint(x));
+    const uint64_t at = uint64_t(reinterpret_cast<uintptr_t>(receivers));
+    view.insert(view.end(), {uint32_t(at), uint32_t(at >> 32)});
+    if (view_cache->view != view) view_cache->clear(), view_cache->view = std::move(view);
+    else if (view_cache->valid && at_hits && !view_cache->anchors.points) view_cache->clear_paths(false);
+  }
+  const ViewSurface* kept_surface = view_cache ? view_cache->surface.get() : nullptr;
+  if (kept_surface) ++view_cache->surface_reused;
   constexpr int kTile = 16;
   const int tiles_x = (width + kTile - 1) / kTile, tiles_y = (height + kTile - 1) / kTile;
+  // The surface made by this frame, to be kept (when the cache has none).
+  std::vector<Samples> made(view_cache && !kept_surface ? size_t(tiles_x) * tiles_y : 0);
+  // Per pixel after the first pass: the samples per axis it took and its samples' luminance range.
+  std::vector<uint8_t> taken = kept_surface ? kept_surface->taken : std::vector<uint8_t>(size_t(width) * height, 1);
+  std::vector<float> lowest(size_t(width) * height, 0.0f), highest(size_t(width) * height, 0.0f);
   std::vector<std::vector<GatherSite>> tile_sites(size_t(tiles_x) * tiles_y);
-  tbb::parallel_for(0, tiles_x * tiles_y, [&](int tile) {
+  // The tile's samples: its pixels' centres and the edge pixels' grids, traced and shaded.
+  auto tile_samples = [&](int tile) {
     const int x0 = (tile % tiles_x) * kTile, y0 = (tile / tiles_x) * kTile;
     const int x1 = std::min(width, x0 + kTile), y1 = std::min(height, y0 + kTile);
     // Pass 1: one ray through the centre of each pixel of the tile and of a one-pixel border.
@@ -316,18 +398,32 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     for (size_t k = 0; k < edge_at.size(); ++k) hit[edge_at[k]] = edge_hit[k];
     std::vector<float> share(primary.size());
     for (size_t k = 0; k < share.size(); ++k) share[k] = footprint[k] * footprint[k] / float(ss * ss);  // the sample's share of its pixel
-    const std::vector<glm::vec3> color = shade(primary, hit, pixel_begin, footprint, /*shared_shadow=*/true, pixel_of, share, tile_sites[tile]);
-    for (size_t px = 0; px + 1 < pixel_begin.size(); ++px) {
-      const uint32_t pixel = pixel_of[pixel_begin[px]];
+    return surface(primary, hit, pixel_begin, footprint, pixel_of, share);
+  };
+  tbb::parallel_for(0, tiles_x * tiles_y, [&](int tile) {
+    Samples fresh;
+    if (!kept_surface) fresh = tile_samples(tile);
+    const Samples& s = kept_surface ? kept_surface->tiles[size_t(tile)] : fresh;
+    const std::vector<glm::vec3> color = light(s, /*shared_shadow=*/true);
+    tile_sites[size_t(tile)] = s.sites;
+    for (size_t px = 0; px + 1 < s.pixel_begin.size(); ++px) {
+      const uint32_t pixel = s.pixel[s.pixel_begin[px]];
       float lo = INFINITY, hi = -INFINITY;
-      for (uint32_t k = pixel_begin[px]; k < pixel_begin[px + 1]; ++k) {
-        const float weight = footprint[k] * footprint[k] / float(ss * ss);  // the sample's share of its pixel
-        for (int ch = 0; ch < 3; ++ch) image[size_t(pixel) * 3 + ch] += weight * color[k][ch];
+      for (uint32_t k = s.pixel_begin[px]; k < s.pixel_begin[px + 1]; ++k) {
+        for (int ch = 0; ch < 3; ++ch) image[size_t(pixel) * 3 + ch] += s.share[k] * color[k][ch];
         lo = std::min(lo, luminance(color[k])), hi = std::max(hi, luminance(color[k]));
       }
       lowest[pixel] = lo, highest[pixel] = hi;
     }
+    if (!made.empty()) made[size_t(tile)] = std::move(fresh);
   });
+  // Kept for the next frame of this view, where it fits (before the gather's paths, whose bound
+  // counts it).
+  if (!made.empty()) {
+    auto kept = std::make_shared<ViewSurface>(ViewSurface{std::move(made), taken});
+    view_cache->surface = std::move(kept);
+    if (view_cache->surface_bytes() > view_cache->limit) view_cache->surface = nullptr;
+  }
   // The per-pixel gather (options.gather): rays from every k-th pixel's sites along each axis (the
   // anchors, k = options.gather_spacing), and every site (the anchors too) takes the anchors'
   // irradiance around it on its own plane, weighted by (1 - d / R) over those within R of it in the
@@ -338,8 +434,6 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   // and gather_window k pixels at the anchor's depth, as Tabellion and Lamorlette (2004) bound it in
   // screen space. So an open floor averages many anchors (their noise with it) and a crevice or a
   // wall's foot keeps its own, never across a crease or a silhouette.
-  const int k = std::max(1, int(options.gather_spacing));
-  const int window = std::max(1, int(options.gather_window));
   const float pixel_angle = 2.0f * std::tan(0.5f * camera.yfov) / float(height);  // a pixel's size at unit depth
   std::vector<uint32_t> anchor_begin;  // per grid pixel (gx, gy) = ((x - k / 2) / k, ...): its anchors
   std::vector<GatherSite> anchors;
@@ -349,27 +443,13 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   auto on_grid = [&](uint32_t pixel) { return int(pixel % uint32_t(width)) % k == k / 2 && int(pixel / uint32_t(width)) % k == k / 2; };
   // The gather's paths from the cache when it holds this view's (a relit frame), else traced
   // (and kept in the cache when it has room): the same light either way (gather_light).
-  GatherCache* cache = gather ? options.gather_cache : nullptr;
-  const bool at_hits = options.gather_lights && !prepared.empty();
-  std::vector<uint32_t> view;
-  if (cache) {
-    std::vector<float> v;
-    for (const glm::vec3& x : {camera.eye, camera.target, camera.up, options.sky}) v.insert(v.end(), {x.x, x.y, x.z});
-    v.insert(v.end(), {camera.yfov, aspect, float(width), float(height), float(ss), float(options.adaptive), float(options.gather), float(k),
-                       options.gather_radius, float(window), float(options.gather_emitter_rays), float(receivers->size())});
-    for (float x : v) view.push_back(glm::floatBitsToUint(x));
-    const uint64_t at = uint64_t(reinterpret_cast<uintptr_t>(receivers));
-    view.insert(view.end(), {uint32_t(at), uint32_t(at >> 32)});
-    // Another view, or kept paths without the points this frame's lights are tested at: anew.
-    if (cache->view != view || (cache->valid && at_hits && !cache->anchors.points)) cache->clear(false);
-    if (cache->over) cache = nullptr;  // (traced as without a cache, as the frame before)
-  }
+  ViewCache* const cache = gather && view_cache && !view_cache->over ? view_cache : nullptr;
   const bool cached = cache && cache->valid;
   if (cached) ++cache->reused;
   // What the cache would hold with `more` points' paths kept beside those it has, every ray a hit:
   // paths that could pass the limit are not traced to be kept.
   auto kept_bound = [&](size_t more) {
-    return cache->anchors.bytes() + cache->own.bytes() + GatherPaths::bound(more, options.gather, at_hits);
+    return cache->surface_bytes() + cache->anchors.bytes() + cache->own.bytes() + GatherPaths::bound(more, options.gather, at_hits);
   };
   auto gather_sites = [&](const std::vector<GatherSite>& sites, std::vector<float>* inverse_distance, GatherPaths* kept) {
     std::vector<glm::vec3> points(sites.size()), normals(sites.size());
@@ -393,7 +473,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     return std::move(g.irradiance);
   };
   // Adds each site's gathered light to its pixel: interpolated from the anchors or its own.
-  // `kept`: where the paths of the sites that take their own rays are kept (GatherCache::own), for
+  // `kept`: where the paths of the sites that take their own rays are kept (ViewCache::own), for
   // the first pass's sites; the refined pixels' (chosen by the frame's light) trace theirs anew.
   auto resolve = [&](const std::vector<GatherSite>& sites, GatherPaths* kept) {
     std::vector<glm::vec3> light(sites.size(), glm::vec3(0.0f));
@@ -458,9 +538,8 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     resolve(sites, cache ? &cache->own : nullptr);
     // Kept for the next frame of this view, where they fit.
     if (cache && !cached) {
-      cache->valid = !cache->over && cache->bytes() <= cache->limit;
-      if (!cache->valid) cache->clear(true);
-      cache->view = std::move(view);
+      if (!cache->over && cache->surface_bytes() + cache->anchors.bytes() + cache->own.bytes() <= cache->limit) cache->valid = true;
+      else cache->clear_paths(true);
     }
   }
   if (!options.adaptive || ss == 1) return image;
@@ -517,9 +596,9 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     pixel_begin.push_back(uint32_t(primary.size()));
     std::vector<Hit> hit(primary.size());
     rays_.intersect(primary, hit, /*coherent=*/true);
-    std::vector<GatherSite> sites;
-    const std::vector<glm::vec3> color = shade(primary, hit, pixel_begin, footprint, /*shared_shadow=*/false, sample_pixel, sample_share, sites);
-    refined_sites[chunk] = std::move(sites);
+    Samples samples = surface(primary, hit, pixel_begin, footprint, sample_pixel, sample_share);
+    const std::vector<glm::vec3> color = light(samples, /*shared_shadow=*/false);
+    refined_sites[chunk] = std::move(samples.sites);
     for (size_t q = r.begin(); q != r.end(); ++q) {
       glm::vec3 sum(0.0f);
       for (uint32_t k = pixel_begin[q - r.begin()]; k < pixel_begin[q - r.begin() + 1]; ++k) sum += color[k];

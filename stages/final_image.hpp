@@ -6,6 +6,7 @@
 
 #include <array>
 #include <cstdint>
+#include <memory>
 #include <span>
 #include <string>
 #include <vector>
@@ -17,26 +18,35 @@
 
 namespace radiosity {
 
-// The per-pixel gather's paths of one view (gather_paths of its anchors and of the sites that take
-// their own rays), kept by their owner between frames that differ only in their lights: a relit
-// frame then casts the lights' shadow rays at the hits and no gather rays (ImageOptions::
-// gather_cache; FrameRenderer holds one). `view` is what the paths depend on (the camera, the image
-// size, the sampling and gather options, the receivers; bit for bit), compared at every frame:
-// another view traces anew. A view whose paths could exceed `limit` bytes (GatherPaths::bound of
-// the sites to be traced: 4 bytes a hit, 20 where the frame's lights are tested at the hits) keeps
-// none; 256 rays from every second pixel of Sponza's sun view at 256 x 192 keep 100 MB. Paths kept
-// without the hits' points (a frame without lights) serve frames without lights; one with lights
-// traces them anew, with.
-struct GatherCache {
+// What one view keeps between frames that differ only in their lights (ImageOptions::view_cache;
+// FrameRenderer holds one): the first pass's samples (`surface`: per sample its pixel, point,
+// normals, albedo, emission; per pixel and triangle the transfer lookup's weights and the gather
+// site), so a relit frame casts no primary rays, reads no texture and takes no lookup weights; and
+// the per-pixel gather's paths (gather_paths of its anchors and of the sites that take their own
+// rays), so it casts no gather rays, only the lights' shadow rays at the pixels and at the hits.
+// `view` is what both depend on (the camera, the image size, the sampling and gather options, the
+// receivers; bit for bit), compared at every frame: another view starts anew. What could exceed
+// `limit` bytes is not kept: the surface first, then the paths (GatherPaths::bound of the sites to
+// be traced: 4 bytes a hit, 20 where the frame's lights are tested at the hits); 256 rays from
+// every second pixel of Sponza's sun view at 256 x 192 keep 100 MB of paths. Paths kept without
+// the hits' points (a frame without lights) serve frames without lights; one with lights traces
+// them anew, with. The refined pixels, which the frame's own light picks, are shaded anew.
+struct ViewSurface;  // final_image.cpp
+struct ViewCache {
   std::vector<uint32_t> view;
+  std::shared_ptr<const ViewSurface> surface;  // null: not kept
   GatherPaths anchors, own;
-  bool valid = false;
-  bool over = false;   // this view's paths would not fit: its frames trace anew without keeping
-  size_t reused = 0;   // frames that took these paths
+  bool valid = false;  // anchors and own hold this view's gather paths
+  bool over = false;   // this view's paths would not fit: its frames trace them anew without keeping
+  size_t reused = 0;          // frames that took the kept paths
+  size_t surface_reused = 0;  // frames that took the kept surface
   size_t limit = size_t(1) << 30;
-  size_t bytes() const { return valid ? anchors.bytes() + own.bytes() : 0; }
-  // Empty for the next view (its limit kept); `too_big`: the view just seen does not fit.
-  void clear(bool too_big) { *this = GatherCache{{}, {}, {}, false, too_big, 0, limit}; }
+  size_t surface_bytes() const;
+  size_t bytes() const { return surface_bytes() + (valid ? anchors.bytes() + own.bytes() : 0); }
+  // Empty for another view (its limit kept).
+  void clear() { *this = ViewCache{{}, nullptr, {}, {}, false, false, 0, 0, limit}; }
+  // The paths dropped, the surface kept; `too_big`: this view's paths do not fit.
+  void clear_paths(bool too_big) { anchors = {}, own = {}, valid = false, over = too_big, reused = 0; }
 };
 
 struct ImageOptions {
@@ -68,8 +78,8 @@ struct ImageOptions {
   // The emitters' direct light at each gather site by next-event estimation, this many shadow rays
   // (gather_at's emitters); 0: the receivers' next-event light through the lookup (gather_base).
   uint32_t gather_emitter_rays = 0;
-  // Where the gather's paths are kept between frames of one view (GatherCache); null: traced anew.
-  GatherCache* gather_cache = nullptr;
+  // What a view keeps between frames that change only their lights (ViewCache); null: all anew.
+  ViewCache* view_cache = nullptr;
 };
 
 // The image gl::Runtime::render draws, from Embree primary rays on all cores: per sample, the first

@@ -43,9 +43,10 @@ struct FrameSettings {
   float pixel_gather_radius = 0.05f;  // ImageOptions::gather_radius
   uint32_t pixel_gather_window = 3;   // ImageOptions::gather_window
   uint32_t pixel_gather_emitter_rays = 64;  // ImageOptions::gather_emitter_rays
-  // The per-pixel gather's paths kept between frames of one view, up to this many bytes
-  // (GatherCache; 0: traced every frame). A relit frame of the same camera then casts no gather rays.
-  size_t pixel_gather_cache_bytes = 0;
+  // What the CPU image keeps between frames of one view, up to this many bytes (ViewCache: its
+  // surface samples and the per-pixel gather's paths; 0: none). A relit frame of the same camera
+  // then casts no primary or gather rays, only the lights' shadow rays.
+  size_t view_cache_bytes = 0;
 };
 
 // Seconds of each part of one frame.
@@ -84,8 +85,8 @@ class FrameRenderer {
 
   bool direct_on_cpu() const { return direct_cpu_; }
   bool image_on_cpu() const { return image_cpu_; }
-  // The gather paths of the last view (GatherCache: bytes() 0 without the cache, or over its limit).
-  const GatherCache& gather_cache() const { return gather_cache_; }
+  // What the CPU image keeps of the last view (ViewCache: bytes() 0 without it, or over its limit).
+  const ViewCache& view_cache() const { return view_cache_; }
   // The GL runtime, made on first use (throws Error without a context).
   gl::Runtime& runtime();
 
@@ -99,7 +100,7 @@ class FrameRenderer {
   std::vector<glm::vec3> fixed_;
   ProductTables tables_;
   std::unique_ptr<FinalImage> cpu_image_;
-  GatherCache gather_cache_;  // the CPU image's gather paths of the last view (settings.pixel_gather_cache_bytes)
+  ViewCache view_cache_;  // what the CPU image keeps of the last view (settings.view_cache_bytes)
   std::unique_ptr<gl::Runtime> runtime_;
 };
 

@@ -104,7 +104,7 @@ uint32_t gather_strata(uint32_t count);  // s = floor(sqrt(count)), at least 1: 
 Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radiosity, const RayScene& rays, std::span<const glm::vec3> points,
                    std::span<const glm::vec3> normals, const GatherOptions& options);
 
-// gather_at in two parts, for frames that change only their lights (FinalImage's GatherCache):
+// gather_at in two parts, for frames that change only their lights (FinalImage's ViewCache):
 // gather_paths traces what does not depend on the lights or the receivers' radiosity, and
 // gather_light takes a frame's light along those paths. gather_light(gather_paths(...)) equals
 // gather_at's result exactly (the same per-point sums in the same order).

@@ -4,7 +4,8 @@
 #  1. against its own reference (the highest count): every stage, the frame and the three counts are
 #     reported, the highest marked as the reference, the path tracer's error falls as its count
 #     grows (noise ~ 1 / sqrt(spp)), and both errors get a path-tracer time and a verdict; the relit
-#     frame takes the first frame's kept gather paths and gives its image;
+#     frame takes the first frame's kept surface and gather paths and gives its image; both frames
+#     are set against the 1-spp path-traced one;
 #  2. against --ref (a 64-spp image of the same view from the one-shot command): no count is the
 #     reference;
 #  3. a --ref of another size, an unlit view (a black reference) and --counts 0: one error line, a
@@ -21,7 +22,8 @@ if ! out=$("$bin" bench oneshot "$tmp/box.obj" "${common[@]}" --counts 1,4,16 2>
   echo "FAIL: bench oneshot"; echo "$out"; fail=1
 else
   for want in "^precompute [0-9.]+ s: simplify" "^frame \(CPU, per-pixel gather 256 rays every 2 pixels\): first" \
-              "^the relit frames take the first frame's gather paths \([0-9.]+ MB kept\), the same image" \
+              "^the relit frames take the first frame's surface and gather paths \([0-9.]+ MB kept, [0-9.]+ MB of it the surface\), the same image" \
+              "^a frame against the path tracer's 1-spp image: first [0-9.]+x, relit [0-9.]+x" \
               "^path tracer +1 spp" "^path tracer +4 spp" "^path tracer +16 spp: .*\(the reference\)" \
               "^to the frame's full-resolution error .* the path tracer needs about" "^to the frame's block error .* the path tracer needs about"; do
     echo "$out" | grep -qE "$want" || { echo "FAIL: bench oneshot printed no line matching '$want'"; echo "$out"; fail=1; }

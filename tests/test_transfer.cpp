@@ -538,7 +538,7 @@ TEST_CASE("a relit frame from the kept gather paths is the image traced afresh u
     fs.image = fs.direct = FrameSettings::Where::kCpu;
     fs.sky = glm::vec3(0.2f);
     fs.pixel_gather = 64, fs.pixel_gather_spacing = 2, fs.pixel_gather_lights = true;
-    fs.pixel_gather_cache_bytes = cache_bytes;
+    fs.view_cache_bytes = cache_bytes;
     return fs;
   };
   auto light_at = [](float x) {
@@ -566,17 +566,77 @@ TEST_CASE("a relit frame from the kept gather paths is the image traced afresh u
     const std::vector<float> traced = fresh.render(step.lights, step.camera, size, size, fresh.compressed_cpu()).image.rgb;
     CAPTURE(k);
     CHECK(relit == traced);
-    CHECK(kept.gather_cache().bytes() > 0);
-    CHECK(kept.gather_cache().own.size() > 0);  // some sites take their own rays: those are kept too
-    CHECK(kept.gather_cache().reused == step.reused);
-    CHECK(fresh.gather_cache().bytes() == 0);
+    CHECK(kept.view_cache().bytes() > 0);
+    CHECK(kept.view_cache().own.size() > 0);  // some sites take their own rays: those are kept too
+    CHECK(kept.view_cache().reused == step.reused);
+    CHECK(kept.view_cache().surface_bytes() > 0);
+    CHECK(fresh.view_cache().bytes() == 0);
   }
   // Over its byte limit nothing is kept, frame after frame, and the image is the same.
   FrameRenderer small(s.scene, s.d, nullptr, *s.rays, settings(1000)), fresh(s.scene, s.d, nullptr, *s.rays, settings(0));
   const std::vector<float> traced = fresh.render(light_at(0.0f), a, size, size, fresh.compressed_cpu()).image.rgb;
   for (int frame = 0; frame < 2; ++frame) {
     CHECK(small.render(light_at(0.0f), a, size, size, small.compressed_cpu()).image.rgb == traced);
-    CHECK(small.gather_cache().bytes() == 0);
+    CHECK(small.view_cache().bytes() == 0);
+  }
+}
+
+TEST_CASE("a relit frame from the kept surface samples is the image shaded afresh under its own lights, exactly", "[transfer]") {
+  // The receivers' lookup alone (no per-pixel gather): a point light that moves, goes and comes
+  // back, shadows whose edges the refinement shades anew each frame. A renderer that keeps the
+  // view's surface must give the image of one that shades it anew, and take the kept surface for
+  // every frame of the view after its first; a camera moved by 2 mm must not.
+  const Solved s = solve(load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj"), 300, TransferKind::kGather);
+  auto settings = [](size_t cache_bytes) {
+    FrameSettings fs;
+    fs.image = fs.direct = FrameSettings::Where::kCpu;
+    fs.sky = glm::vec3(0.2f);
+    fs.view_cache_bytes = cache_bytes;
+    return fs;
+  };
+  auto light_at = [](float x) {
+    Light l;
+    l.type = Light::Type::kPoint;
+    l.position = glm::vec3(x, 1.2f, 0.3f);
+    l.intensity = glm::vec3(2.0f);
+    return std::vector<Light>{l};
+  };
+  const int size = 32;
+  struct Step {
+    Camera camera;
+    std::vector<Light> lights;
+    size_t reused;  // frames of this view that took the kept surface, after this one
+  };
+  const Camera a = look({0, 1, 3.5f}, {0, 1, 0}, 50.0f), b = look({0.002f, 1, 3.5f}, {0, 1, 0}, 50.0f);
+  const std::vector<Step> steps = {{a, light_at(-0.5f), 0}, {a, {}, 1}, {a, light_at(0.3f), 2}, {b, light_at(0.3f), 0}, {b, light_at(-0.2f), 1}};
+  FrameRenderer kept(s.scene, s.d, nullptr, *s.rays, settings(size_t(1) << 30));
+  std::vector<float> first;
+  for (size_t k = 0; k < steps.size(); ++k) {
+    const Step& step = steps[k];
+    const std::vector<float> relit = kept.render(step.lights, step.camera, size, size, kept.compressed_cpu()).image.rgb;
+    FrameRenderer fresh(s.scene, s.d, nullptr, *s.rays, settings(0));
+    const std::vector<float> shaded = fresh.render(step.lights, step.camera, size, size, fresh.compressed_cpu()).image.rgb;
+    CAPTURE(k);
+    CHECK(relit == shaded);
+    CHECK(kept.view_cache().surface_bytes() > 0);
+    CHECK(kept.view_cache().bytes() == kept.view_cache().surface_bytes());  // no gather: no paths
+    CHECK(kept.view_cache().surface_reused == step.reused);
+    CHECK(fresh.view_cache().bytes() == 0);
+    if (k == 0) first = relit;
+    if (k == 2) CHECK(relit != first);  // the light moved: another image from the same surface
+  }
+  // A surface of exactly the byte limit is kept; one byte over it nothing is, frame after frame,
+  // and the image is the same.
+  FrameRenderer big(s.scene, s.d, nullptr, *s.rays, settings(size_t(1) << 30)), fresh(s.scene, s.d, nullptr, *s.rays, settings(0));
+  const std::vector<float> shaded = fresh.render(light_at(0.0f), a, size, size, fresh.compressed_cpu()).image.rgb;
+  CHECK(big.render(light_at(0.0f), a, size, size, big.compressed_cpu()).image.rgb == shaded);
+  const size_t need = big.view_cache().surface_bytes();
+  FrameRenderer exact(s.scene, s.d, nullptr, *s.rays, settings(need)), small(s.scene, s.d, nullptr, *s.rays, settings(need - 1));
+  for (int frame = 0; frame < 2; ++frame) {
+    CHECK(exact.render(light_at(0.0f), a, size, size, exact.compressed_cpu()).image.rgb == shaded);
+    CHECK(exact.view_cache().surface_bytes() == need);
+    CHECK(small.render(light_at(0.0f), a, size, size, small.compressed_cpu()).image.rgb == shaded);
+    CHECK(small.view_cache().bytes() == 0);
   }
 }
 
