@@ -191,7 +191,7 @@ Frame FrameRenderer::render(std::span<const Light> all_lights, const Camera& cam
   const Receivers& rc = data_.receivers;
   if (rc.kind == TransferKind::kGather) {
     f.receiver_direct = lights.empty()  ? std::vector<glm::vec3>(rc.size(), glm::vec3(0.0f))
-                        : direct_cpu_   ? direct_at_samples(rc.sample_point, rc.sample_normal, rc.samples, rays_, lights)
+                        : direct_cpu_   ? direct_at_samples(rc.sample_point, rc.sample_normal, rc.samples, rays_, lights, &f.receiver_seen)
                                         : runtime().receiver_direct_light();
   }
   f.receiver = receiver_light(rc, f.receiver_direct, f.indirect, settings_.sky);
@@ -210,6 +210,7 @@ Frame FrameRenderer::render(std::span<const Light> all_lights, const Camera& cam
       radiosity.resize(rc.size());
       const bool at_hits = settings_.pixel_gather_lights;  // the lights' direct light at the rays' hits instead
       for (size_t i = 0; i < rc.size(); ++i) radiosity[i] = rc.albedo[i] * (f.receiver[i] + (at_hits ? glm::vec3(0.0f) : f.receiver_direct[i]));
+      if (at_hits) io.gather_light_state = f.receiver_seen, io.gather_lights_near = settings_.pixel_gather_lights_near;
       io.gather_lights = at_hits;
       io.gather = settings_.pixel_gather;
       io.gather_spacing = settings_.pixel_gather_spacing;

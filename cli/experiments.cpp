@@ -646,7 +646,7 @@ bool random_view(const Scene& scene, const RayScene& rays, std::span<const Light
 int cmd_bench_views(int argc, char** argv) {
   std::vector<std::string> lights_args = take_lights(argc, argv);
   std::vector<std::string> allowed = kPrecomputeOptions;
-  allowed.insert(allowed.end(), {"light", "fov", "size", "sky", "spp", "view-seed", "views", "pitch", "height", "out", "cameras", "noise", "pixel-gather", "gather-spacing", "gather-radius", "gather-window", "gather-emitters", "radz", "refs"});
+  allowed.insert(allowed.end(), {"light", "fov", "size", "sky", "spp", "view-seed", "views", "pitch", "height", "out", "cameras", "noise", "pixel-gather", "gather-spacing", "gather-radius", "gather-window", "gather-emitters", "gather-near", "radz", "refs"});
   const Args args(argc, argv, allowed, {"noise"});
   if (args.positional.size() != 1) throw Error("bench views needs SCENE");
   RenderSettings r = render_settings(args, lights_args);
@@ -859,7 +859,7 @@ double spp_for_error(const std::vector<std::pair<uint32_t, double>>& runs, doubl
 int cmd_bench_oneshot(int argc, char** argv) {
   std::vector<std::string> lights_args = take_lights(argc, argv);
   std::vector<std::string> allowed = kPrecomputeOptions;
-  allowed.insert(allowed.end(), {"light", "camera", "fov", "size", "sky", "counts", "ref", "pixel-gather", "gather-spacing", "frames"});
+  allowed.insert(allowed.end(), {"light", "camera", "fov", "size", "sky", "counts", "ref", "pixel-gather", "gather-spacing", "gather-near", "frames"});
   const Args args(argc, argv, allowed);
   if (args.positional.size() != 1) throw Error("bench oneshot needs SCENE");
   RenderSettings r = render_settings(args, lights_args);

@@ -370,6 +370,15 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
   r.frame.pixel_gather = uint32_t(args.integer("pixel-gather", 256, 0, 4096));
   r.frame.pixel_gather_spacing = uint32_t(args.integer("gather-spacing", 2, 1, 64));
   r.frame.pixel_gather_lights = true;
+  // The gather's hits beyond this many receiver cells take their receiver's sample points' shadows
+  // where those agree (GatherOptions::lights_near): a relit Sponza frame's rays cut 2.5 times.
+  r.frame.pixel_gather_lights_near = kGatherLightsNear;
+  if (args.has("gather-near")) {
+    const float near = numbers(args.options.at("gather-near"), 1, "--gather-near")[0];
+    if (!(near >= 0.0f) || !std::isfinite(near))
+      throw Error("--gather-near needs a distance in receiver cells >= 0 (1e30: a shadow ray at every hit)");
+    r.frame.pixel_gather_lights_near = near;
+  }
   // Frames of one camera (--frames N) keep its surface samples and the gather's paths, up to 1 GiB:
   // each relit frame after the first casts only the lights' shadow rays, at the pixels and at the
   // gather's hits (ViewCache). One frame keeps none.
@@ -437,7 +446,7 @@ std::vector<std::string> take_lights(int& argc, char** argv) {
 // The options every method takes: the scene's view, lights and sky, the seed, what is written.
 const std::vector<std::string> kCommonOptions = {"light", "camera", "fov", "size", "exposure", "tone", "sky", "seed", "stats", "quiet", "method"};
 // What the command line reads for the methods whose rows accept them (main.cpp, render_settings).
-const std::vector<std::string> kCliOptions = {"gl", "bake", "lightmap-density", "lightmap-texels", "frames", "image", "direct", "pixel-gather", "gather-spacing"};
+const std::vector<std::string> kCliOptions = {"gl", "bake", "lightmap-density", "lightmap-texels", "frames", "image", "direct", "pixel-gather", "gather-spacing", "gather-near"};
 
 void check_method_options(const Args& args, const std::string& method) { radiosity::check_method_options(args, method, kCommonOptions); }
 
@@ -486,6 +495,8 @@ std::string usage() {
          "                view's surface samples and the per-pixel gather's paths are kept between them, up to 1 GiB)\n"
          "                --pixel-gather N (the CPU image's first bounce per pixel, N rays; default 256, 0: the receivers' lookup)\n"
          "                --gather-spacing K (those rays from every K-th pixel along each axis; default 2)\n"
+         "                --gather-near C (a gather hit within C receiver cells casts its own shadow ray, a farther one\n"
+         "                only where its receiver's sample points differ; default 2, 1e30: every hit)\n"
          "                --gl osmesa|egl --stats FILE.json --quiet\n"
          "                --bake OUT.glb (the scene with its materials and a lightmap on TEXCOORD_1; beside it OUT-lightmap.exr\n"
          "                and OUT-unlit.glb) --lightmap-density TEXELS_PER_UNIT | --lightmap-texels N (default 4194304)\n" +

@@ -294,7 +294,8 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     std::vector<float> v;
     for (const glm::vec3& x : {camera.eye, camera.target, camera.up, options.sky}) v.insert(v.end(), {x.x, x.y, x.z});
     v.insert(v.end(), {camera.yfov, aspect, float(width), float(height), float(ss), float(options.adaptive), float(options.gather), float(k),
-                       options.gather_radius, float(window), float(options.gather_emitter_rays), receivers ? float(receivers->size()) : -1.0f});
+                       options.gather_radius, float(window), float(options.gather_emitter_rays), options.gather_lights_near,
+                       receivers ? float(receivers->size()) : -1.0f});
     std::vector<uint32_t> view;
     for (float x : v) view.push_back(glm::floatBitsToUint(x));
     const uint64_t at = uint64_t(reinterpret_cast<uintptr_t>(receivers));
@@ -456,8 +457,9 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     for (size_t q = 0; q < sites.size(); ++q) points[q] = sites[q].point, normals[q] = sites[q].normal;
     GatherOptions go;
     go.count = options.gather, go.sky = options.sky, go.scene = &scene_;
-    if (at_hits) go.lights = prepared;
+    if (at_hits) go.lights = prepared, go.light_state = options.gather_light_state;
     go.keep_points = at_hits;
+    go.lights_near = options.gather_lights_near;
     if (options.gather_emitter_rays > 0) go.emitters = &emitters_, go.emitter_rays = options.gather_emitter_rays;
     Gathered g;
     if (cached && kept && kept->size() == sites.size()) {  // (always the same sites: the view is the same)

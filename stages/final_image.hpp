@@ -73,8 +73,11 @@ struct ImageOptions {
   uint32_t gather_window = 3;
   std::span<const glm::vec3> gather_radiosity, gather_base;
   // The lights' direct light at each gather ray's hit, with a shadow ray (gather_at's `lights`):
-  // gather_radiosity then leaves it out.
+  // gather_radiosity then leaves it out. Beyond gather_lights_near receiver cells, where the
+  // receiver's sample points agree (gather_light_state), the hit takes theirs (GatherOptions).
   bool gather_lights = false;
+  float gather_lights_near = INFINITY;
+  std::span<const uint8_t> gather_light_state;
   // The emitters' direct light at each gather site by next-event estimation, this many shadow rays
   // (gather_at's emitters); 0: the receivers' next-event light through the lookup (gather_base).
   uint32_t gather_emitter_rays = 0;

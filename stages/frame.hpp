@@ -40,6 +40,7 @@ struct FrameSettings {
   uint32_t pixel_gather = 0;
   uint32_t pixel_gather_spacing = 4;  // ImageOptions::gather_spacing
   bool pixel_gather_lights = false;   // ImageOptions::gather_lights
+  float pixel_gather_lights_near = INFINITY;  // ImageOptions::gather_lights_near, in receiver cells (the command line's: kGatherLightsNear)
   float pixel_gather_radius = 0.05f;  // ImageOptions::gather_radius
   uint32_t pixel_gather_window = 3;   // ImageOptions::gather_window
   uint32_t pixel_gather_emitter_rays = 64;  // ImageOptions::gather_emitter_rays
@@ -48,6 +49,12 @@ struct FrameSettings {
   // then casts no primary or gather rays, only the lights' shadow rays.
   size_t view_cache_bytes = 0;
 };
+
+// The command line's gather_lights_near: a hit within 2 receiver cells of its pixel's point casts
+// its own shadow ray; a farther one where its receiver's sample points differ (GatherOptions). On
+// 13 Sponza views the block error's median and worst moved from 3.37% / 9.24% (every hit a ray) to
+// 3.28% / 9.28%, with a relit frame's shadow rays cut 2.5 times (RESULTS.md).
+constexpr float kGatherLightsNear = 2.0f;
 
 // Seconds of each part of one frame.
 struct FrameParts {
@@ -58,6 +65,7 @@ struct FrameParts {
 struct Frame {
   std::vector<glm::vec3> direct;    // the patches' direct irradiance x (lights, emitters, sky)
   std::vector<glm::vec3> receiver_direct;  // the lights' direct irradiance on the receivers (final gather)
+  std::vector<uint8_t> receiver_seen;      // which of their sample points see each light (direct_at_samples; CPU only)
   std::vector<glm::vec3> indirect;  // S x
   std::vector<glm::vec3> receiver;  // receiver_light
   gl::Image image;

@@ -149,34 +149,37 @@ std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t s
 }
 
 std::vector<glm::vec3> direct_at_samples(std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t m,
-                                         const RayScene& rays, std::span<const Light> light_list) {
+                                         const RayScene& rays, std::span<const Light> light_list, std::vector<uint8_t>* seen) {
   assert(m > 0 && points.size() % m == 0 && normals.size() == points.size());
   std::vector<PreparedLight> lights;
   for (const Light& l : light_list) lights.push_back(prepare_light(l));
   const uint32_t n = uint32_t(points.size() / m);
   std::vector<glm::vec3> h(n, glm::vec3(0.0f));
   const float eps = rays.epsilon();
+  if (seen) seen->assign(size_t(n) * lights.size(), 0);
   // The shadow rays of a range of elements in one query: an element's m rays alone would fill
   // Embree's 16-wide packets by halves (m = 8), and a frame casts them for every receiver.
   tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
     std::vector<Ray> shadow;
     std::vector<glm::vec3> value;
-    std::vector<uint32_t> element;
+    std::vector<uint32_t> element, light;
     std::vector<uint8_t> visible;
     for (uint32_t i = r.begin(); i != r.end(); ++i)
       for (size_t q = size_t(i) * m; q < size_t(i + 1) * m; ++q)
-        for (const PreparedLight& l : lights) {
+        for (size_t l = 0; l < lights.size(); ++l) {
           Ray ray;
-          const glm::vec3 e_irr = light_irradiance(l, points[q], normals[q], eps, &ray);
+          const glm::vec3 e_irr = light_irradiance(lights[l], points[q], normals[q], eps, &ray);
           if (e_irr == glm::vec3(0.0f)) continue;
           shadow.push_back(ray);
           value.push_back(e_irr);
-          element.push_back(i);
+          element.push_back(i), light.push_back(uint32_t(l));
         }
     visible.resize(shadow.size());
     rays.occluded(shadow, visible, /*coherent=*/true);  // neighbouring elements' rays towards the same lights
-    for (size_t k = 0; k < shadow.size(); ++k)
+    for (size_t k = 0; k < shadow.size(); ++k) {
       if (visible[k]) h[element[k]] += value[k];
+      if (seen) (*seen)[size_t(element[k]) * lights.size() + light[k]] |= visible[k] ? kLightSeen : kLightHidden;
+    }
     for (uint32_t i = r.begin(); i != r.end(); ++i) h[i] /= float(m);
   });
   return h;

@@ -51,9 +51,13 @@ int light_type_code(Light::Type type);
 std::vector<Light> emitter_lights(const Scene& scene, uint32_t count, uint64_t seed);
 
 // The lights' direct irradiance at points, the mean over each element's `m` consecutive sample
-// points (direct_from_lights's formula and shadow rays).
+// points (direct_from_lights's formula and shadow rays). With `seen`, per element and light (at
+// element x lights + light), of its sample points that face the light: kLightSeen where some see
+// it, kLightHidden where some do not (both where they differ, 0 where none faces it); for the
+// per-pixel gather's far hits (GatherOptions::light_state).
+constexpr uint8_t kLightSeen = 1, kLightHidden = 2;
 std::vector<glm::vec3> direct_at_samples(std::span<const glm::vec3> points, std::span<const glm::vec3> normals, uint32_t m,
-                                         const RayScene& rays, std::span<const Light> lights);
+                                         const RayScene& rays, std::span<const Light> lights, std::vector<uint8_t>* seen = nullptr);
 
 // The direct irradiance on each patch from what does not move: the emitters (emitter_irradiance)
 // and a uniform sky of radiance `sky`, pi sky times the patch's sky visibility.

@@ -72,11 +72,21 @@ LookupWeights transfer_at(const Receivers& receivers, uint32_t triangle, glm::ve
 // the gather rays that find an emitter's front and bring its emitted radiance (multiple importance
 // sampling, the power heuristic, as the receivers' own next-event light): near an emitter the rays
 // find it better than points sampled on it.
+//
+// A hit farther from the point than `lights_near` cells of the receivers' grid casts no shadow
+// ray where its receiver's sample points agree (`light_state`, per receiver and light, from
+// direct_at_samples: every one that faces the light sees it, or none does): it takes the light
+// unshadowed, or none. A far receiver is seen whole, so its hits spread over it as its sample
+// points do; a near one may be seen in part (a crevice, the foot of a wall), where only the hit's
+// own ray tells its sunlit and shaded parts apart, as it does on a receiver a shadow's edge
+// crosses. RESULTS.md measures the distance. INFINITY, or no light_state: every hit its own ray.
 struct GatherOptions {
   uint32_t count = 256;  // rays per point, rounded down to a square
   glm::vec3 sky{0.0f};
   const Scene* scene = nullptr;
   std::span<const PreparedLight> lights;
+  float lights_near = INFINITY;          // in cells of the receivers' grid
+  std::span<const uint8_t> light_state;  // receiver r, light l at r x lights + l (direct_at_samples's `seen`)
   const Emitters* emitters = nullptr;
   uint32_t emitter_rays = 64;
   bool keep_points = true;  // gather_paths: the hits' triangles and points too (for gather_light's lights)
@@ -112,10 +122,11 @@ Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radios
 // they leave the scene and the emitters' light (their hits and next-event samples:
 // options.emitters), not yet divided by per_point; the mean inverse hit distance
 // (Gathered::inverse_distance); and each ray that met a receiver's front, hits begin[i] ..
-// begin[i+1]-1 of its block: the receiver and, with options.keep_points (`points`), the scene
-// triangle and the hit point, where a frame's lights are tested by shadow rays (4 bytes a hit
-// without them, 20 with). gather_paths uses options.count, sky, scene, emitters, emitter_rays and
-// keep_points; gather_light options.lights (which need the points) and scene.
+// begin[i+1]-1 of its block, those within lights_near first (near[i] of them): the receiver and,
+// with options.keep_points (`points`), the scene triangle and the hit point, where a frame's
+// lights are tested (4 bytes a hit without them, 20 with). gather_paths uses options.count, sky,
+// scene, emitters, emitter_rays, keep_points and lights_near; gather_light options.lights (which
+// need the points), light_state and scene.
 struct GatherPaths {
   static constexpr size_t kBlock = 32;
   // The most bytes the paths of `points` points can take (every ray a hit), for `count` rays a point.
@@ -123,7 +134,7 @@ struct GatherPaths {
   struct Block {
     std::vector<glm::vec3> fixed;
     std::vector<float> inverse_distance;
-    std::vector<uint32_t> begin;
+    std::vector<uint32_t> begin, near;
     std::vector<uint32_t> receiver, triangle;
     std::vector<glm::vec3> point;
   };

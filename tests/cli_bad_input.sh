@@ -46,6 +46,8 @@ expect_error gather-grid-too-big "more than the .radz limit" "$bin" precompute "
   --patches 50 --gather-cells 1000
 expect_error bad-image "--image must be cpu, gl or auto" "$bin" "$tmp/ok.obj" "$tmp/p20.png" --image vulkan
 expect_error bad-direct "--direct must be cpu, gl or auto" "$bin" "$tmp/ok.obj" "$tmp/p21.png" --direct gpu
+expect_error bad-gather-near "--gather-near needs a distance in receiver cells >= 0" "$bin" "$tmp/ok.obj" "$tmp/p21b.png" --gather-near -1
+expect_error nan-gather-near "--gather-near: .nan. is not a number" "$bin" "$tmp/ok.obj" "$tmp/p21c.png" --gather-near nan
 head -c 27 /dev/zero >"$tmp/short.q"
 expect_error lookup-partial "whole 28-byte queries" "$bin" lookup "$tmp/good.radz" "$tmp/short.q" "$tmp/p22.w"
 printf '\377\377\377\377\000\000\000\000\000\000\000\000\000\000\000\000\000\000\000\000\000\000\200\077\000\000\000\000' >"$tmp/far.q"  # triangle 0xFFFFFFFF, normal (0, 1, 0)

@@ -445,6 +445,79 @@ TEST_CASE("the gather's rays take the lights' direct light at the points they hi
   CHECK(gather_at(r, zero, rays, point, facing, go).irradiance[0].r == 0.0f);  // without the lights: the receivers' 0
 }
 
+TEST_CASE("direct_at_samples marks which of an element's sample points see each light: all, none, some, or none facing it", "[transfer][gather]") {
+  // A floor 2 x 2 under an occluder over its half x < 0, a directional light straight down: a
+  // receiver whose sample points all lie at x > 0 sees it (kLightSeen), all at x < 0 does not
+  // (kLightHidden), one across x = 0 has both bits; a light from below faces none of them (0).
+  Scene scene;
+  const uint32_t white = test::add_material(scene, glm::vec3(0.5f));
+  add_quad(scene, {-1, 0, -1}, {-1, 0, 1}, {1, 0, 1}, {1, 0, -1}, white);
+  add_quad(scene, {-1, 1, -1}, {0, 1, -1}, {0, 1, 1}, {-1, 1, 1}, white);  // facing down
+  scene = test::finished(std::move(scene));
+  const RayScene rays(scene);
+  const Receivers r = test::patch_receivers(scene, simplify(scene, {}), rays);
+  Light down, up;
+  down.type = up.type = Light::Type::kDirectional;
+  down.direction = {0, -1, 0}, up.direction = {0, 1, 0};
+  down.intensity = up.intensity = glm::vec3(1.0f);
+  const std::vector<Light> lights = {down, up};
+  std::vector<uint8_t> seen;
+  direct_at_samples(r.sample_point, r.sample_normal, r.samples, rays, lights, &seen);
+  REQUIRE(seen.size() == r.size() * 2);
+  size_t counted[4] = {};
+  for (size_t e = 0; e < r.size(); ++e) {
+    if (r.normal[e].y < 0.5f) continue;  // the floor's receivers (the occluder's face down, away from `down`)
+    bool left = false, right = false;
+    for (uint32_t q = 0; q < r.samples; ++q) (r.sample_point[e * r.samples + q].x < 0.0f ? left : right) = true;
+    const uint8_t expected = uint8_t((right ? kLightSeen : 0) | (left ? kLightHidden : 0));
+    CAPTURE(e, int(seen[2 * e]), int(expected));
+    CHECK(seen[2 * e] == expected);
+    CHECK(seen[2 * e + 1] == 0);  // the light from below faces none of its points
+    ++counted[expected];
+  }
+  CHECK(counted[kLightSeen] > 0);
+  CHECK(counted[kLightHidden] > 0);
+  CHECK(counted[kLightSeen | kLightHidden] > 0);
+}
+
+TEST_CASE("beyond lights_near a gather hit takes the light as its receiver's sample points see it, and casts a shadow ray where they differ", "[transfer][gather]") {
+  // The wall and floor of the test above under the same sun, which every sample point sees, from a
+  // point 3 m before the wall facing it: its hits are all farther than one receiver cell. With the
+  // sample points' own marks the far hits take the sun unshadowed, as the shadow rays find it (to
+  // the sums' order); marked hidden they take none; marked both (they differ) they cast the rays
+  // of lights_near = infinity, bit for bit; and within lights_near the marks are not read.
+  Scene scene = floor_before_wall();
+  const RayScene rays(scene);
+  Receivers r = test::patch_receivers(scene, simplify(scene, {}), rays);
+  for (glm::vec3& a : r.albedo) a = glm::vec3(0.5f);
+  const std::vector<glm::vec3> zero(r.size(), glm::vec3(0.0f));
+  Light sun;
+  sun.type = Light::Type::kDirectional;
+  sun.direction = glm::normalize(glm::vec3(0.0f, -0.5f, -1.0f));
+  sun.intensity = glm::vec3(2.0f);
+  const PreparedLight prepared = prepare_light(sun);
+  std::vector<uint8_t> seen;
+  direct_at_samples(r.sample_point, r.sample_normal, r.samples, rays, std::vector<Light>{sun}, &seen);
+  CHECK(std::all_of(seen.begin(), seen.end(), [](uint8_t s) { return s == kLightSeen; }));
+  REQUIRE(3.0f > r.grid.cell);
+  const std::vector<glm::vec3> point = {{0, 0.5f, 3.0f}}, facing = {{0, 0, -1}};
+  GatherOptions go;
+  go.count = 32 * 32, go.scene = &scene, go.lights = std::span<const PreparedLight>(&prepared, 1);
+  const glm::vec3 exact = gather_at(r, zero, rays, point, facing, go).irradiance[0];
+  REQUIRE(exact.r > 0.1f);
+  go.lights_near = 0.0f, go.light_state = seen;
+  const glm::vec3 marked = gather_at(r, zero, rays, point, facing, go).irradiance[0];
+  CAPTURE(exact.r, marked.r);
+  CHECK(marked.r == Approx(exact.r).epsilon(1e-5));
+  const std::vector<uint8_t> hidden(seen.size(), kLightHidden), differ(seen.size(), kLightSeen | kLightHidden);
+  go.light_state = hidden;
+  CHECK(gather_at(r, zero, rays, point, facing, go).irradiance[0] == glm::vec3(0.0f));
+  go.light_state = differ;
+  CHECK(gather_at(r, zero, rays, point, facing, go).irradiance[0] == exact);
+  go.light_state = hidden, go.lights_near = 1e6f;
+  CHECK(gather_at(r, zero, rays, point, facing, go).irradiance[0] == exact);
+}
+
 TEST_CASE("the gather's emitters' light at a point is the rectangle's analytic form factor, next to it and far", "[transfer][gather]") {
   // A rectangle a x b of radiance L facing down at height h over a floor; at the floor point under
   // its corner E = pi L F, F = (1 / 2 pi) (A / sqrt(1 + A^2) atan(B / sqrt(1 + A^2)) + B / sqrt(1 + B^2)
