@@ -489,7 +489,7 @@ void trace_gather(const Receivers& receivers, const RayScene& rays, std::span<co
       const glm::vec3 q = r[k].origin + h[k].t * r[k].dir;
       const uint32_t j = lookup.receiver_at(t, q);
       if (j == UINT32_MAX) continue;
-      if (h[k].t > near) {
+      if (o.keep_points && h[k].t > near) {  // (without the points no light is tested: one list, in order)
         far.push_back({j, t, q});
         continue;
       }
