@@ -456,7 +456,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     std::vector<glm::vec3> points(sites.size()), normals(sites.size());
     for (size_t q = 0; q < sites.size(); ++q) points[q] = sites[q].point, normals[q] = sites[q].normal;
     GatherOptions go;
-    go.count = options.gather, go.sky = options.sky, go.scene = &scene_;
+    go.count = options.gather, go.sky = options.sky, go.scene = &scene_, go.triangle_normals = normal_;
     if (at_hits) go.lights = prepared, go.light_state = options.gather_light_state;
     go.keep_points = at_hits;
     go.lights_near = options.gather_lights_near;

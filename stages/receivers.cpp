@@ -547,7 +547,8 @@ void light_gather(const GatherPaths::Block& block, uint32_t per_point, const Rec
       // or beyond lights_near, where the receiver's sample points agree, theirs.
       if (o.lights.empty()) continue;
       const bool near = k < block.begin[i] + block.near[i];
-      const glm::vec3 ng = glm::normalize(o.scene->cross(block.triangle[k]));
+      const uint32_t t = block.triangle[k];
+      const glm::vec3 ng = o.triangle_normals.empty() ? glm::normalize(o.scene->cross(t)) : o.triangle_normals[t];
       for (size_t l = 0; l < lights; ++l) {
         const uint8_t seen = near || !states ? kLightSeen | kLightHidden : o.light_state[j * lights + l];  // (both: a ray)
         if (seen == kLightHidden) continue;

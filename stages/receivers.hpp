@@ -85,6 +85,7 @@ struct GatherOptions {
   glm::vec3 sky{0.0f};
   const Scene* scene = nullptr;
   std::span<const PreparedLight> lights;
+  std::span<const glm::vec3> triangle_normals;  // the scene's unit geometric normals, where at hand (else from the scene)
   float lights_near = INFINITY;          // in cells of the receivers' grid
   std::span<const uint8_t> light_state;  // receiver r, light l at r x lights + l (direct_at_samples's `seen`)
   const Emitters* emitters = nullptr;
