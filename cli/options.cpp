@@ -529,7 +529,7 @@ std::string usage() {
          "  radiosity bench matvec SCENE [--patches N] [--gl osmesa|egl]\n"
          "                                                    per-frame S x: compressed CPU/GL, dense, classic\n"
          "  radiosity bench frame SCENE [--counts 1000,4000,8000] [--spp RUNS] [--size WxH]  one relight and the whole frame, part by part\n"
-         "  radiosity bench views SCENE [--views N] [--view-seed S] [--spp N] [--light ...] [--sky R,G,B] [--pitch LO,HI] [--height H] [--cameras EX,EY,EZ,TX,TY,TZ;...] [--noise] [--pixel-gather N] [--gather-spacing K] [--gather-radius A] [--gather-window W] [--gather-emitters N] [--radz FILE] [--refs DIR] [--out DIR]\n"
+         "  radiosity bench views SCENE [--views N] [--view-seed S] [--spp N] [--light ...] [--sky R,G,B] [--pitch LO,HI] [--height H] [--cameras EX,EY,EZ,TX,TY,TZ;...] [--noise] [--pixel-gather N] [--gather-spacing K] [--gather-radius A] [--gather-window W] [--gather-emitters N] [--gather-near C] [--radz FILE] [--refs DIR] [--out DIR]\n"
          "                                                    random cameras on the scene's floors: each view's error against the path tracer\n"
          "  radiosity bench transfer SCENE [--counts ...] [--light ...] [--sky R,G,B] [--spp N] [--image-spp N]\n"
          "                                                    the energy audit: where light goes missing, against the path tracer\n"
