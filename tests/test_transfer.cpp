@@ -377,6 +377,16 @@ Scene floor_before_wall() {
 
 double sky_share_before_wall(double d) { return 0.5 * (1.0 + d / std::sqrt(d * d + 1.0)); }
 
+// A directional light of irradiance 2 at normal incidence, from (0, 0.5, 1) / sqrt(1.25): it lights
+// floor_before_wall's floor and the wall's front, and nothing shadows either.
+Light sun_on_the_wall() {
+  Light sun;
+  sun.type = Light::Type::kDirectional;
+  sun.direction = glm::normalize(glm::vec3(0.0f, -0.5f, -1.0f));
+  sun.intensity = glm::vec3(2.0f);
+  return sun;
+}
+
 }  // namespace
 
 TEST_CASE("the first bounce gathered at a point follows the point: a floor before a wall gets its own sky share", "[transfer][gather]") {
@@ -429,10 +439,7 @@ TEST_CASE("the gather's rays take the lights' direct light at the points they hi
   Receivers r = test::patch_receivers(scene, p, rays);
   for (glm::vec3& a : r.albedo) a = glm::vec3(0.5f);
   const std::vector<glm::vec3> zero(r.size(), glm::vec3(0.0f));
-  Light sun;
-  sun.type = Light::Type::kDirectional;
-  sun.direction = glm::normalize(glm::vec3(0.0f, -0.5f, -1.0f));
-  sun.intensity = glm::vec3(2.0f);
+  const Light sun = sun_on_the_wall();
   const PreparedLight prepared = prepare_light(sun);
   const std::vector<glm::vec3> point = {{0, 0.5f, 1e-3f}}, facing = {{0, 0, -1}};
   GatherOptions go;
@@ -491,10 +498,7 @@ TEST_CASE("beyond lights_near a gather hit takes the light as its receiver's sam
   Receivers r = test::patch_receivers(scene, simplify(scene, {}), rays);
   for (glm::vec3& a : r.albedo) a = glm::vec3(0.5f);
   const std::vector<glm::vec3> zero(r.size(), glm::vec3(0.0f));
-  Light sun;
-  sun.type = Light::Type::kDirectional;
-  sun.direction = glm::normalize(glm::vec3(0.0f, -0.5f, -1.0f));
-  sun.intensity = glm::vec3(2.0f);
+  const Light sun = sun_on_the_wall();
   const PreparedLight prepared = prepare_light(sun);
   std::vector<uint8_t> seen;
   direct_at_samples(r.sample_point, r.sample_normal, r.samples, rays, std::vector<Light>{sun}, &seen);
@@ -599,6 +603,48 @@ TEST_CASE("with the per-pixel gather, the CPU image shows each pixel's own sky s
   CHECK(floor_pixels > size * size / 4);
 }
 
+namespace {
+
+// The relit-frame tests' frames: on the CPU under a sky, the view kept up to cache_bytes, the
+// per-pixel gather of `gather` rays from every second pixel (its lights at the hits; 0: the lookup).
+FrameSettings relit_settings(size_t cache_bytes, uint32_t gather) {
+  FrameSettings fs;
+  fs.image = fs.direct = FrameSettings::Where::kCpu;
+  fs.sky = glm::vec3(0.2f);
+  fs.pixel_gather = gather, fs.pixel_gather_spacing = 2, fs.pixel_gather_lights = gather > 0;
+  fs.view_cache_bytes = cache_bytes;
+  return fs;
+}
+
+// A point light in the Cornell box, at x along its width.
+std::vector<Light> point_light_at(float x) {
+  Light l;
+  l.type = Light::Type::kPoint;
+  l.position = glm::vec3(x, 1.2f, 0.3f);
+  l.intensity = glm::vec3(2.0f);
+  return {l};
+}
+
+struct RelitStep {
+  Camera camera;
+  std::vector<Light> lights;
+  size_t reused;  // frames of this view that took what it keeps, after this one
+};
+
+// The Cornell box from the front, and from 2 mm to the side.
+std::pair<Camera, Camera> two_views_2mm_apart() { return {look({0, 1, 3.5f}, {0, 1, 0}, 50.0f), look({0.002f, 1, 3.5f}, {0, 1, 0}, 50.0f)}; }
+
+// The step's frame from `kept`, and the same frame from a renderer that keeps nothing.
+std::pair<std::vector<float>, std::vector<float>> relit_and_afresh(FrameRenderer& kept, const Solved& s, const FrameSettings& none,
+                                                                   const RelitStep& step, int size) {
+  std::vector<float> relit = kept.render(step.lights, step.camera, size, size, kept.compressed_cpu()).image.rgb;
+  FrameRenderer fresh(s.scene, s.d, nullptr, *s.rays, none);
+  CHECK(fresh.view_cache().bytes() == 0);
+  return {std::move(relit), fresh.render(step.lights, step.camera, size, size, fresh.compressed_cpu()).image.rgb};
+}
+
+}  // namespace
+
 TEST_CASE("a relit frame from the kept gather paths is the image traced afresh under its own lights, exactly", "[transfer][gather]") {
   // The Cornell box's lamp (the gather sites' next-event light, kept), a sky (the rays that leave
   // through the open front, kept) and a point light that moves, goes and comes back between frames
@@ -606,50 +652,28 @@ TEST_CASE("a relit frame from the kept gather paths is the image traced afresh u
   // frame, the image of one that traces them anew, and take the kept paths for every frame of the
   // view; a camera moved by 2 mm (its sites as many) must not take the old view's paths.
   const Solved s = solve(load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj"), 300, TransferKind::kGather);
-  auto settings = [](size_t cache_bytes) {
-    FrameSettings fs;
-    fs.image = fs.direct = FrameSettings::Where::kCpu;
-    fs.sky = glm::vec3(0.2f);
-    fs.pixel_gather = 64, fs.pixel_gather_spacing = 2, fs.pixel_gather_lights = true;
-    fs.view_cache_bytes = cache_bytes;
-    return fs;
-  };
-  auto light_at = [](float x) {
-    Light l;
-    l.type = Light::Type::kPoint;
-    l.position = glm::vec3(x, 1.2f, 0.3f);
-    l.intensity = glm::vec3(2.0f);
-    return std::vector<Light>{l};
-  };
+  auto settings = [](size_t cache_bytes) { return relit_settings(cache_bytes, 64); };
   const int size = 24;
-  struct Step {
-    Camera camera;
-    std::vector<Light> lights;
-    size_t reused;  // frames of this view that took the kept paths, after this one
-  };
-  const Camera a = look({0, 1, 3.5f}, {0, 1, 0}, 50.0f), b = look({0.002f, 1, 3.5f}, {0, 1, 0}, 50.0f);
+  const auto [a, b] = two_views_2mm_apart();
   // Paths kept without points (no light) serve a frame without lights; a light then needs them.
-  const std::vector<Step> steps = {{a, light_at(-0.5f), 0}, {a, {}, 1}, {a, light_at(0.0f), 2}, {b, {}, 0},
-                                   {b, {}, 1}, {b, light_at(0.2f), 0}, {b, light_at(-0.2f), 1}, {b, {}, 2}};
+  const std::vector<RelitStep> steps = {{a, point_light_at(-0.5f), 0}, {a, {}, 1}, {a, point_light_at(0.0f), 2}, {b, {}, 0},
+                                   {b, {}, 1}, {b, point_light_at(0.2f), 0}, {b, point_light_at(-0.2f), 1}, {b, {}, 2}};
   FrameRenderer kept(s.scene, s.d, nullptr, *s.rays, settings(size_t(1) << 30));
   for (size_t k = 0; k < steps.size(); ++k) {
-    const Step& step = steps[k];
-    const std::vector<float> relit = kept.render(step.lights, step.camera, size, size, kept.compressed_cpu()).image.rgb;
-    FrameRenderer fresh(s.scene, s.d, nullptr, *s.rays, settings(0));
-    const std::vector<float> traced = fresh.render(step.lights, step.camera, size, size, fresh.compressed_cpu()).image.rgb;
+    const RelitStep& step = steps[k];
     CAPTURE(k);
+    const auto [relit, traced] = relit_and_afresh(kept, s, settings(0), step, size);
     CHECK(relit == traced);
     CHECK(kept.view_cache().bytes() > 0);
     CHECK(kept.view_cache().own.size() > 0);  // some sites take their own rays: those are kept too
     CHECK(kept.view_cache().reused == step.reused);
     CHECK(kept.view_cache().surface_bytes() > 0);
-    CHECK(fresh.view_cache().bytes() == 0);
   }
   // Over its byte limit nothing is kept, frame after frame, and the image is the same.
   FrameRenderer small(s.scene, s.d, nullptr, *s.rays, settings(1000)), fresh(s.scene, s.d, nullptr, *s.rays, settings(0));
-  const std::vector<float> traced = fresh.render(light_at(0.0f), a, size, size, fresh.compressed_cpu()).image.rgb;
+  const std::vector<float> traced = fresh.render(point_light_at(0.0f), a, size, size, fresh.compressed_cpu()).image.rgb;
   for (int frame = 0; frame < 2; ++frame) {
-    CHECK(small.render(light_at(0.0f), a, size, size, small.compressed_cpu()).image.rgb == traced);
+    CHECK(small.render(point_light_at(0.0f), a, size, size, small.compressed_cpu()).image.rgb == traced);
     CHECK(small.view_cache().bytes() == 0);
   }
 }
@@ -660,55 +684,34 @@ TEST_CASE("a relit frame from the kept surface samples is the image shaded afres
   // view's surface must give the image of one that shades it anew, and take the kept surface for
   // every frame of the view after its first; a camera moved by 2 mm must not.
   const Solved s = solve(load_scene(RADIOSITY_SAMPLES "/CornellBox-Original.obj"), 300, TransferKind::kGather);
-  auto settings = [](size_t cache_bytes) {
-    FrameSettings fs;
-    fs.image = fs.direct = FrameSettings::Where::kCpu;
-    fs.sky = glm::vec3(0.2f);
-    fs.view_cache_bytes = cache_bytes;
-    return fs;
-  };
-  auto light_at = [](float x) {
-    Light l;
-    l.type = Light::Type::kPoint;
-    l.position = glm::vec3(x, 1.2f, 0.3f);
-    l.intensity = glm::vec3(2.0f);
-    return std::vector<Light>{l};
-  };
+  auto settings = [](size_t cache_bytes) { return relit_settings(cache_bytes, 0); };
   const int size = 32;
-  struct Step {
-    Camera camera;
-    std::vector<Light> lights;
-    size_t reused;  // frames of this view that took the kept surface, after this one
-  };
-  const Camera a = look({0, 1, 3.5f}, {0, 1, 0}, 50.0f), b = look({0.002f, 1, 3.5f}, {0, 1, 0}, 50.0f);
-  const std::vector<Step> steps = {{a, light_at(-0.5f), 0}, {a, {}, 1}, {a, light_at(0.3f), 2}, {b, light_at(0.3f), 0}, {b, light_at(-0.2f), 1}};
+  const auto [a, b] = two_views_2mm_apart();
+  const std::vector<RelitStep> steps = {{a, point_light_at(-0.5f), 0}, {a, {}, 1}, {a, point_light_at(0.3f), 2}, {b, point_light_at(0.3f), 0}, {b, point_light_at(-0.2f), 1}};
   FrameRenderer kept(s.scene, s.d, nullptr, *s.rays, settings(size_t(1) << 30));
   std::vector<float> first;
   for (size_t k = 0; k < steps.size(); ++k) {
-    const Step& step = steps[k];
-    const std::vector<float> relit = kept.render(step.lights, step.camera, size, size, kept.compressed_cpu()).image.rgb;
-    FrameRenderer fresh(s.scene, s.d, nullptr, *s.rays, settings(0));
-    const std::vector<float> shaded = fresh.render(step.lights, step.camera, size, size, fresh.compressed_cpu()).image.rgb;
+    const RelitStep& step = steps[k];
     CAPTURE(k);
+    const auto [relit, shaded] = relit_and_afresh(kept, s, settings(0), step, size);
     CHECK(relit == shaded);
     CHECK(kept.view_cache().surface_bytes() > 0);
     CHECK(kept.view_cache().bytes() == kept.view_cache().surface_bytes());  // no gather: no paths
     CHECK(kept.view_cache().surface_reused == step.reused);
-    CHECK(fresh.view_cache().bytes() == 0);
     if (k == 0) first = relit;
     if (k == 2) CHECK(relit != first);  // the light moved: another image from the same surface
   }
   // A surface of exactly the byte limit is kept; one byte over it nothing is, frame after frame,
   // and the image is the same.
   FrameRenderer big(s.scene, s.d, nullptr, *s.rays, settings(size_t(1) << 30)), fresh(s.scene, s.d, nullptr, *s.rays, settings(0));
-  const std::vector<float> shaded = fresh.render(light_at(0.0f), a, size, size, fresh.compressed_cpu()).image.rgb;
-  CHECK(big.render(light_at(0.0f), a, size, size, big.compressed_cpu()).image.rgb == shaded);
+  const std::vector<float> shaded = fresh.render(point_light_at(0.0f), a, size, size, fresh.compressed_cpu()).image.rgb;
+  CHECK(big.render(point_light_at(0.0f), a, size, size, big.compressed_cpu()).image.rgb == shaded);
   const size_t need = big.view_cache().surface_bytes();
   FrameRenderer exact(s.scene, s.d, nullptr, *s.rays, settings(need)), small(s.scene, s.d, nullptr, *s.rays, settings(need - 1));
   for (int frame = 0; frame < 2; ++frame) {
-    CHECK(exact.render(light_at(0.0f), a, size, size, exact.compressed_cpu()).image.rgb == shaded);
+    CHECK(exact.render(point_light_at(0.0f), a, size, size, exact.compressed_cpu()).image.rgb == shaded);
     CHECK(exact.view_cache().surface_bytes() == need);
-    CHECK(small.render(light_at(0.0f), a, size, size, small.compressed_cpu()).image.rgb == shaded);
+    CHECK(small.render(point_light_at(0.0f), a, size, size, small.compressed_cpu()).image.rgb == shaded);
     CHECK(small.view_cache().bytes() == 0);
   }
 }
