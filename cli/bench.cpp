@@ -626,6 +626,7 @@ int cmd_bench_frame(const Args& args) {
         FrameSettings fs;
         fs.direct = fs.image = where;
         fs.pixel_gather = gather, fs.pixel_gather_spacing = view.frame.pixel_gather_spacing, fs.pixel_gather_lights = true;
+        fs.pixel_gather_lights_near = view.frame.pixel_gather_lights_near;
         FrameRenderer fr(scene, d, ctx.get(), rays, fs);
         const IndirectFn product = fr.compressed_cpu();
         std::vector<FrameParts> parts;

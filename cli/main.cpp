@@ -694,7 +694,7 @@ int run(int argc, char** argv) {
     if (stage == "oneshot") return cmd_bench_oneshot(argc - 3, argv + 3);
     Args args(argc - 3, argv + 3, {"patches", "rays", "seed", "threads", "bounces", "preset", "shift", "outliers", "order", "encoder", "gl", "spp",
                                    "subdivide", "counts", "solvers", "camera", "fov", "size", "transfer", "gather-rays", "gather-subdivision", "gather-bounces",
-                                   "gather-cells", "frames", "pixel-gather", "gather-spacing"});
+                                   "gather-cells", "frames", "pixel-gather", "gather-spacing", "gather-near"});
     tbb::global_control threads(tbb::global_control::max_allowed_parallelism,
                                 size_t(args.integer("threads", tbb::info::default_concurrency(), 1, 1024)));
     if (stage == "simplify") return cmd_bench_simplify(args);

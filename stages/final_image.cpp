@@ -293,7 +293,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   if (view_cache) {
     std::vector<float> v;
     for (const glm::vec3& x : {camera.eye, camera.target, camera.up, options.sky}) v.insert(v.end(), {x.x, x.y, x.z});
-    v.insert(v.end(), {camera.yfov, aspect, float(width), float(height), float(ss), float(options.adaptive), float(options.gather), float(k),
+    v.insert(v.end(), {camera.yfov, aspect, float(width), float(height), float(ss), float(options.adaptive), float(gather), float(options.gather), float(k),
                        options.gather_radius, float(window), float(options.gather_emitter_rays), options.gather_lights_near,
                        receivers ? float(receivers->size()) : -1.0f});
     std::vector<uint32_t> view;
@@ -308,7 +308,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   constexpr int kTile = 16;
   const int tiles_x = (width + kTile - 1) / kTile, tiles_y = (height + kTile - 1) / kTile;
   // The surface made by this frame, to be kept (when the cache has none).
-  std::vector<Samples> made(view_cache && !kept_surface ? size_t(tiles_x) * tiles_y : 0);
+  std::vector<Samples> made(view_cache && !kept_surface && !view_cache->surface_over ? size_t(tiles_x) * tiles_y : 0);
   // Per pixel after the first pass: the samples per axis it took and its samples' luminance range.
   std::vector<uint8_t> taken = kept_surface ? kept_surface->taken : std::vector<uint8_t>(size_t(width) * height, 1);
   std::vector<float> lowest(size_t(width) * height, 0.0f), highest(size_t(width) * height, 0.0f);
@@ -423,7 +423,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   if (!made.empty()) {
     auto kept = std::make_shared<ViewSurface>(ViewSurface{std::move(made), taken});
     view_cache->surface = std::move(kept);
-    if (view_cache->surface_bytes() > view_cache->limit) view_cache->surface = nullptr;
+    if (view_cache->surface_bytes() > view_cache->limit) view_cache->surface = nullptr, view_cache->surface_over = true;
   }
   // The per-pixel gather (options.gather): rays from every k-th pixel's sites along each axis (the
   // anchors, k = options.gather_spacing), and every site (the anchors too) takes the anchors'

@@ -28,9 +28,10 @@ namespace radiosity {
 // receivers; bit for bit), compared at every frame: another view starts anew. What could exceed
 // `limit` bytes is not kept: the surface first, then the paths (GatherPaths::bound of the sites to
 // be traced: 4 bytes a hit, 20 where the frame's lights are tested at the hits); 256 rays from
-// every second pixel of Sponza's sun view at 256 x 192 keep 100 MB of paths. Paths kept without
-// the hits' points (a frame without lights) serve frames without lights; one with lights traces
-// them anew, with. The refined pixels, which the frame's own light picks, are shaded anew.
+// every second pixel of Sponza's sun view at 256 x 192 keep 100 MB of paths. Paths kept with the
+// hits' points serve every frame of the view; paths kept without them (a frame without lights)
+// serve frames without lights, and one with lights traces them anew, with. The refined pixels,
+// which the frame's own light picks, are shaded anew.
 struct ViewSurface;  // final_image.cpp
 struct ViewCache {
   std::vector<uint32_t> view;
@@ -38,13 +39,14 @@ struct ViewCache {
   GatherPaths anchors, own;
   bool valid = false;  // anchors and own hold this view's gather paths
   bool over = false;   // this view's paths would not fit: its frames trace them anew without keeping
+  bool surface_over = false;  // nor would its surface: its frames shade it anew without keeping
   size_t reused = 0;          // frames that took the kept paths
   size_t surface_reused = 0;  // frames that took the kept surface
   size_t limit = size_t(1) << 30;
   size_t surface_bytes() const;
   size_t bytes() const { return surface_bytes() + (valid ? anchors.bytes() + own.bytes() : 0); }
   // Empty for another view (its limit kept).
-  void clear() { *this = ViewCache{{}, nullptr, {}, {}, false, false, 0, 0, limit}; }
+  void clear() { *this = ViewCache{{}, nullptr, {}, {}, false, false, false, 0, 0, limit}; }
   // The paths dropped, the surface kept; `too_big`: this view's paths do not fit.
   void clear_paths(bool too_big) { anchors = {}, own = {}, valid = false, over = too_big, reused = 0; }
 };

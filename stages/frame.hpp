@@ -93,7 +93,8 @@ class FrameRenderer {
 
   bool direct_on_cpu() const { return direct_cpu_; }
   bool image_on_cpu() const { return image_cpu_; }
-  // What the CPU image keeps of the last view (ViewCache: bytes() 0 without it, or over its limit).
+  // What the CPU image keeps of the last view (ViewCache: bytes() 0 without it, or where neither
+  // its surface nor its paths fit the limit).
   const ViewCache& view_cache() const { return view_cache_; }
   // The GL runtime, made on first use (throws Error without a context).
   gl::Runtime& runtime();

@@ -411,10 +411,10 @@ uint32_t gather_strata(uint32_t count) { return std::max(1u, uint32_t(std::sqrt(
 
 size_t GatherPaths::bound(size_t points, uint32_t count, bool with_points) {
   // As bytes() counts them: per hit the receiver (4) and with points the triangle (4) and the point
-  // (12); per point fixed (12), inverse distance (4), begin (4) and near (4); per block its record
-  // and begin's last entry.
+  // (12); per point fixed (12), inverse distance (4) and begin (4); per block its record and
+  // begin's last entry.
   const size_t s = gather_strata(count), blocks = (points + kBlock - 1) / kBlock;
-  return points * (s * s * (with_points ? 20 : 4) + 24) + blocks * (sizeof(Block) + 4);
+  return points * (s * s * (with_points ? 20 : 4) + 20) + blocks * (sizeof(Block) + 4);
 }
 
 size_t GatherPaths::size() const {
@@ -427,7 +427,7 @@ size_t GatherPaths::bytes() const {
   size_t n = blocks.capacity() * sizeof(Block);
   for (const Block& b : blocks)
     n += b.fixed.capacity() * sizeof(glm::vec3) + b.inverse_distance.capacity() * sizeof(float) +
-         (b.begin.capacity() + b.near.capacity()) * sizeof(uint32_t) + b.receiver.capacity() * sizeof(uint32_t) + b.triangle.capacity() * sizeof(uint32_t) + b.point.capacity() * sizeof(glm::vec3);
+         b.begin.capacity() * sizeof(uint32_t) + b.receiver.capacity() * sizeof(uint32_t) + b.triangle.capacity() * sizeof(uint32_t) + b.point.capacity() * sizeof(glm::vec3);
   return n;
 }
 
@@ -443,7 +443,6 @@ void trace_gather(const Receivers& receivers, const RayScene& rays, std::span<co
   out.fixed.assign(i1 - i0, glm::vec3(0.0f));
   out.inverse_distance.assign(i1 - i0, 0.0f);
   out.begin.assign(1, 0);
-  out.near.clear();
   std::vector<Ray> r((i1 - i0) * per_point);
   std::vector<float> cosine(r.size());
   for (size_t i = i0; i != i1; ++i) {
@@ -467,40 +466,27 @@ void trace_gather(const Receivers& receivers, const RayScene& rays, std::span<co
   rays.intersect(r, h);
   shading::Shading lookup = shading::over(receivers);
   const float near = o.lights_near * receivers.grid.cell;  // (INFINITY: every hit)
-  struct Far {
-    uint32_t receiver, triangle;
-    glm::vec3 point;
-  };
-  std::vector<Far> far;  // a point's hits beyond `near`, after its near ones
-  for (size_t i = 0; i < i1 - i0; ++i) {
-    if (i > 0) out.begin.push_back(uint32_t(out.receiver.size()));
-    far.clear();
-    for (size_t k = i * per_point; k < (i + 1) * per_point; ++k) {
-      if (h[k].triangle == UINT32_MAX) {
-        out.fixed[i] += escaped;
-        continue;
-      }
-      out.inverse_distance[i] += 1.0f / std::max(h[k].t, eps);
-      if (!h[k].front) continue;  // the back of a surface absorbs, as in the receivers' rows
-      const uint32_t t = h[k].triangle;
-      if (emitters && emitters->triangle_pdf[t] > 0.0f)  // pi L per cosine-weighted ray, against the next-event samples below
-        out.fixed[i] += o.scene->materials[o.scene->triangle_material[t]].emission * float(M_PI) *
-                        emitter_ray_weight(*o.scene, *emitters, t, r[k].dir, h[k].t, cosine[k], n_bsdf, n_light);
-      const glm::vec3 q = r[k].origin + h[k].t * r[k].dir;
-      const uint32_t j = lookup.receiver_at(t, q);
-      if (j == UINT32_MAX) continue;
-      if (o.keep_points && h[k].t > near) {  // (without the points no light is tested: one list, in order)
-        far.push_back({j, t, q});
-        continue;
-      }
-      out.receiver.push_back(j);
-      if (o.keep_points) out.triangle.push_back(t), out.point.push_back(q);
+  assert(receivers.size() < GatherPaths::kFar);
+  for (size_t k = 0; k < r.size(); ++k) {
+    const size_t i = k / per_point;
+    if (k > 0 && k % per_point == 0) out.begin.push_back(uint32_t(out.receiver.size()));
+    if (h[k].triangle == UINT32_MAX) {
+      out.fixed[i] += escaped;
+      continue;
     }
-    out.near.push_back(uint32_t(out.receiver.size()) - out.begin.back());
-    for (const Far& f : far) {
-      out.receiver.push_back(f.receiver);
-      if (o.keep_points) out.triangle.push_back(f.triangle), out.point.push_back(f.point);
-    }
+    out.inverse_distance[i] += 1.0f / std::max(h[k].t, eps);
+    if (!h[k].front) continue;  // the back of a surface absorbs, as in the receivers' rows
+    const uint32_t t = h[k].triangle;
+    if (emitters && emitters->triangle_pdf[t] > 0.0f)  // pi L per cosine-weighted ray, against the next-event samples below
+      out.fixed[i] += o.scene->materials[o.scene->triangle_material[t]].emission * float(M_PI) *
+                      emitter_ray_weight(*o.scene, *emitters, t, r[k].dir, h[k].t, cosine[k], n_bsdf, n_light);
+    const glm::vec3 q = r[k].origin + h[k].t * r[k].dir;
+    const uint32_t j = lookup.receiver_at(t, q);
+    if (j == UINT32_MAX) continue;
+    // (Marked, not moved: the hits keep the rays' order, so their sums are the same with the
+    // points or without, with the marks read or not.)
+    out.receiver.push_back(o.keep_points && h[k].t > near ? j | GatherPaths::kFar : j);
+    if (o.keep_points) out.triangle.push_back(t), out.point.push_back(q);
   }
   out.begin.push_back(uint32_t(out.receiver.size()));
   // The emitters' next-event samples, each already divided by the ray count (the gather rays' sum
@@ -541,12 +527,12 @@ void light_gather(const GatherPaths::Block& block, uint32_t per_point, const Rec
   for (size_t i = 0; i < block.fixed.size(); ++i) {
     glm::vec3 e = block.fixed[i];
     for (uint32_t k = block.begin[i]; k < block.begin[i + 1]; ++k) {
-      const uint32_t j = block.receiver[k];
+      const uint32_t j = block.receiver[k] & ~GatherPaths::kFar;
       e += radiosity[j];
       // The lights' direct light at the hit itself, reflected by its receiver: a shadow ray each,
       // or beyond lights_near, where the receiver's sample points agree, theirs.
       if (o.lights.empty()) continue;
-      const bool near = k < block.begin[i] + block.near[i];
+      const bool near = !(block.receiver[k] & GatherPaths::kFar);
       const uint32_t t = block.triangle[k];
       const glm::vec3 ng = o.triangle_normals.empty() ? glm::normalize(o.scene->cross(t)) : o.triangle_normals[t];
       for (size_t l = 0; l < lights; ++l) {
@@ -584,11 +570,10 @@ GatherPaths gather_paths(const Receivers& receivers, const RayScene& rays, std::
     GatherPaths::Block& block = out.blocks[b];
     if (none) {
       block.fixed.assign(i1 - i0, glm::vec3(0.0f)), block.inverse_distance.assign(i1 - i0, 0.0f), block.begin.assign(i1 - i0 + 1, 0);
-      block.near.assign(i1 - i0, 0);
       return;
     }
     trace_gather(receivers, rays, points, normals, o, i0, i1, block);
-    block.begin.shrink_to_fit(), block.near.shrink_to_fit(), block.receiver.shrink_to_fit(), block.triangle.shrink_to_fit(), block.point.shrink_to_fit();
+    block.begin.shrink_to_fit(), block.receiver.shrink_to_fit(), block.triangle.shrink_to_fit(), block.point.shrink_to_fit();
   });
   return out;
 }

@@ -79,7 +79,8 @@ LookupWeights transfer_at(const Receivers& receivers, uint32_t triangle, glm::ve
 // unshadowed, or none. A far receiver is seen whole, so its hits spread over it as its sample
 // points do; a near one may be seen in part (a crevice, the foot of a wall), where only the hit's
 // own ray tells its sunlit and shaded parts apart, as it does on a receiver a shadow's edge
-// crosses. RESULTS.md measures the distance. INFINITY, or no light_state: every hit its own ray.
+// crosses. RESULTS.md measures the distance. INFINITY, or no light_state: every hit its own ray,
+// and the sums of before bit for bit.
 struct GatherOptions {
   uint32_t count = 256;  // rays per point, rounded down to a square
   glm::vec3 sky{0.0f};
@@ -123,19 +124,21 @@ Gathered gather_at(const Receivers& receivers, std::span<const glm::vec3> radios
 // they leave the scene and the emitters' light (their hits and next-event samples:
 // options.emitters), not yet divided by per_point; the mean inverse hit distance
 // (Gathered::inverse_distance); and each ray that met a receiver's front, hits begin[i] ..
-// begin[i+1]-1 of its block, those within lights_near first (near[i] of them): the receiver and,
-// with options.keep_points (`points`), the scene triangle and the hit point, where a frame's
-// lights are tested (4 bytes a hit without them, 20 with). gather_paths uses options.count, sky,
-// scene, emitters, emitter_rays, keep_points and lights_near; gather_light options.lights (which
-// need the points), light_state and scene.
+// begin[i+1]-1 of its block: the receiver and, with options.keep_points (`points`), the scene
+// triangle and the hit point, where a frame's lights are tested (4 bytes a hit without them, 20
+// with); with the points, a hit beyond lights_near has kFar set in its receiver. gather_paths uses
+// options.count, sky, scene, emitters, emitter_rays, keep_points, lights_near and the receivers'
+// grid; gather_light options.lights (which need the points), light_state, triangle_normals and
+// scene.
 struct GatherPaths {
   static constexpr size_t kBlock = 32;
+  static constexpr uint32_t kFar = 0x80000000u;  // in `receiver`: a hit beyond lights_near
   // The most bytes the paths of `points` points can take (every ray a hit), for `count` rays a point.
   static size_t bound(size_t points, uint32_t count, bool with_points);
   struct Block {
     std::vector<glm::vec3> fixed;
     std::vector<float> inverse_distance;
-    std::vector<uint32_t> begin, near;
+    std::vector<uint32_t> begin;
     std::vector<uint32_t> receiver, triangle;
     std::vector<glm::vec3> point;
   };

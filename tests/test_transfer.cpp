@@ -520,6 +520,28 @@ TEST_CASE("beyond lights_near a gather hit takes the light as its receiver's sam
   CHECK(gather_at(r, zero, rays, point, facing, go).irradiance[0] == exact);
   go.light_state = hidden, go.lights_near = 1e6f;
   CHECK(gather_at(r, zero, rays, point, facing, go).irradiance[0] == exact);
+  // Near hits and far ones at the same point (the wall's foot is 3.04 m away, the floor's hits
+  // from 0.5 m on): marked as differing, every hit casts its ray, in the rays' order, bit for bit;
+  // marked hidden, the near hits keep their light and the far ones lose theirs.
+  go.lights_near = 3.2f / r.grid.cell;
+  go.light_state = differ;
+  CHECK(gather_at(r, zero, rays, point, facing, go).irradiance[0] == exact);
+  go.light_state = hidden;
+  const glm::vec3 part = gather_at(r, zero, rays, point, facing, go).irradiance[0];
+  CAPTURE(part.r);
+  CHECK(part.r > 0.05f * exact.r);
+  CHECK(part.r < 0.95f * exact.r);
+  // Two lights, the marks per receiver and light (at receiver x 2 + light): the second light, from
+  // behind the wall, marked hidden everywhere and the first seen, the far hits take the first alone.
+  Light behind = sun;
+  behind.direction = glm::normalize(glm::vec3(0.3f, -0.5f, 1.0f));
+  const std::vector<PreparedLight> both = {prepared, prepare_light(behind)};
+  std::vector<uint8_t> marks(r.size() * 2);
+  for (size_t j = 0; j < r.size(); ++j) marks[2 * j] = kLightSeen, marks[2 * j + 1] = kLightHidden;
+  go.lights = both, go.light_state = marks, go.lights_near = 0.0f;
+  const glm::vec3 first_alone = gather_at(r, zero, rays, point, facing, go).irradiance[0];
+  CAPTURE(first_alone.r);
+  CHECK(first_alone.r == Approx(exact.r).epsilon(1e-5));
 }
 
 TEST_CASE("the gather's emitters' light at a point is the rectangle's analytic form factor, next to it and far", "[transfer][gather]") {
@@ -612,6 +634,7 @@ FrameSettings relit_settings(size_t cache_bytes, uint32_t gather) {
   fs.image = fs.direct = FrameSettings::Where::kCpu;
   fs.sky = glm::vec3(0.2f);
   fs.pixel_gather = gather, fs.pixel_gather_spacing = 2, fs.pixel_gather_lights = gather > 0;
+  fs.pixel_gather_lights_near = kGatherLightsNear;  // the command line's: far hits marked in the kept paths
   fs.view_cache_bytes = cache_bytes;
   return fs;
 }
@@ -701,6 +724,10 @@ TEST_CASE("a relit frame from the kept surface samples is the image shaded afres
     if (k == 0) first = relit;
     if (k == 2) CHECK(relit != first);  // the light moved: another image from the same surface
   }
+  // Another image size from the same camera is another view.
+  const auto [resized, resized_afresh] = relit_and_afresh(kept, s, settings(0), {b, point_light_at(-0.2f), 0}, size + 8);
+  CHECK(resized == resized_afresh);
+  CHECK(kept.view_cache().surface_reused == 0);
   // A surface of exactly the byte limit is kept; one byte over it nothing is, frame after frame,
   // and the image is the same.
   FrameRenderer big(s.scene, s.d, nullptr, *s.rays, settings(size_t(1) << 30)), fresh(s.scene, s.d, nullptr, *s.rays, settings(0));
