@@ -190,8 +190,10 @@ Frame FrameRenderer::render(std::span<const Light> all_lights, const Camera& cam
   auto t3 = Clock::now();
   const Receivers& rc = data_.receivers;
   if (rc.kind == TransferKind::kGather) {
+    // Which sample points see each light: for the CPU image's gather, which tests the lights at its hits.
+    std::vector<uint8_t>* seen = image_cpu_ && settings_.pixel_gather > 0 && settings_.pixel_gather_lights ? &f.receiver_seen : nullptr;
     f.receiver_direct = lights.empty()  ? std::vector<glm::vec3>(rc.size(), glm::vec3(0.0f))
-                        : direct_cpu_   ? direct_at_samples(rc.sample_point, rc.sample_normal, rc.samples, rays_, lights, &f.receiver_seen)
+                        : direct_cpu_   ? direct_at_samples(rc.sample_point, rc.sample_normal, rc.samples, rays_, lights, seen)
                                         : runtime().receiver_direct_light();
   }
   f.receiver = receiver_light(rc, f.receiver_direct, f.indirect, settings_.sky);

@@ -375,7 +375,7 @@ RenderSettings render_settings(const Args& args, const std::vector<std::string>&
   r.frame.pixel_gather_lights_near = kGatherLightsNear;
   if (args.has("gather-near")) {
     const float near = numbers(args.options.at("gather-near"), 1, "--gather-near")[0];
-    if (!(near >= 0.0f) || !std::isfinite(near))
+    if (!(near >= 0.0f))  // (numbers() has refused what is not finite)
       throw Error("--gather-near needs a distance in receiver cells >= 0 (1e30: a shadow ray at every hit)");
     r.frame.pixel_gather_lights_near = near;
   }

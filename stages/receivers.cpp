@@ -426,8 +426,8 @@ size_t GatherPaths::size() const {
 size_t GatherPaths::bytes() const {
   size_t n = blocks.capacity() * sizeof(Block);
   for (const Block& b : blocks)
-    n += b.fixed.capacity() * sizeof(glm::vec3) + b.inverse_distance.capacity() * sizeof(float) +
-         b.begin.capacity() * sizeof(uint32_t) + b.receiver.capacity() * sizeof(uint32_t) + b.triangle.capacity() * sizeof(uint32_t) + b.point.capacity() * sizeof(glm::vec3);
+    n += b.fixed.capacity() * sizeof(glm::vec3) + b.inverse_distance.capacity() * sizeof(float) + b.begin.capacity() * sizeof(uint32_t) +
+         b.receiver.capacity() * sizeof(uint32_t) + b.triangle.capacity() * sizeof(uint32_t) + b.point.capacity() * sizeof(glm::vec3);
   return n;
 }
 
