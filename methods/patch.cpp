@@ -64,10 +64,11 @@ class PatchRun : public MethodRun {
     // What the image keeps for the next frame of this view (--frames), when anything: its surface
     // samples and the per-pixel gather's paths.
     const ViewCache& kept = fr_->view_cache();
-    for (const auto& [name, value] : {std::pair<const char*, size_t>{"view_surface", kept.surface_bytes()}, {"gather_paths", kept.bytes() - kept.surface_bytes()}}) {
-      auto at = std::find_if(bytes.begin(), bytes.end(), [&](const auto& b) { return b.first == name; });
-      if (at != bytes.end()) at->second = double(value);
-      else if (value > 0) bytes.push_back({name, double(value)});
+    // (A pair, not a structured binding: clang 14, which builds the fuzz targets, cannot capture one in a lambda.)
+    for (const std::pair<const char*, size_t>& part : {std::pair<const char*, size_t>{"view_surface", kept.surface_bytes()}, {"gather_paths", kept.bytes() - kept.surface_bytes()}}) {
+      auto at = std::find_if(bytes.begin(), bytes.end(), [&](const auto& b) { return b.first == part.first; });
+      if (at != bytes.end()) at->second = double(part.second);
+      else if (part.second > 0) bytes.push_back({part.first, double(part.second)});
     }
     const FrameParts& p = f.parts;
     f.times = {{"shadow_maps", p.shadow_maps},
