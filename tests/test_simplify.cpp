@@ -484,6 +484,59 @@ TEST_CASE("a patch on a two-colour texture gets the area-weighted mean of the te
   CHECK(blue >= 1);
 }
 
+TEST_CASE("a patch hundreds of texels long integrates a fine texture to within 0.75% of its integral", "[simplify][texture]") {
+  // The quad above with a 1024 x 8 texture: red on its left half; on its right half blue with a
+  // green stripe 4 texels wide every 16 (a quarter green where a patch covers whole periods), the
+  // edges off the powers of two (red ends at texel 501, the stripes start at 503). Pieces of about
+  // 150 texels take 16 points along an edge (piece_surface), a step of 9 texels over a pattern of
+  // 16; the patch's albedo must still be the texture's integral over its triangles, here on a
+  // 256 x 256 lattice per triangle (a step under a texel). Measured: 0.43% at worst. (A pyramid of
+  // texel boxes read at 8 points an edge, tried for speed, measured 0.52%, 1.3% with bilinear taps.)
+  Scene s;
+  const uint32_t m = test::add_textured_material(s, glm::vec3(1.0f));
+  Texture t = test::make_texture(1024, 8, [](int x, int) {
+    const bool green = x >= 501 && ((x + 1) / 4) % 4 == 0;
+    return std::array<uint8_t, 3>{uint8_t(x < 501 ? 255 : 0), uint8_t(green ? 255 : 0), uint8_t(x >= 501 && !green ? 255 : 0)};
+  });
+  t.wrap_s = t.wrap_t = Texture::Wrap::kClamp;
+  s.textures.push_back(t);
+  s.positions = {{0, 0, 0}, {2, 0, 0}, {2, 1, 0}, {0, 1, 0}};
+  s.texcoords = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
+  s.triangles = {{0, 1, 2}, {0, 2, 3}};
+  s.triangle_material = {m, m};
+  s.triangle_group = {0, 0};
+  s.groups = {"quad"};
+  s = test::finished(s);
+  SimplifyOptions o;
+  o.patch_budget = 20;
+  const Patches p = simplify(s, o);
+  REQUIRE(p.size() >= 4);
+  REQUIRE(p.grid.cell * 512.0f > 100.0f);  // the pieces are longer in texels than their 16 points
+  size_t striped = 0;
+  for (uint32_t i = 0; i < p.size(); ++i) {
+    glm::dvec3 sum(0.0);
+    double area = 0.0;
+    for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) {
+      const glm::vec3 a = p.fan_a[f], b = p.fan_b[f], c = p.fan_c[f];
+      const double w = 0.5 * glm::length(glm::cross(b - a, c - a));
+      glm::dvec3 tri(0.0);
+      const int L = 256;
+      for (int u = 0; u < L; ++u)
+        for (int v = 0; u + v < L; ++v) {
+          const glm::vec3 x = a + (b - a) * ((u + 1.0f / 3) / L) + (c - a) * ((v + 1.0f / 3) / L);
+          tri += glm::dvec3(glm::vec3(sample_texture(t, {x.x / 2.0f, x.y})));
+        }
+      sum += w * tri / double(L * (L + 1) / 2);
+      area += w;
+    }
+    const glm::dvec3 expected = sum / area;
+    CAPTURE(i, p.center[i].x, p.albedo[i].r, p.albedo[i].g, p.albedo[i].b, expected.r, expected.g, expected.b);
+    for (int c = 0; c < 3; ++c) CHECK(std::abs(p.albedo[i][c] - expected[c]) < 0.0075);
+    striped += expected.g > 0.2 && expected.r < 0.01;
+  }
+  CHECK(striped >= 1);  // some patch lies wholly on the striped half: a quarter of its light green
+}
+
 namespace {
 // A 4 x 4 m floor and a slab 3 m long, 1 m wide and 0.2 m thick pierced through it at angle a (radians).
 Scene slab_through_floor(float a) {
