@@ -135,7 +135,7 @@ if(RADIOSITY_FUZZ)
   return()
 endif()
 
-add_executable(radiosity cli/main.cpp cli/options.cpp cli/compare.cpp cli/bench.cpp cli/experiments.cpp)
+add_executable(radiosity cli/main.cpp cli/options.cpp cli/compare.cpp cli/bench.cpp cli/experiments.cpp cli/huge_pages.cpp)
 target_compile_options(radiosity PRIVATE ${RADIOSITY_WARNINGS})
 target_link_libraries(radiosity PRIVATE radiosity_core)
 if(RADIOSITY_MPI)
@@ -170,7 +170,8 @@ add_executable(radiosity_tests
   tests/test_lights.cpp
   tests/test_methods.cpp
   tests/test_robust.cpp
-  cli/options.cpp)
+  cli/options.cpp
+  cli/huge_pages.cpp)
 target_compile_options(radiosity_tests PRIVATE ${RADIOSITY_WARNINGS})
 target_compile_definitions(radiosity_tests PRIVATE
   RADIOSITY_SAMPLES="${CMAKE_CURRENT_SOURCE_DIR}/samples"

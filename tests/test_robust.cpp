@@ -8,6 +8,7 @@
 #include <cmath>
 #include <memory>
 #include <fstream>
+#include <sstream>
 
 #include "formats/scene.hpp"
 #include "methods/metrics.hpp"
@@ -154,6 +155,52 @@ double resident_bytes() {
 }
 
 }  // namespace
+
+namespace {
+// The VmFlags of the mapping that holds `p` (/proc/self/smaps), or "" if none does.
+std::string vm_flags_at(const void* p) {
+  std::ifstream smaps("/proc/self/smaps");
+  std::string line;
+  bool inside = false;
+  const auto at = reinterpret_cast<uintptr_t>(p);
+  while (std::getline(smaps, line)) {
+    unsigned long lo = 0, hi = 0;
+    char dash = 0;
+    std::istringstream head(line);
+    if (head >> std::hex >> lo >> dash >> hi && dash == '-' && line.find(':') > line.find(' ')) inside = lo <= at && at < hi;
+    else if (inside && line.rfind("VmFlags:", 0) == 0) return line;
+  }
+  return "";
+}
+}  // namespace
+
+TEST_CASE("a large allocation asks the kernel for huge pages (cli/huge_pages.cpp), a small one does not", "[robust][memory]") {
+  // Linux marks a range advised MADV_HUGEPAGE with "hg" in its VmFlags. Where transparent huge
+  // pages are off (or there is no such file) nothing asks for them, and nothing is checked.
+#if defined(__SANITIZE_ADDRESS__)
+  WARN("a sanitizer build keeps the runtime's operator new: nothing to check");
+  return;
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer) || __has_feature(memory_sanitizer) || __has_feature(thread_sanitizer)
+  WARN("a sanitizer build keeps the runtime's operator new: nothing to check");
+  return;
+#endif
+#endif
+  std::ifstream thp("/sys/kernel/mm/transparent_hugepage/enabled");
+  std::string modes;
+  std::getline(thp, modes);
+  if (modes.empty() || modes.find("[never]") != std::string::npos) {
+    WARN("transparent huge pages are off here: nothing to check");
+    return;
+  }
+  std::vector<float> small(size_t(1) << 16, 1.0f);  // 256 KiB: the heap's
+  std::vector<float> large(size_t(4) << 20, 1.0f);   // 16 MiB
+  const std::string large_flags = vm_flags_at(large.data() + (size_t(3) << 20)), small_flags = vm_flags_at(small.data());
+  CAPTURE(modes, large_flags, small_flags);
+  REQUIRE(!large_flags.empty());
+  CHECK(large_flags.find(" hg") != std::string::npos);
+  CHECK(small_flags.find(" hg") == std::string::npos);
+}
 
 TEST_CASE("2,000 relit frames of one precompute keep resident memory flat", "[robust][frames]") {
   // What `render --frames 2000` does (cli/main.cpp): the method's run made once, a point light

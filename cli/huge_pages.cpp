@@ -1,0 +1,81 @@
+// huge_pages.cpp - the binary's allocation policy: large C++ allocations ask the kernel for
+// transparent huge pages (madvise MADV_HUGEPAGE), so that a buffer's first touch costs one fault per
+// 2 MiB instead of one per 4 KiB.
+//
+// Why: every stage fills fresh buffers (F and S are 4 n^2 bytes per channel; a frame's surface
+// samples tens of MB), and a fault per 4 KiB page is most of the cost of first touching them where
+// faults are dear. On the shared 2-core machine (a paravirtualised guest) a fresh 37 MiB buffer took
+// 81 ms to touch page by page and 1.9 ms in huge pages; Sponza's precompute took 249k faults and
+// 17.3 s, 39k and 16.5 s with glibc's equivalent tunable (RESULTS.md, "Huge pages"). Linux's
+// default THP mode, "madvise", grants huge pages only to ranges that ask.
+//
+// What: ::operator new is replaced (C++'s replaceable allocation functions, [new.delete]); it
+// allocates with malloc as the default does, and an allocation of at least kHugeAllocation bytes
+// advises the 2 MiB-aligned range inside it. delete stays the default (free). Only the binary has
+// it: the library does not impose an allocator on programs that link it. Sanitizer builds keep the
+// runtime's own operator new (its checks of new/delete pairs).
+#include <sys/mman.h>
+#include <unistd.h>
+
+#include <cstdint>
+#include <cstdlib>
+#include <new>
+
+#if defined(__SANITIZE_ADDRESS__)
+#define RADIOSITY_KEEP_OPERATOR_NEW 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer) || __has_feature(memory_sanitizer) || __has_feature(thread_sanitizer)
+#define RADIOSITY_KEEP_OPERATOR_NEW 1
+#endif
+#endif
+
+#ifndef RADIOSITY_KEEP_OPERATOR_NEW
+namespace {
+constexpr std::size_t kHugePage = std::size_t(2) << 20;
+// Below this a huge page or two could hold little else of the block; glibc serves such sizes
+// from its heap anyway.
+constexpr std::size_t kHugeAllocation = std::size_t(4) << 20;
+
+void* allocate(std::size_t size) {
+  for (;;) {
+    if (void* p = std::malloc(size ? size : 1)) {
+      if (size >= kHugeAllocation) {
+        // The 2 MiB pages wholly inside [p, p + size): advice only, so a refusal (an old kernel,
+        // THP "never") changes nothing but the speed.
+        const std::uintptr_t first = (std::uintptr_t(p) + kHugePage - 1) & ~std::uintptr_t(kHugePage - 1),
+                             last = (std::uintptr_t(p) + size) & ~std::uintptr_t(kHugePage - 1);
+        if (last > first) madvise(reinterpret_cast<void*>(first), last - first, MADV_HUGEPAGE);
+      }
+      return p;
+    }
+    // As the default operator new: the new-handler, else bad_alloc (memory_guarded reports it).
+    std::new_handler handler = std::get_new_handler();
+    if (!handler) throw std::bad_alloc();
+    handler();
+  }
+}
+}  // namespace
+
+void* operator new(std::size_t size) { return allocate(size); }
+void* operator new[](std::size_t size) { return allocate(size); }
+void* operator new(std::size_t size, const std::nothrow_t&) noexcept {
+  try {
+    return allocate(size);
+  } catch (...) {
+    return nullptr;
+  }
+}
+void* operator new[](std::size_t size, const std::nothrow_t&) noexcept {
+  try {
+    return allocate(size);
+  } catch (...) {
+    return nullptr;
+  }
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+void operator delete(void* p, const std::nothrow_t&) noexcept { std::free(p); }
+void operator delete[](void* p, const std::nothrow_t&) noexcept { std::free(p); }
+#endif
