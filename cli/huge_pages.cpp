@@ -6,22 +6,23 @@
 // samples tens of MB), and a fault per 4 KiB page is most of the cost of first touching them where
 // faults are dear. On the shared 2-core machine (a paravirtualised guest) a fresh 37 MiB buffer took
 // 81 ms to touch page by page and 1.9 ms in huge pages; Sponza's precompute took 249k faults and
-// 17.3 s, 39k and 16.5 s with glibc's equivalent tunable (RESULTS.md, "Huge pages"). Linux's
-// default THP mode, "madvise", grants huge pages only to ranges that ask.
+// 17.3 s, 39k and 16.5 s with glibc's equivalent tunable (RESULTS.md, "Huge pages"). In THP's
+// "madvise" mode (Debian's, and this machine's) the kernel grants huge pages only to ranges that ask.
 //
 // What: ::operator new is replaced (C++'s replaceable allocation functions, [new.delete]); it
 // allocates with malloc as the default does, and an allocation of at least kHugeAllocation bytes
-// advises the 2 MiB-aligned range inside it. delete stays the default (free). Only the binary has
-// it: the library does not impose an allocator on programs that link it. Sanitizer builds keep the
-// runtime's own operator new (its checks of new/delete pairs).
+// advises the 2 MiB-aligned range inside it. Every delete is replaced too, each a free (what the
+// default's are). The aligned forms (std::align_val_t) keep their defaults, aligned_alloc and free.
+// Only the binaries have it: the library does not impose an allocator on programs that link it.
+// Sanitizer builds keep the runtime's own operator new (its checks of new/delete pairs).
 #include <sys/mman.h>
-#include <unistd.h>
 
+#include <cerrno>
 #include <cstdint>
 #include <cstdlib>
 #include <new>
 
-#if defined(__SANITIZE_ADDRESS__)
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__) || !defined(MADV_HUGEPAGE)
 #define RADIOSITY_KEEP_OPERATOR_NEW 1
 #elif defined(__has_feature)
 #if __has_feature(address_sanitizer) || __has_feature(memory_sanitizer) || __has_feature(thread_sanitizer)
@@ -44,7 +45,10 @@ void* allocate(std::size_t size) {
         // THP "never") changes nothing but the speed.
         const std::uintptr_t first = (std::uintptr_t(p) + kHugePage - 1) & ~std::uintptr_t(kHugePage - 1),
                              last = (std::uintptr_t(p) + size) & ~std::uintptr_t(kHugePage - 1);
+        // (errno as it was: a refusal sets it, and the allocation succeeded.)
+        const int saved = errno;
         if (last > first) madvise(reinterpret_cast<void*>(first), last - first, MADV_HUGEPAGE);
+        errno = saved;
       }
       return p;
     }

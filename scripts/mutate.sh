@@ -17,6 +17,9 @@
 # mutants whose number (1-based) is in that comma-separated list.
 # Prints one line per mutant and "caught N of M"; exits 1 if any mutant was missed or invalid.
 set -u
+# glibc's huge-page tunable would advise the large blocks itself, and mutant 123 (cli/huge_pages.cpp
+# advising nothing) would pass its test.
+unset GLIBC_TUNABLES
 root=$(cd "$(dirname "$0")/.." && pwd)
 list=${1:-$root/tests/mutations.txt}
 build=${2:-$root/build}

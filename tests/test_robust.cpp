@@ -174,10 +174,12 @@ std::string vm_flags_at(const void* p) {
 }
 }  // namespace
 
-TEST_CASE("a large allocation asks the kernel for huge pages (cli/huge_pages.cpp), a small one does not", "[robust][memory]") {
+TEST_CASE("a large allocation asks the kernel for huge pages (cli/huge_pages.cpp)", "[robust][memory]") {
   // Linux marks a range advised MADV_HUGEPAGE with "hg" in its VmFlags. Where transparent huge
-  // pages are off (or there is no such file) nothing asks for them, and nothing is checked.
-#if defined(__SANITIZE_ADDRESS__)
+  // pages are off (or there is no such file) nothing asks for them, and nothing is checked. (A small
+  // block is not checked: it holds no whole 2 MiB page to advise, and it may land in heap memory a
+  // large block left advised when it was freed.)
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
   WARN("a sanitizer build keeps the runtime's operator new: nothing to check");
   return;
 #elif defined(__has_feature)
@@ -193,13 +195,11 @@ TEST_CASE("a large allocation asks the kernel for huge pages (cli/huge_pages.cpp
     WARN("transparent huge pages are off here: nothing to check");
     return;
   }
-  std::vector<float> small(size_t(1) << 16, 1.0f);  // 256 KiB: the heap's
-  std::vector<float> large(size_t(4) << 20, 1.0f);   // 16 MiB
-  const std::string large_flags = vm_flags_at(large.data() + (size_t(3) << 20)), small_flags = vm_flags_at(small.data());
-  CAPTURE(modes, large_flags, small_flags);
+  std::vector<float> large(size_t(4) << 20, 1.0f);  // 16 MiB; 12 MiB in lies inside its advised pages
+  const std::string large_flags = vm_flags_at(large.data() + (size_t(3) << 20));
+  CAPTURE(modes, large_flags);
   REQUIRE(!large_flags.empty());
   CHECK(large_flags.find(" hg") != std::string::npos);
-  CHECK(small_flags.find(" hg") == std::string::npos);
 }
 
 TEST_CASE("2,000 relit frames of one precompute keep resident memory flat", "[robust][frames]") {

@@ -487,10 +487,13 @@ TEST_CASE("a patch on a two-colour texture gets the area-weighted mean of the te
 TEST_CASE("a patch hundreds of texels long integrates a fine texture to within 1.5% of its integral", "[simplify][texture]") {
   // The quad above with a 1024 x 8 texture: red on its left half; on its right half blue with a
   // green stripe 4 texels wide every 16 (a quarter green where a patch covers whole periods), the
-  // edges off the powers of two (red ends at texel 501, the stripes start at 503). Pieces of about
+  // edges off the powers of two (red ends at texel 501; the stripes are texels 511-514, 527-530,
+  // ...). Pieces of about
   // 150 texels take 16 points along an edge (piece_surface), a step of 9 texels over a pattern of
   // 16; the patch's albedo must still be the texture's integral over its triangles, here on a
-  // 256 x 256 lattice per triangle (a step under a texel). Measured: 1.06% at worst; 6 points an
+  // 256 x 256 lattice per triangle (a step under a texel). Measured on this scene's pieces (a
+  // step of 9 texels over a period of 16 aliases; another grid may measure otherwise): 1.06% at
+  // worst; 6 points an
   // edge alias the stripes (25%), and a pyramid of texel boxes read at 8 points an edge, tried for
   // speed, measured 9.9%.
   Scene s;
