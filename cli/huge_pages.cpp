@@ -1,12 +1,12 @@
-// huge_pages.cpp - the binary's allocation policy: large C++ allocations ask the kernel for
+// huge_pages.cpp - the binaries' allocation policy: large C++ allocations ask the kernel for
 // transparent huge pages (madvise MADV_HUGEPAGE), so that a buffer's first touch costs one fault per
 // 2 MiB instead of one per 4 KiB.
 //
 // Why: every stage fills fresh buffers (F and S are 4 n^2 bytes per channel; a frame's surface
 // samples tens of MB), and a fault per 4 KiB page is most of the cost of first touching them where
 // faults are dear. On the shared 2-core machine (a paravirtualised guest) a fresh 37 MiB buffer took
-// 81 ms to touch page by page and 1.9 ms in huge pages; Sponza's precompute took 249k faults and
-// 17.3 s, 39k and 16.5 s with glibc's equivalent tunable (RESULTS.md, "Huge pages"). In THP's
+// about 80 ms to touch page by page and 2 ms in huge pages; Sponza's precompute took 242k faults and
+// 19.9 s before this file, 71k and 18.9 s with it (RESULTS.md, "Huge pages"; results/speed36i). In THP's
 // "madvise" mode (Debian's, and this machine's) the kernel grants huge pages only to ranges that ask.
 //
 // What: ::operator new is replaced (C++'s replaceable allocation functions, [new.delete]); it
