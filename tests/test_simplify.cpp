@@ -437,43 +437,57 @@ TEST_CASE("a scene 1e-6 or 1e6 units across gives the unit scene's patches scale
   }
 }
 
-TEST_CASE("a patch on a two-colour texture gets the area-weighted mean of the texture where it lies", "[simplify][texture]") {
-  // A 2 x 1 quad whose 64 x 1 texture is red on its left half (u < 0.5) and blue on its right. Each
-  // patch's albedo must equal the texture integrated over the patch's own clipped triangles (done
-  // here independently, on a 64 x 64 lattice per triangle), not the material's 50/50 mean.
+namespace {
+// A 2 x 1 quad in the z = 0 plane, uv (0, 0) .. (1, 1) over it (u = x / 2, v = y), of a material
+// whose albedo is `t` (clamped at its edges).
+Scene textured_quad(Texture t) {
   Scene s;
   const uint32_t m = test::add_textured_material(s, glm::vec3(1.0f));
-  Texture t = test::make_texture(64, 1, [](int x, int) { return std::array<uint8_t, 3>{uint8_t(x < 32 ? 255 : 0), 0, uint8_t(x < 32 ? 0 : 255)}; });
   t.wrap_s = t.wrap_t = Texture::Wrap::kClamp;
-  s.textures.push_back(t);
+  s.textures.push_back(std::move(t));
   s.positions = {{0, 0, 0}, {2, 0, 0}, {2, 1, 0}, {0, 1, 0}};
   s.texcoords = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
   s.triangles = {{0, 1, 2}, {0, 2, 3}};
   s.triangle_material = {m, m};
   s.triangle_group = {0, 0};
   s.groups = {"quad"};
-  s = test::finished(s);
+  return test::finished(s);
+}
+
+// Patch i's albedo integrated independently of piece_surface: the area-weighted mean over its fan
+// triangles of `albedo(x)`, each triangle on an L x L lattice of its sub-triangles' centroids.
+template <class Albedo>
+glm::dvec3 integrated_albedo(const Patches& p, uint32_t i, int L, Albedo albedo) {
+  glm::dvec3 sum(0.0);
+  double area = 0.0;
+  for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) {
+    const glm::vec3 a = p.fan_a[f], b = p.fan_b[f], c = p.fan_c[f];
+    const double w = 0.5 * glm::length(glm::cross(b - a, c - a));
+    glm::dvec3 tri(0.0);
+    for (int u = 0; u < L; ++u)
+      for (int v = 0; u + v < L; ++v) tri += glm::dvec3(albedo(a + (b - a) * ((u + 1.0f / 3) / L) + (c - a) * ((v + 1.0f / 3) / L)));
+    sum += w * tri / double(L * (L + 1) / 2);
+    area += w;
+  }
+  return sum / area;
+}
+}  // namespace
+
+TEST_CASE("a patch on a two-colour texture gets the area-weighted mean of the texture where it lies", "[simplify][texture]") {
+  // A 2 x 1 quad whose 64 x 1 texture is red on its left half (u < 0.5) and blue on its right. Each
+  // patch's albedo must equal the texture integrated over the patch's own clipped triangles (done
+  // here independently, on a 64 x 64 lattice per triangle), not the material's 50/50 mean.
+  const Texture t = test::make_texture(64, 1, [](int x, int) { return std::array<uint8_t, 3>{uint8_t(x < 32 ? 255 : 0), 0, uint8_t(x < 32 ? 0 : 255)}; });
+  const Scene s = textured_quad(t);
   SimplifyOptions o;
   o.patch_budget = 20;
   const Patches p = simplify(s, o);
   REQUIRE(p.size() >= 4);
   // u of a point of the quad is x / 2 (a texel is 1/32 wide in x).
-  auto albedo_at_x = [&](float x) { return glm::vec3(sample_texture(t, {x / 2.0f, 0.5f})); };
+  const Texture& clamped = s.textures[0];
   size_t red = 0, blue = 0;
   for (uint32_t i = 0; i < p.size(); ++i) {
-    glm::dvec3 sum(0.0);
-    double area = 0.0;
-    for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) {
-      const glm::vec3 a = p.fan_a[f], b = p.fan_b[f], c = p.fan_c[f];
-      const double w = 0.5 * glm::length(glm::cross(b - a, c - a));
-      glm::dvec3 tri(0.0);
-      const int L = 64;
-      for (int u = 0; u < L; ++u)
-        for (int v = 0; u + v < L; ++v) tri += glm::dvec3(albedo_at_x((a + (b - a) * ((u + 1.0f / 3) / L) + (c - a) * ((v + 1.0f / 3) / L)).x));
-      sum += w * tri / double(L * (L + 1) / 2);
-      area += w;
-    }
-    const glm::dvec3 expected = sum / area;
+    const glm::dvec3 expected = integrated_albedo(p, i, 64, [&](glm::vec3 x) { return glm::vec3(sample_texture(clamped, {x.x / 2.0f, 0.5f})); });
     CAPTURE(i, p.center[i].x, p.albedo[i].r, p.albedo[i].b, expected.r, expected.b);
     CHECK(std::abs(p.albedo[i].r - expected.r) < 0.01);
     CHECK(std::abs(p.albedo[i].b - expected.b) < 0.01);
@@ -488,53 +502,26 @@ TEST_CASE("a patch hundreds of texels long integrates a fine texture to within 1
   // The quad above with a 1024 x 8 texture: red on its left half; on its right half blue with a
   // green stripe 4 texels wide every 16 (a quarter green where a patch covers whole periods), the
   // edges off the powers of two (red ends at texel 501; the stripes are texels 511-514, 527-530,
-  // ...). Pieces of about
-  // 150 texels take 16 points along an edge (piece_surface), a step of 9 texels over a pattern of
-  // 16; the patch's albedo must still be the texture's integral over its triangles, here on a
-  // 256 x 256 lattice per triangle (a step under a texel). Measured on this scene's pieces (a
-  // step of 9 texels over a period of 16 aliases; another grid may measure otherwise): 1.06% at
-  // worst; 6 points an
-  // edge alias the stripes (25%), and a pyramid of texel boxes read at 8 points an edge, tried for
-  // speed, measured 9.9%.
-  Scene s;
-  const uint32_t m = test::add_textured_material(s, glm::vec3(1.0f));
-  Texture t = test::make_texture(1024, 8, [](int x, int) {
+  // ...). Pieces of about 150 texels take 16 points along an edge (piece_surface), a step of 9
+  // texels over a pattern of 16; the patch's albedo must still be the texture's integral over its
+  // triangles, here on a 256 x 256 lattice per triangle (a step under a texel). Measured on this
+  // scene's pieces (a step of 9 texels over a period of 16 aliases; another grid may measure
+  // otherwise): 1.06% at worst; 6 points an edge alias the stripes (25%), and a pyramid of texel
+  // boxes read at 8 points an edge, tried for speed, measured 9.9%.
+  const Scene s = textured_quad(test::make_texture(1024, 8, [](int x, int) {
     const bool green = x >= 501 && ((x + 1) / 4) % 4 == 0;
     return std::array<uint8_t, 3>{uint8_t(x < 501 ? 255 : 0), uint8_t(green ? 255 : 0), uint8_t(x >= 501 && !green ? 255 : 0)};
-  });
-  t.wrap_s = t.wrap_t = Texture::Wrap::kClamp;
-  s.textures.push_back(t);
-  s.positions = {{0, 0, 0}, {2, 0, 0}, {2, 1, 0}, {0, 1, 0}};
-  s.texcoords = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
-  s.triangles = {{0, 1, 2}, {0, 2, 3}};
-  s.triangle_material = {m, m};
-  s.triangle_group = {0, 0};
-  s.groups = {"quad"};
-  s = test::finished(s);
+  }));
   SimplifyOptions o;
   o.patch_budget = 20;
   const Patches p = simplify(s, o);
   REQUIRE(p.size() >= 4);
   REQUIRE(p.grid.cell * 512.0f > 100.0f);  // the pieces are longer in texels than their 16 points
+  const Texture& t = s.textures[0];
   size_t striped = 0;
   double worst = 0.0;
   for (uint32_t i = 0; i < p.size(); ++i) {
-    glm::dvec3 sum(0.0);
-    double area = 0.0;
-    for (uint32_t f = p.fan_begin[i]; f < p.fan_begin[i + 1]; ++f) {
-      const glm::vec3 a = p.fan_a[f], b = p.fan_b[f], c = p.fan_c[f];
-      const double w = 0.5 * glm::length(glm::cross(b - a, c - a));
-      glm::dvec3 tri(0.0);
-      const int L = 256;
-      for (int u = 0; u < L; ++u)
-        for (int v = 0; u + v < L; ++v) {
-          const glm::vec3 x = a + (b - a) * ((u + 1.0f / 3) / L) + (c - a) * ((v + 1.0f / 3) / L);
-          tri += glm::dvec3(glm::vec3(sample_texture(t, {x.x / 2.0f, x.y})));
-        }
-      sum += w * tri / double(L * (L + 1) / 2);
-      area += w;
-    }
-    const glm::dvec3 expected = sum / area;
+    const glm::dvec3 expected = integrated_albedo(p, i, 256, [&](glm::vec3 x) { return glm::vec3(sample_texture(t, {x.x / 2.0f, x.y})); });
     for (int c = 0; c < 3; ++c) worst = std::max(worst, std::abs(p.albedo[i][c] - expected[c]));
     striped += expected.g > 0.2 && expected.r < 0.01;
   }
