@@ -450,7 +450,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
   // What the cache would hold with `more` points' paths kept beside those it has, every ray a hit:
   // paths that could pass the limit are not traced to be kept.
   auto kept_bound = [&](size_t more) {
-    return cache->surface_bytes() + cache->anchors.bytes() + cache->own.bytes() + GatherPaths::bound(more, options.gather, at_hits);
+    return cache->held() + GatherPaths::bound(more, options.gather, at_hits);
   };
   auto gather_sites = [&](const std::vector<GatherSite>& sites, std::vector<float>* inverse_distance, GatherPaths* kept) {
     std::vector<glm::vec3> points(sites.size()), normals(sites.size());
@@ -540,7 +540,7 @@ std::vector<float> FinalImage::render(const Receivers* receivers, std::span<cons
     resolve(sites, cache ? &cache->own : nullptr);
     // Kept for the next frame of this view, where they fit.
     if (cache && !cached) {
-      if (!cache->over && cache->surface_bytes() + cache->anchors.bytes() + cache->own.bytes() <= cache->limit) cache->valid = true;
+      if (!cache->over && cache->held() <= cache->limit) cache->valid = true;
       else cache->clear_paths(true);
     }
   }

@@ -44,7 +44,9 @@ struct ViewCache {
   size_t surface_reused = 0;  // frames that took the kept surface
   size_t limit = size_t(1) << 30;
   size_t surface_bytes() const;
-  size_t bytes() const { return surface_bytes() + (valid ? anchors.bytes() + own.bytes() : 0); }
+  // What it holds: the surface and the paths, the latter whether or not they are complete yet.
+  size_t held() const { return surface_bytes() + anchors.bytes() + own.bytes(); }
+  size_t bytes() const { return valid ? held() : surface_bytes(); }
   // Empty for another view (its limit kept).
   void clear() { *this = ViewCache{{}, nullptr, {}, {}, false, false, false, 0, 0, limit}; }
   // The paths dropped, the surface kept; `too_big`: this view's paths do not fit.
