@@ -39,6 +39,7 @@
 
 #include <glm/glm.hpp>
 
+#include <algorithm>
 #include <cstdint>
 #include <functional>
 #include <span>
@@ -356,6 +357,30 @@ struct Transport {
 // Uses O(log k) matrix products for finite k (binary powering of the geometric series) and, for
 // k = inf, one inversion per channel as options.solver says (above).
 Transport transport(const FormFactors& f, const Patches& patches, const TransportOptions& options);
+
+// One frame's indirect light without S: S h1 summed term by term for this h1 alone, for a run that
+// lights one frame and keeps no precompute (the one-shot without --radz), where forming S (n^3 flops
+// a channel) and compressing it would be paid for a single product. Term m is A^m h1 = F (rho
+// A^(m-1) h1), all three channels in one pass over F (classic_bounces' pass, 3 n^2 multiply-adds).
+// - bounces = k: the k - 1 terms of S = A + ... + A^(k-1), exactly as transport's S h1.
+// - bounces = inf: terms until every patch's tail, estimated as term_i r / (1 - r) from the ratio r
+//   of the last two terms' 1-norms (which tends to the spectral radius for non-negative A and h1),
+//   is below 2^-20 (1e-6) of its own sum in every channel: the sweep's S is a few float roundings
+//   from exact, the compressed S about 1% off. Throws Error as transport does when, after 40 terms,
+//   a lit channel's ratio is >= 1 - 1e-4.
+// done = false when max_terms products were taken first: the caller forms S instead (the sweep is
+// then the cheaper way; indirect holds the partial sum).
+struct SeriesSum {
+  std::vector<glm::vec3> indirect;  // S h1
+  uint32_t terms = 0;               // products with F taken
+  bool done = true;
+};
+SeriesSum indirect_by_series(const FormFactors& f, const Patches& patches, std::span<const glm::vec3> h1, uint32_t bounces,
+                             uint32_t max_terms);
+// The products past which the series costs about what the sweep does (its n^3 flops a channel run
+// near the machine's peak, the series' passes at its memory bandwidth): n / 4, at least 256
+// (Sponza, 4,491 patches: 2.1 ms a term, the sweep 2.3 s; RESULTS.md, "One frame without S").
+inline uint32_t series_term_limit(uint32_t n) { return std::max<uint32_t>(256, n / 4); }
 
 // ---------------------------------------------------------------------------------------------
 // Stage 4: compression of S (paper 2.2, 3.1 steps 4-6)

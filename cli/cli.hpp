@@ -94,6 +94,7 @@ struct RenderSettings {
   glm::vec3 sky{0.0f};  // --sky: uniform radiance of the directions that leave the scene
   bool default_sky = false;  // the scene has no light, emitter or --sky: lit by a sky of 1 (said in a warning)
   uint32_t frames = 1;  // --frames: the lights orbit once over this many frames
+  bool one_frame = false;  // the one-shot's one frame with no --radz to write (MethodSettings::one_frame)
   FrameSettings frame;  // --image, --direct (CPU or GL), the sky
 };
 

@@ -897,9 +897,11 @@ int cmd_bench_oneshot(int argc, char** argv) {
   std::vector<std::pair<std::string, double>> stages;
   PrecomputeHooks hooks;
   hooks.after = [&](const char* stage, double seconds) { stages.push_back({stage, seconds}); };
+  FormFactors form;  // kept for the one-shot's way below, which sums S h1 as a series instead of S
+  hooks.keep_form_factors = &form;
   const Precomputed d = precompute(scene, rays, ps, hooks);
-  double t_pre = 0.0;
-  for (const auto& s : stages) t_pre += s.second;
+  double t_pre = 0.0, t_pre_series = 0.0;  // the latter without the transport and the compression
+  for (const auto& s : stages) t_pre += s.second, t_pre_series += s.first == "transport" || s.first == "compress" ? 0.0 : s.second;
   // The frame as the one-shot draws it on the CPU (its default per-pixel gather included): the
   // first, then `frames` more, the median.
   FrameSettings fs = r.frame;
@@ -920,6 +922,20 @@ int cmd_bench_oneshot(int argc, char** argv) {
   }
   std::sort(times.begin(), times.end());
   const double t_frame = times[times.size() / 2];
+  // The one-shot as typed (one frame, no --radz: MethodSettings::one_frame): the same precompute less
+  // S and its compression, and a frame whose indirect light is S h1 summed as a series.
+  FrameSettings once = fs;
+  once.view_cache_bytes = 0;
+  FrameRenderer fr_once(scene, d, nullptr, rays, once);
+  SeriesSum series;
+  t0 = Clock::now();
+  const Frame f_once = fr_once.render(lights, cam, r.width, r.height, [&](std::span<const glm::vec3> x) {
+    series = indirect_by_series(form, d.patches, x, ps.to.bounces, series_term_limit(form.n));
+    if (!series.done) throw Error("bench oneshot: the series would take more than " + std::to_string(series.terms) + " terms; the one-shot forms S here");
+    return series.indirect;
+  });
+  const double t_once = seconds_since(t0);
+  form = FormFactors{};
   // The path tracer at each count, one seed each.
   struct Run {
     uint32_t spp;
@@ -950,6 +966,10 @@ int cmd_bench_oneshot(int argc, char** argv) {
               fs.pixel_gather ? ("per-pixel gather " + std::to_string(fs.pixel_gather) + " rays every " + std::to_string(fs.pixel_gather_spacing) + " pixels").c_str()
                               : "lookup",
               t_first, frames, t_frame, 100.0 * ours.blocks, 100.0 * ours.full);
+  const ImageError once_error = image_error(f_once.image.rgb, ref, r.width, r.height);
+  std::printf("the one-shot as typed (one frame, no --radz; S not formed, its series summed in %u terms): precompute %.2f s, frame %.3f s, "
+              "%.2f s in all; error blocks %.2f%%, full %.2f%%\n",
+              series.terms, t_pre_series, t_once, t_pre_series + t_once, 100.0 * once_error.blocks, 100.0 * once_error.full);
   if (kept)
     std::printf("the relit frames take the first frame's surface%s (%.1f MB kept, %.1f MB of it the surface), the same image\n",
                 kept > kept_surface ? " and gather paths" : "", double(kept) / 1e6, double(kept_surface) / 1e6);
@@ -975,14 +995,14 @@ int cmd_bench_oneshot(int argc, char** argv) {
       std::printf("to the frame's %s error (%.2f%%): no path-traced run has an error to fit\n", metric == 0 ? "full-resolution" : "block", 100.0 * target);
       continue;
     }
-    std::printf("to the frame's %s error (%.2f%%) the path tracer needs about %.0f spp, %.3f s: ", metric == 0 ? "full-resolution" : "block",
-                100.0 * target, spp, t_pt);
+    std::printf("to the frame's %s error (%.2f%%) the path tracer needs about %.0f spp, %.3f s (the one-shot as typed %.2fx it): ",
+                metric == 0 ? "full-resolution" : "block", 100.0 * target, spp, t_pt, (t_pre_series + t_once) / t_pt);
     if (t_pt > t_frame)
-      std::printf("break-even after %.1f frames; the one-shot (precompute + frame, %.2f s) costs %.2fx the path tracer's\n",
+      std::printf("break-even after %.1f frames; the precompute with S and a frame (%.2f s) cost %.2fx the path tracer's\n",
                   (t_pre + t_first - t_frame) / (t_pt - t_frame),
                   t_pre + t_first, (t_pre + t_first) / t_pt);
     else
-      std::printf("a frame costs %.2fx it, so the precompute never pays for itself; the one-shot costs %.2fx the path tracer's\n", t_frame / t_pt,
+      std::printf("a frame costs %.2fx it, so the precompute never pays for itself; the precompute with S and a frame cost %.2fx the path tracer's\n", t_frame / t_pt,
                   (t_pre + t_first) / t_pt);
   }
   return 0;

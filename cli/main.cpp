@@ -436,10 +436,14 @@ int render_method(const Scene& scene, const Method& method, const CreateRun& cre
   if (!r.quiet)
     for (const std::string& w : warnings) std::fprintf(stderr, "radiosity: warning: %s\n", w.c_str());
   for (const auto& [k, v] : run->setup_seconds) stats.time(k, v);
-  if (!r.quiet && method.radz && !given && run->data())
-    std::printf("precompute: %zu patches, %.3f bits per matrix element, %.2f s%s\n", run->data()->patches.size(),
-                run->data()->transport.bits_per_element(), seconds_since(ts),
-                radz_out.empty() ? " (--radz FILE keeps it for the next run)" : "");
+  if (!r.quiet && method.radz && !given && run->data()) {
+    if (run->data()->transport.n == 0)  // one frame (MethodSettings::one_frame): S not formed
+      std::printf("precompute: %zu patches, %.2f s; S not formed, this frame's light summed as its series (--radz FILE forms, compresses and keeps S for other lights)\n",
+                  run->data()->patches.size(), seconds_since(ts));
+    else
+      std::printf("precompute: %zu patches, %.3f bits per matrix element, %.2f s%s\n", run->data()->patches.size(),
+                  run->data()->transport.bits_per_element(), seconds_since(ts), radz_out.empty() ? " (--radz FILE keeps it for the next run)" : "");
+  }
   if (!radz_out.empty()) write_radz(radz_out, *run->data());
   // --frames N: the punctual lights orbit the bounds' vertical axis, one turn over the N frames
   // (frame 0 is the scene as given); everything that does not depend on the lights is reused.
@@ -593,6 +597,9 @@ int cmd_oneshot(int argc, char** argv) {
   const std::string radz = args.has("radz") ? args.text("radz") : "";
   check_outputs({args.positional[1], r.bake, r.stats, radz});
   check_bake_names(r.bake, {args.positional[1], r.stats, radz});
+  // One frame, and no file to keep the precompute in: the paper's S would serve one product (a
+  // --radz FILE that exists is read instead, and then its S serves).
+  r.one_frame = r.frames == 1 && radz.empty();
   CreateRun create = configure_method(args, method, method_settings(r, ps));
   Stats stats;
   auto t0 = Clock::now();

@@ -456,6 +456,7 @@ MethodSettings method_settings(const RenderSettings& r, const PrecomputeSettings
   m.frame = r.frame;
   m.seed = r.seed;
   m.progress = isatty(2) && !r.quiet;
+  m.one_frame = r.one_frame;
   return m;
 }
 

@@ -99,17 +99,44 @@ class PatchRun : public MethodRun {
 std::unique_ptr<MethodRun> create_radiosity(const MethodInputs& in, const MethodSettings& s, bool matvec_gl) {
   PatchStages st{in.precomputed, nullptr, nullptr};
   Figures seconds, pre_bytes;
+  // One frame from a precompute of its own (MethodSettings::one_frame): its indirect light summed
+  // as the series S h1 for that frame's h1, so S is neither formed nor compressed. F is kept for it.
+  const bool series = !st.data && s.one_frame && !matvec_gl;
   if (!st.data) {
     PrecomputeHooks hooks;
     hooks.after = [&](const char* stage, double t) { seconds.push_back({stage, t}); };
+    auto f = std::make_shared<FormFactors>();
+    if (series) hooks.transport = hooks.compress = false, hooks.keep_form_factors = f.get();
     st.data = std::make_shared<Precomputed>(precompute(in.scene, in.rays, s.pre, hooks));
+    if (series) st.form_factors = f;
     // The float matrices it held on the way (the compressed S is in the result).
     const double nn = double(st.data->patches.size()) * double(st.data->patches.size());
-    pre_bytes = {{"form_factors_float", nn * 4}, {"transport_float_3ch", nn * 12}};
+    pre_bytes = {{"form_factors_float", nn * 4}};
+    if (!series) pre_bytes.push_back({"transport_float_3ch", nn * 12});
   }
   auto run = std::make_unique<PatchRun>(in, st, s, "radiosity");
   run->setup_seconds.insert(run->setup_seconds.begin(), seconds.begin(), seconds.end());
   run->precompute_bytes = pre_bytes;
+  if (series) {
+    const double n = double(st.data->patches.size());
+    run->bytes.insert(run->bytes.begin(), {"form_factors_float", n * n * 4});
+    std::shared_ptr<const FormFactors> f = st.form_factors;
+    std::shared_ptr<const Precomputed> d = st.data;
+    const TransportOptions to = s.pre.to;
+    // Where the series would take more products than the sweep's cost (series_term_limit), S is
+    // formed after all (dense, uncompressed: it serves this one frame), once.
+    auto dense = std::make_shared<std::shared_ptr<const Transport>>();
+    run->indirect_ = [f, d, to, dense](std::span<const glm::vec3> x) {
+      SeriesSum sum = indirect_by_series(*f, d->patches, x, to.bounces, series_term_limit(f->n));
+      if (sum.done) return std::move(sum.indirect);
+      if (!*dense) *dense = std::make_shared<const Transport>(transport(*f, d->patches, to));
+      std::vector<glm::vec3> y(x.size());
+      multiply_dense(**dense, x, y);
+      return y;
+    };
+    run->indirect_name_ = "series_cpu";
+    return run;
+  }
   const CompressedTransport& c = st.data->transport;
   run->bytes.insert(run->bytes.begin(), {"transport_compressed", double(c.block_bytes() + c.outlier_bytes() + c.permutation_bytes() +
                                                                         c.row_scale_bytes())});

@@ -57,6 +57,10 @@ struct MethodSettings {
   FrameSettings frame;     // where the patch methods' parts run; the sky
   uint64_t seed = 1;
   bool progress = false;  // a progress line on stderr (the path tracer)
+  // The run lights one frame and nothing keeps its precompute (the one-shot without --radz,
+  // --frames 1): the radiosity row then sums S h1 for that frame alone (indirect_by_series) and
+  // neither forms nor compresses S.
+  bool one_frame = false;
 };
 
 // What a method draws from: the scene, its Embree scene, a GL context (null when no part runs in

@@ -439,3 +439,69 @@ std::vector<glm::vec3> classic_bounces(const FormFactors& f, const Patches& patc
 }
 
 }  // namespace radiosity
+
+namespace radiosity {
+
+SeriesSum indirect_by_series(const FormFactors& f, const Patches& patches, std::span<const glm::vec3> h1, uint32_t bounces,
+                             uint32_t max_terms) {
+  constexpr double kSeriesTolerance = 0x1p-20;  // of each patch's sum, per channel: ~1e-6, the sweep's S to a few roundings
+  const uint32_t n = f.n;
+  assert(h1.size() == n && patches.size() == n);
+  SeriesSum out;
+  out.indirect.assign(n, glm::vec3(0.0f));
+  std::vector<float> b[3];  // rho (the last term) per channel, structure of arrays for dot3
+  for (auto& v : b) v.resize(n);
+  std::vector<glm::vec3> term(h1.begin(), h1.end()), next(n);
+  std::vector<glm::dvec3> sum(n, glm::dvec3(0.0));  // summed in double: ~100 terms, each rounded once
+  // The 1-norms of the last term and of the one before it (all terms are non-negative), per channel.
+  auto norm = [&](const std::vector<glm::vec3>& v) {
+    glm::dvec3 s(0.0);
+    for (const glm::vec3& x : v) s += glm::abs(glm::dvec3(x));
+    return s;
+  };
+  glm::dvec3 previous = norm(term);
+  const uint32_t wanted = bounces == 0 ? UINT32_MAX : bounces - 1;  // products: k - 1 terms, or until the tail is below rounding
+  while (out.terms < wanted) {
+    if (out.terms == max_terms) {
+      out.done = false;
+      break;
+    }
+    for (uint32_t j = 0; j < n; ++j)
+      for (int c = 0; c < 3; ++c) b[c][j] = patches.albedo[j][c] * term[j][c];
+    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
+      for (uint32_t i = r.begin(); i != r.end(); ++i) {
+        float acc[3];
+        dot3(f.f.data() + size_t(i) * n, b[0].data(), b[1].data(), b[2].data(), n, acc);
+        next[i] = glm::vec3(acc[0], acc[1], acc[2]);
+      }
+    });
+    std::swap(term, next);
+    ++out.terms;
+    for (uint32_t i = 0; i < n; ++i) sum[i] += glm::dvec3(term[i]);
+    if (bounces != 0) continue;
+    // The tail left after this term, |term| (r + r^2 + ...) = |term| r / (1 - r) with r the ratio of
+    // the last two terms' 1-norms per channel, against every patch's own sum: a patch that only the
+    // fifth bounce reaches is summed as closely as a lit one.
+    const glm::dvec3 now = norm(term);
+    glm::dvec3 tail(0.0);
+    bool small = true;
+    for (int c = 0; c < 3; ++c) {
+      if (!(now[c] > 0.0)) continue;  // this channel's light is all summed (or there was none)
+      const double r = now[c] / previous[c];
+      if (out.terms >= 40 && r >= 1.0 - 1e-4)
+        throw Error("the transport does not converge: spectral radius of F diag(albedo) is about " + std::to_string(r) + " in channel " +
+                    "RGB"[c] + " (albedo 1 in a closed scene); lower the albedo or use --bounces K");
+      if (!(r < 1.0)) small = false;
+      tail[c] = r / (1.0 - r);
+    }
+    for (uint32_t i = 0; i < n && small; ++i)
+      for (int c = 0; c < 3; ++c)
+        if (double(term[i][c]) * tail[c] > kSeriesTolerance * sum[i][c]) small = false;
+    previous = now;
+    if (small) break;
+  }
+  for (uint32_t i = 0; i < n; ++i) out.indirect[i] = glm::vec3(sum[i]);
+  return out;
+}
+
+}  // namespace radiosity

@@ -5,7 +5,8 @@
 #     reported, the highest marked as the reference, the path tracer's error falls as its count
 #     grows (noise ~ 1 / sqrt(spp)), and both errors get a path-tracer time and a verdict; the relit
 #     frame takes the first frame's kept surface and gather paths and gives its image; both frames
-#     are set against the 1-spp path-traced one;
+#     are set against the 1-spp path-traced one; the one-shot as typed (S not formed, its series
+#     summed) is timed beside it;
 #  2. against --ref (a 64-spp image of the same view from the one-shot command): no count is the
 #     reference;
 #  3. a --ref of another size, an unlit view (a black reference) and --counts 0: one error line, a
@@ -24,6 +25,8 @@ else
   for want in "^precompute [0-9.]+ s: simplify" "^frame \(CPU, per-pixel gather 256 rays every 2 pixels\): first" \
               "^the relit frames take the first frame's surface and gather paths \([0-9.]+ MB kept, [0-9.]+ MB of it the surface\), the same image" \
               "^a frame against the path tracer's 1-spp image: first [0-9.]+x, relit [0-9.]+x" \
+              "^the one-shot as typed \(one frame, no --radz; S not formed, its series summed in [1-9][0-9]* terms\): precompute [0-9.]+ s, frame [0-9.]+ s" \
+              "the path tracer needs about [0-9]+ spp, [0-9.]+ s \(the one-shot as typed [0-9.]+x it\)" \
               "^path tracer +1 spp" "^path tracer +4 spp" "^path tracer +16 spp: .*\(the reference\)" \
               "^to the frame's full-resolution error .* the path tracer needs about" "^to the frame's block error .* the path tracer needs about"; do
     echo "$out" | grep -qE "$want" || { echo "FAIL: bench oneshot printed no line matching '$want'"; echo "$out"; fail=1; }

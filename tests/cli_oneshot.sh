@@ -13,6 +13,17 @@ view=(--camera 0,1,6.8,0,1,0 --fov 19.5 --size 64x64 --patches 300)
 "$bin" info "$tmp/a.glb" | grep -q "triangles  36" || { echo "FAIL: the baked glTF does not load with 36 triangles"; fail=1; }
 grep -q '"matvec_cpu"' "$tmp/a.json" || { echo "FAIL: --stats lacks the stage times"; fail=1; }
 grep -q "reusing" "$tmp/log" || { echo "FAIL: --radz was not reused"; fail=1; }
+# One frame and no --radz: S is not formed (its series summed for the frame's light instead), and
+# the image is the compressed S's within the compression's error (1% in blocks here); --frames 2
+# forms it again.
+"$bin" "$scene" "$tmp/series.exr" "${view[@]}" --light point:0,1.5,0.5:2,2,2 --stats "$tmp/series.json" >"$tmp/log" 2>&1 ||
+  { echo "FAIL: one-shot without --radz"; cat "$tmp/log"; fail=1; }
+grep -q "S not formed" "$tmp/log" && grep -q '"series_cpu"' "$tmp/series.json" && ! grep -q '"matvec_cpu"' "$tmp/series.json" ||
+  { echo "FAIL: the one-shot without --radz formed S (or did not say it did not)"; cat "$tmp/log"; fail=1; }
+"$bin" diff "$tmp/series.exr" "$tmp/a.exr" | awk '/blocks/ { b = $NF + 0 } END { exit !(b > 0 && b < 0.01) }' ||
+  { echo "FAIL: the series' image is not the compressed S's within 1% (blocks): $("$bin" diff "$tmp/series.exr" "$tmp/a.exr" | head -1)"; fail=1; }
+"$bin" "$scene" "$tmp/two_%d.exr" "${view[@]}" --frames 2 >"$tmp/log" 2>&1 && grep -q "bits per matrix element" "$tmp/log" ||
+  { echo "FAIL: --frames 2 did not form S"; cat "$tmp/log"; fail=1; }
 for f in a.png a.exr; do
   info=$(oiiotool --info "$tmp/$f" 2>&1) || { echo "FAIL: $f unreadable: $info"; fail=1; }
   echo "$info" | grep -q "64 x   64" || { echo "FAIL: $f has the wrong size: $info"; fail=1; }

@@ -265,3 +265,68 @@ TEST_CASE("classical radiosity after K Jacobi bounces equals H1 + S H1 with S of
     CHECK(worst_series / top < 1e-5);
   }
 }
+
+// indirect_by_series (radiosity.hpp): one frame's S h1 summed term by term, S never formed.
+namespace {
+// The largest |a - b| over every channel, and the largest |b|.
+std::pair<double, double> worst_difference(const std::vector<glm::vec3>& a, const std::vector<glm::vec3>& b) {
+  double worst = 0.0, top = 0.0;
+  for (size_t i = 0; i < b.size(); ++i)
+    for (int c = 0; c < 3; ++c) worst = std::max(worst, std::abs(double(a[i][c]) - b[i][c])), top = std::max(top, double(std::abs(b[i][c])));
+  return {worst, top};
+}
+}  // namespace
+
+TEST_CASE("one frame's series equals S h1: the exact transport's to float rounding, k bounces' term for term", "[transport][series]") {
+  // The exact sum stops where each patch's tail is below 2^-20 of its sum (1e-6); the sweep's S is a few
+  // float roundings from the true inverse. 1e-5 of the largest value bounds both; a term too few
+  // (k bounces) or an early stop leaves A^k h1, ~1e-2 of it on this box.
+  const Setup s = cornell(200);
+  const uint32_t n = s.f.n;
+  const std::vector<glm::vec3> h1 = direct_from_emitters(s.f, s.patches);
+  for (uint32_t k : {0u, 1u, 2u, 5u}) {
+    CAPTURE(n, k);
+    TransportOptions to;
+    to.bounces = k;
+    const Transport t = transport(s.f, s.patches, to);
+    std::vector<glm::vec3> sh(n);
+    multiply_dense(t, h1, sh);
+    const SeriesSum sum = indirect_by_series(s.f, s.patches, h1, k, series_term_limit(n));
+    CHECK(sum.done);
+    if (k > 0) CHECK(sum.terms == k - 1);
+    const auto [worst, top] = worst_difference(sum.indirect, sh);
+    CHECK(worst <= 1e-5 * top);
+    if (k == 0) CHECK(top > 0.0);
+  }
+}
+
+TEST_CASE("furnace: the series gives B = E / (1 - rho) in a closed box of albedo 0.9", "[transport][series]") {
+  const float rho = 0.9f, radiance = 2.0f;
+  const Setup s = closed_box(rho, glm::vec3(radiance));
+  const std::vector<glm::vec3> h1 = direct_from_emitters(s.f, s.patches);
+  const SeriesSum sum = indirect_by_series(s.f, s.patches, h1, 0, series_term_limit(s.f.n));
+  REQUIRE(sum.done);
+  // Term m is 0.9^m h1 and the indirect sum 9 h1, so the tail 0.9^m 9 h1 falls below 2^-20 of it
+  // after log(2^-20) / log(0.9) = 132 terms.
+  CAPTURE(sum.terms);
+  CHECK(sum.terms >= 125);
+  CHECK(sum.terms <= 140);
+  const float e = float(M_PI) * radiance;
+  for (uint32_t i = 0; i < s.f.n; ++i) {
+    const glm::vec3 b = s.patches.emission[i] * float(M_PI) + s.patches.albedo[i] * (h1[i] + sum.indirect[i]);
+    CAPTURE(i);
+    REQUIRE(b.g == Approx(e / (1.0f - rho)).epsilon(0.01));
+  }
+}
+
+TEST_CASE("the series is refused where the transport is (albedo 1, closed), and stops at its term limit saying so", "[transport][series]") {
+  const Setup s = closed_box(1.0f, glm::vec3(1.0f), 54);
+  const std::vector<glm::vec3> h1 = direct_from_emitters(s.f, s.patches);
+  CHECK_THROWS_WITH(indirect_by_series(s.f, s.patches, h1, 0, 100000), Catch::Matchers::Contains("does not converge"));
+  CHECK(indirect_by_series(s.f, s.patches, h1, 4, 100000).terms == 3);  // a finite sum is always defined
+  const Setup half = closed_box(0.5f, glm::vec3(1.0f));
+  const std::vector<glm::vec3> h = direct_from_emitters(half.f, half.patches);
+  const SeriesSum cut = indirect_by_series(half.f, half.patches, h, 0, 3);
+  CHECK(!cut.done);
+  CHECK(cut.terms == 3);
+}
