@@ -364,12 +364,15 @@ Transport transport(const FormFactors& f, const Patches& patches, const Transpor
 // A^(m-1) h1), all three channels in one pass over F (classic_bounces' pass, 3 n^2 multiply-adds).
 // - bounces = k: the k - 1 terms of S = A + ... + A^(k-1), exactly as transport's S h1.
 // - bounces = inf: terms until every patch's tail, estimated as term_i r / (1 - r) from the ratio r
-//   of the last two terms' 1-norms (which tends to the spectral radius for non-negative A and h1),
-//   is below 2^-20 (1e-6) of its own sum in every channel: the sweep's S is a few float roundings
-//   from exact, the compressed S about 1% off. Throws Error as transport does when, after 40 terms,
-//   a lit channel's ratio is >= 1 - 1e-4.
-// done = false when max_terms products were taken first: the caller forms S instead (the sweep is
-// then the cheaper way; indirect holds the partial sum).
+//   of the last two terms' area-weighted 1-norms (at most the largest albedo with reciprocal F; it
+//   tends to the spectral radius), is below 2^-20 (1e-6) of its own sum in every channel, two terms
+//   in a row: the sweep's S is a few float roundings from exact, the compressed S about 1% off.
+//   Throws Error as transport does when, after 40 terms, a channel's ratio is >= 1 - 1e-4. Only
+//   what h1 lights counts: a closed room of albedo 1 that no light reaches does not stop the frame
+//   (it stops transport, which forms S for every light).
+// Throws Error when h1 is not finite. done = false when the sum needs more than max_terms products
+// (known at once for bounces = k > max_terms + 1): the caller forms S instead, the cheaper way then;
+// indirect holds the partial sum.
 struct SeriesSum {
   std::vector<glm::vec3> indirect;  // S h1
   uint32_t terms = 0;               // products with F taken

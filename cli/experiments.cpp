@@ -931,8 +931,12 @@ int cmd_bench_oneshot(int argc, char** argv) {
   t0 = Clock::now();
   const Frame f_once = fr_once.render(lights, cam, r.width, r.height, [&](std::span<const glm::vec3> x) {
     series = indirect_by_series(form, d.patches, x, ps.to.bounces, series_term_limit(form.n));
-    if (!series.done) throw Error("bench oneshot: the series would take more than " + std::to_string(series.terms) + " terms; the one-shot forms S here");
-    return series.indirect;
+    if (series.done) return series.indirect;
+    // Past the term limit the one-shot forms the dense S (methods/patch.cpp): so here, in the time.
+    const Transport dense = transport(form, d.patches, ps.to);
+    std::vector<glm::vec3> y(x.size());
+    multiply_dense(dense, x, y);
+    return y;
   });
   const double t_once = seconds_since(t0);
   form = FormFactors{};
@@ -967,9 +971,10 @@ int cmd_bench_oneshot(int argc, char** argv) {
                               : "lookup",
               t_first, frames, t_frame, 100.0 * ours.blocks, 100.0 * ours.full);
   const ImageError once_error = image_error(f_once.image.rgb, ref, r.width, r.height);
-  std::printf("the one-shot as typed (one frame, no --radz; S not formed, its series summed in %u terms): precompute %.2f s, frame %.3f s, "
-              "%.2f s in all; error blocks %.2f%%, full %.2f%%\n",
-              series.terms, t_pre_series, t_once, t_pre_series + t_once, 100.0 * once_error.blocks, 100.0 * once_error.full);
+  const std::string how = series.done ? "S not formed, its series summed in " + std::to_string(series.terms) + " terms"
+                                       : "the series past its limit of " + std::to_string(series_term_limit(form.n)) + " terms, so the dense S formed";
+  std::printf("the one-shot as typed (one frame, no --radz; %s): precompute %.2f s, frame %.3f s, %.2f s in all; error blocks %.2f%%, full %.2f%%\n",
+              how.c_str(), t_pre_series, t_once, t_pre_series + t_once, 100.0 * once_error.blocks, 100.0 * once_error.full);
   if (kept)
     std::printf("the relit frames take the first frame's surface%s (%.1f MB kept, %.1f MB of it the surface), the same image\n",
                 kept > kept_surface ? " and gather paths" : "", double(kept) / 1e6, double(kept_surface) / 1e6);

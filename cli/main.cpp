@@ -438,8 +438,9 @@ int render_method(const Scene& scene, const Method& method, const CreateRun& cre
   for (const auto& [k, v] : run->setup_seconds) stats.time(k, v);
   if (!r.quiet && method.radz && !given && run->data()) {
     if (run->data()->transport.n == 0)  // one frame (MethodSettings::one_frame): S not formed
-      std::printf("precompute: %zu patches, %.2f s; S not formed, this frame's light summed as its series (--radz FILE forms, compresses and keeps S for other lights)\n",
-                  run->data()->patches.size(), seconds_since(ts));
+      std::printf("precompute: %zu patches, %.2f s; S not formed, this frame's light summed as its series (the dense S past %u terms); "
+                  "--radz FILE forms, compresses and keeps S for other lights\n",
+                  run->data()->patches.size(), seconds_since(ts), series_term_limit(uint32_t(run->data()->patches.size())));
     else
       std::printf("precompute: %zu patches, %.3f bits per matrix element, %.2f s%s\n", run->data()->patches.size(),
                   run->data()->transport.bits_per_element(), seconds_since(ts), radz_out.empty() ? " (--radz FILE keeps it for the next run)" : "");
@@ -598,8 +599,10 @@ int cmd_oneshot(int argc, char** argv) {
   check_outputs({args.positional[1], r.bake, r.stats, radz});
   check_bake_names(r.bake, {args.positional[1], r.stats, radz});
   // One frame, and no file to keep the precompute in: the paper's S would serve one product (a
-  // --radz FILE that exists is read instead, and then its S serves).
-  r.one_frame = r.frames == 1 && radz.empty();
+  // --radz FILE that exists is read instead, and then its S serves). An option of the compression
+  // asks for the compressed S, so it is formed then.
+  const bool compression_asked = std::any_of(kCompressionOptions.begin(), kCompressionOptions.end(), [&](const char* o) { return args.has(o); });
+  r.one_frame = r.frames == 1 && radz.empty() && !compression_asked;
   CreateRun create = configure_method(args, method, method_settings(r, ps));
   Stats stats;
   auto t0 = Clock::now();

@@ -477,6 +477,7 @@ std::vector<std::string> render_options() {
   return o;
 }
 
+const std::vector<const char*> kCompressionOptions = {"preset", "shift", "outliers", "order", "encoder"};
 const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder",
                                                      "transfer", "gather-rays", "gather-subdivision", "gather-bounces", "gather-cells"};
 

@@ -109,10 +109,10 @@ std::unique_ptr<MethodRun> create_radiosity(const MethodInputs& in, const Method
     if (series) hooks.transport = hooks.compress = false, hooks.keep_form_factors = f.get();
     st.data = std::make_shared<Precomputed>(precompute(in.scene, in.rays, s.pre, hooks));
     if (series) st.form_factors = f;
-    // The float matrices it held on the way (the compressed S is in the result).
+    // The float matrices it held on the way (the compressed S is in the result). The series
+    // keeps F for the frame: it is counted with the run's bytes below.
     const double nn = double(st.data->patches.size()) * double(st.data->patches.size());
-    pre_bytes = {{"form_factors_float", nn * 4}};
-    if (!series) pre_bytes.push_back({"transport_float_3ch", nn * 12});
+    if (!series) pre_bytes = {{"form_factors_float", nn * 4}, {"transport_float_3ch", nn * 12}};
   }
   auto run = std::make_unique<PatchRun>(in, st, s, "radiosity");
   run->setup_seconds.insert(run->setup_seconds.begin(), seconds.begin(), seconds.end());
@@ -124,12 +124,15 @@ std::unique_ptr<MethodRun> create_radiosity(const MethodInputs& in, const Method
     std::shared_ptr<const Precomputed> d = st.data;
     const TransportOptions to = s.pre.to;
     // Where the series would take more products than the sweep's cost (series_term_limit), S is
-    // formed after all (dense, uncompressed: it serves this one frame), once.
+    // formed after all (dense, uncompressed: it serves this one frame), once, and the frame's
+    // times name it (dense_cpu). The run owns the function, so `self` outlives it.
     auto dense = std::make_shared<std::shared_ptr<const Transport>>();
-    run->indirect_ = [f, d, to, dense](std::span<const glm::vec3> x) {
+    PatchRun* self = run.get();
+    run->indirect_ = [f, d, to, dense, self](std::span<const glm::vec3> x) {
       SeriesSum sum = indirect_by_series(*f, d->patches, x, to.bounces, series_term_limit(f->n));
       if (sum.done) return std::move(sum.indirect);
       if (!*dense) *dense = std::make_shared<const Transport>(transport(*f, d->patches, to));
+      self->indirect_name_ = "dense_cpu";
       std::vector<glm::vec3> y(x.size());
       multiply_dense(**dense, x, y);
       return y;
@@ -197,7 +200,8 @@ bool matvec_gl(const Parameters& p) { return p.choice("matvec", "cpu", {"cpu", "
 std::vector<Method> patch_methods() {
   Method radiosity;
   radiosity.name = "radiosity";
-  radiosity.precomputes = "patches, form factors, the compressed multi-bounce S and the final gather's receivers (a .radz file)";
+  radiosity.precomputes = "patches, form factors, the compressed multi-bounce S and the final gather's receivers (a .radz file); "
+                          "a one-shot of one frame that keeps nothing sums S h1 as its series instead of forming S";
   radiosity.options = {{"matvec", "cpu|gl"}};
   radiosity.accepts = kPatchOptions;
   radiosity.accepts.insert(radiosity.accepts.end(), {"radz", "preset", "shift", "outliers", "order", "encoder"});

@@ -58,8 +58,10 @@ struct MethodSettings {
   uint64_t seed = 1;
   bool progress = false;  // a progress line on stderr (the path tracer)
   // The run lights one frame and nothing keeps its precompute (the one-shot without --radz,
-  // --frames 1): the radiosity row then sums S h1 for that frame alone (indirect_by_series) and
-  // neither forms nor compresses S.
+  // --frames 1, no compression option): the radiosity row then sums S h1 for that frame alone
+  // (indirect_by_series) and neither forms nor compresses S, unless its product runs in GL
+  // (--matvec gl, which samples the compressed S) or the series would cost more than the sweep
+  // (it forms the dense S then).
   bool one_frame = false;
 };
 

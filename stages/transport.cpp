@@ -449,18 +449,27 @@ SeriesSum indirect_by_series(const FormFactors& f, const Patches& patches, std::
   assert(h1.size() == n && patches.size() == n);
   SeriesSum out;
   out.indirect.assign(n, glm::vec3(0.0f));
+  for (const glm::vec3& x : h1)
+    if (!std::isfinite(x.r) || !std::isfinite(x.g) || !std::isfinite(x.b)) throw Error("the direct light on the patches is not finite (NaN or infinite)");
+  const uint32_t wanted = bounces == 0 ? UINT32_MAX : bounces - 1;  // products: k - 1 terms, or until the tail is below rounding
+  if (bounces != 0 && wanted > max_terms) {  // known at once: the caller forms S
+    out.done = false;
+    return out;
+  }
   std::vector<float> b[3];  // rho (the last term) per channel, structure of arrays for dot3
   for (auto& v : b) v.resize(n);
   std::vector<glm::vec3> term(h1.begin(), h1.end()), next(n);
   std::vector<glm::dvec3> sum(n, glm::dvec3(0.0));  // summed in double: ~100 terms, each rounded once
-  // The 1-norms of the last term and of the one before it (all terms are non-negative), per channel.
+  // The area-weighted 1-norm of a term (all terms are non-negative): with reciprocal F it shrinks
+  // by at most the largest albedo a term, sum_i a_i (A x)_i = sum_j rho_j a_j x_j sum_i F_ji, so its
+  // ratio tracks the spectral radius from the first terms (the plain 1-norm can grow at first).
   auto norm = [&](const std::vector<glm::vec3>& v) {
     glm::dvec3 s(0.0);
-    for (const glm::vec3& x : v) s += glm::abs(glm::dvec3(x));
+    for (uint32_t i = 0; i < n; ++i) s += double(patches.area[i]) * glm::abs(glm::dvec3(v[i]));
     return s;
   };
   glm::dvec3 previous = norm(term);
-  const uint32_t wanted = bounces == 0 ? UINT32_MAX : bounces - 1;  // products: k - 1 terms, or until the tail is below rounding
+  int below = 0;  // consecutive terms whose tail was below the tolerance everywhere
   while (out.terms < wanted) {
     if (out.terms == max_terms) {
       out.done = false;
@@ -480,25 +489,27 @@ SeriesSum indirect_by_series(const FormFactors& f, const Patches& patches, std::
     for (uint32_t i = 0; i < n; ++i) sum[i] += glm::dvec3(term[i]);
     if (bounces != 0) continue;
     // The tail left after this term, |term| (r + r^2 + ...) = |term| r / (1 - r) with r the ratio of
-    // the last two terms' 1-norms per channel, against every patch's own sum: a patch that only the
-    // fifth bounce reaches is summed as closely as a lit one.
+    // the last two terms' norms per channel, against every patch's own sum: a patch that only the
+    // fifth bounce reaches is summed as closely as a lit one. Two terms in a row must pass, so that
+    // a stop cannot fall where the light is still reaching patches it had not reached.
     const glm::dvec3 now = norm(term);
     glm::dvec3 tail(0.0);
     bool small = true;
     for (int c = 0; c < 3; ++c) {
-      if (!(now[c] > 0.0)) continue;  // this channel's light is all summed (or there was none)
+      if (now[c] == 0.0) continue;  // this channel's light is all summed (or there was none)
       const double r = now[c] / previous[c];
       if (out.terms >= 40 && r >= 1.0 - 1e-4)
         throw Error("the transport does not converge: spectral radius of F diag(albedo) is about " + std::to_string(r) + " in channel " +
                     "RGB"[c] + " (albedo 1 in a closed scene); lower the albedo or use --bounces K");
       if (!(r < 1.0)) small = false;
-      tail[c] = r / (1.0 - r);
+      else tail[c] = r / (1.0 - r);
     }
     for (uint32_t i = 0; i < n && small; ++i)
       for (int c = 0; c < 3; ++c)
         if (double(term[i][c]) * tail[c] > kSeriesTolerance * sum[i][c]) small = false;
     previous = now;
-    if (small) break;
+    below = small ? below + 1 : 0;
+    if (below == 2) break;
   }
   for (uint32_t i = 0; i < n; ++i) out.indirect[i] = glm::vec3(sum[i]);
   return out;

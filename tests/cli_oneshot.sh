@@ -5,6 +5,7 @@ set -u
 bin=$1; samples=$2
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 fail=0
+source "$(dirname "$0")/cli_lib.sh"
 scene="$samples/CornellBox-Original-fixed.obj"   # the copy without duplicate faces: no warning lines
 view=(--camera 0,1,6.8,0,1,0 --fov 19.5 --size 64x64 --patches 300)
 "$bin" "$scene" "$tmp/a.png" "${view[@]}" --radz "$tmp/a.radz" --quiet || { echo "FAIL: one-shot PNG"; fail=1; }
@@ -24,6 +25,20 @@ grep -q "S not formed" "$tmp/log" && grep -q '"series_cpu"' "$tmp/series.json" &
   { echo "FAIL: the series' image is not the compressed S's within 1% (blocks): $("$bin" diff "$tmp/series.exr" "$tmp/a.exr" | head -1)"; fail=1; }
 "$bin" "$scene" "$tmp/two_%d.exr" "${view[@]}" --frames 2 >"$tmp/log" 2>&1 && grep -q "bits per matrix element" "$tmp/log" ||
   { echo "FAIL: --frames 2 did not form S"; cat "$tmp/log"; fail=1; }
+"$bin" "$scene" "$tmp/shift.exr" "${view[@]}" --shift 20 >"$tmp/log" 2>&1 && grep -q "bits per matrix element" "$tmp/log" ||
+  { echo "FAIL: a compression option (--shift) did not form the compressed S"; cat "$tmp/log"; fail=1; }
+# Past the series' term limit the one-shot forms the dense S: a closed box of albedo 0.99 (about
+# 1,400 terms to 1e-6 against the limit of 256 at 150 patches), its frame time named dense_cpu, and
+# its image the compressed S's within 1% in blocks.
+mkdir -p "$tmp/hi"
+unit_box hi.mtl white "1 5 6 2" "4 3 7 8" "1 4 8 5" "2 6 7 3" "1 2 3 4" "5 8 7 6" >"$tmp/hi/hi.obj"
+printf 'newmtl white\nKd 0.99 0.99 0.99\n' >"$tmp/hi/hi.mtl"
+hi=(--camera 0.5,0.5,0.95,0.5,0.45,0 --fov 60 --size 32x24 --patches 150 --light point:0.5,0.8,0.5:1,1,1)
+"$bin" "$tmp/hi/hi.obj" "$tmp/hi/dense.exr" "${hi[@]}" --stats "$tmp/hi/dense.json" >"$tmp/log" 2>&1 && grep -q '"dense_cpu"' "$tmp/hi/dense.json" ||
+  { echo "FAIL: past the term limit the one-shot did not form the dense S"; cat "$tmp/log"; fail=1; }
+"$bin" "$tmp/hi/hi.obj" "$tmp/hi/radz.exr" "${hi[@]}" --radz "$tmp/hi/hi.radz" --quiet &&
+  "$bin" diff "$tmp/hi/dense.exr" "$tmp/hi/radz.exr" | awk '/blocks/ { b = $NF + 0 } END { exit !(b < 0.01) }' ||
+  { echo "FAIL: the dense S's image is not the compressed S's within 1%: $("$bin" diff "$tmp/hi/dense.exr" "$tmp/hi/radz.exr" | head -1)"; fail=1; }
 for f in a.png a.exr; do
   info=$(oiiotool --info "$tmp/$f" 2>&1) || { echo "FAIL: $f unreadable: $info"; fail=1; }
   echo "$info" | grep -q "64 x   64" || { echo "FAIL: $f has the wrong size: $info"; fail=1; }
@@ -31,7 +46,6 @@ done
 # The image is not black: mean of the EXR above 0.05.
 mean=$(oiiotool "$tmp/a.exr" --printstats 2>/dev/null | sed -n 's/.*Stats Avg: *\([0-9.e+-]*\).*/\1/p' | head -1)
 awk -v m="${mean:-0}" 'BEGIN { exit !(m > 0.05) }' || { echo "FAIL: image mean ${mean:-?} too dark"; fail=1; }
-source "$(dirname "$0")/cli_lib.sh"
 # diff and compare: the path tracer against itself is exact; compare writes its table, chart and sheet.
 "$bin" "$scene" "$tmp/pt.exr" --camera 0,1,6.8,0,1,0 --fov 19.5 --size 32x32 --method pathtrace --spp 4 --quiet || { echo "FAIL: pathtrace"; fail=1; }
 "$bin" diff "$tmp/pt.exr" "$tmp/pt.exr" | grep -q "full resolution 0.0000, 8x8 blocks (capped at 1) 0.0000" || { echo "FAIL: diff of an image with itself"; fail=1; }

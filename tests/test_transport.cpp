@@ -319,14 +319,23 @@ TEST_CASE("furnace: the series gives B = E / (1 - rho) in a closed box of albedo
   }
 }
 
-TEST_CASE("the series is refused where the transport is (albedo 1, closed), and stops at its term limit saying so", "[transport][series]") {
+TEST_CASE("the series is refused where the light it sums cannot converge (albedo 1, closed), and stops at its term limit saying so", "[transport][series]") {
   const Setup s = closed_box(1.0f, glm::vec3(1.0f), 54);
   const std::vector<glm::vec3> h1 = direct_from_emitters(s.f, s.patches);
-  CHECK_THROWS_WITH(indirect_by_series(s.f, s.patches, h1, 0, 100000), Catch::Matchers::Contains("does not converge"));
+  // Refused within the row's term limit (256 here), not left to run to it.
+  CHECK_THROWS_WITH(indirect_by_series(s.f, s.patches, h1, 0, series_term_limit(s.f.n)), Catch::Matchers::Contains("does not converge"));
   CHECK(indirect_by_series(s.f, s.patches, h1, 4, 100000).terms == 3);  // a finite sum is always defined
   const Setup half = closed_box(0.5f, glm::vec3(1.0f));
   const std::vector<glm::vec3> h = direct_from_emitters(half.f, half.patches);
   const SeriesSum cut = indirect_by_series(half.f, half.patches, h, 0, 3);
   CHECK(!cut.done);
   CHECK(cut.terms == 3);
+  // k bounces beyond the limit are known at once, before any product.
+  const SeriesSum many = indirect_by_series(half.f, half.patches, h, 300, 256);
+  CHECK(!many.done);
+  CHECK(many.terms == 0);
+  // A direct light that is not finite is refused, not summed into NaN.
+  std::vector<glm::vec3> bad = h;
+  bad[0].g = std::nanf("");
+  CHECK_THROWS_WITH(indirect_by_series(half.f, half.patches, bad, 0, 256), Catch::Matchers::Contains("not finite"));
 }
