@@ -415,32 +415,39 @@ void multiply_dense(const Transport& t, std::span<const glm::vec3> x, std::span<
   });
 }
 
+namespace {
+// One reflection through F for the three channels in one pass: y_i = sum_j F_ij rho_j x_j
+// (classic_bounces' and indirect_by_series' step). b is the caller's work space (rho x per channel,
+// structure of arrays for dot3).
+void reflect_once(const FormFactors& f, const Patches& patches, const std::vector<glm::vec3>& x, std::vector<float> (&b)[3],
+                  std::vector<glm::vec3>& y) {
+  const uint32_t n = f.n;
+  for (auto& v : b) v.resize(n);
+  y.resize(n);
+  for (uint32_t j = 0; j < n; ++j)
+    for (int c = 0; c < 3; ++c) b[c][j] = patches.albedo[j][c] * x[j][c];
+  tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
+    for (uint32_t i = r.begin(); i != r.end(); ++i) {
+      float acc[3];
+      dot3(f.f.data() + size_t(i) * n, b[0].data(), b[1].data(), b[2].data(), n, acc);
+      y[i] = glm::vec3(acc[0], acc[1], acc[2]);
+    }
+  });
+}
+}  // namespace
+
 std::vector<glm::vec3> classic_bounces(const FormFactors& f, const Patches& patches, std::span<const glm::vec3> h1,
                                        uint32_t bounces) {
   const uint32_t n = f.n;
   assert(h1.size() == n);
-  std::vector<glm::vec3> h(h1.begin(), h1.end());
-  std::vector<float> b[3];  // reflected radiosity rho H per channel (structure of arrays for SIMD)
-  for (auto& v : b) v.resize(n);
-  std::vector<glm::vec3> next(n);
+  std::vector<glm::vec3> h(h1.begin(), h1.end()), next(n);
+  std::vector<float> b[3];
   for (uint32_t k = 0; k < bounces; ++k) {
-    for (uint32_t j = 0; j < n; ++j)
-      for (int c = 0; c < 3; ++c) b[c][j] = patches.albedo[j][c] * h[j][c];
-    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
-      for (uint32_t i = r.begin(); i != r.end(); ++i) {
-        float acc[3];
-        dot3(f.f.data() + size_t(i) * n, b[0].data(), b[1].data(), b[2].data(), n, acc);
-        next[i] = h1[i] + glm::vec3(acc[0], acc[1], acc[2]);
-      }
-    });
-    std::swap(h, next);
+    reflect_once(f, patches, h, b, next);  // H_k+1 = H1 + F (rho H_k)
+    for (uint32_t i = 0; i < n; ++i) h[i] = h1[i] + next[i];
   }
   return h;
 }
-
-}  // namespace radiosity
-
-namespace radiosity {
 
 SeriesSum indirect_by_series(const FormFactors& f, const Patches& patches, std::span<const glm::vec3> h1, uint32_t bounces,
                              uint32_t max_terms) {
@@ -456,8 +463,7 @@ SeriesSum indirect_by_series(const FormFactors& f, const Patches& patches, std::
     out.done = false;
     return out;
   }
-  std::vector<float> b[3];  // rho (the last term) per channel, structure of arrays for dot3
-  for (auto& v : b) v.resize(n);
+  std::vector<float> b[3];  // reflect_once's work space
   std::vector<glm::vec3> term(h1.begin(), h1.end()), next(n);
   std::vector<glm::dvec3> sum(n, glm::dvec3(0.0));  // summed in double: ~100 terms, each rounded once
   // The area-weighted 1-norm of a term (all terms are non-negative): with reciprocal F it shrinks
@@ -475,15 +481,7 @@ SeriesSum indirect_by_series(const FormFactors& f, const Patches& patches, std::
       out.done = false;
       break;
     }
-    for (uint32_t j = 0; j < n; ++j)
-      for (int c = 0; c < 3; ++c) b[c][j] = patches.albedo[j][c] * term[j][c];
-    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 16), [&](const tbb::blocked_range<uint32_t>& r) {
-      for (uint32_t i = r.begin(); i != r.end(); ++i) {
-        float acc[3];
-        dot3(f.f.data() + size_t(i) * n, b[0].data(), b[1].data(), b[2].data(), n, acc);
-        next[i] = glm::vec3(acc[0], acc[1], acc[2]);
-      }
-    });
+    reflect_once(f, patches, term, b, next);  // term m = F (rho term m-1)
     std::swap(term, next);
     ++out.terms;
     for (uint32_t i = 0; i < n; ++i) sum[i] += glm::dvec3(term[i]);

@@ -63,6 +63,16 @@ std::vector<double> product(uint32_t n, const std::vector<double>& a, const std:
   return c;
 }
 
+// S h1 by the dense transport of `bounces` (0: the exact solve), as the frame's product gives it.
+std::vector<glm::vec3> dense_product(const Setup& s, std::span<const glm::vec3> h1, uint32_t bounces) {
+  TransportOptions to;
+  to.bounces = bounces;
+  const Transport t = transport(s.f, s.patches, to);
+  std::vector<glm::vec3> sh(s.f.n);
+  multiply_dense(t, h1, sh);
+  return sh;
+}
+
 double max_abs_difference(const std::vector<float>& s, const std::vector<double>& ref) {
   double worst = 0.0;
   for (size_t q = 0; q < ref.size(); ++q) worst = std::max(worst, std::abs(double(s[q]) - ref[q]));
@@ -235,11 +245,7 @@ TEST_CASE("classical radiosity after K Jacobi bounces equals H1 + S H1 with S of
   for (uint32_t k : {0u, 1u, 4u, 8u}) {
     CAPTURE(n, k);
     const std::vector<glm::vec3> h = classic_bounces(s.f, s.patches, h1, k);
-    TransportOptions to;
-    to.bounces = k + 1;
-    const Transport t = transport(s.f, s.patches, to);
-    std::vector<glm::vec3> sh(n);
-    multiply_dense(t, h1, sh);
+    const std::vector<glm::vec3> sh = dense_product(s, h1, k + 1);
     double top = 0.0, worst_dense = 0.0, worst_series = 0.0;
     for (int c = 0; c < 3; ++c) {
       // The series in double: term_{i+1} = A term_i.
@@ -286,11 +292,7 @@ TEST_CASE("one frame's series equals S h1: the exact transport's to float roundi
   const std::vector<glm::vec3> h1 = direct_from_emitters(s.f, s.patches);
   for (uint32_t k : {0u, 1u, 2u, 5u}) {
     CAPTURE(n, k);
-    TransportOptions to;
-    to.bounces = k;
-    const Transport t = transport(s.f, s.patches, to);
-    std::vector<glm::vec3> sh(n);
-    multiply_dense(t, h1, sh);
+    const std::vector<glm::vec3> sh = dense_product(s, h1, k);
     const SeriesSum sum = indirect_by_series(s.f, s.patches, h1, k, series_term_limit(n));
     CHECK(sum.done);
     if (k > 0) CHECK(sum.terms == k - 1);
