@@ -457,7 +457,7 @@ SeriesSum indirect_by_series(const FormFactors& f, const Patches& patches, std::
   SeriesSum out;
   out.indirect.assign(n, glm::vec3(0.0f));
   for (const glm::vec3& x : h1)
-    if (!std::isfinite(x.r) || !std::isfinite(x.g) || !std::isfinite(x.b)) throw Error("the direct light on the patches is not finite (NaN or infinite)");
+    if (!std::isfinite(x.r) || !std::isfinite(x.g) || !std::isfinite(x.b)) throw Error("the direct light on the patches is not finite (NaN or infinity): the light overflows 32-bit floats; lower the lights' intensity or the emitters' radiance");
   const uint32_t wanted = bounces == 0 ? UINT32_MAX : bounces - 1;  // products: k - 1 terms, or until the tail is below rounding
   if (bounces != 0 && wanted > max_terms) {  // known at once: the caller forms S
     out.done = false;
