@@ -135,8 +135,6 @@ Precomputed run_precompute(const Scene& scene, const PrecomputeSettings& ps, Sta
 // What `render` and the one-shot form take: the options every method takes and every row's.
 std::vector<std::string> render_options();
 extern const std::vector<std::string> kPrecomputeOptions;  // what changes the precompute
-// The compression's options among them: one given makes the one-shot form and compress S.
-extern const std::vector<const char*> kCompressionOptions;
 // --help: the commands, the methods' lines from their rows.
 std::string usage();
 SimplifyOptions simplify_options(const Parameters& args);

@@ -928,15 +928,11 @@ int cmd_bench_oneshot(int argc, char** argv) {
   once.view_cache_bytes = 0;
   FrameRenderer fr_once(scene, d, nullptr, rays, once);
   SeriesSum series;
+  std::shared_ptr<const Transport> dense;  // past the term limit, formed inside the frame's time as the one-shot does
   t0 = Clock::now();
   const Frame f_once = fr_once.render(lights, cam, r.width, r.height, [&](std::span<const glm::vec3> x) {
-    series = indirect_by_series(form, d.patches, x, ps.to.bounces, series_term_limit(form.n));
-    if (series.done) return series.indirect;
-    // Past the term limit the one-shot forms the dense S (methods/patch.cpp): so here, in the time.
-    const Transport dense = transport(form, d.patches, ps.to);
-    std::vector<glm::vec3> y(x.size());
-    multiply_dense(dense, x, y);
-    return y;
+    series = one_frame_indirect(form, d.patches, x, ps.to, dense);
+    return series.indirect;
   });
   const double t_once = seconds_since(t0);
   form = FormFactors{};
@@ -972,7 +968,7 @@ int cmd_bench_oneshot(int argc, char** argv) {
               t_first, frames, t_frame, 100.0 * ours.blocks, 100.0 * ours.full);
   const ImageError once_error = image_error(f_once.image.rgb, ref, r.width, r.height);
   const std::string how = series.done ? "S not formed, its series summed in " + std::to_string(series.terms) + " terms"
-                                       : "the series past its limit of " + std::to_string(series_term_limit(form.n)) + " terms, so the dense S formed";
+                                       : "the series past its limit of " + std::to_string(series_term_limit(uint32_t(d.patches.size()))) + " terms, so the dense S formed";
   std::printf("the one-shot as typed (one frame, no --radz; %s): precompute %.2f s, frame %.3f s, %.2f s in all; error blocks %.2f%%, full %.2f%%\n",
               how.c_str(), t_pre_series, t_once, t_pre_series + t_once, 100.0 * once_error.blocks, 100.0 * once_error.full);
   if (kept)

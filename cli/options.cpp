@@ -477,9 +477,12 @@ std::vector<std::string> render_options() {
   return o;
 }
 
-const std::vector<const char*> kCompressionOptions = {"preset", "shift", "outliers", "order", "encoder"};
-const std::vector<std::string> kPrecomputeOptions = {"patches", "bounces", "seed", "rays", "preset", "shift", "outliers", "order", "encoder",
-                                                     "transfer", "gather-rays", "gather-subdivision", "gather-bounces", "gather-cells"};
+const std::vector<std::string> kPrecomputeOptions = [] {
+  std::vector<std::string> o = {"patches", "bounces", "seed", "rays"};
+  o.insert(o.end(), kCompressionOptions.begin(), kCompressionOptions.end());  // methods/table.hpp
+  o.insert(o.end(), {"transfer", "gather-rays", "gather-subdivision", "gather-bounces", "gather-cells"});
+  return o;
+}();
 
 std::string usage() {
   return "usage:\n"

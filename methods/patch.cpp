@@ -105,10 +105,10 @@ std::unique_ptr<MethodRun> create_radiosity(const MethodInputs& in, const Method
   if (!st.data) {
     PrecomputeHooks hooks;
     hooks.after = [&](const char* stage, double t) { seconds.push_back({stage, t}); };
-    auto f = std::make_shared<FormFactors>();
+    std::shared_ptr<FormFactors> f = series ? std::make_shared<FormFactors>() : nullptr;
     if (series) hooks.transport = hooks.compress = false, hooks.keep_form_factors = f.get();
     st.data = std::make_shared<Precomputed>(precompute(in.scene, in.rays, s.pre, hooks));
-    if (series) st.form_factors = f;
+    st.form_factors = f;
     // The float matrices it held on the way (the compressed S is in the result). The series
     // keeps F for the frame: it is counted with the run's bytes below.
     const double nn = double(st.data->patches.size()) * double(st.data->patches.size());
@@ -129,13 +129,9 @@ std::unique_ptr<MethodRun> create_radiosity(const MethodInputs& in, const Method
     auto dense = std::make_shared<std::shared_ptr<const Transport>>();
     PatchRun* self = run.get();
     run->indirect_ = [f, d, to, dense, self](std::span<const glm::vec3> x) {
-      SeriesSum sum = indirect_by_series(*f, d->patches, x, to.bounces, series_term_limit(f->n));
-      if (sum.done) return std::move(sum.indirect);
-      if (!*dense) *dense = std::make_shared<const Transport>(transport(*f, d->patches, to));
-      self->indirect_name_ = "dense_cpu";
-      std::vector<glm::vec3> y(x.size());
-      multiply_dense(**dense, x, y);
-      return y;
+      SeriesSum sum = one_frame_indirect(*f, d->patches, x, to, *dense);
+      if (!sum.done) self->indirect_name_ = "dense_cpu";
+      return std::move(sum.indirect);
     };
     run->indirect_name_ = "series_cpu";
     return run;
@@ -204,7 +200,8 @@ std::vector<Method> patch_methods() {
                           "a one-shot of one frame that keeps nothing sums S h1 as its series instead of forming S";
   radiosity.options = {{"matvec", "cpu|gl"}};
   radiosity.accepts = kPatchOptions;
-  radiosity.accepts.insert(radiosity.accepts.end(), {"radz", "preset", "shift", "outliers", "order", "encoder"});
+  radiosity.accepts.push_back("radz");
+  radiosity.accepts.insert(radiosity.accepts.end(), kCompressionOptions.begin(), kCompressionOptions.end());
   radiosity.help = {"(the paper's method: S x compressed, on the CPU or in the GL pass; the precompute options below)"};
   radiosity.gl = radiosity.render_command = radiosity.radz = true;
   radiosity.shares = Shares::kCompressed;

@@ -7,6 +7,7 @@
 // rows are listed once, in table.cpp; a Registrar adds one from elsewhere (the test binary's).
 #pragma once
 
+#include <array>
 #include <functional>
 #include <map>
 #include <memory>
@@ -50,6 +51,10 @@ class Parameters {
  private:
   mutable std::set<std::string> read_;
 };
+
+// The compression's options (the radiosity row accepts them; the command line's precompute options
+// include them; one given makes the one-shot form and compress S: MethodSettings::one_frame).
+inline constexpr std::array<const char*, 5> kCompressionOptions = {"preset", "shift", "outliers", "order", "encoder"};
 
 // What every method reads beyond its own options: the command line's common settings.
 struct MethodSettings {

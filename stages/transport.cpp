@@ -513,4 +513,14 @@ SeriesSum indirect_by_series(const FormFactors& f, const Patches& patches, std::
   return out;
 }
 
+SeriesSum one_frame_indirect(const FormFactors& f, const Patches& patches, std::span<const glm::vec3> h1, const TransportOptions& options,
+                             std::shared_ptr<const Transport>& dense) {
+  SeriesSum sum = indirect_by_series(f, patches, h1, options.bounces, series_term_limit(f.n));
+  if (sum.done) return sum;
+  if (!dense) dense = std::make_shared<const Transport>(transport(f, patches, options));
+  sum.indirect.resize(h1.size());
+  multiply_dense(*dense, h1, sum.indirect);
+  return sum;
+}
+
 }  // namespace radiosity

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <memory>
 #include <span>
 #include <string>
 #include <vector>
@@ -90,5 +91,12 @@ void multiply_dense(const Transport& t, std::span<const glm::vec3> x, std::span<
 // the total irradiance after K bounces (H1 + S H1 with S of bounces = K + 1).
 std::vector<glm::vec3> classic_bounces(const FormFactors& f, const Patches& patches, std::span<const glm::vec3> h1,
                                        uint32_t bounces);
+
+// One frame's S h1 as the one-shot that keeps nothing takes it (methods/patch.cpp; bench oneshot
+// times the same): indirect_by_series within series_term_limit, else the dense S of `options`,
+// formed into `dense` on the first such call and reused after it. done = false says the dense S
+// gave indirect.
+SeriesSum one_frame_indirect(const FormFactors& f, const Patches& patches, std::span<const glm::vec3> h1, const TransportOptions& options,
+                             std::shared_ptr<const Transport>& dense);
 
 }  // namespace radiosity
