@@ -382,7 +382,7 @@ SeriesSum indirect_by_series(const FormFactors& f, const Patches& patches, std::
                              uint32_t max_terms);
 // The products past which the series costs about what the sweep does (its n^3 flops a channel run
 // near the machine's peak, the series' passes at its memory bandwidth): n / 4, at least 256
-// (Sponza, 4,491 patches: 2.1 ms a term, the sweep 2.3 s; RESULTS.md, "One frame without S").
+// (Sponza, 4,491 patches: about 2.2 ms a term, the sweep 2.3 s; RESULTS.md, "One frame without S").
 inline uint32_t series_term_limit(uint32_t n) { return std::max<uint32_t>(256, n / 4); }
 
 // ---------------------------------------------------------------------------------------------
